@@ -1,0 +1,1 @@
+// adam kernels: see src/ops/adam.rs

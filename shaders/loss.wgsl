@@ -1,0 +1,1 @@
+// loss kernels: see src/ops/loss.rs

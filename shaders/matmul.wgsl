@@ -1,0 +1,1 @@
+// matmul kernels: see src/ops/matmul.rs

@@ -1,0 +1,1 @@
+// norm kernels: see src/ops/norm.rs

@@ -1,0 +1,1 @@
+// pool kernels: see src/ops/pool.rs

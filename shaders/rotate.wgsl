@@ -1,0 +1,1 @@
+// rotate kernels: see src/ops/rotate.rs

@@ -1,0 +1,1 @@
+// upsample kernels: see src/ops/upsample.rs

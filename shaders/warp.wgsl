@@ -1,0 +1,1 @@
+// warp kernels: see src/ops/warp.rs

@@ -1,0 +1,288 @@
+//! Adapter choice and the device context.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+use super::{GpuError, Result};
+use crate::shaders::Shader;
+
+/// Which adapter to open. Built from the `--adapter` flag and the
+/// `WGPU_ADAPTER_NAME` / `WGPU_BACKEND` environment variables.
+#[derive(Clone, Debug, Default)]
+pub struct AdapterRequest {
+    /// `None` or `"auto"`: a hardware adapter when one exists, else software.
+    /// `"software"` (also `cpu`, `lavapipe`, `llvmpipe`): the CPU adapter only.
+    /// `"hardware"` (also `gpu`): a non-CPU adapter only.
+    /// Anything else: a case-insensitive substring of the adapter's name.
+    pub adapter: Option<String>,
+}
+
+impl AdapterRequest {
+    /// The flag value if given, else `WGPU_ADAPTER_NAME`, else auto.
+    pub fn from_flag_or_env(flag: Option<&str>) -> Self {
+        let adapter = flag
+            .map(str::to_string)
+            .or_else(|| std::env::var("WGPU_ADAPTER_NAME").ok())
+            .filter(|s| !s.trim().is_empty());
+        Self { adapter }
+    }
+}
+
+/// What `geoaware info` prints about the open device.
+#[derive(Clone, Debug)]
+pub struct GpuInfo {
+    pub name: String,
+    pub backend: String,
+    pub device_type: String,
+    pub driver: String,
+    pub driver_info: String,
+    pub max_storage_buffer_binding_size: u64,
+    pub max_buffer_size: u64,
+    pub max_compute_workgroup_storage_size: u32,
+    pub max_compute_invocations_per_workgroup: u32,
+    pub max_compute_workgroups_per_dimension: u32,
+    pub max_storage_buffers_per_shader_stage: u32,
+    pub min_storage_buffer_offset_alignment: u32,
+    pub timestamps: bool,
+    pub is_software: bool,
+}
+
+impl std::fmt::Display for GpuInfo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(f, "adapter:  {} ({})", self.name, self.device_type)?;
+        writeln!(f, "backend:  {}", self.backend)?;
+        writeln!(f, "driver:   {} {}", self.driver, self.driver_info)?;
+        writeln!(f, "limits:")?;
+        let mib = |b: u64| b as f64 / (1024.0 * 1024.0);
+        writeln!(f, "  max_storage_buffer_binding_size    {:.0} MiB", mib(self.max_storage_buffer_binding_size))?;
+        writeln!(f, "  max_buffer_size                    {:.0} MiB", mib(self.max_buffer_size))?;
+        writeln!(f, "  max_compute_workgroup_storage_size {} KiB", self.max_compute_workgroup_storage_size / 1024)?;
+        writeln!(f, "  max_compute_invocations_per_workgroup {}", self.max_compute_invocations_per_workgroup)?;
+        writeln!(f, "  max_compute_workgroups_per_dimension  {}", self.max_compute_workgroups_per_dimension)?;
+        writeln!(f, "  max_storage_buffers_per_shader_stage  {}", self.max_storage_buffers_per_shader_stage)?;
+        writeln!(f, "  min_storage_buffer_offset_alignment   {}", self.min_storage_buffer_offset_alignment)?;
+        write!(f, "timestamps: {}", if self.timestamps { "yes" } else { "no" })
+    }
+}
+
+/// The open device: adapter, device, queue, limits and the pipeline cache.
+/// Cheap to share by reference; all methods take `&self`.
+pub struct Gpu {
+    pub device: wgpu::Device,
+    pub queue: wgpu::Queue,
+    pub info: GpuInfo,
+    pub limits: wgpu::Limits,
+    pub features: wgpu::Features,
+    modules: Mutex<HashMap<&'static str, wgpu::ShaderModule>>,
+    pipelines: Mutex<HashMap<String, wgpu::ComputePipeline>>,
+    /// Errors that escaped every error scope (kept instead of panicking).
+    uncaptured: Arc<Mutex<Vec<String>>>,
+}
+
+fn backend_rank(b: wgpu::Backend) -> u32 {
+    match b {
+        wgpu::Backend::Vulkan | wgpu::Backend::Metal | wgpu::Backend::Dx12 => 0,
+        _ => 1,
+    }
+}
+
+impl Gpu {
+    /// Opens the adapter that `req` asks for (see [`AdapterRequest`]).
+    pub fn new(req: &AdapterRequest) -> Result<Gpu> {
+        let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+        if std::env::var("WGPU_BACKEND").is_err() {
+            desc.backends = wgpu::Backends::all();
+        }
+        let instance = wgpu::Instance::new(desc);
+        let backends = wgpu::Backends::from_env().unwrap_or(wgpu::Backends::all());
+        let adapters = pollster::block_on(instance.enumerate_adapters(backends));
+        let seen: Vec<String> = adapters
+            .iter()
+            .map(|a| {
+                let i = a.get_info();
+                format!("{} [{:?}, {:?}]", i.name, i.backend, i.device_type)
+            })
+            .collect();
+        let want = req.adapter.as_deref().map(|s| s.to_lowercase());
+        let mut candidates: Vec<wgpu::Adapter> = adapters
+            .into_iter()
+            .filter(|a| {
+                let i = a.get_info();
+                let cpu = i.device_type == wgpu::DeviceType::Cpu;
+                match want.as_deref() {
+                    None | Some("auto") => true,
+                    Some("software") | Some("cpu") | Some("lavapipe") | Some("llvmpipe") => cpu,
+                    Some("hardware") | Some("gpu") => !cpu,
+                    Some(name) => i.name.to_lowercase().contains(name),
+                }
+            })
+            .collect();
+        candidates.sort_by_key(|a| {
+            let i = a.get_info();
+            let cpu = (i.device_type == wgpu::DeviceType::Cpu) as u32;
+            (cpu, backend_rank(i.backend))
+        });
+        let Some(adapter) = candidates.into_iter().next() else {
+            let detail = match (&req.adapter, seen.is_empty()) {
+                (_, true) => String::new(),
+                (Some(w), false) => format!(
+                    " matching '{w}' (adapters present: {}; pass --adapter auto or a name from this list)",
+                    seen.join(", ")
+                ),
+                (None, false) => format!(" (adapters present: {})", seen.join(", ")),
+            };
+            return Err(GpuError::NoAdapter { detail });
+        };
+        Self::from_adapter(adapter)
+    }
+
+    /// Opens a device on a given adapter with the adapter's real limits.
+    pub fn from_adapter(adapter: wgpu::Adapter) -> Result<Gpu> {
+        let ai = adapter.get_info();
+        let limits = adapter.limits();
+        let want = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
+        let features = adapter.features() & want;
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("geoaware"),
+            required_features: features,
+            required_limits: limits.clone(),
+            experimental_features: wgpu::ExperimentalFeatures::disabled(),
+            memory_hints: wgpu::MemoryHints::Performance,
+            trace: wgpu::Trace::Off,
+        }))
+        .map_err(|e| GpuError::RequestDevice { adapter: ai.name.clone(), message: e.to_string() })?;
+        let uncaptured = Arc::new(Mutex::new(Vec::new()));
+        let sink = uncaptured.clone();
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            if let Ok(mut v) = sink.lock() {
+                v.push(e.to_string());
+            }
+        }));
+        let info = GpuInfo {
+            name: ai.name.clone(),
+            backend: format!("{:?}", ai.backend),
+            device_type: format!("{:?}", ai.device_type),
+            driver: ai.driver.clone(),
+            driver_info: ai.driver_info.clone(),
+            max_storage_buffer_binding_size: limits.max_storage_buffer_binding_size as u64,
+            max_buffer_size: limits.max_buffer_size,
+            max_compute_workgroup_storage_size: limits.max_compute_workgroup_storage_size,
+            max_compute_invocations_per_workgroup: limits.max_compute_invocations_per_workgroup,
+            max_compute_workgroups_per_dimension: limits.max_compute_workgroups_per_dimension,
+            max_storage_buffers_per_shader_stage: limits.max_storage_buffers_per_shader_stage,
+            min_storage_buffer_offset_alignment: limits.min_storage_buffer_offset_alignment,
+            timestamps: features.contains(wgpu::Features::TIMESTAMP_QUERY),
+            is_software: ai.device_type == wgpu::DeviceType::Cpu,
+        };
+        Ok(Gpu {
+            device,
+            queue,
+            info,
+            limits,
+            features,
+            modules: Mutex::new(HashMap::new()),
+            pipelines: Mutex::new(HashMap::new()),
+            uncaptured,
+        })
+    }
+
+    /// Runs `f` inside a validation + out-of-memory error scope; the first
+    /// captured error becomes `Err(message)`.
+    pub fn scoped<T>(&self, f: impl FnOnce() -> T) -> std::result::Result<T, String> {
+        let oom = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let val = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let out = f();
+        let e1 = pollster::block_on(val.pop());
+        let e2 = pollster::block_on(oom.pop());
+        match e1.or(e2) {
+            Some(e) => Err(error_text(&e)),
+            None => Ok(out),
+        }
+    }
+
+    /// Takes the errors that escaped every scope since the last call.
+    pub fn take_uncaptured(&self) -> Vec<String> {
+        self.uncaptured.lock().map(|mut v| std::mem::take(&mut *v)).unwrap_or_default()
+    }
+
+    fn module(&self, shader: &Shader) -> Result<wgpu::ShaderModule> {
+        let mut modules = self.modules.lock().expect("module cache poisoned");
+        if let Some(m) = modules.get(shader.name) {
+            return Ok(m.clone());
+        }
+        let m = self
+            .scoped(|| {
+                self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                    label: Some(shader.name),
+                    source: wgpu::ShaderSource::Wgsl(shader.source.into()),
+                })
+            })
+            .map_err(|message| GpuError::Shader {
+                shader: shader.name.to_string(),
+                entry: "(module)".into(),
+                message,
+            })?;
+        modules.insert(shader.name, m.clone());
+        Ok(m)
+    }
+
+    /// The compute pipeline for `shader`'s `entry` with override `constants`,
+    /// created once and cached. Uses the shader's own (automatic) layout.
+    pub fn pipeline(
+        &self,
+        shader: &Shader,
+        entry: &str,
+        constants: &[(&str, f64)],
+    ) -> Result<wgpu::ComputePipeline> {
+        let key = format!("{}:{}:{:?}", shader.name, entry, constants);
+        if let Some(p) = self.pipelines.lock().expect("pipeline cache poisoned").get(&key) {
+            return Ok(p.clone());
+        }
+        let module = self.module(shader)?;
+        let p = self
+            .scoped(|| {
+                self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                    label: Some(&key),
+                    layout: None,
+                    module: &module,
+                    entry_point: Some(entry),
+                    compilation_options: wgpu::PipelineCompilationOptions {
+                        constants,
+                        zero_initialize_workgroup_memory: false,
+                    },
+                    cache: None,
+                })
+            })
+            .map_err(|message| GpuError::Shader {
+                shader: shader.name.to_string(),
+                entry: entry.to_string(),
+                message,
+            })?;
+        self.pipelines.lock().expect("pipeline cache poisoned").insert(key, p.clone());
+        Ok(p)
+    }
+
+    /// Blocks until all submitted work is done.
+    pub fn wait(&self) -> Result<()> {
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map(|_| ())
+            .map_err(|e| GpuError::Submit { message: e.to_string() })
+    }
+}
+
+/// Full text of a wgpu error including its source chain.
+pub(crate) fn error_text(e: &wgpu::Error) -> String {
+    use std::error::Error as _;
+    let mut s = e.to_string();
+    let mut src = e.source();
+    while let Some(inner) = src {
+        let t = inner.to_string();
+        if !s.contains(&t) {
+            s.push_str(": ");
+            s.push_str(&t);
+        }
+        src = inner.source();
+    }
+    s
+}

@@ -1,0 +1,13 @@
+//! geoaware: the geometry-aware representation of Rhodin, Salzmann & Fua
+//! (ECCV 2018) on wgpu compute shaders.
+//!
+//! Layers, bottom to top: [`shaders`] (WGSL registry), [`gpu`] (device,
+//! tensors, kernels, plans), [`ops`] (one module per op family: shape checks,
+//! launches, CPU references), [`nn`] (layers with forward / backward and the
+//! planned training step).
+
+pub mod gpu;
+pub mod nn;
+pub mod ops;
+pub mod rng;
+pub mod shaders;

@@ -1,0 +1,5 @@
+//! loss op family (to be written).
+
+pub fn param_structs() -> Vec<super::ParamStruct> {
+    Vec::new()
+}

@@ -1,0 +1,5 @@
+//! upsample op family (to be written).
+
+pub fn param_structs() -> Vec<super::ParamStruct> {
+    Vec::new()
+}
