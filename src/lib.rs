@@ -6,6 +6,7 @@
 //! launches, CPU references), [`nn`] (layers with forward / backward and the
 //! planned training step).
 
+pub mod bench;
 pub mod gpu;
 pub mod nn;
 pub mod ops;

@@ -3,6 +3,8 @@
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
+use anyhow::Context as _;
+use geoaware::bench;
 use geoaware::gpu::{AdapterRequest, Gpu};
 
 #[derive(Parser)]
@@ -20,6 +22,31 @@ struct Cli {
 enum Cmd {
     /// Print the adapter, backend, driver and the limits that matter.
     Info,
+    /// Benchmarks.
+    Bench {
+        #[command(subcommand)]
+        what: BenchCmd,
+    },
+}
+
+#[derive(Subcommand)]
+enum BenchCmd {
+    /// Time every kernel (forward and backward) at the paper's and the demo's shapes.
+    Kernels {
+        /// Shape set: paper (128x128, widths 32..256), demo (64x64, widths 16..128) or all.
+        #[arg(long, default_value = "all")]
+        shapes: String,
+        /// Timed repetitions per kernel (the median is reported).
+        #[arg(long, default_value_t = 5)]
+        reps: usize,
+        /// Only rows whose name contains this text.
+        #[arg(long)]
+        filter: Option<String>,
+        /// Also time the same cases in PyTorch on the CPU with this Python
+        /// (runs tools/bench_torch.py; e.g. --torch python3).
+        #[arg(long)]
+        torch: Option<String>,
+    },
 }
 
 fn main() {
@@ -37,6 +64,35 @@ fn run(cli: Cli) -> Result<()> {
             let gpu = Gpu::new(&req)?;
             println!("{}", gpu.info);
         }
+        Cmd::Bench { what: BenchCmd::Kernels { shapes, reps, filter, torch } } => {
+            bench_kernels(&req, &shapes, reps, filter.as_deref(), torch.as_deref())?;
+        }
     }
+    Ok(())
+}
+
+fn bench_kernels(req: &AdapterRequest, shapes: &str, reps: usize, filter: Option<&str>, torch: Option<&str>) -> Result<()> {
+    let gpu = Gpu::new(req)?;
+    let mut cases = bench::cases(shapes).map_err(anyhow::Error::msg)?;
+    if let Some(f) = filter {
+        cases.retain(|c| c.key.contains(f));
+    }
+    let timer = if gpu.info.timestamps { "GPU timestamps" } else { "wall clock" };
+    eprintln!("{} ({}), {} cases, {timer}, median of {reps}", gpu.info.name, gpu.info.driver_info, cases.len());
+    let torch_ms = match torch {
+        Some(py) => bench::torch_times(py, &cases, reps).map_err(anyhow::Error::msg)?,
+        None => Vec::new(),
+    };
+    let mut rows = Vec::new();
+    for c in cases {
+        let plan = bench::plan_case(&gpu, &c).with_context(|| format!("planning '{}'", c.key))?;
+        let ms = bench::time_plan_ms(&gpu, &plan, reps).with_context(|| format!("timing '{}'", c.key))?;
+        let t = torch_ms.iter().find(|(k, _)| *k == c.key).map(|x| x.1);
+        let row = bench::Row { case: c, ms, torch_ms: t };
+        let (rate, unit) = row.rate(ms);
+        eprintln!("  {:<58} {ms:9.3} ms {rate:8.2} {unit}", row.case.key);
+        rows.push(row);
+    }
+    print!("{}", bench::table(&rows));
     Ok(())
 }

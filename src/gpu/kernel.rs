@@ -253,6 +253,12 @@ pub struct Plan {
     pub steps: Vec<Step>,
 }
 
+impl From<Kernel> for Plan {
+    fn from(k: Kernel) -> Plan {
+        Plan { steps: vec![Step::Kernel(k)] }
+    }
+}
+
 impl Plan {
     pub fn new() -> Self {
         Self::default()
@@ -268,6 +274,17 @@ impl Plan {
     pub fn extend(&mut self, other: Plan) -> &mut Self {
         self.steps.extend(other.steps);
         self
+    }
+    /// Appends a kernel or a whole plan.
+    pub fn add(&mut self, part: impl Into<Plan>) -> &mut Self {
+        self.extend(part.into())
+    }
+    /// The kernels of this plan, in order.
+    pub fn kernels(&self) -> impl Iterator<Item = &Kernel> {
+        self.steps.iter().filter_map(|s| match s {
+            Step::Kernel(k) => Some(k),
+            _ => None,
+        })
     }
     /// Records all steps into `enc`.
     pub fn record(&self, enc: &mut wgpu::CommandEncoder) {
