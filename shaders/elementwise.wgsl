@@ -214,3 +214,175 @@ fn tile_spatial_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin
     }
     y[i] = acc;
 }
+
+// ---------------------------------------------------------------------------
+// vec4 variants, used when every tensor's element count (for the channel ops:
+// the channel run hw) is a multiple of 4: each invocation handles VPI
+// consecutive vec4s (16 floats), which amortises the per-invocation cost that
+// dominates on lavapipe. Same arithmetic per element as the scalar entries.
+// The invocation count is ceil(n / (4 * VPI)).
+
+const VPI: u32 = 4u;
+
+@group(0) @binding(1) var<storage, read> x4: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> y4: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> d_y4: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> d_x4: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read> y_in4: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read> add_a4: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> add_b4: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> add_y4: array<vec4<f32>>;
+
+fn first_vec(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
+    return (gid.x + gid.y * nwg.x * WG) * VPI;
+}
+
+@compute @workgroup_size(WG)
+fn sigmoid_forward_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let b = first_vec(gid, nwg);
+    let n4 = p.n / 4u;
+    for (var k = 0u; k < VPI; k = k + 1u) {
+        let j = b + k;
+        if (j < n4) {
+            let v = x4[j];
+            let e = exp(-abs(v));
+            let s = 1.0 / (1.0 + e);
+            y4[j] = select(e * s, s, v >= vec4<f32>(0.0));
+        }
+    }
+}
+
+@compute @workgroup_size(WG)
+fn sigmoid_backward_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let b = first_vec(gid, nwg);
+    let n4 = p.n / 4u;
+    for (var k = 0u; k < VPI; k = k + 1u) {
+        let j = b + k;
+        if (j < n4) {
+            let s = y_in4[j];
+            d_x4[j] = d_y4[j] * (s * (1.0 - s));
+        }
+    }
+}
+
+@compute @workgroup_size(WG)
+fn copy_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let b = first_vec(gid, nwg);
+    let n4 = p.n / 4u;
+    for (var k = 0u; k < VPI; k = k + 1u) {
+        let j = b + k;
+        if (j < n4) { y4[j] = x4[j]; }
+    }
+}
+
+@compute @workgroup_size(WG)
+fn add_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let b = first_vec(gid, nwg);
+    let n4 = p.n / 4u;
+    for (var k = 0u; k < VPI; k = k + 1u) {
+        let j = b + k;
+        if (j < n4) { add_y4[j] = add_a4[j] + add_b4[j]; }
+    }
+}
+
+@compute @workgroup_size(WG)
+fn scale_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let b = first_vec(gid, nwg);
+    let n4 = sp.n / 4u;
+    for (var k = 0u; k < VPI; k = k + 1u) {
+        let j = b + k;
+        if (j < n4) { y4[j] = sp.alpha * x4[j]; }
+    }
+}
+
+@compute @workgroup_size(WG)
+fn axpy_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let b = first_vec(gid, nwg);
+    let n4 = sp.n / 4u;
+    for (var k = 0u; k < VPI; k = k + 1u) {
+        let j = b + k;
+        if (j < n4) { y4[j] = fma(vec4<f32>(sp.alpha), x4[j], y4[j]); }
+    }
+}
+
+@compute @workgroup_size(WG)
+fn dropout_apply_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let b = first_vec(gid, nwg);
+    let n4 = dp.n / 4u;
+    let key = lowbias32(dp.seed + 0x9E3779B9u);
+    for (var k = 0u; k < VPI; k = k + 1u) {
+        let j = b + k;
+        if (j < n4) {
+            let i = 4u * j;
+            let h = vec4<u32>(
+                lowbias32(lowbias32(i) ^ key),
+                lowbias32(lowbias32(i + 1u) ^ key),
+                lowbias32(lowbias32(i + 2u) ^ key),
+                lowbias32(lowbias32(i + 3u) ^ key),
+            );
+            let keep = (h >> vec4<u32>(8u)) >= vec4<u32>(dp.threshold);
+            y4[j] = select(vec4<f32>(0.0), x4[j] * dp.scale, keep);
+        }
+    }
+}
+
+// Channel ops with hw % 4 == 0 (a vec4 never straddles two channels).
+@group(0) @binding(1) var<storage, read> cat_a4: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> cat_b4: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> cat_y4: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read> split_dy4: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> split_da4: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> split_db4: array<vec4<f32>>;
+
+@compute @workgroup_size(WG)
+fn concat_channels_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let b = first_vec(gid, nwg);
+    let n4 = cp.n / 4u;
+    let hw4 = cp.hw / 4u;
+    let per_n = (cp.c1 + cp.c2) * hw4;
+    let split = cp.c1 * hw4;
+    for (var k = 0u; k < VPI; k = k + 1u) {
+        let j = b + k;
+        if (j < n4) {
+            let n = j / per_n;
+            let r = j - n * per_n;
+            if (r < split) {
+                cat_y4[j] = cat_a4[n * split + r];
+            } else {
+                cat_y4[j] = cat_b4[n * (cp.c2 * hw4) + (r - split)];
+            }
+        }
+    }
+}
+
+@compute @workgroup_size(WG)
+fn split_channels_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let b = first_vec(gid, nwg);
+    let n4 = cp.n / 4u;
+    let hw4 = cp.hw / 4u;
+    let per_n = (cp.c1 + cp.c2) * hw4;
+    let split = cp.c1 * hw4;
+    for (var k = 0u; k < VPI; k = k + 1u) {
+        let j = b + k;
+        if (j < n4) {
+            let n = j / per_n;
+            let r = j - n * per_n;
+            if (r < split) {
+                split_da4[n * split + r] = split_dy4[j];
+            } else {
+                split_db4[n * (cp.c2 * hw4) + (r - split)] = split_dy4[j];
+            }
+        }
+    }
+}
+
+// tile_spatial with hw % 4 == 0: tp.n = N*A*hw outputs.
+@compute @workgroup_size(WG)
+fn tile_spatial_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let b = first_vec(gid, nwg);
+    let n4 = tp.n / 4u;
+    for (var k = 0u; k < VPI; k = k + 1u) {
+        let j = b + k;
+        if (j < n4) { y4[j] = vec4<f32>(x[(4u * j) / tp.hw]); }
+    }
+}

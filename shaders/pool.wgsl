@@ -22,21 +22,41 @@ override WG: u32 = 256;
 
 @group(0) @binding(0) var<uniform> pp: PoolParams;
 
-// maxpool_forward: one invocation per output element.
+// Each invocation handles a segment of 4 consecutive pixels of one row
+// (outputs in the forward, inputs in the backward); the `_v4` entries store
+// the segment as one vec4 and need a row length that is a multiple of 4.
+const LANES = vec4<u32>(0u, 1u, 2u, 3u);
+
 @group(0) @binding(1) var<storage, read> mp_x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> mp_y: array<f32>;
 @group(0) @binding(3) var<storage, read_write> mp_arg: array<u32>;
+@group(0) @binding(2) var<storage, read_write> mp_y4: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> mp_arg4: array<vec4<u32>>;
 
-@compute @workgroup_size(WG)
-fn maxpool_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * WG;
-    let per_plane = pp.oh * pp.ow;
-    if (i >= pp.planes * per_plane) { return; }
-    let plane = i / per_plane;
-    let r = i - plane * per_plane;
-    let oy = r / pp.ow;
-    let ox = r - oy * pp.ow;
-    // Window [y0, y0 + k) x [x0, x0 + k) in padded coordinates, clipped.
+struct Seg {
+    valid: bool,
+    row: u32,   // plane * rows + r: the segment's row in the flat tensor
+    r: u32,     // row within the plane
+    c0: u32,    // first column of the segment
+    plane: u32,
+}
+
+fn segment(i: u32, rows: u32, cols: u32) -> Seg {
+    let segs = (cols + 3u) / 4u;
+    let row = i / segs;
+    let c0 = (i - row * segs) * 4u;
+    let plane = row / rows;
+    return Seg(row < pp.planes * rows, row, row - plane * rows, c0, plane);
+}
+
+struct MaxOut {
+    y: vec4<f32>,
+    arg: vec4<u32>,
+}
+
+// The max and argmax of output pixel (oy, ox) of plane `plane`.
+fn window_max(plane: u32, oy: u32, ox: u32) -> vec2<u32> {
+    // Window [y0, y1) x [x0, x1) clipped to the image (padding is -inf).
     let ys = i32(oy * pp.s) - i32(pp.pad);
     let xs = i32(ox * pp.s) - i32(pp.pad);
     let y0 = u32(max(ys, 0));
@@ -57,45 +77,94 @@ fn maxpool_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
             }
         }
     }
-    mp_y[i] = best;
-    mp_arg[i] = arg;
+    return vec2<u32>(bitcast<u32>(best), arg);
 }
 
-// maxpool_backward: one invocation per input element; gathers d_y from every
-// window that covers it (oy, ox ascending) whose argmax is this pixel.
+fn maxpool_segment(s: Seg) -> MaxOut {
+    var out: MaxOut;
+    for (var k = 0u; k < 4u; k = k + 1u) {
+        let ox = min(s.c0 + k, pp.ow - 1u);
+        let m = window_max(s.plane, s.r, ox);
+        out.y[k] = bitcast<f32>(m.x);
+        out.arg[k] = m.y;
+    }
+    return out;
+}
+
+// maxpool_forward: one invocation per segment of 4 output pixels.
+@compute @workgroup_size(WG)
+fn maxpool_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let s = segment(gid.x + gid.y * nwg.x * WG, pp.oh, pp.ow);
+    if (!s.valid) { return; }
+    let m = maxpool_segment(s);
+    let o = s.row * pp.ow + s.c0;
+    for (var k = 0u; k < 4u; k = k + 1u) {
+        if (s.c0 + k < pp.ow) {
+            mp_y[o + k] = m.y[k];
+            mp_arg[o + k] = m.arg[k];
+        }
+    }
+}
+
+@compute @workgroup_size(WG)
+fn maxpool_forward_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let s = segment(gid.x + gid.y * nwg.x * WG, pp.oh, pp.ow);
+    if (!s.valid) { return; }
+    let m = maxpool_segment(s);
+    let o = (s.row * pp.ow + s.c0) / 4u;
+    mp_y4[o] = m.y;
+    mp_arg4[o] = m.arg;
+}
+
+// maxpool_backward: one invocation per segment of 4 input pixels; each pixel
+// gathers d_y from every window covering it (oy, ox ascending) whose argmax
+// is that pixel.
 @group(0) @binding(1) var<storage, read> mb_dy: array<f32>;
 @group(0) @binding(2) var<storage, read> mb_arg: array<u32>;
 @group(0) @binding(3) var<storage, read_write> mb_dx: array<f32>;
+@group(0) @binding(3) var<storage, read_write> mb_dx4: array<vec4<f32>>;
 
-@compute @workgroup_size(WG)
-fn maxpool_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * WG;
-    let per_plane = pp.h * pp.w;
-    if (i >= pp.planes * per_plane) { return; }
-    let plane = i / per_plane;
-    let j = i - plane * per_plane;
-    let iy = j / pp.w;
-    let ix = j - iy * pp.w;
-    // Windows oy with oy*s - pad <= iy < oy*s - pad + k.
-    let ty = iy + pp.pad;
-    let tx = ix + pp.pad;
-    var oy0 = 0u;
-    if (ty + 1u > pp.k) { oy0 = (ty + 1u - pp.k + pp.s - 1u) / pp.s; }
-    var ox0 = 0u;
-    if (tx + 1u > pp.k) { ox0 = (tx + 1u - pp.k + pp.s - 1u) / pp.s; }
-    let oy1 = min(ty / pp.s + 1u, pp.oh);
-    let ox1 = min(tx / pp.s + 1u, pp.ow);
-    let obase = plane * pp.oh * pp.ow;
-    var acc = 0.0;
+// First window index o with o*s - pad + k > i, i.e. covering i or later.
+fn first_window(i: u32) -> u32 {
+    let t = i + pp.pad;
+    if (t + 1u > pp.k) { return (t + 1u - pp.k + pp.s - 1u) / pp.s; }
+    return 0u;
+}
+
+fn maxpool_grad_segment(s: Seg) -> vec4<f32> {
+    let oy0 = first_window(s.r);
+    let oy1 = min((s.r + pp.pad) / pp.s + 1u, pp.oh);
+    let ox0 = first_window(s.c0);
+    let last = min(s.c0 + 3u, pp.w - 1u);
+    let ox1 = min((last + pp.pad) / pp.s + 1u, pp.ow);
+    let j = vec4<u32>(s.r * pp.w + s.c0) + LANES;
+    let obase = s.plane * pp.oh * pp.ow;
+    var acc = vec4<f32>(0.0);
     for (var oy = oy0; oy < oy1; oy = oy + 1u) {
         for (var ox = ox0; ox < ox1; ox = ox + 1u) {
             let o = obase + oy * pp.ow + ox;
-            if (mb_arg[o] == j) {
-                acc = acc + mb_dy[o];
-            }
+            acc = acc + select(vec4<f32>(0.0), vec4<f32>(mb_dy[o]), vec4<u32>(mb_arg[o]) == j);
         }
     }
-    mb_dx[i] = acc;
+    return acc;
+}
+
+@compute @workgroup_size(WG)
+fn maxpool_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let s = segment(gid.x + gid.y * nwg.x * WG, pp.h, pp.w);
+    if (!s.valid) { return; }
+    let acc = maxpool_grad_segment(s);
+    let o = s.row * pp.w + s.c0;
+    for (var k = 0u; k < 4u; k = k + 1u) {
+        if (s.c0 + k < pp.w) { mb_dx[o + k] = acc[k]; }
+    }
+}
+
+@compute @workgroup_size(WG)
+fn maxpool_backward_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let s = segment(gid.x + gid.y * nwg.x * WG, pp.h, pp.w);
+    if (!s.valid) { return; }
+    mb_dx4[(s.row * pp.w + s.c0) / 4u] = maxpool_grad_segment(s);
 }
 
 // Global average pooling over each plane of hw elements.
@@ -129,4 +198,17 @@ fn gap_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
     let i = gid.x + gid.y * nwg.x * WG;
     if (i >= gp.planes * gp.hw) { return; }
     gap_out[i] = gap_in[i / gp.hw] / f32(gp.hw);
+}
+
+// gap_backward_v4 (hw % 4 == 0): 4 vec4 of d_x per invocation.
+@group(0) @binding(2) var<storage, read_write> gap_out4: array<vec4<f32>>;
+
+@compute @workgroup_size(WG)
+fn gap_backward_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let b = (gid.x + gid.y * nwg.x * WG) * 4u;
+    let n4 = gp.planes * gp.hw / 4u;
+    for (var k = 0u; k < 4u; k = k + 1u) {
+        let j = b + k;
+        if (j < n4) { gap_out4[j] = vec4<f32>(gap_in[(4u * j) / gp.hw] / f32(gp.hw)); }
+    }
 }

@@ -12,37 +12,22 @@ fn up(gpu: &Gpu, name: &str, shape: &[usize], v: &[f64]) -> Tensor {
 }
 
 /// Runs forward and backward on the GPU; returns (y, argmax, d_x).
-fn gpu_pool(
-    gpu: &Gpu,
-    x: &[f64],
-    dy: &[f64],
-    shape: [usize; 4],
-    cfg: MaxPoolCfg,
-) -> (Vec<f32>, Vec<u32>, Vec<f32>) {
+fn gpu_pool(gpu: &Gpu, x: &[f64], dy: &[f64], shape: [usize; 4], cfg: MaxPoolCfg) -> (Vec<f32>, Vec<u32>, Vec<f32>) {
     let [n, c, h, w] = shape;
     let (oh, ow) = cfg.out_size(h, w).unwrap();
     let tx = up(gpu, "x", &shape, x);
     let ty = gpu.tensor("y", &[n, c, oh, ow]).unwrap();
     let ta = gpu.tensor("argmax", &[n, c, oh, ow]).unwrap();
-    gpu.run_kernel(&pool::maxpool2d_forward(gpu, &tx, &ty, &ta, cfg).unwrap())
-        .unwrap();
+    gpu.run_kernel(&pool::maxpool2d_forward(gpu, &tx, &ty, &ta, cfg).unwrap()).unwrap();
     let tdy = up(gpu, "dy", &[n, c, oh, ow], dy);
     let tdx = gpu.tensor("dx", &shape).unwrap();
-    gpu.run_kernel(&pool::maxpool2d_backward(gpu, &tdy, &ta, &tdx, cfg).unwrap())
-        .unwrap();
-    (
-        gpu.read(&ty).unwrap(),
-        gpu.read_u32(&ta).unwrap(),
-        gpu.read(&tdx).unwrap(),
-    )
+    gpu.run_kernel(&pool::maxpool2d_backward(gpu, &tdy, &ta, &tdx, cfg).unwrap()).unwrap();
+    (gpu.read(&ty).unwrap(), gpu.read_u32(&ta).unwrap(), gpu.read(&tdx).unwrap())
 }
 
 /// Values from a few levels so that windows have ties.
 fn tied(seed: u64, n: usize) -> Vec<f64> {
-    rand_vec(seed, n)
-        .iter()
-        .map(|v| (v * 3.0).round())
-        .collect()
+    rand_vec(seed, n).iter().map(|v| (v * 3.0).round()).collect()
 }
 
 #[test]
@@ -52,32 +37,17 @@ fn maxpool_matches_cpu_on_odd_sizes() {
         (MaxPoolCfg::K2S2, [3, 5, 9, 11]),
         (MaxPoolCfg::K3S2P1, [3, 5, 9, 11]),
         (MaxPoolCfg::K3S2P1, [2, 3, 8, 6]),
-        (
-            MaxPoolCfg {
-                kernel: 3,
-                stride: 1,
-                pad: 1,
-            },
-            [2, 3, 7, 5],
-        ),
-        (
-            MaxPoolCfg {
-                kernel: 2,
-                stride: 1,
-                pad: 0,
-            },
-            [1, 2, 5, 6],
-        ),
+        (MaxPoolCfg { kernel: 3, stride: 1, pad: 1 }, [2, 3, 7, 5]),
+        (MaxPoolCfg { kernel: 2, stride: 1, pad: 0 }, [1, 2, 5, 6]),
+        // Rows that are multiples of 4 (the vec4-store kernels).
+        (MaxPoolCfg::K2S2, [3, 5, 8, 16]),
+        (MaxPoolCfg::K3S2P1, [2, 3, 15, 8]),
+        (MaxPoolCfg::K3S2P1, [2, 3, 16, 16]),
     ];
     for (i, (cfg, shape)) in cases.into_iter().enumerate() {
         let [n, c, h, w] = shape;
         let (oh, ow) = cfg.out_size(h, w).unwrap();
-        for (j, x) in [
-            rand_vec(100 + i as u64, n * c * h * w),
-            tied(200 + i as u64, n * c * h * w),
-        ]
-        .iter()
-        .enumerate()
+        for (j, x) in [rand_vec(100 + i as u64, n * c * h * w), tied(200 + i as u64, n * c * h * w)].iter().enumerate()
         {
             let dy = rand_vec(300 + i as u64, n * c * oh * ow);
             let (want_y, want_a) = cpu::maxpool2d_forward(x, n * c, h, w, cfg);
@@ -101,9 +71,7 @@ fn maxpool_cpu_backward_matches_finite_differences() {
         let dy = rand_vec(8, planes * oh * ow);
         let (_, arg) = cpu::maxpool2d_forward(&x, planes, h, w, cfg);
         let an = cpu::maxpool2d_backward(&dy, &arg, planes, h, w, cfg);
-        let fd = finite_diff(&x, 1e-7, |x| {
-            dot(&cpu::maxpool2d_forward(x, planes, h, w, cfg).0, &dy)
-        });
+        let fd = finite_diff(&x, 1e-7, |x| dot(&cpu::maxpool2d_forward(x, planes, h, w, cfg).0, &dy));
         assert_close64(&format!("{cfg:?} dx vs fd"), &an, &fd, 1e-6, 1e-6);
     }
 }
@@ -117,10 +85,9 @@ fn maxpool_cpu_backward_matches_finite_differences() {
 // (y * gp).sum().backward()           # MP_Y, MP_IDX, MP_DX = xr.grad
 // ```
 const MP_X: [f64; 60] = [
-    3.0, 1.0, 3.0, 0.0, 2.0, 2.0, 1.0, 3.0, 0.0, 3.0, 2.0, 1.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.0, 2.0,
-    2.0, 0.0, 2.0, 3.0, 3.0, 1.0, 2.0, 2.0, 0.0, 3.0, 1.0, -1.0, -1.0, -2.0, -1.0, -1.0, -3.0,
-    -1.0, -2.0, -1.0, -1.0, -3.0, -1.0, 0.0, -1.0, 0.0, -2.0, -2.0, -2.0, -3.0, -1.0, -1.0, -1.0,
-    -2.0, -1.0, -1.0, -1.0, -2.0, 0.0, -1.0, -1.0,
+    3.0, 1.0, 3.0, 0.0, 2.0, 2.0, 1.0, 3.0, 0.0, 3.0, 2.0, 1.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.0, 2.0, 2.0, 0.0, 2.0, 3.0,
+    3.0, 1.0, 2.0, 2.0, 0.0, 3.0, 1.0, -1.0, -1.0, -2.0, -1.0, -1.0, -3.0, -1.0, -2.0, -1.0, -1.0, -3.0, -1.0, 0.0,
+    -1.0, 0.0, -2.0, -2.0, -2.0, -3.0, -1.0, -1.0, -1.0, -2.0, -1.0, -1.0, -1.0, -2.0, 0.0, -1.0, -1.0,
 ];
 const MP_G: [f64; 18] = [
     -0.5,
@@ -142,9 +109,7 @@ const MP_G: [f64; 18] = [
     -0.2199999988079071,
     0.20999999344348907,
 ];
-const MP_Y: [f64; 18] = [
-    3.0, 3.0, 3.0, 3.0, 3.0, 3.0, 2.0, 2.0, 3.0, -1.0, -1.0, -1.0, 0.0, 0.0, -1.0, -1.0, 0.0, 0.0,
-];
+const MP_Y: [f64; 18] = [3.0, 3.0, 3.0, 3.0, 3.0, 3.0, 2.0, 2.0, 3.0, -1.0, -1.0, -1.0, 0.0, 0.0, -1.0, -1.0, 0.0, 0.0];
 const MP_IDX: [u32; 18] = [0, 2, 9, 7, 7, 9, 18, 19, 22, 0, 1, 3, 12, 14, 9, 19, 27, 27];
 const MP_DX: [f64; 60] = [
     -0.5,
@@ -215,13 +180,7 @@ fn maxpool_3x3_s2_p1_matches_pytorch_with_ties() {
     let (y, a) = cpu::maxpool2d_forward(&MP_X, 2, 5, 6, cfg);
     assert_eq!(a, MP_IDX, "CPU argmax vs PyTorch");
     assert_close64("CPU y vs PyTorch", &y, &MP_Y, 0.0, 0.0);
-    assert_close64(
-        "CPU dx vs PyTorch",
-        &cpu::maxpool2d_backward(&MP_G, &a, 2, 5, 6, cfg),
-        &MP_DX,
-        1e-7,
-        0.0,
-    );
+    assert_close64("CPU dx vs PyTorch", &cpu::maxpool2d_backward(&MP_G, &a, 2, 5, 6, cfg), &MP_DX, 1e-7, 0.0);
     let Some(gpu) = gpu() else { return };
     let (y, a, dx) = gpu_pool(gpu, &MP_X, &MP_G, [1, 2, 5, 6], cfg);
     assert_eq!(a, MP_IDX, "GPU argmax vs PyTorch");
@@ -240,10 +199,7 @@ fn maxpool_all_equal_window_picks_first_and_is_deterministic() {
     for p in 0..2 {
         for oy in 0..4 {
             for ox in 0..4 {
-                let (iy, ix) = (
-                    (2 * oy as usize).saturating_sub(1),
-                    (2 * ox as usize).saturating_sub(1),
-                );
+                let (iy, ix) = ((2 * oy as usize).saturating_sub(1), (2 * ox as usize).saturating_sub(1));
                 assert_eq!(a[p * 16 + oy * 4 + ox], (iy * 7 + ix) as u32);
             }
         }
@@ -256,25 +212,24 @@ fn maxpool_all_equal_window_picks_first_and_is_deterministic() {
 #[test]
 fn global_avg_pool_forward_backward() {
     let Some(gpu) = gpu() else { return };
-    let (n, c, h, w) = (3, 5, 7, 9);
-    let x = rand_vec(11, n * c * h * w);
-    let tx = up(gpu, "x", &[n, c, h, w], &x);
-    let ty = gpu.tensor("y", &[n, c]).unwrap();
-    gpu.run_kernel(&pool::global_avg_pool_forward(gpu, &tx, &ty).unwrap())
-        .unwrap();
-    let want = cpu::global_avg_pool_forward(&x, h * w);
-    assert_close("gap y", &gpu.read(&ty).unwrap(), &want, 1e-6, 1e-6);
-    let dy = rand_vec(12, n * c);
-    let tdy = up(gpu, "dy", &[n, c], &dy);
-    let tdx = gpu.tensor("dx", &[n, c, h, w]).unwrap();
-    gpu.run_kernel(&pool::global_avg_pool_backward(gpu, &tdy, &tdx).unwrap())
-        .unwrap();
-    let want = cpu::global_avg_pool_backward(&dy, h * w);
-    assert_close("gap dx", &gpu.read(&tdx).unwrap(), &want, 1e-7, 1e-6);
-    let fd = finite_diff(&x, 1e-6, |x| {
-        dot(&cpu::global_avg_pool_forward(x, h * w), &dy)
-    });
-    assert_close64("gap dx vs fd", &want, &fd, 1e-8, 1e-7);
+    // hw = 63: the scalar backward; hw = 12: the vec4 backward.
+    for (h, w) in [(7usize, 9usize), (3, 4)] {
+        let (n, c) = (3, 5);
+        let x = rand_vec(11, n * c * h * w);
+        let tx = up(gpu, "x", &[n, c, h, w], &x);
+        let ty = gpu.tensor("y", &[n, c]).unwrap();
+        gpu.run_kernel(&pool::global_avg_pool_forward(gpu, &tx, &ty).unwrap()).unwrap();
+        let want = cpu::global_avg_pool_forward(&x, h * w);
+        assert_close("gap y", &gpu.read(&ty).unwrap(), &want, 1e-6, 1e-6);
+        let dy = rand_vec(12, n * c);
+        let tdy = up(gpu, "dy", &[n, c], &dy);
+        let tdx = gpu.tensor("dx", &[n, c, h, w]).unwrap();
+        gpu.run_kernel(&pool::global_avg_pool_backward(gpu, &tdy, &tdx).unwrap()).unwrap();
+        let want = cpu::global_avg_pool_backward(&dy, h * w);
+        assert_close("gap dx", &gpu.read(&tdx).unwrap(), &want, 1e-7, 1e-6);
+        let fd = finite_diff(&x, 1e-6, |x| dot(&cpu::global_avg_pool_forward(x, h * w), &dy));
+        assert_close64("gap dx vs fd", &want, &fd, 1e-8, 1e-7);
+    }
 }
 
 #[test]
@@ -285,29 +240,17 @@ fn shape_mismatch_is_an_error_naming_the_tensor() {
     let y = gpu.tensor("y", &[2, 3, 4, 4]).unwrap();
     let a = gpu.tensor("argmax", &[2, 3, 4, 4]).unwrap();
     let y_bad = gpu.tensor("y_bad", &[2, 3, 4, 5]).unwrap();
-    let e = pool::maxpool2d_forward(gpu, &x, &y_bad, &a, cfg)
-        .unwrap_err()
-        .to_string();
+    let e = pool::maxpool2d_forward(gpu, &x, &y_bad, &a, cfg).unwrap_err().to_string();
     assert!(e.contains("y_bad"), "{e}");
     let a_bad = gpu.tensor("argmax_bad", &[2, 3, 4]).unwrap();
-    let e = pool::maxpool2d_forward(gpu, &x, &y, &a_bad, cfg)
-        .unwrap_err()
-        .to_string();
+    let e = pool::maxpool2d_forward(gpu, &x, &y, &a_bad, cfg).unwrap_err().to_string();
     assert!(e.contains("argmax_bad"), "{e}");
     let dx_bad = gpu.tensor("dx_bad", &[2, 3, 10, 10]).unwrap();
-    let e = pool::maxpool2d_backward(gpu, &y, &a, &dx_bad, cfg)
-        .unwrap_err()
-        .to_string();
+    let e = pool::maxpool2d_backward(gpu, &y, &a, &dx_bad, cfg).unwrap_err().to_string();
     assert!(e.contains("dx_bad"), "{e}");
     let g_bad = gpu.tensor("gap_bad", &[2, 4]).unwrap();
-    let e = pool::global_avg_pool_forward(gpu, &x, &g_bad)
-        .unwrap_err()
-        .to_string();
+    let e = pool::global_avg_pool_forward(gpu, &x, &g_bad).unwrap_err().to_string();
     assert!(e.contains("gap_bad"), "{e}");
-    let bad_cfg = MaxPoolCfg {
-        kernel: 2,
-        stride: 2,
-        pad: 2,
-    };
+    let bad_cfg = MaxPoolCfg { kernel: 2, stride: 2, pad: 2 };
     assert!(pool::maxpool2d_forward(gpu, &x, &y, &a, bad_cfg).is_err());
 }

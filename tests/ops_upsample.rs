@@ -11,23 +11,15 @@ fn up(gpu: &Gpu, name: &str, shape: &[usize], v: &[f64]) -> Tensor {
 }
 
 /// GPU forward and backward; returns (y, d_x).
-fn gpu_up(
-    gpu: &Gpu,
-    x: &[f64],
-    dy: &[f64],
-    shape: [usize; 4],
-    cfg: UpsampleCfg,
-) -> (Vec<f32>, Vec<f32>) {
+fn gpu_up(gpu: &Gpu, x: &[f64], dy: &[f64], shape: [usize; 4], cfg: UpsampleCfg) -> (Vec<f32>, Vec<f32>) {
     let [n, c, h, w] = shape;
     let s = cfg.scale;
     let tx = up(gpu, "x", &shape, x);
     let ty = gpu.tensor("y", &[n, c, h * s, w * s]).unwrap();
-    gpu.run_kernel(&upsample::upsample_bilinear_forward(gpu, &tx, &ty, cfg).unwrap())
-        .unwrap();
+    gpu.run_kernel(&upsample::upsample_bilinear_forward(gpu, &tx, &ty, cfg).unwrap()).unwrap();
     let tdy = up(gpu, "dy", &[n, c, h * s, w * s], dy);
     let tdx = gpu.tensor("dx", &shape).unwrap();
-    gpu.run_kernel(&upsample::upsample_bilinear_backward(gpu, &tdy, &tdx, cfg).unwrap())
-        .unwrap();
+    gpu.run_kernel(&upsample::upsample_bilinear_backward(gpu, &tdy, &tdx, cfg).unwrap()).unwrap();
     (gpu.read(&ty).unwrap(), gpu.read(&tdx).unwrap())
 }
 
@@ -35,10 +27,7 @@ fn cfgs() -> Vec<UpsampleCfg> {
     let mut v = Vec::new();
     for scale in [1, 2, 3, 4] {
         for align_corners in [true, false] {
-            v.push(UpsampleCfg {
-                scale,
-                align_corners,
-            });
+            v.push(UpsampleCfg { scale, align_corners });
         }
     }
     v
@@ -48,27 +37,16 @@ fn cfgs() -> Vec<UpsampleCfg> {
 fn upsample_matches_cpu_on_odd_sizes() {
     let Some(gpu) = gpu() else { return };
     for (i, cfg) in cfgs().into_iter().enumerate() {
-        for shape in [[3, 5, 7, 9], [2, 3, 1, 4], [1, 2, 2, 1]] {
+        // W % 4 == 0 (12, 4) takes the vec4 kernels, and the scale-2 fast path.
+        for shape in [[3, 5, 7, 9], [2, 3, 1, 4], [1, 2, 2, 1], [2, 3, 5, 12], [1, 2, 6, 16]] {
             let [n, c, h, w] = shape;
             let s = cfg.scale;
             let x = rand_vec(10 + i as u64, n * c * h * w);
             let dy = rand_vec(50 + i as u64, n * c * h * w * s * s);
             let (y, dx) = gpu_up(gpu, &x, &dy, shape, cfg);
             let what = format!("{cfg:?} {shape:?}");
-            assert_close(
-                &format!("{what} y"),
-                &y,
-                &cpu::forward(&x, n * c, h, w, cfg),
-                2e-6,
-                2e-6,
-            );
-            assert_close(
-                &format!("{what} dx"),
-                &dx,
-                &cpu::backward(&dy, n * c, h, w, cfg),
-                1e-5,
-                1e-5,
-            );
+            assert_close(&format!("{what} y"), &y, &cpu::forward(&x, n * c, h, w, cfg), 2e-6, 2e-6);
+            assert_close(&format!("{what} dx"), &dx, &cpu::backward(&dy, n * c, h, w, cfg), 1e-5, 1e-5);
         }
     }
 }
@@ -89,10 +67,7 @@ fn upsample_cpu_backward_matches_finite_differences() {
 #[test]
 fn upsample_is_deterministic() {
     let Some(gpu) = gpu() else { return };
-    let cfg = UpsampleCfg {
-        scale: 2,
-        align_corners: true,
-    };
+    let cfg = UpsampleCfg { scale: 2, align_corners: true };
     let x = rand_vec(3, 2 * 3 * 5 * 7);
     let dy = rand_vec(4, 2 * 3 * 10 * 14);
     let first = gpu_up(gpu, &x, &dy, [2, 3, 5, 7], cfg);
@@ -576,28 +551,10 @@ const UP_DX_NOAC: [f64; 30] = [
 #[test]
 fn upsample_matches_pytorch() {
     let shape = [1, 2, 3, 5];
-    for (ac, want_y, want_dx) in [
-        (true, &UP_Y_AC, &UP_DX_AC),
-        (false, &UP_Y_NOAC, &UP_DX_NOAC),
-    ] {
-        let cfg = UpsampleCfg {
-            scale: 2,
-            align_corners: ac,
-        };
-        assert_close64(
-            &format!("CPU y ac={ac}"),
-            &cpu::forward(&UP_X, 2, 3, 5, cfg),
-            want_y,
-            1e-6,
-            1e-6,
-        );
-        assert_close64(
-            &format!("CPU dx ac={ac}"),
-            &cpu::backward(&UP_G, 2, 3, 5, cfg),
-            want_dx,
-            1e-6,
-            1e-6,
-        );
+    for (ac, want_y, want_dx) in [(true, &UP_Y_AC, &UP_DX_AC), (false, &UP_Y_NOAC, &UP_DX_NOAC)] {
+        let cfg = UpsampleCfg { scale: 2, align_corners: ac };
+        assert_close64(&format!("CPU y ac={ac}"), &cpu::forward(&UP_X, 2, 3, 5, cfg), want_y, 1e-6, 1e-6);
+        assert_close64(&format!("CPU dx ac={ac}"), &cpu::backward(&UP_G, 2, 3, 5, cfg), want_dx, 1e-6, 1e-6);
         let Some(gpu) = gpu() else { return };
         let (y, dx) = gpu_up(gpu, &UP_X, &UP_G, shape, cfg);
         assert_close(&format!("GPU y ac={ac}"), &y, want_y, 1e-6, 1e-6);
@@ -608,30 +565,15 @@ fn upsample_matches_pytorch() {
 #[test]
 fn shape_mismatch_is_an_error_naming_the_tensor() {
     let Some(gpu) = gpu() else { return };
-    let cfg = UpsampleCfg {
-        scale: 2,
-        align_corners: false,
-    };
+    let cfg = UpsampleCfg { scale: 2, align_corners: false };
     let x = gpu.tensor("x", &[2, 3, 4, 5]).unwrap();
     let y_bad = gpu.tensor("y_bad", &[2, 3, 8, 11]).unwrap();
-    let e = upsample::upsample_bilinear_forward(gpu, &x, &y_bad, cfg)
-        .unwrap_err()
-        .to_string();
+    let e = upsample::upsample_bilinear_forward(gpu, &x, &y_bad, cfg).unwrap_err().to_string();
     assert!(e.contains("y_bad"), "{e}");
     let dy = gpu.tensor("dy", &[2, 3, 8, 10]).unwrap();
     let dx_bad = gpu.tensor("dx_bad", &[2, 4, 4, 5]).unwrap();
-    let e = upsample::upsample_bilinear_backward(gpu, &dy, &dx_bad, cfg)
-        .unwrap_err()
-        .to_string();
+    let e = upsample::upsample_bilinear_backward(gpu, &dy, &dx_bad, cfg).unwrap_err().to_string();
     assert!(e.contains("dx_bad"), "{e}");
-    let e = upsample::upsample_bilinear_forward(
-        gpu,
-        &x,
-        &dy,
-        UpsampleCfg {
-            scale: 0,
-            align_corners: true,
-        },
-    );
+    let e = upsample::upsample_bilinear_forward(gpu, &x, &dy, UpsampleCfg { scale: 0, align_corners: true });
     assert!(e.is_err());
 }

@@ -10,21 +10,12 @@ fn up(gpu: &Gpu, name: &str, shape: &[usize], v: &[f64]) -> Tensor {
     gpu.tensor_from(name, shape, &to32(v)).unwrap()
 }
 
-fn gpu_warp(
-    gpu: &Gpu,
-    src: &[f64],
-    hom: &[f64],
-    s: [usize; 4],
-    oh: usize,
-    ow: usize,
-    fill: f32,
-) -> Vec<f32> {
+fn gpu_warp(gpu: &Gpu, src: &[f64], hom: &[f64], s: [usize; 4], oh: usize, ow: usize, fill: f32) -> Vec<f32> {
     let [b, c, _, _] = s;
     let ts = up(gpu, "src", &s, src);
     let th = up(gpu, "h", &[b, 3, 3], hom);
     let td = gpu.tensor("dst", &[b, c, oh, ow]).unwrap();
-    gpu.run_kernel(&warp::warp_homography(gpu, &ts, &th, &td, fill).unwrap())
-        .unwrap();
+    gpu.run_kernel(&warp::warp_homography(gpu, &ts, &th, &td, fill).unwrap()).unwrap();
     gpu.read(&td).unwrap()
 }
 
@@ -36,13 +27,7 @@ fn identity_reproduces_the_image() {
     let s = [2, 3, 7, 9];
     let src = rand_vec(1, 2 * 3 * 7 * 9);
     let hom: Vec<f64> = ID.iter().chain(ID.iter()).copied().collect();
-    assert_close(
-        "identity",
-        &gpu_warp(gpu, &src, &hom, s, 7, 9, 5.0),
-        &src,
-        0.0,
-        0.0,
-    );
+    assert_close("identity", &gpu_warp(gpu, &src, &hom, s, 7, 9, 5.0), &src, 0.0, 0.0);
     // A larger destination: the pixels beyond the source read the fill.
     let got = gpu_warp(gpu, &src, &hom, s, 8, 10, 5.0);
     let want = cpu::warp_homography(&src, &hom, 2, 3, 7, 9, 8, 10, 5.0);
@@ -62,11 +47,7 @@ fn integer_translation_shifts_the_image() {
     for y in 0..h {
         for x in 0..w {
             let (sx, sy) = (x as i64 + 2, y as i64 - 1);
-            let want = if sx < w as i64 && sy >= 0 {
-                src[sy as usize * w + sx as usize] as f32
-            } else {
-                -3.0
-            };
+            let want = if sx < w as i64 && sy >= 0 { src[sy as usize * w + sx as usize] as f32 } else { -3.0 };
             assert_eq!(got[y * w + x], want, "pixel ({x}, {y})");
         }
     }
@@ -83,11 +64,7 @@ fn scale_by_two_picks_pixels() {
     for c in 0..2 {
         for y in 0..oh {
             for x in 0..ow {
-                assert_eq!(
-                    got[(c * oh + y) * ow + x],
-                    src[(c * h + 2 * y) * w + 2 * x] as f32,
-                    "c{c} ({x}, {y})"
-                );
+                assert_eq!(got[(c * oh + y) * ow + x], src[(c * h + 2 * y) * w + 2 * x] as f32, "c{c} ({x}, {y})");
             }
         }
     }
@@ -125,10 +102,7 @@ fn perspective_homography_matches_cpu() {
     let got = gpu_warp(gpu, &src, &hom, [b, c, h, w], oh, ow, 0.25);
     let want = cpu::warp_homography(&src, &hom, b, c, h, w, oh, ow, 0.25);
     assert_close("perspective warp", &got, &want, 1e-4, 1e-4);
-    assert!(
-        got.iter().any(|&v| v == 0.25),
-        "some pixels should read the fill"
-    );
+    assert!(got.iter().any(|&v| v == 0.25), "some pixels should read the fill");
 }
 
 #[test]
@@ -137,14 +111,10 @@ fn shape_mismatch_is_an_error_naming_the_tensor() {
     let src = gpu.tensor("src", &[2, 3, 8, 8]).unwrap();
     let h_bad = gpu.tensor("h_bad", &[2, 9]).unwrap();
     let dst = gpu.tensor("dst", &[2, 3, 4, 4]).unwrap();
-    let e = warp::warp_homography(gpu, &src, &h_bad, &dst, 0.0)
-        .unwrap_err()
-        .to_string();
+    let e = warp::warp_homography(gpu, &src, &h_bad, &dst, 0.0).unwrap_err().to_string();
     assert!(e.contains("h_bad"), "{e}");
     let h = gpu.tensor("h", &[2, 3, 3]).unwrap();
     let dst_bad = gpu.tensor("dst_bad", &[2, 4, 4, 4]).unwrap();
-    let e = warp::warp_homography(gpu, &src, &h, &dst_bad, 0.0)
-        .unwrap_err()
-        .to_string();
+    let e = warp::warp_homography(gpu, &src, &h, &dst_bad, 0.0).unwrap_err().to_string();
     assert!(e.contains("dst_bad"), "{e}");
 }

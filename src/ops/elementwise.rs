@@ -88,64 +88,52 @@ pub fn param_structs() -> Vec<super::ParamStruct> {
 fn same_len(op: &str, ts: &[&Tensor]) -> Result<u32> {
     let n = ts[0].numel();
     for t in ts {
-        ensure_shape!(
-            t.numel() == n,
-            op,
-            "'{}' has {:?}, expected {} elements like '{}'",
-            t.name,
-            t.shape,
-            n,
-            ts[0].name
-        );
+        ensure_shape!(t.numel() == n, op, "'{}' has {:?}, expected {} elements like '{}'", t.name, t.shape, n, ts[0].name);
     }
     Ok(n as u32)
 }
 
 fn n_u32(op: &str, name: &str, n: usize) -> Result<u32> {
-    ensure_shape!(
-        n <= u32::MAX as usize,
-        op,
-        "'{}' has {} elements, more than a u32 index allows",
-        name,
-        n
-    );
+    ensure_shape!(n <= u32::MAX as usize, op, "'{}' has {} elements, more than a u32 index allows", name, n);
     Ok(n as u32)
 }
 
-fn launch<P: Pod>(gpu: &Gpu, entry: &str, params: P, ts: &[&Tensor], n: u32) -> Result<Kernel> {
+/// Floats per invocation of the `_v4` entry points (`VPI` vec4s).
+const V4_FLOATS: u64 = 16;
+
+/// Plans `entry` over `n` elements; with `vec4` (every element count, or the
+/// channel run, a multiple of 4) the `{entry}_v4` variant, each invocation
+/// handling 16 consecutive floats as vec4s.
+fn launch<P: Pod>(gpu: &Gpu, entry: &str, params: P, ts: &[&Tensor], n: u32, vec4: bool) -> Result<Kernel> {
+    let (entry, threads) =
+        if vec4 { (format!("{entry}_v4"), (n as u64).div_ceil(V4_FLOATS)) } else { (entry.to_string(), n as u64) };
     gpu.kernel(KernelSpec {
-        label: format!(
-            "{entry}({})",
-            ts.last().map(|t| t.name.as_str()).unwrap_or("")
-        ),
+        label: format!("{entry}({})", ts.last().map(|t| t.name.as_str()).unwrap_or("")),
         shader: &ELEMENTWISE,
-        entry,
+        entry: &entry,
         constants: vec![("WG", WG as f64)],
         params,
         tensors: ts.to_vec(),
-        grid: Grid::Threads {
-            n: n as u64,
-            wg: WG,
-        },
+        grid: Grid::Threads { n: threads, wg: WG },
     })
+}
+
+/// Same-length element-wise op with a vec4 fast path when `n % 4 == 0`.
+fn ew_fast(gpu: &Gpu, entry: &str, ts: &[&Tensor]) -> Result<Kernel> {
+    let n = same_len(entry, ts)?;
+    launch(gpu, entry, EwParams { n, _pad: [0; 3] }, ts, n, n % 4 == 0)
 }
 
 fn ew(gpu: &Gpu, entry: &str, ts: &[&Tensor]) -> Result<Kernel> {
     let n = same_len(entry, ts)?;
     gpu.kernel(KernelSpec {
-        label: format!(
-            "{entry}({})",
-            ts.last().map(|t| t.name.as_str()).unwrap_or("")
-        ),
+        label: format!("{entry}({})", ts.last().map(|t| t.name.as_str()).unwrap_or("")),
         shader: &ELEMENTWISE,
         entry,
         constants: vec![("WG", WG as f64)],
         params: EwParams { n, _pad: [0; 3] },
         tensors: ts.to_vec(),
-        grid: Grid::Threads {
-            n: n as u64,
-            wg: WG,
-        },
+        grid: Grid::Threads { n: n as u64, wg: WG },
     })
 }
 
@@ -162,57 +150,37 @@ pub fn relu_backward(gpu: &Gpu, y: &Tensor, d_y: &Tensor, d_x: &Tensor) -> Resul
 
 /// `y = sigmoid(x) = 1 / (1 + exp(-x))`. x, y: any shape, same element count.
 pub fn sigmoid_forward(gpu: &Gpu, x: &Tensor, y: &Tensor) -> Result<Kernel> {
-    ew(gpu, "sigmoid_forward", &[x, y])
+    ew_fast(gpu, "sigmoid_forward", &[x, y])
 }
 
 /// `d_x = d_y * y * (1 - y)` from the forward output `y`; overwrites `d_x`.
 /// y, d_y, d_x: same element count.
 pub fn sigmoid_backward(gpu: &Gpu, y: &Tensor, d_y: &Tensor, d_x: &Tensor) -> Result<Kernel> {
-    ew(gpu, "sigmoid_backward", &[y, d_y, d_x])
+    ew_fast(gpu, "sigmoid_backward", &[y, d_y, d_x])
 }
 
 /// `y = x` (a kernel copy; a plan may also use `Step::Copy`). x, y: same element count.
 pub fn copy(gpu: &Gpu, x: &Tensor, y: &Tensor) -> Result<Kernel> {
-    ew(gpu, "copy", &[x, y])
+    ew_fast(gpu, "copy", &[x, y])
 }
 
 /// Residual add `y = a + b`. a, b, y: same element count. Its backward is the
 /// identity for both inputs (`d_a = d_b = d_y`, see the module docs).
 pub fn add(gpu: &Gpu, a: &Tensor, b: &Tensor, y: &Tensor) -> Result<Kernel> {
-    ew(gpu, "add", &[a, b, y])
+    ew_fast(gpu, "add", &[a, b, y])
 }
 
 /// `y = alpha * x`. x, y: same element count.
 pub fn scale(gpu: &Gpu, x: &Tensor, y: &Tensor, alpha: f32) -> Result<Kernel> {
     let n = same_len("scale", &[x, y])?;
-    launch(
-        gpu,
-        "scale",
-        ScaleParams {
-            n,
-            alpha,
-            _pad: [0; 2],
-        },
-        &[x, y],
-        n,
-    )
+    launch(gpu, "scale", ScaleParams { n, alpha, _pad: [0; 2] }, &[x, y], n, n % 4 == 0)
 }
 
 /// `y += alpha * x` in place on `y` (one fused multiply-add per element).
 /// x, y: same element count, different buffers.
 pub fn axpy(gpu: &Gpu, x: &Tensor, y: &Tensor, alpha: f32) -> Result<Kernel> {
     let n = same_len("axpy", &[x, y])?;
-    launch(
-        gpu,
-        "axpy",
-        ScaleParams {
-            n,
-            alpha,
-            _pad: [0; 2],
-        },
-        &[x, y],
-        n,
-    )
+    launch(gpu, "axpy", ScaleParams { n, alpha, _pad: [0; 2] }, &[x, y], n, n % 4 == 0)
 }
 
 /// `y += x` in place on `y`: sums a second gradient branch into the first.
@@ -233,42 +201,15 @@ impl DropoutCfg {
     pub fn params(&self, n: usize, seed: u32) -> DropoutParams {
         let p = self.p.clamp(0.0, 1.0) as f64;
         let threshold = (p * (1u64 << 24) as f64).ceil() as u32;
-        let scale = if p >= 1.0 {
-            0.0
-        } else {
-            (1.0 / (1.0 - p)) as f32
-        };
-        DropoutParams {
-            n: n as u32,
-            seed,
-            threshold,
-            scale,
-        }
+        let scale = if p >= 1.0 { 0.0 } else { (1.0 / (1.0 - p)) as f32 };
+        DropoutParams { n: n as u32, seed, threshold, scale }
     }
 }
 
-fn dropout(
-    gpu: &Gpu,
-    op: &str,
-    x: &Tensor,
-    y: &Tensor,
-    cfg: DropoutCfg,
-    seed: u32,
-) -> Result<Kernel> {
+fn dropout(gpu: &Gpu, op: &str, x: &Tensor, y: &Tensor, cfg: DropoutCfg, seed: u32) -> Result<Kernel> {
     let n = same_len(op, &[x, y])?;
-    ensure_shape!(
-        cfg.p >= 0.0 && cfg.p <= 1.0,
-        op,
-        "dropout p = {} is outside [0, 1]",
-        cfg.p
-    );
-    launch(
-        gpu,
-        "dropout_apply",
-        cfg.params(n as usize, seed),
-        &[x, y],
-        n,
-    )
+    ensure_shape!(cfg.p >= 0.0 && cfg.p <= 1.0, op, "dropout p = {} is outside [0, 1]", cfg.p);
+    launch(gpu, "dropout_apply", cfg.params(n as usize, seed), &[x, y], n, n % 4 == 0)
 }
 
 /// Training-mode dropout: `y[i] = keep(seed, i) ? x[i] / (1 - p) : 0`, where
@@ -277,26 +218,14 @@ fn dropout(
 /// x, y: same element count. Set each step's seed with [`set_dropout_seed`]
 /// (on this kernel and on its backward, with the same seed); layers sharing a
 /// step must use different seeds. Inference: plan no dropout (identity).
-pub fn dropout_forward(
-    gpu: &Gpu,
-    x: &Tensor,
-    y: &Tensor,
-    cfg: DropoutCfg,
-    seed: u32,
-) -> Result<Kernel> {
+pub fn dropout_forward(gpu: &Gpu, x: &Tensor, y: &Tensor, cfg: DropoutCfg, seed: u32) -> Result<Kernel> {
     dropout(gpu, "dropout_forward", x, y, cfg, seed)
 }
 
 /// Dropout backward: `d_x[i] = keep(seed, i) ? d_y[i] / (1 - p) : 0`, the mask
 /// recomputed from the forward's seed (nothing stored); overwrites `d_x`.
 /// d_y, d_x: same element count.
-pub fn dropout_backward(
-    gpu: &Gpu,
-    d_y: &Tensor,
-    d_x: &Tensor,
-    cfg: DropoutCfg,
-    seed: u32,
-) -> Result<Kernel> {
+pub fn dropout_backward(gpu: &Gpu, d_y: &Tensor, d_x: &Tensor, cfg: DropoutCfg, seed: u32) -> Result<Kernel> {
     dropout(gpu, "dropout_backward", d_y, d_x, cfg, seed)
 }
 
@@ -307,13 +236,7 @@ pub fn set_dropout_seed(gpu: &Gpu, k: &Kernel, n: usize, cfg: DropoutCfg, seed: 
 }
 
 fn channel_dims(op: &str, t: &Tensor) -> Result<(usize, usize, usize)> {
-    ensure_shape!(
-        t.shape.len() >= 2,
-        op,
-        "'{}' has shape {:?}, expected [N, C, ...]",
-        t.name,
-        t.shape
-    );
+    ensure_shape!(t.shape.len() >= 2, op, "'{}' has shape {:?}, expected [N, C, ...]", t.name, t.shape);
     Ok((t.shape[0], t.shape[1], t.shape[2..].iter().product()))
 }
 
@@ -344,12 +267,7 @@ fn concat_params(op: &str, a: &Tensor, b: &Tensor, y: &Tensor) -> Result<ConcatP
     );
     let _ = (hwb, hwy);
     let n = n_u32(op, &y.name, y.numel())?;
-    Ok(ConcatParams {
-        n,
-        c1: c1 as u32,
-        c2: c2 as u32,
-        hw: hwa as u32,
-    })
+    Ok(ConcatParams { n, c1: c1 as u32, c2: c2 as u32, hw: hwa as u32 })
 }
 
 /// Channel concatenation `y = cat([a, b], dim 1)`.
@@ -357,24 +275,18 @@ fn concat_params(op: &str, a: &Tensor, b: &Tensor, y: &Tensor) -> Result<ConcatP
 /// e.g. H, W).
 pub fn concat_channels(gpu: &Gpu, a: &Tensor, b: &Tensor, y: &Tensor) -> Result<Kernel> {
     let p = concat_params("concat_channels", a, b, y)?;
-    launch(gpu, "concat_channels", p, &[a, b, y], p.n)
+    launch(gpu, "concat_channels", p, &[a, b, y], p.n, p.hw % 4 == 0)
 }
 
 /// The backward of [`concat_channels`]: `d_a = d_y[:, :C1]`, `d_b = d_y[:, C1:]`;
 /// overwrites both. d_y: [N, C1 + C2, ...], d_a: [N, C1, ...], d_b: [N, C2, ...].
 pub fn split_channels(gpu: &Gpu, d_y: &Tensor, d_a: &Tensor, d_b: &Tensor) -> Result<Kernel> {
     let p = concat_params("split_channels", d_a, d_b, d_y)?;
-    launch(gpu, "split_channels", p, &[d_y, d_a, d_b], p.n)
+    launch(gpu, "split_channels", p, &[d_y, d_a, d_b], p.n, p.hw % 4 == 0)
 }
 
 fn tile_dims(op: &str, v: &Tensor, y: &Tensor) -> Result<(usize, usize)> {
-    ensure_shape!(
-        v.shape.len() == 2,
-        op,
-        "'{}' has shape {:?}, expected [N, A]",
-        v.name,
-        v.shape
-    );
+    ensure_shape!(v.shape.len() == 2, op, "'{}' has shape {:?}, expected [N, A]", v.name, v.shape);
     ensure_shape!(
         y.shape.len() == 4 && y.shape[0] == v.shape[0] && y.shape[1] == v.shape[1],
         op,
@@ -393,17 +305,7 @@ fn tile_dims(op: &str, v: &Tensor, y: &Tensor) -> Result<(usize, usize)> {
 pub fn tile_spatial(gpu: &Gpu, v: &Tensor, y: &Tensor) -> Result<Kernel> {
     let (_, hw) = tile_dims("tile_spatial", v, y)?;
     let n = n_u32("tile_spatial", &y.name, y.numel())?;
-    launch(
-        gpu,
-        "tile_spatial",
-        TileParams {
-            n,
-            hw: hw as u32,
-            _pad: [0; 2],
-        },
-        &[v, y],
-        n,
-    )
+    launch(gpu, "tile_spatial", TileParams { n, hw: hw as u32, _pad: [0; 2] }, &[v, y], n, hw % 4 == 0)
 }
 
 /// The backward of [`tile_spatial`]: `d_v[n, a] = sum_{h, w} d_y[n, a, h, w]`,
@@ -411,17 +313,7 @@ pub fn tile_spatial(gpu: &Gpu, v: &Tensor, y: &Tensor) -> Result<Kernel> {
 pub fn tile_spatial_backward(gpu: &Gpu, d_y: &Tensor, d_v: &Tensor) -> Result<Kernel> {
     let (nv, hw) = tile_dims("tile_spatial_backward", d_v, d_y)?;
     let n = n_u32("tile_spatial_backward", &d_v.name, nv)?;
-    launch(
-        gpu,
-        "tile_spatial_backward",
-        TileParams {
-            n,
-            hw: hw as u32,
-            _pad: [0; 2],
-        },
-        &[d_y, d_v],
-        n,
-    )
+    launch(gpu, "tile_spatial_backward", TileParams { n, hw: hw as u32, _pad: [0; 2] }, &[d_y, d_v], n, false)
 }
 
 /// CPU references (f64).
@@ -430,10 +322,7 @@ pub mod cpu {
         x.iter().map(|v| v.max(0.0)).collect()
     }
     pub fn relu_backward(y: &[f64], d_y: &[f64]) -> Vec<f64> {
-        y.iter()
-            .zip(d_y)
-            .map(|(y, d)| if *y > 0.0 { *d } else { 0.0 })
-            .collect()
+        y.iter().zip(d_y).map(|(y, d)| if *y > 0.0 { *d } else { 0.0 }).collect()
     }
 
     pub fn sigmoid_forward(x: &[f64]) -> Vec<f64> {
@@ -475,25 +364,12 @@ pub mod cpu {
         let prm = cfg.params(x.len(), seed);
         x.iter()
             .enumerate()
-            .map(|(i, v)| {
-                if dropout_keep(seed, i as u32, prm.threshold) {
-                    v * prm.scale as f64
-                } else {
-                    0.0
-                }
-            })
+            .map(|(i, v)| if dropout_keep(seed, i as u32, prm.threshold) { v * prm.scale as f64 } else { 0.0 })
             .collect()
     }
 
     /// a: [n, c1, hw], b: [n, c2, hw] flat -> [n, c1 + c2, hw].
-    pub fn concat_channels(
-        a: &[f64],
-        b: &[f64],
-        n: usize,
-        c1: usize,
-        c2: usize,
-        hw: usize,
-    ) -> Vec<f64> {
+    pub fn concat_channels(a: &[f64], b: &[f64], n: usize, c1: usize, c2: usize, hw: usize) -> Vec<f64> {
         let mut y = Vec::with_capacity(n * (c1 + c2) * hw);
         for i in 0..n {
             y.extend_from_slice(&a[i * c1 * hw..(i + 1) * c1 * hw]);
@@ -502,13 +378,7 @@ pub mod cpu {
         y
     }
     /// d_y: [n, c1 + c2, hw] -> (d_a, d_b).
-    pub fn split_channels(
-        d_y: &[f64],
-        n: usize,
-        c1: usize,
-        c2: usize,
-        hw: usize,
-    ) -> (Vec<f64>, Vec<f64>) {
+    pub fn split_channels(d_y: &[f64], n: usize, c1: usize, c2: usize, hw: usize) -> (Vec<f64>, Vec<f64>) {
         let (mut a, mut b) = (Vec::new(), Vec::new());
         for i in 0..n {
             let base = i * (c1 + c2) * hw;
@@ -519,9 +389,7 @@ pub mod cpu {
     }
     /// v: [rows] -> [rows, hw].
     pub fn tile_spatial(v: &[f64], hw: usize) -> Vec<f64> {
-        v.iter()
-            .flat_map(|&x| std::iter::repeat(x).take(hw))
-            .collect()
+        v.iter().flat_map(|&x| std::iter::repeat(x).take(hw)).collect()
     }
     /// d_y: [rows, hw] -> [rows].
     pub fn tile_spatial_backward(d_y: &[f64], hw: usize) -> Vec<f64> {

@@ -52,10 +52,7 @@ pub struct GapParams {
 }
 
 pub fn param_structs() -> Vec<super::ParamStruct> {
-    vec![
-        param_struct!(POOL, PoolParams),
-        param_struct!(POOL, GapParams),
-    ]
+    vec![param_struct!(POOL, PoolParams), param_struct!(POOL, GapParams)]
 }
 
 /// Max-pooling window: square `kernel` x `kernel`, `stride`, and `pad`
@@ -70,38 +67,23 @@ pub struct MaxPoolCfg {
 
 impl MaxPoolCfg {
     /// 2x2 window, stride 2, no padding.
-    pub const K2S2: MaxPoolCfg = MaxPoolCfg {
-        kernel: 2,
-        stride: 2,
-        pad: 0,
-    };
+    pub const K2S2: MaxPoolCfg = MaxPoolCfg { kernel: 2, stride: 2, pad: 0 };
     /// 3x3 window, stride 2, padding 1 (ResNet).
-    pub const K3S2P1: MaxPoolCfg = MaxPoolCfg {
-        kernel: 3,
-        stride: 2,
-        pad: 1,
-    };
+    pub const K3S2P1: MaxPoolCfg = MaxPoolCfg { kernel: 3, stride: 2, pad: 1 };
 
     /// Output size `(OH, OW)` for an `H x W` input, or `None` when the
     /// window does not fit (`H + 2 pad < kernel`).
     pub fn out_size(&self, h: usize, w: usize) -> Option<(usize, usize)> {
         let f = |n: usize| {
             let padded = n + 2 * self.pad;
-            (padded >= self.kernel && self.stride > 0)
-                .then(|| (padded - self.kernel) / self.stride + 1)
+            (padded >= self.kernel && self.stride > 0).then(|| (padded - self.kernel) / self.stride + 1)
         };
         Some((f(h)?, f(w)?))
     }
 }
 
 fn pool_params(op: &str, x: &Tensor, y: &Tensor, cfg: MaxPoolCfg) -> Result<PoolParams> {
-    ensure_shape!(
-        x.shape.len() == 4,
-        op,
-        "'{}' has shape {:?}, expected [N, C, H, W]",
-        x.name,
-        x.shape
-    );
+    ensure_shape!(x.shape.len() == 4, op, "'{}' has shape {:?}, expected [N, C, H, W]", x.name, x.shape);
     ensure_shape!(
         cfg.kernel >= 1 && cfg.stride >= 1 && 2 * cfg.pad <= cfg.kernel,
         op,
@@ -112,10 +94,7 @@ fn pool_params(op: &str, x: &Tensor, y: &Tensor, cfg: MaxPoolCfg) -> Result<Pool
     let Some((oh, ow)) = cfg.out_size(h, w) else {
         return Err(crate::gpu::GpuError::Shape {
             op: op.into(),
-            message: format!(
-                "'{}' {:?} is smaller than the {:?} window",
-                x.name, x.shape, cfg
-            ),
+            message: format!("'{}' {:?} is smaller than the {:?} window", x.name, x.shape, cfg),
         });
     };
     ensure_shape!(
@@ -128,12 +107,7 @@ fn pool_params(op: &str, x: &Tensor, y: &Tensor, cfg: MaxPoolCfg) -> Result<Pool
         x.shape,
         cfg
     );
-    ensure_shape!(
-        x.numel() <= u32::MAX as usize,
-        op,
-        "'{}' is too large for u32 indices",
-        x.name
-    );
+    ensure_shape!(x.numel() <= u32::MAX as usize, op, "'{}' is too large for u32 indices", x.name);
     Ok(PoolParams {
         planes: (n * c) as u32,
         h: h as u32,
@@ -146,34 +120,34 @@ fn pool_params(op: &str, x: &Tensor, y: &Tensor, cfg: MaxPoolCfg) -> Result<Pool
     })
 }
 
+/// Entry and invocation count of a kernel whose invocations each handle a
+/// segment of 4 pixels of one of `rows` rows of `cols` pixels; the `_v4`
+/// variant (vec4 stores) when `cols % 4 == 0`.
+fn segmented(entry: &str, rows: u32, cols: u32) -> (String, usize) {
+    let n = rows as usize * (cols as usize).div_ceil(4);
+    if cols % 4 == 0 {
+        (format!("{entry}_v4"), n)
+    } else {
+        (entry.to_string(), n)
+    }
+}
+
 fn launch<P: Pod>(gpu: &Gpu, entry: &str, params: P, ts: &[&Tensor], n: usize) -> Result<Kernel> {
     gpu.kernel(KernelSpec {
-        label: format!(
-            "{entry}({})",
-            ts.last().map(|t| t.name.as_str()).unwrap_or("")
-        ),
+        label: format!("{entry}({})", ts.last().map(|t| t.name.as_str()).unwrap_or("")),
         shader: &POOL,
         entry,
         constants: vec![("WG", WG as f64)],
         params,
         tensors: ts.to_vec(),
-        grid: Grid::Threads {
-            n: n as u64,
-            wg: WG,
-        },
+        grid: Grid::Threads { n: n as u64, wg: WG },
     })
 }
 
 /// Max pooling forward.
 /// x: [N, C, H, W], y: [N, C, OH, OW], argmax: u32 [N, C, OH, OW] (index
 /// `iy * W + ix` within the input plane; see the module docs).
-pub fn maxpool2d_forward(
-    gpu: &Gpu,
-    x: &Tensor,
-    y: &Tensor,
-    argmax: &Tensor,
-    cfg: MaxPoolCfg,
-) -> Result<Kernel> {
+pub fn maxpool2d_forward(gpu: &Gpu, x: &Tensor, y: &Tensor, argmax: &Tensor, cfg: MaxPoolCfg) -> Result<Kernel> {
     let op = "maxpool2d_forward";
     let p = pool_params(op, x, y, cfg)?;
     ensure_shape!(
@@ -185,19 +159,14 @@ pub fn maxpool2d_forward(
         y.shape,
         y.name
     );
-    launch(gpu, "maxpool_forward", p, &[x, y, argmax], y.numel())
+    let (entry, n) = segmented("maxpool_forward", p.planes * p.oh, p.ow);
+    launch(gpu, &entry, p, &[x, y, argmax], n)
 }
 
 /// Max pooling backward (gather; overwrites `d_x`).
 /// d_y: [N, C, OH, OW], argmax: u32 [N, C, OH, OW] from the forward,
 /// d_x: [N, C, H, W]; `cfg` as in the forward.
-pub fn maxpool2d_backward(
-    gpu: &Gpu,
-    d_y: &Tensor,
-    argmax: &Tensor,
-    d_x: &Tensor,
-    cfg: MaxPoolCfg,
-) -> Result<Kernel> {
+pub fn maxpool2d_backward(gpu: &Gpu, d_y: &Tensor, argmax: &Tensor, d_x: &Tensor, cfg: MaxPoolCfg) -> Result<Kernel> {
     let op = "maxpool2d_backward";
     let p = pool_params(op, d_x, d_y, cfg)?;
     ensure_shape!(
@@ -209,17 +178,12 @@ pub fn maxpool2d_backward(
         d_y.shape,
         d_y.name
     );
-    launch(gpu, "maxpool_backward", p, &[d_y, argmax, d_x], d_x.numel())
+    let (entry, n) = segmented("maxpool_backward", p.planes * p.h, p.w);
+    launch(gpu, &entry, p, &[d_y, argmax, d_x], n)
 }
 
 fn gap_params(op: &str, x: &Tensor, y: &Tensor) -> Result<GapParams> {
-    ensure_shape!(
-        x.shape.len() == 4,
-        op,
-        "'{}' has shape {:?}, expected [N, C, H, W]",
-        x.name,
-        x.shape
-    );
+    ensure_shape!(x.shape.len() == 4, op, "'{}' has shape {:?}, expected [N, C, H, W]", x.name, x.shape);
     ensure_shape!(
         y.shape == x.shape[..2],
         op,
@@ -231,24 +195,9 @@ fn gap_params(op: &str, x: &Tensor, y: &Tensor) -> Result<GapParams> {
         x.name,
         x.shape
     );
-    ensure_shape!(
-        x.shape[2] * x.shape[3] > 0,
-        op,
-        "'{}' {:?} has an empty plane",
-        x.name,
-        x.shape
-    );
-    ensure_shape!(
-        x.numel() <= u32::MAX as usize,
-        op,
-        "'{}' is too large for u32 indices",
-        x.name
-    );
-    Ok(GapParams {
-        planes: y.numel() as u32,
-        hw: (x.shape[2] * x.shape[3]) as u32,
-        _pad: [0; 2],
-    })
+    ensure_shape!(x.shape[2] * x.shape[3] > 0, op, "'{}' {:?} has an empty plane", x.name, x.shape);
+    ensure_shape!(x.numel() <= u32::MAX as usize, op, "'{}' is too large for u32 indices", x.name);
+    Ok(GapParams { planes: y.numel() as u32, hw: (x.shape[2] * x.shape[3]) as u32, _pad: [0; 2] })
 }
 
 /// Global average pooling: `y[n, c] = mean_{h, w} x[n, c, h, w]` (summed in
@@ -262,7 +211,11 @@ pub fn global_avg_pool_forward(gpu: &Gpu, x: &Tensor, y: &Tensor) -> Result<Kern
 /// overwrites `d_x`. d_y: [N, C], d_x: [N, C, H, W].
 pub fn global_avg_pool_backward(gpu: &Gpu, d_y: &Tensor, d_x: &Tensor) -> Result<Kernel> {
     let p = gap_params("global_avg_pool_backward", d_x, d_y)?;
-    launch(gpu, "gap_backward", p, &[d_y, d_x], d_x.numel())
+    if p.hw % 4 == 0 {
+        launch(gpu, "gap_backward_v4", p, &[d_y, d_x], d_x.numel().div_ceil(16))
+    } else {
+        launch(gpu, "gap_backward", p, &[d_y, d_x], d_x.numel())
+    }
 }
 
 /// CPU references (f64). Planes are `[n*c][h][w]` flat.
@@ -270,13 +223,7 @@ pub mod cpu {
     use super::MaxPoolCfg;
 
     /// Returns `(y, argmax)` for `planes` planes of `h x w`.
-    pub fn maxpool2d_forward(
-        x: &[f64],
-        planes: usize,
-        h: usize,
-        w: usize,
-        cfg: MaxPoolCfg,
-    ) -> (Vec<f64>, Vec<u32>) {
+    pub fn maxpool2d_forward(x: &[f64], planes: usize, h: usize, w: usize, cfg: MaxPoolCfg) -> (Vec<f64>, Vec<u32>) {
         let (oh, ow) = cfg.out_size(h, w).expect("window fits");
         let (k, s, pad) = (cfg.kernel as isize, cfg.stride as isize, cfg.pad as isize);
         let mut y = vec![0.0; planes * oh * ow];
@@ -330,14 +277,10 @@ pub mod cpu {
     }
 
     pub fn global_avg_pool_forward(x: &[f64], hw: usize) -> Vec<f64> {
-        x.chunks(hw)
-            .map(|c| c.iter().sum::<f64>() / hw as f64)
-            .collect()
+        x.chunks(hw).map(|c| c.iter().sum::<f64>() / hw as f64).collect()
     }
 
     pub fn global_avg_pool_backward(d_y: &[f64], hw: usize) -> Vec<f64> {
-        d_y.iter()
-            .flat_map(|&d| std::iter::repeat(d / hw as f64).take(hw))
-            .collect()
+        d_y.iter().flat_map(|&d| std::iter::repeat(d / hw as f64).take(hw)).collect()
     }
 }

@@ -26,14 +26,7 @@ pub fn param_structs() -> Vec<super::ParamStruct> {
     vec![param_struct!(ROTATE, RotParams)]
 }
 
-fn rot(
-    gpu: &Gpu,
-    op: &str,
-    entry: &str,
-    input: &Tensor,
-    r: &Tensor,
-    out: &Tensor,
-) -> Result<Kernel> {
+fn rot(gpu: &Gpu, op: &str, entry: &str, input: &Tensor, r: &Tensor, out: &Tensor) -> Result<Kernel> {
     ensure_shape!(
         input.shape.len() == 3 && input.shape[2] == 3,
         op,
@@ -42,13 +35,7 @@ fn rot(
         input.shape
     );
     let (b, np) = (input.shape[0], input.shape[1]);
-    ensure_shape!(
-        r.shape == [b, 3, 3],
-        op,
-        "'{}' has shape {:?}, expected [{b}, 3, 3]",
-        r.name,
-        r.shape
-    );
+    ensure_shape!(r.shape == [b, 3, 3], op, "'{}' has shape {:?}, expected [{b}, 3, 3]", r.name, r.shape);
     ensure_shape!(
         out.shape == input.shape,
         op,
@@ -58,27 +45,15 @@ fn rot(
         input.shape,
         input.name
     );
-    ensure_shape!(
-        input.numel() <= u32::MAX as usize,
-        op,
-        "'{}' is too large for u32 indices",
-        input.name
-    );
+    ensure_shape!(input.numel() <= u32::MAX as usize, op, "'{}' is too large for u32 indices", input.name);
     gpu.kernel(KernelSpec {
         label: format!("{entry}({})", out.name),
         shader: &ROTATE,
         entry,
         constants: vec![("WG", WG as f64)],
-        params: RotParams {
-            b: b as u32,
-            np: np as u32,
-            _pad: [0; 2],
-        },
+        params: RotParams { b: b as u32, np: np as u32, _pad: [0; 2] },
         tensors: vec![input, r, out],
-        grid: Grid::Threads {
-            n: (b * np) as u64,
-            wg: WG,
-        },
+        grid: Grid::Threads { n: (b * np) as u64, wg: WG },
     })
 }
 
@@ -91,14 +66,7 @@ pub fn rotate_points_forward(gpu: &Gpu, p: &Tensor, r: &Tensor, y: &Tensor) -> R
 /// `d_p = d_y R` per sample; overwrites `d_p`.
 /// d_y: [B, Np, 3], r: [B, 3, 3], d_p: [B, Np, 3].
 pub fn rotate_points_backward(gpu: &Gpu, d_y: &Tensor, r: &Tensor, d_p: &Tensor) -> Result<Kernel> {
-    rot(
-        gpu,
-        "rotate_points_backward",
-        "rotate_backward",
-        d_y,
-        r,
-        d_p,
-    )
+    rot(gpu, "rotate_points_backward", "rotate_backward", d_y, r, d_p)
 }
 
 /// CPU references (f64).

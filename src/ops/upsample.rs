@@ -13,6 +13,10 @@
 //! The backward is a gather over the output pixels that touch each input
 //! pixel (deterministic, no atomics), with the forward's exact weights;
 //! it overwrites `d_x`.
+//!
+//! Kernels: every invocation handles 4 pixels of a row (vec4 stores when the
+//! row length is a multiple of 4); scale 2 with `W % 4 == 0` has its own
+//! kernels that read only vec4s (8 outputs / 4 inputs per invocation).
 
 use bytemuck::{Pod, Zeroable};
 
@@ -57,11 +61,7 @@ pub struct UpsampleCfg {
 /// way PyTorch does (`area_pixel_compute_scale`).
 pub fn axis_map(n_in: usize, n_out: usize, cfg: UpsampleCfg) -> (f32, f32) {
     if cfg.align_corners {
-        let a = if n_out > 1 {
-            (n_in as f32 - 1.0) / (n_out as f32 - 1.0)
-        } else {
-            0.0
-        };
+        let a = if n_out > 1 { (n_in as f32 - 1.0) / (n_out as f32 - 1.0) } else { 0.0 };
         (a, 0.0)
     } else {
         let a = (1.0 / cfg.scale as f64) as f32;
@@ -70,19 +70,8 @@ pub fn axis_map(n_in: usize, n_out: usize, cfg: UpsampleCfg) -> (f32, f32) {
 }
 
 fn up_params(op: &str, x: &Tensor, y: &Tensor, cfg: UpsampleCfg) -> Result<UpParams> {
-    ensure_shape!(
-        cfg.scale >= 1,
-        op,
-        "upsample scale must be >= 1, got {}",
-        cfg.scale
-    );
-    ensure_shape!(
-        x.shape.len() == 4,
-        op,
-        "'{}' has shape {:?}, expected [N, C, H, W]",
-        x.name,
-        x.shape
-    );
+    ensure_shape!(cfg.scale >= 1, op, "upsample scale must be >= 1, got {}", cfg.scale);
+    ensure_shape!(x.shape.len() == 4, op, "'{}' has shape {:?}, expected [N, C, H, W]", x.name, x.shape);
     let (n, c, h, w) = (x.shape[0], x.shape[1], x.shape[2], x.shape[3]);
     let (oh, ow) = (h * cfg.scale, w * cfg.scale);
     ensure_shape!(
@@ -96,12 +85,7 @@ fn up_params(op: &str, x: &Tensor, y: &Tensor, cfg: UpsampleCfg) -> Result<UpPar
         cfg.scale
     );
     ensure_shape!(h > 0 && w > 0, op, "'{}' {:?} is empty", x.name, x.shape);
-    ensure_shape!(
-        y.numel() <= u32::MAX as usize,
-        op,
-        "'{}' is too large for u32 indices",
-        y.name
-    );
+    ensure_shape!(y.numel() <= u32::MAX as usize, op, "'{}' is too large for u32 indices", y.name);
     let (ay, by) = axis_map(h, oh, cfg);
     let (ax, bx) = axis_map(w, ow, cfg);
     Ok(UpParams {
@@ -118,45 +102,51 @@ fn up_params(op: &str, x: &Tensor, y: &Tensor, cfg: UpsampleCfg) -> Result<UpPar
     })
 }
 
+/// Entry and invocation count of a kernel whose invocations each handle a
+/// segment of 4 pixels of one of `rows` rows of `cols` pixels; the `_v4`
+/// variant (vec4 stores) when `cols % 4 == 0`.
+fn segmented(entry: &str, rows: u32, cols: u32) -> (String, usize) {
+    let n = rows as usize * (cols as usize).div_ceil(4);
+    if cols % 4 == 0 {
+        (format!("{entry}_v4"), n)
+    } else {
+        (entry.to_string(), n)
+    }
+}
+
 fn launch(gpu: &Gpu, entry: &str, params: UpParams, ts: &[&Tensor], n: usize) -> Result<Kernel> {
     gpu.kernel(KernelSpec {
-        label: format!(
-            "{entry}({})",
-            ts.last().map(|t| t.name.as_str()).unwrap_or("")
-        ),
+        label: format!("{entry}({})", ts.last().map(|t| t.name.as_str()).unwrap_or("")),
         shader: &UPSAMPLE,
         entry,
         constants: vec![("WG", WG as f64)],
         params,
         tensors: ts.to_vec(),
-        grid: Grid::Threads {
-            n: n as u64,
-            wg: WG,
-        },
+        grid: Grid::Threads { n: n as u64, wg: WG },
     })
 }
 
 /// Bilinear upsampling forward. x: [N, C, H, W], y: [N, C, s*H, s*W].
-pub fn upsample_bilinear_forward(
-    gpu: &Gpu,
-    x: &Tensor,
-    y: &Tensor,
-    cfg: UpsampleCfg,
-) -> Result<Kernel> {
+pub fn upsample_bilinear_forward(gpu: &Gpu, x: &Tensor, y: &Tensor, cfg: UpsampleCfg) -> Result<Kernel> {
     let p = up_params("upsample_bilinear_forward", x, y, cfg)?;
-    launch(gpu, "upsample_forward", p, &[x, y], y.numel())
+    let (entry, n) = if cfg.scale == 2 && p.w % 4 == 0 {
+        ("upsample2_forward".to_string(), (p.planes * p.oh) as usize * (p.w as usize / 4))
+    } else {
+        segmented("upsample_forward", p.planes * p.oh, p.ow)
+    };
+    launch(gpu, &entry, p, &[x, y], n)
 }
 
 /// Bilinear upsampling backward (gather; overwrites `d_x`).
 /// d_y: [N, C, s*H, s*W], d_x: [N, C, H, W].
-pub fn upsample_bilinear_backward(
-    gpu: &Gpu,
-    d_y: &Tensor,
-    d_x: &Tensor,
-    cfg: UpsampleCfg,
-) -> Result<Kernel> {
+pub fn upsample_bilinear_backward(gpu: &Gpu, d_y: &Tensor, d_x: &Tensor, cfg: UpsampleCfg) -> Result<Kernel> {
     let p = up_params("upsample_bilinear_backward", d_x, d_y, cfg)?;
-    launch(gpu, "upsample_backward", p, &[d_y, d_x], d_x.numel())
+    let (entry, n) = if cfg.scale == 2 && p.w % 4 == 0 {
+        ("upsample2_backward".to_string(), (p.planes * p.h) as usize * (p.w as usize / 4))
+    } else {
+        segmented("upsample_backward", p.planes * p.h, p.w)
+    };
+    launch(gpu, &entry, p, &[d_y, d_x], n)
 }
 
 /// CPU references (f64, with the coordinate map evaluated in f64).

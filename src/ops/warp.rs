@@ -47,29 +47,11 @@ pub fn param_structs() -> Vec<super::ParamStruct> {
 /// src: [B, C, H, W], h: [B, 3, 3] (row-major), dst: [B, C, OH, OW];
 /// samples outside `src` read `fill`. To change `h` per step, write the
 /// tensor (`gpu.write`); the kernel need not be re-planned.
-pub fn warp_homography(
-    gpu: &Gpu,
-    src: &Tensor,
-    h: &Tensor,
-    dst: &Tensor,
-    fill: f32,
-) -> Result<Kernel> {
+pub fn warp_homography(gpu: &Gpu, src: &Tensor, h: &Tensor, dst: &Tensor, fill: f32) -> Result<Kernel> {
     let op = "warp_homography";
-    ensure_shape!(
-        src.shape.len() == 4,
-        op,
-        "'{}' has shape {:?}, expected [B, C, H, W]",
-        src.name,
-        src.shape
-    );
+    ensure_shape!(src.shape.len() == 4, op, "'{}' has shape {:?}, expected [B, C, H, W]", src.name, src.shape);
     let (b, c, sh, sw) = (src.shape[0], src.shape[1], src.shape[2], src.shape[3]);
-    ensure_shape!(
-        h.shape == [b, 3, 3],
-        op,
-        "'{}' has shape {:?}, expected [{b}, 3, 3]",
-        h.name,
-        h.shape
-    );
+    ensure_shape!(h.shape == [b, 3, 3], op, "'{}' has shape {:?}, expected [{b}, 3, 3]", h.name, h.shape);
     ensure_shape!(
         dst.shape.len() == 4 && dst.shape[0] == b && dst.shape[1] == c,
         op,
@@ -103,10 +85,7 @@ pub fn warp_homography(
             _pad: 0,
         },
         tensors: vec![src, h, dst],
-        grid: Grid::Threads {
-            n: (b * oh * ow) as u64,
-            wg: WG,
-        },
+        grid: Grid::Threads { n: (b * oh * ow) as u64, wg: WG },
     })
 }
 
