@@ -167,6 +167,77 @@ fn maxpool_backward_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(n
     mb_dx4[(s.row * pp.w + s.c0) / 4u] = maxpool_grad_segment(s);
 }
 
+// 2x2 / stride 2 / no padding fast paths (W % 8 == 0): vec4 loads and stores
+// only; the same scan order and tie rule as the general kernels.
+@group(0) @binding(1) var<storage, read> mp2_x4: array<vec4<f32>>;
+
+@compute @workgroup_size(WG)
+fn maxpool2_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    let segs = pp.ow / 4u;
+    let row = i / segs; // plane * oh + oy
+    if (row >= pp.planes * pp.oh) { return; }
+    let q = i - row * segs;
+    let plane = row / pp.oh;
+    let oy = row - plane * pp.oh;
+    let w4 = pp.w / 4u;
+    let r0 = (plane * pp.h + 2u * oy) * w4 + 2u * q;
+    let r1 = r0 + w4;
+    let a0 = mp2_x4[r0];
+    let b0 = mp2_x4[r0 + 1u];
+    let a1 = mp2_x4[r1];
+    let b1 = mp2_x4[r1 + 1u];
+    // Window k of the 4 outputs: columns 8q + 2k, 8q + 2k + 1 of rows 2oy, 2oy + 1.
+    let j00 = vec4<u32>(2u * oy * pp.w + 8u * q) + 2u * LANES;
+    var best = vec4<f32>(a0.x, a0.z, b0.x, b0.z);
+    var arg = j00;
+    let v01 = vec4<f32>(a0.y, a0.w, b0.y, b0.w);
+    let v10 = vec4<f32>(a1.x, a1.z, b1.x, b1.z);
+    let v11 = vec4<f32>(a1.y, a1.w, b1.y, b1.w);
+    var take = v01 > best | v01 != v01;
+    best = select(best, v01, take);
+    arg = select(arg, j00 + vec4<u32>(1u), take);
+    take = v10 > best | v10 != v10;
+    best = select(best, v10, take);
+    arg = select(arg, j00 + vec4<u32>(pp.w), take);
+    take = v11 > best | v11 != v11;
+    best = select(best, v11, take);
+    arg = select(arg, j00 + vec4<u32>(pp.w + 1u), take);
+    let o = row * segs + q;
+    mp_y4[o] = best;
+    mp_arg4[o] = arg;
+}
+
+@group(0) @binding(1) var<storage, read> mb2_dy4: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> mb2_arg4: array<vec4<u32>>;
+
+// One invocation per 8 input pixels (iy, 8q..8q+7), covered by windows
+// (iy / 2, 4q..4q+3) when iy < 2 * OH.
+@compute @workgroup_size(WG)
+fn maxpool2_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    let segs = pp.w / 8u;
+    let row = i / segs; // plane * h + iy
+    if (row >= pp.planes * pp.h) { return; }
+    let q = i - row * segs;
+    let plane = row / pp.h;
+    let iy = row - plane * pp.h;
+    var e = vec4<f32>(0.0);
+    var d = vec4<f32>(0.0);
+    let oy = iy / 2u;
+    if (oy < pp.oh) {
+        let o = (plane * pp.oh + oy) * (pp.ow / 4u) + q;
+        let g = mb2_dy4[o];
+        let a = mb2_arg4[o];
+        let je = vec4<u32>(iy * pp.w + 8u * q) + 2u * LANES;
+        e = select(vec4<f32>(0.0), g, a == je);
+        d = select(vec4<f32>(0.0), g, a == je + vec4<u32>(1u));
+    }
+    let out = row * (pp.w / 4u) + 2u * q;
+    mb_dx4[out] = vec4<f32>(e.x, d.x, e.y, d.y);
+    mb_dx4[out + 1u] = vec4<f32>(e.z, d.z, e.w, d.w);
+}
+
 // Global average pooling over each plane of hw elements.
 struct GapParams {
     planes: u32,

@@ -41,6 +41,7 @@ fn maxpool_matches_cpu_on_odd_sizes() {
         (MaxPoolCfg { kernel: 2, stride: 1, pad: 0 }, [1, 2, 5, 6]),
         // Rows that are multiples of 4 (the vec4-store kernels).
         (MaxPoolCfg::K2S2, [3, 5, 8, 16]),
+        (MaxPoolCfg::K2S2, [2, 3, 7, 24]), // odd H: the last input row gets no gradient
         (MaxPoolCfg::K3S2P1, [2, 3, 15, 8]),
         (MaxPoolCfg::K3S2P1, [2, 3, 16, 16]),
     ];

@@ -15,6 +15,10 @@
 //! The backward is a deterministic gather: each input pixel sums, in
 //! ascending `(oy, ox)` order, `d_y` of every window covering it whose argmax
 //! is that pixel. No atomics; overwrites `d_x`.
+//!
+//! Kernels: each invocation handles 4 pixels of a row (vec4 stores when the
+//! row length is a multiple of 4); 2x2 / stride 2 with `W % 8 == 0` has its
+//! own vec4-only kernels.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -159,7 +163,11 @@ pub fn maxpool2d_forward(gpu: &Gpu, x: &Tensor, y: &Tensor, argmax: &Tensor, cfg
         y.shape,
         y.name
     );
-    let (entry, n) = segmented("maxpool_forward", p.planes * p.oh, p.ow);
+    let (entry, n) = if cfg == MaxPoolCfg::K2S2 && p.w % 8 == 0 {
+        ("maxpool2_forward".to_string(), (p.planes * p.oh * p.ow / 4) as usize)
+    } else {
+        segmented("maxpool_forward", p.planes * p.oh, p.ow)
+    };
     launch(gpu, &entry, p, &[x, y, argmax], n)
 }
 
@@ -178,7 +186,11 @@ pub fn maxpool2d_backward(gpu: &Gpu, d_y: &Tensor, argmax: &Tensor, d_x: &Tensor
         d_y.shape,
         d_y.name
     );
-    let (entry, n) = segmented("maxpool_backward", p.planes * p.h, p.w);
+    let (entry, n) = if cfg == MaxPoolCfg::K2S2 && p.w % 8 == 0 {
+        ("maxpool2_backward".to_string(), (p.planes * p.h * p.w / 8) as usize)
+    } else {
+        segmented("maxpool_backward", p.planes * p.h, p.w)
+    };
     launch(gpu, &entry, p, &[d_y, argmax, d_x], n)
 }
 
