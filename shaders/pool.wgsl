@@ -238,6 +238,99 @@ fn maxpool2_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num
     mb_dx4[out + 1u] = vec4<f32>(e.z, d.z, e.w, d.w);
 }
 
+// 3x3 / stride 2 / pad 1 fast paths (W % 8 == 0, so OW = W / 2): vec4 loads
+// and stores only; the same scan order and tie rule as the general kernels.
+// Output ox reads columns 2ox-1, 2ox, 2ox+1 of rows 2oy-1, 2oy, 2oy+1.
+
+fn take_max(best: ptr<function, vec4<f32>>, arg: ptr<function, vec4<u32>>, v: vec4<f32>, j: vec4<u32>, valid: vec4<bool>) {
+    let take = valid & ((v > *best) | (v != v));
+    *best = select(*best, v, take);
+    *arg = select(*arg, j, take);
+}
+
+@compute @workgroup_size(WG)
+fn maxpool3_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    let segs = pp.ow / 4u;
+    let row = i / segs; // plane * oh + oy
+    if (row >= pp.planes * pp.oh) { return; }
+    let q = i - row * segs;
+    let plane = row / pp.oh;
+    let oy = row - plane * pp.oh;
+    let w4 = pp.w / 4u;
+    let has_left = q > 0u;
+    let left_ok = vec4<bool>(has_left, true, true, true);
+    let all_ok = vec4<bool>(true);
+    // Column of the middle tap of each lane's window, and the row range.
+    let cmid = vec4<u32>(8u * q) + 2u * LANES;
+    let y0 = max(i32(2u * oy) - 1, 0);
+    let y1 = min(i32(2u * oy) + 2, i32(pp.h));
+    var best = vec4<f32>(0.0);
+    var arg = vec4<u32>(0u);
+    for (var y = y0; y < y1; y = y + 1) {
+        let r4 = (plane * pp.h + u32(y)) * w4 + 2u * q;
+        let a = mp2_x4[r4];
+        let b = mp2_x4[r4 + 1u];
+        var lw = a.x; // placeholder for the invalid left tap of lane 0 when q == 0
+        if (has_left) { lw = mp2_x4[r4 - 1u].w; }
+        let left = vec4<f32>(lw, a.y, a.w, b.y);
+        let mid = vec4<f32>(a.x, a.z, b.x, b.z);
+        let right = vec4<f32>(a.y, a.w, b.y, b.w);
+        let jm = vec4<u32>(u32(y) * pp.w) + cmid;
+        if (y == y0) {
+            // Start from each lane's first in-image pixel (as from -inf).
+            best = select(mid, left, left_ok);
+            arg = select(jm, jm - vec4<u32>(1u), left_ok);
+        }
+        take_max(&best, &arg, left, jm - vec4<u32>(1u), left_ok);
+        take_max(&best, &arg, mid, jm, all_ok);
+        take_max(&best, &arg, right, jm + vec4<u32>(1u), all_ok);
+    }
+    let o = row * segs + q;
+    mp_y4[o] = best;
+    mp_arg4[o] = arg;
+}
+
+// One invocation per 8 input pixels (iy, 8q..8q+7). Even columns 8q+2k lie in
+// window 4q+k; odd columns 8q+2k+1 in windows 4q+k and 4q+k+1. Even rows lie
+// in window row iy/2, odd rows in (iy-1)/2 and (iy+1)/2. Summed in ascending
+// (oy, ox) order like the general kernel.
+@compute @workgroup_size(WG)
+fn maxpool3_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    let segs = pp.w / 8u;
+    let row = i / segs; // plane * h + iy
+    if (row >= pp.planes * pp.h) { return; }
+    let q = i - row * segs;
+    let plane = row / pp.h;
+    let iy = row - plane * pp.h;
+    let ow4 = pp.ow / 4u;
+    let has_right = 4u * q + 4u < pp.ow;
+    let je = vec4<u32>(iy * pp.w + 8u * q) + 2u * LANES;
+    let jo = je + vec4<u32>(1u);
+    var e = vec4<f32>(0.0);
+    var d = vec4<f32>(0.0);
+    let oy0 = iy / 2u; // (iy - 1) / 2 for odd iy, iy / 2 for even
+    let oy1 = min((iy + 1u) / 2u + 1u, pp.oh);
+    for (var oy = oy0; oy < oy1; oy = oy + 1u) {
+        let o = (plane * pp.oh + oy) * ow4 + q;
+        let g = mb2_dy4[o];
+        let a = mb2_arg4[o];
+        var gn = 0.0;
+        var an = 0xffffffffu;
+        if (has_right) {
+            gn = mb2_dy4[o + 1u].x;
+            an = mb2_arg4[o + 1u].x;
+        }
+        e = e + select(vec4<f32>(0.0), g, a == je);
+        d = d + select(vec4<f32>(0.0), g, a == jo);
+        d = d + select(vec4<f32>(0.0), vec4<f32>(g.y, g.z, g.w, gn), vec4<u32>(a.y, a.z, a.w, an) == jo);
+    }
+    let out = row * (pp.w / 4u) + 2u * q;
+    mb_dx4[out] = vec4<f32>(e.x, d.x, e.y, d.y);
+    mb_dx4[out + 1u] = vec4<f32>(e.z, d.z, e.w, d.w);
+}
+
 // Global average pooling over each plane of hw elements.
 struct GapParams {
     planes: u32,

@@ -44,6 +44,7 @@ fn maxpool_matches_cpu_on_odd_sizes() {
         (MaxPoolCfg::K2S2, [2, 3, 7, 24]), // odd H: the last input row gets no gradient
         (MaxPoolCfg::K3S2P1, [2, 3, 15, 8]),
         (MaxPoolCfg::K3S2P1, [2, 3, 16, 16]),
+        (MaxPoolCfg::K3S2P1, [2, 3, 15, 24]), // odd H: the last window row is clipped
     ];
     for (i, (cfg, shape)) in cases.into_iter().enumerate() {
         let [n, c, h, w] = shape;
@@ -193,20 +194,23 @@ fn maxpool_3x3_s2_p1_matches_pytorch_with_ties() {
 fn maxpool_all_equal_window_picks_first_and_is_deterministic() {
     let Some(gpu) = gpu() else { return };
     let cfg = MaxPoolCfg::K3S2P1;
-    let x = vec![-1.0; 2 * 7 * 7];
-    let dy = rand_vec(9, 2 * 4 * 4);
-    let (_, a, dx) = gpu_pool(gpu, &x, &dy, [1, 2, 7, 7], cfg);
-    // Window (oy, ox) starts at (2oy - 1, 2ox - 1) clipped to 0.
-    for p in 0..2 {
-        for oy in 0..4 {
-            for ox in 0..4 {
-                let (iy, ix) = ((2 * oy as usize).saturating_sub(1), (2 * ox as usize).saturating_sub(1));
-                assert_eq!(a[p * 16 + oy * 4 + ox], (iy * 7 + ix) as u32);
+    // 7 x 7: the general kernel; 8 x 8: the vec4 fast path. Both give 4 x 4.
+    for s in [7usize, 8] {
+        let x = vec![-1.0; 2 * s * s];
+        let dy = rand_vec(9, 2 * 4 * 4);
+        let (_, a, dx) = gpu_pool(gpu, &x, &dy, [1, 2, s, s], cfg);
+        // Window (oy, ox) starts at (2oy - 1, 2ox - 1) clipped to 0.
+        for p in 0..2 {
+            for oy in 0..4 {
+                for ox in 0..4 {
+                    let (iy, ix) = ((2 * oy as usize).saturating_sub(1), (2 * ox as usize).saturating_sub(1));
+                    assert_eq!(a[p * 16 + oy * 4 + ox], (iy * s + ix) as u32);
+                }
             }
         }
-    }
-    for _ in 0..3 {
-        assert_eq!(gpu_pool(gpu, &x, &dy, [1, 2, 7, 7], cfg).2, dx);
+        for _ in 0..3 {
+            assert_eq!(gpu_pool(gpu, &x, &dy, [1, 2, s, s], cfg).2, dx);
+        }
     }
 }
 

@@ -17,8 +17,8 @@
 //! is that pixel. No atomics; overwrites `d_x`.
 //!
 //! Kernels: each invocation handles 4 pixels of a row (vec4 stores when the
-//! row length is a multiple of 4); 2x2 / stride 2 with `W % 8 == 0` has its
-//! own vec4-only kernels.
+//! row length is a multiple of 4); 2x2 / stride 2 and 3x3 / stride 2 / pad 1
+//! with `W % 8 == 0` have their own vec4-only kernels.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -165,6 +165,8 @@ pub fn maxpool2d_forward(gpu: &Gpu, x: &Tensor, y: &Tensor, argmax: &Tensor, cfg
     );
     let (entry, n) = if cfg == MaxPoolCfg::K2S2 && p.w % 8 == 0 {
         ("maxpool2_forward".to_string(), (p.planes * p.oh * p.ow / 4) as usize)
+    } else if cfg == MaxPoolCfg::K3S2P1 && p.w % 8 == 0 {
+        ("maxpool3_forward".to_string(), (p.planes * p.oh * p.ow / 4) as usize)
     } else {
         segmented("maxpool_forward", p.planes * p.oh, p.ow)
     };
@@ -188,6 +190,8 @@ pub fn maxpool2d_backward(gpu: &Gpu, d_y: &Tensor, argmax: &Tensor, d_x: &Tensor
     );
     let (entry, n) = if cfg == MaxPoolCfg::K2S2 && p.w % 8 == 0 {
         ("maxpool2_backward".to_string(), (p.planes * p.h * p.w / 8) as usize)
+    } else if cfg == MaxPoolCfg::K3S2P1 && p.w % 8 == 0 {
+        ("maxpool3_backward".to_string(), (p.planes * p.h * p.w / 8) as usize)
     } else {
         segmented("maxpool_backward", p.planes * p.h, p.w)
     };
