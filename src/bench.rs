@@ -189,10 +189,11 @@ pub fn plan_case(gpu: &Gpu, c: &Case) -> Result<Plan> {
             let (n, ch, h, w) = (d[0], d[1], d[2], d[3]);
             let x = rand_tensor(gpu, &mut r, "x", &[n, ch, h, w])?;
             let y = rand_tensor(gpu, &mut r, "y", &[n, ch, 2 * h, 2 * w])?;
+            let up2 = upsample::UpsampleCfg { scale: 2, align_corners: true };
             if c.op == "upsample_fwd" {
-                plan.add(upsample::bilinear_forward(gpu, &x, &y, true)?);
+                plan.add(upsample::upsample_bilinear_forward(gpu, &x, &y, up2)?);
             } else {
-                plan.add(upsample::bilinear_backward(gpu, &y, &x, true)?);
+                plan.add(upsample::upsample_bilinear_backward(gpu, &y, &x, up2)?);
             }
         }
         "bn_fwd" | "bn_bwd" => {

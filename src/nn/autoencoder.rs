@@ -80,7 +80,8 @@ impl Autoencoder {
         body.add(loss_plan);
         body.extend(std::mem::take(&mut ctx.bwd));
         let adam_cfg = AdamCfg { lr: cfg.lr, ..AdamCfg::default() };
-        let step = TrainStep::new(gpu, &params, body, loss_t, adam_cfg)?;
+        let reseed = std::mem::take(&mut ctx.reseed);
+        let step = TrainStep::new(gpu, &params, body, loss_t, reseed, adam_cfg)?;
         Ok(Self { params, input, output, step })
     }
 }

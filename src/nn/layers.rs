@@ -317,13 +317,56 @@ impl Layer for Upsample {
         ensure_shape!(x.shape.len() == 4, &self.name, "input '{}' must be [N,C,H,W], got {:?}", x.name, x.shape);
         let s = &x.shape;
         let y = ctx.act(&format!("{}.out", self.name), &[s[0], s[1], s[2] * self.scale, s[3] * self.scale])?;
-        ctx.fwd.add(upsample::bilinear_forward(ctx.gpu, x, &y, self.align_corners)?);
+        ctx.fwd.add(upsample::upsample_bilinear_forward(ctx.gpu, x, &y, upsample::UpsampleCfg { scale: self.scale, align_corners: self.align_corners })?);
         self.x_shape = x.shape.clone();
         Ok(y)
     }
     fn backward(&mut self, ctx: &mut Ctx, d_y: &Tensor) -> Result<Tensor> {
         let d_x = ctx.act(&format!("{}.d_in", self.name), &self.x_shape)?;
-        ctx.bwd.add(upsample::bilinear_backward(ctx.gpu, d_y, &d_x, self.align_corners)?);
+        ctx.bwd.add(upsample::upsample_bilinear_backward(ctx.gpu, d_y, &d_x, upsample::UpsampleCfg { scale: self.scale, align_corners: self.align_corners })?);
+        Ok(d_x)
+    }
+}
+
+/// Dropout (inverted scaling 1/(1-p)); identity in inference (no kernel).
+/// The mask is reseeded every step by [`super::TrainStep`] through the
+/// [`super::Reseed`] entries this layer registers.
+pub struct Dropout {
+    pub name: String,
+    pub cfg: ew::DropoutCfg,
+    active: bool,
+    salt: u32,
+}
+
+impl Dropout {
+    pub fn new(name: &str, p: f32) -> Self {
+        Self { name: name.into(), cfg: ew::DropoutCfg { p }, active: false, salt: 0 }
+    }
+}
+
+impl Layer for Dropout {
+    fn forward(&mut self, ctx: &mut Ctx, x: &Tensor) -> Result<Tensor> {
+        self.active = ctx.train && self.cfg.p > 0.0;
+        if !self.active {
+            return Ok(x.clone());
+        }
+        let y = ctx.act(&format!("{}.out", self.name), &x.shape)?;
+        let salt = ctx.new_salt();
+        self.salt = salt;
+        let k = ew::dropout_forward(ctx.gpu, x, &y, self.cfg, salt)?;
+        ctx.reseed.push(super::Reseed { kernel: k.clone(), n: x.numel(), cfg: self.cfg, salt });
+        ctx.fwd.add(k);
+        Ok(y)
+    }
+    fn backward(&mut self, ctx: &mut Ctx, d_y: &Tensor) -> Result<Tensor> {
+        if !self.active {
+            return Ok(d_y.clone());
+        }
+        let d_x = ctx.act(&format!("{}.d_in", self.name), &d_y.shape)?;
+        let salt = self.salt;
+        let k = ew::dropout_backward(ctx.gpu, d_y, &d_x, self.cfg, salt)?;
+        ctx.reseed.push(super::Reseed { kernel: k.clone(), n: d_y.numel(), cfg: self.cfg, salt });
+        ctx.bwd.add(k);
         Ok(d_x)
     }
 }

@@ -15,6 +15,7 @@ pub use params::{BufferId, Init, ParamId, ParamSet, Params};
 
 use crate::gpu::{Gpu, Kernel, Plan, Result, Tensor};
 use crate::ops::adam::{self, AdamCfg};
+use crate::ops::elementwise::{set_dropout_seed, DropoutCfg};
 
 /// Planning context: the device, the parameters, and the plans being built.
 pub struct Ctx<'a> {
@@ -26,13 +27,39 @@ pub struct Ctx<'a> {
     pub bwd: Plan,
     /// Training mode (batch-norm batch statistics, dropout active).
     pub train: bool,
-    /// Every tensor allocated while planning (activations and their gradients).
+    /// Bytes of every tensor allocated while planning (activations and their gradients).
     pub allocated_bytes: u64,
+    /// Dropout kernels whose seed changes every step.
+    pub reseed: Vec<Reseed>,
+    salts: u32,
+}
+
+/// A dropout kernel to reseed each step: its seed is a hash of the step and
+/// `salt` (one salt per dropout layer, shared by its forward and backward).
+#[derive(Clone, Debug)]
+pub struct Reseed {
+    pub kernel: Kernel,
+    pub n: usize,
+    pub cfg: DropoutCfg,
+    pub salt: u32,
+}
+
+impl Reseed {
+    /// The seed of this kernel at `step`.
+    pub fn seed(&self, step: u64) -> u32 {
+        let mut rng = crate::rng::Rng::new(step ^ ((self.salt as u64) << 40));
+        rng.next_u64() as u32
+    }
 }
 
 impl<'a> Ctx<'a> {
     pub fn new(gpu: &'a Gpu, params: &'a Params, train: bool) -> Self {
-        Self { gpu, params, fwd: Plan::new(), bwd: Plan::new(), train, allocated_bytes: 0 }
+        Self { gpu, params, fwd: Plan::new(), bwd: Plan::new(), train, allocated_bytes: 0, reseed: Vec::new(), salts: 0 }
+    }
+    /// A fresh salt for a dropout layer.
+    pub fn new_salt(&mut self) -> u32 {
+        self.salts += 1;
+        self.salts
     }
     /// Allocates an activation (or activation gradient) tensor.
     pub fn act(&mut self, name: &str, shape: &[usize]) -> Result<Tensor> {
@@ -51,6 +78,8 @@ pub struct TrainStep {
     pub adam_cfg: AdamCfg,
     /// The scalar loss tensor `[1]` written by the plan.
     pub loss: Tensor,
+    /// Dropout kernels reseeded before every step.
+    pub reseed: Vec<Reseed>,
     /// Number of steps run so far (Adam's t before the next step).
     pub step: u64,
 }
@@ -58,7 +87,14 @@ pub struct TrainStep {
 impl TrainStep {
     /// `body` holds forward, loss and backward (in that order); `loss` is the
     /// `[1]` tensor it writes.
-    pub fn new(gpu: &Gpu, params: &Params, body: Plan, loss: Tensor, adam_cfg: AdamCfg) -> Result<Self> {
+    pub fn new(
+        gpu: &Gpu,
+        params: &Params,
+        body: Plan,
+        loss: Tensor,
+        reseed: Vec<Reseed>,
+        adam_cfg: AdamCfg,
+    ) -> Result<Self> {
         let mut plan = Plan::new();
         for c in &params.grads.chunks {
             plan.clear(c);
@@ -77,7 +113,7 @@ impl TrainStep {
             plan.push(k.clone());
             kernels.push(k);
         }
-        Ok(Self { plan, adam: kernels, adam_cfg, loss, step: 0 })
+        Ok(Self { plan, adam: kernels, adam_cfg, loss, reseed, step: 0 })
     }
 
     /// Submits one step (does not wait).
@@ -85,6 +121,9 @@ impl TrainStep {
         self.step += 1;
         for k in &self.adam {
             adam::adam_set_step(k, gpu, self.adam_cfg, self.step);
+        }
+        for r in &self.reseed {
+            set_dropout_seed(gpu, &r.kernel, r.n, r.cfg, r.seed(self.step));
         }
         gpu.submit(&self.plan)
     }

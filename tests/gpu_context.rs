@@ -1,0 +1,100 @@
+//! The GPU layer's error paths and bookkeeping: no adapter, oversized tensors,
+//! broken shaders, wrong bindings, arenas split at the binding limit, timestamps.
+
+mod common;
+use common::*;
+use geoaware::gpu::{AdapterRequest, Arena, Gpu, GpuError, Grid, KernelSpec, Plan};
+use geoaware::ops::elementwise::{self as ew, EwParams};
+use geoaware::shaders::{Shader, ELEMENTWISE};
+
+#[test]
+fn unknown_adapter_name_is_a_clear_error_naming_the_fix() {
+    let req = AdapterRequest { adapter: Some("no-such-adapter-xyz".into()) };
+    let e = Gpu::new(&req).err().expect("no adapter can match").to_string();
+    assert!(e.contains("apt-get install"), "{e}");
+    assert!(e.contains("no-such-adapter-xyz") || e.contains("no GPU adapter"), "{e}");
+}
+
+#[test]
+fn oversized_tensor_is_an_error_naming_it() {
+    let Some(gpu) = gpu() else { return };
+    let too_many = gpu.limits.max_storage_buffer_binding_size as usize / 4 + 1;
+    let e = gpu.tensor("huge_activation", &[too_many]).unwrap_err();
+    assert!(matches!(e, GpuError::TooLarge { .. }), "{e}");
+    let msg = e.to_string();
+    assert!(msg.contains("huge_activation") && msg.contains("max_storage_buffer_binding_size"), "{msg}");
+}
+
+static BROKEN: Shader = Shader { name: "broken_test.wgsl", source: "fn oops( { }" };
+
+#[test]
+fn broken_shader_is_reported_with_its_name() {
+    let Some(gpu) = gpu() else { return };
+    let e = gpu.pipeline(&BROKEN, "main", &[]).unwrap_err().to_string();
+    assert!(e.contains("broken_test.wgsl"), "{e}");
+}
+
+#[test]
+fn missing_entry_point_is_reported_with_shader_and_entry() {
+    let Some(gpu) = gpu() else { return };
+    let e = gpu.pipeline(&ELEMENTWISE, "no_such_entry", &[("WG", 64.0)]).unwrap_err().to_string();
+    assert!(e.contains("elementwise.wgsl") && e.contains("no_such_entry"), "{e}");
+}
+
+#[test]
+fn wrong_binding_count_is_reported_with_the_kernel_label() {
+    let Some(gpu) = gpu() else { return };
+    let x = gpu.tensor("x", &[8]).unwrap();
+    let e = gpu
+        .kernel(KernelSpec {
+            label: "relu_missing_output".into(),
+            shader: &ELEMENTWISE,
+            entry: "relu_forward",
+            constants: vec![("WG", 64.0)],
+            params: EwParams { n: 8, _pad: [0; 3] },
+            tensors: vec![&x],
+            grid: Grid::Threads { n: 8, wg: 64 },
+        })
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("relu_missing_output"), "{e}");
+}
+
+#[test]
+fn arena_splits_into_chunks_at_the_binding_limit() {
+    let Some(gpu) = gpu() else { return };
+    let cap = gpu.limits.max_storage_buffer_binding_size as usize / 4;
+    let big = cap * 6 / 10;
+    let entries = vec![("a".to_string(), vec![big]), ("b".to_string(), vec![big]), ("c".to_string(), vec![3])];
+    let arena = Arena::new(gpu, "p", &entries).unwrap();
+    assert_eq!(arena.chunks.len(), 2);
+    assert_eq!(arena.entries[1].offset, 0, "b starts a new chunk");
+    let align = gpu.limits.min_storage_buffer_offset_alignment as u64;
+    assert_eq!(arena.entries[2].offset % align, 0);
+    // Entries are usable tensors: write c, read it back.
+    gpu.write(&arena.entries[2], &[1.0, 2.0, 3.0]).unwrap();
+    assert_eq!(gpu.read(&arena.entries[2]).unwrap(), vec![1.0, 2.0, 3.0]);
+    let too_big = vec![("w".to_string(), vec![cap + 1])];
+    let e = Arena::new(gpu, "p", &too_big).unwrap_err().to_string();
+    assert!(e.contains("p.w"), "{e}");
+}
+
+#[test]
+fn plan_orders_dispatches_and_timestamps_are_positive() {
+    let Some(gpu) = gpu() else { return };
+    let n = 1000;
+    let x = gpu.tensor_from("x", &[n], &to32(&rand_vec(5, n))).unwrap();
+    let y = gpu.tensor("y", &[n]).unwrap();
+    let z = gpu.tensor("z", &[n]).unwrap();
+    let mut plan = Plan::new();
+    plan.add(ew::relu_forward(gpu, &x, &y).unwrap());
+    plan.add(ew::relu_backward(gpu, &y, &y, &z).unwrap());
+    gpu.run(&plan).unwrap();
+    let want = ew::cpu::relu_forward(&to64(&gpu.read(&x).unwrap()));
+    assert_close("z = relu(x) read after y was written", &gpu.read(&z).unwrap(), &want, 0.0, 0.0);
+    if gpu.info.timestamps {
+        let t = gpu.time_plan(&plan, 3).unwrap().expect("timestamps");
+        assert_eq!(t.len(), 2);
+        assert!(t.iter().all(|&ns| ns > 0.0), "{t:?}");
+    }
+}
