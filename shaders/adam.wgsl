@@ -1,1 +1,42 @@
-// adam kernels: see src/ops/adam.rs
+// Adam (PyTorch's torch.optim.Adam, L2 weight decay), one flat chunk.
+// The bias corrections are computed on the CPU in f64:
+//   step_size = lr / (1 - beta1^t), sqrt_bc2 = sqrt(1 - beta2^t)
+//   g = grad + weight_decay * p
+//   m = beta1 * m + (1 - beta1) * g;  v = beta2 * v + (1 - beta2) * g^2
+//   p -= step_size * m / (sqrt(v) / sqrt_bc2 + eps)
+
+struct AdamParams {
+    n: u32,
+    step: u32,
+    _pad0: u32,
+    _pad1: u32,
+    step_size: f32,
+    beta1: f32,
+    beta2: f32,
+    eps: f32,
+    weight_decay: f32,
+    sqrt_bc2: f32,
+    _pad2: u32,
+    _pad3: u32,
+}
+
+override WG: u32 = 256;
+
+@group(0) @binding(0) var<uniform> ap: AdamParams;
+@group(0) @binding(1) var<storage, read_write> a_param: array<f32>;
+@group(0) @binding(2) var<storage, read> a_grad: array<f32>;
+@group(0) @binding(3) var<storage, read_write> a_m: array<f32>;
+@group(0) @binding(4) var<storage, read_write> a_v: array<f32>;
+
+@compute @workgroup_size(WG)
+fn adam_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= ap.n) { return; }
+    let p = a_param[i];
+    let g = fma(ap.weight_decay, p, a_grad[i]);
+    let m = fma(ap.beta1, a_m[i], (1.0 - ap.beta1) * g);
+    let v = fma(ap.beta2, a_v[i], (1.0 - ap.beta2) * g * g);
+    a_m[i] = m;
+    a_v[i] = v;
+    a_param[i] = p - ap.step_size * m / (sqrt(v) / ap.sqrt_bc2 + ap.eps);
+}

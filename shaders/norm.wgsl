@@ -1,1 +1,203 @@
-// norm kernels: see src/ops/norm.rs
+// Batch normalisation (see src/ops/norm.rs).
+//
+// x is [N, C, HW] (batch norm 2d with HW = H*W, 1d with HW = 1). Per channel
+// c the statistics run over the N*HW elements t = n*HW + s. Reductions are
+// two-stage and deterministic: `parts` invocations per channel each sum a
+// contiguous range of `len` elements of t in order, then one invocation per
+// channel sums its parts in order. Sums are shifted by a pivot (the
+// channel's first element) against cancellation.
+
+struct BnParams {
+    n: u32,
+    c: u32,
+    hw: u32,
+    parts: u32,
+    len: u32,
+    count: u32,      // n * hw
+    total: u32,      // n * c * hw
+    _pad0: u32,
+    eps: f32,
+    momentum: f32,
+    inv_count: f32,  // 1 / count
+    unbias: f32,     // count / (count - 1) (1 when count == 1)
+}
+
+override WG: u32 = 256;
+
+@group(0) @binding(0) var<uniform> p: BnParams;
+
+// ---- training forward, stage 1: part[2i] = sum(x - pivot), part[2i+1] = sum((x - pivot)^2)
+@group(0) @binding(1) var<storage, read> ps_x: array<f32>;
+@group(0) @binding(2) var<storage, read_write> ps_part: array<f32>;
+
+@compute @workgroup_size(WG)
+fn bn_partial_stats(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.c * p.parts) { return; }
+    let c = i / p.parts;
+    let part = i % p.parts;
+    let pivot = ps_x[c * p.hw];
+    let t0 = min(part * p.len, p.count);
+    let t1 = min(t0 + p.len, p.count);
+    var s1 = 0.0;
+    var s2 = 0.0;
+    var nn = t0 / p.hw;
+    var s = t0 % p.hw;
+    for (var t = t0; t < t1; t += 1u) {
+        let d = ps_x[(nn * p.c + c) * p.hw + s] - pivot;
+        s1 += d;
+        s2 = fma(d, d, s2);
+        s += 1u;
+        if (s == p.hw) { s = 0u; nn += 1u; }
+    }
+    ps_part[2u * i] = s1;
+    ps_part[2u * i + 1u] = s2;
+}
+
+// ---- training forward, stage 2: per channel mean, rstd, running statistics
+@group(0) @binding(1) var<storage, read> fs_part: array<f32>;
+@group(0) @binding(2) var<storage, read> fs_x: array<f32>;
+@group(0) @binding(3) var<storage, read_write> fs_mean: array<f32>;
+@group(0) @binding(4) var<storage, read_write> fs_rstd: array<f32>;
+@group(0) @binding(5) var<storage, read_write> fs_rmean: array<f32>;
+@group(0) @binding(6) var<storage, read_write> fs_rvar: array<f32>;
+
+@compute @workgroup_size(WG)
+fn bn_finalize_stats(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let c = gid.x + gid.y * nwg.x * WG;
+    if (c >= p.c) { return; }
+    var s1 = 0.0;
+    var s2 = 0.0;
+    for (var q = 0u; q < p.parts; q += 1u) {
+        s1 += fs_part[2u * (c * p.parts + q)];
+        s2 += fs_part[2u * (c * p.parts + q) + 1u];
+    }
+    let md = s1 * p.inv_count;
+    let var_b = max(s2 * p.inv_count - md * md, 0.0);
+    let mean = fs_x[c * p.hw] + md;
+    fs_mean[c] = mean;
+    fs_rstd[c] = 1.0 / sqrt(var_b + p.eps);
+    fs_rmean[c] = (1.0 - p.momentum) * fs_rmean[c] + p.momentum * mean;
+    fs_rvar[c] = (1.0 - p.momentum) * fs_rvar[c] + p.momentum * (var_b * p.unbias);
+}
+
+// ---- training forward, stage 3: y = gamma * (x - mean) * rstd + beta
+@group(0) @binding(1) var<storage, read> ap_x: array<f32>;
+@group(0) @binding(2) var<storage, read> ap_mean: array<f32>;
+@group(0) @binding(3) var<storage, read> ap_rstd: array<f32>;
+@group(0) @binding(4) var<storage, read> ap_gamma: array<f32>;
+@group(0) @binding(5) var<storage, read> ap_beta: array<f32>;
+@group(0) @binding(6) var<storage, read_write> ap_y: array<f32>;
+
+@compute @workgroup_size(WG)
+fn bn_apply(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    let c = (i / p.hw) % p.c;
+    let sc = ap_gamma[c] * ap_rstd[c];
+    ap_y[i] = fma(ap_x[i] - ap_mean[c], sc, ap_beta[c]);
+}
+
+// ---- inference forward: y = gamma * (x - running_mean) / sqrt(running_var + eps) + beta
+@group(0) @binding(1) var<storage, read> ev_x: array<f32>;
+@group(0) @binding(2) var<storage, read> ev_rmean: array<f32>;
+@group(0) @binding(3) var<storage, read> ev_rvar: array<f32>;
+@group(0) @binding(4) var<storage, read> ev_gamma: array<f32>;
+@group(0) @binding(5) var<storage, read> ev_beta: array<f32>;
+@group(0) @binding(6) var<storage, read_write> ev_y: array<f32>;
+
+@compute @workgroup_size(WG)
+fn bn_apply_eval(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    let c = (i / p.hw) % p.c;
+    let sc = ev_gamma[c] / sqrt(ev_rvar[c] + p.eps);
+    ev_y[i] = fma(ev_x[i] - ev_rmean[c], sc, ev_beta[c]);
+}
+
+// ---- training backward, stage 1: part[2i] = sum(dy), part[2i+1] = sum(dy * (x - mean))
+@group(0) @binding(1) var<storage, read> pg_x: array<f32>;
+@group(0) @binding(2) var<storage, read> pg_dy: array<f32>;
+@group(0) @binding(3) var<storage, read> pg_mean: array<f32>;
+@group(0) @binding(4) var<storage, read_write> pg_part: array<f32>;
+
+@compute @workgroup_size(WG)
+fn bn_partial_grad(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.c * p.parts) { return; }
+    let c = i / p.parts;
+    let part = i % p.parts;
+    let mean = pg_mean[c];
+    let t0 = min(part * p.len, p.count);
+    let t1 = min(t0 + p.len, p.count);
+    var s1 = 0.0;
+    var s2 = 0.0;
+    var nn = t0 / p.hw;
+    var s = t0 % p.hw;
+    for (var t = t0; t < t1; t += 1u) {
+        let a = (nn * p.c + c) * p.hw + s;
+        let g = pg_dy[a];
+        s1 += g;
+        s2 = fma(g, pg_x[a] - mean, s2);
+        s += 1u;
+        if (s == p.hw) { s = 0u; nn += 1u; }
+    }
+    pg_part[2u * i] = s1;
+    pg_part[2u * i + 1u] = s2;
+}
+
+// ---- training backward, stage 2: d_beta = sum(dy), d_gamma = rstd * sum(dy * (x - mean))
+@group(0) @binding(1) var<storage, read> fg_part: array<f32>;
+@group(0) @binding(2) var<storage, read> fg_rstd: array<f32>;
+@group(0) @binding(3) var<storage, read_write> fg_dgamma: array<f32>;
+@group(0) @binding(4) var<storage, read_write> fg_dbeta: array<f32>;
+
+@compute @workgroup_size(WG)
+fn bn_finalize_grad(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let c = gid.x + gid.y * nwg.x * WG;
+    if (c >= p.c) { return; }
+    var s1 = 0.0;
+    var s2 = 0.0;
+    for (var q = 0u; q < p.parts; q += 1u) {
+        s1 += fg_part[2u * (c * p.parts + q)];
+        s2 += fg_part[2u * (c * p.parts + q) + 1u];
+    }
+    fg_dbeta[c] = s1;
+    fg_dgamma[c] = s2 * fg_rstd[c];
+}
+
+// ---- training backward, stage 3:
+// d_x = gamma * rstd * (dy - d_beta / count - xhat * d_gamma / count), xhat = (x - mean) * rstd
+@group(0) @binding(1) var<storage, read> bx_x: array<f32>;
+@group(0) @binding(2) var<storage, read> bx_dy: array<f32>;
+@group(0) @binding(3) var<storage, read> bx_mean: array<f32>;
+@group(0) @binding(4) var<storage, read> bx_rstd: array<f32>;
+@group(0) @binding(5) var<storage, read> bx_gamma: array<f32>;
+@group(0) @binding(6) var<storage, read> bx_dgamma: array<f32>;
+@group(0) @binding(7) var<storage, read> bx_dbeta: array<f32>;
+@group(0) @binding(8) var<storage, read_write> bx_dx: array<f32>;
+
+@compute @workgroup_size(WG)
+fn bn_backward_dx(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    let c = (i / p.hw) % p.c;
+    let rstd = bx_rstd[c];
+    let xhat = (bx_x[i] - bx_mean[c]) * rstd;
+    let g = bx_dy[i] - bx_dbeta[c] * p.inv_count - xhat * (bx_dgamma[c] * p.inv_count);
+    bx_dx[i] = bx_gamma[c] * rstd * g;
+}
+
+// ---- inference backward: d_x = dy * gamma / sqrt(running_var + eps)
+@group(0) @binding(1) var<storage, read> be_dy: array<f32>;
+@group(0) @binding(2) var<storage, read> be_gamma: array<f32>;
+@group(0) @binding(3) var<storage, read> be_rvar: array<f32>;
+@group(0) @binding(4) var<storage, read_write> be_dx: array<f32>;
+
+@compute @workgroup_size(WG)
+fn bn_backward_eval(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    let c = (i / p.hw) % p.c;
+    be_dx[i] = be_dy[i] * (be_gamma[c] / sqrt(be_rvar[c] + p.eps));
+}
