@@ -115,14 +115,18 @@ pub enum MmPath {
     General,
 }
 
+/// Tile shapes (rows, vec4 columns) compiled in `matmul.wgsl`.
+pub const TILES: &[(u32, u32)] = &[(16, 1), (8, 1), (8, 2), (4, 2), (1, 4), (2, 4), (4, 4)];
+
 /// Tile shape and launch choices of the tiled kernel.
 #[derive(Clone, Copy, Debug)]
 pub struct MmTuning {
-    /// Rows per invocation (4 or 8).
-    pub tile_rows: u32,
-    /// vec4 columns per invocation (1, 2 or 4).
-    pub tile_cols4: u32,
-    /// Invocations per workgroup along the longer block axis.
+    /// (rows, vec4 columns) per invocation when a workgroup's invocations own
+    /// consecutive column blocks (chosen when `cols >= rows`).
+    pub col_tile: (u32, u32),
+    /// (rows, vec4 columns) per invocation when they own consecutive row blocks.
+    pub row_tile: (u32, u32),
+    /// Invocations per workgroup.
     pub wg: u32,
     /// Wanted invocations in flight (split-K aims for this many).
     pub target_invocations: u32,
@@ -134,7 +138,7 @@ pub struct MmTuning {
 
 impl Default for MmTuning {
     fn default() -> Self {
-        Self { tile_rows: 8, tile_cols4: 2, wg: 16, target_invocations: 2048, min_k_chunk: 256, splits: None }
+        Self { col_tile: (16, 1), row_tile: (1, 4), wg: 16, target_invocations: 2048, min_k_chunk: 256, splits: None }
     }
 }
 
@@ -244,20 +248,11 @@ fn tiled(
     plan: &mut Plan,
 ) -> Result<()> {
     debug_assert!(cols % 4 == 0 && lda % 4 == 0 && ldb % 4 == 0);
-    let (tr, tc) = (t.tile_rows as usize, t.tile_cols4 as usize);
-    let entry = match (tr, tc) {
-        (8, 2) => "mm_tile_r8c2",
-        (4, 2) => "mm_tile_r4c2",
-        (8, 1) => "mm_tile_r8c1",
-        (4, 4) => "mm_tile_r4c4",
-        _ => "mm_tile_r8c2",
-    };
-    let (tr, tc) = match entry {
-        "mm_tile_r4c2" => (4, 2),
-        "mm_tile_r8c1" => (8, 1),
-        "mm_tile_r4c4" => (4, 4),
-        _ => (8, 2),
-    };
+    let lanes_on_rows = rows > cols;
+    let (tr, tc) = if lanes_on_rows { t.row_tile } else { t.col_tile };
+    ensure_shape!(TILES.contains(&(tr, tc)), label, "tile {tr}x{tc} is not compiled; available: {TILES:?}");
+    let entry = format!("mm_tile_r{tr}c{tc}");
+    let (tr, tc) = (tr as usize, tc as usize);
     let cols4 = cols / 4;
     let rb = rows.div_ceil(tr);
     let cb = cols4.div_ceil(tc);
@@ -284,13 +279,8 @@ fn tiled(
         part = gpu.tensor(&format!("{label}.partials({})", o.out.name), &[splits, rows, cols])?;
         &part
     };
-    let (wgx, wgy, gx, gy) = if rb > cb {
-        let w = (t.wg as usize).min(rb).max(1);
-        (1, w, cb, rb.div_ceil(w))
-    } else {
-        let w = (t.wg as usize).min(cb).max(1);
-        (w, 1, cb.div_ceil(w), rb)
-    };
+    let (lane_blocks, other_blocks) = if lanes_on_rows { (rb, cb) } else { (cb, rb) };
+    let wg = (t.wg as usize).min(lane_blocks).max(1);
     let p = MmTileParams {
         rows: u32_of(label, "rows", rows)?,
         cols4: u32_of(label, "cols", cols4)?,
@@ -303,11 +293,11 @@ fn tiled(
     plan.push(gpu.kernel(KernelSpec {
         label: format!("{label}.{entry}({}, splits {splits})", o.out.name),
         shader: &MATMUL,
-        entry,
-        constants: vec![("WGX", wgx as f64), ("WGY", wgy as f64)],
+        entry: &entry,
+        constants: vec![("WG", wg as f64), ("LANES_ON_ROWS", lanes_on_rows as u32 as f64)],
         params: p,
         tensors: vec![a, b, dst],
-        grid: Grid::Workgroups([gx as u32, gy as u32, splits as u32]),
+        grid: Grid::Workgroups([lane_blocks.div_ceil(wg) as u32, other_blocks as u32, splits as u32]),
     })?);
     if !direct {
         let dummy = gpu.tensor(&format!("{label}.nobias"), &[1])?;
