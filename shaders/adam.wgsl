@@ -8,8 +8,8 @@
 struct AdamParams {
     n: u32,
     step: u32,
-    _pad0: u32,
-    _pad1: u32,
+    one_minus_beta1: f32,  // 1 - beta1, rounded from f64 (as PyTorch passes it)
+    one_minus_beta2: f32,
     step_size: f32,
     beta1: f32,
     beta2: f32,
@@ -34,8 +34,8 @@ fn adam_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgro
     if (i >= ap.n) { return; }
     let p = a_param[i];
     let g = fma(ap.weight_decay, p, a_grad[i]);
-    let m = fma(ap.beta1, a_m[i], (1.0 - ap.beta1) * g);
-    let v = fma(ap.beta2, a_v[i], (1.0 - ap.beta2) * g * g);
+    let m = fma(ap.beta1, a_m[i], ap.one_minus_beta1 * g);
+    let v = fma(ap.beta2, a_v[i], ap.one_minus_beta2 * g * g);
     a_m[i] = m;
     a_v[i] = v;
     a_param[i] = p - ap.step_size * m / (sqrt(v) / ap.sqrt_bc2 + ap.eps);

@@ -22,11 +22,20 @@ struct Setup {
 fn setup(seed: u64, numel: usize, c: usize) -> Setup {
     Setup {
         // Offset so the mean is far from 0 (exercises the shifted sums).
-        x: rand_vec(seed, numel).iter().map(|v| 3.0 + 2.0 * v).collect(),
-        gamma: rand_vec(seed + 1, c).iter().map(|v| 1.0 + 0.5 * v).collect(),
+        x: rand_vec(seed, numel)
+            .iter()
+            .map(|v| 3.0 + 2.0 * v)
+            .collect(),
+        gamma: rand_vec(seed + 1, c)
+            .iter()
+            .map(|v| 1.0 + 0.5 * v)
+            .collect(),
         beta: rand_vec(seed + 2, c),
         rm: rand_vec(seed + 3, c),
-        rv: rand_vec(seed + 4, c).iter().map(|v| 1.0 + 0.5 * v).collect(),
+        rv: rand_vec(seed + 4, c)
+            .iter()
+            .map(|v| 1.0 + 0.5 * v)
+            .collect(),
     }
 }
 
@@ -36,7 +45,10 @@ fn check_all(gpu: &Gpu, shape: &[usize]) {
     let hw: usize = shape[2..].iter().product();
     let numel = n * c * hw;
     let s = setup(21, numel, c);
-    let cfg = BnCfg { eps: 1e-3, momentum: 0.1 };
+    let cfg = BnCfg {
+        eps: 1e-3,
+        momentum: 0.1,
+    };
     let tx = up(gpu, "x", shape, &s.x);
     let tg = up(gpu, "gamma", &[c], &s.gamma);
     let tb = up(gpu, "beta", &[c], &s.beta);
@@ -47,21 +59,62 @@ fn check_all(gpu: &Gpu, shape: &[usize]) {
     let ty = gpu.tensor("y", shape).unwrap();
     let what = format!("{shape:?}");
 
-    let plan = bn::batch_norm_forward_train(gpu, &tx, &tg, &tb, &trm, &trv, &tmean, &trstd, &ty, &cfg).unwrap();
+    let plan =
+        bn::batch_norm_forward_train(gpu, &tx, &tg, &tb, &trm, &trv, &tmean, &trstd, &ty, &cfg)
+            .unwrap();
     gpu.run(&plan).unwrap();
     let want = cpu::forward_train(&s.x, n, c, hw, &s.gamma, &s.beta, &s.rm, &s.rv, 1e-3, 0.1);
-    assert_close(&format!("{what} y train"), &gpu.read(&ty).unwrap(), &want.y, 1e-5, 1e-4);
-    assert_close(&format!("{what} mean"), &gpu.read(&tmean).unwrap(), &want.mean, 1e-5, 1e-5);
-    assert_close(&format!("{what} rstd"), &gpu.read(&trstd).unwrap(), &want.rstd, 1e-5, 1e-4);
-    assert_close(&format!("{what} running_mean"), &gpu.read(&trm).unwrap(), &want.running_mean, 1e-5, 1e-5);
-    assert_close(&format!("{what} running_var"), &gpu.read(&trv).unwrap(), &want.running_var, 1e-5, 1e-4);
+    assert_close(
+        &format!("{what} y train"),
+        &gpu.read(&ty).unwrap(),
+        &want.y,
+        1e-5,
+        1e-4,
+    );
+    assert_close(
+        &format!("{what} mean"),
+        &gpu.read(&tmean).unwrap(),
+        &want.mean,
+        1e-5,
+        1e-5,
+    );
+    assert_close(
+        &format!("{what} rstd"),
+        &gpu.read(&trstd).unwrap(),
+        &want.rstd,
+        1e-5,
+        1e-4,
+    );
+    assert_close(
+        &format!("{what} running_mean"),
+        &gpu.read(&trm).unwrap(),
+        &want.running_mean,
+        1e-5,
+        1e-5,
+    );
+    assert_close(
+        &format!("{what} running_var"),
+        &gpu.read(&trv).unwrap(),
+        &want.running_var,
+        1e-5,
+        1e-4,
+    );
 
     // Eval forward with the updated running statistics.
     let rm1 = to64(&gpu.read(&trm).unwrap());
     let rv1 = to64(&gpu.read(&trv).unwrap());
-    gpu.run_kernel(&bn::batch_norm_forward_eval(gpu, &tx, &tg, &tb, &trm, &trv, &ty, &cfg).unwrap()).unwrap();
+    gpu.run_kernel(
+        &bn::batch_norm_forward_eval(gpu, &tx, &tg, &tb, &trm, &trv, &ty, &cfg).unwrap(),
+    )
+    .unwrap();
     let want_eval = cpu::forward_eval(&s.x, n, c, hw, &s.gamma, &s.beta, &rm1, &rv1, 1e-3);
-    assert_close(&format!("{what} y eval"), &gpu.read(&ty).unwrap(), &want_eval, 1e-5, 1e-5);
+    assert_close(
+        &format!("{what} y eval"),
+        &gpu.read(&ty).unwrap(),
+        &want_eval,
+        1e-5,
+        1e-5,
+    );
 
     // Train backward.
     let dy = rand_vec(31, numel);
@@ -69,17 +122,43 @@ fn check_all(gpu: &Gpu, shape: &[usize]) {
     let tdx = gpu.tensor("d_x", shape).unwrap();
     let tdg = up(gpu, "d_gamma", &[c], &vec![9.0; c]);
     let tdb = up(gpu, "d_beta", &[c], &vec![9.0; c]);
-    let plan = bn::batch_norm_backward(gpu, &tx, &tdy, &tmean, &trstd, &tg, &tdx, &tdg, &tdb).unwrap();
+    let plan =
+        bn::batch_norm_backward(gpu, &tx, &tdy, &tmean, &trstd, &tg, &tdx, &tdg, &tdb).unwrap();
     gpu.run(&plan).unwrap();
     let (dx, dg, db) = cpu::backward_train(&s.x, &dy, n, c, hw, &s.gamma, 1e-3);
-    assert_close(&format!("{what} d_x"), &gpu.read(&tdx).unwrap(), &dx, 1e-5, 1e-4);
-    assert_close(&format!("{what} d_gamma"), &gpu.read(&tdg).unwrap(), &dg, 1e-4, 1e-4);
-    assert_close(&format!("{what} d_beta"), &gpu.read(&tdb).unwrap(), &db, 1e-4, 1e-4);
+    assert_close(
+        &format!("{what} d_x"),
+        &gpu.read(&tdx).unwrap(),
+        &dx,
+        1e-5,
+        1e-4,
+    );
+    assert_close(
+        &format!("{what} d_gamma"),
+        &gpu.read(&tdg).unwrap(),
+        &dg,
+        1e-4,
+        1e-4,
+    );
+    assert_close(
+        &format!("{what} d_beta"),
+        &gpu.read(&tdb).unwrap(),
+        &db,
+        1e-4,
+        1e-4,
+    );
 
     // Eval backward.
-    gpu.run_kernel(&bn::batch_norm_backward_eval(gpu, &tdy, &tg, &trv, &tdx, &cfg).unwrap()).unwrap();
+    gpu.run_kernel(&bn::batch_norm_backward_eval(gpu, &tdy, &tg, &trv, &tdx, &cfg).unwrap())
+        .unwrap();
     let want = cpu::backward_eval(&dy, n, c, hw, &s.gamma, &rv1, 1e-3);
-    assert_close(&format!("{what} d_x eval"), &gpu.read(&tdx).unwrap(), &want, 1e-6, 1e-5);
+    assert_close(
+        &format!("{what} d_x eval"),
+        &gpu.read(&tdx).unwrap(),
+        &want,
+        1e-6,
+        1e-5,
+    );
 }
 
 #[test]
@@ -104,7 +183,9 @@ fn cpu_backward_matches_finite_differences() {
     let s = setup(41, n * c * hw, c);
     let dy = rand_vec(42, n * c * hw);
     let eps = 1e-3;
-    let fwd = |x: &[f64], g: &[f64], b: &[f64]| cpu::forward_train(x, n, c, hw, g, b, &s.rm, &s.rv, eps, 0.1).y;
+    let fwd = |x: &[f64], g: &[f64], b: &[f64]| {
+        cpu::forward_train(x, n, c, hw, g, b, &s.rm, &s.rv, eps, 0.1).y
+    };
     let (dx, dg, db) = cpu::backward_train(&s.x, &dy, n, c, hw, &s.gamma, eps);
     let h = 1e-6;
     let fd_x = finite_diff(&s.x, h, |x| dot(&fwd(x, &s.gamma, &s.beta), &dy));
@@ -115,9 +196,18 @@ fn cpu_backward_matches_finite_differences() {
     assert_close64("d_beta vs fd", &db, &fd_b, 1e-6, 1e-5);
     // Eval mode: y is affine in x.
     let fd_e = finite_diff(&s.x, h, |x| {
-        dot(&cpu::forward_eval(x, n, c, hw, &s.gamma, &s.beta, &s.rm, &s.rv, eps), &dy)
+        dot(
+            &cpu::forward_eval(x, n, c, hw, &s.gamma, &s.beta, &s.rm, &s.rv, eps),
+            &dy,
+        )
     });
-    assert_close64("eval d_x vs fd", &cpu::backward_eval(&dy, n, c, hw, &s.gamma, &s.rv, eps), &fd_e, 1e-6, 1e-5);
+    assert_close64(
+        "eval d_x vs fd",
+        &cpu::backward_eval(&dy, n, c, hw, &s.gamma, &s.rv, eps),
+        &fd_e,
+        1e-6,
+        1e-5,
+    );
 }
 
 // Golden values from tools/golden_dense.py (PyTorch 2.15, CPU):
@@ -125,23 +215,147 @@ fn cpu_backward_matches_finite_differences() {
 //   bn = torch.nn.BatchNorm2d(3); bn.weight = [1.5, -0.5, 2.0]; bn.bias = [0.25, 0.0, -1.0]
 //   bn.train(); y = bn(x)            -> BN2D_Y_TRAIN, bn.running_mean, bn.running_var
 //   bn.eval();  bn(x)                -> BN2D_Y_EVAL
-const BN2D_X: [f64; 24] = [-7.500000000e-01, 1.250000000e-01, -6.250000000e-01, 2.500000000e-01, -5.000000000e-01, 3.750000000e-01, -3.750000000e-01, 5.000000000e-01, -2.500000000e-01, 6.250000000e-01, -1.250000000e-01, 7.500000000e-01, 0.000000000e+00, -7.500000000e-01, 1.250000000e-01, -6.250000000e-01, 2.500000000e-01, -5.000000000e-01, 3.750000000e-01, -3.750000000e-01, 5.000000000e-01, -2.500000000e-01, 6.250000000e-01, -1.250000000e-01];
-const BN2D_Y_TRAIN: [f64; 24] = [-1.450790405e+00, 1.724018335e+00, -9.972463846e-01, 2.177562475e+00, 5.669301152e-01, -4.913394451e-01, 4.157487750e-01, -6.425208449e-01, -3.267720461e+00, 9.653578997e-01, -2.662994862e+00, 1.570083380e+00, 1.270474195e+00, -1.450790405e+00, 1.724018335e+00, -9.972463846e-01, -3.401580751e-01, 5.669301152e-01, -4.913394451e-01, 4.157487750e-01, 3.606324196e-01, -3.267720461e+00, 9.653578997e-01, -2.662994862e+00];
+const BN2D_X: [f64; 24] = [
+    -7.500000000e-01,
+    1.250000000e-01,
+    -6.250000000e-01,
+    2.500000000e-01,
+    -5.000000000e-01,
+    3.750000000e-01,
+    -3.750000000e-01,
+    5.000000000e-01,
+    -2.500000000e-01,
+    6.250000000e-01,
+    -1.250000000e-01,
+    7.500000000e-01,
+    0.000000000e+00,
+    -7.500000000e-01,
+    1.250000000e-01,
+    -6.250000000e-01,
+    2.500000000e-01,
+    -5.000000000e-01,
+    3.750000000e-01,
+    -3.750000000e-01,
+    5.000000000e-01,
+    -2.500000000e-01,
+    6.250000000e-01,
+    -1.250000000e-01,
+];
+const BN2D_Y_TRAIN: [f64; 24] = [
+    -1.450790405e+00,
+    1.724018335e+00,
+    -9.972463846e-01,
+    2.177562475e+00,
+    5.669301152e-01,
+    -4.913394451e-01,
+    4.157487750e-01,
+    -6.425208449e-01,
+    -3.267720461e+00,
+    9.653578997e-01,
+    -2.662994862e+00,
+    1.570083380e+00,
+    1.270474195e+00,
+    -1.450790405e+00,
+    1.724018335e+00,
+    -9.972463846e-01,
+    -3.401580751e-01,
+    5.669301152e-01,
+    -4.913394451e-01,
+    4.157487750e-01,
+    3.606324196e-01,
+    -3.267720461e+00,
+    9.653578997e-01,
+    -2.662994862e+00,
+];
 const BN2D_RUNNING_MEAN: [f64; 3] = [-2.812500112e-02, -3.125000047e-03, 2.187499963e-02];
 const BN2D_RUNNING_VAR: [f64; 3] = [9.195312262e-01, 9.195312262e-01, 9.195312262e-01];
-const BN2D_Y_EVAL: [f64; 24] = [-8.791916370e-01, 4.895254970e-01, -6.836606264e-01, 6.850565672e-01, 2.590786219e-01, -1.971604526e-01, 1.939015985e-01, -2.623374462e-01, -1.567039967e+00, 2.579162717e-01, -1.306331873e+00, 5.186243057e-01, 2.939944863e-01, -8.791916370e-01, 4.895254970e-01, -6.836606264e-01, -1.319834441e-01, 2.590786219e-01, -1.971604526e-01, 1.939015985e-01, -2.791762352e-03, -1.567039967e+00, 2.579162717e-01, -1.306331873e+00];
+const BN2D_Y_EVAL: [f64; 24] = [
+    -8.791916370e-01,
+    4.895254970e-01,
+    -6.836606264e-01,
+    6.850565672e-01,
+    2.590786219e-01,
+    -1.971604526e-01,
+    1.939015985e-01,
+    -2.623374462e-01,
+    -1.567039967e+00,
+    2.579162717e-01,
+    -1.306331873e+00,
+    5.186243057e-01,
+    2.939944863e-01,
+    -8.791916370e-01,
+    4.895254970e-01,
+    -6.836606264e-01,
+    -1.319834441e-01,
+    2.590786219e-01,
+    -1.971604526e-01,
+    1.939015985e-01,
+    -2.791762352e-03,
+    -1.567039967e+00,
+    2.579162717e-01,
+    -1.306331873e+00,
+];
 
 // x1 = torch.tensor([((i*7) % 13)/8 - 0.75 for i in range(12)]).reshape(4, 3) * 2
 // bn1 = torch.nn.BatchNorm1d(3); bn1.weight = [0.5, 1.0, -2.0]; bn1.bias = [0.0, 0.5, 1.0]
 // bn1.train(); bn1(x1) -> BN1D_Y_TRAIN, running stats; bn1.eval(); bn1(x1) -> BN1D_Y_EVAL
-const BN1D_X: [f64; 12] = [-1.500000000e+00, 2.500000000e-01, -1.250000000e+00, 5.000000000e-01, -1.000000000e+00, 7.500000000e-01, -7.500000000e-01, 1.000000000e+00, -5.000000000e-01, 1.250000000e+00, -2.500000000e-01, 1.500000000e+00];
-const BN1D_Y_TRAIN: [f64; 12] = [-6.437234879e-01, 8.429939747e-01, 3.574893951e+00, 2.926015854e-01, -8.719757795e-01, -1.704063416e-01, -2.926015854e-01, 1.871975780e+00, 2.170406342e+00, 6.437234879e-01, 1.570060551e-01, -1.574893951e+00];
+const BN1D_X: [f64; 12] = [
+    -1.500000000e+00,
+    2.500000000e-01,
+    -1.250000000e+00,
+    5.000000000e-01,
+    -1.000000000e+00,
+    7.500000000e-01,
+    -7.500000000e-01,
+    1.000000000e+00,
+    -5.000000000e-01,
+    1.250000000e+00,
+    -2.500000000e-01,
+    1.500000000e+00,
+];
+const BN1D_Y_TRAIN: [f64; 12] = [
+    -6.437234879e-01,
+    8.429939747e-01,
+    3.574893951e+00,
+    2.926015854e-01,
+    -8.719757795e-01,
+    -1.704063416e-01,
+    -2.926015854e-01,
+    1.871975780e+00,
+    2.170406342e+00,
+    6.437234879e-01,
+    1.570060551e-01,
+    -1.574893951e+00,
+];
 const BN1D_RUNNING_MEAN: [f64; 3] = [-1.250000019e-02, 0.000000000e+00, 1.250000019e-02];
 const BN1D_RUNNING_VAR: [f64; 3] = [1.052083373e+00, 9.708333015e-01, 1.052083373e+00];
-const BN1D_Y_EVAL: [f64; 12] = [-7.251031995e-01, 7.537262440e-01, 3.461694956e+00, 2.498254776e-01, -5.149050951e-01, -4.380198419e-01, -3.595049381e-01, 1.514905095e+00, 1.999301910e+00, 6.154237390e-01, 2.462737262e-01, -1.900412798e+00];
+const BN1D_Y_EVAL: [f64; 12] = [
+    -7.251031995e-01,
+    7.537262440e-01,
+    3.461694956e+00,
+    2.498254776e-01,
+    -5.149050951e-01,
+    -4.380198419e-01,
+    -3.595049381e-01,
+    1.514905095e+00,
+    1.999301910e+00,
+    6.154237390e-01,
+    2.462737262e-01,
+    -1.900412798e+00,
+];
 
 #[allow(clippy::too_many_arguments)]
-fn golden(gpu: &Gpu, shape: &[usize], x: &[f64], gamma: &[f64], beta: &[f64], y_train: &[f64], rm: &[f64], rv: &[f64], y_eval: &[f64]) {
+fn golden(
+    gpu: &Gpu,
+    shape: &[usize],
+    x: &[f64],
+    gamma: &[f64],
+    beta: &[f64],
+    y_train: &[f64],
+    rm: &[f64],
+    rv: &[f64],
+    y_eval: &[f64],
+) {
     let c = shape[1];
     let cfg = BnCfg::default();
     let tx = up(gpu, "x", shape, x);
@@ -152,24 +366,69 @@ fn golden(gpu: &Gpu, shape: &[usize], x: &[f64], gamma: &[f64], beta: &[f64], y_
     let tmean = gpu.tensor("mean", &[c]).unwrap();
     let trstd = gpu.tensor("rstd", &[c]).unwrap();
     let ty = gpu.tensor("y", shape).unwrap();
-    gpu.run(&bn::batch_norm_forward_train(gpu, &tx, &tg, &tb, &trm, &trv, &tmean, &trstd, &ty, &cfg).unwrap()).unwrap();
-    assert_close("golden y train", &gpu.read(&ty).unwrap(), y_train, 1e-5, 1e-5);
-    assert_close("golden running_mean", &gpu.read(&trm).unwrap(), rm, 1e-6, 1e-6);
-    assert_close("golden running_var (unbiased)", &gpu.read(&trv).unwrap(), rv, 1e-6, 1e-6);
-    gpu.run_kernel(&bn::batch_norm_forward_eval(gpu, &tx, &tg, &tb, &trm, &trv, &ty, &cfg).unwrap()).unwrap();
+    gpu.run(
+        &bn::batch_norm_forward_train(gpu, &tx, &tg, &tb, &trm, &trv, &tmean, &trstd, &ty, &cfg)
+            .unwrap(),
+    )
+    .unwrap();
+    assert_close(
+        "golden y train",
+        &gpu.read(&ty).unwrap(),
+        y_train,
+        1e-5,
+        1e-5,
+    );
+    assert_close(
+        "golden running_mean",
+        &gpu.read(&trm).unwrap(),
+        rm,
+        1e-6,
+        1e-6,
+    );
+    assert_close(
+        "golden running_var (unbiased)",
+        &gpu.read(&trv).unwrap(),
+        rv,
+        1e-6,
+        1e-6,
+    );
+    gpu.run_kernel(
+        &bn::batch_norm_forward_eval(gpu, &tx, &tg, &tb, &trm, &trv, &ty, &cfg).unwrap(),
+    )
+    .unwrap();
     assert_close("golden y eval", &gpu.read(&ty).unwrap(), y_eval, 1e-5, 1e-5);
 }
 
 #[test]
 fn golden_pytorch_batch_norm_2d() {
     let Some(gpu) = gpu() else { return };
-    golden(gpu, &[2, 3, 2, 2], &BN2D_X, &[1.5, -0.5, 2.0], &[0.25, 0.0, -1.0], &BN2D_Y_TRAIN, &BN2D_RUNNING_MEAN, &BN2D_RUNNING_VAR, &BN2D_Y_EVAL);
+    golden(
+        gpu,
+        &[2, 3, 2, 2],
+        &BN2D_X,
+        &[1.5, -0.5, 2.0],
+        &[0.25, 0.0, -1.0],
+        &BN2D_Y_TRAIN,
+        &BN2D_RUNNING_MEAN,
+        &BN2D_RUNNING_VAR,
+        &BN2D_Y_EVAL,
+    );
 }
 
 #[test]
 fn golden_pytorch_batch_norm_1d() {
     let Some(gpu) = gpu() else { return };
-    golden(gpu, &[4, 3], &BN1D_X, &[0.5, 1.0, -2.0], &[0.0, 0.5, 1.0], &BN1D_Y_TRAIN, &BN1D_RUNNING_MEAN, &BN1D_RUNNING_VAR, &BN1D_Y_EVAL);
+    golden(
+        gpu,
+        &[4, 3],
+        &BN1D_X,
+        &[0.5, 1.0, -2.0],
+        &[0.0, 0.5, 1.0],
+        &BN1D_Y_TRAIN,
+        &BN1D_RUNNING_MEAN,
+        &BN1D_RUNNING_VAR,
+        &BN1D_Y_EVAL,
+    );
 }
 
 #[test]
@@ -183,15 +442,47 @@ fn deterministic_run_to_run() {
     let tg = up(gpu, "gamma", &[c], &s.gamma);
     let tb = up(gpu, "beta", &[c], &s.beta);
     let ch = |n: &str| gpu.tensor(n, &[c]).unwrap();
-    let (trm, trv, tmean, trstd, tdg, tdb) = (ch("rm"), ch("rv"), ch("mean"), ch("rstd"), ch("dg"), ch("db"));
+    let (trm, trv, tmean, trstd, tdg, tdb) = (
+        ch("rm"),
+        ch("rv"),
+        ch("mean"),
+        ch("rstd"),
+        ch("dg"),
+        ch("db"),
+    );
     let ty = gpu.tensor("y", &shape).unwrap();
     let tdx = gpu.tensor("dx", &shape).unwrap();
-    let mut plan = bn::batch_norm_forward_train(gpu, &tx, &tg, &tb, &trm, &trv, &tmean, &trstd, &ty, &BnCfg::default()).unwrap();
-    plan.extend(bn::batch_norm_backward(gpu, &tx, &tdy, &tmean, &trstd, &tg, &tdx, &tdg, &tdb).unwrap());
+    let mut plan = bn::batch_norm_forward_train(
+        gpu,
+        &tx,
+        &tg,
+        &tb,
+        &trm,
+        &trv,
+        &tmean,
+        &trstd,
+        &ty,
+        &BnCfg::default(),
+    )
+    .unwrap();
+    plan.extend(
+        bn::batch_norm_backward(gpu, &tx, &tdy, &tmean, &trstd, &tg, &tdx, &tdg, &tdb).unwrap(),
+    );
     gpu.run(&plan).unwrap();
-    let first = (gpu.read(&ty).unwrap(), gpu.read(&tdx).unwrap(), gpu.read(&tdg).unwrap());
+    let first = (
+        gpu.read(&ty).unwrap(),
+        gpu.read(&tdx).unwrap(),
+        gpu.read(&tdg).unwrap(),
+    );
     gpu.run(&plan).unwrap();
-    assert_eq!(first, (gpu.read(&ty).unwrap(), gpu.read(&tdx).unwrap(), gpu.read(&tdg).unwrap()));
+    assert_eq!(
+        first,
+        (
+            gpu.read(&ty).unwrap(),
+            gpu.read(&tdx).unwrap(),
+            gpu.read(&tdg).unwrap()
+        )
+    );
 }
 
 #[test]
@@ -202,15 +493,23 @@ fn shape_mismatch_is_an_error_naming_the_tensor() {
     let ok = gpu.tensor("ok", &[3]).unwrap();
     let bad = gpu.tensor("gamma_bad", &[4]).unwrap();
     let cfg = BnCfg::default();
-    let e = bn::batch_norm_forward_train(gpu, &x, &bad, &ok, &ok, &ok, &ok, &ok, &y, &cfg).unwrap_err().to_string();
+    let e = bn::batch_norm_forward_train(gpu, &x, &bad, &ok, &ok, &ok, &ok, &ok, &y, &cfg)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("gamma_bad"), "{e}");
     let y_bad = gpu.tensor("y_bad", &[2, 3, 4, 5]).unwrap();
-    let e = bn::batch_norm_forward_eval(gpu, &x, &ok, &ok, &ok, &ok, &y_bad, &cfg).unwrap_err().to_string();
+    let e = bn::batch_norm_forward_eval(gpu, &x, &ok, &ok, &ok, &ok, &y_bad, &cfg)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("y_bad"), "{e}");
     let dx_bad = gpu.tensor("dx_bad", &[2, 3, 4, 3]).unwrap();
-    let e = bn::batch_norm_backward(gpu, &x, &y, &ok, &ok, &ok, &dx_bad, &ok, &ok).unwrap_err().to_string();
+    let e = bn::batch_norm_backward(gpu, &x, &y, &ok, &ok, &ok, &dx_bad, &ok, &ok)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("dx_bad"), "{e}");
     let x1 = gpu.tensor("x_1d_bad", &[5]).unwrap();
-    let e = bn::batch_norm_backward_eval(gpu, &x1, &ok, &ok, &x1, &cfg).unwrap_err().to_string();
+    let e = bn::batch_norm_backward_eval(gpu, &x1, &ok, &ok, &x1, &cfg)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("x_1d_bad"), "{e}");
 }

@@ -41,7 +41,10 @@ pub struct ReduceParams {
 }
 
 pub fn param_structs() -> Vec<super::ParamStruct> {
-    vec![param_struct!(LOSS, LossParams), param_struct!(LOSS, ReduceParams)]
+    vec![
+        param_struct!(LOSS, LossParams),
+        param_struct!(LOSS, ReduceParams),
+    ]
 }
 
 /// Number of first-stage partial sums for `n` elements (depends on `n` only).
@@ -50,17 +53,36 @@ pub fn parts_for(n: usize) -> usize {
 }
 
 fn scalar_out(op: &str, t: &Tensor) -> Result<()> {
-    ensure_shape!(t.numel() == 1, op, "'{}' has shape {:?}, expected [1]", t.name, t.shape);
+    ensure_shape!(
+        t.numel() == 1,
+        op,
+        "'{}' has shape {:?}, expected [1]",
+        t.name,
+        t.shape
+    );
     Ok(())
 }
 
-fn final_stage(gpu: &Gpu, op: &str, part: &Tensor, out: &Tensor, n: usize, parts: usize, scale: f64) -> Result<crate::gpu::Kernel> {
+fn final_stage(
+    gpu: &Gpu,
+    op: &str,
+    part: &Tensor,
+    out: &Tensor,
+    n: usize,
+    parts: usize,
+    scale: f64,
+) -> Result<crate::gpu::Kernel> {
     gpu.kernel(KernelSpec {
         label: format!("{op}.final({})", out.name),
         shader: &LOSS,
         entry: "reduce_final",
         constants: vec![],
-        params: ReduceParams { n: n as u32, parts: parts as u32, scale: scale as f32, _pad: 0 },
+        params: ReduceParams {
+            n: n as u32,
+            parts: parts as u32,
+            scale: scale as f32,
+            _pad: 0,
+        },
         tensors: vec![part, out],
         grid: Grid::Workgroups([1, 1, 1]),
     })
@@ -80,15 +102,33 @@ fn loss(
 ) -> Result<Plan> {
     let n = pred.numel();
     ensure_shape!(n > 0, op, "'{}' is empty", pred.name);
-    ensure_shape!(n <= u32::MAX as usize / 2, op, "'{}' is too large", pred.name);
+    ensure_shape!(
+        n <= u32::MAX as usize / 2,
+        op,
+        "'{}' is too large",
+        pred.name
+    );
     for t in [target, d_pred] {
-        ensure_shape!(t.numel() == n, op, "'{}' has shape {:?}, expected {} elements like '{}' {:?}", t.name, t.shape, n, pred.name, pred.shape);
+        ensure_shape!(
+            t.numel() == n,
+            op,
+            "'{}' has shape {:?}, expected {} elements like '{}' {:?}",
+            t.name,
+            t.shape,
+            n,
+            pred.name,
+            pred.shape
+        );
     }
     scalar_out(op, loss)?;
     let parts = parts_for(n);
     let part = gpu.tensor(&format!("{op}.partials({})", loss.name), &[parts])?;
     let w = weight as f64;
-    let grad_scale = if mode == 0 { w / n as f64 } else { 2.0 * w / n as f64 };
+    let grad_scale = if mode == 0 {
+        w / n as f64
+    } else {
+        2.0 * w / n as f64
+    };
     let mut plan = Plan::new();
     plan.push(gpu.kernel(KernelSpec {
         label: format!("{op}({})", pred.name),
@@ -104,7 +144,10 @@ fn loss(
             _pad: [0; 3],
         },
         tensors: vec![pred, target, d_pred, &part],
-        grid: Grid::Threads { n: parts as u64, wg: WG },
+        grid: Grid::Threads {
+            n: parts as u64,
+            wg: WG,
+        },
     })?);
     plan.push(final_stage(gpu, op, &part, loss, n, parts, w / n as f64)?);
     Ok(plan)
@@ -112,25 +155,77 @@ fn loss(
 
 /// `loss[0] = weight * mean(|pred - target|)`, `d_pred = weight * sign(pred - target) / n`
 /// (overwritten; sign(0) = 0 as in PyTorch). pred, target, d_pred: n elements; loss: [1].
-pub fn l1_loss(gpu: &Gpu, pred: &Tensor, target: &Tensor, loss_out: &Tensor, d_pred: &Tensor, weight: f32) -> Result<Plan> {
-    loss(gpu, "l1_loss", 0, false, pred, target, loss_out, d_pred, weight)
+pub fn l1_loss(
+    gpu: &Gpu,
+    pred: &Tensor,
+    target: &Tensor,
+    loss_out: &Tensor,
+    d_pred: &Tensor,
+    weight: f32,
+) -> Result<Plan> {
+    loss(
+        gpu, "l1_loss", 0, false, pred, target, loss_out, d_pred, weight,
+    )
 }
 
 /// [`l1_loss`] that ADDS its gradient into `d_pred` (`d_pred += grad`).
-pub fn l1_loss_acc(gpu: &Gpu, pred: &Tensor, target: &Tensor, loss_out: &Tensor, d_pred: &Tensor, weight: f32) -> Result<Plan> {
-    loss(gpu, "l1_loss_acc", 0, true, pred, target, loss_out, d_pred, weight)
+pub fn l1_loss_acc(
+    gpu: &Gpu,
+    pred: &Tensor,
+    target: &Tensor,
+    loss_out: &Tensor,
+    d_pred: &Tensor,
+    weight: f32,
+) -> Result<Plan> {
+    loss(
+        gpu,
+        "l1_loss_acc",
+        0,
+        true,
+        pred,
+        target,
+        loss_out,
+        d_pred,
+        weight,
+    )
 }
 
 /// Mean squared error: `loss[0] = weight * mean((pred - target)^2)`,
 /// `d_pred = 2 * weight * (pred - target) / n` (overwritten).
 /// pred, target, d_pred: n elements; loss: [1].
-pub fn l2_loss(gpu: &Gpu, pred: &Tensor, target: &Tensor, loss_out: &Tensor, d_pred: &Tensor, weight: f32) -> Result<Plan> {
-    loss(gpu, "l2_loss", 1, false, pred, target, loss_out, d_pred, weight)
+pub fn l2_loss(
+    gpu: &Gpu,
+    pred: &Tensor,
+    target: &Tensor,
+    loss_out: &Tensor,
+    d_pred: &Tensor,
+    weight: f32,
+) -> Result<Plan> {
+    loss(
+        gpu, "l2_loss", 1, false, pred, target, loss_out, d_pred, weight,
+    )
 }
 
 /// [`l2_loss`] that ADDS its gradient into `d_pred` (`d_pred += grad`).
-pub fn l2_loss_acc(gpu: &Gpu, pred: &Tensor, target: &Tensor, loss_out: &Tensor, d_pred: &Tensor, weight: f32) -> Result<Plan> {
-    loss(gpu, "l2_loss_acc", 1, true, pred, target, loss_out, d_pred, weight)
+pub fn l2_loss_acc(
+    gpu: &Gpu,
+    pred: &Tensor,
+    target: &Tensor,
+    loss_out: &Tensor,
+    d_pred: &Tensor,
+    weight: f32,
+) -> Result<Plan> {
+    loss(
+        gpu,
+        "l2_loss_acc",
+        1,
+        true,
+        pred,
+        target,
+        loss_out,
+        d_pred,
+        weight,
+    )
 }
 
 fn reduce(gpu: &Gpu, op: &str, x: &Tensor, out: &Tensor, mean: bool) -> Result<Plan> {
@@ -146,9 +241,17 @@ fn reduce(gpu: &Gpu, op: &str, x: &Tensor, out: &Tensor, mean: bool) -> Result<P
         shader: &LOSS,
         entry: "sum_partial",
         constants: vec![("WG", WG as f64)],
-        params: ReduceParams { n: n as u32, parts: parts as u32, scale: 1.0, _pad: 0 },
+        params: ReduceParams {
+            n: n as u32,
+            parts: parts as u32,
+            scale: 1.0,
+            _pad: 0,
+        },
         tensors: vec![x, &part],
-        grid: Grid::Threads { n: parts as u64, wg: WG },
+        grid: Grid::Threads {
+            n: parts as u64,
+            wg: WG,
+        },
     })?);
     plan.push(final_stage(gpu, op, &part, out, n, parts, scale)?);
     Ok(plan)
@@ -169,7 +272,13 @@ pub mod cpu {
     /// (weight * mean|p - t|, gradient).
     pub fn l1_loss(pred: &[f64], target: &[f64], weight: f64) -> (f64, Vec<f64>) {
         let n = pred.len() as f64;
-        let l = pred.iter().zip(target).map(|(p, t)| (p - t).abs()).sum::<f64>() / n * weight;
+        let l = pred
+            .iter()
+            .zip(target)
+            .map(|(p, t)| (p - t).abs())
+            .sum::<f64>()
+            / n
+            * weight;
         let g = pred
             .iter()
             .zip(target)
@@ -190,8 +299,18 @@ pub mod cpu {
     /// (weight * mean (p - t)^2, gradient).
     pub fn l2_loss(pred: &[f64], target: &[f64], weight: f64) -> (f64, Vec<f64>) {
         let n = pred.len() as f64;
-        let l = pred.iter().zip(target).map(|(p, t)| (p - t) * (p - t)).sum::<f64>() / n * weight;
-        let g = pred.iter().zip(target).map(|(p, t)| 2.0 * (p - t) * weight / n).collect();
+        let l = pred
+            .iter()
+            .zip(target)
+            .map(|(p, t)| (p - t) * (p - t))
+            .sum::<f64>()
+            / n
+            * weight;
+        let g = pred
+            .iter()
+            .zip(target)
+            .map(|(p, t)| 2.0 * (p - t) * weight / n)
+            .collect();
         (l, g)
     }
     pub fn sum(x: &[f64]) -> f64 {
