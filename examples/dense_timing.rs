@@ -1,5 +1,5 @@
 //! Timing of the dense ops on the current adapter (GPU timestamps).
-//! `cargo run --release --example dense_timing [-- matmul|norm|adam|loss|all] [col_tile_r col_tile_c row_tile_r row_tile_c wg target min_k]`
+//! `cargo run --release --example dense_timing [-- matmul|norm|adam|loss|all] [col_tile_r col_tile_c row_tile_r row_tile_c wg target min_k k_tile_r k_tile_c]`
 
 use geoaware::gpu::{AdapterRequest, Gpu, Plan, Tensor};
 use geoaware::ops::{adam, loss, matmul as mm, norm};
@@ -21,7 +21,9 @@ fn time(gpu: &Gpu, plan: &Plan, reps: usize) -> f64 {
             let one = Plan {
                 steps: vec![s.clone()],
             };
-            gpu.time_plan(&one, reps).unwrap().expect("timestamps")[0]
+            (0..reps)
+                .map(|_| gpu.time_plan(&one, 1).unwrap().expect("timestamps")[0])
+                .fold(f64::MAX, f64::min)
         })
         .sum()
 }
@@ -35,6 +37,7 @@ fn main() {
     let num = |i: usize| args.get(i).and_then(|s| s.parse::<u32>().ok());
     if let (Some(r), Some(c)) = (num(1), num(2)) {
         opt.tuning.col_tile = (r, c);
+        opt.tuning.small_rows_tile = None;
     }
     if let (Some(r), Some(c)) = (num(3), num(4)) {
         opt.tuning.row_tile = (r, c);
@@ -48,7 +51,7 @@ fn main() {
     if let Some(v) = num(7) {
         opt.tuning.min_k_chunk = v;
     }
-    let reps = 5;
+    let reps = 7; // minimum of 7 (the machine is shared)
     if what == "matmul" || what == "all" {
         println!("tuning {:?}", opt.tuning);
         for &(m, k, n) in &[

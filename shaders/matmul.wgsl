@@ -1086,6 +1086,648 @@ fn mm_tile_r4c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
         if (j4 + 3u < tp.cols4) { tc[o + 3u] = c33; }
     }
 }
+// Interleaved split-K, 1 rows x 16 columns per invocation: the
+// invocations of a workgroup share one output block and split the inner
+// dimension by vec4 groups (k = 4*s, 4*(s + S), ..; S = splits), so that
+// neighbouring invocations read neighbouring addresses. Plane s of the
+// partials holds split s; split 0 also takes the scalar tail.
+@compute @workgroup_size(WG, 1, 1)
+fn mm_ktile_r1c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let s = wid.x * WG + lid.x;
+    let splits = nwg.x * WG;
+    let j4 = wid.z * 4u;
+    let r0 = wid.y * 1u;
+    if (j4 >= tp.cols4 || r0 >= tp.rows) { return; }
+    let k4 = tp.inner & ~3u;
+    let jc0 = min(j4 + 0u, tp.cols4 - 1u);
+    let jc1 = min(j4 + 1u, tp.cols4 - 1u);
+    let jc2 = min(j4 + 2u, tp.cols4 - 1u);
+    let jc3 = min(j4 + 3u, tp.cols4 - 1u);
+    let ar0 = min(r0 + 0u, tp.rows - 1u) * tp.lda;
+    var c00 = vec4<f32>(0.0);
+    var c01 = vec4<f32>(0.0);
+    var c02 = vec4<f32>(0.0);
+    var c03 = vec4<f32>(0.0);
+    for (var k = 4u * s; k < k4; k += 4u * splits) {
+        let a0 = ta[(ar0 + k) >> 2u];
+        let bo0 = (k + 0u) * tp.ldb4;
+        let b00 = tb[bo0 + jc0];
+        let b01 = tb[bo0 + jc1];
+        let b02 = tb[bo0 + jc2];
+        let b03 = tb[bo0 + jc3];
+        let bo1 = (k + 1u) * tp.ldb4;
+        let b10 = tb[bo1 + jc0];
+        let b11 = tb[bo1 + jc1];
+        let b12 = tb[bo1 + jc2];
+        let b13 = tb[bo1 + jc3];
+        let bo2 = (k + 2u) * tp.ldb4;
+        let b20 = tb[bo2 + jc0];
+        let b21 = tb[bo2 + jc1];
+        let b22 = tb[bo2 + jc2];
+        let b23 = tb[bo2 + jc3];
+        let bo3 = (k + 3u) * tp.ldb4;
+        let b30 = tb[bo3 + jc0];
+        let b31 = tb[bo3 + jc1];
+        let b32 = tb[bo3 + jc2];
+        let b33 = tb[bo3 + jc3];
+        c00 = fma(vec4<f32>(a0.x), b00, c00);
+        c01 = fma(vec4<f32>(a0.x), b01, c01);
+        c02 = fma(vec4<f32>(a0.x), b02, c02);
+        c03 = fma(vec4<f32>(a0.x), b03, c03);
+        c00 = fma(vec4<f32>(a0.y), b10, c00);
+        c01 = fma(vec4<f32>(a0.y), b11, c01);
+        c02 = fma(vec4<f32>(a0.y), b12, c02);
+        c03 = fma(vec4<f32>(a0.y), b13, c03);
+        c00 = fma(vec4<f32>(a0.z), b20, c00);
+        c01 = fma(vec4<f32>(a0.z), b21, c01);
+        c02 = fma(vec4<f32>(a0.z), b22, c02);
+        c03 = fma(vec4<f32>(a0.z), b23, c03);
+        c00 = fma(vec4<f32>(a0.w), b30, c00);
+        c01 = fma(vec4<f32>(a0.w), b31, c01);
+        c02 = fma(vec4<f32>(a0.w), b32, c02);
+        c03 = fma(vec4<f32>(a0.w), b33, c03);
+    }
+    if (s == 0u) {
+        for (var k = k4; k < tp.inner; k += 1u) {
+            let bo = k * tp.ldb4;
+            let b0 = tb[bo + jc0];
+            let b1 = tb[bo + jc1];
+            let b2 = tb[bo + jc2];
+            let b3 = tb[bo + jc3];
+            let a0 = ta[(ar0 + k) >> 2u][(ar0 + k) & 3u];
+            c00 = fma(vec4<f32>(a0), b0, c00);
+            c01 = fma(vec4<f32>(a0), b1, c01);
+            c02 = fma(vec4<f32>(a0), b2, c02);
+            c03 = fma(vec4<f32>(a0), b3, c03);
+        }
+    }
+    let plane = s * tp.rows;
+    if (r0 + 0u < tp.rows) {
+        let o = (plane + r0 + 0u) * tp.cols4 + j4;
+        tc[o] = c00;
+        if (j4 + 1u < tp.cols4) { tc[o + 1u] = c01; }
+        if (j4 + 2u < tp.cols4) { tc[o + 2u] = c02; }
+        if (j4 + 3u < tp.cols4) { tc[o + 3u] = c03; }
+    }
+}
+// Interleaved split-K, 2 rows x 16 columns per invocation: the
+// invocations of a workgroup share one output block and split the inner
+// dimension by vec4 groups (k = 4*s, 4*(s + S), ..; S = splits), so that
+// neighbouring invocations read neighbouring addresses. Plane s of the
+// partials holds split s; split 0 also takes the scalar tail.
+@compute @workgroup_size(WG, 1, 1)
+fn mm_ktile_r2c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let s = wid.x * WG + lid.x;
+    let splits = nwg.x * WG;
+    let j4 = wid.z * 4u;
+    let r0 = wid.y * 2u;
+    if (j4 >= tp.cols4 || r0 >= tp.rows) { return; }
+    let k4 = tp.inner & ~3u;
+    let jc0 = min(j4 + 0u, tp.cols4 - 1u);
+    let jc1 = min(j4 + 1u, tp.cols4 - 1u);
+    let jc2 = min(j4 + 2u, tp.cols4 - 1u);
+    let jc3 = min(j4 + 3u, tp.cols4 - 1u);
+    let ar0 = min(r0 + 0u, tp.rows - 1u) * tp.lda;
+    let ar1 = min(r0 + 1u, tp.rows - 1u) * tp.lda;
+    var c00 = vec4<f32>(0.0);
+    var c01 = vec4<f32>(0.0);
+    var c02 = vec4<f32>(0.0);
+    var c03 = vec4<f32>(0.0);
+    var c10 = vec4<f32>(0.0);
+    var c11 = vec4<f32>(0.0);
+    var c12 = vec4<f32>(0.0);
+    var c13 = vec4<f32>(0.0);
+    for (var k = 4u * s; k < k4; k += 4u * splits) {
+        let a0 = ta[(ar0 + k) >> 2u];
+        let a1 = ta[(ar1 + k) >> 2u];
+        let bo0 = (k + 0u) * tp.ldb4;
+        let b00 = tb[bo0 + jc0];
+        let b01 = tb[bo0 + jc1];
+        let b02 = tb[bo0 + jc2];
+        let b03 = tb[bo0 + jc3];
+        let bo1 = (k + 1u) * tp.ldb4;
+        let b10 = tb[bo1 + jc0];
+        let b11 = tb[bo1 + jc1];
+        let b12 = tb[bo1 + jc2];
+        let b13 = tb[bo1 + jc3];
+        let bo2 = (k + 2u) * tp.ldb4;
+        let b20 = tb[bo2 + jc0];
+        let b21 = tb[bo2 + jc1];
+        let b22 = tb[bo2 + jc2];
+        let b23 = tb[bo2 + jc3];
+        let bo3 = (k + 3u) * tp.ldb4;
+        let b30 = tb[bo3 + jc0];
+        let b31 = tb[bo3 + jc1];
+        let b32 = tb[bo3 + jc2];
+        let b33 = tb[bo3 + jc3];
+        c00 = fma(vec4<f32>(a0.x), b00, c00);
+        c01 = fma(vec4<f32>(a0.x), b01, c01);
+        c02 = fma(vec4<f32>(a0.x), b02, c02);
+        c03 = fma(vec4<f32>(a0.x), b03, c03);
+        c10 = fma(vec4<f32>(a1.x), b00, c10);
+        c11 = fma(vec4<f32>(a1.x), b01, c11);
+        c12 = fma(vec4<f32>(a1.x), b02, c12);
+        c13 = fma(vec4<f32>(a1.x), b03, c13);
+        c00 = fma(vec4<f32>(a0.y), b10, c00);
+        c01 = fma(vec4<f32>(a0.y), b11, c01);
+        c02 = fma(vec4<f32>(a0.y), b12, c02);
+        c03 = fma(vec4<f32>(a0.y), b13, c03);
+        c10 = fma(vec4<f32>(a1.y), b10, c10);
+        c11 = fma(vec4<f32>(a1.y), b11, c11);
+        c12 = fma(vec4<f32>(a1.y), b12, c12);
+        c13 = fma(vec4<f32>(a1.y), b13, c13);
+        c00 = fma(vec4<f32>(a0.z), b20, c00);
+        c01 = fma(vec4<f32>(a0.z), b21, c01);
+        c02 = fma(vec4<f32>(a0.z), b22, c02);
+        c03 = fma(vec4<f32>(a0.z), b23, c03);
+        c10 = fma(vec4<f32>(a1.z), b20, c10);
+        c11 = fma(vec4<f32>(a1.z), b21, c11);
+        c12 = fma(vec4<f32>(a1.z), b22, c12);
+        c13 = fma(vec4<f32>(a1.z), b23, c13);
+        c00 = fma(vec4<f32>(a0.w), b30, c00);
+        c01 = fma(vec4<f32>(a0.w), b31, c01);
+        c02 = fma(vec4<f32>(a0.w), b32, c02);
+        c03 = fma(vec4<f32>(a0.w), b33, c03);
+        c10 = fma(vec4<f32>(a1.w), b30, c10);
+        c11 = fma(vec4<f32>(a1.w), b31, c11);
+        c12 = fma(vec4<f32>(a1.w), b32, c12);
+        c13 = fma(vec4<f32>(a1.w), b33, c13);
+    }
+    if (s == 0u) {
+        for (var k = k4; k < tp.inner; k += 1u) {
+            let bo = k * tp.ldb4;
+            let b0 = tb[bo + jc0];
+            let b1 = tb[bo + jc1];
+            let b2 = tb[bo + jc2];
+            let b3 = tb[bo + jc3];
+            let a0 = ta[(ar0 + k) >> 2u][(ar0 + k) & 3u];
+            c00 = fma(vec4<f32>(a0), b0, c00);
+            c01 = fma(vec4<f32>(a0), b1, c01);
+            c02 = fma(vec4<f32>(a0), b2, c02);
+            c03 = fma(vec4<f32>(a0), b3, c03);
+            let a1 = ta[(ar1 + k) >> 2u][(ar1 + k) & 3u];
+            c10 = fma(vec4<f32>(a1), b0, c10);
+            c11 = fma(vec4<f32>(a1), b1, c11);
+            c12 = fma(vec4<f32>(a1), b2, c12);
+            c13 = fma(vec4<f32>(a1), b3, c13);
+        }
+    }
+    let plane = s * tp.rows;
+    if (r0 + 0u < tp.rows) {
+        let o = (plane + r0 + 0u) * tp.cols4 + j4;
+        tc[o] = c00;
+        if (j4 + 1u < tp.cols4) { tc[o + 1u] = c01; }
+        if (j4 + 2u < tp.cols4) { tc[o + 2u] = c02; }
+        if (j4 + 3u < tp.cols4) { tc[o + 3u] = c03; }
+    }
+    if (r0 + 1u < tp.rows) {
+        let o = (plane + r0 + 1u) * tp.cols4 + j4;
+        tc[o] = c10;
+        if (j4 + 1u < tp.cols4) { tc[o + 1u] = c11; }
+        if (j4 + 2u < tp.cols4) { tc[o + 2u] = c12; }
+        if (j4 + 3u < tp.cols4) { tc[o + 3u] = c13; }
+    }
+}
+// Interleaved split-K, 4 rows x 16 columns per invocation: the
+// invocations of a workgroup share one output block and split the inner
+// dimension by vec4 groups (k = 4*s, 4*(s + S), ..; S = splits), so that
+// neighbouring invocations read neighbouring addresses. Plane s of the
+// partials holds split s; split 0 also takes the scalar tail.
+@compute @workgroup_size(WG, 1, 1)
+fn mm_ktile_r4c4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let s = wid.x * WG + lid.x;
+    let splits = nwg.x * WG;
+    let j4 = wid.z * 4u;
+    let r0 = wid.y * 4u;
+    if (j4 >= tp.cols4 || r0 >= tp.rows) { return; }
+    let k4 = tp.inner & ~3u;
+    let jc0 = min(j4 + 0u, tp.cols4 - 1u);
+    let jc1 = min(j4 + 1u, tp.cols4 - 1u);
+    let jc2 = min(j4 + 2u, tp.cols4 - 1u);
+    let jc3 = min(j4 + 3u, tp.cols4 - 1u);
+    let ar0 = min(r0 + 0u, tp.rows - 1u) * tp.lda;
+    let ar1 = min(r0 + 1u, tp.rows - 1u) * tp.lda;
+    let ar2 = min(r0 + 2u, tp.rows - 1u) * tp.lda;
+    let ar3 = min(r0 + 3u, tp.rows - 1u) * tp.lda;
+    var c00 = vec4<f32>(0.0);
+    var c01 = vec4<f32>(0.0);
+    var c02 = vec4<f32>(0.0);
+    var c03 = vec4<f32>(0.0);
+    var c10 = vec4<f32>(0.0);
+    var c11 = vec4<f32>(0.0);
+    var c12 = vec4<f32>(0.0);
+    var c13 = vec4<f32>(0.0);
+    var c20 = vec4<f32>(0.0);
+    var c21 = vec4<f32>(0.0);
+    var c22 = vec4<f32>(0.0);
+    var c23 = vec4<f32>(0.0);
+    var c30 = vec4<f32>(0.0);
+    var c31 = vec4<f32>(0.0);
+    var c32 = vec4<f32>(0.0);
+    var c33 = vec4<f32>(0.0);
+    for (var k = 4u * s; k < k4; k += 4u * splits) {
+        let a0 = ta[(ar0 + k) >> 2u];
+        let a1 = ta[(ar1 + k) >> 2u];
+        let a2 = ta[(ar2 + k) >> 2u];
+        let a3 = ta[(ar3 + k) >> 2u];
+        let bo0 = (k + 0u) * tp.ldb4;
+        let b00 = tb[bo0 + jc0];
+        let b01 = tb[bo0 + jc1];
+        let b02 = tb[bo0 + jc2];
+        let b03 = tb[bo0 + jc3];
+        let bo1 = (k + 1u) * tp.ldb4;
+        let b10 = tb[bo1 + jc0];
+        let b11 = tb[bo1 + jc1];
+        let b12 = tb[bo1 + jc2];
+        let b13 = tb[bo1 + jc3];
+        let bo2 = (k + 2u) * tp.ldb4;
+        let b20 = tb[bo2 + jc0];
+        let b21 = tb[bo2 + jc1];
+        let b22 = tb[bo2 + jc2];
+        let b23 = tb[bo2 + jc3];
+        let bo3 = (k + 3u) * tp.ldb4;
+        let b30 = tb[bo3 + jc0];
+        let b31 = tb[bo3 + jc1];
+        let b32 = tb[bo3 + jc2];
+        let b33 = tb[bo3 + jc3];
+        c00 = fma(vec4<f32>(a0.x), b00, c00);
+        c01 = fma(vec4<f32>(a0.x), b01, c01);
+        c02 = fma(vec4<f32>(a0.x), b02, c02);
+        c03 = fma(vec4<f32>(a0.x), b03, c03);
+        c10 = fma(vec4<f32>(a1.x), b00, c10);
+        c11 = fma(vec4<f32>(a1.x), b01, c11);
+        c12 = fma(vec4<f32>(a1.x), b02, c12);
+        c13 = fma(vec4<f32>(a1.x), b03, c13);
+        c20 = fma(vec4<f32>(a2.x), b00, c20);
+        c21 = fma(vec4<f32>(a2.x), b01, c21);
+        c22 = fma(vec4<f32>(a2.x), b02, c22);
+        c23 = fma(vec4<f32>(a2.x), b03, c23);
+        c30 = fma(vec4<f32>(a3.x), b00, c30);
+        c31 = fma(vec4<f32>(a3.x), b01, c31);
+        c32 = fma(vec4<f32>(a3.x), b02, c32);
+        c33 = fma(vec4<f32>(a3.x), b03, c33);
+        c00 = fma(vec4<f32>(a0.y), b10, c00);
+        c01 = fma(vec4<f32>(a0.y), b11, c01);
+        c02 = fma(vec4<f32>(a0.y), b12, c02);
+        c03 = fma(vec4<f32>(a0.y), b13, c03);
+        c10 = fma(vec4<f32>(a1.y), b10, c10);
+        c11 = fma(vec4<f32>(a1.y), b11, c11);
+        c12 = fma(vec4<f32>(a1.y), b12, c12);
+        c13 = fma(vec4<f32>(a1.y), b13, c13);
+        c20 = fma(vec4<f32>(a2.y), b10, c20);
+        c21 = fma(vec4<f32>(a2.y), b11, c21);
+        c22 = fma(vec4<f32>(a2.y), b12, c22);
+        c23 = fma(vec4<f32>(a2.y), b13, c23);
+        c30 = fma(vec4<f32>(a3.y), b10, c30);
+        c31 = fma(vec4<f32>(a3.y), b11, c31);
+        c32 = fma(vec4<f32>(a3.y), b12, c32);
+        c33 = fma(vec4<f32>(a3.y), b13, c33);
+        c00 = fma(vec4<f32>(a0.z), b20, c00);
+        c01 = fma(vec4<f32>(a0.z), b21, c01);
+        c02 = fma(vec4<f32>(a0.z), b22, c02);
+        c03 = fma(vec4<f32>(a0.z), b23, c03);
+        c10 = fma(vec4<f32>(a1.z), b20, c10);
+        c11 = fma(vec4<f32>(a1.z), b21, c11);
+        c12 = fma(vec4<f32>(a1.z), b22, c12);
+        c13 = fma(vec4<f32>(a1.z), b23, c13);
+        c20 = fma(vec4<f32>(a2.z), b20, c20);
+        c21 = fma(vec4<f32>(a2.z), b21, c21);
+        c22 = fma(vec4<f32>(a2.z), b22, c22);
+        c23 = fma(vec4<f32>(a2.z), b23, c23);
+        c30 = fma(vec4<f32>(a3.z), b20, c30);
+        c31 = fma(vec4<f32>(a3.z), b21, c31);
+        c32 = fma(vec4<f32>(a3.z), b22, c32);
+        c33 = fma(vec4<f32>(a3.z), b23, c33);
+        c00 = fma(vec4<f32>(a0.w), b30, c00);
+        c01 = fma(vec4<f32>(a0.w), b31, c01);
+        c02 = fma(vec4<f32>(a0.w), b32, c02);
+        c03 = fma(vec4<f32>(a0.w), b33, c03);
+        c10 = fma(vec4<f32>(a1.w), b30, c10);
+        c11 = fma(vec4<f32>(a1.w), b31, c11);
+        c12 = fma(vec4<f32>(a1.w), b32, c12);
+        c13 = fma(vec4<f32>(a1.w), b33, c13);
+        c20 = fma(vec4<f32>(a2.w), b30, c20);
+        c21 = fma(vec4<f32>(a2.w), b31, c21);
+        c22 = fma(vec4<f32>(a2.w), b32, c22);
+        c23 = fma(vec4<f32>(a2.w), b33, c23);
+        c30 = fma(vec4<f32>(a3.w), b30, c30);
+        c31 = fma(vec4<f32>(a3.w), b31, c31);
+        c32 = fma(vec4<f32>(a3.w), b32, c32);
+        c33 = fma(vec4<f32>(a3.w), b33, c33);
+    }
+    if (s == 0u) {
+        for (var k = k4; k < tp.inner; k += 1u) {
+            let bo = k * tp.ldb4;
+            let b0 = tb[bo + jc0];
+            let b1 = tb[bo + jc1];
+            let b2 = tb[bo + jc2];
+            let b3 = tb[bo + jc3];
+            let a0 = ta[(ar0 + k) >> 2u][(ar0 + k) & 3u];
+            c00 = fma(vec4<f32>(a0), b0, c00);
+            c01 = fma(vec4<f32>(a0), b1, c01);
+            c02 = fma(vec4<f32>(a0), b2, c02);
+            c03 = fma(vec4<f32>(a0), b3, c03);
+            let a1 = ta[(ar1 + k) >> 2u][(ar1 + k) & 3u];
+            c10 = fma(vec4<f32>(a1), b0, c10);
+            c11 = fma(vec4<f32>(a1), b1, c11);
+            c12 = fma(vec4<f32>(a1), b2, c12);
+            c13 = fma(vec4<f32>(a1), b3, c13);
+            let a2 = ta[(ar2 + k) >> 2u][(ar2 + k) & 3u];
+            c20 = fma(vec4<f32>(a2), b0, c20);
+            c21 = fma(vec4<f32>(a2), b1, c21);
+            c22 = fma(vec4<f32>(a2), b2, c22);
+            c23 = fma(vec4<f32>(a2), b3, c23);
+            let a3 = ta[(ar3 + k) >> 2u][(ar3 + k) & 3u];
+            c30 = fma(vec4<f32>(a3), b0, c30);
+            c31 = fma(vec4<f32>(a3), b1, c31);
+            c32 = fma(vec4<f32>(a3), b2, c32);
+            c33 = fma(vec4<f32>(a3), b3, c33);
+        }
+    }
+    let plane = s * tp.rows;
+    if (r0 + 0u < tp.rows) {
+        let o = (plane + r0 + 0u) * tp.cols4 + j4;
+        tc[o] = c00;
+        if (j4 + 1u < tp.cols4) { tc[o + 1u] = c01; }
+        if (j4 + 2u < tp.cols4) { tc[o + 2u] = c02; }
+        if (j4 + 3u < tp.cols4) { tc[o + 3u] = c03; }
+    }
+    if (r0 + 1u < tp.rows) {
+        let o = (plane + r0 + 1u) * tp.cols4 + j4;
+        tc[o] = c10;
+        if (j4 + 1u < tp.cols4) { tc[o + 1u] = c11; }
+        if (j4 + 2u < tp.cols4) { tc[o + 2u] = c12; }
+        if (j4 + 3u < tp.cols4) { tc[o + 3u] = c13; }
+    }
+    if (r0 + 2u < tp.rows) {
+        let o = (plane + r0 + 2u) * tp.cols4 + j4;
+        tc[o] = c20;
+        if (j4 + 1u < tp.cols4) { tc[o + 1u] = c21; }
+        if (j4 + 2u < tp.cols4) { tc[o + 2u] = c22; }
+        if (j4 + 3u < tp.cols4) { tc[o + 3u] = c23; }
+    }
+    if (r0 + 3u < tp.rows) {
+        let o = (plane + r0 + 3u) * tp.cols4 + j4;
+        tc[o] = c30;
+        if (j4 + 1u < tp.cols4) { tc[o + 1u] = c31; }
+        if (j4 + 2u < tp.cols4) { tc[o + 2u] = c32; }
+        if (j4 + 3u < tp.cols4) { tc[o + 3u] = c33; }
+    }
+}
+// Interleaved split-K, 4 rows x 8 columns per invocation: the
+// invocations of a workgroup share one output block and split the inner
+// dimension by vec4 groups (k = 4*s, 4*(s + S), ..; S = splits), so that
+// neighbouring invocations read neighbouring addresses. Plane s of the
+// partials holds split s; split 0 also takes the scalar tail.
+@compute @workgroup_size(WG, 1, 1)
+fn mm_ktile_r4c2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let s = wid.x * WG + lid.x;
+    let splits = nwg.x * WG;
+    let j4 = wid.z * 2u;
+    let r0 = wid.y * 4u;
+    if (j4 >= tp.cols4 || r0 >= tp.rows) { return; }
+    let k4 = tp.inner & ~3u;
+    let jc0 = min(j4 + 0u, tp.cols4 - 1u);
+    let jc1 = min(j4 + 1u, tp.cols4 - 1u);
+    let ar0 = min(r0 + 0u, tp.rows - 1u) * tp.lda;
+    let ar1 = min(r0 + 1u, tp.rows - 1u) * tp.lda;
+    let ar2 = min(r0 + 2u, tp.rows - 1u) * tp.lda;
+    let ar3 = min(r0 + 3u, tp.rows - 1u) * tp.lda;
+    var c00 = vec4<f32>(0.0);
+    var c01 = vec4<f32>(0.0);
+    var c10 = vec4<f32>(0.0);
+    var c11 = vec4<f32>(0.0);
+    var c20 = vec4<f32>(0.0);
+    var c21 = vec4<f32>(0.0);
+    var c30 = vec4<f32>(0.0);
+    var c31 = vec4<f32>(0.0);
+    for (var k = 4u * s; k < k4; k += 4u * splits) {
+        let a0 = ta[(ar0 + k) >> 2u];
+        let a1 = ta[(ar1 + k) >> 2u];
+        let a2 = ta[(ar2 + k) >> 2u];
+        let a3 = ta[(ar3 + k) >> 2u];
+        let bo0 = (k + 0u) * tp.ldb4;
+        let b00 = tb[bo0 + jc0];
+        let b01 = tb[bo0 + jc1];
+        let bo1 = (k + 1u) * tp.ldb4;
+        let b10 = tb[bo1 + jc0];
+        let b11 = tb[bo1 + jc1];
+        let bo2 = (k + 2u) * tp.ldb4;
+        let b20 = tb[bo2 + jc0];
+        let b21 = tb[bo2 + jc1];
+        let bo3 = (k + 3u) * tp.ldb4;
+        let b30 = tb[bo3 + jc0];
+        let b31 = tb[bo3 + jc1];
+        c00 = fma(vec4<f32>(a0.x), b00, c00);
+        c01 = fma(vec4<f32>(a0.x), b01, c01);
+        c10 = fma(vec4<f32>(a1.x), b00, c10);
+        c11 = fma(vec4<f32>(a1.x), b01, c11);
+        c20 = fma(vec4<f32>(a2.x), b00, c20);
+        c21 = fma(vec4<f32>(a2.x), b01, c21);
+        c30 = fma(vec4<f32>(a3.x), b00, c30);
+        c31 = fma(vec4<f32>(a3.x), b01, c31);
+        c00 = fma(vec4<f32>(a0.y), b10, c00);
+        c01 = fma(vec4<f32>(a0.y), b11, c01);
+        c10 = fma(vec4<f32>(a1.y), b10, c10);
+        c11 = fma(vec4<f32>(a1.y), b11, c11);
+        c20 = fma(vec4<f32>(a2.y), b10, c20);
+        c21 = fma(vec4<f32>(a2.y), b11, c21);
+        c30 = fma(vec4<f32>(a3.y), b10, c30);
+        c31 = fma(vec4<f32>(a3.y), b11, c31);
+        c00 = fma(vec4<f32>(a0.z), b20, c00);
+        c01 = fma(vec4<f32>(a0.z), b21, c01);
+        c10 = fma(vec4<f32>(a1.z), b20, c10);
+        c11 = fma(vec4<f32>(a1.z), b21, c11);
+        c20 = fma(vec4<f32>(a2.z), b20, c20);
+        c21 = fma(vec4<f32>(a2.z), b21, c21);
+        c30 = fma(vec4<f32>(a3.z), b20, c30);
+        c31 = fma(vec4<f32>(a3.z), b21, c31);
+        c00 = fma(vec4<f32>(a0.w), b30, c00);
+        c01 = fma(vec4<f32>(a0.w), b31, c01);
+        c10 = fma(vec4<f32>(a1.w), b30, c10);
+        c11 = fma(vec4<f32>(a1.w), b31, c11);
+        c20 = fma(vec4<f32>(a2.w), b30, c20);
+        c21 = fma(vec4<f32>(a2.w), b31, c21);
+        c30 = fma(vec4<f32>(a3.w), b30, c30);
+        c31 = fma(vec4<f32>(a3.w), b31, c31);
+    }
+    if (s == 0u) {
+        for (var k = k4; k < tp.inner; k += 1u) {
+            let bo = k * tp.ldb4;
+            let b0 = tb[bo + jc0];
+            let b1 = tb[bo + jc1];
+            let a0 = ta[(ar0 + k) >> 2u][(ar0 + k) & 3u];
+            c00 = fma(vec4<f32>(a0), b0, c00);
+            c01 = fma(vec4<f32>(a0), b1, c01);
+            let a1 = ta[(ar1 + k) >> 2u][(ar1 + k) & 3u];
+            c10 = fma(vec4<f32>(a1), b0, c10);
+            c11 = fma(vec4<f32>(a1), b1, c11);
+            let a2 = ta[(ar2 + k) >> 2u][(ar2 + k) & 3u];
+            c20 = fma(vec4<f32>(a2), b0, c20);
+            c21 = fma(vec4<f32>(a2), b1, c21);
+            let a3 = ta[(ar3 + k) >> 2u][(ar3 + k) & 3u];
+            c30 = fma(vec4<f32>(a3), b0, c30);
+            c31 = fma(vec4<f32>(a3), b1, c31);
+        }
+    }
+    let plane = s * tp.rows;
+    if (r0 + 0u < tp.rows) {
+        let o = (plane + r0 + 0u) * tp.cols4 + j4;
+        tc[o] = c00;
+        if (j4 + 1u < tp.cols4) { tc[o + 1u] = c01; }
+    }
+    if (r0 + 1u < tp.rows) {
+        let o = (plane + r0 + 1u) * tp.cols4 + j4;
+        tc[o] = c10;
+        if (j4 + 1u < tp.cols4) { tc[o + 1u] = c11; }
+    }
+    if (r0 + 2u < tp.rows) {
+        let o = (plane + r0 + 2u) * tp.cols4 + j4;
+        tc[o] = c20;
+        if (j4 + 1u < tp.cols4) { tc[o + 1u] = c21; }
+    }
+    if (r0 + 3u < tp.rows) {
+        let o = (plane + r0 + 3u) * tp.cols4 + j4;
+        tc[o] = c30;
+        if (j4 + 1u < tp.cols4) { tc[o + 1u] = c31; }
+    }
+}
+// Interleaved split-K, 8 rows x 4 columns per invocation: the
+// invocations of a workgroup share one output block and split the inner
+// dimension by vec4 groups (k = 4*s, 4*(s + S), ..; S = splits), so that
+// neighbouring invocations read neighbouring addresses. Plane s of the
+// partials holds split s; split 0 also takes the scalar tail.
+@compute @workgroup_size(WG, 1, 1)
+fn mm_ktile_r8c1(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let s = wid.x * WG + lid.x;
+    let splits = nwg.x * WG;
+    let j4 = wid.z * 1u;
+    let r0 = wid.y * 8u;
+    if (j4 >= tp.cols4 || r0 >= tp.rows) { return; }
+    let k4 = tp.inner & ~3u;
+    let jc0 = min(j4 + 0u, tp.cols4 - 1u);
+    let ar0 = min(r0 + 0u, tp.rows - 1u) * tp.lda;
+    let ar1 = min(r0 + 1u, tp.rows - 1u) * tp.lda;
+    let ar2 = min(r0 + 2u, tp.rows - 1u) * tp.lda;
+    let ar3 = min(r0 + 3u, tp.rows - 1u) * tp.lda;
+    let ar4 = min(r0 + 4u, tp.rows - 1u) * tp.lda;
+    let ar5 = min(r0 + 5u, tp.rows - 1u) * tp.lda;
+    let ar6 = min(r0 + 6u, tp.rows - 1u) * tp.lda;
+    let ar7 = min(r0 + 7u, tp.rows - 1u) * tp.lda;
+    var c00 = vec4<f32>(0.0);
+    var c10 = vec4<f32>(0.0);
+    var c20 = vec4<f32>(0.0);
+    var c30 = vec4<f32>(0.0);
+    var c40 = vec4<f32>(0.0);
+    var c50 = vec4<f32>(0.0);
+    var c60 = vec4<f32>(0.0);
+    var c70 = vec4<f32>(0.0);
+    for (var k = 4u * s; k < k4; k += 4u * splits) {
+        let a0 = ta[(ar0 + k) >> 2u];
+        let a1 = ta[(ar1 + k) >> 2u];
+        let a2 = ta[(ar2 + k) >> 2u];
+        let a3 = ta[(ar3 + k) >> 2u];
+        let a4 = ta[(ar4 + k) >> 2u];
+        let a5 = ta[(ar5 + k) >> 2u];
+        let a6 = ta[(ar6 + k) >> 2u];
+        let a7 = ta[(ar7 + k) >> 2u];
+        let bo0 = (k + 0u) * tp.ldb4;
+        let b00 = tb[bo0 + jc0];
+        let bo1 = (k + 1u) * tp.ldb4;
+        let b10 = tb[bo1 + jc0];
+        let bo2 = (k + 2u) * tp.ldb4;
+        let b20 = tb[bo2 + jc0];
+        let bo3 = (k + 3u) * tp.ldb4;
+        let b30 = tb[bo3 + jc0];
+        c00 = fma(vec4<f32>(a0.x), b00, c00);
+        c10 = fma(vec4<f32>(a1.x), b00, c10);
+        c20 = fma(vec4<f32>(a2.x), b00, c20);
+        c30 = fma(vec4<f32>(a3.x), b00, c30);
+        c40 = fma(vec4<f32>(a4.x), b00, c40);
+        c50 = fma(vec4<f32>(a5.x), b00, c50);
+        c60 = fma(vec4<f32>(a6.x), b00, c60);
+        c70 = fma(vec4<f32>(a7.x), b00, c70);
+        c00 = fma(vec4<f32>(a0.y), b10, c00);
+        c10 = fma(vec4<f32>(a1.y), b10, c10);
+        c20 = fma(vec4<f32>(a2.y), b10, c20);
+        c30 = fma(vec4<f32>(a3.y), b10, c30);
+        c40 = fma(vec4<f32>(a4.y), b10, c40);
+        c50 = fma(vec4<f32>(a5.y), b10, c50);
+        c60 = fma(vec4<f32>(a6.y), b10, c60);
+        c70 = fma(vec4<f32>(a7.y), b10, c70);
+        c00 = fma(vec4<f32>(a0.z), b20, c00);
+        c10 = fma(vec4<f32>(a1.z), b20, c10);
+        c20 = fma(vec4<f32>(a2.z), b20, c20);
+        c30 = fma(vec4<f32>(a3.z), b20, c30);
+        c40 = fma(vec4<f32>(a4.z), b20, c40);
+        c50 = fma(vec4<f32>(a5.z), b20, c50);
+        c60 = fma(vec4<f32>(a6.z), b20, c60);
+        c70 = fma(vec4<f32>(a7.z), b20, c70);
+        c00 = fma(vec4<f32>(a0.w), b30, c00);
+        c10 = fma(vec4<f32>(a1.w), b30, c10);
+        c20 = fma(vec4<f32>(a2.w), b30, c20);
+        c30 = fma(vec4<f32>(a3.w), b30, c30);
+        c40 = fma(vec4<f32>(a4.w), b30, c40);
+        c50 = fma(vec4<f32>(a5.w), b30, c50);
+        c60 = fma(vec4<f32>(a6.w), b30, c60);
+        c70 = fma(vec4<f32>(a7.w), b30, c70);
+    }
+    if (s == 0u) {
+        for (var k = k4; k < tp.inner; k += 1u) {
+            let bo = k * tp.ldb4;
+            let b0 = tb[bo + jc0];
+            let a0 = ta[(ar0 + k) >> 2u][(ar0 + k) & 3u];
+            c00 = fma(vec4<f32>(a0), b0, c00);
+            let a1 = ta[(ar1 + k) >> 2u][(ar1 + k) & 3u];
+            c10 = fma(vec4<f32>(a1), b0, c10);
+            let a2 = ta[(ar2 + k) >> 2u][(ar2 + k) & 3u];
+            c20 = fma(vec4<f32>(a2), b0, c20);
+            let a3 = ta[(ar3 + k) >> 2u][(ar3 + k) & 3u];
+            c30 = fma(vec4<f32>(a3), b0, c30);
+            let a4 = ta[(ar4 + k) >> 2u][(ar4 + k) & 3u];
+            c40 = fma(vec4<f32>(a4), b0, c40);
+            let a5 = ta[(ar5 + k) >> 2u][(ar5 + k) & 3u];
+            c50 = fma(vec4<f32>(a5), b0, c50);
+            let a6 = ta[(ar6 + k) >> 2u][(ar6 + k) & 3u];
+            c60 = fma(vec4<f32>(a6), b0, c60);
+            let a7 = ta[(ar7 + k) >> 2u][(ar7 + k) & 3u];
+            c70 = fma(vec4<f32>(a7), b0, c70);
+        }
+    }
+    let plane = s * tp.rows;
+    if (r0 + 0u < tp.rows) {
+        let o = (plane + r0 + 0u) * tp.cols4 + j4;
+        tc[o] = c00;
+    }
+    if (r0 + 1u < tp.rows) {
+        let o = (plane + r0 + 1u) * tp.cols4 + j4;
+        tc[o] = c10;
+    }
+    if (r0 + 2u < tp.rows) {
+        let o = (plane + r0 + 2u) * tp.cols4 + j4;
+        tc[o] = c20;
+    }
+    if (r0 + 3u < tp.rows) {
+        let o = (plane + r0 + 3u) * tp.cols4 + j4;
+        tc[o] = c30;
+    }
+    if (r0 + 4u < tp.rows) {
+        let o = (plane + r0 + 4u) * tp.cols4 + j4;
+        tc[o] = c40;
+    }
+    if (r0 + 5u < tp.rows) {
+        let o = (plane + r0 + 5u) * tp.cols4 + j4;
+        tc[o] = c50;
+    }
+    if (r0 + 6u < tp.rows) {
+        let o = (plane + r0 + 6u) * tp.cols4 + j4;
+        tc[o] = c60;
+    }
+    if (r0 + 7u < tp.rows) {
+        let o = (plane + r0 + 7u) * tp.cols4 + j4;
+        tc[o] = c70;
+    }
+}
 
 // Sums the split-K partial planes P[s, rows, colsp] in order s = 0, 1, ..,
 // adds the bias (per row or per column) and writes

@@ -20,14 +20,29 @@ fn general() -> MmOptions {
 }
 
 fn tuned(col_tile: (u32, u32), row_tile: (u32, u32), splits: Option<u32>) -> MmOptions {
+    let tuning = MmTuning {
+        col_tile,
+        row_tile,
+        splits,
+        small_rows_tile: None,
+        ..Default::default()
+    };
     MmOptions {
         path: MmPath::Auto,
-        tuning: MmTuning {
-            col_tile,
-            row_tile,
-            splits,
-            ..Default::default()
-        },
+        tuning,
+    }
+}
+
+fn ktiled(k_tile: (u32, u32), splits: Option<u32>, wg: u32) -> MmOptions {
+    let tuning = MmTuning {
+        k_tile: Some(k_tile),
+        splits,
+        wg,
+        ..Default::default()
+    };
+    MmOptions {
+        path: MmPath::Auto,
+        tuning,
     }
 }
 
@@ -40,6 +55,11 @@ fn variants() -> Vec<(&'static str, MmOptions)> {
         ("r8c1/r2c4", tuned((8, 1), (2, 4), Some(2))),
         ("r16c1/r1c4", tuned((16, 1), (1, 4), None)),
         ("r4c4/r4c4 split5", tuned((4, 4), (4, 4), Some(5))),
+        ("ktile r4c2", ktiled((4, 2), None, 4)),
+        ("ktile r1c4 splits 7", ktiled((1, 4), Some(7), 4)),
+        ("ktile r2c4 one split", ktiled((2, 4), Some(1), 4)),
+        ("ktile r4c4", ktiled((4, 4), None, 4)),
+        ("ktile r8c1", ktiled((8, 1), None, 4)),
         ("general", general()),
     ]
 }

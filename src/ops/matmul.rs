@@ -117,6 +117,8 @@ pub enum MmPath {
 
 /// Tile shapes (rows, vec4 columns) compiled in `matmul.wgsl`.
 pub const TILES: &[(u32, u32)] = &[(16, 1), (8, 1), (8, 2), (4, 2), (1, 4), (2, 4), (4, 4)];
+/// Tile shapes of the interleaved split-K kernels (`mm_ktile_*`).
+pub const KTILES: &[(u32, u32)] = &[(1, 4), (2, 4), (4, 4), (4, 2), (8, 1)];
 
 /// Tile shape and launch choices of the tiled kernel.
 #[derive(Clone, Copy, Debug)]
@@ -126,6 +128,13 @@ pub struct MmTuning {
     pub col_tile: (u32, u32),
     /// (rows, vec4 columns) per invocation when they own consecutive row blocks.
     pub row_tile: (u32, u32),
+    /// Tile used instead of `col_tile` when all rows fit one invocation
+    /// (`rows <= its row count`), so that `B` is read once (e.g. the
+    /// backward-input product of a batch of 16).
+    pub small_rows_tile: Option<(u32, u32)>,
+    /// When set, products with `rows > cols` use the interleaved split-K
+    /// kernel with this (rows, vec4 columns) tile instead of `row_tile`.
+    pub k_tile: Option<(u32, u32)>,
     /// Invocations per workgroup.
     pub wg: u32,
     /// Wanted invocations in flight (split-K aims for this many).
@@ -139,8 +148,10 @@ pub struct MmTuning {
 impl Default for MmTuning {
     fn default() -> Self {
         Self {
-            col_tile: (16, 1),
-            row_tile: (1, 4),
+            col_tile: (8, 2),
+            row_tile: (8, 2),
+            small_rows_tile: Some((16, 1)),
+            k_tile: None,
             wg: 16,
             target_invocations: 2048,
             min_k_chunk: 256,
@@ -265,6 +276,11 @@ fn tiled(
 ) -> Result<()> {
     debug_assert!(cols % 4 == 0 && lda % 4 == 0 && ldb % 4 == 0);
     let lanes_on_rows = rows > cols;
+    if let (true, Some(kt)) = (lanes_on_rows, t.k_tile) {
+        return ktiled(
+            gpu, label, rows, cols, inner, a, lda, b, ldb, o, real_cols, t, kt, plan,
+        );
+    }
     let (tr, tc) = if lanes_on_rows {
         t.row_tile
     } else {
@@ -369,6 +385,101 @@ fn tiled(
             },
         })?);
     }
+    Ok(())
+}
+
+/// The interleaved split-K variant of [`tiled`]: a workgroup's invocations
+/// share one output block and split `inner` by vec4 groups.
+#[allow(clippy::too_many_arguments)]
+fn ktiled(
+    gpu: &Gpu,
+    label: &str,
+    rows: usize,
+    cols: usize,
+    inner: usize,
+    a: &Tensor,
+    lda: usize,
+    b: &Tensor,
+    ldb: usize,
+    o: &OutSpec<'_>,
+    real_cols: usize,
+    t: &MmTuning,
+    kt: (u32, u32),
+    plan: &mut Plan,
+) -> Result<()> {
+    ensure_shape!(
+        KTILES.contains(&kt),
+        label,
+        "k-tile {}x{} is not compiled; available: {KTILES:?}",
+        kt.0,
+        kt.1
+    );
+    let entry = format!("mm_ktile_r{}c{}", kt.0, kt.1);
+    let (tr, tc) = (kt.0 as usize, kt.1 as usize);
+    let cols4 = cols / 4;
+    let (rb, cb) = (rows.div_ceil(tr), cols4.div_ceil(tc));
+    let wg = (t.wg as usize).max(1);
+    let max_splits = (inner / (t.min_k_chunk.max(4) as usize)).max(1);
+    let want = (t.target_invocations as usize).div_ceil((rb * cb).max(1));
+    let groups = t
+        .splits
+        .map(|s| s as usize)
+        .unwrap_or(want.min(max_splits))
+        .div_ceil(wg)
+        .max(1);
+    let splits = groups * wg;
+    let bytes = (splits * rows * cols * 4) as u64;
+    ensure_shape!(
+        bytes <= gpu.limits.max_storage_buffer_binding_size as u64,
+        label,
+        "split-K partials of '{}' need {bytes} bytes",
+        o.out.name
+    );
+    let part = gpu.tensor(
+        &format!("{label}.partials({})", o.out.name),
+        &[splits, rows, cols],
+    )?;
+    let p = MmTileParams {
+        rows: u32_of(label, "rows", rows)?,
+        cols4: u32_of(label, "cols", cols4)?,
+        inner: u32_of(label, "inner", inner)?,
+        lda: u32_of(label, "lda", lda)?,
+        ldb4: u32_of(label, "ldb", ldb / 4)?,
+        k_chunk: 0,
+        _pad: [0; 2],
+    };
+    plan.push(gpu.kernel(KernelSpec {
+        label: format!("{label}.{entry}({}, splits {splits})", o.out.name),
+        shader: &MATMUL,
+        entry: &entry,
+        constants: vec![("WG", wg as f64)],
+        params: p,
+        tensors: vec![a, b, &part],
+        grid: Grid::Workgroups([groups as u32, rb as u32, cb as u32]),
+    })?);
+    let dummy = gpu.tensor(&format!("{label}.nobias"), &[1])?;
+    let rp = MmReduceParams {
+        rows: rows as u32,
+        cols: real_cols as u32,
+        colsp: cols as u32,
+        splits: splits as u32,
+        sc0: o.sc0 as u32,
+        sc1: o.sc1 as u32,
+        has_bias: o.bias.is_some() as u32,
+        bias_on_rows: o.bias_on_rows as u32,
+    };
+    plan.push(gpu.kernel(KernelSpec {
+        label: format!("{label}.reduce({})", o.out.name),
+        shader: &MATMUL,
+        entry: "mm_reduce",
+        constants: vec![("WG", WG as f64)],
+        params: rp,
+        tensors: vec![&part, o.bias.unwrap_or(&dummy), o.out],
+        grid: Grid::Threads {
+            n: (rows * real_cols) as u64,
+            wg: WG,
+        },
+    })?);
     Ok(())
 }
 
