@@ -89,13 +89,24 @@ fn bn_finalize_stats(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num
 @group(0) @binding(5) var<storage, read> ap_beta: array<f32>;
 @group(0) @binding(6) var<storage, read_write> ap_y: array<f32>;
 
+fn bn_apply_at(i: u32, c: u32) {
+    let sc = ap_gamma[c] * ap_rstd[c];
+    ap_y[i] = fma(ap_x[i] - ap_mean[c], sc, ap_beta[c]);
+}
+
 @compute @workgroup_size(WG)
 fn bn_apply(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = gid.x + gid.y * nwg.x * WG;
     if (i >= p.total) { return; }
-    let c = (i / p.hw) % p.c;
-    let sc = ap_gamma[c] * ap_rstd[c];
-    ap_y[i] = fma(ap_x[i] - ap_mean[c], sc, ap_beta[c]);
+    bn_apply_at(i, (i / p.hw) % p.c);
+}
+
+// One workgroup row per (n, c) plane: the channel is uniform per workgroup.
+@compute @workgroup_size(WG)
+fn bn_apply_plane(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let s = wid.x * WG + lid.x;
+    if (s >= p.hw) { return; }
+    bn_apply_at(wid.y * p.hw + s, wid.y % p.c);
 }
 
 // ---- inference forward: y = gamma * (x - running_mean) / sqrt(running_var + eps) + beta
@@ -106,13 +117,24 @@ fn bn_apply(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgrou
 @group(0) @binding(5) var<storage, read> ev_beta: array<f32>;
 @group(0) @binding(6) var<storage, read_write> ev_y: array<f32>;
 
+fn bn_apply_eval_at(i: u32, c: u32) {
+    let sc = ev_gamma[c] / sqrt(ev_rvar[c] + p.eps);
+    ev_y[i] = fma(ev_x[i] - ev_rmean[c], sc, ev_beta[c]);
+}
+
 @compute @workgroup_size(WG)
 fn bn_apply_eval(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = gid.x + gid.y * nwg.x * WG;
     if (i >= p.total) { return; }
-    let c = (i / p.hw) % p.c;
-    let sc = ev_gamma[c] / sqrt(ev_rvar[c] + p.eps);
-    ev_y[i] = fma(ev_x[i] - ev_rmean[c], sc, ev_beta[c]);
+    bn_apply_eval_at(i, (i / p.hw) % p.c);
+}
+
+// One workgroup row per (n, c) plane: the channel is uniform per workgroup.
+@compute @workgroup_size(WG)
+fn bn_apply_eval_plane(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let s = wid.x * WG + lid.x;
+    if (s >= p.hw) { return; }
+    bn_apply_eval_at(wid.y * p.hw + s, wid.y % p.c);
 }
 
 // ---- training backward, stage 1: part[2i] = sum(dy), part[2i+1] = sum(dy * (x - mean))
@@ -177,15 +199,26 @@ fn bn_finalize_grad(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_
 @group(0) @binding(7) var<storage, read> bx_dbeta: array<f32>;
 @group(0) @binding(8) var<storage, read_write> bx_dx: array<f32>;
 
-@compute @workgroup_size(WG)
-fn bn_backward_dx(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * WG;
-    if (i >= p.total) { return; }
-    let c = (i / p.hw) % p.c;
+fn bn_backward_dx_at(i: u32, c: u32) {
     let rstd = bx_rstd[c];
     let xhat = (bx_x[i] - bx_mean[c]) * rstd;
     let g = bx_dy[i] - bx_dbeta[c] * p.inv_count - xhat * (bx_dgamma[c] * p.inv_count);
     bx_dx[i] = bx_gamma[c] * rstd * g;
+}
+
+@compute @workgroup_size(WG)
+fn bn_backward_dx(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    bn_backward_dx_at(i, (i / p.hw) % p.c);
+}
+
+// One workgroup row per (n, c) plane: the channel is uniform per workgroup.
+@compute @workgroup_size(WG)
+fn bn_backward_dx_plane(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let s = wid.x * WG + lid.x;
+    if (s >= p.hw) { return; }
+    bn_backward_dx_at(wid.y * p.hw + s, wid.y % p.c);
 }
 
 // ---- inference backward: d_x = dy * gamma / sqrt(running_var + eps)
@@ -194,10 +227,21 @@ fn bn_backward_dx(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wo
 @group(0) @binding(3) var<storage, read> be_rvar: array<f32>;
 @group(0) @binding(4) var<storage, read_write> be_dx: array<f32>;
 
+fn bn_backward_eval_at(i: u32, c: u32) {
+    be_dx[i] = be_dy[i] * (be_gamma[c] / sqrt(be_rvar[c] + p.eps));
+}
+
 @compute @workgroup_size(WG)
 fn bn_backward_eval(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = gid.x + gid.y * nwg.x * WG;
     if (i >= p.total) { return; }
-    let c = (i / p.hw) % p.c;
-    be_dx[i] = be_dy[i] * (be_gamma[c] / sqrt(be_rvar[c] + p.eps));
+    bn_backward_eval_at(i, (i / p.hw) % p.c);
+}
+
+// One workgroup row per (n, c) plane: the channel is uniform per workgroup.
+@compute @workgroup_size(WG)
+fn bn_backward_eval_plane(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let s = wid.x * WG + lid.x;
+    if (s >= p.hw) { return; }
+    bn_backward_eval_at(wid.y * p.hw + s, wid.y % p.c);
 }

@@ -138,6 +138,27 @@ fn params(n: usize, c: usize, hw: usize, cfg: &BnCfg) -> BnParams {
     }
 }
 
+/// An element-wise stage over all `N * C * HW` elements: one workgroup row
+/// per `(n, c)` plane when planes are long (channel loads uniform, no
+/// per-element division), else a flat 1-D grid.
+fn launch_ew(gpu: &Gpu, entry: &str, name: &str, p: BnParams, ts: Vec<&Tensor>) -> Result<Kernel> {
+    let planes = (p.n * p.c) as usize;
+    let hw = p.hw as usize;
+    if hw >= 64 && planes <= gpu.limits.max_compute_workgroups_per_dimension as usize {
+        let entry = format!("{entry}_plane");
+        return gpu.kernel(KernelSpec {
+            label: format!("{entry}({name})"),
+            shader: &NORM,
+            entry: &entry,
+            constants: vec![("WG", WG as f64)],
+            params: p,
+            tensors: ts,
+            grid: Grid::Workgroups([hw.div_ceil(WG as usize) as u32, planes as u32, 1]),
+        });
+    }
+    launch(gpu, entry, name, p, ts, planes * hw)
+}
+
 fn launch(
     gpu: &Gpu,
     entry: &str,
@@ -211,13 +232,12 @@ pub fn batch_norm_forward_train(
         vec![&part, x, mean, rstd, running_mean, running_var],
         c,
     )?);
-    plan.push(launch(
+    plan.push(launch_ew(
         gpu,
         "bn_apply",
         &y.name,
         p,
         vec![x, mean, rstd, gamma, beta, y],
-        n * c * hw,
     )?);
     Ok(plan)
 }
@@ -240,13 +260,12 @@ pub fn batch_norm_forward_eval(
     same_shape(op, x, y)?;
     per_channel(op, c, &[gamma, beta, running_mean, running_var])?;
     let p = params(n, c, hw, cfg);
-    launch(
+    launch_ew(
         gpu,
         "bn_apply_eval",
         &y.name,
         p,
         vec![x, running_mean, running_var, gamma, beta, y],
-        n * c * hw,
     )
 }
 
@@ -299,13 +318,12 @@ pub fn batch_norm_backward(
         vec![&part, rstd, d_gamma, d_beta],
         c,
     )?);
-    plan.push(launch(
+    plan.push(launch_ew(
         gpu,
         "bn_backward_dx",
         &d_x.name,
         p,
         vec![x, d_y, mean, rstd, gamma, d_gamma, d_beta, d_x],
-        n * c * hw,
     )?);
     Ok(plan)
 }
@@ -326,13 +344,12 @@ pub fn batch_norm_backward_eval(
     same_shape(op, d_y, d_x)?;
     per_channel(op, c, &[gamma, running_var])?;
     let p = params(n, c, hw, cfg);
-    launch(
+    launch_ew(
         gpu,
         "bn_backward_eval",
         &d_x.name,
         p,
         vec![d_y, gamma, running_var, d_x],
-        n * c * hw,
     )
 }
 
