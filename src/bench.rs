@@ -206,15 +206,15 @@ pub fn plan_case(gpu: &Gpu, c: &Case) -> Result<Plan> {
             let rv = gpu.tensor_from("running_var", &[ch], &vec![1.0; ch])?;
             let mean = gpu.tensor("mean", &[ch])?;
             let rstd = gpu.tensor("rstd", &[ch])?;
-            let cfg = norm::BatchNormCfg::default();
-            let fwd = norm::batchnorm_forward_train(gpu, &x, &g, &be, &rm, &rv, &y, &mean, &rstd, cfg)?;
+            let cfg = norm::BnCfg::default();
+            let fwd = norm::batch_norm_forward_train(gpu, &x, &g, &be, &rm, &rv, &mean, &rstd, &y, &cfg)?;
             if c.op == "bn_fwd" {
                 plan.add(fwd);
             } else {
-                gpu.run(&fwd.into())?;
+                gpu.run(&fwd)?;
                 let dx = gpu.tensor("dx", &[n, ch, h, w])?;
                 let (dg, db) = (gpu.tensor("dg", &[ch])?, gpu.tensor("db", &[ch])?);
-                plan.add(norm::batchnorm_backward_train(gpu, &x, &y, &g, &mean, &rstd, &dx, &dg, &db)?);
+                plan.add(norm::batch_norm_backward(gpu, &x, &y, &mean, &rstd, &g, &dx, &dg, &db)?);
             }
         }
         "relu_fwd" | "relu_bwd" => {
@@ -266,8 +266,7 @@ pub fn plan_case(gpu: &Gpu, c: &Case) -> Result<Plan> {
             let g = rand_tensor(gpu, &mut r, "g", &[n])?;
             let (m, v) = (gpu.tensor("m", &[n])?, gpu.tensor("v", &[n])?);
             let cfg = adam::AdamCfg::default();
-            let k = adam::adam_step(gpu, &p, &g, &m, &v, cfg)?;
-            adam::adam_set_step(&k, gpu, cfg, 1);
+            let k = adam::adam_step(gpu, &p, &g, &m, &v, &cfg)?;
             plan.add(k);
         }
         other => {

@@ -158,7 +158,9 @@ impl Gpu {
             return Ok(None);
         }
         let n = plan.steps.len();
-        let count = (2 * n).max(2) as u32;
+        // Query slots 2j, 2j+1 belong to the j-th kernel step.
+        let kernel_steps: Vec<usize> = (0..n).filter(|&i| matches!(plan.steps[i], Step::Kernel(_))).collect();
+        let count = (2 * kernel_steps.len()).max(2) as u32;
         let qs = self.device.create_query_set(&wgpu::QuerySetDescriptor {
             label: Some("timestamps"),
             ty: wgpu::QueryType::Timestamp,
@@ -176,40 +178,39 @@ impl Gpu {
         for _ in 0..reps {
             self.scoped(|| {
                 let mut enc = self.device.create_command_encoder(&Default::default());
-                for (i, s) in plan.steps.iter().enumerate() {
+                let mut j = 0u32;
+                for s in &plan.steps {
                     match s {
                         Step::Kernel(k) => {
                             let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
                                 label: Some(&k.label),
                                 timestamp_writes: Some(wgpu::ComputePassTimestampWrites {
                                     query_set: &qs,
-                                    beginning_of_pass_write_index: Some(2 * i as u32),
-                                    end_of_pass_write_index: Some(2 * i as u32 + 1),
+                                    beginning_of_pass_write_index: Some(2 * j),
+                                    end_of_pass_write_index: Some(2 * j + 1),
                                 }),
                             });
                             k.dispatch(&mut pass);
+                            j += 1;
                         }
                         other => other.record_outside_pass(&mut enc),
                     }
                 }
-                let kernel_steps: Vec<usize> =
-                    (0..n).filter(|&i| matches!(plan.steps[i], Step::Kernel(_))).collect();
-                for &i in &kernel_steps {
-                    enc.resolve_query_set(&qs, 2 * i as u32..2 * i as u32 + 2, &resolve_buf, 16 * i as u64);
+                if j > 0 {
+                    enc.resolve_query_set(&qs, 0..2 * j, &resolve_buf, 0);
+                    enc.copy_buffer_to_buffer(&resolve_buf, 0, &resolve.buffer, 0, 16 * j as u64);
                 }
-                enc.copy_buffer_to_buffer(&resolve_buf, 0, &resolve.buffer, 0, 8 * count as u64);
                 self.queue.submit([enc.finish()]);
             })
             .map_err(|message| GpuError::Submit { message })?;
             let words = self.read_u32(&resolve)?;
-            for (i, s) in plan.steps.iter().enumerate() {
-                if let Step::Kernel(_) = s {
-                    let t0 = words[4 * i] as u64 | ((words[4 * i + 1] as u64) << 32);
-                    let t1 = words[4 * i + 2] as u64 | ((words[4 * i + 3] as u64) << 32);
-                    samples[i].push(t1.saturating_sub(t0) as f64 * period);
-                } else {
-                    samples[i].push(0.0);
-                }
+            let stamp = |q: usize| words[2 * q] as u64 | ((words[2 * q + 1] as u64) << 32);
+            for i in 0..n {
+                let t = match kernel_steps.iter().position(|&s| s == i) {
+                    Some(j) => stamp(2 * j + 1).saturating_sub(stamp(2 * j)) as f64 * period,
+                    None => 0.0,
+                };
+                samples[i].push(t);
             }
         }
         Ok(Some(samples.into_iter().map(|v| median(v)).collect()))

@@ -22,7 +22,7 @@ pub struct AutoencoderCfg {
     pub size: usize,
     /// Base width w.
     pub width: usize,
-    pub lr: f32,
+    pub lr: f64,
 }
 
 impl Default for AutoencoderCfg {

@@ -173,7 +173,7 @@ pub struct BatchNorm {
     pub beta: ParamId,
     pub running_mean: BufferId,
     pub running_var: BufferId,
-    pub cfg: norm::BatchNormCfg,
+    pub cfg: norm::BnCfg,
     x: Option<Tensor>,
     mean: Option<Tensor>,
     rstd: Option<Tensor>,
@@ -192,7 +192,7 @@ impl BatchNorm {
             beta,
             running_mean,
             running_var,
-            cfg: norm::BatchNormCfg::default(),
+            cfg: norm::BnCfg::default(),
             x: None,
             mean: None,
             rstd: None,
@@ -211,11 +211,11 @@ impl Layer for BatchNorm {
         if ctx.train {
             let mean = ctx.act(&format!("{}.mean", self.name), &[c])?;
             let rstd = ctx.act(&format!("{}.rstd", self.name), &[c])?;
-            ctx.fwd.add(norm::batchnorm_forward_train(ctx.gpu, x, &g, &b, &rm, &rv, &y, &mean, &rstd, self.cfg)?);
+            ctx.fwd.add(norm::batch_norm_forward_train(ctx.gpu, x, &g, &b, &rm, &rv, &mean, &rstd, &y, &self.cfg)?);
             self.mean = Some(mean);
             self.rstd = Some(rstd);
         } else {
-            ctx.fwd.add(norm::batchnorm_forward_eval(ctx.gpu, x, &g, &b, &rm, &rv, &y, self.cfg)?);
+            ctx.fwd.add(norm::batch_norm_forward_eval(ctx.gpu, x, &g, &b, &rm, &rv, &y, &self.cfg)?);
         }
         self.x = Some(x.clone());
         Ok(y)
@@ -227,10 +227,10 @@ impl Layer for BatchNorm {
         let (dg, db) = (ctx.params.grad(self.gamma).clone(), ctx.params.grad(self.beta).clone());
         if self.train {
             let (mean, rstd) = (saved(&self.mean, &self.name)?.clone(), saved(&self.rstd, &self.name)?.clone());
-            ctx.bwd.add(norm::batchnorm_backward_train(ctx.gpu, &x, d_y, &g, &mean, &rstd, &d_x, &dg, &db)?);
+            ctx.bwd.add(norm::batch_norm_backward(ctx.gpu, &x, d_y, &mean, &rstd, &g, &d_x, &dg, &db)?);
         } else {
             let rv = ctx.params.buffer(self.running_var).clone();
-            ctx.bwd.add(norm::batchnorm_backward_eval(ctx.gpu, d_y, &g, &rv, &d_x, self.cfg)?);
+            ctx.bwd.add(norm::batch_norm_backward_eval(ctx.gpu, d_y, &g, &rv, &d_x, &self.cfg)?);
         }
         Ok(d_x)
     }

@@ -75,6 +75,7 @@ impl<'a> Ctx<'a> {
 pub struct TrainStep {
     pub plan: Plan,
     adam: Vec<Kernel>,
+    adam_sizes: Vec<usize>,
     pub adam_cfg: AdamCfg,
     /// The scalar loss tensor `[1]` written by the plan.
     pub loss: Tensor,
@@ -108,19 +109,21 @@ impl TrainStep {
                 &params.grads.chunks[i],
                 &params.adam_m.chunks[i],
                 &params.adam_v.chunks[i],
-                adam_cfg,
+                &adam_cfg,
             )?;
             plan.push(k.clone());
             kernels.push(k);
         }
-        Ok(Self { plan, adam: kernels, adam_cfg, loss, reseed, step: 0 })
+        let adam_sizes = params.values.chunks.iter().map(|c| c.numel()).collect();
+        Ok(Self { plan, adam: kernels, adam_sizes, adam_cfg, loss, reseed, step: 0 })
     }
 
     /// Submits one step (does not wait).
     pub fn run(&mut self, gpu: &Gpu) -> Result<()> {
         self.step += 1;
-        for k in &self.adam {
-            adam::adam_set_step(k, gpu, self.adam_cfg, self.step);
+        for (k, n) in self.adam.iter().zip(&self.adam_sizes) {
+            let n = *n;
+            adam::adam_set_step(k, gpu, n, &self.adam_cfg, self.step as u32);
         }
         for r in &self.reseed {
             set_dropout_seed(gpu, &r.kernel, r.n, r.cfg, r.seed(self.step));
