@@ -1,1 +1,641 @@
-// conv kernels: see src/ops/conv.rs
+// Convolution family (see src/ops/conv.rs). All tensors f32 NCHW, weights OIHW.
+//
+// Three "core" operations, from which conv2d and conv_transpose2d are built:
+//   fwd:         y[n,o,oy,ox]  = b[o] + sum_{c,ky,kx} x[n,c,oy*s-p+ky,ox*s-p+kx] w[o,c,ky,kx]
+//   bwd_input:   dx[n,c,iy,ix] = b[c] + sum_{o,ky,kx : iy = oy*s-p+ky, ix = ox*s-p+kx} dy[n,o,oy,ox] w[o,c,ky,kx]
+//   bwd_weight:  dw[o,c,ky,kx] = sum_{n,oy,ox} dy[n,o,oy,ox] x[n,c,oy*s-p+ky,ox*s-p+kx]
+// Shapes in the params: x / dx is [n, c, h, w], y / dy is [n, o, oh, ow], kernel k.
+//
+// Every 1-D kernel computes i = gid.x + gid.y * nwg.x * WG and returns when i >= total.
+// General kernels: one output per invocation. Fast kernels (vec4 rows, register tiles,
+// no workgroup memory, no barriers) for 3x3 stride 1 pad 1 and 2x2 stride 2 pad 0.
+// Weight-gradient kernels write partial sums over a range of images / rows; a fixed-order
+// reduce (reduce_parts) adds them, so the results are deterministic.
+
+struct ConvParams {
+    n: u32,
+    c: u32,
+    h: u32,
+    w: u32,
+    o: u32,
+    oh: u32,
+    ow: u32,
+    k: u32,
+    stride: u32,
+    pad: u32,
+    flags: u32,
+    total: u32,
+    parts: u32,
+    opad: u32,
+    nseg: u32,
+    nob: u32,
+    nper: u32,
+    rows: u32,
+    rparts: u32,
+    _pad0: u32,
+}
+
+override WG: u32 = 64;
+
+@group(0) @binding(0) var<uniform> p: ConvParams;
+
+const FLAG_BIAS: u32 = 1u;
+const FLAG_TRANSPOSE: u32 = 2u;
+const FLAG_FLIP: u32 = 4u;
+
+fn hsum(v: vec4<f32>) -> f32 {
+    return (v.x + v.y) + (v.z + v.w);
+}
+
+// ---------------------------------------------------------------------------
+// conv_fwd_general: one y element per invocation. total = n*o*oh*ow.
+@group(0) @binding(1) var<storage, read> gf_x: array<f32>;
+@group(0) @binding(2) var<storage, read> gf_w: array<f32>;
+@group(0) @binding(3) var<storage, read> gf_b: array<f32>;
+@group(0) @binding(4) var<storage, read_write> gf_y: array<f32>;
+
+@compute @workgroup_size(WG)
+fn conv_fwd_general(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    let ox = i % p.ow;
+    var r = i / p.ow;
+    let oy = r % p.oh;
+    r = r / p.oh;
+    let o = r % p.o;
+    let n = r / p.o;
+    let k = p.k;
+    var acc = 0.0;
+    if ((p.flags & FLAG_BIAS) != 0u) { acc = gf_b[o]; }
+    let iy0 = i32(oy * p.stride) - i32(p.pad);
+    let ix0 = i32(ox * p.stride) - i32(p.pad);
+    for (var c = 0u; c < p.c; c += 1u) {
+        let xb = (n * p.c + c) * p.h;
+        let wb = (o * p.c + c) * k;
+        for (var ky = 0u; ky < k; ky += 1u) {
+            let iy = iy0 + i32(ky);
+            if (iy < 0 || iy >= i32(p.h)) { continue; }
+            let xrow = (xb + u32(iy)) * p.w;
+            let wrow = (wb + ky) * k;
+            for (var kx = 0u; kx < k; kx += 1u) {
+                let ix = ix0 + i32(kx);
+                if (ix < 0 || ix >= i32(p.w)) { continue; }
+                acc = fma(gf_x[xrow + u32(ix)], gf_w[wrow + kx], acc);
+            }
+        }
+    }
+    gf_y[i] = acc;
+}
+
+// ---------------------------------------------------------------------------
+// conv_bwd_input_general: one dx element per invocation (gather form of the
+// transposed convolution). total = n*c*h*w. Optional bias indexed by c.
+@group(0) @binding(1) var<storage, read> gi_dy: array<f32>;
+@group(0) @binding(2) var<storage, read> gi_w: array<f32>;
+@group(0) @binding(3) var<storage, read> gi_b: array<f32>;
+@group(0) @binding(4) var<storage, read_write> gi_dx: array<f32>;
+
+@compute @workgroup_size(WG)
+fn conv_bwd_input_general(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    let ix = i % p.w;
+    var r = i / p.w;
+    let iy = r % p.h;
+    r = r / p.h;
+    let c = r % p.c;
+    let n = r / p.c;
+    let k = p.k;
+    let s = i32(p.stride);
+    var acc = 0.0;
+    if ((p.flags & FLAG_BIAS) != 0u) { acc = gi_b[c]; }
+    for (var o = 0u; o < p.o; o += 1u) {
+        let db = (n * p.o + o) * p.oh;
+        let wb = (o * p.c + c) * k;
+        for (var ky = 0u; ky < k; ky += 1u) {
+            let ty = i32(iy) + i32(p.pad) - i32(ky);
+            if (ty < 0 || ty % s != 0) { continue; }
+            let oy = ty / s;
+            if (oy >= i32(p.oh)) { continue; }
+            let drow = (db + u32(oy)) * p.ow;
+            let wrow = (wb + ky) * k;
+            for (var kx = 0u; kx < k; kx += 1u) {
+                let tx = i32(ix) + i32(p.pad) - i32(kx);
+                if (tx < 0 || tx % s != 0) { continue; }
+                let ox = tx / s;
+                if (ox >= i32(p.ow)) { continue; }
+                acc = fma(gi_dy[drow + u32(ox)], gi_w[wrow + kx], acc);
+            }
+        }
+    }
+    gi_dx[i] = acc;
+}
+
+// ---------------------------------------------------------------------------
+// conv_bwd_weight_general: partial weight gradients over image groups.
+// total = parts*o*c*k*k; part q covers images [q*nper, min((q+1)*nper, n)).
+// part layout [parts][o][c][k][k].
+@group(0) @binding(1) var<storage, read> gw_x: array<f32>;
+@group(0) @binding(2) var<storage, read> gw_dy: array<f32>;
+@group(0) @binding(3) var<storage, read_write> gw_part: array<f32>;
+
+@compute @workgroup_size(WG)
+fn conv_bwd_weight_general(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    let k = p.k;
+    let kx = i % k;
+    var r = i / k;
+    let ky = r % k;
+    r = r / k;
+    let c = r % p.c;
+    r = r / p.c;
+    let o = r % p.o;
+    let q = r / p.o;
+    let n0 = q * p.nper;
+    let n1 = min(n0 + p.nper, p.n);
+    var acc = 0.0;
+    for (var n = n0; n < n1; n += 1u) {
+        for (var oy = 0u; oy < p.oh; oy += 1u) {
+            let iy = i32(oy * p.stride + ky) - i32(p.pad);
+            if (iy < 0 || iy >= i32(p.h)) { continue; }
+            let drow = ((n * p.o + o) * p.oh + oy) * p.ow;
+            let xrow = ((n * p.c + c) * p.h + u32(iy)) * p.w;
+            for (var ox = 0u; ox < p.ow; ox += 1u) {
+                let ix = i32(ox * p.stride + kx) - i32(p.pad);
+                if (ix < 0 || ix >= i32(p.w)) { continue; }
+                acc = fma(gw_dy[drow + ox], gw_x[xrow + u32(ix)], acc);
+            }
+        }
+    }
+    gw_part[i] = acc;
+}
+
+// ---------------------------------------------------------------------------
+// bias_grad_partial: part[q][o] = sum over images of group q and all pixels of dy.
+// dy is [n, o, oh, ow]; total = parts*o.
+@group(0) @binding(1) var<storage, read> gb_dy: array<f32>;
+@group(0) @binding(2) var<storage, read_write> gb_part: array<f32>;
+
+@compute @workgroup_size(WG)
+fn bias_grad_partial(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    let o = i % p.o;
+    let q = i / p.o;
+    let n0 = q * p.nper;
+    let n1 = min(n0 + p.nper, p.n);
+    let hw = p.oh * p.ow;
+    var acc = 0.0;
+    for (var n = n0; n < n1; n += 1u) {
+        let base = (n * p.o + o) * hw;
+        for (var j = 0u; j < hw; j += 1u) {
+            acc += gb_dy[base + j];
+        }
+    }
+    gb_part[i] = acc;
+}
+
+// ---------------------------------------------------------------------------
+// reduce_parts: out[i] = sum_{q < parts} part[q*total + i], q ascending.
+@group(0) @binding(1) var<storage, read> rd_part: array<f32>;
+@group(0) @binding(2) var<storage, read_write> rd_out: array<f32>;
+
+@compute @workgroup_size(WG)
+fn reduce_parts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    var acc = 0.0;
+    for (var q = 0u; q < p.parts; q += 1u) {
+        acc += rd_part[q * p.total + i];
+    }
+    rd_out[i] = acc;
+}
+
+// ---------------------------------------------------------------------------
+// repack_weight: wp[c'][ky][kx][o'] (o' padded to opad with zeros) from
+//   w[o'][c'][ky][kx]                    (no flags; w is [o, c, k, k]),
+//   w[c'][o'][ky][kx]                    (FLAG_TRANSPOSE; w is [c, o, k, k]),
+// and with FLAG_FLIP the taps mirrored (k-1-ky, k-1-kx).
+// Here p.o = o' count, p.c = c' count. total = c*k*k*opad.
+@group(0) @binding(1) var<storage, read> rp_w: array<f32>;
+@group(0) @binding(2) var<storage, read_write> rp_out: array<f32>;
+
+@compute @workgroup_size(WG)
+fn repack_weight(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    let k = p.k;
+    let o = i % p.opad;
+    let r = i / p.opad;
+    let kk = r % (k * k);
+    let c = r / (k * k);
+    var ky = kk / k;
+    var kx = kk % k;
+    if ((p.flags & FLAG_FLIP) != 0u) {
+        ky = k - 1u - ky;
+        kx = k - 1u - kx;
+    }
+    var v = 0.0;
+    if (o < p.o) {
+        var src = (o * p.c + c) * k * k;
+        if ((p.flags & FLAG_TRANSPOSE) != 0u) { src = (c * p.o + o) * k * k; }
+        v = rp_w[src + ky * k + kx];
+    }
+    rp_out[i] = v;
+}
+
+// ---------------------------------------------------------------------------
+// Fast forward kernels (3x3 s1 p1, and 2x2 s2 p0): each invocation owns one output
+// row segment of 8 pixels (two vec4, the second masked off at a 4-wide tail) for
+// 8 output channels (16 vec4 accumulators). Weights are repacked [c][ky][kx][opad]
+// so that one vec4 load feeds four output channels.
+@group(0) @binding(1) var<storage, read> fx_x: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> fx_w: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> fx_b: array<f32>;
+@group(0) @binding(4) var<storage, read_write> fx_y: array<vec4<f32>>;
+
+// acc[2j + h] += w_j * s_h for j in 0..8 (wa holds channels 0..3, wb 4..7).
+fn mac8(acc: ptr<function, array<vec4<f32>, 16>>, wa: vec4<f32>, wb: vec4<f32>, s0: vec4<f32>, s1: vec4<f32>) {
+    (*acc)[0] = fma(vec4<f32>(wa.x), s0, (*acc)[0]);
+    (*acc)[1] = fma(vec4<f32>(wa.x), s1, (*acc)[1]);
+    (*acc)[2] = fma(vec4<f32>(wa.y), s0, (*acc)[2]);
+    (*acc)[3] = fma(vec4<f32>(wa.y), s1, (*acc)[3]);
+    (*acc)[4] = fma(vec4<f32>(wa.z), s0, (*acc)[4]);
+    (*acc)[5] = fma(vec4<f32>(wa.z), s1, (*acc)[5]);
+    (*acc)[6] = fma(vec4<f32>(wa.w), s0, (*acc)[6]);
+    (*acc)[7] = fma(vec4<f32>(wa.w), s1, (*acc)[7]);
+    (*acc)[8] = fma(vec4<f32>(wb.x), s0, (*acc)[8]);
+    (*acc)[9] = fma(vec4<f32>(wb.x), s1, (*acc)[9]);
+    (*acc)[10] = fma(vec4<f32>(wb.y), s0, (*acc)[10]);
+    (*acc)[11] = fma(vec4<f32>(wb.y), s1, (*acc)[11]);
+    (*acc)[12] = fma(vec4<f32>(wb.z), s0, (*acc)[12]);
+    (*acc)[13] = fma(vec4<f32>(wb.z), s1, (*acc)[13]);
+    (*acc)[14] = fma(vec4<f32>(wb.w), s0, (*acc)[14]);
+    (*acc)[15] = fma(vec4<f32>(wb.w), s1, (*acc)[15]);
+}
+
+// Stores channel co of a segment: y vec4 index idx (first half), idx + 1 (second).
+fn fx_store(co: u32, idx: u32, has2: bool, v0: vec4<f32>, v1: vec4<f32>) {
+    if (co >= p.o) { return; }
+    var b = 0.0;
+    if ((p.flags & FLAG_BIAS) != 0u) { b = fx_b[co]; }
+    fx_y[idx] = v0 + vec4<f32>(b);
+    if (has2) { fx_y[idx + 1u] = v1 + vec4<f32>(b); }
+}
+
+fn fx_store_all(acc: ptr<function, array<vec4<f32>, 16>>, co0: u32, idx0: u32, cs: u32, has2: bool) {
+    fx_store(co0, idx0, has2, (*acc)[0], (*acc)[1]);
+    fx_store(co0 + 1u, idx0 + cs, has2, (*acc)[2], (*acc)[3]);
+    fx_store(co0 + 2u, idx0 + 2u * cs, has2, (*acc)[4], (*acc)[5]);
+    fx_store(co0 + 3u, idx0 + 3u * cs, has2, (*acc)[6], (*acc)[7]);
+    fx_store(co0 + 4u, idx0 + 4u * cs, has2, (*acc)[8], (*acc)[9]);
+    fx_store(co0 + 5u, idx0 + 5u * cs, has2, (*acc)[10], (*acc)[11]);
+    fx_store(co0 + 6u, idx0 + 6u * cs, has2, (*acc)[12], (*acc)[13]);
+    fx_store(co0 + 7u, idx0 + 7u * cs, has2, (*acc)[14], (*acc)[15]);
+}
+
+// conv3x3_fast: 3x3, stride 1, pad 1, w % 4 == 0 (so oh = h, ow = w).
+// total = n*nob*h*nseg, nseg = ceil(w/8), nob = ceil(o/8), opad = 8*nob.
+@compute @workgroup_size(WG)
+fn conv3x3_fast(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    let seg = i % p.nseg;
+    var r = i / p.nseg;
+    let oy = r % p.h;
+    r = r / p.h;
+    let ob = r % p.nob;
+    let n = r / p.nob;
+    let w4 = p.w / 4u;
+    let x0 = seg * 8u;
+    let has2 = x0 + 4u < p.w;
+    let hasl = x0 > 0u;
+    let hasr = x0 + 8u < p.w;
+    let opad4 = p.opad / 4u;
+    var acc: array<vec4<f32>, 16>;
+    for (var c = 0u; c < p.c; c += 1u) {
+        let xc = (n * p.c + c) * p.h;
+        let wc = c * 9u * opad4 + ob * 2u;
+        for (var ky = 0u; ky < 3u; ky += 1u) {
+            let iy = i32(oy + ky) - 1;
+            if (iy < 0 || iy >= i32(p.h)) { continue; }
+            let xb = (xc + u32(iy)) * w4 + seg * 2u;
+            let xa = fx_x[xb];
+            var xv = vec4<f32>(0.0);
+            if (has2) { xv = fx_x[xb + 1u]; }
+            var lft = 0.0;
+            if (hasl) { lft = fx_x[xb - 1u].w; }
+            var rgt = 0.0;
+            if (hasr) { rgt = fx_x[xb + 2u].x; }
+            let wk = wc + ky * 3u * opad4;
+            mac8(&acc, fx_w[wk], fx_w[wk + 1u], vec4<f32>(lft, xa.xyz), vec4<f32>(xa.w, xv.xyz));
+            mac8(&acc, fx_w[wk + opad4], fx_w[wk + opad4 + 1u], xa, xv);
+            mac8(&acc, fx_w[wk + 2u * opad4], fx_w[wk + 2u * opad4 + 1u], vec4<f32>(xa.yzw, xv.x), vec4<f32>(xv.yzw, rgt));
+        }
+    }
+    let cs = p.h * w4;
+    fx_store_all(&acc, ob * 8u, ((n * p.o + ob * 8u) * p.h + oy) * w4 + seg * 2u, cs, has2);
+}
+
+// down2x2_fast: 2x2, stride 2, pad 0, w == 2*ow, ow % 4 == 0, h >= 2*oh.
+// total = n*nob*oh*nseg, nseg = ceil(ow/8), nob = ceil(o/8), opad = 8*nob.
+@compute @workgroup_size(WG)
+fn down2x2_fast(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    let seg = i % p.nseg;
+    var r = i / p.nseg;
+    let oy = r % p.oh;
+    r = r / p.oh;
+    let ob = r % p.nob;
+    let n = r / p.nob;
+    let w4 = p.w / 4u;
+    let ow4 = p.ow / 4u;
+    let has2 = seg * 8u + 4u < p.ow;
+    let opad4 = p.opad / 4u;
+    var acc: array<vec4<f32>, 16>;
+    for (var c = 0u; c < p.c; c += 1u) {
+        let xc = (n * p.c + c) * p.h;
+        for (var a = 0u; a < 2u; a += 1u) {
+            let xb = (xc + 2u * oy + a) * w4 + seg * 4u;
+            let r0 = fx_x[xb];
+            let r1 = fx_x[xb + 1u];
+            var r2 = vec4<f32>(0.0);
+            var r3 = vec4<f32>(0.0);
+            if (has2) {
+                r2 = fx_x[xb + 2u];
+                r3 = fx_x[xb + 3u];
+            }
+            let wk = (c * 4u + a * 2u) * opad4 + ob * 2u;
+            mac8(&acc, fx_w[wk], fx_w[wk + 1u], vec4<f32>(r0.x, r0.z, r1.x, r1.z), vec4<f32>(r2.x, r2.z, r3.x, r3.z));
+            mac8(&acc, fx_w[wk + opad4], fx_w[wk + opad4 + 1u], vec4<f32>(r0.y, r0.w, r1.y, r1.w), vec4<f32>(r2.y, r2.w, r3.y, r3.w));
+        }
+    }
+    let cs = p.oh * ow4;
+    fx_store_all(&acc, ob * 8u, ((n * p.o + ob * 8u) * p.oh + oy) * ow4 + seg * 2u, cs, has2);
+}
+
+// ---------------------------------------------------------------------------
+// up2x2_fast: the bwd_input core (transposed conv) for 2x2, stride 2, pad 0 with
+// h == 2*oh, w == 2*ow, ow % 4 == 0. Reads dy [n,o,oh,ow] (fx_x), weights repacked
+// [o][a][b][cpad] (fx_w, cpad = opad = 4*nob), bias per c (fx_b), writes dx [n,c,h,w]
+// (fx_y). Each invocation: 8 input pixels of one dy row, 4 output channels, all 4 taps
+// (32 vec4 accumulators, index (t*4 + j)*2 + half). total = n*nob*oh*nseg.
+fn up_mac(acc: ptr<function, array<vec4<f32>, 32>>, t: u32, wv: vec4<f32>, s0: vec4<f32>, s1: vec4<f32>) {
+    let b = t * 8u;
+    (*acc)[b] = fma(vec4<f32>(wv.x), s0, (*acc)[b]);
+    (*acc)[b + 1u] = fma(vec4<f32>(wv.x), s1, (*acc)[b + 1u]);
+    (*acc)[b + 2u] = fma(vec4<f32>(wv.y), s0, (*acc)[b + 2u]);
+    (*acc)[b + 3u] = fma(vec4<f32>(wv.y), s1, (*acc)[b + 3u]);
+    (*acc)[b + 4u] = fma(vec4<f32>(wv.z), s0, (*acc)[b + 4u]);
+    (*acc)[b + 5u] = fma(vec4<f32>(wv.z), s1, (*acc)[b + 5u]);
+    (*acc)[b + 6u] = fma(vec4<f32>(wv.w), s0, (*acc)[b + 6u]);
+    (*acc)[b + 7u] = fma(vec4<f32>(wv.w), s1, (*acc)[b + 7u]);
+}
+
+// Stores one output row (tap row a) of channel j: taps (a,0) and (a,1) interleaved.
+fn up_store_row(acc: ptr<function, array<vec4<f32>, 32>>, a: u32, j: u32, idx: u32, has2: bool, b: f32) {
+    let e0 = (*acc)[((a * 2u) * 4u + j) * 2u];
+    let e1 = (*acc)[((a * 2u) * 4u + j) * 2u + 1u];
+    let d0 = (*acc)[((a * 2u + 1u) * 4u + j) * 2u];
+    let d1 = (*acc)[((a * 2u + 1u) * 4u + j) * 2u + 1u];
+    let bv = vec4<f32>(b);
+    fx_y[idx] = vec4<f32>(e0.x, d0.x, e0.y, d0.y) + bv;
+    fx_y[idx + 1u] = vec4<f32>(e0.z, d0.z, e0.w, d0.w) + bv;
+    if (has2) {
+        fx_y[idx + 2u] = vec4<f32>(e1.x, d1.x, e1.y, d1.y) + bv;
+        fx_y[idx + 3u] = vec4<f32>(e1.z, d1.z, e1.w, d1.w) + bv;
+    }
+}
+
+fn up_store(acc: ptr<function, array<vec4<f32>, 32>>, j: u32, co: u32, idx: u32, rs: u32, has2: bool) {
+    if (co >= p.c) { return; }
+    var b = 0.0;
+    if ((p.flags & FLAG_BIAS) != 0u) { b = fx_b[co]; }
+    up_store_row(acc, 0u, j, idx, has2, b);
+    up_store_row(acc, 1u, j, idx + rs, has2, b);
+}
+
+@compute @workgroup_size(WG)
+fn up2x2_fast(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    let seg = i % p.nseg;
+    var r = i / p.nseg;
+    let iy = r % p.oh;
+    r = r / p.oh;
+    let cb = r % p.nob;
+    let n = r / p.nob;
+    let ow4 = p.ow / 4u;
+    let w4 = p.w / 4u;
+    let has2 = seg * 8u + 4u < p.ow;
+    let cpad4 = p.opad / 4u;
+    var acc: array<vec4<f32>, 32>;
+    for (var o = 0u; o < p.o; o += 1u) {
+        let xb = ((n * p.o + o) * p.oh + iy) * ow4 + seg * 2u;
+        let xa = fx_x[xb];
+        var xv = vec4<f32>(0.0);
+        if (has2) { xv = fx_x[xb + 1u]; }
+        let wk = o * 4u * cpad4 + cb;
+        up_mac(&acc, 0u, fx_w[wk], xa, xv);
+        up_mac(&acc, 1u, fx_w[wk + cpad4], xa, xv);
+        up_mac(&acc, 2u, fx_w[wk + 2u * cpad4], xa, xv);
+        up_mac(&acc, 3u, fx_w[wk + 3u * cpad4], xa, xv);
+    }
+    let co0 = cb * 4u;
+    let cs = p.h * w4;
+    let idx0 = ((n * p.c + co0) * p.h + 2u * iy) * w4 + seg * 4u;
+    up_store(&acc, 0u, co0, idx0, w4, has2);
+    up_store(&acc, 1u, co0 + 1u, idx0 + cs, w4, has2);
+    up_store(&acc, 2u, co0 + 2u, idx0 + 2u * cs, w4, has2);
+    up_store(&acc, 3u, co0 + 3u, idx0 + 3u * cs, w4, has2);
+}
+
+// ---------------------------------------------------------------------------
+// Fast weight-gradient kernels. Each invocation owns 4 output channels o (of dy) and
+// one input channel c (of x), all taps, for a range of images and rows (a part);
+// accumulators are vec4 over 4 pixels, summed horizontally at the end.
+// total = parts*nob*c, part q = (image group q / rparts, row chunk q % rparts);
+// partial layout [parts][o][c][k][k].
+@group(0) @binding(1) var<storage, read> wb_x: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> wb_dy: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> wb_part: array<f32>;
+
+// Loads dy of channel slot j (two vec4 of 8 pixels; zero when absent).
+fn wb_ld(d: ptr<function, array<vec4<f32>, 8>>, j: u32, idx: u32, ok: bool, has2: bool) {
+    var v0 = vec4<f32>(0.0);
+    var v1 = vec4<f32>(0.0);
+    if (ok) {
+        v0 = wb_dy[idx];
+        if (has2) { v1 = wb_dy[idx + 1u]; }
+    }
+    (*d)[2u * j] = v0;
+    (*d)[2u * j + 1u] = v1;
+}
+
+fn w3_tap(acc: ptr<function, array<vec4<f32>, 36>>, d: ptr<function, array<vec4<f32>, 8>>, t: u32, s0: vec4<f32>, s1: vec4<f32>) {
+    (*acc)[t] = fma((*d)[0], s0, fma((*d)[1], s1, (*acc)[t]));
+    (*acc)[t + 9u] = fma((*d)[2], s0, fma((*d)[3], s1, (*acc)[t + 9u]));
+    (*acc)[t + 18u] = fma((*d)[4], s0, fma((*d)[5], s1, (*acc)[t + 18u]));
+    (*acc)[t + 27u] = fma((*d)[6], s0, fma((*d)[7], s1, (*acc)[t + 27u]));
+}
+
+// One x row (vec4 index xb of the segment start) against dy, taps t..t+2.
+fn w3_row(acc: ptr<function, array<vec4<f32>, 36>>, d: ptr<function, array<vec4<f32>, 8>>, t: u32, xb: u32, ok: bool, has2: bool, hasl: bool, hasr: bool) {
+    if (!ok) { return; }
+    let xa = wb_x[xb];
+    var xv = vec4<f32>(0.0);
+    if (has2) { xv = wb_x[xb + 1u]; }
+    var lft = 0.0;
+    if (hasl) { lft = wb_x[xb - 1u].w; }
+    var rgt = 0.0;
+    if (hasr) { rgt = wb_x[xb + 2u].x; }
+    w3_tap(acc, d, t, vec4<f32>(lft, xa.xyz), vec4<f32>(xa.w, xv.xyz));
+    w3_tap(acc, d, t + 1u, xa, xv);
+    w3_tap(acc, d, t + 2u, vec4<f32>(xa.yzw, xv.x), vec4<f32>(xv.yzw, rgt));
+}
+
+fn w3_out(acc: ptr<function, array<vec4<f32>, 36>>, j: u32, o: u32, base: u32) {
+    if (o >= p.o) { return; }
+    let b = j * 9u;
+    wb_part[base] = hsum((*acc)[b]);
+    wb_part[base + 1u] = hsum((*acc)[b + 1u]);
+    wb_part[base + 2u] = hsum((*acc)[b + 2u]);
+    wb_part[base + 3u] = hsum((*acc)[b + 3u]);
+    wb_part[base + 4u] = hsum((*acc)[b + 4u]);
+    wb_part[base + 5u] = hsum((*acc)[b + 5u]);
+    wb_part[base + 6u] = hsum((*acc)[b + 6u]);
+    wb_part[base + 7u] = hsum((*acc)[b + 7u]);
+    wb_part[base + 8u] = hsum((*acc)[b + 8u]);
+}
+
+// conv3x3_bwd_weight_fast: 3x3, stride 1, pad 1, w % 4 == 0 (dy is [n,o,h,w]).
+@compute @workgroup_size(WG)
+fn conv3x3_bwd_weight_fast(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    let c = i % p.c;
+    let r = i / p.c;
+    let ob = r % p.nob;
+    let q = r / p.nob;
+    let n0 = (q / p.rparts) * p.nper;
+    let n1 = min(n0 + p.nper, p.n);
+    let y0 = (q % p.rparts) * p.rows;
+    let y1 = min(y0 + p.rows, p.h);
+    let w4 = p.w / 4u;
+    let o0 = ob * 4u;
+    let ok1 = o0 + 1u < p.o;
+    let ok2 = o0 + 2u < p.o;
+    let ok3 = o0 + 3u < p.o;
+    let cs = p.h * w4;
+    var acc: array<vec4<f32>, 36>;
+    var d: array<vec4<f32>, 8>;
+    for (var n = n0; n < n1; n += 1u) {
+        let xc = (n * p.c + c) * p.h;
+        let dc = (n * p.o + o0) * p.h;
+        for (var y = y0; y < y1; y += 1u) {
+            let okt = y >= 1u;
+            let okb = y + 1u < p.h;
+            for (var seg = 0u; seg < p.nseg; seg += 1u) {
+                let x0 = seg * 8u;
+                let has2 = x0 + 4u < p.w;
+                let hasl = x0 > 0u;
+                let hasr = x0 + 8u < p.w;
+                let db = (dc + y) * w4 + seg * 2u;
+                wb_ld(&d, 0u, db, true, has2);
+                wb_ld(&d, 1u, db + cs, ok1, has2);
+                wb_ld(&d, 2u, db + 2u * cs, ok2, has2);
+                wb_ld(&d, 3u, db + 3u * cs, ok3, has2);
+                let xb = (xc + y) * w4 + seg * 2u;
+                w3_row(&acc, &d, 0u, xb - w4, okt, has2, hasl, hasr);
+                w3_row(&acc, &d, 3u, xb, true, has2, hasl, hasr);
+                w3_row(&acc, &d, 6u, xb + w4, okb, has2, hasl, hasr);
+            }
+        }
+    }
+    let base = ((q * p.o + o0) * p.c + c) * 9u;
+    let os = p.c * 9u;
+    w3_out(&acc, 0u, o0, base);
+    w3_out(&acc, 1u, o0 + 1u, base + os);
+    w3_out(&acc, 2u, o0 + 2u, base + 2u * os);
+    w3_out(&acc, 3u, o0 + 3u, base + 3u * os);
+}
+
+// w2x2_fast: weight gradient for 2x2, stride 2, pad 0 with w == 2*ow, ow % 4 == 0,
+// h >= 2*oh: dw[o,c,a,b] = sum dy[n,o,i,j] x[n,c,2i+a,2j+b]. Accumulators
+// acc[j*4 + a*2 + b] (only 16 of the 36 are used).
+fn w2_tap(acc: ptr<function, array<vec4<f32>, 36>>, d: ptr<function, array<vec4<f32>, 8>>, t: u32, s0: vec4<f32>, s1: vec4<f32>) {
+    (*acc)[t] = fma((*d)[0], s0, fma((*d)[1], s1, (*acc)[t]));
+    (*acc)[t + 4u] = fma((*d)[2], s0, fma((*d)[3], s1, (*acc)[t + 4u]));
+    (*acc)[t + 8u] = fma((*d)[4], s0, fma((*d)[5], s1, (*acc)[t + 8u]));
+    (*acc)[t + 12u] = fma((*d)[6], s0, fma((*d)[7], s1, (*acc)[t + 12u]));
+}
+
+fn w2_row(acc: ptr<function, array<vec4<f32>, 36>>, d: ptr<function, array<vec4<f32>, 8>>, t: u32, xb: u32, has2: bool) {
+    let r0 = wb_x[xb];
+    let r1 = wb_x[xb + 1u];
+    var r2 = vec4<f32>(0.0);
+    var r3 = vec4<f32>(0.0);
+    if (has2) {
+        r2 = wb_x[xb + 2u];
+        r3 = wb_x[xb + 3u];
+    }
+    w2_tap(acc, d, t, vec4<f32>(r0.x, r0.z, r1.x, r1.z), vec4<f32>(r2.x, r2.z, r3.x, r3.z));
+    w2_tap(acc, d, t + 1u, vec4<f32>(r0.y, r0.w, r1.y, r1.w), vec4<f32>(r2.y, r2.w, r3.y, r3.w));
+}
+
+fn w2_out(acc: ptr<function, array<vec4<f32>, 36>>, j: u32, o: u32, base: u32) {
+    if (o >= p.o) { return; }
+    let b = j * 4u;
+    wb_part[base] = hsum((*acc)[b]);
+    wb_part[base + 1u] = hsum((*acc)[b + 1u]);
+    wb_part[base + 2u] = hsum((*acc)[b + 2u]);
+    wb_part[base + 3u] = hsum((*acc)[b + 3u]);
+}
+
+@compute @workgroup_size(WG)
+fn w2x2_fast(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    let c = i % p.c;
+    let r = i / p.c;
+    let ob = r % p.nob;
+    let q = r / p.nob;
+    let n0 = (q / p.rparts) * p.nper;
+    let n1 = min(n0 + p.nper, p.n);
+    let y0 = (q % p.rparts) * p.rows;
+    let y1 = min(y0 + p.rows, p.oh);
+    let w4 = p.w / 4u;
+    let ow4 = p.ow / 4u;
+    let o0 = ob * 4u;
+    let ok1 = o0 + 1u < p.o;
+    let ok2 = o0 + 2u < p.o;
+    let ok3 = o0 + 3u < p.o;
+    let cs = p.oh * ow4;
+    var acc: array<vec4<f32>, 36>;
+    var d: array<vec4<f32>, 8>;
+    for (var n = n0; n < n1; n += 1u) {
+        let xc = (n * p.c + c) * p.h;
+        let dc = (n * p.o + o0) * p.oh;
+        for (var y = y0; y < y1; y += 1u) {
+            for (var seg = 0u; seg < p.nseg; seg += 1u) {
+                let has2 = seg * 8u + 4u < p.ow;
+                let db = (dc + y) * ow4 + seg * 2u;
+                wb_ld(&d, 0u, db, true, has2);
+                wb_ld(&d, 1u, db + cs, ok1, has2);
+                wb_ld(&d, 2u, db + 2u * cs, ok2, has2);
+                wb_ld(&d, 3u, db + 3u * cs, ok3, has2);
+                let xb = (xc + 2u * y) * w4 + seg * 4u;
+                w2_row(&acc, &d, 0u, xb, has2);
+                w2_row(&acc, &d, 2u, xb + w4, has2);
+            }
+        }
+    }
+    let base = ((q * p.o + o0) * p.c + c) * 4u;
+    let os = p.c * 4u;
+    w2_out(&acc, 0u, o0, base);
+    w2_out(&acc, 1u, o0 + 1u, base + os);
+    w2_out(&acc, 2u, o0 + 2u, base + 2u * os);
+    w2_out(&acc, 3u, o0 + 3u, base + 3u * os);
+}

@@ -1,5 +1,1178 @@
-//! conv op family (to be written).
+//! Convolutions (`shaders/conv.wgsl`): 2-D convolution and transposed
+//! convolution, forward and backward, square kernels, square stride / padding.
+//!
+//! # Shapes
+//! - conv2d: `x: [N, C, H, W]`, `w: [O, C, K, K]` (PyTorch OIHW), `b: [O]`,
+//!   `y: [N, O, OH, OW]` with `OH = conv2d_out_size(H, K, cfg)`.
+//! - conv_transpose2d: `x: [N, Cin, H, W]`, `w: [Cin, Cout, K, K]` (PyTorch
+//!   ConvTranspose2d layout), `b: [Cout]`, `y: [N, Cout, OH, OW]` with
+//!   `OH = conv_transpose2d_out_size(H, K, cfg)`.
+//!
+//! # How it is built
+//! Three core operations (forward, backward-input = gather-form transposed
+//! convolution, backward-weight) serve both families: the transposed
+//! convolution's forward is the convolution's backward-input and vice versa.
+//! Each core has a general kernel (one output per invocation, any K, stride,
+//! pad) and fast register-tiled kernels (vec4 rows, `fma`, no workgroup
+//! memory) that are chosen automatically:
+//! - 3x3, stride 1, pad 1, `W % 4 == 0`: forward, backward-input (same kernel
+//!   with flipped, transposed weights) and backward-weight;
+//! - 2x2, stride 2, pad 0, exact halving (`H == 2 OH`, `W == 2 OW`), `OW % 4 == 0`:
+//!   the 2x2 stride-2 transposed convolution (up-sampling) and its gradients.
+//!
+//! Weight gradients are computed as partial sums over groups of images / rows
+//! and reduced in a fixed order: deterministic, no atomics.
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::ensure_shape;
+use crate::gpu::{Gpu, Grid, KernelSpec, Plan, Result, Tensor};
+use crate::param_struct;
+use crate::shaders::CONV;
+
+/// Workgroup size of every conv kernel (`override WG`).
+const WG: u32 = 64;
+
+/// Mirrors `ConvParams` in `conv.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub struct ConvParams {
+    pub n: u32,
+    pub c: u32,
+    pub h: u32,
+    pub w: u32,
+    pub o: u32,
+    pub oh: u32,
+    pub ow: u32,
+    pub k: u32,
+    pub stride: u32,
+    pub pad: u32,
+    pub flags: u32,
+    pub total: u32,
+    pub parts: u32,
+    pub opad: u32,
+    pub nseg: u32,
+    pub nob: u32,
+    pub nper: u32,
+    pub rows: u32,
+    pub rparts: u32,
+    pub _pad0: u32,
+}
+
+const FLAG_BIAS: u32 = 1;
+const FLAG_TRANSPOSE: u32 = 2;
+const FLAG_FLIP: u32 = 4;
 
 pub fn param_structs() -> Vec<super::ParamStruct> {
-    Vec::new()
+    vec![param_struct!(CONV, ConvParams)]
+}
+
+/// Square stride and zero padding of a convolution.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Conv2dCfg {
+    pub stride: usize,
+    pub pad: usize,
+}
+
+impl Default for Conv2dCfg {
+    fn default() -> Self {
+        Self { stride: 1, pad: 0 }
+    }
+}
+
+/// Output size of a convolution along one axis: `(h + 2 pad - k) / stride + 1`,
+/// or 0 when the kernel does not fit (or stride is 0).
+pub fn conv2d_out_size(h: usize, k: usize, cfg: Conv2dCfg) -> usize {
+    if cfg.stride == 0 || k == 0 || h + 2 * cfg.pad < k {
+        0
+    } else {
+        (h + 2 * cfg.pad - k) / cfg.stride + 1
+    }
+}
+
+/// Stride, padding and output padding of a transposed convolution (PyTorch's
+/// `ConvTranspose2d` semantics; `output_pad < stride`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConvTranspose2dCfg {
+    pub stride: usize,
+    pub pad: usize,
+    pub output_pad: usize,
+}
+
+impl Default for ConvTranspose2dCfg {
+    fn default() -> Self {
+        Self {
+            stride: 1,
+            pad: 0,
+            output_pad: 0,
+        }
+    }
+}
+
+/// Output size of a transposed convolution along one axis:
+/// `(h - 1) stride - 2 pad + k + output_pad`, or 0 when that is not positive.
+pub fn conv_transpose2d_out_size(h: usize, k: usize, cfg: ConvTranspose2dCfg) -> usize {
+    if h == 0 || cfg.stride == 0 || k == 0 {
+        return 0;
+    }
+    ((h - 1) * cfg.stride + k + cfg.output_pad).saturating_sub(2 * cfg.pad)
+}
+
+/// Geometry of a core operation: x / dx `[n, c, h, w]`, y / dy `[n, o, oh, ow]`,
+/// weights `[o, c, k, k]`.
+#[derive(Clone, Copy, Debug)]
+struct Geom {
+    n: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+    o: usize,
+    oh: usize,
+    ow: usize,
+    k: usize,
+    s: usize,
+    p: usize,
+}
+
+impl Geom {
+    fn params(&self) -> ConvParams {
+        ConvParams {
+            n: self.n as u32,
+            c: self.c as u32,
+            h: self.h as u32,
+            w: self.w as u32,
+            o: self.o as u32,
+            oh: self.oh as u32,
+            ow: self.ow as u32,
+            k: self.k as u32,
+            stride: self.s as u32,
+            pad: self.p as u32,
+            ..Default::default()
+        }
+    }
+    /// 3x3, stride 1, pad 1 on rows that are whole vec4s.
+    fn fast3(&self) -> bool {
+        self.k == 3
+            && self.s == 1
+            && self.p == 1
+            && self.w % 4 == 0
+            && self.oh == self.h
+            && self.ow == self.w
+    }
+    /// 2x2, stride 2, pad 0, even width, output rows whole vec4s (an odd
+    /// last input row is simply unused).
+    fn fast2(&self) -> bool {
+        self.k == 2 && self.s == 2 && self.p == 0 && self.w == 2 * self.ow && self.ow % 4 == 0
+    }
+    /// `fast2` with exact halving (every input row receives a gradient).
+    fn fast2_exact(&self) -> bool {
+        self.fast2() && self.h == 2 * self.oh
+    }
+}
+
+fn dims4(op: &str, t: &Tensor) -> Result<[usize; 4]> {
+    ensure_shape!(
+        t.shape.len() == 4,
+        op,
+        "'{}' must be 4-D, got {:?}",
+        t.name,
+        t.shape
+    );
+    Ok([t.shape[0], t.shape[1], t.shape[2], t.shape[3]])
+}
+
+fn check_u32(op: &str, what: &str, n: usize) -> Result<u32> {
+    ensure_shape!(
+        n <= u32::MAX as usize,
+        op,
+        "{what} has {n} elements, more than 2^32"
+    );
+    Ok(n as u32)
+}
+
+fn launch(
+    gpu: &Gpu,
+    plan: &mut Plan,
+    label: String,
+    entry: &str,
+    mut params: ConvParams,
+    tensors: Vec<&Tensor>,
+    total: usize,
+) -> Result<()> {
+    params.total = check_u32(&label, "the launch", total)?;
+    let k = gpu.kernel(KernelSpec {
+        label,
+        shader: &CONV,
+        entry,
+        constants: vec![("WG", WG as f64)],
+        params,
+        tensors,
+        grid: Grid::Threads {
+            n: total as u64,
+            wg: WG,
+        },
+    })?;
+    plan.push(k);
+    Ok(())
+}
+
+fn dummy(gpu: &Gpu) -> Result<Tensor> {
+    gpu.tensor("conv.no_bias", &[4])
+}
+
+/// Repacks `w` into `[c'][k][k][opad]` (see `repack_weight` in the shader).
+fn repack(
+    gpu: &Gpu,
+    plan: &mut Plan,
+    label: &str,
+    w: &Tensor,
+    o: usize,
+    c: usize,
+    k: usize,
+    opad: usize,
+    flags: u32,
+) -> Result<Tensor> {
+    let total = c * k * k * opad;
+    let wp = gpu.tensor(&format!("{label}.wpack"), &[total])?;
+    let mut pr = ConvParams {
+        o: o as u32,
+        c: c as u32,
+        k: k as u32,
+        opad: opad as u32,
+        flags,
+        ..Default::default()
+    };
+    pr.total = total as u32;
+    launch(
+        gpu,
+        plan,
+        format!("{label}.repack"),
+        "repack_weight",
+        pr,
+        vec![w, &wp],
+        total,
+    )?;
+    Ok(wp)
+}
+
+/// Core forward: y = conv(x, w) + b; w is OIHW `[o, c, k, k]`.
+fn core_fwd(
+    gpu: &Gpu,
+    label: &str,
+    g: Geom,
+    x: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    y: &Tensor,
+) -> Result<Plan> {
+    let mut plan = Plan::new();
+    let dummy_b;
+    let bt = match b {
+        Some(b) => b,
+        None => {
+            dummy_b = dummy(gpu)?;
+            &dummy_b
+        }
+    };
+    let mut pr = g.params();
+    pr.flags = if b.is_some() { FLAG_BIAS } else { 0 };
+    if g.fast3() || g.fast2() {
+        let nob = g.o.div_ceil(8);
+        let wp = repack(gpu, &mut plan, label, w, g.o, g.c, g.k, nob * 8, 0)?;
+        pr.nob = nob as u32;
+        pr.opad = (nob * 8) as u32;
+        pr.nseg = g.ow.div_ceil(8) as u32;
+        let total = g.n * nob * g.oh * g.ow.div_ceil(8);
+        let entry = if g.fast3() {
+            "conv3x3_fast"
+        } else {
+            "down2x2_fast"
+        };
+        launch(
+            gpu,
+            &mut plan,
+            format!("{label}.{entry}"),
+            entry,
+            pr,
+            vec![x, &wp, bt, y],
+            total,
+        )?;
+    } else {
+        let total = g.n * g.o * g.oh * g.ow;
+        launch(
+            gpu,
+            &mut plan,
+            format!("{label}.conv_fwd_general"),
+            "conv_fwd_general",
+            pr,
+            vec![x, w, bt, y],
+            total,
+        )?;
+    }
+    Ok(plan)
+}
+
+/// Core backward-input (gather-form transposed conv): dx = conv^T(dy, w) + b
+/// (b indexed by c); w is OIHW `[o, c, k, k]`.
+fn core_bwd_input(
+    gpu: &Gpu,
+    label: &str,
+    g: Geom,
+    dy: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    dx: &Tensor,
+) -> Result<Plan> {
+    let mut plan = Plan::new();
+    let dummy_b;
+    let bt = match b {
+        Some(b) => b,
+        None => {
+            dummy_b = dummy(gpu)?;
+            &dummy_b
+        }
+    };
+    let flags = if b.is_some() { FLAG_BIAS } else { 0 };
+    if g.fast3() {
+        // dx = conv3x3(dy, w') with w'[c][o][ky][kx] = w[o][c][2-ky][2-kx].
+        let nob = g.c.div_ceil(8);
+        let wp = repack(
+            gpu,
+            &mut plan,
+            label,
+            w,
+            g.c,
+            g.o,
+            3,
+            nob * 8,
+            FLAG_TRANSPOSE | FLAG_FLIP,
+        )?;
+        let t = Geom {
+            c: g.o,
+            o: g.c,
+            ..g
+        };
+        let mut pr = t.params();
+        pr.flags = flags;
+        pr.nob = nob as u32;
+        pr.opad = (nob * 8) as u32;
+        pr.nseg = g.w.div_ceil(8) as u32;
+        let total = g.n * nob * g.h * g.w.div_ceil(8);
+        launch(
+            gpu,
+            &mut plan,
+            format!("{label}.conv3x3_fast"),
+            "conv3x3_fast",
+            pr,
+            vec![dy, &wp, bt, dx],
+            total,
+        )?;
+    } else if g.fast2_exact() {
+        // Repack to [o][a][b][c] (c padded to a multiple of 4).
+        let nob = g.c.div_ceil(4);
+        let wp = repack(
+            gpu,
+            &mut plan,
+            label,
+            w,
+            g.c,
+            g.o,
+            2,
+            nob * 4,
+            FLAG_TRANSPOSE,
+        )?;
+        let mut pr = g.params();
+        pr.flags = flags;
+        pr.nob = nob as u32;
+        pr.opad = (nob * 4) as u32;
+        pr.nseg = g.ow.div_ceil(8) as u32;
+        let total = g.n * nob * g.oh * g.ow.div_ceil(8);
+        launch(
+            gpu,
+            &mut plan,
+            format!("{label}.up2x2_fast"),
+            "up2x2_fast",
+            pr,
+            vec![dy, &wp, bt, dx],
+            total,
+        )?;
+    } else {
+        let mut pr = g.params();
+        pr.flags = flags;
+        let total = g.n * g.c * g.h * g.w;
+        launch(
+            gpu,
+            &mut plan,
+            format!("{label}.conv_bwd_input_general"),
+            "conv_bwd_input_general",
+            pr,
+            vec![dy, w, bt, dx],
+            total,
+        )?;
+    }
+    Ok(plan)
+}
+
+/// Adds a fixed-order reduce of `part` ([parts, m]) into `out` ([m]).
+fn reduce(
+    gpu: &Gpu,
+    plan: &mut Plan,
+    label: &str,
+    part: &Tensor,
+    parts: usize,
+    out: &Tensor,
+) -> Result<()> {
+    let m = out.numel();
+    let pr = ConvParams {
+        parts: parts as u32,
+        ..Default::default()
+    };
+    launch(
+        gpu,
+        plan,
+        format!("{label}.reduce"),
+        "reduce_parts",
+        pr,
+        vec![part, out],
+        m,
+    )
+}
+
+/// Number of image groups and images per group so that the partial sums
+/// (`groups * m` floats) stay within the binding limit and there is enough
+/// parallelism: about `want` groups.
+fn split_images(gpu: &Gpu, n: usize, m: usize, want: usize) -> (usize, usize) {
+    let cap = (gpu.limits.max_storage_buffer_binding_size as usize / 4 / m.max(1)).max(1);
+    let groups = want.clamp(1, n.max(1)).min(cap);
+    let nper = n.div_ceil(groups).max(1);
+    (n.div_ceil(nper).max(1), nper)
+}
+
+/// Core backward-weight: dw[o,c,ky,kx] = sum dy[n,o,oy,ox] x[n,c,oy s - p + ky, ..].
+fn core_bwd_weight(
+    gpu: &Gpu,
+    label: &str,
+    g: Geom,
+    x: &Tensor,
+    dy: &Tensor,
+    dw: &Tensor,
+) -> Result<Plan> {
+    let mut plan = Plan::new();
+    let m = g.o * g.c * g.k * g.k;
+    let mut pr = g.params();
+    if g.fast3() || g.fast2() {
+        let nob = g.o.div_ceil(4);
+        let per_part = nob * g.c;
+        // Aim for >= 2048 invocations; split images first, then rows.
+        let (groups, nper) = split_images(gpu, g.n, m, 2048usize.div_ceil(per_part));
+        let rows_total = g.oh;
+        let cap_parts = (gpu.limits.max_storage_buffer_binding_size as usize / 4 / m.max(1)).max(1);
+        let want_r = 2048usize
+            .div_ceil(per_part * groups)
+            .clamp(1, rows_total.max(1));
+        let rparts_max = (cap_parts / groups).max(1);
+        let rparts0 = want_r.min(rparts_max);
+        let rows = rows_total.div_ceil(rparts0).max(1);
+        let rparts = rows_total.div_ceil(rows).max(1);
+        let parts = groups * rparts;
+        pr.nob = nob as u32;
+        pr.nseg = g.ow.div_ceil(8) as u32;
+        pr.nper = nper as u32;
+        pr.rows = rows as u32;
+        pr.rparts = rparts as u32;
+        pr.parts = parts as u32;
+        let part = gpu.tensor(&format!("{label}.partial"), &[parts, m])?;
+        let entry = if g.fast3() {
+            "conv3x3_bwd_weight_fast"
+        } else {
+            "w2x2_fast"
+        };
+        launch(
+            gpu,
+            &mut plan,
+            format!("{label}.{entry}"),
+            entry,
+            pr,
+            vec![x, dy, &part],
+            parts * per_part,
+        )?;
+        reduce(gpu, &mut plan, label, &part, parts, dw)?;
+    } else {
+        let (groups, nper) = split_images(gpu, g.n, m, 2048usize.div_ceil(m));
+        pr.nper = nper as u32;
+        pr.parts = groups as u32;
+        let part = gpu.tensor(&format!("{label}.partial"), &[groups, m])?;
+        launch(
+            gpu,
+            &mut plan,
+            format!("{label}.conv_bwd_weight_general"),
+            "conv_bwd_weight_general",
+            pr,
+            vec![x, dy, &part],
+            groups * m,
+        )?;
+        reduce(gpu, &mut plan, label, &part, groups, dw)?;
+    }
+    Ok(plan)
+}
+
+/// db[o] = sum over n, oy, ox of dy[n, o, oy, ox].
+fn bias_grad(
+    gpu: &Gpu,
+    label: &str,
+    dy: &Tensor,
+    n: usize,
+    o: usize,
+    oh: usize,
+    ow: usize,
+    db: &Tensor,
+) -> Result<Plan> {
+    let mut plan = Plan::new();
+    let (groups, nper) = split_images(gpu, n, o, 256usize.div_ceil(o.max(1)));
+    let pr = ConvParams {
+        n: n as u32,
+        o: o as u32,
+        oh: oh as u32,
+        ow: ow as u32,
+        nper: nper as u32,
+        parts: groups as u32,
+        ..Default::default()
+    };
+    let part = gpu.tensor(&format!("{label}.bias_partial"), &[groups, o])?;
+    launch(
+        gpu,
+        &mut plan,
+        format!("{label}.bias_grad_partial"),
+        "bias_grad_partial",
+        pr,
+        vec![dy, &part],
+        groups * o,
+    )?;
+    reduce(gpu, &mut plan, &format!("{label}.bias"), &part, groups, db)?;
+    Ok(plan)
+}
+
+fn check_weight(op: &str, w: &Tensor, c_in: usize, c_name: &str, x: &Tensor) -> Result<[usize; 4]> {
+    let ws = dims4(op, w)?;
+    ensure_shape!(
+        ws[2] == ws[3] && ws[2] >= 1,
+        op,
+        "'{}' {:?} must have a square kernel [.., .., K, K]",
+        w.name,
+        w.shape
+    );
+    ensure_shape!(
+        ws[1] == c_in || c_name.is_empty(),
+        op,
+        "'{}' {:?} has {} input channels but '{}' {:?} has {} {c_name}",
+        w.name,
+        w.shape,
+        ws[1],
+        x.name,
+        x.shape,
+        c_in
+    );
+    Ok(ws)
+}
+
+fn check_bias(op: &str, b: Option<&Tensor>, o: usize) -> Result<()> {
+    if let Some(b) = b {
+        ensure_shape!(
+            b.shape == [o],
+            op,
+            "'{}' {:?} must be [{o}]",
+            b.name,
+            b.shape
+        );
+    }
+    Ok(())
+}
+
+fn check_out(op: &str, t: &Tensor, want: [usize; 4]) -> Result<()> {
+    ensure_shape!(
+        t.shape == want,
+        op,
+        "'{}' is {:?}, expected {:?}",
+        t.name,
+        t.shape,
+        want
+    );
+    ensure_shape!(
+        want.iter().all(|&d| d > 0),
+        op,
+        "'{}' would be {:?}: empty output",
+        t.name,
+        want
+    );
+    Ok(())
+}
+
+/// Convolution forward: `y = conv2d(x, w) + b`.
+///
+/// x: [N, C, H, W], w: [O, C, K, K], b: [O] (optional), y: [N, O, OH, OW]
+/// with `OH = conv2d_out_size(H, K, cfg)`, `OW = conv2d_out_size(W, K, cfg)`.
+pub fn conv2d_forward(
+    gpu: &Gpu,
+    x: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    y: &Tensor,
+    cfg: Conv2dCfg,
+) -> Result<Plan> {
+    let op = "conv2d_forward";
+    ensure_shape!(cfg.stride >= 1, op, "stride must be >= 1");
+    let [n, c, h, wd] = dims4(op, x)?;
+    let [o, _, k, _] = check_weight(op, w, c, "channels", x)?;
+    check_bias(op, b, o)?;
+    let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
+    check_out(op, y, [n, o, oh, ow])?;
+    let g = Geom {
+        n,
+        c,
+        h,
+        w: wd,
+        o,
+        oh,
+        ow,
+        k,
+        s: cfg.stride,
+        p: cfg.pad,
+    };
+    core_fwd(gpu, &format!("{op}({})", y.name), g, x, w, b, y)
+}
+
+/// Convolution backward with respect to the input (overwrites `d_x`): the
+/// transposed convolution of `d_y` with `w`.
+///
+/// d_y: [N, O, OH, OW], w: [O, C, K, K], d_x: [N, C, H, W]
+/// with `OH = conv2d_out_size(H, K, cfg)`.
+pub fn conv2d_backward_input(
+    gpu: &Gpu,
+    d_y: &Tensor,
+    w: &Tensor,
+    d_x: &Tensor,
+    cfg: Conv2dCfg,
+) -> Result<Plan> {
+    let op = "conv2d_backward_input";
+    ensure_shape!(cfg.stride >= 1, op, "stride must be >= 1");
+    let [n, c, h, wd] = dims4(op, d_x)?;
+    let [o, _, k, _] = check_weight(op, w, c, "channels", d_x)?;
+    let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
+    check_out(op, d_y, [n, o, oh, ow])?;
+    let g = Geom {
+        n,
+        c,
+        h,
+        w: wd,
+        o,
+        oh,
+        ow,
+        k,
+        s: cfg.stride,
+        p: cfg.pad,
+    };
+    core_bwd_input(gpu, &format!("{op}({})", d_x.name), g, d_y, w, None, d_x)
+}
+
+/// Convolution backward with respect to the weights and bias (overwrites
+/// `d_w` and `d_b`; deterministic fixed-order sums over N, OH, OW).
+///
+/// x: [N, C, H, W], d_y: [N, O, OH, OW], d_w: [O, C, K, K], d_b: [O] (optional).
+pub fn conv2d_backward_weight(
+    gpu: &Gpu,
+    x: &Tensor,
+    d_y: &Tensor,
+    d_w: &Tensor,
+    d_b: Option<&Tensor>,
+    cfg: Conv2dCfg,
+) -> Result<Plan> {
+    let op = "conv2d_backward_weight";
+    ensure_shape!(cfg.stride >= 1, op, "stride must be >= 1");
+    let [n, c, h, wd] = dims4(op, x)?;
+    let [o, _, k, _] = check_weight(op, d_w, c, "channels", x)?;
+    check_bias(op, d_b, o)?;
+    let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
+    check_out(op, d_y, [n, o, oh, ow])?;
+    let g = Geom {
+        n,
+        c,
+        h,
+        w: wd,
+        o,
+        oh,
+        ow,
+        k,
+        s: cfg.stride,
+        p: cfg.pad,
+    };
+    let label = format!("{op}({})", d_w.name);
+    let mut plan = core_bwd_weight(gpu, &label, g, x, d_y, d_w)?;
+    if let Some(db) = d_b {
+        plan.extend(bias_grad(gpu, &label, d_y, n, o, oh, ow, db)?);
+    }
+    Ok(plan)
+}
+
+fn check_transpose_cfg(op: &str, cfg: ConvTranspose2dCfg) -> Result<()> {
+    ensure_shape!(cfg.stride >= 1, op, "stride must be >= 1");
+    ensure_shape!(
+        cfg.output_pad < cfg.stride,
+        op,
+        "output_pad {} must be < stride {}",
+        cfg.output_pad,
+        cfg.stride
+    );
+    Ok(())
+}
+
+/// The core geometry of a transposed convolution: its output is the core's
+/// "input" side `[n, cout, oh, ow]`, its input the core's "output" side.
+fn transpose_geom(
+    op: &str,
+    xs: [usize; 4],
+    ws: [usize; 4],
+    cfg: ConvTranspose2dCfg,
+) -> Result<Geom> {
+    let [n, cin, h, wd] = xs;
+    let [_, cout, k, _] = ws;
+    let (oh, ow) = (
+        conv_transpose2d_out_size(h, k, cfg),
+        conv_transpose2d_out_size(wd, k, cfg),
+    );
+    let ccfg = Conv2dCfg {
+        stride: cfg.stride,
+        pad: cfg.pad,
+    };
+    ensure_shape!(
+        conv2d_out_size(oh, k, ccfg) == h && conv2d_out_size(ow, k, ccfg) == wd,
+        op,
+        "kernel {k}, stride {}, pad {} do not fit an input of {h}x{wd}",
+        cfg.stride,
+        cfg.pad
+    );
+    Ok(Geom {
+        n,
+        c: cout,
+        h: oh,
+        w: ow,
+        o: cin,
+        oh: h,
+        ow: wd,
+        k,
+        s: cfg.stride,
+        p: cfg.pad,
+    })
+}
+
+/// Transposed convolution forward: `y = conv_transpose2d(x, w) + b`.
+///
+/// x: [N, Cin, H, W], w: [Cin, Cout, K, K], b: [Cout] (optional),
+/// y: [N, Cout, OH, OW] with `OH = conv_transpose2d_out_size(H, K, cfg)`.
+pub fn conv_transpose2d_forward(
+    gpu: &Gpu,
+    x: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    y: &Tensor,
+    cfg: ConvTranspose2dCfg,
+) -> Result<Plan> {
+    let op = "conv_transpose2d_forward";
+    check_transpose_cfg(op, cfg)?;
+    let xs = dims4(op, x)?;
+    let ws = check_weight(op, w, 0, "", x)?;
+    ensure_shape!(
+        ws[0] == xs[1],
+        op,
+        "'{}' {:?} has {} input channels but '{}' {:?} has {}",
+        w.name,
+        w.shape,
+        ws[0],
+        x.name,
+        x.shape,
+        xs[1]
+    );
+    check_bias(op, b, ws[1])?;
+    let oh = conv_transpose2d_out_size(xs[2], ws[2], cfg);
+    let ow = conv_transpose2d_out_size(xs[3], ws[2], cfg);
+    check_out(op, y, [xs[0], ws[1], oh, ow])?;
+    let g = transpose_geom(op, xs, ws, cfg)?;
+    core_bwd_input(gpu, &format!("{op}({})", y.name), g, x, w, b, y)
+}
+
+/// Transposed convolution backward with respect to the input (overwrites
+/// `d_x`): the convolution of `d_y` with `w`.
+///
+/// d_y: [N, Cout, OH, OW], w: [Cin, Cout, K, K], d_x: [N, Cin, H, W].
+pub fn conv_transpose2d_backward_input(
+    gpu: &Gpu,
+    d_y: &Tensor,
+    w: &Tensor,
+    d_x: &Tensor,
+    cfg: ConvTranspose2dCfg,
+) -> Result<Plan> {
+    let op = "conv_transpose2d_backward_input";
+    check_transpose_cfg(op, cfg)?;
+    let xs = dims4(op, d_x)?;
+    let ws = check_weight(op, w, 0, "", d_x)?;
+    ensure_shape!(
+        ws[0] == xs[1],
+        op,
+        "'{}' {:?} has {} input channels but '{}' {:?} has {}",
+        w.name,
+        w.shape,
+        ws[0],
+        d_x.name,
+        d_x.shape,
+        xs[1]
+    );
+    let oh = conv_transpose2d_out_size(xs[2], ws[2], cfg);
+    let ow = conv_transpose2d_out_size(xs[3], ws[2], cfg);
+    check_out(op, d_y, [xs[0], ws[1], oh, ow])?;
+    let g = transpose_geom(op, xs, ws, cfg)?;
+    core_fwd(gpu, &format!("{op}({})", d_x.name), g, d_y, w, None, d_x)
+}
+
+/// Transposed convolution backward with respect to the weights and bias
+/// (overwrites `d_w` and `d_b`; deterministic).
+///
+/// x: [N, Cin, H, W], d_y: [N, Cout, OH, OW], d_w: [Cin, Cout, K, K], d_b: [Cout] (optional).
+pub fn conv_transpose2d_backward_weight(
+    gpu: &Gpu,
+    x: &Tensor,
+    d_y: &Tensor,
+    d_w: &Tensor,
+    d_b: Option<&Tensor>,
+    cfg: ConvTranspose2dCfg,
+) -> Result<Plan> {
+    let op = "conv_transpose2d_backward_weight";
+    check_transpose_cfg(op, cfg)?;
+    let xs = dims4(op, x)?;
+    let ws = check_weight(op, d_w, 0, "", x)?;
+    ensure_shape!(
+        ws[0] == xs[1],
+        op,
+        "'{}' {:?} has {} input channels but '{}' {:?} has {}",
+        d_w.name,
+        d_w.shape,
+        ws[0],
+        x.name,
+        x.shape,
+        xs[1]
+    );
+    check_bias(op, d_b, ws[1])?;
+    let oh = conv_transpose2d_out_size(xs[2], ws[2], cfg);
+    let ow = conv_transpose2d_out_size(xs[3], ws[2], cfg);
+    check_out(op, d_y, [xs[0], ws[1], oh, ow])?;
+    let g = transpose_geom(op, xs, ws, cfg)?;
+    let label = format!("{op}({})", d_w.name);
+    // The core's x is d_y, its dy is x: dw[ci, co] = sum x[ci] * d_y[co] (shifted).
+    let mut plan = core_bwd_weight(gpu, &label, g, d_y, x, d_w)?;
+    if let Some(db) = d_b {
+        plan.extend(bias_grad(gpu, &label, d_y, xs[0], ws[1], oh, ow, db)?);
+    }
+    Ok(plan)
+}
+
+/// CPU references (f64), written directly from the definitions (scatter
+/// form for the transposed operations), independent of the GPU's mapping.
+pub mod cpu {
+    use super::{conv2d_out_size, conv_transpose2d_out_size, Conv2dCfg, ConvTranspose2dCfg};
+
+    /// Calls `f(oy, ox, iy, ix, ky, kx)` for every output position and tap
+    /// whose input position lies inside the image.
+    fn taps(
+        h: usize,
+        w: usize,
+        oh: usize,
+        ow: usize,
+        k: usize,
+        s: usize,
+        p: usize,
+        mut f: impl FnMut(usize, usize, usize, usize, usize, usize),
+    ) {
+        for oy in 0..oh {
+            for ky in 0..k {
+                let iy = (oy * s + ky) as isize - p as isize;
+                if iy < 0 || iy >= h as isize {
+                    continue;
+                }
+                for ox in 0..ow {
+                    for kx in 0..k {
+                        let ix = (ox * s + kx) as isize - p as isize;
+                        if ix < 0 || ix >= w as isize {
+                            continue;
+                        }
+                        f(oy, ox, iy as usize, ix as usize, ky, kx);
+                    }
+                }
+            }
+        }
+    }
+
+    /// x: [N, C, H, W] (shape xs), w: [O, C, K, K] (shape ws), b: [O] -> y: [N, O, OH, OW].
+    pub fn conv2d_forward(
+        x: &[f64],
+        xs: [usize; 4],
+        w: &[f64],
+        ws: [usize; 4],
+        b: Option<&[f64]>,
+        cfg: Conv2dCfg,
+    ) -> Vec<f64> {
+        let [n, c, h, wd] = xs;
+        let [o, _, k, _] = ws;
+        let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
+        let mut y = vec![0.0; n * o * oh * ow];
+        for ni in 0..n {
+            for oi in 0..o {
+                let yb = (ni * o + oi) * oh * ow;
+                if let Some(b) = b {
+                    y[yb..yb + oh * ow].iter_mut().for_each(|v| *v = b[oi]);
+                }
+                for ci in 0..c {
+                    let xb = (ni * c + ci) * h * wd;
+                    let wb = (oi * c + ci) * k * k;
+                    taps(
+                        h,
+                        wd,
+                        oh,
+                        ow,
+                        k,
+                        cfg.stride,
+                        cfg.pad,
+                        |oy, ox, iy, ix, ky, kx| {
+                            y[yb + oy * ow + ox] += x[xb + iy * wd + ix] * w[wb + ky * k + kx];
+                        },
+                    );
+                }
+            }
+        }
+        y
+    }
+
+    /// d_y: [N, O, OH, OW], w: [O, C, K, K] -> d_x: [N, C, H, W] (shape xs).
+    pub fn conv2d_backward_input(
+        d_y: &[f64],
+        w: &[f64],
+        ws: [usize; 4],
+        xs: [usize; 4],
+        cfg: Conv2dCfg,
+    ) -> Vec<f64> {
+        let [n, c, h, wd] = xs;
+        let [o, _, k, _] = ws;
+        let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
+        let mut dx = vec![0.0; n * c * h * wd];
+        for ni in 0..n {
+            for oi in 0..o {
+                let yb = (ni * o + oi) * oh * ow;
+                for ci in 0..c {
+                    let xb = (ni * c + ci) * h * wd;
+                    let wb = (oi * c + ci) * k * k;
+                    taps(
+                        h,
+                        wd,
+                        oh,
+                        ow,
+                        k,
+                        cfg.stride,
+                        cfg.pad,
+                        |oy, ox, iy, ix, ky, kx| {
+                            dx[xb + iy * wd + ix] += d_y[yb + oy * ow + ox] * w[wb + ky * k + kx];
+                        },
+                    );
+                }
+            }
+        }
+        dx
+    }
+
+    /// x: [N, C, H, W], d_y: [N, O, OH, OW] (shape ys), kernel k
+    /// -> (d_w: [O, C, K, K], d_b: [O]).
+    pub fn conv2d_backward_weight(
+        x: &[f64],
+        xs: [usize; 4],
+        d_y: &[f64],
+        ys: [usize; 4],
+        k: usize,
+        cfg: Conv2dCfg,
+    ) -> (Vec<f64>, Vec<f64>) {
+        let [n, c, h, wd] = xs;
+        let [_, o, oh, ow] = ys;
+        let mut dw = vec![0.0; o * c * k * k];
+        let mut db = vec![0.0; o];
+        for ni in 0..n {
+            for oi in 0..o {
+                let yb = (ni * o + oi) * oh * ow;
+                db[oi] += d_y[yb..yb + oh * ow].iter().sum::<f64>();
+                for ci in 0..c {
+                    let xb = (ni * c + ci) * h * wd;
+                    let wb = (oi * c + ci) * k * k;
+                    taps(
+                        h,
+                        wd,
+                        oh,
+                        ow,
+                        k,
+                        cfg.stride,
+                        cfg.pad,
+                        |oy, ox, iy, ix, ky, kx| {
+                            dw[wb + ky * k + kx] += d_y[yb + oy * ow + ox] * x[xb + iy * wd + ix];
+                        },
+                    );
+                }
+            }
+        }
+        (dw, db)
+    }
+
+    /// Scatter form: y[n, co, iy s - p + ky, ix s - p + kx] += x[n, ci, iy, ix] w[ci, co, ky, kx];
+    /// positions outside [0, OH) x [0, OW) are dropped.
+    fn transpose_taps(
+        h: usize,
+        w: usize,
+        oh: usize,
+        ow: usize,
+        k: usize,
+        s: usize,
+        p: usize,
+        mut f: impl FnMut(usize, usize, usize, usize, usize, usize),
+    ) {
+        for iy in 0..h {
+            for ky in 0..k {
+                let oy = (iy * s + ky) as isize - p as isize;
+                if oy < 0 || oy >= oh as isize {
+                    continue;
+                }
+                for ix in 0..w {
+                    for kx in 0..k {
+                        let ox = (ix * s + kx) as isize - p as isize;
+                        if ox < 0 || ox >= ow as isize {
+                            continue;
+                        }
+                        f(iy, ix, oy as usize, ox as usize, ky, kx);
+                    }
+                }
+            }
+        }
+    }
+
+    /// x: [N, Cin, H, W], w: [Cin, Cout, K, K], b: [Cout] -> y: [N, Cout, OH, OW].
+    pub fn conv_transpose2d_forward(
+        x: &[f64],
+        xs: [usize; 4],
+        w: &[f64],
+        ws: [usize; 4],
+        b: Option<&[f64]>,
+        cfg: ConvTranspose2dCfg,
+    ) -> Vec<f64> {
+        let [n, cin, h, wd] = xs;
+        let [_, cout, k, _] = ws;
+        let (oh, ow) = (
+            conv_transpose2d_out_size(h, k, cfg),
+            conv_transpose2d_out_size(wd, k, cfg),
+        );
+        let mut y = vec![0.0; n * cout * oh * ow];
+        for ni in 0..n {
+            for co in 0..cout {
+                let yb = (ni * cout + co) * oh * ow;
+                if let Some(b) = b {
+                    y[yb..yb + oh * ow].iter_mut().for_each(|v| *v = b[co]);
+                }
+                for ci in 0..cin {
+                    let xb = (ni * cin + ci) * h * wd;
+                    let wb = (ci * cout + co) * k * k;
+                    transpose_taps(
+                        h,
+                        wd,
+                        oh,
+                        ow,
+                        k,
+                        cfg.stride,
+                        cfg.pad,
+                        |iy, ix, oy, ox, ky, kx| {
+                            y[yb + oy * ow + ox] += x[xb + iy * wd + ix] * w[wb + ky * k + kx];
+                        },
+                    );
+                }
+            }
+        }
+        y
+    }
+
+    /// d_y: [N, Cout, OH, OW], w: [Cin, Cout, K, K] -> d_x: [N, Cin, H, W] (shape xs).
+    pub fn conv_transpose2d_backward_input(
+        d_y: &[f64],
+        w: &[f64],
+        ws: [usize; 4],
+        xs: [usize; 4],
+        cfg: ConvTranspose2dCfg,
+    ) -> Vec<f64> {
+        let [n, cin, h, wd] = xs;
+        let [_, cout, k, _] = ws;
+        let (oh, ow) = (
+            conv_transpose2d_out_size(h, k, cfg),
+            conv_transpose2d_out_size(wd, k, cfg),
+        );
+        let mut dx = vec![0.0; n * cin * h * wd];
+        for ni in 0..n {
+            for co in 0..cout {
+                let yb = (ni * cout + co) * oh * ow;
+                for ci in 0..cin {
+                    let xb = (ni * cin + ci) * h * wd;
+                    let wb = (ci * cout + co) * k * k;
+                    transpose_taps(
+                        h,
+                        wd,
+                        oh,
+                        ow,
+                        k,
+                        cfg.stride,
+                        cfg.pad,
+                        |iy, ix, oy, ox, ky, kx| {
+                            dx[xb + iy * wd + ix] += d_y[yb + oy * ow + ox] * w[wb + ky * k + kx];
+                        },
+                    );
+                }
+            }
+        }
+        dx
+    }
+
+    /// x: [N, Cin, H, W], d_y: [N, Cout, OH, OW] (shape ys), kernel k
+    /// -> (d_w: [Cin, Cout, K, K], d_b: [Cout]).
+    pub fn conv_transpose2d_backward_weight(
+        x: &[f64],
+        xs: [usize; 4],
+        d_y: &[f64],
+        ys: [usize; 4],
+        k: usize,
+        cfg: ConvTranspose2dCfg,
+    ) -> (Vec<f64>, Vec<f64>) {
+        let [n, cin, h, wd] = xs;
+        let [_, cout, oh, ow] = ys;
+        let mut dw = vec![0.0; cin * cout * k * k];
+        let mut db = vec![0.0; cout];
+        for ni in 0..n {
+            for co in 0..cout {
+                let yb = (ni * cout + co) * oh * ow;
+                db[co] += d_y[yb..yb + oh * ow].iter().sum::<f64>();
+                for ci in 0..cin {
+                    let xb = (ni * cin + ci) * h * wd;
+                    let wb = (ci * cout + co) * k * k;
+                    transpose_taps(
+                        h,
+                        wd,
+                        oh,
+                        ow,
+                        k,
+                        cfg.stride,
+                        cfg.pad,
+                        |iy, ix, oy, ox, ky, kx| {
+                            dw[wb + ky * k + kx] += x[xb + iy * wd + ix] * d_y[yb + oy * ow + ox];
+                        },
+                    );
+                }
+            }
+        }
+        (dw, db)
+    }
 }
