@@ -246,7 +246,9 @@ fn repack_weight(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
 }
 
 // ---------------------------------------------------------------------------
-// Fast forward kernels (3x3 s1 p1, and 2x2 s2 p0): each invocation owns one output
+// Fast forward kernels (3x3 s1 p1, and 2x2 s2 p0), dispatched as workgroups
+// (ceil(oh*nseg / WG), nob, n): the channel block and image come from the workgroup
+// id, so weight loads are uniform (scalar loads on lavapipe). Each invocation owns one output
 // row segment of 8 pixels (two vec4, the second masked off at a 4-wide tail) for
 // 8 output channels (16 vec4 accumulators). Weights are repacked [c][ky][kx][opad]
 // so that one vec4 load feeds four output channels.
@@ -296,17 +298,15 @@ fn fx_store_all(acc: ptr<function, array<vec4<f32>, 16>>, co0: u32, idx0: u32, c
 }
 
 // conv3x3_fast: 3x3, stride 1, pad 1, w % 4 == 0 (so oh = h, ow = w).
-// total = n*nob*h*nseg, nseg = ceil(w/8), nob = ceil(o/8), opad = 8*nob.
+// nseg = ceil(w/8), nob = ceil(o/8), opad = 8*nob.
 @compute @workgroup_size(WG)
-fn conv3x3_fast(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * WG;
-    if (i >= p.total) { return; }
-    let seg = i % p.nseg;
-    var r = i / p.nseg;
-    let oy = r % p.h;
-    r = r / p.h;
-    let ob = r % p.nob;
-    let n = r / p.nob;
+fn conv3x3_fast(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let pos = wid.x * WG + lid;
+    if (pos >= p.h * p.nseg) { return; }
+    let seg = pos % p.nseg;
+    let oy = pos / p.nseg;
+    let ob = wid.y;
+    let n = wid.z;
     let w4 = p.w / 4u;
     let x0 = seg * 8u;
     let has2 = x0 + 4u < p.w;
@@ -321,13 +321,12 @@ fn conv3x3_fast(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
             let iy = i32(oy + ky) - 1;
             if (iy < 0 || iy >= i32(p.h)) { continue; }
             let xb = (xc + u32(iy)) * w4 + seg * 2u;
+            // Unconditional loads (indices stay inside the buffer or are clamped
+            // by the bounds checks), masked with select: no branches here.
             let xa = fx_x[xb];
-            var xv = vec4<f32>(0.0);
-            if (has2) { xv = fx_x[xb + 1u]; }
-            var lft = 0.0;
-            if (hasl) { lft = fx_x[xb - 1u].w; }
-            var rgt = 0.0;
-            if (hasr) { rgt = fx_x[xb + 2u].x; }
+            let xv = select(vec4<f32>(0.0), fx_x[xb + 1u], has2);
+            let lft = select(0.0, fx_x[max(xb, 1u) - 1u].w, hasl);
+            let rgt = select(0.0, fx_x[xb + 2u].x, hasr);
             let wk = wc + ky * 3u * opad4;
             mac8(&acc, fx_w[wk], fx_w[wk + 1u], vec4<f32>(lft, xa.xyz), vec4<f32>(xa.w, xv.xyz));
             mac8(&acc, fx_w[wk + opad4], fx_w[wk + opad4 + 1u], xa, xv);
@@ -339,17 +338,15 @@ fn conv3x3_fast(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
 }
 
 // down2x2_fast: 2x2, stride 2, pad 0, w == 2*ow, ow % 4 == 0, h >= 2*oh.
-// total = n*nob*oh*nseg, nseg = ceil(ow/8), nob = ceil(o/8), opad = 8*nob.
+// nseg = ceil(ow/8), nob = ceil(o/8), opad = 8*nob.
 @compute @workgroup_size(WG)
-fn down2x2_fast(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * WG;
-    if (i >= p.total) { return; }
-    let seg = i % p.nseg;
-    var r = i / p.nseg;
-    let oy = r % p.oh;
-    r = r / p.oh;
-    let ob = r % p.nob;
-    let n = r / p.nob;
+fn down2x2_fast(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let pos = wid.x * WG + lid;
+    if (pos >= p.oh * p.nseg) { return; }
+    let seg = pos % p.nseg;
+    let oy = pos / p.nseg;
+    let ob = wid.y;
+    let n = wid.z;
     let w4 = p.w / 4u;
     let ow4 = p.ow / 4u;
     let has2 = seg * 8u + 4u < p.ow;
@@ -361,12 +358,8 @@ fn down2x2_fast(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
             let xb = (xc + 2u * oy + a) * w4 + seg * 4u;
             let r0 = fx_x[xb];
             let r1 = fx_x[xb + 1u];
-            var r2 = vec4<f32>(0.0);
-            var r3 = vec4<f32>(0.0);
-            if (has2) {
-                r2 = fx_x[xb + 2u];
-                r3 = fx_x[xb + 3u];
-            }
+            let r2 = select(vec4<f32>(0.0), fx_x[xb + 2u], has2);
+            let r3 = select(vec4<f32>(0.0), fx_x[xb + 3u], has2);
             let wk = (c * 4u + a * 2u) * opad4 + ob * 2u;
             mac8(&acc, fx_w[wk], fx_w[wk + 1u], vec4<f32>(r0.x, r0.z, r1.x, r1.z), vec4<f32>(r2.x, r2.z, r3.x, r3.z));
             mac8(&acc, fx_w[wk + opad4], fx_w[wk + opad4 + 1u], vec4<f32>(r0.y, r0.w, r1.y, r1.w), vec4<f32>(r2.y, r2.w, r3.y, r3.w));
@@ -381,7 +374,7 @@ fn down2x2_fast(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
 // h == 2*oh, w == 2*ow, ow % 4 == 0. Reads dy [n,o,oh,ow] (fx_x), weights repacked
 // [o][a][b][cpad] (fx_w, cpad = opad = 4*nob), bias per c (fx_b), writes dx [n,c,h,w]
 // (fx_y). Each invocation: 8 input pixels of one dy row, 4 output channels, all 4 taps
-// (32 vec4 accumulators, index (t*4 + j)*2 + half). total = n*nob*oh*nseg.
+// (32 vec4 accumulators, index (t*4 + j)*2 + half).
 fn up_mac(acc: ptr<function, array<vec4<f32>, 32>>, t: u32, wv: vec4<f32>, s0: vec4<f32>, s1: vec4<f32>) {
     let b = t * 8u;
     (*acc)[b] = fma(vec4<f32>(wv.x), s0, (*acc)[b]);
@@ -418,15 +411,13 @@ fn up_store(acc: ptr<function, array<vec4<f32>, 32>>, j: u32, co: u32, idx: u32,
 }
 
 @compute @workgroup_size(WG)
-fn up2x2_fast(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * WG;
-    if (i >= p.total) { return; }
-    let seg = i % p.nseg;
-    var r = i / p.nseg;
-    let iy = r % p.oh;
-    r = r / p.oh;
-    let cb = r % p.nob;
-    let n = r / p.nob;
+fn up2x2_fast(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let pos = wid.x * WG + lid;
+    if (pos >= p.oh * p.nseg) { return; }
+    let seg = pos % p.nseg;
+    let iy = pos / p.nseg;
+    let cb = wid.y;
+    let n = wid.z;
     let ow4 = p.ow / 4u;
     let w4 = p.w / 4u;
     let has2 = seg * 8u + 4u < p.ow;
@@ -435,8 +426,7 @@ fn up2x2_fast(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
     for (var o = 0u; o < p.o; o += 1u) {
         let xb = ((n * p.o + o) * p.oh + iy) * ow4 + seg * 2u;
         let xa = fx_x[xb];
-        var xv = vec4<f32>(0.0);
-        if (has2) { xv = fx_x[xb + 1u]; }
+        let xv = select(vec4<f32>(0.0), fx_x[xb + 1u], has2);
         let wk = o * 4u * cpad4 + cb;
         up_mac(&acc, 0u, fx_w[wk], xa, xv);
         up_mac(&acc, 1u, fx_w[wk + cpad4], xa, xv);
@@ -456,7 +446,8 @@ fn up2x2_fast(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
 // Fast weight-gradient kernels. Each invocation owns 4 output channels o (of dy) and
 // one input channel c (of x), all taps, for a range of images and rows (a part);
 // accumulators are vec4 over 4 pixels, summed horizontally at the end.
-// total = parts*nob*c, part q = (image group q / rparts, row chunk q % rparts);
+// Dispatched as workgroups (ceil(c / WG), nob, parts): lanes differ only in c, so the
+// dy loads are uniform. Part q = (image group q / rparts, row chunk q % rparts);
 // partial layout [parts][o][c][k][k].
 @group(0) @binding(1) var<storage, read> wb_x: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> wb_dy: array<vec4<f32>>;
@@ -464,14 +455,8 @@ fn up2x2_fast(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
 
 // Loads dy of channel slot j (two vec4 of 8 pixels; zero when absent).
 fn wb_ld(d: ptr<function, array<vec4<f32>, 8>>, j: u32, idx: u32, ok: bool, has2: bool) {
-    var v0 = vec4<f32>(0.0);
-    var v1 = vec4<f32>(0.0);
-    if (ok) {
-        v0 = wb_dy[idx];
-        if (has2) { v1 = wb_dy[idx + 1u]; }
-    }
-    (*d)[2u * j] = v0;
-    (*d)[2u * j + 1u] = v1;
+    (*d)[2u * j] = select(vec4<f32>(0.0), wb_dy[idx], ok);
+    (*d)[2u * j + 1u] = select(vec4<f32>(0.0), wb_dy[idx + 1u], ok && has2);
 }
 
 fn w3_tap(acc: ptr<function, array<vec4<f32>, 36>>, d: ptr<function, array<vec4<f32>, 8>>, t: u32, s0: vec4<f32>, s1: vec4<f32>) {
@@ -485,12 +470,9 @@ fn w3_tap(acc: ptr<function, array<vec4<f32>, 36>>, d: ptr<function, array<vec4<
 fn w3_row(acc: ptr<function, array<vec4<f32>, 36>>, d: ptr<function, array<vec4<f32>, 8>>, t: u32, xb: u32, ok: bool, has2: bool, hasl: bool, hasr: bool) {
     if (!ok) { return; }
     let xa = wb_x[xb];
-    var xv = vec4<f32>(0.0);
-    if (has2) { xv = wb_x[xb + 1u]; }
-    var lft = 0.0;
-    if (hasl) { lft = wb_x[xb - 1u].w; }
-    var rgt = 0.0;
-    if (hasr) { rgt = wb_x[xb + 2u].x; }
+    let xv = select(vec4<f32>(0.0), wb_x[xb + 1u], has2);
+    let lft = select(0.0, wb_x[max(xb, 1u) - 1u].w, hasl);
+    let rgt = select(0.0, wb_x[xb + 2u].x, hasr);
     w3_tap(acc, d, t, vec4<f32>(lft, xa.xyz), vec4<f32>(xa.w, xv.xyz));
     w3_tap(acc, d, t + 1u, xa, xv);
     w3_tap(acc, d, t + 2u, vec4<f32>(xa.yzw, xv.x), vec4<f32>(xv.yzw, rgt));
@@ -512,13 +494,11 @@ fn w3_out(acc: ptr<function, array<vec4<f32>, 36>>, j: u32, o: u32, base: u32) {
 
 // conv3x3_bwd_weight_fast: 3x3, stride 1, pad 1, w % 4 == 0 (dy is [n,o,h,w]).
 @compute @workgroup_size(WG)
-fn conv3x3_bwd_weight_fast(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * WG;
-    if (i >= p.total) { return; }
-    let c = i % p.c;
-    let r = i / p.c;
-    let ob = r % p.nob;
-    let q = r / p.nob;
+fn conv3x3_bwd_weight_fast(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let c = wid.x * WG + lid;
+    if (c >= p.c) { return; }
+    let ob = wid.y;
+    let q = wid.z;
     let n0 = (q / p.rparts) * p.nper;
     let n1 = min(n0 + p.nper, p.n);
     let y0 = (q % p.rparts) * p.rows;
@@ -575,12 +555,8 @@ fn w2_tap(acc: ptr<function, array<vec4<f32>, 36>>, d: ptr<function, array<vec4<
 fn w2_row(acc: ptr<function, array<vec4<f32>, 36>>, d: ptr<function, array<vec4<f32>, 8>>, t: u32, xb: u32, has2: bool) {
     let r0 = wb_x[xb];
     let r1 = wb_x[xb + 1u];
-    var r2 = vec4<f32>(0.0);
-    var r3 = vec4<f32>(0.0);
-    if (has2) {
-        r2 = wb_x[xb + 2u];
-        r3 = wb_x[xb + 3u];
-    }
+    let r2 = select(vec4<f32>(0.0), wb_x[xb + 2u], has2);
+    let r3 = select(vec4<f32>(0.0), wb_x[xb + 3u], has2);
     w2_tap(acc, d, t, vec4<f32>(r0.x, r0.z, r1.x, r1.z), vec4<f32>(r2.x, r2.z, r3.x, r3.z));
     w2_tap(acc, d, t + 1u, vec4<f32>(r0.y, r0.w, r1.y, r1.w), vec4<f32>(r2.y, r2.w, r3.y, r3.w));
 }
@@ -595,13 +571,11 @@ fn w2_out(acc: ptr<function, array<vec4<f32>, 36>>, j: u32, o: u32, base: u32) {
 }
 
 @compute @workgroup_size(WG)
-fn w2x2_fast(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * WG;
-    if (i >= p.total) { return; }
-    let c = i % p.c;
-    let r = i / p.c;
-    let ob = r % p.nob;
-    let q = r / p.nob;
+fn w2x2_fast(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let c = wid.x * WG + lid;
+    if (c >= p.c) { return; }
+    let ob = wid.y;
+    let q = wid.z;
     let n0 = (q / p.rparts) * p.nper;
     let n1 = min(n0 + p.nper, p.n);
     let y0 = (q % p.rparts) * p.rows;

@@ -216,6 +216,35 @@ fn launch(
     Ok(())
 }
 
+/// A launch on an explicit workgroup grid with workgroup size `wg`.
+#[allow(clippy::too_many_arguments)]
+fn launch_wg(
+    gpu: &Gpu,
+    plan: &mut Plan,
+    label: String,
+    entry: &str,
+    params: ConvParams,
+    tensors: Vec<&Tensor>,
+    wg: u32,
+    groups: [usize; 3],
+) -> Result<()> {
+    let mut g = [0u32; 3];
+    for i in 0..3 {
+        g[i] = check_u32(&label, "the workgroup grid", groups[i])?;
+    }
+    let k = gpu.kernel(KernelSpec {
+        label,
+        shader: &CONV,
+        entry,
+        constants: vec![("WG", wg as f64)],
+        params,
+        tensors,
+        grid: Grid::Workgroups(g),
+    })?;
+    plan.push(k);
+    Ok(())
+}
+
 fn dummy(gpu: &Gpu) -> Result<Tensor> {
     gpu.tensor("conv.no_bias", &[4])
 }
@@ -282,20 +311,21 @@ fn core_fwd(
         pr.nob = nob as u32;
         pr.opad = (nob * 8) as u32;
         pr.nseg = g.ow.div_ceil(8) as u32;
-        let total = g.n * nob * g.oh * g.ow.div_ceil(8);
+        let pos = g.oh * g.ow.div_ceil(8);
         let entry = if g.fast3() {
             "conv3x3_fast"
         } else {
             "down2x2_fast"
         };
-        launch(
+        launch_wg(
             gpu,
             &mut plan,
             format!("{label}.{entry}"),
             entry,
             pr,
             vec![x, &wp, bt, y],
-            total,
+            WG,
+            [pos.div_ceil(WG as usize), nob, g.n],
         )?;
     } else {
         let total = g.n * g.o * g.oh * g.ow;
@@ -357,15 +387,16 @@ fn core_bwd_input(
         pr.nob = nob as u32;
         pr.opad = (nob * 8) as u32;
         pr.nseg = g.w.div_ceil(8) as u32;
-        let total = g.n * nob * g.h * g.w.div_ceil(8);
-        launch(
+        let pos = g.h * g.w.div_ceil(8);
+        launch_wg(
             gpu,
             &mut plan,
             format!("{label}.conv3x3_fast"),
             "conv3x3_fast",
             pr,
             vec![dy, &wp, bt, dx],
-            total,
+            WG,
+            [pos.div_ceil(WG as usize), nob, g.n],
         )?;
     } else if g.fast2_exact() {
         // Repack to [o][a][b][c] (c padded to a multiple of 4).
@@ -386,15 +417,16 @@ fn core_bwd_input(
         pr.nob = nob as u32;
         pr.opad = (nob * 4) as u32;
         pr.nseg = g.ow.div_ceil(8) as u32;
-        let total = g.n * nob * g.oh * g.ow.div_ceil(8);
-        launch(
+        let pos = g.oh * g.ow.div_ceil(8);
+        launch_wg(
             gpu,
             &mut plan,
             format!("{label}.up2x2_fast"),
             "up2x2_fast",
             pr,
             vec![dy, &wp, bt, dx],
-            total,
+            WG,
+            [pos.div_ceil(WG as usize), nob, g.n],
         )?;
     } else {
         let mut pr = g.params();
@@ -462,14 +494,17 @@ fn core_bwd_weight(
     let mut pr = g.params();
     if g.fast3() || g.fast2() {
         let nob = g.o.div_ceil(4);
-        let per_part = nob * g.c;
-        // Aim for >= 2048 invocations; split images first, then rows.
-        let (groups, nper) = split_images(gpu, g.n, m, 2048usize.div_ceil(per_part));
+        // Lanes run over c; the workgroup size is c rounded up to the SIMD width
+        // (8 on lavapipe), at most WG.
+        let wg = (g.c.next_multiple_of(8) as u32).min(WG);
+        let cchunks = g.c.div_ceil(wg as usize);
+        let per_part = nob * cchunks;
+        // Aim for >= 128 workgroups; split images first, then rows.
+        let want = 128usize;
+        let (groups, nper) = split_images(gpu, g.n, m, want.div_ceil(per_part));
         let rows_total = g.oh;
         let cap_parts = (gpu.limits.max_storage_buffer_binding_size as usize / 4 / m.max(1)).max(1);
-        let want_r = 2048usize
-            .div_ceil(per_part * groups)
-            .clamp(1, rows_total.max(1));
+        let want_r = want.div_ceil(per_part * groups).clamp(1, rows_total.max(1));
         let rparts_max = (cap_parts / groups).max(1);
         let rparts0 = want_r.min(rparts_max);
         let rows = rows_total.div_ceil(rparts0).max(1);
@@ -487,14 +522,15 @@ fn core_bwd_weight(
         } else {
             "w2x2_fast"
         };
-        launch(
+        launch_wg(
             gpu,
             &mut plan,
             format!("{label}.{entry}"),
             entry,
             pr,
             vec![x, dy, &part],
-            parts * per_part,
+            wg,
+            [cchunks, nob, parts],
         )?;
         reduce(gpu, &mut plan, label, &part, parts, dw)?;
     } else {
