@@ -6,9 +6,7 @@ use geoaware::ops::conv::{self, Conv2dCfg, ConvTranspose2dCfg};
 
 fn filled(gpu: &Gpu, name: &str, shape: &[usize]) -> Tensor {
     let n: usize = shape.iter().product();
-    let v: Vec<f32> = (0..n)
-        .map(|i| ((i * 7919) % 1000) as f32 / 1000.0 - 0.5)
-        .collect();
+    let v: Vec<f32> = (0..n).map(|i| ((i * 7919) % 1000) as f32 / 1000.0 - 0.5).collect();
     gpu.tensor_from(name, shape, &v).unwrap()
 }
 
@@ -25,9 +23,7 @@ fn time(gpu: &Gpu, what: &str, plan: &Plan, flops: f64, reps: usize) {
         .steps
         .iter()
         .map(|s| {
-            let one = Plan {
-                steps: vec![s.clone()],
-            };
+            let one = Plan { steps: vec![s.clone()] };
             (0..reps)
                 .map(|_| {
                     // Accept a sample only if this process had (nearly) all cores.
@@ -49,12 +45,7 @@ fn time(gpu: &Gpu, what: &str, plan: &Plan, flops: f64, reps: usize) {
         .collect();
     let total: f64 = ns.iter().sum();
     let steps: Vec<String> = ns.iter().map(|t| format!("{:.1}", t / 1e6)).collect();
-    println!(
-        "{what:<48} {:>8.2} ms {:>6.1} GFLOP/s  (steps ms: {})",
-        total / 1e6,
-        flops / total,
-        steps.join(" + ")
-    );
+    println!("{what:<48} {:>8.2} ms {:>6.1} GFLOP/s  (steps ms: {})", total / 1e6, flops / total, steps.join(" + "));
 }
 
 fn main() {
@@ -74,13 +65,7 @@ fn main() {
         let dw = gpu.tensor("dw", &[o, c, 3, 3]).unwrap();
         let db = gpu.tensor("db", &[o]).unwrap();
         let flops = 2.0 * (n * o * c * 9 * h * h) as f64;
-        time(
-            &gpu,
-            &format!("{tag} fwd"),
-            &conv::conv2d_forward(&gpu, &x, &w, Some(&b), &y, cfg).unwrap(),
-            flops,
-            reps,
-        );
+        time(&gpu, &format!("{tag} fwd"), &conv::conv2d_forward(&gpu, &x, &w, Some(&b), &y, cfg).unwrap(), flops, reps);
         time(
             &gpu,
             &format!("{tag} bwd_input"),
@@ -96,11 +81,7 @@ fn main() {
             reps,
         );
     }
-    let tcfg = ConvTranspose2dCfg {
-        stride: 2,
-        pad: 0,
-        output_pad: 0,
-    };
+    let tcfg = ConvTranspose2dCfg { stride: 2, pad: 0, output_pad: 0 };
     for &(n, cin, cout, h) in &[(16, 256, 128, 16), (16, 128, 64, 32)] {
         let tag = format!("convT2x2s2 b{n} {cin}->{cout} {h}->{}", 2 * h);
         let x = filled(&gpu, "x", &[n, cin, h, h]);
@@ -140,20 +121,11 @@ fn main() {
 fn busy(ms: u64) -> f64 {
     let read = || -> Option<(u64, u64)> {
         let t = std::fs::read_to_string("/proc/stat").ok()?;
-        let v: Vec<u64> = t
-            .lines()
-            .next()?
-            .split_whitespace()
-            .skip(1)
-            .filter_map(|x| x.parse().ok())
-            .collect();
+        let v: Vec<u64> = t.lines().next()?.split_whitespace().skip(1).filter_map(|x| x.parse().ok()).collect();
         let idle = v.get(3)? + v.get(4).unwrap_or(&0);
         Some((v.iter().sum(), idle))
     };
-    let (Some(a), _) = (
-        read(),
-        std::thread::sleep(std::time::Duration::from_millis(ms)),
-    ) else {
+    let (Some(a), _) = (read(), std::thread::sleep(std::time::Duration::from_millis(ms))) else {
         return 0.0;
     };
     let Some(b) = read() else { return 0.0 };
@@ -179,16 +151,11 @@ fn wait_idle() {
 fn cpu_secs() -> f64 {
     let t = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
     let rest = t.rsplit(')').next().unwrap_or("");
-    let v: Vec<f64> = rest
-        .split_whitespace()
-        .filter_map(|x| x.parse().ok())
-        .collect();
+    let v: Vec<f64> = rest.split_whitespace().filter_map(|x| x.parse().ok()).collect();
     // Fields after the name: state(skipped, not numeric) ... utime is field 14, stime 15 overall.
     (v.get(10).unwrap_or(&0.0) + v.get(11).unwrap_or(&0.0)) / 100.0
 }
 
 fn cores() -> f64 {
-    std::thread::available_parallelism()
-        .map(|n| n.get() as f64)
-        .unwrap_or(1.0)
+    std::thread::available_parallelism().map(|n| n.get() as f64).unwrap_or(1.0)
 }

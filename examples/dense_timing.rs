@@ -7,8 +7,7 @@ use geoaware::ops::{adam, loss, matmul as mm, norm};
 fn rnd(gpu: &Gpu, name: &str, shape: &[usize], seed: u64) -> Tensor {
     let n: usize = shape.iter().product();
     let mut r = geoaware::rng::Rng::new(seed);
-    gpu.tensor_from(name, shape, &r.vec_f32(n, -1.0, 1.0))
-        .unwrap()
+    gpu.tensor_from(name, shape, &r.vec_f32(n, -1.0, 1.0)).unwrap()
 }
 
 fn time(gpu: &Gpu, plan: &Plan, reps: usize) -> f64 {
@@ -18,12 +17,8 @@ fn time(gpu: &Gpu, plan: &Plan, reps: usize) -> f64 {
     plan.steps
         .iter()
         .map(|s| {
-            let one = Plan {
-                steps: vec![s.clone()],
-            };
-            (0..reps)
-                .map(|_| gpu.time_plan(&one, 1).unwrap().expect("timestamps")[0])
-                .fold(f64::MAX, f64::min)
+            let one = Plan { steps: vec![s.clone()] };
+            (0..reps).map(|_| gpu.time_plan(&one, 1).unwrap().expect("timestamps")[0]).fold(f64::MAX, f64::min)
         })
         .sum()
 }
@@ -71,21 +66,9 @@ fn main() {
             let dw = gpu.tensor("dw", &[n, k]).unwrap();
             let db = gpu.tensor("db", &[n]).unwrap();
             let flops = 2.0 * (m * k * n) as f64;
-            let f = time(
-                &gpu,
-                &mm::linear_forward_with(&gpu, &x, &w, Some(&b), &y, &opt).unwrap(),
-                reps,
-            );
-            let bi = time(
-                &gpu,
-                &mm::linear_backward_input_with(&gpu, &dy, &w, &dx, &opt).unwrap(),
-                reps,
-            );
-            let bw = time(
-                &gpu,
-                &mm::linear_backward_weight_with(&gpu, &x, &dy, &dw, Some(&db), &opt).unwrap(),
-                reps,
-            );
+            let f = time(&gpu, &mm::linear_forward_with(&gpu, &x, &w, Some(&b), &y, &opt).unwrap(), reps);
+            let bi = time(&gpu, &mm::linear_backward_input_with(&gpu, &dy, &w, &dx, &opt).unwrap(), reps);
+            let bw = time(&gpu, &mm::linear_backward_weight_with(&gpu, &x, &dy, &dw, Some(&db), &opt).unwrap(), reps);
             println!(
                 "linear M={m:5} K={k:6} N={n:6}: forward {:6.2} ms {:5.1} GFLOP/s | bwd_input {:6.2} ms {:5.1} GFLOP/s | bwd_weight {:6.2} ms {:5.1} GFLOP/s",
                 f / 1e6, flops / f, bi / 1e6, flops / bi, bw / 1e6, flops / bw
@@ -95,16 +78,8 @@ fn main() {
         let a = rnd(&gpu, "a", &[n, n], 5);
         let b = rnd(&gpu, "b", &[n, n], 6);
         let c = gpu.tensor("c", &[n, n]).unwrap();
-        let t = time(
-            &gpu,
-            &mm::matmul_with(&gpu, &a, &b, &c, &opt).unwrap(),
-            reps,
-        );
-        println!(
-            "matmul 1024^3: {:.2} ms {:.1} GFLOP/s",
-            t / 1e6,
-            2.0 * (n * n * n) as f64 / t
-        );
+        let t = time(&gpu, &mm::matmul_with(&gpu, &a, &b, &c, &opt).unwrap(), reps);
+        println!("matmul 1024^3: {:.2} ms {:.1} GFLOP/s", t / 1e6, 2.0 * (n * n * n) as f64 / t);
     }
     if what == "norm" || what == "all" {
         let (n, c, h, w) = (16, 32, 128, 128);
@@ -127,15 +102,10 @@ fn main() {
         let bytes = (n * c * h * w * 4) as f64;
         let f = time(
             &gpu,
-            &norm::batch_norm_forward_train(&gpu, &x, &g, &bt, &rm, &rv, &mean, &rstd, &y, &cfg)
-                .unwrap(),
+            &norm::batch_norm_forward_train(&gpu, &x, &g, &bt, &rm, &rv, &mean, &rstd, &y, &cfg).unwrap(),
             reps,
         );
-        let b = time(
-            &gpu,
-            &norm::batch_norm_backward(&gpu, &x, &dy, &mean, &rstd, &g, &dx, &dg, &dbt).unwrap(),
-            reps,
-        );
+        let b = time(&gpu, &norm::batch_norm_backward(&gpu, &x, &dy, &mean, &rstd, &g, &dx, &dg, &dbt).unwrap(), reps);
         let mut pe = Plan::new();
         pe.push(norm::batch_norm_forward_eval(&gpu, &x, &g, &bt, &rm, &rv, &y, &cfg).unwrap());
         let e = time(&gpu, &pe, reps);
@@ -156,11 +126,7 @@ fn main() {
         plan.push(adam::adam_step(&gpu, &p, &g, &m, &v, &adam::AdamCfg::default()).unwrap());
         let t = time(&gpu, &plan, reps);
         // 4 reads + 3 writes of 4 bytes.
-        println!(
-            "adam 10M params: {:.2} ms ({:.1} GB/s, 28 B/param)",
-            t / 1e6,
-            28.0 * n as f64 / t
-        );
+        println!("adam 10M params: {:.2} ms ({:.1} GB/s, 28 B/param)", t / 1e6, 28.0 * n as f64 / t);
     }
     if what == "loss" || what == "all" {
         let n = 16 * 3 * 128 * 128;
@@ -168,15 +134,7 @@ fn main() {
         let t = rnd(&gpu, "t", &[n], 12);
         let d = gpu.tensor("d", &[n]).unwrap();
         let l = gpu.tensor("l", &[1]).unwrap();
-        let tt = time(
-            &gpu,
-            &loss::l2_loss(&gpu, &p, &t, &l, &d, 1.0).unwrap(),
-            reps,
-        );
-        println!(
-            "l2 loss [16,3,128,128]: {:.2} ms ({:.1} GB/s, 12 B/elem)",
-            tt / 1e6,
-            12.0 * n as f64 / tt
-        );
+        let tt = time(&gpu, &loss::l2_loss(&gpu, &p, &t, &l, &d, 1.0).unwrap(), reps);
+        println!("l2 loss [16,3,128,128]: {:.2} ms ({:.1} GB/s, 12 B/elem)", tt / 1e6, 12.0 * n as f64 / tt);
     }
 }

@@ -71,7 +71,13 @@ fn run(cli: Cli) -> Result<()> {
     Ok(())
 }
 
-fn bench_kernels(req: &AdapterRequest, shapes: &str, reps: usize, filter: Option<&str>, torch: Option<&str>) -> Result<()> {
+fn bench_kernels(
+    req: &AdapterRequest,
+    shapes: &str,
+    reps: usize,
+    filter: Option<&str>,
+    torch: Option<&str>,
+) -> Result<()> {
     let gpu = Gpu::new(req)?;
     let mut cases = bench::cases(shapes).map_err(anyhow::Error::msg)?;
     if let Some(f) = filter {

@@ -24,28 +24,10 @@ fn run_steps(gpu: &Gpu, p0: &[f64], grads: &[Vec<f64>], cfg: &AdamCfg, golden: O
         cpu::adam_step(&mut p, g, &mut m, &mut v, cfg, step);
         let got = gpu.read(&tp).unwrap();
         assert_close(&format!("param step {step}"), &got, &p, 1e-6, 1e-5);
-        assert_close(
-            &format!("m step {step}"),
-            &gpu.read(&tm).unwrap(),
-            &m,
-            1e-7,
-            1e-5,
-        );
-        assert_close(
-            &format!("v step {step}"),
-            &gpu.read(&tv).unwrap(),
-            &v,
-            1e-9,
-            1e-5,
-        );
+        assert_close(&format!("m step {step}"), &gpu.read(&tm).unwrap(), &m, 1e-7, 1e-5);
+        assert_close(&format!("v step {step}"), &gpu.read(&tv).unwrap(), &v, 1e-9, 1e-5);
         if let Some(gold) = golden {
-            assert_close(
-                &format!("golden param step {step}"),
-                &got,
-                gold[t],
-                1e-6,
-                1e-6,
-            );
+            assert_close(&format!("golden param step {step}"), &got, gold[t], 1e-6, 1e-6);
         }
     }
 }
@@ -57,13 +39,7 @@ fn adam_matches_cpu() {
     let p0 = rand_vec(71, n);
     let grads: Vec<Vec<f64>> = (0..4).map(|t| rand_vec(72 + t, n)).collect();
     run_steps(gpu, &p0, &grads, &AdamCfg::default(), None);
-    let cfg = AdamCfg {
-        lr: 0.05,
-        beta1: 0.8,
-        beta2: 0.95,
-        eps: 1e-6,
-        weight_decay: 0.01,
-    };
+    let cfg = AdamCfg { lr: 0.05, beta1: 0.8, beta2: 0.95, eps: 1e-6, weight_decay: 0.01 };
     run_steps(gpu, &p0, &grads, &cfg, None);
 }
 
@@ -75,78 +51,21 @@ fn adam_matches_cpu() {
 //   (same with betas=(0.8, 0.99), eps=1e-6, weight_decay=0.1)         -> ADAM_WD_P1..3
 const P0: [f64; 5] = [0.5, -1.0, 2.0, 0.0, 3.0];
 const G: [f64; 5] = [0.1, -0.2, 0.3, 0.0, -1.0];
-const ADAM_P1: [f64; 5] = [
-    4.900000095e-01,
-    -9.900000095e-01,
-    1.990000010e+00,
-    0.000000000e+00,
-    3.009999990e+00,
-];
-const ADAM_P2: [f64; 5] = [
-    4.800000191e-01,
-    -9.800000191e-01,
-    1.980000019e+00,
-    0.000000000e+00,
-    3.019999981e+00,
-];
-const ADAM_P3: [f64; 5] = [
-    4.700000286e-01,
-    -9.700000286e-01,
-    1.970000029e+00,
-    0.000000000e+00,
-    3.029999971e+00,
-];
-const ADAM_WD_P1: [f64; 5] = [
-    4.900000691e-01,
-    -9.900000095e-01,
-    1.990000010e+00,
-    0.000000000e+00,
-    3.009999990e+00,
-];
-const ADAM_WD_P2: [f64; 5] = [
-    4.800037444e-01,
-    -9.800018072e-01,
-    1.980001092e+00,
-    0.000000000e+00,
-    3.019999266e+00,
-];
-const ADAM_WD_P3: [f64; 5] = [
-    4.700134099e-01,
-    -9.700065851e-01,
-    1.970003963e+00,
-    0.000000000e+00,
-    3.029997349e+00,
-];
+const ADAM_P1: [f64; 5] = [4.900000095e-01, -9.900000095e-01, 1.990000010e+00, 0.000000000e+00, 3.009999990e+00];
+const ADAM_P2: [f64; 5] = [4.800000191e-01, -9.800000191e-01, 1.980000019e+00, 0.000000000e+00, 3.019999981e+00];
+const ADAM_P3: [f64; 5] = [4.700000286e-01, -9.700000286e-01, 1.970000029e+00, 0.000000000e+00, 3.029999971e+00];
+const ADAM_WD_P1: [f64; 5] = [4.900000691e-01, -9.900000095e-01, 1.990000010e+00, 0.000000000e+00, 3.009999990e+00];
+const ADAM_WD_P2: [f64; 5] = [4.800037444e-01, -9.800018072e-01, 1.980001092e+00, 0.000000000e+00, 3.019999266e+00];
+const ADAM_WD_P3: [f64; 5] = [4.700134099e-01, -9.700065851e-01, 1.970003963e+00, 0.000000000e+00, 3.029997349e+00];
 
 #[test]
 fn golden_pytorch_adam_three_steps() {
     let Some(gpu) = gpu() else { return };
     let grads = vec![G.to_vec(); 3];
-    let cfg = AdamCfg {
-        lr: 0.01,
-        ..Default::default()
-    };
-    run_steps(
-        gpu,
-        &P0,
-        &grads,
-        &cfg,
-        Some(&[&ADAM_P1, &ADAM_P2, &ADAM_P3]),
-    );
-    let cfg = AdamCfg {
-        lr: 0.01,
-        beta1: 0.8,
-        beta2: 0.99,
-        eps: 1e-6,
-        weight_decay: 0.1,
-    };
-    run_steps(
-        gpu,
-        &P0,
-        &grads,
-        &cfg,
-        Some(&[&ADAM_WD_P1, &ADAM_WD_P2, &ADAM_WD_P3]),
-    );
+    let cfg = AdamCfg { lr: 0.01, ..Default::default() };
+    run_steps(gpu, &P0, &grads, &cfg, Some(&[&ADAM_P1, &ADAM_P2, &ADAM_P3]));
+    let cfg = AdamCfg { lr: 0.01, beta1: 0.8, beta2: 0.99, eps: 1e-6, weight_decay: 0.1 };
+    run_steps(gpu, &P0, &grads, &cfg, Some(&[&ADAM_WD_P1, &ADAM_WD_P2, &ADAM_WD_P3]));
 }
 
 #[test]
@@ -154,8 +73,6 @@ fn shape_mismatch_is_an_error_naming_the_tensor() {
     let Some(gpu) = gpu() else { return };
     let p = gpu.tensor("param", &[10]).unwrap();
     let g = gpu.tensor("grad_short", &[9]).unwrap();
-    let e = adam::adam_step(gpu, &p, &g, &p, &p, &AdamCfg::default())
-        .unwrap_err()
-        .to_string();
+    let e = adam::adam_step(gpu, &p, &g, &p, &p, &AdamCfg::default()).unwrap_err().to_string();
     assert!(e.contains("grad_short"), "{e}");
 }

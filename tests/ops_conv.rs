@@ -45,10 +45,7 @@ fn check_conv(
     bias: bool,
     seed: u64,
 ) -> Vec<String> {
-    let (oh, ow) = (
-        conv::conv2d_out_size(h, k, cfg),
-        conv::conv2d_out_size(w, k, cfg),
-    );
+    let (oh, ow) = (conv::conv2d_out_size(h, k, cfg), conv::conv2d_out_size(w, k, cfg));
     let what = format!("conv2d n{n} c{c} {h}x{w} o{o} k{k} {cfg:?} bias {bias}");
     let xs = [n, c, h, w];
     let ws = [o, c, k, k];
@@ -71,45 +68,21 @@ fn check_conv(
     all.extend(labels(&p));
     gpu.run(&p).unwrap();
     let want = cpu::conv2d_forward(&x, xs, &wt, ws, bias.then_some(&b[..]), cfg);
-    assert_close(
-        &format!("{what}: y"),
-        &gpu.read(&ty).unwrap(),
-        &want,
-        ATOL,
-        RTOL,
-    );
+    assert_close(&format!("{what}: y"), &gpu.read(&ty).unwrap(), &want, ATOL, RTOL);
 
     let p = conv::conv2d_backward_input(gpu, &tdy, &tw, &tdx, cfg).unwrap();
     all.extend(labels(&p));
     gpu.run(&p).unwrap();
     let want = cpu::conv2d_backward_input(&dy, &wt, ws, xs, cfg);
-    assert_close(
-        &format!("{what}: dx"),
-        &gpu.read(&tdx).unwrap(),
-        &want,
-        ATOL,
-        RTOL,
-    );
+    assert_close(&format!("{what}: dx"), &gpu.read(&tdx).unwrap(), &want, ATOL, RTOL);
 
     let p = conv::conv2d_backward_weight(gpu, &tx, &tdy, &tdw, bias.then_some(&tdb), cfg).unwrap();
     all.extend(labels(&p));
     gpu.run(&p).unwrap();
     let (want_w, want_b) = cpu::conv2d_backward_weight(&x, xs, &dy, ys, k, cfg);
-    assert_close(
-        &format!("{what}: dw"),
-        &gpu.read(&tdw).unwrap(),
-        &want_w,
-        ATOL,
-        RTOL,
-    );
+    assert_close(&format!("{what}: dw"), &gpu.read(&tdw).unwrap(), &want_w, ATOL, RTOL);
     if bias {
-        assert_close(
-            &format!("{what}: db"),
-            &gpu.read(&tdb).unwrap(),
-            &want_b,
-            ATOL,
-            RTOL,
-        );
+        assert_close(&format!("{what}: db"), &gpu.read(&tdb).unwrap(), &want_b, ATOL, RTOL);
     }
     all
 }
@@ -128,12 +101,8 @@ fn check_convt(
     bias: bool,
     seed: u64,
 ) -> Vec<String> {
-    let (oh, ow) = (
-        conv::conv_transpose2d_out_size(h, k, cfg),
-        conv::conv_transpose2d_out_size(w, k, cfg),
-    );
-    let what =
-        format!("conv_transpose2d n{n} cin{cin} {h}x{w} cout{cout} k{k} {cfg:?} bias {bias}");
+    let (oh, ow) = (conv::conv_transpose2d_out_size(h, k, cfg), conv::conv_transpose2d_out_size(w, k, cfg));
+    let what = format!("conv_transpose2d n{n} cin{cin} {h}x{w} cout{cout} k{k} {cfg:?} bias {bias}");
     let xs = [n, cin, h, w];
     let ws = [cin, cout, k, k];
     let ys = [n, cout, oh, ow];
@@ -155,46 +124,21 @@ fn check_convt(
     all.extend(labels(&p));
     gpu.run(&p).unwrap();
     let want = cpu::conv_transpose2d_forward(&x, xs, &wt, ws, bias.then_some(&b[..]), cfg);
-    assert_close(
-        &format!("{what}: y"),
-        &gpu.read(&ty).unwrap(),
-        &want,
-        ATOL,
-        RTOL,
-    );
+    assert_close(&format!("{what}: y"), &gpu.read(&ty).unwrap(), &want, ATOL, RTOL);
 
     let p = conv::conv_transpose2d_backward_input(gpu, &tdy, &tw, &tdx, cfg).unwrap();
     all.extend(labels(&p));
     gpu.run(&p).unwrap();
     let want = cpu::conv_transpose2d_backward_input(&dy, &wt, ws, xs, cfg);
-    assert_close(
-        &format!("{what}: dx"),
-        &gpu.read(&tdx).unwrap(),
-        &want,
-        ATOL,
-        RTOL,
-    );
+    assert_close(&format!("{what}: dx"), &gpu.read(&tdx).unwrap(), &want, ATOL, RTOL);
 
-    let p = conv::conv_transpose2d_backward_weight(gpu, &tx, &tdy, &tdw, bias.then_some(&tdb), cfg)
-        .unwrap();
+    let p = conv::conv_transpose2d_backward_weight(gpu, &tx, &tdy, &tdw, bias.then_some(&tdb), cfg).unwrap();
     all.extend(labels(&p));
     gpu.run(&p).unwrap();
     let (want_w, want_b) = cpu::conv_transpose2d_backward_weight(&x, xs, &dy, ys, k, cfg);
-    assert_close(
-        &format!("{what}: dw"),
-        &gpu.read(&tdw).unwrap(),
-        &want_w,
-        ATOL,
-        RTOL,
-    );
+    assert_close(&format!("{what}: dw"), &gpu.read(&tdw).unwrap(), &want_w, ATOL, RTOL);
     if bias {
-        assert_close(
-            &format!("{what}: db"),
-            &gpu.read(&tdb).unwrap(),
-            &want_b,
-            ATOL,
-            RTOL,
-        );
+        assert_close(&format!("{what}: db"), &gpu.read(&tdb).unwrap(), &want_b, ATOL, RTOL);
     }
     all
 }
@@ -206,11 +150,7 @@ fn out_sizes() {
     assert_eq!(conv::conv2d_out_size(9, 3, c(2, 1)), 5);
     assert_eq!(conv::conv2d_out_size(10, 7, c(2, 0)), 2);
     assert_eq!(conv::conv2d_out_size(2, 5, c(1, 0)), 0);
-    let t = |stride, pad, output_pad| ConvTranspose2dCfg {
-        stride,
-        pad,
-        output_pad,
-    };
+    let t = |stride, pad, output_pad| ConvTranspose2dCfg { stride, pad, output_pad };
     assert_eq!(conv::conv_transpose2d_out_size(16, 2, t(2, 0, 0)), 32);
     assert_eq!(conv::conv_transpose2d_out_size(2, 3, t(2, 1, 1)), 4);
     assert_eq!(conv::conv_transpose2d_out_size(5, 3, t(1, 1, 0)), 5);
@@ -255,10 +195,7 @@ fn conv2d_fast3x3_matches_cpu() {
     .enumerate()
     {
         let l = check_conv(gpu, n, c, h, w, o, 3, cfg, bias, 500 + 10 * i as u64);
-        assert!(
-            has(&l, "conv3x3_fast") && has(&l, "conv3x3_bwd_weight_fast") && !has(&l, "general"),
-            "{l:?}"
-        );
+        assert!(has(&l, "conv3x3_fast") && has(&l, "conv3x3_bwd_weight_fast") && !has(&l, "general"), "{l:?}");
     }
 }
 
@@ -268,10 +205,7 @@ fn conv2d_fast2x2_stride2_matches_cpu() {
     let Some(gpu) = gpu() else { return };
     let cfg = Conv2dCfg { stride: 2, pad: 0 };
     let l = check_conv(gpu, 2, 3, 6, 16, 5, 2, cfg, true, 700);
-    assert!(
-        has(&l, "down2x2_fast") && has(&l, "up2x2_fast") && has(&l, "w2x2_fast"),
-        "{l:?}"
-    );
+    assert!(has(&l, "down2x2_fast") && has(&l, "up2x2_fast") && has(&l, "w2x2_fast"), "{l:?}");
     // Odd height (the last input row is unused) and a 4-wide tail.
     let l = check_conv(gpu, 1, 2, 5, 8, 9, 2, cfg, false, 710);
     assert!(has(&l, "down2x2_fast"), "{l:?}");
@@ -286,14 +220,8 @@ fn conv_transpose2d_general_matches_cpu() {
         for stride in [1, 2, 3] {
             for pad in [0, 1] {
                 for output_pad in 0..stride {
-                    let cfg = ConvTranspose2dCfg {
-                        stride,
-                        pad,
-                        output_pad,
-                    };
-                    if conv::conv_transpose2d_out_size(5, k, cfg) == 0
-                        || 2 * pad >= k + output_pad + (5 - 1) * stride
-                    {
+                    let cfg = ConvTranspose2dCfg { stride, pad, output_pad };
+                    if conv::conv_transpose2d_out_size(5, k, cfg) == 0 || 2 * pad >= k + output_pad + (5 - 1) * stride {
                         continue;
                     }
                     let bias = (k + stride + pad + output_pad) % 2 == 1;
@@ -312,26 +240,15 @@ fn conv_transpose2d_general_matches_cpu() {
 #[test]
 fn conv_transpose2d_fast2x2_matches_cpu() {
     let Some(gpu) = gpu() else { return };
-    let cfg = ConvTranspose2dCfg {
-        stride: 2,
-        pad: 0,
-        output_pad: 0,
-    };
-    for (i, &(n, cin, h, w, cout, bias)) in [
-        (2, 5, 3, 4, 6, true),
-        (1, 3, 2, 8, 9, false),
-        (2, 4, 3, 12, 3, true),
-        (3, 9, 1, 16, 5, true),
-    ]
-    .iter()
-    .enumerate()
+    let cfg = ConvTranspose2dCfg { stride: 2, pad: 0, output_pad: 0 };
+    for (i, &(n, cin, h, w, cout, bias)) in
+        [(2, 5, 3, 4, 6, true), (1, 3, 2, 8, 9, false), (2, 4, 3, 12, 3, true), (3, 9, 1, 16, 5, true)]
+            .iter()
+            .enumerate()
     {
         let l = check_convt(gpu, n, cin, h, w, cout, 2, cfg, bias, 800 + 10 * i as u64);
         assert!(
-            has(&l, "up2x2_fast")
-                && has(&l, "down2x2_fast")
-                && has(&l, "w2x2_fast")
-                && !has(&l, "general"),
+            has(&l, "up2x2_fast") && has(&l, "down2x2_fast") && has(&l, "w2x2_fast") && !has(&l, "general"),
             "{l:?}"
         );
     }
@@ -343,72 +260,37 @@ fn conv_transpose2d_fast2x2_matches_cpu() {
 fn fd_conv(xs: [usize; 4], o: usize, k: usize, cfg: Conv2dCfg, seed: u64) {
     let [n, c, h, w] = xs;
     let ws = [o, c, k, k];
-    let (oh, ow) = (
-        conv::conv2d_out_size(h, k, cfg),
-        conv::conv2d_out_size(w, k, cfg),
-    );
+    let (oh, ow) = (conv::conv2d_out_size(h, k, cfg), conv::conv2d_out_size(w, k, cfg));
     let x = rand_vec(seed, n * c * h * w);
     let wt = rand_vec(seed + 1, o * c * k * k);
     let b = rand_vec(seed + 2, o);
     let dy = rand_vec(seed + 3, n * o * oh * ow);
     let h_ = 1e-3;
     let dx = cpu::conv2d_backward_input(&dy, &wt, ws, xs, cfg);
-    let fd = finite_diff(&x, h_, |x| {
-        dot(&cpu::conv2d_forward(x, xs, &wt, ws, Some(&b), cfg), &dy)
-    });
+    let fd = finite_diff(&x, h_, |x| dot(&cpu::conv2d_forward(x, xs, &wt, ws, Some(&b), cfg), &dy));
     assert_close64("conv2d dx vs fd", &dx, &fd, 1e-6, 1e-6);
     let (dw, db) = cpu::conv2d_backward_weight(&x, xs, &dy, [n, o, oh, ow], k, cfg);
-    let fd = finite_diff(&wt, h_, |wt| {
-        dot(&cpu::conv2d_forward(&x, xs, wt, ws, Some(&b), cfg), &dy)
-    });
+    let fd = finite_diff(&wt, h_, |wt| dot(&cpu::conv2d_forward(&x, xs, wt, ws, Some(&b), cfg), &dy));
     assert_close64("conv2d dw vs fd", &dw, &fd, 1e-6, 1e-6);
-    let fd = finite_diff(&b, h_, |b| {
-        dot(&cpu::conv2d_forward(&x, xs, &wt, ws, Some(b), cfg), &dy)
-    });
+    let fd = finite_diff(&b, h_, |b| dot(&cpu::conv2d_forward(&x, xs, &wt, ws, Some(b), cfg), &dy));
     assert_close64("conv2d db vs fd", &db, &fd, 1e-6, 1e-6);
 }
 
 fn fd_convt(xs: [usize; 4], cout: usize, k: usize, cfg: ConvTranspose2dCfg, seed: u64) {
     let [n, cin, h, w] = xs;
     let ws = [cin, cout, k, k];
-    let (oh, ow) = (
-        conv::conv_transpose2d_out_size(h, k, cfg),
-        conv::conv_transpose2d_out_size(w, k, cfg),
-    );
+    let (oh, ow) = (conv::conv_transpose2d_out_size(h, k, cfg), conv::conv_transpose2d_out_size(w, k, cfg));
     let x = rand_vec(seed, n * cin * h * w);
     let wt = rand_vec(seed + 1, cin * cout * k * k);
     let b = rand_vec(seed + 2, cout);
     let dy = rand_vec(seed + 3, n * cout * oh * ow);
     let h_ = 1e-3;
-    let f = |x: &[f64], wt: &[f64], b: &[f64]| {
-        dot(
-            &cpu::conv_transpose2d_forward(x, xs, wt, ws, Some(b), cfg),
-            &dy,
-        )
-    };
+    let f = |x: &[f64], wt: &[f64], b: &[f64]| dot(&cpu::conv_transpose2d_forward(x, xs, wt, ws, Some(b), cfg), &dy);
     let dx = cpu::conv_transpose2d_backward_input(&dy, &wt, ws, xs, cfg);
-    assert_close64(
-        "convT dx vs fd",
-        &dx,
-        &finite_diff(&x, h_, |x| f(x, &wt, &b)),
-        1e-6,
-        1e-6,
-    );
+    assert_close64("convT dx vs fd", &dx, &finite_diff(&x, h_, |x| f(x, &wt, &b)), 1e-6, 1e-6);
     let (dw, db) = cpu::conv_transpose2d_backward_weight(&x, xs, &dy, [n, cout, oh, ow], k, cfg);
-    assert_close64(
-        "convT dw vs fd",
-        &dw,
-        &finite_diff(&wt, h_, |wt| f(&x, wt, &b)),
-        1e-6,
-        1e-6,
-    );
-    assert_close64(
-        "convT db vs fd",
-        &db,
-        &finite_diff(&b, h_, |b| f(&x, &wt, b)),
-        1e-6,
-        1e-6,
-    );
+    assert_close64("convT dw vs fd", &dw, &finite_diff(&wt, h_, |wt| f(&x, wt, &b)), 1e-6, 1e-6);
+    assert_close64("convT db vs fd", &db, &finite_diff(&b, h_, |b| f(&x, &wt, b)), 1e-6, 1e-6);
 }
 
 #[test]
@@ -416,39 +298,9 @@ fn cpu_backward_matches_finite_differences() {
     fd_conv([2, 2, 5, 6], 3, 3, Conv2dCfg { stride: 2, pad: 1 }, 1);
     fd_conv([1, 3, 6, 5], 2, 3, Conv2dCfg { stride: 1, pad: 1 }, 2);
     fd_conv([2, 2, 7, 6], 2, 5, Conv2dCfg { stride: 2, pad: 3 }, 3);
-    fd_convt(
-        [2, 2, 3, 4],
-        3,
-        3,
-        ConvTranspose2dCfg {
-            stride: 2,
-            pad: 1,
-            output_pad: 1,
-        },
-        4,
-    );
-    fd_convt(
-        [1, 3, 3, 2],
-        2,
-        2,
-        ConvTranspose2dCfg {
-            stride: 2,
-            pad: 0,
-            output_pad: 0,
-        },
-        5,
-    );
-    fd_convt(
-        [1, 2, 3, 3],
-        2,
-        4,
-        ConvTranspose2dCfg {
-            stride: 3,
-            pad: 1,
-            output_pad: 2,
-        },
-        6,
-    );
+    fd_convt([2, 2, 3, 4], 3, 3, ConvTranspose2dCfg { stride: 2, pad: 1, output_pad: 1 }, 4);
+    fd_convt([1, 3, 3, 2], 2, 2, ConvTranspose2dCfg { stride: 2, pad: 0, output_pad: 0 }, 5);
+    fd_convt([1, 2, 3, 3], 2, 4, ConvTranspose2dCfg { stride: 3, pad: 1, output_pad: 2 }, 6);
 }
 
 // Golden values: tools/golden_conv.py (PyTorch, float64). Inputs:
@@ -458,29 +310,26 @@ fn cpu_backward_matches_finite_differences() {
 //   m = torch.nn.ConvTranspose2d(2, 1, 3, stride=2, padding=1, output_padding=1).double()
 //   m.weight.copy_(ws([2, 1, 3, 3])); m.bias.copy_(bs(1)); m(xs([1, 2, 2, 2]))
 const GOLD_CT3: [f64; 16] = [
-    -0.25, -0.9375, -0.4375, -0.59375, -0.9375, -1.28125, -0.46875, -0.96875, -0.625, 0.0, -0.8125,
-    -0.03125, -0.25, -0.65625, 0.125, -0.5,
+    -0.25, -0.9375, -0.4375, -0.59375, -0.9375, -1.28125, -0.46875, -0.96875, -0.625, 0.0, -0.8125, -0.03125, -0.25,
+    -0.65625, 0.125, -0.5,
 ];
 //   m = torch.nn.ConvTranspose2d(2, 2, 2, stride=2, padding=0, bias=False).double()
 //   m.weight.copy_(ws([2, 2, 2, 2])); m(xs([1, 2, 2, 3]))
 const GOLD_CT2: [f64; 48] = [
-    0.625, -0.65625, -0.25, 0.0625, 0.25, 0.4375, 0.59375, -0.6875, -0.1875, 0.125, 0.0625, 0.25,
-    -0.625, -0.21875, -0.125, 0.15625, 0.375, 0.53125, -0.375, 0.03125, -0.125, 0.15625, 0.125,
-    0.28125, 0.5625, -0.71875, -0.125, 0.1875, -0.125, 0.0625, 0.53125, -0.75, -0.0625, 0.25,
-    -0.3125, -0.125, -0.125, 0.28125, -0.125, 0.15625, -0.125, 0.03125, 0.125, 0.53125, -0.125,
-    0.15625, -0.375, -0.21875,
+    0.625, -0.65625, -0.25, 0.0625, 0.25, 0.4375, 0.59375, -0.6875, -0.1875, 0.125, 0.0625, 0.25, -0.625, -0.21875,
+    -0.125, 0.15625, 0.375, 0.53125, -0.375, 0.03125, -0.125, 0.15625, 0.125, 0.28125, 0.5625, -0.71875, -0.125,
+    0.1875, -0.125, 0.0625, 0.53125, -0.75, -0.0625, 0.25, -0.3125, -0.125, -0.125, 0.28125, -0.125, 0.15625, -0.125,
+    0.03125, 0.125, 0.53125, -0.125, 0.15625, -0.375, -0.21875,
 ];
 //   m = torch.nn.Conv2d(2, 2, 3, stride=2, padding=1).double()
 //   m.weight.copy_(ws([2, 2, 3, 3])); m.bias.copy_(bs(2)); m(xs([1, 2, 5, 6]))
 const GOLD_C3S2: [f64; 18] = [
-    1.65625, -0.90625, -1.5, -0.78125, -0.3125, -0.3125, 0.375, 0.03125, -1.90625, 2.15625,
-    -0.40625, -1.0, -0.28125, 0.1875, 0.1875, 0.875, 0.53125, -1.40625,
+    1.65625, -0.90625, -1.5, -0.78125, -0.3125, -0.3125, 0.375, 0.03125, -1.90625, 2.15625, -0.40625, -1.0, -0.28125,
+    0.1875, 0.1875, 0.875, 0.53125, -1.40625,
 ];
 
 fn gx(n: usize) -> Vec<f64> {
-    (0..n)
-        .map(|i| ((7 * i) % 11) as f64 / 8.0 - 5.0 / 8.0)
-        .collect()
+    (0..n).map(|i| ((7 * i) % 11) as f64 / 8.0 - 5.0 / 8.0).collect()
 }
 fn gw(n: usize) -> Vec<f64> {
     (0..n).map(|i| ((5 * i) % 9) as f64 / 4.0 - 1.0).collect()
@@ -492,41 +341,18 @@ fn gb(n: usize) -> Vec<f64> {
 #[test]
 fn golden_pytorch_values() {
     // CPU references.
-    let ct3 = ConvTranspose2dCfg {
-        stride: 2,
-        pad: 1,
-        output_pad: 1,
-    };
-    let ct2 = ConvTranspose2dCfg {
-        stride: 2,
-        pad: 0,
-        output_pad: 0,
-    };
+    let ct3 = ConvTranspose2dCfg { stride: 2, pad: 1, output_pad: 1 };
+    let ct2 = ConvTranspose2dCfg { stride: 2, pad: 0, output_pad: 0 };
     let c3 = Conv2dCfg { stride: 2, pad: 1 };
-    let y = cpu::conv_transpose2d_forward(
-        &gx(8),
-        [1, 2, 2, 2],
-        &gw(18),
-        [2, 1, 3, 3],
-        Some(&gb(1)),
-        ct3,
-    );
+    let y = cpu::conv_transpose2d_forward(&gx(8), [1, 2, 2, 2], &gw(18), [2, 1, 3, 3], Some(&gb(1)), ct3);
     assert_close64("cpu convT k3 s2 p1 op1", &y, &GOLD_CT3, 1e-12, 0.0);
     let y = cpu::conv_transpose2d_forward(&gx(12), [1, 2, 2, 3], &gw(16), [2, 2, 2, 2], None, ct2);
     assert_close64("cpu convT k2 s2", &y, &GOLD_CT2, 1e-12, 0.0);
-    let y = cpu::conv2d_forward(
-        &gx(60),
-        [1, 2, 5, 6],
-        &gw(36),
-        [2, 2, 3, 3],
-        Some(&gb(2)),
-        c3,
-    );
+    let y = cpu::conv2d_forward(&gx(60), [1, 2, 5, 6], &gw(36), [2, 2, 3, 3], Some(&gb(2)), c3);
     assert_close64("cpu conv k3 s2 p1", &y, &GOLD_C3S2, 1e-12, 0.0);
 
     let Some(gpu) = gpu() else { return };
-    let t =
-        |name: &str, shape: &[usize], v: Vec<f64>| gpu.tensor_from(name, shape, &to32(&v)).unwrap();
+    let t = |name: &str, shape: &[usize], v: Vec<f64>| gpu.tensor_from(name, shape, &to32(&v)).unwrap();
     let run = |p: Plan, y: &Tensor| {
         gpu.run(&p).unwrap();
         gpu.read(y).unwrap()
@@ -540,13 +366,7 @@ fn golden_pytorch_values() {
         &y,
         ct3,
     );
-    assert_close(
-        "gpu convT k3 s2 p1 op1",
-        &run(p.unwrap(), &y),
-        &GOLD_CT3,
-        1e-6,
-        0.0,
-    );
+    assert_close("gpu convT k3 s2 p1 op1", &run(p.unwrap(), &y), &GOLD_CT3, 1e-6, 0.0);
     let y = gpu.tensor("y", &[1, 2, 4, 6]).unwrap();
     let p = conv::conv_transpose2d_forward(
         gpu,
@@ -556,13 +376,7 @@ fn golden_pytorch_values() {
         &y,
         ct2,
     );
-    assert_close(
-        "gpu convT k2 s2",
-        &run(p.unwrap(), &y),
-        &GOLD_CT2,
-        1e-6,
-        0.0,
-    );
+    assert_close("gpu convT k2 s2", &run(p.unwrap(), &y), &GOLD_CT2, 1e-6, 0.0);
     let y = gpu.tensor("y", &[1, 2, 3, 3]).unwrap();
     let p = conv::conv2d_forward(
         gpu,
@@ -572,30 +386,17 @@ fn golden_pytorch_values() {
         &y,
         c3,
     );
-    assert_close(
-        "gpu conv k3 s2 p1",
-        &run(p.unwrap(), &y),
-        &GOLD_C3S2,
-        1e-6,
-        0.0,
-    );
+    assert_close("gpu conv k3 s2 p1", &run(p.unwrap(), &y), &GOLD_C3S2, 1e-6, 0.0);
 }
 
 /// Weight gradients are bit-identical run to run (fixed-order partial sums).
 #[test]
 fn backward_weight_is_deterministic() {
     let Some(gpu) = gpu() else { return };
-    for (w, cfg) in [
-        (16, Conv2dCfg { stride: 1, pad: 1 }),
-        (15, Conv2dCfg { stride: 1, pad: 1 }),
-    ] {
+    for (w, cfg) in [(16, Conv2dCfg { stride: 1, pad: 1 }), (15, Conv2dCfg { stride: 1, pad: 1 })] {
         let xs = [4, 6, 9, w];
-        let x = gpu
-            .tensor_from("x", &xs, &to32(&rand_vec(1, xs.iter().product())))
-            .unwrap();
-        let dy = gpu
-            .tensor_from("dy", &[4, 10, 9, w], &to32(&rand_vec(2, 4 * 10 * 9 * w)))
-            .unwrap();
+        let x = gpu.tensor_from("x", &xs, &to32(&rand_vec(1, xs.iter().product()))).unwrap();
+        let dy = gpu.tensor_from("dy", &[4, 10, 9, w], &to32(&rand_vec(2, 4 * 10 * 9 * w))).unwrap();
         let dw = gpu.tensor("dw", &[10, 6, 3, 3]).unwrap();
         let db = gpu.tensor("db", &[10]).unwrap();
         let p = conv::conv2d_backward_weight(gpu, &x, &dy, &dw, Some(&db), cfg).unwrap();
@@ -603,14 +404,8 @@ fn backward_weight_is_deterministic() {
         let (a, ab) = (gpu.read(&dw).unwrap(), gpu.read(&db).unwrap());
         gpu.run(&p).unwrap();
         let (b, bb) = (gpu.read(&dw).unwrap(), gpu.read(&db).unwrap());
-        assert!(
-            a.iter().zip(&b).all(|(u, v)| u.to_bits() == v.to_bits()),
-            "dw differs between runs"
-        );
-        assert!(
-            ab.iter().zip(&bb).all(|(u, v)| u.to_bits() == v.to_bits()),
-            "db differs between runs"
-        );
+        assert!(a.iter().zip(&b).all(|(u, v)| u.to_bits() == v.to_bits()), "dw differs between runs");
+        assert!(ab.iter().zip(&bb).all(|(u, v)| u.to_bits() == v.to_bits()), "db differs between runs");
     }
 }
 
@@ -621,42 +416,24 @@ fn shape_mismatch_is_an_error_naming_the_tensor() {
     let x = gpu.tensor("x_in", &[2, 3, 8, 8]).unwrap();
     let w = gpu.tensor("w_conv", &[4, 3, 3, 3]).unwrap();
     let y_bad = gpu.tensor("y_wrong", &[2, 4, 8, 7]).unwrap();
-    let e = conv::conv2d_forward(gpu, &x, &w, None, &y_bad, cfg)
-        .unwrap_err()
-        .to_string();
+    let e = conv::conv2d_forward(gpu, &x, &w, None, &y_bad, cfg).unwrap_err().to_string();
     assert!(e.contains("y_wrong"), "{e}");
     let w_bad = gpu.tensor("w_bad", &[4, 5, 3, 3]).unwrap();
     let y = gpu.tensor("y", &[2, 4, 8, 8]).unwrap();
-    let e = conv::conv2d_forward(gpu, &x, &w_bad, None, &y, cfg)
-        .unwrap_err()
-        .to_string();
+    let e = conv::conv2d_forward(gpu, &x, &w_bad, None, &y, cfg).unwrap_err().to_string();
     assert!(e.contains("w_bad") && e.contains("x_in"), "{e}");
     let b_bad = gpu.tensor("b_bad", &[3]).unwrap();
-    let e = conv::conv2d_forward(gpu, &x, &w, Some(&b_bad), &y, cfg)
-        .unwrap_err()
-        .to_string();
+    let e = conv::conv2d_forward(gpu, &x, &w, Some(&b_bad), &y, cfg).unwrap_err().to_string();
     assert!(e.contains("b_bad"), "{e}");
     let dx_bad = gpu.tensor("dx_bad", &[2, 3, 8, 9]).unwrap();
-    let e = conv::conv2d_backward_input(gpu, &y, &w, &dx_bad, cfg)
-        .unwrap_err()
-        .to_string();
+    let e = conv::conv2d_backward_input(gpu, &y, &w, &dx_bad, cfg).unwrap_err().to_string();
     assert!(e.contains("y"), "{e}");
-    let tcfg = ConvTranspose2dCfg {
-        stride: 2,
-        pad: 0,
-        output_pad: 0,
-    };
+    let tcfg = ConvTranspose2dCfg { stride: 2, pad: 0, output_pad: 0 };
     let wt = gpu.tensor("wt", &[3, 5, 2, 2]).unwrap();
     let yt_bad = gpu.tensor("yt_bad", &[2, 5, 16, 15]).unwrap();
-    let e = conv::conv_transpose2d_forward(gpu, &x, &wt, None, &yt_bad, tcfg)
-        .unwrap_err()
-        .to_string();
+    let e = conv::conv_transpose2d_forward(gpu, &x, &wt, None, &yt_bad, tcfg).unwrap_err().to_string();
     assert!(e.contains("yt_bad"), "{e}");
-    let bad_cfg = ConvTranspose2dCfg {
-        stride: 2,
-        pad: 0,
-        output_pad: 2,
-    };
+    let bad_cfg = ConvTranspose2dCfg { stride: 2, pad: 0, output_pad: 2 };
     let yt = gpu.tensor("yt", &[2, 5, 18, 18]).unwrap();
     assert!(conv::conv_transpose2d_forward(gpu, &x, &wt, None, &yt, bad_cfg).is_err());
 }

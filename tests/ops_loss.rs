@@ -14,10 +14,8 @@ fn up(gpu: &Gpu, name: &str, shape: &[usize], v: &[f64]) -> Tensor {
 type LossFn = fn(&Gpu, &Tensor, &Tensor, &Tensor, &Tensor, f32) -> geoaware::gpu::Result<Plan>;
 type CpuFn = fn(&[f64], &[f64], f64) -> (f64, Vec<f64>);
 
-const CASES: &[(&str, LossFn, LossFn, CpuFn)] = &[
-    ("l1", ls::l1_loss, ls::l1_loss_acc, cpu::l1_loss),
-    ("l2", ls::l2_loss, ls::l2_loss_acc, cpu::l2_loss),
-];
+const CASES: &[(&str, LossFn, LossFn, CpuFn)] =
+    &[("l1", ls::l1_loss, ls::l1_loss_acc, cpu::l1_loss), ("l2", ls::l2_loss, ls::l2_loss_acc, cpu::l2_loss)];
 
 #[test]
 fn losses_match_cpu() {
@@ -27,52 +25,23 @@ fn losses_match_cpu() {
         let pred = rand_vec(61, n);
         let mut target = rand_vec(62, n);
         target[0] = pred[0]; // sign(0) = 0 for L1
-        let (tp, tt) = (
-            up(gpu, "pred", &[n], &pred),
-            up(gpu, "target", &[n], &target),
-        );
+        let (tp, tt) = (up(gpu, "pred", &[n], &pred), up(gpu, "target", &[n], &target));
         let tl = gpu.tensor("loss", &[1]).unwrap();
         let td = gpu.tensor("d_pred", &[n]).unwrap();
         for &(name, f, f_acc, c) in CASES {
             let w = 0.75;
             let (l, g) = c(&pred, &target, w);
             gpu.write(&td, &vec![5.0; n]).unwrap();
-            gpu.run(&f(gpu, &tp, &tt, &tl, &td, w as f32).unwrap())
-                .unwrap();
-            assert_close(
-                &format!("{name} loss n={n}"),
-                &gpu.read(&tl).unwrap(),
-                &[l],
-                1e-6,
-                1e-5,
-            );
-            assert_close(
-                &format!("{name} grad n={n}"),
-                &gpu.read(&td).unwrap(),
-                &g,
-                1e-7,
-                1e-5,
-            );
+            gpu.run(&f(gpu, &tp, &tt, &tl, &td, w as f32).unwrap()).unwrap();
+            assert_close(&format!("{name} loss n={n}"), &gpu.read(&tl).unwrap(), &[l], 1e-6, 1e-5);
+            assert_close(&format!("{name} grad n={n}"), &gpu.read(&td).unwrap(), &g, 1e-7, 1e-5);
             // Accumulating variant adds onto what is there.
             let base = rand_vec(63, n);
             gpu.write(&td, &to32(&base)).unwrap();
-            gpu.run(&f_acc(gpu, &tp, &tt, &tl, &td, w as f32).unwrap())
-                .unwrap();
+            gpu.run(&f_acc(gpu, &tp, &tt, &tl, &td, w as f32).unwrap()).unwrap();
             let want: Vec<f64> = base.iter().zip(&g).map(|(a, b)| a + b).collect();
-            assert_close(
-                &format!("{name}_acc grad n={n}"),
-                &gpu.read(&td).unwrap(),
-                &want,
-                1e-6,
-                1e-5,
-            );
-            assert_close(
-                &format!("{name}_acc loss n={n}"),
-                &gpu.read(&tl).unwrap(),
-                &[l],
-                1e-6,
-                1e-5,
-            );
+            assert_close(&format!("{name}_acc grad n={n}"), &gpu.read(&td).unwrap(), &want, 1e-6, 1e-5);
+            assert_close(&format!("{name}_acc loss n={n}"), &gpu.read(&tl).unwrap(), &[l], 1e-6, 1e-5);
         }
     }
 }
@@ -119,26 +88,15 @@ const MSE_GRAD: [f64; 7] = [
 #[test]
 fn golden_pytorch_l1_and_mse() {
     let Some(gpu) = gpu() else { return };
-    let (tp, tt) = (
-        up(gpu, "pred", &[7], &PRED),
-        up(gpu, "target", &[7], &TARGET),
-    );
+    let (tp, tt) = (up(gpu, "pred", &[7], &PRED), up(gpu, "target", &[7], &TARGET));
     let tl = gpu.tensor("loss", &[1]).unwrap();
     let td = gpu.tensor("d_pred", &[7]).unwrap();
-    gpu.run(&ls::l1_loss(gpu, &tp, &tt, &tl, &td, 1.0).unwrap())
-        .unwrap();
+    gpu.run(&ls::l1_loss(gpu, &tp, &tt, &tl, &td, 1.0).unwrap()).unwrap();
     assert_close("L1Loss", &gpu.read(&tl).unwrap(), &[L1], 1e-6, 1e-6);
     assert_close("L1Loss grad", &gpu.read(&td).unwrap(), &L1_GRAD, 1e-7, 1e-6);
-    gpu.run(&ls::l2_loss(gpu, &tp, &tt, &tl, &td, 1.0).unwrap())
-        .unwrap();
+    gpu.run(&ls::l2_loss(gpu, &tp, &tt, &tl, &td, 1.0).unwrap()).unwrap();
     assert_close("MSELoss", &gpu.read(&tl).unwrap(), &[MSE], 1e-6, 1e-6);
-    assert_close(
-        "MSELoss grad",
-        &gpu.read(&td).unwrap(),
-        &MSE_GRAD,
-        1e-7,
-        1e-6,
-    );
+    assert_close("MSELoss grad", &gpu.read(&td).unwrap(), &MSE_GRAD, 1e-7, 1e-6);
 }
 
 #[test]
@@ -155,13 +113,7 @@ fn sum_and_mean_match_cpu_and_are_deterministic() {
         gpu.run(&p).unwrap();
         assert_eq!(gpu.read(&out).unwrap(), first, "sum differs run to run");
         gpu.run(&ls::mean(gpu, &tx, &out).unwrap()).unwrap();
-        assert_close(
-            &format!("mean n={n}"),
-            &gpu.read(&out).unwrap(),
-            &[cpu::mean(&x)],
-            1e-7,
-            1e-5,
-        );
+        assert_close(&format!("mean n={n}"), &gpu.read(&out).unwrap(), &[cpu::mean(&x)], 1e-7, 1e-5);
     }
 }
 
@@ -172,14 +124,10 @@ fn shape_mismatch_is_an_error_naming_the_tensor() {
     let t = gpu.tensor("target_short", &[9]).unwrap();
     let l = gpu.tensor("loss", &[1]).unwrap();
     let d = gpu.tensor("d_pred", &[10]).unwrap();
-    let e = ls::l1_loss(gpu, &p, &t, &l, &d, 1.0)
-        .unwrap_err()
-        .to_string();
+    let e = ls::l1_loss(gpu, &p, &t, &l, &d, 1.0).unwrap_err().to_string();
     assert!(e.contains("target_short"), "{e}");
     let l2 = gpu.tensor("loss_bad", &[2]).unwrap();
-    let e = ls::l2_loss(gpu, &p, &p, &l2, &d, 1.0)
-        .unwrap_err()
-        .to_string();
+    let e = ls::l2_loss(gpu, &p, &p, &l2, &d, 1.0).unwrap_err().to_string();
     assert!(e.contains("loss_bad"), "{e}");
     let e = ls::sum(gpu, &p, &l2).unwrap_err().to_string();
     assert!(e.contains("loss_bad"), "{e}");

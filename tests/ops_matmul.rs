@@ -13,37 +13,17 @@ fn up(gpu: &Gpu, name: &str, shape: &[usize], v: &[f64]) -> Tensor {
 }
 
 fn general() -> MmOptions {
-    MmOptions {
-        path: MmPath::General,
-        ..Default::default()
-    }
+    MmOptions { path: MmPath::General, ..Default::default() }
 }
 
 fn tuned(col_tile: (u32, u32), row_tile: (u32, u32), splits: Option<u32>) -> MmOptions {
-    let tuning = MmTuning {
-        col_tile,
-        row_tile,
-        splits,
-        small_rows_tile: None,
-        ..Default::default()
-    };
-    MmOptions {
-        path: MmPath::Auto,
-        tuning,
-    }
+    let tuning = MmTuning { col_tile, row_tile, splits, small_rows_tile: None, ..Default::default() };
+    MmOptions { path: MmPath::Auto, tuning }
 }
 
 fn ktiled(k_tile: (u32, u32), splits: Option<u32>, wg: u32) -> MmOptions {
-    let tuning = MmTuning {
-        k_tile: Some(k_tile),
-        splits,
-        wg,
-        ..Default::default()
-    };
-    MmOptions {
-        path: MmPath::Auto,
-        tuning,
-    }
+    let tuning = MmTuning { k_tile: Some(k_tile), splits, wg, ..Default::default() };
+    MmOptions { path: MmPath::Auto, tuning }
 }
 
 /// Options every forward/backward case runs with: default, forced split-K,
@@ -80,25 +60,14 @@ fn linear_forward_matches_cpu() {
         let x = rand_vec(1, m * k);
         let w = rand_vec(2, n * k);
         let b = rand_vec(3, n);
-        let (tx, tw, tb) = (
-            up(gpu, "x", &[m, k], &x),
-            up(gpu, "w", &[n, k], &w),
-            up(gpu, "b", &[n], &b),
-        );
+        let (tx, tw, tb) = (up(gpu, "x", &[m, k], &x), up(gpu, "w", &[n, k], &w), up(gpu, "b", &[n], &b));
         let ty = gpu.tensor("y", &[m, n]).unwrap();
         for (name, opt) in variants() {
             for bias in [true, false] {
-                let p =
-                    mm::linear_forward_with(gpu, &tx, &tw, bias.then_some(&tb), &ty, &opt).unwrap();
+                let p = mm::linear_forward_with(gpu, &tx, &tw, bias.then_some(&tb), &ty, &opt).unwrap();
                 run(gpu, &p);
                 let want = cpu::linear_forward(&x, &w, bias.then_some(&b[..]), m, k, n);
-                assert_close(
-                    &format!("y {m}x{k}x{n} {name} bias={bias}"),
-                    &gpu.read(&ty).unwrap(),
-                    &want,
-                    TOL,
-                    TOL,
-                );
+                assert_close(&format!("y {m}x{k}x{n} {name} bias={bias}"), &gpu.read(&ty).unwrap(), &want, TOL, TOL);
             }
         }
     }
@@ -115,17 +84,8 @@ fn linear_backward_input_matches_cpu() {
         let want = cpu::linear_backward_input(&dy, &w, m, k, n);
         for (name, opt) in variants() {
             gpu.write(&tdx, &vec![7.0; m * k]).unwrap(); // overwritten, not accumulated
-            run(
-                gpu,
-                &mm::linear_backward_input_with(gpu, &tdy, &tw, &tdx, &opt).unwrap(),
-            );
-            assert_close(
-                &format!("dx {m}x{k}x{n} {name}"),
-                &gpu.read(&tdx).unwrap(),
-                &want,
-                TOL,
-                TOL,
-            );
+            run(gpu, &mm::linear_backward_input_with(gpu, &tdy, &tw, &tdx, &opt).unwrap());
+            assert_close(&format!("dx {m}x{k}x{n} {name}"), &gpu.read(&tdx).unwrap(), &want, TOL, TOL);
         }
     }
 }
@@ -143,36 +103,12 @@ fn linear_backward_weight_matches_cpu() {
         for (name, opt) in variants() {
             gpu.write(&tdw, &vec![7.0; n * k]).unwrap();
             gpu.write(&tdb, &vec![7.0; n]).unwrap();
-            run(
-                gpu,
-                &mm::linear_backward_weight_with(gpu, &tx, &tdy, &tdw, Some(&tdb), &opt).unwrap(),
-            );
-            assert_close(
-                &format!("dw {m}x{k}x{n} {name}"),
-                &gpu.read(&tdw).unwrap(),
-                &want_w,
-                TOL,
-                TOL,
-            );
-            assert_close(
-                &format!("db {m}x{k}x{n} {name}"),
-                &gpu.read(&tdb).unwrap(),
-                &want_b,
-                TOL,
-                TOL,
-            );
+            run(gpu, &mm::linear_backward_weight_with(gpu, &tx, &tdy, &tdw, Some(&tdb), &opt).unwrap());
+            assert_close(&format!("dw {m}x{k}x{n} {name}"), &gpu.read(&tdw).unwrap(), &want_w, TOL, TOL);
+            assert_close(&format!("db {m}x{k}x{n} {name}"), &gpu.read(&tdb).unwrap(), &want_b, TOL, TOL);
         }
-        run(
-            gpu,
-            &mm::linear_backward_weight(gpu, &tx, &tdy, &tdw, None).unwrap(),
-        );
-        assert_close(
-            "dw without bias",
-            &gpu.read(&tdw).unwrap(),
-            &want_w,
-            TOL,
-            TOL,
-        );
+        run(gpu, &mm::linear_backward_weight(gpu, &tx, &tdy, &tdw, None).unwrap());
+        assert_close("dw without bias", &gpu.read(&tdw).unwrap(), &want_w, TOL, TOL);
     }
 }
 
@@ -188,13 +124,7 @@ fn matmul_matches_cpu() {
         let want = cpu::matmul(&a, &b, m, k, n);
         for (name, opt) in variants() {
             run(gpu, &mm::matmul_with(gpu, &ta, &tb, &tc, &opt).unwrap());
-            assert_close(
-                &format!("c {m}x{k}x{n} {name}"),
-                &gpu.read(&tc).unwrap(),
-                &want,
-                TOL,
-                TOL,
-            );
+            assert_close(&format!("c {m}x{k}x{n} {name}"), &gpu.read(&tc).unwrap(), &want, TOL, TOL);
         }
     }
 }
@@ -207,22 +137,10 @@ fn cpu_backward_matches_finite_differences() {
     let b = rand_vec(12, n);
     let dy = rand_vec(13, m * n);
     let h = 1e-6;
-    let fd_x = finite_diff(&x, h, |x| {
-        dot(&cpu::linear_forward(x, &w, Some(&b), m, k, n), &dy)
-    });
-    let fd_w = finite_diff(&w, h, |w| {
-        dot(&cpu::linear_forward(&x, w, Some(&b), m, k, n), &dy)
-    });
-    let fd_b = finite_diff(&b, h, |b| {
-        dot(&cpu::linear_forward(&x, &w, Some(b), m, k, n), &dy)
-    });
-    assert_close64(
-        "dx vs fd",
-        &cpu::linear_backward_input(&dy, &w, m, k, n),
-        &fd_x,
-        1e-6,
-        1e-6,
-    );
+    let fd_x = finite_diff(&x, h, |x| dot(&cpu::linear_forward(x, &w, Some(&b), m, k, n), &dy));
+    let fd_w = finite_diff(&w, h, |w| dot(&cpu::linear_forward(&x, w, Some(&b), m, k, n), &dy));
+    let fd_b = finite_diff(&b, h, |b| dot(&cpu::linear_forward(&x, &w, Some(b), m, k, n), &dy));
+    assert_close64("dx vs fd", &cpu::linear_backward_input(&dy, &w, m, k, n), &fd_x, 1e-6, 1e-6);
     let (dw, db) = cpu::linear_backward_weight(&x, &dy, m, k, n);
     assert_close64("dw vs fd", &dw, &fd_w, 1e-6, 1e-6);
     assert_close64("db vs fd", &db, &fd_b, 1e-6, 1e-6);
@@ -237,13 +155,7 @@ fn cpu_backward_matches_finite_differences() {
             bt[j * k + t] = bm[t * n + j];
         }
     }
-    assert_close64(
-        "matmul da vs fd",
-        &cpu::linear_backward_input(&dy, &bt, m, k, n),
-        &fd_a,
-        1e-6,
-        1e-6,
-    );
+    assert_close64("matmul da vs fd", &cpu::linear_backward_input(&dy, &bt, m, k, n), &fd_a, 1e-6, 1e-6);
 }
 
 #[test]
@@ -256,23 +168,14 @@ fn split_k_is_deterministic_and_large_k_is_accurate() {
     let (tx, tw) = (up(gpu, "x", &[m, k], &x), up(gpu, "w", &[n, k], &w));
     let ty = gpu.tensor("y", &[m, n]).unwrap();
     let p = mm::linear_forward(gpu, &tx, &tw, None, &ty).unwrap();
-    assert!(
-        p.steps.len() >= 3,
-        "expected transpose, tile and reduce steps"
-    );
+    assert!(p.steps.len() >= 3, "expected transpose, tile and reduce steps");
     run(gpu, &p);
     let first = gpu.read(&ty).unwrap();
     for _ in 0..3 {
         run(gpu, &p);
         assert_eq!(gpu.read(&ty).unwrap(), first, "results differ run to run");
     }
-    assert_close(
-        "y large K",
-        &first,
-        &cpu::linear_forward(&x, &w, None, m, k, n),
-        2e-4,
-        2e-4,
-    );
+    assert_close("y large K", &first, &cpu::linear_forward(&x, &w, None, m, k, n), 2e-4, 2e-4);
 }
 
 #[test]
@@ -281,25 +184,17 @@ fn shape_mismatch_is_an_error_naming_the_tensor() {
     let x = gpu.tensor("x", &[4, 8]).unwrap();
     let w = gpu.tensor("w_bad", &[6, 9]).unwrap();
     let y = gpu.tensor("y", &[4, 6]).unwrap();
-    let e = mm::linear_forward(gpu, &x, &w, None, &y)
-        .unwrap_err()
-        .to_string();
+    let e = mm::linear_forward(gpu, &x, &w, None, &y).unwrap_err().to_string();
     assert!(e.contains("w_bad"), "{e}");
     let w = gpu.tensor("w", &[6, 8]).unwrap();
     let b = gpu.tensor("b_bad", &[5]).unwrap();
-    let e = mm::linear_forward(gpu, &x, &w, Some(&b), &y)
-        .unwrap_err()
-        .to_string();
+    let e = mm::linear_forward(gpu, &x, &w, Some(&b), &y).unwrap_err().to_string();
     assert!(e.contains("b_bad"), "{e}");
     let dx = gpu.tensor("dx_bad", &[4, 7]).unwrap();
-    let e = mm::linear_backward_input(gpu, &y, &w, &dx)
-        .unwrap_err()
-        .to_string();
+    let e = mm::linear_backward_input(gpu, &y, &w, &dx).unwrap_err().to_string();
     assert!(e.contains("dx_bad"), "{e}");
     let dw = gpu.tensor("dw_bad", &[8, 6]).unwrap();
-    let e = mm::linear_backward_weight(gpu, &x, &y, &dw, None)
-        .unwrap_err()
-        .to_string();
+    let e = mm::linear_backward_weight(gpu, &x, &y, &dw, None).unwrap_err().to_string();
     assert!(e.contains("dw_bad"), "{e}");
     let c = gpu.tensor("c_bad", &[4, 4]).unwrap();
     let bm = gpu.tensor("bm", &[8, 5]).unwrap();

@@ -22,20 +22,11 @@ struct Setup {
 fn setup(seed: u64, numel: usize, c: usize) -> Setup {
     Setup {
         // Offset so the mean is far from 0 (exercises the shifted sums).
-        x: rand_vec(seed, numel)
-            .iter()
-            .map(|v| 3.0 + 2.0 * v)
-            .collect(),
-        gamma: rand_vec(seed + 1, c)
-            .iter()
-            .map(|v| 1.0 + 0.5 * v)
-            .collect(),
+        x: rand_vec(seed, numel).iter().map(|v| 3.0 + 2.0 * v).collect(),
+        gamma: rand_vec(seed + 1, c).iter().map(|v| 1.0 + 0.5 * v).collect(),
         beta: rand_vec(seed + 2, c),
         rm: rand_vec(seed + 3, c),
-        rv: rand_vec(seed + 4, c)
-            .iter()
-            .map(|v| 1.0 + 0.5 * v)
-            .collect(),
+        rv: rand_vec(seed + 4, c).iter().map(|v| 1.0 + 0.5 * v).collect(),
     }
 }
 
@@ -45,10 +36,7 @@ fn check_all(gpu: &Gpu, shape: &[usize]) {
     let hw: usize = shape[2..].iter().product();
     let numel = n * c * hw;
     let s = setup(21, numel, c);
-    let cfg = BnCfg {
-        eps: 1e-3,
-        momentum: 0.1,
-    };
+    let cfg = BnCfg { eps: 1e-3, momentum: 0.1 };
     let tx = up(gpu, "x", shape, &s.x);
     let tg = up(gpu, "gamma", &[c], &s.gamma);
     let tb = up(gpu, "beta", &[c], &s.beta);
@@ -59,62 +47,21 @@ fn check_all(gpu: &Gpu, shape: &[usize]) {
     let ty = gpu.tensor("y", shape).unwrap();
     let what = format!("{shape:?}");
 
-    let plan =
-        bn::batch_norm_forward_train(gpu, &tx, &tg, &tb, &trm, &trv, &tmean, &trstd, &ty, &cfg)
-            .unwrap();
+    let plan = bn::batch_norm_forward_train(gpu, &tx, &tg, &tb, &trm, &trv, &tmean, &trstd, &ty, &cfg).unwrap();
     gpu.run(&plan).unwrap();
     let want = cpu::forward_train(&s.x, n, c, hw, &s.gamma, &s.beta, &s.rm, &s.rv, 1e-3, 0.1);
-    assert_close(
-        &format!("{what} y train"),
-        &gpu.read(&ty).unwrap(),
-        &want.y,
-        1e-5,
-        1e-4,
-    );
-    assert_close(
-        &format!("{what} mean"),
-        &gpu.read(&tmean).unwrap(),
-        &want.mean,
-        1e-5,
-        1e-5,
-    );
-    assert_close(
-        &format!("{what} rstd"),
-        &gpu.read(&trstd).unwrap(),
-        &want.rstd,
-        1e-5,
-        1e-4,
-    );
-    assert_close(
-        &format!("{what} running_mean"),
-        &gpu.read(&trm).unwrap(),
-        &want.running_mean,
-        1e-5,
-        1e-5,
-    );
-    assert_close(
-        &format!("{what} running_var"),
-        &gpu.read(&trv).unwrap(),
-        &want.running_var,
-        1e-5,
-        1e-4,
-    );
+    assert_close(&format!("{what} y train"), &gpu.read(&ty).unwrap(), &want.y, 1e-5, 1e-4);
+    assert_close(&format!("{what} mean"), &gpu.read(&tmean).unwrap(), &want.mean, 1e-5, 1e-5);
+    assert_close(&format!("{what} rstd"), &gpu.read(&trstd).unwrap(), &want.rstd, 1e-5, 1e-4);
+    assert_close(&format!("{what} running_mean"), &gpu.read(&trm).unwrap(), &want.running_mean, 1e-5, 1e-5);
+    assert_close(&format!("{what} running_var"), &gpu.read(&trv).unwrap(), &want.running_var, 1e-5, 1e-4);
 
     // Eval forward with the updated running statistics.
     let rm1 = to64(&gpu.read(&trm).unwrap());
     let rv1 = to64(&gpu.read(&trv).unwrap());
-    gpu.run_kernel(
-        &bn::batch_norm_forward_eval(gpu, &tx, &tg, &tb, &trm, &trv, &ty, &cfg).unwrap(),
-    )
-    .unwrap();
+    gpu.run_kernel(&bn::batch_norm_forward_eval(gpu, &tx, &tg, &tb, &trm, &trv, &ty, &cfg).unwrap()).unwrap();
     let want_eval = cpu::forward_eval(&s.x, n, c, hw, &s.gamma, &s.beta, &rm1, &rv1, 1e-3);
-    assert_close(
-        &format!("{what} y eval"),
-        &gpu.read(&ty).unwrap(),
-        &want_eval,
-        1e-5,
-        1e-5,
-    );
+    assert_close(&format!("{what} y eval"), &gpu.read(&ty).unwrap(), &want_eval, 1e-5, 1e-5);
 
     // Train backward.
     let dy = rand_vec(31, numel);
@@ -122,43 +69,17 @@ fn check_all(gpu: &Gpu, shape: &[usize]) {
     let tdx = gpu.tensor("d_x", shape).unwrap();
     let tdg = up(gpu, "d_gamma", &[c], &vec![9.0; c]);
     let tdb = up(gpu, "d_beta", &[c], &vec![9.0; c]);
-    let plan =
-        bn::batch_norm_backward(gpu, &tx, &tdy, &tmean, &trstd, &tg, &tdx, &tdg, &tdb).unwrap();
+    let plan = bn::batch_norm_backward(gpu, &tx, &tdy, &tmean, &trstd, &tg, &tdx, &tdg, &tdb).unwrap();
     gpu.run(&plan).unwrap();
     let (dx, dg, db) = cpu::backward_train(&s.x, &dy, n, c, hw, &s.gamma, 1e-3);
-    assert_close(
-        &format!("{what} d_x"),
-        &gpu.read(&tdx).unwrap(),
-        &dx,
-        1e-5,
-        1e-4,
-    );
-    assert_close(
-        &format!("{what} d_gamma"),
-        &gpu.read(&tdg).unwrap(),
-        &dg,
-        1e-4,
-        1e-4,
-    );
-    assert_close(
-        &format!("{what} d_beta"),
-        &gpu.read(&tdb).unwrap(),
-        &db,
-        1e-4,
-        1e-4,
-    );
+    assert_close(&format!("{what} d_x"), &gpu.read(&tdx).unwrap(), &dx, 1e-5, 1e-4);
+    assert_close(&format!("{what} d_gamma"), &gpu.read(&tdg).unwrap(), &dg, 1e-4, 1e-4);
+    assert_close(&format!("{what} d_beta"), &gpu.read(&tdb).unwrap(), &db, 1e-4, 1e-4);
 
     // Eval backward.
-    gpu.run_kernel(&bn::batch_norm_backward_eval(gpu, &tdy, &tg, &trv, &tdx, &cfg).unwrap())
-        .unwrap();
+    gpu.run_kernel(&bn::batch_norm_backward_eval(gpu, &tdy, &tg, &trv, &tdx, &cfg).unwrap()).unwrap();
     let want = cpu::backward_eval(&dy, n, c, hw, &s.gamma, &rv1, 1e-3);
-    assert_close(
-        &format!("{what} d_x eval"),
-        &gpu.read(&tdx).unwrap(),
-        &want,
-        1e-6,
-        1e-5,
-    );
+    assert_close(&format!("{what} d_x eval"), &gpu.read(&tdx).unwrap(), &want, 1e-6, 1e-5);
 }
 
 #[test]
@@ -183,9 +104,7 @@ fn cpu_backward_matches_finite_differences() {
     let s = setup(41, n * c * hw, c);
     let dy = rand_vec(42, n * c * hw);
     let eps = 1e-3;
-    let fwd = |x: &[f64], g: &[f64], b: &[f64]| {
-        cpu::forward_train(x, n, c, hw, g, b, &s.rm, &s.rv, eps, 0.1).y
-    };
+    let fwd = |x: &[f64], g: &[f64], b: &[f64]| cpu::forward_train(x, n, c, hw, g, b, &s.rm, &s.rv, eps, 0.1).y;
     let (dx, dg, db) = cpu::backward_train(&s.x, &dy, n, c, hw, &s.gamma, eps);
     let h = 1e-6;
     let fd_x = finite_diff(&s.x, h, |x| dot(&fwd(x, &s.gamma, &s.beta), &dy));
@@ -195,19 +114,9 @@ fn cpu_backward_matches_finite_differences() {
     assert_close64("d_gamma vs fd", &dg, &fd_g, 1e-6, 1e-5);
     assert_close64("d_beta vs fd", &db, &fd_b, 1e-6, 1e-5);
     // Eval mode: y is affine in x.
-    let fd_e = finite_diff(&s.x, h, |x| {
-        dot(
-            &cpu::forward_eval(x, n, c, hw, &s.gamma, &s.beta, &s.rm, &s.rv, eps),
-            &dy,
-        )
-    });
-    assert_close64(
-        "eval d_x vs fd",
-        &cpu::backward_eval(&dy, n, c, hw, &s.gamma, &s.rv, eps),
-        &fd_e,
-        1e-6,
-        1e-5,
-    );
+    let fd_e =
+        finite_diff(&s.x, h, |x| dot(&cpu::forward_eval(x, n, c, hw, &s.gamma, &s.beta, &s.rm, &s.rv, eps), &dy));
+    assert_close64("eval d_x vs fd", &cpu::backward_eval(&dy, n, c, hw, &s.gamma, &s.rv, eps), &fd_e, 1e-6, 1e-5);
 }
 
 // Golden values from tools/golden_dense.py (PyTorch 2.15, CPU):
@@ -366,36 +275,11 @@ fn golden(
     let tmean = gpu.tensor("mean", &[c]).unwrap();
     let trstd = gpu.tensor("rstd", &[c]).unwrap();
     let ty = gpu.tensor("y", shape).unwrap();
-    gpu.run(
-        &bn::batch_norm_forward_train(gpu, &tx, &tg, &tb, &trm, &trv, &tmean, &trstd, &ty, &cfg)
-            .unwrap(),
-    )
-    .unwrap();
-    assert_close(
-        "golden y train",
-        &gpu.read(&ty).unwrap(),
-        y_train,
-        1e-5,
-        1e-5,
-    );
-    assert_close(
-        "golden running_mean",
-        &gpu.read(&trm).unwrap(),
-        rm,
-        1e-6,
-        1e-6,
-    );
-    assert_close(
-        "golden running_var (unbiased)",
-        &gpu.read(&trv).unwrap(),
-        rv,
-        1e-6,
-        1e-6,
-    );
-    gpu.run_kernel(
-        &bn::batch_norm_forward_eval(gpu, &tx, &tg, &tb, &trm, &trv, &ty, &cfg).unwrap(),
-    )
-    .unwrap();
+    gpu.run(&bn::batch_norm_forward_train(gpu, &tx, &tg, &tb, &trm, &trv, &tmean, &trstd, &ty, &cfg).unwrap()).unwrap();
+    assert_close("golden y train", &gpu.read(&ty).unwrap(), y_train, 1e-5, 1e-5);
+    assert_close("golden running_mean", &gpu.read(&trm).unwrap(), rm, 1e-6, 1e-6);
+    assert_close("golden running_var (unbiased)", &gpu.read(&trv).unwrap(), rv, 1e-6, 1e-6);
+    gpu.run_kernel(&bn::batch_norm_forward_eval(gpu, &tx, &tg, &tb, &trm, &trv, &ty, &cfg).unwrap()).unwrap();
     assert_close("golden y eval", &gpu.read(&ty).unwrap(), y_eval, 1e-5, 1e-5);
 }
 
@@ -442,47 +326,16 @@ fn deterministic_run_to_run() {
     let tg = up(gpu, "gamma", &[c], &s.gamma);
     let tb = up(gpu, "beta", &[c], &s.beta);
     let ch = |n: &str| gpu.tensor(n, &[c]).unwrap();
-    let (trm, trv, tmean, trstd, tdg, tdb) = (
-        ch("rm"),
-        ch("rv"),
-        ch("mean"),
-        ch("rstd"),
-        ch("dg"),
-        ch("db"),
-    );
+    let (trm, trv, tmean, trstd, tdg, tdb) = (ch("rm"), ch("rv"), ch("mean"), ch("rstd"), ch("dg"), ch("db"));
     let ty = gpu.tensor("y", &shape).unwrap();
     let tdx = gpu.tensor("dx", &shape).unwrap();
-    let mut plan = bn::batch_norm_forward_train(
-        gpu,
-        &tx,
-        &tg,
-        &tb,
-        &trm,
-        &trv,
-        &tmean,
-        &trstd,
-        &ty,
-        &BnCfg::default(),
-    )
-    .unwrap();
-    plan.extend(
-        bn::batch_norm_backward(gpu, &tx, &tdy, &tmean, &trstd, &tg, &tdx, &tdg, &tdb).unwrap(),
-    );
+    let mut plan =
+        bn::batch_norm_forward_train(gpu, &tx, &tg, &tb, &trm, &trv, &tmean, &trstd, &ty, &BnCfg::default()).unwrap();
+    plan.extend(bn::batch_norm_backward(gpu, &tx, &tdy, &tmean, &trstd, &tg, &tdx, &tdg, &tdb).unwrap());
     gpu.run(&plan).unwrap();
-    let first = (
-        gpu.read(&ty).unwrap(),
-        gpu.read(&tdx).unwrap(),
-        gpu.read(&tdg).unwrap(),
-    );
+    let first = (gpu.read(&ty).unwrap(), gpu.read(&tdx).unwrap(), gpu.read(&tdg).unwrap());
     gpu.run(&plan).unwrap();
-    assert_eq!(
-        first,
-        (
-            gpu.read(&ty).unwrap(),
-            gpu.read(&tdx).unwrap(),
-            gpu.read(&tdg).unwrap()
-        )
-    );
+    assert_eq!(first, (gpu.read(&ty).unwrap(), gpu.read(&tdx).unwrap(), gpu.read(&tdg).unwrap()));
 }
 
 #[test]
@@ -493,23 +346,15 @@ fn shape_mismatch_is_an_error_naming_the_tensor() {
     let ok = gpu.tensor("ok", &[3]).unwrap();
     let bad = gpu.tensor("gamma_bad", &[4]).unwrap();
     let cfg = BnCfg::default();
-    let e = bn::batch_norm_forward_train(gpu, &x, &bad, &ok, &ok, &ok, &ok, &ok, &y, &cfg)
-        .unwrap_err()
-        .to_string();
+    let e = bn::batch_norm_forward_train(gpu, &x, &bad, &ok, &ok, &ok, &ok, &ok, &y, &cfg).unwrap_err().to_string();
     assert!(e.contains("gamma_bad"), "{e}");
     let y_bad = gpu.tensor("y_bad", &[2, 3, 4, 5]).unwrap();
-    let e = bn::batch_norm_forward_eval(gpu, &x, &ok, &ok, &ok, &ok, &y_bad, &cfg)
-        .unwrap_err()
-        .to_string();
+    let e = bn::batch_norm_forward_eval(gpu, &x, &ok, &ok, &ok, &ok, &y_bad, &cfg).unwrap_err().to_string();
     assert!(e.contains("y_bad"), "{e}");
     let dx_bad = gpu.tensor("dx_bad", &[2, 3, 4, 3]).unwrap();
-    let e = bn::batch_norm_backward(gpu, &x, &y, &ok, &ok, &ok, &dx_bad, &ok, &ok)
-        .unwrap_err()
-        .to_string();
+    let e = bn::batch_norm_backward(gpu, &x, &y, &ok, &ok, &ok, &dx_bad, &ok, &ok).unwrap_err().to_string();
     assert!(e.contains("dx_bad"), "{e}");
     let x1 = gpu.tensor("x_1d_bad", &[5]).unwrap();
-    let e = bn::batch_norm_backward_eval(gpu, &x1, &ok, &ok, &x1, &cfg)
-        .unwrap_err()
-        .to_string();
+    let e = bn::batch_norm_backward_eval(gpu, &x1, &ok, &ok, &x1, &cfg).unwrap_err().to_string();
     assert!(e.contains("x_1d_bad"), "{e}");
 }

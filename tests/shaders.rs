@@ -14,10 +14,8 @@ fn every_shader_parses_and_validates() {
                 continue;
             }
         };
-        let mut v = naga::valid::Validator::new(
-            naga::valid::ValidationFlags::all(),
-            naga::valid::Capabilities::empty(),
-        );
+        let mut v =
+            naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty());
         if let Err(e) = v.validate(&module) {
             failures.push(format!("{}: {}", s.name, e.emit_to_string(s.source)));
         }
@@ -32,7 +30,11 @@ fn param_structs_match_wgsl_sizes() {
     for p in structs {
         let size = wgsl_struct_size(p.shader, p.wgsl_name)
             .unwrap_or_else(|| panic!("struct {} not found in {}", p.wgsl_name, p.shader.name));
-        assert_eq!(size as usize, p.rust_size, "{} in {}: WGSL {} bytes, Rust {}", p.wgsl_name, p.shader.name, size, p.rust_size);
+        assert_eq!(
+            size as usize, p.rust_size,
+            "{} in {}: WGSL {} bytes, Rust {}",
+            p.wgsl_name, p.shader.name, size, p.rust_size
+        );
         assert_eq!(p.rust_size % 16, 0, "{} must be a multiple of 16 bytes (uniform layout)", p.wgsl_name);
     }
 }

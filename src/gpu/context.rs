@@ -228,12 +228,7 @@ impl Gpu {
 
     /// The compute pipeline for `shader`'s `entry` with override `constants`,
     /// created once and cached. Uses the shader's own (automatic) layout.
-    pub fn pipeline(
-        &self,
-        shader: &Shader,
-        entry: &str,
-        constants: &[(&str, f64)],
-    ) -> Result<wgpu::ComputePipeline> {
+    pub fn pipeline(&self, shader: &Shader, entry: &str, constants: &[(&str, f64)]) -> Result<wgpu::ComputePipeline> {
         let key = format!("{}:{}:{:?}", shader.name, entry, constants);
         if let Some(p) = self.pipelines.lock().expect("pipeline cache poisoned").get(&key) {
             return Ok(p.clone());

@@ -232,7 +232,10 @@ pub enum Step {
     /// Fill a tensor with zeros (`clear_buffer`).
     Clear(Tensor),
     /// Copy `src` into `dst` (same number of elements).
-    Copy { src: Tensor, dst: Tensor },
+    Copy {
+        src: Tensor,
+        dst: Tensor,
+    },
 }
 
 impl Step {
@@ -292,7 +295,8 @@ impl Plan {
         let mut i = 0;
         while i < self.steps.len() {
             if let Step::Kernel(_) = &self.steps[i] {
-                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
+                let mut pass =
+                    enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: None, timestamp_writes: None });
                 while let Some(Step::Kernel(k)) = self.steps.get(i) {
                     k.dispatch(&mut pass);
                     i += 1;

@@ -27,7 +27,7 @@ pub struct AutoencoderCfg {
 
 impl Default for AutoencoderCfg {
     fn default() -> Self {
-        Self { batch: 4, size: 16, width: 8, lr: 3e-3 }
+        Self { batch: 4, size: 16, width: 16, lr: 3e-3 }
     }
 }
 

@@ -21,10 +21,7 @@ pub trait Layer {
 }
 
 fn saved<'a>(t: &'a Option<Tensor>, layer: &str) -> Result<&'a Tensor> {
-    t.as_ref().ok_or_else(|| GpuError::Shape {
-        op: layer.into(),
-        message: "backward planned before forward".into(),
-    })
+    t.as_ref().ok_or_else(|| GpuError::Shape { op: layer.into(), message: "backward planned before forward".into() })
 }
 
 /// 2-D convolution, PyTorch `Conv2d` (weight `[O, C, K, K]`, bias `[O]`).
@@ -41,7 +38,16 @@ pub struct Conv2d {
 }
 
 impl Conv2d {
-    pub fn new(ps: &mut ParamSet, name: &str, cin: usize, cout: usize, k: usize, stride: usize, pad: usize, bias: bool) -> Self {
+    pub fn new(
+        ps: &mut ParamSet,
+        name: &str,
+        cin: usize,
+        cout: usize,
+        k: usize,
+        stride: usize,
+        pad: usize,
+        bias: bool,
+    ) -> Self {
         let fan_in = cin * k * k;
         let w = ps.param(&format!("{name}.weight"), &[cout, cin, k, k], Init::FanIn(fan_in));
         let b = bias.then(|| ps.param(&format!("{name}.bias"), &[cout], Init::FanIn(fan_in)));
@@ -89,7 +95,16 @@ pub struct ConvTranspose2d {
 }
 
 impl ConvTranspose2d {
-    pub fn new(ps: &mut ParamSet, name: &str, cin: usize, cout: usize, k: usize, stride: usize, pad: usize, bias: bool) -> Self {
+    pub fn new(
+        ps: &mut ParamSet,
+        name: &str,
+        cin: usize,
+        cout: usize,
+        k: usize,
+        stride: usize,
+        pad: usize,
+        bias: bool,
+    ) -> Self {
         // PyTorch computes fan_in of ConvTranspose2d from weight.size(1) * k * k.
         let fan_in = cout * k * k;
         let w = ps.param(&format!("{name}.weight"), &[cin, cout, k, k], Init::FanIn(fan_in));
@@ -144,7 +159,13 @@ impl Layer for Linear {
         let w = ctx.params.value(self.w).clone();
         let (out, inp) = (w.shape[0], w.shape[1]);
         let n = x.shape[0];
-        ensure_shape!(x.numel() == n * inp, &self.name, "input '{}' {:?} does not flatten to [{n}, {inp}]", x.name, x.shape);
+        ensure_shape!(
+            x.numel() == n * inp,
+            &self.name,
+            "input '{}' {:?} does not flatten to [{n}, {inp}]",
+            x.name,
+            x.shape
+        );
         let x2 = x.reshape(&[n, inp])?;
         let y = ctx.act(&format!("{}.out", self.name), &[n, out])?;
         let b = self.b.map(|b| ctx.params.value(b).clone());
@@ -317,13 +338,23 @@ impl Layer for Upsample {
         ensure_shape!(x.shape.len() == 4, &self.name, "input '{}' must be [N,C,H,W], got {:?}", x.name, x.shape);
         let s = &x.shape;
         let y = ctx.act(&format!("{}.out", self.name), &[s[0], s[1], s[2] * self.scale, s[3] * self.scale])?;
-        ctx.fwd.add(upsample::upsample_bilinear_forward(ctx.gpu, x, &y, upsample::UpsampleCfg { scale: self.scale, align_corners: self.align_corners })?);
+        ctx.fwd.add(upsample::upsample_bilinear_forward(
+            ctx.gpu,
+            x,
+            &y,
+            upsample::UpsampleCfg { scale: self.scale, align_corners: self.align_corners },
+        )?);
         self.x_shape = x.shape.clone();
         Ok(y)
     }
     fn backward(&mut self, ctx: &mut Ctx, d_y: &Tensor) -> Result<Tensor> {
         let d_x = ctx.act(&format!("{}.d_in", self.name), &self.x_shape)?;
-        ctx.bwd.add(upsample::upsample_bilinear_backward(ctx.gpu, d_y, &d_x, upsample::UpsampleCfg { scale: self.scale, align_corners: self.align_corners })?);
+        ctx.bwd.add(upsample::upsample_bilinear_backward(
+            ctx.gpu,
+            d_y,
+            &d_x,
+            upsample::UpsampleCfg { scale: self.scale, align_corners: self.align_corners },
+        )?);
         Ok(d_x)
     }
 }

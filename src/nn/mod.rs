@@ -54,7 +54,16 @@ impl Reseed {
 
 impl<'a> Ctx<'a> {
     pub fn new(gpu: &'a Gpu, params: &'a Params, train: bool) -> Self {
-        Self { gpu, params, fwd: Plan::new(), bwd: Plan::new(), train, allocated_bytes: 0, reseed: Vec::new(), salts: 0 }
+        Self {
+            gpu,
+            params,
+            fwd: Plan::new(),
+            bwd: Plan::new(),
+            train,
+            allocated_bytes: 0,
+            reseed: Vec::new(),
+            salts: 0,
+        }
     }
     /// A fresh salt for a dropout layer.
     pub fn new_salt(&mut self) -> u32 {

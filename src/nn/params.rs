@@ -80,8 +80,7 @@ fn init_values(d: &Decl, rng: &mut Rng) -> Vec<f32> {
 impl Params {
     /// Allocates and initialises every declared parameter (seeded).
     pub fn allocate(gpu: &Gpu, set: ParamSet, seed: u64) -> Result<Params> {
-        let entries: Vec<(String, Vec<usize>)> =
-            set.params.iter().map(|d| (d.name.clone(), d.shape.clone())).collect();
+        let entries: Vec<(String, Vec<usize>)> = set.params.iter().map(|d| (d.name.clone(), d.shape.clone())).collect();
         let values = Arena::new(gpu, "param", &entries)?;
         let grads = Arena::new(gpu, "grad", &entries)?;
         let adam_m = Arena::new(gpu, "adam_m", &entries)?;
@@ -93,8 +92,7 @@ impl Params {
         let buffers = if set.buffers.is_empty() {
             None
         } else {
-            let e: Vec<(String, Vec<usize>)> =
-                set.buffers.iter().map(|d| (d.name.clone(), d.shape.clone())).collect();
+            let e: Vec<(String, Vec<usize>)> = set.buffers.iter().map(|d| (d.name.clone(), d.shape.clone())).collect();
             let a = Arena::new(gpu, "buffer", &e)?;
             for (d, t) in set.buffers.iter().zip(&a.entries) {
                 gpu.write(t, &init_values(d, &mut rng))?;

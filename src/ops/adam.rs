@@ -51,13 +51,7 @@ pub struct AdamCfg {
 
 impl Default for AdamCfg {
     fn default() -> Self {
-        Self {
-            lr: 1e-3,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-            weight_decay: 0.0,
-        }
+        Self { lr: 1e-3, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.0 }
     }
 }
 
@@ -86,22 +80,10 @@ impl AdamParams {
 /// Plans one Adam update of a flat chunk, set up for step `t = 1`; call
 /// [`adam_set_step`] before each later step.
 /// param, grad, m, v: [n] (same number of elements).
-pub fn adam_step(
-    gpu: &Gpu,
-    param: &Tensor,
-    grad: &Tensor,
-    m: &Tensor,
-    v: &Tensor,
-    cfg: &AdamCfg,
-) -> Result<Kernel> {
+pub fn adam_step(gpu: &Gpu, param: &Tensor, grad: &Tensor, m: &Tensor, v: &Tensor, cfg: &AdamCfg) -> Result<Kernel> {
     let op = "adam_step";
     let n = param.numel();
-    ensure_shape!(
-        n <= u32::MAX as usize / 2,
-        op,
-        "'{}' is too large",
-        param.name
-    );
+    ensure_shape!(n <= u32::MAX as usize / 2, op, "'{}' is too large", param.name);
     for t in [grad, m, v] {
         ensure_shape!(
             t.numel() == n,
@@ -121,10 +103,7 @@ pub fn adam_step(
         constants: vec![("WG", WG as f64)],
         params: AdamParams::new(n, cfg, 1),
         tensors: vec![param, grad, m, v],
-        grid: Grid::Threads {
-            n: n as u64,
-            wg: WG,
-        },
+        grid: Grid::Threads { n: n as u64, wg: WG },
     })
 }
 
@@ -139,14 +118,7 @@ pub fn adam_set_step(kernel: &Kernel, gpu: &Gpu, n: usize, cfg: &AdamCfg, t: u32
 pub mod cpu {
     use super::AdamCfg;
 
-    pub fn adam_step(
-        param: &mut [f64],
-        grad: &[f64],
-        m: &mut [f64],
-        v: &mut [f64],
-        cfg: &AdamCfg,
-        t: u32,
-    ) {
+    pub fn adam_step(param: &mut [f64], grad: &[f64], m: &mut [f64], v: &mut [f64], cfg: &AdamCfg, t: u32) {
         let t = t.max(1) as i32;
         let bc1 = 1.0 - cfg.beta1.powi(t);
         let bc2 = 1.0 - cfg.beta2.powi(t);

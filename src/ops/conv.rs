@@ -101,11 +101,7 @@ pub struct ConvTranspose2dCfg {
 
 impl Default for ConvTranspose2dCfg {
     fn default() -> Self {
-        Self {
-            stride: 1,
-            pad: 0,
-            output_pad: 0,
-        }
+        Self { stride: 1, pad: 0, output_pad: 0 }
     }
 }
 
@@ -152,12 +148,7 @@ impl Geom {
     }
     /// 3x3, stride 1, pad 1 on rows that are whole vec4s.
     fn fast3(&self) -> bool {
-        self.k == 3
-            && self.s == 1
-            && self.p == 1
-            && self.w % 4 == 0
-            && self.oh == self.h
-            && self.ow == self.w
+        self.k == 3 && self.s == 1 && self.p == 1 && self.w % 4 == 0 && self.oh == self.h && self.ow == self.w
     }
     /// 2x2, stride 2, pad 0, even width, output rows whole vec4s (an odd
     /// last input row is simply unused).
@@ -171,22 +162,12 @@ impl Geom {
 }
 
 fn dims4(op: &str, t: &Tensor) -> Result<[usize; 4]> {
-    ensure_shape!(
-        t.shape.len() == 4,
-        op,
-        "'{}' must be 4-D, got {:?}",
-        t.name,
-        t.shape
-    );
+    ensure_shape!(t.shape.len() == 4, op, "'{}' must be 4-D, got {:?}", t.name, t.shape);
     Ok([t.shape[0], t.shape[1], t.shape[2], t.shape[3]])
 }
 
 fn check_u32(op: &str, what: &str, n: usize) -> Result<u32> {
-    ensure_shape!(
-        n <= u32::MAX as usize,
-        op,
-        "{what} has {n} elements, more than 2^32"
-    );
+    ensure_shape!(n <= u32::MAX as usize, op, "{what} has {n} elements, more than 2^32");
     Ok(n as u32)
 }
 
@@ -207,10 +188,7 @@ fn launch(
         constants: vec![("WG", WG as f64)],
         params,
         tensors,
-        grid: Grid::Threads {
-            n: total as u64,
-            wg: WG,
-        },
+        grid: Grid::Threads { n: total as u64, wg: WG },
     })?;
     plan.push(k);
     Ok(())
@@ -263,37 +241,14 @@ fn repack(
 ) -> Result<Tensor> {
     let total = c * k * k * opad;
     let wp = gpu.tensor(&format!("{label}.wpack"), &[total])?;
-    let mut pr = ConvParams {
-        o: o as u32,
-        c: c as u32,
-        k: k as u32,
-        opad: opad as u32,
-        flags,
-        ..Default::default()
-    };
+    let mut pr = ConvParams { o: o as u32, c: c as u32, k: k as u32, opad: opad as u32, flags, ..Default::default() };
     pr.total = total as u32;
-    launch(
-        gpu,
-        plan,
-        format!("{label}.repack"),
-        "repack_weight",
-        pr,
-        vec![w, &wp],
-        total,
-    )?;
+    launch(gpu, plan, format!("{label}.repack"), "repack_weight", pr, vec![w, &wp], total)?;
     Ok(wp)
 }
 
 /// Core forward: y = conv(x, w) + b; w is OIHW `[o, c, k, k]`.
-fn core_fwd(
-    gpu: &Gpu,
-    label: &str,
-    g: Geom,
-    x: &Tensor,
-    w: &Tensor,
-    b: Option<&Tensor>,
-    y: &Tensor,
-) -> Result<Plan> {
+fn core_fwd(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, w: &Tensor, b: Option<&Tensor>, y: &Tensor) -> Result<Plan> {
     let mut plan = Plan::new();
     let dummy_b;
     let bt = match b {
@@ -312,11 +267,7 @@ fn core_fwd(
         pr.opad = (nob * 8) as u32;
         pr.nseg = g.ow.div_ceil(8) as u32;
         let pos = g.oh * g.ow.div_ceil(8);
-        let entry = if g.fast3() {
-            "conv3x3_fast"
-        } else {
-            "down2x2_fast"
-        };
+        let entry = if g.fast3() { "conv3x3_fast" } else { "down2x2_fast" };
         launch_wg(
             gpu,
             &mut plan,
@@ -329,15 +280,7 @@ fn core_fwd(
         )?;
     } else {
         let total = g.n * g.o * g.oh * g.ow;
-        launch(
-            gpu,
-            &mut plan,
-            format!("{label}.conv_fwd_general"),
-            "conv_fwd_general",
-            pr,
-            vec![x, w, bt, y],
-            total,
-        )?;
+        launch(gpu, &mut plan, format!("{label}.conv_fwd_general"), "conv_fwd_general", pr, vec![x, w, bt, y], total)?;
     }
     Ok(plan)
 }
@@ -366,22 +309,8 @@ fn core_bwd_input(
     if g.fast3() {
         // dx = conv3x3(dy, w') with w'[c][o][ky][kx] = w[o][c][2-ky][2-kx].
         let nob = g.c.div_ceil(8);
-        let wp = repack(
-            gpu,
-            &mut plan,
-            label,
-            w,
-            g.c,
-            g.o,
-            3,
-            nob * 8,
-            FLAG_TRANSPOSE | FLAG_FLIP,
-        )?;
-        let t = Geom {
-            c: g.o,
-            o: g.c,
-            ..g
-        };
+        let wp = repack(gpu, &mut plan, label, w, g.c, g.o, 3, nob * 8, FLAG_TRANSPOSE | FLAG_FLIP)?;
+        let t = Geom { c: g.o, o: g.c, ..g };
         let mut pr = t.params();
         pr.flags = flags;
         pr.nob = nob as u32;
@@ -401,17 +330,7 @@ fn core_bwd_input(
     } else if g.fast2_exact() {
         // Repack to [o][a][b][c] (c padded to a multiple of 4).
         let nob = g.c.div_ceil(4);
-        let wp = repack(
-            gpu,
-            &mut plan,
-            label,
-            w,
-            g.c,
-            g.o,
-            2,
-            nob * 4,
-            FLAG_TRANSPOSE,
-        )?;
+        let wp = repack(gpu, &mut plan, label, w, g.c, g.o, 2, nob * 4, FLAG_TRANSPOSE)?;
         let mut pr = g.params();
         pr.flags = flags;
         pr.nob = nob as u32;
@@ -446,28 +365,10 @@ fn core_bwd_input(
 }
 
 /// Adds a fixed-order reduce of `part` ([parts, m]) into `out` ([m]).
-fn reduce(
-    gpu: &Gpu,
-    plan: &mut Plan,
-    label: &str,
-    part: &Tensor,
-    parts: usize,
-    out: &Tensor,
-) -> Result<()> {
+fn reduce(gpu: &Gpu, plan: &mut Plan, label: &str, part: &Tensor, parts: usize, out: &Tensor) -> Result<()> {
     let m = out.numel();
-    let pr = ConvParams {
-        parts: parts as u32,
-        ..Default::default()
-    };
-    launch(
-        gpu,
-        plan,
-        format!("{label}.reduce"),
-        "reduce_parts",
-        pr,
-        vec![part, out],
-        m,
-    )
+    let pr = ConvParams { parts: parts as u32, ..Default::default() };
+    launch(gpu, plan, format!("{label}.reduce"), "reduce_parts", pr, vec![part, out], m)
 }
 
 /// Number of image groups and images per group so that the partial sums
@@ -481,14 +382,7 @@ fn split_images(gpu: &Gpu, n: usize, m: usize, want: usize) -> (usize, usize) {
 }
 
 /// Core backward-weight: dw[o,c,ky,kx] = sum dy[n,o,oy,ox] x[n,c,oy s - p + ky, ..].
-fn core_bwd_weight(
-    gpu: &Gpu,
-    label: &str,
-    g: Geom,
-    x: &Tensor,
-    dy: &Tensor,
-    dw: &Tensor,
-) -> Result<Plan> {
+fn core_bwd_weight(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, dy: &Tensor, dw: &Tensor) -> Result<Plan> {
     let mut plan = Plan::new();
     let m = g.o * g.c * g.k * g.k;
     let mut pr = g.params();
@@ -517,11 +411,7 @@ fn core_bwd_weight(
         pr.rparts = rparts as u32;
         pr.parts = parts as u32;
         let part = gpu.tensor(&format!("{label}.partial"), &[parts, m])?;
-        let entry = if g.fast3() {
-            "conv3x3_bwd_weight_fast"
-        } else {
-            "w2x2_fast"
-        };
+        let entry = if g.fast3() { "conv3x3_bwd_weight_fast" } else { "w2x2_fast" };
         launch_wg(
             gpu,
             &mut plan,
@@ -575,15 +465,7 @@ fn bias_grad(
         ..Default::default()
     };
     let part = gpu.tensor(&format!("{label}.bias_partial"), &[groups, o])?;
-    launch(
-        gpu,
-        &mut plan,
-        format!("{label}.bias_grad_partial"),
-        "bias_grad_partial",
-        pr,
-        vec![dy, &part],
-        groups * o,
-    )?;
+    launch(gpu, &mut plan, format!("{label}.bias_grad_partial"), "bias_grad_partial", pr, vec![dy, &part], groups * o)?;
     reduce(gpu, &mut plan, &format!("{label}.bias"), &part, groups, db)?;
     Ok(plan)
 }
@@ -613,33 +495,14 @@ fn check_weight(op: &str, w: &Tensor, c_in: usize, c_name: &str, x: &Tensor) -> 
 
 fn check_bias(op: &str, b: Option<&Tensor>, o: usize) -> Result<()> {
     if let Some(b) = b {
-        ensure_shape!(
-            b.shape == [o],
-            op,
-            "'{}' {:?} must be [{o}]",
-            b.name,
-            b.shape
-        );
+        ensure_shape!(b.shape == [o], op, "'{}' {:?} must be [{o}]", b.name, b.shape);
     }
     Ok(())
 }
 
 fn check_out(op: &str, t: &Tensor, want: [usize; 4]) -> Result<()> {
-    ensure_shape!(
-        t.shape == want,
-        op,
-        "'{}' is {:?}, expected {:?}",
-        t.name,
-        t.shape,
-        want
-    );
-    ensure_shape!(
-        want.iter().all(|&d| d > 0),
-        op,
-        "'{}' would be {:?}: empty output",
-        t.name,
-        want
-    );
+    ensure_shape!(t.shape == want, op, "'{}' is {:?}, expected {:?}", t.name, t.shape, want);
+    ensure_shape!(want.iter().all(|&d| d > 0), op, "'{}' would be {:?}: empty output", t.name, want);
     Ok(())
 }
 
@@ -662,18 +525,7 @@ pub fn conv2d_forward(
     check_bias(op, b, o)?;
     let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
     check_out(op, y, [n, o, oh, ow])?;
-    let g = Geom {
-        n,
-        c,
-        h,
-        w: wd,
-        o,
-        oh,
-        ow,
-        k,
-        s: cfg.stride,
-        p: cfg.pad,
-    };
+    let g = Geom { n, c, h, w: wd, o, oh, ow, k, s: cfg.stride, p: cfg.pad };
     core_fwd(gpu, &format!("{op}({})", y.name), g, x, w, b, y)
 }
 
@@ -682,31 +534,14 @@ pub fn conv2d_forward(
 ///
 /// d_y: [N, O, OH, OW], w: [O, C, K, K], d_x: [N, C, H, W]
 /// with `OH = conv2d_out_size(H, K, cfg)`.
-pub fn conv2d_backward_input(
-    gpu: &Gpu,
-    d_y: &Tensor,
-    w: &Tensor,
-    d_x: &Tensor,
-    cfg: Conv2dCfg,
-) -> Result<Plan> {
+pub fn conv2d_backward_input(gpu: &Gpu, d_y: &Tensor, w: &Tensor, d_x: &Tensor, cfg: Conv2dCfg) -> Result<Plan> {
     let op = "conv2d_backward_input";
     ensure_shape!(cfg.stride >= 1, op, "stride must be >= 1");
     let [n, c, h, wd] = dims4(op, d_x)?;
     let [o, _, k, _] = check_weight(op, w, c, "channels", d_x)?;
     let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
     check_out(op, d_y, [n, o, oh, ow])?;
-    let g = Geom {
-        n,
-        c,
-        h,
-        w: wd,
-        o,
-        oh,
-        ow,
-        k,
-        s: cfg.stride,
-        p: cfg.pad,
-    };
+    let g = Geom { n, c, h, w: wd, o, oh, ow, k, s: cfg.stride, p: cfg.pad };
     core_bwd_input(gpu, &format!("{op}({})", d_x.name), g, d_y, w, None, d_x)
 }
 
@@ -729,18 +564,7 @@ pub fn conv2d_backward_weight(
     check_bias(op, d_b, o)?;
     let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
     check_out(op, d_y, [n, o, oh, ow])?;
-    let g = Geom {
-        n,
-        c,
-        h,
-        w: wd,
-        o,
-        oh,
-        ow,
-        k,
-        s: cfg.stride,
-        p: cfg.pad,
-    };
+    let g = Geom { n, c, h, w: wd, o, oh, ow, k, s: cfg.stride, p: cfg.pad };
     let label = format!("{op}({})", d_w.name);
     let mut plan = core_bwd_weight(gpu, &label, g, x, d_y, d_w)?;
     if let Some(db) = d_b {
@@ -751,34 +575,17 @@ pub fn conv2d_backward_weight(
 
 fn check_transpose_cfg(op: &str, cfg: ConvTranspose2dCfg) -> Result<()> {
     ensure_shape!(cfg.stride >= 1, op, "stride must be >= 1");
-    ensure_shape!(
-        cfg.output_pad < cfg.stride,
-        op,
-        "output_pad {} must be < stride {}",
-        cfg.output_pad,
-        cfg.stride
-    );
+    ensure_shape!(cfg.output_pad < cfg.stride, op, "output_pad {} must be < stride {}", cfg.output_pad, cfg.stride);
     Ok(())
 }
 
 /// The core geometry of a transposed convolution: its output is the core's
 /// "input" side `[n, cout, oh, ow]`, its input the core's "output" side.
-fn transpose_geom(
-    op: &str,
-    xs: [usize; 4],
-    ws: [usize; 4],
-    cfg: ConvTranspose2dCfg,
-) -> Result<Geom> {
+fn transpose_geom(op: &str, xs: [usize; 4], ws: [usize; 4], cfg: ConvTranspose2dCfg) -> Result<Geom> {
     let [n, cin, h, wd] = xs;
     let [_, cout, k, _] = ws;
-    let (oh, ow) = (
-        conv_transpose2d_out_size(h, k, cfg),
-        conv_transpose2d_out_size(wd, k, cfg),
-    );
-    let ccfg = Conv2dCfg {
-        stride: cfg.stride,
-        pad: cfg.pad,
-    };
+    let (oh, ow) = (conv_transpose2d_out_size(h, k, cfg), conv_transpose2d_out_size(wd, k, cfg));
+    let ccfg = Conv2dCfg { stride: cfg.stride, pad: cfg.pad };
     ensure_shape!(
         conv2d_out_size(oh, k, ccfg) == h && conv2d_out_size(ow, k, ccfg) == wd,
         op,
@@ -786,18 +593,7 @@ fn transpose_geom(
         cfg.stride,
         cfg.pad
     );
-    Ok(Geom {
-        n,
-        c: cout,
-        h: oh,
-        w: ow,
-        o: cin,
-        oh: h,
-        ow: wd,
-        k,
-        s: cfg.stride,
-        p: cfg.pad,
-    })
+    Ok(Geom { n, c: cout, h: oh, w: ow, o: cin, oh: h, ow: wd, k, s: cfg.stride, p: cfg.pad })
 }
 
 /// Transposed convolution forward: `y = conv_transpose2d(x, w) + b`.
@@ -967,18 +763,9 @@ pub mod cpu {
                 for ci in 0..c {
                     let xb = (ni * c + ci) * h * wd;
                     let wb = (oi * c + ci) * k * k;
-                    taps(
-                        h,
-                        wd,
-                        oh,
-                        ow,
-                        k,
-                        cfg.stride,
-                        cfg.pad,
-                        |oy, ox, iy, ix, ky, kx| {
-                            y[yb + oy * ow + ox] += x[xb + iy * wd + ix] * w[wb + ky * k + kx];
-                        },
-                    );
+                    taps(h, wd, oh, ow, k, cfg.stride, cfg.pad, |oy, ox, iy, ix, ky, kx| {
+                        y[yb + oy * ow + ox] += x[xb + iy * wd + ix] * w[wb + ky * k + kx];
+                    });
                 }
             }
         }
@@ -986,13 +773,7 @@ pub mod cpu {
     }
 
     /// d_y: [N, O, OH, OW], w: [O, C, K, K] -> d_x: [N, C, H, W] (shape xs).
-    pub fn conv2d_backward_input(
-        d_y: &[f64],
-        w: &[f64],
-        ws: [usize; 4],
-        xs: [usize; 4],
-        cfg: Conv2dCfg,
-    ) -> Vec<f64> {
+    pub fn conv2d_backward_input(d_y: &[f64], w: &[f64], ws: [usize; 4], xs: [usize; 4], cfg: Conv2dCfg) -> Vec<f64> {
         let [n, c, h, wd] = xs;
         let [o, _, k, _] = ws;
         let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
@@ -1003,18 +784,9 @@ pub mod cpu {
                 for ci in 0..c {
                     let xb = (ni * c + ci) * h * wd;
                     let wb = (oi * c + ci) * k * k;
-                    taps(
-                        h,
-                        wd,
-                        oh,
-                        ow,
-                        k,
-                        cfg.stride,
-                        cfg.pad,
-                        |oy, ox, iy, ix, ky, kx| {
-                            dx[xb + iy * wd + ix] += d_y[yb + oy * ow + ox] * w[wb + ky * k + kx];
-                        },
-                    );
+                    taps(h, wd, oh, ow, k, cfg.stride, cfg.pad, |oy, ox, iy, ix, ky, kx| {
+                        dx[xb + iy * wd + ix] += d_y[yb + oy * ow + ox] * w[wb + ky * k + kx];
+                    });
                 }
             }
         }
@@ -1042,18 +814,9 @@ pub mod cpu {
                 for ci in 0..c {
                     let xb = (ni * c + ci) * h * wd;
                     let wb = (oi * c + ci) * k * k;
-                    taps(
-                        h,
-                        wd,
-                        oh,
-                        ow,
-                        k,
-                        cfg.stride,
-                        cfg.pad,
-                        |oy, ox, iy, ix, ky, kx| {
-                            dw[wb + ky * k + kx] += d_y[yb + oy * ow + ox] * x[xb + iy * wd + ix];
-                        },
-                    );
+                    taps(h, wd, oh, ow, k, cfg.stride, cfg.pad, |oy, ox, iy, ix, ky, kx| {
+                        dw[wb + ky * k + kx] += d_y[yb + oy * ow + ox] * x[xb + iy * wd + ix];
+                    });
                 }
             }
         }
@@ -1102,10 +865,7 @@ pub mod cpu {
     ) -> Vec<f64> {
         let [n, cin, h, wd] = xs;
         let [_, cout, k, _] = ws;
-        let (oh, ow) = (
-            conv_transpose2d_out_size(h, k, cfg),
-            conv_transpose2d_out_size(wd, k, cfg),
-        );
+        let (oh, ow) = (conv_transpose2d_out_size(h, k, cfg), conv_transpose2d_out_size(wd, k, cfg));
         let mut y = vec![0.0; n * cout * oh * ow];
         for ni in 0..n {
             for co in 0..cout {
@@ -1116,18 +876,9 @@ pub mod cpu {
                 for ci in 0..cin {
                     let xb = (ni * cin + ci) * h * wd;
                     let wb = (ci * cout + co) * k * k;
-                    transpose_taps(
-                        h,
-                        wd,
-                        oh,
-                        ow,
-                        k,
-                        cfg.stride,
-                        cfg.pad,
-                        |iy, ix, oy, ox, ky, kx| {
-                            y[yb + oy * ow + ox] += x[xb + iy * wd + ix] * w[wb + ky * k + kx];
-                        },
-                    );
+                    transpose_taps(h, wd, oh, ow, k, cfg.stride, cfg.pad, |iy, ix, oy, ox, ky, kx| {
+                        y[yb + oy * ow + ox] += x[xb + iy * wd + ix] * w[wb + ky * k + kx];
+                    });
                 }
             }
         }
@@ -1144,10 +895,7 @@ pub mod cpu {
     ) -> Vec<f64> {
         let [n, cin, h, wd] = xs;
         let [_, cout, k, _] = ws;
-        let (oh, ow) = (
-            conv_transpose2d_out_size(h, k, cfg),
-            conv_transpose2d_out_size(wd, k, cfg),
-        );
+        let (oh, ow) = (conv_transpose2d_out_size(h, k, cfg), conv_transpose2d_out_size(wd, k, cfg));
         let mut dx = vec![0.0; n * cin * h * wd];
         for ni in 0..n {
             for co in 0..cout {
@@ -1155,18 +903,9 @@ pub mod cpu {
                 for ci in 0..cin {
                     let xb = (ni * cin + ci) * h * wd;
                     let wb = (ci * cout + co) * k * k;
-                    transpose_taps(
-                        h,
-                        wd,
-                        oh,
-                        ow,
-                        k,
-                        cfg.stride,
-                        cfg.pad,
-                        |iy, ix, oy, ox, ky, kx| {
-                            dx[xb + iy * wd + ix] += d_y[yb + oy * ow + ox] * w[wb + ky * k + kx];
-                        },
-                    );
+                    transpose_taps(h, wd, oh, ow, k, cfg.stride, cfg.pad, |iy, ix, oy, ox, ky, kx| {
+                        dx[xb + iy * wd + ix] += d_y[yb + oy * ow + ox] * w[wb + ky * k + kx];
+                    });
                 }
             }
         }
@@ -1194,18 +933,9 @@ pub mod cpu {
                 for ci in 0..cin {
                     let xb = (ni * cin + ci) * h * wd;
                     let wb = (ci * cout + co) * k * k;
-                    transpose_taps(
-                        h,
-                        wd,
-                        oh,
-                        ow,
-                        k,
-                        cfg.stride,
-                        cfg.pad,
-                        |iy, ix, oy, ox, ky, kx| {
-                            dw[wb + ky * k + kx] += x[xb + iy * wd + ix] * d_y[yb + oy * ow + ox];
-                        },
-                    );
+                    transpose_taps(h, wd, oh, ow, k, cfg.stride, cfg.pad, |iy, ix, oy, ox, ky, kx| {
+                        dw[wb + ky * k + kx] += x[xb + iy * wd + ix] * d_y[yb + oy * ow + ox];
+                    });
                 }
             }
         }

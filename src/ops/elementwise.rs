@@ -88,7 +88,15 @@ pub fn param_structs() -> Vec<super::ParamStruct> {
 fn same_len(op: &str, ts: &[&Tensor]) -> Result<u32> {
     let n = ts[0].numel();
     for t in ts {
-        ensure_shape!(t.numel() == n, op, "'{}' has {:?}, expected {} elements like '{}'", t.name, t.shape, n, ts[0].name);
+        ensure_shape!(
+            t.numel() == n,
+            op,
+            "'{}' has {:?}, expected {} elements like '{}'",
+            t.name,
+            t.shape,
+            n,
+            ts[0].name
+        );
     }
     Ok(n as u32)
 }

@@ -41,10 +41,7 @@ pub struct ReduceParams {
 }
 
 pub fn param_structs() -> Vec<super::ParamStruct> {
-    vec![
-        param_struct!(LOSS, LossParams),
-        param_struct!(LOSS, ReduceParams),
-    ]
+    vec![param_struct!(LOSS, LossParams), param_struct!(LOSS, ReduceParams)]
 }
 
 /// Number of first-stage partial sums for `n` elements (depends on `n` only).
@@ -53,13 +50,7 @@ pub fn parts_for(n: usize) -> usize {
 }
 
 fn scalar_out(op: &str, t: &Tensor) -> Result<()> {
-    ensure_shape!(
-        t.numel() == 1,
-        op,
-        "'{}' has shape {:?}, expected [1]",
-        t.name,
-        t.shape
-    );
+    ensure_shape!(t.numel() == 1, op, "'{}' has shape {:?}, expected [1]", t.name, t.shape);
     Ok(())
 }
 
@@ -77,12 +68,7 @@ fn final_stage(
         shader: &LOSS,
         entry: "reduce_final",
         constants: vec![],
-        params: ReduceParams {
-            n: n as u32,
-            parts: parts as u32,
-            scale: scale as f32,
-            _pad: 0,
-        },
+        params: ReduceParams { n: n as u32, parts: parts as u32, scale: scale as f32, _pad: 0 },
         tensors: vec![part, out],
         grid: Grid::Workgroups([1, 1, 1]),
     })
@@ -102,12 +88,7 @@ fn loss(
 ) -> Result<Plan> {
     let n = pred.numel();
     ensure_shape!(n > 0, op, "'{}' is empty", pred.name);
-    ensure_shape!(
-        n <= u32::MAX as usize / 2,
-        op,
-        "'{}' is too large",
-        pred.name
-    );
+    ensure_shape!(n <= u32::MAX as usize / 2, op, "'{}' is too large", pred.name);
     for t in [target, d_pred] {
         ensure_shape!(
             t.numel() == n,
@@ -124,11 +105,7 @@ fn loss(
     let parts = parts_for(n);
     let part = gpu.tensor(&format!("{op}.partials({})", loss.name), &[parts])?;
     let w = weight as f64;
-    let grad_scale = if mode == 0 {
-        w / n as f64
-    } else {
-        2.0 * w / n as f64
-    };
+    let grad_scale = if mode == 0 { w / n as f64 } else { 2.0 * w / n as f64 };
     let mut plan = Plan::new();
     plan.push(gpu.kernel(KernelSpec {
         label: format!("{op}({})", pred.name),
@@ -144,10 +121,7 @@ fn loss(
             _pad: [0; 3],
         },
         tensors: vec![pred, target, d_pred, &part],
-        grid: Grid::Threads {
-            n: parts as u64,
-            wg: WG,
-        },
+        grid: Grid::Threads { n: parts as u64, wg: WG },
     })?);
     plan.push(final_stage(gpu, op, &part, loss, n, parts, w / n as f64)?);
     Ok(plan)
@@ -163,9 +137,7 @@ pub fn l1_loss(
     d_pred: &Tensor,
     weight: f32,
 ) -> Result<Plan> {
-    loss(
-        gpu, "l1_loss", 0, false, pred, target, loss_out, d_pred, weight,
-    )
+    loss(gpu, "l1_loss", 0, false, pred, target, loss_out, d_pred, weight)
 }
 
 /// [`l1_loss`] that ADDS its gradient into `d_pred` (`d_pred += grad`).
@@ -177,17 +149,7 @@ pub fn l1_loss_acc(
     d_pred: &Tensor,
     weight: f32,
 ) -> Result<Plan> {
-    loss(
-        gpu,
-        "l1_loss_acc",
-        0,
-        true,
-        pred,
-        target,
-        loss_out,
-        d_pred,
-        weight,
-    )
+    loss(gpu, "l1_loss_acc", 0, true, pred, target, loss_out, d_pred, weight)
 }
 
 /// Mean squared error: `loss[0] = weight * mean((pred - target)^2)`,
@@ -201,9 +163,7 @@ pub fn l2_loss(
     d_pred: &Tensor,
     weight: f32,
 ) -> Result<Plan> {
-    loss(
-        gpu, "l2_loss", 1, false, pred, target, loss_out, d_pred, weight,
-    )
+    loss(gpu, "l2_loss", 1, false, pred, target, loss_out, d_pred, weight)
 }
 
 /// [`l2_loss`] that ADDS its gradient into `d_pred` (`d_pred += grad`).
@@ -215,17 +175,7 @@ pub fn l2_loss_acc(
     d_pred: &Tensor,
     weight: f32,
 ) -> Result<Plan> {
-    loss(
-        gpu,
-        "l2_loss_acc",
-        1,
-        true,
-        pred,
-        target,
-        loss_out,
-        d_pred,
-        weight,
-    )
+    loss(gpu, "l2_loss_acc", 1, true, pred, target, loss_out, d_pred, weight)
 }
 
 fn reduce(gpu: &Gpu, op: &str, x: &Tensor, out: &Tensor, mean: bool) -> Result<Plan> {
@@ -241,17 +191,9 @@ fn reduce(gpu: &Gpu, op: &str, x: &Tensor, out: &Tensor, mean: bool) -> Result<P
         shader: &LOSS,
         entry: "sum_partial",
         constants: vec![("WG", WG as f64)],
-        params: ReduceParams {
-            n: n as u32,
-            parts: parts as u32,
-            scale: 1.0,
-            _pad: 0,
-        },
+        params: ReduceParams { n: n as u32, parts: parts as u32, scale: 1.0, _pad: 0 },
         tensors: vec![x, &part],
-        grid: Grid::Threads {
-            n: parts as u64,
-            wg: WG,
-        },
+        grid: Grid::Threads { n: parts as u64, wg: WG },
     })?);
     plan.push(final_stage(gpu, op, &part, out, n, parts, scale)?);
     Ok(plan)
@@ -272,13 +214,7 @@ pub mod cpu {
     /// (weight * mean|p - t|, gradient).
     pub fn l1_loss(pred: &[f64], target: &[f64], weight: f64) -> (f64, Vec<f64>) {
         let n = pred.len() as f64;
-        let l = pred
-            .iter()
-            .zip(target)
-            .map(|(p, t)| (p - t).abs())
-            .sum::<f64>()
-            / n
-            * weight;
+        let l = pred.iter().zip(target).map(|(p, t)| (p - t).abs()).sum::<f64>() / n * weight;
         let g = pred
             .iter()
             .zip(target)
@@ -299,18 +235,8 @@ pub mod cpu {
     /// (weight * mean (p - t)^2, gradient).
     pub fn l2_loss(pred: &[f64], target: &[f64], weight: f64) -> (f64, Vec<f64>) {
         let n = pred.len() as f64;
-        let l = pred
-            .iter()
-            .zip(target)
-            .map(|(p, t)| (p - t) * (p - t))
-            .sum::<f64>()
-            / n
-            * weight;
-        let g = pred
-            .iter()
-            .zip(target)
-            .map(|(p, t)| 2.0 * (p - t) * weight / n)
-            .collect();
+        let l = pred.iter().zip(target).map(|(p, t)| (p - t) * (p - t)).sum::<f64>() / n * weight;
+        let g = pred.iter().zip(target).map(|(p, t)| 2.0 * (p - t) * weight / n).collect();
         (l, g)
     }
     pub fn sum(x: &[f64]) -> f64 {

@@ -175,13 +175,7 @@ fn u32_of(op: &str, what: &str, v: usize) -> Result<u32> {
 }
 
 fn dims2(op: &str, t: &Tensor) -> Result<(usize, usize)> {
-    ensure_shape!(
-        t.shape.len() == 2,
-        op,
-        "'{}' must be 2-D, has shape {:?}",
-        t.name,
-        t.shape
-    );
+    ensure_shape!(t.shape.len() == 2, op, "'{}' must be 2-D, has shape {:?}", t.name, t.shape);
     Ok((t.shape[0], t.shape[1]))
 }
 
@@ -247,10 +241,7 @@ fn general(
         constants: vec![("WG", WG as f64)],
         params: p,
         tensors: vec![a, b, o.bias.unwrap_or(dummy), o.out],
-        grid: Grid::Threads {
-            n: (rows * cols) as u64,
-            wg: WG,
-        },
+        grid: Grid::Threads { n: (rows * cols) as u64, wg: WG },
     })
 }
 
@@ -277,20 +268,10 @@ fn tiled(
     debug_assert!(cols % 4 == 0 && lda % 4 == 0 && ldb % 4 == 0);
     let lanes_on_rows = rows > cols;
     if let (true, Some(kt)) = (lanes_on_rows, t.k_tile) {
-        return ktiled(
-            gpu, label, rows, cols, inner, a, lda, b, ldb, o, real_cols, t, kt, plan,
-        );
+        return ktiled(gpu, label, rows, cols, inner, a, lda, b, ldb, o, real_cols, t, kt, plan);
     }
-    let (tr, tc) = if lanes_on_rows {
-        t.row_tile
-    } else {
-        t.col_tile
-    };
-    ensure_shape!(
-        TILES.contains(&(tr, tc)),
-        label,
-        "tile {tr}x{tc} is not compiled; available: {TILES:?}"
-    );
+    let (tr, tc) = if lanes_on_rows { t.row_tile } else { t.col_tile };
+    ensure_shape!(TILES.contains(&(tr, tc)), label, "tile {tr}x{tc} is not compiled; available: {TILES:?}");
     let entry = format!("mm_tile_r{tr}c{tc}");
     let (tr, tc) = (tr as usize, tc as usize);
     let cols4 = cols / 4;
@@ -299,14 +280,8 @@ fn tiled(
     let blocks = rb * cb;
     // Split-K: enough invocations to fill the cores, but not too short a range.
     let max_splits = (inner / (t.min_k_chunk.max(4) as usize)).max(1);
-    let want = (t.target_invocations as usize)
-        .div_ceil(blocks.max(1))
-        .max(1);
-    let mut splits = t
-        .splits
-        .map(|s| s as usize)
-        .unwrap_or(want.min(max_splits))
-        .clamp(1, inner.max(1));
+    let want = (t.target_invocations as usize).div_ceil(blocks.max(1)).max(1);
+    let mut splits = t.splits.map(|s| s as usize).unwrap_or(want.min(max_splits)).clamp(1, inner.max(1));
     let k_chunk = inner.div_ceil(splits).next_multiple_of(4).max(4);
     splits = inner.div_ceil(k_chunk).max(1);
     let direct = splits == 1
@@ -321,16 +296,8 @@ fn tiled(
     } else {
         let bytes = (splits * rows * cols * 4) as u64;
         let cap = gpu.limits.max_storage_buffer_binding_size as u64;
-        ensure_shape!(
-            bytes <= cap,
-            label,
-            "split-K partials of '{}' need {bytes} bytes",
-            o.out.name
-        );
-        part = gpu.tensor(
-            &format!("{label}.partials({})", o.out.name),
-            &[splits, rows, cols],
-        )?;
+        ensure_shape!(bytes <= cap, label, "split-K partials of '{}' need {bytes} bytes", o.out.name);
+        part = gpu.tensor(&format!("{label}.partials({})", o.out.name), &[splits, rows, cols])?;
         &part
     };
     let (lane_blocks, other_blocks) = if lanes_on_rows { (rb, cb) } else { (cb, rb) };
@@ -348,17 +315,10 @@ fn tiled(
         label: format!("{label}.{entry}({}, splits {splits})", o.out.name),
         shader: &MATMUL,
         entry: &entry,
-        constants: vec![
-            ("WG", wg as f64),
-            ("LANES_ON_ROWS", lanes_on_rows as u32 as f64),
-        ],
+        constants: vec![("WG", wg as f64), ("LANES_ON_ROWS", lanes_on_rows as u32 as f64)],
         params: p,
         tensors: vec![a, b, dst],
-        grid: Grid::Workgroups([
-            lane_blocks.div_ceil(wg) as u32,
-            other_blocks as u32,
-            splits as u32,
-        ]),
+        grid: Grid::Workgroups([lane_blocks.div_ceil(wg) as u32, other_blocks as u32, splits as u32]),
     })?);
     if !direct {
         let dummy = gpu.tensor(&format!("{label}.nobias"), &[1])?;
@@ -379,10 +339,7 @@ fn tiled(
             constants: vec![("WG", WG as f64)],
             params: rp,
             tensors: vec![dst, o.bias.unwrap_or(&dummy), o.out],
-            grid: Grid::Threads {
-                n: (rows * real_cols) as u64,
-                wg: WG,
-            },
+            grid: Grid::Threads { n: (rows * real_cols) as u64, wg: WG },
         })?);
     }
     Ok(())
@@ -407,13 +364,7 @@ fn ktiled(
     kt: (u32, u32),
     plan: &mut Plan,
 ) -> Result<()> {
-    ensure_shape!(
-        KTILES.contains(&kt),
-        label,
-        "k-tile {}x{} is not compiled; available: {KTILES:?}",
-        kt.0,
-        kt.1
-    );
+    ensure_shape!(KTILES.contains(&kt), label, "k-tile {}x{} is not compiled; available: {KTILES:?}", kt.0, kt.1);
     let entry = format!("mm_ktile_r{}c{}", kt.0, kt.1);
     let (tr, tc) = (kt.0 as usize, kt.1 as usize);
     let cols4 = cols / 4;
@@ -421,12 +372,7 @@ fn ktiled(
     let wg = (t.wg as usize).max(1);
     let max_splits = (inner / (t.min_k_chunk.max(4) as usize)).max(1);
     let want = (t.target_invocations as usize).div_ceil((rb * cb).max(1));
-    let groups = t
-        .splits
-        .map(|s| s as usize)
-        .unwrap_or(want.min(max_splits))
-        .div_ceil(wg)
-        .max(1);
+    let groups = t.splits.map(|s| s as usize).unwrap_or(want.min(max_splits)).div_ceil(wg).max(1);
     let splits = groups * wg;
     let bytes = (splits * rows * cols * 4) as u64;
     ensure_shape!(
@@ -435,10 +381,7 @@ fn ktiled(
         "split-K partials of '{}' need {bytes} bytes",
         o.out.name
     );
-    let part = gpu.tensor(
-        &format!("{label}.partials({})", o.out.name),
-        &[splits, rows, cols],
-    )?;
+    let part = gpu.tensor(&format!("{label}.partials({})", o.out.name), &[splits, rows, cols])?;
     let p = MmTileParams {
         rows: u32_of(label, "rows", rows)?,
         cols4: u32_of(label, "cols", cols4)?,
@@ -475,51 +418,26 @@ fn ktiled(
         constants: vec![("WG", WG as f64)],
         params: rp,
         tensors: vec![&part, o.bias.unwrap_or(&dummy), o.out],
-        grid: Grid::Threads {
-            n: (rows * real_cols) as u64,
-            wg: WG,
-        },
+        grid: Grid::Threads { n: (rows * real_cols) as u64, wg: WG },
     })?);
     Ok(())
 }
 
 /// `out: [c, rp] = x^T` zero-padded, for `x: [r, c]`.
-fn transpose_pad(
-    gpu: &Gpu,
-    label: &str,
-    x: &Tensor,
-    r: usize,
-    c: usize,
-    rp: usize,
-    out: &Tensor,
-) -> Result<Kernel> {
+fn transpose_pad(gpu: &Gpu, label: &str, x: &Tensor, r: usize, c: usize, rp: usize, out: &Tensor) -> Result<Kernel> {
     gpu.kernel(KernelSpec {
         label: format!("{label}.transpose({})", x.name),
         shader: &MATMUL,
         entry: "mm_transpose",
         constants: vec![("WG", WG as f64)],
-        params: MmTransposeParams {
-            r: r as u32,
-            c: c as u32,
-            rp: rp as u32,
-            _pad: 0,
-        },
+        params: MmTransposeParams { r: r as u32, c: c as u32, rp: rp as u32, _pad: 0 },
         tensors: vec![x, out],
-        grid: Grid::Threads {
-            n: (c * rp) as u64,
-            wg: WG,
-        },
+        grid: Grid::Threads { n: (c * rp) as u64, wg: WG },
     })
 }
 
 /// `y = x w^T + b`. x: [M, K], w: [N, K], b: [N] (optional), y: [M, N].
-pub fn linear_forward(
-    gpu: &Gpu,
-    x: &Tensor,
-    w: &Tensor,
-    b: Option<&Tensor>,
-    y: &Tensor,
-) -> Result<Plan> {
+pub fn linear_forward(gpu: &Gpu, x: &Tensor, w: &Tensor, b: Option<&Tensor>, y: &Tensor) -> Result<Plan> {
     linear_forward_with(gpu, x, w, b, y, &MmOptions::default())
 }
 
@@ -535,33 +453,13 @@ pub fn linear_forward_with(
     let op = "linear_forward";
     let (m, k) = dims2(op, x)?;
     let (n, k2) = dims2(op, w)?;
-    ensure_shape!(
-        k == k2,
-        op,
-        "'{}' {:?} and '{}' {:?} disagree on K (in features)",
-        x.name,
-        x.shape,
-        w.name,
-        w.shape
-    );
-    ensure_shape!(
-        y.shape == [m, n],
-        op,
-        "'{}' has shape {:?}, expected [{m}, {n}]",
-        y.name,
-        y.shape
-    );
+    ensure_shape!(k == k2, op, "'{}' {:?} and '{}' {:?} disagree on K (in features)", x.name, x.shape, w.name, w.shape);
+    ensure_shape!(y.shape == [m, n], op, "'{}' has shape {:?}, expected [{m}, {n}]", y.name, y.shape);
     if let Some(b) = b {
         dims1(op, b, n, "bias")?;
     }
     let mut plan = Plan::new();
-    let o_general = OutSpec {
-        out: y,
-        sc0: n,
-        sc1: 1,
-        bias: b,
-        bias_on_rows: false,
-    };
+    let o_general = OutSpec { out: y, sc0: n, sc1: 1, bias: b, bias_on_rows: false };
     if opt.path == MmPath::General || k % 4 != 0 {
         let dummy = gpu.tensor("linear_forward.nobias", &[1])?;
         plan.push(general(
@@ -583,28 +481,8 @@ pub fn linear_forward_with(
     let mp = m.next_multiple_of(4);
     let xt = gpu.tensor(&format!("{}^T", x.name), &[k, mp])?;
     plan.push(transpose_pad(gpu, op, x, m, k, mp, &xt)?);
-    let o = OutSpec {
-        out: y,
-        sc0: 1,
-        sc1: n,
-        bias: b,
-        bias_on_rows: true,
-    };
-    tiled(
-        gpu,
-        op,
-        n,
-        mp,
-        k,
-        w,
-        k,
-        &xt,
-        mp,
-        &o,
-        m,
-        &opt.tuning,
-        &mut plan,
-    )?;
+    let o = OutSpec { out: y, sc0: 1, sc1: n, bias: b, bias_on_rows: true };
+    tiled(gpu, op, n, mp, k, w, k, &xt, mp, &o, m, &opt.tuning, &mut plan)?;
     Ok(plan)
 }
 
@@ -614,13 +492,7 @@ pub fn linear_backward_input(gpu: &Gpu, d_y: &Tensor, w: &Tensor, d_x: &Tensor) 
 }
 
 /// [`linear_backward_input`] with explicit path / tuning options.
-pub fn linear_backward_input_with(
-    gpu: &Gpu,
-    d_y: &Tensor,
-    w: &Tensor,
-    d_x: &Tensor,
-    opt: &MmOptions,
-) -> Result<Plan> {
+pub fn linear_backward_input_with(gpu: &Gpu, d_y: &Tensor, w: &Tensor, d_x: &Tensor, opt: &MmOptions) -> Result<Plan> {
     let op = "linear_backward_input";
     let (m, n) = dims2(op, d_y)?;
     let (n2, k) = dims2(op, w)?;
@@ -633,65 +505,21 @@ pub fn linear_backward_input_with(
         w.name,
         w.shape
     );
-    ensure_shape!(
-        d_x.shape == [m, k],
-        op,
-        "'{}' has shape {:?}, expected [{m}, {k}]",
-        d_x.name,
-        d_x.shape
-    );
+    ensure_shape!(d_x.shape == [m, k], op, "'{}' has shape {:?}, expected [{m}, {k}]", d_x.name, d_x.shape);
     let mut plan = Plan::new();
-    let o = OutSpec {
-        out: d_x,
-        sc0: k,
-        sc1: 1,
-        bias: None,
-        bias_on_rows: false,
-    };
+    let o = OutSpec { out: d_x, sc0: k, sc1: 1, bias: None, bias_on_rows: false };
     if opt.path == MmPath::General || k % 4 != 0 || n % 4 != 0 {
         let dummy = gpu.tensor("linear_backward_input.nobias", &[1])?;
-        plan.push(general(
-            gpu,
-            op,
-            m,
-            k,
-            n,
-            d_y,
-            Strides { s0: n, s1: 1 },
-            w,
-            Strides { s0: k, s1: 1 },
-            &o,
-            &dummy,
-        )?);
+        plan.push(general(gpu, op, m, k, n, d_y, Strides { s0: n, s1: 1 }, w, Strides { s0: k, s1: 1 }, &o, &dummy)?);
         return Ok(plan);
     }
-    tiled(
-        gpu,
-        op,
-        m,
-        k,
-        n,
-        d_y,
-        n,
-        w,
-        k,
-        &o,
-        k,
-        &opt.tuning,
-        &mut plan,
-    )?;
+    tiled(gpu, op, m, k, n, d_y, n, w, k, &o, k, &opt.tuning, &mut plan)?;
     Ok(plan)
 }
 
 /// `d_w = d_y^T x`, `d_b = column sums of d_y` (both overwritten).
 /// x: [M, K], d_y: [M, N], d_w: [N, K], d_b: [N] (optional).
-pub fn linear_backward_weight(
-    gpu: &Gpu,
-    x: &Tensor,
-    d_y: &Tensor,
-    d_w: &Tensor,
-    d_b: Option<&Tensor>,
-) -> Result<Plan> {
+pub fn linear_backward_weight(gpu: &Gpu, x: &Tensor, d_y: &Tensor, d_w: &Tensor, d_b: Option<&Tensor>) -> Result<Plan> {
     linear_backward_weight_with(gpu, x, d_y, d_w, d_b, &MmOptions::default())
 }
 
@@ -707,68 +535,22 @@ pub fn linear_backward_weight_with(
     let op = "linear_backward_weight";
     let (m, k) = dims2(op, x)?;
     let (m2, n) = dims2(op, d_y)?;
-    ensure_shape!(
-        m == m2,
-        op,
-        "'{}' {:?} and '{}' {:?} disagree on M (batch)",
-        x.name,
-        x.shape,
-        d_y.name,
-        d_y.shape
-    );
-    ensure_shape!(
-        d_w.shape == [n, k],
-        op,
-        "'{}' has shape {:?}, expected [{n}, {k}]",
-        d_w.name,
-        d_w.shape
-    );
+    ensure_shape!(m == m2, op, "'{}' {:?} and '{}' {:?} disagree on M (batch)", x.name, x.shape, d_y.name, d_y.shape);
+    ensure_shape!(d_w.shape == [n, k], op, "'{}' has shape {:?}, expected [{n}, {k}]", d_w.name, d_w.shape);
     if let Some(d_b) = d_b {
         dims1(op, d_b, n, "bias gradient")?;
     }
     let mut plan = Plan::new();
-    let o = OutSpec {
-        out: d_w,
-        sc0: k,
-        sc1: 1,
-        bias: None,
-        bias_on_rows: false,
-    };
+    let o = OutSpec { out: d_w, sc0: k, sc1: 1, bias: None, bias_on_rows: false };
     if opt.path == MmPath::General || k % 4 != 0 {
         let dummy = gpu.tensor("linear_backward_weight.nobias", &[1])?;
-        plan.push(general(
-            gpu,
-            op,
-            n,
-            k,
-            m,
-            d_y,
-            Strides { s0: 1, s1: n },
-            x,
-            Strides { s0: k, s1: 1 },
-            &o,
-            &dummy,
-        )?);
+        plan.push(general(gpu, op, n, k, m, d_y, Strides { s0: 1, s1: n }, x, Strides { s0: k, s1: 1 }, &o, &dummy)?);
     } else {
         // d_w[N, K] = d_y^T[N, Mp] * x[M, K] (inner M; the padded columns are never read).
         let mp = m.next_multiple_of(4);
         let dyt = gpu.tensor(&format!("{}^T", d_y.name), &[n, mp])?;
         plan.push(transpose_pad(gpu, op, d_y, m, n, mp, &dyt)?);
-        tiled(
-            gpu,
-            op,
-            n,
-            k,
-            m,
-            &dyt,
-            mp,
-            x,
-            k,
-            &o,
-            k,
-            &opt.tuning,
-            &mut plan,
-        )?;
+        tiled(gpu, op, n, k, m, &dyt, mp, x, k, &o, k, &opt.tuning, &mut plan)?;
     }
     if let Some(d_b) = d_b {
         plan.push(gpu.kernel(KernelSpec {
@@ -776,16 +558,9 @@ pub fn linear_backward_weight_with(
             shader: &MATMUL,
             entry: "mm_colsum",
             constants: vec![("WG", WG as f64)],
-            params: MmColSumParams {
-                rows: m as u32,
-                cols: n as u32,
-                _pad: [0; 2],
-            },
+            params: MmColSumParams { rows: m as u32, cols: n as u32, _pad: [0; 2] },
             tensors: vec![d_y, d_b],
-            grid: Grid::Threads {
-                n: n as u64,
-                wg: WG,
-            },
+            grid: Grid::Threads { n: n as u64, wg: WG },
         })?);
     }
     Ok(plan)
@@ -800,45 +575,13 @@ pub fn matmul(gpu: &Gpu, a: &Tensor, b: &Tensor, c: &Tensor) -> Result<Plan> {
 pub fn matmul_with(gpu: &Gpu, a: &Tensor, b: &Tensor, c: &Tensor, opt: &MmOptions) -> Result<Plan> {
     let (m, k) = dims2(OP, a)?;
     let (k2, n) = dims2(OP, b)?;
-    ensure_shape!(
-        k == k2,
-        OP,
-        "'{}' {:?} and '{}' {:?} disagree on K",
-        a.name,
-        a.shape,
-        b.name,
-        b.shape
-    );
-    ensure_shape!(
-        c.shape == [m, n],
-        OP,
-        "'{}' has shape {:?}, expected [{m}, {n}]",
-        c.name,
-        c.shape
-    );
+    ensure_shape!(k == k2, OP, "'{}' {:?} and '{}' {:?} disagree on K", a.name, a.shape, b.name, b.shape);
+    ensure_shape!(c.shape == [m, n], OP, "'{}' has shape {:?}, expected [{m}, {n}]", c.name, c.shape);
     let mut plan = Plan::new();
-    let o = OutSpec {
-        out: c,
-        sc0: n,
-        sc1: 1,
-        bias: None,
-        bias_on_rows: false,
-    };
+    let o = OutSpec { out: c, sc0: n, sc1: 1, bias: None, bias_on_rows: false };
     if opt.path == MmPath::General || k % 4 != 0 || n % 4 != 0 {
         let dummy = gpu.tensor("matmul.nobias", &[1])?;
-        plan.push(general(
-            gpu,
-            OP,
-            m,
-            n,
-            k,
-            a,
-            Strides { s0: k, s1: 1 },
-            b,
-            Strides { s0: n, s1: 1 },
-            &o,
-            &dummy,
-        )?);
+        plan.push(general(gpu, OP, m, n, k, a, Strides { s0: k, s1: 1 }, b, Strides { s0: n, s1: 1 }, &o, &dummy)?);
         return Ok(plan);
     }
     tiled(gpu, OP, m, n, k, a, k, b, n, &o, n, &opt.tuning, &mut plan)?;
@@ -848,14 +591,7 @@ pub fn matmul_with(gpu: &Gpu, a: &Tensor, b: &Tensor, c: &Tensor, opt: &MmOption
 /// CPU references (f64, row-major).
 pub mod cpu {
     /// y[M, N] = x[M, K] w[N, K]^T + b[N].
-    pub fn linear_forward(
-        x: &[f64],
-        w: &[f64],
-        b: Option<&[f64]>,
-        m: usize,
-        k: usize,
-        n: usize,
-    ) -> Vec<f64> {
+    pub fn linear_forward(x: &[f64], w: &[f64], b: Option<&[f64]>, m: usize, k: usize, n: usize) -> Vec<f64> {
         let mut y = vec![0.0; m * n];
         for i in 0..m {
             for j in 0..n {
@@ -882,13 +618,7 @@ pub mod cpu {
         d_x
     }
     /// (d_w[N, K] = d_y^T x, d_b[N] = column sums of d_y).
-    pub fn linear_backward_weight(
-        x: &[f64],
-        d_y: &[f64],
-        m: usize,
-        k: usize,
-        n: usize,
-    ) -> (Vec<f64>, Vec<f64>) {
+    pub fn linear_backward_weight(x: &[f64], d_y: &[f64], m: usize, k: usize, n: usize) -> (Vec<f64>, Vec<f64>) {
         let mut d_w = vec![0.0; n * k];
         let mut d_b = vec![0.0; n];
         for i in 0..m {

@@ -37,11 +37,7 @@ pub struct ParamStruct {
 #[macro_export]
 macro_rules! param_struct {
     ($shader:expr, $ty:ident) => {
-        $crate::ops::ParamStruct {
-            shader: &$shader,
-            wgsl_name: stringify!($ty),
-            rust_size: std::mem::size_of::<$ty>(),
-        }
+        $crate::ops::ParamStruct { shader: &$shader, wgsl_name: stringify!($ty), rust_size: std::mem::size_of::<$ty>() }
     };
 }
 

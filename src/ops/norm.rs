@@ -55,10 +55,7 @@ pub struct BnCfg {
 
 impl Default for BnCfg {
     fn default() -> Self {
-        Self {
-            eps: 1e-5,
-            momentum: 0.1,
-        }
+        Self { eps: 1e-5, momentum: 0.1 }
     }
 }
 
@@ -77,12 +74,7 @@ fn layout(op: &str, x: &Tensor) -> Result<(usize, usize, usize)> {
         x.shape
     );
     let hw: usize = x.shape[2..].iter().product();
-    ensure_shape!(
-        x.numel() <= u32::MAX as usize / 2,
-        op,
-        "'{}' is too large",
-        x.name
-    );
+    ensure_shape!(x.numel() <= u32::MAX as usize / 2, op, "'{}' is too large", x.name);
     Ok((x.shape[0], x.shape[1], hw))
 }
 
@@ -101,13 +93,7 @@ fn same_shape(op: &str, a: &Tensor, b: &Tensor) -> Result<()> {
 
 fn per_channel(op: &str, c: usize, ts: &[&Tensor]) -> Result<()> {
     for t in ts {
-        ensure_shape!(
-            t.shape == [c],
-            op,
-            "'{}' has shape {:?}, expected [{c}] (one per channel)",
-            t.name,
-            t.shape
-        );
+        ensure_shape!(t.shape == [c], op, "'{}' has shape {:?}, expected [{c}] (one per channel)", t.name, t.shape);
     }
     Ok(())
 }
@@ -130,11 +116,7 @@ fn params(n: usize, c: usize, hw: usize, cfg: &BnCfg) -> BnParams {
         eps: cfg.eps,
         momentum: cfg.momentum,
         inv_count: (1.0 / count.max(1) as f64) as f32,
-        unbias: if count > 1 {
-            (count as f64 / (count - 1) as f64) as f32
-        } else {
-            1.0
-        },
+        unbias: if count > 1 { (count as f64 / (count - 1) as f64) as f32 } else { 1.0 },
     }
 }
 
@@ -159,14 +141,7 @@ fn launch_ew(gpu: &Gpu, entry: &str, name: &str, p: BnParams, ts: Vec<&Tensor>) 
     launch(gpu, entry, name, p, ts, planes * hw)
 }
 
-fn launch(
-    gpu: &Gpu,
-    entry: &str,
-    name: &str,
-    p: BnParams,
-    ts: Vec<&Tensor>,
-    n: usize,
-) -> Result<Kernel> {
+fn launch(gpu: &Gpu, entry: &str, name: &str, p: BnParams, ts: Vec<&Tensor>, n: usize) -> Result<Kernel> {
     gpu.kernel(KernelSpec {
         label: format!("{entry}({name})"),
         shader: &NORM,
@@ -174,10 +149,7 @@ fn launch(
         constants: vec![("WG", WG as f64)],
         params: p,
         tensors: ts,
-        grid: Grid::Threads {
-            n: n as u64,
-            wg: WG,
-        },
+        grid: Grid::Threads { n: n as u64, wg: WG },
     })
 }
 
@@ -203,42 +175,13 @@ pub fn batch_norm_forward_train(
     let (n, c, hw) = layout(op, x)?;
     same_shape(op, x, y)?;
     per_channel(op, c, &[gamma, beta, running_mean, running_var, mean, rstd])?;
-    ensure_shape!(
-        n * hw > 0,
-        op,
-        "'{}' {:?} has no elements per channel",
-        x.name,
-        x.shape
-    );
+    ensure_shape!(n * hw > 0, op, "'{}' {:?} has no elements per channel", x.name, x.shape);
     let p = params(n, c, hw, cfg);
-    let part = gpu.tensor(
-        &format!("{}.bn_partials", x.name),
-        &[c * p.parts as usize * 2],
-    )?;
+    let part = gpu.tensor(&format!("{}.bn_partials", x.name), &[c * p.parts as usize * 2])?;
     let mut plan = Plan::new();
-    plan.push(launch(
-        gpu,
-        "bn_partial_stats",
-        &x.name,
-        p,
-        vec![x, &part],
-        c * p.parts as usize,
-    )?);
-    plan.push(launch(
-        gpu,
-        "bn_finalize_stats",
-        &x.name,
-        p,
-        vec![&part, x, mean, rstd, running_mean, running_var],
-        c,
-    )?);
-    plan.push(launch_ew(
-        gpu,
-        "bn_apply",
-        &y.name,
-        p,
-        vec![x, mean, rstd, gamma, beta, y],
-    )?);
+    plan.push(launch(gpu, "bn_partial_stats", &x.name, p, vec![x, &part], c * p.parts as usize)?);
+    plan.push(launch(gpu, "bn_finalize_stats", &x.name, p, vec![&part, x, mean, rstd, running_mean, running_var], c)?);
+    plan.push(launch_ew(gpu, "bn_apply", &y.name, p, vec![x, mean, rstd, gamma, beta, y])?);
     Ok(plan)
 }
 
@@ -260,13 +203,7 @@ pub fn batch_norm_forward_eval(
     same_shape(op, x, y)?;
     per_channel(op, c, &[gamma, beta, running_mean, running_var])?;
     let p = params(n, c, hw, cfg);
-    launch_ew(
-        gpu,
-        "bn_apply_eval",
-        &y.name,
-        p,
-        vec![x, running_mean, running_var, gamma, beta, y],
-    )
+    launch_ew(gpu, "bn_apply_eval", &y.name, p, vec![x, running_mean, running_var, gamma, beta, y])
 }
 
 /// Training-mode backward from the saved `mean` and `rstd`; overwrites
@@ -289,42 +226,13 @@ pub fn batch_norm_backward(
     same_shape(op, x, d_y)?;
     same_shape(op, x, d_x)?;
     per_channel(op, c, &[mean, rstd, gamma, d_gamma, d_beta])?;
-    ensure_shape!(
-        n * hw > 0,
-        op,
-        "'{}' {:?} has no elements per channel",
-        x.name,
-        x.shape
-    );
+    ensure_shape!(n * hw > 0, op, "'{}' {:?} has no elements per channel", x.name, x.shape);
     let p = params(n, c, hw, &BnCfg::default());
-    let part = gpu.tensor(
-        &format!("{}.bn_grad_partials", d_y.name),
-        &[c * p.parts as usize * 2],
-    )?;
+    let part = gpu.tensor(&format!("{}.bn_grad_partials", d_y.name), &[c * p.parts as usize * 2])?;
     let mut plan = Plan::new();
-    plan.push(launch(
-        gpu,
-        "bn_partial_grad",
-        &d_y.name,
-        p,
-        vec![x, d_y, mean, &part],
-        c * p.parts as usize,
-    )?);
-    plan.push(launch(
-        gpu,
-        "bn_finalize_grad",
-        &d_y.name,
-        p,
-        vec![&part, rstd, d_gamma, d_beta],
-        c,
-    )?);
-    plan.push(launch_ew(
-        gpu,
-        "bn_backward_dx",
-        &d_x.name,
-        p,
-        vec![x, d_y, mean, rstd, gamma, d_gamma, d_beta, d_x],
-    )?);
+    plan.push(launch(gpu, "bn_partial_grad", &d_y.name, p, vec![x, d_y, mean, &part], c * p.parts as usize)?);
+    plan.push(launch(gpu, "bn_finalize_grad", &d_y.name, p, vec![&part, rstd, d_gamma, d_beta], c)?);
+    plan.push(launch_ew(gpu, "bn_backward_dx", &d_x.name, p, vec![x, d_y, mean, rstd, gamma, d_gamma, d_beta, d_x])?);
     Ok(plan)
 }
 
@@ -344,13 +252,7 @@ pub fn batch_norm_backward_eval(
     same_shape(op, d_y, d_x)?;
     per_channel(op, c, &[gamma, running_var])?;
     let p = params(n, c, hw, cfg);
-    launch_ew(
-        gpu,
-        "bn_backward_eval",
-        &d_x.name,
-        p,
-        vec![d_y, gamma, running_var, d_x],
-    )
+    launch_ew(gpu, "bn_backward_eval", &d_x.name, p, vec![d_y, gamma, running_var, d_x])
 }
 
 /// CPU references (f64). `x` is `[N, C, HW]` flattened.
@@ -415,11 +317,7 @@ pub mod cpu {
             }
             out.mean[ch] = mean;
             out.rstd[ch] = rstd;
-            let unbiased = if count > 1.0 {
-                var * count / (count - 1.0)
-            } else {
-                var
-            };
+            let unbiased = if count > 1.0 { var * count / (count - 1.0) } else { var };
             out.running_mean[ch] = (1.0 - momentum) * running_mean[ch] + momentum * mean;
             out.running_var[ch] = (1.0 - momentum) * running_var[ch] + momentum * unbiased;
         }
@@ -443,8 +341,7 @@ pub mod cpu {
             for ch in 0..c {
                 for q in 0..hw {
                     let i = idx(b, ch, q, c, hw);
-                    y[i] = gamma[ch] * (x[i] - running_mean[ch]) / (running_var[ch] + eps).sqrt()
-                        + beta[ch];
+                    y[i] = gamma[ch] * (x[i] - running_mean[ch]) / (running_var[ch] + eps).sqrt() + beta[ch];
                 }
             }
         }

@@ -28,13 +28,7 @@ pub fn gpu() -> Option<&'static Gpu> {
 /// Asserts `|got - want| <= atol + rtol * |want|` elementwise; reports the
 /// worst element.
 pub fn assert_close(what: &str, got: &[f32], want: &[f64], atol: f64, rtol: f64) {
-    assert_eq!(
-        got.len(),
-        want.len(),
-        "{what}: length {} vs {}",
-        got.len(),
-        want.len()
-    );
+    assert_eq!(got.len(), want.len(), "{what}: length {} vs {}", got.len(), want.len());
     let mut worst = (0usize, 0.0f64);
     for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
         let g = g as f64;
@@ -46,10 +40,7 @@ pub fn assert_close(what: &str, got: &[f32], want: &[f64], atol: f64, rtol: f64)
     }
     if worst.1 > 0.0 {
         let i = worst.0;
-        panic!(
-            "{what}: element {i} is {} but expected {} (atol {atol}, rtol {rtol})",
-            got[i], want[i]
-        );
+        panic!("{what}: element {i} is {} but expected {} (atol {atol}, rtol {rtol})", got[i], want[i]);
     }
 }
 
