@@ -266,6 +266,26 @@ fn sigmoid_backward_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(n
 }
 
 @compute @workgroup_size(WG)
+fn relu_forward_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let b = first_vec(gid, nwg);
+    let n4 = p.n / 4u;
+    for (var k = 0u; k < VPI; k = k + 1u) {
+        let j = b + k;
+        if (j < n4) { y4[j] = max(x4[j], vec4<f32>(0.0)); }
+    }
+}
+
+@compute @workgroup_size(WG)
+fn relu_backward_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let b = first_vec(gid, nwg);
+    let n4 = p.n / 4u;
+    for (var k = 0u; k < VPI; k = k + 1u) {
+        let j = b + k;
+        if (j < n4) { d_x4[j] = select(vec4<f32>(0.0), d_y4[j], y_in4[j] > vec4<f32>(0.0)); }
+    }
+}
+
+@compute @workgroup_size(WG)
 fn copy_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let b = first_vec(gid, nwg);
     let n4 = p.n / 4u;

@@ -10,25 +10,32 @@ const N: usize = 1000;
 #[test]
 fn relu_forward_matches_cpu() {
     let Some(gpu) = gpu() else { return };
-    let x = rand_vec(1, N);
-    let tx = gpu.tensor_from("x", &[N], &to32(&x)).unwrap();
-    let ty = gpu.tensor("y", &[N]).unwrap();
-    gpu.run_kernel(&ew::relu_forward(gpu, &tx, &ty).unwrap()).unwrap();
-    assert_close("relu y", &gpu.read(&ty).unwrap(), &ew::cpu::relu_forward(&x), 0.0, 0.0);
+    // N takes the vec4 path, N + 1 the scalar one.
+    for n in [N, N + 1] {
+        let x = rand_vec(1, n);
+        let tx = gpu.tensor_from("x", &[n], &to32(&x)).unwrap();
+        let ty = gpu.tensor("y", &[n]).unwrap();
+        gpu.run_kernel(&ew::relu_forward(gpu, &tx, &ty).unwrap()).unwrap();
+        assert_close("relu y", &gpu.read(&ty).unwrap(), &ew::cpu::relu_forward(&x), 0.0, 0.0);
+    }
 }
 
 #[test]
 fn relu_backward_matches_cpu_and_finite_differences() {
     let Some(gpu) = gpu() else { return };
-    let x = rand_vec(2, N);
-    let dy = rand_vec(3, N);
-    let y = ew::cpu::relu_forward(&x);
-    let ty = gpu.tensor_from("y", &[N], &to32(&y)).unwrap();
-    let tdy = gpu.tensor_from("dy", &[N], &to32(&dy)).unwrap();
-    let tdx = gpu.tensor("dx", &[N]).unwrap();
-    gpu.run_kernel(&ew::relu_backward(gpu, &ty, &tdy, &tdx).unwrap()).unwrap();
-    let want = ew::cpu::relu_backward(&y, &dy);
-    assert_close("relu dx", &gpu.read(&tdx).unwrap(), &want, 0.0, 0.0);
+    for n in [N, N + 1] {
+        let x = rand_vec(2, n);
+        let dy = rand_vec(3, n);
+        let y = ew::cpu::relu_forward(&x);
+        let ty = gpu.tensor_from("y", &[n], &to32(&y)).unwrap();
+        let tdy = gpu.tensor_from("dy", &[n], &to32(&dy)).unwrap();
+        let tdx = gpu.tensor("dx", &[n]).unwrap();
+        gpu.run_kernel(&ew::relu_backward(gpu, &ty, &tdy, &tdx).unwrap()).unwrap();
+        let want = ew::cpu::relu_backward(&y, &dy);
+        assert_close("relu dx", &gpu.read(&tdx).unwrap(), &want, 0.0, 0.0);
+    }
+    let (x, dy) = (rand_vec(2, N), rand_vec(3, N));
+    let want = ew::cpu::relu_backward(&ew::cpu::relu_forward(&x), &dy);
     // Finite differences away from the kink.
     let fd = finite_diff(&x, 1e-6, |x| dot(&ew::cpu::relu_forward(x), &dy));
     assert_close64("relu dx vs fd", &want, &fd, 1e-6, 1e-6);

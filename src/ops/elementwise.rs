@@ -132,28 +132,15 @@ fn ew_fast(gpu: &Gpu, entry: &str, ts: &[&Tensor]) -> Result<Kernel> {
     launch(gpu, entry, EwParams { n, _pad: [0; 3] }, ts, n, n % 4 == 0)
 }
 
-fn ew(gpu: &Gpu, entry: &str, ts: &[&Tensor]) -> Result<Kernel> {
-    let n = same_len(entry, ts)?;
-    gpu.kernel(KernelSpec {
-        label: format!("{entry}({})", ts.last().map(|t| t.name.as_str()).unwrap_or("")),
-        shader: &ELEMENTWISE,
-        entry,
-        constants: vec![("WG", WG as f64)],
-        params: EwParams { n, _pad: [0; 3] },
-        tensors: ts.to_vec(),
-        grid: Grid::Threads { n: n as u64, wg: WG },
-    })
-}
-
-/// `y = max(x, 0)`. `y` may be `x` itself? No: in-place is not allowed
-/// (read and read_write bindings of one buffer conflict).
+/// `y = max(x, 0)`; `y` must not be `x` (a buffer cannot be bound both
+/// read-only and read-write in one dispatch). x, y: same element count.
 pub fn relu_forward(gpu: &Gpu, x: &Tensor, y: &Tensor) -> Result<Kernel> {
-    ew(gpu, "relu_forward", &[x, y])
+    ew_fast(gpu, "relu_forward", &[x, y])
 }
 
 /// `d_x = d_y * (y > 0)` from the forward output `y`; overwrites `d_x`.
 pub fn relu_backward(gpu: &Gpu, y: &Tensor, d_y: &Tensor, d_x: &Tensor) -> Result<Kernel> {
-    ew(gpu, "relu_backward", &[y, d_y, d_x])
+    ew_fast(gpu, "relu_backward", &[y, d_y, d_x])
 }
 
 /// `y = sigmoid(x) = 1 / (1 + exp(-x))`. x, y: any shape, same element count.
