@@ -543,22 +543,29 @@ fn conv3x3_bwd_weight_fast(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local
 }
 
 // w2x2_fast: weight gradient for 2x2, stride 2, pad 0 with w == 2*ow, ow % 4 == 0,
-// h >= 2*oh: dw[o,c,a,b] = sum dy[n,o,i,j] x[n,c,2i+a,2j+b]. Accumulators
-// acc[j*4 + a*2 + b] (only 16 of the 36 are used).
-fn w2_tap(acc: ptr<function, array<vec4<f32>, 36>>, d: ptr<function, array<vec4<f32>, 8>>, t: u32, s0: vec4<f32>, s1: vec4<f32>) {
-    (*acc)[t] = fma((*d)[0], s0, fma((*d)[1], s1, (*acc)[t]));
-    (*acc)[t + 4u] = fma((*d)[2], s0, fma((*d)[3], s1, (*acc)[t + 4u]));
-    (*acc)[t + 8u] = fma((*d)[4], s0, fma((*d)[5], s1, (*acc)[t + 8u]));
-    (*acc)[t + 12u] = fma((*d)[6], s0, fma((*d)[7], s1, (*acc)[t + 12u]));
+// h >= 2*oh: dw[o,c,a,b] = sum dy[n,o,i,j] x[n,c,2i+a,2j+b]. Each invocation owns 8
+// channels o (nob = ceil(o/8)) and one c; one vec4 of 4 dy pixels per step (nseg =
+// ow/4); accumulators acc[j*4 + a*2 + b] (32 of the 36).
+fn w2_ld(d: ptr<function, array<vec4<f32>, 8>>, j: u32, idx: u32, ok: bool) {
+    (*d)[j] = select(vec4<f32>(0.0), wb_dy[idx], ok);
 }
 
-fn w2_row(acc: ptr<function, array<vec4<f32>, 36>>, d: ptr<function, array<vec4<f32>, 8>>, t: u32, xb: u32, has2: bool) {
+fn w2_tap(acc: ptr<function, array<vec4<f32>, 36>>, d: ptr<function, array<vec4<f32>, 8>>, t: u32, s: vec4<f32>) {
+    (*acc)[t] = fma((*d)[0], s, (*acc)[t]);
+    (*acc)[t + 4u] = fma((*d)[1], s, (*acc)[t + 4u]);
+    (*acc)[t + 8u] = fma((*d)[2], s, (*acc)[t + 8u]);
+    (*acc)[t + 12u] = fma((*d)[3], s, (*acc)[t + 12u]);
+    (*acc)[t + 16u] = fma((*d)[4], s, (*acc)[t + 16u]);
+    (*acc)[t + 20u] = fma((*d)[5], s, (*acc)[t + 20u]);
+    (*acc)[t + 24u] = fma((*d)[6], s, (*acc)[t + 24u]);
+    (*acc)[t + 28u] = fma((*d)[7], s, (*acc)[t + 28u]);
+}
+
+fn w2_row(acc: ptr<function, array<vec4<f32>, 36>>, d: ptr<function, array<vec4<f32>, 8>>, t: u32, xb: u32) {
     let r0 = wb_x[xb];
     let r1 = wb_x[xb + 1u];
-    let r2 = select(vec4<f32>(0.0), wb_x[xb + 2u], has2);
-    let r3 = select(vec4<f32>(0.0), wb_x[xb + 3u], has2);
-    w2_tap(acc, d, t, vec4<f32>(r0.x, r0.z, r1.x, r1.z), vec4<f32>(r2.x, r2.z, r3.x, r3.z));
-    w2_tap(acc, d, t + 1u, vec4<f32>(r0.y, r0.w, r1.y, r1.w), vec4<f32>(r2.y, r2.w, r3.y, r3.w));
+    w2_tap(acc, d, t, vec4<f32>(r0.x, r0.z, r1.x, r1.z));
+    w2_tap(acc, d, t + 1u, vec4<f32>(r0.y, r0.w, r1.y, r1.w));
 }
 
 fn w2_out(acc: ptr<function, array<vec4<f32>, 36>>, j: u32, o: u32, base: u32) {
@@ -581,11 +588,8 @@ fn w2x2_fast(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
     let y0 = (q % p.rparts) * p.rows;
     let y1 = min(y0 + p.rows, p.oh);
     let w4 = p.w / 4u;
-    let ow4 = p.ow / 4u;
-    let o0 = ob * 4u;
-    let ok1 = o0 + 1u < p.o;
-    let ok2 = o0 + 2u < p.o;
-    let ok3 = o0 + 3u < p.o;
+    let ow4 = p.nseg;
+    let o0 = ob * 8u;
     let cs = p.oh * ow4;
     var acc: array<vec4<f32>, 36>;
     var d: array<vec4<f32>, 8>;
@@ -593,16 +597,19 @@ fn w2x2_fast(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
         let xc = (n * p.c + c) * p.h;
         let dc = (n * p.o + o0) * p.oh;
         for (var y = y0; y < y1; y += 1u) {
-            for (var seg = 0u; seg < p.nseg; seg += 1u) {
-                let has2 = seg * 8u + 4u < p.ow;
-                let db = (dc + y) * ow4 + seg * 2u;
-                wb_ld(&d, 0u, db, true, has2);
-                wb_ld(&d, 1u, db + cs, ok1, has2);
-                wb_ld(&d, 2u, db + 2u * cs, ok2, has2);
-                wb_ld(&d, 3u, db + 3u * cs, ok3, has2);
-                let xb = (xc + 2u * y) * w4 + seg * 4u;
-                w2_row(&acc, &d, 0u, xb, has2);
-                w2_row(&acc, &d, 2u, xb + w4, has2);
+            for (var seg = 0u; seg < ow4; seg += 1u) {
+                let db = (dc + y) * ow4 + seg;
+                w2_ld(&d, 0u, db, true);
+                w2_ld(&d, 1u, db + cs, o0 + 1u < p.o);
+                w2_ld(&d, 2u, db + 2u * cs, o0 + 2u < p.o);
+                w2_ld(&d, 3u, db + 3u * cs, o0 + 3u < p.o);
+                w2_ld(&d, 4u, db + 4u * cs, o0 + 4u < p.o);
+                w2_ld(&d, 5u, db + 5u * cs, o0 + 5u < p.o);
+                w2_ld(&d, 6u, db + 6u * cs, o0 + 6u < p.o);
+                w2_ld(&d, 7u, db + 7u * cs, o0 + 7u < p.o);
+                let xb = (xc + 2u * y) * w4 + seg * 2u;
+                w2_row(&acc, &d, 0u, xb);
+                w2_row(&acc, &d, 2u, xb + w4);
             }
         }
     }
@@ -612,4 +619,8 @@ fn w2x2_fast(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
     w2_out(&acc, 1u, o0 + 1u, base + os);
     w2_out(&acc, 2u, o0 + 2u, base + 2u * os);
     w2_out(&acc, 3u, o0 + 3u, base + 3u * os);
+    w2_out(&acc, 4u, o0 + 4u, base + 4u * os);
+    w2_out(&acc, 5u, o0 + 5u, base + 5u * os);
+    w2_out(&acc, 6u, o0 + 6u, base + 6u * os);
+    w2_out(&acc, 7u, o0 + 7u, base + 7u * os);
 }

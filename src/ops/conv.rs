@@ -493,7 +493,8 @@ fn core_bwd_weight(
     let m = g.o * g.c * g.k * g.k;
     let mut pr = g.params();
     if g.fast3() || g.fast2() {
-        let nob = g.o.div_ceil(4);
+        // Channels o per invocation: 4 for 3x3 (36 accumulators), 8 for 2x2 (32).
+        let nob = g.o.div_ceil(if g.fast3() { 4 } else { 8 });
         // Lanes run over c; the workgroup size is c rounded up to the SIMD width
         // (8 on lavapipe), at most WG.
         let wg = (g.c.next_multiple_of(8) as u32).min(WG);
@@ -511,7 +512,11 @@ fn core_bwd_weight(
         let rparts = rows_total.div_ceil(rows).max(1);
         let parts = groups * rparts;
         pr.nob = nob as u32;
-        pr.nseg = g.ow.div_ceil(8) as u32;
+        pr.nseg = if g.fast3() {
+            g.ow.div_ceil(8)
+        } else {
+            g.ow / 4
+        } as u32;
         pr.nper = nper as u32;
         pr.rows = rows as u32;
         pr.rparts = rparts as u32;
