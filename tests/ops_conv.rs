@@ -204,24 +204,9 @@ fn conv2d_fast3x3_matches_cpu() {
 #[test]
 fn fast_paths_with_many_channels_match_cpu() {
     let Some(gpu) = gpu() else { return };
-    let l = check_conv(
-        gpu,
-        1,
-        70,
-        3,
-        8,
-        5,
-        3,
-        Conv2dCfg { stride: 1, pad: 1 },
-        true,
-        600,
-    );
+    let l = check_conv(gpu, 1, 70, 3, 8, 5, 3, Conv2dCfg { stride: 1, pad: 1 }, true, 600);
     assert!(has(&l, "conv3x3_bwd_weight_fast"), "{l:?}");
-    let tcfg = ConvTranspose2dCfg {
-        stride: 2,
-        pad: 0,
-        output_pad: 0,
-    };
+    let tcfg = ConvTranspose2dCfg { stride: 2, pad: 0, output_pad: 0 };
     let l = check_convt(gpu, 1, 3, 2, 4, 70, 2, tcfg, true, 610);
     assert!(has(&l, "w2x2_fast"), "{l:?}");
 }

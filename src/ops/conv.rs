@@ -406,11 +406,7 @@ fn core_bwd_weight(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, dy: &Tensor, dw:
         let rparts = rows_total.div_ceil(rows).max(1);
         let parts = groups * rparts;
         pr.nob = nob as u32;
-        pr.nseg = if g.fast3() {
-            g.ow.div_ceil(8)
-        } else {
-            g.ow / 4
-        } as u32;
+        pr.nseg = if g.fast3() { g.ow.div_ceil(8) } else { g.ow / 4 } as u32;
         pr.nper = nper as u32;
         pr.rows = rows as u32;
         pr.rparts = rparts as u32;
