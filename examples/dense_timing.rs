@@ -1,5 +1,5 @@
 //! Timing of the dense ops on the current adapter (GPU timestamps).
-//! `cargo run --release --example dense_timing [-- matmul|norm|adam|loss|all] [col_tile_r col_tile_c row_tile_r row_tile_c wg target min_k k_tile_r k_tile_c]`
+//! `cargo run --release --example dense_timing [-- matmul|norm|adam|loss|all] [wg target_invocations min_k_chunk]`
 
 use geoaware::gpu::{AdapterRequest, Gpu, Plan, Tensor};
 use geoaware::ops::{adam, loss, matmul as mm, norm};
@@ -30,20 +30,13 @@ fn main() {
     println!("adapter: {}", gpu.info.name);
     let mut opt = mm::MmOptions::default();
     let num = |i: usize| args.get(i).and_then(|s| s.parse::<u32>().ok());
-    if let (Some(r), Some(c)) = (num(1), num(2)) {
-        opt.tuning.col_tile = (r, c);
-        opt.tuning.small_rows_tile = None;
-    }
-    if let (Some(r), Some(c)) = (num(3), num(4)) {
-        opt.tuning.row_tile = (r, c);
-    }
-    if let Some(v) = num(5) {
+    if let Some(v) = num(1) {
         opt.tuning.wg = v;
     }
-    if let Some(v) = num(6) {
+    if let Some(v) = num(2) {
         opt.tuning.target_invocations = v;
     }
-    if let Some(v) = num(7) {
+    if let Some(v) = num(3) {
         opt.tuning.min_k_chunk = v;
     }
     let reps = 7; // minimum of 7 (the machine is shared)
@@ -51,10 +44,12 @@ fn main() {
         println!("tuning {:?}", opt.tuning);
         for &(m, k, n) in &[
             (16usize, 16384usize, 600usize),
-            (16, 16384, 128),
+            (16, 8192, 128),
+            (16, 600, 4096),
             (16, 600, 32768),
             (32, 2048, 2048),
             (32, 600, 2048),
+            (32, 2048, 51),
             (1024, 1024, 1024),
         ] {
             let x = rnd(&gpu, "x", &[m, k], 1);

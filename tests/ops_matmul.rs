@@ -3,7 +3,7 @@
 
 mod common;
 use common::*;
-use geoaware::gpu::{Gpu, Plan, Tensor};
+use geoaware::gpu::{Gpu, Plan, Step, Tensor};
 use geoaware::ops::matmul::{self as mm, cpu, MmOptions, MmPath, MmTuning};
 
 const TOL: f64 = 2e-5;
@@ -16,42 +16,47 @@ fn general() -> MmOptions {
     MmOptions { path: MmPath::General, ..Default::default() }
 }
 
-fn tuned(col_tile: (u32, u32), row_tile: (u32, u32), splits: Option<u32>) -> MmOptions {
-    let tuning = MmTuning { col_tile, row_tile, splits, small_rows_tile: None, ..Default::default() };
+fn split(splits: u32, wg: u32) -> MmOptions {
+    let tuning = MmTuning { splits: Some(splits), wg, ..Default::default() };
     MmOptions { path: MmPath::Auto, tuning }
 }
 
-fn ktiled(k_tile: (u32, u32), splits: Option<u32>, wg: u32) -> MmOptions {
-    let tuning = MmTuning { k_tile: Some(k_tile), splits, wg, ..Default::default() };
-    MmOptions { path: MmPath::Auto, tuning }
-}
-
-/// Options every forward/backward case runs with: default, forced split-K,
-/// every tile shape, and the general path.
+/// Options every forward/backward case runs with: default, forced split-K
+/// (uneven last split, small workgroups), and the general path.
 fn variants() -> Vec<(&'static str, MmOptions)> {
-    vec![
-        ("auto", MmOptions::default()),
-        ("split3", tuned((8, 2), (4, 2), Some(3))),
-        ("r8c1/r2c4", tuned((8, 1), (2, 4), Some(2))),
-        ("r16c1/r1c4", tuned((16, 1), (1, 4), None)),
-        ("r4c4/r4c4 split5", tuned((4, 4), (4, 4), Some(5))),
-        ("ktile r4c2", ktiled((4, 2), None, 4)),
-        ("ktile r1c4 splits 7", ktiled((1, 4), Some(7), 4)),
-        ("ktile r2c4 one split", ktiled((2, 4), Some(1), 4)),
-        ("ktile r4c4", ktiled((4, 4), None, 4)),
-        ("ktile r8c1", ktiled((8, 1), None, 4)),
-        ("general", general()),
-    ]
+    vec![("auto", MmOptions::default()), ("split3", split(3, 16)), ("split5 wg4", split(5, 4)), ("general", general())]
+}
+
+/// Kernel labels of a plan.
+fn labels(p: &Plan) -> Vec<String> {
+    p.steps.iter().filter_map(|s| if let Step::Kernel(k) = s { Some(k.label.clone()) } else { None }).collect()
 }
 
 fn run(gpu: &Gpu, p: &Plan) {
     gpu.run(p).unwrap();
 }
 
-// Shapes: (M, K, N). The first two are tiled-path shapes (K, N multiples of 4,
-// M and N not multiples of the 8-row tile), the last two fall back to the
-// general path (K or N not a multiple of 4).
-const SHAPES: &[(usize, usize, usize)] = &[(5, 12, 20), (3, 36, 12), (3, 7, 5), (6, 16, 10)];
+// Shapes: (M, K, N), none a multiple of the 8 x 8 tile everywhere. With K, N
+// multiples of 4 the forward and input backward are tiled, with M, K, N
+// multiples of 4 the weight backward too; (20, 8, 4) puts the lanes on rows.
+// (6, 16, 10) tiles only the forward (B^T with N % 4 != 0: partial planes);
+// (3, 7, 5) is general everywhere.
+const SHAPES: &[(usize, usize, usize)] = &[(5, 12, 20), (3, 36, 12), (12, 44, 20), (20, 8, 4), (3, 7, 5), (6, 16, 10)];
+
+/// Whether the auto plan of each product (fwd, bwd_in, bwd_w, matmul) is tiled.
+fn expect_tiled(m: usize, k: usize, n: usize) -> [bool; 4] {
+    [k % 4 == 0, k % 4 == 0 && n % 4 == 0, m % 4 == 0 && k % 4 == 0 && n % 4 == 0, k % 4 == 0 && n % 4 == 0]
+}
+
+fn check_path(what: &str, p: &Plan, name: &str, tiled: bool) {
+    let l = labels(p);
+    let is_tiled = l.iter().any(|s| s.contains(".tile("));
+    if name == "general" {
+        assert!(!is_tiled, "{what} {name}: {l:?}");
+    } else {
+        assert_eq!(is_tiled, tiled, "{what} {name}: {l:?}");
+    }
+}
 
 #[test]
 fn linear_forward_matches_cpu() {
@@ -65,6 +70,7 @@ fn linear_forward_matches_cpu() {
         for (name, opt) in variants() {
             for bias in [true, false] {
                 let p = mm::linear_forward_with(gpu, &tx, &tw, bias.then_some(&tb), &ty, &opt).unwrap();
+                check_path("fwd", &p, name, expect_tiled(m, k, n)[0]);
                 run(gpu, &p);
                 let want = cpu::linear_forward(&x, &w, bias.then_some(&b[..]), m, k, n);
                 assert_close(&format!("y {m}x{k}x{n} {name} bias={bias}"), &gpu.read(&ty).unwrap(), &want, TOL, TOL);
@@ -84,7 +90,9 @@ fn linear_backward_input_matches_cpu() {
         let want = cpu::linear_backward_input(&dy, &w, m, k, n);
         for (name, opt) in variants() {
             gpu.write(&tdx, &vec![7.0; m * k]).unwrap(); // overwritten, not accumulated
-            run(gpu, &mm::linear_backward_input_with(gpu, &tdy, &tw, &tdx, &opt).unwrap());
+            let p = mm::linear_backward_input_with(gpu, &tdy, &tw, &tdx, &opt).unwrap();
+            check_path("bwd_in", &p, name, expect_tiled(m, k, n)[1]);
+            run(gpu, &p);
             assert_close(&format!("dx {m}x{k}x{n} {name}"), &gpu.read(&tdx).unwrap(), &want, TOL, TOL);
         }
     }
@@ -103,7 +111,9 @@ fn linear_backward_weight_matches_cpu() {
         for (name, opt) in variants() {
             gpu.write(&tdw, &vec![7.0; n * k]).unwrap();
             gpu.write(&tdb, &vec![7.0; n]).unwrap();
-            run(gpu, &mm::linear_backward_weight_with(gpu, &tx, &tdy, &tdw, Some(&tdb), &opt).unwrap());
+            let p = mm::linear_backward_weight_with(gpu, &tx, &tdy, &tdw, Some(&tdb), &opt).unwrap();
+            check_path("bwd_w", &p, name, expect_tiled(m, k, n)[2]);
+            run(gpu, &p);
             assert_close(&format!("dw {m}x{k}x{n} {name}"), &gpu.read(&tdw).unwrap(), &want_w, TOL, TOL);
             assert_close(&format!("db {m}x{k}x{n} {name}"), &gpu.read(&tdb).unwrap(), &want_b, TOL, TOL);
         }
@@ -123,7 +133,9 @@ fn matmul_matches_cpu() {
         let tc = gpu.tensor("c", &[m, n]).unwrap();
         let want = cpu::matmul(&a, &b, m, k, n);
         for (name, opt) in variants() {
-            run(gpu, &mm::matmul_with(gpu, &ta, &tb, &tc, &opt).unwrap());
+            let p = mm::matmul_with(gpu, &ta, &tb, &tc, &opt).unwrap();
+            check_path("matmul", &p, name, expect_tiled(m, k, n)[3]);
+            run(gpu, &p);
             assert_close(&format!("c {m}x{k}x{n} {name}"), &gpu.read(&tc).unwrap(), &want, TOL, TOL);
         }
     }
@@ -168,7 +180,8 @@ fn split_k_is_deterministic_and_large_k_is_accurate() {
     let (tx, tw) = (up(gpu, "x", &[m, k], &x), up(gpu, "w", &[n, k], &w));
     let ty = gpu.tensor("y", &[m, n]).unwrap();
     let p = mm::linear_forward(gpu, &tx, &tw, None, &ty).unwrap();
-    assert!(p.steps.len() >= 3, "expected transpose, tile and reduce steps");
+    let l = labels(&p);
+    assert!(l.len() == 2 && l[0].contains(".tile(") && l[1].contains(".reduce("), "expected tile and reduce: {l:?}");
     run(gpu, &p);
     let first = gpu.read(&ty).unwrap();
     for _ in 0..3 {

@@ -12,20 +12,20 @@
 //!
 //! # Paths
 //! Every product is planned as `C[rows, cols] = A[rows, inner] B[inner, cols]`
-//! with `A` contiguous along `inner` and `B` contiguous along `cols`. When the
-//! row strides and `cols` are multiples of 4 a register-tiled kernel runs
-//! (vec4 loads, a block of outputs per invocation, no workgroup memory), with
-//! split-K partial planes summed in a fixed order when the output is small
-//! and `inner` is long (no atomics: results are bit-identical run to run).
-//! Other shapes use a general strided kernel (one output per invocation).
-//! The linear forward transposes `x` into a zero-padded scratch `[K, Mp]`
-//! and the weight backward transposes `d_y` into `[N, Mp]` (small: `M` is
-//! the batch); scratch tensors are allocated at planning time.
+//! read in place, with `A` and `B` each stored either plainly or transposed
+//! (the linear forward reads `w: [N, K]` as `B^T`, the weight backward reads
+//! `d_y: [M, N]` as `A^T`). When `inner` and the row strides are multiples
+//! of 4 (and `cols` too unless `B` is transposed, `rows` too when `A` is) one
+//! register-tiled kernel runs (8 x 8 outputs per invocation, vec4 loads, no
+//! workgroup memory), with split-K partial planes summed in a fixed order
+//! when the output is small and `inner` is long (no atomics: results are
+//! bit-identical run to run). Other shapes use a general strided kernel (one
+//! output per invocation). Split-K partials are allocated at planning time.
 
 use bytemuck::{Pod, Zeroable};
 
 use crate::ensure_shape;
-use crate::gpu::{Gpu, Grid, Kernel, KernelSpec, Plan, Result, Tensor};
+use crate::gpu::{Gpu, Grid, KernelSpec, Plan, Result, Tensor};
 use crate::param_struct;
 use crate::shaders::MATMUL;
 
@@ -36,12 +36,13 @@ use super::WG;
 #[derive(Clone, Copy, Debug, Pod, Zeroable)]
 pub struct MmTileParams {
     pub rows: u32,
-    pub cols4: u32,
+    pub cols: u32,
     pub inner: u32,
     pub lda: u32,
-    pub ldb4: u32,
+    pub ldb: u32,
     pub k_chunk: u32,
-    pub _pad: [u32; 2],
+    pub has_bias: u32,
+    pub _pad: u32,
 }
 
 /// Mirrors `MmReduceParams` in `matmul.wgsl`.
@@ -52,20 +53,8 @@ pub struct MmReduceParams {
     pub cols: u32,
     pub colsp: u32,
     pub splits: u32,
-    pub sc0: u32,
-    pub sc1: u32,
     pub has_bias: u32,
-    pub bias_on_rows: u32,
-}
-
-/// Mirrors `MmTransposeParams` in `matmul.wgsl`.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Pod, Zeroable)]
-pub struct MmTransposeParams {
-    pub r: u32,
-    pub c: u32,
-    pub rp: u32,
-    pub _pad: u32,
+    pub _pad: [u32; 3],
 }
 
 /// Mirrors `MmGeneralParams` in `matmul.wgsl`.
@@ -79,11 +68,7 @@ pub struct MmGeneralParams {
     pub sa1: u32,
     pub sb0: u32,
     pub sb1: u32,
-    pub sc0: u32,
-    pub sc1: u32,
     pub has_bias: u32,
-    pub bias_on_rows: u32,
-    pub _pad: u32,
 }
 
 /// Mirrors `MmColSumParams` in `matmul.wgsl`.
@@ -99,7 +84,6 @@ pub fn param_structs() -> Vec<super::ParamStruct> {
     vec![
         param_struct!(MATMUL, MmTileParams),
         param_struct!(MATMUL, MmReduceParams),
-        param_struct!(MATMUL, MmTransposeParams),
         param_struct!(MATMUL, MmGeneralParams),
         param_struct!(MATMUL, MmColSumParams),
     ]
@@ -115,26 +99,9 @@ pub enum MmPath {
     General,
 }
 
-/// Tile shapes (rows, vec4 columns) compiled in `matmul.wgsl`.
-pub const TILES: &[(u32, u32)] = &[(16, 1), (8, 1), (8, 2), (4, 2), (1, 4), (2, 4), (4, 4)];
-/// Tile shapes of the interleaved split-K kernels (`mm_ktile_*`).
-pub const KTILES: &[(u32, u32)] = &[(1, 4), (2, 4), (4, 4), (4, 2), (8, 1)];
-
-/// Tile shape and launch choices of the tiled kernel.
+/// Launch choices of the tiled kernel.
 #[derive(Clone, Copy, Debug)]
 pub struct MmTuning {
-    /// (rows, vec4 columns) per invocation when a workgroup's invocations own
-    /// consecutive column blocks (chosen when `cols >= rows`).
-    pub col_tile: (u32, u32),
-    /// (rows, vec4 columns) per invocation when they own consecutive row blocks.
-    pub row_tile: (u32, u32),
-    /// Tile used instead of `col_tile` when all rows fit one invocation
-    /// (`rows <= its row count`), so that `B` is read once (e.g. the
-    /// backward-input product of a batch of 16).
-    pub small_rows_tile: Option<(u32, u32)>,
-    /// When set, products with `rows > cols` use the interleaved split-K
-    /// kernel with this (rows, vec4 columns) tile instead of `row_tile`.
-    pub k_tile: Option<(u32, u32)>,
     /// Invocations per workgroup.
     pub wg: u32,
     /// Wanted invocations in flight (split-K aims for this many).
@@ -147,16 +114,7 @@ pub struct MmTuning {
 
 impl Default for MmTuning {
     fn default() -> Self {
-        Self {
-            col_tile: (8, 2),
-            row_tile: (8, 2),
-            small_rows_tile: Some((16, 1)),
-            k_tile: None,
-            wg: 16,
-            target_invocations: 2048,
-            min_k_chunk: 256,
-            splits: None,
-        }
+        Self { wg: 16, target_invocations: 2048, min_k_chunk: 256, splits: None }
     }
 }
 
@@ -190,250 +148,152 @@ fn dims1(op: &str, t: &Tensor, n: usize, what: &str) -> Result<()> {
     Ok(())
 }
 
-/// Strided description of `A(i, k) = a[i*sa0 + k*sa1]`.
+/// One operand of a product: element (i, k) of `A` (or (k, j) of `B`) is
+/// `t[i*s0 + k*s1]`.
 #[derive(Clone, Copy)]
-struct Strides {
+struct Operand<'a> {
+    t: &'a Tensor,
     s0: usize,
     s1: usize,
 }
 
-/// Output description: `out[i*sc0 + j*sc1]`, optional bias by row or column.
-struct OutSpec<'a> {
-    out: &'a Tensor,
-    sc0: usize,
-    sc1: usize,
-    bias: Option<&'a Tensor>,
-    bias_on_rows: bool,
+impl Operand<'_> {
+    /// (stored transposed, leading dimension) when one stride is 1.
+    fn layout(&self) -> Option<(bool, usize)> {
+        match (self.s0, self.s1) {
+            (ld, 1) => Some((false, ld)),
+            (1, ld) => Some((true, ld)),
+            _ => None,
+        }
+    }
 }
 
-#[allow(clippy::too_many_arguments)]
-fn general(
-    gpu: &Gpu,
-    label: &str,
-    rows: usize,
-    cols: usize,
-    inner: usize,
-    a: &Tensor,
-    sa: Strides,
-    b: &Tensor,
-    sb: Strides,
-    o: &OutSpec<'_>,
-    dummy: &Tensor,
-) -> Result<Kernel> {
-    let p = MmGeneralParams {
-        rows: u32_of(label, "rows", rows)?,
-        cols: u32_of(label, "cols", cols)?,
-        inner: u32_of(label, "inner", inner)?,
-        sa0: sa.s0 as u32,
-        sa1: sa.s1 as u32,
-        sb0: sb.s0 as u32,
-        sb1: sb.s1 as u32,
-        sc0: o.sc0 as u32,
-        sc1: o.sc1 as u32,
-        has_bias: o.bias.is_some() as u32,
-        bias_on_rows: o.bias_on_rows as u32,
-        _pad: 0,
-    };
-    gpu.kernel(KernelSpec {
-        label: format!("{label}.general({})", o.out.name),
-        shader: &MATMUL,
-        entry: "mm_general",
-        constants: vec![("WG", WG as f64)],
-        params: p,
-        tensors: vec![a, b, o.bias.unwrap_or(dummy), o.out],
-        grid: Grid::Threads { n: (rows * cols) as u64, wg: WG },
-    })
-}
+/// Tile size of `mm_tile`: rows x columns per invocation.
+const TILE: (usize, usize) = (8, 8);
 
-/// Plans the tiled product `C = A B` (A rows contiguous, stride `lda`; B rows
-/// contiguous, stride `ldb`; `cols`, `lda`, `ldb` multiples of 4) and the
-/// output write. When one split suffices and the output is exactly the plain
-/// `[rows, cols]` layout without bias, the tile kernel writes it directly.
+/// Plans `out[rows, cols] = A B (+ bias[cols])`, `out` row-major: the tiled
+/// kernel when the layout allows it, else the general one.
 #[allow(clippy::too_many_arguments)]
-fn tiled(
+fn product(
     gpu: &Gpu,
     label: &str,
-    rows: usize,
-    cols: usize,
-    inner: usize,
-    a: &Tensor,
-    lda: usize,
-    b: &Tensor,
-    ldb: usize,
-    o: &OutSpec<'_>,
-    real_cols: usize,
-    t: &MmTuning,
+    (rows, cols, inner): (usize, usize, usize),
+    a: Operand<'_>,
+    b: Operand<'_>,
+    out: &Tensor,
+    bias: Option<&Tensor>,
+    opt: &MmOptions,
     plan: &mut Plan,
 ) -> Result<()> {
-    debug_assert!(cols % 4 == 0 && lda % 4 == 0 && ldb % 4 == 0);
-    let lanes_on_rows = rows > cols;
-    if let (true, Some(kt)) = (lanes_on_rows, t.k_tile) {
-        return ktiled(gpu, label, rows, cols, inner, a, lda, b, ldb, o, real_cols, t, kt, plan);
-    }
-    let (tr, tc) = if lanes_on_rows { t.row_tile } else { t.col_tile };
-    ensure_shape!(TILES.contains(&(tr, tc)), label, "tile {tr}x{tc} is not compiled; available: {TILES:?}");
-    let entry = format!("mm_tile_r{tr}c{tc}");
-    let (tr, tc) = (tr as usize, tc as usize);
-    let cols4 = cols / 4;
-    let rb = rows.div_ceil(tr);
-    let cb = cols4.div_ceil(tc);
-    let blocks = rb * cb;
+    let dummy = gpu.tensor(&format!("{label}.nobias"), &[1])?;
+    let bias_t = bias.unwrap_or(&dummy);
+    let has_bias = bias.is_some() as u32;
+    let (rows32, cols32, inner32) =
+        (u32_of(label, "rows", rows)?, u32_of(label, "cols", cols)?, u32_of(label, "inner", inner)?);
+    let tiled = match (a.layout(), b.layout()) {
+        (Some((a_t, lda)), Some((b_t, ldb)))
+            if opt.path == MmPath::Auto
+                && inner % 4 == 0
+                && lda % 4 == 0
+                && ldb % 4 == 0
+                && (!a_t || rows % 4 == 0)
+                && (b_t || cols % 4 == 0) =>
+        {
+            Some((a_t, lda, b_t, ldb))
+        }
+        _ => None,
+    };
+    let Some((a_t, lda, b_t, ldb)) = tiled else {
+        let p = MmGeneralParams {
+            rows: rows32,
+            cols: cols32,
+            inner: inner32,
+            sa0: u32_of(label, "stride", a.s0)?,
+            sa1: u32_of(label, "stride", a.s1)?,
+            sb0: u32_of(label, "stride", b.s0)?,
+            sb1: u32_of(label, "stride", b.s1)?,
+            has_bias,
+        };
+        plan.push(gpu.kernel(KernelSpec {
+            label: format!("{label}.general({})", out.name),
+            shader: &MATMUL,
+            entry: "mm_general",
+            constants: vec![("WG", WG as f64)],
+            params: p,
+            tensors: vec![a.t, b.t, bias_t, out],
+            grid: Grid::Threads { n: (rows * cols) as u64, wg: WG },
+        })?);
+        return Ok(());
+    };
+    let t = &opt.tuning;
+    let (rb, cb) = (rows.div_ceil(TILE.0), cols.div_ceil(TILE.1));
     // Split-K: enough invocations to fill the cores, but not too short a range.
     let max_splits = (inner / (t.min_k_chunk.max(4) as usize)).max(1);
-    let want = (t.target_invocations as usize).div_ceil(blocks.max(1)).max(1);
-    let mut splits = t.splits.map(|s| s as usize).unwrap_or(want.min(max_splits)).clamp(1, inner.max(1));
+    let want = (t.target_invocations as usize).div_ceil(rb * cb).max(1);
+    let splits = t.splits.map(|s| s as usize).unwrap_or(want.min(max_splits)).clamp(1, inner.max(1));
     let k_chunk = inner.div_ceil(splits).next_multiple_of(4).max(4);
-    splits = inner.div_ceil(k_chunk).max(1);
-    let direct = splits == 1
-        && o.bias.is_none()
-        && o.sc1 == 1
-        && o.sc0 == cols
-        && real_cols == cols
-        && o.out.numel() == rows * cols;
+    let splits = inner.div_ceil(k_chunk).max(1);
+    let colsp = cols.next_multiple_of(4);
+    let direct = splits == 1 && colsp == cols;
     let part;
     let dst = if direct {
-        o.out
+        out
     } else {
-        let bytes = (splits * rows * cols * 4) as u64;
+        let bytes = (splits * rows * colsp * 4) as u64;
         let cap = gpu.limits.max_storage_buffer_binding_size as u64;
-        ensure_shape!(bytes <= cap, label, "split-K partials of '{}' need {bytes} bytes", o.out.name);
-        part = gpu.tensor(&format!("{label}.partials({})", o.out.name), &[splits, rows, cols])?;
+        ensure_shape!(bytes <= cap, label, "split-K partials of '{}' need {bytes} bytes", out.name);
+        part = gpu.tensor(&format!("{label}.partials({})", out.name), &[splits, rows, colsp])?;
         &part
     };
+    // Lanes of a workgroup walk the longer side; the other operand is shared.
+    let lanes_on_rows = rows > cols;
     let (lane_blocks, other_blocks) = if lanes_on_rows { (rb, cb) } else { (cb, rb) };
     let wg = (t.wg as usize).min(lane_blocks).max(1);
     let p = MmTileParams {
-        rows: u32_of(label, "rows", rows)?,
-        cols4: u32_of(label, "cols", cols4)?,
-        inner: u32_of(label, "inner", inner)?,
+        rows: rows32,
+        cols: cols32,
+        inner: inner32,
         lda: u32_of(label, "lda", lda)?,
-        ldb4: u32_of(label, "ldb", ldb / 4)?,
+        ldb: u32_of(label, "ldb", ldb)?,
         k_chunk: k_chunk as u32,
-        _pad: [0; 2],
+        has_bias: has_bias * direct as u32,
+        _pad: 0,
     };
+    let flag = |b: bool| b as u32 as f64;
     plan.push(gpu.kernel(KernelSpec {
-        label: format!("{label}.{entry}({}, splits {splits})", o.out.name),
+        label: format!("{label}.tile({}, splits {splits})", out.name),
         shader: &MATMUL,
-        entry: &entry,
-        constants: vec![("WG", wg as f64), ("LANES_ON_ROWS", lanes_on_rows as u32 as f64)],
+        entry: "mm_tile",
+        constants: vec![
+            ("WG", wg as f64),
+            ("LANES_ON_ROWS", flag(lanes_on_rows)),
+            ("A_T", flag(a_t)),
+            ("B_T", flag(b_t)),
+        ],
         params: p,
-        tensors: vec![a, b, dst],
+        tensors: vec![a.t, b.t, bias_t, dst],
         grid: Grid::Workgroups([lane_blocks.div_ceil(wg) as u32, other_blocks as u32, splits as u32]),
     })?);
     if !direct {
-        let dummy = gpu.tensor(&format!("{label}.nobias"), &[1])?;
         let rp = MmReduceParams {
-            rows: rows as u32,
-            cols: real_cols as u32,
-            colsp: cols as u32,
+            rows: rows32,
+            cols: cols32,
+            colsp: colsp as u32,
             splits: splits as u32,
-            sc0: o.sc0 as u32,
-            sc1: o.sc1 as u32,
-            has_bias: o.bias.is_some() as u32,
-            bias_on_rows: o.bias_on_rows as u32,
+            has_bias,
+            _pad: [0; 3],
         };
         plan.push(gpu.kernel(KernelSpec {
-            label: format!("{label}.reduce({})", o.out.name),
+            label: format!("{label}.reduce({})", out.name),
             shader: &MATMUL,
             entry: "mm_reduce",
             constants: vec![("WG", WG as f64)],
             params: rp,
-            tensors: vec![dst, o.bias.unwrap_or(&dummy), o.out],
-            grid: Grid::Threads { n: (rows * real_cols) as u64, wg: WG },
+            tensors: vec![dst, bias_t, out],
+            grid: Grid::Threads { n: (rows * cols) as u64, wg: WG },
         })?);
     }
     Ok(())
-}
-
-/// The interleaved split-K variant of [`tiled`]: a workgroup's invocations
-/// share one output block and split `inner` by vec4 groups.
-#[allow(clippy::too_many_arguments)]
-fn ktiled(
-    gpu: &Gpu,
-    label: &str,
-    rows: usize,
-    cols: usize,
-    inner: usize,
-    a: &Tensor,
-    lda: usize,
-    b: &Tensor,
-    ldb: usize,
-    o: &OutSpec<'_>,
-    real_cols: usize,
-    t: &MmTuning,
-    kt: (u32, u32),
-    plan: &mut Plan,
-) -> Result<()> {
-    ensure_shape!(KTILES.contains(&kt), label, "k-tile {}x{} is not compiled; available: {KTILES:?}", kt.0, kt.1);
-    let entry = format!("mm_ktile_r{}c{}", kt.0, kt.1);
-    let (tr, tc) = (kt.0 as usize, kt.1 as usize);
-    let cols4 = cols / 4;
-    let (rb, cb) = (rows.div_ceil(tr), cols4.div_ceil(tc));
-    let wg = (t.wg as usize).max(1);
-    let max_splits = (inner / (t.min_k_chunk.max(4) as usize)).max(1);
-    let want = (t.target_invocations as usize).div_ceil((rb * cb).max(1));
-    let groups = t.splits.map(|s| s as usize).unwrap_or(want.min(max_splits)).div_ceil(wg).max(1);
-    let splits = groups * wg;
-    let bytes = (splits * rows * cols * 4) as u64;
-    ensure_shape!(
-        bytes <= gpu.limits.max_storage_buffer_binding_size as u64,
-        label,
-        "split-K partials of '{}' need {bytes} bytes",
-        o.out.name
-    );
-    let part = gpu.tensor(&format!("{label}.partials({})", o.out.name), &[splits, rows, cols])?;
-    let p = MmTileParams {
-        rows: u32_of(label, "rows", rows)?,
-        cols4: u32_of(label, "cols", cols4)?,
-        inner: u32_of(label, "inner", inner)?,
-        lda: u32_of(label, "lda", lda)?,
-        ldb4: u32_of(label, "ldb", ldb / 4)?,
-        k_chunk: 0,
-        _pad: [0; 2],
-    };
-    plan.push(gpu.kernel(KernelSpec {
-        label: format!("{label}.{entry}({}, splits {splits})", o.out.name),
-        shader: &MATMUL,
-        entry: &entry,
-        constants: vec![("WG", wg as f64)],
-        params: p,
-        tensors: vec![a, b, &part],
-        grid: Grid::Workgroups([groups as u32, rb as u32, cb as u32]),
-    })?);
-    let dummy = gpu.tensor(&format!("{label}.nobias"), &[1])?;
-    let rp = MmReduceParams {
-        rows: rows as u32,
-        cols: real_cols as u32,
-        colsp: cols as u32,
-        splits: splits as u32,
-        sc0: o.sc0 as u32,
-        sc1: o.sc1 as u32,
-        has_bias: o.bias.is_some() as u32,
-        bias_on_rows: o.bias_on_rows as u32,
-    };
-    plan.push(gpu.kernel(KernelSpec {
-        label: format!("{label}.reduce({})", o.out.name),
-        shader: &MATMUL,
-        entry: "mm_reduce",
-        constants: vec![("WG", WG as f64)],
-        params: rp,
-        tensors: vec![&part, o.bias.unwrap_or(&dummy), o.out],
-        grid: Grid::Threads { n: (rows * real_cols) as u64, wg: WG },
-    })?);
-    Ok(())
-}
-
-/// `out: [c, rp] = x^T` zero-padded, for `x: [r, c]`.
-fn transpose_pad(gpu: &Gpu, label: &str, x: &Tensor, r: usize, c: usize, rp: usize, out: &Tensor) -> Result<Kernel> {
-    gpu.kernel(KernelSpec {
-        label: format!("{label}.transpose({})", x.name),
-        shader: &MATMUL,
-        entry: "mm_transpose",
-        constants: vec![("WG", WG as f64)],
-        params: MmTransposeParams { r: r as u32, c: c as u32, rp: rp as u32, _pad: 0 },
-        tensors: vec![x, out],
-        grid: Grid::Threads { n: (c * rp) as u64, wg: WG },
-    })
 }
 
 /// `y = x w^T + b`. x: [M, K], w: [N, K], b: [N] (optional), y: [M, N].
@@ -458,31 +318,10 @@ pub fn linear_forward_with(
     if let Some(b) = b {
         dims1(op, b, n, "bias")?;
     }
+    // y[M, N] = x[M, K] * w^T (w read as B^T).
     let mut plan = Plan::new();
-    let o_general = OutSpec { out: y, sc0: n, sc1: 1, bias: b, bias_on_rows: false };
-    if opt.path == MmPath::General || k % 4 != 0 {
-        let dummy = gpu.tensor("linear_forward.nobias", &[1])?;
-        plan.push(general(
-            gpu,
-            op,
-            m,
-            n,
-            k,
-            x,
-            Strides { s0: k, s1: 1 },
-            w,
-            Strides { s0: 1, s1: k },
-            &o_general,
-            &dummy,
-        )?);
-        return Ok(plan);
-    }
-    // C'[N, Mp] = w[N, K] * x^T[K, Mp], written transposed into y.
-    let mp = m.next_multiple_of(4);
-    let xt = gpu.tensor(&format!("{}^T", x.name), &[k, mp])?;
-    plan.push(transpose_pad(gpu, op, x, m, k, mp, &xt)?);
-    let o = OutSpec { out: y, sc0: 1, sc1: n, bias: b, bias_on_rows: true };
-    tiled(gpu, op, n, mp, k, w, k, &xt, mp, &o, m, &opt.tuning, &mut plan)?;
+    let (xa, wb) = (Operand { t: x, s0: k, s1: 1 }, Operand { t: w, s0: 1, s1: k });
+    product(gpu, op, (m, n, k), xa, wb, y, b, opt, &mut plan)?;
     Ok(plan)
 }
 
@@ -507,13 +346,8 @@ pub fn linear_backward_input_with(gpu: &Gpu, d_y: &Tensor, w: &Tensor, d_x: &Ten
     );
     ensure_shape!(d_x.shape == [m, k], op, "'{}' has shape {:?}, expected [{m}, {k}]", d_x.name, d_x.shape);
     let mut plan = Plan::new();
-    let o = OutSpec { out: d_x, sc0: k, sc1: 1, bias: None, bias_on_rows: false };
-    if opt.path == MmPath::General || k % 4 != 0 || n % 4 != 0 {
-        let dummy = gpu.tensor("linear_backward_input.nobias", &[1])?;
-        plan.push(general(gpu, op, m, k, n, d_y, Strides { s0: n, s1: 1 }, w, Strides { s0: k, s1: 1 }, &o, &dummy)?);
-        return Ok(plan);
-    }
-    tiled(gpu, op, m, k, n, d_y, n, w, k, &o, k, &opt.tuning, &mut plan)?;
+    let (dya, wb) = (Operand { t: d_y, s0: n, s1: 1 }, Operand { t: w, s0: k, s1: 1 });
+    product(gpu, op, (m, k, n), dya, wb, d_x, None, opt, &mut plan)?;
     Ok(plan)
 }
 
@@ -540,18 +374,10 @@ pub fn linear_backward_weight_with(
     if let Some(d_b) = d_b {
         dims1(op, d_b, n, "bias gradient")?;
     }
+    // d_w[N, K] = d_y^T * x[M, K] (d_y read as A^T).
     let mut plan = Plan::new();
-    let o = OutSpec { out: d_w, sc0: k, sc1: 1, bias: None, bias_on_rows: false };
-    if opt.path == MmPath::General || k % 4 != 0 {
-        let dummy = gpu.tensor("linear_backward_weight.nobias", &[1])?;
-        plan.push(general(gpu, op, n, k, m, d_y, Strides { s0: 1, s1: n }, x, Strides { s0: k, s1: 1 }, &o, &dummy)?);
-    } else {
-        // d_w[N, K] = d_y^T[N, Mp] * x[M, K] (inner M; the padded columns are never read).
-        let mp = m.next_multiple_of(4);
-        let dyt = gpu.tensor(&format!("{}^T", d_y.name), &[n, mp])?;
-        plan.push(transpose_pad(gpu, op, d_y, m, n, mp, &dyt)?);
-        tiled(gpu, op, n, k, m, &dyt, mp, x, k, &o, k, &opt.tuning, &mut plan)?;
-    }
+    let (dya, xb) = (Operand { t: d_y, s0: 1, s1: n }, Operand { t: x, s0: k, s1: 1 });
+    product(gpu, op, (n, k, m), dya, xb, d_w, None, opt, &mut plan)?;
     if let Some(d_b) = d_b {
         plan.push(gpu.kernel(KernelSpec {
             label: format!("{op}.colsum({})", d_b.name),
@@ -578,13 +404,8 @@ pub fn matmul_with(gpu: &Gpu, a: &Tensor, b: &Tensor, c: &Tensor, opt: &MmOption
     ensure_shape!(k == k2, OP, "'{}' {:?} and '{}' {:?} disagree on K", a.name, a.shape, b.name, b.shape);
     ensure_shape!(c.shape == [m, n], OP, "'{}' has shape {:?}, expected [{m}, {n}]", c.name, c.shape);
     let mut plan = Plan::new();
-    let o = OutSpec { out: c, sc0: n, sc1: 1, bias: None, bias_on_rows: false };
-    if opt.path == MmPath::General || k % 4 != 0 || n % 4 != 0 {
-        let dummy = gpu.tensor("matmul.nobias", &[1])?;
-        plan.push(general(gpu, OP, m, n, k, a, Strides { s0: k, s1: 1 }, b, Strides { s0: n, s1: 1 }, &o, &dummy)?);
-        return Ok(plan);
-    }
-    tiled(gpu, OP, m, n, k, a, k, b, n, &o, n, &opt.tuning, &mut plan)?;
+    let (aa, bb) = (Operand { t: a, s0: k, s1: 1 }, Operand { t: b, s0: n, s1: 1 });
+    product(gpu, OP, (m, n, k), aa, bb, c, None, opt, &mut plan)?;
     Ok(plan)
 }
 
