@@ -7,6 +7,8 @@
 //! planned training step).
 
 pub mod bench;
+pub mod config;
+pub mod data;
 pub mod gpu;
 pub mod nn;
 pub mod ops;

@@ -1,0 +1,244 @@
+//! The on-disk multi-view dataset format (documented in the README, section
+//! "Dataset format"). Shared by the studio (writer), the validator and the
+//! loader (readers).
+//!
+//! ```text
+//! DIR/dataset.json                       DatasetInfo
+//! DIR/<subject>/<sequence>/cameras.json  [CameraJson, ...]
+//! DIR/<subject>/<sequence>/poses.npy     float32 [F, 17, 3], world, mm
+//! DIR/<subject>/<sequence>/<camera>/<frame:06>.png   RGB frames, frame index from 0
+//! DIR/<subject>/<sequence>/<camera>/background.png   the empty scene
+//! DIR/<subject>/<sequence>/boxes.json    optional: {camera: [[x0,y0,x1,y1] per frame]}
+//! ```
+//! World coordinates in mm, z up, floor at z = 0. Cameras: `x_cam = R x_world + t`
+//! (R world-to-camera, t in mm), pixels `u ~ K x_cam` with the image's y axis
+//! pointing down; `dist` = OpenCV-style (k1, k2, p1, p2, k3), zeros when none.
+
+use serde::{Deserialize, Serialize};
+
+/// Format name written in `dataset.json`.
+pub const FORMAT_NAME: &str = "geoaware-multiview";
+pub const FORMAT_VERSION: u32 = 1;
+
+/// One camera of a sequence (`cameras.json` is a list of these).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CameraJson {
+    pub name: String,
+    pub width: u32,
+    pub height: u32,
+    /// 3x3 intrinsics, row-major rows.
+    #[serde(rename = "K")]
+    pub k: [[f64; 3]; 3],
+    /// 3x3 world-to-camera rotation, rows.
+    #[serde(rename = "R")]
+    pub r: [[f64; 3]; 3],
+    /// Translation in mm: `x_cam = R x_world + t`.
+    pub t: [f64; 3],
+    /// Distortion coefficients (k1, k2, p1, p2, k3); empty or zeros for none.
+    #[serde(default)]
+    pub dist: Vec<f64>,
+}
+
+/// A subject entry of `dataset.json`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SubjectJson {
+    pub name: String,
+    /// `train` or `test`.
+    pub split: String,
+}
+
+/// A sequence entry of `dataset.json`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SequenceJson {
+    pub subject: String,
+    /// Directory name under the subject's directory.
+    pub name: String,
+    pub action: String,
+    pub frames: usize,
+    pub fps: f64,
+}
+
+/// `dataset.json` at the top of a dataset.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DatasetInfo {
+    pub format: String,
+    pub version: u32,
+    /// `mm`.
+    pub units: String,
+    pub subjects: Vec<SubjectJson>,
+    pub sequences: Vec<SequenceJson>,
+    pub actions: Vec<String>,
+    /// Joint names in order (17 for the Human3.6M skeleton).
+    pub joints: Vec<String>,
+    /// Bones as pairs of joint indices.
+    pub bones: Vec<[usize; 2]>,
+    /// Free text: who made it (e.g. `geoaware studio`, with its config).
+    #[serde(default)]
+    pub source: String,
+}
+
+/// The 17-joint Human3.6M skeleton used everywhere (index = position).
+pub const JOINTS: [&str; 17] = [
+    "pelvis",
+    "right_hip",
+    "right_knee",
+    "right_ankle",
+    "left_hip",
+    "left_knee",
+    "left_ankle",
+    "spine",
+    "thorax",
+    "neck",
+    "head",
+    "left_shoulder",
+    "left_elbow",
+    "left_wrist",
+    "right_shoulder",
+    "right_elbow",
+    "right_wrist",
+];
+
+/// Bones of [`JOINTS`] (parent, child); joint 0 (pelvis) is the root.
+pub const BONES: [[usize; 2]; 16] = [
+    [0, 1],
+    [1, 2],
+    [2, 3],
+    [0, 4],
+    [4, 5],
+    [5, 6],
+    [0, 7],
+    [7, 8],
+    [8, 9],
+    [9, 10],
+    [8, 11],
+    [11, 12],
+    [12, 13],
+    [8, 14],
+    [14, 15],
+    [15, 16],
+];
+
+/// Path of a frame image relative to the sequence directory.
+pub fn frame_path(camera: &str, frame: usize) -> String {
+    format!("{camera}/{frame:06}.png")
+}
+
+/// Path of a camera's background image relative to the sequence directory.
+pub fn background_path(camera: &str) -> String {
+    format!("{camera}/background.png")
+}
+
+/// Errors reading or writing the format; each names the file (and field).
+#[derive(Debug, thiserror::Error)]
+pub enum FormatError {
+    #[error("{path}: {message}")]
+    File { path: String, message: String },
+}
+
+fn ferr(path: &std::path::Path, message: impl Into<String>) -> FormatError {
+    FormatError::File { path: path.display().to_string(), message: message.into() }
+}
+
+/// Writes `bytes` to `path` atomically (temp file in the same directory, then rename).
+pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<(), FormatError> {
+    let dir = path.parent().unwrap_or(std::path::Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|e| ferr(dir, e.to_string()))?;
+    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
+    std::fs::write(&tmp, bytes).map_err(|e| ferr(&tmp, e.to_string()))?;
+    std::fs::rename(&tmp, path).map_err(|e| ferr(path, e.to_string()))
+}
+
+/// Reads and parses a JSON file; errors name the file, line and field.
+pub fn read_json<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Result<T, FormatError> {
+    let text = std::fs::read_to_string(path).map_err(|e| ferr(path, e.to_string()))?;
+    serde_json::from_str(&text).map_err(|e| ferr(path, e.to_string()))
+}
+
+/// Writes a value as pretty JSON, atomically.
+pub fn write_json<T: Serialize>(path: &std::path::Path, value: &T) -> Result<(), FormatError> {
+    let text = serde_json::to_string_pretty(value).map_err(|e| ferr(path, e.to_string()))?;
+    write_atomic(path, text.as_bytes())
+}
+
+/// Writes a little-endian float32 `.npy` (version 1.0, C order), atomically.
+pub fn write_npy_f32(path: &std::path::Path, shape: &[usize], data: &[f32]) -> Result<(), FormatError> {
+    let n: usize = shape.iter().product();
+    if n != data.len() {
+        return Err(ferr(path, format!("shape {shape:?} needs {n} values, got {}", data.len())));
+    }
+    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
+    let shape_txt = if shape.len() == 1 { format!("({},)", dims[0]) } else { format!("({})", dims.join(", ")) };
+    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {shape_txt}, }}");
+    // Pad so that magic(6) + version(2) + len(2) + header + '\n' is a multiple of 64.
+    while (10 + header.len() + 1) % 64 != 0 {
+        header.push(' ');
+    }
+    header.push('\n');
+    let mut bytes = Vec::with_capacity(10 + header.len() + 4 * n);
+    bytes.extend_from_slice(b"\x93NUMPY\x01\x00");
+    bytes.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    bytes.extend_from_slice(header.as_bytes());
+    for v in data {
+        bytes.extend_from_slice(&v.to_le_bytes());
+    }
+    write_atomic(path, &bytes)
+}
+
+/// Reads a little-endian float32 (`<f4`) or float64 (`<f8`, converted) C-order
+/// `.npy`; returns (shape, data).
+pub fn read_npy_f32(path: &std::path::Path) -> Result<(Vec<usize>, Vec<f32>), FormatError> {
+    let bytes = std::fs::read(path).map_err(|e| ferr(path, e.to_string()))?;
+    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+        return Err(ferr(path, "not a .npy file (bad magic)"));
+    }
+    let (hlen, hstart) = match bytes[6] {
+        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        2 | 3 if bytes.len() >= 12 => (u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize, 12),
+        v => return Err(ferr(path, format!("unsupported .npy version {v}"))),
+    };
+    let header = std::str::from_utf8(bytes.get(hstart..hstart + hlen).ok_or_else(|| ferr(path, "truncated header"))?)
+        .map_err(|_| ferr(path, "header is not text"))?;
+    let field = |key: &str| -> Option<&str> {
+        let i = header.find(&format!("'{key}'"))?;
+        Some(header[i + key.len() + 2..].trim_start().trim_start_matches(':').trim_start())
+    };
+    let descr = field("descr").ok_or_else(|| ferr(path, "header has no 'descr'"))?;
+    let wide = if descr.starts_with("'<f4'") {
+        false
+    } else if descr.starts_with("'<f8'") {
+        true
+    } else {
+        return Err(ferr(
+            path,
+            format!("dtype {} is not float32 or float64 ('<f4' / '<f8')", &descr[..descr.len().min(6)]),
+        ));
+    };
+    if field("fortran_order").is_some_and(|v| v.starts_with("True")) {
+        return Err(ferr(path, "fortran_order arrays are not supported; save in C order"));
+    }
+    let shape_txt = field("shape").ok_or_else(|| ferr(path, "header has no 'shape'"))?;
+    let close = shape_txt.find(')').ok_or_else(|| ferr(path, "bad shape"))?;
+    let shape: Vec<usize> = shape_txt[1..close]
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse::<usize>().map_err(|_| ferr(path, format!("bad shape entry '{s}'"))))
+        .collect::<Result<_, _>>()?;
+    let n: usize = shape.iter().product();
+    let body = &bytes[hstart + hlen..];
+    let width = if wide { 8 } else { 4 };
+    if body.len() != n * width {
+        return Err(ferr(path, format!("shape {shape:?} needs {} bytes of data, file has {}", n * width, body.len())));
+    }
+    let data = if wide {
+        body.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")) as f32).collect()
+    } else {
+        body.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect()
+    };
+    Ok((shape, data))
+}
