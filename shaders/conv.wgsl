@@ -299,6 +299,11 @@ fn fx_store_all(acc: ptr<function, array<vec4<f32>, 16>>, co0: u32, idx0: u32, c
 
 // conv3x3_fast: 3x3, stride 1, pad 1, w % 4 == 0 (so oh = h, ow = w).
 // nseg = ceil(w/8), nob = ceil(o/8), opad = 8*nob.
+// Measured on lavapipe (Mesa 25): the tap-row loop must keep a runtime trip count
+// (p.k, = 3): with a constant bound NIR unrolls it and the straight-line body is up
+// to 2x slower (register spills); the boundary rows use `continue` (faster than
+// select-masked loads); 16 named accumulators and all six weight vec4s of a row
+// loaded before the multiply-adds gave about +15% over the array-of-accumulators form.
 @compute @workgroup_size(WG)
 fn conv3x3_fast(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let pos = wid.x * WG + lid;
@@ -308,33 +313,112 @@ fn conv3x3_fast(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
     let ob = wid.y;
     let n = wid.z;
     let w4 = p.w / 4u;
-    let x0 = seg * 8u;
-    let has2 = x0 + 4u < p.w;
-    let hasl = x0 > 0u;
-    let hasr = x0 + 8u < p.w;
+    let has2 = seg * 8u + 4u < p.w;
+    let hasl = seg > 0u;
+    let hasr = seg * 8u + 8u < p.w;
     let opad4 = p.opad / 4u;
-    var acc: array<vec4<f32>, 16>;
+    var a0 = vec4<f32>(0.0);
+    var a1 = vec4<f32>(0.0);
+    var a2 = vec4<f32>(0.0);
+    var a3 = vec4<f32>(0.0);
+    var a4 = vec4<f32>(0.0);
+    var a5 = vec4<f32>(0.0);
+    var a6 = vec4<f32>(0.0);
+    var a7 = vec4<f32>(0.0);
+    var a8 = vec4<f32>(0.0);
+    var a9 = vec4<f32>(0.0);
+    var a10 = vec4<f32>(0.0);
+    var a11 = vec4<f32>(0.0);
+    var a12 = vec4<f32>(0.0);
+    var a13 = vec4<f32>(0.0);
+    var a14 = vec4<f32>(0.0);
+    var a15 = vec4<f32>(0.0);
     for (var c = 0u; c < p.c; c += 1u) {
         let xc = (n * p.c + c) * p.h;
-        let wc = c * 9u * opad4 + ob * 2u;
-        for (var ky = 0u; ky < 3u; ky += 1u) {
+        for (var ky = 0u; ky < p.k; ky += 1u) {
             let iy = i32(oy + ky) - 1;
             if (iy < 0 || iy >= i32(p.h)) { continue; }
+            let wk = (c * 9u + ky * 3u) * opad4 + ob * 2u;
             let xb = (xc + u32(iy)) * w4 + seg * 2u;
-            // Unconditional loads (indices stay inside the buffer or are clamped
-            // by the bounds checks), masked with select: no branches here.
-            let xa = fx_x[xb];
-            let xv = select(vec4<f32>(0.0), fx_x[xb + 1u], has2);
+            // Unconditional loads (indices stay inside the buffer or are clamped by
+            // the bounds checks), masked with select.
+            let x0 = fx_x[xb];
+            let x1 = select(vec4<f32>(0.0), fx_x[xb + 1u], has2);
             let lft = select(0.0, fx_x[max(xb, 1u) - 1u].w, hasl);
             let rgt = select(0.0, fx_x[xb + 2u].x, hasr);
-            let wk = wc + ky * 3u * opad4;
-            mac8(&acc, fx_w[wk], fx_w[wk + 1u], vec4<f32>(lft, xa.xyz), vec4<f32>(xa.w, xv.xyz));
-            mac8(&acc, fx_w[wk + opad4], fx_w[wk + opad4 + 1u], xa, xv);
-            mac8(&acc, fx_w[wk + 2u * opad4], fx_w[wk + 2u * opad4 + 1u], vec4<f32>(xa.yzw, xv.x), vec4<f32>(xv.yzw, rgt));
+            let s00 = vec4<f32>(lft, x0.xyz);
+            let s01 = vec4<f32>(x0.w, x1.xyz);
+            let s10 = x0;
+            let s11 = x1;
+            let s20 = vec4<f32>(x0.yzw, x1.x);
+            let s21 = vec4<f32>(x1.yzw, rgt);
+            let w00 = fx_w[wk + 0u * opad4 + 0u];
+            let w01 = fx_w[wk + 0u * opad4 + 1u];
+            let w10 = fx_w[wk + 1u * opad4 + 0u];
+            let w11 = fx_w[wk + 1u * opad4 + 1u];
+            let w20 = fx_w[wk + 2u * opad4 + 0u];
+            let w21 = fx_w[wk + 2u * opad4 + 1u];
+            a0 = fma(vec4<f32>(w00.x), s00, a0);
+            a1 = fma(vec4<f32>(w00.x), s01, a1);
+            a2 = fma(vec4<f32>(w00.y), s00, a2);
+            a3 = fma(vec4<f32>(w00.y), s01, a3);
+            a4 = fma(vec4<f32>(w00.z), s00, a4);
+            a5 = fma(vec4<f32>(w00.z), s01, a5);
+            a6 = fma(vec4<f32>(w00.w), s00, a6);
+            a7 = fma(vec4<f32>(w00.w), s01, a7);
+            a8 = fma(vec4<f32>(w01.x), s00, a8);
+            a9 = fma(vec4<f32>(w01.x), s01, a9);
+            a10 = fma(vec4<f32>(w01.y), s00, a10);
+            a11 = fma(vec4<f32>(w01.y), s01, a11);
+            a12 = fma(vec4<f32>(w01.z), s00, a12);
+            a13 = fma(vec4<f32>(w01.z), s01, a13);
+            a14 = fma(vec4<f32>(w01.w), s00, a14);
+            a15 = fma(vec4<f32>(w01.w), s01, a15);
+            a0 = fma(vec4<f32>(w10.x), s10, a0);
+            a1 = fma(vec4<f32>(w10.x), s11, a1);
+            a2 = fma(vec4<f32>(w10.y), s10, a2);
+            a3 = fma(vec4<f32>(w10.y), s11, a3);
+            a4 = fma(vec4<f32>(w10.z), s10, a4);
+            a5 = fma(vec4<f32>(w10.z), s11, a5);
+            a6 = fma(vec4<f32>(w10.w), s10, a6);
+            a7 = fma(vec4<f32>(w10.w), s11, a7);
+            a8 = fma(vec4<f32>(w11.x), s10, a8);
+            a9 = fma(vec4<f32>(w11.x), s11, a9);
+            a10 = fma(vec4<f32>(w11.y), s10, a10);
+            a11 = fma(vec4<f32>(w11.y), s11, a11);
+            a12 = fma(vec4<f32>(w11.z), s10, a12);
+            a13 = fma(vec4<f32>(w11.z), s11, a13);
+            a14 = fma(vec4<f32>(w11.w), s10, a14);
+            a15 = fma(vec4<f32>(w11.w), s11, a15);
+            a0 = fma(vec4<f32>(w20.x), s20, a0);
+            a1 = fma(vec4<f32>(w20.x), s21, a1);
+            a2 = fma(vec4<f32>(w20.y), s20, a2);
+            a3 = fma(vec4<f32>(w20.y), s21, a3);
+            a4 = fma(vec4<f32>(w20.z), s20, a4);
+            a5 = fma(vec4<f32>(w20.z), s21, a5);
+            a6 = fma(vec4<f32>(w20.w), s20, a6);
+            a7 = fma(vec4<f32>(w20.w), s21, a7);
+            a8 = fma(vec4<f32>(w21.x), s20, a8);
+            a9 = fma(vec4<f32>(w21.x), s21, a9);
+            a10 = fma(vec4<f32>(w21.y), s20, a10);
+            a11 = fma(vec4<f32>(w21.y), s21, a11);
+            a12 = fma(vec4<f32>(w21.z), s20, a12);
+            a13 = fma(vec4<f32>(w21.z), s21, a13);
+            a14 = fma(vec4<f32>(w21.w), s20, a14);
+            a15 = fma(vec4<f32>(w21.w), s21, a15);
         }
     }
     let cs = p.h * w4;
-    fx_store_all(&acc, ob * 8u, ((n * p.o + ob * 8u) * p.h + oy) * w4 + seg * 2u, cs, has2);
+    let co0 = ob * 8u;
+    let idx0 = ((n * p.o + co0) * p.h + oy) * w4 + seg * 2u;
+    fx_store(co0 + 0u, idx0 + 0u * cs, has2, a0, a1);
+    fx_store(co0 + 1u, idx0 + 1u * cs, has2, a2, a3);
+    fx_store(co0 + 2u, idx0 + 2u * cs, has2, a4, a5);
+    fx_store(co0 + 3u, idx0 + 3u * cs, has2, a6, a7);
+    fx_store(co0 + 4u, idx0 + 4u * cs, has2, a8, a9);
+    fx_store(co0 + 5u, idx0 + 5u * cs, has2, a10, a11);
+    fx_store(co0 + 6u, idx0 + 6u * cs, has2, a12, a13);
+    fx_store(co0 + 7u, idx0 + 7u * cs, has2, a14, a15);
 }
 
 // down2x2_fast: 2x2, stride 2, pad 0, w == 2*ow, ow % 4 == 0, h >= 2*oh.
