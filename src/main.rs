@@ -22,6 +22,15 @@ struct Cli {
 enum Cmd {
     /// Print the adapter, backend, driver and the limits that matter.
     Info,
+    /// Check a dataset (the format of the README's "Dataset format"): reports
+    /// every problem with its file and field; exits non-zero on any.
+    Validate {
+        /// The dataset's top directory (the one with dataset.json).
+        dir: std::path::PathBuf,
+        /// Read PNG headers only (faster; misses truncated image data).
+        #[arg(long)]
+        quick: bool,
+    },
     /// Benchmarks.
     Bench {
         #[command(subcommand)]
@@ -47,6 +56,22 @@ enum BenchCmd {
         #[arg(long)]
         torch: Option<String>,
     },
+    /// Crops per second of the data loader (PNG decode + virtual-camera warp,
+    /// cached augment warps on the CPU and on the GPU).
+    Crops {
+        /// Dataset directory; default: a synthetic dataset in a temporary directory.
+        #[arg(long)]
+        dir: Option<std::path::PathBuf>,
+        /// Crop side S.
+        #[arg(long, default_value_t = 64)]
+        size: usize,
+        /// Samples per batch (a multiple of 4).
+        #[arg(long, default_value_t = 16)]
+        batch: usize,
+        /// Timed batches.
+        #[arg(long, default_value_t = 50)]
+        batches: usize,
+    },
 }
 
 fn main() {
@@ -66,6 +91,11 @@ fn run(cli: Cli) -> Result<()> {
         }
         Cmd::Bench { what: BenchCmd::Kernels { shapes, reps, filter, torch } } => {
             bench_kernels(&req, &shapes, reps, filter.as_deref(), torch.as_deref())?;
+        }
+        Cmd::Validate { dir, quick } => geoaware::data::validate::run_validate(&dir, quick)?,
+        Cmd::Bench { what: BenchCmd::Crops { dir, size, batch, batches } } => {
+            let gpu = Gpu::new(&req).ok();
+            geoaware::data::loader::run_bench(dir.as_deref(), size, batch, batches, gpu.as_ref())?;
         }
     }
     Ok(())

@@ -81,6 +81,10 @@ pub struct DatasetInfo {
     pub source: String,
 }
 
+/// Optional `boxes.json` of a sequence: per camera name, one pixel box
+/// `[x0, y0, x1, y1]` per frame (x right, y down, `x0 < x1`, `y0 < y1`).
+pub type BoxesJson = std::collections::BTreeMap<String, Vec<[f64; 4]>>;
+
 /// The 17-joint Human3.6M skeleton used everywhere (index = position).
 pub const JOINTS: [&str; 17] = [
     "pelvis",

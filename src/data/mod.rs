@@ -2,3 +2,9 @@
 //! cameras, augmentation, triplet sampler, label subsets, cache).
 
 pub mod format;
+pub mod camera;
+pub mod crop;
+pub mod fixture;
+pub mod loader;
+pub mod sampler;
+pub mod validate;

@@ -1,0 +1,194 @@
+//! What to load: the triplet sampler of SPEC section 1, label subsets and the
+//! deterministic test iterator.
+
+use super::crop::Aug;
+use super::loader::Dataset;
+use crate::rng::Rng;
+
+/// One image of a dataset: sequence index (dataset.json order), camera index
+/// (cameras.json order) and frame index.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Item {
+    pub seq: usize,
+    pub cam: usize,
+    pub frame: usize,
+}
+
+/// An item with its augmentation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sample {
+    pub item: Item,
+    pub aug: Aug,
+}
+
+/// Draws batches of triplet groups (SPEC section 1). A group is 4 samples of
+/// one sequence, in this order: `(t, cam a)`, `(t, cam b)`, `(t', cam c)`,
+/// `(t', cam d)` with `a != b`, `c != d` and `t != t'`; the cameras at `t'` are
+/// drawn independently of those at `t`. A batch is `batch / 4` groups. Sequences
+/// are drawn in proportion to their frame counts; each sample gets its own
+/// in-plane rotation (uniform in +/- `rotate_deg`) and scale (`exp(u)`, u uniform
+/// in +/- `scale_jitter`). Seeded: the same seed gives the same batches.
+#[derive(Clone, Debug)]
+pub struct TripletSampler {
+    seqs: Vec<(usize, usize, usize)>,
+    cumulative: Vec<usize>,
+    batch: usize,
+    rotate_deg: f64,
+    scale_jitter: f64,
+    rng: Rng,
+}
+
+impl TripletSampler {
+    /// `seqs`: indices of the sequences to draw from (those with fewer than 2
+    /// frames or 2 cameras are skipped). `Err` when `batch` is not a positive
+    /// multiple of 4 or no sequence is usable.
+    pub fn new(
+        ds: &Dataset,
+        seqs: Vec<usize>,
+        batch: usize,
+        rotate_deg: f64,
+        scale_jitter: f64,
+        seed: u64,
+    ) -> Result<TripletSampler, String> {
+        if batch == 0 || batch % 4 != 0 {
+            return Err(format!("batch size {batch} is not a positive multiple of 4 (a group is 2 cameras x 2 frames)"));
+        }
+        let usable: Vec<(usize, usize, usize)> = seqs
+            .iter()
+            .filter_map(|&i| ds.sequences.get(i).map(|s| (i, s.frames, s.cameras.len())))
+            .filter(|&(_, f, c)| f >= 2 && c >= 2)
+            .collect();
+        if usable.is_empty() {
+            return Err("no sequence with at least 2 frames and 2 cameras to sample triplets from".into());
+        }
+        let mut acc = 0;
+        let cumulative = usable
+            .iter()
+            .map(|&(_, f, _)| {
+                acc += f;
+                acc
+            })
+            .collect();
+        Ok(TripletSampler { seqs: usable, cumulative, batch, rotate_deg, scale_jitter, rng: Rng::new(seed) })
+    }
+
+    fn aug(&mut self) -> Aug {
+        let theta = self.rng.range(-self.rotate_deg, self.rotate_deg).to_radians();
+        let scale = self.rng.range(-self.scale_jitter, self.scale_jitter).exp();
+        Aug { theta, scale }
+    }
+
+    fn two_distinct(&mut self, n: usize) -> (usize, usize) {
+        let a = self.rng.below(n);
+        let b = (a + 1 + self.rng.below(n - 1)) % n;
+        (a, b)
+    }
+
+    /// The next batch (`batch` samples, whole groups).
+    pub fn next_batch(&mut self) -> Vec<Sample> {
+        let mut out = Vec::with_capacity(self.batch);
+        let total = *self.cumulative.last().unwrap_or(&1);
+        for _ in 0..self.batch / 4 {
+            let r = self.rng.below(total);
+            let k = self.cumulative.partition_point(|&c| c <= r);
+            let (seq, frames, cams) = self.seqs[k.min(self.seqs.len() - 1)];
+            let (t, t2) = self.two_distinct(frames);
+            for frame in [t, t2] {
+                let (a, b) = self.two_distinct(cams);
+                for cam in [a, b] {
+                    let aug = self.aug();
+                    out.push(Sample { item: Item { seq, cam, frame }, aug });
+                }
+            }
+        }
+        out
+    }
+}
+
+/// Every (sequence, frame, camera) of `seqs`, in order: sequences as given,
+/// frames `0, stride, 2 stride, ...`, then cameras (e.g. `stride = 5` turns 50
+/// fps into 10 fps).
+pub fn test_items<'a>(ds: &'a Dataset, seqs: &'a [usize], stride: usize) -> impl Iterator<Item = Item> + 'a {
+    let stride = stride.max(1);
+    seqs.iter().filter_map(move |&seq| ds.sequences.get(seq).map(|s| (seq, s))).flat_map(move |(seq, s)| {
+        (0..s.frames).step_by(stride).flat_map(move |frame| (0..s.cameras.len()).map(move |cam| Item { seq, cam, frame }))
+    })
+}
+
+/// One term of a label subset: a subject and the percentage of its frames.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LabelTerm {
+    pub subject: String,
+    pub percent: f64,
+}
+
+/// Parses `S1,S5` (all frames of S1 and S5) or `S1:10%` (10 % of S1's frames),
+/// terms separated by commas, e.g. `S1:50%,S5`.
+pub fn parse_label_spec(spec: &str) -> Result<Vec<LabelTerm>, String> {
+    let mut out = Vec::new();
+    for term in spec.split(',').map(str::trim).filter(|t| !t.is_empty()) {
+        let (subject, percent) = match term.split_once(':') {
+            None => (term, 100.0),
+            Some((s, p)) => {
+                let num = p.trim().strip_suffix('%').ok_or_else(|| {
+                    format!("label subset '{term}': write a percentage with '%', e.g. {}:10%", s.trim())
+                })?;
+                let v: f64 = num
+                    .trim()
+                    .parse()
+                    .map_err(|_| format!("label subset '{term}': '{num}' is not a number"))?;
+                if !(v > 0.0 && v <= 100.0) {
+                    return Err(format!("label subset '{term}': the percentage must be in (0, 100]"));
+                }
+                (s.trim(), v)
+            }
+        };
+        if subject.is_empty() {
+            return Err(format!("label subset '{term}': no subject name"));
+        }
+        out.push(LabelTerm { subject: subject.to_string(), percent });
+    }
+    if out.is_empty() {
+        return Err("empty label subset; write e.g. S1,S5 or S1:10%".into());
+    }
+    Ok(out)
+}
+
+fn fnv(s: &str) -> u64 {
+    s.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| (h ^ b as u64).wrapping_mul(0x0100_0000_01b3))
+}
+
+/// The labelled frames `(sequence, frame)` of a label subset (all cameras of a
+/// labelled frame carry its label), sorted. A percentage keeps
+/// `max(1, round(p / 100 * n))` of the subject's `n` frames, the first ones of a
+/// permutation seeded by `seed` and the subject's name, so the result depends
+/// only on (seed, subject, p) and smaller percentages are subsets of larger ones.
+pub fn label_subset(ds: &Dataset, spec: &str, seed: u64) -> Result<Vec<(usize, usize)>, String> {
+    let terms = parse_label_spec(spec)?;
+    let mut out = Vec::new();
+    for t in &terms {
+        let frames: Vec<(usize, usize)> = ds
+            .sequences
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.subject == t.subject)
+            .flat_map(|(i, s)| (0..s.frames).map(move |f| (i, f)))
+            .collect();
+        if frames.is_empty() {
+            let known: Vec<&str> = ds.info.subjects.iter().map(|s| s.name.as_str()).collect();
+            return Err(format!("label subset: subject '{}' has no frames (subjects: {})", t.subject, known.join(", ")));
+        }
+        let n = frames.len();
+        let k = ((t.percent / 100.0 * n as f64).round() as usize).clamp(1, n);
+        let mut perm: Vec<usize> = (0..n).collect();
+        let mut rng = Rng::new(seed ^ fnv(&t.subject));
+        for i in 0..k {
+            let j = i + rng.below(n - i);
+            perm.swap(i, j);
+        }
+        out.extend(perm[..k].iter().map(|&i| frames[i]));
+    }
+    out.sort_unstable();
+    out.dedup();
+    Ok(out)
+}
