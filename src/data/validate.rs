@@ -133,7 +133,7 @@ pub fn validate_with(dir: &Path, opts: &ValidateOptions) -> Report {
     let info: DatasetInfo = match format::read_json(&info_path) {
         Ok(i) => i,
         Err(e) => {
-            cx.bad(&info_path, "(parse)", format!("cannot parse: {e}"));
+            cx.bad(&info_path, "(parse)", format!("cannot parse: {}", fe_msg(e)));
             return cx.r;
         }
     };
@@ -162,6 +162,13 @@ pub fn validate_with(dir: &Path, opts: &ValidateOptions) -> Report {
         cx.r.problems.push(p);
     }
     cx.r
+}
+
+/// The message of a format error without its path (the problem names the file).
+fn fe_msg(e: format::FormatError) -> String {
+    match e {
+        format::FormatError::File { message, .. } => message,
+    }
 }
 
 fn safe_name(s: &str) -> bool {
@@ -276,7 +283,7 @@ fn check_camera(cx: &mut Ctx, p: &Path, i: usize, c: &CameraJson) -> bool {
             ok = false;
         }
         let d = det(r);
-        if (d - 1.0).abs() > ROTATION_TOL {
+        if e <= ROTATION_TOL && (d - 1.0).abs() > ROTATION_TOL {
             cx.bad(p, f("R"), format!("{who}: det R = {d:.6} but a rotation has det 1 (a reflection? flip one axis of the camera)"));
             ok = false;
         }
@@ -309,7 +316,11 @@ fn check_sequence(cx: &mut Ctx, sdir: &Path, frames: usize, images: &mut Vec<Ima
         match format::read_json(&cpath) {
             Ok(c) => Some(c),
             Err(e) => {
-                cx.bad(&cpath, "(parse)", format!("cannot parse: {e}"));
+                cx.bad(&cpath, "(parse)", format!("cannot parse: {}", fe_msg(e)));
+                // Still check the frames of the cameras whose name and size can be read.
+                for c in lenient_cameras(&cpath) {
+                    check_frames(cx, sdir, &c, frames, images);
+                }
                 None
             }
         }
@@ -348,6 +359,29 @@ fn check_sequence(cx: &mut Ctx, sdir: &Path, frames: usize, images: &mut Vec<Ima
     }
     let boxes = check_boxes(cx, sdir, cams.as_deref(), frames);
     check_poses(cx, sdir, frames, &usable, boxes);
+}
+
+/// Cameras of an invalid cameras.json whose `name`, `width` and `height` can
+/// still be read (K, R, t left as identity / zero; used only to check frames).
+fn lenient_cameras(p: &Path) -> Vec<CameraJson> {
+    let Ok(text) = std::fs::read_to_string(p) else { return Vec::new() };
+    let Ok(serde_json::Value::Array(list)) = serde_json::from_str::<serde_json::Value>(&text) else { return Vec::new() };
+    list.iter()
+        .filter_map(|v| {
+            let name = v.get("name")?.as_str()?.to_string();
+            let width = u32::try_from(v.get("width")?.as_u64()?).ok()?;
+            let height = u32::try_from(v.get("height")?.as_u64()?).ok()?;
+            safe_name(&name).then(|| CameraJson {
+                name,
+                width,
+                height,
+                k: super::camera::IDENTITY,
+                r: super::camera::IDENTITY,
+                t: [0.0; 3],
+                dist: Vec::new(),
+            })
+        })
+        .collect()
 }
 
 fn check_frames(cx: &mut Ctx, sdir: &Path, c: &CameraJson, frames: usize, images: &mut Vec<ImageJob>) {
@@ -417,7 +451,7 @@ fn check_boxes(cx: &mut Ctx, sdir: &Path, cams: Option<&[CameraJson]>, frames: u
     let b: BoxesJson = match format::read_json(&p) {
         Ok(b) => b,
         Err(e) => {
-            cx.bad(&p, "(parse)", format!("cannot parse: {e} (expected {{\"camera\": [[x0, y0, x1, y1], ...one per frame]}})"));
+            cx.bad(&p, "(parse)", format!("cannot parse: {} (expected {{\"camera\": [[x0, y0, x1, y1], ...one per frame]}})", fe_msg(e)));
             return false;
         }
     };
@@ -454,7 +488,7 @@ fn check_poses(cx: &mut Ctx, sdir: &Path, frames: usize, cams: &[CameraJson], bo
     let (shape, data) = match format::read_npy_f32(&p) {
         Ok(x) => x,
         Err(e) => {
-            cx.bad(&p, "(parse)", format!("cannot read: {e}"));
+            cx.bad(&p, "(parse)", format!("cannot read: {}", fe_msg(e)));
             return;
         }
     };
