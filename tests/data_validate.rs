@@ -32,9 +32,10 @@ fn edit_json(path: &Path, f: impl FnOnce(&mut serde_json::Value)) {
 #[track_caller]
 fn expect(r: &Report, file: &str, field: &str, msg: &str) {
     assert!(!r.ok(), "expected problems, got none: {}", r.summary());
-    let hit = r.problems.iter().any(|p| {
-        p.file.replace('\\', "/").ends_with(file) && p.field.contains(field) && p.message.contains(msg)
-    });
+    let hit = r
+        .problems
+        .iter()
+        .any(|p| p.file.replace('\\', "/").ends_with(file) && p.field.contains(field) && p.message.contains(msg));
     let all: Vec<String> = r.problems.iter().map(|p| p.to_string()).collect();
     assert!(hit, "no problem with file *{file}, field ~{field}, message ~{msg}; got:\n{}", all.join("\n"));
 }
@@ -61,7 +62,8 @@ fn bad_rotation_is_rejected() {
         v[0]["R"][0][0] = serde_json::json!(v[0]["R"][0][0].as_f64().unwrap() * 1.01);
         // Camera 1: a reflection (orthonormal, det -1).
         let row = v[1]["R"][2].clone();
-        v[1]["R"][2] = serde_json::json!(row.as_array().unwrap().iter().map(|x| -x.as_f64().unwrap()).collect::<Vec<_>>());
+        v[1]["R"][2] =
+            serde_json::json!(row.as_array().unwrap().iter().map(|x| -x.as_f64().unwrap()).collect::<Vec<_>>());
     });
     let r = validate(&dir);
     expect(&r, "S1/walk/cameras.json", "[0].R", "orthonormal");
@@ -250,4 +252,3 @@ fn the_cli_exits_non_zero_and_names_the_file() {
     assert!(String::from_utf8_lossy(&out.stderr).starts_with("error:"));
     done(dir);
 }
-

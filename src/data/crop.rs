@@ -305,7 +305,8 @@ pub fn warp_normalised(src: &[u8], sw: usize, sh: usize, h: &M3, d: usize, lut: 
             let (x0, y0) = (xs.floor(), ys.floor());
             let (lx, ly) = ((xs - x0) as f32, (ys - y0) as f32);
             let idx = |ix: f64, iy: f64| -> Option<usize> {
-                (ix >= 0.0 && iy >= 0.0 && ix < sw as f64 && iy < sh as f64).then(|| (iy as usize * sw + ix as usize) * 3)
+                (ix >= 0.0 && iy >= 0.0 && ix < sw as f64 && iy < sh as f64)
+                    .then(|| (iy as usize * sw + ix as usize) * 3)
             };
             let taps = [idx(x0, y0), idx(x0 + 1.0, y0), idx(x0, y0 + 1.0), idx(x0 + 1.0, y0 + 1.0)];
             let wts = [(1.0 - lx) * (1.0 - ly), lx * (1.0 - ly), (1.0 - lx) * ly, lx * ly];

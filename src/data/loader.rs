@@ -222,8 +222,10 @@ impl Loader {
     }
 
     fn seq_cam(&self, it: Item) -> Result<(&Sequence, &Camera)> {
-        let s = self.dataset.sequences.get(it.seq).ok_or_else(|| DataError::Usage(format!("no sequence {}", it.seq)))?;
-        let c = s.cameras.get(it.cam).ok_or_else(|| DataError::Usage(format!("{}: no camera {}", s.label(), it.cam)))?;
+        let s =
+            self.dataset.sequences.get(it.seq).ok_or_else(|| DataError::Usage(format!("no sequence {}", it.seq)))?;
+        let c =
+            s.cameras.get(it.cam).ok_or_else(|| DataError::Usage(format!("{}: no camera {}", s.label(), it.cam)))?;
         if it.frame >= s.frames {
             return Err(DataError::Usage(format!("{}: no frame {} ({} frames)", s.label(), it.frame, s.frames)));
         }
@@ -389,18 +391,7 @@ impl GpuCropper {
         let backgrounds = gpu.tensor("crop_backgrounds", &[b, 3, s, s])?;
         let k1 = crate::ops::warp::warp_homography(gpu, &src_img, &homs, &images, 0.0)?;
         let k2 = crate::ops::warp::warp_homography(gpu, &src_bg, &homs, &backgrounds, 0.0)?;
-        Ok(GpuCropper {
-            b,
-            p,
-            s,
-            src_img,
-            src_bg,
-            homs,
-            images,
-            backgrounds,
-            kernels: [k1, k2],
-            lut: crop::norm_lut(),
-        })
+        Ok(GpuCropper { b, p, s, src_img, src_bg, homs, images, backgrounds, kernels: [k1, k2], lut: crop::norm_lut() })
     }
 
     /// Uploads `b` prepared crops and their augmentation homographies.
@@ -562,7 +553,9 @@ pub fn run_bench(dir: Option<&Path>, size: usize, batch: usize, batches: usize, 
     }
     println!("| training demand at {batch} samples/step, 5-10 steps/s | {}-{} |", 5 * batch, 10 * batch);
     println!("(a sample = one image crop + its background crop)");
-    if dir.starts_with(std::env::temp_dir()) && dir.file_name().is_some_and(|n| n.to_string_lossy().starts_with("geoaware-bench-crops-")) {
+    if dir.starts_with(std::env::temp_dir())
+        && dir.file_name().is_some_and(|n| n.to_string_lossy().starts_with("geoaware-bench-crops-"))
+    {
         let _ = std::fs::remove_dir_all(&dir);
     }
     Ok(())

@@ -51,7 +51,9 @@ impl TripletSampler {
         seed: u64,
     ) -> Result<TripletSampler, String> {
         if batch == 0 || batch % 4 != 0 {
-            return Err(format!("batch size {batch} is not a positive multiple of 4 (a group is 2 cameras x 2 frames)"));
+            return Err(format!(
+                "batch size {batch} is not a positive multiple of 4 (a group is 2 cameras x 2 frames)"
+            ));
         }
         let usable: Vec<(usize, usize, usize)> = seqs
             .iter()
@@ -111,7 +113,9 @@ impl TripletSampler {
 pub fn test_items<'a>(ds: &'a Dataset, seqs: &'a [usize], stride: usize) -> impl Iterator<Item = Item> + 'a {
     let stride = stride.max(1);
     seqs.iter().filter_map(move |&seq| ds.sequences.get(seq).map(|s| (seq, s))).flat_map(move |(seq, s)| {
-        (0..s.frames).step_by(stride).flat_map(move |frame| (0..s.cameras.len()).map(move |cam| Item { seq, cam, frame }))
+        (0..s.frames)
+            .step_by(stride)
+            .flat_map(move |frame| (0..s.cameras.len()).map(move |cam| Item { seq, cam, frame }))
     })
 }
 
@@ -133,10 +137,8 @@ pub fn parse_label_spec(spec: &str) -> Result<Vec<LabelTerm>, String> {
                 let num = p.trim().strip_suffix('%').ok_or_else(|| {
                     format!("label subset '{term}': write a percentage with '%', e.g. {}:10%", s.trim())
                 })?;
-                let v: f64 = num
-                    .trim()
-                    .parse()
-                    .map_err(|_| format!("label subset '{term}': '{num}' is not a number"))?;
+                let v: f64 =
+                    num.trim().parse().map_err(|_| format!("label subset '{term}': '{num}' is not a number"))?;
                 if !(v > 0.0 && v <= 100.0) {
                     return Err(format!("label subset '{term}': the percentage must be in (0, 100]"));
                 }
@@ -176,7 +178,11 @@ pub fn label_subset(ds: &Dataset, spec: &str, seed: u64) -> Result<Vec<(usize, u
             .collect();
         if frames.is_empty() {
             let known: Vec<&str> = ds.info.subjects.iter().map(|s| s.name.as_str()).collect();
-            return Err(format!("label subset: subject '{}' has no frames (subjects: {})", t.subject, known.join(", ")));
+            return Err(format!(
+                "label subset: subject '{}' has no frames (subjects: {})",
+                t.subject,
+                known.join(", ")
+            ));
         }
         let n = frames.len();
         let k = ((t.percent / 100.0 * n as f64).round() as usize).clamp(1, n);

@@ -127,7 +127,11 @@ pub fn validate_with(dir: &Path, opts: &ValidateOptions) -> Report {
         return cx.r;
     }
     if !info_path.is_file() {
-        cx.bad(&info_path, "(file)", "missing; every dataset has a dataset.json at its top (see the README, Dataset format)");
+        cx.bad(
+            &info_path,
+            "(file)",
+            "missing; every dataset has a dataset.json at its top (see the README, Dataset format)",
+        );
         return cx.r;
     }
     let info: DatasetInfo = match format::read_json(&info_path) {
@@ -180,7 +184,11 @@ fn check_info(cx: &mut Ctx, p: &Path, info: &DatasetInfo) {
         cx.bad(p, "format", format!("'{}' is not a known format; expected '{FORMAT_NAME}'", info.format));
     }
     if info.version != FORMAT_VERSION {
-        cx.bad(p, "version", format!("version {} is not supported; this geoaware reads version {FORMAT_VERSION}", info.version));
+        cx.bad(
+            p,
+            "version",
+            format!("version {} is not supported; this geoaware reads version {FORMAT_VERSION}", info.version),
+        );
     }
     if info.units != "mm" {
         cx.bad(p, "units", format!("'{}': positions must be in millimetres, write \"mm\"", info.units));
@@ -189,12 +197,20 @@ fn check_info(cx: &mut Ctx, p: &Path, info: &DatasetInfo) {
         cx.bad(
             p,
             "joints",
-            format!("must be the 17 Human3.6M joints in this order: {} (got {} joints)", JOINTS.join(", "), info.joints.len()),
+            format!(
+                "must be the 17 Human3.6M joints in this order: {} (got {} joints)",
+                JOINTS.join(", "),
+                info.joints.len()
+            ),
         );
     }
     for (i, b) in info.bones.iter().enumerate() {
         if b[0] >= info.joints.len() || b[1] >= info.joints.len() || b[0] == b[1] {
-            cx.bad(p, format!("bones[{i}]"), format!("{b:?} is not a pair of two different joint indices < {}", info.joints.len()));
+            cx.bad(
+                p,
+                format!("bones[{i}]"),
+                format!("{b:?} is not a pair of two different joint indices < {}", info.joints.len()),
+            );
         }
     }
     if info.subjects.is_empty() {
@@ -259,7 +275,11 @@ fn check_camera(cx: &mut Ctx, p: &Path, i: usize, c: &CameraJson) -> bool {
         ok = false;
     } else {
         if k[1][0] != 0.0 || k[2][0] != 0.0 || k[2][1] != 0.0 {
-            cx.bad(p, f("K"), format!("{who}: K must be upper-triangular [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got {k:?}"));
+            cx.bad(
+                p,
+                f("K"),
+                format!("{who}: K must be upper-triangular [[fx, s, cx], [0, fy, cy], [0, 0, 1]], got {k:?}"),
+            );
             ok = false;
         }
         if (k[2][2] - 1.0).abs() > 1e-9 {
@@ -267,7 +287,11 @@ fn check_camera(cx: &mut Ctx, p: &Path, i: usize, c: &CameraJson) -> bool {
             ok = false;
         }
         if !(k[0][0] > 0.0 && k[1][1] > 0.0) {
-            cx.bad(p, f("K"), format!("{who}: focal lengths K[0][0] = {} and K[1][1] = {} must be positive", k[0][0], k[1][1]));
+            cx.bad(
+                p,
+                f("K"),
+                format!("{who}: focal lengths K[0][0] = {} and K[1][1] = {} must be positive", k[0][0], k[1][1]),
+            );
             ok = false;
         }
     }
@@ -284,7 +308,11 @@ fn check_camera(cx: &mut Ctx, p: &Path, i: usize, c: &CameraJson) -> bool {
         }
         let d = det(r);
         if e <= ROTATION_TOL && (d - 1.0).abs() > ROTATION_TOL {
-            cx.bad(p, f("R"), format!("{who}: det R = {d:.6} but a rotation has det 1 (a reflection? flip one axis of the camera)"));
+            cx.bad(
+                p,
+                f("R"),
+                format!("{who}: det R = {d:.6} but a rotation has det 1 (a reflection? flip one axis of the camera)"),
+            );
             ok = false;
         }
     }
@@ -293,9 +321,20 @@ fn check_camera(cx: &mut Ctx, p: &Path, i: usize, c: &CameraJson) -> bool {
         ok = false;
     }
     if !matches!(c.dist.len(), 0 | 4 | 5 | 8) || c.dist.iter().any(|v| !v.is_finite()) {
-        cx.bad(p, f("dist"), format!("{who}: dist must be 0, 4, 5 or 8 finite coefficients (OpenCV order k1 k2 p1 p2 [k3 ...]), got {:?}", c.dist));
+        cx.bad(
+            p,
+            f("dist"),
+            format!(
+                "{who}: dist must be 0, 4, 5 or 8 finite coefficients (OpenCV order k1 k2 p1 p2 [k3 ...]), got {:?}",
+                c.dist
+            ),
+        );
     } else if c.dist.iter().any(|&v| v != 0.0) {
-        cx.warn(p, f("dist"), format!("{who}: non-zero distortion is ignored by the loader; undistort the images first"));
+        cx.warn(
+            p,
+            f("dist"),
+            format!("{who}: non-zero distortion is ignored by the loader; undistort the images first"),
+        );
     }
     ok
 }
@@ -365,7 +404,9 @@ fn check_sequence(cx: &mut Ctx, sdir: &Path, frames: usize, images: &mut Vec<Ima
 /// still be read (K, R, t left as identity / zero; used only to check frames).
 fn lenient_cameras(p: &Path) -> Vec<CameraJson> {
     let Ok(text) = std::fs::read_to_string(p) else { return Vec::new() };
-    let Ok(serde_json::Value::Array(list)) = serde_json::from_str::<serde_json::Value>(&text) else { return Vec::new() };
+    let Ok(serde_json::Value::Array(list)) = serde_json::from_str::<serde_json::Value>(&text) else {
+        return Vec::new();
+    };
     list.iter()
         .filter_map(|v| {
             let name = v.get("name")?.as_str()?.to_string();
@@ -395,7 +436,11 @@ fn check_frames(cx: &mut Ctx, sdir: &Path, c: &CameraJson, frames: usize, images
     if bg.is_file() {
         images.push(job(bg));
     } else {
-        cx.bad(&bg, "background", format!("camera '{}' has no background image (the empty scene, same size as its frames)", c.name));
+        cx.bad(
+            &bg,
+            "background",
+            format!("camera '{}' has no background image (the empty scene, same size as its frames)", c.name),
+        );
     }
     // Missing frames, reported as ranges.
     let mut start: Option<usize> = None;
@@ -406,7 +451,11 @@ fn check_frames(cx: &mut Ctx, sdir: &Path, c: &CameraJson, frames: usize, images
         } else {
             format!("missing frames {a:06}.png .. {b:06}.png ({} files)", b - a + 1)
         };
-        cx.bad(&first, "frames", format!("{msg}; every camera needs frames 000000.png .. {:06}.png", frames.saturating_sub(1)));
+        cx.bad(
+            &first,
+            "frames",
+            format!("{msg}; every camera needs frames 000000.png .. {:06}.png", frames.saturating_sub(1)),
+        );
     };
     for f in 0..frames {
         let p = sdir.join(format::frame_path(&c.name, f));
@@ -430,7 +479,10 @@ fn check_frames(cx: &mut Ctx, sdir: &Path, c: &CameraJson, frames: usize, images
         .filter(|n| n.to_ascii_lowercase().ends_with(".png") && n != "background.png")
         .filter(|n| {
             let stem = &n[..n.len() - 4];
-            !(n.ends_with(".png") && stem.len() == 6 && stem.bytes().all(|b| b.is_ascii_digit()) && stem.parse::<usize>().is_ok_and(|i| i < frames))
+            !(n.ends_with(".png")
+                && stem.len() == 6
+                && stem.bytes().all(|b| b.is_ascii_digit())
+                && stem.parse::<usize>().is_ok_and(|i| i < frames))
         })
         .collect();
     extra.sort();
@@ -451,7 +503,11 @@ fn check_boxes(cx: &mut Ctx, sdir: &Path, cams: Option<&[CameraJson]>, frames: u
     let b: BoxesJson = match format::read_json(&p) {
         Ok(b) => b,
         Err(e) => {
-            cx.bad(&p, "(parse)", format!("cannot parse: {} (expected {{\"camera\": [[x0, y0, x1, y1], ...one per frame]}})", fe_msg(e)));
+            cx.bad(
+                &p,
+                "(parse)",
+                format!("cannot parse: {} (expected {{\"camera\": [[x0, y0, x1, y1], ...one per frame]}})", fe_msg(e)),
+            );
             return false;
         }
     };
@@ -472,7 +528,11 @@ fn check_boxes(cx: &mut Ctx, sdir: &Path, cams: Option<&[CameraJson]>, frames: u
             ok = false;
         }
         if let Some(i) = list.iter().position(|x| !(x.iter().all(|v| v.is_finite()) && x[2] > x[0] && x[3] > x[1])) {
-            cx.bad(&p, format!("{cam}[{i}]"), format!("box {:?} must be finite [x0, y0, x1, y1] with x0 < x1, y0 < y1", list[i]));
+            cx.bad(
+                &p,
+                format!("{cam}[{i}]"),
+                format!("box {:?} must be finite [x0, y0, x1, y1] with x0 < x1, y0 < y1", list[i]),
+            );
             ok = false;
         }
     }
@@ -497,7 +557,11 @@ fn check_poses(cx: &mut Ctx, sdir: &Path, frames: usize, cams: &[CameraJson], bo
         return;
     }
     if shape[0] != frames {
-        cx.bad(&p, "shape", format!("{} poses but dataset.json's frames = {frames} (and {frames} frame files per camera)", shape[0]));
+        cx.bad(
+            &p,
+            "shape",
+            format!("{} poses but dataset.json's frames = {frames} (and {frames} frame files per camera)", shape[0]),
+        );
     }
     let bad: Vec<usize> = (0..data.len()).filter(|&i| !data[i].is_finite()).collect();
     if let Some(&i) = bad.first() {
@@ -505,7 +569,12 @@ fn check_poses(cx: &mut Ctx, sdir: &Path, frames: usize, cams: &[CameraJson], bo
         cx.bad(
             &p,
             format!("[{f}][{j}][{c}]"),
-            format!("{} non-finite value(s) (NaN / inf), first at frame {f}, joint {} ({}), coordinate {c}", bad.len(), j, JOINTS[j]),
+            format!(
+                "{} non-finite value(s) (NaN / inf), first at frame {f}, joint {} ({}), coordinate {c}",
+                bad.len(),
+                j,
+                JOINTS[j]
+            ),
         );
         return;
     }
@@ -534,22 +603,22 @@ fn check_poses(cx: &mut Ctx, sdir: &Path, frames: usize, cams: &[CameraJson], bo
 }
 
 fn check_one_image(j: &ImageJob, decode: bool) -> Option<Problem> {
-    let prob = |field: &str, message: String| Problem { file: j.path.display().to_string(), field: field.into(), message };
+    let prob =
+        |field: &str, message: String| Problem { file: j.path.display().to_string(), field: field.into(), message };
     let bytes = match std::fs::read(&j.path) {
         Ok(b) => b,
         Err(e) => return Some(prob("(file)", format!("cannot read: {e}"))),
     };
     let reader = image::ImageReader::with_format(std::io::Cursor::new(&bytes), image::ImageFormat::Png);
-    let dims = if decode {
-        reader.decode().map(|im| (im.width(), im.height()))
-    } else {
-        reader.into_dimensions()
-    };
+    let dims = if decode { reader.decode().map(|im| (im.width(), im.height())) } else { reader.into_dimensions() };
     match dims {
         Err(e) => Some(prob("(png)", format!("unreadable PNG: {e}"))),
         Ok((w, h)) if (w, h) != (j.width, j.height) => Some(prob(
             "size",
-            format!("image is {w}x{h} but cameras.json gives camera '{}' width x height = {}x{}", j.camera, j.width, j.height),
+            format!(
+                "image is {w}x{h} but cameras.json gives camera '{}' width x height = {}x{}",
+                j.camera, j.width, j.height
+            ),
         )),
         Ok(_) => None,
     }
@@ -558,7 +627,11 @@ fn check_one_image(j: &ImageJob, decode: bool) -> Option<Problem> {
 /// A decoder panic on a malformed file becomes a problem, not a crash.
 fn guarded(j: &ImageJob, decode: bool) -> Option<Problem> {
     std::panic::catch_unwind(|| check_one_image(j, decode)).unwrap_or_else(|_| {
-        Some(Problem { file: j.path.display().to_string(), field: "(png)".into(), message: "unreadable PNG (the decoder failed)".into() })
+        Some(Problem {
+            file: j.path.display().to_string(),
+            field: "(png)".into(),
+            message: "unreadable PNG (the decoder failed)".into(),
+        })
     })
 }
 
