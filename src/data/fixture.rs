@@ -121,10 +121,14 @@ pub fn background(cam: usize, w: u32, h: u32) -> Vec<u8> {
     for y in 0..h as usize {
         for x in 0..w as usize {
             let check = ((x / 8 + y / 8) % 2) as i32 * 40;
+            // Pixel noise (a hash), so the PNGs compress like real images.
+            let mut z = (x as u64 * 73_856_093) ^ (y as u64 * 19_349_663) ^ (cam as u64 * 83_492_791);
+            z = z.wrapping_mul(0x9E37_79B9_7F4A_7C15);
+            let noise = |k: u32| ((z >> (20 + 8 * k)) & 15) as i32;
             let o = (y * w as usize + x) * 3;
-            px[o] = (60 + check + (x * 60 / w as usize) as i32 + 10 * cam as i32).min(255) as u8;
-            px[o + 1] = (80 + check + (y * 80 / h as usize) as i32) as u8;
-            px[o + 2] = (100 + check / 2) as u8;
+            px[o] = (60 + check + (x * 60 / w as usize) as i32 + 10 * cam as i32 + noise(0)).min(255) as u8;
+            px[o + 1] = (80 + check + (y * 80 / h as usize) as i32 + noise(1)) as u8;
+            px[o + 2] = (100 + check / 2 + noise(2)) as u8;
         }
     }
     px

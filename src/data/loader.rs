@@ -353,14 +353,18 @@ impl Loader {
         Ok(b)
     }
 
-    /// Prepares (decodes and caches) every item; returns how many.
-    pub fn warm(&self, items: impl IntoIterator<Item = Item>) -> Result<usize> {
-        let mut n = 0;
-        for it in items {
-            self.prepared(it)?;
-            n += 1;
-        }
-        Ok(n)
+    /// Prepares (decodes and caches) every item on `threads` threads; returns how many.
+    pub fn warm(&self, items: &[Item], threads: usize) -> Result<usize> {
+        let chunk = items.len().div_ceil(threads.max(1)).max(1);
+        std::thread::scope(|sc| {
+            let hs: Vec<_> = items
+                .chunks(chunk)
+                .map(|part| sc.spawn(move || part.iter().try_for_each(|&it| self.prepared(it).map(|_| ()))))
+                .collect();
+            hs.into_iter()
+                .try_for_each(|h| h.join().unwrap_or_else(|_| Err(DataError::Usage("a crop thread panicked".into()))))
+        })?;
+        Ok(items.len())
     }
 }
 
@@ -507,12 +511,19 @@ pub fn run_bench(dir: Option<&Path>, size: usize, batch: usize, batches: usize, 
     let cfg = CropConfig { size, ..CropConfig::default() };
     let loader = Arc::new(Loader::new(ds.clone(), cfg)?);
     let items: Vec<Item> = super::sampler::test_items(&ds, &(0..ds.sequences.len()).collect::<Vec<_>>(), 1).collect();
-    let mut rows = Vec::new();
+    let mut rows: Vec<(String, f64)> = Vec::new();
 
+    let half = items.len() / 2;
     let t = Instant::now();
-    let n = loader.warm(items.iter().copied())?;
-    let cold = n as f64 / t.elapsed().as_secs_f64();
-    rows.push(("prepare: PNG decode + virtual-camera warp (image + background), CPU, 1 thread", cold));
+    let n = loader.warm(&items[..half], 1)?;
+    rows.push((
+        "prepare: PNG decode + virtual-camera warp (image + background), CPU, 1 thread".into(),
+        n as f64 / t.elapsed().as_secs_f64(),
+    ));
+    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1);
+    let t = Instant::now();
+    let n = loader.warm(&items[half..], threads)?;
+    rows.push((format!("prepare, {threads} threads"), n as f64 / t.elapsed().as_secs_f64()));
 
     let train = ds.subjects("train");
     let seqs = ds.sequences_of(&if train.is_empty() { ds.subjects("test") } else { train });
@@ -524,7 +535,7 @@ pub fn run_bench(dir: Option<&Path>, size: usize, batch: usize, batches: usize, 
         loader.batch(s)?;
     }
     let warm = (batches * batch) as f64 / t.elapsed().as_secs_f64();
-    rows.push(("batch from cache: augment warp + normalise (image + background), CPU, 1 thread", warm));
+    rows.push(("batch from cache: augment warp + normalise (image + background), CPU, 1 thread".into(), warm));
 
     if let Some(gpu) = gpu {
         let gc = GpuCropper::new(gpu, batch, loader.p, size)?;
@@ -536,7 +547,7 @@ pub fn run_bench(dir: Option<&Path>, size: usize, batch: usize, batches: usize, 
             gc.run(gpu, &preps, &homs)?;
         }
         let g = (batches * batch) as f64 / t.elapsed().as_secs_f64();
-        rows.push(("batch from cache: upload + GPU warp (one dispatch each), waits", g));
+        rows.push((format!("batch from cache: upload + GPU warp (one dispatch each), waits; {}", gpu.info.name), g));
     }
 
     let stats = loader.cache_stats();
