@@ -24,6 +24,8 @@ use super::format::{self, BoxesJson, CameraJson, DatasetInfo, FORMAT_NAME, FORMA
 
 /// Tolerance of the rotation checks (`|R R^T - I|`, `|det R - 1|`).
 pub const ROTATION_TOL: f64 = 1e-4;
+/// Most frames a sequence may have (split longer captures into sequences).
+pub const MAX_FRAMES: usize = 10_000_000;
 
 /// One problem: the file, the field within it (a JSON path, an array index, or
 /// a property such as `size`), and what is wrong / how to fix it.
@@ -157,6 +159,9 @@ pub fn validate_with(dir: &Path, opts: &ValidateOptions) -> Report {
             );
             continue;
         }
+        if s.frames > MAX_FRAMES {
+            continue; // reported by check_info
+        }
         cx.r.sequences += 1;
         cx.r.frames += s.frames;
         check_sequence(&mut cx, &sdir, s.frames, &mut images);
@@ -248,8 +253,8 @@ fn check_info(cx: &mut Ctx, p: &Path, info: &DatasetInfo) {
         if !info.actions.contains(&s.action) {
             cx.bad(p, format!("sequences[{i}].action"), format!("'{}' is not in actions {:?}", s.action, info.actions));
         }
-        if s.frames == 0 {
-            cx.bad(p, format!("sequences[{i}].frames"), "must be at least 1");
+        if s.frames == 0 || s.frames > MAX_FRAMES {
+            cx.bad(p, format!("sequences[{i}].frames"), format!("{} must be in 1 ..= {MAX_FRAMES}", s.frames));
         }
         if !(s.fps.is_finite() && s.fps > 0.0) {
             cx.bad(p, format!("sequences[{i}].fps"), format!("{} must be a positive number", s.fps));
@@ -605,11 +610,11 @@ fn check_poses(cx: &mut Ctx, sdir: &Path, frames: usize, cams: &[CameraJson], bo
 fn check_one_image(j: &ImageJob, decode: bool) -> Option<Problem> {
     let prob =
         |field: &str, message: String| Problem { file: j.path.display().to_string(), field: field.into(), message };
-    let bytes = match std::fs::read(&j.path) {
-        Ok(b) => b,
+    let mut reader = match image::ImageReader::open(&j.path) {
+        Ok(r) => r,
         Err(e) => return Some(prob("(file)", format!("cannot read: {e}"))),
     };
-    let reader = image::ImageReader::with_format(std::io::Cursor::new(&bytes), image::ImageFormat::Png);
+    reader.set_format(image::ImageFormat::Png);
     let dims = if decode { reader.decode().map(|im| (im.width(), im.height())) } else { reader.into_dimensions() };
     match dims {
         Err(e) => Some(prob("(png)", format!("unreadable PNG: {e}"))),
