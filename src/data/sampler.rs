@@ -50,7 +50,7 @@ impl TripletSampler {
         scale_jitter: f64,
         seed: u64,
     ) -> Result<TripletSampler, String> {
-        if batch == 0 || batch % 4 != 0 {
+        if batch == 0 || !batch.is_multiple_of(4) {
             return Err(format!(
                 "batch size {batch} is not a positive multiple of 4 (a group is 2 cameras x 2 frames)"
             ));

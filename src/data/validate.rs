@@ -641,7 +641,7 @@ fn guarded(j: &ImageJob, decode: bool) -> Option<Problem> {
 }
 
 fn check_images(jobs: &[ImageJob], decode: bool) -> Vec<Problem> {
-    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1).min(8).max(1);
+    let threads = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1).clamp(1, 8);
     let chunk = jobs.len().div_ceil(threads).max(1);
     let mut out: Vec<Problem> = std::thread::scope(|s| {
         let hs: Vec<_> = jobs
