@@ -14,3 +14,4 @@ pub mod nn;
 pub mod ops;
 pub mod rng;
 pub mod shaders;
+pub mod studio;

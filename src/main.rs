@@ -27,6 +27,27 @@ enum Cmd {
         #[command(subcommand)]
         what: BenchCmd,
     },
+    /// Render a synthetic multi-view dataset (see README, "Synthetic studio").
+    Studio {
+        /// Output directory (the dataset's root).
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// Config file (default: built-in defaults, the same as configs/studio.toml).
+        #[arg(long)]
+        config: Option<std::path::PathBuf>,
+        /// Config override, e.g. --set frames_per_action=10 --set 'subjects=["S1","S9"]'.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Drive the body with this BVH motion capture file instead of the procedural actions.
+        #[arg(long)]
+        bvh: Option<std::path::PathBuf>,
+        /// Also write a contact sheet PNG (all views of one frame, a training and a test subject).
+        #[arg(long)]
+        contact_sheet: Option<std::path::PathBuf>,
+        /// The frame shown on the contact sheet.
+        #[arg(long, default_value_t = 40)]
+        sheet_frame: usize,
+    },
 }
 
 #[derive(Subcommand)]
@@ -66,6 +87,10 @@ fn run(cli: Cli) -> Result<()> {
         }
         Cmd::Bench { what: BenchCmd::Kernels { shapes, reps, filter, torch } } => {
             bench_kernels(&req, &shapes, reps, filter.as_deref(), torch.as_deref())?;
+        }
+        Cmd::Studio { out, config, set, bvh, contact_sheet, sheet_frame } => {
+            let args = geoaware::studio::StudioArgs { out, config, set, bvh, contact_sheet, sheet_frame };
+            geoaware::studio::run_cli(&req, &args)?;
         }
     }
     Ok(())

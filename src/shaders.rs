@@ -28,6 +28,7 @@ shaders! {
     LOSS => "loss.wgsl",
     ADAM => "adam.wgsl",
     WARP => "warp.wgsl",
+    RENDER => "render.wgsl",
 }
 
 /// Size in bytes of the WGSL struct `name` in `shader` as naga lays it out

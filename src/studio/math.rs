@@ -1,0 +1,100 @@
+//! Small 3-vector / 3x3-matrix helpers (f64) for the studio's kinematics,
+//! cameras and primitives.
+
+/// A 3-vector.
+pub type V3 = [f64; 3];
+/// A 3x3 matrix, rows.
+pub type M3 = [[f64; 3]; 3];
+
+pub fn add(a: V3, b: V3) -> V3 {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+pub fn sub(a: V3, b: V3) -> V3 {
+    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+pub fn scale(a: V3, s: f64) -> V3 {
+    [a[0] * s, a[1] * s, a[2] * s]
+}
+pub fn dot(a: V3, b: V3) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+}
+pub fn cross(a: V3, b: V3) -> V3 {
+    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+}
+pub fn norm(a: V3) -> f64 {
+    dot(a, a).sqrt()
+}
+/// `a / |a|`, or `fallback` when `a` is (nearly) zero.
+pub fn normalize_or(a: V3, fallback: V3) -> V3 {
+    let n = norm(a);
+    if n < 1e-9 {
+        fallback
+    } else {
+        scale(a, 1.0 / n)
+    }
+}
+pub fn lerp(a: V3, b: V3, s: f64) -> V3 {
+    add(a, scale(sub(b, a), s))
+}
+pub fn mat_vec(m: &M3, v: V3) -> V3 {
+    [dot(m[0], v), dot(m[1], v), dot(m[2], v)]
+}
+pub fn mat_mul(a: &M3, b: &M3) -> M3 {
+    let mut r = [[0.0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            r[i][j] = (0..3).map(|k| a[i][k] * b[k][j]).sum();
+        }
+    }
+    r
+}
+pub fn transpose(a: &M3) -> M3 {
+    let mut r = [[0.0; 3]; 3];
+    for i in 0..3 {
+        for j in 0..3 {
+            r[i][j] = a[j][i];
+        }
+    }
+    r
+}
+pub const IDENTITY: M3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+
+/// Rotation by `angle` radians about the unit `axis` (right-handed).
+pub fn rot_axis(axis: V3, angle: f64) -> M3 {
+    let [x, y, z] = normalize_or(axis, [0.0, 0.0, 1.0]);
+    let (s, c) = angle.sin_cos();
+    let t = 1.0 - c;
+    [
+        [t * x * x + c, t * x * y - s * z, t * x * z + s * y],
+        [t * x * y + s * z, t * y * y + c, t * y * z - s * x],
+        [t * x * z - s * y, t * y * z + s * x, t * z * z + c],
+    ]
+}
+pub fn rot_x(a: f64) -> M3 {
+    rot_axis([1.0, 0.0, 0.0], a)
+}
+pub fn rot_y(a: f64) -> M3 {
+    rot_axis([0.0, 1.0, 0.0], a)
+}
+pub fn rot_z(a: f64) -> M3 {
+    rot_axis([0.0, 0.0, 1.0], a)
+}
+/// Column `j` of `m`.
+pub fn col(m: &M3, j: usize) -> V3 {
+    [m[0][j], m[1][j], m[2][j]]
+}
+/// The matrix with the given columns.
+pub fn from_cols(a: V3, b: V3, c: V3) -> M3 {
+    [[a[0], b[0], c[0]], [a[1], b[1], c[1]], [a[2], b[2], c[2]]]
+}
+pub fn det(m: &M3) -> f64 {
+    dot(m[0], cross(m[1], m[2]))
+}
+/// Smooth 0 -> 1 step (cubic Hermite) of `x` in [0, 1], clamped.
+pub fn smoothstep(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    x * x * (3.0 - 2.0 * x)
+}
+pub fn deg(d: f64) -> f64 {
+    d.to_radians()
+}

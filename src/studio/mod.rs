@@ -1,0 +1,391 @@
+//! The synthetic multi-view studio (`geoaware studio`): Human3.6M-like
+//! captures rendered offscreen with wgpu's rasteriser, with exact ground truth,
+//! written in the dataset format of [`crate::data::format`].
+//!
+//! - [`body`]: subjects (proportions, clothing) and the body as tapered
+//!   capsules / ellipsoids on the 17 joints;
+//! - [`motion`]: procedural actions and forward kinematics; [`bvh`]: BVH import;
+//! - [`scene`]: the room and the camera rig; [`render`]: the rasteriser
+//!   (`shaders/render.wgsl`); [`sheet`]: contact sheets;
+//! - [`config`]: `configs/studio.toml`.
+
+pub mod body;
+pub mod bvh;
+pub mod config;
+pub mod math;
+pub mod motion;
+pub mod render;
+pub mod scene;
+pub mod sheet;
+
+use std::path::{Path, PathBuf};
+
+use crate::data::format::{self, CameraJson, DatasetInfo, SequenceJson, SubjectJson};
+use crate::gpu::{AdapterRequest, Gpu};
+use crate::rng::Rng;
+pub use config::StudioConfig;
+use render::{Cam, Renderer, SceneUniform, MAX_SHADOW_PTS};
+
+/// Errors of the studio; each names the config key, file or stage.
+#[derive(Debug, thiserror::Error)]
+pub enum StudioError {
+    #[error(transparent)]
+    Config(#[from] crate::config::ConfigError),
+    #[error("config key '{key}': {message}")]
+    Invalid { key: String, message: String },
+    #[error(transparent)]
+    Format(#[from] format::FormatError),
+    #[error(transparent)]
+    Gpu(#[from] crate::gpu::GpuError),
+    #[error(transparent)]
+    Bvh(#[from] bvh::BvhError),
+    #[error("rendering: {message}")]
+    Render { message: String },
+    #[error("{path}: {message}")]
+    Io { path: String, message: String },
+}
+
+fn invalid(key: &str, message: impl Into<String>) -> StudioError {
+    StudioError::Invalid { key: key.into(), message: message.into() }
+}
+
+/// Checks a config; errors name the key and say what is allowed.
+pub fn validate(cfg: &StudioConfig) -> Result<(), StudioError> {
+    if !(16..=4096).contains(&cfg.width) {
+        return Err(invalid("width", format!("{} is not in 16..=4096", cfg.width)));
+    }
+    if !(16..=4096).contains(&cfg.height) {
+        return Err(invalid("height", format!("{} is not in 16..=4096", cfg.height)));
+    }
+    if !(cfg.fps > 0.0 && cfg.fps.is_finite()) {
+        return Err(invalid("fps", format!("{} must be positive", cfg.fps)));
+    }
+    if cfg.frames_per_action == 0 {
+        return Err(invalid("frames_per_action", "must be at least 1"));
+    }
+    if cfg.subjects.is_empty() {
+        return Err(invalid("subjects", "needs at least one subject, e.g. [\"S1\", \"S9\"]"));
+    }
+    for (i, s) in cfg.subjects.iter().enumerate() {
+        if s.is_empty() || !s.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-') {
+            return Err(invalid("subjects", format!("'{s}' is not a plain name (letters, digits, _ or -)")));
+        }
+        if cfg.subjects[..i].contains(s) {
+            return Err(invalid("subjects", format!("'{s}' is listed twice")));
+        }
+    }
+    if cfg.actions.is_empty() {
+        return Err(invalid("actions", format!("needs at least one of {:?}", motion::ACTIONS)));
+    }
+    for (i, a) in cfg.actions.iter().enumerate() {
+        if !motion::ACTIONS.contains(&a.as_str()) {
+            return Err(invalid("actions", format!("unknown action '{a}'; known: {:?}", motion::ACTIONS)));
+        }
+        if cfg.actions[..i].contains(a) {
+            return Err(invalid("actions", format!("'{a}' is listed twice")));
+        }
+    }
+    if cfg.png != "fast" && cfg.png != "best" {
+        return Err(invalid("png", format!("'{}' must be \"fast\" or \"best\"", cfg.png)));
+    }
+    let r = &cfg.rig;
+    if !(1..=16).contains(&r.cameras) {
+        return Err(invalid("rig.cameras", format!("{} is not in 1..=16", r.cameras)));
+    }
+    if !(r.distance_mm > 500.0 && r.distance_mm - r.distance_jitter_mm.abs() > 500.0) {
+        return Err(invalid("rig.distance_mm", "cameras must stay more than 500 mm from the centre"));
+    }
+    if r.distance_mm + r.distance_jitter_mm.abs() >= scene::ROOM_HALF - 100.0 {
+        return Err(invalid(
+            "rig.distance_mm",
+            format!("cameras must stay inside the room (distance + jitter < {} mm)", scene::ROOM_HALF - 100.0),
+        ));
+    }
+    if !(r.focal > 0.05 && r.focal < 20.0) {
+        return Err(invalid("rig.focal", format!("{} is not in (0.05, 20) image widths", r.focal)));
+    }
+    let l = &cfg.light;
+    if !(l.direction[2] > 0.0) {
+        return Err(invalid("light.direction", "must point upwards (z > 0)"));
+    }
+    if cfg.bvh.up != "y" && cfg.bvh.up != "z" {
+        return Err(invalid("bvh.up", format!("'{}' must be \"y\" or \"z\"", cfg.bvh.up)));
+    }
+    if !(cfg.bvh.scale > 0.0) {
+        return Err(invalid("bvh.scale", "must be positive (mm per BVH unit)"));
+    }
+    Ok(())
+}
+
+/// What a render produced.
+#[derive(Clone, Debug)]
+pub struct Summary {
+    pub sequences: usize,
+    pub frames: usize,
+    pub images: usize,
+    pub seconds: f64,
+}
+
+/// One sequence to render: subject index, directory name, action, poses, fps.
+struct SeqPlan {
+    subject: usize,
+    name: String,
+    action: String,
+    poses: Vec<motion::Pose>,
+    fps: f64,
+}
+
+/// Subjects of `cfg` in order.
+pub fn subjects(cfg: &StudioConfig) -> Vec<body::Subject> {
+    let (mut ntrain, mut ntest) = (0, 0);
+    cfg.subjects
+        .iter()
+        .map(|name| {
+            let test = cfg.test_subjects.contains(name);
+            let idx = if test { &mut ntest } else { &mut ntrain };
+            *idx += 1;
+            body::Subject::new(name, test, *idx - 1, cfg.seed)
+        })
+        .collect()
+}
+
+fn rig_for(cfg: &StudioConfig, subject: &str) -> Vec<Cam> {
+    let seed = if cfg.rig.per_subject { cfg.seed ^ body::name_hash(subject) } else { cfg.seed };
+    scene::rig(&cfg.rig, cfg.width, cfg.height, &mut Rng::new(seed.wrapping_add(0x5EED)))
+}
+
+fn camera_json(c: &Cam) -> CameraJson {
+    CameraJson { name: c.name.clone(), width: c.width, height: c.height, k: c.k, r: c.r, t: c.t, dist: vec![0.0; 5] }
+}
+
+fn scene_uniform(cfg: &StudioConfig, pts: &[[f32; 4]]) -> SceneUniform {
+    let d = math::normalize_or(cfg.light.direction, [0.0, 0.0, 1.0]);
+    let n = pts.len().min(MAX_SHADOW_PTS);
+    let mut u = SceneUniform {
+        light_dir: [d[0] as f32, d[1] as f32, d[2] as f32, 0.0],
+        light: [cfg.light.ambient as f32, cfg.light.diffuse as f32, cfg.light.shadow as f32, n as f32],
+        pts: [[0.0; 4]; MAX_SHADOW_PTS],
+    };
+    u.pts[..n].copy_from_slice(&pts[..n]);
+    u
+}
+
+/// Encodes an RGB8 image as PNG.
+pub fn encode_png(rgb: &[u8], w: u32, h: u32, best: bool) -> Result<Vec<u8>, String> {
+    use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+    use image::ImageEncoder;
+    let mut out = Vec::new();
+    let (c, f) = if best { (CompressionType::Best, FilterType::Adaptive) } else { (CompressionType::Fast, FilterType::Sub) };
+    PngEncoder::new_with_quality(&mut out, c, f)
+        .write_image(rgb, w, h, image::ExtendedColorType::Rgb8)
+        .map_err(|e| e.to_string())?;
+    Ok(out)
+}
+
+/// Renders the room and one pose from every camera of the subject's rig
+/// (RGB8 per camera): the building block of the dataset and of tests.
+pub fn render_views(
+    gpu: &Gpu,
+    cfg: &StudioConfig,
+    subject: &body::Subject,
+    pose: Option<&motion::Pose>,
+) -> Result<(Vec<Cam>, Vec<Vec<u8>>), StudioError> {
+    validate(cfg)?;
+    let cams = rig_for(cfg, &subject.name);
+    let r = Renderer::new(gpu, cfg.width, cfg.height, cams.len(), 96)?;
+    r.set_cameras(&cams)?;
+    let room = scene::room();
+    let (prims, pts) = match pose {
+        Some(p) => subject.primitives(p),
+        None => (Vec::new(), Vec::new()),
+    };
+    let imgs = r.render(&scene_uniform(cfg, &pts), &room, &prims)?;
+    Ok((cams, imgs))
+}
+
+/// Renders the whole dataset into `out`. `bvh`: a BVH file whose motion
+/// replaces the procedural actions (one sequence per subject). `progress`:
+/// show a progress bar on stderr.
+pub fn run_studio(
+    gpu: &Gpu,
+    cfg: &StudioConfig,
+    out: &Path,
+    bvh_file: Option<&Path>,
+    progress: bool,
+) -> Result<Summary, StudioError> {
+    validate(cfg)?;
+    let start = std::time::Instant::now();
+    let subs = subjects(cfg);
+    let mut plans = Vec::new();
+    let mut actions: Vec<String> = Vec::new();
+    if let Some(path) = bvh_file {
+        let name = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| StudioError::Io { path: name.clone(), message: e.to_string() })?;
+        let clip = bvh::Bvh::parse(&text, &name)?;
+        let (poses, fps) = bvh::to_poses(&clip, &cfg.bvh, cfg.frames_per_action, &name)?;
+        let stem: String = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }).collect())
+            .unwrap_or_else(|| "clip".into());
+        let action = format!("bvh_{stem}");
+        actions.push(action.clone());
+        for i in 0..subs.len() {
+            plans.push(SeqPlan { subject: i, name: action.clone(), action: action.clone(), poses: poses.clone(), fps });
+        }
+    } else {
+        actions = cfg.actions.clone();
+        for (i, s) in subs.iter().enumerate() {
+            for a in &cfg.actions {
+                let mut rng = Rng::new(cfg.seed ^ body::name_hash(&s.name) ^ body::name_hash(a).rotate_left(17));
+                let poses = motion::generate(a, &s.skeleton, cfg.frames_per_action, cfg.fps, &mut rng)
+                    .ok_or_else(|| invalid("actions", format!("unknown action '{a}'")))?;
+                plans.push(SeqPlan { subject: i, name: a.clone(), action: a.clone(), poses, fps: cfg.fps });
+            }
+        }
+    }
+    let ncams = cfg.rig.cameras;
+    let total: usize = plans.iter().map(|p| p.poses.len() * ncams).sum();
+    let bar = if progress {
+        let b = indicatif::ProgressBar::new(total as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} images {msg} (eta {eta})")
+                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+                .progress_chars("=> "),
+        );
+        b
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let renderer = Renderer::new(gpu, cfg.width, cfg.height, ncams, 96)?;
+    let room = scene::room();
+    let (w, h) = (cfg.width, cfg.height);
+    let best = cfg.png == "best";
+    // PNG encoding and file writes run on a second thread, overlapping the next render.
+    let (tx, rx) = std::sync::mpsc::sync_channel::<(PathBuf, Vec<u8>)>(32);
+    let writer = std::thread::spawn(move || -> Result<usize, StudioError> {
+        let mut n = 0;
+        for (path, rgb) in rx {
+            let png = encode_png(&rgb, w, h, best)
+                .map_err(|m| StudioError::Io { path: path.display().to_string(), message: m })?;
+            format::write_atomic(&path, &png)?;
+            n += 1;
+        }
+        Ok(n)
+    });
+    let send = |path: PathBuf, rgb: Vec<u8>| {
+        tx.send((path, rgb)).map_err(|_| StudioError::Render { message: "the PNG writer stopped".into() })
+    };
+    let mut frames = 0;
+    let result = (|| -> Result<(), StudioError> {
+        let mut current: Option<(usize, Vec<Cam>, Vec<Vec<u8>>)> = None;
+        for plan in &plans {
+            let s = &subs[plan.subject];
+            if current.as_ref().map(|c| c.0) != Some(plan.subject) {
+                let cams = rig_for(cfg, &s.name);
+                renderer.set_cameras(&cams)?;
+                let bg = renderer.render(&scene_uniform(cfg, &[]), &room, &[])?;
+                current = Some((plan.subject, cams, bg));
+            }
+            let (_, cams, bg) = current.as_ref().expect("set above");
+            bar.set_message(format!("{}/{}", s.name, plan.name));
+            let dir = out.join(&s.name).join(&plan.name);
+            let cj: Vec<CameraJson> = cams.iter().map(camera_json).collect();
+            format::write_json(&dir.join("cameras.json"), &cj)?;
+            let flat: Vec<f32> = plan.poses.iter().flat_map(|p| p.iter().flat_map(|q| q.map(|v| v as f32))).collect();
+            format::write_npy_f32(&dir.join("poses.npy"), &[plan.poses.len(), 17, 3], &flat)?;
+            for (c, img) in cams.iter().zip(bg) {
+                send(dir.join(format::background_path(&c.name)), img.clone())?;
+            }
+            for (f, pose) in plan.poses.iter().enumerate() {
+                let (prims, pts) = s.primitives(pose);
+                let imgs = renderer.render(&scene_uniform(cfg, &pts), &room, &prims)?;
+                for (c, img) in cams.iter().zip(imgs) {
+                    send(dir.join(format::frame_path(&c.name, f)), img)?;
+                }
+                frames += 1;
+                bar.inc(ncams as u64);
+            }
+        }
+        Ok(())
+    })();
+    drop(tx);
+    let written = writer.join().map_err(|_| StudioError::Render { message: "the PNG writer panicked".into() })?;
+    result?;
+    let images = written?;
+    bar.finish_and_clear();
+    let info = DatasetInfo {
+        format: format::FORMAT_NAME.into(),
+        version: format::FORMAT_VERSION,
+        units: "mm".into(),
+        subjects: subs
+            .iter()
+            .map(|s| SubjectJson { name: s.name.clone(), split: if s.test { "test" } else { "train" }.into() })
+            .collect(),
+        sequences: plans
+            .iter()
+            .map(|p| SequenceJson {
+                subject: subs[p.subject].name.clone(),
+                name: p.name.clone(),
+                action: p.action.clone(),
+                frames: p.poses.len(),
+                fps: p.fps,
+            })
+            .collect(),
+        actions,
+        joints: format::JOINTS.iter().map(|s| s.to_string()).collect(),
+        bones: format::BONES.to_vec(),
+        source: format!(
+            "geoaware studio (seed {}{}); config in studio.toml",
+            cfg.seed,
+            bvh_file.map(|p| format!(", motion from {}", p.display())).unwrap_or_default()
+        ),
+    };
+    format::write_atomic(&out.join("studio.toml"), crate::config::to_toml(cfg).as_bytes())?;
+    format::write_json(&out.join("dataset.json"), &info)?;
+    Ok(Summary { sequences: plans.len(), frames, images, seconds: start.elapsed().as_secs_f64() })
+}
+
+/// Command-line arguments of `geoaware studio`.
+#[derive(Clone, Debug, Default)]
+pub struct StudioArgs {
+    pub out: PathBuf,
+    pub config: Option<PathBuf>,
+    pub set: Vec<String>,
+    pub bvh: Option<PathBuf>,
+    /// Also write a contact sheet (PNG) of frame `sheet_frame`.
+    pub contact_sheet: Option<PathBuf>,
+    pub sheet_frame: usize,
+}
+
+/// `geoaware studio`: loads the config, renders, prints a summary.
+pub fn run_cli(req: &AdapterRequest, args: &StudioArgs) -> Result<(), StudioError> {
+    let cfg: StudioConfig = crate::config::load(args.config.as_deref(), &args.set)?;
+    validate(&cfg)?;
+    let gpu = Gpu::new(req)?;
+    eprintln!(
+        "studio: {} subjects, {} cameras, {}x{}, adapter {}",
+        cfg.subjects.len(),
+        cfg.rig.cameras,
+        cfg.width,
+        cfg.height,
+        gpu.info.name
+    );
+    let s = run_studio(&gpu, &cfg, &args.out, args.bvh.as_deref(), true)?;
+    eprintln!(
+        "studio: wrote {} sequences, {} frames, {} images to {} in {:.1} s ({:.1} ms per frame)",
+        s.sequences,
+        s.frames,
+        s.images,
+        args.out.display(),
+        s.seconds,
+        1000.0 * s.seconds / s.frames.max(1) as f64
+    );
+    if let Some(path) = &args.contact_sheet {
+        let img = sheet::contact_sheet(&args.out, args.sheet_frame)?;
+        let png = encode_png(img.as_raw(), img.width(), img.height(), true)
+            .map_err(|m| StudioError::Io { path: path.display().to_string(), message: m })?;
+        format::write_atomic(path, &png)?;
+        eprintln!("studio: contact sheet {}", path.display());
+    }
+    Ok(())
+}
