@@ -47,6 +47,12 @@ enum Cmd {
         /// The frame shown on the contact sheet.
         #[arg(long, default_value_t = 40)]
         sheet_frame: usize,
+        /// The action shown on the contact sheet (default: each subject's first sequence).
+        #[arg(long)]
+        sheet_action: Option<String>,
+        /// Only write the contact sheet of the existing dataset in --out (no rendering).
+        #[arg(long, requires = "contact_sheet")]
+        sheet_only: bool,
     },
 }
 
@@ -88,8 +94,17 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Bench { what: BenchCmd::Kernels { shapes, reps, filter, torch } } => {
             bench_kernels(&req, &shapes, reps, filter.as_deref(), torch.as_deref())?;
         }
-        Cmd::Studio { out, config, set, bvh, contact_sheet, sheet_frame } => {
-            let args = geoaware::studio::StudioArgs { out, config, set, bvh, contact_sheet, sheet_frame };
+        Cmd::Studio { out, config, set, bvh, contact_sheet, sheet_frame, sheet_action, sheet_only } => {
+            let args = geoaware::studio::StudioArgs {
+                out,
+                config,
+                set,
+                bvh,
+                contact_sheet,
+                sheet_frame,
+                sheet_action,
+                sheet_only,
+            };
             geoaware::studio::run_cli(&req, &args)?;
         }
     }

@@ -49,8 +49,10 @@ pub const TEST_TROUSERS: &[C] = &[[0.48, 0.10, 0.14], [0.86, 0.82, 0.70], [0.55,
 /// Patterns of training and of test tops.
 pub const TRAIN_PATTERNS: &[Pattern] = &[Pattern::Solid, Pattern::Stripes, Pattern::Checks];
 pub const TEST_PATTERNS: &[Pattern] = &[Pattern::Diagonal, Pattern::Dots];
-const SKINS: &[C] = &[[0.96, 0.80, 0.68], [0.86, 0.66, 0.50], [0.66, 0.46, 0.32], [0.46, 0.30, 0.20], [0.92, 0.72, 0.60]];
-const HAIRS: &[C] = &[[0.06, 0.05, 0.05], [0.25, 0.15, 0.08], [0.45, 0.30, 0.15], [0.85, 0.72, 0.40], [0.55, 0.55, 0.55]];
+const SKINS: &[C] =
+    &[[0.96, 0.80, 0.68], [0.86, 0.66, 0.50], [0.66, 0.46, 0.32], [0.46, 0.30, 0.20], [0.92, 0.72, 0.60]];
+const HAIRS: &[C] =
+    &[[0.06, 0.05, 0.05], [0.25, 0.15, 0.08], [0.45, 0.30, 0.15], [0.85, 0.72, 0.40], [0.55, 0.55, 0.55]];
 const SHOES: &[C] = &[[0.08, 0.08, 0.08], [0.85, 0.85, 0.85], [0.35, 0.22, 0.12], [0.25, 0.25, 0.3]];
 
 /// FNV-1a of a name (mixes the subject into the seed).
@@ -72,11 +74,8 @@ impl Subject {
         let arms = rng.range(0.95, 1.05);
         let shoulders = rng.range(0.92, 1.10);
         let girth = rng.range(0.85, 1.25);
-        let (tops, trousers, patterns) = if test {
-            (TEST_TOPS, TEST_TROUSERS, TEST_PATTERNS)
-        } else {
-            (TRAIN_TOPS, TRAIN_TROUSERS, TRAIN_PATTERNS)
-        };
+        let (tops, trousers, patterns) =
+            if test { (TEST_TOPS, TEST_TROUSERS, TEST_PATTERNS) } else { (TRAIN_TOPS, TRAIN_TROUSERS, TRAIN_PATTERNS) };
         // Offset by the seed so that different seeds dress subjects differently.
         let off = (seed as usize) % tops.len();
         let top_c = tops[(index + off) % tops.len()];
@@ -129,12 +128,7 @@ impl Subject {
             p.push(Prim::capsule(j[hip], 85.0 * g, j[knee], 55.0 * g, &trousers));
             p.push(Prim::capsule(j[knee], 52.0 * g, j[ankle], 37.0 * g.sqrt(), &legs));
             let foot_c = add(add(j[ankle], scale(fwd, 55.0 * s.shin / 420.0)), [0.0, 0.0, -40.0]);
-            p.push(Prim::ellipsoid(
-                foot_c,
-                (fwd, left, [0.0, 0.0, 1.0]),
-                [115.0 * s.shin / 420.0, 46.0, 40.0],
-                &shoes,
-            ));
+            p.push(Prim::ellipsoid(foot_c, (fwd, left, [0.0, 0.0, 1.0]), [115.0 * s.shin / 420.0, 46.0, 40.0], &shoes));
         }
         // Pelvis (trousers) and torso (top).
         p.push(Prim::capsule(j[1], 95.0 * g, j[4], 95.0 * g, &trousers));

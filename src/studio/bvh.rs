@@ -110,7 +110,7 @@ impl Bvh {
         tk.expect("Frame")?;
         tk.expect("Time:")?;
         let frame_time = tk.number("frame time")?;
-        if !(frame_time > 0.0) {
+        if frame_time.is_nan() || frame_time <= 0.0 {
             return Err(tk.err("frame time must be positive"));
         }
         let nch: usize = joints.iter().map(|j: &BvhJoint| j.channels.len()).sum();
@@ -251,10 +251,8 @@ pub fn to_poses(bvh: &Bvh, cfg: &BvhConfig, max_frames: usize, file: &str) -> Re
     for (k, cands) in NAME_MAP.iter().enumerate() {
         idx[k] = find(cands);
     }
-    let missing: Vec<&str> = (0..17)
-        .filter(|&k| idx[k].is_none() && k != 9)
-        .map(|k| crate::data::format::JOINTS[k])
-        .collect();
+    let missing: Vec<&str> =
+        (0..17).filter(|&k| idx[k].is_none() && k != 9).map(|k| crate::data::format::JOINTS[k]).collect();
     if !missing.is_empty() {
         let have: Vec<&str> = bvh.joints.iter().map(|j| j.name.as_str()).collect();
         return Err(err(format!(
@@ -263,7 +261,7 @@ pub fn to_poses(bvh: &Bvh, cfg: &BvhConfig, max_frames: usize, file: &str) -> Re
             have.join(", ")
         )));
     }
-    if !(cfg.scale > 0.0) {
+    if cfg.scale.is_nan() || cfg.scale <= 0.0 {
         return Err(err(format!("bvh.scale must be positive, got {}", cfg.scale)));
     }
     let conv = |p: V3| -> V3 {

@@ -23,7 +23,7 @@ pub struct StudioConfig {
     pub test_subjects: Vec<String>,
     /// Procedural actions: any of walking, turning, arm_raises, crouching, reaching, waving.
     pub actions: Vec<String>,
-    /// PNG compression: fast (default) or best.
+    /// PNG compression: fast, default (zlib's default level: 2.5x smaller than fast) or best.
     pub png: String,
     pub rig: RigConfig,
     pub light: LightConfig,
@@ -102,7 +102,7 @@ impl Default for StudioConfig {
             subjects: s(&["S1", "S5", "S6", "S7", "S8", "S9", "S11"]),
             test_subjects: s(&["S9", "S11"]),
             actions: s(&["walking", "turning", "arm_raises", "crouching", "reaching"]),
-            png: "fast".into(),
+            png: "default".into(),
             rig: RigConfig::default(),
             light: LightConfig::default(),
             bvh: BvhConfig::default(),

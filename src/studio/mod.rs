@@ -7,7 +7,7 @@
 //! - [`motion`]: procedural actions and forward kinematics; [`bvh`]: BVH import;
 //! - [`scene`]: the room and the camera rig; [`render`]: the rasteriser
 //!   (`shaders/render.wgsl`); [`sheet`]: contact sheets;
-//! - [`config`]: `configs/studio.toml`.
+//! - [`config`], the keys of `configs/studio.toml`.
 
 pub mod body;
 pub mod bvh;
@@ -85,8 +85,8 @@ pub fn validate(cfg: &StudioConfig) -> Result<(), StudioError> {
             return Err(invalid("actions", format!("'{a}' is listed twice")));
         }
     }
-    if cfg.png != "fast" && cfg.png != "best" {
-        return Err(invalid("png", format!("'{}' must be \"fast\" or \"best\"", cfg.png)));
+    if !["fast", "default", "best"].contains(&cfg.png.as_str()) {
+        return Err(invalid("png", format!("'{}' must be \"fast\", \"default\" or \"best\"", cfg.png)));
     }
     let r = &cfg.rig;
     if !(1..=16).contains(&r.cameras) {
@@ -105,13 +105,13 @@ pub fn validate(cfg: &StudioConfig) -> Result<(), StudioError> {
         return Err(invalid("rig.focal", format!("{} is not in (0.05, 20) image widths", r.focal)));
     }
     let l = &cfg.light;
-    if !(l.direction[2] > 0.0) {
+    if l.direction[2].is_nan() || l.direction[2] <= 0.0 {
         return Err(invalid("light.direction", "must point upwards (z > 0)"));
     }
     if cfg.bvh.up != "y" && cfg.bvh.up != "z" {
         return Err(invalid("bvh.up", format!("'{}' must be \"y\" or \"z\"", cfg.bvh.up)));
     }
-    if !(cfg.bvh.scale > 0.0) {
+    if cfg.bvh.scale.is_nan() || cfg.bvh.scale <= 0.0 {
         return Err(invalid("bvh.scale", "must be positive (mm per BVH unit)"));
     }
     Ok(())
@@ -171,11 +171,16 @@ fn scene_uniform(cfg: &StudioConfig, pts: &[[f32; 4]]) -> SceneUniform {
 }
 
 /// Encodes an RGB8 image as PNG.
-pub fn encode_png(rgb: &[u8], w: u32, h: u32, best: bool) -> Result<Vec<u8>, String> {
+/// `level`: fast, default or best (see the `png` config key).
+pub fn encode_png(rgb: &[u8], w: u32, h: u32, level: &str) -> Result<Vec<u8>, String> {
     use image::codecs::png::{CompressionType, FilterType, PngEncoder};
     use image::ImageEncoder;
     let mut out = Vec::new();
-    let (c, f) = if best { (CompressionType::Best, FilterType::Adaptive) } else { (CompressionType::Fast, FilterType::Sub) };
+    let (c, f) = match level {
+        "best" => (CompressionType::Best, FilterType::Adaptive),
+        "default" => (CompressionType::Default, FilterType::Adaptive),
+        _ => (CompressionType::Fast, FilterType::Sub),
+    };
     PngEncoder::new_with_quality(&mut out, c, f)
         .write_image(rgb, w, h, image::ExtendedColorType::Rgb8)
         .map_err(|e| e.to_string())?;
@@ -220,7 +225,8 @@ pub fn run_studio(
     let mut actions: Vec<String> = Vec::new();
     if let Some(path) = bvh_file {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| StudioError::Io { path: name.clone(), message: e.to_string() })?;
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| StudioError::Io { path: name.clone(), message: e.to_string() })?;
         let clip = bvh::Bvh::parse(&text, &name)?;
         let (poses, fps) = bvh::to_poses(&clip, &cfg.bvh, cfg.frames_per_action, &name)?;
         let stem: String = path
@@ -248,9 +254,11 @@ pub fn run_studio(
     let bar = if progress {
         let b = indicatif::ProgressBar::new(total as u64);
         b.set_style(
-            indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} images {msg} (eta {eta})")
-                .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-                .progress_chars("=> "),
+            indicatif::ProgressStyle::with_template(
+                "{elapsed_precise} [{bar:40}] {pos}/{len} images {msg} (eta {eta})",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+            .progress_chars("=> "),
         );
         b
     } else {
@@ -259,13 +267,13 @@ pub fn run_studio(
     let renderer = Renderer::new(gpu, cfg.width, cfg.height, ncams, 96)?;
     let room = scene::room();
     let (w, h) = (cfg.width, cfg.height);
-    let best = cfg.png == "best";
+    let level = cfg.png.clone();
     // PNG encoding and file writes run on a second thread, overlapping the next render.
     let (tx, rx) = std::sync::mpsc::sync_channel::<(PathBuf, Vec<u8>)>(32);
     let writer = std::thread::spawn(move || -> Result<usize, StudioError> {
         let mut n = 0;
         for (path, rgb) in rx {
-            let png = encode_png(&rgb, w, h, best)
+            let png = encode_png(&rgb, w, h, &level)
                 .map_err(|m| StudioError::Io { path: path.display().to_string(), message: m })?;
             format::write_atomic(&path, &png)?;
             n += 1;
@@ -355,34 +363,40 @@ pub struct StudioArgs {
     /// Also write a contact sheet (PNG) of frame `sheet_frame`.
     pub contact_sheet: Option<PathBuf>,
     pub sheet_frame: usize,
+    /// The action shown on the contact sheet (default: each subject's first sequence).
+    pub sheet_action: Option<String>,
+    /// Only write the contact sheet of the dataset already in `out`.
+    pub sheet_only: bool,
 }
 
 /// `geoaware studio`: loads the config, renders, prints a summary.
 pub fn run_cli(req: &AdapterRequest, args: &StudioArgs) -> Result<(), StudioError> {
     let cfg: StudioConfig = crate::config::load(args.config.as_deref(), &args.set)?;
     validate(&cfg)?;
-    let gpu = Gpu::new(req)?;
-    eprintln!(
-        "studio: {} subjects, {} cameras, {}x{}, adapter {}",
-        cfg.subjects.len(),
-        cfg.rig.cameras,
-        cfg.width,
-        cfg.height,
-        gpu.info.name
-    );
-    let s = run_studio(&gpu, &cfg, &args.out, args.bvh.as_deref(), true)?;
-    eprintln!(
-        "studio: wrote {} sequences, {} frames, {} images to {} in {:.1} s ({:.1} ms per frame)",
-        s.sequences,
-        s.frames,
-        s.images,
-        args.out.display(),
-        s.seconds,
-        1000.0 * s.seconds / s.frames.max(1) as f64
-    );
+    if !args.sheet_only {
+        let gpu = Gpu::new(req)?;
+        eprintln!(
+            "studio: {} subjects, {} cameras, {}x{}, adapter {}",
+            cfg.subjects.len(),
+            cfg.rig.cameras,
+            cfg.width,
+            cfg.height,
+            gpu.info.name
+        );
+        let s = run_studio(&gpu, &cfg, &args.out, args.bvh.as_deref(), true)?;
+        eprintln!(
+            "studio: wrote {} sequences, {} frames, {} images to {} in {:.1} s ({:.1} ms per frame)",
+            s.sequences,
+            s.frames,
+            s.images,
+            args.out.display(),
+            s.seconds,
+            1000.0 * s.seconds / s.frames.max(1) as f64
+        );
+    }
     if let Some(path) = &args.contact_sheet {
-        let img = sheet::contact_sheet(&args.out, args.sheet_frame)?;
-        let png = encode_png(img.as_raw(), img.width(), img.height(), true)
+        let img = sheet::contact_sheet(&args.out, args.sheet_frame, args.sheet_action.as_deref())?;
+        let png = encode_png(img.as_raw(), img.width(), img.height(), "best")
             .map_err(|m| StudioError::Io { path: path.display().to_string(), message: m })?;
         format::write_atomic(path, &png)?;
         eprintln!("studio: contact sheet {}", path.display());

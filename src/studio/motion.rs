@@ -56,7 +56,13 @@ impl Skeleton {
     }
     /// Standing height to the top of the head (mm), with a head radius of 0.95 * `head`.
     pub fn stature(&self) -> f64 {
-        self.ankle_height + self.shin + self.thigh + self.hip_drop + self.spine_low + self.spine_high + self.neck
+        self.ankle_height
+            + self.shin
+            + self.thigh
+            + self.hip_drop
+            + self.spine_low
+            + self.spine_high
+            + self.neck
             + self.head * 1.95
     }
 }
@@ -249,7 +255,10 @@ fn angles(action: &str, s: &Skeleton, t: f64, st: &Style) -> Angles {
             a.yaw = st.yaw0 + st.dir * deg(110.0) * st.amp * cyc(5.0);
             let w = TAU * 1.6 * t * st.tempo + st.phase;
             a.hip_flex = [deg(10.0) * w.sin(), -deg(10.0) * w.sin()];
-            a.knee = [deg(6.0) + deg(18.0) * (0.5 + 0.5 * (w + 1.3).sin()), deg(6.0) + deg(18.0) * (0.5 - 0.5 * (w + 1.3).sin())];
+            a.knee = [
+                deg(6.0) + deg(18.0) * (0.5 + 0.5 * (w + 1.3).sin()),
+                deg(6.0) + deg(18.0) * (0.5 - 0.5 * (w + 1.3).sin()),
+            ];
             a.shoulder_flex = [-deg(8.0) * w.sin(), deg(8.0) * w.sin()];
             // The head leads the turn: proportional to the yaw rate.
             a.head_yaw = st.dir * deg(25.0) * (TAU * t * st.tempo / 5.0 + st.phase).cos();

@@ -328,11 +328,8 @@ impl<'g> Renderer<'g> {
             buf("scene", std::mem::size_of::<SceneUniform>() as u64, wgpu::BufferUsages::UNIFORM | copy_dst);
         let cam_buf = buf("cameras", CAM_STRIDE * ncams as u64, wgpu::BufferUsages::UNIFORM | copy_dst);
         let max_prims = max_prims.max(1);
-        let prim_buf = buf(
-            "prims",
-            (max_prims * std::mem::size_of::<Prim>()) as u64,
-            wgpu::BufferUsages::STORAGE | copy_dst,
-        );
+        let prim_buf =
+            buf("prims", (max_prims * std::mem::size_of::<Prim>()) as u64, wgpu::BufferUsages::STORAGE | copy_dst);
         let size = wgpu::Extent3d { width: total_w as u32, height, depth_or_array_layers: 1 };
         let tex = |label: &str, format, usage| {
             dev.create_texture(&wgpu::TextureDescriptor {
@@ -452,7 +449,10 @@ impl<'g> Renderer<'g> {
                     })],
                     depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
                         view: &self.depth_view,
-                        depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Store }),
+                        depth_ops: Some(wgpu::Operations {
+                            load: wgpu::LoadOp::Clear(1.0),
+                            store: wgpu::StoreOp::Store,
+                        }),
                         stencil_ops: None,
                     }),
                     timestamp_writes: None,

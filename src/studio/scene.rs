@@ -44,7 +44,9 @@ pub fn room() -> Vec<Prim> {
         v.push(Prim::cuboid([c[0], c[1], WALL_HEIGHT / 2.0], axes, [h[0], h[1], WALL_HEIGHT / 2.0], &m));
     }
     // Furniture near the walls, between the cameras.
-    let boxes: [([f64; 2], [f64; 3], f64, [f64; 3], Pattern); 5] = [
+    // (floor position, half extents, yaw, colour, pattern)
+    type Furniture = ([f64; 2], [f64; 3], f64, [f64; 3], Pattern);
+    let boxes: [Furniture; 5] = [
         ([0.0, 4500.0], [450.0, 350.0, 400.0], 0.3, [0.60, 0.42, 0.22], Pattern::Checks),
         ([4500.0, -900.0], [300.0, 500.0, 900.0], -0.2, [0.25, 0.30, 0.45], Pattern::Solid),
         ([-4500.0, 1200.0], [400.0, 400.0, 300.0], 0.6, [0.70, 0.25, 0.20], Pattern::Stripes),

@@ -61,21 +61,23 @@ pub fn draw_skeleton(img: &mut RgbImage, cam: &Cam, joints: &[[f64; 3]; 17]) {
 }
 
 /// The contact sheet of frame `frame` (clamped to the sequence) of the first
-/// sequence of the first training and the first test subject in `dir`:
+/// sequence (of `action`, when given) of the first training and the first
+/// test subject in `dir`:
 /// rows = (train plain, train + skeleton, test plain, test + skeleton),
 /// columns = cameras.
-pub fn contact_sheet(dir: &Path, frame: usize) -> Result<RgbImage, StudioError> {
+pub fn contact_sheet(dir: &Path, frame: usize, action: Option<&str>) -> Result<RgbImage, StudioError> {
     let info: DatasetInfo = format::read_json(&dir.join("dataset.json"))?;
     let mut picks = Vec::new();
     for split in ["train", "test"] {
         if let Some(s) = info.subjects.iter().find(|s| s.split == split) {
-            if let Some(q) = info.sequences.iter().find(|q| q.subject == s.name) {
+            if let Some(q) = info.sequences.iter().find(|q| q.subject == s.name && action.is_none_or(|a| q.action == a))
+            {
                 picks.push(q.clone());
             }
         }
     }
     if picks.is_empty() {
-        return Err(io(&dir.join("dataset.json"), "no sequences to show"));
+        return Err(io(&dir.join("dataset.json"), format!("no sequences to show (action {action:?})")));
     }
     let mut rows: Vec<Vec<RgbImage>> = Vec::new();
     for q in &picks {
@@ -109,7 +111,8 @@ pub fn contact_sheet(dir: &Path, frame: usize) -> Result<RgbImage, StudioError> 
     let ch = rows.iter().flatten().map(|i| i.height()).max().unwrap_or(1);
     let ncol = rows.iter().map(|r| r.len()).max().unwrap_or(1) as u32;
     let gap = 4;
-    let mut sheet = RgbImage::from_pixel(ncol * (cw + gap) - gap, rows.len() as u32 * (ch + gap) - gap, Rgb([20, 20, 20]));
+    let mut sheet =
+        RgbImage::from_pixel(ncol * (cw + gap) - gap, rows.len() as u32 * (ch + gap) - gap, Rgb([20, 20, 20]));
     for (ri, row) in rows.iter().enumerate() {
         for (ci, img) in row.iter().enumerate() {
             image::imageops::replace(&mut sheet, img, (ci as u32 * (cw + gap)) as i64, (ri as u32 * (ch + gap)) as i64);
