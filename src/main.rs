@@ -36,6 +36,33 @@ enum Cmd {
         #[command(subcommand)]
         what: BenchCmd,
     },
+    /// Render a synthetic multi-view dataset (see README, "Synthetic studio").
+    Studio {
+        /// Output directory (the dataset's root).
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// Config file (default: built-in defaults, the same as configs/studio.toml).
+        #[arg(long)]
+        config: Option<std::path::PathBuf>,
+        /// Config override, e.g. --set frames_per_action=10 --set 'subjects=["S1","S9"]'.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Drive the body with this BVH motion capture file instead of the procedural actions.
+        #[arg(long)]
+        bvh: Option<std::path::PathBuf>,
+        /// Also write a contact sheet PNG (all views of one frame, a training and a test subject).
+        #[arg(long)]
+        contact_sheet: Option<std::path::PathBuf>,
+        /// The frame shown on the contact sheet.
+        #[arg(long, default_value_t = 40)]
+        sheet_frame: usize,
+        /// The action shown on the contact sheet (default: each subject's first sequence).
+        #[arg(long)]
+        sheet_action: Option<String>,
+        /// Only write the contact sheet of the existing dataset in --out (no rendering).
+        #[arg(long, requires = "contact_sheet")]
+        sheet_only: bool,
+    },
 }
 
 #[derive(Subcommand)]
@@ -96,6 +123,19 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Bench { what: BenchCmd::Crops { dir, size, batch, batches } } => {
             let gpu = Gpu::new(&req).ok();
             geoaware::data::loader::run_bench(dir.as_deref(), size, batch, batches, gpu.as_ref())?;
+        }
+        Cmd::Studio { out, config, set, bvh, contact_sheet, sheet_frame, sheet_action, sheet_only } => {
+            let args = geoaware::studio::StudioArgs {
+                out,
+                config,
+                set,
+                bvh,
+                contact_sheet,
+                sheet_frame,
+                sheet_action,
+                sheet_only,
+            };
+            geoaware::studio::run_cli(&req, &args)?;
         }
     }
     Ok(())
