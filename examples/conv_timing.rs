@@ -53,6 +53,10 @@ fn main() {
     let reps: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(5);
     let gpu = Gpu::new(&AdapterRequest::from_flag_or_env(None)).unwrap();
     println!("adapter: {} / {}", gpu.info.name, gpu.info.driver_info);
+    if args.get(2).map(|s| s.as_str()) == Some("ab") {
+        ab_bwd_weight(&gpu, reps);
+        return;
+    }
     let cfg = Conv2dCfg { stride: 1, pad: 1 };
     for &(n, c, o, h) in &[(16, 32, 32, 128), (16, 64, 64, 64)] {
         let tag = format!("conv3x3 b{n} {c}->{o} {h}x{h}");
@@ -114,6 +118,60 @@ fn main() {
             flops,
             reps,
         );
+    }
+}
+
+/// Interleaved A/B of 3x3 backward-weight variants (env `GEOAWARE_DW3` at
+/// planning time; variants from `DW3_VARIANTS`, comma-separated), minima of
+/// `reps` rounds. `conv_timing <reps> ab`.
+fn ab_bwd_weight(gpu: &Gpu, reps: usize) {
+    let variants: Vec<String> =
+        std::env::var("DW3_VARIANTS").unwrap_or_else(|_| "old,oc2,oc4".into()).split(',').map(String::from).collect();
+    let cfg = Conv2dCfg { stride: 1, pad: 1 };
+    let shapes = [(16, 32, 32, 128), (16, 64, 64, 64), (16, 64, 64, 16), (16, 128, 128, 8)];
+    let only: Option<usize> = std::env::var("DW3_SHAPE").ok().and_then(|s| s.parse().ok());
+    for (si, &(n, c, o, h)) in shapes.iter().enumerate() {
+        if only.is_some_and(|k| k != si) {
+            continue;
+        }
+        let x = filled(gpu, "x", &[n, c, h, h]);
+        let dy = filled(gpu, "dy", &[n, o, h, h]);
+        let dw = gpu.tensor("dw", &[o, c, 3, 3]).unwrap();
+        let db = gpu.tensor("db", &[o]).unwrap();
+        let flops = 2.0 * (n * o * c * 9 * h * h) as f64;
+        let plans: Vec<Plan> = variants
+            .iter()
+            .map(|v| {
+                let (name, want) = v.split_once(':').unwrap_or((v, "64"));
+                std::env::set_var("GEOAWARE_DW3", name);
+                std::env::set_var("GEOAWARE_DW3_WANT", want);
+                let p = conv::conv2d_backward_weight(gpu, &x, &dy, &dw, Some(&db), cfg).unwrap();
+                gpu.run(&p).unwrap();
+                p
+            })
+            .collect();
+        let mut best = vec![vec![f64::INFINITY; 8]; plans.len()];
+        for _ in 0..reps {
+            for (i, plan) in plans.iter().enumerate() {
+                wait_idle();
+                for (j, s) in plan.steps.iter().enumerate() {
+                    let one = Plan { steps: vec![s.clone()] };
+                    let t = gpu.time_plan(&one, 1).unwrap().expect("timestamps")[0];
+                    best[i][j] = best[i][j].min(t);
+                }
+            }
+        }
+        for (i, v) in variants.iter().enumerate() {
+            let ns = &best[i][..plans[i].steps.len()];
+            let total: f64 = ns.iter().sum();
+            let steps: Vec<String> = ns.iter().map(|t| format!("{:.2}", t / 1e6)).collect();
+            println!(
+                "b{n} {c}->{o} {h}x{h} {v:<10} {:>8.2} ms {:>6.1} GFLOP/s (steps ms: {})",
+                total / 1e6,
+                flops / total,
+                steps.join(" + ")
+            );
+        }
     }
 }
 

@@ -527,58 +527,25 @@ fn up2x2_fast(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
 }
 
 // ---------------------------------------------------------------------------
-// Fast weight-gradient kernels. Each invocation owns 4 output channels o (of dy) and
-// one input channel c (of x), all taps, for a range of images and rows (a part);
-// accumulators are vec4 over 4 pixels, summed horizontally at the end.
-// Dispatched as workgroups (ceil(c / WG), nob, parts): lanes differ only in c, so the
-// dy loads are uniform. Part q = (image group q / rparts, row chunk q % rparts);
-// partial layout [parts][o][c][k][k].
+// Fast weight-gradient kernels. Each invocation owns a few output channels o (of dy) and
+// one input channel c of x (lanes run over c), all taps, for a range of images and rows
+// (a part); accumulators are vec4 over 4 pixels, summed horizontally at the end.
+// Dispatched as workgroups (ceil(c / WG), nob, parts). Part q = (image group q / rparts,
+// row chunk q % rparts); partial layout [parts][o][c][k][k].
 @group(0) @binding(1) var<storage, read> wb_x: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> wb_dy: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read_write> wb_part: array<f32>;
 
-// Loads dy of channel slot j (two vec4 of 8 pixels; zero when absent).
-fn wb_ld(d: ptr<function, array<vec4<f32>, 8>>, j: u32, idx: u32, ok: bool, has2: bool) {
-    (*d)[2u * j] = select(vec4<f32>(0.0), wb_dy[idx], ok);
-    (*d)[2u * j + 1u] = select(vec4<f32>(0.0), wb_dy[idx + 1u], ok && has2);
-}
-
-fn w3_tap(acc: ptr<function, array<vec4<f32>, 36>>, d: ptr<function, array<vec4<f32>, 8>>, t: u32, s0: vec4<f32>, s1: vec4<f32>) {
-    (*acc)[t] = fma((*d)[0], s0, fma((*d)[1], s1, (*acc)[t]));
-    (*acc)[t + 9u] = fma((*d)[2], s0, fma((*d)[3], s1, (*acc)[t + 9u]));
-    (*acc)[t + 18u] = fma((*d)[4], s0, fma((*d)[5], s1, (*acc)[t + 18u]));
-    (*acc)[t + 27u] = fma((*d)[6], s0, fma((*d)[7], s1, (*acc)[t + 27u]));
-}
-
-// One x row (vec4 index xb of the segment start) against dy, taps t..t+2.
-fn w3_row(acc: ptr<function, array<vec4<f32>, 36>>, d: ptr<function, array<vec4<f32>, 8>>, t: u32, xb: u32, ok: bool, has2: bool, hasl: bool, hasr: bool) {
-    if (!ok) { return; }
-    let xa = wb_x[xb];
-    let xv = select(vec4<f32>(0.0), wb_x[xb + 1u], has2);
-    let lft = select(0.0, wb_x[max(xb, 1u) - 1u].w, hasl);
-    let rgt = select(0.0, wb_x[xb + 2u].x, hasr);
-    w3_tap(acc, d, t, vec4<f32>(lft, xa.xyz), vec4<f32>(xa.w, xv.xyz));
-    w3_tap(acc, d, t + 1u, xa, xv);
-    w3_tap(acc, d, t + 2u, vec4<f32>(xa.yzw, xv.x), vec4<f32>(xv.yzw, rgt));
-}
-
-fn w3_out(acc: ptr<function, array<vec4<f32>, 36>>, j: u32, o: u32, base: u32) {
-    if (o >= p.o) { return; }
-    let b = j * 9u;
-    wb_part[base] = hsum((*acc)[b]);
-    wb_part[base + 1u] = hsum((*acc)[b + 1u]);
-    wb_part[base + 2u] = hsum((*acc)[b + 2u]);
-    wb_part[base + 3u] = hsum((*acc)[b + 3u]);
-    wb_part[base + 4u] = hsum((*acc)[b + 4u]);
-    wb_part[base + 5u] = hsum((*acc)[b + 5u]);
-    wb_part[base + 6u] = hsum((*acc)[b + 6u]);
-    wb_part[base + 7u] = hsum((*acc)[b + 7u]);
-    wb_part[base + 8u] = hsum((*acc)[b + 8u]);
-}
-
-// conv3x3_bwd_weight_fast: 3x3, stride 1, pad 1, w % 4 == 0 (dy is [n,o,h,w]).
+// conv3x3_bwd_weight_col: 3x3, stride 1, pad 1, w % 4 == 0 (dy is [n,o,h,w]).
+// Each invocation owns 4 channels o of dy and one channel c of x (lanes run over c), all 9
+// taps (36 named vec4 accumulators over 4 pixels, summed horizontally at the end), and walks
+// a column strip of 8 pixels down the rows of its part: the three x rows y-1, y, y+1 are
+// carried from step to step, so each step loads one new x row (2 vec4 + 2 halo scalars)
+// and 8 vec4 of dy for 72 multiply-adds (on lavapipe every load inside a loop is done lane
+// by lane, so loaded components per multiply-add is what counts). Dispatched as workgroups
+// (ceil(c / WG), nob = ceil(o/4), parts); part q = (image group q / rparts, row chunk q % rparts).
 @compute @workgroup_size(WG)
-fn conv3x3_bwd_weight_fast(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+fn conv3x3_bwd_weight_col(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let c = wid.x * WG + lid;
     if (c >= p.c) { return; }
     let ob = wid.y;
@@ -593,37 +560,199 @@ fn conv3x3_bwd_weight_fast(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local
     let ok2 = o0 + 2u < p.o;
     let ok3 = o0 + 3u < p.o;
     let cs = p.h * w4;
-    var acc: array<vec4<f32>, 36>;
-    var d: array<vec4<f32>, 8>;
+    var a0_0 = vec4<f32>(0.0);
+    var a0_1 = vec4<f32>(0.0);
+    var a0_2 = vec4<f32>(0.0);
+    var a0_3 = vec4<f32>(0.0);
+    var a0_4 = vec4<f32>(0.0);
+    var a0_5 = vec4<f32>(0.0);
+    var a0_6 = vec4<f32>(0.0);
+    var a0_7 = vec4<f32>(0.0);
+    var a0_8 = vec4<f32>(0.0);
+    var a1_0 = vec4<f32>(0.0);
+    var a1_1 = vec4<f32>(0.0);
+    var a1_2 = vec4<f32>(0.0);
+    var a1_3 = vec4<f32>(0.0);
+    var a1_4 = vec4<f32>(0.0);
+    var a1_5 = vec4<f32>(0.0);
+    var a1_6 = vec4<f32>(0.0);
+    var a1_7 = vec4<f32>(0.0);
+    var a1_8 = vec4<f32>(0.0);
+    var a2_0 = vec4<f32>(0.0);
+    var a2_1 = vec4<f32>(0.0);
+    var a2_2 = vec4<f32>(0.0);
+    var a2_3 = vec4<f32>(0.0);
+    var a2_4 = vec4<f32>(0.0);
+    var a2_5 = vec4<f32>(0.0);
+    var a2_6 = vec4<f32>(0.0);
+    var a2_7 = vec4<f32>(0.0);
+    var a2_8 = vec4<f32>(0.0);
+    var a3_0 = vec4<f32>(0.0);
+    var a3_1 = vec4<f32>(0.0);
+    var a3_2 = vec4<f32>(0.0);
+    var a3_3 = vec4<f32>(0.0);
+    var a3_4 = vec4<f32>(0.0);
+    var a3_5 = vec4<f32>(0.0);
+    var a3_6 = vec4<f32>(0.0);
+    var a3_7 = vec4<f32>(0.0);
+    var a3_8 = vec4<f32>(0.0);
     for (var n = n0; n < n1; n += 1u) {
-        let xc = (n * p.c + c) * p.h;
-        let dc = (n * p.o + o0) * p.h;
-        for (var y = y0; y < y1; y += 1u) {
-            let okt = y >= 1u;
-            let okb = y + 1u < p.h;
-            for (var seg = 0u; seg < p.nseg; seg += 1u) {
-                let x0 = seg * 8u;
-                let has2 = x0 + 4u < p.w;
-                let hasl = x0 > 0u;
-                let hasr = x0 + 8u < p.w;
-                let db = (dc + y) * w4 + seg * 2u;
-                wb_ld(&d, 0u, db, true, has2);
-                wb_ld(&d, 1u, db + cs, ok1, has2);
-                wb_ld(&d, 2u, db + 2u * cs, ok2, has2);
-                wb_ld(&d, 3u, db + 3u * cs, ok3, has2);
-                let xb = (xc + y) * w4 + seg * 2u;
-                w3_row(&acc, &d, 0u, xb - w4, okt, has2, hasl, hasr);
-                w3_row(&acc, &d, 3u, xb, true, has2, hasl, hasr);
-                w3_row(&acc, &d, 6u, xb + w4, okb, has2, hasl, hasr);
+        let xc = (n * p.c + c) * cs;
+        let dc = (n * p.o + o0) * cs;
+        for (var seg = 0u; seg < p.nseg; seg += 1u) {
+            let x0 = seg * 8u;
+            let has2 = x0 + 4u < p.w;
+            let hasl = x0 > 0u;
+            let hasr = x0 + 8u < p.w;
+            let xs = xc + seg * 2u;
+            var ta: vec4<f32>;
+            var tb: vec4<f32>;
+            var tl: f32;
+            var tr: f32;
+            var ma: vec4<f32>;
+            var mb: vec4<f32>;
+            var ml: f32;
+            var mr: f32;
+            var ua: vec4<f32>;
+            var ub: vec4<f32>;
+            var ul: f32;
+            var ur: f32;
+            let ti = xs + (max(y0, 1u) - 1u) * w4;
+            ta = select(vec4<f32>(0.0), wb_x[ti], y0 >= 1u);
+            tb = select(vec4<f32>(0.0), wb_x[ti + 1u], y0 >= 1u && has2);
+            tl = select(0.0, wb_x[max(ti, 1u) - 1u].w, y0 >= 1u && hasl);
+            tr = select(0.0, wb_x[ti + 2u].x, y0 >= 1u && hasr);
+            let mi = xs + y0 * w4;
+            ma = select(vec4<f32>(0.0), wb_x[mi], true);
+            mb = select(vec4<f32>(0.0), wb_x[mi + 1u], true && has2);
+            ml = select(0.0, wb_x[max(mi, 1u) - 1u].w, true && hasl);
+            mr = select(0.0, wb_x[mi + 2u].x, true && hasr);
+            for (var y = y0; y < y1; y += 1u) {
+                let ui = xs + min(y + 1u, p.h - 1u) * w4;
+                ua = select(vec4<f32>(0.0), wb_x[ui], y + 1u < p.h);
+                ub = select(vec4<f32>(0.0), wb_x[ui + 1u], y + 1u < p.h && has2);
+                ul = select(0.0, wb_x[max(ui, 1u) - 1u].w, y + 1u < p.h && hasl);
+                ur = select(0.0, wb_x[ui + 2u].x, y + 1u < p.h && hasr);
+                let db = dc + y * w4 + seg * 2u;
+                let d0a = select(vec4<f32>(0.0), wb_dy[db + 0u * cs], true);
+                let d0b = select(vec4<f32>(0.0), wb_dy[db + 0u * cs + 1u], true && has2);
+                let d1a = select(vec4<f32>(0.0), wb_dy[db + 1u * cs], ok1);
+                let d1b = select(vec4<f32>(0.0), wb_dy[db + 1u * cs + 1u], ok1 && has2);
+                let d2a = select(vec4<f32>(0.0), wb_dy[db + 2u * cs], ok2);
+                let d2b = select(vec4<f32>(0.0), wb_dy[db + 2u * cs + 1u], ok2 && has2);
+                let d3a = select(vec4<f32>(0.0), wb_dy[db + 3u * cs], ok3);
+                let d3b = select(vec4<f32>(0.0), wb_dy[db + 3u * cs + 1u], ok3 && has2);
+                let s00a = vec4<f32>(tl, ta.xyz);
+                let s00b = vec4<f32>(ta.w, tb.xyz);
+                a0_0 = fma(d0a, s00a, fma(d0b, s00b, a0_0));
+                a1_0 = fma(d1a, s00a, fma(d1b, s00b, a1_0));
+                a2_0 = fma(d2a, s00a, fma(d2b, s00b, a2_0));
+                a3_0 = fma(d3a, s00a, fma(d3b, s00b, a3_0));
+                let s01a = ta;
+                let s01b = tb;
+                a0_1 = fma(d0a, s01a, fma(d0b, s01b, a0_1));
+                a1_1 = fma(d1a, s01a, fma(d1b, s01b, a1_1));
+                a2_1 = fma(d2a, s01a, fma(d2b, s01b, a2_1));
+                a3_1 = fma(d3a, s01a, fma(d3b, s01b, a3_1));
+                let s02a = vec4<f32>(ta.yzw, tb.x);
+                let s02b = vec4<f32>(tb.yzw, tr);
+                a0_2 = fma(d0a, s02a, fma(d0b, s02b, a0_2));
+                a1_2 = fma(d1a, s02a, fma(d1b, s02b, a1_2));
+                a2_2 = fma(d2a, s02a, fma(d2b, s02b, a2_2));
+                a3_2 = fma(d3a, s02a, fma(d3b, s02b, a3_2));
+                let s10a = vec4<f32>(ml, ma.xyz);
+                let s10b = vec4<f32>(ma.w, mb.xyz);
+                a0_3 = fma(d0a, s10a, fma(d0b, s10b, a0_3));
+                a1_3 = fma(d1a, s10a, fma(d1b, s10b, a1_3));
+                a2_3 = fma(d2a, s10a, fma(d2b, s10b, a2_3));
+                a3_3 = fma(d3a, s10a, fma(d3b, s10b, a3_3));
+                let s11a = ma;
+                let s11b = mb;
+                a0_4 = fma(d0a, s11a, fma(d0b, s11b, a0_4));
+                a1_4 = fma(d1a, s11a, fma(d1b, s11b, a1_4));
+                a2_4 = fma(d2a, s11a, fma(d2b, s11b, a2_4));
+                a3_4 = fma(d3a, s11a, fma(d3b, s11b, a3_4));
+                let s12a = vec4<f32>(ma.yzw, mb.x);
+                let s12b = vec4<f32>(mb.yzw, mr);
+                a0_5 = fma(d0a, s12a, fma(d0b, s12b, a0_5));
+                a1_5 = fma(d1a, s12a, fma(d1b, s12b, a1_5));
+                a2_5 = fma(d2a, s12a, fma(d2b, s12b, a2_5));
+                a3_5 = fma(d3a, s12a, fma(d3b, s12b, a3_5));
+                let s20a = vec4<f32>(ul, ua.xyz);
+                let s20b = vec4<f32>(ua.w, ub.xyz);
+                a0_6 = fma(d0a, s20a, fma(d0b, s20b, a0_6));
+                a1_6 = fma(d1a, s20a, fma(d1b, s20b, a1_6));
+                a2_6 = fma(d2a, s20a, fma(d2b, s20b, a2_6));
+                a3_6 = fma(d3a, s20a, fma(d3b, s20b, a3_6));
+                let s21a = ua;
+                let s21b = ub;
+                a0_7 = fma(d0a, s21a, fma(d0b, s21b, a0_7));
+                a1_7 = fma(d1a, s21a, fma(d1b, s21b, a1_7));
+                a2_7 = fma(d2a, s21a, fma(d2b, s21b, a2_7));
+                a3_7 = fma(d3a, s21a, fma(d3b, s21b, a3_7));
+                let s22a = vec4<f32>(ua.yzw, ub.x);
+                let s22b = vec4<f32>(ub.yzw, ur);
+                a0_8 = fma(d0a, s22a, fma(d0b, s22b, a0_8));
+                a1_8 = fma(d1a, s22a, fma(d1b, s22b, a1_8));
+                a2_8 = fma(d2a, s22a, fma(d2b, s22b, a2_8));
+                a3_8 = fma(d3a, s22a, fma(d3b, s22b, a3_8));
+                ta = ma;
+                tb = mb;
+                tl = ml;
+                tr = mr;
+                ma = ua;
+                mb = ub;
+                ml = ul;
+                mr = ur;
             }
         }
     }
     let base = ((q * p.o + o0) * p.c + c) * 9u;
     let os = p.c * 9u;
-    w3_out(&acc, 0u, o0, base);
-    w3_out(&acc, 1u, o0 + 1u, base + os);
-    w3_out(&acc, 2u, o0 + 2u, base + 2u * os);
-    w3_out(&acc, 3u, o0 + 3u, base + 3u * os);
+    if (o0 + 0u < p.o) {
+        wb_part[base + 0u * os + 0u] = hsum(a0_0);
+        wb_part[base + 0u * os + 1u] = hsum(a0_1);
+        wb_part[base + 0u * os + 2u] = hsum(a0_2);
+        wb_part[base + 0u * os + 3u] = hsum(a0_3);
+        wb_part[base + 0u * os + 4u] = hsum(a0_4);
+        wb_part[base + 0u * os + 5u] = hsum(a0_5);
+        wb_part[base + 0u * os + 6u] = hsum(a0_6);
+        wb_part[base + 0u * os + 7u] = hsum(a0_7);
+        wb_part[base + 0u * os + 8u] = hsum(a0_8);
+    }
+    if (o0 + 1u < p.o) {
+        wb_part[base + 1u * os + 0u] = hsum(a1_0);
+        wb_part[base + 1u * os + 1u] = hsum(a1_1);
+        wb_part[base + 1u * os + 2u] = hsum(a1_2);
+        wb_part[base + 1u * os + 3u] = hsum(a1_3);
+        wb_part[base + 1u * os + 4u] = hsum(a1_4);
+        wb_part[base + 1u * os + 5u] = hsum(a1_5);
+        wb_part[base + 1u * os + 6u] = hsum(a1_6);
+        wb_part[base + 1u * os + 7u] = hsum(a1_7);
+        wb_part[base + 1u * os + 8u] = hsum(a1_8);
+    }
+    if (o0 + 2u < p.o) {
+        wb_part[base + 2u * os + 0u] = hsum(a2_0);
+        wb_part[base + 2u * os + 1u] = hsum(a2_1);
+        wb_part[base + 2u * os + 2u] = hsum(a2_2);
+        wb_part[base + 2u * os + 3u] = hsum(a2_3);
+        wb_part[base + 2u * os + 4u] = hsum(a2_4);
+        wb_part[base + 2u * os + 5u] = hsum(a2_5);
+        wb_part[base + 2u * os + 6u] = hsum(a2_6);
+        wb_part[base + 2u * os + 7u] = hsum(a2_7);
+        wb_part[base + 2u * os + 8u] = hsum(a2_8);
+    }
+    if (o0 + 3u < p.o) {
+        wb_part[base + 3u * os + 0u] = hsum(a3_0);
+        wb_part[base + 3u * os + 1u] = hsum(a3_1);
+        wb_part[base + 3u * os + 2u] = hsum(a3_2);
+        wb_part[base + 3u * os + 3u] = hsum(a3_3);
+        wb_part[base + 3u * os + 4u] = hsum(a3_4);
+        wb_part[base + 3u * os + 5u] = hsum(a3_5);
+        wb_part[base + 3u * os + 6u] = hsum(a3_6);
+        wb_part[base + 3u * os + 7u] = hsum(a3_7);
+        wb_part[base + 3u * os + 8u] = hsum(a3_8);
+    }
 }
 
 // w2x2_fast: weight gradient for 2x2, stride 2, pad 0 with w == 2*ow, ow % 4 == 0,

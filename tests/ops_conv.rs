@@ -195,7 +195,7 @@ fn conv2d_fast3x3_matches_cpu() {
     .enumerate()
     {
         let l = check_conv(gpu, n, c, h, w, o, 3, cfg, bias, 500 + 10 * i as u64);
-        assert!(has(&l, "conv3x3_fast") && has(&l, "conv3x3_bwd_weight_fast") && !has(&l, "general"), "{l:?}");
+        assert!(has(&l, "conv3x3_fast") && has(&l, "conv3x3_bwd_weight_col") && !has(&l, "general"), "{l:?}");
     }
 }
 
@@ -205,10 +205,20 @@ fn conv2d_fast3x3_matches_cpu() {
 fn fast_paths_with_many_channels_match_cpu() {
     let Some(gpu) = gpu() else { return };
     let l = check_conv(gpu, 1, 70, 3, 8, 5, 3, Conv2dCfg { stride: 1, pad: 1 }, true, 600);
-    assert!(has(&l, "conv3x3_bwd_weight_fast"), "{l:?}");
+    assert!(has(&l, "conv3x3_bwd_weight_col"), "{l:?}");
     let tcfg = ConvTranspose2dCfg { stride: 2, pad: 0, output_pad: 0 };
     let l = check_convt(gpu, 1, 3, 2, 4, 70, 2, tcfg, true, 610);
     assert!(has(&l, "w2x2_fast"), "{l:?}");
+}
+
+/// Many output channels: the 3x3 weight-gradient kernel splits the rows into
+/// chunks (here 0..5 and 5..9, so a chunk starts inside the image and the last
+/// one is shorter), W % 8 == 4 (a masked column tail), o not a multiple of 4.
+#[test]
+fn fast3x3_weight_grad_row_chunks_match_cpu() {
+    let Some(gpu) = gpu() else { return };
+    let l = check_conv(gpu, 2, 9, 9, 12, 202, 3, Conv2dCfg { stride: 1, pad: 1 }, true, 620);
+    assert!(has(&l, "conv3x3_bwd_weight_col"), "{l:?}");
 }
 
 /// conv2d 2x2 stride 2 (fast down-sampling kernel) and its gradients.

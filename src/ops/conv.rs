@@ -412,7 +412,7 @@ fn core_bwd_weight(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, dy: &Tensor, dw:
         pr.rparts = rparts as u32;
         pr.parts = parts as u32;
         let part = gpu.tensor(&format!("{label}.partial"), &[parts, m])?;
-        let entry = if g.fast3() { "conv3x3_bwd_weight_fast" } else { "w2x2_fast" };
+        let entry = if g.fast3() { "conv3x3_bwd_weight_col" } else { "w2x2_fast" };
         launch_wg(
             gpu,
             &mut plan,
