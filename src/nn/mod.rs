@@ -7,6 +7,7 @@
 //! the loss and Adam, and submits the whole step as one command buffer.
 
 pub mod autoencoder;
+pub mod checkpoint;
 pub mod layers;
 pub mod params;
 

@@ -1,0 +1,344 @@
+//! Checkpoints: the safetensors container (round trip, other dtypes, broken
+//! files), checkpoint save / load of a trained autoencoder (bit-exact resume),
+//! architecture mismatches, atomic replacement and foreign weights.
+
+mod common;
+use common::*;
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use geoaware::nn::autoencoder::{smooth_images, Autoencoder, AutoencoderCfg};
+use geoaware::nn::checkpoint::{
+    load_checkpoint, load_weights, safetensors, save_checkpoint, CheckpointError, TrainState,
+};
+
+/// A fresh, empty directory for one test.
+fn tmpdir(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("checkpoint_{name}"));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Builds a safetensors file by hand: header JSON (unpadded) + data.
+fn raw_file(header: &str, data: &[u8]) -> Vec<u8> {
+    let mut b = (header.len() as u64).to_le_bytes().to_vec();
+    b.extend_from_slice(header.as_bytes());
+    b.extend_from_slice(data);
+    b
+}
+
+#[test]
+fn safetensors_round_trip_bytes_and_values() {
+    let dir = tmpdir("round_trip");
+    let p = dir.join("t.safetensors");
+    let a: Vec<f32> = (0..24).map(|i| i as f32 * 0.5 - 3.0).collect();
+    let b = vec![f32::MIN_POSITIVE, -0.0, 1e30, f32::EPSILON];
+    let s = vec![42.0f32];
+    let tensors: Vec<(&str, &[usize], &[f32])> =
+        vec![("conv.weight", &[2, 3, 2, 2], &a), ("bn.bias", &[4], &b), ("scalar", &[], &s), ("empty", &[0, 3], &[])];
+    let meta: BTreeMap<String, String> = [("k".to_string(), "v \"quoted\"".to_string())].into();
+    safetensors::write(&p, &tensors, &meta).unwrap();
+
+    let bytes = std::fs::read(&p).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    assert_eq!(n % 8, 0, "header length {n} is not padded to 8");
+    assert_eq!(bytes.len(), 8 + n + 4 * (24 + 4 + 1), "file size");
+    let header: serde_json::Value = serde_json::from_str(std::str::from_utf8(&bytes[8..8 + n]).unwrap()).unwrap();
+    assert_eq!(header["conv.weight"]["dtype"], "F32");
+    assert_eq!(header["conv.weight"]["shape"], serde_json::json!([2, 3, 2, 2]));
+    assert_eq!(header["conv.weight"]["data_offsets"], serde_json::json!([0, 96]));
+    assert_eq!(header["bn.bias"]["data_offsets"], serde_json::json!([96, 112]));
+    assert_eq!(header["__metadata__"]["k"], "v \"quoted\"");
+    // Raw data: little-endian f32 in the order given.
+    assert_eq!(&bytes[8 + n..8 + n + 4], &(-3.0f32).to_le_bytes());
+
+    let st = safetensors::read(&p).unwrap();
+    assert_eq!(st.metadata, meta);
+    assert_eq!(st.tensors.len(), 4);
+    for (name, shape, data) in &tensors {
+        let (s, d) = &st.tensors[*name];
+        assert_eq!(s.as_slice(), *shape, "{name} shape");
+        let bits: Vec<u32> = d.iter().map(|x| x.to_bits()).collect();
+        let want: Vec<u32> = data.iter().map(|x| x.to_bits()).collect();
+        assert_eq!(bits, want, "{name} values");
+    }
+    // Same input, same bytes.
+    assert_eq!(safetensors::to_bytes(&p, &tensors, &meta).unwrap(), bytes);
+}
+
+#[test]
+fn safetensors_reads_f16_bf16_f64_i64() {
+    let f16: [u16; 5] = [0x3c00, 0xc000, 0x3555, 0x0001, 0x7bff]; // 1, -2, ~0.33325, 2^-24, 65504
+    let bf16: [u16; 2] = [0x3f80, 0xc0a0]; // 1, -5
+    let f64s = [0.1f64, -1e10];
+    let i64s = [7i64, -3];
+    let mut data = Vec::new();
+    f16.iter().for_each(|h| data.extend_from_slice(&h.to_le_bytes()));
+    bf16.iter().for_each(|h| data.extend_from_slice(&h.to_le_bytes()));
+    f64s.iter().for_each(|v| data.extend_from_slice(&v.to_le_bytes()));
+    i64s.iter().for_each(|v| data.extend_from_slice(&v.to_le_bytes()));
+    let header = r#"{"h":{"dtype":"F16","shape":[5],"data_offsets":[0,10]},
+        "b":{"dtype":"BF16","shape":[2],"data_offsets":[10,14]},
+        "d":{"dtype":"F64","shape":[2,1],"data_offsets":[14,30]},
+        "n":{"dtype":"I64","shape":[2],"data_offsets":[30,46]}}"#;
+    let st = safetensors::parse(Path::new("hand.safetensors"), &raw_file(header, &data)).unwrap();
+    assert_eq!(st.tensors["h"].1, vec![1.0, -2.0, 0.33325195, 5.9604645e-8, 65504.0]);
+    assert_eq!(st.tensors["b"].1, vec![1.0, -5.0]);
+    assert_eq!(st.tensors["d"], (vec![2, 1], vec![0.1f32, -1e10]));
+    assert_eq!(st.tensors["n"].1, vec![7.0, -3.0]);
+}
+
+#[test]
+fn safetensors_rejects_broken_files_naming_file_and_tensor() {
+    let dir = tmpdir("broken");
+    let ok = r#"{"w":{"dtype":"F32","shape":[2],"data_offsets":[0,8]}}"#;
+    let cases: Vec<(&str, Vec<u8>, &[&str])> = vec![
+        ("short", vec![1, 2, 3], &["shorter than the 8-byte header length"]),
+        (
+            "long_header",
+            {
+                let mut b = raw_file(ok, &[0; 8]);
+                b[..8].copy_from_slice(&1000u64.to_le_bytes());
+                b
+            },
+            &["header length 1000 exceeds"],
+        ),
+        ("not_json", raw_file("{\"w\": [", &[]), &["header is not JSON"]),
+        ("not_object", raw_file("[1, 2]", &[]), &["header is not a JSON object"]),
+        (
+            "out_of_range",
+            raw_file(r#"{"w":{"dtype":"F32","shape":[4],"data_offsets":[0,16]}}"#, &[0; 8]),
+            &["tensor 'w'", "out of range", "8 bytes"],
+        ),
+        (
+            "reversed",
+            raw_file(r#"{"w":{"dtype":"F32","shape":[0],"data_offsets":[8,0]}}"#, &[0; 8]),
+            &["tensor 'w'", "out of range"],
+        ),
+        (
+            "overlap",
+            raw_file(
+                r#"{"a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]},"b":{"dtype":"F32","shape":[2],"data_offsets":[4,12]}}"#,
+                &[0; 12],
+            ),
+            &["tensor 'b'", "overlap tensor 'a'"],
+        ),
+        (
+            "dtype",
+            raw_file(r#"{"mask":{"dtype":"BOOL","shape":[8],"data_offsets":[0,8]}}"#, &[0; 8]),
+            &["tensor 'mask'", "dtype BOOL is not supported"],
+        ),
+        (
+            "size",
+            raw_file(r#"{"w":{"dtype":"F32","shape":[3],"data_offsets":[0,8]}}"#, &[0; 8]),
+            &["tensor 'w'", "shape [3] of F32 needs 12 bytes", "hold 8"],
+        ),
+        ("no_dtype", raw_file(r#"{"w":{"shape":[2],"data_offsets":[0,8]}}"#, &[0; 8]), &["tensor 'w'", "dtype"]),
+        (
+            "bad_shape",
+            raw_file(r#"{"w":{"dtype":"F32","shape":[-2],"data_offsets":[0,8]}}"#, &[0; 8]),
+            &["tensor 'w'", "'shape'"],
+        ),
+        ("bad_meta", raw_file(r#"{"__metadata__":{"step":3}}"#, &[]), &["__metadata__ value of 'step'"]),
+    ];
+    for (name, bytes, needles) in cases {
+        let p = dir.join(format!("{name}.safetensors"));
+        std::fs::write(&p, &bytes).unwrap();
+        let e = safetensors::read(&p).expect_err(name).to_string();
+        assert!(e.contains(&p.display().to_string()), "{name}: error does not name the file: {e}");
+        for n in needles {
+            assert!(e.contains(n), "{name}: error lacks '{n}': {e}");
+        }
+    }
+    // The control: the valid header reads.
+    safetensors::parse(Path::new("ok"), &raw_file(ok, &[0; 8])).unwrap();
+    let e = safetensors::read(&dir.join("absent.safetensors")).unwrap_err().to_string();
+    assert!(e.contains("absent.safetensors"), "{e}");
+}
+
+#[test]
+fn writes_replace_the_file_by_rename_and_a_failed_write_keeps_the_old_one() {
+    let dir = tmpdir("atomic");
+    let p = dir.join("ckpt.safetensors");
+    let meta = BTreeMap::new();
+    safetensors::write(&p, &[("x", &[2], &[1.0, 2.0])], &meta).unwrap();
+    let first = std::fs::read(&p).unwrap();
+    // An interrupted write: the temp file cannot be written (a directory sits
+    // at its path); the old checkpoint must stay intact and readable.
+    let tmp = dir.join(format!(".ckpt.safetensors.tmp{}", std::process::id()));
+    std::fs::create_dir(&tmp).unwrap();
+    let e = safetensors::write(&p, &[("x", &[2], &[3.0, 4.0])], &meta).unwrap_err();
+    assert!(e.to_string().contains("ckpt.safetensors"), "{e}");
+    assert_eq!(std::fs::read(&p).unwrap(), first, "a failed write changed the old file");
+    assert_eq!(safetensors::read(&p).unwrap().tensors["x"].1, vec![1.0, 2.0]);
+    std::fs::remove_dir(&tmp).unwrap();
+    // A successful write replaces the file by rename (a new inode) and leaves no temp file.
+    #[cfg(unix)]
+    let ino = std::os::unix::fs::MetadataExt::ino(&std::fs::metadata(&p).unwrap());
+    safetensors::write(&p, &[("x", &[2], &[3.0, 4.0])], &meta).unwrap();
+    assert_eq!(safetensors::read(&p).unwrap().tensors["x"].1, vec![3.0, 4.0]);
+    #[cfg(unix)]
+    assert_ne!(ino, std::os::unix::fs::MetadataExt::ino(&std::fs::metadata(&p).unwrap()), "written in place");
+    let names: Vec<String> =
+        std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    assert_eq!(names, vec!["ckpt.safetensors".to_string()], "temp files left behind");
+}
+
+fn arch(cfg: &AutoencoderCfg) -> String {
+    format!("autoencoder width={} size={}", cfg.width, cfg.size)
+}
+
+/// Every arena entry (values, buffers, Adam moments) as bits.
+fn snapshot(gpu: &geoaware::gpu::Gpu, ae: &Autoencoder) -> Vec<(String, Vec<u32>)> {
+    let p = &ae.params;
+    let mut ts: Vec<&geoaware::gpu::Tensor> = Vec::new();
+    ts.extend(&p.values.entries);
+    ts.extend(&p.adam_m.entries);
+    ts.extend(&p.adam_v.entries);
+    ts.extend(&p.buffers.as_ref().unwrap().entries);
+    ts.iter().map(|t| (t.name.clone(), gpu.read(t).unwrap().iter().map(|x| x.to_bits()).collect())).collect()
+}
+
+#[test]
+fn checkpoint_restores_everything_bit_exactly_and_resumes_the_same_losses() {
+    let Some(gpu) = gpu() else { return };
+    let dir = tmpdir("resume");
+    let path = dir.join("step3.safetensors");
+    let cfg = AutoencoderCfg { width: 8, ..AutoencoderCfg::default() };
+    let imgs = smooth_images(5, cfg.batch, 3, cfg.size);
+    let mut a = Autoencoder::new(gpu, cfg, 1).unwrap();
+    gpu.write(&a.input, &imgs).unwrap();
+    for _ in 0..3 {
+        a.step.run(gpu).unwrap();
+    }
+    let state = TrainState {
+        step: a.step.step,
+        rng_state: 0xDEAD_BEEF_0123_4567,
+        architecture: arch(&cfg),
+        extra: [("config".to_string(), "width = 8".to_string())].into(),
+    };
+    save_checkpoint(gpu, &path, &a.params, &state).unwrap();
+    if let Ok(keep) = std::env::var("GEOAWARE_KEEP_CKPT") {
+        std::fs::copy(&path, keep).unwrap();
+    }
+    let saved = snapshot(gpu, &a);
+
+    // The file: PyTorch names and layouts, optimizer state, metadata.
+    let st = safetensors::read(&path).unwrap();
+    assert_eq!(st.tensors["enc1.weight"].0, vec![8, 3, 3, 3]);
+    assert_eq!(st.tensors["up2.weight"].0, vec![8, 8, 2, 2]);
+    assert_eq!(st.tensors["enc2_bn.running_var"].0, vec![16]);
+    assert_eq!(st.tensors["optimizer.exp_avg_sq.out.bias"].0, vec![3]);
+    assert_eq!(st.metadata["format"], "geoaware-checkpoint");
+    assert_eq!(st.metadata["step"], "3");
+
+    // A fresh model (another seed) loads it and matches bit for bit.
+    let mut b = Autoencoder::new(gpu, cfg, 99).unwrap();
+    gpu.write(&b.input, &imgs).unwrap();
+    assert_ne!(snapshot(gpu, &b), saved, "the fresh model already equals the saved one");
+    let got = load_checkpoint(gpu, &path, &b.params, &arch(&cfg)).unwrap();
+    assert_eq!(got, state);
+    assert_eq!(snapshot(gpu, &b), saved);
+
+    // Resuming gives the same losses as continuing.
+    b.step.step = got.step;
+    let mut la = Vec::new();
+    let mut lb = Vec::new();
+    for _ in 0..2 {
+        a.step.run(gpu).unwrap();
+        la.push(a.step.read_loss(gpu).unwrap().to_bits());
+        b.step.run(gpu).unwrap();
+        lb.push(b.step.read_loss(gpu).unwrap().to_bits());
+    }
+    assert_eq!(la, lb, "resumed losses differ from the uninterrupted run");
+}
+
+#[test]
+fn loading_into_another_architecture_names_the_mismatched_tensor() {
+    let Some(gpu) = gpu() else { return };
+    let dir = tmpdir("mismatch");
+    let path = dir.join("w8.safetensors");
+    let c8 = AutoencoderCfg { width: 8, ..AutoencoderCfg::default() };
+    let a = Autoencoder::new(gpu, c8, 1).unwrap();
+    let state = TrainState { architecture: arch(&c8), ..TrainState::default() };
+    save_checkpoint(gpu, &path, &a.params, &state).unwrap();
+
+    let c16 = AutoencoderCfg { width: 16, ..c8 };
+    let b = Autoencoder::new(gpu, c16, 2).unwrap();
+    let before = snapshot(gpu, &b);
+    let e = load_checkpoint(gpu, &path, &b.params, &arch(&c16)).unwrap_err();
+    assert!(matches!(e, CheckpointError::Mismatch { .. }), "{e:?}");
+    let e = e.to_string();
+    eprintln!("{e}");
+    for needle in [
+        "checkpoint ",
+        "w8.safetensors does not fit this model",
+        "has enc1.weight [8, 3, 3, 3], this model expects [16, 3, 3, 3]",
+        "enc1_bn.weight [8], this model expects [16]",
+        "more tensors of other shapes",
+        "architecture 'autoencoder width=8 size=16', this model is 'autoencoder width=16 size=16'",
+    ] {
+        assert!(e.contains(needle), "error lacks '{needle}':\n{e}");
+    }
+    assert_eq!(snapshot(gpu, &b), before, "a failed load changed the model");
+
+    // Same tensors, another architecture string: still refused.
+    let a2 = Autoencoder::new(gpu, c8, 3).unwrap();
+    let e = load_checkpoint(gpu, &path, &a2.params, "autoencoder v2").unwrap_err().to_string();
+    assert!(e.contains("this model is 'autoencoder v2'"), "{e}");
+
+    // A file with a tensor dropped and one added: both listed.
+    let mut st = safetensors::read(&path).unwrap();
+    st.tensors.remove("dec1.bias");
+    st.tensors.insert("extra.weight".into(), (vec![1], vec![0.0]));
+    let owned: Vec<(String, Vec<usize>, Vec<f32>)> = st.tensors.into_iter().map(|(n, (s, d))| (n, s, d)).collect();
+    let tensors: Vec<(&str, &[usize], &[f32])> =
+        owned.iter().map(|(n, s, d)| (n.as_str(), s.as_slice(), d.as_slice())).collect();
+    let edited = dir.join("edited.safetensors");
+    safetensors::write(&edited, &tensors, &st.metadata).unwrap();
+    let e = load_checkpoint(gpu, &edited, &a2.params, &arch(&c8)).unwrap_err().to_string();
+    assert!(e.contains("missing from the checkpoint: dec1.bias"), "{e}");
+    assert!(e.contains("unexpected in the checkpoint (not in this model): extra.weight"), "{e}");
+
+    // A foreign file is not a checkpoint.
+    let foreign = dir.join("foreign.safetensors");
+    safetensors::write(&foreign, &[("enc1.bias", &[8], &[0.0; 8])], &BTreeMap::new()).unwrap();
+    let e = load_checkpoint(gpu, &foreign, &a2.params, &arch(&c8)).unwrap_err().to_string();
+    assert!(e.contains("not a geoaware checkpoint") && e.contains("load_weights"), "{e}");
+}
+
+#[test]
+fn load_weights_maps_prefixes_and_reports() {
+    let Some(gpu) = gpu() else { return };
+    let dir = tmpdir("weights");
+    let path = dir.join("foreign.safetensors");
+    let cfg = AutoencoderCfg { width: 8, ..AutoencoderCfg::default() };
+    let ae = Autoencoder::new(gpu, cfg, 1).unwrap();
+    let w: Vec<f32> = (0..8 * 3 * 9).map(|i| i as f32).collect();
+    let rv: Vec<f32> = (0..8).map(|i| 1.0 + i as f32).collect();
+    let tensors: Vec<(&str, &[usize], &[f32])> = vec![
+        ("backbone.enc1.weight", &[8, 3, 3, 3], &w),
+        ("backbone.enc1_bn.running_var", &[8], &rv),
+        ("backbone.enc1_bn.num_batches_tracked", &[], &[10.0]),
+        ("fc.weight", &[2, 2], &[0.0; 4]),
+    ];
+    safetensors::write(&path, &tensors, &BTreeMap::new()).unwrap();
+    let r = load_weights(gpu, &path, &ae.params, &[("backbone.", "")]).unwrap();
+    assert_eq!(r.loaded, vec!["enc1.weight".to_string(), "enc1_bn.running_var".to_string()]);
+    assert!(r.missing.contains(&"enc1.bias".to_string()) && r.missing.contains(&"out.weight".to_string()));
+    assert_eq!(r.unused, vec!["backbone.enc1_bn.num_batches_tracked".to_string(), "fc.weight".to_string()]);
+    let name_of = |t: &geoaware::gpu::Tensor| t.name.clone();
+    let enc1 = ae.params.values.entries.iter().find(|t| name_of(t) == "param.enc1.weight").unwrap();
+    assert_eq!(gpu.read(enc1).unwrap(), w);
+    let rvt = ae.params.buffers.as_ref().unwrap().entries.iter().find(|t| name_of(t) == "buffer.enc1_bn.running_var");
+    assert_eq!(gpu.read(rvt.unwrap()).unwrap(), rv);
+    eprintln!("{r}");
+
+    // A shape mismatch is an error naming both shapes.
+    let bad = dir.join("bad.safetensors");
+    safetensors::write(&bad, &[("enc1.weight", &[4, 3, 3, 3], &[0.0; 108])], &BTreeMap::new()).unwrap();
+    let e = load_weights(gpu, &bad, &ae.params, &[("", "")]).unwrap_err().to_string();
+    assert!(e.contains("file has enc1.weight [4, 3, 3, 3], model tensor enc1.weight is [8, 3, 3, 3]"), "{e}");
+}
