@@ -342,17 +342,3 @@ fn load_weights_maps_prefixes_and_reports() {
     let e = load_weights(gpu, &bad, &ae.params, &[("", "")]).unwrap_err().to_string();
     assert!(e.contains("file has enc1.weight [4, 3, 3, 3], model tensor enc1.weight is [8, 3, 3, 3]"), "{e}");
 }
-
-/// By hand, not in CI: reads a file written by Python's `safetensors` package
-/// (`GEOAWARE_PY_SAFETENSORS=FILE cargo test --test checkpoint -- --ignored`)
-/// and prints every tensor as f32.
-#[test]
-#[ignore]
-fn reads_a_python_written_file() {
-    let Ok(p) = std::env::var("GEOAWARE_PY_SAFETENSORS") else { panic!("set GEOAWARE_PY_SAFETENSORS=FILE") };
-    let st = safetensors::read(Path::new(&p)).unwrap();
-    println!("metadata {:?}", st.metadata);
-    for (name, (shape, data)) in &st.tensors {
-        println!("{name} {shape:?} {data:?}");
-    }
-}
