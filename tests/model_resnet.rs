@@ -156,3 +156,20 @@ fn wrong_input_and_missing_weights_are_errors() {
     let f = short.plan_features(&mut ctx, &x).unwrap();
     assert!(perceptual_loss(&mut ctx, &f, &f, PerceptualKind::PaperL2Layer2, 2.0).is_err());
 }
+
+/// By hand (needs a converted file): `RESNET18_SAFETENSORS=resnet18.safetensors
+/// cargo test --test model_resnet -- --ignored`. Loads a full torchvision
+/// ResNet-18 (tools/convert_torchvision.py output) into the width-64 network.
+#[test]
+#[ignore]
+fn converted_torchvision_file_loads() {
+    let Some(gpu) = gpu() else { return };
+    let path = std::env::var("RESNET18_SAFETENSORS").expect("set RESNET18_SAFETENSORS");
+    let mut ps = ParamSet::new();
+    let net = ResNet18::new(&mut ps, "percep.", 64, ResNetStage::Layer2);
+    let params = Params::allocate(gpu, ps, 1).unwrap();
+    let report = net.load(gpu, Path::new(&path), &params).unwrap();
+    eprintln!("{report}");
+    assert_eq!(report.loaded.len(), 50);
+    assert!(report.unused.iter().all(|n| n.starts_with("layer3.") || n.starts_with("layer4.") || n.starts_with("fc.")));
+}
