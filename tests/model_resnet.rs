@@ -173,3 +173,35 @@ fn converted_torchvision_file_loads() {
     assert_eq!(report.loaded.len(), 50);
     assert!(report.unused.iter().all(|n| n.starts_with("layer3.") || n.starts_with("layer4.") || n.starts_with("fc.")));
 }
+
+/// By hand: `cargo test --test model_resnet -- --ignored time_ --nocapture` (the test profile is optimised).
+/// Seconds per perceptual-loss pass (two forwards, loss, input backward) of the
+/// width-64 network at `RESNET_TIME_SHAPE` (default 16x128: batch x size).
+#[test]
+#[ignore]
+fn time_full_width_perceptual_pass() {
+    let Some(gpu) = gpu() else { return };
+    let shape = std::env::var("RESNET_TIME_SHAPE").unwrap_or_else(|_| "16x128".into());
+    let (b, s) = shape.split_once('x').map(|(b, s)| (b.parse().unwrap(), s.parse().unwrap())).unwrap();
+    let mut ps = ParamSet::new();
+    let net = ResNet18::new(&mut ps, "percep.", 64, ResNetStage::Layer2);
+    let params = Params::allocate(gpu, ps, 1).unwrap();
+    let mut ctx = Ctx::new(gpu, &params, false);
+    let x = ctx.act("x", &[b, 3, s, s]).unwrap();
+    let t = ctx.act("t", &[b, 3, s, s]).unwrap();
+    let fp = net.plan_features(&mut ctx, &x).unwrap();
+    let ft = net.plan_features(&mut ctx, &t).unwrap();
+    let (loss, grads) = perceptual_loss(&mut ctx, &fp, &ft, PerceptualKind::CodeL1Three, 2.0).unwrap();
+    let _ = net.backward_features(&mut ctx, &fp, &grads).unwrap();
+    let mut plan = ctx.fwd;
+    plan.extend(ctx.bwd);
+    gpu.submit(&plan).unwrap();
+    gpu.read(&loss).unwrap();
+    let n = 3;
+    let t0 = std::time::Instant::now();
+    for _ in 0..n {
+        gpu.submit(&plan).unwrap();
+    }
+    gpu.read(&loss).unwrap();
+    eprintln!("perceptual pass {b}x3x{s}x{s}: {:.3} s", t0.elapsed().as_secs_f64() / n as f64);
+}
