@@ -10,6 +10,7 @@ pub mod bench;
 pub mod config;
 pub mod data;
 pub mod gpu;
+pub mod model;
 pub mod nn;
 pub mod ops;
 pub mod rng;
