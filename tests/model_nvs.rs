@@ -55,7 +55,7 @@ fn id_of(params: &Params, name: &str) -> ParamId {
 /// Plans the forward (eval or train) and returns the output of one run.
 fn forward_once(gpu: &Gpu, cfg: &NvsConfig, train: bool, seed: u64) -> (Vec<f32>, Vec<usize>) {
     let mut ps = ParamSet::new();
-    let mut m = NvsModel::new(&mut ps, cfg, gpu.limits.max_storage_buffer_binding_size as u64).unwrap();
+    let mut m = NvsModel::new(&mut ps, cfg, gpu.limits.max_storage_buffer_binding_size).unwrap();
     let params = Params::allocate(gpu, ps, 3).unwrap();
     let inp = NvsInputs::new(gpu, B, cfg.size).unwrap();
     fill_inputs(gpu, &inp, seed);
@@ -155,7 +155,7 @@ fn appearance_swap_uses_the_permuted_sample() {
     // The identity permutation: only sample 2 changes.
     e.inp.write_perm(gpu, &[0, 1, 2, 3]).unwrap();
     let a = run_samples(gpu, &e);
-    assert_eq!(differs(&a[1], &after[1]) > 1e-4, true, "perm change must change sample 1");
+    assert!(differs(&a[1], &after[1]) > 1e-4, "perm change must change sample 1");
     assert!(e.inp.write_perm(gpu, &[0, 1, 2, 4]).unwrap_err().to_string().contains("perm[3]"));
 }
 
@@ -340,4 +340,31 @@ fn gradients_match_finite_differences() {
         assert!(median < 5e-2, "median relative error {median} of {} entries", rels.len());
         assert!(checked >= 2 * (names.len() + 1), "only {checked} sizeable gradients checked");
     }
+}
+
+/// The paper config (S = 128, widths [64..512]) under lavapipe's 128 MiB
+/// binding limit: the geometry head (65536 x 600) and the decoder Linear
+/// (600 x 98304) are split into row blocks named `.part{k}`; no part exceeds
+/// the limit and the row counts add up to PyTorch's shapes. (Host-only.)
+#[test]
+fn paper_config_splits_large_linears_into_named_row_blocks() {
+    let cfg = NvsConfig { size: 128, feature_scale: 1, ..NvsConfig::default() };
+    let limit = 128u64 << 20;
+    let mut ps = ParamSet::new();
+    NvsModel::new(&mut ps, &cfg, limit).unwrap();
+    for (name, rows, cols) in [("geometry", 600, 512 * 16 * 16), ("decoder_fc", (512 - 128) * 16 * 16, 600)] {
+        let parts: Vec<_> = ps.params.iter().filter(|d| d.name.starts_with(&format!("{name}.weight.part"))).collect();
+        assert!(parts.len() >= 2, "{name}: expected a split, got {} parts", parts.len());
+        for (k, d) in parts.iter().enumerate() {
+            assert_eq!(d.name, format!("{name}.weight.part{k}"));
+            assert_eq!(d.shape[1], cols);
+            assert!((d.shape[0] * d.shape[1] * 4) as u64 <= limit, "{} {:?}", d.name, d.shape);
+        }
+        assert_eq!(parts.iter().map(|d| d.shape[0]).sum::<usize>(), rows, "{name}");
+        let biases = ps.params.iter().filter(|d| d.name.starts_with(&format!("{name}.bias.part"))).count();
+        assert_eq!(biases, parts.len());
+    }
+    let app: Vec<_> = ps.params.iter().filter(|d| d.name == "appearance.weight").collect();
+    assert_eq!(app.len(), 1, "the appearance head fits and keeps PyTorch's name");
+    assert_eq!(app[0].shape, vec![128, 512 * 16 * 16]);
 }

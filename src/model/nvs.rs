@@ -121,7 +121,7 @@ impl NvsConfig {
     /// Checks every field; the error names the field and a fix.
     pub fn validate(&self) -> std::result::Result<(), NvsConfigError> {
         let err = |field: &str, message: String| Err(NvsConfigError { field: field.into(), message });
-        if self.size < 8 || self.size % 8 != 0 {
+        if self.size < 8 || !self.size.is_multiple_of(8) {
             return err("size", format!("{} is not a positive multiple of 8 (use e.g. 64 or 128)", self.size));
         }
         if self.feature_scale == 0 || 64 % self.feature_scale != 0 {
@@ -472,7 +472,9 @@ impl NvsModel {
             input.rotations.shape
         );
         self.encoder_first.no_input_grad = !self.input_grad;
-        self.background_first.as_mut().map(|c| c.no_input_grad = !self.input_grad);
+        if let Some(c) = self.background_first.as_mut() {
+            c.no_input_grad = !self.input_grad;
+        }
         let w = cfg.widths();
         let s8 = s / 8;
         let (n, a) = (cfg.points, cfg.appearance);
