@@ -11,8 +11,11 @@ use geoaware::shaders::{Shader, ELEMENTWISE};
 fn unknown_adapter_name_is_a_clear_error_naming_the_fix() {
     let req = AdapterRequest { adapter: Some("no-such-adapter-xyz".into()) };
     let e = Gpu::new(&req).err().expect("no adapter can match").to_string();
-    assert!(e.contains("apt-get install"), "{e}");
-    assert!(e.contains("no-such-adapter-xyz") || e.contains("no GPU adapter"), "{e}");
+    assert!(e.contains("no GPU adapter") && e.contains("apt-get install"), "{e}");
+    // Where adapters exist, the error names the request and lists them.
+    if gpu().is_some() {
+        assert!(e.contains("no-such-adapter-xyz") && e.contains("adapters present"), "{e}");
+    }
 }
 
 #[test]
