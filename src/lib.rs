@@ -9,6 +9,7 @@
 pub mod bench;
 pub mod config;
 pub mod data;
+pub mod geom;
 pub mod gpu;
 pub mod model;
 pub mod nn;

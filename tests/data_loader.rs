@@ -26,7 +26,7 @@ fn assert_m3(what: &str, a: &M3, b: &M3, tol: f64) {
 }
 
 fn is_rotation(r: &M3) -> bool {
-    camera::max_abs_diff(&camera::mul(r, &camera::transpose(r)), &camera::IDENTITY) < 1e-12
+    camera::max_abs_diff(&camera::mat_mul(r, &camera::transpose(r)), &camera::IDENTITY) < 1e-12
         && (camera::det(r) - 1.0).abs() < 1e-12
 }
 
@@ -44,7 +44,7 @@ fn a_centred_crop_has_the_identity_virtual_camera() {
     assert!(is_rotation(&g.r_virt));
     assert!(camera::max_abs_diff(&g.r_virt, &camera::IDENTITY) > 0.05);
     let c = cam.ray(cx + 70.0, cy - 40.0);
-    let z = camera::mul_v(&g.r_virt, &[0.0, 0.0, 1.0]);
+    let z = camera::mat_vec(&g.r_virt, &[0.0, 0.0, 1.0]);
     for a in 0..3 {
         assert!((z[a] - c[a] / camera::norm(&c)).abs() < 1e-12);
     }
@@ -52,7 +52,7 @@ fn a_centred_crop_has_the_identity_virtual_camera() {
     assert!(g.r_virt[1][1] > 0.9, "the crop's y axis still points down");
     // The crop centre maps to the crop's middle pixel.
     let v = g.view(cam, 64, Aug { theta: 0.1, scale: 1.2 });
-    let m = camera::mul_v(&v.h, &[31.5, 31.5, 1.0]);
+    let m = camera::mat_vec(&v.h, &[31.5, 31.5, 1.0]);
     assert!((m[0] / m[2] - cx - 70.0).abs() < 1e-9 && (m[1] / m[2] - cy + 40.0).abs() < 1e-9);
 }
 
@@ -80,11 +80,11 @@ fn relative_rotations_of_two_crops_map_their_poses() {
             }
             let pi = views[i].pose(cam_of(i), &pose);
             let pj = views[j].pose(cam_of(j), &pose);
-            let r_ij = camera::mul(&views[j].rot, &camera::transpose(&views[i].rot));
+            let r_ij = camera::mat_mul(&views[j].rot, &camera::transpose(&views[i].rot));
             assert!(is_rotation(&views[i].rot));
             let mut moved = 0.0f64;
             for (a, b) in pi.iter().zip(&pj) {
-                let m = camera::mul_v(&r_ij, a);
+                let m = camera::mat_vec(&r_ij, a);
                 for k in 0..3 {
                     assert!((m[k] - b[k]).abs() < 1e-4, "crops {i} -> {j}: {m:?} vs {b:?}");
                 }
@@ -436,8 +436,8 @@ fn boxes_give_crops_like_the_joints() {
     for cam in 0..3 {
         let it = Item { seq: 0, cam, frame: 2 };
         let (a, b) = (by_box.geometry(it).unwrap(), by_joints.geometry(it).unwrap());
-        let za = camera::mul_v(&a.r_virt, &[0.0, 0.0, 1.0]);
-        let zb = camera::mul_v(&b.r_virt, &[0.0, 0.0, 1.0]);
+        let za = camera::mat_vec(&a.r_virt, &[0.0, 0.0, 1.0]);
+        let zb = camera::mat_vec(&b.r_virt, &[0.0, 0.0, 1.0]);
         assert!(camera::dot(&za, &zb) > (0.5f64).to_radians().cos(), "centres within half a degree");
         assert!((a.side / b.side - 1.0).abs() < 0.05, "sides {} vs {}", a.side, b.side);
     }

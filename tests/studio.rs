@@ -117,7 +117,7 @@ fn check_dataset(out: &Path, cfg: &StudioConfig) {
                     assert!((d - (i == j) as u8 as f64).abs() < 1e-9, "{}: R not orthonormal", c.name);
                 }
             }
-            let det = studio::math::det(&r);
+            let det = geoaware::geom::det(&r);
             assert!((det - 1.0).abs() < 1e-9, "det R = {det}");
             let centre = sheet::cam_from_json(c).centre();
             let dist = (centre[0].powi(2) + centre[1].powi(2)).sqrt();
@@ -226,14 +226,14 @@ fn motion_is_smooth_and_bones_keep_their_lengths() {
     for a in studio::motion::ACTIONS {
         let mut rng = geoaware::rng::Rng::new(3);
         let poses = studio::motion::generate(a, &s.skeleton, 100, 25.0, &mut rng).unwrap();
-        let len = |p: &studio::motion::Pose, b: [usize; 2]| studio::math::norm(studio::math::sub(p[b[0]], p[b[1]]));
+        let len = |p: &studio::motion::Pose, b: [usize; 2]| geoaware::geom::norm(geoaware::geom::sub(p[b[0]], p[b[1]]));
         for w in poses.windows(3) {
             for k in 0..17 {
                 // Speed below 5 m/s, and the change of velocity per frame below 1.5 m/s.
-                let v0 = studio::math::sub(w[1][k], w[0][k]);
-                let v1 = studio::math::sub(w[2][k], w[1][k]);
-                let step = studio::math::norm(v0);
-                let acc = studio::math::norm(studio::math::sub(v1, v0));
+                let v0 = geoaware::geom::sub(w[1][k], w[0][k]);
+                let v1 = geoaware::geom::sub(w[2][k], w[1][k]);
+                let step = geoaware::geom::norm(v0);
+                let acc = geoaware::geom::norm(geoaware::geom::sub(v1, v0));
                 assert!(step < 200.0, "{a}: joint {} moves {step} mm in one frame", JOINTS[k]);
                 assert!(acc < 60.0, "{a}: joint {} changes velocity by {acc} mm/frame", JOINTS[k]);
             }

@@ -1,4 +1,4 @@
-//! Camera math in f64: small 3x3 / 3-vector helpers, the pinhole camera of
+//! Camera math in f64 (vector / matrix helpers from [`crate::geom`]): the pinhole camera of
 //! `cameras.json` and the virtual camera of SPEC section 3.
 //!
 //! Conventions (the dataset format's): `x_cam = R x_world + t` (R world-to-camera,
@@ -13,86 +13,9 @@
 
 use super::format::CameraJson;
 
-/// Row-major 3x3 matrix.
-pub type M3 = [[f64; 3]; 3];
-/// 3-vector.
-pub type V3 = [f64; 3];
-
-pub const IDENTITY: M3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-
-pub fn mul(a: &M3, b: &M3) -> M3 {
-    let mut m = [[0.0; 3]; 3];
-    for (i, row) in m.iter_mut().enumerate() {
-        for (j, v) in row.iter_mut().enumerate() {
-            *v = (0..3).map(|k| a[i][k] * b[k][j]).sum();
-        }
-    }
-    m
-}
-
-pub fn mul_v(a: &M3, x: &V3) -> V3 {
-    [0, 1, 2].map(|i| a[i][0] * x[0] + a[i][1] * x[1] + a[i][2] * x[2])
-}
-
-pub fn transpose(a: &M3) -> M3 {
-    [0, 1, 2].map(|i| [0, 1, 2].map(|j| a[j][i]))
-}
-
-pub fn det(a: &M3) -> f64 {
-    a[0][0] * (a[1][1] * a[2][2] - a[1][2] * a[2][1]) - a[0][1] * (a[1][0] * a[2][2] - a[1][2] * a[2][0])
-        + a[0][2] * (a[1][0] * a[2][1] - a[1][1] * a[2][0])
-}
-
-/// Inverse by the adjugate; `None` when `|det| < 1e-300` or not finite.
-pub fn inverse(a: &M3) -> Option<M3> {
-    let d = det(a);
-    if !d.is_finite() || d.abs() < 1e-300 {
-        return None;
-    }
-    let c = |r0: usize, c0: usize, r1: usize, c1: usize| a[r0][c0] * a[r1][c1] - a[r0][c1] * a[r1][c0];
-    let adj = [
-        [c(1, 1, 2, 2), -c(0, 1, 2, 2), c(0, 1, 1, 2)],
-        [-c(1, 0, 2, 2), c(0, 0, 2, 2), -c(0, 0, 1, 2)],
-        [c(1, 0, 2, 1), -c(0, 0, 2, 1), c(0, 0, 1, 1)],
-    ];
-    Some(adj.map(|r| r.map(|v| v / d)))
-}
-
-pub fn dot(a: &V3, b: &V3) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-pub fn cross(a: &V3, b: &V3) -> V3 {
-    [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
-}
-
-pub fn norm(a: &V3) -> f64 {
-    dot(a, a).sqrt()
-}
-
-pub fn scale(a: &V3, s: f64) -> V3 {
-    a.map(|v| v * s)
-}
-
-pub fn sub(a: &V3, b: &V3) -> V3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-pub fn add(a: &V3, b: &V3) -> V3 {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-
-/// Largest `|a - b|` entry.
-pub fn max_abs_diff(a: &M3, b: &M3) -> f64 {
-    (0..9).map(|i| (a[i / 3][i % 3] - b[i / 3][i % 3]).abs()).fold(0.0, f64::max)
-}
-
-/// Rotation about the z (optical) axis by `theta` radians:
-/// `[[cos, -sin, 0], [sin, cos, 0], [0, 0, 1]]`.
-pub fn rot_z(theta: f64) -> M3 {
-    let (s, c) = theta.sin_cos();
-    [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
-}
+pub use crate::geom::{
+    add, cross, det, dot, inverse, mat_mul, mat_vec, max_abs_diff, norm, rot_z, scale, sub, transpose, IDENTITY, M3, V3,
+};
 
 /// The virtual camera of SPEC section 3: the rotation `R_virt` (columns = the
 /// virtual camera's axes in the original camera's frame) with
@@ -155,7 +78,7 @@ impl Camera {
 
     /// World point (mm) to camera coordinates (mm).
     pub fn to_cam(&self, p_world: &V3) -> V3 {
-        add(&mul_v(&self.r, p_world), &self.t)
+        add(&mat_vec(&self.r, p_world), &self.t)
     }
 
     /// Camera-frame point to pixel `(u, v)`; `None` when `z <= 0`.
@@ -170,7 +93,7 @@ impl Camera {
 
     /// The ray `K^-1 (u, v, 1)` of a pixel (camera frame, not normalised).
     pub fn ray(&self, u: f64, v: f64) -> V3 {
-        mul_v(&self.k_inv, &[u, v, 1.0])
+        mat_vec(&self.k_inv, &[u, v, 1.0])
     }
 }
 
@@ -179,6 +102,6 @@ pub fn project(k: &M3, p: &V3) -> Option<[f64; 2]> {
     if p[2] <= 0.0 {
         return None;
     }
-    let q = mul_v(k, p);
+    let q = mat_vec(k, p);
     Some([q[0] / q[2], q[1] / q[2]])
 }

@@ -135,7 +135,7 @@ impl CropGeom {
             let rt = camera::transpose(&r);
             let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
             for p in points_cam {
-                let q = camera::mul_v(&rt, p);
+                let q = camera::mat_vec(&rt, p);
                 if q[2] <= 0.0 {
                     return Err("a point leaves the virtual camera's view (crop wider than 180 degrees)".into());
                 }
@@ -147,7 +147,7 @@ impl CropGeom {
             }
             side = margin * (hi[0] - lo[0]).max(hi[1] - lo[1]);
             let centre = [(lo[0] + hi[0]) / 2.0, (lo[1] + hi[1]) / 2.0, 1.0];
-            r = camera::virtual_rotation(&camera::mul_v(&r, &centre)).ok_or("degenerate crop centre")?;
+            r = camera::virtual_rotation(&camera::mat_vec(&r, &centre)).ok_or("degenerate crop centre")?;
         }
         if !(side.is_finite() && side > 1e-9) {
             return Err(format!("the bounding box has no extent (side {side})"));
@@ -171,9 +171,9 @@ impl CropGeom {
     /// The `size x size` crop with augmentation `aug`.
     pub fn view(&self, cam: &Camera, size: usize, aug: Aug) -> CropView {
         let focal = self.focal(size) * aug.scale;
-        let cam_to_crop = camera::mul(&camera::rot_z(aug.theta), &camera::transpose(&self.r_virt));
-        let h = camera::mul(&camera::mul(&cam.k, &camera::transpose(&cam_to_crop)), &k_square_inv(size, focal));
-        CropView { size, k_crop: k_square(size, focal), cam_to_crop, rot: camera::mul(&cam_to_crop, &cam.r), h }
+        let cam_to_crop = camera::mat_mul(&camera::rot_z(aug.theta), &camera::transpose(&self.r_virt));
+        let h = camera::mat_mul(&camera::mat_mul(&cam.k, &camera::transpose(&cam_to_crop)), &k_square_inv(size, focal));
+        CropView { size, k_crop: k_square(size, focal), cam_to_crop, rot: camera::mat_mul(&cam_to_crop, &cam.r), h }
     }
 
     /// The prepared (unaugmented, `p x p`) crop for `size x size` crops: focal
@@ -181,8 +181,8 @@ impl CropGeom {
     pub fn prepared_view(&self, cam: &Camera, size: usize, p: usize) -> CropView {
         let focal = self.focal(size);
         let cam_to_crop = camera::transpose(&self.r_virt);
-        let h = camera::mul(&camera::mul(&cam.k, &self.r_virt), &k_square_inv(p, focal));
-        CropView { size: p, k_crop: k_square(p, focal), cam_to_crop, rot: camera::mul(&cam_to_crop, &cam.r), h }
+        let h = camera::mat_mul(&camera::mat_mul(&cam.k, &self.r_virt), &k_square_inv(p, focal));
+        CropView { size: p, k_crop: k_square(p, focal), cam_to_crop, rot: camera::mat_mul(&cam_to_crop, &cam.r), h }
     }
 }
 
@@ -190,8 +190,8 @@ impl CropGeom {
 /// `p x p` prepared crop: `K_p R_z(theta)^T K_s^-1`, where `focal` is the
 /// unaugmented `s` crop's focal length.
 pub fn aug_homography(p: usize, s: usize, focal: f64, aug: Aug) -> M3 {
-    camera::mul(
-        &camera::mul(&k_square(p, focal), &camera::transpose(&camera::rot_z(aug.theta))),
+    camera::mat_mul(
+        &camera::mat_mul(&k_square(p, focal), &camera::transpose(&camera::rot_z(aug.theta))),
         &k_square_inv(s, focal * aug.scale),
     )
 }
@@ -214,7 +214,7 @@ pub struct CropView {
 impl CropView {
     /// World joints (mm) in the crop camera's frame (mm, not centred).
     pub fn joints_cam(&self, cam: &Camera, joints_world: &[V3]) -> Vec<V3> {
-        joints_world.iter().map(|p| camera::mul_v(&self.cam_to_crop, &cam.to_cam(p))).collect()
+        joints_world.iter().map(|p| camera::mat_vec(&self.cam_to_crop, &cam.to_cam(p))).collect()
     }
 
     /// Root-centred pose in the crop camera's frame (mm): joint 0 (pelvis) at 0.

@@ -67,7 +67,7 @@ pub fn pose_at(f: usize, subject: usize) -> [V3; 17] {
     }
     let r = camera::rot_z(a);
     let shift = [300.0 * (0.2 * f as f64).sin(), 200.0 * (0.3 * f as f64).cos(), 0.0];
-    p.map(|q| camera::add(&camera::mul_v(&r, &q), &shift))
+    p.map(|q| camera::add(&camera::mat_vec(&r, &q), &shift))
 }
 
 /// World-to-camera R, t of a camera at `pos` looking at `target` (z up).
@@ -78,7 +78,7 @@ pub fn look_at(pos: V3, target: V3) -> (M3, V3) {
     let x = camera::scale(&x, 1.0 / camera::norm(&x));
     let y = camera::cross(&fwd, &x);
     let r = [x, y, fwd];
-    let t = camera::scale(&camera::mul_v(&r, &pos), -1.0);
+    let t = camera::scale(&camera::mat_vec(&r, &pos), -1.0);
     (r, t)
 }
 

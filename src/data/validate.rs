@@ -305,8 +305,8 @@ fn check_camera(cx: &mut Ctx, p: &Path, i: usize, c: &CameraJson) -> bool {
         cx.bad(p, f("R"), format!("{who}: R has non-finite entries"));
         ok = false;
     } else {
-        use super::camera::{det, max_abs_diff, mul, transpose, IDENTITY};
-        let e = max_abs_diff(&mul(r, &transpose(r)), &IDENTITY);
+        use super::camera::{det, mat_mul, max_abs_diff, transpose, IDENTITY};
+        let e = max_abs_diff(&mat_mul(r, &transpose(r)), &IDENTITY);
         if e > ROTATION_TOL {
             cx.bad(p, f("R"), format!("{who}: R is not orthonormal (|R R^T - I| = {e:.3e} > {ROTATION_TOL:e}); R must be the world-to-camera rotation"));
             ok = false;

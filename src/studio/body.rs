@@ -2,9 +2,9 @@
 //! subject's name, and the body as tapered capsules and ellipsoids on the
 //! 17 joints of a pose.
 
-use super::math::*;
 use super::motion::{Pose, Skeleton};
 use super::render::{basis_from, Material, Pattern, Prim};
+use crate::geom::*;
 use crate::rng::Rng;
 
 /// One subject: name, split, skeleton, girth and clothing.

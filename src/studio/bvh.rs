@@ -4,8 +4,8 @@
 //! [`crate::data::format::JOINTS`].
 
 use super::config::BvhConfig;
-use super::math::*;
 use super::motion::Pose;
+use crate::geom::*;
 
 /// A BVH channel.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -12,7 +12,6 @@
 pub mod body;
 pub mod bvh;
 pub mod config;
-pub mod math;
 pub mod motion;
 pub mod render;
 pub mod scene;
@@ -159,7 +158,7 @@ fn camera_json(c: &Cam) -> CameraJson {
 }
 
 fn scene_uniform(cfg: &StudioConfig, pts: &[[f32; 4]]) -> SceneUniform {
-    let d = math::normalize_or(cfg.light.direction, [0.0, 0.0, 1.0]);
+    let d = crate::geom::normalize_or(cfg.light.direction, [0.0, 0.0, 1.0]);
     let n = pts.len().min(MAX_SHADOW_PTS);
     let mut u = SceneUniform {
         light_dir: [d[0] as f32, d[1] as f32, d[2] as f32, 0.0],

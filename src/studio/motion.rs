@@ -5,7 +5,7 @@
 //! World frame: mm, z up, floor at z = 0. The body's own frame is
 //! forward `f`, left `l`, up `u` (from the root yaw).
 
-use super::math::*;
+use crate::geom::*;
 use crate::rng::Rng;
 
 /// Joint positions of one frame, world mm, in [`crate::data::format::JOINTS`] order.

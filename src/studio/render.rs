@@ -4,8 +4,8 @@
 
 use bytemuck::{Pod, Zeroable};
 
-use super::math::*;
 use super::StudioError;
+use crate::geom::*;
 use crate::gpu::Gpu;
 
 /// Surface patterns of `shaders/render.wgsl` (`c0.w`).

@@ -1,8 +1,8 @@
 //! The static room (tiled floor, panelled walls, a few boxes) and the camera rig.
 
 use super::config::RigConfig;
-use super::math::*;
 use super::render::{Cam, Material, Pattern, Prim};
+use crate::geom::*;
 use crate::rng::Rng;
 
 /// Half the side of the square room (mm); walls stand at +-ROOM_HALF.

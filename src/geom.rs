@@ -1,27 +1,37 @@
-//! Small 3-vector / 3x3-matrix helpers (f64) for the studio's kinematics,
-//! cameras and primitives.
+//! Small 3-vector / 3x3-matrix helpers (f64), shared by the studio's
+//! kinematics and primitives and the loader's camera math. Vector arguments
+//! take a `V3` or a `&V3` (`impl Borrow<V3>`); matrices are row-major
+//! `[[f64; 3]; 3]` (`m[row][col]`).
+
+use std::borrow::Borrow;
 
 /// A 3-vector.
 pub type V3 = [f64; 3];
 /// A 3x3 matrix, rows.
 pub type M3 = [[f64; 3]; 3];
 
-pub fn add(a: V3, b: V3) -> V3 {
+pub fn add(a: impl Borrow<V3>, b: impl Borrow<V3>) -> V3 {
+    let (a, b) = (a.borrow(), b.borrow());
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }
-pub fn sub(a: V3, b: V3) -> V3 {
+pub fn sub(a: impl Borrow<V3>, b: impl Borrow<V3>) -> V3 {
+    let (a, b) = (a.borrow(), b.borrow());
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
-pub fn scale(a: V3, s: f64) -> V3 {
+pub fn scale(a: impl Borrow<V3>, s: f64) -> V3 {
+    let a = a.borrow();
     [a[0] * s, a[1] * s, a[2] * s]
 }
-pub fn dot(a: V3, b: V3) -> f64 {
+pub fn dot(a: impl Borrow<V3>, b: impl Borrow<V3>) -> f64 {
+    let (a, b) = (a.borrow(), b.borrow());
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 }
-pub fn cross(a: V3, b: V3) -> V3 {
+pub fn cross(a: impl Borrow<V3>, b: impl Borrow<V3>) -> V3 {
+    let (a, b) = (a.borrow(), b.borrow());
     [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
 }
-pub fn norm(a: V3) -> f64 {
+pub fn norm(a: impl Borrow<V3>) -> f64 {
+    let a = a.borrow();
     dot(a, a).sqrt()
 }
 /// `a / |a|`, or `fallback` when `a` is (nearly) zero.
@@ -36,7 +46,8 @@ pub fn normalize_or(a: V3, fallback: V3) -> V3 {
 pub fn lerp(a: V3, b: V3, s: f64) -> V3 {
     add(a, scale(sub(b, a), s))
 }
-pub fn mat_vec(m: &M3, v: V3) -> V3 {
+pub fn mat_vec(m: &M3, v: impl Borrow<V3>) -> V3 {
+    let v = v.borrow();
     [dot(m[0], v), dot(m[1], v), dot(m[2], v)]
 }
 pub fn mat_mul(a: &M3, b: &M3) -> M3 {
@@ -76,8 +87,10 @@ pub fn rot_x(a: f64) -> M3 {
 pub fn rot_y(a: f64) -> M3 {
     rot_axis([0.0, 1.0, 0.0], a)
 }
+/// Rotation about z by `a` radians: `[[cos, -sin, 0], [sin, cos, 0], [0, 0, 1]]`.
 pub fn rot_z(a: f64) -> M3 {
-    rot_axis([0.0, 0.0, 1.0], a)
+    let (s, c) = a.sin_cos();
+    [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
 }
 /// Column `j` of `m`.
 pub fn col(m: &M3, j: usize) -> V3 {
@@ -97,4 +110,24 @@ pub fn smoothstep(x: f64) -> f64 {
 }
 pub fn deg(d: f64) -> f64 {
     d.to_radians()
+}
+
+/// Inverse by the adjugate; `None` when `|det| < 1e-300` or not finite.
+pub fn inverse(a: &M3) -> Option<M3> {
+    let d = det(a);
+    if !d.is_finite() || d.abs() < 1e-300 {
+        return None;
+    }
+    let c = |r0: usize, c0: usize, r1: usize, c1: usize| a[r0][c0] * a[r1][c1] - a[r0][c1] * a[r1][c0];
+    let adj = [
+        [c(1, 1, 2, 2), -c(0, 1, 2, 2), c(0, 1, 1, 2)],
+        [-c(1, 0, 2, 2), c(0, 0, 2, 2), -c(0, 0, 1, 2)],
+        [c(1, 0, 2, 1), -c(0, 0, 2, 1), c(0, 0, 1, 1)],
+    ];
+    Some(adj.map(|r| r.map(|v| v / d)))
+}
+
+/// Largest `|a - b|` entry.
+pub fn max_abs_diff(a: &M3, b: &M3) -> f64 {
+    (0..9).map(|i| (a[i / 3][i % 3] - b[i / 3][i % 3]).abs()).fold(0.0, f64::max)
 }
