@@ -14,6 +14,7 @@ pub mod gpu;
 pub mod model;
 pub mod nn;
 pub mod ops;
+pub mod plot;
 pub mod rng;
 pub mod shaders;
 pub mod studio;
