@@ -201,17 +201,9 @@ pub fn ticks(lo: f64, hi: f64, log: bool) -> Ticks {
 // ---------------------------------------------------------------- line plots
 
 /// Eight distinguishable colours (matplotlib's "tab10" minus grey and olive).
+#[rustfmt::skip]
 pub fn default_palette() -> [[u8; 3]; 8] {
-    [
-        [31, 119, 180],
-        [255, 127, 14],
-        [44, 160, 44],
-        [214, 39, 40],
-        [148, 103, 189],
-        [140, 86, 75],
-        [227, 119, 194],
-        [23, 190, 207],
-    ]
+    [[31, 119, 180], [255, 127, 14], [44, 160, 44], [214, 39, 40], [148, 103, 189], [140, 86, 75], [227, 119, 194], [23, 190, 207]]
 }
 
 /// One curve: `points` are (x, y) in data units, joined in order. A NaN / inf
@@ -307,13 +299,9 @@ impl LinePlot {
             pts().map(f).fold((f64::INFINITY, f64::NEG_INFINITY), |r, v| (r.0.min(v), r.1.max(v)))
         };
         let ((xa, xb), (ya, yb)) = (range(|p| p.0), range(|p| p.1));
-        let xt = if xa <= xb { ticks(xa, xb, self.log_x) } else { ticks(f64::NAN, f64::NAN, self.log_x) };
-        let yt = if ya <= yb { ticks(ya, yb, self.log_y) } else { ticks(f64::NAN, f64::NAN, self.log_y) };
+        let (xt, yt) = (ticks(xa, xb, self.log_x), ticks(ya, yb, self.log_y)); // no points: inf..-inf -> default
         let label_w = |t: &Ticks| t.ticks.iter().map(|(_, s)| text_width(s, ts)).max().unwrap_or(0) as i64;
-        let title_w = text_width(&self.title, ts) as i64;
-        if !self.title.is_empty() {
-            draw_text(&mut img, ((w - title_w) / 2) as i32, pad as i32, &self.title, BLACK, ts);
-        }
+        draw_text(&mut img, ((w - text_width(&self.title, ts) as i64) / 2) as i32, pad as i32, &self.title, BLACK, ts);
         let top = if self.title.is_empty() { pad + th / 2 } else { 2 * pad + th };
         let left = pad + if self.y_label.is_empty() { 0 } else { th + pad } + label_w(&yt) + 6;
         let bottom = h - (pad + th + 6 + if self.x_label.is_empty() { 0 } else { th + pad });
@@ -323,12 +311,8 @@ impl LinePlot {
         }
         let area = PlotArea { left: left as u32, top: top as u32, right: right as u32, bottom: bottom as u32 };
         let map = |v: f64, t: &Ticks, log: bool| {
-            let f = if log {
-                (v.log10() - t.lo.log10()) / (t.hi.log10() - t.lo.log10())
-            } else {
-                (v - t.lo) / (t.hi - t.lo)
-            };
-            f.clamp(-4.0, 5.0)
+            let (v, lo, hi) = if log { (v.log10(), t.lo.log10(), t.hi.log10()) } else { (v, t.lo, t.hi) };
+            ((v - lo) / (hi - lo)).clamp(-4.0, 5.0)
         };
         let px = |x: f64| left as f64 + map(x, &xt, self.log_x) * (right - left) as f64;
         let py = |y: f64| bottom as f64 - map(y, &yt, self.log_y) * (bottom - top) as f64;
@@ -369,27 +353,17 @@ impl LinePlot {
         fill_rect(&mut img, left, top, 1, bottom - top + 1, BLACK);
         fill_rect(&mut img, right, top, 1, bottom - top + 1, BLACK);
         if !self.x_label.is_empty() {
-            let lw = text_width(&self.x_label, ts) as i64;
-            draw_text(
-                &mut img,
-                ((left + right - lw) / 2) as i32,
-                (bottom + 6 + th + pad) as i32,
-                &self.x_label,
-                BLACK,
-                ts,
-            );
+            let (x, y) = ((left + right - text_width(&self.x_label, ts) as i64) / 2, bottom + 6 + th + pad);
+            draw_text(&mut img, x as i32, y as i32, &self.x_label, BLACK, ts);
         }
         if !self.y_label.is_empty() {
             let lw = text_width(&self.y_label, ts) as i64;
             draw_text_vertical(&mut img, pad as i32, ((top + bottom - lw) / 2) as i32, &self.y_label, BLACK, ts);
         }
         if self.series.len() > 1 || self.series.iter().any(|s| !s.name.is_empty()) {
-            let names: Vec<String> = self
-                .series
-                .iter()
-                .enumerate()
-                .map(|(i, s)| if s.name.is_empty() { format!("series {}", i + 1) } else { s.name.clone() })
-                .collect();
+            let name =
+                |(i, s): (usize, &Series)| if s.name.is_empty() { format!("series {}", i + 1) } else { s.name.clone() };
+            let names: Vec<String> = self.series.iter().enumerate().map(name).collect();
             let (sw, row) = (20 * ts as i64, th + 4);
             let bw = sw + 3 * pad / 2 + names.iter().map(|n| text_width(n, ts)).max().unwrap_or(0) as i64 + pad / 2;
             let bh = row * names.len() as i64 + 4;
@@ -439,8 +413,10 @@ pub fn image_grid(tiles: &[Vec<RgbImage>], column_labels: &[&str], scale: u32) -
     let header = if column_labels.iter().any(|l| !l.is_empty()) { text_height(1) + GRID_GAP } else { 0 };
     let sum = |v: &[u32]| v.iter().fold(GRID_GAP, |a, &x| a.saturating_add(x).saturating_add(GRID_GAP));
     let mut img = RgbImage::from_pixel(sum(&col_w), sum(&row_h).saturating_add(header), Rgb(GRID_BACKGROUND));
-    let col_x: Vec<u32> =
-        col_w.iter().scan(GRID_GAP, |x, &cw| Some(std::mem::replace(x, x.saturating_add(cw + GRID_GAP)))).collect();
+    let col_x: Vec<u32> = col_w
+        .iter()
+        .scan(GRID_GAP, |x, &cw| Some(std::mem::replace(x, x.saturating_add(cw).saturating_add(GRID_GAP))))
+        .collect();
     for (j, l) in column_labels.iter().enumerate() {
         draw_text(&mut img, col_x[j] as i32, GRID_GAP as i32, l, WHITE, 1);
     }
@@ -448,10 +424,11 @@ pub fn image_grid(tiles: &[Vec<RgbImage>], column_labels: &[&str], scale: u32) -
     for (r, rh) in tiles.iter().zip(&row_h) {
         for (t, &x) in r.iter().zip(&col_x) {
             for (tx, ty, p) in t.enumerate_pixels() {
-                fill_rect(&mut img, (x + tx * s) as i64, (y + ty * s) as i64, s as i64, s as i64, p.0);
+                let (s, x, y) = (s as i64, x as i64, y as i64);
+                fill_rect(&mut img, x + tx as i64 * s, y + ty as i64 * s, s, s, p.0);
             }
         }
-        y = y.saturating_add(rh + GRID_GAP);
+        y = y.saturating_add(*rh).saturating_add(GRID_GAP);
     }
     img
 }
