@@ -9,6 +9,7 @@
 pub mod bench;
 pub mod config;
 pub mod data;
+pub mod eval;
 pub mod geom;
 pub mod gpu;
 pub mod model;
@@ -18,3 +19,4 @@ pub mod plot;
 pub mod rng;
 pub mod shaders;
 pub mod studio;
+pub mod train;

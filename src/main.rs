@@ -36,6 +36,37 @@ enum Cmd {
         #[command(subcommand)]
         what: BenchCmd,
     },
+    /// Train the novel-view-synthesis network (stage one); see README, "Training".
+    Train {
+        /// Config file (e.g. configs/demo.toml); default: the built-in defaults.
+        #[arg(long)]
+        config: Option<std::path::PathBuf>,
+        /// Run directory (config.toml, log.jsonl, loss.png, previews/, checkpoint.safetensors).
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// Config override, e.g. --set train.steps=2000 --set data.root=/data/h36m.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Continue the run in --out from its checkpoint (reads its config.toml).
+        #[arg(long)]
+        resume: bool,
+    },
+    /// Novel-view PSNR / SSIM of a trained run on the held-out subjects, with
+    /// two trivial baselines (the input view; the target camera's mean training image).
+    EvalNvs {
+        /// The run directory written by `geoaware train`.
+        #[arg(long)]
+        run: std::path::PathBuf,
+        /// Write the figures as JSON here (default: RUN/eval_nvs.json).
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+        /// Use every this many frames of the test sequences.
+        #[arg(long, default_value_t = 10)]
+        stride: usize,
+        /// Override the dataset of the run's config (data.root).
+        #[arg(long)]
+        data: Option<std::path::PathBuf>,
+    },
     /// Render a synthetic multi-view dataset (see README, "Synthetic studio").
     Studio {
         /// Output directory (the dataset's root).
@@ -67,6 +98,25 @@ enum Cmd {
 
 #[derive(Subcommand)]
 enum BenchCmd {
+    /// Time the planned training step of a config (seconds per step, no data
+    /// loading), optionally with the same network's step in PyTorch on the CPU.
+    Step {
+        /// The training config (e.g. configs/demo.toml).
+        #[arg(long)]
+        config: std::path::PathBuf,
+        /// Config override, e.g. --set batch.size=8.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Timed steps (after 2 warm-up steps).
+        #[arg(long, default_value_t = 5)]
+        steps: usize,
+        /// Also print the kernels taking the most GPU time.
+        #[arg(long)]
+        profile: bool,
+        /// Also time the network in PyTorch with this Python (runs tools/bench_nvs_torch.py, which needs tools/nvs_torch.py).
+        #[arg(long)]
+        torch: Option<String>,
+    },
     /// Time every kernel (forward and backward) at the paper's and the demo's shapes.
     Kernels {
         /// Shape set: paper (128x128, widths 32..256), demo (64x64, widths 16..128) or all.
@@ -123,6 +173,32 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Bench { what: BenchCmd::Crops { dir, size, batch, batches } } => {
             let gpu = Gpu::new(&req).ok();
             geoaware::data::loader::run_bench(dir.as_deref(), size, batch, batches, gpu.as_ref())?;
+        }
+        Cmd::Train { config, out, set, resume } => {
+            let gpu = Gpu::new(&req)?;
+            eprintln!("adapter: {}", gpu.info.name);
+            let opts = geoaware::train::TrainOptions { config, overrides: set, out: out.clone(), resume, quiet: false };
+            let s = geoaware::train::train(&gpu, &opts)?;
+            let last = s.log.last().map(|(_, l)| l.total).unwrap_or(f32::NAN);
+            eprintln!(
+                "trained steps {}..{} ({:.3} s/step), final loss {last:.4}; outputs in {}",
+                s.first_step,
+                s.last_step,
+                s.seconds_per_step,
+                out.display()
+            );
+        }
+        Cmd::EvalNvs { run, out, stride, data } => {
+            let gpu = Gpu::new(&req)?;
+            let r = geoaware::eval::eval_nvs(&gpu, &run, data.as_deref(), stride, false)?;
+            let path = out.unwrap_or_else(|| run.join("eval_nvs.json"));
+            geoaware::eval::write_json(&r, &path)?;
+            println!("{}", r.table());
+            eprintln!("wrote {}", path.display());
+        }
+        Cmd::Bench { what: BenchCmd::Step { config, set, steps, torch, profile } } => {
+            let gpu = Gpu::new(&req)?;
+            geoaware::train::bench::bench_step(&gpu, &config, &set, steps, torch.as_deref(), profile)?;
         }
         Cmd::Studio { out, config, set, bvh, contact_sheet, sheet_frame, sheet_action, sheet_only } => {
             let args = geoaware::studio::StudioArgs {

@@ -86,6 +86,12 @@ impl TripletSampler {
         (a, b)
     }
 
+    /// Restarts the random stream from `seed` (the trainer reseeds per step,
+    /// so that a batch depends on the seed and the step only).
+    pub fn reseed(&mut self, seed: u64) {
+        self.rng = Rng::new(seed);
+    }
+
     /// The next batch (`batch` samples, whole groups).
     pub fn next_batch(&mut self) -> Vec<Sample> {
         let mut out = Vec::with_capacity(self.batch);

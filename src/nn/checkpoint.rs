@@ -14,7 +14,9 @@
 //!   (`enc1.weight` `[out, in, kh, kw]`, `enc1.bias`, `enc1_bn.running_mean`, ..;
 //!   conv weights OIHW, transposed conv `[in, out, kh, kw]`, linear `[out, in]`,
 //!   exactly as PyTorch's `state_dict()`); batch norm's `num_batches_tracked` is
-//!   not stored (PyTorch fills it with 0 on `load_state_dict`);
+//!   not stored (PyTorch fills it with 0 on `load_state_dict`); a layer
+//!   declared as row blocks `NAME.part0`, `NAME.part1`, .. (too large for one
+//!   storage binding) is stored joined along dim 0 as `NAME`;
 //! - Adam's moments as `optimizer.exp_avg.<name>` and `optimizer.exp_avg_sq.<name>`;
 //! - metadata `format` = `geoaware-checkpoint`, `step` and `rng_state` (decimal
 //!   u64), `architecture` (a caller-given description of the network), plus the
@@ -274,21 +276,80 @@ pub struct TrainState {
     pub extra: BTreeMap<String, String>,
 }
 
-/// Model (name, tensor) pairs: parameters then buffers, under their declared names.
-fn model_tensors(params: &Params) -> Vec<(String, &Tensor)> {
+/// A tensor as PyTorch sees it: one model tensor, or the row blocks
+/// `NAME.part0`, `NAME.part1`, .. of a split layer (see `model::nvs`) joined
+/// along dim 0 under `NAME`.
+struct Logical<'a> {
+    name: String,
+    shape: Vec<usize>,
+    parts: Vec<&'a Tensor>,
+}
+
+impl Logical<'_> {
+    /// The joined values (`[shape]`, row blocks in order).
+    fn read(&self, gpu: &Gpu) -> std::result::Result<Vec<f32>, GpuError> {
+        let mut v = Vec::new();
+        for t in &self.parts {
+            v.extend(gpu.read(t)?);
+        }
+        Ok(v)
+    }
+    /// Uploads joined values, split into the row blocks.
+    fn write(&self, gpu: &Gpu, data: &[f32]) -> std::result::Result<(), GpuError> {
+        let mut at = 0;
+        for t in &self.parts {
+            gpu.write(t, &data[at..at + t.numel()])?;
+            at += t.numel();
+        }
+        Ok(())
+    }
+}
+
+/// `NAME` for `NAME.part{k}`, else `None`.
+fn part_base(name: &str) -> Option<&str> {
+    let i = name.rfind(".part")?;
+    name[i + 5..].parse::<usize>().ok().map(|_| &name[..i])
+}
+
+/// Groups (name, tensor) pairs into logical tensors, joining row blocks.
+fn join_parts(named: Vec<(String, &Tensor)>) -> Vec<Logical<'_>> {
+    let mut out: Vec<Logical> = Vec::new();
+    let mut index: BTreeMap<String, usize> = BTreeMap::new();
+    for (n, t) in named {
+        if let Some(base) = part_base(&n) {
+            if let Some(&i) = index.get(base) {
+                let l = &mut out[i];
+                if l.shape[1..] == t.shape[1..] {
+                    l.shape[0] += t.shape[0];
+                    l.parts.push(t);
+                    continue;
+                }
+            }
+            index.insert(base.to_string(), out.len());
+            out.push(Logical { name: base.to_string(), shape: t.shape.clone(), parts: vec![t] });
+        } else {
+            out.push(Logical { name: n, shape: t.shape.clone(), parts: vec![t] });
+        }
+    }
+    out
+}
+
+/// Model tensors: parameters then buffers, under their PyTorch names.
+fn model_tensors(params: &Params) -> Vec<Logical<'_>> {
     let mut v: Vec<(String, &Tensor)> =
         params.set.params.iter().zip(&params.values.entries).map(|(d, t)| (d.name.clone(), t)).collect();
     if let Some(b) = &params.buffers {
         v.extend(params.set.buffers.iter().zip(&b.entries).map(|(d, t)| (d.name.clone(), t)));
     }
-    v
+    join_parts(v)
 }
 
-/// Everything a checkpoint of `params` holds: (name, tensor), in file order.
-fn checkpoint_tensors(params: &Params) -> Vec<(String, &Tensor)> {
+/// Everything a checkpoint of `params` holds, in file order.
+fn checkpoint_tensors(params: &Params) -> Vec<Logical<'_>> {
     let mut v = model_tensors(params);
     for (prefix, arena) in [(EXP_AVG, &params.adam_m), (EXP_AVG_SQ, &params.adam_v)] {
-        v.extend(params.set.params.iter().zip(&arena.entries).map(|(d, t)| (format!("{prefix}{}", d.name), t)));
+        let named = params.set.params.iter().zip(&arena.entries).map(|(d, t)| (format!("{prefix}{}", d.name), t));
+        v.extend(join_parts(named.collect()));
     }
     v
 }
@@ -297,9 +358,9 @@ fn checkpoint_tensors(params: &Params) -> Vec<(String, &Tensor)> {
 /// to `path`, atomically (temp file, then rename).
 pub fn save_checkpoint(gpu: &Gpu, path: &Path, params: &Params, state: &TrainState) -> Result<()> {
     let entries = checkpoint_tensors(params);
-    let data = entries.iter().map(|(_, t)| gpu.read(t)).collect::<std::result::Result<Vec<_>, _>>()?;
+    let data = entries.iter().map(|l| l.read(gpu)).collect::<std::result::Result<Vec<_>, _>>()?;
     let tensors: Vec<(&str, &[usize], &[f32])> =
-        entries.iter().zip(&data).map(|((n, t), d)| (n.as_str(), t.shape.as_slice(), d.as_slice())).collect();
+        entries.iter().zip(&data).map(|(l, d)| (l.name.as_str(), l.shape.as_slice(), d.as_slice())).collect();
     let mut meta = state.extra.clone();
     meta.insert("format".into(), FORMAT.into());
     meta.insert("step".into(), state.step.to_string());
@@ -352,11 +413,11 @@ pub fn load_checkpoint(gpu: &Gpu, path: &Path, params: &Params, expected_archite
     }
     let mut missing = Vec::new();
     let mut mismatched = Vec::new();
-    for (name, t) in &entries {
+    for Logical { name, shape: want, .. } in &entries {
         match st.tensors.get(name) {
             None => missing.push(name.clone()),
-            Some((shape, _)) if shape != &t.shape => {
-                mismatched.push(format!("the checkpoint has {name} {shape:?}, this model expects {:?}", t.shape))
+            Some((shape, _)) if shape != want => {
+                mismatched.push(format!("the checkpoint has {name} {shape:?}, this model expects {want:?}"))
             }
             Some(_) => {}
         }
@@ -372,7 +433,7 @@ pub fn load_checkpoint(gpu: &Gpu, path: &Path, params: &Params, expected_archite
     if n > 10 {
         problems.push(format!("and {} more tensors of other shapes", n - 10));
     }
-    let known: BTreeSet<&str> = entries.iter().map(|(n, _)| n.as_str()).collect();
+    let known: BTreeSet<&str> = entries.iter().map(|l| l.name.as_str()).collect();
     let unexpected: Vec<String> = st.tensors.keys().filter(|k| !known.contains(k.as_str())).cloned().collect();
     if !missing.is_empty() {
         problems.push(format!("missing from the checkpoint: {}", list(&missing)));
@@ -386,8 +447,8 @@ pub fn load_checkpoint(gpu: &Gpu, path: &Path, params: &Params, expected_archite
         let message = problems.iter().map(|p| format!("  {p}")).collect::<Vec<_>>().join("\n");
         return Err(CheckpointError::Mismatch { path: path.display().to_string(), message });
     }
-    for (name, t) in &entries {
-        gpu.write(t, &st.tensors[name].1)?;
+    for l in &entries {
+        l.write(gpu, &st.tensors[&l.name].1)?;
     }
     let mut extra = st.metadata.clone();
     for k in ["format", "step", "rng_state", "architecture"] {
@@ -431,9 +492,9 @@ impl std::fmt::Display for WeightsReport {
 pub fn load_weights(gpu: &Gpu, path: &Path, params: &Params, prefix_map: &[(&str, &str)]) -> Result<WeightsReport> {
     let st = safetensors::read(path)?;
     let model = model_tensors(params);
-    let by_name: BTreeMap<&str, &Tensor> = model.iter().map(|(n, t)| (n.as_str(), *t)).collect();
+    let by_name: BTreeMap<&str, &Logical> = model.iter().map(|l| (l.name.as_str(), l)).collect();
     let mut report = WeightsReport::default();
-    let mut uploads: Vec<(&Tensor, &[f32])> = Vec::new();
+    let mut uploads: Vec<(&Logical, &[f32])> = Vec::new();
     let mut mismatched = Vec::new();
     for (fname, (shape, data)) in &st.tensors {
         let target = prefix_map.iter().find_map(|(fp, mp)| fname.strip_prefix(fp).map(|rest| format!("{mp}{rest}")));
@@ -452,12 +513,12 @@ pub fn load_weights(gpu: &Gpu, path: &Path, params: &Params, prefix_map: &[(&str
     let loaded: BTreeSet<&str> = report.loaded.iter().map(|s| s.as_str()).collect();
     report.missing = model
         .iter()
-        .map(|(n, _)| n)
+        .map(|l| &l.name)
         .filter(|n| prefix_map.iter().any(|(_, mp)| n.starts_with(mp)) && !loaded.contains(n.as_str()))
         .cloned()
         .collect();
-    for (t, d) in uploads {
-        gpu.write(t, d)?;
+    for (l, d) in uploads {
+        l.write(gpu, d)?;
     }
     Ok(report)
 }

@@ -1,0 +1,326 @@
+//! Evaluation: image metrics (PSNR, SSIM) and `geoaware eval-nvs`, the
+//! novel-view synthesis quality of a trained run on the held-out subjects.
+//!
+//! # Protocol of `eval-nvs`
+//! For every test sequence, every `stride`-th frame and every ordered pair of
+//! distinct cameras (i, j): the crop of camera i (no augmentation) is encoded,
+//! its points rotated by `R_ij` and decoded with its own appearance and camera
+//! j's background; the output is compared with camera j's real crop. Images
+//! are compared in RGB in [0, 1] (the normalisation undone, then clamped).
+//! Baselines: the input crop itself, and the mean training crop of the target
+//! camera (same camera name, training subjects, the same frame stride).
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::Arc;
+
+use serde::Serialize;
+
+use crate::config;
+use crate::data::crop::{Aug, MEAN, STD};
+use crate::data::loader::{Dataset, Loader};
+use crate::data::sampler::{Item, Sample};
+use crate::gpu::Gpu;
+use crate::model::nvs::NvsModel;
+use crate::nn::checkpoint;
+use crate::nn::{ParamSet, Params};
+use crate::train::{host_batch, NvsEval, TrainConfig, TrainError, CHECKPOINT_FILE, CONFIG_FILE};
+
+/// PSNR is capped here (identical images).
+pub const PSNR_CAP_DB: f64 = 100.0;
+
+/// Peak signal-to-noise ratio of two images in [0, 1] (any layout, same
+/// length): `10 log10(1 / mse)`, capped at [`PSNR_CAP_DB`].
+pub fn psnr(a: &[f64], b: &[f64]) -> f64 {
+    let mse = a.iter().zip(b).map(|(x, y)| (x - y) * (x - y)).sum::<f64>() / a.len().max(1) as f64;
+    if mse <= 10f64.powf(-PSNR_CAP_DB / 10.0) {
+        PSNR_CAP_DB
+    } else {
+        -10.0 * mse.log10()
+    }
+}
+
+/// The 11-tap Gaussian window of SSIM (sigma 1.5), normalised.
+fn gauss11() -> [f64; 11] {
+    let mut w = [0.0; 11];
+    for (i, v) in w.iter_mut().enumerate() {
+        let d = i as f64 - 5.0;
+        *v = (-d * d / (2.0 * 1.5 * 1.5)).exp();
+    }
+    let s: f64 = w.iter().sum();
+    w.map(|v| v / s)
+}
+
+/// Separable 'valid' filtering of an `h x w` plane with the 11-tap window.
+fn filter_valid(x: &[f64], h: usize, w: usize, g: &[f64; 11]) -> (Vec<f64>, usize, usize) {
+    let (oh, ow) = (h - 10, w - 10);
+    let mut tmp = vec![0.0; h * ow];
+    for y in 0..h {
+        for xo in 0..ow {
+            tmp[y * ow + xo] = (0..11).map(|k| g[k] * x[y * w + xo + k]).sum();
+        }
+    }
+    let mut out = vec![0.0; oh * ow];
+    for yo in 0..oh {
+        for xo in 0..ow {
+            out[yo * ow + xo] = (0..11).map(|k| g[k] * tmp[(yo + k) * ow + xo]).sum();
+        }
+    }
+    (out, oh, ow)
+}
+
+/// SSIM (Wang et al. 2004: Gaussian window 11 / sigma 1.5, K1 = 0.01,
+/// K2 = 0.03, data range 1, mean over the 'valid' windows) of two `[c, h, w]`
+/// images in [0, 1], averaged over the channels. `h, w >= 11`.
+pub fn ssim(a: &[f64], b: &[f64], c: usize, h: usize, w: usize) -> f64 {
+    if h < 11 || w < 11 || a.len() != c * h * w || b.len() != a.len() {
+        return f64::NAN;
+    }
+    let (c1, c2) = (0.01f64 * 0.01, 0.03f64 * 0.03);
+    let g = gauss11();
+    let mut total = 0.0;
+    for ch in 0..c {
+        let x = &a[ch * h * w..(ch + 1) * h * w];
+        let y = &b[ch * h * w..(ch + 1) * h * w];
+        let xx: Vec<f64> = x.iter().map(|v| v * v).collect();
+        let yy: Vec<f64> = y.iter().map(|v| v * v).collect();
+        let xy: Vec<f64> = x.iter().zip(y).map(|(p, q)| p * q).collect();
+        let (mx, _, _) = filter_valid(x, h, w, &g);
+        let (my, _, _) = filter_valid(y, h, w, &g);
+        let (sxx, _, _) = filter_valid(&xx, h, w, &g);
+        let (syy, _, _) = filter_valid(&yy, h, w, &g);
+        let (sxy, _, _) = filter_valid(&xy, h, w, &g);
+        let n = mx.len();
+        let mut s = 0.0;
+        for i in 0..n {
+            let (ux, uy) = (mx[i], my[i]);
+            let vx = sxx[i] - ux * ux;
+            let vy = syy[i] - uy * uy;
+            let cxy = sxy[i] - ux * uy;
+            s += ((2.0 * ux * uy + c1) * (2.0 * cxy + c2)) / ((ux * ux + uy * uy + c1) * (vx + vy + c2));
+        }
+        total += s / n as f64;
+    }
+    total / c as f64
+}
+
+/// A normalised `[3, S, S]` image back to RGB in [0, 1] (clamped).
+pub fn denormalise(x: &[f32]) -> Vec<f64> {
+    let n = x.len() / 3;
+    x.iter()
+        .enumerate()
+        .map(|(i, &v)| {
+            let c = (i / n.max(1)).min(2);
+            (v as f64 * STD[c] as f64 + MEAN[c] as f64).clamp(0.0, 1.0)
+        })
+        .collect()
+}
+
+/// The figures of `eval-nvs` (JSON keys as the field names).
+#[derive(Clone, Debug, Serialize)]
+pub struct NvsReport {
+    pub run: String,
+    pub dataset: String,
+    /// The checkpoint's step.
+    pub step: u64,
+    pub test_subjects: Vec<String>,
+    pub stride: usize,
+    /// Number of (input, target) pairs.
+    pub images: usize,
+    pub psnr: f64,
+    pub ssim: f64,
+    pub baseline_input_psnr: f64,
+    pub baseline_input_ssim: f64,
+    pub baseline_mean_psnr: f64,
+    pub baseline_mean_ssim: f64,
+}
+
+impl NvsReport {
+    /// A small text table.
+    pub fn table(&self) -> String {
+        format!(
+            "{} pairs of {} (step {}), test subjects {}\n\
+             method                      PSNR dB    SSIM\n\
+             model                      {:8.2}  {:6.4}\n\
+             baseline: input view       {:8.2}  {:6.4}\n\
+             baseline: mean target view {:8.2}  {:6.4}",
+            self.images,
+            self.run,
+            self.step,
+            self.test_subjects.join(", "),
+            self.psnr,
+            self.ssim,
+            self.baseline_input_psnr,
+            self.baseline_input_ssim,
+            self.baseline_mean_psnr,
+            self.baseline_mean_ssim
+        )
+    }
+}
+
+/// Writes the report as pretty JSON, atomically.
+pub fn write_json(r: &NvsReport, path: &Path) -> Result<(), TrainError> {
+    let text = serde_json::to_string_pretty(r).map_err(|e| TrainError::Usage(e.to_string()))?;
+    crate::data::format::write_atomic(path, text.as_bytes())
+        .map_err(|e| TrainError::File { path: path.display().to_string(), message: e.to_string() })
+}
+
+/// Loads a run's config and checkpoint: (config, parameters, step).
+pub fn load_run(gpu: &Gpu, run: &Path) -> Result<(TrainConfig, Params, u64), TrainError> {
+    let cfg_path = run.join(CONFIG_FILE);
+    if !cfg_path.exists() {
+        return Err(TrainError::Usage(format!(
+            "{} does not exist: --run must be a directory written by `geoaware train`",
+            cfg_path.display()
+        )));
+    }
+    let cfg: TrainConfig = config::load(Some(&cfg_path), &[])?;
+    cfg.validate()?;
+    let mut ps = ParamSet::new();
+    NvsModel::new(&mut ps, &cfg.model, gpu.limits.max_storage_buffer_binding_size)
+        .map_err(crate::train::StepError::from)?;
+    let params = Params::allocate(gpu, ps, 0)?;
+    let ckpt = run.join(CHECKPOINT_FILE);
+    if !ckpt.exists() {
+        return Err(TrainError::Usage(format!("{} does not exist: the run has no checkpoint yet", ckpt.display())));
+    }
+    let state = checkpoint::load_checkpoint(gpu, &ckpt, &params, &cfg.architecture())?;
+    Ok((cfg, params, state.step))
+}
+
+struct Acc {
+    psnr: f64,
+    ssim: f64,
+    n: usize,
+}
+
+impl Acc {
+    fn add(&mut self, a: &[f64], b: &[f64], s: usize) {
+        self.psnr += psnr(a, b);
+        self.ssim += ssim(a, b, 3, s, s);
+        self.n += 1;
+    }
+    fn mean(&self) -> (f64, f64) {
+        let n = self.n.max(1) as f64;
+        (self.psnr / n, self.ssim / n)
+    }
+}
+
+/// `geoaware eval-nvs` (see the module docs).
+pub fn eval_nvs(
+    gpu: &Gpu,
+    run: &Path,
+    data_override: Option<&Path>,
+    stride: usize,
+    quiet: bool,
+) -> Result<NvsReport, TrainError> {
+    let (cfg, params, step) = load_run(gpu, run)?;
+    let root = data_override.map(Path::to_path_buf).unwrap_or_else(|| cfg.data.root.clone().into());
+    let ds = Arc::new(Dataset::open(&root)?);
+    let size = cfg.model.size;
+    let loader = Loader::new(ds.clone(), cfg.crop.crop_config(size))?;
+    let stride = stride.max(1);
+    let seqs_of = |split: &str| -> Vec<usize> {
+        ds.sequences.iter().enumerate().filter(|(_, s)| s.split == split).map(|(i, _)| i).collect()
+    };
+    let test = seqs_of("test");
+    if test.is_empty() {
+        return Err(TrainError::Usage(format!(
+            "{}: dataset.json marks no subject as split \"test\"; eval-nvs needs held-out subjects",
+            root.display()
+        )));
+    }
+    let mk = |seq, cam, frame| Sample { item: Item { seq, cam, frame }, aug: Aug::NONE };
+    // Mean training crop per camera name.
+    let n = 3 * size * size;
+    let mut means: BTreeMap<String, (Vec<f64>, usize)> = BTreeMap::new();
+    for &seq in &seqs_of("train") {
+        let s = &ds.sequences[seq];
+        for frame in (0..s.frames).step_by(stride) {
+            let samples: Vec<Sample> = (0..s.cameras.len()).map(|c| mk(seq, c, frame)).collect();
+            let b = loader.batch(&samples)?;
+            for (c, cam) in s.cameras.iter().enumerate() {
+                let e = means.entry(cam.name.clone()).or_insert_with(|| (vec![0.0; n], 0));
+                for (acc, v) in e.0.iter_mut().zip(&b.images[c * n..(c + 1) * n]) {
+                    *acc += *v as f64;
+                }
+                e.1 += 1;
+            }
+        }
+    }
+    let mean_rgb: BTreeMap<String, Vec<f64>> = means
+        .into_iter()
+        .map(|(k, (sum, cnt))| {
+            let m: Vec<f32> = sum.iter().map(|v| (v / cnt.max(1) as f64) as f32).collect();
+            (k, denormalise(&m))
+        })
+        .collect();
+    // All (input, target) pairs.
+    let mut pairs = Vec::new();
+    for &seq in &test {
+        let s = &ds.sequences[seq];
+        for frame in (0..s.frames).step_by(stride) {
+            for i in 0..s.cameras.len() {
+                for j in 0..s.cameras.len() {
+                    if i != j {
+                        pairs.push((mk(seq, i, frame), mk(seq, j, frame)));
+                    }
+                }
+            }
+        }
+    }
+    let bsz = cfg.batch.size.clamp(1, 32);
+    let eval = NvsEval::new(gpu, &cfg.model, &params, bsz)?;
+    let (mut model, mut base_in, mut base_mean) =
+        (Acc { psnr: 0.0, ssim: 0.0, n: 0 }, Acc { psnr: 0.0, ssim: 0.0, n: 0 }, Acc { psnr: 0.0, ssim: 0.0, n: 0 });
+    let bar = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(pairs.len() as u64) };
+    for chunk in pairs.chunks(bsz) {
+        let mut samples: Vec<Sample> = chunk.iter().flat_map(|(a, b)| [*a, *b]).collect();
+        while samples.len() < 2 * bsz {
+            let k = samples.len() - 2;
+            samples.push(samples[k]);
+            samples.push(samples[k + 1]);
+        }
+        let b = loader.batch(&samples)?;
+        let triples: Vec<_> = (0..bsz).map(|k| (2 * k, 2 * k + 1, k)).collect();
+        let hb = host_batch(&b, &triples);
+        let y = eval.run(gpu, &hb)?;
+        for (k, (_, tgt)) in chunk.iter().enumerate() {
+            let r = k * n..(k + 1) * n;
+            let target = denormalise(&hb.targets[r.clone()]);
+            model.add(&denormalise(&y[r.clone()]), &target, size);
+            base_in.add(&denormalise(&hb.images[r]), &target, size);
+            let cam = &ds.sequences[tgt.item.seq].cameras[tgt.item.cam].name;
+            if let Some(m) = mean_rgb.get(cam) {
+                base_mean.add(m, &target, size);
+            }
+        }
+        bar.inc(chunk.len() as u64);
+    }
+    bar.finish_and_clear();
+    if base_mean.n < model.n {
+        return Err(TrainError::Usage(format!(
+            "{}: some test cameras have no training camera of the same name, so the mean-image baseline is undefined",
+            root.display()
+        )));
+    }
+    let mut subjects: Vec<String> = test.iter().map(|&i| ds.sequences[i].subject.clone()).collect();
+    subjects.dedup();
+    let (p, s) = model.mean();
+    let (pi, si) = base_in.mean();
+    let (pm, sm) = base_mean.mean();
+    Ok(NvsReport {
+        run: run.display().to_string(),
+        dataset: root.display().to_string(),
+        step,
+        test_subjects: subjects,
+        stride,
+        images: model.n,
+        psnr: p,
+        ssim: s,
+        baseline_input_psnr: pi,
+        baseline_input_ssim: si,
+        baseline_mean_psnr: pm,
+        baseline_mean_ssim: sm,
+    })
+}

@@ -1,0 +1,134 @@
+//! `geoaware bench step`: seconds per planned training step of a config (the
+//! whole step: zero-grad, forward, losses, backward, Adam; no data loading),
+//! beside the same network's step in PyTorch on the CPU
+//! (`tools/bench_nvs_torch.py`).
+
+use std::path::Path;
+use std::process::Command;
+use std::time::Instant;
+
+use super::{resolve_config, HostBatch, NvsStep, PerceptualNet, TrainError, TrainOptions};
+use crate::gpu::Gpu;
+use crate::nn::autoencoder::smooth_images;
+
+/// Times `steps` steps (after 2 warm-up steps) and prints one line per
+/// implementation. With no ResNet weights configured, a randomly initialised
+/// torchvision-width ResNet-18 stands in, so the perceptual term's cost is
+/// measured too (unless `loss.perceptual_weight = 0`).
+pub fn bench_step(
+    gpu: &Gpu,
+    config: &Path,
+    overrides: &[String],
+    steps: usize,
+    torch: Option<&str>,
+    profile: bool,
+) -> Result<(), TrainError> {
+    let opts = TrainOptions { config: Some(config.into()), overrides: overrides.to_vec(), ..Default::default() };
+    let cfg = resolve_config(&opts)?;
+    let perceptual = if cfg.loss.perceptual_weight == 0.0 {
+        None
+    } else if let Some(p) = cfg.loss.perceptual_file().filter(|p| p.exists()) {
+        Some(PerceptualNet::load(gpu, &p, cfg.loss.perceptual, cfg.loss.perceptual_weight)?)
+    } else {
+        println!("(no ResNet-18 weights file: a random-init ResNet-18 stands in for the perceptual term)");
+        Some(PerceptualNet::random(gpu, 64, cfg.loss.perceptual, cfg.loss.perceptual_weight)?)
+    };
+    let with_perceptual = perceptual.is_some();
+    let (b, s) = (cfg.batch.size, cfg.model.size);
+    let mut st = NvsStep::new(gpu, &cfg.model, &cfg.loss, perceptual, b, cfg.train.lr, cfg.seed)?;
+    let mut rot = Vec::new();
+    for i in 0..b {
+        let t = 0.3 + 0.5 * i as f64;
+        let (c, sn) = (t.cos() as f32, t.sin() as f32);
+        rot.extend([c, 0.0, sn, 0.0, 1.0, 0.0, -sn, 0.0, c]);
+    }
+    let hb = HostBatch {
+        images: smooth_images(1, b, 3, s),
+        targets: smooth_images(2, b, 3, s),
+        backgrounds: smooth_images(3, b, 3, s),
+        rotations: rot,
+        perm: (0..b as u32).map(|i| i ^ 2).collect(),
+    };
+    st.upload(gpu, &hb)?;
+    for _ in 0..2 {
+        st.run(gpu)?;
+    }
+    st.read_losses(gpu)?;
+    let t = Instant::now();
+    for _ in 0..steps.max(1) {
+        st.run(gpu)?;
+    }
+    st.read_losses(gpu)?;
+    let ours = t.elapsed().as_secs_f64() / steps.max(1) as f64;
+    let what = format!(
+        "batch {b}, {s}x{s}, feature_scale {}, pixel {:?}, perceptual {}",
+        cfg.model.feature_scale,
+        cfg.loss.pixel,
+        if with_perceptual { format!("{:?}", cfg.loss.perceptual) } else { "off".into() }
+    );
+    println!("{what}");
+    println!("geoaware ({}): {ours:.4} s/step", gpu.info.name);
+    if profile {
+        print_profile(gpu, &st)?;
+    }
+    if let Some(py) = torch {
+        let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tools/bench_nvs_torch.py");
+        let model = serde_json::to_string(&cfg.model).map_err(|e| TrainError::Usage(e.to_string()))?;
+        let pixel = serde_json::to_string(&cfg.loss.pixel).unwrap_or_default().replace('"', "");
+        let perc = if with_perceptual {
+            serde_json::to_string(&cfg.loss.perceptual).unwrap_or_default().replace('"', "")
+        } else {
+            "none".into()
+        };
+        let out = Command::new(py)
+            .args([script, "--model-json", &model, "--batch", &b.to_string(), "--pixel", &pixel])
+            .args(["--perceptual", &perc, "--perceptual-weight", &cfg.loss.perceptual_weight.to_string()])
+            .args(["--lr", &cfg.train.lr.to_string(), "--steps", &steps.max(1).to_string()])
+            .output()
+            .map_err(|e| TrainError::Usage(format!("could not start '{py} {script}': {e}")))?;
+        if !out.status.success() {
+            return Err(TrainError::Usage(format!(
+                "{script} failed (is PyTorch installed for '{py}'?): {}",
+                String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("")
+            )));
+        }
+        let text = String::from_utf8_lossy(&out.stdout);
+        let v: serde_json::Value = text
+            .lines()
+            .last()
+            .and_then(|l| serde_json::from_str(l).ok())
+            .ok_or_else(|| TrainError::Usage(format!("{script} printed no JSON line: {text}")))?;
+        let theirs = v.get("seconds_per_step").and_then(|x| x.as_f64()).unwrap_or(f64::NAN);
+        let threads = v.get("threads").and_then(|x| x.as_u64()).unwrap_or(0);
+        println!("pytorch-cpu ({threads} threads): {theirs:.4} s/step");
+        println!("ratio pytorch / geoaware: {:.2}", theirs / ours);
+    }
+    Ok(())
+}
+
+/// Prints the kernels of the step that take the most GPU time, grouped by
+/// their label up to the first '(' (needs timestamp queries).
+fn print_profile(gpu: &Gpu, st: &NvsStep) -> Result<(), TrainError> {
+    let plan = &st.step.plan;
+    let Some(ns) = gpu.time_plan(plan, 3)? else {
+        println!("profile: this adapter has no timestamp queries");
+        return Ok(());
+    };
+    let mut groups: std::collections::BTreeMap<String, (f64, usize)> = Default::default();
+    for (s, t) in plan.steps.iter().zip(&ns) {
+        if let crate::gpu::Step::Kernel(k) = s {
+            let key = k.label.split('(').next().unwrap_or(&k.label).trim().to_string();
+            let e = groups.entry(key).or_default();
+            e.0 += t;
+            e.1 += 1;
+        }
+    }
+    let total: f64 = ns.iter().sum();
+    let mut v: Vec<_> = groups.into_iter().collect();
+    v.sort_by(|a, b| b.1 .0.total_cmp(&a.1 .0));
+    println!("profile (GPU time, median of 3; kernels timed one pass each): total {:.1} ms", total / 1e6);
+    for (k, (t, n)) in v.iter().take(25) {
+        println!("  {:>8.2} ms {:>5.1}%  x{n:<3} {k}", t / 1e6, 100.0 * t / total.max(1.0));
+    }
+    Ok(())
+}

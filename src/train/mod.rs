@@ -1,0 +1,610 @@
+//! `geoaware train`: stage one of the paper (SPEC section 1) as a job.
+//!
+//! # A run directory (`--out RUN`)
+//! - `config.toml`: the resolved config (file + `--set` overrides + defaults);
+//! - `log.jsonl`: one JSON object per logged step: `step`, `loss` (total),
+//!   `pixel`, `perceptual` (weighted), `steps_per_s`, `elapsed_s`;
+//! - `loss.png`: the loss curve (rewritten at every checkpoint and at the end);
+//! - `previews/step_NNNNNNN.png`: preview sheets of held-out samples (rows:
+//!   samples; columns: input, target view, target background, output, |error|);
+//! - `checkpoint.safetensors`: the model, Adam's moments, the step and the seed
+//!   (see `nn::checkpoint`; PyTorch names and layouts), written atomically.
+//!
+//! Batches are a pure function of (seed, step) (the sampler is reseeded per
+//! step), so `--resume` continues to exactly the losses of an uninterrupted run.
+
+pub mod bench;
+pub mod report;
+pub mod step;
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::{self, ConfigError};
+use crate::data::crop::{Aug, CropConfig};
+use crate::data::loader::{Batch, DataError, Dataset, Loader, Prefetch};
+use crate::data::sampler::{Item, Sample, TripletSampler};
+use crate::geom::{mat_mul, transpose, M3};
+use crate::gpu::{Gpu, GpuError};
+use crate::model::nvs::NvsConfig;
+use crate::nn::checkpoint::{self, CheckpointError, TrainState};
+use crate::rng::Rng;
+pub use step::{HostBatch, LossConfig, Losses, NvsEval, NvsStep, PerceptualNet, StepError};
+
+/// Which view each image is decoded into (SPEC section 1, "Batches").
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ViewSwap {
+    /// Always the other camera of the pair (the paper).
+    Always,
+    /// A random shuffle within the pair: half the time the image reconstructs
+    /// its own view (the authors' code).
+    Random,
+}
+
+/// `[data]`
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DataConfig {
+    /// The dataset's directory (with dataset.json), e.g. `data/studio`.
+    pub root: String,
+}
+
+impl Default for DataConfig {
+    fn default() -> Self {
+        Self { root: "data/studio".into() }
+    }
+}
+
+/// `[crop]`: the crop settings besides the side, which is `model.size`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct CropSection {
+    pub margin: f64,
+    pub rotate_deg: f64,
+    pub scale_jitter: f64,
+    pub use_boxes: bool,
+    pub cache_mib: usize,
+}
+
+impl Default for CropSection {
+    fn default() -> Self {
+        let c = CropConfig::default();
+        Self {
+            margin: c.margin,
+            rotate_deg: c.rotate_deg,
+            scale_jitter: c.scale_jitter,
+            use_boxes: c.use_boxes,
+            cache_mib: c.cache_mib,
+        }
+    }
+}
+
+impl CropSection {
+    pub fn crop_config(&self, size: usize) -> CropConfig {
+        CropConfig {
+            size,
+            margin: self.margin,
+            rotate_deg: self.rotate_deg,
+            scale_jitter: self.scale_jitter,
+            use_boxes: self.use_boxes,
+            cache_mib: self.cache_mib,
+        }
+    }
+}
+
+/// `[batch]`
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct BatchConfig {
+    /// Samples per step, a multiple of 4 (groups of 2 cameras x 2 frames); the paper: 16.
+    pub size: usize,
+    pub view_swap: ViewSwap,
+    /// Take the appearance from the other time step of the group (false: the
+    /// image's own appearance; the "no appearance space" ablation sets
+    /// `model.appearance` small instead).
+    pub appearance_swap: bool,
+}
+
+impl Default for BatchConfig {
+    fn default() -> Self {
+        Self { size: 16, view_swap: ViewSwap::Random, appearance_swap: true }
+    }
+}
+
+/// `[train]`
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainSection {
+    /// Total steps of the run (a resumed run continues up to it).
+    pub steps: u64,
+    /// Adam's learning rate (betas 0.9, 0.999, no weight decay).
+    pub lr: f32,
+    /// Read the loss, log it and check it is finite every this many steps.
+    pub log_every: u64,
+    /// Write a preview sheet every this many steps (0: only at the end).
+    pub preview_every: u64,
+    /// Write the checkpoint every this many steps (0: only at the end);
+    /// rounded up to a multiple of `log_every`.
+    pub checkpoint_every: u64,
+    /// Rows of a preview sheet (held-out samples).
+    pub preview_samples: usize,
+    /// Batches prepared ahead on a background thread.
+    pub prefetch: usize,
+}
+
+impl Default for TrainSection {
+    fn default() -> Self {
+        Self {
+            steps: 1000,
+            lr: 1e-3,
+            log_every: 10,
+            preview_every: 500,
+            checkpoint_every: 500,
+            preview_samples: 4,
+            prefetch: 4,
+        }
+    }
+}
+
+/// A training job's config (`configs/*.toml`; unknown keys are errors).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TrainConfig {
+    /// Seeds the weights, the batches, the swaps and dropout.
+    pub seed: u64,
+    pub data: DataConfig,
+    pub crop: CropSection,
+    pub model: NvsConfig,
+    pub loss: LossConfig,
+    pub batch: BatchConfig,
+    pub train: TrainSection,
+}
+
+impl TrainConfig {
+    /// Checks the fields the types do not; the error names the field and a fix.
+    pub fn validate(&self) -> Result<(), TrainError> {
+        let bad = |field: &str, message: String| Err(TrainError::Field { field: field.into(), message });
+        self.model
+            .validate()
+            .map_err(|e| TrainError::Field { field: format!("model.{}", e.field), message: e.message })?;
+        if self.batch.size == 0 || !self.batch.size.is_multiple_of(4) {
+            return bad(
+                "batch.size",
+                format!("{} is not a positive multiple of 4 (2 cameras x 2 frames)", self.batch.size),
+            );
+        }
+        if self.train.steps == 0 {
+            return bad("train.steps", "must be at least 1".into());
+        }
+        if self.train.log_every == 0 {
+            return bad("train.log_every", "must be at least 1".into());
+        }
+        if !(self.train.lr > 0.0 && self.train.lr.is_finite()) {
+            return bad("train.lr", format!("{} is not a positive number (the paper uses 1e-3)", self.train.lr));
+        }
+        if self.train.preview_samples == 0 {
+            return bad("train.preview_samples", "must be at least 1".into());
+        }
+        if !(self.crop.margin > 0.0) || !self.crop.rotate_deg.is_finite() || !self.crop.scale_jitter.is_finite() {
+            return bad("crop", "margin must be > 0, rotate_deg and scale_jitter finite".into());
+        }
+        if !self.loss.perceptual_weight.is_finite() || self.loss.perceptual_weight < 0.0 {
+            return bad("loss.perceptual_weight", "must be a finite number >= 0 (the paper uses 2)".into());
+        }
+        if self.data.root.is_empty() {
+            return bad("data.root", "is empty: set it to a dataset directory (e.g. data/studio)".into());
+        }
+        Ok(())
+    }
+
+    /// The string a checkpoint must match to be loaded into this model.
+    pub fn architecture(&self) -> String {
+        format!("nvs {}", serde_json::to_string(&self.model).unwrap_or_default())
+    }
+}
+
+/// Errors of the training job and of `eval-nvs`.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    #[error("config field '{field}': {message}")]
+    Field { field: String, message: String },
+    #[error("data.root: {0}")]
+    Data(#[from] DataError),
+    #[error(transparent)]
+    Gpu(#[from] GpuError),
+    #[error(transparent)]
+    Step(#[from] StepError),
+    #[error(transparent)]
+    Checkpoint(#[from] CheckpointError),
+    #[error(transparent)]
+    Plot(#[from] crate::plot::PlotError),
+    #[error("{path}: {message}")]
+    File { path: String, message: String },
+    #[error("{0}")]
+    Usage(String),
+    #[error(
+        "step {step}: the loss is {loss} (pixel {pixel}, perceptual {perceptual}); training stopped. {kept} \
+         Try a lower train.lr."
+    )]
+    NonFinite { step: u64, loss: f32, pixel: f32, perceptual: f32, kept: String },
+}
+
+fn file_err(path: &Path, e: impl std::fmt::Display) -> TrainError {
+    TrainError::File { path: path.display().to_string(), message: e.to_string() }
+}
+
+/// Options of one `geoaware train` call.
+#[derive(Clone, Debug, Default)]
+pub struct TrainOptions {
+    /// The config file (None: the built-in defaults; with `resume`: RUN/config.toml).
+    pub config: Option<PathBuf>,
+    /// `--set key=value` overrides.
+    pub overrides: Vec<String>,
+    /// The run directory.
+    pub out: PathBuf,
+    /// Continue the run in `out` from its checkpoint.
+    pub resume: bool,
+    /// No progress bar and no notices on stderr (tests).
+    pub quiet: bool,
+}
+
+/// What a finished run reports.
+#[derive(Clone, Debug)]
+pub struct TrainSummary {
+    pub first_step: u64,
+    pub last_step: u64,
+    /// (step, losses) of every logged step of this call.
+    pub log: Vec<(u64, Losses)>,
+    /// Mean seconds per step of this call (the first logged interval excluded when possible).
+    pub seconds_per_step: f64,
+}
+
+pub const CONFIG_FILE: &str = "config.toml";
+pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
+pub const LOG_FILE: &str = "log.jsonl";
+pub const LOSS_PNG: &str = "loss.png";
+
+/// Mixes a seed with a step and a stream number (SplitMix-style).
+pub fn stream_seed(seed: u64, step: u64, stream: u64) -> u64 {
+    let mut r = Rng::new(seed ^ step.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ stream.wrapping_mul(0xD1B5_4A32_D192_ED03));
+    r.next_u64()
+}
+
+/// Loads the resolved config of a job: `--config` (or the run's saved config
+/// with `resume`) plus the overrides, validated.
+pub fn resolve_config(opts: &TrainOptions) -> Result<TrainConfig, TrainError> {
+    let saved = opts.out.join(CONFIG_FILE);
+    let file = if opts.resume {
+        if opts.config.is_some() {
+            return Err(TrainError::Usage(format!(
+                "--resume reads the run's own config ({}); drop --config (use --set to change e.g. train.steps)",
+                saved.display()
+            )));
+        }
+        if !saved.exists() {
+            return Err(TrainError::Usage(format!(
+                "--resume: {} does not exist; is {} a run directory? (start a run without --resume)",
+                saved.display(),
+                opts.out.display()
+            )));
+        }
+        Some(saved)
+    } else {
+        opts.config.clone()
+    };
+    let cfg: TrainConfig = config::load(file.as_deref(), &opts.overrides)?;
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+/// The host batch of (input, target, appearance) triples: sample k of the
+/// result encodes `b`'s image `input`, is decoded into the view of `b`'s
+/// image `target` (its image, background and `R_ij = R_j R_i^T`) and takes
+/// the appearance of sample `appearance` OF THE RESULT (an index < triples.len()).
+pub fn host_batch(b: &Batch, triples: &[(usize, usize, usize)]) -> HostBatch {
+    let n = 3 * b.size * b.size;
+    let mut h = HostBatch::default();
+    let rot = |i: usize| -> M3 {
+        let r = &b.rotations[9 * i..9 * i + 9];
+        [0, 1, 2].map(|row| [0, 1, 2].map(|c| r[3 * row + c] as f64))
+    };
+    for &(i, j, a) in triples {
+        h.images.extend_from_slice(&b.images[i * n..(i + 1) * n]);
+        h.targets.extend_from_slice(&b.images[j * n..(j + 1) * n]);
+        h.backgrounds.extend_from_slice(&b.backgrounds[j * n..(j + 1) * n]);
+        let r = mat_mul(&rot(j), &transpose(&rot(i)));
+        h.rotations.extend(r.iter().flatten().map(|&v| v as f32));
+        h.perm.push(a as u32);
+    }
+    h
+}
+
+/// The (input, target, appearance) triples of a triplet batch (groups of 4:
+/// two cameras at t, two at t'): targets per `view_swap`, the appearance from
+/// a random camera of the other time step when `appearance_swap`.
+pub fn triplet_triples(
+    n: usize,
+    view_swap: ViewSwap,
+    appearance_swap: bool,
+    rng: &mut Rng,
+) -> Vec<(usize, usize, usize)> {
+    let mut out = Vec::with_capacity(n);
+    for g in 0..n / 4 {
+        for pair in 0..2 {
+            let base = 4 * g + 2 * pair;
+            let swap = match view_swap {
+                ViewSwap::Always => true,
+                ViewSwap::Random => rng.uniform() < 0.5,
+            };
+            for k in 0..2 {
+                let i = base + k;
+                let j = if swap { base + 1 - k } else { i };
+                let a = if appearance_swap { 4 * g + 2 * (1 - pair) + rng.below(2) } else { i };
+                out.push((i, j, a));
+            }
+        }
+    }
+    out
+}
+
+/// Sequence indices of a split (`train` / `test`).
+fn split_seqs(ds: &Dataset, split: &str) -> Vec<usize> {
+    ds.sequences.iter().enumerate().filter(|(_, s)| s.split == split).map(|(i, _)| i).collect()
+}
+
+/// Fixed preview samples: `rows` (input, target) camera pairs of held-out
+/// sequences (training sequences when there are none), spread over the frames.
+pub fn preview_pairs(ds: &Dataset, rows: usize) -> Vec<(Sample, Sample)> {
+    let mut seqs = split_seqs(ds, "test");
+    if seqs.is_empty() {
+        seqs = split_seqs(ds, "train");
+    }
+    let mut out = Vec::new();
+    for r in 0..rows {
+        let Some(&seq) = seqs.get(r % seqs.len().max(1)) else { break };
+        let s = &ds.sequences[seq];
+        if s.cameras.len() < 2 {
+            continue;
+        }
+        let frame = (s.frames * (2 * r + 1) / (2 * rows)).min(s.frames - 1);
+        let cam = r % s.cameras.len();
+        let other = (cam + 1 + r / s.cameras.len()) % s.cameras.len();
+        let other = if other == cam { (cam + 1) % s.cameras.len() } else { other };
+        let mk = |cam| Sample { item: Item { seq, cam, frame }, aug: Aug::NONE };
+        out.push((mk(cam), mk(other)));
+    }
+    out
+}
+
+fn notice(quiet: bool, msg: &str) {
+    if !quiet {
+        eprintln!("{msg}");
+    }
+}
+
+/// Keeps the log lines of steps <= `step` (a resumed run rewrites what follows).
+fn truncate_log(path: &Path, step: u64) -> Result<(), TrainError> {
+    let Ok(text) = std::fs::read_to_string(path) else { return Ok(()) };
+    let kept: String = text
+        .lines()
+        .filter(|l| {
+            serde_json::from_str::<serde_json::Value>(l)
+                .ok()
+                .and_then(|v| v.get("step").and_then(|s| s.as_u64()))
+                .is_some_and(|s| s <= step)
+        })
+        .map(|l| format!("{l}\n"))
+        .collect();
+    crate::data::format::write_atomic(path, kept.as_bytes()).map_err(|e| file_err(path, e))
+}
+
+/// Reads (step, total loss) pairs of a run's log.
+pub fn read_log(path: &Path) -> Result<Vec<(u64, f64)>, TrainError> {
+    let text = std::fs::read_to_string(path).map_err(|e| file_err(path, e))?;
+    Ok(text
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter_map(|v| Some((v.get("step")?.as_u64()?, v.get("loss")?.as_f64()?)))
+        .collect())
+}
+
+/// Runs (or resumes) a training job.
+pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError> {
+    let cfg = resolve_config(opts)?;
+    let out = &opts.out;
+    let ckpt_path = out.join(CHECKPOINT_FILE);
+    if !opts.resume && ckpt_path.exists() {
+        return Err(TrainError::Usage(format!(
+            "{} already holds a run ({}); continue it with --resume or choose another --out",
+            out.display(),
+            ckpt_path.display()
+        )));
+    }
+    let root = PathBuf::from(&cfg.data.root);
+    if !root.join("dataset.json").exists() {
+        return Err(TrainError::Field {
+            field: "data.root".into(),
+            message: format!(
+                "{} has no dataset.json; render the synthetic data with `geoaware studio --out {}` or point \
+                 data.root at a dataset in the README's format",
+                root.display(),
+                root.display()
+            ),
+        });
+    }
+    let ds = Arc::new(Dataset::open(&root)?);
+    let train_seqs = split_seqs(&ds, "train");
+    let sampler =
+        TripletSampler::new(&ds, train_seqs, cfg.batch.size, cfg.crop.rotate_deg, cfg.crop.scale_jitter, cfg.seed)
+            .map_err(|m| TrainError::Field {
+                field: "data.root / batch.size".into(),
+                message: format!("{}: {m}", root.display()),
+            })?;
+    let loader = Arc::new(Loader::new(ds.clone(), cfg.crop.crop_config(cfg.model.size))?);
+
+    let perceptual = match cfg.loss.perceptual_file() {
+        Some(p) => Some(PerceptualNet::load(gpu, &p, cfg.loss.perceptual, cfg.loss.perceptual_weight)?),
+        None => {
+            notice(
+                opts.quiet,
+                "note: no ResNet-18 weights configured (loss.resnet_weights), so training uses the pixel loss alone; \
+                 see the README, \"Perceptual loss\"",
+            );
+            None
+        }
+    };
+    let mut st = NvsStep::new(gpu, &cfg.model, &cfg.loss, perceptual, cfg.batch.size, cfg.train.lr, cfg.seed)?;
+    let mut start = 0;
+    if opts.resume {
+        let state = checkpoint::load_checkpoint(gpu, &ckpt_path, &st.params, &cfg.architecture())?;
+        if state.rng_state != cfg.seed {
+            return Err(TrainError::Usage(format!(
+                "{}: written with seed {}, the config says seed = {}; drop the seed override",
+                ckpt_path.display(),
+                state.rng_state,
+                cfg.seed
+            )));
+        }
+        start = state.step;
+        st.step.step = start;
+        if start >= cfg.train.steps {
+            return Err(TrainError::Usage(format!(
+                "{} is at step {start}, train.steps is {}: nothing to do (raise it with --set train.steps=N)",
+                out.display(),
+                cfg.train.steps
+            )));
+        }
+        truncate_log(&out.join(LOG_FILE), start)?;
+    }
+    let previews = out.join("previews");
+    std::fs::create_dir_all(&previews).map_err(|e| file_err(&previews, e))?;
+    let cfg_text = config::to_toml(&cfg);
+    crate::data::format::write_atomic(&out.join(CONFIG_FILE), cfg_text.as_bytes())
+        .map_err(|e| file_err(&out.join(CONFIG_FILE), e))?;
+
+    // Preview samples and their eval-mode forward.
+    let pairs = preview_pairs(&ds, cfg.train.preview_samples);
+    let preview = if pairs.is_empty() {
+        None
+    } else {
+        let samples: Vec<Sample> = pairs.iter().flat_map(|(a, b)| [*a, *b]).collect();
+        let b = loader.batch(&samples)?;
+        let triples: Vec<_> = (0..pairs.len()).map(|k| (2 * k, 2 * k + 1, k)).collect();
+        let hb = host_batch(&b, &triples);
+        let eval = NvsEval::new(gpu, &cfg.model, &st.params, pairs.len())?;
+        Some((hb, eval))
+    };
+
+    let seed = cfg.seed;
+    let mut sampler = sampler;
+    let mut k = start;
+    let prefetch = Prefetch::spawn(
+        loader.clone(),
+        move || {
+            k += 1;
+            sampler.reseed(stream_seed(seed, k, 1));
+            sampler.next_batch()
+        },
+        cfg.train.prefetch,
+    );
+    let log_path = out.join(LOG_FILE);
+    let mut log_file =
+        std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(|e| file_err(&log_path, e))?;
+    let bar = if opts.quiet {
+        indicatif::ProgressBar::hidden()
+    } else {
+        let b = indicatif::ProgressBar::new(cfg.train.steps);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "{bar:30} {pos}/{len} steps  {msg}  [{elapsed_precise}<{eta_precise}]",
+            )
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        );
+        b.set_position(start);
+        b
+    };
+    let ckpt_every = match cfg.train.checkpoint_every {
+        0 => cfg.train.steps,
+        c => c.div_ceil(cfg.train.log_every) * cfg.train.log_every,
+    };
+    let mut summary = TrainSummary { first_step: start + 1, last_step: start, log: vec![], seconds_per_step: 0.0 };
+    let t0 = Instant::now();
+    let (mut t_last, mut s_last) = (Instant::now(), start);
+    let mut timed: Option<(Instant, u64)> = None;
+    let mut last_good = opts.resume.then_some(start);
+    for s in start + 1..=cfg.train.steps {
+        let batch = prefetch.next_batch()?;
+        let mut rng = Rng::new(stream_seed(seed, s, 2));
+        let triples = triplet_triples(batch.n, cfg.batch.view_swap, cfg.batch.appearance_swap, &mut rng);
+        st.upload(gpu, &host_batch(&batch, &triples))?;
+        st.run(gpu)?;
+        let last = s == cfg.train.steps;
+        let ckpt_now = last || s % ckpt_every == 0;
+        if s % cfg.train.log_every == 0 || last || ckpt_now {
+            let l = st.read_losses(gpu)?;
+            let now = Instant::now();
+            let sps = (s - s_last) as f64 / now.duration_since(t_last).as_secs_f64().max(1e-9);
+            (t_last, s_last) = (now, s);
+            if timed.is_none() {
+                timed = Some((now, s));
+            }
+            if !(l.total.is_finite() && l.pixel.is_finite() && l.perceptual.is_finite()) {
+                bar.abandon();
+                let kept = match last_good {
+                    Some(g) => format!("The last good checkpoint (step {g}) is kept: {}.", ckpt_path.display()),
+                    None => "No checkpoint was written yet.".to_string(),
+                };
+                return Err(TrainError::NonFinite {
+                    step: s,
+                    loss: l.total,
+                    pixel: l.pixel,
+                    perceptual: l.perceptual,
+                    kept,
+                });
+            }
+            let line = serde_json::json!({
+                "step": s, "loss": l.total, "pixel": l.pixel, "perceptual": l.perceptual,
+                "steps_per_s": sps, "elapsed_s": t0.elapsed().as_secs_f64(),
+            });
+            writeln!(log_file, "{line}").map_err(|e| file_err(&log_path, e))?;
+            summary.log.push((s, l));
+            bar.set_message(format!("loss {:.4}  {:.2} steps/s", l.total, sps));
+        }
+        bar.set_position(s);
+        if let Some((hb, eval)) = &preview {
+            if last || (cfg.train.preview_every > 0 && s % cfg.train.preview_every == 0) {
+                let y = eval.run(gpu, hb)?;
+                let path = previews.join(format!("step_{s:07}.png"));
+                report::preview_sheet(hb, &y, cfg.model.size, &path)?;
+            }
+        }
+        if ckpt_now {
+            log_file.flush().map_err(|e| file_err(&log_path, e))?;
+            let state =
+                TrainState { step: s, rng_state: seed, architecture: cfg.architecture(), extra: Default::default() };
+            let mut state = state;
+            state.extra.insert("config".into(), cfg_text.clone());
+            checkpoint::save_checkpoint(gpu, &ckpt_path, &st.params, &state)?;
+            last_good = Some(s);
+            report::loss_curve(&read_log(&log_path)?, &out.join(LOSS_PNG))?;
+        }
+        summary.last_step = s;
+    }
+    bar.finish();
+    if let Some((t, s0)) = timed {
+        let n = summary.last_step.saturating_sub(s0);
+        summary.seconds_per_step = if n > 0 {
+            t_last.duration_since(t).as_secs_f64() / n as f64
+        } else {
+            t0.elapsed().as_secs_f64() / (summary.last_step - start).max(1) as f64
+        };
+    }
+    Ok(summary)
+}

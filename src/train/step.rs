@@ -1,0 +1,302 @@
+//! The planned training step of stage one (SPEC section 1, "Loss"): the NVS
+//! network, the pixel loss, the optional perceptual loss through a frozen
+//! ResNet-18, the backward and Adam, one submit per step; plus the eval-mode
+//! forward used by previews, `eval-nvs` and rendering.
+//!
+//! # Shapes (batch B, side S)
+//! A step reads [`HostBatch`]: `images`, `targets`, `backgrounds` `[B,3,S,S]`
+//! (normalised image space), `rotations` `[B,3,3]` (`R_ij`, input to target
+//! view) and `perm` `[B]` (sample i takes the appearance of sample `perm[i]`).
+//! Loss `= pixel(output, targets) + w * perceptual(output, targets)`.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use crate::gpu::{Gpu, Plan, Result as GpuResult, Tensor};
+use crate::model::nvs::{NvsConfig, NvsConfigError, NvsInputs, NvsModel};
+use crate::model::resnet::{self, PerceptualKind, ResNet18, ResNetStage};
+use crate::nn::checkpoint::CheckpointError;
+use crate::nn::{Ctx, ParamSet, Params, TrainStep};
+use crate::ops::adam::AdamCfg;
+use crate::ops::{elementwise as ew, loss};
+
+/// The pixel term.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PixelLoss {
+    /// Mean absolute error (the authors' code).
+    L1,
+    /// Mean squared error (the paper).
+    L2,
+}
+
+/// Which perceptual term (see [`PerceptualKind`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Perceptual {
+    /// Mean of the L1 differences of relu1, layer1 and layer2 (the authors' code).
+    Code,
+    /// Squared difference of the layer2 features (the paper).
+    Paper,
+}
+
+/// The `[loss]` table.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LossConfig {
+    pub pixel: PixelLoss,
+    pub perceptual: Perceptual,
+    /// Weight of the perceptual term (SPEC: 2); 0 turns it off.
+    pub perceptual_weight: f32,
+    /// torchvision ResNet-18 weights as safetensors (`tools/convert_torchvision.py`);
+    /// empty: no perceptual term (training says so once at the start).
+    pub resnet_weights: String,
+}
+
+impl Default for LossConfig {
+    fn default() -> Self {
+        Self {
+            pixel: PixelLoss::L1,
+            perceptual: Perceptual::Code,
+            perceptual_weight: 2.0,
+            resnet_weights: String::new(),
+        }
+    }
+}
+
+impl LossConfig {
+    /// The weights file when the perceptual term is on.
+    pub fn perceptual_file(&self) -> Option<PathBuf> {
+        (self.perceptual_weight != 0.0 && !self.resnet_weights.is_empty()).then(|| PathBuf::from(&self.resnet_weights))
+    }
+}
+
+/// Errors of planning a step.
+#[derive(Debug, thiserror::Error)]
+pub enum StepError {
+    #[error(transparent)]
+    Config(#[from] NvsConfigError),
+    #[error(transparent)]
+    Gpu(#[from] crate::gpu::GpuError),
+    #[error("loss.resnet_weights: {0}")]
+    Weights(CheckpointError),
+    #[error("{0}")]
+    Usage(String),
+}
+
+/// One batch as the host assembles it (see the module docs for the shapes).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct HostBatch {
+    pub images: Vec<f32>,
+    pub targets: Vec<f32>,
+    pub backgrounds: Vec<f32>,
+    pub rotations: Vec<f32>,
+    pub perm: Vec<u32>,
+}
+
+/// The losses of one step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Losses {
+    pub total: f32,
+    pub pixel: f32,
+    /// Weighted perceptual term (0 when off).
+    pub perceptual: f32,
+}
+
+/// The frozen perceptual network and its own parameters (never updated).
+pub struct PerceptualNet {
+    pub net: ResNet18,
+    pub params: Params,
+    pub kind: PerceptualKind,
+    pub weight: f32,
+}
+
+impl PerceptualNet {
+    /// Loads the ResNet-18 (its width read from `conv1.weight`) from `path`.
+    pub fn load(gpu: &Gpu, path: &Path, perceptual: Perceptual, weight: f32) -> Result<Self, StepError> {
+        if !path.exists() {
+            return Err(StepError::Weights(CheckpointError::File {
+                path: path.display().to_string(),
+                message: "does not exist; convert torchvision's ImageNet resnet18 weights with \
+                          tools/convert_torchvision.py (README, \"Perceptual loss\"), or set \
+                          loss.resnet_weights = \"\" to train with the pixel loss alone"
+                    .into(),
+            }));
+        }
+        let st = crate::nn::checkpoint::safetensors::read(path).map_err(StepError::Weights)?;
+        let width = match st.tensors.get("conv1.weight") {
+            Some((shape, _)) if shape.len() == 4 && shape[1] == 3 => shape[0],
+            _ => {
+                return Err(StepError::Weights(CheckpointError::File {
+                    path: path.display().to_string(),
+                    message: "no conv1.weight [w, 3, 7, 7]: not a torchvision ResNet-18; convert torchvision's \
+                              resnet18 .pth with tools/convert_torchvision.py"
+                        .into(),
+                }))
+            }
+        };
+        let mut ps = ParamSet::new();
+        let net = ResNet18::new(&mut ps, "", width, ResNetStage::Layer2);
+        let params = Params::allocate(gpu, ps, 0)?;
+        net.load(gpu, path, &params).map_err(StepError::Weights)?;
+        Ok(Self { net, params, kind: kind_of(perceptual), weight })
+    }
+
+    /// A randomly initialised ResNet-18 of `width` (benchmarks only: the
+    /// same cost as the real one, meaningless features).
+    pub fn random(gpu: &Gpu, width: usize, perceptual: Perceptual, weight: f32) -> Result<Self, StepError> {
+        let mut ps = ParamSet::new();
+        let net = ResNet18::new(&mut ps, "", width, ResNetStage::Layer2);
+        let params = Params::allocate(gpu, ps, 0)?;
+        Ok(Self { net, params, kind: kind_of(perceptual), weight })
+    }
+}
+
+fn kind_of(p: Perceptual) -> PerceptualKind {
+    match p {
+        Perceptual::Code => PerceptualKind::CodeL1Three,
+        Perceptual::Paper => PerceptualKind::PaperL2Layer2,
+    }
+}
+
+/// The planned training step.
+pub struct NvsStep {
+    pub model: NvsModel,
+    pub params: Params,
+    pub inputs: NvsInputs,
+    /// Target views `[B,3,S,S]`.
+    pub targets: Tensor,
+    /// The synthesised views of the last step `[B,3,S,S]` (train mode).
+    pub output: Tensor,
+    pub step: TrainStep,
+    pub pixel_loss: Tensor,
+    /// Weighted perceptual loss `[1]` (None when off).
+    pub perceptual_loss: Option<Tensor>,
+    pub perceptual: Option<PerceptualNet>,
+}
+
+impl NvsStep {
+    /// Declares and initialises the network (weights seeded by `seed`) and
+    /// plans the whole step for `batch` samples.
+    pub fn new(
+        gpu: &Gpu,
+        cfg: &NvsConfig,
+        loss_cfg: &LossConfig,
+        perceptual: Option<PerceptualNet>,
+        batch: usize,
+        lr: f32,
+        seed: u64,
+    ) -> Result<Self, StepError> {
+        let mut ps = ParamSet::new();
+        let mut model = NvsModel::new(&mut ps, cfg, gpu.limits.max_storage_buffer_binding_size)?;
+        let params = Params::allocate(gpu, ps, seed)?;
+        let inputs = NvsInputs::new(gpu, batch, cfg.size)?;
+        let targets = gpu.tensor("nvs.targets", &[batch, 3, cfg.size, cfg.size])?;
+        let mut ctx = Ctx::new(gpu, &params, true);
+        let out = model.plan(&mut ctx, &inputs)?;
+        let pixel_loss = ctx.act("loss.pixel", &[1])?;
+        let d_out = ctx.act("nvs.d_output", &out.output.shape)?;
+        let pixel = match loss_cfg.pixel {
+            PixelLoss::L1 => loss::l1_loss(gpu, &out.output, &targets, &pixel_loss, &d_out, 1.0)?,
+            PixelLoss::L2 => loss::l2_loss(gpu, &out.output, &targets, &pixel_loss, &d_out, 1.0)?,
+        };
+        ctx.fwd.add(pixel);
+        let total = ctx.act("loss.total", &[1])?;
+        ctx.fwd.push(ew::copy(gpu, &pixel_loss, &total)?);
+        let mut perceptual_loss = None;
+        if let Some(p) = &perceptual {
+            let fp = p.net.plan_features_with(&mut ctx, &p.params, &out.output)?;
+            let ft = p.net.plan_features_with(&mut ctx, &p.params, &targets)?;
+            let (pl, g) = resnet::perceptual_loss(&mut ctx, &fp, &ft, p.kind, p.weight)?;
+            ctx.fwd.push(ew::accumulate(gpu, &pl, &total)?);
+            let d_img = p.net.backward_features_with(&mut ctx, &p.params, &fp, &g)?;
+            ctx.bwd.push(ew::accumulate(gpu, &d_img, &d_out)?);
+            perceptual_loss = Some(pl);
+        }
+        model.backward(&mut ctx, &d_out)?;
+        let mut body = Plan::new();
+        body.extend(std::mem::take(&mut ctx.fwd));
+        body.extend(std::mem::take(&mut ctx.bwd));
+        let reseed = std::mem::take(&mut ctx.reseed);
+        let adam_cfg = AdamCfg { lr: lr as f64, ..AdamCfg::default() };
+        let step = TrainStep::new(gpu, &params, body, total, reseed, adam_cfg)?;
+        Ok(Self { model, params, inputs, targets, output: out.output, step, pixel_loss, perceptual_loss, perceptual })
+    }
+
+    /// Batch size B.
+    pub fn batch(&self) -> usize {
+        self.inputs.batch()
+    }
+
+    /// Uploads a batch (queued before the next submit).
+    pub fn upload(&self, gpu: &Gpu, b: &HostBatch) -> GpuResult<()> {
+        upload_inputs(gpu, &self.inputs, b)?;
+        gpu.write(&self.targets, &b.targets)
+    }
+
+    /// Submits one step (does not wait).
+    pub fn run(&mut self, gpu: &Gpu) -> GpuResult<()> {
+        self.step.run(gpu)
+    }
+
+    /// Waits and reads the losses of the last step.
+    pub fn read_losses(&self, gpu: &Gpu) -> GpuResult<Losses> {
+        let total = gpu.read(&self.step.loss)?[0];
+        let pixel = gpu.read(&self.pixel_loss)?[0];
+        let perceptual = match &self.perceptual_loss {
+            Some(t) => gpu.read(t)?[0],
+            None => 0.0,
+        };
+        Ok(Losses { total, pixel, perceptual })
+    }
+}
+
+fn upload_inputs(gpu: &Gpu, inputs: &NvsInputs, b: &HostBatch) -> GpuResult<()> {
+    gpu.write(&inputs.images, &b.images)?;
+    gpu.write(&inputs.backgrounds, &b.backgrounds)?;
+    gpu.write(&inputs.rotations, &b.rotations)?;
+    inputs.write_perm(gpu, &b.perm)
+}
+
+/// The eval-mode forward (batch norm on running statistics, no dropout) of a
+/// network whose parameters live in `params` (declared by the same config).
+pub struct NvsEval {
+    pub inputs: NvsInputs,
+    /// `[B,3,S,S]`
+    pub output: Tensor,
+    /// Geometry latent `[B,N,3]`.
+    pub points: Tensor,
+    /// Appearance vectors `[B,A]`.
+    pub appearance: Tensor,
+    plan: Plan,
+}
+
+impl NvsEval {
+    /// Plans the forward for `batch` samples with the parameters of `params`.
+    pub fn new(gpu: &Gpu, cfg: &NvsConfig, params: &Params, batch: usize) -> Result<Self, StepError> {
+        let mut ps = ParamSet::new();
+        let mut model = NvsModel::new(&mut ps, cfg, gpu.limits.max_storage_buffer_binding_size)?;
+        if ps.params.len() != params.set.params.len()
+            || ps.params.iter().zip(&params.set.params).any(|(a, b)| a.name != b.name || a.shape != b.shape)
+        {
+            return Err(StepError::Usage("NvsEval: the parameters were declared by another model config".into()));
+        }
+        let inputs = NvsInputs::new(gpu, batch, cfg.size)?;
+        let mut ctx = Ctx::new(gpu, params, false);
+        let out = model.plan(&mut ctx, &inputs)?;
+        Ok(Self { inputs, output: out.output, points: out.points, appearance: out.appearance, plan: ctx.fwd })
+    }
+
+    /// Batch size B.
+    pub fn batch(&self) -> usize {
+        self.inputs.batch()
+    }
+
+    /// Runs the forward on `b` (its `targets` are ignored) and returns the output `[B,3,S,S]`.
+    pub fn run(&self, gpu: &Gpu, b: &HostBatch) -> GpuResult<Vec<f32>> {
+        upload_inputs(gpu, &self.inputs, b)?;
+        gpu.run(&self.plan)?;
+        gpu.read(&self.output)
+    }
+}

@@ -1,0 +1,205 @@
+//! The training job (src/train): its outputs, exact resume, the NaN stop,
+//! config and input errors, and `eval-nvs` on a small fixture dataset.
+
+mod common;
+use common::*;
+use std::path::{Path, PathBuf};
+
+use geoaware::data::fixture::{self, FixtureSpec};
+use geoaware::train::{self, TrainError, TrainOptions};
+
+fn fixture_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("geoaware-train-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let spec = FixtureSpec { frames: 6, width: 96, height: 96, ..FixtureSpec::default() };
+    fixture::write(&dir.join("data"), &spec).unwrap();
+    dir
+}
+
+fn tiny_config() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/tiny.toml")
+}
+
+fn opts(dir: &Path, run: &str, extra: &[&str]) -> TrainOptions {
+    let mut overrides = vec![format!("data.root={}", dir.join("data").display())];
+    overrides.extend(extra.iter().map(|s| s.to_string()));
+    TrainOptions { config: Some(tiny_config()), overrides, out: dir.join(run), resume: false, quiet: true }
+}
+
+fn log_losses(run: &Path) -> Vec<(u64, f64)> {
+    train::read_log(&run.join(train::LOG_FILE)).unwrap()
+}
+
+#[test]
+fn writes_every_output_and_learns() {
+    let Some(gpu) = gpu() else { return };
+    let dir = fixture_dir("outputs");
+    let o = opts(&dir, "run", &["train.steps=60", "train.log_every=5", "train.checkpoint_every=30"]);
+    let s = train::train(gpu, &o).unwrap();
+    assert_eq!((s.first_step, s.last_step), (1, 60));
+    let run = dir.join("run");
+    for f in ["config.toml", "log.jsonl", "loss.png", "checkpoint.safetensors", "previews/step_0000060.png"] {
+        assert!(run.join(f).is_file(), "missing {f}");
+    }
+    // The saved config is the resolved one (overrides included) and loads back.
+    let saved: train::TrainConfig = geoaware::config::load(Some(&run.join("config.toml")), &[]).unwrap();
+    assert_eq!(saved.train.steps, 60);
+    assert!(saved.data.root.ends_with("data"));
+    let log = log_losses(&run);
+    assert_eq!(log.iter().map(|x| x.0).collect::<Vec<_>>(), (1..=12).map(|k| 5 * k).collect::<Vec<_>>());
+    let first: f64 = log[..3].iter().map(|x| x.1).sum::<f64>() / 3.0;
+    let last: f64 = log[log.len() - 3..].iter().map(|x| x.1).sum::<f64>() / 3.0;
+    assert!(last < 0.85 * first, "the loss did not fall: {first} -> {last}");
+    // Each log line has the documented keys.
+    let line = std::fs::read_to_string(run.join("log.jsonl")).unwrap();
+    let v: serde_json::Value = serde_json::from_str(line.lines().next().unwrap()).unwrap();
+    for k in ["step", "loss", "pixel", "perceptual", "steps_per_s", "elapsed_s"] {
+        assert!(v.get(k).is_some(), "log line lacks '{k}': {v}");
+    }
+    // The checkpoint holds PyTorch names and Adam's moments.
+    let st = geoaware::nn::checkpoint::safetensors::read(&run.join("checkpoint.safetensors")).unwrap();
+    assert_eq!(st.tensors["encoder.1.conv1.weight"].0, vec![4, 3, 3, 3]);
+    assert_eq!(st.tensors["geometry.weight"].0, vec![48, 32 * 4 * 4]);
+    assert!(st.tensors.contains_key("encoder.1.bn1.running_var"));
+    assert!(st.tensors.contains_key("optimizer.exp_avg.output.weight"));
+    assert_eq!(st.metadata["step"], "60");
+
+    // eval-nvs on the held-out subject.
+    let r = geoaware::eval::eval_nvs(gpu, &run, None, 2, true).unwrap();
+    assert_eq!(r.test_subjects, vec!["S9".to_string()]);
+    assert_eq!(r.images, 3 * 4 * 3, "3 frames x 12 ordered camera pairs");
+    assert_eq!(r.step, 60);
+    for v in [r.psnr, r.ssim, r.baseline_input_psnr, r.baseline_mean_psnr, r.baseline_mean_ssim] {
+        assert!(v.is_finite(), "{r:?}");
+    }
+    assert!(r.psnr > 5.0 && r.psnr < 60.0, "{r:?}");
+    let json = dir.join("eval.json");
+    geoaware::eval::write_json(&r, &json).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    for k in ["psnr", "ssim", "baseline_input_psnr", "baseline_mean_psnr"] {
+        assert!(v.get(k).and_then(|x| x.as_f64()).is_some(), "eval json lacks '{k}'");
+    }
+    // A second run into the same directory is refused (nothing is overwritten).
+    let e = train::train(gpu, &o).unwrap_err().to_string();
+    assert!(e.contains("already holds a run") && e.contains("--resume"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn resume_reaches_the_losses_of_an_uninterrupted_run() {
+    let Some(gpu) = gpu() else { return };
+    let dir = fixture_dir("resume");
+    let common = ["train.log_every=2", "train.checkpoint_every=6", "train.preview_every=0"];
+    let mut full = opts(&dir, "full", &common);
+    full.overrides.push("train.steps=12".into());
+    train::train(gpu, &full).unwrap();
+    let mut part = opts(&dir, "part", &common);
+    part.overrides.push("train.steps=6".into());
+    train::train(gpu, &part).unwrap();
+    // Resume with a larger step budget: the run's own config plus the override.
+    let resume = TrainOptions {
+        config: None,
+        overrides: vec!["train.steps=12".into()],
+        out: dir.join("part"),
+        resume: true,
+        quiet: true,
+    };
+    let s = train::train(gpu, &resume).unwrap();
+    assert_eq!((s.first_step, s.last_step), (7, 12));
+    let a = log_losses(&dir.join("full"));
+    let b = log_losses(&dir.join("part"));
+    assert_eq!(a.len(), 6);
+    assert_eq!(a, b, "a resumed run must repeat the uninterrupted losses exactly");
+    // Resuming a finished run, or with --config, is a clear error.
+    let e = train::train(gpu, &resume).unwrap_err().to_string();
+    assert!(e.contains("nothing to do") && e.contains("train.steps"), "{e}");
+    let mut with_cfg = resume.clone();
+    with_cfg.config = Some(tiny_config());
+    let e = train::train(gpu, &with_cfg).unwrap_err().to_string();
+    assert!(e.contains("drop --config"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn resume_with_another_architecture_is_refused() {
+    let Some(gpu) = gpu() else { return };
+    let dir = fixture_dir("arch");
+    train::train(gpu, &opts(&dir, "run", &["train.steps=2", "train.log_every=1"])).unwrap();
+    let before = std::fs::read(dir.join("run/checkpoint.safetensors")).unwrap();
+    let resume = TrainOptions {
+        config: None,
+        overrides: vec!["train.steps=4".into(), "model.points=9".into()],
+        out: dir.join("run"),
+        resume: true,
+        quiet: true,
+    };
+    let e = train::train(gpu, &resume).unwrap_err();
+    let msg = e.to_string();
+    assert!(matches!(e, TrainError::Checkpoint(_)), "{msg}");
+    assert!(msg.contains("architecture") && msg.contains("geometry.weight"), "{msg}");
+    assert_eq!(std::fs::read(dir.join("run/checkpoint.safetensors")).unwrap(), before, "checkpoint changed");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_non_finite_loss_stops_training_and_keeps_the_last_checkpoint() {
+    let Some(gpu) = gpu() else { return };
+    let dir = fixture_dir("nan");
+    // Adam moves every weight by about lr per step: at 3e38 the next forward overflows f32.
+    let o = opts(&dir, "run", &["train.steps=10", "train.log_every=1", "train.checkpoint_every=1", "train.lr=3e38"]);
+    let e = train::train(gpu, &o).unwrap_err();
+    let msg = e.to_string();
+    let TrainError::NonFinite { step, .. } = e else { panic!("expected NonFinite, got {msg}") };
+    assert!(step >= 2, "{msg}");
+    assert!(msg.contains("training stopped") && msg.contains("train.lr"), "{msg}");
+    assert!(msg.contains(&format!("step {}", step - 1)), "{msg}");
+    let st = geoaware::nn::checkpoint::safetensors::read(&dir.join("run/checkpoint.safetensors")).unwrap();
+    assert_eq!(st.metadata["step"], (step - 1).to_string());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_configs_and_inputs_give_clear_errors() {
+    let dir = fixture_dir("errors");
+    let cases: &[(&[&str], &[&str])] = &[
+        (&["model.colour=3"], &["unknown field", "colour"]),
+        (&["train.steps=\"many\""], &["train.steps", "invalid type"]),
+        (&["batch.size=6"], &["batch.size", "multiple of 4"]),
+        (&["model.appearance=64"], &["model.appearance"]),
+        (&["loss.pixel=\"l3\""], &["unknown variant", "l3"]),
+    ];
+    for (set, want) in cases {
+        let e = train::resolve_config(&opts(&dir, "run", set)).unwrap_err().to_string();
+        for w in *want {
+            assert!(e.contains(w), "{set:?}: '{e}' lacks '{w}'");
+        }
+    }
+    let Some(gpu) = gpu() else { return };
+    let missing = dir.join("nowhere");
+    let mut o = opts(&dir, "run", &[]);
+    o.overrides[0] = format!("data.root={}", missing.display());
+    let e = train::train(gpu, &o).unwrap_err().to_string();
+    assert!(e.contains("data.root") && e.contains("nowhere") && e.contains("geoaware studio"), "{e}");
+    let e = train::train(gpu, &opts(&dir, "run", &["loss.resnet_weights=no/such.safetensors"])).unwrap_err();
+    let e = e.to_string();
+    assert!(e.contains("loss.resnet_weights") && e.contains("convert_torchvision"), "{e}");
+    let e = geoaware::eval::eval_nvs(gpu, &dir.join("not-a-run"), None, 1, true).unwrap_err().to_string();
+    assert!(e.contains("config.toml") && e.contains("geoaware train"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn triplet_triples_follow_the_swap_switches() {
+    let mut rng = geoaware::rng::Rng::new(3);
+    let t = train::triplet_triples(8, train::ViewSwap::Always, true, &mut rng);
+    for (k, &(i, j, a)) in t.iter().enumerate() {
+        assert_eq!(i, k);
+        assert_eq!(j, i ^ 1, "always: the other camera of the pair");
+        assert_eq!(a / 4, i / 4, "appearance from the same group");
+        assert_ne!((a % 4) / 2, (i % 4) / 2, "appearance from the other time step");
+    }
+    let t = train::triplet_triples(400, train::ViewSwap::Random, false, &mut rng);
+    let own = t.iter().filter(|x| x.1 == x.0).count();
+    assert!(t.iter().all(|&(i, j, a)| a == i && j / 2 == i / 2));
+    assert!((150..250).contains(&own), "random: about half reconstruct their own view ({own} of 400)");
+}
