@@ -342,3 +342,48 @@ fn load_weights_maps_prefixes_and_reports() {
     let e = load_weights(gpu, &bad, &ae.params, &[("", "")]).unwrap_err().to_string();
     assert!(e.contains("file has enc1.weight [4, 3, 3, 3], model tensor enc1.weight is [8, 3, 3, 3]"), "{e}");
 }
+
+#[test]
+fn split_linear_layers_are_stored_joined_under_the_pytorch_name() {
+    use geoaware::model::nvs::{NvsConfig, NvsModel};
+    use geoaware::nn::{ParamSet, Params};
+    let Some(gpu) = gpu() else { return };
+    let dir = tmpdir("split");
+    let cfg = NvsConfig { size: 32, feature_scale: 16, points: 16, appearance: 8, ..NvsConfig::default() };
+    // A 20 KiB limit splits geometry (48 x 512 floats = 96 KiB) into row blocks.
+    let mut ps = ParamSet::new();
+    NvsModel::new(&mut ps, &cfg, 20 * 1024).unwrap();
+    let names: Vec<&str> = ps.params.iter().map(|d| d.name.as_str()).collect();
+    assert!(names.contains(&"geometry.weight.part0") && names.contains(&"geometry.weight.part4"), "{names:?}");
+    let split = Params::allocate(gpu, ps, 7).unwrap();
+    let state = TrainState { step: 3, rng_state: 1, architecture: "nvs".into(), extra: BTreeMap::new() };
+    let path = dir.join("ckpt.safetensors");
+    save_checkpoint(gpu, &path, &split, &state).unwrap();
+    let st = safetensors::read(&path).unwrap();
+    assert!(st.tensors.keys().all(|k| !k.contains(".part")), "no part names in the file");
+    assert_eq!(st.tensors["geometry.weight"].0, vec![48, 512]);
+    assert_eq!(st.tensors["geometry.bias"].0, vec![48]);
+    assert_eq!(st.tensors["optimizer.exp_avg.geometry.weight"].0, vec![48, 512]);
+    // Row order: the file's rows are part0's rows, then part1's, ...
+    let mut joined = Vec::new();
+    for (d, t) in split.set.params.iter().zip(&split.values.entries) {
+        if d.name.starts_with("geometry.weight.part") {
+            joined.extend(gpu.read(t).unwrap());
+        }
+    }
+    assert_eq!(st.tensors["geometry.weight"].1, joined);
+    // An unsplit model (the normal limit) loads the joined file, and back.
+    let mut ps = ParamSet::new();
+    NvsModel::new(&mut ps, &cfg, gpu.limits.max_storage_buffer_binding_size).unwrap();
+    let whole = Params::allocate(gpu, ps, 8).unwrap();
+    load_checkpoint(gpu, &path, &whole, "nvs").unwrap();
+    let i = whole.set.params.iter().position(|d| d.name == "geometry.weight").unwrap();
+    assert_eq!(gpu.read(&whole.values.entries[i]).unwrap(), joined);
+    let path2 = dir.join("ckpt2.safetensors");
+    save_checkpoint(gpu, &path2, &whole, &state).unwrap();
+    let again = Params::allocate(gpu, split.set.clone(), 9).unwrap();
+    load_checkpoint(gpu, &path2, &again, "nvs").unwrap();
+    for (a, b) in split.values.entries.iter().zip(&again.values.entries) {
+        assert_eq!(gpu.read(a).unwrap(), gpu.read(b).unwrap(), "{}", a.name);
+    }
+}

@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # The README's first command: installs the software Vulkan driver if no
 # adapter is usable, builds, prints the adapter, renders the default studio
-# capture to data/studio, validates it, writes a contact sheet, and trains the
-# engine's autoencoder example.
+# capture to data/studio, validates it, writes a contact sheet, trains stage
+# one with configs/demo.toml into runs/demo and evaluates it (eval-nvs).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash tools/install_driver.sh
@@ -11,4 +11,9 @@ cargo build --release
 ./target/release/geoaware info
 ./target/release/geoaware studio --out data/studio --contact-sheet data/studio_sheet.png
 ./target/release/geoaware validate data/studio
-cargo run --release --example autoencoder -- 300
+if [ -e runs/demo/checkpoint.safetensors ]; then
+  echo "runs/demo already holds a run (delete runs/demo to train again); evaluating it"
+else
+  ./target/release/geoaware train --config configs/demo.toml --out runs/demo
+fi
+./target/release/geoaware eval-nvs --run runs/demo
