@@ -131,3 +131,99 @@ pub fn inverse(a: &M3) -> Option<M3> {
 pub fn max_abs_diff(a: &M3, b: &M3) -> f64 {
     (0..9).map(|i| (a[i / 3][i % 3] - b[i / 3][i % 3]).abs()).fold(0.0, f64::max)
 }
+
+/// Eigen-decomposition of a symmetric 4x4 matrix by cyclic Jacobi rotations:
+/// (eigenvalues, eigenvectors as the columns of the second matrix), unsorted.
+pub fn sym_eigen4(a: &[[f64; 4]; 4]) -> ([f64; 4], [[f64; 4]; 4]) {
+    let mut m = *a;
+    let mut v = [[0.0; 4]; 4];
+    for (i, row) in v.iter_mut().enumerate() {
+        row[i] = 1.0;
+    }
+    for _sweep in 0..50 {
+        let off: f64 = (0..4)
+            .flat_map(|i| (0..4).filter(move |&j| j != i).map(move |j| (i, j)))
+            .map(|(i, j)| m[i][j] * m[i][j])
+            .sum();
+        let scale: f64 = (0..4).map(|i| m[i][i] * m[i][i]).sum::<f64>() + off;
+        if off <= 1e-30 * scale.max(1e-300) {
+            break;
+        }
+        for p in 0..3 {
+            for q in p + 1..4 {
+                if m[p][q].abs() < 1e-300 {
+                    continue;
+                }
+                let theta = (m[q][q] - m[p][p]) / (2.0 * m[p][q]);
+                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+                let t = if theta == 0.0 { 1.0 } else { t };
+                let c = 1.0 / (t * t + 1.0).sqrt();
+                let s = t * c;
+                for k in 0..4 {
+                    let (mkp, mkq) = (m[k][p], m[k][q]);
+                    m[k][p] = c * mkp - s * mkq;
+                    m[k][q] = s * mkp + c * mkq;
+                }
+                for k in 0..4 {
+                    let (mpk, mqk) = (m[p][k], m[q][k]);
+                    m[p][k] = c * mpk - s * mqk;
+                    m[q][k] = s * mpk + c * mqk;
+                }
+                for row in v.iter_mut() {
+                    let (vp, vq) = (row[p], row[q]);
+                    row[p] = c * vp - s * vq;
+                    row[q] = s * vp + c * vq;
+                }
+            }
+        }
+    }
+    ([m[0][0], m[1][1], m[2][2], m[3][3]], v)
+}
+
+/// The rotation of the unit quaternion `(w, x, y, z)` (normalised here).
+pub fn quat_to_mat(q: [f64; 4]) -> M3 {
+    let n = (q.iter().map(|v| v * v).sum::<f64>()).sqrt().max(1e-300);
+    let [w, x, y, z] = q.map(|v| v / n);
+    [
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+    ]
+}
+
+/// The proper rotation `R` (det +1, never a reflection) minimising
+/// `sum_k |y_k - R x_k|^2` over paired points (no centring, no scale), by
+/// Horn's quaternion method. Fewer than 2 usable pairs give the identity.
+pub fn best_rotation(x: &[V3], y: &[V3]) -> M3 {
+    let mut s = [[0.0; 3]; 3];
+    for (a, b) in x.iter().zip(y) {
+        for i in 0..3 {
+            for j in 0..3 {
+                s[i][j] += a[i] * b[j];
+            }
+        }
+    }
+    let (sxx, sxy, sxz) = (s[0][0], s[0][1], s[0][2]);
+    let (syx, syy, syz) = (s[1][0], s[1][1], s[1][2]);
+    let (szx, szy, szz) = (s[2][0], s[2][1], s[2][2]);
+    let n = [
+        [sxx + syy + szz, syz - szy, szx - sxz, sxy - syx],
+        [syz - szy, sxx - syy - szz, sxy + syx, szx + sxz],
+        [szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy],
+        [sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz],
+    ];
+    if !n.iter().flatten().all(|v| v.is_finite()) || n.iter().flatten().all(|v| *v == 0.0) {
+        return IDENTITY;
+    }
+    let (vals, vecs) = sym_eigen4(&n);
+    let k = (0..4).max_by(|&a, &b| vals[a].total_cmp(&vals[b])).unwrap_or(0);
+    quat_to_mat([vecs[0][k], vecs[1][k], vecs[2][k], vecs[3][k]])
+}
+
+/// The angle of a rotation matrix, degrees in [0, 180] (`atan2(sin, cos)`,
+/// accurate near 0 unlike `acos` of the trace).
+pub fn rotation_angle_deg(r: &M3) -> f64 {
+    let c = (r[0][0] + r[1][1] + r[2][2] - 1.0) / 2.0;
+    let s = 0.5 * norm([r[2][1] - r[1][2], r[0][2] - r[2][0], r[1][0] - r[0][1]]);
+    s.atan2(c).to_degrees()
+}
