@@ -9,6 +9,8 @@
 //! are compared in RGB in [0, 1] (the normalisation undone, then clamped).
 //! Baselines: the input crop itself, and the mean training crop of the target
 //! camera (same camera name, training subjects, the same frame stride).
+//! Diagnostics: the figures per angle between the two cameras (30-degree
+//! bins), and the latent equivariance error (see [`NvsReport`]).
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -20,6 +22,7 @@ use crate::config;
 use crate::data::crop::{Aug, MEAN, STD};
 use crate::data::loader::{Dataset, Loader};
 use crate::data::sampler::{Item, Sample};
+use crate::geom::{best_rotation, mat_mul, rotation_angle_deg, transpose, M3, V3};
 use crate::gpu::Gpu;
 use crate::model::nvs::NvsModel;
 use crate::nn::checkpoint;
@@ -133,12 +136,34 @@ pub struct NvsReport {
     pub baseline_input_ssim: f64,
     pub baseline_mean_psnr: f64,
     pub baseline_mean_ssim: f64,
+    /// The figures per angle between the input and the target camera.
+    pub by_angle: Vec<AngleBin>,
+    /// Latent equivariance error (degrees): for two views i, j of one moment,
+    /// the angle between the rotation best aligning their point sets
+    /// (`p_j ~ R p_i`, Procrustes without reflections) and the true `R_ij`.
+    pub equivariance_mean_deg: f64,
+    pub equivariance_median_deg: f64,
+    /// Whether the weights were freshly initialised (`--untrained`) instead of the checkpoint's.
+    pub untrained: bool,
 }
+
+/// PSNR / SSIM of the pairs whose camera angle lies in `[lo_deg, hi_deg)`.
+#[derive(Clone, Debug, Serialize)]
+pub struct AngleBin {
+    pub lo_deg: f64,
+    pub hi_deg: f64,
+    pub pairs: usize,
+    pub psnr: f64,
+    pub ssim: f64,
+}
+
+/// Width of the angle bins of [`NvsReport::by_angle`].
+pub const ANGLE_BIN_DEG: f64 = 30.0;
 
 impl NvsReport {
     /// A small text table.
     pub fn table(&self) -> String {
-        format!(
+        let mut t = format!(
             "{} pairs of {} (step {}), test subjects {}\n\
              method                      PSNR dB    SSIM\n\
              model                      {:8.2}  {:6.4}\n\
@@ -154,7 +179,21 @@ impl NvsReport {
             self.baseline_input_ssim,
             self.baseline_mean_psnr,
             self.baseline_mean_ssim
-        )
+        );
+        t.push_str("\ncamera angle     pairs  PSNR dB    SSIM");
+        for b in &self.by_angle {
+            t.push_str(&format!(
+                "\n{:>4.0}-{:<4.0} deg  {:>6}  {:7.2}  {:6.4}",
+                b.lo_deg, b.hi_deg, b.pairs, b.psnr, b.ssim
+            ));
+        }
+        t.push_str(&format!(
+            "\nlatent equivariance error: mean {:.1} deg, median {:.1} deg{}",
+            self.equivariance_mean_deg,
+            self.equivariance_median_deg,
+            if self.untrained { " (untrained weights)" } else { "" }
+        ));
+        t
     }
 }
 
@@ -167,6 +206,12 @@ pub fn write_json(r: &NvsReport, path: &Path) -> Result<(), TrainError> {
 
 /// Loads a run's config and checkpoint: (config, parameters, step).
 pub fn load_run(gpu: &Gpu, run: &Path) -> Result<(TrainConfig, Params, u64), TrainError> {
+    load_run_with(gpu, run, false)
+}
+
+/// [`load_run`]; `untrained`: the run's architecture with freshly initialised
+/// weights (seeded by its config; no checkpoint needed), step 0.
+pub fn load_run_with(gpu: &Gpu, run: &Path, untrained: bool) -> Result<(TrainConfig, Params, u64), TrainError> {
     let cfg_path = run.join(CONFIG_FILE);
     if !cfg_path.exists() {
         return Err(TrainError::Usage(format!(
@@ -179,7 +224,10 @@ pub fn load_run(gpu: &Gpu, run: &Path) -> Result<(TrainConfig, Params, u64), Tra
     let mut ps = ParamSet::new();
     NvsModel::new(&mut ps, &cfg.model, gpu.limits.max_storage_buffer_binding_size)
         .map_err(crate::train::StepError::from)?;
-    let params = Params::allocate(gpu, ps, 0)?;
+    let params = Params::allocate(gpu, ps, cfg.seed)?;
+    if untrained {
+        return Ok((cfg, params, 0));
+    }
     let ckpt = run.join(CHECKPOINT_FILE);
     if !ckpt.exists() {
         return Err(TrainError::Usage(format!("{} does not exist: the run has no checkpoint yet", ckpt.display())));
@@ -212,9 +260,10 @@ pub fn eval_nvs(
     run: &Path,
     data_override: Option<&Path>,
     stride: usize,
+    untrained: bool,
     quiet: bool,
 ) -> Result<NvsReport, TrainError> {
-    let (cfg, params, step) = load_run(gpu, run)?;
+    let (cfg, params, step) = load_run_with(gpu, run, untrained)?;
     let root = data_override.map(Path::to_path_buf).unwrap_or_else(|| cfg.data.root.clone().into());
     let ds = Arc::new(Dataset::open(&root)?);
     let size = cfg.model.size;
@@ -273,6 +322,10 @@ pub fn eval_nvs(
     let eval = NvsEval::new(gpu, &cfg.model, &params, bsz)?;
     let (mut model, mut base_in, mut base_mean) =
         (Acc { psnr: 0.0, ssim: 0.0, n: 0 }, Acc { psnr: 0.0, ssim: 0.0, n: 0 }, Acc { psnr: 0.0, ssim: 0.0, n: 0 });
+    let mut bins: Vec<Acc> =
+        (0..(180.0 / ANGLE_BIN_DEG).ceil() as usize).map(|_| Acc { psnr: 0.0, ssim: 0.0, n: 0 }).collect();
+    // (seq, frame, cam) -> (latent points, crop rotation), for the equivariance error.
+    let mut latents: BTreeMap<(usize, usize, usize), (Vec<V3>, M3)> = BTreeMap::new();
     let bar = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(pairs.len() as u64) };
     for chunk in pairs.chunks(bsz) {
         let mut samples: Vec<Sample> = chunk.iter().flat_map(|(a, b)| [*a, *b]).collect();
@@ -285,10 +338,25 @@ pub fn eval_nvs(
         let triples: Vec<_> = (0..bsz).map(|k| (2 * k, 2 * k + 1, k)).collect();
         let hb = host_batch(&b, &triples);
         let y = eval.run(gpu, &hb)?;
-        for (k, (_, tgt)) in chunk.iter().enumerate() {
+        let pts = gpu.read(&eval.points)?;
+        let np = cfg.model.points;
+        for (k, (inp, tgt)) in chunk.iter().enumerate() {
             let r = k * n..(k + 1) * n;
             let target = denormalise(&hb.targets[r.clone()]);
-            model.add(&denormalise(&y[r.clone()]), &target, size);
+            let out = denormalise(&y[r.clone()]);
+            model.add(&out, &target, size);
+            let rij: M3 = [0, 1, 2].map(|a| [0, 1, 2].map(|c| hb.rotations[9 * k + 3 * a + c] as f64));
+            let bin = ((rotation_angle_deg(&rij) / ANGLE_BIN_DEG) as usize).min(bins.len() - 1);
+            bins[bin].add(&out, &target, size);
+            let key = (inp.item.seq, inp.item.frame, inp.item.cam);
+            latents.entry(key).or_insert_with(|| {
+                let p: Vec<V3> = pts[k * np * 3..(k + 1) * np * 3]
+                    .chunks(3)
+                    .map(|c| [c[0] as f64, c[1] as f64, c[2] as f64])
+                    .collect();
+                let ri: M3 = [0, 1, 2].map(|a| [0, 1, 2].map(|c| b.rotations[9 * (2 * k) + 3 * a + c] as f64));
+                (p, ri)
+            });
             base_in.add(&denormalise(&hb.images[r]), &target, size);
             let cam = &ds.sequences[tgt.item.seq].cameras[tgt.item.cam].name;
             if let Some(m) = mean_rgb.get(cam) {
@@ -304,6 +372,35 @@ pub fn eval_nvs(
             root.display()
         )));
     }
+    let mut equi = Vec::new();
+    for (&(seq, frame, ci), (pi, ri)) in &latents {
+        for (&(seq2, frame2, cj), (pj, rj)) in latents.range((seq, frame, 0)..(seq, frame + 1, 0)) {
+            if (seq2, frame2) != (seq, frame) || cj == ci {
+                continue;
+            }
+            let rij = mat_mul(rj, &transpose(ri));
+            let fit = best_rotation(pi, pj);
+            equi.push(rotation_angle_deg(&mat_mul(&fit, &transpose(&rij))));
+        }
+    }
+    equi.sort_by(|a, b| a.total_cmp(b));
+    let equivariance_mean_deg = equi.iter().sum::<f64>() / equi.len().max(1) as f64;
+    let equivariance_median_deg = equi.get(equi.len() / 2).copied().unwrap_or(f64::NAN);
+    let by_angle: Vec<AngleBin> = bins
+        .iter()
+        .enumerate()
+        .filter(|(_, a)| a.n > 0)
+        .map(|(i, a)| {
+            let (p, s) = a.mean();
+            AngleBin {
+                lo_deg: i as f64 * ANGLE_BIN_DEG,
+                hi_deg: (i + 1) as f64 * ANGLE_BIN_DEG,
+                pairs: a.n,
+                psnr: p,
+                ssim: s,
+            }
+        })
+        .collect();
     let mut subjects: Vec<String> = test.iter().map(|&i| ds.sequences[i].subject.clone()).collect();
     subjects.dedup();
     let (p, s) = model.mean();
@@ -322,5 +419,9 @@ pub fn eval_nvs(
         baseline_input_ssim: si,
         baseline_mean_psnr: pm,
         baseline_mean_ssim: sm,
+        by_angle,
+        equivariance_mean_deg,
+        equivariance_median_deg,
+        untrained,
     })
 }

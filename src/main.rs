@@ -66,6 +66,63 @@ enum Cmd {
         /// Override the dataset of the run's config (data.root).
         #[arg(long)]
         data: Option<std::path::PathBuf>,
+        /// Evaluate the run's architecture with freshly initialised weights
+        /// instead of its checkpoint (a reference for the diagnostics).
+        #[arg(long)]
+        untrained: bool,
+    },
+    /// Novel views of a crop from a trained run: rotations of its geometry
+    /// latent, appearance swaps or blends, background swaps; one PNG per view,
+    /// a contact sheet and a turntable GIF (see README, "Novel views").
+    Render {
+        /// The run directory written by `geoaware train`.
+        #[arg(long)]
+        run: std::path::PathBuf,
+        /// The crop: a PNG file (centre-cropped and resized to the run's size)
+        /// or a dataset reference SUBJECT/SEQUENCE/CAMERA/FRAME (e.g. S9/walking/cam0/40).
+        #[arg(long)]
+        image: String,
+        /// Yaw angles in degrees about the vertical axis: a list (0,90,180) or a
+        /// range start:stop:step (0:360:45, the default when no angle is given).
+        #[arg(long, allow_hyphen_values = true)]
+        yaw: Option<String>,
+        /// Pitch angles (degrees, about the camera's x axis).
+        #[arg(long, allow_hyphen_values = true)]
+        pitch: Option<String>,
+        /// Roll angles (degrees, about the optical axis).
+        #[arg(long, allow_hyphen_values = true)]
+        roll: Option<String>,
+        /// Background: white, black, an image file, or another camera of the
+        /// crop's sequence (default: the crop's own background; white for a file).
+        #[arg(long)]
+        background: Option<String>,
+        /// Take the appearance of this other crop (file or dataset reference).
+        #[arg(long)]
+        appearance: Option<String>,
+        /// With --appearance: its weight in a blend with the crop's own (1 = a full swap).
+        #[arg(long, default_value_t = 1.0, requires = "appearance")]
+        blend: f64,
+        /// Override the run's data.root (for dataset references).
+        #[arg(long)]
+        data: Option<std::path::PathBuf>,
+        /// Output directory.
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
+    /// The geometry latent of a crop (N 3-D points) as a PLY point cloud.
+    Latent {
+        /// The run directory written by `geoaware train`.
+        #[arg(long)]
+        run: std::path::PathBuf,
+        /// The crop: a PNG file or SUBJECT/SEQUENCE/CAMERA/FRAME.
+        #[arg(long)]
+        image: String,
+        /// Override the run's data.root.
+        #[arg(long)]
+        data: Option<std::path::PathBuf>,
+        /// The PLY file to write.
+        #[arg(long)]
+        out: std::path::PathBuf,
     },
     /// Render a synthetic multi-view dataset (see README, "Synthetic studio").
     Studio {
@@ -188,10 +245,11 @@ fn run(cli: Cli) -> Result<()> {
                 out.display()
             );
         }
-        Cmd::EvalNvs { run, out, stride, data } => {
+        Cmd::EvalNvs { run, out, stride, data, untrained } => {
             let gpu = Gpu::new(&req)?;
-            let r = geoaware::eval::eval_nvs(&gpu, &run, data.as_deref(), stride, false)?;
-            let path = out.unwrap_or_else(|| run.join("eval_nvs.json"));
+            let r = geoaware::eval::eval_nvs(&gpu, &run, data.as_deref(), stride, untrained, false)?;
+            let name = if untrained { "eval_nvs_untrained.json" } else { "eval_nvs.json" };
+            let path = out.unwrap_or_else(|| run.join(name));
             geoaware::eval::write_json(&r, &path)?;
             println!("{}", r.table());
             eprintln!("wrote {}", path.display());
@@ -199,6 +257,26 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Bench { what: BenchCmd::Step { config, set, steps, torch, profile } } => {
             let gpu = Gpu::new(&req)?;
             geoaware::train::bench::bench_step(&gpu, &config, &set, steps, torch.as_deref(), profile)?;
+        }
+        Cmd::Render { run, image, yaw, pitch, roll, background, appearance, blend, data, out } => {
+            let gpu = Gpu::new(&req)?;
+            let args =
+                geoaware::render::RenderArgs { run, image, yaw, pitch, roll, background, appearance, blend, data, out };
+            let r = geoaware::render::render(&gpu, &args)?;
+            for (y, p, ro, path) in &r.views {
+                println!("yaw {y:7.1} pitch {p:6.1} roll {ro:6.1}  {}", path.display());
+            }
+            println!(
+                "sheet: {}
+turntable: {}",
+                r.sheet.display(),
+                r.gif.display()
+            );
+        }
+        Cmd::Latent { run, image, data, out } => {
+            let gpu = Gpu::new(&req)?;
+            let pts = geoaware::render::latent(&gpu, &run, &image, data.as_deref(), &out)?;
+            println!("wrote {} points to {}", pts.len(), out.display());
         }
         Cmd::Studio { out, config, set, bvh, contact_sheet, sheet_frame, sheet_action, sheet_only } => {
             let args = geoaware::studio::StudioArgs {

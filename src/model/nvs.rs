@@ -198,14 +198,26 @@ impl NvsInputs {
             perm.len()
         );
         let mut m = vec![0f32; b * b];
-        let mut mt = vec![0f32; b * b];
         for (i, &j) in perm.iter().enumerate() {
             let j = j as usize;
             ensure_shape!(j < b, "nvs.write_perm", "perm[{i}] = {j} is not a batch index (< {b})");
             m[i * b + j] = 1.0;
-            mt[j * b + i] = 1.0;
         }
-        gpu.write(&self.appearance_perm, &m)?;
+        self.write_appearance_matrix(gpu, &m)
+    }
+
+    /// Sets a general appearance mixing matrix `M [B, B]` (row-major): sample
+    /// i uses `sum_j M[i, j] a_j` (e.g. a blend `(1 - t) a_i + t a_k`).
+    pub fn write_appearance_matrix(&self, gpu: &Gpu, m: &[f32]) -> Result<()> {
+        let b = self.batch();
+        ensure_shape!(m.len() == b * b, "nvs.write_appearance_matrix", "{} entries, expected {b} x {b}", m.len());
+        let mut mt = vec![0f32; b * b];
+        for i in 0..b {
+            for j in 0..b {
+                mt[j * b + i] = m[i * b + j];
+            }
+        }
+        gpu.write(&self.appearance_perm, m)?;
         gpu.write(&self.appearance_perm_t, &mt)
     }
 }

@@ -299,4 +299,13 @@ impl NvsEval {
         gpu.run(&self.plan)?;
         gpu.read(&self.output)
     }
+
+    /// [`Self::run`] with a general appearance mixing matrix `m` `[B, B]`
+    /// instead of `b.perm` (see `NvsInputs::write_appearance_matrix`).
+    pub fn run_with_appearance(&self, gpu: &Gpu, b: &HostBatch, m: &[f32]) -> GpuResult<Vec<f32>> {
+        upload_inputs(gpu, &self.inputs, b)?;
+        self.inputs.write_appearance_matrix(gpu, m)?;
+        gpu.run(&self.plan)?;
+        gpu.read(&self.output)
+    }
 }

@@ -1,0 +1,449 @@
+//! `geoaware render` and `geoaware latent`: novel views from a trained run
+//! (SPEC section 5; the paper's figures 5 to 7) and the geometry latent as
+//! a point cloud.
+//!
+//! # Rotations
+//! The crop's latent points (input camera frame) are rotated by
+//! `R = R_roll(z) R_pitch(x) R_yaw(up)` and decoded: yaw turns the person
+//! about the vertical axis (the world's z axis seen from the crop camera for
+//! a dataset crop; the image's up direction, camera -y, for a PNG file), pitch
+//! about the camera's x axis, roll about its optical axis. The views are the
+//! product of the yaw, pitch and roll lists (in that nesting order).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use image::{Rgb, RgbImage};
+
+use crate::data::crop::{Aug, MEAN, STD};
+use crate::data::loader::{Batch, Dataset, Loader};
+use crate::data::sampler::{Item, Sample};
+use crate::eval::load_run;
+use crate::geom::{mat_mul, mat_vec, rot_axis, M3};
+use crate::gpu::Gpu;
+use crate::nn::Params;
+use crate::plot;
+use crate::train::{HostBatch, NvsEval, TrainConfig, TrainError};
+
+/// Parses an angle list in degrees: `0,90,180`, a range `start:stop:step`
+/// (stop excluded, e.g. `0:360:45`), or a mix (`0,10:40:10`).
+pub fn parse_angles(text: &str) -> Result<Vec<f64>, String> {
+    let mut out = Vec::new();
+    for part in text.split(',').map(str::trim).filter(|p| !p.is_empty()) {
+        let nums: Vec<&str> = part.split(':').collect();
+        let num = |s: &str| -> Result<f64, String> {
+            s.trim().parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| format!("'{s}' is not a number"))
+        };
+        match nums.as_slice() {
+            [v] => out.push(num(v)?),
+            [a, b, c] => {
+                let (a, b, c) = (num(a)?, num(b)?, num(c)?);
+                if c <= 0.0 || b < a {
+                    return Err(format!("range '{part}': needs start <= stop and step > 0 (e.g. 0:360:45)"));
+                }
+                let n = ((b - a) / c - 1e-9).ceil().max(0.0) as usize;
+                if n > 3600 {
+                    return Err(format!("range '{part}' has {n} angles; at most 3600"));
+                }
+                out.extend((0..n).map(|k| a + c * k as f64));
+            }
+            _ => return Err(format!("'{part}': use a number or start:stop:step")),
+        }
+    }
+    if out.is_empty() {
+        return Err("no angle given (e.g. 0,90,180 or 0:360:45)".into());
+    }
+    Ok(out)
+}
+
+/// One crop, ready for the network.
+#[derive(Clone, Debug)]
+pub struct Crop {
+    /// What the user gave (for messages and labels).
+    pub label: String,
+    /// `[3, S, S]`, normalised.
+    pub image: Vec<f32>,
+    /// The crop's own background `[3, S, S]` (dataset crops only).
+    pub background: Option<Vec<f32>>,
+    /// The vertical axis in the crop camera's frame.
+    pub up: [f64; 3],
+    /// Dataset crops: the sample and its world-to-camera rotation.
+    pub sample: Option<(Sample, M3)>,
+}
+
+/// Normalises an RGB8 image `[h, w, 3]` to `[3, h, w]`.
+fn normalise(img: &RgbImage) -> Vec<f32> {
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let mut out = vec![0f32; 3 * w * h];
+    for (i, p) in img.pixels().enumerate() {
+        for c in 0..3 {
+            out[c * w * h + i] = (p[c] as f32 / 255.0 - MEAN[c]) / STD[c];
+        }
+    }
+    out
+}
+
+/// A PNG (any size) centre-cropped to a square and resized to `s x s`.
+pub fn load_png_square(path: &Path, s: usize) -> Result<RgbImage, TrainError> {
+    let img = image::open(path)
+        .map_err(|e| TrainError::File {
+            path: path.display().to_string(),
+            message: format!(
+                "cannot read the image ({e}); give a PNG crop or a dataset reference SUBJECT/SEQUENCE/CAMERA/FRAME"
+            ),
+        })?
+        .to_rgb8();
+    let side = img.width().min(img.height());
+    let (x0, y0) = ((img.width() - side) / 2, (img.height() - side) / 2);
+    let sq = image::imageops::crop_imm(&img, x0, y0, side, side).to_image();
+    Ok(image::imageops::resize(&sq, s as u32, s as u32, image::imageops::FilterType::Triangle))
+}
+
+fn dataset_of(cfg: &TrainConfig, data: Option<&Path>) -> Result<Arc<Dataset>, TrainError> {
+    let root = data.map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from(&cfg.data.root));
+    Ok(Arc::new(Dataset::open(&root)?))
+}
+
+/// Finds `SUBJECT/SEQUENCE/CAMERA/FRAME` (camera by name or index) in `ds`.
+pub fn find_sample(ds: &Dataset, text: &str) -> Result<Sample, TrainError> {
+    let parts: Vec<&str> = text.split('/').collect();
+    let usage = |m: String| {
+        TrainError::Usage(format!(
+            "'{text}': {m}; a crop is a PNG file or SUBJECT/SEQUENCE/CAMERA/FRAME, e.g. S9/walking/cam0/40"
+        ))
+    };
+    let [subject, name, cam, frame] = parts.as_slice() else {
+        return Err(usage("not an existing file, nor 4 parts separated by '/'".into()));
+    };
+    let (seq, s) =
+        ds.sequences.iter().enumerate().find(|(_, s)| s.subject == *subject && s.name == *name).ok_or_else(|| {
+            let have: Vec<String> = ds.sequences.iter().take(8).map(|s| s.label()).collect();
+            usage(format!("no sequence {subject}/{name} in {} (some: {})", ds.dir.display(), have.join(", ")))
+        })?;
+    let cam = s
+        .cameras
+        .iter()
+        .position(|c| c.name == *cam)
+        .or_else(|| cam.parse::<usize>().ok().filter(|&i| i < s.cameras.len()))
+        .ok_or_else(|| {
+            let names: Vec<&str> = s.cameras.iter().map(|c| c.name.as_str()).collect();
+            usage(format!("no camera '{cam}' (cameras: {})", names.join(", ")))
+        })?;
+    let frame = frame
+        .parse::<usize>()
+        .ok()
+        .filter(|&f| f < s.frames)
+        .ok_or_else(|| usage(format!("frame '{frame}' is not in 0..{}", s.frames)))?;
+    Ok(Sample { item: Item { seq, cam, frame }, aug: Aug::NONE })
+}
+
+/// The context of a render: the run, its parameters, the dataset (opened
+/// only when a dataset reference is used) and the crop loader.
+pub struct RenderCtx {
+    pub cfg: TrainConfig,
+    pub params: Params,
+    pub step: u64,
+    data: Option<PathBuf>,
+    loader: Option<Loader>,
+}
+
+impl RenderCtx {
+    /// Loads `run` (config and checkpoint); `data` overrides its `data.root`.
+    pub fn open(gpu: &Gpu, run: &Path, data: Option<&Path>) -> Result<Self, TrainError> {
+        let (cfg, params, step) = load_run(gpu, run)?;
+        Ok(Self { cfg, params, step, data: data.map(Path::to_path_buf), loader: None })
+    }
+
+    fn loader(&mut self) -> Result<&Loader, TrainError> {
+        if self.loader.is_none() {
+            let ds = dataset_of(&self.cfg, self.data.as_deref())?;
+            self.loader = Some(Loader::new(ds, self.cfg.crop.crop_config(self.cfg.model.size))?);
+        }
+        Ok(self.loader.as_ref().expect("set above"))
+    }
+
+    /// The crops of dataset samples (image, background, rotation).
+    pub fn batch(&mut self, samples: &[Sample]) -> Result<Batch, TrainError> {
+        Ok(self.loader()?.batch(samples)?)
+    }
+
+    /// Resolves a crop argument: an existing image file, else a dataset reference.
+    pub fn crop(&mut self, text: &str) -> Result<Crop, TrainError> {
+        let s = self.cfg.model.size;
+        let path = Path::new(text);
+        if path.is_file() {
+            let img = load_png_square(path, s)?;
+            return Ok(Crop {
+                label: text.into(),
+                image: normalise(&img),
+                background: None,
+                up: [0.0, -1.0, 0.0],
+                sample: None,
+            });
+        }
+        let sample = {
+            let l = self.loader()?;
+            find_sample(&l.dataset, text)?
+        };
+        let b = self.batch(&[sample])?;
+        let r: M3 = [0, 1, 2].map(|i| [0, 1, 2].map(|j| b.rotations[3 * i + j] as f64));
+        Ok(Crop {
+            label: text.into(),
+            image: b.images.clone(),
+            background: Some(b.backgrounds.clone()),
+            up: mat_vec(&r, [0.0, 0.0, 1.0]),
+            sample: Some((sample, r)),
+        })
+    }
+
+    /// A background argument: `white`, `black`, an image file, or the name
+    /// (or index) of another camera of the crop's sequence (its background
+    /// seen from that camera's crop of the same frame).
+    pub fn background(&mut self, text: &str, crop: &Crop) -> Result<Vec<f32>, TrainError> {
+        let s = self.cfg.model.size;
+        let flat = |v: u8| normalise(&RgbImage::from_pixel(s as u32, s as u32, Rgb([v, v, v])));
+        match text {
+            "white" => return Ok(flat(255)),
+            "black" => return Ok(flat(0)),
+            _ => {}
+        }
+        let path = Path::new(text);
+        if path.is_file() {
+            return Ok(normalise(&load_png_square(path, s)?));
+        }
+        let Some((sample, _)) = crop.sample else {
+            return Err(TrainError::Usage(format!(
+                "--background '{text}': not white, black or an image file (a camera name needs a dataset crop)"
+            )));
+        };
+        let l = self.loader()?;
+        let seq = &l.dataset.sequences[sample.item.seq];
+        let cam = seq
+            .cameras
+            .iter()
+            .position(|c| c.name == text)
+            .or_else(|| text.parse::<usize>().ok().filter(|&i| i < seq.cameras.len()))
+            .ok_or_else(|| {
+                let names: Vec<&str> = seq.cameras.iter().map(|c| c.name.as_str()).collect();
+                TrainError::Usage(format!(
+                    "--background '{text}': not white, black, an image file or a camera of {} ({})",
+                    seq.label(),
+                    names.join(", ")
+                ))
+            })?;
+        let other = Sample { item: Item { cam, ..sample.item }, aug: Aug::NONE };
+        Ok(self.batch(&[other])?.backgrounds)
+    }
+}
+
+/// The rotation of one view (degrees) about `up`, the camera x and z axes.
+pub fn view_rotation(up: [f64; 3], yaw: f64, pitch: f64, roll: f64) -> M3 {
+    let ry = rot_axis(up, yaw.to_radians());
+    let rp = rot_axis([1.0, 0.0, 0.0], pitch.to_radians());
+    let rr = rot_axis([0.0, 0.0, 1.0], roll.to_radians());
+    mat_mul(&rr, &mat_mul(&rp, &ry))
+}
+
+/// What to render.
+#[derive(Clone, Debug, Default)]
+pub struct RenderArgs {
+    pub run: PathBuf,
+    pub image: String,
+    pub yaw: Option<String>,
+    pub pitch: Option<String>,
+    pub roll: Option<String>,
+    pub background: Option<String>,
+    pub appearance: Option<String>,
+    /// Weight of the other crop's appearance (1: a full swap).
+    pub blend: f64,
+    pub data: Option<PathBuf>,
+    pub out: PathBuf,
+}
+
+/// What a render wrote.
+#[derive(Clone, Debug)]
+pub struct RenderOutput {
+    /// (yaw, pitch, roll, PNG path) per view.
+    pub views: Vec<(f64, f64, f64, PathBuf)>,
+    pub sheet: PathBuf,
+    pub gif: PathBuf,
+    /// The decoded views `[3, S, S]` each, normalised.
+    pub images: Vec<Vec<f32>>,
+}
+
+/// Decodes `crop` for each rotation in `rots` with `background` and the
+/// appearance mixed as `(1 - blend) a_crop + blend a_other`. Returns the
+/// outputs `[3, S, S]` each.
+pub fn decode_views(
+    gpu: &Gpu,
+    cfg: &TrainConfig,
+    params: &Params,
+    crop: &Crop,
+    background: &[f32],
+    rots: &[M3],
+    other: Option<&Crop>,
+    blend: f64,
+) -> Result<Vec<Vec<f32>>, TrainError> {
+    let k = rots.len();
+    let b = k + 1;
+    let eval = NvsEval::new(gpu, &cfg.model, params, b)?;
+    let mut hb = HostBatch::default();
+    for r in rots {
+        hb.images.extend_from_slice(&crop.image);
+        hb.backgrounds.extend_from_slice(background);
+        hb.rotations.extend(r.iter().flatten().map(|&v| v as f32));
+    }
+    hb.images.extend_from_slice(&other.unwrap_or(crop).image);
+    hb.backgrounds.extend_from_slice(background);
+    hb.rotations.extend([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]);
+    let t = if other.is_some() { blend as f32 } else { 0.0 };
+    let mut m = vec![0f32; b * b];
+    for i in 0..k {
+        m[i * b + i] = 1.0 - t;
+        m[i * b + k] += t;
+    }
+    m[k * b + k] = 1.0;
+    hb.perm = (0..b as u32).collect();
+    let y = eval.run_with_appearance(gpu, &hb, &m)?;
+    let n = crop.image.len();
+    Ok((0..k).map(|i| y[i * n..(i + 1) * n].to_vec()).collect())
+}
+
+fn tile(x: &[f32], s: usize) -> Result<RgbImage, TrainError> {
+    Ok(plot::tile_from_normalised_chw(x, 3, s, s)?)
+}
+
+fn write_gif(frames: &[RgbImage], path: &Path, delay_ms: u32) -> Result<(), TrainError> {
+    use image::codecs::gif::{GifEncoder, Repeat};
+    let ferr =
+        |e: &dyn std::fmt::Display| TrainError::File { path: path.display().to_string(), message: e.to_string() };
+    let mut bytes = Vec::new();
+    {
+        let mut enc = GifEncoder::new_with_speed(&mut bytes, 10);
+        enc.set_repeat(Repeat::Infinite).map_err(|e| ferr(&e))?;
+        for f in frames {
+            let rgba = image::DynamicImage::ImageRgb8(f.clone()).to_rgba8();
+            let frame = image::Frame::from_parts(rgba, 0, 0, image::Delay::from_numer_denom_ms(delay_ms, 1));
+            enc.encode_frame(frame).map_err(|e| ferr(&e))?;
+        }
+    }
+    crate::data::format::write_atomic(path, &bytes).map_err(|e| ferr(&e))
+}
+
+/// `geoaware render` (see the module docs): one PNG per view, a contact
+/// sheet (`sheet.png`) and a turntable GIF (`turntable.gif`) in `out`.
+pub fn render(gpu: &Gpu, a: &RenderArgs) -> Result<RenderOutput, TrainError> {
+    let mut ctx = RenderCtx::open(gpu, &a.run, a.data.as_deref())?;
+    let s = ctx.cfg.model.size;
+    let angles = |v: &Option<String>, what: &str, default: &str| -> Result<Vec<f64>, TrainError> {
+        parse_angles(v.as_deref().unwrap_or(default)).map_err(|m| TrainError::Usage(format!("--{what}: {m}")))
+    };
+    let none_given = a.yaw.is_none() && a.pitch.is_none() && a.roll.is_none();
+    let yaws = angles(&a.yaw, "yaw", if none_given { "0:360:45" } else { "0" })?;
+    let pitches = angles(&a.pitch, "pitch", "0")?;
+    let rolls = angles(&a.roll, "roll", "0")?;
+    let n_views = yaws.len() * pitches.len() * rolls.len();
+    if n_views > 360 {
+        return Err(TrainError::Usage(format!("{n_views} views requested; at most 360")));
+    }
+    if !(0.0..=1.0).contains(&a.blend) {
+        return Err(TrainError::Usage(format!("--blend {} is not in [0, 1]", a.blend)));
+    }
+    let crop = ctx.crop(&a.image)?;
+    let background = match (&a.background, &crop.background) {
+        (Some(b), _) => ctx.background(b, &crop)?,
+        (None, Some(own)) => own.clone(),
+        (None, None) => ctx.background("white", &crop)?,
+    };
+    let other = a.appearance.as_deref().map(|t| ctx.crop(t)).transpose()?;
+    let mut combos = Vec::new();
+    for &y in &yaws {
+        for &p in &pitches {
+            for &r in &rolls {
+                combos.push((y, p, r));
+            }
+        }
+    }
+    let rots: Vec<M3> = combos.iter().map(|&(y, p, r)| view_rotation(crop.up, y, p, r)).collect();
+    let images = decode_views(gpu, &ctx.cfg, &ctx.params, &crop, &background, &rots, other.as_ref(), a.blend)?;
+    std::fs::create_dir_all(&a.out)
+        .map_err(|e| TrainError::File { path: a.out.display().to_string(), message: e.to_string() })?;
+    let scale = (256 / s.max(1)).max(1) as u32;
+    let big = |t: &RgbImage| {
+        image::imageops::resize(t, t.width() * scale, t.height() * scale, image::imageops::FilterType::Nearest)
+    };
+    let mut views = Vec::new();
+    let mut frames = Vec::new();
+    let mut tiles = Vec::new();
+    for (&(y, p, r), img) in combos.iter().zip(&images) {
+        let t = tile(img, s)?;
+        let path = a.out.join(
+            format!("view_yaw{:+07.1}_pitch{:+06.1}_roll{:+06.1}.png", y, p, r).replace('+', "p").replace('-', "m"),
+        );
+        plot::save_png(&t, &path)?;
+        frames.push(big(&t));
+        tiles.push(t);
+        views.push((y, p, r, path));
+    }
+    // Sheet: row 1 = input, background (and the appearance source); then the views, 8 per row.
+    let mut rows: Vec<Vec<RgbImage>> = vec![vec![tile(&crop.image, s)?, tile(&background, s)?]];
+    if let Some(o) = &other {
+        rows[0].push(tile(&o.image, s)?);
+    }
+    for chunk in tiles.chunks(8) {
+        rows.push(chunk.to_vec());
+    }
+    let labels: Vec<String> = if other.is_some() {
+        vec!["input".into(), "background".into(), format!("appearance x{}", a.blend)]
+    } else {
+        vec!["input".into(), "background".into()]
+    };
+    let label_refs: Vec<&str> = labels.iter().map(String::as_str).collect();
+    let sheet_img = plot::image_grid(&rows, &label_refs, (128 / s.max(1)).max(1) as u32);
+    let sheet = a.out.join("sheet.png");
+    plot::save_png(&sheet_img, &sheet)?;
+    let gif = a.out.join("turntable.gif");
+    write_gif(&frames, &gif, 250)?;
+    Ok(RenderOutput { views, sheet, gif, images })
+}
+
+/// `geoaware latent`: the crop's geometry latent (N points, the crop
+/// camera's frame) as an ASCII PLY file, points coloured by index.
+pub fn latent(
+    gpu: &Gpu,
+    run: &Path,
+    image: &str,
+    data: Option<&Path>,
+    out: &Path,
+) -> Result<Vec<[f32; 3]>, TrainError> {
+    let mut ctx = RenderCtx::open(gpu, run, data)?;
+    let crop = ctx.crop(image)?;
+    let eval = NvsEval::new(gpu, &ctx.cfg.model, &ctx.params, 1)?;
+    let bg = crop.background.clone().unwrap_or_else(|| vec![0.0; crop.image.len()]);
+    let hb = HostBatch {
+        images: crop.image.clone(),
+        targets: vec![],
+        backgrounds: bg,
+        rotations: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        perm: vec![0],
+    };
+    eval.run(gpu, &hb)?;
+    let p = gpu.read(&eval.points)?;
+    let pts: Vec<[f32; 3]> = p.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let mut text = format!(
+        "ply\nformat ascii 1.0\ncomment geoaware latent of {image} (run {}, step {})\nelement vertex {}\n\
+         property float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n",
+        run.display(),
+        ctx.step,
+        pts.len()
+    );
+    let n = pts.len().max(1);
+    for (i, q) in pts.iter().enumerate() {
+        let t = i as f64 / n as f64;
+        let (r, g, b) = ((255.0 * t) as u8, (255.0 * (1.0 - (2.0 * t - 1.0).abs())) as u8, (255.0 * (1.0 - t)) as u8);
+        text.push_str(&format!("{} {} {} {r} {g} {b}\n", q[0], q[1], q[2]));
+    }
+    crate::data::format::write_atomic(out, text.as_bytes())
+        .map_err(|e| TrainError::File { path: out.display().to_string(), message: e.to_string() })?;
+    Ok(pts)
+}
