@@ -1,0 +1,182 @@
+//! Novel-view rendering (src/render.rs) and the latent commands on a run of
+//! the tiny config trained on a small studio capture: outputs exist and
+//! differ across angles; an appearance swap keeps the silhouette and changes
+//! the colours; angle lists; errors.
+
+mod common;
+use common::*;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use geoaware::render::{self, parse_angles, RenderArgs};
+use geoaware::train::{self, TrainOptions};
+
+/// A small studio capture (3 subjects, one action) and a tiny run trained on
+/// it, made once per test process.
+fn trained_run() -> Option<&'static PathBuf> {
+    static RUN: OnceLock<Option<PathBuf>> = OnceLock::new();
+    RUN.get_or_init(|| {
+        let gpu = gpu()?;
+        let dir = std::env::temp_dir().join(format!("geoaware-render-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let data = dir.join("data");
+        let set: Vec<String> = [
+            "width=96",
+            "height=96",
+            "frames_per_action=12",
+            "subjects=[\"S1\",\"S5\",\"S9\"]",
+            "test_subjects=[\"S9\"]",
+            "actions=[\"walking\"]",
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        let cfg: geoaware::studio::config::StudioConfig = geoaware::config::load(None, &set).unwrap();
+        geoaware::studio::run_studio(gpu, &cfg, &data, None, false).unwrap();
+        let run = dir.join("run");
+        let o = TrainOptions {
+            config: Some(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/tiny.toml")),
+            overrides: vec![
+                format!("data.root={}", data.display()),
+                "train.steps=300".into(),
+                "train.log_every=50".into(),
+                "train.preview_every=0".into(),
+                "train.checkpoint_every=0".into(),
+                "batch.size=8".into(),
+            ],
+            out: run.clone(),
+            resume: false,
+            quiet: true,
+        };
+        train::train(gpu, &o).unwrap();
+        Some(run)
+    })
+    .as_ref()
+}
+
+fn args(run: &Path, out: &str) -> RenderArgs {
+    RenderArgs {
+        run: run.to_path_buf(),
+        image: "S9/walking/cam0/6".into(),
+        blend: 1.0,
+        out: run.parent().unwrap().join(out),
+        ..Default::default()
+    }
+}
+
+fn mean_abs(a: &[f32], b: &[f32]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| (x - y).abs() as f64).sum::<f64>() / a.len() as f64
+}
+
+#[test]
+fn angle_lists_and_ranges() {
+    assert_eq!(parse_angles("0,90,180").unwrap(), vec![0.0, 90.0, 180.0]);
+    assert_eq!(parse_angles("0:360:90").unwrap(), vec![0.0, 90.0, 180.0, 270.0]);
+    assert_eq!(parse_angles("-30, 10:30:10").unwrap(), vec![-30.0, 10.0, 20.0]);
+    for bad in ["", "a", "0:10", "10:0:5", "0:10:0", "0:1e9:0.001"] {
+        assert!(parse_angles(bad).is_err(), "{bad:?} should be rejected");
+    }
+}
+
+#[test]
+fn views_exist_and_differ_across_angles() {
+    let Some(run) = trained_run() else { return };
+    let gpu = gpu().unwrap();
+    let a = RenderArgs { yaw: Some("0:360:90".into()), ..args(run, "turn") };
+    let r = render::render(gpu, &a).unwrap();
+    assert_eq!(r.views.len(), 4);
+    for (_, _, _, p) in &r.views {
+        let img = image::open(p).unwrap();
+        assert_eq!((img.width(), img.height()), (32, 32), "{}", p.display());
+    }
+    assert!(r.sheet.is_file() && r.gif.is_file());
+    let gif = image::open(&r.gif).unwrap();
+    assert_eq!(gif.width(), 256, "turntable frames are upscaled to 256 px");
+    for i in 0..4 {
+        for j in i + 1..4 {
+            let d = mean_abs(&r.images[i], &r.images[j]);
+            assert!(d > 1e-3, "views {i} and {j} are the same (mean |diff| {d})");
+        }
+    }
+    // Rotating by 0 reproduces the plain reconstruction; 360 equals 0.
+    let a0 = RenderArgs { yaw: Some("0,360".into()), ..args(run, "turn0") };
+    let r0 = render::render(gpu, &a0).unwrap();
+    assert!(mean_abs(&r0.images[0], &r.images[0]) < 1e-6);
+    assert!(mean_abs(&r0.images[0], &r0.images[1]) < 1e-4, "360 degrees is the identity");
+    // Background swap: a white background changes the output where the background shows.
+    let w = RenderArgs { yaw: Some("0".into()), background: Some("white".into()), ..args(run, "white") };
+    let rw = render::render(gpu, &w).unwrap();
+    assert!(mean_abs(&rw.images[0], &r.images[0]) > 0.05, "the background swap had no effect");
+    // Another camera's background works for a dataset crop.
+    let c = RenderArgs { yaw: Some("0".into()), background: Some("cam2".into()), ..args(run, "cam2") };
+    render::render(gpu, &c).unwrap();
+}
+
+/// Foreground of a render: pixels whose mean |output - background| exceeds `t` (normalised units).
+fn foreground(out: &[f32], bg: &[f32], s: usize, t: f32) -> Vec<bool> {
+    (0..s * s).map(|p| (0..3).map(|c| (out[c * s * s + p] - bg[c * s * s + p]).abs()).sum::<f32>() / 3.0 > t).collect()
+}
+
+#[test]
+fn appearance_swap_keeps_the_silhouette_and_changes_the_colours() {
+    let Some(run) = trained_run() else { return };
+    let gpu = gpu().unwrap();
+    let s = 32;
+    let base = RenderArgs { yaw: Some("0".into()), background: Some("white".into()), ..args(run, "own") };
+    let own = render::render(gpu, &base).unwrap().images.remove(0);
+    let swap = RenderArgs { appearance: Some("S1/walking/cam0/6".into()), ..base.clone() };
+    let swapped = render::render(gpu, &RenderArgs { out: run.parent().unwrap().join("swap"), ..swap }).unwrap();
+    let swapped = &swapped.images[0];
+    // Foreground: where the output differs from the white background it was given.
+    let white = vec![[(1.0 - 0.485) / 0.229, (1.0 - 0.456) / 0.224, (1.0 - 0.406) / 0.225]; s * s];
+    let bg: Vec<f32> = (0..3).flat_map(|c| white.iter().map(move |w| w[c])).collect();
+    let f_own = foreground(&own, &bg, s, 0.5);
+    let f_swap = foreground(swapped, &bg, s, 0.5);
+    let inter = f_own.iter().zip(&f_swap).filter(|(a, b)| **a && **b).count();
+    let union = f_own.iter().zip(&f_swap).filter(|(a, b)| **a || **b).count();
+    let iou = inter as f64 / union.max(1) as f64;
+    assert!(f_own.iter().filter(|x| **x).count() > 20, "no foreground in the render");
+    let fg: Vec<usize> = (0..s * s).filter(|&p| f_own[p] && f_swap[p]).collect();
+    let colour_change: f64 = fg
+        .iter()
+        .map(|&p| (0..3).map(|c| (own[c * s * s + p] - swapped[c * s * s + p]).abs() as f64).sum::<f64>() / 3.0)
+        .sum::<f64>()
+        / fg.len().max(1) as f64;
+    eprintln!("appearance swap: IoU {iou:.3}, mean foreground colour change {colour_change:.3} (normalised units)");
+    assert!(iou >= 0.8, "the silhouette changed: IoU {iou}");
+    assert!(colour_change > 0.05, "the colours did not change: {colour_change}");
+}
+
+#[test]
+fn latent_points_and_errors() {
+    let Some(run) = trained_run() else { return };
+    let gpu = gpu().unwrap();
+    let ply = run.parent().unwrap().join("points.ply");
+    let pts = render::latent(gpu, run, "S9/walking/cam1/3", None, &ply).unwrap();
+    assert_eq!(pts.len(), 16);
+    let text = std::fs::read_to_string(&ply).unwrap();
+    assert!(text.starts_with("ply\nformat ascii 1.0\n") && text.contains("element vertex 16\n"));
+    assert_eq!(text.lines().skip_while(|l| *l != "end_header").count(), 17);
+    let bad = |a: RenderArgs, want: &[&str]| {
+        let e = render::render(gpu, &a).unwrap_err().to_string();
+        for w in want {
+            assert!(e.contains(w), "'{e}' lacks '{w}'");
+        }
+    };
+    bad(RenderArgs { image: "S9/nowalk/cam0/1".into(), ..args(run, "e1") }, &["no sequence S9/nowalk"]);
+    bad(RenderArgs { image: "S9/walking/cam9/1".into(), ..args(run, "e2") }, &["no camera 'cam9'", "cam0"]);
+    bad(RenderArgs { image: "S9/walking/cam0/99".into(), ..args(run, "e3") }, &["frame '99'"]);
+    bad(RenderArgs { image: "nothing.png".into(), ..args(run, "e4") }, &["PNG file or SUBJECT/SEQUENCE/CAMERA/FRAME"]);
+    bad(RenderArgs { yaw: Some("0:x:1".into()), ..args(run, "e5") }, &["--yaw", "'x' is not a number"]);
+    bad(RenderArgs { background: Some("pink".into()), ..args(run, "e6") }, &["--background 'pink'", "cam0"]);
+    // A PNG file as the crop: resized to the run's size, white background by default.
+    let png = run.parent().unwrap().join("user.png");
+    let img = image::RgbImage::from_fn(50, 40, |x, y| image::Rgb([(x * 5) as u8, (y * 6) as u8, 90]));
+    img.save(&png).unwrap();
+    let r = render::render(
+        gpu,
+        &RenderArgs { image: png.display().to_string(), yaw: Some("0,90".into()), ..args(run, "file") },
+    )
+    .unwrap();
+    assert_eq!(r.views.len(), 2);
+}
