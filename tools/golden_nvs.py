@@ -13,6 +13,17 @@ Cases:
   no_3d_latent, background "none", upsampling "bilinear_then_transposed",
   pixel L2, no perceptual term.
 
+A trajectory of 10 Adam steps can be ill-conditioned: where a pre-activation
+of a ReLU (above all the per-sample units of the Linear heads) passes within
+~1e-6 of zero at some step, float32 rounding decides the branch, one gradient
+changes by tens of percent, Adam turns that into a parameter change of order
+lr, and the later losses move by 1e-5..1e-3 (relative). Such a golden would
+test luck, not the code. So each case is run TRIALS more times in float64
+from weights perturbed by PERTURB (relative, about float32 rounding) and in
+float32; seeds from the given one on are tried until every loss moves by at
+most ACCEPT_LOSS and every after-10 tensor by at most ACCEPT_AFTER. The
+measured spread is stored (`spread.losses` [10], `spread.after.<name>` [1]).
+
 The reference is computed in float64 from float32 weights and inputs (every
 stored value is float32-exact), so it carries (almost) no rounding error of
 its own; the script also runs the same steps in float32 and prints how far
@@ -52,6 +63,13 @@ TINY = {
     "upsampling": "bilinear", "background": "fused", "no_3d_latent": False,
 }
 VARIANT = dict(TINY, upsampling="bilinear_then_transposed", background="none", no_3d_latent=True)
+
+# The conditioning test (see the module docs).
+PERTURB = 1e-7
+TRIALS = 6
+ACCEPT_LOSS = 3e-6
+ACCEPT_AFTER = 2e-5
+MAX_SEEDS = 30
 
 AFTER = [
     "encoder.1.conv1.weight", "encoder.4.bn2.weight", "geometry.bias", "appearance.weight",
@@ -99,13 +117,19 @@ def make_net(cfg, seed):
     return net
 
 
-def run(net0, cfg, inputs, loss_cfg, dtype):
+def run(net0, cfg, inputs, loss_cfg, dtype, perturb=None):
     """STEPS Adam steps in `dtype` from a copy of net0; returns the losses,
-    step-1 gradients and output, and the final state."""
+    step-1 gradients and output, and the final state. `perturb`: a seed; every
+    parameter is then multiplied by (1 + PERTURB * N(0, 1)) first."""
     net = NvsNet(cfg)
     net.load_state_dict(net0.state_dict())
     net = net.to(dtype)
     net.train()
+    if perturb is not None:
+        gen = torch.Generator().manual_seed(perturb)
+        with torch.no_grad():
+            for p in net.parameters():
+                p.mul_(1 + PERTURB * torch.randn(p.shape, generator=gen, dtype=dtype))
     resnet = None
     if loss_cfg["perceptual"] is not None:
         sd = load_file(os.path.join(HERE, "resnet_tiny.safetensors"))
@@ -133,12 +157,45 @@ def run(net0, cfg, inputs, loss_cfg, dtype):
             "buffers1": buffers1, "state": state_dict_ours(net)}
 
 
+def spread(net0, cfg, inputs, loss_cfg, ref):
+    """How far the trajectory moves under float32-sized noise: the float32 run
+    and TRIALS float64 runs from weights perturbed by PERTURB (relative).
+    Returns per step the max relative loss deviation, and per AFTER tensor the
+    max absolute deviation after the last step."""
+    runs = [run(net0, cfg, inputs, loss_cfg, torch.float32)]
+    runs += [run(net0, cfg, inputs, loss_cfg, torch.float64, perturb=1000 + i) for i in range(TRIALS)]
+    loss_dev = [max(abs(r["losses"][k] - ref["losses"][k]) / abs(ref["losses"][k]) for r in runs)
+                for k in range(STEPS)]
+    after_dev = {k: max((r["state"][k].double() - ref["state"][k].double()).abs().max().item() for r in runs)
+                 for k in AFTER + AFTER_BUFFERS if k in ref["state"]}
+    return loss_dev, after_dev, runs[0]
+
+
 def rel(a, b):
     """max|a - b| / max|b|"""
     return ((a.double() - b.double()).abs().max() / b.double().abs().max().clamp_min(1e-30)).item()
 
 
 def case(path, cfg, loss_cfg, seed):
+    """Searches seeds from `seed` on for a well-conditioned trajectory (see
+    the module docs), then writes the golden."""
+    best = None
+    for sd in range(seed, seed + MAX_SEEDS):
+        ref, inputs, net0 = make_case(cfg, loss_cfg, sd)
+        loss_dev, after_dev, f32 = spread(net0, cfg, inputs, loss_cfg, ref)
+        worst_l, worst_a = max(loss_dev), max(after_dev.values())
+        ok = worst_l <= ACCEPT_LOSS and worst_a <= ACCEPT_AFTER
+        print(f"seed {sd}: noise moves the losses by up to {worst_l:.1e} (rel), the after-{STEPS} tensors by up to "
+              f"{worst_a:.1e} (abs){'' if ok else ': rejected'}")
+        if best is None or worst_l < best[0]:
+            best = (worst_l, sd, ref, inputs, net0, loss_dev, after_dev, f32)
+        if ok:
+            break
+    _, sd, ref, inputs, net0, loss_dev, after_dev, f32 = best
+    write(path, cfg, loss_cfg, sd, ref, inputs, net0, loss_dev, after_dev, f32)
+
+
+def make_case(cfg, loss_cfg, seed):
     net0 = make_net(cfg, seed)
     rng = np.random.default_rng(seed)
     s = cfg["size"]
@@ -152,7 +209,10 @@ def case(path, cfg, loss_cfg, seed):
         "perm": torch.tensor(PERM, dtype=torch.long),
     }
     ref = run(net0, cfg, inputs, loss_cfg, torch.float64)
-    f32 = run(net0, cfg, inputs, loss_cfg, torch.float32)
+    return ref, inputs, net0
+
+
+def write(path, cfg, loss_cfg, seed, ref, inputs, net0, loss_dev, after_dev, f32):
 
     out = {f"weights.{k}": v.detach().float().contiguous() for k, v in state_dict_ours(net0).items()}
     for k in ("images", "targets", "backgrounds", "rotations"):
@@ -169,16 +229,21 @@ def case(path, cfg, loss_cfg, seed):
     for k in AFTER + AFTER_BUFFERS:
         if k in ref["state"]:
             out[f"after.{k}"] = ref["state"][k].float().contiguous()
+            out[f"spread.after.{k}"] = torch.tensor([after_dev[k]], dtype=torch.float32)
+    out["spread.losses"] = torch.tensor(loss_dev, dtype=torch.float32)
     meta = {
         "config": json.dumps(cfg), "pixel": loss_cfg["pixel"], "perceptual": str(loss_cfg["perceptual"]),
         "perceptual_weight": str(loss_cfg["weight"]), "lr": str(LR), "steps": str(STEPS),
-        "generator": "tools/golden_nvs.py",
+        "generator": "tools/golden_nvs.py", "seed": str(seed),
+        "spread": f"{TRIALS} float64 runs from weights perturbed by {PERTURB} (relative) and the float32 run",
     }
     save_file(out, path, metadata=meta)
 
     print(f"== {os.path.basename(path)}: {os.path.getsize(path)} bytes, "
           f"{sum(p.numel() for p in net0.parameters())} parameters")
+    print(f"seed {seed}")
     print("losses (f64):", [round(v, 6) for v in ref["losses"]])
+    print("noise spread of the losses (rel):", [f"{v:.1e}" for v in loss_dev])
     print("pixel  (f64):", [round(v, 6) for v in ref["pixel"]])
     lr = [abs(a - b) / abs(b) for a, b in zip(f32["losses"], ref["losses"])]
     print(f"torch f32 vs f64: losses max rel {max(lr):.2e} (step 1 {lr[0]:.2e})")
@@ -201,9 +266,9 @@ def case(path, cfg, loss_cfg, seed):
 
 def main():
     case(os.path.join(HERE, "nvs_golden.safetensors"), TINY,
-         {"pixel": "l1", "perceptual": "code", "weight": 2.0}, seed=4321)
+         {"pixel": "l1", "perceptual": "code", "weight": 2.0}, seed=4327)
     case(os.path.join(HERE, "nvs_golden_variant.safetensors"), VARIANT,
-         {"pixel": "l2", "perceptual": None, "weight": 0.0}, seed=8765)
+         {"pixel": "l2", "perceptual": None, "weight": 0.0}, seed=8775)
 
 
 if __name__ == "__main__":
