@@ -9,11 +9,14 @@
 pub mod bench;
 pub mod config;
 pub mod data;
+pub mod eval;
 pub mod geom;
 pub mod gpu;
 pub mod model;
 pub mod nn;
 pub mod ops;
+pub mod plot;
 pub mod rng;
 pub mod shaders;
 pub mod studio;
+pub mod train;
