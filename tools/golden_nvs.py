@@ -39,7 +39,7 @@ steps), `buffers1.<name>` (every BN running statistic after step 1).
 Metadata: `config` (the NvsConfig as JSON), `pixel`, `perceptual`,
 `perceptual_weight`, `lr`, `steps`.
 
-Run: /work/torchenv/bin/python tools/golden_nvs.py
+Run: /work/torchenv/bin/python tools/golden_nvs.py (a few minutes on 2 cores: 8 runs per case)
 """
 import json
 import os
