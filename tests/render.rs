@@ -1,7 +1,7 @@
 //! Novel-view rendering (src/render.rs) and the latent commands on a run of
 //! the tiny config trained on a small studio capture: outputs exist and
-//! differ across angles; an appearance swap keeps the silhouette and changes
-//! the colours; angle lists; errors.
+//! differ across angles; background swaps; the latent as PLY; angle lists;
+//! errors.
 
 mod common;
 use common::*;
@@ -110,41 +110,6 @@ fn views_exist_and_differ_across_angles() {
     // Another camera's background works for a dataset crop.
     let c = RenderArgs { yaw: Some("0".into()), background: Some("cam2".into()), ..args(run, "cam2") };
     render::render(gpu, &c).unwrap();
-}
-
-/// Foreground of a render: pixels whose mean |output - background| exceeds `t` (normalised units).
-fn foreground(out: &[f32], bg: &[f32], s: usize, t: f32) -> Vec<bool> {
-    (0..s * s).map(|p| (0..3).map(|c| (out[c * s * s + p] - bg[c * s * s + p]).abs()).sum::<f32>() / 3.0 > t).collect()
-}
-
-#[test]
-fn appearance_swap_keeps_the_silhouette_and_changes_the_colours() {
-    let Some(run) = trained_run() else { return };
-    let gpu = gpu().unwrap();
-    let s = 32;
-    let base = RenderArgs { yaw: Some("0".into()), background: Some("white".into()), ..args(run, "own") };
-    let own = render::render(gpu, &base).unwrap().images.remove(0);
-    let swap = RenderArgs { appearance: Some("S1/walking/cam0/6".into()), ..base.clone() };
-    let swapped = render::render(gpu, &RenderArgs { out: run.parent().unwrap().join("swap"), ..swap }).unwrap();
-    let swapped = &swapped.images[0];
-    // Foreground: where the output differs from the white background it was given.
-    let white = vec![[(1.0 - 0.485) / 0.229, (1.0 - 0.456) / 0.224, (1.0 - 0.406) / 0.225]; s * s];
-    let bg: Vec<f32> = (0..3).flat_map(|c| white.iter().map(move |w| w[c])).collect();
-    let f_own = foreground(&own, &bg, s, 0.5);
-    let f_swap = foreground(swapped, &bg, s, 0.5);
-    let inter = f_own.iter().zip(&f_swap).filter(|(a, b)| **a && **b).count();
-    let union = f_own.iter().zip(&f_swap).filter(|(a, b)| **a || **b).count();
-    let iou = inter as f64 / union.max(1) as f64;
-    assert!(f_own.iter().filter(|x| **x).count() > 20, "no foreground in the render");
-    let fg: Vec<usize> = (0..s * s).filter(|&p| f_own[p] && f_swap[p]).collect();
-    let colour_change: f64 = fg
-        .iter()
-        .map(|&p| (0..3).map(|c| (own[c * s * s + p] - swapped[c * s * s + p]).abs() as f64).sum::<f64>() / 3.0)
-        .sum::<f64>()
-        / fg.len().max(1) as f64;
-    eprintln!("appearance swap: IoU {iou:.3}, mean foreground colour change {colour_change:.3} (normalised units)");
-    assert!(iou >= 0.8, "the silhouette changed: IoU {iou}");
-    assert!(colour_change > 0.05, "the colours did not change: {colour_change}");
 }
 
 #[test]

@@ -12,9 +12,9 @@ use crate::gpu::Gpu;
 use crate::nn::autoencoder::smooth_images;
 
 /// Times `steps` steps (after 2 warm-up steps) and prints one line per
-/// implementation. With no ResNet weights configured, a randomly initialised
-/// torchvision-width ResNet-18 stands in, so the perceptual term's cost is
-/// measured too (unless `loss.perceptual_weight = 0`).
+/// implementation; the perceptual term is included as training would
+/// (`--set loss.resnet_weights=FILE` adds it; a missing FILE is replaced by a
+/// random-init ResNet-18 of the same cost).
 pub fn bench_step(
     gpu: &Gpu,
     config: &Path,
@@ -25,13 +25,16 @@ pub fn bench_step(
 ) -> Result<(), TrainError> {
     let opts = TrainOptions { config: Some(config.into()), overrides: overrides.to_vec(), ..Default::default() };
     let cfg = resolve_config(&opts)?;
-    let perceptual = if cfg.loss.perceptual_weight == 0.0 {
-        None
-    } else if let Some(p) = cfg.loss.perceptual_file().filter(|p| p.exists()) {
-        Some(PerceptualNet::load(gpu, &p, cfg.loss.perceptual, cfg.loss.perceptual_weight)?)
-    } else {
-        println!("(no ResNet-18 weights file: a random-init ResNet-18 stands in for the perceptual term)");
-        Some(PerceptualNet::random(gpu, 64, cfg.loss.perceptual, cfg.loss.perceptual_weight)?)
+    // As training: a perceptual term only when a weights file is configured; a
+    // configured file that is missing here is replaced by a random-init
+    // torchvision-width ResNet-18 (same cost, meaningless features).
+    let perceptual = match cfg.loss.perceptual_file() {
+        None => None,
+        Some(p) if p.exists() => Some(PerceptualNet::load(gpu, &p, cfg.loss.perceptual, cfg.loss.perceptual_weight)?),
+        Some(p) => {
+            println!("({} does not exist: a random-init ResNet-18 stands in for the perceptual term)", p.display());
+            Some(PerceptualNet::random(gpu, 64, cfg.loss.perceptual, cfg.loss.perceptual_weight)?)
+        }
     };
     let with_perceptual = perceptual.is_some();
     let (b, s) = (cfg.batch.size, cfg.model.size);
