@@ -16,6 +16,7 @@ pub mod model;
 pub mod nn;
 pub mod ops;
 pub mod plot;
+pub mod pose;
 pub mod render;
 pub mod rng;
 pub mod shaders;
