@@ -124,6 +124,60 @@ enum Cmd {
         #[arg(long)]
         out: std::path::PathBuf,
     },
+    /// Stage two: train the pose MLP on a run's frozen encoder from a label
+    /// subset (or, with --baseline, the same encoder + MLP end to end on the
+    /// labelled images only); see README, "Pose (stage two)".
+    TrainPose {
+        /// The NVS run (`geoaware train --out RUN`).
+        #[arg(long)]
+        nvs: std::path::PathBuf,
+        /// Label subset: S1, S1,S5, all, S1:10%, S1:1%, S1:0.1%, ...
+        #[arg(long)]
+        labels: String,
+        /// Output directory.
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// Config file (e.g. configs/pose.toml); default: the built-in defaults.
+        #[arg(long)]
+        config: Option<std::path::PathBuf>,
+        /// Config override, e.g. --set train.steps=500 --set mlp.layers=1.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Train the supervised baseline (no NVS pretraining).
+        #[arg(long)]
+        baseline: bool,
+    },
+    /// MPJPE, N-MPJPE and P-MPJPE (mm): of a pose run on the held-out
+    /// subjects (--pose), or of two .npy arrays F x 17 x 3 (--pred, --gt).
+    Eval {
+        /// A pose run (`geoaware train-pose --out POSE_RUN`).
+        #[arg(long, conflicts_with_all = ["pred", "gt"])]
+        pose: Option<std::path::PathBuf>,
+        /// With --pose: the dataset (default: the run's).
+        #[arg(long, requires = "pose")]
+        data: Option<std::path::PathBuf>,
+        /// Predicted poses, .npy F x 17 x 3 in mm.
+        #[arg(long, requires = "gt")]
+        pred: Option<std::path::PathBuf>,
+        /// Ground-truth poses, .npy F x 17 x 3 in mm.
+        #[arg(long, requires = "pred")]
+        gt: Option<std::path::PathBuf>,
+        /// Write the figures as JSON here (default for --pose: POSE_RUN/eval.json).
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+    },
+    /// 3D poses of crops (PNG files or SUBJECT/SEQUENCE/CAMERA/FRAME) from a pose run.
+    Predict {
+        /// A pose run.
+        #[arg(long)]
+        pose: std::path::PathBuf,
+        /// The crops.
+        #[arg(long, num_args = 1.., required = true)]
+        images: Vec<String>,
+        /// poses.json or poses.npy (F x 17 x 3, mm, root-centred, crop camera frame).
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
     /// Render a synthetic multi-view dataset (see README, "Synthetic studio").
     Studio {
         /// Output directory (the dataset's root).
@@ -278,6 +332,44 @@ turntable: {}",
             let pts = geoaware::render::latent(&gpu, &run, &image, data.as_deref(), &out)?;
             println!("wrote {} points to {}", pts.len(), out.display());
         }
+        Cmd::TrainPose { nvs, labels, out, config, mut set, baseline } => {
+            let gpu = Gpu::new(&req)?;
+            set.insert(0, format!("nvs_run={}", toml_string(&nvs.display().to_string())));
+            set.insert(1, format!("labels={}", toml_string(&labels)));
+            if baseline {
+                set.push("baseline=true".into());
+            }
+            let opts = geoaware::pose::train::PoseOptions { config, overrides: set, out: out.clone(), quiet: false };
+            let s = geoaware::pose::train::train_pose(&gpu, &opts)?;
+            let last = s.log.last().map(|x| x.1).unwrap_or(f32::NAN);
+            eprintln!(
+                "trained on {} labelled images ({} frames) in {:.1} s, final loss {last:.4}; outputs in {}",
+                s.labelled_images,
+                s.labelled_frames,
+                s.seconds,
+                out.display()
+            );
+        }
+        Cmd::Eval { pose, data, pred, gt, out } => {
+            let (report, default_out) = match (pose, pred, gt) {
+                (Some(p), _, _) => {
+                    let gpu = Gpu::new(&req)?;
+                    (geoaware::pose::train::eval_pose(&gpu, &p, data.as_deref())?, Some(p.join("eval.json")))
+                }
+                (None, Some(p), Some(g)) => (geoaware::pose::metrics::eval_npy(&p, &g)?, None),
+                _ => anyhow::bail!("give --pose POSE_RUN, or --pred P.npy --gt G.npy"),
+            };
+            println!("{}", report.table());
+            if let Some(path) = out.or(default_out) {
+                report.write_json(&path)?;
+                eprintln!("wrote {}", path.display());
+            }
+        }
+        Cmd::Predict { pose, images, out } => {
+            let gpu = Gpu::new(&req)?;
+            let n = geoaware::pose::train::predict_files(&gpu, &pose, &images, &out)?;
+            eprintln!("wrote {n} poses to {}", out.display());
+        }
         Cmd::Studio { out, config, set, bvh, contact_sheet, sheet_frame, sheet_action, sheet_only } => {
             let args = geoaware::studio::StudioArgs {
                 out,
@@ -293,6 +385,11 @@ turntable: {}",
         }
     }
     Ok(())
+}
+
+/// A TOML string literal (for `--set key=<value>` built from a path or text).
+fn toml_string(s: &str) -> String {
+    toml::Value::String(s.to_string()).to_string()
 }
 
 fn bench_kernels(

@@ -172,7 +172,28 @@ fn fnv(s: &str) -> u64 {
 /// permutation seeded by `seed` and the subject's name, so the result depends
 /// only on (seed, subject, p) and smaller percentages are subsets of larger ones.
 pub fn label_subset(ds: &Dataset, spec: &str, seed: u64) -> Result<Vec<(usize, usize)>, String> {
-    let terms = parse_label_spec(spec)?;
+    label_subset_strided(ds, spec, seed, 1)
+}
+
+/// [`label_subset`] over the frames `0, stride, 2 stride, ..` of each
+/// sequence only (e.g. stride 5 turns 50 fps into 10 fps before the
+/// percentages are taken). The term `all` stands for every subject whose
+/// split is `train` (e.g. `all`, `all:10%`).
+pub fn label_subset_strided(ds: &Dataset, spec: &str, seed: u64, stride: usize) -> Result<Vec<(usize, usize)>, String> {
+    let stride = stride.max(1);
+    let mut terms = Vec::new();
+    for t in parse_label_spec(spec)? {
+        if t.subject == "all" {
+            let train: Vec<&str> =
+                ds.info.subjects.iter().filter(|s| s.split == "train").map(|s| s.name.as_str()).collect();
+            if train.is_empty() {
+                return Err("label subset 'all': dataset.json marks no subject as split \"train\"".into());
+            }
+            terms.extend(train.iter().map(|n| LabelTerm { subject: n.to_string(), percent: t.percent }));
+        } else {
+            terms.push(t);
+        }
+    }
     let mut out = Vec::new();
     for t in &terms {
         let frames: Vec<(usize, usize)> = ds
@@ -180,7 +201,7 @@ pub fn label_subset(ds: &Dataset, spec: &str, seed: u64) -> Result<Vec<(usize, u
             .iter()
             .enumerate()
             .filter(|(_, s)| s.subject == t.subject)
-            .flat_map(|(i, s)| (0..s.frames).map(move |f| (i, f)))
+            .flat_map(|(i, s)| (0..s.frames).step_by(stride).map(move |f| (i, f)))
             .collect();
         if frames.is_empty() {
             let known: Vec<&str> = ds.info.subjects.iter().map(|s| s.name.as_str()).collect();

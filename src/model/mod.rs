@@ -3,4 +3,5 @@
 //! section 1), and [`resnet`], the frozen ResNet-18 of the perceptual loss.
 
 pub mod nvs;
+pub mod pose_mlp;
 pub mod resnet;

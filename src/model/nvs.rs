@@ -540,6 +540,42 @@ impl NvsModel {
         Ok(NvsOutputs { output, points, appearance: app })
     }
 
+    /// Plans the encoder and the geometry head only, `images [B,3,S,S] ->
+    /// points [B,N,3]`, into `ctx.fwd` (the pose stage's supervised baseline
+    /// trains them end to end). A model is planned either this way or with
+    /// [`NvsModel::plan`], not both.
+    pub fn plan_points(&mut self, ctx: &mut Ctx, images: &Tensor) -> Result<Tensor> {
+        let (b, s) = (images.shape[0], self.cfg.size);
+        ensure_shape!(
+            images.shape == [b, 3, s, s],
+            "nvs.plan_points",
+            "images {:?} must be [B, 3, {s}, {s}]",
+            images.shape
+        );
+        let w = self.cfg.widths();
+        self.encoder_first.no_input_grad = true;
+        let h = self.encoder_first.forward(ctx, images)?;
+        let feat = self.encoder.forward(ctx, &h)?;
+        let flat = feat.reshape(&[b, w[3] * (s / 8) * (s / 8)])?;
+        let g = self.geometry.forward(ctx, &flat)?;
+        let g = self.geometry_drop.forward(ctx, &g)?;
+        g.reshape(&[b, self.cfg.points, 3])
+    }
+
+    /// Plans the backward of [`NvsModel::plan_points`] from `d_points [B,N,3]`
+    /// into `ctx.bwd` (overwrites the encoder's and the geometry head's gradients).
+    pub fn backward_points(&mut self, ctx: &mut Ctx, d_points: &Tensor) -> Result<()> {
+        let (b, s) = (d_points.shape[0], self.cfg.size);
+        let w = self.cfg.widths();
+        let d_g = d_points.reshape(&[b, 3 * self.cfg.points])?;
+        let d_g = self.geometry_drop.backward(ctx, &d_g)?;
+        let d_flat = self.geometry.backward(ctx, &d_g)?;
+        let d_feat = d_flat.reshape(&[b, w[3], s / 8, s / 8])?;
+        let d_h = self.encoder.backward(ctx, &d_feat)?;
+        self.encoder_first.backward(ctx, &d_h)?;
+        Ok(())
+    }
+
     /// Plans the backward into `ctx.bwd` from `d_output` `[B, 3, S, S]`;
     /// overwrites every parameter gradient. Call once after [`NvsModel::plan`].
     pub fn backward(&mut self, ctx: &mut Ctx, d_output: &Tensor) -> Result<NvsGrads> {

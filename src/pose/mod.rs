@@ -1,3 +1,5 @@
-//! 3D human pose: the evaluation metrics (MPJPE, N-MPJPE, P-MPJPE) of SPEC section 4.
+//! Stage two: 3D pose from the geometry latent (SPEC section 2) and its
+//! metrics (MPJPE, N-MPJPE, P-MPJPE; SPEC section 4).
 
 pub mod metrics;
+pub mod train;

@@ -1,0 +1,61 @@
+//! The pose regressor F of stage two (SPEC section 2): an MLP from the
+//! flattened geometry latent to the 17 joints.
+//!
+//! # Shapes (batch B)
+//! `x [B, 3N] -> (Linear -> ReLU -> BatchNorm1d -> Dropout) x layers -> Linear -> [B, 3K]`,
+//! K = 17, hidden width 2048 in the paper. Parameter names: `fc{1..}.{weight,bias}`,
+//! `bn{1..}.{weight,bias,running_mean,running_var}`, `out.{weight,bias}`.
+
+use serde::{Deserialize, Serialize};
+
+use crate::nn::layers::{BatchNorm, Dropout, Linear, Relu, Sequential};
+use crate::nn::ParamSet;
+
+/// The `[mlp]` table.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PoseMlpConfig {
+    /// Hidden width (2048).
+    pub hidden: usize,
+    /// Hidden layers (2; the ablation "F with 1 hidden layer" sets 1).
+    pub layers: usize,
+    /// Dropout after each hidden layer (0.5).
+    pub dropout: f32,
+}
+
+impl Default for PoseMlpConfig {
+    fn default() -> Self {
+        Self { hidden: 2048, layers: 2, dropout: 0.5 }
+    }
+}
+
+impl PoseMlpConfig {
+    /// Checks the fields; the error names the field.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.hidden == 0 {
+            return Err("mlp.hidden: must be at least 1 (the paper uses 2048)".into());
+        }
+        if self.layers == 0 {
+            return Err("mlp.layers: must be at least 1 (the paper uses 2)".into());
+        }
+        if !(0.0..1.0).contains(&self.dropout) {
+            return Err(format!("mlp.dropout: {} is not in [0, 1)", self.dropout));
+        }
+        Ok(())
+    }
+}
+
+/// Declares the MLP `inp -> out` in `ps`.
+pub fn pose_mlp(ps: &mut ParamSet, cfg: &PoseMlpConfig, inp: usize, out: usize) -> Sequential {
+    let mut s = Sequential::new();
+    let mut c = inp;
+    for i in 1..=cfg.layers {
+        s.push(Linear::new(ps, &format!("fc{i}"), c, cfg.hidden, true))
+            .push(Relu::new(&format!("relu{i}")))
+            .push(BatchNorm::new(ps, &format!("bn{i}"), cfg.hidden))
+            .push(Dropout::new(&format!("dropout{i}"), cfg.dropout));
+        c = cfg.hidden;
+    }
+    s.push(Linear::new(ps, "out", c, out, true));
+    s
+}

@@ -1,0 +1,584 @@
+//! Stage two (SPEC section 2) as jobs: `geoaware train-pose` (the MLP on the
+//! frozen encoder, or the supervised baseline end to end), `geoaware eval
+//! --pose` and `geoaware predict`.
+//!
+//! # A pose run directory (`--out POSE_RUN`)
+//! `config.toml` (resolved), `log.jsonl` (`step`, `loss`, `steps_per_s`),
+//! `loss.png`, `pose.safetensors` (the MLP, and for the baseline the encoder,
+//! with PyTorch names; metadata `target_mean` / `target_std`: the labelled
+//! set's per-coordinate statistics, JSON arrays of 51 numbers, mm).
+//!
+//! Poses are root-centred (pelvis at 0) in the crop camera's frame, in mm,
+//! 17 joints in the dataset's order.
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use super::metrics::{self, PoseReport};
+use crate::config;
+use crate::data::crop::Aug;
+use crate::data::loader::{Dataset, Loader};
+use crate::data::sampler::{label_subset_strided, Item, Sample};
+use crate::eval::load_run;
+use crate::gpu::{Gpu, Plan, Tensor};
+use crate::model::nvs::NvsModel;
+use crate::model::pose_mlp::{pose_mlp, PoseMlpConfig};
+use crate::nn::checkpoint::{self, TrainState};
+use crate::nn::layers::Sequential;
+use crate::nn::{Ctx, Layer, ParamSet, Params, TrainStep};
+use crate::ops::adam::AdamCfg;
+use crate::ops::loss;
+use crate::rng::Rng;
+use crate::train::{stream_seed, HostBatch, NvsEval, TrainConfig, TrainError};
+
+/// Joints of the skeleton.
+pub const K: usize = 17;
+
+/// The `[train]` table of a pose job.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PoseTrainSection {
+    pub steps: u64,
+    pub lr: f32,
+    /// Samples per step (32 in the authors' code).
+    pub batch: usize,
+    pub log_every: u64,
+}
+
+impl Default for PoseTrainSection {
+    fn default() -> Self {
+        Self { steps: 2000, lr: 1e-3, batch: 32, log_every: 50 }
+    }
+}
+
+/// A pose job's config (`configs/pose.toml`; `--nvs`, `--labels` and
+/// `--baseline` set the first keys).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PoseConfig {
+    pub seed: u64,
+    /// The NVS run (its encoder, frozen; for the baseline only its architecture).
+    pub nvs_run: String,
+    /// The label subset: `S1`, `S1,S5`, `all`, `S1:10%`, ...
+    pub labels: String,
+    /// The dataset (empty: the NVS run's `data.root`).
+    pub data_root: String,
+    /// Subsample the sequences to this frame rate before taking the labels
+    /// and for the evaluation (10 in the paper).
+    pub fps: f64,
+    /// The supervised baseline: the same encoder (freshly initialised) and MLP
+    /// trained end to end on the labelled images only.
+    pub baseline: bool,
+    pub mlp: PoseMlpConfig,
+    pub train: PoseTrainSection,
+}
+
+impl Default for PoseConfig {
+    fn default() -> Self {
+        Self {
+            seed: 1,
+            nvs_run: String::new(),
+            labels: "S1".into(),
+            data_root: String::new(),
+            fps: 10.0,
+            baseline: false,
+            mlp: PoseMlpConfig::default(),
+            train: PoseTrainSection::default(),
+        }
+    }
+}
+
+impl PoseConfig {
+    pub fn validate(&self) -> Result<(), TrainError> {
+        let bad = |field: &str, message: String| Err(TrainError::Field { field: field.into(), message });
+        self.mlp.validate().map_err(|m| TrainError::Field { field: "mlp".into(), message: m })?;
+        if self.nvs_run.is_empty() {
+            return bad("nvs_run", "is empty: give the NVS run with --nvs RUN".into());
+        }
+        if !(self.fps > 0.0 && self.fps.is_finite()) {
+            return bad("fps", format!("{} is not a positive frame rate (the paper uses 10)", self.fps));
+        }
+        if self.train.steps == 0 || self.train.batch == 0 || self.train.log_every == 0 {
+            return bad("train", "steps, batch and log_every must be at least 1".into());
+        }
+        if !(self.train.lr > 0.0 && self.train.lr.is_finite()) {
+            return bad("train.lr", format!("{} is not a positive number", self.train.lr));
+        }
+        Ok(())
+    }
+}
+
+/// The frame stride that brings `fps_seq` down to about `fps`.
+pub fn stride_for(fps_seq: f64, fps: f64) -> usize {
+    ((fps_seq / fps).round() as usize).max(1)
+}
+
+/// Normalisation statistics of the targets (per coordinate, 51 each).
+#[derive(Clone, Debug, PartialEq)]
+pub struct TargetStats {
+    pub mean: Vec<f64>,
+    pub std: Vec<f64>,
+}
+
+impl TargetStats {
+    /// Mean and std (population) of `targets` `[M, 51]`; a std below 1e-6
+    /// (the root's coordinates, always 0) becomes 1.
+    pub fn of(targets: &[f32]) -> Self {
+        let d = 3 * K;
+        let m = (targets.len() / d).max(1);
+        let mut mean = vec![0.0; d];
+        for row in targets.chunks(d) {
+            for (a, v) in mean.iter_mut().zip(row) {
+                *a += *v as f64 / m as f64;
+            }
+        }
+        let mut var = vec![0.0; d];
+        for row in targets.chunks(d) {
+            for ((a, v), mu) in var.iter_mut().zip(row).zip(&mean) {
+                *a += (*v as f64 - mu).powi(2) / m as f64;
+            }
+        }
+        let std = var.iter().map(|v| if v.sqrt() < 1e-6 { 1.0 } else { v.sqrt() }).collect();
+        Self { mean, std }
+    }
+    fn normalise(&self, t: &[f32]) -> Vec<f32> {
+        t.iter().enumerate().map(|(i, v)| ((*v as f64 - self.mean[i % 51]) / self.std[i % 51]) as f32).collect()
+    }
+    fn denormalise(&self, t: &[f32]) -> Vec<f64> {
+        t.iter().enumerate().map(|(i, v)| *v as f64 * self.std[i % 51] + self.mean[i % 51]).collect()
+    }
+}
+
+/// What `train-pose` reports.
+#[derive(Clone, Debug)]
+pub struct PoseSummary {
+    /// Labelled images (frames x cameras).
+    pub labelled_images: usize,
+    pub labelled_frames: usize,
+    pub log: Vec<(u64, f32)>,
+    pub seconds: f64,
+}
+
+/// Options of `geoaware train-pose`.
+#[derive(Clone, Debug, Default)]
+pub struct PoseOptions {
+    pub config: Option<PathBuf>,
+    pub overrides: Vec<String>,
+    pub out: PathBuf,
+    pub quiet: bool,
+}
+
+pub const POSE_CONFIG: &str = "config.toml";
+pub const POSE_CHECKPOINT: &str = "pose.safetensors";
+
+fn ferr(path: &Path, e: impl std::fmt::Display) -> TrainError {
+    TrainError::File { path: path.display().to_string(), message: e.to_string() }
+}
+
+fn dataset_for(cfg: &PoseConfig, nvs: &TrainConfig) -> Result<Arc<Dataset>, TrainError> {
+    let root = if cfg.data_root.is_empty() { PathBuf::from(&nvs.data.root) } else { PathBuf::from(&cfg.data_root) };
+    if !root.join("dataset.json").exists() {
+        return Err(TrainError::Field {
+            field: "data_root".into(),
+            message: format!("{} has no dataset.json (default: the NVS run's data.root)", root.display()),
+        });
+    }
+    Ok(Arc::new(Dataset::open(&root)?))
+}
+
+/// Every camera of the labelled frames, as samples without augmentation.
+fn samples_of(ds: &Dataset, frames: &[(usize, usize)]) -> Vec<Sample> {
+    frames
+        .iter()
+        .flat_map(|&(seq, frame)| {
+            (0..ds.sequences[seq].cameras.len())
+                .map(move |cam| Sample { item: Item { seq, cam, frame }, aug: Aug::NONE })
+        })
+        .collect()
+}
+
+/// Geometry latents `[M, 3N]` of `samples` through the frozen encoder, and
+/// the poses `[M, 51]`.
+fn latents(gpu: &Gpu, loader: &Loader, eval: &NvsEval, samples: &[Sample]) -> Result<(Vec<f32>, Vec<f32>), TrainError> {
+    let b = eval.batch();
+    let (mut feats, mut poses) = (Vec::new(), Vec::new());
+    let n3 = eval.points.numel() / b;
+    for chunk in samples.chunks(b) {
+        let mut s = chunk.to_vec();
+        while s.len() < b {
+            s.push(chunk[0]);
+        }
+        let batch = loader.batch(&s)?;
+        let hb = HostBatch {
+            images: batch.images.clone(),
+            targets: vec![],
+            backgrounds: batch.backgrounds.clone(),
+            rotations: (0..b).flat_map(|_| [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]).collect(),
+            perm: (0..b as u32).collect(),
+        };
+        eval.run(gpu, &hb)?;
+        let p = gpu.read(&eval.points)?;
+        feats.extend_from_slice(&p[..chunk.len() * n3]);
+        poses.extend_from_slice(&batch.poses[..chunk.len() * 3 * K]);
+    }
+    Ok((feats, poses))
+}
+
+/// The planned MLP (train or eval) on an input tensor.
+struct PlannedMlp {
+    input: Tensor,
+    output: Tensor,
+    plan: Plan,
+}
+
+fn plan_mlp_eval(
+    gpu: &Gpu,
+    params: &Params,
+    cfg: &PoseMlpConfig,
+    inp: usize,
+    b: usize,
+) -> Result<PlannedMlp, TrainError> {
+    let mut ps = ParamSet::new();
+    let mut mlp = pose_mlp(&mut ps, cfg, inp, 3 * K);
+    let input = gpu.tensor("pose.input", &[b, inp])?;
+    let mut ctx = Ctx::new(gpu, params, false);
+    let output = mlp.forward(&mut ctx, &input)?;
+    Ok(PlannedMlp { input, output, plan: ctx.fwd })
+}
+
+/// `geoaware train-pose`.
+pub fn train_pose(gpu: &Gpu, opts: &PoseOptions) -> Result<PoseSummary, TrainError> {
+    let cfg: PoseConfig = config::load(opts.config.as_deref(), &opts.overrides)?;
+    cfg.validate()?;
+    let out = &opts.out;
+    if out.join(POSE_CHECKPOINT).exists() {
+        return Err(TrainError::Usage(format!(
+            "{} already holds a pose run; choose another --out (or delete it)",
+            out.display()
+        )));
+    }
+    let nvs_dir = PathBuf::from(&cfg.nvs_run);
+    let (nvs_cfg, nvs_params, _) = load_run(gpu, &nvs_dir)?;
+    let ds = dataset_for(&cfg, &nvs_cfg)?;
+    let fps_seq = ds.sequences.first().map(|s| s.fps).unwrap_or(cfg.fps);
+    let stride = stride_for(fps_seq, cfg.fps);
+    let frames = label_subset_strided(&ds, &cfg.labels, cfg.seed, stride)
+        .map_err(|m| TrainError::Field { field: "labels".into(), message: m })?;
+    let samples = samples_of(&ds, &frames);
+    let loader = Loader::new(ds.clone(), nvs_cfg.crop.crop_config(nvs_cfg.model.size))?;
+    std::fs::create_dir_all(out).map_err(|e| ferr(out, e))?;
+    let cfg_text = config::to_toml(&cfg);
+    crate::data::format::write_atomic(&out.join(POSE_CONFIG), cfg_text.as_bytes())
+        .map_err(|e| ferr(&out.join(POSE_CONFIG), e))?;
+    if !opts.quiet {
+        eprintln!(
+            "labels '{}': {} frames x cameras = {} images (every {stride} frames of {fps_seq} fps)",
+            cfg.labels,
+            frames.len(),
+            samples.len()
+        );
+    }
+    let n3 = 3 * nvs_cfg.model.points;
+    let b = cfg.train.batch;
+    let t0 = Instant::now();
+    let log_path = out.join("log.jsonl");
+    let mut log_file = std::fs::File::create(&log_path).map_err(|e| ferr(&log_path, e))?;
+    let mut summary =
+        PoseSummary { labelled_images: samples.len(), labelled_frames: frames.len(), log: vec![], seconds: 0.0 };
+
+    // The step: features (frozen encoder, precomputed) or images (baseline) -> MLP -> MSE.
+    let mut ps = ParamSet::new();
+    let mut nvs_model = if cfg.baseline {
+        Some(
+            NvsModel::new(&mut ps, &nvs_cfg.model, gpu.limits.max_storage_buffer_binding_size)
+                .map_err(crate::train::StepError::from)?,
+        )
+    } else {
+        None
+    };
+    let mut mlp: Sequential = pose_mlp(&mut ps, &cfg.mlp, n3, 3 * K);
+    let params = Params::allocate(gpu, ps, cfg.seed)?;
+    let s = nvs_cfg.model.size;
+    let input =
+        if cfg.baseline { gpu.tensor("pose.images", &[b, 3, s, s])? } else { gpu.tensor("pose.latent", &[b, n3])? };
+    let target = gpu.tensor("pose.target", &[b, 3 * K])?;
+    let mut ctx = Ctx::new(gpu, &params, true);
+    let feats_t = match nvs_model.as_mut() {
+        Some(m) => m.plan_points(&mut ctx, &input)?.reshape(&[b, n3])?,
+        None => input.clone(),
+    };
+    let y = mlp.forward(&mut ctx, &feats_t)?;
+    let loss_t = ctx.act("pose.loss", &[1])?;
+    let d_y = ctx.act("pose.d_out", &y.shape)?;
+    ctx.fwd.add(loss::l2_loss(gpu, &y, &target, &loss_t, &d_y, 1.0)?);
+    let d_x = mlp.backward(&mut ctx, &d_y)?;
+    if let Some(m) = nvs_model.as_mut() {
+        m.backward_points(&mut ctx, &d_x.reshape(&[b, nvs_cfg.model.points, 3])?)?;
+    }
+    let mut body = Plan::new();
+    body.extend(std::mem::take(&mut ctx.fwd));
+    body.extend(std::mem::take(&mut ctx.bwd));
+    let reseed = std::mem::take(&mut ctx.reseed);
+    let mut step =
+        TrainStep::new(gpu, &params, body, loss_t, reseed, AdamCfg { lr: cfg.train.lr as f64, ..AdamCfg::default() })?;
+
+    // Host data: latents (ours) or the poses only (baseline; images per step).
+    let (feats, poses) = if cfg.baseline {
+        let mut poses = Vec::with_capacity(samples.len() * 3 * K);
+        for chunk in samples.chunks(64) {
+            let (bm, _, _) = loader.batch_meta(chunk)?;
+            poses.extend(bm.poses);
+        }
+        (Vec::new(), poses)
+    } else {
+        let eval = NvsEval::new(gpu, &nvs_cfg.model, &nvs_params, 32)?;
+        latents(gpu, &loader, &eval, &samples)?
+    };
+    let stats = TargetStats::of(&poses);
+    let targets_n = stats.normalise(&poses);
+    let m = samples.len();
+    for k in 1..=cfg.train.steps {
+        let mut rng = Rng::new(stream_seed(cfg.seed, k, 3));
+        let idx: Vec<usize> = (0..b).map(|_| rng.below(m)).collect();
+        let tb: Vec<f32> = idx.iter().flat_map(|&i| targets_n[i * 51..(i + 1) * 51].iter().copied()).collect();
+        gpu.write(&target, &tb)?;
+        if cfg.baseline {
+            let ss: Vec<Sample> = idx.iter().map(|&i| samples[i]).collect();
+            gpu.write(&input, &loader.batch(&ss)?.images)?;
+        } else {
+            let xb: Vec<f32> = idx.iter().flat_map(|&i| feats[i * n3..(i + 1) * n3].iter().copied()).collect();
+            gpu.write(&input, &xb)?;
+        }
+        step.run(gpu)?;
+        if k % cfg.train.log_every == 0 || k == cfg.train.steps {
+            let l = step.read_loss(gpu)?;
+            if !l.is_finite() {
+                return Err(TrainError::NonFinite {
+                    step: k,
+                    loss: l,
+                    pixel: l,
+                    perceptual: 0.0,
+                    kept: "No pose checkpoint was written.".into(),
+                });
+            }
+            let line = serde_json::json!({"step": k, "loss": l, "steps_per_s": k as f64 / t0.elapsed().as_secs_f64()});
+            writeln!(log_file, "{line}").map_err(|e| ferr(&log_path, e))?;
+            summary.log.push((k, l));
+        }
+    }
+    let mut extra = std::collections::BTreeMap::new();
+    extra.insert("target_mean".into(), serde_json::to_string(&stats.mean).unwrap_or_default());
+    extra.insert("target_std".into(), serde_json::to_string(&stats.std).unwrap_or_default());
+    extra.insert("config".into(), cfg_text);
+    let state = TrainState {
+        step: cfg.train.steps,
+        rng_state: cfg.seed,
+        architecture: pose_architecture(&cfg, &nvs_cfg),
+        extra,
+    };
+    checkpoint::save_checkpoint(gpu, &out.join(POSE_CHECKPOINT), &params, &state)?;
+    let log: Vec<(u64, f64)> = summary.log.iter().map(|&(s, l)| (s, l as f64)).collect();
+    crate::train::report::loss_curve(&log, &out.join("loss.png"))?;
+    summary.seconds = t0.elapsed().as_secs_f64();
+    Ok(summary)
+}
+
+fn pose_architecture(cfg: &PoseConfig, nvs: &TrainConfig) -> String {
+    format!(
+        "pose baseline={} mlp={} nvs={}",
+        cfg.baseline,
+        serde_json::to_string(&cfg.mlp).unwrap_or_default(),
+        serde_json::to_string(&nvs.model).unwrap_or_default()
+    )
+}
+
+/// A trained pose run, ready to predict.
+pub struct PosePredictor {
+    pub cfg: PoseConfig,
+    pub nvs_cfg: TrainConfig,
+    stats: TargetStats,
+    /// Batch of every forward.
+    pub batch: usize,
+    /// Ours: the frozen encoder's eval forward; the MLP reads its points.
+    nvs_eval: Option<NvsEval>,
+    _nvs_params: Option<Params>,
+    /// Baseline: the images tensor of the one plan.
+    images: Option<Tensor>,
+    mlp: PlannedMlp,
+    _params: Params,
+}
+
+impl PosePredictor {
+    /// Loads `pose_run` (and the NVS run it names).
+    pub fn open(gpu: &Gpu, pose_run: &Path) -> Result<Self, TrainError> {
+        let cpath = pose_run.join(POSE_CONFIG);
+        if !cpath.exists() {
+            return Err(TrainError::Usage(format!(
+                "{} does not exist: --pose must be a directory written by `geoaware train-pose`",
+                cpath.display()
+            )));
+        }
+        let cfg: PoseConfig = config::load(Some(&cpath), &[])?;
+        cfg.validate()?;
+        let (nvs_cfg, nvs_params, _) = load_run(gpu, Path::new(&cfg.nvs_run))?;
+        let n3 = 3 * nvs_cfg.model.points;
+        let batch = 32;
+        let mut ps = ParamSet::new();
+        let mut model = if cfg.baseline {
+            Some(
+                NvsModel::new(&mut ps, &nvs_cfg.model, gpu.limits.max_storage_buffer_binding_size)
+                    .map_err(crate::train::StepError::from)?,
+            )
+        } else {
+            None
+        };
+        let mut mlp = pose_mlp(&mut ps, &cfg.mlp, n3, 3 * K);
+        let params = Params::allocate(gpu, ps, 0)?;
+        let ck = pose_run.join(POSE_CHECKPOINT);
+        let state = checkpoint::load_checkpoint(gpu, &ck, &params, &pose_architecture(&cfg, &nvs_cfg))?;
+        let parse = |k: &str| -> Result<Vec<f64>, TrainError> {
+            state
+                .extra
+                .get(k)
+                .and_then(|t| serde_json::from_str::<Vec<f64>>(t).ok())
+                .filter(|v| v.len() == 3 * K)
+                .ok_or_else(|| ferr(&ck, format!("metadata '{k}' is missing or not 51 numbers")))
+        };
+        let stats = TargetStats { mean: parse("target_mean")?, std: parse("target_std")? };
+        let s = nvs_cfg.model.size;
+        let (nvs_eval, images, planned) = if let Some(m) = model.as_mut() {
+            let images = gpu.tensor("pose.images", &[batch, 3, s, s])?;
+            let mut ctx = Ctx::new(gpu, &params, false);
+            let pts = m.plan_points(&mut ctx, &images)?.reshape(&[batch, n3])?;
+            let output = mlp.forward(&mut ctx, &pts)?;
+            (None, Some(images), PlannedMlp { input: pts, output, plan: ctx.fwd })
+        } else {
+            let eval = NvsEval::new(gpu, &nvs_cfg.model, &nvs_params, batch)?;
+            let planned = plan_mlp_eval(gpu, &params, &cfg.mlp, n3, batch)?;
+            (Some(eval), None, planned)
+        };
+        Ok(Self {
+            cfg,
+            nvs_cfg,
+            stats,
+            batch,
+            nvs_eval,
+            _nvs_params: Some(nvs_params),
+            images,
+            mlp: planned,
+            _params: params,
+        })
+    }
+
+    /// Poses (mm, root-centred, crop camera frame) of normalised crops
+    /// `images` `[n, 3, S, S]` (any n).
+    pub fn predict(&self, gpu: &Gpu, images: &[f32]) -> Result<Vec<[[f64; 3]; K]>, TrainError> {
+        let s = self.nvs_cfg.model.size;
+        let per = 3 * s * s;
+        let n = images.len() / per;
+        let mut out = Vec::with_capacity(n);
+        for c in 0..n.div_ceil(self.batch) {
+            let lo = c * self.batch;
+            let hi = (lo + self.batch).min(n);
+            let mut chunk = images[lo * per..hi * per].to_vec();
+            chunk.resize(self.batch * per, 0.0);
+            if let Some(eval) = &self.nvs_eval {
+                let hb = HostBatch {
+                    images: chunk,
+                    targets: vec![],
+                    backgrounds: vec![0.0; self.batch * per],
+                    rotations: (0..self.batch).flat_map(|_| [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]).collect(),
+                    perm: (0..self.batch as u32).collect(),
+                };
+                eval.run(gpu, &hb)?;
+                let p = gpu.read(&eval.points)?;
+                gpu.write(&self.mlp.input, &p)?;
+            } else if let Some(t) = &self.images {
+                gpu.write(t, &chunk)?;
+            }
+            gpu.run(&self.mlp.plan)?;
+            let y = self.stats.denormalise(&gpu.read(&self.mlp.output)?);
+            for i in 0..hi - lo {
+                let mut p = [[0.0; 3]; K];
+                for (j, q) in p.iter_mut().enumerate() {
+                    *q = [y[i * 51 + 3 * j], y[i * 51 + 3 * j + 1], y[i * 51 + 3 * j + 2]];
+                }
+                out.push(p);
+            }
+        }
+        Ok(out)
+    }
+}
+
+/// `geoaware eval --pose POSE_RUN`: the three metrics on the held-out
+/// subjects (every camera of the frames at `fps`), overall and per action.
+pub fn eval_pose(gpu: &Gpu, pose_run: &Path, data: Option<&Path>) -> Result<PoseReport, TrainError> {
+    let pred = PosePredictor::open(gpu, pose_run)?;
+    let mut cfg = pred.cfg.clone();
+    if let Some(d) = data {
+        cfg.data_root = d.display().to_string();
+    }
+    let ds = dataset_for(&cfg, &pred.nvs_cfg)?;
+    let loader = Loader::new(ds.clone(), pred.nvs_cfg.crop.crop_config(pred.nvs_cfg.model.size))?;
+    let test: Vec<usize> = ds.sequences.iter().enumerate().filter(|(_, s)| s.split == "test").map(|(i, _)| i).collect();
+    if test.is_empty() {
+        return Err(TrainError::Usage(format!("{}: no subject has split \"test\"", ds.dir.display())));
+    }
+    let (mut preds, mut gts, mut actions) = (Vec::new(), Vec::new(), Vec::new());
+    for &seq in &test {
+        let sq = &ds.sequences[seq];
+        let stride = stride_for(sq.fps, cfg.fps);
+        let frames: Vec<(usize, usize)> = (0..sq.frames).step_by(stride).map(|f| (seq, f)).collect();
+        let samples = samples_of(&ds, &frames);
+        for chunk in samples.chunks(pred.batch) {
+            let b = loader.batch(chunk)?;
+            preds.extend(pred.predict(gpu, &b.images)?);
+            for i in 0..chunk.len() {
+                let mut g = [[0.0; 3]; K];
+                for (j, q) in g.iter_mut().enumerate() {
+                    let o = i * 51 + 3 * j;
+                    *q = [b.poses[o] as f64, b.poses[o + 1] as f64, b.poses[o + 2] as f64];
+                }
+                gts.push(g);
+                actions.push(sq.action.clone());
+            }
+        }
+    }
+    metrics::evaluate(&preds, &gts, Some(&actions)).map_err(|e| TrainError::Usage(e.to_string()))
+}
+
+/// `geoaware predict`: poses of crops (files or dataset references) written
+/// to `out` as JSON (`{"images", "poses", "units", "frame"}`) or `.npy`
+/// (`[F, 17, 3]`); returns the count.
+pub fn predict_files(gpu: &Gpu, pose_run: &Path, images: &[String], out: &Path) -> Result<usize, TrainError> {
+    let pred = PosePredictor::open(gpu, pose_run)?;
+    let mut ctx = crate::render::RenderCtx::open(gpu, Path::new(&pred.cfg.nvs_run), None)?;
+    let mut data = Vec::new();
+    for im in images {
+        data.extend(ctx.crop(im)?.image);
+    }
+    let poses = pred.predict(gpu, &data)?;
+    match out.extension().and_then(|e| e.to_str()) {
+        Some("npy") => {
+            let flat: Vec<f32> = poses.iter().flatten().flatten().map(|&v| v as f32).collect();
+            crate::data::format::write_npy_f32(out, &[poses.len(), K, 3], &flat).map_err(|e| ferr(out, e))?;
+        }
+        Some("json") => {
+            let v = serde_json::json!({
+                "images": images,
+                "poses": poses,
+                "units": "mm",
+                "frame": "root-centred (pelvis = joint 0), crop camera coordinates (x right, y down, z forward)",
+                "joints": crate::data::format::JOINTS,
+            });
+            let text = serde_json::to_string_pretty(&v).map_err(|e| TrainError::Usage(e.to_string()))?;
+            crate::data::format::write_atomic(out, text.as_bytes()).map_err(|e| ferr(out, e))?;
+        }
+        _ => return Err(TrainError::Usage(format!("--out {}: use a .json or .npy file name", out.display()))),
+    }
+    Ok(poses.len())
+}
