@@ -184,7 +184,7 @@ fn alignments_are_least_squares_optimal() {
     let aligned = procrustes_align(&pred, &gt);
     let best = sse(&aligned, &gc);
     assert!(best < sse(&pc, &gc));
-    let mean = scale(aligned.iter().fold([0.0; 3], |a, j| add(a, j)), 1.0 / 17.0);
+    let mean = scale(aligned.iter().fold([0.0; 3], add), 1.0 / 17.0);
     for (i, axis) in [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, -1.0, 0.5]].into_iter().enumerate() {
         for angle in [-0.01, 0.01] {
             let r = rot_axis(axis, angle);
@@ -407,7 +407,7 @@ fn npy_errors_name_the_file() {
     assert!(e.contains("coordinate x") && e.contains("NaN"), "{e}");
     let inf = dir.join("inf.npy");
     let mut data = flat32(&gts);
-    data[(1 * 17 + 10) * 3 + 2] = f32::NEG_INFINITY;
+    data[(17 + 10) * 3 + 2] = f32::NEG_INFINITY;
     write_npy_f32(&inf, &[3, 17, 3], &data).unwrap();
     let e = msg(eval_npy(&gp, &inf).unwrap_err());
     assert!(e.contains("inf.npy") && e.contains("frame 1") && e.contains("joint 10") && e.contains("head"), "{e}");

@@ -111,7 +111,7 @@ pub fn n_mpjpe(pred: &Pose, gt: &Pose) -> f64 {
 /// frame of the root-centred ground truth.
 pub fn procrustes_align(pred: &Pose, gt: &Pose) -> Pose {
     let (p, g) = (root_centre(pred), root_centre(gt));
-    let mean = |q: &Pose| scale(q.iter().fold([0.0; 3], |acc, j| add(acc, j)), 1.0 / NUM_JOINTS as f64);
+    let mean = |q: &Pose| scale(q.iter().fold([0.0; 3], add), 1.0 / NUM_JOINTS as f64);
     let (mp, mg) = (mean(&p), mean(&g));
     let x: Vec<V3> = p.iter().map(|j| sub(j, mp)).collect();
     let y: Vec<V3> = g.iter().map(|j| sub(j, mg)).collect();
