@@ -73,11 +73,13 @@ fn plans_every_switch_combination() {
     for up in [Upsampling::Bilinear, Upsampling::BilinearThenTransposed] {
         for bg in [Background::Fused, Background::None] {
             for no3d in [false, true] {
-                let cfg = NvsConfig { upsampling: up, background: bg, no_3d_latent: no3d, ..tiny() };
-                let (y, shape) = forward_once(gpu, &cfg, true, 5);
-                assert_eq!(shape, vec![B, 3, 32, 32], "{cfg:?}");
-                assert!(y.iter().all(|v| v.is_finite()), "{cfg:?}");
-                assert!(y.iter().any(|v| *v != 0.0), "{cfg:?}: all zero");
+                for appearance in [8, 0] {
+                    let cfg = NvsConfig { upsampling: up, background: bg, no_3d_latent: no3d, appearance, ..tiny() };
+                    let (y, shape) = forward_once(gpu, &cfg, true, 5);
+                    assert_eq!(shape, vec![B, 3, 32, 32], "{cfg:?}");
+                    assert!(y.iter().all(|v| v.is_finite()), "{cfg:?}");
+                    assert!(y.iter().any(|v| *v != 0.0), "{cfg:?}: all zero");
+                }
             }
         }
     }

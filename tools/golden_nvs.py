@@ -63,6 +63,7 @@ TINY = {
     "upsampling": "bilinear", "background": "fused", "no_3d_latent": False,
 }
 VARIANT = dict(TINY, upsampling="bilinear_then_transposed", background="none", no_3d_latent=True)
+NOAPP = dict(TINY, appearance=0)
 
 # The conditioning test (see the module docs).
 PERTURB = 1e-7
@@ -265,10 +266,19 @@ def write(path, cfg, loss_cfg, seed, ref, inputs, net0, loss_dev, after_dev, f32
 
 
 def main():
-    case(os.path.join(HERE, "nvs_golden.safetensors"), TINY,
-         {"pixel": "l1", "perceptual": "code", "weight": 2.0}, seed=4327)
-    case(os.path.join(HERE, "nvs_golden_variant.safetensors"), VARIANT,
-         {"pixel": "l2", "perceptual": None, "weight": 0.0}, seed=8775)
+    """All cases, or those named on the command line (main, variant, noapp)."""
+    import sys
+    want = set(sys.argv[1:]) or {"main", "variant", "noapp"}
+    if "main" in want:
+        case(os.path.join(HERE, "nvs_golden.safetensors"), TINY,
+             {"pixel": "l1", "perceptual": "code", "weight": 2.0}, seed=4327)
+    if "variant" in want:
+        case(os.path.join(HERE, "nvs_golden_variant.safetensors"), VARIANT,
+             {"pixel": "l2", "perceptual": None, "weight": 0.0}, seed=8775)
+    if "noapp" in want:
+        # The "no appearance" ablation (model.appearance = 0).
+        case(os.path.join(HERE, "nvs_golden_noapp.safetensors"), NOAPP,
+             {"pixel": "l1", "perceptual": None, "weight": 0.0}, seed=100)
 
 
 if __name__ == "__main__":

@@ -70,8 +70,8 @@ def full_cfg(cfg):
     if c["feature_scale"] <= 0 or 64 % c["feature_scale"] != 0:
         raise ValueError(f"model config: field 'feature_scale': {c['feature_scale']} does not divide 64")
     w3 = 512 // c["feature_scale"]
-    if not 1 <= c["appearance"] < w3:
-        raise ValueError(f"model config: field 'appearance': {c['appearance']} must be in 1..{w3}")
+    if not 0 <= c["appearance"] < w3:
+        raise ValueError(f"model config: field 'appearance': {c['appearance']} must be in 0..{w3}")
     return c
 
 
@@ -165,7 +165,8 @@ class NvsNet(nn.Module):
             {str(i + 1): EncoderStage(3 if i == 0 else w[i - 1], w[i], i < 3) for i in range(4)}
         )
         self.geometry = nn.Linear(flat, n3)
-        self.appearance = nn.Linear(flat, cfg["appearance"])
+        # appearance = 0: the "no appearance" ablation, no head.
+        self.appearance = nn.Linear(flat, cfg["appearance"]) if cfg["appearance"] > 0 else None
         dec_in = n3 + 9 if cfg["no_3d_latent"] else n3
         self.decoder_fc = nn.Linear(dec_in, (w[3] - cfg["appearance"]) * s8 * s8)
         transposed = cfg["upsampling"] == "bilinear_then_transposed"
@@ -189,16 +190,19 @@ class NvsNet(nn.Module):
         flat = h.reshape(b, -1)
         g = self.drop(self.geometry(flat))
         points = g.reshape(b, n, 3)
-        app = F.relu(self.drop(self.appearance(flat)))
+        app = F.relu(self.drop(self.appearance(flat))) if a > 0 else None
         if cfg["no_3d_latent"]:
             latent = torch.cat([g, rotations.reshape(b, 9)], dim=1)
         else:
             # P' = P R^T: every point y = R p.
             latent = torch.matmul(points, rotations.transpose(1, 2)).reshape(b, 3 * n)
         d = F.relu(self.drop(self.decoder_fc(latent))).reshape(b, w[3] - a, s8, s8)
-        app_sw = app[perm]
-        tiled = app_sw[:, :, None, None].expand(b, a, s8, s8)
-        z = torch.cat([d, tiled], dim=1)
+        if a > 0:
+            app_sw = app[perm]
+            tiled = app_sw[:, :, None, None].expand(b, a, s8, s8)
+            z = torch.cat([d, tiled], dim=1)
+        else:
+            z = d
         for i in range(3):
             z = self.decoder[str(i + 1)](z)
         if cfg["background"] == "fused":

@@ -7,6 +7,7 @@
 //! - geometry head: Linear(w3 s^2 -> 3N) + Dropout (no activation) -> points `[B,N,3]`.
 //! - appearance head: Linear(w3 s^2 -> A) + Dropout + ReLU -> `[B,A]`; sample `i`
 //!   uses the appearance vector of sample `perm[i]` (the appearance swap).
+//!   A = 0 (the "no appearance" ablation): no head, no swap, no tiling.
 //! - latent rotation `P' = P R^T` (`ops::rotate`), flattened to `[B, 3N]`. With
 //!   `no_3d_latent` the geometry vector is not rotated; the 9 entries of `R`
 //!   (row-major) are concatenated to it instead: `[B, 3N + 9]` (Tatarchenko-style).
@@ -78,7 +79,9 @@ pub struct NvsConfig {
     pub feature_scale: usize,
     /// Number of 3-D latent points N.
     pub points: usize,
-    /// Appearance vector size A (1 <= A < w3; A <= w3 / 2 recommended).
+    /// Appearance vector size A (A < w3; A <= w3 / 2 recommended; 0: no
+    /// appearance space, the "no appearance" ablation: no appearance head, the
+    /// decoder fills all w3 bottleneck channels).
     pub appearance: usize,
     /// Dropout probability of the three Linear heads, in [0, 1).
     pub dropout: f32,
@@ -134,12 +137,12 @@ impl NvsConfig {
             return err("points", "must be at least 1 (the paper uses 200)".into());
         }
         let w3 = self.widths()[3];
-        if self.appearance == 0 || self.appearance >= w3 {
+        if self.appearance >= w3 {
             return err(
                 "appearance",
                 format!(
-                    "{} must be in 1..{w3} (the bottleneck width w3 = 512 / feature_scale = {w3} holds the appearance \
-                     and w3 - A decoder channels); use at most w3 / 2 = {}",
+                    "{} must be in 0..{w3} (the bottleneck width w3 = 512 / feature_scale = {w3} holds the appearance \
+                     and w3 - A decoder channels; 0 = no appearance space); use at most w3 / 2 = {}",
                     self.appearance,
                     w3 / 2
                 ),
@@ -228,8 +231,8 @@ pub struct NvsOutputs {
     pub output: Tensor,
     /// Geometry latent before the rotation `[B, N, 3]`.
     pub points: Tensor,
-    /// Appearance vectors before the swap `[B, A]`.
-    pub appearance: Tensor,
+    /// Appearance vectors before the swap `[B, A]` (None when A = 0).
+    pub appearance: Option<Tensor>,
 }
 
 /// Input gradients (written by the backward plan only when
@@ -363,7 +366,8 @@ pub struct NvsModel {
     background_first: Option<Conv2d>,
     geometry: SplitLinear,
     geometry_drop: Dropout,
-    appearance: SplitLinear,
+    /// None when A = 0.
+    appearance: Option<SplitLinear>,
     appearance_drop: Dropout,
     appearance_relu: Relu,
     decoder_fc: SplitLinear,
@@ -412,7 +416,8 @@ impl NvsModel {
         }
         let n3 = 3 * cfg.points;
         let geometry = SplitLinear::new(ps, "geometry", flat, n3, max_weight_bytes);
-        let appearance = SplitLinear::new(ps, "appearance", flat, cfg.appearance, max_weight_bytes);
+        let appearance =
+            (cfg.appearance > 0).then(|| SplitLinear::new(ps, "appearance", flat, cfg.appearance, max_weight_bytes));
         let dec_in = if cfg.no_3d_latent { n3 + 9 } else { n3 };
         let dec_c = w[3] - cfg.appearance;
         let decoder_fc = SplitLinear::new(ps, "decoder_fc", dec_in, dec_c * s8 * s8, max_weight_bytes);
@@ -496,9 +501,14 @@ impl NvsModel {
         let g = self.geometry.forward(ctx, &flat)?;
         let g = self.geometry_drop.forward(ctx, &g)?;
         let points = g.reshape(&[b, n, 3])?;
-        let app = self.appearance.forward(ctx, &flat)?;
-        let app = self.appearance_drop.forward(ctx, &app)?;
-        let app = self.appearance_relu.forward(ctx, &app)?;
+        let app = match self.appearance.as_mut() {
+            Some(head) => {
+                let app = head.forward(ctx, &flat)?;
+                let app = self.appearance_drop.forward(ctx, &app)?;
+                Some(self.appearance_relu.forward(ctx, &app)?)
+            }
+            None => None,
+        };
         let latent = if cfg.no_3d_latent {
             let r9 = input.rotations.reshape(&[b, 9])?;
             let l = ctx.act("nvs.latent", &[b, 3 * n + 9])?;
@@ -513,12 +523,18 @@ impl NvsModel {
         let d = self.decoder_drop.forward(ctx, &d)?;
         let d = self.decoder_relu.forward(ctx, &d)?;
         let d4 = d.reshape(&[b, w[3] - a, s8, s8])?;
-        let app_sw = ctx.act("nvs.appearance_swapped", &[b, a])?;
-        ctx.fwd.add(matmul::matmul(ctx.gpu, &input.appearance_perm, &app, &app_sw)?);
-        let tiled = ctx.act("nvs.appearance_tiled", &[b, a, s8, s8])?;
-        ctx.fwd.add(ew::tile_spatial(ctx.gpu, &app_sw, &tiled)?);
-        let z = ctx.act("nvs.bottleneck", &[b, w[3], s8, s8])?;
-        ctx.fwd.add(ew::concat_channels(ctx.gpu, &d4, &tiled, &z)?);
+        let z = match &app {
+            Some(app) => {
+                let app_sw = ctx.act("nvs.appearance_swapped", &[b, a])?;
+                ctx.fwd.add(matmul::matmul(ctx.gpu, &input.appearance_perm, app, &app_sw)?);
+                let tiled = ctx.act("nvs.appearance_tiled", &[b, a, s8, s8])?;
+                ctx.fwd.add(ew::tile_spatial(ctx.gpu, &app_sw, &tiled)?);
+                let z = ctx.act("nvs.bottleneck", &[b, w[3], s8, s8])?;
+                ctx.fwd.add(ew::concat_channels(ctx.gpu, &d4, &tiled, &z)?);
+                z
+            }
+            None => d4,
+        };
         let dec = self.up.forward(ctx, &z)?;
         let pre = match &mut self.bg {
             Some((bgb, fuse)) => {
@@ -606,13 +622,18 @@ impl NvsModel {
             None => (d_pre, None),
         };
         let d_z = self.up.backward(ctx, &d_dec)?;
-        let d_d4 = ctx.act("nvs.d_decoder_features", &[b, w[3] - a, s8, s8])?;
-        let d_tiled = ctx.act("nvs.d_appearance_tiled", &[b, a, s8, s8])?;
-        ctx.bwd.add(ew::split_channels(ctx.gpu, &d_z, &d_d4, &d_tiled)?);
-        let d_app_sw = ctx.act("nvs.d_appearance_swapped", &[b, a])?;
-        ctx.bwd.add(ew::tile_spatial_backward(ctx.gpu, &d_tiled, &d_app_sw)?);
-        let d_app = ctx.act("nvs.d_appearance", &[b, a])?;
-        ctx.bwd.add(matmul::matmul(ctx.gpu, &saved.perm_t, &d_app_sw, &d_app)?);
+        let (d_d4, d_app) = if a > 0 {
+            let d_d4 = ctx.act("nvs.d_decoder_features", &[b, w[3] - a, s8, s8])?;
+            let d_tiled = ctx.act("nvs.d_appearance_tiled", &[b, a, s8, s8])?;
+            ctx.bwd.add(ew::split_channels(ctx.gpu, &d_z, &d_d4, &d_tiled)?);
+            let d_app_sw = ctx.act("nvs.d_appearance_swapped", &[b, a])?;
+            ctx.bwd.add(ew::tile_spatial_backward(ctx.gpu, &d_tiled, &d_app_sw)?);
+            let d_app = ctx.act("nvs.d_appearance", &[b, a])?;
+            ctx.bwd.add(matmul::matmul(ctx.gpu, &saved.perm_t, &d_app_sw, &d_app)?);
+            (d_d4, Some(d_app))
+        } else {
+            (d_z, None)
+        };
         let d_d = d_d4.reshape(&[b, (w[3] - a) * s8 * s8])?;
         let d_d = self.decoder_relu.backward(ctx, &d_d)?;
         let d_d = self.decoder_drop.backward(ctx, &d_d)?;
@@ -630,10 +651,12 @@ impl NvsModel {
         };
         let d_g = self.geometry_drop.backward(ctx, &d_g)?;
         let d_flat = self.geometry.backward(ctx, &d_g)?;
-        let d_app = self.appearance_relu.backward(ctx, &d_app)?;
-        let d_app = self.appearance_drop.backward(ctx, &d_app)?;
-        let d_flat2 = self.appearance.backward(ctx, &d_app)?;
-        ctx.bwd.add(ew::accumulate(ctx.gpu, &d_flat2, &d_flat)?);
+        if let (Some(head), Some(d_app)) = (self.appearance.as_mut(), d_app) {
+            let d_app = self.appearance_relu.backward(ctx, &d_app)?;
+            let d_app = self.appearance_drop.backward(ctx, &d_app)?;
+            let d_flat2 = head.backward(ctx, &d_app)?;
+            ctx.bwd.add(ew::accumulate(ctx.gpu, &d_flat2, &d_flat)?);
+        }
         let d_feat = d_flat.reshape(&[b, w[3], s8, s8])?;
         let d_h = self.encoder.backward(ctx, &d_feat)?;
         let d_images = self.encoder_first.backward(ctx, &d_h)?;

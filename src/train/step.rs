@@ -267,8 +267,8 @@ pub struct NvsEval {
     pub output: Tensor,
     /// Geometry latent `[B,N,3]`.
     pub points: Tensor,
-    /// Appearance vectors `[B,A]`.
-    pub appearance: Tensor,
+    /// Appearance vectors `[B,A]` (None when A = 0).
+    pub appearance: Option<Tensor>,
     plan: Plan,
 }
 

@@ -1,0 +1,152 @@
+//! Stage two as jobs (src/pose/train.rs): train-pose on a tiny NVS run's
+//! frozen encoder and the supervised baseline, eval --pose, predict to JSON
+//! and .npy, label budgets at a frame stride, and errors.
+
+mod common;
+use common::*;
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use geoaware::data::fixture::{self, FixtureSpec};
+use geoaware::pose::train::{self as pose, PoseOptions};
+use geoaware::train::{self, TrainOptions};
+
+/// A fixture dataset (2 train subjects, 1 test) and a tiny NVS run on it, once per process.
+fn nvs_run() -> Option<&'static PathBuf> {
+    static RUN: OnceLock<Option<PathBuf>> = OnceLock::new();
+    RUN.get_or_init(|| {
+        let gpu = gpu()?;
+        let dir = std::env::temp_dir().join(format!("geoaware-pose-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let spec = FixtureSpec {
+            subjects: vec![("S1".into(), "train".into()), ("S5".into(), "train".into()), ("S9".into(), "test".into())],
+            frames: 10,
+            width: 96,
+            height: 96,
+            ..FixtureSpec::default()
+        };
+        fixture::write(&dir.join("data"), &spec).unwrap();
+        let o = TrainOptions {
+            config: Some(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/tiny.toml")),
+            overrides: vec![
+                format!("data.root={}", dir.join("data").display()),
+                "train.steps=40".into(),
+                "train.preview_every=0".into(),
+            ],
+            out: dir.join("nvs"),
+            resume: false,
+            quiet: true,
+        };
+        train::train(gpu, &o).unwrap();
+        Some(dir.join("nvs"))
+    })
+    .as_ref()
+}
+
+fn opts(nvs: &Path, out: &str, labels: &str, extra: &[&str]) -> PoseOptions {
+    let mut overrides = vec![
+        format!("nvs_run=\"{}\"", nvs.display()),
+        format!("labels=\"{labels}\""),
+        "fps=50".into(),
+        "mlp.hidden=64".into(),
+        "train.steps=150".into(),
+        "train.batch=16".into(),
+        "train.log_every=50".into(),
+    ];
+    overrides.extend(extra.iter().map(|s| s.to_string()));
+    PoseOptions { config: None, overrides, out: nvs.parent().unwrap().join(out), quiet: true }
+}
+
+#[test]
+fn ours_trains_evaluates_and_predicts() {
+    let Some(nvs) = nvs_run() else { return };
+    let gpu = gpu().unwrap();
+    let s = pose::train_pose(gpu, &opts(nvs, "pose_s1", "S1", &[])).unwrap();
+    assert_eq!(s.labelled_frames, 10, "all 10 frames of S1 (fps 50 = the fixture's)");
+    assert_eq!(s.labelled_images, 40, "x 4 cameras");
+    let (first, last) = (s.log[0].1, s.log.last().unwrap().1);
+    assert!(last < first, "the pose loss did not fall: {first} -> {last}");
+    let run = nvs.parent().unwrap().join("pose_s1");
+    for f in ["config.toml", "log.jsonl", "loss.png", "pose.safetensors"] {
+        assert!(run.join(f).is_file(), "missing {f}");
+    }
+    let st = geoaware::nn::checkpoint::safetensors::read(&run.join("pose.safetensors")).unwrap();
+    assert_eq!(st.tensors["fc1.weight"].0, vec![64, 48]);
+    assert_eq!(st.tensors["out.weight"].0, vec![51, 64]);
+    assert!(st.tensors.contains_key("bn2.running_var"));
+    let mean: Vec<f64> = serde_json::from_str(&st.metadata["target_mean"]).unwrap();
+    assert_eq!(mean.len(), 51);
+    assert_eq!(&mean[..3], &[0.0, 0.0, 0.0], "root-centred targets");
+
+    let r = pose::eval_pose(gpu, &run, None).unwrap();
+    assert_eq!(r.overall.frames, 40, "S9: 10 frames x 4 cameras");
+    assert_eq!(r.per_action.len(), 1);
+    for v in [r.overall.mpjpe, r.overall.n_mpjpe, r.overall.p_mpjpe] {
+        assert!(v.is_finite() && v > 0.0 && v < 5000.0, "{r:?}");
+    }
+    assert!(r.overall.p_mpjpe <= r.overall.mpjpe + 1e-9, "alignment can only lower the error");
+
+    // predict: JSON and .npy agree; the .npy evaluates against itself to 0.
+    let refs = ["S9/walk/c0/3".to_string(), "S9/walk/c2/7".to_string()];
+    let json = run.join("p.json");
+    assert_eq!(pose::predict_files(gpu, &run, &refs, &json).unwrap(), 2);
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(v["poses"].as_array().unwrap().len(), 2);
+    assert_eq!(v["poses"][0].as_array().unwrap().len(), 17);
+    let npy = run.join("p.npy");
+    pose::predict_files(gpu, &run, &refs, &npy).unwrap();
+    let (shape, data) = geoaware::data::format::read_npy_f32(&npy).unwrap();
+    assert_eq!(shape, vec![2, 17, 3]);
+    let j0 = v["poses"][1][5][1].as_f64().unwrap();
+    assert!((data[17 * 3 + 5 * 3 + 1] as f64 - j0).abs() < 1e-3, "json and npy differ");
+    let self_eval = geoaware::pose::metrics::eval_npy(&npy, &npy).unwrap();
+    assert!(self_eval.overall.mpjpe < 1e-9);
+    let e = pose::predict_files(gpu, &run, &refs, &run.join("p.txt")).unwrap_err().to_string();
+    assert!(e.contains(".json or .npy"), "{e}");
+}
+
+#[test]
+fn the_baseline_trains_end_to_end() {
+    let Some(nvs) = nvs_run() else { return };
+    let gpu = gpu().unwrap();
+    let extra = ["baseline=true", "train.steps=120", "train.log_every=10"];
+    let s = pose::train_pose(gpu, &opts(nvs, "pose_base", "S1:50%", &extra)).unwrap();
+    assert_eq!(s.labelled_frames, 5);
+    let avg = |v: &[(u64, f32)]| v.iter().map(|x| x.1).sum::<f32>() / v.len() as f32;
+    let (first, last) = (avg(&s.log[..3]), avg(&s.log[s.log.len() - 3..]));
+    assert!(last < 0.8 * first, "the baseline's loss did not fall: {first} -> {last} ({:?})", s.log);
+    let run = nvs.parent().unwrap().join("pose_base");
+    // The checkpoint holds the encoder too (trained from scratch, not the NVS run's weights).
+    let st = geoaware::nn::checkpoint::safetensors::read(&run.join("pose.safetensors")).unwrap();
+    let nvs_ck = geoaware::nn::checkpoint::safetensors::read(&nvs.join("checkpoint.safetensors")).unwrap();
+    assert_ne!(st.tensors["encoder.1.conv1.weight"].1, nvs_ck.tensors["encoder.1.conv1.weight"].1);
+    let r = pose::eval_pose(gpu, &run, None).unwrap();
+    assert_eq!(r.overall.frames, 40);
+    assert!(r.overall.n_mpjpe.is_finite());
+}
+
+#[test]
+fn label_budgets_and_errors() {
+    let Some(nvs) = nvs_run() else { return };
+    let gpu = gpu().unwrap();
+    // fps 10 of the fixture's 50: every 5th frame, 2 of S1's 10; "all" = S1 + S5.
+    let s = pose::train_pose(gpu, &opts(nvs, "pose_all", "all", &["fps=10", "train.steps=5"])).unwrap();
+    assert_eq!(s.labelled_frames, 4);
+    let e = pose::train_pose(gpu, &opts(nvs, "pose_bad", "S42", &[])).unwrap_err().to_string();
+    assert!(e.contains("labels") && e.contains("S42") && e.contains("S1"), "{e}");
+    let e = pose::train_pose(gpu, &opts(nvs, "pose_bad", "S1:200%", &[])).unwrap_err().to_string();
+    assert!(e.contains("(0, 100]"), "{e}");
+    let e = pose::train_pose(gpu, &opts(nvs, "pose_bad", "S1", &["mlp.layers=0"])).unwrap_err().to_string();
+    assert!(e.contains("mlp.layers"), "{e}");
+    let e = pose::train_pose(gpu, &opts(nvs, "pose_bad", "S1", &["mlp.widht=3"])).unwrap_err().to_string();
+    assert!(e.contains("widht"), "{e}");
+    let mut o = opts(nvs, "pose_bad", "S1", &[]);
+    o.overrides[0] = "nvs_run=\"/no/such/run\"".into();
+    let e = pose::train_pose(gpu, &o).unwrap_err().to_string();
+    assert!(e.contains("/no/such/run") && e.contains("geoaware train"), "{e}");
+    // A finished pose run is not overwritten.
+    let e = pose::train_pose(gpu, &opts(nvs, "pose_all", "all", &[])).unwrap_err().to_string();
+    assert!(e.contains("already holds a pose run"), "{e}");
+    let e = pose::eval_pose(gpu, &nvs.parent().unwrap().join("nothing"), None).unwrap_err().to_string();
+    assert!(e.contains("train-pose"), "{e}");
+}
