@@ -3,10 +3,11 @@
 //! Adam steps from the golden's weights on its fixed batch, checking every
 //! step's total / pixel / perceptual loss, every parameter gradient of step 1,
 //! the step-1 output and batch-norm running statistics, and a few parameters
-//! and running variances after step 10. Two cases: configs/tiny.toml's model
+//! and running variances after step 10. Three cases: configs/tiny.toml's model
 //! (dropout 0) with pixel L1 + perceptual "code" (weight 2, the width-8
-//! ResNet of tests/data/resnet_tiny.safetensors), and the variant
-//! no_3d_latent + background "none" + bilinear_then_transposed with pixel L2.
+//! ResNet of tests/data/resnet_tiny.safetensors); the variant no_3d_latent +
+//! background "none" + bilinear_then_transposed with pixel L2; and the "no
+//! appearance" ablation (appearance = 0) with pixel L1.
 //!
 //! The goldens are float64 runs from float32 weights and inputs, so the
 //! differences are our float32 rounding. Their seeds were chosen so that the
@@ -40,6 +41,7 @@ use geoaware::train::step::{HostBatch, LossConfig, NvsStep, Perceptual, Perceptu
 
 const MAIN: &str = "tests/data/nvs_golden.safetensors";
 const VARIANT: &str = "tests/data/nvs_golden_variant.safetensors";
+const NOAPP: &str = "tests/data/nvs_golden_noapp.safetensors";
 const RESNET: &str = "tests/data/resnet_tiny.safetensors";
 const STEPS: usize = 10;
 
@@ -276,7 +278,7 @@ const TOL: Tol = Tol { loss: 2e-5, grad: 5e-5, zero_grad: 1e-4, forward: 1e-5, a
 #[test]
 fn golden_names_and_shapes_are_our_parameters() {
     // No device needed: the declared ParamSet against the file's weights.
-    for path in [MAIN, VARIANT] {
+    for path in [MAIN, VARIANT, NOAPP] {
         let g = Golden::read(path);
         let mut ps = ParamSet::new();
         NvsModel::new(&mut ps, &g.cfg, 1 << 27).unwrap();
@@ -313,6 +315,14 @@ fn ten_steps_match_pytorch_tiny_l1_perceptual() {
 fn ten_steps_match_pytorch_variant_no3d_nobg_transposed_l2() {
     let Some(gpu) = gpu() else { return };
     let g = Golden::read(VARIANT);
+    let r = run_steps(gpu, &g);
+    check(&g, &r, &TOL);
+}
+
+#[test]
+fn ten_steps_match_pytorch_no_appearance_space() {
+    let Some(gpu) = gpu() else { return };
+    let g = Golden::read(NOAPP);
     let r = run_steps(gpu, &g);
     check(&g, &r, &TOL);
 }
