@@ -178,6 +178,41 @@ enum Cmd {
         #[arg(long)]
         out: std::path::PathBuf,
     },
+    /// The label-budget sweep (ours and the baseline per budget; tables and the
+    /// N-MPJPE plot of the paper's Fig. 4a) and, with --ablations, the rows of
+    /// its Table 1; see README, "Sweep and demo".
+    Sweep {
+        /// Sweep config (e.g. configs/sweep_demo.toml); default: the built-in defaults.
+        #[arg(long)]
+        config: Option<std::path::PathBuf>,
+        /// Output directory (runs, sweep.md, sweep.csv, sweep.png; reruns reuse finished runs).
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// Sweep config override, e.g. --set 'budgets=["S1","S1:10%"]' --set nvs_run=runs/demo.
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Also train the ablation rows (ablations.md, ablations.csv).
+        #[arg(long)]
+        ablations: bool,
+    },
+    /// The main job end to end on built-in data: render the studio data, train
+    /// stage one (configs/demo.toml), train the pose MLP on 10% of S1, evaluate
+    /// on S9 and S11, render novel views; prints a summary. Finished stages are
+    /// skipped on a second call.
+    Demo {
+        /// Output directory (data/, nvs/, pose/, views/).
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// Override of the NVS training, e.g. --set train.steps=50 (a quick smoke run).
+        #[arg(long = "set", value_name = "KEY=VALUE")]
+        set: Vec<String>,
+        /// Override of the pose run, e.g. --pose-set train.steps=100.
+        #[arg(long = "pose-set", value_name = "KEY=VALUE")]
+        pose_set: Vec<String>,
+        /// Override of the studio render, e.g. --studio-set frames_per_action=30.
+        #[arg(long = "studio-set", value_name = "KEY=VALUE")]
+        studio_set: Vec<String>,
+    },
     /// Render a synthetic multi-view dataset (see README, "Synthetic studio").
     Studio {
         /// Output directory (the dataset's root).
@@ -369,6 +404,29 @@ turntable: {}",
             let gpu = Gpu::new(&req)?;
             let n = geoaware::pose::train::predict_files(&gpu, &pose, &images, &out)?;
             eprintln!("wrote {n} poses to {}", out.display());
+        }
+        Cmd::Sweep { config, out, set, ablations } => {
+            let gpu = Gpu::new(&req)?;
+            let opts = geoaware::pose::sweep::SweepOptions { config, overrides: set, out, ablations, quiet: false };
+            let r = geoaware::pose::sweep::run_sweep(&gpu, &opts)?;
+            println!("{}", r.markdown);
+            if ablations {
+                println!("{}", r.ablation_markdown);
+            }
+            for f in &r.files {
+                eprintln!("wrote {}", f.display());
+            }
+            let failed = r.failed();
+            if !failed.is_empty() {
+                anyhow::bail!("{} ablation row(s) failed:\n  {}", failed.len(), failed.join("\n  "));
+            }
+        }
+        Cmd::Demo { out, set, pose_set, studio_set } => {
+            let gpu = Gpu::new(&req)?;
+            eprintln!("adapter: {}", gpu.info.name);
+            let opts = geoaware::pose::demo::DemoOptions { out, nvs_set: set, pose_set, studio_set, quiet: false };
+            let r = geoaware::pose::demo::run_demo(&gpu, &opts)?;
+            println!("{}", r.summary());
         }
         Cmd::Studio { out, config, set, bvh, contact_sheet, sheet_frame, sheet_action, sheet_only } => {
             let args = geoaware::studio::StudioArgs {

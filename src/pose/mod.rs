@@ -1,5 +1,8 @@
 //! Stage two: 3D pose from the geometry latent (SPEC section 2) and its
-//! metrics (MPJPE, N-MPJPE, P-MPJPE; SPEC section 4).
+//! metrics (MPJPE, N-MPJPE, P-MPJPE; SPEC section 4); the label-budget sweep
+//! and ablations ([`sweep`]) and the one-command demo ([`demo`]).
 
+pub mod demo;
 pub mod metrics;
+pub mod sweep;
 pub mod train;

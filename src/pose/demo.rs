@@ -1,0 +1,302 @@
+//! `geoaware demo --out DIR`: the main job end to end on the built-in data.
+//!
+//! Stages (each skipped when its outputs exist, so a second call only
+//! prints the summary, and an interrupted one continues):
+//! 1. the studio data (the default studio config, `--studio-set` overrides)
+//!    into `DIR/data`, unless `DIR/data/dataset.json` exists; a contact sheet
+//!    `DIR/data_sheet.png`;
+//! 2. stage one: [`DEMO_NVS_CONFIG`] (`configs/demo.toml`, built into the
+//!    binary and written to `DIR/demo.toml`) with `data.root = DIR/data` and
+//!    the `--set` overrides into `DIR/nvs`: skipped when its checkpoint is at
+//!    the final step, resumed when it is at an earlier one;
+//! 3. stage two: the pose MLP on [`DEMO_LABELS`] (10 % of S1) into
+//!    `DIR/pose` ([`DEMO_POSE_SET`] then `--pose-set`), evaluated on the
+//!    held-out subjects (S9, S11) into `DIR/pose/eval.json`; trained again
+//!    when its config changed or the NVS checkpoint is newer;
+//! 4. `eval-nvs` into `DIR/nvs/eval_nvs.json` (every 10th frame);
+//! 5. a turntable of a held-out crop (the first test subject's `walking`
+//!    sequence, camera 0, frame 40) into `DIR/views`.
+//!
+//! [`DemoOutput::summary`] is the table `geoaware demo` prints: the wall time
+//! of each stage, the pose metrics, the NVS PSNR / SSIM beside the two
+//! trivial baselines, and the pictures.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::Deserialize;
+
+use super::sweep::{absolute, ensure_nvs, ensure_pose, file_err, toml_str, OnChange, PoseRun, Stage};
+use crate::config;
+use crate::data::loader::Dataset;
+use crate::gpu::Gpu;
+use crate::train::{TrainConfig, TrainError, CHECKPOINT_FILE, CONFIG_FILE};
+
+/// The stage-one config of the demo (the text of `configs/demo.toml`).
+pub const DEMO_NVS_CONFIG: &str = include_str!("../../configs/demo.toml");
+/// The demo's label budget.
+pub const DEMO_LABELS: &str = "S1:10%";
+/// The demo's pose settings (before `--pose-set`): the default pose config
+/// with fewer steps, so that the whole demo fits 20 minutes on 2 CPU cores.
+pub const DEMO_POSE_SET: [&str; 1] = ["train.steps=1000"];
+
+/// Options of `geoaware demo`.
+#[derive(Clone, Debug, Default)]
+pub struct DemoOptions {
+    pub out: PathBuf,
+    /// Overrides of the NVS training (`--set`, e.g. `train.steps=50`).
+    pub nvs_set: Vec<String>,
+    /// Overrides of the pose run (`--pose-set`, e.g. `train.steps=100`).
+    pub pose_set: Vec<String>,
+    /// Overrides of the studio render (`--studio-set`, e.g. `frames_per_action=20`).
+    pub studio_set: Vec<String>,
+    /// No progress bars or notices.
+    pub quiet: bool,
+}
+
+/// One stage's wall time.
+#[derive(Clone, Debug)]
+pub struct StageTime {
+    pub name: String,
+    /// `trained`, `reused`, ...
+    pub what: String,
+    pub seconds: f64,
+}
+
+/// The figures of `eval_nvs.json` the summary shows.
+#[derive(Clone, Debug, Deserialize)]
+pub struct NvsFigures {
+    pub images: usize,
+    pub psnr: f64,
+    pub ssim: f64,
+    pub baseline_input_psnr: f64,
+    pub baseline_input_ssim: f64,
+    pub baseline_mean_psnr: f64,
+    pub baseline_mean_ssim: f64,
+}
+
+/// What the demo did and measured.
+#[derive(Clone, Debug)]
+pub struct DemoOutput {
+    pub out: PathBuf,
+    pub stages: Vec<StageTime>,
+    pub total_seconds: f64,
+    pub nvs_steps: u64,
+    pub pose: PoseRun,
+    pub nvs: NvsFigures,
+    pub test_subjects: Vec<String>,
+    /// The dataset reference of the turntable's crop.
+    pub view_reference: String,
+    /// (what, path) of every picture.
+    pub pictures: Vec<(String, PathBuf)>,
+}
+
+impl DemoOutput {
+    /// The Markdown summary `geoaware demo` prints.
+    pub fn summary(&self) -> String {
+        let mut t = format!("# geoaware demo: {}\n\n| stage | | wall time |\n|---|---|---:|\n", self.out.display());
+        for s in &self.stages {
+            t += &format!("| {} | {} | {:.1} s |\n", s.name, s.what, s.seconds);
+        }
+        t += &format!("| total | | {:.1} s ({:.1} min) |\n", self.total_seconds, self.total_seconds / 60.0);
+        let m = &self.pose.report.overall;
+        let tests = self.test_subjects.join(" + ");
+        t += &format!(
+            "\n| 3D pose on {tests} ({} test images), mm | MPJPE | N-MPJPE | P-MPJPE |\n|---|---:|---:|---:|\n\
+             | ours, labels {} ({} frames, {} images) | {:.1} | {:.1} | {:.1} |\n",
+            m.frames,
+            self.pose.labels,
+            self.pose.labelled_frames,
+            self.pose.labelled_images,
+            m.mpjpe,
+            m.n_mpjpe,
+            m.p_mpjpe
+        );
+        let n = &self.nvs;
+        t += &format!(
+            "\n| novel views on {tests} ({} pairs) | PSNR dB | SSIM |\n|---|---:|---:|\n\
+             | model ({} steps) | {:.2} | {:.4} |\n| baseline: the input view | {:.2} | {:.4} |\n\
+             | baseline: the target camera's mean training crop | {:.2} | {:.4} |\n",
+            n.images,
+            self.nvs_steps,
+            n.psnr,
+            n.ssim,
+            n.baseline_input_psnr,
+            n.baseline_input_ssim,
+            n.baseline_mean_psnr,
+            n.baseline_mean_ssim
+        );
+        t += "\npictures:\n";
+        for (what, p) in &self.pictures {
+            t += &format!("- {what}: {}\n", p.display());
+        }
+        t
+    }
+}
+
+/// The newest preview sheet of a run (`previews/step_NNNNNNN.png`).
+fn last_preview(run: &Path) -> Option<PathBuf> {
+    let mut v: Vec<PathBuf> = std::fs::read_dir(run.join("previews"))
+        .ok()?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "png"))
+        .collect();
+    v.sort();
+    v.pop()
+}
+
+/// The turntable's crop: the first test subject's `walking` sequence (else
+/// its first), its first camera, frame 40 (or the last one).
+fn view_reference(ds: &Dataset) -> Result<String, TrainError> {
+    let test = ds.info.subjects.iter().find(|s| s.split == "test").ok_or_else(|| {
+        TrainError::Usage(format!("{}: dataset.json marks no subject as split \"test\"", ds.dir.display()))
+    })?;
+    let seqs: Vec<_> = ds.sequences.iter().filter(|s| s.subject == test.name).collect();
+    let seq = seqs
+        .iter()
+        .find(|s| s.name == "walking")
+        .or(seqs.first())
+        .ok_or_else(|| TrainError::Usage(format!("{}: subject {} has no sequence", ds.dir.display(), test.name)))?;
+    let cam = seq.cameras.first().map(|c| c.name.clone()).unwrap_or_else(|| "0".into());
+    Ok(format!("{}/{}/{cam}/{}", seq.subject, seq.name, 40.min(seq.frames.saturating_sub(1))))
+}
+
+fn older(a: &Path, b: &Path) -> bool {
+    let m = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+    matches!((m(a), m(b)), (Some(x), Some(y)) if x < y)
+}
+
+/// `geoaware demo` (see the module docs).
+pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, TrainError> {
+    let t_all = Instant::now();
+    std::fs::create_dir_all(&opts.out).map_err(|e| file_err(&opts.out, e))?;
+    let out = absolute(&opts.out);
+    let say = |m: &str| {
+        if !opts.quiet {
+            eprintln!("demo: {m}");
+        }
+    };
+    let mut stages = Vec::new();
+    let mut pictures = Vec::new();
+
+    // 1. The studio data.
+    let data = out.join("data");
+    let t = Instant::now();
+    let what = if data.join("dataset.json").is_file() {
+        "reused"
+    } else {
+        let cfg: crate::studio::config::StudioConfig = config::load(None, &opts.studio_set)?;
+        say(&format!("rendering the studio data into {}", data.display()));
+        crate::studio::run_studio(gpu, &cfg, &data, None, !opts.quiet).map_err(|e| file_err(&data, e))?;
+        "rendered"
+    };
+    let sheet = out.join("data_sheet.png");
+    if !sheet.exists() {
+        let img = crate::studio::sheet::contact_sheet(&data, 40, None).map_err(|e| file_err(&data, e))?;
+        crate::plot::save_png(&img, &sheet)?;
+    }
+    pictures.push(("contact sheet of the data (a training and a test subject, with skeletons)".into(), sheet));
+    stages.push(StageTime {
+        name: format!("studio data ({})", data.display()),
+        what: what.into(),
+        seconds: t.elapsed().as_secs_f64(),
+    });
+    let ds = Dataset::open(&data)?;
+
+    // 2. Stage one.
+    let nvs = out.join("nvs");
+    let nvs_config = out.join("demo.toml");
+    crate::data::format::write_atomic(&nvs_config, DEMO_NVS_CONFIG.as_bytes()).map_err(|e| file_err(&nvs_config, e))?;
+    let mut set = vec![format!("data.root={}", toml_str(&data.display().to_string()))];
+    set.extend(opts.nvs_set.iter().cloned());
+    let t = Instant::now();
+    say(&format!("stage one (NVS) into {}", nvs.display()));
+    let st = ensure_nvs(gpu, Some(&nvs_config), &set, &nvs, opts.quiet)?;
+    let nvs_cfg: TrainConfig = config::load(Some(&nvs.join(CONFIG_FILE)), &[])?;
+    let nvs_steps = super::sweep::checkpoint_step(&nvs.join(CHECKPOINT_FILE))?;
+    stages.push(StageTime {
+        name: format!("NVS training ({nvs_steps} steps, {} x {} crops)", nvs_cfg.model.size, nvs_cfg.model.size),
+        what: st.word().into(),
+        seconds: t.elapsed().as_secs_f64(),
+    });
+    pictures.push(("NVS loss curve".into(), nvs.join("loss.png")));
+    if let Some(p) = last_preview(&nvs) {
+        pictures.push(("NVS preview sheet (input, target, background, output, |error|)".into(), p));
+    }
+
+    // 3. Stage two.
+    let pose_dir = out.join("pose");
+    let mut pset: Vec<String> = DEMO_POSE_SET.iter().map(|s| s.to_string()).collect();
+    pset.extend(opts.pose_set.iter().cloned());
+    pset.push(format!("nvs_run={}", toml_str(&nvs.display().to_string())));
+    pset.push(format!("labels={}", toml_str(DEMO_LABELS)));
+    say(&format!("stage two (pose MLP on {DEMO_LABELS}) into {}", pose_dir.display()));
+    let pose = ensure_pose(gpu, &ds, None, &pset, &pose_dir, OnChange::Retrain, opts.quiet)?;
+    let test_subjects: Vec<String> =
+        ds.info.subjects.iter().filter(|s| s.split == "test").map(|s| s.name.clone()).collect();
+    let trained = pose.stage == Stage::Trained;
+    stages.push(StageTime {
+        name: format!("pose training ({}, {} labelled images)", pose.labels, pose.labelled_images),
+        what: if trained { "trained" } else { "reused" }.into(),
+        seconds: pose.train_seconds,
+    });
+    stages.push(StageTime {
+        name: format!("pose evaluation ({})", test_subjects.join(", ")),
+        what: match pose.stage {
+            Stage::Reused => "reused",
+            _ => "evaluated",
+        }
+        .into(),
+        seconds: pose.seconds - pose.train_seconds,
+    });
+    pictures.push(("pose loss curve".into(), pose_dir.join("loss.png")));
+
+    // 4. eval-nvs.
+    let eval_path = nvs.join("eval_nvs.json");
+    let t = Instant::now();
+    let reuse = eval_path.is_file() && !older(&eval_path, &nvs.join(CHECKPOINT_FILE));
+    if !reuse {
+        say("eval-nvs");
+        let r = crate::eval::eval_nvs(gpu, &nvs, None, 10, false, opts.quiet)?;
+        crate::eval::write_json(&r, &eval_path)?;
+    }
+    let text = std::fs::read_to_string(&eval_path).map_err(|e| file_err(&eval_path, e))?;
+    let figures: NvsFigures = serde_json::from_str(&text).map_err(|e| file_err(&eval_path, e))?;
+    stages.push(StageTime {
+        name: "NVS evaluation (eval-nvs, every 10th frame)".into(),
+        what: if reuse { "reused" } else { "evaluated" }.into(),
+        seconds: t.elapsed().as_secs_f64(),
+    });
+
+    // 5. Novel views.
+    let reference = view_reference(&ds)?;
+    let views = out.join("views");
+    let t = Instant::now();
+    let args = crate::render::RenderArgs {
+        run: nvs.clone(),
+        image: reference.clone(),
+        blend: 1.0,
+        out: views.clone(),
+        ..Default::default()
+    };
+    let r = crate::render::render(gpu, &args)?;
+    stages.push(StageTime {
+        name: format!("novel views ({reference}, yaw 0..315)"),
+        what: "rendered".into(),
+        seconds: t.elapsed().as_secs_f64(),
+    });
+    pictures.push((format!("novel views of {reference} (input, background, 8 yaw angles)"), r.sheet));
+    pictures.push(("turntable".into(), r.gif));
+
+    Ok(DemoOutput {
+        out,
+        stages,
+        total_seconds: t_all.elapsed().as_secs_f64(),
+        nvs_steps,
+        pose,
+        nvs: figures,
+        test_subjects,
+        view_reference: reference,
+        pictures,
+    })
+}

@@ -1,0 +1,954 @@
+//! `geoaware sweep`: the label-budget sweep of the paper's Fig. 4a (ours and
+//! the supervised baseline at each budget) and, with `--ablations`, the rows
+//! of its Table 1.
+//!
+//! # A sweep directory (`--out DIR`)
+//! - `sweep_config.toml`: the resolved [`SweepConfig`];
+//! - `nvs/`: the NVS run, when the config names none (`nvs_run = ""`);
+//! - `ours_<slug>/`, `baseline_<slug>/`: one pose run per budget (see
+//!   [`super::train`]), each with its `eval.json` (the held-out subjects);
+//!   the slug of `S1:10%` is `S1_10pct`, of `S1,S5` `S1+S5`;
+//! - `sweep.md`, `sweep.csv`: budget, labelled frames, labelled images, ours
+//!   MPJPE / N-MPJPE / P-MPJPE, baseline MPJPE / N-MPJPE / P-MPJPE (mm);
+//! - `sweep.png`: N-MPJPE against the number of labelled images (log x), one
+//!   curve for ours and one for the baseline;
+//! - with `--ablations`: `ablation_<row>/nvs` and `ablation_<row>/pose`
+//!   (the full-model row is `ours_<slug of ablation_labels>`),
+//!   `ablations.md`, `ablations.csv`.
+//!
+//! Every stage is skipped when its outputs exist: a pose run with an
+//! `eval.json` is read back, an NVS run at its final step is reused (at an
+//! earlier step it is resumed), so an interrupted sweep continues where it
+//! stopped. A finished run whose saved config differs from the one the sweep
+//! would use now (or a pose run older than its NVS checkpoint) is an error
+//! naming the run and the keys; delete it to train it again.
+
+use std::collections::BTreeSet;
+use std::io::Read as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+
+use super::metrics::{PoseMetrics, PoseReport};
+use super::train::{eval_pose, stride_for, train_pose, PoseConfig, PoseOptions, POSE_CHECKPOINT, POSE_CONFIG};
+use crate::config;
+use crate::data::loader::Dataset;
+use crate::data::sampler::{label_subset_strided, parse_label_spec};
+use crate::gpu::Gpu;
+use crate::model::nvs::Upsampling;
+use crate::plot::{self, LinePlot, Series};
+use crate::train::{self, TrainConfig, TrainError, TrainOptions, CHECKPOINT_FILE, CONFIG_FILE};
+
+/// The evaluation file of a pose run.
+pub const EVAL_FILE: &str = "eval.json";
+
+/// The rows of the paper's Table 1, in its order (keys of `ablation_rows`).
+pub const ABLATION_ROWS: [&str; 7] =
+    ["full", "no_appearance", "no_background", "no_3d_latent", "bilinear", "no_perceptual", "mlp_1_layer"];
+
+/// A sweep's config (`configs/sweep_demo.toml`; unknown keys are errors).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SweepConfig {
+    /// An existing NVS run (`geoaware train --out RUN`); empty: train one from
+    /// `nvs_config` and `nvs_set` into `DIR/nvs`.
+    pub nvs_run: String,
+    /// The NVS config used when `nvs_run` is empty (`configs/demo.toml`).
+    pub nvs_config: String,
+    /// `--set` overrides of that NVS training, e.g. `["train.steps=600"]`.
+    pub nvs_set: Vec<String>,
+    /// Label budgets (label subset specs, see `geoaware train-pose --labels`).
+    pub budgets: Vec<String>,
+    /// A pose config file applied to every pose run (empty: the defaults).
+    pub pose_config: String,
+    /// `--set` overrides of every pose run, e.g. `["train.steps=1000"]`.
+    pub pose_set: Vec<String>,
+    /// The budget of the ablation rows (`S1`, as the paper's Table 1).
+    pub ablation_labels: String,
+    /// Which ablation rows `--ablations` trains (default: all of [`ABLATION_ROWS`]).
+    pub ablation_rows: Vec<String>,
+    /// The dataset of every run (empty: the NVS run's `data.root`).
+    pub data_root: String,
+}
+
+impl Default for SweepConfig {
+    fn default() -> Self {
+        let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
+        Self {
+            nvs_run: String::new(),
+            nvs_config: "configs/demo.toml".into(),
+            nvs_set: Vec::new(),
+            budgets: s(&["all", "S1", "S1:50%", "S1:10%", "S1:5%", "S1:1%"]),
+            pose_config: String::new(),
+            pose_set: Vec::new(),
+            ablation_labels: "S1".into(),
+            ablation_rows: s(&ABLATION_ROWS),
+            data_root: String::new(),
+        }
+    }
+}
+
+fn field(field: &str, message: String) -> TrainError {
+    TrainError::Field { field: field.into(), message }
+}
+
+pub(crate) fn file_err(path: &Path, e: impl std::fmt::Display) -> TrainError {
+    TrainError::File { path: path.display().to_string(), message: e.to_string() }
+}
+
+impl SweepConfig {
+    /// Checks the fields that need no dataset; the error names the field.
+    pub fn validate(&self) -> Result<(), TrainError> {
+        if self.budgets.is_empty() {
+            return Err(field("budgets", "is empty; list label subsets, e.g. [\"S1\", \"S1:10%\"]".into()));
+        }
+        let mut slugs = BTreeSet::new();
+        for (i, b) in self.budgets.iter().enumerate() {
+            parse_label_spec(b).map_err(|m| field(&format!("budgets[{i}]"), format!("\"{b}\": {m}")))?;
+            if !slugs.insert(budget_slug(b)) {
+                return Err(field(
+                    &format!("budgets[{i}]"),
+                    format!("\"{b}\" repeats an earlier budget (run directory {})", budget_slug(b)),
+                ));
+            }
+        }
+        parse_label_spec(&self.ablation_labels)
+            .map_err(|m| field("ablation_labels", format!("\"{}\": {m}", self.ablation_labels)))?;
+        for (i, r) in self.ablation_rows.iter().enumerate() {
+            if !ABLATION_ROWS.contains(&r.as_str()) {
+                return Err(field(
+                    &format!("ablation_rows[{i}]"),
+                    format!("unknown row \"{r}\"; the rows are {}", ABLATION_ROWS.join(", ")),
+                ));
+            }
+        }
+        if self.nvs_run.is_empty() {
+            if !Path::new(&self.nvs_config).is_file() {
+                return Err(field(
+                    "nvs_config",
+                    format!(
+                        "\"{}\" is not a file (with nvs_run empty the sweep trains an NVS run from it; run from the \
+                         repository root or give a path)",
+                        self.nvs_config
+                    ),
+                ));
+            }
+        } else {
+            let run = Path::new(&self.nvs_run);
+            for f in [CONFIG_FILE, CHECKPOINT_FILE] {
+                if !run.join(f).is_file() {
+                    return Err(field(
+                        "nvs_run",
+                        format!(
+                            "{} has no {f}: give a directory written by `geoaware train` (or nvs_run = \"\" to train \
+                             one into DIR/nvs)",
+                            run.display()
+                        ),
+                    ));
+                }
+            }
+        }
+        if !self.pose_config.is_empty() && !Path::new(&self.pose_config).is_file() {
+            return Err(field("pose_config", format!("\"{}\" is not a file", self.pose_config)));
+        }
+        if !self.data_root.is_empty() && !Path::new(&self.data_root).join("dataset.json").is_file() {
+            return Err(field("data_root", format!("{} has no dataset.json", self.data_root)));
+        }
+        Ok(())
+    }
+}
+
+/// The directory name part of a budget: `S1:10%` -> `S1_10pct`, `S1,S5` ->
+/// `S1+S5`, `all` -> `all`; other characters become `_`.
+pub fn budget_slug(spec: &str) -> String {
+    spec.trim()
+        .replace(' ', "")
+        .replace('%', "pct")
+        .chars()
+        .map(|c| match c {
+            ':' => '_',
+            ',' => '+',
+            c if c.is_ascii_alphanumeric() || c == '.' || c == '_' || c == '-' => c,
+            _ => '_',
+        })
+        .collect()
+}
+
+/// A TOML string literal (for a `key=<value>` override built from text).
+pub fn toml_str(s: &str) -> String {
+    toml::Value::String(s.to_string()).to_string()
+}
+
+/// An absolute form of `p` (canonical when it exists).
+pub(crate) fn absolute(p: &Path) -> PathBuf {
+    std::fs::canonicalize(p).unwrap_or_else(|_| std::env::current_dir().map(|d| d.join(p)).unwrap_or(p.to_path_buf()))
+}
+
+/// The step a checkpoint was written at (read from its safetensors header
+/// alone).
+pub fn checkpoint_step(path: &Path) -> Result<u64, TrainError> {
+    let bad = |m: String| file_err(path, m);
+    let mut f = std::fs::File::open(path).map_err(|e| bad(e.to_string()))?;
+    let mut len = [0u8; 8];
+    f.read_exact(&mut len).map_err(|e| bad(format!("reading the header length: {e}")))?;
+    let n = u64::from_le_bytes(len);
+    if n > crate::nn::checkpoint::safetensors::MAX_HEADER {
+        return Err(bad(format!("header length {n} is too large: not a safetensors file")));
+    }
+    let mut head = vec![0u8; n as usize];
+    f.read_exact(&mut head).map_err(|e| bad(format!("reading the header: {e}")))?;
+    let v: serde_json::Value = serde_json::from_slice(&head).map_err(|e| bad(format!("header is not JSON: {e}")))?;
+    v.get("__metadata__")
+        .and_then(|m| m.get("step"))
+        .and_then(|s| s.as_str())
+        .and_then(|s| s.parse().ok())
+        .ok_or_else(|| bad("the header's metadata has no step".into()))
+}
+
+/// The dotted keys whose values differ between two TOML trees.
+fn diff_keys(a: &toml::Table, b: &toml::Table, prefix: &str, out: &mut Vec<String>) {
+    let keys: BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+    for k in keys {
+        let name = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
+        match (a.get(k), b.get(k)) {
+            (Some(toml::Value::Table(x)), Some(toml::Value::Table(y))) => diff_keys(x, y, &name, out),
+            (x, y) if x != y => out.push(name),
+            _ => {}
+        }
+    }
+}
+
+/// The keys (dotted) in which two configs differ, `ignore`d ones left out.
+fn config_diff<T: Serialize>(saved: &T, wanted: &T, ignore: &[&str]) -> Vec<String> {
+    let table = |v: &T| match toml::Value::try_from(v) {
+        Ok(toml::Value::Table(t)) => t,
+        _ => toml::Table::new(),
+    };
+    let mut out = Vec::new();
+    diff_keys(&table(saved), &table(wanted), "", &mut out);
+    out.retain(|k| !ignore.contains(&k.as_str()));
+    out
+}
+
+/// Whether `a` was modified before `b` (false when either has no mtime).
+fn older(a: &Path, b: &Path) -> bool {
+    let m = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
+    matches!((m(a), m(b)), (Some(x), Some(y)) if x < y)
+}
+
+/// What a stage did.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stage {
+    /// Its outputs existed and were read back.
+    Reused,
+    /// A run at an earlier step was continued.
+    Resumed,
+    /// A trained pose run had no `eval.json`: evaluated only.
+    Evaluated,
+    /// Trained (and evaluated) in this call.
+    Trained,
+}
+
+impl Stage {
+    pub fn word(self) -> &'static str {
+        match self {
+            Stage::Reused => "reused",
+            Stage::Resumed => "resumed",
+            Stage::Evaluated => "evaluated",
+            Stage::Trained => "trained",
+        }
+    }
+}
+
+/// Makes sure `out` holds an NVS run trained to the `train.steps` of
+/// `config` + `overrides`: trains it when `out` has no checkpoint, resumes it
+/// when the checkpoint is at an earlier step, and leaves it alone otherwise.
+/// A run whose saved config differs (besides `train.steps`) is an error
+/// naming the keys.
+pub fn ensure_nvs(
+    gpu: &Gpu,
+    config: Option<&Path>,
+    overrides: &[String],
+    out: &Path,
+    quiet: bool,
+) -> Result<Stage, TrainError> {
+    let mut opts = TrainOptions {
+        config: config.map(Path::to_path_buf),
+        overrides: overrides.to_vec(),
+        out: out.into(),
+        resume: false,
+        quiet,
+    };
+    let want = train::resolve_config(&opts)?;
+    let ckpt = out.join(CHECKPOINT_FILE);
+    if !ckpt.exists() {
+        train::train(gpu, &opts)?;
+        return Ok(Stage::Trained);
+    }
+    let saved_path = out.join(CONFIG_FILE);
+    let saved: TrainConfig = config::load(Some(&saved_path), &[])?;
+    let diff = config_diff(&saved, &want, &["train.steps"]);
+    if !diff.is_empty() {
+        return Err(TrainError::Usage(format!(
+            "{} holds an NVS run trained with another config (keys that differ: {}); delete it to train it again, \
+             or choose another --out",
+            out.display(),
+            diff.join(", ")
+        )));
+    }
+    let step = checkpoint_step(&ckpt)?;
+    if step >= want.train.steps {
+        return Ok(Stage::Reused);
+    }
+    if !quiet {
+        eprintln!("{}: checkpoint at step {step}; resuming to step {}", out.display(), want.train.steps);
+    }
+    opts.config = None;
+    opts.resume = true;
+    opts.overrides.push(format!("train.steps={}", want.train.steps));
+    train::train(gpu, &opts)?;
+    Ok(Stage::Resumed)
+}
+
+/// What to do with a finished pose run whose config (or NVS checkpoint) changed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum OnChange {
+    /// Stop with an error naming the run and the keys (the sweep).
+    Error,
+    /// Delete its checkpoint and evaluation and train it again (the demo).
+    Retrain,
+}
+
+/// One trained and evaluated pose run.
+#[derive(Clone, Debug)]
+pub struct PoseRun {
+    pub dir: PathBuf,
+    pub labels: String,
+    pub labelled_frames: usize,
+    pub labelled_images: usize,
+    /// The metrics on the held-out subjects (the run's `eval.json`).
+    pub report: PoseReport,
+    pub stage: Stage,
+    /// Wall time of this call's training and evaluation (0 when reused).
+    pub seconds: f64,
+    /// Of which training.
+    pub train_seconds: f64,
+}
+
+/// The labelled frames and images (frames x cameras) of a pose config's label
+/// subset on `ds` (as `train-pose` draws them).
+pub fn label_counts(ds: &Dataset, cfg: &PoseConfig) -> Result<(usize, usize), TrainError> {
+    let fps_seq = ds.sequences.first().map(|s| s.fps).unwrap_or(cfg.fps);
+    let frames = label_subset_strided(ds, &cfg.labels, cfg.seed, stride_for(fps_seq, cfg.fps))
+        .map_err(|m| field("labels", m))?;
+    let images = frames.iter().map(|&(seq, _)| ds.sequences[seq].cameras.len()).sum();
+    Ok((frames.len(), images))
+}
+
+/// Makes sure `dir` holds a pose run of `config` + `overrides` and its
+/// `eval.json`: reads them back when both exist, evaluates a trained run
+/// without one, trains and evaluates otherwise. `ds`: the run's dataset (for
+/// the label counts).
+pub fn ensure_pose(
+    gpu: &Gpu,
+    ds: &Dataset,
+    config: Option<&Path>,
+    overrides: &[String],
+    dir: &Path,
+    on_change: OnChange,
+    quiet: bool,
+) -> Result<PoseRun, TrainError> {
+    let want: PoseConfig = config::load(config, overrides)?;
+    want.validate()?;
+    let (labelled_frames, labelled_images) = label_counts(ds, &want)?;
+    let ckpt = dir.join(POSE_CHECKPOINT);
+    let eval_path = dir.join(EVAL_FILE);
+    let t0 = Instant::now();
+    if ckpt.exists() {
+        let saved: PoseConfig = config::load(Some(&dir.join(POSE_CONFIG)), &[])?;
+        let diff = config_diff(&saved, &want, &[]);
+        let nvs_ckpt = Path::new(&want.nvs_run).join(CHECKPOINT_FILE);
+        let problem = if !diff.is_empty() {
+            Some(format!("was trained with another config (keys that differ: {})", diff.join(", ")))
+        } else if older(&ckpt, &nvs_ckpt) {
+            Some(format!("is older than its NVS checkpoint {}", nvs_ckpt.display()))
+        } else {
+            None
+        };
+        if let Some(p) = problem {
+            match on_change {
+                OnChange::Error => {
+                    return Err(TrainError::Usage(format!(
+                        "{} {p}; delete it to train it again, or choose another --out",
+                        dir.display()
+                    )))
+                }
+                OnChange::Retrain => {
+                    if !quiet {
+                        eprintln!("{} {p}: training it again", dir.display());
+                    }
+                    for f in [&ckpt, &eval_path] {
+                        if f.exists() {
+                            std::fs::remove_file(f).map_err(|e| file_err(f, e))?;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let mut stage = Stage::Reused;
+    if !ckpt.exists() {
+        let opts = PoseOptions {
+            config: config.map(Path::to_path_buf),
+            overrides: overrides.to_vec(),
+            out: dir.into(),
+            quiet,
+        };
+        train_pose(gpu, &opts)?;
+        stage = Stage::Trained;
+    }
+    let train_seconds = t0.elapsed().as_secs_f64();
+    let report = if stage == Stage::Reused && eval_path.exists() {
+        let text = std::fs::read_to_string(&eval_path).map_err(|e| file_err(&eval_path, e))?;
+        serde_json::from_str::<PoseReport>(&text)
+            .map_err(|e| file_err(&eval_path, format!("{e} (delete it to evaluate the run again)")))?
+    } else {
+        if stage == Stage::Reused {
+            stage = Stage::Evaluated;
+        }
+        let r = eval_pose(gpu, dir, None)?;
+        r.write_json(&eval_path).map_err(|e| file_err(&eval_path, e))?;
+        r
+    };
+    Ok(PoseRun {
+        dir: dir.into(),
+        labels: want.labels,
+        labelled_frames,
+        labelled_images,
+        report,
+        stage,
+        seconds: t0.elapsed().as_secs_f64(),
+        train_seconds,
+    })
+}
+
+/// Options of `geoaware sweep`.
+#[derive(Clone, Debug, Default)]
+pub struct SweepOptions {
+    /// The sweep config (None: the built-in defaults).
+    pub config: Option<PathBuf>,
+    /// `--set key=value` overrides of the sweep config.
+    pub overrides: Vec<String>,
+    pub out: PathBuf,
+    /// Also the rows of the paper's Table 1.
+    pub ablations: bool,
+    /// No notices on stderr.
+    pub quiet: bool,
+}
+
+/// One budget: ours and the baseline.
+#[derive(Clone, Debug)]
+pub struct SweepRow {
+    pub budget: String,
+    pub ours: PoseRun,
+    pub baseline: PoseRun,
+}
+
+/// One row of the ablation table.
+#[derive(Clone, Debug)]
+pub struct AblationRow {
+    /// One of [`ABLATION_ROWS`].
+    pub key: String,
+    /// The row's name in the table.
+    pub name: String,
+    /// The NVS run its pose MLP reads.
+    pub nvs_run: PathBuf,
+    /// The pose run and its metrics, or the error that stopped the row.
+    pub result: Result<PoseRun, String>,
+    /// The paper's (N-MPJPE, P-MPJPE) for this row (Table 1, UNet).
+    pub paper: (f64, f64),
+    /// Why the row is what it is (e.g. "equals the full model: ...").
+    pub note: String,
+}
+
+/// What a sweep wrote and measured.
+#[derive(Clone, Debug)]
+pub struct SweepOutput {
+    pub nvs_run: PathBuf,
+    pub nvs_stage: Stage,
+    pub rows: Vec<SweepRow>,
+    /// Empty without `--ablations`.
+    pub ablations: Vec<AblationRow>,
+    /// `sweep.md`'s table.
+    pub markdown: String,
+    /// `ablations.md`'s table (empty without `--ablations`).
+    pub ablation_markdown: String,
+    /// The files written (tables and plot).
+    pub files: Vec<PathBuf>,
+}
+
+impl SweepOutput {
+    /// The ablation rows that failed, as `key: error`.
+    pub fn failed(&self) -> Vec<String> {
+        self.ablations.iter().filter_map(|r| r.result.as_ref().err().map(|e| format!("{}: {e}", r.key))).collect()
+    }
+}
+
+fn write_text(path: &Path, text: &str) -> Result<(), TrainError> {
+    crate::data::format::write_atomic(path, text.as_bytes()).map_err(|e| file_err(path, e))
+}
+
+fn mm(v: f64) -> String {
+    format!("{v:.1}")
+}
+
+/// `geoaware sweep` (see the module docs).
+pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, TrainError> {
+    let mut cfg: SweepConfig = config::load(opts.config.as_deref(), &opts.overrides)?;
+    cfg.validate()?;
+    let say = |m: String| {
+        if !opts.quiet {
+            eprintln!("{m}");
+        }
+    };
+    std::fs::create_dir_all(&opts.out).map_err(|e| file_err(&opts.out, e))?;
+    let out = absolute(&opts.out);
+    if !cfg.data_root.is_empty() {
+        cfg.data_root = absolute(Path::new(&cfg.data_root)).display().to_string();
+    }
+    write_text(&out.join("sweep_config.toml"), &config::to_toml(&cfg))?;
+
+    // Stage one: the NVS run.
+    let (nvs_dir, nvs_stage) = if cfg.nvs_run.is_empty() {
+        let dir = out.join("nvs");
+        let mut set = cfg.nvs_set.clone();
+        if !cfg.data_root.is_empty() {
+            set.push(format!("data.root={}", toml_str(&cfg.data_root)));
+        }
+        say(format!("NVS run {} from {}", dir.display(), cfg.nvs_config));
+        let st = ensure_nvs(gpu, Some(Path::new(&cfg.nvs_config)), &set, &dir, opts.quiet)?;
+        (dir, st)
+    } else {
+        (absolute(Path::new(&cfg.nvs_run)), Stage::Reused)
+    };
+    let nvs_cfg: TrainConfig = config::load(Some(&nvs_dir.join(CONFIG_FILE)), &[])?;
+    let root = if cfg.data_root.is_empty() { PathBuf::from(&nvs_cfg.data.root) } else { PathBuf::from(&cfg.data_root) };
+    if !root.join("dataset.json").is_file() {
+        return Err(field(
+            "data_root",
+            format!("{} has no dataset.json (empty data_root: the NVS run's data.root)", root.display()),
+        ));
+    }
+    let ds = Dataset::open(&root)?;
+    let pose_file = (!cfg.pose_config.is_empty()).then(|| PathBuf::from(&cfg.pose_config));
+    let pose_overrides = |nvs: &Path, labels: &str, baseline: bool, extra: &[&str]| -> Vec<String> {
+        let mut v = cfg.pose_set.clone();
+        v.push(format!("nvs_run={}", toml_str(&nvs.display().to_string())));
+        v.push(format!("labels={}", toml_str(labels)));
+        if !cfg.data_root.is_empty() {
+            v.push(format!("data_root={}", toml_str(&cfg.data_root)));
+        }
+        v.push(format!("baseline={baseline}"));
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    };
+    // Every budget must exist in the dataset before anything trains.
+    for (i, b) in cfg.budgets.iter().enumerate() {
+        let pc: PoseConfig = config::load(pose_file.as_deref(), &pose_overrides(&nvs_dir, b, false, &[]))?;
+        label_counts(&ds, &pc).map_err(|e| match e {
+            TrainError::Field { message, .. } => field(&format!("budgets[{i}]"), format!("\"{b}\": {message}")),
+            e => e,
+        })?;
+    }
+
+    if opts.ablations {
+        let pc: PoseConfig =
+            config::load(pose_file.as_deref(), &pose_overrides(&nvs_dir, &cfg.ablation_labels, false, &[]))?;
+        label_counts(&ds, &pc).map_err(|e| match e {
+            TrainError::Field { message, .. } => field("ablation_labels", message),
+            e => e,
+        })?;
+    }
+    let total = 2 * cfg.budgets.len();
+    let mut rows = Vec::new();
+    for (i, b) in cfg.budgets.iter().enumerate() {
+        let slug = budget_slug(b);
+        let mut pair = Vec::new();
+        for (k, (kind, baseline)) in [("ours", false), ("baseline", true)].into_iter().enumerate() {
+            let dir = out.join(format!("{kind}_{slug}"));
+            let r = ensure_pose(
+                gpu,
+                &ds,
+                pose_file.as_deref(),
+                &pose_overrides(&nvs_dir, b, baseline, &[]),
+                &dir,
+                OnChange::Error,
+                opts.quiet,
+            )?;
+            say(format!(
+                "[{}/{total}] {kind} {b}: {} ({} labelled images) in {:.1} s: MPJPE {:.1}, N-MPJPE {:.1}, P-MPJPE {:.1} mm",
+                2 * i + k + 1,
+                r.stage.word(),
+                r.labelled_images,
+                r.seconds,
+                r.report.overall.mpjpe,
+                r.report.overall.n_mpjpe,
+                r.report.overall.p_mpjpe
+            ));
+            pair.push(r);
+        }
+        let baseline = pair.pop().expect("two runs");
+        let ours = pair.pop().expect("two runs");
+        rows.push(SweepRow { budget: b.clone(), ours, baseline });
+    }
+    let mut files = Vec::new();
+    let markdown = sweep_markdown(&rows);
+    let md = format!(
+        "# Label-budget sweep\n\nNVS run: `{}`; dataset: `{}`; test frames: {} (every camera of the held-out \
+         subjects' frames at the pose config's fps); mm.\n\n{markdown}\n![N-MPJPE against labelled images](sweep.png)\n",
+        nvs_dir.display(),
+        root.display(),
+        rows.first().map(|r| r.ours.report.overall.frames).unwrap_or(0)
+    );
+    write_text(&out.join("sweep.md"), &md)?;
+    write_text(&out.join("sweep.csv"), &sweep_csv(&rows))?;
+    let png = out.join("sweep.png");
+    plot::save_png(&sweep_plot(&rows).render(900, 560), &png)?;
+    files.extend([out.join("sweep.md"), out.join("sweep.csv"), png]);
+
+    let mut ablations = Vec::new();
+    let mut ablation_markdown = String::new();
+    if opts.ablations {
+        let ctx = AblationCtx {
+            gpu,
+            ds: &ds,
+            out: &out,
+            nvs_dir: &nvs_dir,
+            nvs_cfg: &nvs_cfg,
+            data_root: &cfg.data_root,
+            pose_file: pose_file.as_deref(),
+            quiet: opts.quiet,
+        };
+        let full_overrides = pose_overrides(&nvs_dir, &cfg.ablation_labels, false, &[]);
+        let full = ensure_pose(
+            gpu,
+            &ds,
+            pose_file.as_deref(),
+            &full_overrides,
+            &out.join(format!("ours_{}", budget_slug(&cfg.ablation_labels))),
+            OnChange::Error,
+            opts.quiet,
+        );
+        let full = full.map_err(|e| e.to_string());
+        for key in ABLATION_ROWS.iter().filter(|k| cfg.ablation_rows.iter().any(|r| r == *k)) {
+            let row = ctx
+                .row(key, &full, |nvs: &Path, extra: &[&str]| pose_overrides(nvs, &cfg.ablation_labels, false, extra));
+            match &row.result {
+                Ok(r) => say(format!(
+                    "ablation {}: {} in {:.1} s: N-MPJPE {:.1}, P-MPJPE {:.1} mm{}",
+                    row.name,
+                    r.stage.word(),
+                    r.seconds,
+                    r.report.overall.n_mpjpe,
+                    r.report.overall.p_mpjpe,
+                    if row.note.is_empty() { String::new() } else { format!(" ({})", row.note) }
+                )),
+                Err(e) => say(format!("ablation {}: FAILED: {e}", row.name)),
+            }
+            ablations.push(row);
+        }
+        ablation_markdown = ablation_table(&ablations);
+        let md = format!(
+            "# Ablations (paper Table 1)\n\nLabels: `{}`; NVS runs trained with the base run's config (`{}`) and one \
+             switch each; mm. Paper: UNet, no rotation augmentation.\n\n{ablation_markdown}",
+            cfg.ablation_labels,
+            nvs_dir.join(CONFIG_FILE).display()
+        );
+        write_text(&out.join("ablations.md"), &md)?;
+        write_text(&out.join("ablations.csv"), &ablation_csv(&ablations))?;
+        files.extend([out.join("ablations.md"), out.join("ablations.csv")]);
+    }
+    Ok(SweepOutput { nvs_run: nvs_dir, nvs_stage, rows, ablations, markdown, ablation_markdown, files })
+}
+
+/// The sweep's Markdown table.
+pub fn sweep_markdown(rows: &[SweepRow]) -> String {
+    let mut t = String::from(
+        "| budget | labelled frames | labelled images | ours MPJPE | ours N-MPJPE | ours P-MPJPE | baseline MPJPE | \
+         baseline N-MPJPE | baseline P-MPJPE |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+    );
+    for r in rows {
+        let (o, b) = (&r.ours.report.overall, &r.baseline.report.overall);
+        t += &format!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            r.budget,
+            r.ours.labelled_frames,
+            r.ours.labelled_images,
+            mm(o.mpjpe),
+            mm(o.n_mpjpe),
+            mm(o.p_mpjpe),
+            mm(b.mpjpe),
+            mm(b.n_mpjpe),
+            mm(b.p_mpjpe)
+        );
+    }
+    let better = rows.iter().filter(|r| r.ours.report.overall.n_mpjpe < r.baseline.report.overall.n_mpjpe).count();
+    t += &format!("\nOurs has the lower N-MPJPE at {better} of {} budgets.\n", rows.len());
+    t
+}
+
+/// The sweep's CSV (header + one line per budget, mm with 3 decimals).
+pub fn sweep_csv(rows: &[SweepRow]) -> String {
+    let mut t = String::from(
+        "budget,labelled_frames,labelled_images,ours_mpjpe,ours_n_mpjpe,ours_p_mpjpe,baseline_mpjpe,baseline_n_mpjpe,\
+         baseline_p_mpjpe\n",
+    );
+    for r in rows {
+        let (o, b) = (&r.ours.report.overall, &r.baseline.report.overall);
+        t += &format!(
+            "{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}\n",
+            csv_field(&r.budget),
+            r.ours.labelled_frames,
+            r.ours.labelled_images,
+            o.mpjpe,
+            o.n_mpjpe,
+            o.p_mpjpe,
+            b.mpjpe,
+            b.n_mpjpe,
+            b.p_mpjpe
+        );
+    }
+    t
+}
+
+/// Quotes a CSV field when it holds a comma, a quote or a line break.
+fn csv_field(s: &str) -> String {
+    if s.contains([',', '"', '\n']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
+}
+
+/// N-MPJPE against the number of labelled images, log x (the paper's Fig. 4a).
+pub fn sweep_plot(rows: &[SweepRow]) -> LinePlot {
+    let pal = plot::default_palette();
+    let series = |name: &str, color, f: fn(&SweepRow) -> &PoseRun| {
+        let mut points: Vec<(f64, f64)> =
+            rows.iter().map(|r| (f(r).labelled_images as f64, f(r).report.overall.n_mpjpe)).collect();
+        points.sort_by(|a, b| a.0.total_cmp(&b.0));
+        Series { name: name.into(), points, color, markers: true }
+    };
+    LinePlot {
+        title: "N-MPJPE against labelled images (cf. paper Fig. 4a)".into(),
+        x_label: "labelled images (log scale)".into(),
+        y_label: "N-MPJPE (mm)".into(),
+        log_x: true,
+        log_y: false,
+        series: vec![series("ours", pal[0], |r| &r.ours), series("baseline", pal[1], |r| &r.baseline)],
+    }
+}
+
+/// What the ablation rows share.
+struct AblationCtx<'a> {
+    gpu: &'a Gpu,
+    ds: &'a Dataset,
+    out: &'a Path,
+    nvs_dir: &'a Path,
+    nvs_cfg: &'a TrainConfig,
+    data_root: &'a str,
+    pose_file: Option<&'a Path>,
+    quiet: bool,
+}
+
+/// The paper's Table 1 (UNet): (N-MPJPE, P-MPJPE) per row key.
+fn paper_row(key: &str) -> (f64, f64) {
+    match key {
+        "full" => (145.6, 112.2),
+        "no_appearance" => (159.0, 117.1),
+        "no_background" => (159.6, 124.6),
+        "no_3d_latent" => (191.7, 139.0),
+        "bilinear" => (149.2, 114.1),
+        "no_perceptual" => (154.1, 118.7),
+        "mlp_1_layer" => (157.4, 121.9),
+        _ => (f64::NAN, f64::NAN),
+    }
+}
+
+impl AblationCtx<'_> {
+    /// One row: its NVS run (trained with one switch) and pose run, or the
+    /// full model's numbers where the switch changes nothing.
+    fn row(
+        &self,
+        key: &str,
+        full: &Result<PoseRun, String>,
+        pose_overrides: impl Fn(&Path, &[&str]) -> Vec<String>,
+    ) -> AblationRow {
+        let base = self.nvs_cfg;
+        let mut row = AblationRow {
+            key: key.into(),
+            name: String::new(),
+            nvs_run: self.nvs_dir.into(),
+            result: Err(String::new()),
+            paper: paper_row(key),
+            note: String::new(),
+        };
+        let (name, nvs_switch): (&str, Option<String>) = match key {
+            "full" => ("full model", None),
+            "no_appearance" => ("no appearance space", Some("model.appearance=0".into())),
+            "no_background" => ("no background handling", Some("model.background=\"none\"".into())),
+            "no_3d_latent" => ("no 3D latent", Some("model.no_3d_latent=true".into())),
+            "bilinear" if base.model.upsampling == Upsampling::Bilinear => {
+                row.note = "the base already upsamples bilinearly (the authors' code), so this row trains the \
+                            paper text's decoder instead (bilinear, then transposed convolutions): the paper's \
+                            full model; compare it with our full row reversed"
+                    .into();
+                row.paper = paper_row("full");
+                (
+                    "transposed upsampling (paper's decoder)",
+                    Some("model.upsampling=\"bilinear_then_transposed\"".into()),
+                )
+            }
+            "bilinear" => ("bilinear upsampling only", Some("model.upsampling=\"bilinear\"".into())),
+            "no_perceptual" => ("no perceptual loss", Some("loss.perceptual_weight=0".into())),
+            "mlp_1_layer" => ("F with 1 hidden layer", None),
+            _ => ("?", None),
+        };
+        row.name = name.into();
+        if key == "no_perceptual" && base.loss.perceptual_file().is_none() {
+            row.note = "equals the full model: the base has no perceptual term (loss.resnet_weights is empty or \
+                        loss.perceptual_weight is 0)"
+                .into();
+            row.result = full.clone();
+            return row;
+        }
+        let result = match (key, nvs_switch) {
+            ("full", _) => full.clone(),
+            ("mlp_1_layer", _) => {
+                let dir = self.out.join("ablation_mlp_1_layer").join("pose");
+                ensure_pose(
+                    self.gpu,
+                    self.ds,
+                    self.pose_file,
+                    &pose_overrides(self.nvs_dir, &["mlp.layers=1"]),
+                    &dir,
+                    OnChange::Error,
+                    self.quiet,
+                )
+                .map_err(|e| e.to_string())
+            }
+            (_, Some(switch)) => match self.nvs_row(key, &switch, &mut row, &pose_overrides) {
+                Ok(Some(r)) => Ok(r),
+                Ok(None) => full.clone(),
+                Err(e) => Err(e),
+            },
+            _ => Err(format!("unknown ablation row '{key}'")),
+        };
+        row.result = result;
+        row
+    }
+
+    /// The row of an NVS switch: its own NVS run and pose run, or `None` when
+    /// the base config already has the switch (the row is the full model's).
+    fn nvs_row(
+        &self,
+        key: &str,
+        switch: &str,
+        row: &mut AblationRow,
+        pose_overrides: &impl Fn(&Path, &[&str]) -> Vec<String>,
+    ) -> Result<Option<PoseRun>, String> {
+        let base_file = self.nvs_dir.join(CONFIG_FILE);
+        let mut set = Vec::new();
+        if !self.data_root.is_empty() {
+            set.push(format!("data.root={}", toml_str(self.data_root)));
+        }
+        let base: TrainConfig = config::load(Some(&base_file), &set).map_err(|e| e.to_string())?;
+        set.push(switch.to_string());
+        // A switch the base already has: the row is the full model's.
+        if let Ok(ablated) = config::load::<TrainConfig>(Some(&base_file), &set) {
+            if ablated == base {
+                row.note = format!("equals the full model: the base config already has {switch}");
+                return Ok(None);
+            }
+        }
+        let dir = self.out.join(format!("ablation_{key}"));
+        let nvs = dir.join("nvs");
+        if !self.quiet {
+            eprintln!("ablation {key}: NVS run {} ({switch})", nvs.display());
+        }
+        ensure_nvs(self.gpu, Some(&base_file), &set, &nvs, self.quiet).map_err(|e| e.to_string())?;
+        row.nvs_run = nvs.clone();
+        ensure_pose(
+            self.gpu,
+            self.ds,
+            self.pose_file,
+            &pose_overrides(&nvs, &[]),
+            &dir.join("pose"),
+            OnChange::Error,
+            self.quiet,
+        )
+        .map(Some)
+        .map_err(|e| e.to_string())
+    }
+}
+
+fn metrics_of(r: &AblationRow) -> Option<PoseMetrics> {
+    r.result.as_ref().ok().map(|p| p.report.overall)
+}
+
+/// The ablation Markdown table: N-MPJPE, P-MPJPE, MPJPE, the difference in
+/// N-MPJPE to the full row, the paper's numbers and a note.
+pub fn ablation_table(rows: &[AblationRow]) -> String {
+    let full = rows.iter().find(|r| r.key == "full").and_then(metrics_of);
+    let mut t = String::from(
+        "| row | N-MPJPE | P-MPJPE | MPJPE | N-MPJPE - full | paper N-MPJPE | paper P-MPJPE | note |\n\
+         |---|---:|---:|---:|---:|---:|---:|---|\n",
+    );
+    for r in rows {
+        let (n, p, m, d) = match metrics_of(r) {
+            Some(x) => (
+                mm(x.n_mpjpe),
+                mm(x.p_mpjpe),
+                mm(x.mpjpe),
+                full.map(|f| format!("{:+.1}", x.n_mpjpe - f.n_mpjpe)).unwrap_or_default(),
+            ),
+            None => ("failed".into(), String::new(), String::new(), String::new()),
+        };
+        let note = match &r.result {
+            Err(e) => format!("failed: {}", e.replace('|', "/").replace('\n', " ")),
+            Ok(_) => r.note.clone(),
+        };
+        t += &format!("| {} | {n} | {p} | {m} | {d} | {} | {} | {note} |\n", r.name, mm(r.paper.0), mm(r.paper.1));
+    }
+    t
+}
+
+/// The ablation CSV (header + one line per row; empty numbers for a failed row).
+pub fn ablation_csv(rows: &[AblationRow]) -> String {
+    let mut t = String::from("row,name,mpjpe,n_mpjpe,p_mpjpe,paper_n_mpjpe,paper_p_mpjpe,nvs_run,pose_run,note\n");
+    for r in rows {
+        let (nums, pose_run) = match &r.result {
+            Ok(p) => {
+                let m = p.report.overall;
+                (format!("{:.3},{:.3},{:.3}", m.mpjpe, m.n_mpjpe, m.p_mpjpe), p.dir.display().to_string())
+            }
+            Err(_) => (",,".into(), String::new()),
+        };
+        let note = match &r.result {
+            Err(e) => format!("failed: {e}"),
+            Ok(_) => r.note.clone(),
+        };
+        t += &format!(
+            "{},{},{nums},{:.1},{:.1},{},{},{}\n",
+            r.key,
+            csv_field(&r.name),
+            r.paper.0,
+            r.paper.1,
+            csv_field(&r.nvs_run.display().to_string()),
+            csv_field(&pose_run),
+            csv_field(&note)
+        );
+    }
+    t
+}
