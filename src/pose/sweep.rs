@@ -800,9 +800,10 @@ impl AblationCtx<'_> {
             "no_background" => ("no background handling", Some("model.background=\"none\"".into())),
             "no_3d_latent" => ("no 3D latent", Some("model.no_3d_latent=true".into())),
             "bilinear" if base.model.upsampling == Upsampling::Bilinear => {
-                row.note = "the base already upsamples bilinearly (the authors' code), so this row trains the \
-                            paper text's decoder instead (bilinear, then transposed convolutions): the paper's \
-                            full model; compare it with our full row reversed"
+                row.note = "the base already upsamples bilinearly (the authors' code), so the full row is the \
+                            paper's bilinear ablation and this row trains the paper text's decoder (bilinear, then \
+                            transposed convolutions), the paper's full model: read its difference with the sign \
+                            reversed"
                     .into();
                 row.paper = paper_row("full");
                 (
