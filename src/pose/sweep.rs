@@ -47,6 +47,11 @@ pub const EVAL_FILE: &str = "eval.json";
 pub const ABLATION_ROWS: [&str; 7] =
     ["full", "no_appearance", "no_background", "no_3d_latent", "bilinear", "no_perceptual", "mlp_1_layer"];
 
+/// The default `nvs_config`; when no such file exists (the binary run
+/// elsewhere than the repository root) the demo config built into the binary
+/// ([`super::demo::DEMO_NVS_CONFIG`]) is used, copied to `DIR/demo.toml`.
+pub const DEFAULT_NVS_CONFIG: &str = "configs/demo.toml";
+
 /// A sweep's config (`configs/sweep_demo.toml`; unknown keys are errors).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -77,7 +82,7 @@ impl Default for SweepConfig {
         let s = |v: &[&str]| v.iter().map(|x| x.to_string()).collect::<Vec<_>>();
         Self {
             nvs_run: String::new(),
-            nvs_config: "configs/demo.toml".into(),
+            nvs_config: DEFAULT_NVS_CONFIG.into(),
             nvs_set: Vec::new(),
             budgets: s(&["all", "S1", "S1:50%", "S1:10%", "S1:5%", "S1:1%"]),
             pose_config: String::new(),
@@ -124,7 +129,7 @@ impl SweepConfig {
             }
         }
         if self.nvs_run.is_empty() {
-            if !Path::new(&self.nvs_config).is_file() {
+            if !Path::new(&self.nvs_config).is_file() && self.nvs_config != DEFAULT_NVS_CONFIG {
                 return Err(field(
                     "nvs_config",
                     format!(
@@ -526,8 +531,15 @@ pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, TrainErr
         if !cfg.data_root.is_empty() {
             set.push(format!("data.root={}", toml_str(&cfg.data_root)));
         }
-        say(format!("NVS run {} from {}", dir.display(), cfg.nvs_config));
-        let st = ensure_nvs(gpu, Some(Path::new(&cfg.nvs_config)), &set, &dir, opts.quiet)?;
+        let mut file = PathBuf::from(&cfg.nvs_config);
+        if !file.is_file() {
+            // The default config, absent here: the copy built into the binary.
+            file = out.join("demo.toml");
+            crate::data::format::write_atomic(&file, super::demo::DEMO_NVS_CONFIG.as_bytes())
+                .map_err(|e| file_err(&file, e))?;
+        }
+        say(format!("NVS run {} from {}", dir.display(), file.display()));
+        let st = ensure_nvs(gpu, Some(&file), &set, &dir, opts.quiet)?;
         (dir, st)
     } else {
         (absolute(Path::new(&cfg.nvs_run)), Stage::Reused)
