@@ -123,6 +123,11 @@ enum Cmd {
         /// The PLY file to write.
         #[arg(long)]
         out: std::path::PathBuf,
+        /// Also predict the pose with this pose run (trained on --run) and
+        /// write OUT with the extension .png: the crop, the latent points and
+        /// the predicted skeleton side by side.
+        #[arg(long)]
+        pose: Option<std::path::PathBuf>,
     },
     /// Stage two: train the pose MLP on a run's frozen encoder from a label
     /// subset (or, with --baseline, the same encoder + MLP end to end on the
@@ -362,10 +367,15 @@ turntable: {}",
                 r.gif.display()
             );
         }
-        Cmd::Latent { run, image, data, out } => {
+        Cmd::Latent { run, image, data, out, pose } => {
             let gpu = Gpu::new(&req)?;
             let pts = geoaware::render::latent(&gpu, &run, &image, data.as_deref(), &out)?;
             println!("wrote {} points to {}", pts.len(), out.display());
+            if let Some(p) = pose {
+                let png = out.with_extension("png");
+                geoaware::render::latent_with_pose(&gpu, &run, &image, data.as_deref(), &p, &png)?;
+                println!("wrote the points beside the predicted pose to {}", png.display());
+            }
         }
         Cmd::TrainPose { nvs, labels, out, config, mut set, baseline } => {
             let gpu = Gpu::new(&req)?;

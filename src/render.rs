@@ -407,17 +407,8 @@ pub fn render(gpu: &Gpu, a: &RenderArgs) -> Result<RenderOutput, TrainError> {
     Ok(RenderOutput { views, sheet, gif, images })
 }
 
-/// `geoaware latent`: the crop's geometry latent (N points, the crop
-/// camera's frame) as an ASCII PLY file, points coloured by index.
-pub fn latent(
-    gpu: &Gpu,
-    run: &Path,
-    image: &str,
-    data: Option<&Path>,
-    out: &Path,
-) -> Result<Vec<[f32; 3]>, TrainError> {
-    let mut ctx = RenderCtx::open(gpu, run, data)?;
-    let crop = ctx.crop(image)?;
+/// The geometry latent of `crop` (N points `[x, y, z]`, the crop camera's frame).
+pub fn latent_points(gpu: &Gpu, ctx: &RenderCtx, crop: &Crop) -> Result<Vec<[f32; 3]>, TrainError> {
     let eval = NvsEval::new(gpu, &ctx.cfg.model, &ctx.params, 1)?;
     let bg = crop.background.clone().unwrap_or_else(|| vec![0.0; crop.image.len()]);
     let hb = HostBatch {
@@ -429,7 +420,21 @@ pub fn latent(
     };
     eval.run(gpu, &hb)?;
     let p = gpu.read(&eval.points)?;
-    let pts: Vec<[f32; 3]> = p.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
+    Ok(p.chunks(3).map(|c| [c[0], c[1], c[2]]).collect())
+}
+
+/// `geoaware latent`: the crop's geometry latent (N points, the crop
+/// camera's frame) as an ASCII PLY file, points coloured by index.
+pub fn latent(
+    gpu: &Gpu,
+    run: &Path,
+    image: &str,
+    data: Option<&Path>,
+    out: &Path,
+) -> Result<Vec<[f32; 3]>, TrainError> {
+    let mut ctx = RenderCtx::open(gpu, run, data)?;
+    let crop = ctx.crop(image)?;
+    let pts = latent_points(gpu, &ctx, &crop)?;
     let mut text = format!(
         "ply\nformat ascii 1.0\ncomment geoaware latent of {image} (run {}, step {})\nelement vertex {}\n\
          property float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n",
@@ -446,4 +451,92 @@ pub fn latent(
     crate::data::format::write_atomic(out, text.as_bytes())
         .map_err(|e| TrainError::File { path: out.display().to_string(), message: e.to_string() })?;
     Ok(pts)
+}
+
+/// Draws a line of `color` from `a` to `b` (pixels), clipped to the image.
+fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), color: [u8; 3]) {
+    let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
+    for k in 0..=n {
+        let t = k as f64 / n as f64;
+        dot(img, (a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1)), 1, color);
+    }
+}
+
+/// A filled square of half-size `r` at `p`, clipped.
+fn dot(img: &mut RgbImage, p: (f64, f64), r: i64, color: [u8; 3]) {
+    let (x, y) = (p.0.round() as i64, p.1.round() as i64);
+    for yy in y - r..=y + r {
+        for xx in x - r..=x + r {
+            if xx >= 0 && yy >= 0 && (xx as u32) < img.width() && (yy as u32) < img.height() {
+                img.put_pixel(xx as u32, yy as u32, Rgb(color));
+            }
+        }
+    }
+}
+
+/// Maps (x, y) points into a `side` x `side` panel at `x0` (equal scale on
+/// both axes, 10 % margin; camera y points down as in the image).
+fn panel_map(pts: &[(f64, f64)], x0: f64, top: f64, side: f64) -> impl Fn((f64, f64)) -> (f64, f64) {
+    let (mut lo, mut hi) = ((f64::MAX, f64::MAX), (f64::MIN, f64::MIN));
+    for p in pts.iter().filter(|p| p.0.is_finite() && p.1.is_finite()) {
+        lo = (lo.0.min(p.0), lo.1.min(p.1));
+        hi = (hi.0.max(p.0), hi.1.max(p.1));
+    }
+    let span = (hi.0 - lo.0).max(hi.1 - lo.1).max(1e-9);
+    let (cx, cy) = ((lo.0 + hi.0) / 2.0, (lo.1 + hi.1) / 2.0);
+    let s = 0.8 * side / span;
+    move |p: (f64, f64)| (x0 + side / 2.0 + s * (p.0 - cx), top + side / 2.0 + s * (p.1 - cy))
+}
+
+/// `geoaware latent --pose`: a PNG with the crop, its latent points (x, y
+/// of the crop camera's frame, coloured by index as in the PLY) and the pose
+/// predicted by `pose_run` (joints and bones, x / y in the crop camera's
+/// frame), side by side; returns the predicted pose (mm).
+pub fn latent_with_pose(
+    gpu: &Gpu,
+    run: &Path,
+    image: &str,
+    data: Option<&Path>,
+    pose_run: &Path,
+    out_png: &Path,
+) -> Result<[[f64; 3]; 17], TrainError> {
+    let pred = crate::pose::train::PosePredictor::open(gpu, pose_run)?;
+    if pred.cfg.nvs_run.is_empty() || Path::new(&pred.cfg.nvs_run).canonicalize().ok() != run.canonicalize().ok() {
+        return Err(TrainError::Usage(format!(
+            "--pose {} was trained on the NVS run '{}', not on --run {}",
+            pose_run.display(),
+            pred.cfg.nvs_run,
+            run.display()
+        )));
+    }
+    let mut ctx = RenderCtx::open(gpu, run, data)?;
+    let crop = ctx.crop(image)?;
+    let pts = latent_points(gpu, &ctx, &crop)?;
+    let pose = pred.predict(gpu, &crop.image)?.remove(0);
+    let side = 256u32;
+    let mut img = RgbImage::from_pixel(3 * side, side + 20, Rgb([255, 255, 255]));
+    let s = ctx.cfg.model.size;
+    let t = image::imageops::resize(&tile(&crop.image, s)?, side, side, image::imageops::FilterType::Nearest);
+    image::imageops::overlay(&mut img, &t, 0, 20);
+    let p2: Vec<(f64, f64)> = pts.iter().map(|p| (p[0] as f64, p[1] as f64)).collect();
+    let map = panel_map(&p2, side as f64, 20.0, side as f64);
+    let n = pts.len().max(1);
+    for (i, p) in p2.iter().enumerate() {
+        let u = i as f64 / n as f64;
+        let c = [(255.0 * u) as u8, (255.0 * (1.0 - (2.0 * u - 1.0).abs())) as u8, (255.0 * (1.0 - u)) as u8];
+        dot(&mut img, map(*p), 2, c);
+    }
+    let j2: Vec<(f64, f64)> = pose.iter().map(|j| (j[0], j[1])).collect();
+    let map = panel_map(&j2, 2.0 * side as f64, 20.0, side as f64);
+    for b in crate::data::format::BONES {
+        line(&mut img, map(j2[b[0]]), map(j2[b[1]]), [40, 90, 200]);
+    }
+    for j in &j2 {
+        dot(&mut img, map(*j), 3, [200, 40, 40]);
+    }
+    for (k, label) in ["input", "latent points (x, y)", "predicted pose (x, y, mm)"].iter().enumerate() {
+        plot::draw_text(&mut img, 4 + (k as u32 * side) as i32, 4, label, [0, 0, 0], 1);
+    }
+    plot::save_png(&img, out_png)?;
+    Ok(pose)
 }

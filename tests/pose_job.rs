@@ -103,6 +103,25 @@ fn ours_trains_evaluates_and_predicts() {
     assert!(self_eval.overall.mpjpe < 1e-9);
     let e = pose::predict_files(gpu, &run, &refs, &run.join("p.txt")).unwrap_err().to_string();
     assert!(e.contains(".json or .npy"), "{e}");
+
+    // latent --pose: the crop, its latent points and the predicted skeleton side by side.
+    let png = run.join("latent.png");
+    let p = geoaware::render::latent_with_pose(gpu, nvs, "S9/walk/c0/3", None, &run, &png).unwrap();
+    let img = image::open(&png).unwrap().to_rgb8();
+    assert_eq!((img.width(), img.height()), (768, 276));
+    for panel in 1..3u32 {
+        let ink = (panel * 256..(panel + 1) * 256)
+            .flat_map(|x| (20..276).map(move |y| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0 != [255, 255, 255])
+            .count();
+        assert!(ink > 50, "panel {panel} is empty");
+    }
+    let want = &v["poses"][0];
+    assert!((p[4][2] - want[4][2].as_f64().unwrap()).abs() < 1e-3, "the same pose as predict");
+    let other = nvs.parent().unwrap().join("nvs_copy");
+    let _ = std::fs::create_dir_all(&other);
+    let e = geoaware::render::latent_with_pose(gpu, &other, "S9/walk/c0/3", None, &run, &png).unwrap_err();
+    assert!(e.to_string().contains("was trained on the NVS run"), "{e}");
 }
 
 #[test]
