@@ -178,7 +178,8 @@ pub struct NvsStep {
 
 impl NvsStep {
     /// Declares and initialises the network (weights seeded by `seed`) and
-    /// plans the whole step for `batch` samples.
+    /// plans the whole step for `batch` samples; the perceptual term (when a
+    /// net is given) uses `loss_cfg.perceptual` and `loss_cfg.perceptual_weight`.
     pub fn new(
         gpu: &Gpu,
         cfg: &NvsConfig,
@@ -188,6 +189,12 @@ impl NvsStep {
         lr: f32,
         seed: u64,
     ) -> Result<Self, StepError> {
+        // The loss config decides the perceptual kind and weight, whatever the net was loaded with.
+        let mut perceptual = perceptual;
+        if let Some(p) = perceptual.as_mut() {
+            p.kind = kind_of(loss_cfg.perceptual);
+            p.weight = loss_cfg.perceptual_weight;
+        }
         let mut ps = ParamSet::new();
         let mut model = NvsModel::new(&mut ps, cfg, gpu.limits.max_storage_buffer_binding_size)?;
         let params = Params::allocate(gpu, ps, seed)?;
