@@ -16,13 +16,13 @@ use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::config;
 use crate::data::crop::{Aug, MEAN, STD};
 use crate::data::loader::{Dataset, Loader};
 use crate::data::sampler::{Item, Sample};
-use crate::geom::{best_rotation, mat_mul, rotation_angle_deg, transpose, M3, V3};
+use crate::geom::{best_rotation, m3_at, mat_mul, rotation_angle_deg, transpose, M3, V3};
 use crate::gpu::Gpu;
 use crate::model::nvs::NvsModel;
 use crate::nn::checkpoint;
@@ -120,7 +120,7 @@ pub fn denormalise(x: &[f32]) -> Vec<f64> {
 }
 
 /// The figures of `eval-nvs` (JSON keys as the field names).
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct NvsReport {
     pub run: String,
     pub dataset: String,
@@ -148,7 +148,7 @@ pub struct NvsReport {
 }
 
 /// PSNR / SSIM of the pairs whose camera angle lies in `[lo_deg, hi_deg)`.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct AngleBin {
     pub lo_deg: f64,
     pub hi_deg: f64,
@@ -200,8 +200,7 @@ impl NvsReport {
 /// Writes the report as pretty JSON, atomically.
 pub fn write_json(r: &NvsReport, path: &Path) -> Result<(), TrainError> {
     let text = serde_json::to_string_pretty(r).map_err(|e| TrainError::Usage(e.to_string()))?;
-    crate::data::format::write_atomic(path, text.as_bytes())
-        .map_err(|e| TrainError::File { path: path.display().to_string(), message: e.to_string() })
+    crate::data::format::write_atomic(path, text.as_bytes()).map_err(|e| crate::train::file_err(path, e))
 }
 
 /// Loads a run's config and checkpoint: (config, parameters, step).
@@ -269,10 +268,7 @@ pub fn eval_nvs(
     let size = cfg.model.size;
     let loader = Loader::new(ds.clone(), cfg.crop.crop_config(size))?;
     let stride = stride.max(1);
-    let seqs_of = |split: &str| -> Vec<usize> {
-        ds.sequences.iter().enumerate().filter(|(_, s)| s.split == split).map(|(i, _)| i).collect()
-    };
-    let test = seqs_of("test");
+    let test = ds.split_sequences("test");
     if test.is_empty() {
         return Err(TrainError::Usage(format!(
             "{}: dataset.json marks no subject as split \"test\"; eval-nvs needs held-out subjects",
@@ -283,7 +279,7 @@ pub fn eval_nvs(
     // Mean training crop per camera name.
     let n = 3 * size * size;
     let mut means: BTreeMap<String, (Vec<f64>, usize)> = BTreeMap::new();
-    for &seq in &seqs_of("train") {
+    for &seq in &ds.split_sequences("train") {
         let s = &ds.sequences[seq];
         for frame in (0..s.frames).step_by(stride) {
             let samples: Vec<Sample> = (0..s.cameras.len()).map(|c| mk(seq, c, frame)).collect();
@@ -345,7 +341,7 @@ pub fn eval_nvs(
             let target = denormalise(&hb.targets[r.clone()]);
             let out = denormalise(&y[r.clone()]);
             model.add(&out, &target, size);
-            let rij: M3 = [0, 1, 2].map(|a| [0, 1, 2].map(|c| hb.rotations[9 * k + 3 * a + c] as f64));
+            let rij: M3 = m3_at(&hb.rotations, k);
             let bin = ((rotation_angle_deg(&rij) / ANGLE_BIN_DEG) as usize).min(bins.len() - 1);
             bins[bin].add(&out, &target, size);
             let key = (inp.item.seq, inp.item.frame, inp.item.cam);
@@ -354,7 +350,7 @@ pub fn eval_nvs(
                     .chunks(3)
                     .map(|c| [c[0] as f64, c[1] as f64, c[2] as f64])
                     .collect();
-                let ri: M3 = [0, 1, 2].map(|a| [0, 1, 2].map(|c| b.rotations[9 * (2 * k) + 3 * a + c] as f64));
+                let ri: M3 = m3_at(&b.rotations, 2 * k);
                 (p, ri)
             });
             base_in.add(&denormalise(&hb.images[r]), &target, size);

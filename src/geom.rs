@@ -68,6 +68,11 @@ pub fn transpose(a: &M3) -> M3 {
     }
     r
 }
+/// The `k`-th row-major 3x3 matrix of a flat f32 array (`[.., 3, 3]` tensors).
+pub fn m3_at(flat: &[f32], k: usize) -> M3 {
+    let r = &flat[9 * k..9 * k + 9];
+    [0, 1, 2].map(|i| [0, 1, 2].map(|j| r[3 * i + j] as f64))
+}
 pub const IDENTITY: M3 = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
 
 /// Rotation by `angle` radians about the unit `axis` (right-handed).

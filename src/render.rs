@@ -23,7 +23,7 @@ use crate::geom::{mat_mul, mat_vec, rot_axis, M3};
 use crate::gpu::Gpu;
 use crate::nn::Params;
 use crate::plot;
-use crate::train::{HostBatch, NvsEval, TrainConfig, TrainError};
+use crate::train::{file_err, HostBatch, NvsEval, TrainConfig, TrainError};
 
 /// Parses an angle list in degrees: `0,90,180`, a range `start:stop:step`
 /// (stop excluded, e.g. `0:360:45`), or a mix (`0,10:40:10`).
@@ -86,11 +86,13 @@ fn normalise(img: &RgbImage) -> Vec<f32> {
 /// A PNG (any size) centre-cropped to a square and resized to `s x s`.
 pub fn load_png_square(path: &Path, s: usize) -> Result<RgbImage, TrainError> {
     let img = image::open(path)
-        .map_err(|e| TrainError::File {
-            path: path.display().to_string(),
-            message: format!(
-                "cannot read the image ({e}); give a PNG crop or a dataset reference SUBJECT/SEQUENCE/CAMERA/FRAME"
-            ),
+        .map_err(|e| {
+            file_err(
+                path,
+                format!(
+                    "cannot read the image ({e}); give a PNG crop or a dataset reference SUBJECT/SEQUENCE/CAMERA/FRAME"
+                ),
+            )
         })?
         .to_rgb8();
     let side = img.width().min(img.height());
@@ -186,7 +188,7 @@ impl RenderCtx {
             find_sample(&l.dataset, text)?
         };
         let b = self.batch(&[sample])?;
-        let r: M3 = [0, 1, 2].map(|i| [0, 1, 2].map(|j| b.rotations[3 * i + j] as f64));
+        let r: M3 = crate::geom::m3_at(&b.rotations, 0);
         Ok(Crop {
             label: text.into(),
             image: b.images.clone(),
@@ -315,8 +317,7 @@ fn tile(x: &[f32], s: usize) -> Result<RgbImage, TrainError> {
 
 fn write_gif(frames: &[RgbImage], path: &Path, delay_ms: u32) -> Result<(), TrainError> {
     use image::codecs::gif::{GifEncoder, Repeat};
-    let ferr =
-        |e: &dyn std::fmt::Display| TrainError::File { path: path.display().to_string(), message: e.to_string() };
+    let ferr = |e: &dyn std::fmt::Display| file_err(path, e);
     let mut bytes = Vec::new();
     {
         let mut enc = GifEncoder::new_with_speed(&mut bytes, 10);
@@ -366,8 +367,7 @@ pub fn render(gpu: &Gpu, a: &RenderArgs) -> Result<RenderOutput, TrainError> {
     }
     let rots: Vec<M3> = combos.iter().map(|&(y, p, r)| view_rotation(crop.up, y, p, r)).collect();
     let images = decode_views(gpu, &ctx.cfg, &ctx.params, &crop, &background, &rots, other.as_ref(), a.blend)?;
-    std::fs::create_dir_all(&a.out)
-        .map_err(|e| TrainError::File { path: a.out.display().to_string(), message: e.to_string() })?;
+    std::fs::create_dir_all(&a.out).map_err(|e| file_err(&a.out, e))?;
     let scale = (256 / s.max(1)).max(1) as u32;
     let big = |t: &RgbImage| {
         image::imageops::resize(t, t.width() * scale, t.height() * scale, image::imageops::FilterType::Nearest)
@@ -411,13 +411,7 @@ pub fn render(gpu: &Gpu, a: &RenderArgs) -> Result<RenderOutput, TrainError> {
 pub fn latent_points(gpu: &Gpu, ctx: &RenderCtx, crop: &Crop) -> Result<Vec<[f32; 3]>, TrainError> {
     let eval = NvsEval::new(gpu, &ctx.cfg.model, &ctx.params, 1)?;
     let bg = crop.background.clone().unwrap_or_else(|| vec![0.0; crop.image.len()]);
-    let hb = HostBatch {
-        images: crop.image.clone(),
-        targets: vec![],
-        backgrounds: bg,
-        rotations: vec![1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-        perm: vec![0],
-    };
+    let hb = HostBatch::unrotated(crop.image.clone(), bg, 1);
     eval.run(gpu, &hb)?;
     let p = gpu.read(&eval.points)?;
     Ok(p.chunks(3).map(|c| [c[0], c[1], c[2]]).collect())
@@ -448,8 +442,7 @@ pub fn latent(
         let (r, g, b) = ((255.0 * t) as u8, (255.0 * (1.0 - (2.0 * t - 1.0).abs())) as u8, (255.0 * (1.0 - t)) as u8);
         text.push_str(&format!("{} {} {} {r} {g} {b}\n", q[0], q[1], q[2]));
     }
-    crate::data::format::write_atomic(out, text.as_bytes())
-        .map_err(|e| TrainError::File { path: out.display().to_string(), message: e.to_string() })?;
+    crate::data::format::write_atomic(out, text.as_bytes()).map_err(|e| file_err(out, e))?;
     Ok(pts)
 }
 

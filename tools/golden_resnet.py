@@ -17,31 +17,11 @@ import torch
 import torch.nn as nn
 from safetensors.torch import save_file
 
+from nvs_torch import BasicBlock  # torchvision's BasicBlock (same attribute names)
+
 W = 8
 B, H = 2, 32
 WEIGHT = 2.0
-
-
-class BasicBlock(nn.Module):
-    """torchvision.models.resnet.BasicBlock (same attribute names; torchvision
-    itself is not installed here)."""
-
-    expansion = 1
-
-    def __init__(self, inplanes, planes, stride=1, downsample=None):
-        super().__init__()
-        self.conv1 = nn.Conv2d(inplanes, planes, 3, stride, 1, bias=False)
-        self.bn1 = nn.BatchNorm2d(planes)
-        self.relu = nn.ReLU(inplace=False)
-        self.conv2 = nn.Conv2d(planes, planes, 3, 1, 1, bias=False)
-        self.bn2 = nn.BatchNorm2d(planes)
-        self.downsample = downsample
-
-    def forward(self, x):
-        out = self.relu(self.bn1(self.conv1(x)))
-        out = self.bn2(self.conv2(out))
-        identity = x if self.downsample is None else self.downsample(x)
-        return self.relu(out + identity)
 
 
 class TinyResNet(nn.Module):

@@ -131,6 +131,11 @@ impl Dataset {
         self.info.subjects.iter().filter(|s| s.split == split).map(|s| s.name.clone()).collect()
     }
 
+    /// Indices of the sequences whose subject's split is `split` (`train` / `test`).
+    pub fn split_sequences(&self, split: &str) -> Vec<usize> {
+        (0..self.sequences.len()).filter(|&i| self.sequences[i].split == split).collect()
+    }
+
     /// Indices of the sequences of these subjects.
     pub fn sequences_of(&self, subjects: &[String]) -> Vec<usize> {
         (0..self.sequences.len()).filter(|&i| subjects.contains(&self.sequences[i].subject)).collect()

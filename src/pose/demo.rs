@@ -24,8 +24,6 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use serde::Deserialize;
-
 use super::sweep::{absolute, ensure_nvs, ensure_pose, file_err, toml_str, OnChange, PoseRun, Stage};
 use crate::config;
 use crate::data::loader::Dataset;
@@ -63,18 +61,6 @@ pub struct StageTime {
     pub seconds: f64,
 }
 
-/// The figures of `eval_nvs.json` the summary shows.
-#[derive(Clone, Debug, Deserialize)]
-pub struct NvsFigures {
-    pub images: usize,
-    pub psnr: f64,
-    pub ssim: f64,
-    pub baseline_input_psnr: f64,
-    pub baseline_input_ssim: f64,
-    pub baseline_mean_psnr: f64,
-    pub baseline_mean_ssim: f64,
-}
-
 /// What the demo did and measured.
 #[derive(Clone, Debug)]
 pub struct DemoOutput {
@@ -83,7 +69,7 @@ pub struct DemoOutput {
     pub total_seconds: f64,
     pub nvs_steps: u64,
     pub pose: PoseRun,
-    pub nvs: NvsFigures,
+    pub nvs: crate::eval::NvsReport,
     pub test_subjects: Vec<String>,
     /// The dataset reference of the turntable's crop.
     pub view_reference: String,
@@ -261,7 +247,7 @@ pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, TrainError>
         crate::eval::write_json(&r, &eval_path)?;
     }
     let text = std::fs::read_to_string(&eval_path).map_err(|e| file_err(&eval_path, e))?;
-    let figures: NvsFigures = serde_json::from_str(&text).map_err(|e| file_err(&eval_path, e))?;
+    let figures: crate::eval::NvsReport = serde_json::from_str(&text).map_err(|e| file_err(&eval_path, e))?;
     stages.push(StageTime {
         name: "NVS evaluation (eval-nvs, every 10th frame)".into(),
         what: if reuse { "reused" } else { "evaluated" }.into(),

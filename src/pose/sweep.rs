@@ -98,9 +98,7 @@ fn field(field: &str, message: String) -> TrainError {
     TrainError::Field { field: field.into(), message }
 }
 
-pub(crate) fn file_err(path: &Path, e: impl std::fmt::Display) -> TrainError {
-    TrainError::File { path: path.display().to_string(), message: e.to_string() }
-}
+pub(crate) use crate::train::file_err;
 
 impl SweepConfig {
     /// Checks the fields that need no dataset; the error names the field.

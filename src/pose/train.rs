@@ -175,9 +175,7 @@ pub struct PoseOptions {
 pub const POSE_CONFIG: &str = "config.toml";
 pub const POSE_CHECKPOINT: &str = "pose.safetensors";
 
-fn ferr(path: &Path, e: impl std::fmt::Display) -> TrainError {
-    TrainError::File { path: path.display().to_string(), message: e.to_string() }
-}
+use crate::train::file_err as ferr;
 
 fn dataset_for(cfg: &PoseConfig, nvs: &TrainConfig) -> Result<Arc<Dataset>, TrainError> {
     let root = if cfg.data_root.is_empty() { PathBuf::from(&nvs.data.root) } else { PathBuf::from(&cfg.data_root) };
@@ -213,13 +211,7 @@ fn latents(gpu: &Gpu, loader: &Loader, eval: &NvsEval, samples: &[Sample]) -> Re
             s.push(chunk[0]);
         }
         let batch = loader.batch(&s)?;
-        let hb = HostBatch {
-            images: batch.images.clone(),
-            targets: vec![],
-            backgrounds: batch.backgrounds.clone(),
-            rotations: (0..b).flat_map(|_| [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]).collect(),
-            perm: (0..b as u32).collect(),
-        };
+        let hb = HostBatch::unrotated(batch.images.clone(), batch.backgrounds.clone(), b);
         eval.run(gpu, &hb)?;
         let p = gpu.read(&eval.points)?;
         feats.extend_from_slice(&p[..chunk.len() * n3]);
@@ -359,9 +351,7 @@ pub fn train_pose(gpu: &Gpu, opts: &PoseOptions) -> Result<PoseSummary, TrainErr
             if !l.is_finite() {
                 return Err(TrainError::NonFinite {
                     step: k,
-                    loss: l,
-                    pixel: l,
-                    perceptual: 0.0,
+                    losses: format!("the pose loss is {l}"),
                     kept: "No pose checkpoint was written.".into(),
                 });
             }
@@ -487,13 +477,7 @@ impl PosePredictor {
             let mut chunk = images[lo * per..hi * per].to_vec();
             chunk.resize(self.batch * per, 0.0);
             if let Some(eval) = &self.nvs_eval {
-                let hb = HostBatch {
-                    images: chunk,
-                    targets: vec![],
-                    backgrounds: vec![0.0; self.batch * per],
-                    rotations: (0..self.batch).flat_map(|_| [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]).collect(),
-                    perm: (0..self.batch as u32).collect(),
-                };
+                let hb = HostBatch::unrotated(chunk, vec![0.0; self.batch * per], self.batch);
                 eval.run(gpu, &hb)?;
                 let p = gpu.read(&eval.points)?;
                 gpu.write(&self.mlp.input, &p)?;
@@ -524,7 +508,7 @@ pub fn eval_pose(gpu: &Gpu, pose_run: &Path, data: Option<&Path>) -> Result<Pose
     }
     let ds = dataset_for(&cfg, &pred.nvs_cfg)?;
     let loader = Loader::new(ds.clone(), pred.nvs_cfg.crop.crop_config(pred.nvs_cfg.model.size))?;
-    let test: Vec<usize> = ds.sequences.iter().enumerate().filter(|(_, s)| s.split == "test").map(|(i, _)| i).collect();
+    let test = ds.split_sequences("test");
     if test.is_empty() {
         return Err(TrainError::Usage(format!("{}: no subject has split \"test\"", ds.dir.display())));
     }

@@ -28,7 +28,7 @@ use crate::config::{self, ConfigError};
 use crate::data::crop::{Aug, CropConfig};
 use crate::data::loader::{Batch, DataError, Dataset, Loader, Prefetch};
 use crate::data::sampler::{Item, Sample, TripletSampler};
-use crate::geom::{mat_mul, transpose, M3};
+use crate::geom::{m3_at, mat_mul, transpose};
 use crate::gpu::{Gpu, GpuError};
 use crate::model::nvs::NvsConfig;
 use crate::nn::checkpoint::{self, CheckpointError, TrainState};
@@ -229,14 +229,13 @@ pub enum TrainError {
     File { path: String, message: String },
     #[error("{0}")]
     Usage(String),
-    #[error(
-        "step {step}: the loss is {loss} (pixel {pixel}, perceptual {perceptual}); training stopped. {kept} \
-         Try a lower train.lr."
-    )]
-    NonFinite { step: u64, loss: f32, pixel: f32, perceptual: f32, kept: String },
+    /// `losses` describes the non-finite loss (and its terms), `kept` what was kept.
+    #[error("step {step}: {losses}; training stopped. {kept} Try a lower train.lr.")]
+    NonFinite { step: u64, losses: String, kept: String },
 }
 
-fn file_err(path: &Path, e: impl std::fmt::Display) -> TrainError {
+/// A [`TrainError::File`] naming `path`.
+pub(crate) fn file_err(path: &Path, e: impl std::fmt::Display) -> TrainError {
     TrainError::File { path: path.display().to_string(), message: e.to_string() }
 }
 
@@ -311,15 +310,11 @@ pub fn resolve_config(opts: &TrainOptions) -> Result<TrainConfig, TrainError> {
 pub fn host_batch(b: &Batch, triples: &[(usize, usize, usize)]) -> HostBatch {
     let n = 3 * b.size * b.size;
     let mut h = HostBatch::default();
-    let rot = |i: usize| -> M3 {
-        let r = &b.rotations[9 * i..9 * i + 9];
-        [0, 1, 2].map(|row| [0, 1, 2].map(|c| r[3 * row + c] as f64))
-    };
     for &(i, j, a) in triples {
         h.images.extend_from_slice(&b.images[i * n..(i + 1) * n]);
         h.targets.extend_from_slice(&b.images[j * n..(j + 1) * n]);
         h.backgrounds.extend_from_slice(&b.backgrounds[j * n..(j + 1) * n]);
-        let r = mat_mul(&rot(j), &transpose(&rot(i)));
+        let r = mat_mul(&m3_at(&b.rotations, j), &transpose(&m3_at(&b.rotations, i)));
         h.rotations.extend(r.iter().flatten().map(|&v| v as f32));
         h.perm.push(a as u32);
     }
@@ -354,17 +349,12 @@ pub fn triplet_triples(
     out
 }
 
-/// Sequence indices of a split (`train` / `test`).
-fn split_seqs(ds: &Dataset, split: &str) -> Vec<usize> {
-    ds.sequences.iter().enumerate().filter(|(_, s)| s.split == split).map(|(i, _)| i).collect()
-}
-
 /// Fixed preview samples: `rows` (input, target) camera pairs of held-out
 /// sequences (training sequences when there are none), spread over the frames.
 pub fn preview_pairs(ds: &Dataset, rows: usize) -> Vec<(Sample, Sample)> {
-    let mut seqs = split_seqs(ds, "test");
+    let mut seqs = ds.split_sequences("test");
     if seqs.is_empty() {
-        seqs = split_seqs(ds, "train");
+        seqs = ds.split_sequences("train");
     }
     let mut out = Vec::new();
     for r in 0..rows {
@@ -440,7 +430,7 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
         });
     }
     let ds = Arc::new(Dataset::open(&root)?);
-    let train_seqs = split_seqs(&ds, "train");
+    let train_seqs = ds.split_sequences("train");
     let sampler =
         TripletSampler::new(&ds, train_seqs, cfg.batch.size, cfg.crop.rotate_deg, cfg.crop.scale_jitter, cfg.seed)
             .map_err(|m| TrainError::Field {
@@ -561,13 +551,8 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
                     Some(g) => format!("The last good checkpoint (step {g}) is kept: {}.", ckpt_path.display()),
                     None => "No checkpoint was written yet.".to_string(),
                 };
-                return Err(TrainError::NonFinite {
-                    step: s,
-                    loss: l.total,
-                    pixel: l.pixel,
-                    perceptual: l.perceptual,
-                    kept,
-                });
+                let losses = format!("the loss is {} (pixel {}, perceptual {})", l.total, l.pixel, l.perceptual);
+                return Err(TrainError::NonFinite { step: s, losses, kept });
             }
             let line = serde_json::json!({
                 "step": s, "loss": l.total, "pixel": l.pixel, "perceptual": l.perceptual,

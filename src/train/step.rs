@@ -95,6 +95,21 @@ pub struct HostBatch {
     pub perm: Vec<u32>,
 }
 
+impl HostBatch {
+    /// `images` and `backgrounds` (`[B,3,S,S]` each) with identity rotations,
+    /// each sample its own appearance and no targets: a forward that only
+    /// needs the encoder's latents (or a reconstruction of the input view).
+    pub fn unrotated(images: Vec<f32>, backgrounds: Vec<f32>, b: usize) -> Self {
+        HostBatch {
+            images,
+            targets: vec![],
+            backgrounds,
+            rotations: (0..b).flat_map(|_| [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]).collect(),
+            perm: (0..b as u32).collect(),
+        }
+    }
+}
+
 /// The losses of one step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Losses {
