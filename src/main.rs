@@ -366,6 +366,16 @@ turntable: {}",
                 r.sheet.display(),
                 r.gif.display()
             );
+            if let Some((sw, path)) = &r.swap {
+                println!(
+                    "appearance swap (mean over views): silhouette IoU {:.3}, colour change {:.3} on the person, {:.3} \
+                     elsewhere (RGB 0..1); {}",
+                    sw.mean.iou,
+                    sw.mean.foreground_change,
+                    sw.mean.background_change,
+                    path.display()
+                );
+            }
         }
         Cmd::Latent { run, image, data, out, pose } => {
             let gpu = Gpu::new(&req)?;

@@ -262,6 +262,80 @@ pub struct RenderArgs {
     pub out: PathBuf,
 }
 
+/// Foreground threshold: a pixel is foreground where some channel differs
+/// from the decoded background by more than this (RGB in [0, 1]).
+pub const FOREGROUND_THRESHOLD: f64 = 0.1;
+
+/// What an appearance swap kept and what it changed, between the render with
+/// the crop's own appearance (`plain`) and the swapped one, both `[3, S, S]`
+/// normalised. Foreground = where a render differs from the decoded
+/// background (the background crop itself encoded and decoded, i.e. the
+/// model's picture of the empty scene) by more than [`FOREGROUND_THRESHOLD`].
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SwapEffect {
+    /// IoU of the two foreground masks (the silhouette kept: 1).
+    pub iou: f64,
+    /// Mean |swapped - plain| (RGB in [0, 1]) over pixels foreground in both.
+    pub foreground_change: f64,
+    /// The same over pixels foreground in neither.
+    pub background_change: f64,
+    /// Fraction of the pixels foreground in the plain render.
+    pub foreground_fraction: f64,
+}
+
+/// Foreground mask `[S*S]` of `x` against `decoded_bg` (both `[3, S, S]` normalised).
+pub fn foreground_mask(x: &[f32], decoded_bg: &[f32], threshold: f64) -> Vec<bool> {
+    let (a, b) = (crate::eval::denormalise(x), crate::eval::denormalise(decoded_bg));
+    let n = a.len() / 3;
+    (0..n).map(|i| (0..3).any(|c| (a[c * n + i] - b[c * n + i]).abs() > threshold)).collect()
+}
+
+/// Measures an appearance swap (see [`SwapEffect`]).
+pub fn swap_effect(plain: &[f32], swapped: &[f32], decoded_bg: &[f32]) -> SwapEffect {
+    let (mp, ms) = (
+        foreground_mask(plain, decoded_bg, FOREGROUND_THRESHOLD),
+        foreground_mask(swapped, decoded_bg, FOREGROUND_THRESHOLD),
+    );
+    let (a, b) = (crate::eval::denormalise(plain), crate::eval::denormalise(swapped));
+    let n = mp.len();
+    let (mut inter, mut union, mut fg_sum, mut bg_n, mut bg_sum) = (0usize, 0usize, 0f64, 0usize, 0f64);
+    for i in 0..n {
+        let d = (0..3).map(|c| (a[c * n + i] - b[c * n + i]).abs()).sum::<f64>() / 3.0;
+        match (mp[i], ms[i]) {
+            (true, true) => {
+                inter += 1;
+                union += 1;
+                fg_sum += d;
+            }
+            (false, false) => {
+                bg_n += 1;
+                bg_sum += d;
+            }
+            _ => union += 1,
+        }
+    }
+    let ratio = |x: f64, k: usize| if k == 0 { 0.0 } else { x / k as f64 };
+    SwapEffect {
+        iou: if union == 0 { 1.0 } else { inter as f64 / union as f64 },
+        foreground_change: ratio(fg_sum, inter),
+        background_change: ratio(bg_sum, bg_n),
+        foreground_fraction: ratio(mp.iter().filter(|&&m| m).count() as f64, n),
+    }
+}
+
+/// The swap measured per view (`swap.json` of a render with `--appearance`).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SwapReport {
+    /// Appearance source and blend.
+    pub appearance: String,
+    pub blend: f64,
+    pub threshold: f64,
+    /// Means over the views.
+    pub mean: SwapEffect,
+    /// (yaw, pitch, roll, effect) per view.
+    pub views: Vec<(f64, f64, f64, SwapEffect)>,
+}
+
 /// What a render wrote.
 #[derive(Clone, Debug)]
 pub struct RenderOutput {
@@ -271,6 +345,10 @@ pub struct RenderOutput {
     pub gif: PathBuf,
     /// The decoded views `[3, S, S]` each, normalised.
     pub images: Vec<Vec<f32>>,
+    /// With `--appearance`: the views with the crop's own appearance, and the
+    /// swap measured against them (also written to `swap.json`).
+    pub plain_images: Vec<Vec<f32>>,
+    pub swap: Option<(SwapReport, PathBuf)>,
 }
 
 /// Decodes `crop` for each rotation in `rots` with `background` and the
@@ -368,6 +446,41 @@ pub fn render(gpu: &Gpu, a: &RenderArgs) -> Result<RenderOutput, TrainError> {
     let rots: Vec<M3> = combos.iter().map(|&(y, p, r)| view_rotation(crop.up, y, p, r)).collect();
     let images = decode_views(gpu, &ctx.cfg, &ctx.params, &crop, &background, &rots, other.as_ref(), a.blend)?;
     std::fs::create_dir_all(&a.out).map_err(|e| file_err(&a.out, e))?;
+    let (plain_images, swap) = match &other {
+        Some(o) => {
+            let plain = decode_views(gpu, &ctx.cfg, &ctx.params, &crop, &background, &rots, None, 0.0)?;
+            let empty = Crop { image: background.clone(), ..crop.clone() };
+            let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+            let decoded_bg = decode_views(gpu, &ctx.cfg, &ctx.params, &empty, &background, &[identity], None, 0.0)?
+                .pop()
+                .unwrap_or_default();
+            let views: Vec<(f64, f64, f64, SwapEffect)> = combos
+                .iter()
+                .zip(plain.iter().zip(&images))
+                .map(|(&(y, p, r), (pl, sw))| (y, p, r, swap_effect(pl, sw, &decoded_bg)))
+                .collect();
+            let k = views.len().max(1) as f64;
+            let mean_of = |f: fn(&SwapEffect) -> f64| views.iter().map(|v| f(&v.3)).sum::<f64>() / k;
+            let mean = SwapEffect {
+                iou: mean_of(|e| e.iou),
+                foreground_change: mean_of(|e| e.foreground_change),
+                background_change: mean_of(|e| e.background_change),
+                foreground_fraction: mean_of(|e| e.foreground_fraction),
+            };
+            let report = SwapReport {
+                appearance: o.label.clone(),
+                blend: a.blend,
+                threshold: FOREGROUND_THRESHOLD,
+                mean,
+                views,
+            };
+            let path = a.out.join("swap.json");
+            let text = serde_json::to_string_pretty(&report).map_err(|e| file_err(&path, e))?;
+            crate::data::format::write_atomic(&path, text.as_bytes()).map_err(|e| file_err(&path, e))?;
+            (plain, Some((report, path)))
+        }
+        None => (Vec::new(), None),
+    };
     let scale = (256 / s.max(1)).max(1) as u32;
     let big = |t: &RgbImage| {
         image::imageops::resize(t, t.width() * scale, t.height() * scale, image::imageops::FilterType::Nearest)
@@ -393,6 +506,11 @@ pub fn render(gpu: &Gpu, a: &RenderArgs) -> Result<RenderOutput, TrainError> {
     for chunk in tiles.chunks(8) {
         rows.push(chunk.to_vec());
     }
+    // With a swap: the same views with the crop's own appearance below.
+    let plain_tiles = plain_images.iter().map(|x| tile(x, s)).collect::<Result<Vec<_>, _>>()?;
+    for chunk in plain_tiles.chunks(8) {
+        rows.push(chunk.to_vec());
+    }
     let labels: Vec<String> = if other.is_some() {
         vec!["input".into(), "background".into(), format!("appearance x{}", a.blend)]
     } else {
@@ -404,7 +522,7 @@ pub fn render(gpu: &Gpu, a: &RenderArgs) -> Result<RenderOutput, TrainError> {
     plot::save_png(&sheet_img, &sheet)?;
     let gif = a.out.join("turntable.gif");
     write_gif(&frames, &gif, 250)?;
-    Ok(RenderOutput { views, sheet, gif, images })
+    Ok(RenderOutput { views, sheet, gif, images, plain_images, swap })
 }
 
 /// The geometry latent of `crop` (N points `[x, y, z]`, the crop camera's frame).

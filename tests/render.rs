@@ -145,3 +145,66 @@ fn latent_points_and_errors() {
     .unwrap();
     assert_eq!(r.views.len(), 2);
 }
+
+/// A normalised `[3, s, s]` image: `bg` everywhere, `fg` on columns
+/// `x0..x0 + w` of rows `2..6`.
+fn square(s: usize, bg: [f32; 3], fg: [f32; 3], x0: usize, w: usize) -> Vec<f32> {
+    use geoaware::data::crop::{MEAN, STD};
+    let mut out = vec![0f32; 3 * s * s];
+    for c in 0..3 {
+        for y in 0..s {
+            for x in 0..s {
+                let inside = (2..6).contains(&y) && (x0..x0 + w).contains(&x);
+                let v = if inside { fg[c] } else { bg[c] };
+                out[c * s * s + y * s + x] = (v - MEAN[c]) / STD[c];
+            }
+        }
+    }
+    out
+}
+
+#[test]
+fn swap_effect_measures_silhouette_and_colour() {
+    let grey = [0.5, 0.5, 0.5];
+    let bg = square(8, grey, grey, 0, 0);
+    let red = square(8, grey, [0.9, 0.1, 0.1], 2, 4);
+    // Same silhouette, new colours: IoU 1, the person's colour changes by
+    // mean(|0.9-0.1|, |0.1-0.1|, |0.1-0.9|) = 0.533, nothing else.
+    let blue = square(8, grey, [0.1, 0.1, 0.9], 2, 4);
+    let e = render::swap_effect(&red, &blue, &bg);
+    assert!((e.iou - 1.0).abs() < 1e-9, "{e:?}");
+    assert!((e.foreground_change - 1.6 / 3.0).abs() < 1e-5, "{e:?}");
+    assert!(e.background_change < 1e-6 && (e.foreground_fraction - 16.0 / 64.0).abs() < 1e-9, "{e:?}");
+    // Shifted by one column: 12 shared pixels of a union of 20.
+    let shifted = square(8, grey, [0.9, 0.1, 0.1], 3, 4);
+    let e = render::swap_effect(&red, &shifted, &bg);
+    assert!((e.iou - 0.6).abs() < 1e-9 && e.foreground_change < 1e-6, "{e:?}");
+    // A change below the threshold is no person at all.
+    let faint = square(8, grey, [0.55, 0.5, 0.5], 2, 4);
+    assert_eq!(render::foreground_mask(&faint, &bg, render::FOREGROUND_THRESHOLD).iter().filter(|&&m| m).count(), 0);
+}
+
+#[test]
+fn appearance_swap_writes_its_measurement() {
+    let Some(run) = trained_run() else { return };
+    let gpu = gpu().unwrap();
+    let a = RenderArgs { yaw: Some("0,90".into()), appearance: Some("S1/walking/cam0/6".into()), ..args(run, "swap") };
+    let r = render::render(gpu, &a).unwrap();
+    let (report, path) = r.swap.as_ref().expect("a swap report");
+    assert_eq!(report.views.len(), 2);
+    assert_eq!(report.appearance, "S1/walking/cam0/6");
+    let saved: render::SwapReport = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    assert_eq!((saved.appearance.as_str(), saved.views.len()), (report.appearance.as_str(), 2));
+    assert!((saved.mean.iou - report.mean.iou).abs() < 1e-12 && (saved.views[1].0 - 90.0).abs() < 1e-12);
+    assert!((0.0..=1.0).contains(&report.mean.iou));
+    // The plain views are the renders without --appearance.
+    let p = render::render(gpu, &RenderArgs { yaw: Some("0,90".into()), ..args(run, "noswap") }).unwrap();
+    assert!(p.swap.is_none() && p.plain_images.is_empty());
+    for k in 0..2 {
+        assert!(mean_abs(&p.images[k], &r.plain_images[k]) < 1e-6, "view {k}");
+    }
+    // blend 0 is no swap at all.
+    let z = render::render(gpu, &RenderArgs { blend: 0.0, ..a.clone() }).unwrap();
+    let (zr, _) = z.swap.as_ref().unwrap();
+    assert!((zr.mean.iou - 1.0).abs() < 1e-9 && zr.mean.foreground_change < 1e-6, "{:?}", zr.mean);
+}

@@ -3,7 +3,9 @@
 //!
 //! # Shapes (batch B)
 //! `x [B, 3N] -> (Linear -> ReLU -> BatchNorm1d -> Dropout) x layers -> Linear -> [B, 3K]`,
-//! K = 17, hidden width 2048 in the paper. Parameter names: `fc{1..}.{weight,bias}`,
+//! K = 17, hidden width 2048 in the paper. By default (`bn = "before_relu"`, a
+//! deviation, see README, "Pose MLP and batch norm") each hidden layer is
+//! Linear -> BatchNorm1d -> ReLU -> Dropout; `bn = "after_relu"` is SPEC's order. Parameter names: `fc{1..}.{weight,bias}`,
 //! `bn{1..}.{weight,bias,running_mean,running_var}`, `out.{weight,bias}`.
 
 use serde::{Deserialize, Serialize};
@@ -21,15 +23,37 @@ pub struct PoseMlpConfig {
     pub layers: usize,
     /// Dropout after each hidden layer (0.5).
     pub dropout: f32,
+    /// Where BatchNorm1d sits in each hidden layer.
+    pub bn: BnPosition,
+}
+
+/// The order of ReLU and BatchNorm1d in a hidden layer of F.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BnPosition {
+    /// Linear -> ReLU -> BN (SPEC, the authors' code). A unit that is zero on
+    /// every labelled latent gets a running variance near 0, and BN then
+    /// multiplies its test-time activations by up to 1 / sqrt(1e-5) = 316.
+    AfterRelu,
+    /// Linear -> BN -> ReLU (the default): BN normalises the pre-activations,
+    /// whose variance is not degenerate.
+    BeforeRelu,
 }
 
 impl Default for PoseMlpConfig {
     fn default() -> Self {
-        Self { hidden: 2048, layers: 2, dropout: 0.5 }
+        Self { hidden: 2048, layers: 2, dropout: 0.5, bn: BnPosition::BeforeRelu }
     }
 }
 
 impl PoseMlpConfig {
+    /// The config as JSON for the architecture string of checkpoints; `bn`
+    /// appears only when it is not the default, so older checkpoints load.
+    pub fn architecture_json(&self) -> String {
+        let json = serde_json::to_string(self).unwrap_or_default();
+        json.replace(",\"bn\":\"after_relu\"", "")
+    }
+
     /// Checks the fields; the error names the field.
     pub fn validate(&self) -> Result<(), String> {
         if self.hidden == 0 {
@@ -50,10 +74,16 @@ pub fn pose_mlp(ps: &mut ParamSet, cfg: &PoseMlpConfig, inp: usize, out: usize) 
     let mut s = Sequential::new();
     let mut c = inp;
     for i in 1..=cfg.layers {
-        s.push(Linear::new(ps, &format!("fc{i}"), c, cfg.hidden, true))
-            .push(Relu::new(&format!("relu{i}")))
-            .push(BatchNorm::new(ps, &format!("bn{i}"), cfg.hidden))
-            .push(Dropout::new(&format!("dropout{i}"), cfg.dropout));
+        s.push(Linear::new(ps, &format!("fc{i}"), c, cfg.hidden, true));
+        match cfg.bn {
+            BnPosition::AfterRelu => {
+                s.push(Relu::new(&format!("relu{i}"))).push(BatchNorm::new(ps, &format!("bn{i}"), cfg.hidden));
+            }
+            BnPosition::BeforeRelu => {
+                s.push(BatchNorm::new(ps, &format!("bn{i}"), cfg.hidden)).push(Relu::new(&format!("relu{i}")));
+            }
+        }
+        s.push(Dropout::new(&format!("dropout{i}"), cfg.dropout));
         c = cfg.hidden;
     }
     s.push(Linear::new(ps, "out", c, out, true));

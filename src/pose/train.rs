@@ -381,7 +381,7 @@ fn pose_architecture(cfg: &PoseConfig, nvs: &TrainConfig) -> String {
     format!(
         "pose baseline={} mlp={} nvs={}",
         cfg.baseline,
-        serde_json::to_string(&cfg.mlp).unwrap_or_default(),
+        cfg.mlp.architecture_json(),
         serde_json::to_string(&nvs.model).unwrap_or_default()
     )
 }
