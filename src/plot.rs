@@ -240,12 +240,19 @@ pub struct PlotArea {
     pub bottom: u32,
 }
 
+impl PlotArea {
+    /// The whole of `img`.
+    pub fn whole(img: &RgbImage) -> Self {
+        PlotArea { left: 0, top: 0, right: img.width().saturating_sub(1), bottom: img.height().saturating_sub(1) }
+    }
+}
+
 const GRID: [u8; 3] = [228, 228, 228];
 const BLACK: [u8; 3] = [0, 0, 0];
 const WHITE: [u8; 3] = [255, 255, 255];
 
 /// Fills a square of side `s` centred on (x, y), clipped to `clip` (inclusive).
-fn dot(img: &mut RgbImage, x: f64, y: f64, s: i64, color: [u8; 3], clip: PlotArea) {
+pub fn dot(img: &mut RgbImage, x: f64, y: f64, s: i64, color: [u8; 3], clip: PlotArea) {
     let half = (s - 1) as f64 / 2.0;
     let (x0, y0) = ((x - half).round() as i64, (y - half).round() as i64);
     let (x1, y1) = ((x0 + s).min(clip.right as i64 + 1), (y0 + s).min(clip.bottom as i64 + 1));
@@ -254,7 +261,7 @@ fn dot(img: &mut RgbImage, x: f64, y: f64, s: i64, color: [u8; 3], clip: PlotAre
 }
 
 /// Draws a 2 px line from `a` to `b`, clipped (Liang-Barsky) to `clip`.
-fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), color: [u8; 3], clip: PlotArea) {
+pub fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), color: [u8; 3], clip: PlotArea) {
     let (dx, dy) = (b.0 - a.0, b.1 - a.1);
     let (mut t0, mut t1) = (0.0f64, 1.0f64);
     let (l, r, t, btm) = (clip.left as f64, clip.right as f64, clip.top as f64, clip.bottom as f64);

@@ -564,27 +564,6 @@ pub fn latent(
     Ok(pts)
 }
 
-/// Draws a line of `color` from `a` to `b` (pixels), clipped to the image.
-fn line(img: &mut RgbImage, a: (f64, f64), b: (f64, f64), color: [u8; 3]) {
-    let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
-    for k in 0..=n {
-        let t = k as f64 / n as f64;
-        dot(img, (a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1)), 1, color);
-    }
-}
-
-/// A filled square of half-size `r` at `p`, clipped.
-fn dot(img: &mut RgbImage, p: (f64, f64), r: i64, color: [u8; 3]) {
-    let (x, y) = (p.0.round() as i64, p.1.round() as i64);
-    for yy in y - r..=y + r {
-        for xx in x - r..=x + r {
-            if xx >= 0 && yy >= 0 && (xx as u32) < img.width() && (yy as u32) < img.height() {
-                img.put_pixel(xx as u32, yy as u32, Rgb(color));
-            }
-        }
-    }
-}
-
 /// Maps (x, y) points into a `side` x `side` panel at `x0` (equal scale on
 /// both axes, 10 % margin; camera y points down as in the image).
 fn panel_map(pts: &[(f64, f64)], x0: f64, top: f64, side: f64) -> impl Fn((f64, f64)) -> (f64, f64) {
@@ -629,21 +608,24 @@ pub fn latent_with_pose(
     let s = ctx.cfg.model.size;
     let t = image::imageops::resize(&tile(&crop.image, s)?, side, side, image::imageops::FilterType::Nearest);
     image::imageops::overlay(&mut img, &t, 0, 20);
+    let whole = plot::PlotArea::whole(&img);
     let p2: Vec<(f64, f64)> = pts.iter().map(|p| (p[0] as f64, p[1] as f64)).collect();
     let map = panel_map(&p2, side as f64, 20.0, side as f64);
     let n = pts.len().max(1);
     for (i, p) in p2.iter().enumerate() {
         let u = i as f64 / n as f64;
         let c = [(255.0 * u) as u8, (255.0 * (1.0 - (2.0 * u - 1.0).abs())) as u8, (255.0 * (1.0 - u)) as u8];
-        dot(&mut img, map(*p), 2, c);
+        let (x, y) = map(*p);
+        plot::dot(&mut img, x, y, 5, c, whole);
     }
     let j2: Vec<(f64, f64)> = pose.iter().map(|j| (j[0], j[1])).collect();
     let map = panel_map(&j2, 2.0 * side as f64, 20.0, side as f64);
     for b in crate::data::format::BONES {
-        line(&mut img, map(j2[b[0]]), map(j2[b[1]]), [40, 90, 200]);
+        plot::line(&mut img, map(j2[b[0]]), map(j2[b[1]]), [40, 90, 200], whole);
     }
     for j in &j2 {
-        dot(&mut img, map(*j), 3, [200, 40, 40]);
+        let (x, y) = map(*j);
+        plot::dot(&mut img, x, y, 7, [200, 40, 40], whole);
     }
     for (k, label) in ["input", "latent points (x, y)", "predicted pose (x, y, mm)"].iter().enumerate() {
         plot::draw_text(&mut img, 4 + (k as u32 * side) as i32, 4, label, [0, 0, 0], 1);
