@@ -194,8 +194,7 @@ fn appearance_swap_writes_its_measurement() {
     assert_eq!(report.views.len(), 2);
     assert_eq!(report.appearance, "S1/walking/cam0/6");
     let saved: render::SwapReport = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
-    assert_eq!((saved.appearance.as_str(), saved.views.len()), (report.appearance.as_str(), 2));
-    assert!((saved.mean.iou - report.mean.iou).abs() < 1e-12 && (saved.views[1].0 - 90.0).abs() < 1e-12);
+    assert_eq!(&saved, report, "swap.json reads back exactly");
     assert!((0.0..=1.0).contains(&report.mean.iou));
     // The plain views are the renders without --appearance.
     let p = render::render(gpu, &RenderArgs { yaw: Some("0,90".into()), ..args(run, "noswap") }).unwrap();
