@@ -409,6 +409,48 @@ fn write_gif(frames: &[RgbImage], path: &Path, delay_ms: u32) -> Result<(), Trai
     crate::data::format::write_atomic(path, &bytes).map_err(|e| ferr(&e))
 }
 
+/// Decodes `rots` again with the crop's own appearance and measures the swap
+/// of `swapped` (the views with `other`'s appearance) against them; writes
+/// `swap.json` in `a.out`. Returns the unswapped views, the report and its path.
+#[allow(clippy::too_many_arguments)]
+fn measure_swap(
+    gpu: &Gpu,
+    ctx: &RenderCtx,
+    crop: &Crop,
+    background: &[f32],
+    rots: &[M3],
+    combos: &[(f64, f64, f64)],
+    swapped: &[Vec<f32>],
+    other: &Crop,
+    a: &RenderArgs,
+) -> Result<(Vec<Vec<f32>>, SwapReport, PathBuf), TrainError> {
+    let plain = decode_views(gpu, &ctx.cfg, &ctx.params, crop, background, rots, None, 0.0)?;
+    // The model's picture of the empty scene: the background crop encoded and decoded.
+    let empty = Crop { image: background.to_vec(), ..crop.clone() };
+    let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
+    let decoded_bg =
+        decode_views(gpu, &ctx.cfg, &ctx.params, &empty, background, &[identity], None, 0.0)?.pop().unwrap_or_default();
+    let views: Vec<(f64, f64, f64, SwapEffect)> = combos
+        .iter()
+        .zip(plain.iter().zip(swapped))
+        .map(|(&(y, p, r), (pl, sw))| (y, p, r, swap_effect(pl, sw, &decoded_bg)))
+        .collect();
+    let k = views.len().max(1) as f64;
+    let mean_of = |f: fn(&SwapEffect) -> f64| views.iter().map(|v| f(&v.3)).sum::<f64>() / k;
+    let mean = SwapEffect {
+        iou: mean_of(|e| e.iou),
+        foreground_change: mean_of(|e| e.foreground_change),
+        background_change: mean_of(|e| e.background_change),
+        foreground_fraction: mean_of(|e| e.foreground_fraction),
+    };
+    let report =
+        SwapReport { appearance: other.label.clone(), blend: a.blend, threshold: FOREGROUND_THRESHOLD, mean, views };
+    let path = a.out.join("swap.json");
+    let text = serde_json::to_string_pretty(&report).map_err(|e| file_err(&path, e))?;
+    crate::data::format::write_atomic(&path, text.as_bytes()).map_err(|e| file_err(&path, e))?;
+    Ok((plain, report, path))
+}
+
 /// `geoaware render` (see the module docs): one PNG per view, a contact
 /// sheet (`sheet.png`) and a turntable GIF (`turntable.gif`) in `out`.
 pub fn render(gpu: &Gpu, a: &RenderArgs) -> Result<RenderOutput, TrainError> {
@@ -448,35 +490,7 @@ pub fn render(gpu: &Gpu, a: &RenderArgs) -> Result<RenderOutput, TrainError> {
     std::fs::create_dir_all(&a.out).map_err(|e| file_err(&a.out, e))?;
     let (plain_images, swap) = match &other {
         Some(o) => {
-            let plain = decode_views(gpu, &ctx.cfg, &ctx.params, &crop, &background, &rots, None, 0.0)?;
-            let empty = Crop { image: background.clone(), ..crop.clone() };
-            let identity = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]];
-            let decoded_bg = decode_views(gpu, &ctx.cfg, &ctx.params, &empty, &background, &[identity], None, 0.0)?
-                .pop()
-                .unwrap_or_default();
-            let views: Vec<(f64, f64, f64, SwapEffect)> = combos
-                .iter()
-                .zip(plain.iter().zip(&images))
-                .map(|(&(y, p, r), (pl, sw))| (y, p, r, swap_effect(pl, sw, &decoded_bg)))
-                .collect();
-            let k = views.len().max(1) as f64;
-            let mean_of = |f: fn(&SwapEffect) -> f64| views.iter().map(|v| f(&v.3)).sum::<f64>() / k;
-            let mean = SwapEffect {
-                iou: mean_of(|e| e.iou),
-                foreground_change: mean_of(|e| e.foreground_change),
-                background_change: mean_of(|e| e.background_change),
-                foreground_fraction: mean_of(|e| e.foreground_fraction),
-            };
-            let report = SwapReport {
-                appearance: o.label.clone(),
-                blend: a.blend,
-                threshold: FOREGROUND_THRESHOLD,
-                mean,
-                views,
-            };
-            let path = a.out.join("swap.json");
-            let text = serde_json::to_string_pretty(&report).map_err(|e| file_err(&path, e))?;
-            crate::data::format::write_atomic(&path, text.as_bytes()).map_err(|e| file_err(&path, e))?;
+            let (plain, report, path) = measure_swap(gpu, &ctx, &crop, &background, &rots, &combos, &images, o, a)?;
             (plain, Some((report, path)))
         }
         None => (Vec::new(), None),

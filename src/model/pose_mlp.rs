@@ -2,11 +2,12 @@
 //! flattened geometry latent to the 17 joints.
 //!
 //! # Shapes (batch B)
-//! `x [B, 3N] -> (Linear -> ReLU -> BatchNorm1d -> Dropout) x layers -> Linear -> [B, 3K]`,
-//! K = 17, hidden width 2048 in the paper. By default (`bn = "before_relu"`, a
-//! deviation, see README, "Pose MLP and batch norm") each hidden layer is
-//! Linear -> BatchNorm1d -> ReLU -> Dropout; `bn = "after_relu"` is SPEC's order. Parameter names: `fc{1..}.{weight,bias}`,
-//! `bn{1..}.{weight,bias,running_mean,running_var}`, `out.{weight,bias}`.
+//! `x [B, 3N] -> (Linear -> BatchNorm1d -> ReLU -> Dropout) x layers -> Linear -> [B, 3K]`,
+//! K = 17, hidden width 2048 in the paper. That is `bn = "before_relu"`, our
+//! default and a deviation (README, "Pose MLP and batch norm"); `bn =
+//! "after_relu"` is SPEC's order, Linear -> ReLU -> BatchNorm1d. Parameter
+//! names: `fc{1..}.{weight,bias}`, `bn{1..}.{weight,bias,running_mean,running_var}`,
+//! `out.{weight,bias}`.
 
 use serde::{Deserialize, Serialize};
 
@@ -48,7 +49,8 @@ impl Default for PoseMlpConfig {
 
 impl PoseMlpConfig {
     /// The config as JSON for the architecture string of checkpoints; `bn`
-    /// appears only when it is not the default, so older checkpoints load.
+    /// appears only when it is not SPEC's `after_relu`, the order of every
+    /// checkpoint written before the key existed, so those still load.
     pub fn architecture_json(&self) -> String {
         let json = serde_json::to_string(self).unwrap_or_default();
         json.replace(",\"bn\":\"after_relu\"", "")
