@@ -285,18 +285,20 @@ pub struct SwapEffect {
 
 /// Foreground mask `[S*S]` of `x` against `decoded_bg` (both `[3, S, S]` normalised).
 pub fn foreground_mask(x: &[f32], decoded_bg: &[f32], threshold: f64) -> Vec<bool> {
-    let (a, b) = (crate::eval::denormalise(x), crate::eval::denormalise(decoded_bg));
+    mask_rgb(&crate::eval::denormalise(x), &crate::eval::denormalise(decoded_bg), threshold)
+}
+
+/// [`foreground_mask`] of images already in RGB [0, 1].
+fn mask_rgb(a: &[f64], bg: &[f64], threshold: f64) -> Vec<bool> {
     let n = a.len() / 3;
-    (0..n).map(|i| (0..3).any(|c| (a[c * n + i] - b[c * n + i]).abs() > threshold)).collect()
+    (0..n).map(|i| (0..3).any(|c| (a[c * n + i] - bg[c * n + i]).abs() > threshold)).collect()
 }
 
 /// Measures an appearance swap (see [`SwapEffect`]).
 pub fn swap_effect(plain: &[f32], swapped: &[f32], decoded_bg: &[f32]) -> SwapEffect {
-    let (mp, ms) = (
-        foreground_mask(plain, decoded_bg, FOREGROUND_THRESHOLD),
-        foreground_mask(swapped, decoded_bg, FOREGROUND_THRESHOLD),
-    );
-    let (a, b) = (crate::eval::denormalise(plain), crate::eval::denormalise(swapped));
+    let den = crate::eval::denormalise;
+    let (a, b, bg) = (den(plain), den(swapped), den(decoded_bg));
+    let (mp, ms) = (mask_rgb(&a, &bg, FOREGROUND_THRESHOLD), mask_rgb(&b, &bg, FOREGROUND_THRESHOLD));
     let n = mp.len();
     let (mut inter, mut union, mut fg_sum, mut bg_n, mut bg_sum) = (0usize, 0usize, 0f64, 0usize, 0f64);
     for i in 0..n {

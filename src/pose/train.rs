@@ -284,15 +284,7 @@ pub fn train_pose(gpu: &Gpu, opts: &PoseOptions) -> Result<PoseSummary, TrainErr
 
     // The step: features (frozen encoder, precomputed) or images (baseline) -> MLP -> MSE.
     let mut ps = ParamSet::new();
-    let mut nvs_model = if cfg.baseline {
-        Some(
-            NvsModel::new(&mut ps, &nvs_cfg.model, gpu.limits.max_storage_buffer_binding_size)
-                .map_err(crate::train::StepError::from)?,
-        )
-    } else {
-        None
-    };
-    let mut mlp: Sequential = pose_mlp(&mut ps, &cfg.mlp, n3, 3 * K);
+    let (mut nvs_model, mut mlp) = declare_pose_net(gpu, &mut ps, &cfg, &nvs_cfg)?;
     let params = Params::allocate(gpu, ps, cfg.seed)?;
     let s = nvs_cfg.model.size;
     let input =
@@ -377,6 +369,26 @@ pub fn train_pose(gpu: &Gpu, opts: &PoseOptions) -> Result<PoseSummary, TrainErr
     Ok(summary)
 }
 
+/// Declares the pose network in `ps`: the encoder (the baseline only,
+/// trained end to end) and F `[B, 3N] -> [B, 3K]`, in checkpoint order.
+fn declare_pose_net(
+    gpu: &Gpu,
+    ps: &mut ParamSet,
+    cfg: &PoseConfig,
+    nvs_cfg: &TrainConfig,
+) -> Result<(Option<NvsModel>, Sequential), TrainError> {
+    let model = if cfg.baseline {
+        Some(
+            NvsModel::new(ps, &nvs_cfg.model, gpu.limits.max_storage_buffer_binding_size)
+                .map_err(crate::train::StepError::from)?,
+        )
+    } else {
+        None
+    };
+    let mlp = pose_mlp(ps, &cfg.mlp, 3 * nvs_cfg.model.points, 3 * K);
+    Ok((model, mlp))
+}
+
 fn pose_architecture(cfg: &PoseConfig, nvs: &TrainConfig) -> String {
     format!(
         "pose baseline={} mlp={} nvs={}",
@@ -418,15 +430,7 @@ impl PosePredictor {
         let n3 = 3 * nvs_cfg.model.points;
         let batch = 32;
         let mut ps = ParamSet::new();
-        let mut model = if cfg.baseline {
-            Some(
-                NvsModel::new(&mut ps, &nvs_cfg.model, gpu.limits.max_storage_buffer_binding_size)
-                    .map_err(crate::train::StepError::from)?,
-            )
-        } else {
-            None
-        };
-        let mut mlp = pose_mlp(&mut ps, &cfg.mlp, n3, 3 * K);
+        let (mut model, mut mlp) = declare_pose_net(gpu, &mut ps, &cfg, &nvs_cfg)?;
         let params = Params::allocate(gpu, ps, 0)?;
         let ck = pose_run.join(POSE_CHECKPOINT);
         let state = checkpoint::load_checkpoint(gpu, &ck, &params, &pose_architecture(&cfg, &nvs_cfg))?;
