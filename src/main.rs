@@ -14,6 +14,11 @@ struct Cli {
     /// Also read from WGPU_ADAPTER_NAME; WGPU_BACKEND picks the backend.
     #[arg(long, global = true)]
     adapter: Option<String>,
+    /// Kernel family where a plain kernel and a subgroup twin exist: auto
+    /// (subgroup kernels when the adapter has subgroups of >= 8 lanes), plain
+    /// or subgroup. Also read from GEOAWARE_KERNELS.
+    #[arg(long, global = true)]
+    kernels: Option<String>,
     #[command(subcommand)]
     cmd: Cmd,
 }
@@ -311,7 +316,10 @@ fn main() {
 }
 
 fn run(cli: Cli) -> Result<()> {
-    let req = AdapterRequest::from_flag_or_env(cli.adapter.as_deref());
+    let mut req = AdapterRequest::from_flag_or_env(cli.adapter.as_deref());
+    if let Some(k) = cli.kernels.as_deref() {
+        req.kernels = geoaware::gpu::KernelChoice::parse(k).map_err(|m| anyhow::anyhow!("--kernels: {m}"))?;
+    }
     match cli.cmd {
         Cmd::Info => {
             let gpu = Gpu::new(&req)?;

@@ -9,6 +9,14 @@ pub struct Shader {
     pub source: &'static str,
 }
 
+impl Shader {
+    /// Subgroup kernels live in their own files, named `*_sg.wgsl`: they
+    /// compile only on a device created with `Features::SUBGROUP`.
+    pub fn needs_subgroups(&self) -> bool {
+        self.name.ends_with("_sg.wgsl")
+    }
+}
+
 macro_rules! shaders {
     ($($id:ident => $file:literal),* $(,)?) => {
         $(pub static $id: Shader = Shader { name: $file, source: include_str!(concat!("../shaders/", $file)) };)*
@@ -24,6 +32,8 @@ shaders! {
     UPSAMPLE => "upsample.wgsl",
     NORM => "norm.wgsl",
     MATMUL => "matmul.wgsl",
+    MATMUL_SG => "matmul_sg.wgsl",
+    CONV_SG => "conv_sg.wgsl",
     ROTATE => "rotate.wgsl",
     LOSS => "loss.wgsl",
     ADAM => "adam.wgsl",

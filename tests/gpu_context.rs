@@ -9,7 +9,7 @@ use geoaware::shaders::{Shader, ELEMENTWISE};
 
 #[test]
 fn unknown_adapter_name_is_a_clear_error_naming_the_fix() {
-    let req = AdapterRequest { adapter: Some("no-such-adapter-xyz".into()) };
+    let req = AdapterRequest { adapter: Some("no-such-adapter-xyz".into()), ..Default::default() };
     let e = Gpu::new(&req).err().expect("no adapter can match").to_string();
     assert!(e.contains("no GPU adapter") && e.contains("apt-get install"), "{e}");
     // Where adapters exist, the error names the request and lists them.

@@ -178,37 +178,53 @@ fn conv2d_general_matches_cpu() {
     }
 }
 
-/// Fast 3x3 s1 p1 path: W a multiple of 8, W % 8 == 4 (a masked tail),
-/// channel counts that are not multiples of 4 or 8, batch 3.
+/// The 3x3 kernels each family plans: (forward / backward-input, backward-weight).
+fn fast3_labels(family: &str) -> (&'static str, &'static str) {
+    match family {
+        "subgroup" => ("conv3x3_sg", "conv3x3_bwd_weight_sg"),
+        _ => ("conv3x3_fast", "conv3x3_bwd_weight_col"),
+    }
+}
+
+/// Fast 3x3 s1 p1 path, plain and subgroup kernels: W a multiple of 8,
+/// W % 8 == 4 (a masked tail), heights that are not multiples of the 8-row
+/// tile, several row and column tiles, channel counts that are not multiples
+/// of 4 or 8, batch 3.
 #[test]
 fn conv2d_fast3x3_matches_cpu() {
-    let Some(gpu) = gpu() else { return };
     let cfg = Conv2dCfg { stride: 1, pad: 1 };
-    for (i, &(n, c, h, w, o, bias)) in [
-        (3, 3, 7, 12, 5, true),
-        (2, 5, 5, 16, 9, false),
-        (1, 2, 3, 4, 8, true),
-        (2, 9, 6, 8, 3, true),
-        (1, 4, 1, 20, 12, false),
-    ]
-    .iter()
-    .enumerate()
-    {
-        let l = check_conv(gpu, n, c, h, w, o, 3, cfg, bias, 500 + 10 * i as u64);
-        assert!(has(&l, "conv3x3_fast") && has(&l, "conv3x3_bwd_weight_col") && !has(&l, "general"), "{l:?}");
+    for (family, gpu) in gpus() {
+        let (fwd, bwd_w) = fast3_labels(family);
+        for (i, &(n, c, h, w, o, bias)) in [
+            (3, 3, 7, 12, 5, true),
+            (2, 5, 5, 16, 9, false),
+            (1, 2, 3, 4, 8, true),
+            (2, 9, 6, 8, 3, true),
+            (1, 4, 1, 20, 12, false),
+            (2, 3, 17, 28, 11, true),
+        ]
+        .iter()
+        .enumerate()
+        {
+            let l = check_conv(gpu, n, c, h, w, o, 3, cfg, bias, 500 + 10 * i as u64);
+            assert!(has(&l, fwd) && has(&l, bwd_w) && !has(&l, "general"), "{family}: {l:?}");
+        }
     }
 }
 
 /// More than 64 input channels: the weight-gradient kernels span several
-/// workgroups along c.
+/// workgroups along c (and the subgroup forward several channel blocks).
 #[test]
 fn fast_paths_with_many_channels_match_cpu() {
-    let Some(gpu) = gpu() else { return };
-    let l = check_conv(gpu, 1, 70, 3, 8, 5, 3, Conv2dCfg { stride: 1, pad: 1 }, true, 600);
-    assert!(has(&l, "conv3x3_bwd_weight_col"), "{l:?}");
-    let tcfg = ConvTranspose2dCfg { stride: 2, pad: 0, output_pad: 0 };
-    let l = check_convt(gpu, 1, 3, 2, 4, 70, 2, tcfg, true, 610);
-    assert!(has(&l, "w2x2_fast"), "{l:?}");
+    for (family, gpu) in gpus() {
+        let l = check_conv(gpu, 1, 70, 3, 8, 5, 3, Conv2dCfg { stride: 1, pad: 1 }, true, 600);
+        assert!(has(&l, fast3_labels(family).1), "{family}: {l:?}");
+        let l = check_conv(gpu, 1, 3, 9, 8, 70, 3, Conv2dCfg { stride: 1, pad: 1 }, false, 605);
+        assert!(has(&l, fast3_labels(family).0), "{family}: {l:?}");
+        let tcfg = ConvTranspose2dCfg { stride: 2, pad: 0, output_pad: 0 };
+        let l = check_convt(gpu, 1, 3, 2, 4, 70, 2, tcfg, true, 610);
+        assert!(has(&l, "w2x2_fast"), "{family}: {l:?}");
+    }
 }
 
 /// Many output channels: the 3x3 weight-gradient kernel splits the rows into
@@ -216,9 +232,10 @@ fn fast_paths_with_many_channels_match_cpu() {
 /// one is shorter), W % 8 == 4 (a masked column tail), o not a multiple of 4.
 #[test]
 fn fast3x3_weight_grad_row_chunks_match_cpu() {
-    let Some(gpu) = gpu() else { return };
-    let l = check_conv(gpu, 2, 9, 9, 12, 202, 3, Conv2dCfg { stride: 1, pad: 1 }, true, 620);
-    assert!(has(&l, "conv3x3_bwd_weight_col"), "{l:?}");
+    for (family, gpu) in gpus() {
+        let l = check_conv(gpu, 2, 9, 9, 12, 202, 3, Conv2dCfg { stride: 1, pad: 1 }, true, 620);
+        assert!(has(&l, fast3_labels(family).1), "{family}: {l:?}");
+    }
 }
 
 /// conv2d 2x2 stride 2 (fast down-sampling kernel) and its gradients.
@@ -414,7 +431,7 @@ fn golden_pytorch_values() {
 /// Weight gradients are bit-identical run to run (fixed-order partial sums).
 #[test]
 fn backward_weight_is_deterministic() {
-    let Some(gpu) = gpu() else { return };
+    for (_, gpu) in gpus() {
     for (w, cfg) in [(16, Conv2dCfg { stride: 1, pad: 1 }), (15, Conv2dCfg { stride: 1, pad: 1 })] {
         let xs = [4, 6, 9, w];
         let x = gpu.tensor_from("x", &xs, &to32(&rand_vec(1, xs.iter().product()))).unwrap();
@@ -428,6 +445,7 @@ fn backward_weight_is_deterministic() {
         let (b, bb) = (gpu.read(&dw).unwrap(), gpu.read(&db).unwrap());
         assert!(a.iter().zip(&b).all(|(u, v)| u.to_bits() == v.to_bits()), "dw differs between runs");
         assert!(ab.iter().zip(&bb).all(|(u, v)| u.to_bits() == v.to_bits()), "db differs between runs");
+    }
     }
 }
 

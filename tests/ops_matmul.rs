@@ -16,15 +16,30 @@ fn general() -> MmOptions {
     MmOptions { path: MmPath::General, ..Default::default() }
 }
 
-fn split(splits: u32, wg: u32) -> MmOptions {
+fn split(path: MmPath, splits: u32, wg: u32) -> MmOptions {
     let tuning = MmTuning { splits: Some(splits), wg, ..Default::default() };
-    MmOptions { path: MmPath::Auto, tuning }
+    MmOptions { path, tuning }
 }
 
-/// Options every forward/backward case runs with: default, forced split-K
-/// (uneven last split, small workgroups), and the general path.
-fn variants() -> Vec<(&'static str, MmOptions)> {
-    vec![("auto", MmOptions::default()), ("split3", split(3, 16)), ("split5 wg4", split(5, 4)), ("general", general())]
+/// Options every forward/backward case runs with: default, the plain tiled
+/// kernel with forced split-K (uneven last split, small workgroups), the
+/// subgroup twin (when the adapter has usable subgroups) with and without
+/// split-K, and the general path.
+fn variants(gpu: &Gpu) -> Vec<(&'static str, MmOptions)> {
+    let mut v = vec![
+        ("auto", MmOptions::default()),
+        ("tiled", MmOptions { path: MmPath::Tiled, ..Default::default() }),
+        ("split3", split(MmPath::Tiled, 3, 16)),
+        ("split5 wg4", split(MmPath::Tiled, 5, 4)),
+        ("general", general()),
+    ];
+    if gpu.caps.subgroups_usable() {
+        v.push(("subgroup", MmOptions { path: MmPath::Subgroup, ..Default::default() }));
+        v.push(("subgroup split3", split(MmPath::Subgroup, 3, 16)));
+    } else if std::env::var("REQUIRE_SUBGROUPS").as_deref() == Ok("1") {
+        panic!("REQUIRE_SUBGROUPS=1 but the adapter has no usable subgroups");
+    }
+    v
 }
 
 /// Kernel labels of a plan.
@@ -41,7 +56,10 @@ fn run(gpu: &Gpu, p: &Plan) {
 // multiples of 4 the weight backward too; (20, 8, 4) puts the lanes on rows.
 // (6, 16, 10) tiles only the forward (B^T with N % 4 != 0: partial planes);
 // (3, 7, 5) is general everywhere.
-const SHAPES: &[(usize, usize, usize)] = &[(5, 12, 20), (3, 36, 12), (12, 44, 20), (20, 8, 4), (3, 7, 5), (6, 16, 10)];
+// (40, 24, 68) and (37, 20, 44) span several workgroups of the subgroup kernel
+// (32 rows x 32 columns each) in both directions.
+const SHAPES: &[(usize, usize, usize)] =
+    &[(5, 12, 20), (3, 36, 12), (12, 44, 20), (20, 8, 4), (3, 7, 5), (6, 16, 10), (40, 24, 68), (37, 20, 44)];
 
 /// Whether the auto plan of each product (fwd, bwd_in, bwd_w, matmul) is tiled.
 fn expect_tiled(m: usize, k: usize, n: usize) -> [bool; 4] {
@@ -50,7 +68,12 @@ fn expect_tiled(m: usize, k: usize, n: usize) -> [bool; 4] {
 
 fn check_path(what: &str, p: &Plan, name: &str, tiled: bool) {
     let l = labels(p);
-    let is_tiled = l.iter().any(|s| s.contains(".tile("));
+    let is_tiled = l.iter().any(|s| s.contains(".tile(") || s.contains(".sg("));
+    if name.starts_with("subgroup") {
+        assert_eq!(l.iter().any(|s| s.contains(".sg(")), tiled, "{what} {name}: {l:?}");
+    } else if name == "tiled" || name.starts_with("split") {
+        assert!(!l.iter().any(|s| s.contains(".sg(")), "{what} {name}: {l:?}");
+    }
     if name == "general" {
         assert!(!is_tiled, "{what} {name}: {l:?}");
     } else {
@@ -67,7 +90,7 @@ fn linear_forward_matches_cpu() {
         let b = rand_vec(3, n);
         let (tx, tw, tb) = (up(gpu, "x", &[m, k], &x), up(gpu, "w", &[n, k], &w), up(gpu, "b", &[n], &b));
         let ty = gpu.tensor("y", &[m, n]).unwrap();
-        for (name, opt) in variants() {
+        for (name, opt) in variants(gpu) {
             for bias in [true, false] {
                 let p = mm::linear_forward_with(gpu, &tx, &tw, bias.then_some(&tb), &ty, &opt).unwrap();
                 check_path("fwd", &p, name, expect_tiled(m, k, n)[0]);
@@ -88,7 +111,7 @@ fn linear_backward_input_matches_cpu() {
         let (tdy, tw) = (up(gpu, "dy", &[m, n], &dy), up(gpu, "w", &[n, k], &w));
         let tdx = gpu.tensor("dx", &[m, k]).unwrap();
         let want = cpu::linear_backward_input(&dy, &w, m, k, n);
-        for (name, opt) in variants() {
+        for (name, opt) in variants(gpu) {
             gpu.write(&tdx, &vec![7.0; m * k]).unwrap(); // overwritten, not accumulated
             let p = mm::linear_backward_input_with(gpu, &tdy, &tw, &tdx, &opt).unwrap();
             check_path("bwd_in", &p, name, expect_tiled(m, k, n)[1]);
@@ -108,7 +131,7 @@ fn linear_backward_weight_matches_cpu() {
         let tdw = gpu.tensor("dw", &[n, k]).unwrap();
         let tdb = gpu.tensor("db", &[n]).unwrap();
         let (want_w, want_b) = cpu::linear_backward_weight(&x, &dy, m, k, n);
-        for (name, opt) in variants() {
+        for (name, opt) in variants(gpu) {
             gpu.write(&tdw, &vec![7.0; n * k]).unwrap();
             gpu.write(&tdb, &vec![7.0; n]).unwrap();
             let p = mm::linear_backward_weight_with(gpu, &tx, &tdy, &tdw, Some(&tdb), &opt).unwrap();
@@ -132,7 +155,7 @@ fn matmul_matches_cpu() {
         let (ta, tb) = (up(gpu, "a", &[m, k], &a), up(gpu, "b", &[k, n], &b));
         let tc = gpu.tensor("c", &[m, n]).unwrap();
         let want = cpu::matmul(&a, &b, m, k, n);
-        for (name, opt) in variants() {
+        for (name, opt) in variants(gpu) {
             let p = mm::matmul_with(gpu, &ta, &tb, &tc, &opt).unwrap();
             check_path("matmul", &p, name, expect_tiled(m, k, n)[3]);
             run(gpu, &p);
@@ -172,16 +195,17 @@ fn cpu_backward_matches_finite_differences() {
 
 #[test]
 fn split_k_is_deterministic_and_large_k_is_accurate() {
-    let Some(gpu) = gpu() else { return };
+    for (family, gpu) in gpus() {
     // Long inner dimension, small output: the auto plan splits K.
     let (m, k, n) = (4, 4100, 12);
+    let kernel = if family == "subgroup" { ".sg(" } else { ".tile(" };
     let x = rand_vec(16, m * k);
     let w = rand_vec(17, n * k);
     let (tx, tw) = (up(gpu, "x", &[m, k], &x), up(gpu, "w", &[n, k], &w));
     let ty = gpu.tensor("y", &[m, n]).unwrap();
     let p = mm::linear_forward(gpu, &tx, &tw, None, &ty).unwrap();
     let l = labels(&p);
-    assert!(l.len() == 2 && l[0].contains(".tile(") && l[1].contains(".reduce("), "expected tile and reduce: {l:?}");
+    assert!(l.len() == 2 && l[0].contains(kernel) && l[1].contains(".reduce("), "{family}: expected {kernel} and reduce: {l:?}");
     run(gpu, &p);
     let first = gpu.read(&ty).unwrap();
     for _ in 0..3 {
@@ -189,6 +213,7 @@ fn split_k_is_deterministic_and_large_k_is_accurate() {
         assert_eq!(gpu.read(&ty).unwrap(), first, "results differ run to run");
     }
     assert_close("y large K", &first, &cpu::linear_forward(&x, &w, None, m, k, n), 2e-4, 2e-4);
+    }
 }
 
 #[test]

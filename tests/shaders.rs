@@ -14,8 +14,16 @@ fn every_shader_parses_and_validates() {
                 continue;
             }
         };
-        let mut v =
-            naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty());
+        // Plain shaders must validate with no capabilities at all (they run
+        // on every adapter); subgroup twins with subgroup operations only.
+        let caps = if s.needs_subgroups() {
+            naga::valid::Capabilities::SUBGROUP
+        } else {
+            naga::valid::Capabilities::empty()
+        };
+        let mut v = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), caps);
+        v.subgroup_stages(naga::valid::ShaderStages::COMPUTE)
+            .subgroup_operations(naga::valid::SubgroupOperationSet::all());
         if let Err(e) = v.validate(&module) {
             failures.push(format!("{}: {}", s.name, e.emit_to_string(s.source)));
         }

@@ -15,6 +15,68 @@ pub struct AdapterRequest {
     /// `"hardware"` (also `gpu`): a non-CPU adapter only.
     /// Anything else: a case-insensitive substring of the adapter's name.
     pub adapter: Option<String>,
+    /// Which kernel family the ops pick where both exist (env
+    /// `GEOAWARE_KERNELS`, flag `--kernels`).
+    pub kernels: KernelChoice,
+}
+
+/// Which kernels the ops choose where a plain kernel and a subgroup twin
+/// exist (`GEOAWARE_KERNELS` / `--kernels`: `auto`, `plain`, `subgroup`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum KernelChoice {
+    /// Subgroup kernels where the adapter has subgroups of at least 8 lanes.
+    #[default]
+    Auto,
+    /// Always the plain kernels (no subgroup operations).
+    Plain,
+    /// Subgroup kernels; opening a device without usable subgroups fails.
+    Subgroup,
+}
+
+impl KernelChoice {
+    pub fn parse(s: &str) -> std::result::Result<Self, String> {
+        match s.trim().to_lowercase().as_str() {
+            "" | "auto" => Ok(Self::Auto),
+            "plain" => Ok(Self::Plain),
+            "subgroup" | "subgroups" => Ok(Self::Subgroup),
+            other => Err(format!("unknown kernel choice '{other}': use auto, plain or subgroup")),
+        }
+    }
+}
+
+/// What the open device can do that decides which kernel runs: the one place
+/// that asks wgpu for it (`Gpu::caps`).
+#[derive(Clone, Copy, Debug)]
+pub struct Caps {
+    /// The device was created with `Features::SUBGROUP`.
+    pub subgroups: bool,
+    /// The adapter's smallest and largest subgroup sizes.
+    pub subgroup_min_size: u32,
+    pub subgroup_max_size: u32,
+    /// The user's choice (see [`KernelChoice`]).
+    pub choice: KernelChoice,
+}
+
+/// The subgroup kernels broadcast from lanes 0..7 of each subgroup.
+pub const MIN_SUBGROUP_LANES: u32 = 8;
+
+impl Caps {
+    /// Whether the adapter can run the subgroup kernels at all.
+    pub fn subgroups_usable(&self) -> bool {
+        self.subgroups && self.subgroup_min_size >= MIN_SUBGROUP_LANES
+    }
+    /// Whether the ops should use their subgroup kernels.
+    pub fn subgroup_kernels(&self) -> bool {
+        self.choice != KernelChoice::Plain && self.subgroups_usable()
+    }
+    /// The name of the kernel family in use, for `info` and the benches.
+    pub fn family(&self) -> &'static str {
+        if self.subgroup_kernels() {
+            "subgroup"
+        } else {
+            "plain"
+        }
+    }
 }
 
 impl AdapterRequest {
@@ -24,7 +86,7 @@ impl AdapterRequest {
             .map(str::to_string)
             .or_else(|| std::env::var("WGPU_ADAPTER_NAME").ok())
             .filter(|s| !s.trim().is_empty());
-        Self { adapter }
+        Self { adapter, kernels: KernelChoice::Auto }
     }
 }
 
@@ -45,6 +107,7 @@ pub struct GpuInfo {
     pub min_storage_buffer_offset_alignment: u32,
     pub timestamps: bool,
     pub is_software: bool,
+    pub caps: Caps,
 }
 
 impl std::fmt::Display for GpuInfo {
@@ -61,7 +124,14 @@ impl std::fmt::Display for GpuInfo {
         writeln!(f, "  max_compute_workgroups_per_dimension  {}", self.max_compute_workgroups_per_dimension)?;
         writeln!(f, "  max_storage_buffers_per_shader_stage  {}", self.max_storage_buffers_per_shader_stage)?;
         writeln!(f, "  min_storage_buffer_offset_alignment   {}", self.min_storage_buffer_offset_alignment)?;
-        write!(f, "timestamps: {}", if self.timestamps { "yes" } else { "no" })
+        writeln!(f, "timestamps: {}", if self.timestamps { "yes" } else { "no" })?;
+        let c = &self.caps;
+        if c.subgroups {
+            writeln!(f, "subgroups: yes, {}..{} lanes", c.subgroup_min_size, c.subgroup_max_size)?;
+        } else {
+            writeln!(f, "subgroups: no")?;
+        }
+        write!(f, "kernels:  {} (choice: {:?}; GEOAWARE_KERNELS=auto|plain|subgroup)", c.family(), c.choice)
     }
 }
 
@@ -73,6 +143,8 @@ pub struct Gpu {
     pub info: GpuInfo,
     pub limits: wgpu::Limits,
     pub features: wgpu::Features,
+    /// What decides which kernel an op plans (see [`Caps`]).
+    pub caps: Caps,
     modules: Mutex<HashMap<&'static str, wgpu::ShaderModule>>,
     pipelines: Mutex<HashMap<String, wgpu::ComputePipeline>>,
     /// Errors that escaped every error scope (kept instead of panicking).
@@ -133,15 +205,50 @@ impl Gpu {
             };
             return Err(GpuError::NoAdapter { detail });
         };
-        Self::from_adapter(adapter)
+        let mut choice = req.kernels;
+        if choice == KernelChoice::Auto {
+            if let Ok(v) = std::env::var("GEOAWARE_KERNELS") {
+                choice = KernelChoice::parse(&v)
+                    .map_err(|m| GpuError::Setting { message: format!("GEOAWARE_KERNELS: {m}") })?;
+            }
+        }
+        Self::from_adapter_with(adapter, choice)
     }
 
     /// Opens a device on a given adapter with the adapter's real limits.
     pub fn from_adapter(adapter: wgpu::Adapter) -> Result<Gpu> {
+        Self::from_adapter_with(adapter, KernelChoice::Auto)
+    }
+
+    /// [`Gpu::from_adapter`] with an explicit kernel choice.
+    pub fn from_adapter_with(adapter: wgpu::Adapter, choice: KernelChoice) -> Result<Gpu> {
         let ai = adapter.get_info();
         let limits = adapter.limits();
-        let want = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
+        let mut want = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
+        if choice != KernelChoice::Plain {
+            want |= wgpu::Features::SUBGROUP;
+        }
         let features = adapter.features() & want;
+        let caps = Caps {
+            subgroups: features.contains(wgpu::Features::SUBGROUP),
+            subgroup_min_size: ai.subgroup_min_size,
+            subgroup_max_size: ai.subgroup_max_size,
+            choice,
+        };
+        if choice == KernelChoice::Subgroup && !caps.subgroups_usable() {
+            return Err(GpuError::Setting {
+                message: format!(
+                    "subgroup kernels were asked for, but adapter '{}' has {}; \
+                     fix: use --kernels auto (or GEOAWARE_KERNELS=auto) to fall back to the plain kernels",
+                    ai.name,
+                    if caps.subgroups {
+                        format!("subgroups of {}..{} lanes (need >= {MIN_SUBGROUP_LANES})", ai.subgroup_min_size, ai.subgroup_max_size)
+                    } else {
+                        "no subgroup operations".to_string()
+                    }
+                ),
+            });
+        }
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("geoaware"),
             required_features: features,
@@ -173,6 +280,7 @@ impl Gpu {
             min_storage_buffer_offset_alignment: limits.min_storage_buffer_offset_alignment,
             timestamps: features.contains(wgpu::Features::TIMESTAMP_QUERY),
             is_software: ai.device_type == wgpu::DeviceType::Cpu,
+            caps,
         };
         Ok(Gpu {
             device,
@@ -180,6 +288,7 @@ impl Gpu {
             info,
             limits,
             features,
+            caps,
             modules: Mutex::new(HashMap::new()),
             pipelines: Mutex::new(HashMap::new()),
             uncaptured,

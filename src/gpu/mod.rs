@@ -9,7 +9,7 @@ mod context;
 mod kernel;
 mod tensor;
 
-pub use context::{AdapterRequest, Gpu, GpuInfo};
+pub use context::{AdapterRequest, Caps, Gpu, GpuInfo, KernelChoice, MIN_SUBGROUP_LANES};
 pub use kernel::{Grid, Kernel, KernelSpec, Plan, Step};
 pub use tensor::{Arena, Tensor};
 
@@ -37,6 +37,8 @@ pub enum GpuError {
     Shape { op: String, message: String },
     #[error("GPU readback of '{name}' failed: {message}")]
     Readback { name: String, message: String },
+    #[error("{message}")]
+    Setting { message: String },
     #[error("GPU submission failed: {message}")]
     Submit { message: String },
 }

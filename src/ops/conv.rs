@@ -28,7 +28,7 @@ use bytemuck::{Pod, Zeroable};
 use crate::ensure_shape;
 use crate::gpu::{Gpu, Grid, KernelSpec, Plan, Result, Tensor};
 use crate::param_struct;
-use crate::shaders::CONV;
+use crate::shaders::{Shader, CONV, CONV_SG};
 
 /// Workgroup size of every conv kernel (`override WG`).
 const WG: u32 = 64;
@@ -64,7 +64,7 @@ const FLAG_TRANSPOSE: u32 = 2;
 const FLAG_FLIP: u32 = 4;
 
 pub fn param_structs() -> Vec<super::ParamStruct> {
-    vec![param_struct!(CONV, ConvParams)]
+    vec![param_struct!(CONV, ConvParams), param_struct!(CONV_SG, ConvParams)]
 }
 
 /// Square stride and zero padding of a convolution.
@@ -206,13 +206,29 @@ fn launch_wg(
     wg: u32,
     groups: [usize; 3],
 ) -> Result<()> {
+    launch_on(gpu, plan, &CONV, label, entry, params, tensors, wg, groups)
+}
+
+/// [`launch_wg`] of a kernel in `shader`.
+#[allow(clippy::too_many_arguments)]
+fn launch_on(
+    gpu: &Gpu,
+    plan: &mut Plan,
+    shader: &'static Shader,
+    label: String,
+    entry: &str,
+    params: ConvParams,
+    tensors: Vec<&Tensor>,
+    wg: u32,
+    groups: [usize; 3],
+) -> Result<()> {
     let mut g = [0u32; 3];
     for i in 0..3 {
         g[i] = check_u32(&label, "the workgroup grid", groups[i])?;
     }
     let k = gpu.kernel(KernelSpec {
         label,
-        shader: &CONV,
+        shader,
         entry,
         constants: vec![("WG", wg as f64)],
         params,
@@ -260,7 +276,10 @@ fn core_fwd(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, w: &Tensor, b: Option<&
     };
     let mut pr = g.params();
     pr.flags = if b.is_some() { FLAG_BIAS } else { 0 };
-    if g.fast3() || g.fast2() {
+    if g.fast3() && gpu.caps.subgroup_kernels() {
+        let wp = repack(gpu, &mut plan, label, w, g.o, g.c, 3, g.o.div_ceil(8) * 8, 0)?;
+        conv3x3_sg(gpu, &mut plan, label, g, pr, x, &wp, bt, y)?;
+    } else if g.fast3() || g.fast2() {
         let nob = g.o.div_ceil(8);
         let wp = repack(gpu, &mut plan, label, w, g.o, g.c, g.k, nob * 8, 0)?;
         pr.nob = nob as u32;
@@ -285,6 +304,29 @@ fn core_fwd(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, w: &Tensor, b: Option<&
     Ok(plan)
 }
 
+/// The subgroup 3x3 convolution (`conv3x3_sg` in `conv_sg.wgsl`) of `x`
+/// `[n, c, h, w]` with weights repacked `[c][3][3][8 ceil(o / 8)]` into
+/// `y` `[n, o, h, w]` (plus `b[o]` when `pr.flags` has the bias).
+#[allow(clippy::too_many_arguments)]
+fn conv3x3_sg(
+    gpu: &Gpu,
+    plan: &mut Plan,
+    label: &str,
+    g: Geom,
+    mut pr: ConvParams,
+    x: &Tensor,
+    wp: &Tensor,
+    b: &Tensor,
+    y: &Tensor,
+) -> Result<()> {
+    let nob = g.o.div_ceil(8);
+    pr.nob = nob as u32;
+    pr.opad = (nob * 8) as u32;
+    pr.nseg = g.w.div_ceil(8) as u32;
+    let tiles = g.h.div_ceil(8) * g.w.div_ceil(8);
+    launch_on(gpu, plan, &CONV_SG, format!("{label}.conv3x3_sg"), "conv3x3_sg", pr, vec![x, wp, b, y], 8, [tiles, nob, g.n])
+}
+
 /// Core backward-input (gather-form transposed conv): dx = conv^T(dy, w) + b
 /// (b indexed by c); w is OIHW `[o, c, k, k]`.
 fn core_bwd_input(
@@ -306,7 +348,13 @@ fn core_bwd_input(
         }
     };
     let flags = if b.is_some() { FLAG_BIAS } else { 0 };
-    if g.fast3() {
+    if g.fast3() && gpu.caps.subgroup_kernels() {
+        let wp = repack(gpu, &mut plan, label, w, g.c, g.o, 3, g.c.div_ceil(8) * 8, FLAG_TRANSPOSE | FLAG_FLIP)?;
+        let t = Geom { c: g.o, o: g.c, ..g };
+        let mut pr = t.params();
+        pr.flags = flags;
+        conv3x3_sg(gpu, &mut plan, label, t, pr, dy, &wp, bt, dx)?;
+    } else if g.fast3() {
         // dx = conv3x3(dy, w') with w'[c][o][ky][kx] = w[o][c][2-ky][2-kx].
         let nob = g.c.div_ceil(8);
         let wp = repack(gpu, &mut plan, label, w, g.c, g.o, 3, nob * 8, FLAG_TRANSPOSE | FLAG_FLIP)?;
@@ -412,10 +460,15 @@ fn core_bwd_weight(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, dy: &Tensor, dw:
         pr.rparts = rparts as u32;
         pr.parts = parts as u32;
         let part = gpu.tensor(&format!("{label}.partial"), &[parts, m])?;
-        let entry = if g.fast3() { "conv3x3_bwd_weight_col" } else { "w2x2_fast" };
-        launch_wg(
+        let (shader, entry) = match (g.fast3(), gpu.caps.subgroup_kernels()) {
+            (true, true) => (&CONV_SG, "conv3x3_bwd_weight_sg"),
+            (true, false) => (&CONV, "conv3x3_bwd_weight_col"),
+            _ => (&CONV, "w2x2_fast"),
+        };
+        launch_on(
             gpu,
             &mut plan,
+            shader,
             format!("{label}.{entry}"),
             entry,
             pr,

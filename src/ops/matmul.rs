@@ -27,7 +27,7 @@ use bytemuck::{Pod, Zeroable};
 use crate::ensure_shape;
 use crate::gpu::{Gpu, Grid, KernelSpec, Plan, Result, Tensor};
 use crate::param_struct;
-use crate::shaders::MATMUL;
+use crate::shaders::{MATMUL, MATMUL_SG};
 
 use super::WG;
 
@@ -83,6 +83,7 @@ pub struct MmColSumParams {
 pub fn param_structs() -> Vec<super::ParamStruct> {
     vec![
         param_struct!(MATMUL, MmTileParams),
+        param_struct!(MATMUL_SG, MmTileParams),
         param_struct!(MATMUL, MmReduceParams),
         param_struct!(MATMUL, MmGeneralParams),
         param_struct!(MATMUL, MmColSumParams),
@@ -92,9 +93,15 @@ pub fn param_structs() -> Vec<super::ParamStruct> {
 /// Which kernels a plan may use (tests force the general path).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum MmPath {
-    /// The tiled kernel where the shape allows it, else the general one.
+    /// The tiled kernel where the shape allows it (its subgroup twin when
+    /// `Gpu::caps` says so), else the general one.
     #[default]
     Auto,
+    /// The plain tiled kernel where the shape allows it, never the subgroup one.
+    Tiled,
+    /// The subgroup tiled kernel where the shape allows it (an error on an
+    /// adapter without usable subgroups).
+    Subgroup,
     /// Always the general strided kernel.
     General,
 }
@@ -170,6 +177,12 @@ impl Operand<'_> {
 
 /// Tile size of `mm_tile`: rows x columns per invocation.
 const TILE: (usize, usize) = (8, 8);
+/// `mm_sg`: rows per invocation, columns per workgroup.
+const SG_ROWS: usize = 4;
+const SG_COLS: usize = 32;
+/// `mm_sg`: invocations per workgroup, and the workgroups split-K aims for.
+const SG_WG: usize = 8;
+const SG_TARGET_GROUPS: usize = 48;
 
 /// Plans `out[rows, cols] = A B (+ bias[cols])`, `out` row-major: the tiled
 /// kernel when the layout allows it, else the general one.
@@ -192,7 +205,7 @@ fn product(
         (u32_of(label, "rows", rows)?, u32_of(label, "cols", cols)?, u32_of(label, "inner", inner)?);
     let tiled = match (a.layout(), b.layout()) {
         (Some((a_t, lda)), Some((b_t, ldb)))
-            if opt.path == MmPath::Auto
+            if opt.path != MmPath::General
                 && inner % 4 == 0
                 && lda % 4 == 0
                 && ldb % 4 == 0
@@ -225,6 +238,21 @@ fn product(
         })?);
         return Ok(());
     };
+    let subgroup = match opt.path {
+        MmPath::Subgroup => {
+            ensure_shape!(
+                gpu.caps.subgroups_usable(),
+                label,
+                "the subgroup path was asked for, but the adapter has no subgroups of >= 8 lanes"
+            );
+            true
+        }
+        MmPath::Auto => gpu.caps.subgroup_kernels(),
+        _ => false,
+    };
+    if subgroup {
+        return product_sg(gpu, label, (rows, cols, inner), (a, a_t, lda), (b, b_t, ldb), out, (bias_t, has_bias), opt, plan);
+    }
     let t = &opt.tuning;
     let (rb, cb) = (rows.div_ceil(TILE.0), cols.div_ceil(TILE.1));
     // Split-K: enough invocations to fill the cores, but not too short a range.
@@ -275,24 +303,100 @@ fn product(
         grid: Grid::Workgroups([lane_blocks.div_ceil(wg) as u32, other_blocks as u32, splits as u32]),
     })?);
     if !direct {
-        let rp = MmReduceParams {
-            rows: rows32,
-            cols: cols32,
-            colsp: colsp as u32,
-            splits: splits as u32,
-            has_bias,
-            _pad: [0; 3],
-        };
-        plan.push(gpu.kernel(KernelSpec {
-            label: format!("{label}.reduce({})", out.name),
-            shader: &MATMUL,
-            entry: "mm_reduce",
-            constants: vec![("WG", WG as f64)],
-            params: rp,
-            tensors: vec![dst, bias_t, out],
-            grid: Grid::Threads { n: (rows * cols) as u64, wg: WG },
-        })?);
+        reduce_splits(gpu, label, (rows, cols, colsp, splits), has_bias, dst, bias_t, out, plan)?;
     }
+    Ok(())
+}
+
+/// The subgroup twin of the tiled product (`mm_sg` in `matmul_sg.wgsl`):
+/// same preconditions, same split-K partial planes and reduce.
+#[allow(clippy::too_many_arguments)]
+fn product_sg(
+    gpu: &Gpu,
+    label: &str,
+    (rows, cols, inner): (usize, usize, usize),
+    (a, a_t, lda): (Operand<'_>, bool, usize),
+    (b, b_t, ldb): (Operand<'_>, bool, usize),
+    out: &Tensor,
+    (bias_t, has_bias): (&Tensor, u32),
+    opt: &MmOptions,
+    plan: &mut Plan,
+) -> Result<()> {
+    let (rb, cb) = (rows.div_ceil(SG_ROWS * SG_WG), cols.div_ceil(SG_COLS));
+    let t = &opt.tuning;
+    let max_splits = (inner / (t.min_k_chunk.max(4) as usize)).max(1);
+    let want = SG_TARGET_GROUPS.div_ceil(rb * cb).max(1);
+    let splits = t.splits.map(|s| s as usize).unwrap_or(want.min(max_splits)).clamp(1, inner.max(1));
+    let k_chunk = inner.div_ceil(splits).next_multiple_of(4).max(4);
+    let splits = inner.div_ceil(k_chunk).max(1);
+    let colsp = cols.next_multiple_of(4);
+    let direct = splits == 1 && colsp == cols;
+    let part;
+    let dst = if direct {
+        out
+    } else {
+        let bytes = (splits * rows * colsp * 4) as u64;
+        let cap = gpu.limits.max_storage_buffer_binding_size as u64;
+        ensure_shape!(bytes <= cap, label, "split-K partials of '{}' need {bytes} bytes", out.name);
+        part = gpu.tensor(&format!("{label}.partials({})", out.name), &[splits, rows, colsp])?;
+        &part
+    };
+    let p = MmTileParams {
+        rows: rows as u32,
+        cols: cols as u32,
+        inner: inner as u32,
+        lda: u32_of(label, "lda", lda)?,
+        ldb: u32_of(label, "ldb", ldb)?,
+        k_chunk: k_chunk as u32,
+        has_bias: has_bias * direct as u32,
+        _pad: 0,
+    };
+    let flag = |b: bool| b as u32 as f64;
+    plan.push(gpu.kernel(KernelSpec {
+        label: format!("{label}.sg({}, splits {splits})", out.name),
+        shader: &MATMUL_SG,
+        entry: "mm_sg",
+        constants: vec![("WG", SG_WG as f64), ("A_T", flag(a_t)), ("B_T", flag(b_t))],
+        params: p,
+        tensors: vec![a.t, b.t, bias_t, dst],
+        grid: Grid::Workgroups([rb as u32, cb as u32, splits as u32]),
+    })?);
+    if !direct {
+        reduce_splits(gpu, label, (rows, cols, colsp, splits), has_bias, dst, bias_t, out, plan)?;
+    }
+    Ok(())
+}
+
+/// Sums the split-K partial planes `part: [splits, rows, colsp]` into `out`
+/// in a fixed order, adding the bias.
+#[allow(clippy::too_many_arguments)]
+fn reduce_splits(
+    gpu: &Gpu,
+    label: &str,
+    (rows, cols, colsp, splits): (usize, usize, usize, usize),
+    has_bias: u32,
+    part: &Tensor,
+    bias: &Tensor,
+    out: &Tensor,
+    plan: &mut Plan,
+) -> Result<()> {
+    let rp = MmReduceParams {
+        rows: rows as u32,
+        cols: cols as u32,
+        colsp: colsp as u32,
+        splits: splits as u32,
+        has_bias,
+        _pad: [0; 3],
+    };
+    plan.push(gpu.kernel(KernelSpec {
+        label: format!("{label}.reduce({})", out.name),
+        shader: &MATMUL,
+        entry: "mm_reduce",
+        constants: vec![("WG", WG as f64)],
+        params: rp,
+        tensors: vec![part, bias, out],
+        grid: Grid::Threads { n: (rows * cols) as u64, wg: WG },
+    })?);
     Ok(())
 }
 

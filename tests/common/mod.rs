@@ -3,7 +3,7 @@
 
 use std::sync::OnceLock;
 
-use geoaware::gpu::{AdapterRequest, Gpu};
+use geoaware::gpu::{AdapterRequest, Gpu, KernelChoice};
 pub use geoaware::rng::Rng;
 
 /// The shared GPU for this test binary, or `None` (the test then returns
@@ -23,6 +23,39 @@ pub fn gpu() -> Option<&'static Gpu> {
         eprintln!("SKIP: no GPU adapter (set REQUIRE_GPU=1 to make this a failure)");
     }
     g.as_ref()
+}
+
+/// One GPU per kernel family, for tests that run every kernel twin against
+/// the same references: `("plain", ..)` always (when an adapter exists), and
+/// `("subgroup", ..)` when the adapter has subgroups of at least 8 lanes.
+/// With `REQUIRE_SUBGROUPS=1` (set by `.ci/run`) a missing subgroup family
+/// fails instead of being left out.
+pub fn gpus() -> Vec<(&'static str, &'static Gpu)> {
+    static PLAIN: OnceLock<Option<Gpu>> = OnceLock::new();
+    static SUB: OnceLock<Option<Gpu>> = OnceLock::new();
+    if gpu().is_none() {
+        return Vec::new();
+    }
+    let open = |kernels: KernelChoice| {
+        let req = AdapterRequest { kernels, ..AdapterRequest::from_flag_or_env(None) };
+        Gpu::new(&req)
+    };
+    let plain = PLAIN.get_or_init(|| Some(open(KernelChoice::Plain).expect("opening the plain-kernel device")));
+    let sub = SUB.get_or_init(|| match open(KernelChoice::Subgroup) {
+        Ok(g) => Some(g),
+        Err(e) => {
+            if std::env::var("REQUIRE_SUBGROUPS").as_deref() == Ok("1") {
+                panic!("REQUIRE_SUBGROUPS=1 but the subgroup kernels cannot run: {e}");
+            }
+            eprintln!("SKIP subgroup kernels: {e}");
+            None
+        }
+    });
+    let mut v = vec![("plain", plain.as_ref().unwrap())];
+    if let Some(g) = sub.as_ref() {
+        v.push(("subgroup", g));
+    }
+    v
 }
 
 /// Asserts `|got - want| <= atol + rtol * |want|` elementwise; reports the

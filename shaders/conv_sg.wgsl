@@ -1,0 +1,420 @@
+// Subgroup twins of the fast 3x3 convolution kernels in conv.wgsl (see
+// src/ops/conv.rs). Needs wgpu::Features::SUBGROUP and subgroups of at least
+// 8 lanes: the broadcast sources are lanes 0..7 of each subgroup.
+//
+// Why they are faster on llvmpipe: it loads every address lane by lane, even
+// one that is the same for all lanes; a value that one lane loads and
+// `subgroupBroadcast` hands to the others costs one vector permute. So each
+// kernel has its lanes own what differs between them (output channels, or
+// input channels) and shares the rest by broadcast. Every lane stays active
+// through the loops (indices clamped, no early return); only stores are
+// guarded, because naga checks no uniformity for subgroup operations.
+//
+// Same parameter struct and flags as conv.wgsl (ConvParams).
+
+struct ConvParams {
+    n: u32,
+    c: u32,
+    h: u32,
+    w: u32,
+    o: u32,
+    oh: u32,
+    ow: u32,
+    k: u32,
+    stride: u32,
+    pad: u32,
+    flags: u32,
+    total: u32,
+    parts: u32,
+    opad: u32,
+    nseg: u32,
+    nob: u32,
+    nper: u32,
+    rows: u32,
+    rparts: u32,
+    _pad0: u32,
+}
+
+override WG: u32 = 8;
+
+@group(0) @binding(0) var<uniform> p: ConvParams;
+
+const FLAG_BIAS: u32 = 1u;
+
+fn hsum(v: vec4<f32>) -> f32 {
+    return (v.x + v.y) + (v.z + v.w);
+}
+
+// ---------------------------------------------------------------------------
+// conv3x3_sg: 3x3, stride 1, pad 1, w % 4 == 0 (so oh = h, ow = w); the
+// forward, and (with flipped, transposed weights) the backward-input.
+// Workgroups of 8 lanes, grid (tiles, nob = ceil(o / 8), n) with tiles =
+// ceil(h / 8) * nseg, nseg = ceil(w / 8). Lane j owns output channel
+// 8 ob + j and an 8 x 8 pixel tile (16 vec4 accumulators: two per row).
+// Weights repacked [c][ky][kx][opad] (opad = 8 nob, see repack_weight), so the
+// 8 lanes' weights of one tap are 8 consecutive floats. For every input
+// channel the 10 x 10 input block around the tile is loaded once per
+// subgroup (block row r by lane r % 8) and broadcast.
+@group(0) @binding(1) var<storage, read> sx: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> sw: array<f32>;
+@group(0) @binding(3) var<storage, read> sb: array<f32>;
+@group(0) @binding(4) var<storage, read_write> sy: array<vec4<f32>>;
+
+// One row of the 10 x 10 input block: x[ox0 - 1], x[ox0 .. ox0 + 7] (a, b), x[ox0 + 8].
+struct BlockRow {
+    l: f32,
+    a: vec4<f32>,
+    b: vec4<f32>,
+    r: f32,
+}
+
+// Input row iy (zero outside the image) of channel plane `xc` (vec4 index of
+// its first row), columns seg * 8 - 1 .. seg * 8 + 8.
+fn load_row(xc: u32, iy: i32, seg: u32, w4: u32) -> BlockRow {
+    let inside = iy >= 0 && iy < i32(p.h);
+    let yb = xc + u32(clamp(iy, 0, i32(p.h) - 1)) * w4;
+    let has2 = seg * 8u + 4u < p.w;
+    let hasl = seg > 0u;
+    let hasr = seg * 8u + 8u < p.w;
+    let i0 = yb + min(seg * 2u, w4 - 1u);
+    var row: BlockRow;
+    row.a = select(vec4<f32>(0.0), sx[i0], inside);
+    row.b = select(vec4<f32>(0.0), sx[yb + min(seg * 2u + 1u, w4 - 1u)], inside && has2);
+    row.l = select(0.0, sx[max(i0, 1u) - 1u].w, inside && hasl);
+    row.r = select(0.0, sx[yb + min(seg * 2u + 2u, w4 - 1u)].x, inside && hasr);
+    return row;
+}
+
+// acc0 / acc1 (pixels 0..3 / 4..7 of one output row) += the three taps of
+// one kernel row over input row `v`.
+fn tap_row(acc0: ptr<function, vec4<f32>>, acc1: ptr<function, vec4<f32>>, v: BlockRow, w0: f32, w1: f32, w2: f32) {
+    let s00 = vec4<f32>(v.l, v.a.xyz);
+    let s01 = vec4<f32>(v.a.w, v.b.xyz);
+    let s20 = vec4<f32>(v.a.yzw, v.b.x);
+    let s21 = vec4<f32>(v.b.yzw, v.r);
+    *acc0 = fma(vec4<f32>(w2), s20, fma(vec4<f32>(w1), v.a, fma(vec4<f32>(w0), s00, *acc0)));
+    *acc1 = fma(vec4<f32>(w2), s21, fma(vec4<f32>(w1), v.b, fma(vec4<f32>(w0), s01, *acc1)));
+}
+
+// Output row oy of channel co (plane n * o + co of y): pixels seg * 8 ..
+// seg * 8 + 7 (the second vec4 only when inside the row).
+fn store_row(co: u32, plane: u32, oy: u32, seg: u32, w4: u32, v0: vec4<f32>, v1: vec4<f32>) {
+    if (co >= p.o || oy >= p.h) { return; }
+    var b = 0.0;
+    if ((p.flags & FLAG_BIAS) != 0u) { b = sb[co]; }
+    let idx = (plane * p.h + oy) * w4 + seg * 2u;
+    sy[idx] = v0 + vec4<f32>(b);
+    if (seg * 8u + 4u < p.w) { sy[idx + 1u] = v1 + vec4<f32>(b); }
+}
+
+@compute @workgroup_size(WG)
+fn conv3x3_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
+              @builtin(subgroup_invocation_id) sl: u32) {
+    let seg = wid.x % p.nseg;
+    let ty = wid.x / p.nseg;
+    let oy0 = ty * 8u;
+    let n = wid.z;
+    let co = wid.y * 8u + lid;
+    let w4 = p.w / 4u;
+    let src = min(sl, 7u);
+    var a00 = vec4<f32>(0.0);
+    var a01 = vec4<f32>(0.0);
+    var a10 = vec4<f32>(0.0);
+    var a11 = vec4<f32>(0.0);
+    var a20 = vec4<f32>(0.0);
+    var a21 = vec4<f32>(0.0);
+    var a30 = vec4<f32>(0.0);
+    var a31 = vec4<f32>(0.0);
+    var a40 = vec4<f32>(0.0);
+    var a41 = vec4<f32>(0.0);
+    var a50 = vec4<f32>(0.0);
+    var a51 = vec4<f32>(0.0);
+    var a60 = vec4<f32>(0.0);
+    var a61 = vec4<f32>(0.0);
+    var a70 = vec4<f32>(0.0);
+    var a71 = vec4<f32>(0.0);
+    for (var c = 0u; c < p.c; c += 1u) {
+        let xc = (n * p.c + c) * p.h * w4;
+        // Block rows src and src + 8 (rows 8, 9 come from lanes 0, 1).
+        let mine0 = load_row(xc, i32(oy0 + src) - 1, seg, w4);
+        let mine1 = load_row(xc, i32(oy0 + src + 8u) - 1, seg, w4);
+        let r0 = BlockRow(subgroupBroadcast(mine0.l, 0u), subgroupBroadcast(mine0.a, 0u), subgroupBroadcast(mine0.b, 0u), subgroupBroadcast(mine0.r, 0u));
+        let r1 = BlockRow(subgroupBroadcast(mine0.l, 1u), subgroupBroadcast(mine0.a, 1u), subgroupBroadcast(mine0.b, 1u), subgroupBroadcast(mine0.r, 1u));
+        let r2 = BlockRow(subgroupBroadcast(mine0.l, 2u), subgroupBroadcast(mine0.a, 2u), subgroupBroadcast(mine0.b, 2u), subgroupBroadcast(mine0.r, 2u));
+        let r3 = BlockRow(subgroupBroadcast(mine0.l, 3u), subgroupBroadcast(mine0.a, 3u), subgroupBroadcast(mine0.b, 3u), subgroupBroadcast(mine0.r, 3u));
+        let r4 = BlockRow(subgroupBroadcast(mine0.l, 4u), subgroupBroadcast(mine0.a, 4u), subgroupBroadcast(mine0.b, 4u), subgroupBroadcast(mine0.r, 4u));
+        let r5 = BlockRow(subgroupBroadcast(mine0.l, 5u), subgroupBroadcast(mine0.a, 5u), subgroupBroadcast(mine0.b, 5u), subgroupBroadcast(mine0.r, 5u));
+        let r6 = BlockRow(subgroupBroadcast(mine0.l, 6u), subgroupBroadcast(mine0.a, 6u), subgroupBroadcast(mine0.b, 6u), subgroupBroadcast(mine0.r, 6u));
+        let r7 = BlockRow(subgroupBroadcast(mine0.l, 7u), subgroupBroadcast(mine0.a, 7u), subgroupBroadcast(mine0.b, 7u), subgroupBroadcast(mine0.r, 7u));
+        let r8 = BlockRow(subgroupBroadcast(mine1.l, 0u), subgroupBroadcast(mine1.a, 0u), subgroupBroadcast(mine1.b, 0u), subgroupBroadcast(mine1.r, 0u));
+        let r9 = BlockRow(subgroupBroadcast(mine1.l, 1u), subgroupBroadcast(mine1.a, 1u), subgroupBroadcast(mine1.b, 1u), subgroupBroadcast(mine1.r, 1u));
+        let wb = c * 9u * p.opad + min(co, p.opad - 1u);
+        let w0 = sw[wb + 0u * p.opad];
+        let w1 = sw[wb + 1u * p.opad];
+        let w2 = sw[wb + 2u * p.opad];
+        let w3 = sw[wb + 3u * p.opad];
+        let w4 = sw[wb + 4u * p.opad];
+        let w5 = sw[wb + 5u * p.opad];
+        let w6 = sw[wb + 6u * p.opad];
+        let w7 = sw[wb + 7u * p.opad];
+        let w8 = sw[wb + 8u * p.opad];
+        tap_row(&a00, &a01, r0, w0, w1, w2);
+        tap_row(&a00, &a01, r1, w3, w4, w5);
+        tap_row(&a00, &a01, r2, w6, w7, w8);
+        tap_row(&a10, &a11, r1, w0, w1, w2);
+        tap_row(&a10, &a11, r2, w3, w4, w5);
+        tap_row(&a10, &a11, r3, w6, w7, w8);
+        tap_row(&a20, &a21, r2, w0, w1, w2);
+        tap_row(&a20, &a21, r3, w3, w4, w5);
+        tap_row(&a20, &a21, r4, w6, w7, w8);
+        tap_row(&a30, &a31, r3, w0, w1, w2);
+        tap_row(&a30, &a31, r4, w3, w4, w5);
+        tap_row(&a30, &a31, r5, w6, w7, w8);
+        tap_row(&a40, &a41, r4, w0, w1, w2);
+        tap_row(&a40, &a41, r5, w3, w4, w5);
+        tap_row(&a40, &a41, r6, w6, w7, w8);
+        tap_row(&a50, &a51, r5, w0, w1, w2);
+        tap_row(&a50, &a51, r6, w3, w4, w5);
+        tap_row(&a50, &a51, r7, w6, w7, w8);
+        tap_row(&a60, &a61, r6, w0, w1, w2);
+        tap_row(&a60, &a61, r7, w3, w4, w5);
+        tap_row(&a60, &a61, r8, w6, w7, w8);
+        tap_row(&a70, &a71, r7, w0, w1, w2);
+        tap_row(&a70, &a71, r8, w3, w4, w5);
+        tap_row(&a70, &a71, r9, w6, w7, w8);
+    }
+    let plane = n * p.o + co;
+    store_row(co, plane, oy0 + 0u, seg, w4, a00, a01);
+    store_row(co, plane, oy0 + 1u, seg, w4, a10, a11);
+    store_row(co, plane, oy0 + 2u, seg, w4, a20, a21);
+    store_row(co, plane, oy0 + 3u, seg, w4, a30, a31);
+    store_row(co, plane, oy0 + 4u, seg, w4, a40, a41);
+    store_row(co, plane, oy0 + 5u, seg, w4, a50, a51);
+    store_row(co, plane, oy0 + 6u, seg, w4, a60, a61);
+    store_row(co, plane, oy0 + 7u, seg, w4, a70, a71);
+}
+
+// ---------------------------------------------------------------------------
+// conv3x3_bwd_weight_sg: the subgroup twin of conv3x3_bwd_weight_col (same
+// layout, grid, partial sums and reduce; see conv.wgsl): lanes own input
+// channels c, and the dy values, which are the same for all lanes, are loaded
+// once per subgroup and broadcast. Needs WG >= 8.
+@group(0) @binding(1) var<storage, read> wb_x: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> wb_dy: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> wb_part: array<f32>;
+
+@compute @workgroup_size(WG)
+fn conv3x3_bwd_weight_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
+                         @builtin(subgroup_invocation_id) sl: u32) {
+    let c_own = wid.x * WG + lid;
+    let c = min(c_own, p.c - 1u);
+    let ob = wid.y;
+    let q = wid.z;
+    let n0 = (q / p.rparts) * p.nper;
+    let n1 = min(n0 + p.nper, p.n);
+    let y0 = (q % p.rparts) * p.rows;
+    let y1 = min(y0 + p.rows, p.h);
+    let w4 = p.w / 4u;
+    let o0 = ob * 4u;
+    let cs = p.h * w4;
+    var a0_0 = vec4<f32>(0.0);
+    var a0_1 = vec4<f32>(0.0);
+    var a0_2 = vec4<f32>(0.0);
+    var a0_3 = vec4<f32>(0.0);
+    var a0_4 = vec4<f32>(0.0);
+    var a0_5 = vec4<f32>(0.0);
+    var a0_6 = vec4<f32>(0.0);
+    var a0_7 = vec4<f32>(0.0);
+    var a0_8 = vec4<f32>(0.0);
+    var a1_0 = vec4<f32>(0.0);
+    var a1_1 = vec4<f32>(0.0);
+    var a1_2 = vec4<f32>(0.0);
+    var a1_3 = vec4<f32>(0.0);
+    var a1_4 = vec4<f32>(0.0);
+    var a1_5 = vec4<f32>(0.0);
+    var a1_6 = vec4<f32>(0.0);
+    var a1_7 = vec4<f32>(0.0);
+    var a1_8 = vec4<f32>(0.0);
+    var a2_0 = vec4<f32>(0.0);
+    var a2_1 = vec4<f32>(0.0);
+    var a2_2 = vec4<f32>(0.0);
+    var a2_3 = vec4<f32>(0.0);
+    var a2_4 = vec4<f32>(0.0);
+    var a2_5 = vec4<f32>(0.0);
+    var a2_6 = vec4<f32>(0.0);
+    var a2_7 = vec4<f32>(0.0);
+    var a2_8 = vec4<f32>(0.0);
+    var a3_0 = vec4<f32>(0.0);
+    var a3_1 = vec4<f32>(0.0);
+    var a3_2 = vec4<f32>(0.0);
+    var a3_3 = vec4<f32>(0.0);
+    var a3_4 = vec4<f32>(0.0);
+    var a3_5 = vec4<f32>(0.0);
+    var a3_6 = vec4<f32>(0.0);
+    var a3_7 = vec4<f32>(0.0);
+    var a3_8 = vec4<f32>(0.0);
+    for (var n = n0; n < n1; n += 1u) {
+        let xc = (n * p.c + c) * cs;
+        let dc = (n * p.o + o0) * cs;
+        for (var seg = 0u; seg < p.nseg; seg += 1u) {
+            let x0 = seg * 8u;
+            let has2 = x0 + 4u < p.w;
+            let hasl = x0 > 0u;
+            let hasr = x0 + 8u < p.w;
+            let xs = xc + seg * 2u;
+            var ta: vec4<f32>;
+            var tb: vec4<f32>;
+            var tl: f32;
+            var tr: f32;
+            var ma: vec4<f32>;
+            var mb: vec4<f32>;
+            var ml: f32;
+            var mr: f32;
+            var ua: vec4<f32>;
+            var ub: vec4<f32>;
+            var ul: f32;
+            var ur: f32;
+            let ti = xs + (max(y0, 1u) - 1u) * w4;
+            ta = select(vec4<f32>(0.0), wb_x[ti], y0 >= 1u);
+            tb = select(vec4<f32>(0.0), wb_x[ti + 1u], y0 >= 1u && has2);
+            tl = select(0.0, wb_x[max(ti, 1u) - 1u].w, y0 >= 1u && hasl);
+            tr = select(0.0, wb_x[ti + 2u].x, y0 >= 1u && hasr);
+            let mi = xs + y0 * w4;
+            ma = select(vec4<f32>(0.0), wb_x[mi], true);
+            mb = select(vec4<f32>(0.0), wb_x[mi + 1u], true && has2);
+            ml = select(0.0, wb_x[max(mi, 1u) - 1u].w, true && hasl);
+            mr = select(0.0, wb_x[mi + 2u].x, true && hasr);
+            for (var y = y0; y < y1; y += 1u) {
+                let ui = xs + min(y + 1u, p.h - 1u) * w4;
+                ua = select(vec4<f32>(0.0), wb_x[ui], y + 1u < p.h);
+                ub = select(vec4<f32>(0.0), wb_x[ui + 1u], y + 1u < p.h && has2);
+                ul = select(0.0, wb_x[max(ui, 1u) - 1u].w, y + 1u < p.h && hasl);
+                ur = select(0.0, wb_x[ui + 2u].x, y + 1u < p.h && hasr);
+                let db = dc + y * w4 + seg * 2u;
+                // The 8 dy vec4 of this step are the same for every lane: lane
+                // i < 8 loads item i (channel o0 + i / 2, half i % 2) and broadcasts it.
+                let it = min(sl, 7u);
+                let iok = o0 + it / 2u < p.o && ((it & 1u) == 0u || has2);
+                let mine = select(vec4<f32>(0.0), wb_dy[db + (it / 2u) * cs + (it & 1u)], iok);
+                let d0a = subgroupBroadcast(mine, 0u);
+                let d0b = subgroupBroadcast(mine, 1u);
+                let d1a = subgroupBroadcast(mine, 2u);
+                let d1b = subgroupBroadcast(mine, 3u);
+                let d2a = subgroupBroadcast(mine, 4u);
+                let d2b = subgroupBroadcast(mine, 5u);
+                let d3a = subgroupBroadcast(mine, 6u);
+                let d3b = subgroupBroadcast(mine, 7u);
+                let s00a = vec4<f32>(tl, ta.xyz);
+                let s00b = vec4<f32>(ta.w, tb.xyz);
+                a0_0 = fma(d0a, s00a, fma(d0b, s00b, a0_0));
+                a1_0 = fma(d1a, s00a, fma(d1b, s00b, a1_0));
+                a2_0 = fma(d2a, s00a, fma(d2b, s00b, a2_0));
+                a3_0 = fma(d3a, s00a, fma(d3b, s00b, a3_0));
+                let s01a = ta;
+                let s01b = tb;
+                a0_1 = fma(d0a, s01a, fma(d0b, s01b, a0_1));
+                a1_1 = fma(d1a, s01a, fma(d1b, s01b, a1_1));
+                a2_1 = fma(d2a, s01a, fma(d2b, s01b, a2_1));
+                a3_1 = fma(d3a, s01a, fma(d3b, s01b, a3_1));
+                let s02a = vec4<f32>(ta.yzw, tb.x);
+                let s02b = vec4<f32>(tb.yzw, tr);
+                a0_2 = fma(d0a, s02a, fma(d0b, s02b, a0_2));
+                a1_2 = fma(d1a, s02a, fma(d1b, s02b, a1_2));
+                a2_2 = fma(d2a, s02a, fma(d2b, s02b, a2_2));
+                a3_2 = fma(d3a, s02a, fma(d3b, s02b, a3_2));
+                let s10a = vec4<f32>(ml, ma.xyz);
+                let s10b = vec4<f32>(ma.w, mb.xyz);
+                a0_3 = fma(d0a, s10a, fma(d0b, s10b, a0_3));
+                a1_3 = fma(d1a, s10a, fma(d1b, s10b, a1_3));
+                a2_3 = fma(d2a, s10a, fma(d2b, s10b, a2_3));
+                a3_3 = fma(d3a, s10a, fma(d3b, s10b, a3_3));
+                let s11a = ma;
+                let s11b = mb;
+                a0_4 = fma(d0a, s11a, fma(d0b, s11b, a0_4));
+                a1_4 = fma(d1a, s11a, fma(d1b, s11b, a1_4));
+                a2_4 = fma(d2a, s11a, fma(d2b, s11b, a2_4));
+                a3_4 = fma(d3a, s11a, fma(d3b, s11b, a3_4));
+                let s12a = vec4<f32>(ma.yzw, mb.x);
+                let s12b = vec4<f32>(mb.yzw, mr);
+                a0_5 = fma(d0a, s12a, fma(d0b, s12b, a0_5));
+                a1_5 = fma(d1a, s12a, fma(d1b, s12b, a1_5));
+                a2_5 = fma(d2a, s12a, fma(d2b, s12b, a2_5));
+                a3_5 = fma(d3a, s12a, fma(d3b, s12b, a3_5));
+                let s20a = vec4<f32>(ul, ua.xyz);
+                let s20b = vec4<f32>(ua.w, ub.xyz);
+                a0_6 = fma(d0a, s20a, fma(d0b, s20b, a0_6));
+                a1_6 = fma(d1a, s20a, fma(d1b, s20b, a1_6));
+                a2_6 = fma(d2a, s20a, fma(d2b, s20b, a2_6));
+                a3_6 = fma(d3a, s20a, fma(d3b, s20b, a3_6));
+                let s21a = ua;
+                let s21b = ub;
+                a0_7 = fma(d0a, s21a, fma(d0b, s21b, a0_7));
+                a1_7 = fma(d1a, s21a, fma(d1b, s21b, a1_7));
+                a2_7 = fma(d2a, s21a, fma(d2b, s21b, a2_7));
+                a3_7 = fma(d3a, s21a, fma(d3b, s21b, a3_7));
+                let s22a = vec4<f32>(ua.yzw, ub.x);
+                let s22b = vec4<f32>(ub.yzw, ur);
+                a0_8 = fma(d0a, s22a, fma(d0b, s22b, a0_8));
+                a1_8 = fma(d1a, s22a, fma(d1b, s22b, a1_8));
+                a2_8 = fma(d2a, s22a, fma(d2b, s22b, a2_8));
+                a3_8 = fma(d3a, s22a, fma(d3b, s22b, a3_8));
+                ta = ma;
+                tb = mb;
+                tl = ml;
+                tr = mr;
+                ma = ua;
+                mb = ub;
+                ml = ul;
+                mr = ur;
+            }
+        }
+    }
+    if (c_own >= p.c) { return; }
+    let base = ((q * p.o + o0) * p.c + c) * 9u;
+    let os = p.c * 9u;
+    if (o0 + 0u < p.o) {
+        wb_part[base + 0u * os + 0u] = hsum(a0_0);
+        wb_part[base + 0u * os + 1u] = hsum(a0_1);
+        wb_part[base + 0u * os + 2u] = hsum(a0_2);
+        wb_part[base + 0u * os + 3u] = hsum(a0_3);
+        wb_part[base + 0u * os + 4u] = hsum(a0_4);
+        wb_part[base + 0u * os + 5u] = hsum(a0_5);
+        wb_part[base + 0u * os + 6u] = hsum(a0_6);
+        wb_part[base + 0u * os + 7u] = hsum(a0_7);
+        wb_part[base + 0u * os + 8u] = hsum(a0_8);
+    }
+    if (o0 + 1u < p.o) {
+        wb_part[base + 1u * os + 0u] = hsum(a1_0);
+        wb_part[base + 1u * os + 1u] = hsum(a1_1);
+        wb_part[base + 1u * os + 2u] = hsum(a1_2);
+        wb_part[base + 1u * os + 3u] = hsum(a1_3);
+        wb_part[base + 1u * os + 4u] = hsum(a1_4);
+        wb_part[base + 1u * os + 5u] = hsum(a1_5);
+        wb_part[base + 1u * os + 6u] = hsum(a1_6);
+        wb_part[base + 1u * os + 7u] = hsum(a1_7);
+        wb_part[base + 1u * os + 8u] = hsum(a1_8);
+    }
+    if (o0 + 2u < p.o) {
+        wb_part[base + 2u * os + 0u] = hsum(a2_0);
+        wb_part[base + 2u * os + 1u] = hsum(a2_1);
+        wb_part[base + 2u * os + 2u] = hsum(a2_2);
+        wb_part[base + 2u * os + 3u] = hsum(a2_3);
+        wb_part[base + 2u * os + 4u] = hsum(a2_4);
+        wb_part[base + 2u * os + 5u] = hsum(a2_5);
+        wb_part[base + 2u * os + 6u] = hsum(a2_6);
+        wb_part[base + 2u * os + 7u] = hsum(a2_7);
+        wb_part[base + 2u * os + 8u] = hsum(a2_8);
+    }
+    if (o0 + 3u < p.o) {
+        wb_part[base + 3u * os + 0u] = hsum(a3_0);
+        wb_part[base + 3u * os + 1u] = hsum(a3_1);
+        wb_part[base + 3u * os + 2u] = hsum(a3_2);
+        wb_part[base + 3u * os + 3u] = hsum(a3_3);
+        wb_part[base + 3u * os + 4u] = hsum(a3_4);
+        wb_part[base + 3u * os + 5u] = hsum(a3_5);
+        wb_part[base + 3u * os + 6u] = hsum(a3_6);
+        wb_part[base + 3u * os + 7u] = hsum(a3_7);
+        wb_part[base + 3u * os + 8u] = hsum(a3_8);
+    }
+}
+
