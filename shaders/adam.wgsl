@@ -40,3 +40,23 @@ fn adam_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgro
     a_v[i] = v;
     a_param[i] = p - ap.step_size * m / (sqrt(v) / ap.sqrt_bc2 + ap.eps);
 }
+
+// The same update on vec4 (n % 4 == 0; ap.n counts floats): identical per
+// component, four elements per invocation.
+@group(0) @binding(1) var<storage, read_write> a4_param: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> a4_grad: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> a4_m: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read_write> a4_v: array<vec4<f32>>;
+
+@compute @workgroup_size(WG)
+fn adam_step4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= ap.n / 4u) { return; }
+    let p = a4_param[i];
+    let g = fma(vec4<f32>(ap.weight_decay), p, a4_grad[i]);
+    let m = fma(vec4<f32>(ap.beta1), a4_m[i], ap.one_minus_beta1 * g);
+    let v = fma(vec4<f32>(ap.beta2), a4_v[i], ap.one_minus_beta2 * g * g);
+    a4_m[i] = m;
+    a4_v[i] = v;
+    a4_param[i] = p - ap.step_size * m / (sqrt(v) / ap.sqrt_bc2 + ap.eps);
+}

@@ -837,3 +837,49 @@ fn w2x2_fast(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_in
     w2_out(&acc, 6u, o0 + 6u, base + 6u * os);
     w2_out(&acc, 7u, o0 + 7u, base + 7u * os);
 }
+
+// ---------------------------------------------------------------------------
+// conv1x1_fast: 1x1, stride 1, pad 0, h * w % 4 == 0 (the forward, and with
+// transposed weights the backward-input). Weights repacked [c][opad] (k = 1,
+// opad = 4 * nob). Dispatched as workgroups (ceil(hw / 4 / WG), nob, n): each
+// invocation owns 4 pixels (one vec4) of 4 output channels; the channel block
+// is uniform per workgroup, so one vec4 weight load feeds 4 vec4 multiply-adds.
+@group(0) @binding(1) var<storage, read> c1_x: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> c1_w: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> c1_b: array<f32>;
+@group(0) @binding(4) var<storage, read_write> c1_y: array<vec4<f32>>;
+
+fn c1_store(co: u32, idx: u32, v: vec4<f32>) {
+    if (co >= p.o) { return; }
+    var b = 0.0;
+    if ((p.flags & FLAG_BIAS) != 0u) { b = c1_b[co]; }
+    c1_y[idx] = v + vec4<f32>(b);
+}
+
+@compute @workgroup_size(WG)
+fn conv1x1_fast(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let hw4 = (p.h * p.w) / 4u;
+    let q = wid.x * WG + lid;
+    if (q >= hw4) { return; }
+    let ob = wid.y;
+    let n = wid.z;
+    let opad4 = p.opad / 4u;
+    var a0 = vec4<f32>(0.0);
+    var a1 = vec4<f32>(0.0);
+    var a2 = vec4<f32>(0.0);
+    var a3 = vec4<f32>(0.0);
+    for (var c = 0u; c < p.c; c += 1u) {
+        let xv = c1_x[(n * p.c + c) * hw4 + q];
+        let wv = c1_w[c * opad4 + ob];
+        a0 = fma(vec4<f32>(wv.x), xv, a0);
+        a1 = fma(vec4<f32>(wv.y), xv, a1);
+        a2 = fma(vec4<f32>(wv.z), xv, a2);
+        a3 = fma(vec4<f32>(wv.w), xv, a3);
+    }
+    let co = ob * 4u;
+    let idx = (n * p.o + co) * hw4 + q;
+    c1_store(co, idx, a0);
+    c1_store(co + 1u, idx + hw4, a1);
+    c1_store(co + 2u, idx + 2u * hw4, a2);
+    c1_store(co + 3u, idx + 3u * hw4, a3);
+}

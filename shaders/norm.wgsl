@@ -245,3 +245,95 @@ fn bn_backward_eval_plane(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_
     if (s >= p.hw) { return; }
     bn_backward_eval_at(wid.y * p.hw + s, wid.y % p.c);
 }
+
+// ---------------------------------------------------------------------------
+// The element-wise stages again for planes of HW % 16 == 0: one workgroup row
+// per (n, c) plane, each invocation 16 elements (four vec4) of its plane, the
+// channel's values loaded once per invocation (llvmpipe loads a uniform
+// address lane by lane, so per-element channel loads cost more than the
+// element itself). Same formulas as the *_at functions above, per component.
+@group(0) @binding(1) var<storage, read> ap4_x: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> ap4_mean: array<f32>;
+@group(0) @binding(3) var<storage, read> ap4_rstd: array<f32>;
+@group(0) @binding(4) var<storage, read> ap4_gamma: array<f32>;
+@group(0) @binding(5) var<storage, read> ap4_beta: array<f32>;
+@group(0) @binding(6) var<storage, read_write> ap4_y: array<vec4<f32>>;
+
+@compute @workgroup_size(WG)
+fn bn_apply_plane4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let q = wid.x * WG + lid.x;
+    if (q * 16u >= p.hw) { return; }
+    let c = wid.y % p.c;
+    let sc = vec4<f32>(ap4_gamma[c] * ap4_rstd[c]);
+    let mean = vec4<f32>(ap4_mean[c]);
+    let beta = vec4<f32>(ap4_beta[c]);
+    let i = (wid.y * p.hw) / 4u + q * 4u;
+    for (var j = 0u; j < 4u; j += 1u) {
+        ap4_y[i + j] = fma(ap4_x[i + j] - mean, sc, beta);
+    }
+}
+
+@group(0) @binding(1) var<storage, read> ev4_x: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> ev4_rmean: array<f32>;
+@group(0) @binding(3) var<storage, read> ev4_rvar: array<f32>;
+@group(0) @binding(4) var<storage, read> ev4_gamma: array<f32>;
+@group(0) @binding(5) var<storage, read> ev4_beta: array<f32>;
+@group(0) @binding(6) var<storage, read_write> ev4_y: array<vec4<f32>>;
+
+@compute @workgroup_size(WG)
+fn bn_apply_eval_plane4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let q = wid.x * WG + lid.x;
+    if (q * 16u >= p.hw) { return; }
+    let c = wid.y % p.c;
+    let sc = vec4<f32>(ev4_gamma[c] / sqrt(ev4_rvar[c] + p.eps));
+    let mean = vec4<f32>(ev4_rmean[c]);
+    let beta = vec4<f32>(ev4_beta[c]);
+    let i = (wid.y * p.hw) / 4u + q * 4u;
+    for (var j = 0u; j < 4u; j += 1u) {
+        ev4_y[i + j] = fma(ev4_x[i + j] - mean, sc, beta);
+    }
+}
+
+@group(0) @binding(1) var<storage, read> bx4_x: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> bx4_dy: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> bx4_mean: array<f32>;
+@group(0) @binding(4) var<storage, read> bx4_rstd: array<f32>;
+@group(0) @binding(5) var<storage, read> bx4_gamma: array<f32>;
+@group(0) @binding(6) var<storage, read> bx4_dgamma: array<f32>;
+@group(0) @binding(7) var<storage, read> bx4_dbeta: array<f32>;
+@group(0) @binding(8) var<storage, read_write> bx4_dx: array<vec4<f32>>;
+
+@compute @workgroup_size(WG)
+fn bn_backward_dx_plane4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let q = wid.x * WG + lid.x;
+    if (q * 16u >= p.hw) { return; }
+    let c = wid.y % p.c;
+    let rstd = bx4_rstd[c];
+    let mean = vec4<f32>(bx4_mean[c]);
+    let db = vec4<f32>(bx4_dbeta[c] * p.inv_count);
+    let dg = vec4<f32>(bx4_dgamma[c] * p.inv_count);
+    let scale = vec4<f32>(bx4_gamma[c] * rstd);
+    let rs = vec4<f32>(rstd);
+    let i = (wid.y * p.hw) / 4u + q * 4u;
+    for (var j = 0u; j < 4u; j += 1u) {
+        let xhat = (bx4_x[i + j] - mean) * rs;
+        bx4_dx[i + j] = scale * (bx4_dy[i + j] - db - xhat * dg);
+    }
+}
+
+@group(0) @binding(1) var<storage, read> be4_dy: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> be4_gamma: array<f32>;
+@group(0) @binding(3) var<storage, read> be4_rvar: array<f32>;
+@group(0) @binding(4) var<storage, read_write> be4_dx: array<vec4<f32>>;
+
+@compute @workgroup_size(WG)
+fn bn_backward_eval_plane4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let q = wid.x * WG + lid.x;
+    if (q * 16u >= p.hw) { return; }
+    let c = wid.y % p.c;
+    let sc = vec4<f32>(be4_gamma[c] / sqrt(be4_rvar[c] + p.eps));
+    let i = (wid.y * p.hw) / 4u + q * 4u;
+    for (var j = 0u; j < 4u; j += 1u) {
+        be4_dx[i + j] = be4_dy[i + j] * sc;
+    }
+}

@@ -35,12 +35,15 @@ fn run_steps(gpu: &Gpu, p0: &[f64], grads: &[Vec<f64>], cfg: &AdamCfg, golden: O
 #[test]
 fn adam_matches_cpu() {
     let Some(gpu) = gpu() else { return };
-    let n = 1001; // not a multiple of the workgroup size
-    let p0 = rand_vec(71, n);
-    let grads: Vec<Vec<f64>> = (0..4).map(|t| rand_vec(72 + t, n)).collect();
-    run_steps(gpu, &p0, &grads, &AdamCfg::default(), None);
-    let cfg = AdamCfg { lr: 0.05, beta1: 0.8, beta2: 0.95, eps: 1e-6, weight_decay: 0.01 };
-    run_steps(gpu, &p0, &grads, &cfg, None);
+    // 1001: the scalar kernel, not a multiple of the workgroup size; 1004:
+    // the vec4 kernel (251 vec4, not a multiple of the workgroup size either).
+    for n in [1001, 1004] {
+        let p0 = rand_vec(71, n);
+        let grads: Vec<Vec<f64>> = (0..4).map(|t| rand_vec(72 + t, n)).collect();
+        run_steps(gpu, &p0, &grads, &AdamCfg::default(), None);
+        let cfg = AdamCfg { lr: 0.05, beta1: 0.8, beta2: 0.95, eps: 1e-6, weight_decay: 0.01 };
+        run_steps(gpu, &p0, &grads, &cfg, None);
+    }
 }
 
 // Golden values from tools/golden_dense.py (PyTorch 2.15, CPU):
@@ -66,6 +69,10 @@ fn golden_pytorch_adam_three_steps() {
     run_steps(gpu, &P0, &grads, &cfg, Some(&[&ADAM_P1, &ADAM_P2, &ADAM_P3]));
     let cfg = AdamCfg { lr: 0.01, beta1: 0.8, beta2: 0.99, eps: 1e-6, weight_decay: 0.1 };
     run_steps(gpu, &P0, &grads, &cfg, Some(&[&ADAM_WD_P1, &ADAM_WD_P2, &ADAM_WD_P3]));
+    // The vec4 kernel on the first four golden elements.
+    let cfg = AdamCfg { lr: 0.01, ..Default::default() };
+    let g4 = vec![G[..4].to_vec(); 3];
+    run_steps(gpu, &P0[..4], &g4, &cfg, Some(&[&ADAM_P1[..4], &ADAM_P2[..4], &ADAM_P3[..4]]));
 }
 
 #[test]

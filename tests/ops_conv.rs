@@ -238,6 +238,20 @@ fn fast3x3_weight_grad_row_chunks_match_cpu() {
     }
 }
 
+/// 1x1 stride 1 pad 0 on planes of whole vec4s (the output layer's
+/// convolution): forward and backward-input on the fast kernel, channel
+/// counts that are not multiples of the 4-channel block, several workgroups
+/// per plane; the weight gradient stays general.
+#[test]
+fn conv2d_fast1x1_matches_cpu() {
+    let Some(gpu) = gpu() else { return };
+    let cfg = Conv2dCfg { stride: 1, pad: 0 };
+    for (i, &(n, c, h, w, o, bias)) in [(2, 5, 3, 4, 7, true), (3, 8, 20, 16, 3, true), (1, 3, 2, 2, 9, false)].iter().enumerate() {
+        let l = check_conv(gpu, n, c, h, w, o, 1, cfg, bias, 650 + 10 * i as u64);
+        assert_eq!(l.iter().filter(|s| s.contains("conv1x1_fast")).count(), 2, "{l:?}");
+    }
+}
+
 /// conv2d 2x2 stride 2 (fast down-sampling kernel) and its gradients.
 #[test]
 fn conv2d_fast2x2_stride2_matches_cpu() {

@@ -88,6 +88,11 @@ fn batch_norm_2d_matches_cpu() {
     check_all(gpu, &[3, 5, 7, 9]);
     // Many elements per channel: several partial sums per channel.
     check_all(gpu, &[3, 2, 37, 41]);
+    // HW % 16 == 0 (the 16-elements-per-invocation plane kernels), with more
+    // than one workgroup per plane (HW / 16 > 64), and HW = 72 (>= 64, not a
+    // multiple of 16: the one-element plane kernels).
+    check_all(gpu, &[2, 3, 40, 32]);
+    check_all(gpu, &[3, 2, 8, 9]);
 }
 
 #[test]

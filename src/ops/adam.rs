@@ -96,14 +96,17 @@ pub fn adam_step(gpu: &Gpu, param: &Tensor, grad: &Tensor, m: &Tensor, v: &Tenso
             param.shape
         );
     }
+    // Four elements per invocation when the chunk is whole vec4s (arena
+    // chunks are, on every adapter whose storage offset alignment is >= 16).
+    let (entry, lanes) = if n % 4 == 0 { ("adam_step4", n / 4) } else { ("adam_step", n) };
     gpu.kernel(KernelSpec {
-        label: format!("{op}({})", param.name),
+        label: format!("{op}({}).{entry}", param.name),
         shader: &ADAM,
-        entry: "adam_step",
+        entry,
         constants: vec![("WG", WG as f64)],
         params: AdamParams::new(n, cfg, 1),
         tensors: vec![param, grad, m, v],
-        grid: Grid::Threads { n: n as u64, wg: WG },
+        grid: Grid::Threads { n: lanes as u64, wg: WG },
     })
 }
 

@@ -150,6 +150,10 @@ impl Geom {
     fn fast3(&self) -> bool {
         self.k == 3 && self.s == 1 && self.p == 1 && self.w % 4 == 0 && self.oh == self.h && self.ow == self.w
     }
+    /// 1x1, stride 1, pad 0 on planes that are whole vec4s.
+    fn fast1(&self) -> bool {
+        self.k == 1 && self.s == 1 && self.p == 0 && (self.h * self.w) % 4 == 0 && self.oh == self.h && self.ow == self.w
+    }
     /// 2x2, stride 2, pad 0, even width, output rows whole vec4s (an odd
     /// last input row is simply unused).
     fn fast2(&self) -> bool {
@@ -279,6 +283,9 @@ fn core_fwd(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, w: &Tensor, b: Option<&
     if g.fast3() && gpu.caps.subgroup_kernels() {
         let wp = repack(gpu, &mut plan, label, w, g.o, g.c, 3, g.o.div_ceil(8) * 8, 0)?;
         conv3x3_sg(gpu, &mut plan, label, g, pr, x, &wp, bt, y)?;
+    } else if g.fast1() {
+        let wp = repack(gpu, &mut plan, label, w, g.o, g.c, 1, g.o.div_ceil(4) * 4, 0)?;
+        conv1x1(gpu, &mut plan, label, g, pr, x, &wp, bt, y)?;
     } else if g.fast3() || g.fast2() {
         let nob = g.o.div_ceil(8);
         let wp = repack(gpu, &mut plan, label, w, g.o, g.c, g.k, nob * 8, 0)?;
@@ -327,6 +334,28 @@ fn conv3x3_sg(
     launch_on(gpu, plan, &CONV_SG, format!("{label}.conv3x3_sg"), "conv3x3_sg", pr, vec![x, wp, b, y], 8, [tiles, nob, g.n])
 }
 
+/// The 1x1 convolution (`conv1x1_fast`) of `x` `[n, c, h, w]` with weights
+/// repacked `[c][4 ceil(o / 4)]` into `y` `[n, o, h, w]` (plus `b[o]` when
+/// `pr.flags` has the bias).
+#[allow(clippy::too_many_arguments)]
+fn conv1x1(
+    gpu: &Gpu,
+    plan: &mut Plan,
+    label: &str,
+    g: Geom,
+    mut pr: ConvParams,
+    x: &Tensor,
+    wp: &Tensor,
+    b: &Tensor,
+    y: &Tensor,
+) -> Result<()> {
+    let nob = g.o.div_ceil(4);
+    pr.nob = nob as u32;
+    pr.opad = (nob * 4) as u32;
+    let groups = (g.h * g.w / 4).div_ceil(WG as usize);
+    launch_wg(gpu, plan, format!("{label}.conv1x1_fast"), "conv1x1_fast", pr, vec![x, wp, b, y], WG, [groups, nob, g.n])
+}
+
 /// Core backward-input (gather-form transposed conv): dx = conv^T(dy, w) + b
 /// (b indexed by c); w is OIHW `[o, c, k, k]`.
 fn core_bwd_input(
@@ -354,6 +383,13 @@ fn core_bwd_input(
         let mut pr = t.params();
         pr.flags = flags;
         conv3x3_sg(gpu, &mut plan, label, t, pr, dy, &wp, bt, dx)?;
+    } else if g.fast1() {
+        // dx = conv1x1(dy, w') with w'[c][o] = w[o][c].
+        let wp = repack(gpu, &mut plan, label, w, g.c, g.o, 1, g.c.div_ceil(4) * 4, FLAG_TRANSPOSE)?;
+        let t = Geom { c: g.o, o: g.c, ..g };
+        let mut pr = t.params();
+        pr.flags = flags;
+        conv1x1(gpu, &mut plan, label, t, pr, dy, &wp, bt, dx)?;
     } else if g.fast3() {
         // dx = conv3x3(dy, w') with w'[c][o][ky][kx] = w[o][c][2-ky][2-kx].
         let nob = g.c.div_ceil(8);

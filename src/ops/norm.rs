@@ -120,12 +120,28 @@ fn params(n: usize, c: usize, hw: usize, cfg: &BnCfg) -> BnParams {
     }
 }
 
+/// Workgroup size of the `*_plane4` kernels (16 elements per invocation).
+const WG_PLANE4: u32 = 64;
+
 /// An element-wise stage over all `N * C * HW` elements: one workgroup row
 /// per `(n, c)` plane when planes are long (channel loads uniform, no
-/// per-element division), else a flat 1-D grid.
+/// per-element division), with 16 elements per invocation when `HW % 16 == 0`,
+/// else a flat 1-D grid.
 fn launch_ew(gpu: &Gpu, entry: &str, name: &str, p: BnParams, ts: Vec<&Tensor>) -> Result<Kernel> {
     let planes = (p.n * p.c) as usize;
     let hw = p.hw as usize;
+    if hw >= 64 && hw % 16 == 0 && planes <= gpu.limits.max_compute_workgroups_per_dimension as usize {
+        let entry = format!("{entry}_plane4");
+        return gpu.kernel(KernelSpec {
+            label: format!("{entry}({name})"),
+            shader: &NORM,
+            entry: &entry,
+            constants: vec![("WG", WG_PLANE4 as f64)],
+            params: p,
+            tensors: ts,
+            grid: Grid::Workgroups([(hw / 16).div_ceil(WG_PLANE4 as usize) as u32, planes as u32, 1]),
+        });
+    }
     if hw >= 64 && planes <= gpu.limits.max_compute_workgroups_per_dimension as usize {
         let entry = format!("{entry}_plane");
         return gpu.kernel(KernelSpec {

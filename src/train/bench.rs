@@ -110,7 +110,8 @@ pub fn bench_step(
 }
 
 /// Prints the kernels of the step that take the most GPU time, grouped by
-/// their label up to the first '(' (needs timestamp queries).
+/// op and kernel: the label up to its first '(' plus what follows its last
+/// ')', e.g. `conv2d_forward.conv3x3_sg` (needs timestamp queries).
 fn print_profile(gpu: &Gpu, st: &NvsStep) -> Result<(), TrainError> {
     let plan = &st.step.plan;
     let Some(ns) = gpu.time_plan(plan, 3)? else {
@@ -120,7 +121,9 @@ fn print_profile(gpu: &Gpu, st: &NvsStep) -> Result<(), TrainError> {
     let mut groups: std::collections::BTreeMap<String, (f64, usize)> = Default::default();
     for (s, t) in plan.steps.iter().zip(&ns) {
         if let crate::gpu::Step::Kernel(k) = s {
-            let key = k.label.split('(').next().unwrap_or(&k.label).trim().to_string();
+            let head = k.label.split('(').next().unwrap_or(&k.label).trim();
+            let tail = k.label.rsplit_once(')').map(|(_, t)| t.trim()).unwrap_or("");
+            let key = format!("{head}{tail}");
             let e = groups.entry(key).or_default();
             e.0 += t;
             e.1 += 1;
@@ -130,7 +133,7 @@ fn print_profile(gpu: &Gpu, st: &NvsStep) -> Result<(), TrainError> {
     let mut v: Vec<_> = groups.into_iter().collect();
     v.sort_by(|a, b| b.1 .0.total_cmp(&a.1 .0));
     println!("profile (GPU time, median of 3; kernels timed one pass each): total {:.1} ms", total / 1e6);
-    for (k, (t, n)) in v.iter().take(25) {
+    for (k, (t, n)) in v.iter().take(30) {
         println!("  {:>8.2} ms {:>5.1}%  x{n:<3} {k}", t / 1e6, 100.0 * t / total.max(1.0));
     }
     Ok(())
