@@ -39,6 +39,8 @@ pub struct Row {
     pub case: Case,
     pub ms: f64,
     pub torch_ms: Option<f64>,
+    /// With `--compare`: the same case on the plain kernels (same run).
+    pub plain_ms: Option<f64>,
 }
 
 impl Row {
@@ -65,15 +67,17 @@ fn conv_cases(v: &mut Vec<Case>, tag: &str, b: usize, c: usize, s: usize) {
 
 /// The benchmark cases for `set` (`paper`, `demo` or `all`).
 pub fn cases(set: &str) -> std::result::Result<Vec<Case>, String> {
-    let sets: Vec<(&str, usize, [usize; 4])> = match set {
-        "paper" => vec![("paper", 128, [32, 64, 128, 256])],
-        "demo" => vec![("demo", 64, [16, 32, 64, 128])],
-        "all" => vec![("paper", 128, [32, 64, 128, 256]), ("demo", 64, [16, 32, 64, 128])],
+    // (tag, crop side, widths, batch): configs/paper_unet.toml and configs/demo.toml.
+    let paper = ("paper", 128, [32, 64, 128, 256], 16);
+    let demo = ("demo", 64, [8, 16, 32, 64], 8);
+    let sets: Vec<(&str, usize, [usize; 4], usize)> = match set {
+        "paper" => vec![paper],
+        "demo" => vec![demo],
+        "all" => vec![paper, demo],
         other => return Err(format!("unknown shape set '{other}': use paper, demo or all")),
     };
-    let b = 16;
     let mut v = Vec::new();
-    for (tag, s, w) in sets {
+    for (tag, s, w, b) in sets {
         for (i, &c) in w.iter().enumerate() {
             conv_cases(&mut v, tag, b, c, s >> i);
         }
@@ -415,7 +419,11 @@ pub fn torch_times(python: &str, cases: &[Case], reps: usize) -> std::result::Re
 pub fn table(rows: &[Row]) -> String {
     let mut s = String::new();
     let torch = rows.iter().any(|r| r.torch_ms.is_some());
+    let plain = rows.iter().any(|r| r.plain_ms.is_some());
     s.push_str(&format!("{:<58} {:>9} {:>10} {:<8}", "kernel", "ms", "rate", "unit"));
+    if plain {
+        s.push_str(&format!(" {:>9} {:>10} {:>7}", "plain ms", "plain rate", "speedup"));
+    }
     if torch {
         s.push_str(&format!(" {:>9} {:>10} {:>7}", "torch ms", "torch rate", "ratio"));
     }
@@ -423,6 +431,12 @@ pub fn table(rows: &[Row]) -> String {
     for r in rows {
         let (rate, unit) = r.rate(r.ms);
         s.push_str(&format!("{:<58} {:>9.3} {:>10.2} {:<8}", r.case.key, r.ms, rate, unit));
+        if plain {
+            match r.plain_ms {
+                Some(p) => s.push_str(&format!(" {:>9.3} {:>10.2} {:>7.2}", p, r.rate(p).0, p / r.ms)),
+                None => s.push_str(&format!(" {:>9} {:>10} {:>7}", "-", "-", "-")),
+            }
+        }
         if let Some(t) = r.torch_ms {
             s.push_str(&format!(" {:>9.3} {:>10.2} {:>7.2}", t, r.rate(t).0, r.ms / t));
         }

@@ -275,7 +275,8 @@ enum BenchCmd {
     },
     /// Time every kernel (forward and backward) at the paper's and the demo's shapes.
     Kernels {
-        /// Shape set: paper (128x128, widths 32..256), demo (64x64, widths 16..128) or all.
+        /// Shape set: paper (128x128, widths 32..256, batch 16), demo (64x64,
+        /// widths 8..64, batch 8) or all.
         #[arg(long, default_value = "all")]
         shapes: String,
         /// Timed repetitions per kernel (the median is reported).
@@ -288,6 +289,11 @@ enum BenchCmd {
         /// (runs tools/bench_torch.py; e.g. --torch python3).
         #[arg(long)]
         torch: Option<String>,
+        /// Also time every case on the plain kernels (a second device opened
+        /// with --kernels plain), interleaved with the chosen family in the
+        /// same run, and print the speed-up.
+        #[arg(long)]
+        compare: bool,
     },
     /// Crops per second of the data loader (PNG decode + virtual-camera warp,
     /// cached augment warps on the CPU and on the GPU).
@@ -325,8 +331,8 @@ fn run(cli: Cli) -> Result<()> {
             let gpu = Gpu::new(&req)?;
             println!("{}", gpu.info);
         }
-        Cmd::Bench { what: BenchCmd::Kernels { shapes, reps, filter, torch } } => {
-            bench_kernels(&req, &shapes, reps, filter.as_deref(), torch.as_deref())?;
+        Cmd::Bench { what: BenchCmd::Kernels { shapes, reps, filter, torch, compare } } => {
+            bench_kernels(&req, &shapes, reps, filter.as_deref(), torch.as_deref(), compare)?;
         }
         Cmd::Validate { dir, quick } => geoaware::data::validate::run_validate(&dir, quick)?,
         Cmd::Bench { what: BenchCmd::Crops { dir, size, batch, batches } } => {
@@ -484,14 +490,28 @@ fn bench_kernels(
     reps: usize,
     filter: Option<&str>,
     torch: Option<&str>,
+    compare: bool,
 ) -> Result<()> {
     let gpu = Gpu::new(req)?;
+    let plain = if compare {
+        let r = AdapterRequest { kernels: geoaware::gpu::KernelChoice::Plain, ..req.clone() };
+        Some(Gpu::new(&r)?)
+    } else {
+        None
+    };
     let mut cases = bench::cases(shapes).map_err(anyhow::Error::msg)?;
     if let Some(f) = filter {
         cases.retain(|c| c.key.contains(f));
     }
     let timer = if gpu.info.timestamps { "GPU timestamps" } else { "wall clock" };
-    eprintln!("{} ({}), {} cases, {timer}, median of {reps}", gpu.info.name, gpu.info.driver_info, cases.len());
+    eprintln!(
+        "{} ({}), {} kernels{}, {} cases, {timer}, median of {reps}",
+        gpu.info.name,
+        gpu.info.driver_info,
+        gpu.caps.family(),
+        if plain.is_some() { " (and plain, interleaved)" } else { "" },
+        cases.len()
+    );
     let torch_ms = match torch {
         Some(py) => bench::torch_times(py, &cases, reps).map_err(anyhow::Error::msg)?,
         None => Vec::new(),
@@ -499,9 +519,21 @@ fn bench_kernels(
     let mut rows = Vec::new();
     for c in cases {
         let plan = bench::plan_case(&gpu, &c).with_context(|| format!("planning '{}'", c.key))?;
-        let ms = bench::time_plan_ms(&gpu, &plan, reps).with_context(|| format!("timing '{}'", c.key))?;
+        let (ms, plain_ms) = match &plain {
+            None => (bench::time_plan_ms(&gpu, &plan, reps).with_context(|| format!("timing '{}'", c.key))?, None),
+            Some(pg) => {
+                // Alternate the two families three times; keep each one's fastest median.
+                let pplan = bench::plan_case(pg, &c).with_context(|| format!("planning '{}' (plain)", c.key))?;
+                let (mut a, mut b) = (f64::INFINITY, f64::INFINITY);
+                for _ in 0..3 {
+                    a = a.min(bench::time_plan_ms(&gpu, &plan, reps).with_context(|| format!("timing '{}'", c.key))?);
+                    b = b.min(bench::time_plan_ms(pg, &pplan, reps).with_context(|| format!("timing '{}'", c.key))?);
+                }
+                (a, Some(b))
+            }
+        };
         let t = torch_ms.iter().find(|(k, _)| *k == c.key).map(|x| x.1);
-        let row = bench::Row { case: c, ms, torch_ms: t };
+        let row = bench::Row { case: c, ms, torch_ms: t, plain_ms };
         let (rate, unit) = row.rate(ms);
         eprintln!("  {:<58} {ms:9.3} ms {rate:8.2} {unit}", row.case.key);
         rows.push(row);

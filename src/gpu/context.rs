@@ -108,6 +108,10 @@ pub struct GpuInfo {
     pub timestamps: bool,
     pub is_software: bool,
     pub caps: Caps,
+    /// The adapter's cooperative-matrix (tensor-core) shapes, as
+    /// "MxNxK A->C" ("" when it offers no `EXPERIMENTAL_COOPERATIVE_MATRIX`;
+    /// no kernel uses them yet).
+    pub cooperative_matrix: Vec<String>,
 }
 
 impl std::fmt::Display for GpuInfo {
@@ -130,6 +134,11 @@ impl std::fmt::Display for GpuInfo {
             writeln!(f, "subgroups: yes, {}..{} lanes", c.subgroup_min_size, c.subgroup_max_size)?;
         } else {
             writeln!(f, "subgroups: no")?;
+        }
+        if self.cooperative_matrix.is_empty() {
+            writeln!(f, "cooperative matrix: no")?;
+        } else {
+            writeln!(f, "cooperative matrix: {} (unused)", self.cooperative_matrix.join(", "))?;
         }
         write!(f, "kernels:  {} (choice: {:?}; GEOAWARE_KERNELS=auto|plain|subgroup)", c.family(), c.choice)
     }
@@ -281,6 +290,15 @@ impl Gpu {
             timestamps: features.contains(wgpu::Features::TIMESTAMP_QUERY),
             is_software: ai.device_type == wgpu::DeviceType::Cpu,
             caps,
+            cooperative_matrix: if adapter.features().contains(wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX) {
+                adapter
+                    .cooperative_matrix_properties()
+                    .iter()
+                    .map(|p| format!("{}x{}x{} {:?}->{:?}", p.m_size, p.n_size, p.k_size, p.ab_type, p.cr_type))
+                    .collect()
+            } else {
+                Vec::new()
+            },
         };
         Ok(Gpu {
             device,
