@@ -139,3 +139,152 @@ fn mm_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
     store_row(wid.z, r0 + 2u, c4, &acc2);
     store_row(wid.z, r0 + 3u, c4, &acc3);
 }
+
+// ---------------------------------------------------------------------------
+// mm_sg_cols: the same product for few rows (rows < 32, e.g. a batch of 8),
+// where mm_sg would leave most lanes idle. Every invocation owns 8 columns of
+// C (two vec4) for all 8 rows of the workgroup's row block (16 vec4
+// accumulators); the 8 x 4 block of A per 4 inner indices is the same for
+// every lane: lane i < 8 of each subgroup loads a vec4 of it and broadcasts it.
+// Grid: (ceil(rows / 8), ceil(cols / (8 WG)), splits).
+@compute @workgroup_size(WG, 1, 1)
+fn mm_sg_cols(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
+              @builtin(subgroup_invocation_id) sl: u32) {
+    let r0 = wid.x * 8u;
+    let j4a = (wid.y * WG + lid) * 2u;
+    let cols4 = (tp.cols + 3u) >> 2u;
+    let src = min(sl, 7u);
+    let k0 = wid.z * tp.k_chunk;
+    let k1 = min(k0 + tp.k_chunk, tp.inner);
+    let lr = tp.rows - 1u;
+    let lc = tp.cols - 1u;
+    var c00 = vec4<f32>(0.0);
+    var c01 = vec4<f32>(0.0);
+    var c10 = vec4<f32>(0.0);
+    var c11 = vec4<f32>(0.0);
+    var c20 = vec4<f32>(0.0);
+    var c21 = vec4<f32>(0.0);
+    var c30 = vec4<f32>(0.0);
+    var c31 = vec4<f32>(0.0);
+    var c40 = vec4<f32>(0.0);
+    var c41 = vec4<f32>(0.0);
+    var c50 = vec4<f32>(0.0);
+    var c51 = vec4<f32>(0.0);
+    var c60 = vec4<f32>(0.0);
+    var c61 = vec4<f32>(0.0);
+    var c70 = vec4<f32>(0.0);
+    var c71 = vec4<f32>(0.0);
+    for (var k = k0; k < k1; k += 4u) {
+        // This lane's share of A: row r0 + src, k .. k + 3 (A_T: rows
+        // r0 + 4 (src % 2) .. + 3 at inner index k + src / 2).
+        var mine: vec4<f32>;
+        if (A_T) {
+            mine = ta[((k + src / 2u) * tp.lda + min(r0 + 4u * (src & 1u), tp.rows - 4u)) >> 2u];
+        } else {
+            mine = ta[(min(r0 + src, lr) * tp.lda + k) >> 2u];
+        }
+        let m0 = subgroupBroadcast(mine, 0u);
+        let m1 = subgroupBroadcast(mine, 1u);
+        let m2 = subgroupBroadcast(mine, 2u);
+        let m3 = subgroupBroadcast(mine, 3u);
+        let m4 = subgroupBroadcast(mine, 4u);
+        let m5 = subgroupBroadcast(mine, 5u);
+        let m6 = subgroupBroadcast(mine, 6u);
+        let m7 = subgroupBroadcast(mine, 7u);
+        // ai = A(r0 + i, k .. k + 3).
+        var a0: vec4<f32>;
+        var a1: vec4<f32>;
+        var a2: vec4<f32>;
+        var a3: vec4<f32>;
+        var a4: vec4<f32>;
+        var a5: vec4<f32>;
+        var a6: vec4<f32>;
+        var a7: vec4<f32>;
+        if (A_T) {
+            a0 = vec4<f32>(m0.x, m2.x, m4.x, m6.x);
+            a1 = vec4<f32>(m0.y, m2.y, m4.y, m6.y);
+            a2 = vec4<f32>(m0.z, m2.z, m4.z, m6.z);
+            a3 = vec4<f32>(m0.w, m2.w, m4.w, m6.w);
+            a4 = vec4<f32>(m1.x, m3.x, m5.x, m7.x);
+            a5 = vec4<f32>(m1.y, m3.y, m5.y, m7.y);
+            a6 = vec4<f32>(m1.z, m3.z, m5.z, m7.z);
+            a7 = vec4<f32>(m1.w, m3.w, m5.w, m7.w);
+        } else {
+            a0 = m0;
+            a1 = m1;
+            a2 = m2;
+            a3 = m3;
+            a4 = m4;
+            a5 = m5;
+            a6 = m6;
+            a7 = m7;
+        }
+        // bth = B(k + t, 4 (j4a + h) .. + 3) for this lane's 8 columns.
+        var b00: vec4<f32>;
+        var b01: vec4<f32>;
+        var b10: vec4<f32>;
+        var b11: vec4<f32>;
+        var b20: vec4<f32>;
+        var b21: vec4<f32>;
+        var b30: vec4<f32>;
+        var b31: vec4<f32>;
+        if (B_T) {
+            let j = j4a * 4u;
+            let lo = transpose(mat4x4<f32>(tb[(min(j + 0u, lc) * tp.ldb + k) >> 2u], tb[(min(j + 1u, lc) * tp.ldb + k) >> 2u], tb[(min(j + 2u, lc) * tp.ldb + k) >> 2u], tb[(min(j + 3u, lc) * tp.ldb + k) >> 2u]));
+            let hi = transpose(mat4x4<f32>(tb[(min(j + 4u, lc) * tp.ldb + k) >> 2u], tb[(min(j + 5u, lc) * tp.ldb + k) >> 2u], tb[(min(j + 6u, lc) * tp.ldb + k) >> 2u], tb[(min(j + 7u, lc) * tp.ldb + k) >> 2u]));
+            b00 = lo[0]; b01 = hi[0];
+            b10 = lo[1]; b11 = hi[1];
+            b20 = lo[2]; b21 = hi[2];
+            b30 = lo[3]; b31 = hi[3];
+        } else {
+            let s = tp.ldb >> 2u;
+            let ja = min(j4a, (tp.cols >> 2u) - 1u);
+            let jb = min(j4a + 1u, (tp.cols >> 2u) - 1u);
+            b00 = tb[(k + 0u) * s + ja]; b01 = tb[(k + 0u) * s + jb];
+            b10 = tb[(k + 1u) * s + ja]; b11 = tb[(k + 1u) * s + jb];
+            b20 = tb[(k + 2u) * s + ja]; b21 = tb[(k + 2u) * s + jb];
+            b30 = tb[(k + 3u) * s + ja]; b31 = tb[(k + 3u) * s + jb];
+        }
+        c00 = fma(vec4<f32>(a0.w), b30, fma(vec4<f32>(a0.z), b20, fma(vec4<f32>(a0.y), b10, fma(vec4<f32>(a0.x), b00, c00))));
+        c01 = fma(vec4<f32>(a0.w), b31, fma(vec4<f32>(a0.z), b21, fma(vec4<f32>(a0.y), b11, fma(vec4<f32>(a0.x), b01, c01))));
+        c10 = fma(vec4<f32>(a1.w), b30, fma(vec4<f32>(a1.z), b20, fma(vec4<f32>(a1.y), b10, fma(vec4<f32>(a1.x), b00, c10))));
+        c11 = fma(vec4<f32>(a1.w), b31, fma(vec4<f32>(a1.z), b21, fma(vec4<f32>(a1.y), b11, fma(vec4<f32>(a1.x), b01, c11))));
+        c20 = fma(vec4<f32>(a2.w), b30, fma(vec4<f32>(a2.z), b20, fma(vec4<f32>(a2.y), b10, fma(vec4<f32>(a2.x), b00, c20))));
+        c21 = fma(vec4<f32>(a2.w), b31, fma(vec4<f32>(a2.z), b21, fma(vec4<f32>(a2.y), b11, fma(vec4<f32>(a2.x), b01, c21))));
+        c30 = fma(vec4<f32>(a3.w), b30, fma(vec4<f32>(a3.z), b20, fma(vec4<f32>(a3.y), b10, fma(vec4<f32>(a3.x), b00, c30))));
+        c31 = fma(vec4<f32>(a3.w), b31, fma(vec4<f32>(a3.z), b21, fma(vec4<f32>(a3.y), b11, fma(vec4<f32>(a3.x), b01, c31))));
+        c40 = fma(vec4<f32>(a4.w), b30, fma(vec4<f32>(a4.z), b20, fma(vec4<f32>(a4.y), b10, fma(vec4<f32>(a4.x), b00, c40))));
+        c41 = fma(vec4<f32>(a4.w), b31, fma(vec4<f32>(a4.z), b21, fma(vec4<f32>(a4.y), b11, fma(vec4<f32>(a4.x), b01, c41))));
+        c50 = fma(vec4<f32>(a5.w), b30, fma(vec4<f32>(a5.z), b20, fma(vec4<f32>(a5.y), b10, fma(vec4<f32>(a5.x), b00, c50))));
+        c51 = fma(vec4<f32>(a5.w), b31, fma(vec4<f32>(a5.z), b21, fma(vec4<f32>(a5.y), b11, fma(vec4<f32>(a5.x), b01, c51))));
+        c60 = fma(vec4<f32>(a6.w), b30, fma(vec4<f32>(a6.z), b20, fma(vec4<f32>(a6.y), b10, fma(vec4<f32>(a6.x), b00, c60))));
+        c61 = fma(vec4<f32>(a6.w), b31, fma(vec4<f32>(a6.z), b21, fma(vec4<f32>(a6.y), b11, fma(vec4<f32>(a6.x), b01, c61))));
+        c70 = fma(vec4<f32>(a7.w), b30, fma(vec4<f32>(a7.z), b20, fma(vec4<f32>(a7.y), b10, fma(vec4<f32>(a7.x), b00, c70))));
+        c71 = fma(vec4<f32>(a7.w), b31, fma(vec4<f32>(a7.z), b21, fma(vec4<f32>(a7.y), b11, fma(vec4<f32>(a7.x), b01, c71))));
+    }
+    store_pair(wid.z, r0 + 0u, j4a, cols4, c00, c01);
+    store_pair(wid.z, r0 + 1u, j4a, cols4, c10, c11);
+    store_pair(wid.z, r0 + 2u, j4a, cols4, c20, c21);
+    store_pair(wid.z, r0 + 3u, j4a, cols4, c30, c31);
+    store_pair(wid.z, r0 + 4u, j4a, cols4, c40, c41);
+    store_pair(wid.z, r0 + 5u, j4a, cols4, c50, c51);
+    store_pair(wid.z, r0 + 6u, j4a, cols4, c60, c61);
+    store_pair(wid.z, r0 + 7u, j4a, cols4, c70, c71);
+}
+
+// Row r, vec4 columns j4 and j4 + 1 of split plane `plane` (each when inside).
+fn store_pair(plane: u32, r: u32, j4: u32, cols4: u32, v0: vec4<f32>, v1: vec4<f32>) {
+    if (r >= tp.rows) { return; }
+    let o = (plane * tp.rows + r) * cols4;
+    for (var h = 0u; h < 2u; h += 1u) {
+        let jj = j4 + h;
+        if (jj < cols4) {
+            var v = select(v0, v1, h == 1u);
+            if (tp.has_bias != 0u) {
+                let j = jj * 4u;
+                v += vec4<f32>(t_bias[j], t_bias[j + 1u], t_bias[j + 2u], t_bias[j + 3u]);
+            }
+            tc[o + jj] = v;
+        }
+    }
+}

@@ -57,7 +57,11 @@ fn run(gpu: &Gpu, p: &Plan) {
 // (6, 16, 10) tiles only the forward (B^T with N % 4 != 0: partial planes);
 // (3, 7, 5) is general everywhere.
 // (40, 24, 68) and (37, 20, 44) span several workgroups of the subgroup kernel
-// (32 rows x 32 columns each) in both directions.
+// with lanes on rows (32 rows x 32 columns each) in both directions; the
+// others (fewer than 32 rows of C) run its lanes-on-columns twin (8 rows x 64
+// columns per workgroup): partial row blocks everywhere, and A read
+// transposed in the weight backward of (12, 44, 20) and (20, 8, 4) (C = d_w
+// has N = 20 and 4 rows there).
 const SHAPES: &[(usize, usize, usize)] =
     &[(5, 12, 20), (3, 36, 12), (12, 44, 20), (20, 8, 4), (3, 7, 5), (6, 16, 10), (40, 24, 68), (37, 20, 44)];
 
@@ -68,11 +72,12 @@ fn expect_tiled(m: usize, k: usize, n: usize) -> [bool; 4] {
 
 fn check_path(what: &str, p: &Plan, name: &str, tiled: bool) {
     let l = labels(p);
-    let is_tiled = l.iter().any(|s| s.contains(".tile(") || s.contains(".sg("));
+    let sg = |s: &String| s.contains(".sg(") || s.contains(".sg_cols(");
+    let is_tiled = l.iter().any(|s| s.contains(".tile(") || sg(s));
     if name.starts_with("subgroup") {
-        assert_eq!(l.iter().any(|s| s.contains(".sg(")), tiled, "{what} {name}: {l:?}");
+        assert_eq!(l.iter().any(sg), tiled, "{what} {name}: {l:?}");
     } else if name == "tiled" || name.starts_with("split") {
-        assert!(!l.iter().any(|s| s.contains(".sg(")), "{what} {name}: {l:?}");
+        assert!(!l.iter().any(sg), "{what} {name}: {l:?}");
     }
     if name == "general" {
         assert!(!is_tiled, "{what} {name}: {l:?}");
@@ -198,7 +203,7 @@ fn split_k_is_deterministic_and_large_k_is_accurate() {
     for (family, gpu) in gpus() {
     // Long inner dimension, small output: the auto plan splits K.
     let (m, k, n) = (4, 4100, 12);
-    let kernel = if family == "subgroup" { ".sg(" } else { ".tile(" };
+    let kernel = if family == "subgroup" { ".sg_cols(" } else { ".tile(" };
     let x = rand_vec(16, m * k);
     let w = rand_vec(17, n * k);
     let (tx, tw) = (up(gpu, "x", &[m, k], &x), up(gpu, "w", &[n, k], &w));

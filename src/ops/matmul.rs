@@ -21,6 +21,12 @@
 //! when the output is small and `inner` is long (no atomics: results are
 //! bit-identical run to run). Other shapes use a general strided kernel (one
 //! output per invocation). Split-K partials are allocated at planning time.
+//!
+//! Where `Gpu::caps` allows subgroup kernels (or `MmPath::Subgroup` asks for
+//! them), the tiled shapes run the subgroup twins in `matmul_sg.wgsl`
+//! instead (same preconditions, partial planes and reduce): `mm_sg` (lanes
+//! on rows, B broadcast) when C has at least 32 rows, `mm_sg_cols` (lanes on
+//! columns, A broadcast) below that.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -180,7 +186,11 @@ const TILE: (usize, usize) = (8, 8);
 /// `mm_sg`: rows per invocation, columns per workgroup.
 const SG_ROWS: usize = 4;
 const SG_COLS: usize = 32;
-/// `mm_sg`: invocations per workgroup, and the workgroups split-K aims for.
+/// `mm_sg_cols`: rows per workgroup, columns per invocation.
+const SG_COLS_ROWS: usize = 8;
+const SG_COLS_COLS: usize = 8;
+/// `mm_sg` and `mm_sg_cols`: invocations per workgroup, and the workgroups
+/// split-K aims for.
 const SG_WG: usize = 8;
 const SG_TARGET_GROUPS: usize = 48;
 
@@ -322,7 +332,14 @@ fn product_sg(
     opt: &MmOptions,
     plan: &mut Plan,
 ) -> Result<()> {
-    let (rb, cb) = (rows.div_ceil(SG_ROWS * SG_WG), cols.div_ceil(SG_COLS));
+    // Lanes on rows (4 rows x 32 columns each) unless there are too few rows
+    // to keep the lanes busy: then lanes on columns (8 columns x 8 rows each).
+    let on_rows = rows >= SG_ROWS * SG_WG;
+    let (entry, rb, cb) = if on_rows {
+        ("mm_sg", rows.div_ceil(SG_ROWS * SG_WG), cols.div_ceil(SG_COLS))
+    } else {
+        ("mm_sg_cols", rows.div_ceil(SG_COLS_ROWS), cols.div_ceil(SG_COLS_COLS * SG_WG))
+    };
     let t = &opt.tuning;
     let max_splits = (inner / (t.min_k_chunk.max(4) as usize)).max(1);
     let want = SG_TARGET_GROUPS.div_ceil(rb * cb).max(1);
@@ -353,9 +370,9 @@ fn product_sg(
     };
     let flag = |b: bool| b as u32 as f64;
     plan.push(gpu.kernel(KernelSpec {
-        label: format!("{label}.sg({}, splits {splits})", out.name),
+        label: format!("{label}.{}({}, splits {splits})", &entry[3..], out.name),
         shader: &MATMUL_SG,
-        entry: "mm_sg",
+        entry,
         constants: vec![("WG", SG_WG as f64), ("A_T", flag(a_t)), ("B_T", flag(b_t))],
         params: p,
         tensors: vec![a.t, b.t, bias_t, dst],
