@@ -305,24 +305,33 @@ fn d_shape(g: &Golden, name: &str) -> Vec<usize> {
 
 #[test]
 fn ten_steps_match_pytorch_tiny_l1_perceptual() {
-    let Some(gpu) = gpu() else { return };
+    // Both kernel families (plain, and subgroup where the adapter has it).
     let g = Golden::read(MAIN);
-    let r = run_steps(gpu, &g);
-    check(&g, &r, &TOL);
+    for (family, gpu) in gpus() {
+        eprintln!("{family} kernels");
+        let r = run_steps(gpu, &g);
+        check(&g, &r, &TOL);
+    }
 }
 
 #[test]
 fn ten_steps_match_pytorch_variant_no3d_nobg_transposed_l2() {
-    let Some(gpu) = gpu() else { return };
+    // Both kernel families (plain, and subgroup where the adapter has it).
     let g = Golden::read(VARIANT);
-    let r = run_steps(gpu, &g);
-    check(&g, &r, &TOL);
+    for (family, gpu) in gpus() {
+        eprintln!("{family} kernels");
+        let r = run_steps(gpu, &g);
+        check(&g, &r, &TOL);
+    }
 }
 
 #[test]
 fn ten_steps_match_pytorch_no_appearance_space() {
-    let Some(gpu) = gpu() else { return };
+    // Both kernel families (plain, and subgroup where the adapter has it).
     let g = Golden::read(NOAPP);
-    let r = run_steps(gpu, &g);
-    check(&g, &r, &TOL);
+    for (family, gpu) in gpus() {
+        eprintln!("{family} kernels");
+        let r = run_steps(gpu, &g);
+        check(&g, &r, &TOL);
+    }
 }
