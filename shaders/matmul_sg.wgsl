@@ -39,35 +39,23 @@ override B_T: bool = false;
 @group(0) @binding(3) var<storage, read> t_bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> tc: array<vec4<f32>>;
 
-// The 8 vec4 that lanes 0..7 hold, in lane order, on every lane.
-fn bcast8(v: vec4<f32>) -> array<vec4<f32>, 8> {
-    return array<vec4<f32>, 8>(
-        subgroupBroadcast(v, 0u), subgroupBroadcast(v, 1u), subgroupBroadcast(v, 2u), subgroupBroadcast(v, 3u),
-        subgroupBroadcast(v, 4u), subgroupBroadcast(v, 5u), subgroupBroadcast(v, 6u), subgroupBroadcast(v, 7u));
-}
-
-// acc[q] += sum_t a[t] * b_t[q], in the order t = 0, 1, 2, 3.
-fn row_fma(acc: ptr<function, array<vec4<f32>, 8>>, a: vec4<f32>, b0: array<vec4<f32>, 8>, b1: array<vec4<f32>, 8>,
-           b2: array<vec4<f32>, 8>, b3: array<vec4<f32>, 8>) {
-    for (var q = 0u; q < 8u; q += 1u) {
-        (*acc)[q] = fma(vec4<f32>(a.w), b3[q], fma(vec4<f32>(a.z), b2[q], fma(vec4<f32>(a.y), b1[q], fma(vec4<f32>(a.x), b0[q], (*acc)[q]))));
-    }
-}
-
-// Row r of the workgroup's column block (vec4 columns c4 .. c4 + 7) into split plane `plane`.
-fn store_row(plane: u32, r: u32, c4: u32, acc: ptr<function, array<vec4<f32>, 8>>) {
+// Row r of the workgroup's column block (vec4 columns c4 .. c4 + 7) into
+// split plane `plane`: v[q] is vec4 column c4 + q.
+fn store8(plane: u32, r: u32, c4: u32, v0: vec4<f32>, v1: vec4<f32>, v2: vec4<f32>, v3: vec4<f32>,
+          v4: vec4<f32>, v5: vec4<f32>, v6: vec4<f32>, v7: vec4<f32>) {
     let cols4 = (tp.cols + 3u) >> 2u;
     if (r >= tp.rows) { return; }
+    let v = array<vec4<f32>, 8>(v0, v1, v2, v3, v4, v5, v6, v7);
     let o = (plane * tp.rows + r) * cols4;
     for (var q = 0u; q < 8u; q += 1u) {
         let j4 = c4 + q;
         if (j4 < cols4) {
-            var v = (*acc)[q];
+            var x = v[q];
             if (tp.has_bias != 0u) {
                 let j = j4 * 4u;
-                v += vec4<f32>(t_bias[j], t_bias[j + 1u], t_bias[j + 2u], t_bias[j + 3u]);
+                x += vec4<f32>(t_bias[j], t_bias[j + 1u], t_bias[j + 2u], t_bias[j + 3u]);
             }
-            tc[o + j4] = v;
+            tc[o + j4] = x;
         }
     }
 }
@@ -83,16 +71,38 @@ fn mm_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
     let k1 = min(k0 + tp.k_chunk, tp.inner);
     let lr = tp.rows - 1u;
     let lc = tp.cols - 1u;
-    var acc0: array<vec4<f32>, 8>;
-    var acc1: array<vec4<f32>, 8>;
-    var acc2: array<vec4<f32>, 8>;
-    var acc3: array<vec4<f32>, 8>;
-    for (var q = 0u; q < 8u; q += 1u) {
-        acc0[q] = vec4<f32>(0.0);
-        acc1[q] = vec4<f32>(0.0);
-        acc2[q] = vec4<f32>(0.0);
-        acc3[q] = vec4<f32>(0.0);
-    }
+    var c00 = vec4<f32>(0.0);
+    var c01 = vec4<f32>(0.0);
+    var c02 = vec4<f32>(0.0);
+    var c03 = vec4<f32>(0.0);
+    var c04 = vec4<f32>(0.0);
+    var c05 = vec4<f32>(0.0);
+    var c06 = vec4<f32>(0.0);
+    var c07 = vec4<f32>(0.0);
+    var c10 = vec4<f32>(0.0);
+    var c11 = vec4<f32>(0.0);
+    var c12 = vec4<f32>(0.0);
+    var c13 = vec4<f32>(0.0);
+    var c14 = vec4<f32>(0.0);
+    var c15 = vec4<f32>(0.0);
+    var c16 = vec4<f32>(0.0);
+    var c17 = vec4<f32>(0.0);
+    var c20 = vec4<f32>(0.0);
+    var c21 = vec4<f32>(0.0);
+    var c22 = vec4<f32>(0.0);
+    var c23 = vec4<f32>(0.0);
+    var c24 = vec4<f32>(0.0);
+    var c25 = vec4<f32>(0.0);
+    var c26 = vec4<f32>(0.0);
+    var c27 = vec4<f32>(0.0);
+    var c30 = vec4<f32>(0.0);
+    var c31 = vec4<f32>(0.0);
+    var c32 = vec4<f32>(0.0);
+    var c33 = vec4<f32>(0.0);
+    var c34 = vec4<f32>(0.0);
+    var c35 = vec4<f32>(0.0);
+    var c36 = vec4<f32>(0.0);
+    var c37 = vec4<f32>(0.0);
     for (var k = k0; k < k1; k += 4u) {
         // a_i = A(r0 + i, k .. k + 3).
         var a0: vec4<f32>;
@@ -125,19 +135,52 @@ fn mm_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
             let o = k * s + min(jq, (tp.cols >> 2u) - 1u);
             bt0 = tb[o]; bt1 = tb[o + s]; bt2 = tb[o + 2u * s]; bt3 = tb[o + 3u * s];
         }
-        let b0 = bcast8(bt0);
-        let b1 = bcast8(bt1);
-        let b2 = bcast8(bt2);
-        let b3 = bcast8(bt3);
-        row_fma(&acc0, a0, b0, b1, b2, b3);
-        row_fma(&acc1, a1, b0, b1, b2, b3);
-        row_fma(&acc2, a2, b0, b1, b2, b3);
-        row_fma(&acc3, a3, b0, b1, b2, b3);
+        // The 32 vec4 of B, column block q from lane q; c_iq += sum_t A(r0 + i, k + t) B(k + t, block q).
+        let b00 = subgroupBroadcast(bt0, 0u); let b10 = subgroupBroadcast(bt1, 0u); let b20 = subgroupBroadcast(bt2, 0u); let b30 = subgroupBroadcast(bt3, 0u);
+        c00 = fma(vec4<f32>(a0.w), b30, fma(vec4<f32>(a0.z), b20, fma(vec4<f32>(a0.y), b10, fma(vec4<f32>(a0.x), b00, c00))));
+        c10 = fma(vec4<f32>(a1.w), b30, fma(vec4<f32>(a1.z), b20, fma(vec4<f32>(a1.y), b10, fma(vec4<f32>(a1.x), b00, c10))));
+        c20 = fma(vec4<f32>(a2.w), b30, fma(vec4<f32>(a2.z), b20, fma(vec4<f32>(a2.y), b10, fma(vec4<f32>(a2.x), b00, c20))));
+        c30 = fma(vec4<f32>(a3.w), b30, fma(vec4<f32>(a3.z), b20, fma(vec4<f32>(a3.y), b10, fma(vec4<f32>(a3.x), b00, c30))));
+        let b01 = subgroupBroadcast(bt0, 1u); let b11 = subgroupBroadcast(bt1, 1u); let b21 = subgroupBroadcast(bt2, 1u); let b31 = subgroupBroadcast(bt3, 1u);
+        c01 = fma(vec4<f32>(a0.w), b31, fma(vec4<f32>(a0.z), b21, fma(vec4<f32>(a0.y), b11, fma(vec4<f32>(a0.x), b01, c01))));
+        c11 = fma(vec4<f32>(a1.w), b31, fma(vec4<f32>(a1.z), b21, fma(vec4<f32>(a1.y), b11, fma(vec4<f32>(a1.x), b01, c11))));
+        c21 = fma(vec4<f32>(a2.w), b31, fma(vec4<f32>(a2.z), b21, fma(vec4<f32>(a2.y), b11, fma(vec4<f32>(a2.x), b01, c21))));
+        c31 = fma(vec4<f32>(a3.w), b31, fma(vec4<f32>(a3.z), b21, fma(vec4<f32>(a3.y), b11, fma(vec4<f32>(a3.x), b01, c31))));
+        let b02 = subgroupBroadcast(bt0, 2u); let b12 = subgroupBroadcast(bt1, 2u); let b22 = subgroupBroadcast(bt2, 2u); let b32 = subgroupBroadcast(bt3, 2u);
+        c02 = fma(vec4<f32>(a0.w), b32, fma(vec4<f32>(a0.z), b22, fma(vec4<f32>(a0.y), b12, fma(vec4<f32>(a0.x), b02, c02))));
+        c12 = fma(vec4<f32>(a1.w), b32, fma(vec4<f32>(a1.z), b22, fma(vec4<f32>(a1.y), b12, fma(vec4<f32>(a1.x), b02, c12))));
+        c22 = fma(vec4<f32>(a2.w), b32, fma(vec4<f32>(a2.z), b22, fma(vec4<f32>(a2.y), b12, fma(vec4<f32>(a2.x), b02, c22))));
+        c32 = fma(vec4<f32>(a3.w), b32, fma(vec4<f32>(a3.z), b22, fma(vec4<f32>(a3.y), b12, fma(vec4<f32>(a3.x), b02, c32))));
+        let b03 = subgroupBroadcast(bt0, 3u); let b13 = subgroupBroadcast(bt1, 3u); let b23 = subgroupBroadcast(bt2, 3u); let b33 = subgroupBroadcast(bt3, 3u);
+        c03 = fma(vec4<f32>(a0.w), b33, fma(vec4<f32>(a0.z), b23, fma(vec4<f32>(a0.y), b13, fma(vec4<f32>(a0.x), b03, c03))));
+        c13 = fma(vec4<f32>(a1.w), b33, fma(vec4<f32>(a1.z), b23, fma(vec4<f32>(a1.y), b13, fma(vec4<f32>(a1.x), b03, c13))));
+        c23 = fma(vec4<f32>(a2.w), b33, fma(vec4<f32>(a2.z), b23, fma(vec4<f32>(a2.y), b13, fma(vec4<f32>(a2.x), b03, c23))));
+        c33 = fma(vec4<f32>(a3.w), b33, fma(vec4<f32>(a3.z), b23, fma(vec4<f32>(a3.y), b13, fma(vec4<f32>(a3.x), b03, c33))));
+        let b04 = subgroupBroadcast(bt0, 4u); let b14 = subgroupBroadcast(bt1, 4u); let b24 = subgroupBroadcast(bt2, 4u); let b34 = subgroupBroadcast(bt3, 4u);
+        c04 = fma(vec4<f32>(a0.w), b34, fma(vec4<f32>(a0.z), b24, fma(vec4<f32>(a0.y), b14, fma(vec4<f32>(a0.x), b04, c04))));
+        c14 = fma(vec4<f32>(a1.w), b34, fma(vec4<f32>(a1.z), b24, fma(vec4<f32>(a1.y), b14, fma(vec4<f32>(a1.x), b04, c14))));
+        c24 = fma(vec4<f32>(a2.w), b34, fma(vec4<f32>(a2.z), b24, fma(vec4<f32>(a2.y), b14, fma(vec4<f32>(a2.x), b04, c24))));
+        c34 = fma(vec4<f32>(a3.w), b34, fma(vec4<f32>(a3.z), b24, fma(vec4<f32>(a3.y), b14, fma(vec4<f32>(a3.x), b04, c34))));
+        let b05 = subgroupBroadcast(bt0, 5u); let b15 = subgroupBroadcast(bt1, 5u); let b25 = subgroupBroadcast(bt2, 5u); let b35 = subgroupBroadcast(bt3, 5u);
+        c05 = fma(vec4<f32>(a0.w), b35, fma(vec4<f32>(a0.z), b25, fma(vec4<f32>(a0.y), b15, fma(vec4<f32>(a0.x), b05, c05))));
+        c15 = fma(vec4<f32>(a1.w), b35, fma(vec4<f32>(a1.z), b25, fma(vec4<f32>(a1.y), b15, fma(vec4<f32>(a1.x), b05, c15))));
+        c25 = fma(vec4<f32>(a2.w), b35, fma(vec4<f32>(a2.z), b25, fma(vec4<f32>(a2.y), b15, fma(vec4<f32>(a2.x), b05, c25))));
+        c35 = fma(vec4<f32>(a3.w), b35, fma(vec4<f32>(a3.z), b25, fma(vec4<f32>(a3.y), b15, fma(vec4<f32>(a3.x), b05, c35))));
+        let b06 = subgroupBroadcast(bt0, 6u); let b16 = subgroupBroadcast(bt1, 6u); let b26 = subgroupBroadcast(bt2, 6u); let b36 = subgroupBroadcast(bt3, 6u);
+        c06 = fma(vec4<f32>(a0.w), b36, fma(vec4<f32>(a0.z), b26, fma(vec4<f32>(a0.y), b16, fma(vec4<f32>(a0.x), b06, c06))));
+        c16 = fma(vec4<f32>(a1.w), b36, fma(vec4<f32>(a1.z), b26, fma(vec4<f32>(a1.y), b16, fma(vec4<f32>(a1.x), b06, c16))));
+        c26 = fma(vec4<f32>(a2.w), b36, fma(vec4<f32>(a2.z), b26, fma(vec4<f32>(a2.y), b16, fma(vec4<f32>(a2.x), b06, c26))));
+        c36 = fma(vec4<f32>(a3.w), b36, fma(vec4<f32>(a3.z), b26, fma(vec4<f32>(a3.y), b16, fma(vec4<f32>(a3.x), b06, c36))));
+        let b07 = subgroupBroadcast(bt0, 7u); let b17 = subgroupBroadcast(bt1, 7u); let b27 = subgroupBroadcast(bt2, 7u); let b37 = subgroupBroadcast(bt3, 7u);
+        c07 = fma(vec4<f32>(a0.w), b37, fma(vec4<f32>(a0.z), b27, fma(vec4<f32>(a0.y), b17, fma(vec4<f32>(a0.x), b07, c07))));
+        c17 = fma(vec4<f32>(a1.w), b37, fma(vec4<f32>(a1.z), b27, fma(vec4<f32>(a1.y), b17, fma(vec4<f32>(a1.x), b07, c17))));
+        c27 = fma(vec4<f32>(a2.w), b37, fma(vec4<f32>(a2.z), b27, fma(vec4<f32>(a2.y), b17, fma(vec4<f32>(a2.x), b07, c27))));
+        c37 = fma(vec4<f32>(a3.w), b37, fma(vec4<f32>(a3.z), b27, fma(vec4<f32>(a3.y), b17, fma(vec4<f32>(a3.x), b07, c37))));
     }
-    store_row(wid.z, r0, c4, &acc0);
-    store_row(wid.z, r0 + 1u, c4, &acc1);
-    store_row(wid.z, r0 + 2u, c4, &acc2);
-    store_row(wid.z, r0 + 3u, c4, &acc3);
+    store8(wid.z, r0 + 0u, c4, c00, c01, c02, c03, c04, c05, c06, c07);
+    store8(wid.z, r0 + 1u, c4, c10, c11, c12, c13, c14, c15, c16, c17);
+    store8(wid.z, r0 + 2u, c4, c20, c21, c22, c23, c24, c25, c26, c27);
+    store8(wid.z, r0 + 3u, c4, c30, c31, c32, c33, c34, c35, c36, c37);
 }
 
 // ---------------------------------------------------------------------------
