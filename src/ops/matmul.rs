@@ -266,23 +266,9 @@ fn product(
     let t = &opt.tuning;
     let (rb, cb) = (rows.div_ceil(TILE.0), cols.div_ceil(TILE.1));
     // Split-K: enough invocations to fill the cores, but not too short a range.
-    let max_splits = (inner / (t.min_k_chunk.max(4) as usize)).max(1);
-    let want = (t.target_invocations as usize).div_ceil(rb * cb).max(1);
-    let splits = t.splits.map(|s| s as usize).unwrap_or(want.min(max_splits)).clamp(1, inner.max(1));
-    let k_chunk = inner.div_ceil(splits).next_multiple_of(4).max(4);
-    let splits = inner.div_ceil(k_chunk).max(1);
-    let colsp = cols.next_multiple_of(4);
-    let direct = splits == 1 && colsp == cols;
-    let part;
-    let dst = if direct {
-        out
-    } else {
-        let bytes = (splits * rows * colsp * 4) as u64;
-        let cap = gpu.limits.max_storage_buffer_binding_size as u64;
-        ensure_shape!(bytes <= cap, label, "split-K partials of '{}' need {bytes} bytes", out.name);
-        part = gpu.tensor(&format!("{label}.partials({})", out.name), &[splits, rows, colsp])?;
-        &part
-    };
+    let SplitK { splits, k_chunk, colsp, direct } = split_k(inner, cols, rb * cb, t.target_invocations as usize, t);
+    let part = partials(gpu, label, out, (splits, rows, colsp), direct)?;
+    let dst = part.as_ref().unwrap_or(out);
     // Lanes of a workgroup walk the longer side; the other operand is shared.
     let lanes_on_rows = rows > cols;
     let (lane_blocks, other_blocks) = if lanes_on_rows { (rb, cb) } else { (cb, rb) };
@@ -318,6 +304,48 @@ fn product(
     Ok(())
 }
 
+/// How a tiled product splits its inner range.
+struct SplitK {
+    splits: usize,
+    /// Inner elements per split (a multiple of 4).
+    k_chunk: usize,
+    /// Columns of a partial plane (`cols` rounded up to 4).
+    colsp: usize,
+    /// One split and whole vec4 rows: the kernel writes the output itself.
+    direct: bool,
+}
+
+/// Enough splits that `blocks` (workgroups or invocations of one split) times
+/// the splits reach `target`, but no range shorter than the tuning's
+/// `min_k_chunk` (or the tuning's forced count).
+fn split_k(inner: usize, cols: usize, blocks: usize, target: usize, t: &MmTuning) -> SplitK {
+    let max_splits = (inner / (t.min_k_chunk.max(4) as usize)).max(1);
+    let want = target.div_ceil(blocks.max(1)).max(1);
+    let splits = t.splits.map(|s| s as usize).unwrap_or(want.min(max_splits)).clamp(1, inner.max(1));
+    let k_chunk = inner.div_ceil(splits).next_multiple_of(4).max(4);
+    let splits = inner.div_ceil(k_chunk).max(1);
+    let colsp = cols.next_multiple_of(4);
+    SplitK { splits, k_chunk, colsp, direct: splits == 1 && colsp == cols }
+}
+
+/// The split-K partial planes `[splits, rows, colsp]` of `out` (None when
+/// the kernel writes `out` directly).
+fn partials(
+    gpu: &Gpu,
+    label: &str,
+    out: &Tensor,
+    (splits, rows, colsp): (usize, usize, usize),
+    direct: bool,
+) -> Result<Option<Tensor>> {
+    if direct {
+        return Ok(None);
+    }
+    let bytes = (splits * rows * colsp * 4) as u64;
+    let cap = gpu.limits.max_storage_buffer_binding_size as u64;
+    ensure_shape!(bytes <= cap, label, "split-K partials of '{}' need {bytes} bytes", out.name);
+    Ok(Some(gpu.tensor(&format!("{label}.partials({})", out.name), &[splits, rows, colsp])?))
+}
+
 /// The subgroup twin of the tiled product (`mm_sg` in `matmul_sg.wgsl`):
 /// same preconditions, same split-K partial planes and reduce.
 #[allow(clippy::too_many_arguments)]
@@ -340,24 +368,9 @@ fn product_sg(
     } else {
         ("mm_sg_cols", rows.div_ceil(SG_COLS_ROWS), cols.div_ceil(SG_COLS_COLS * SG_WG))
     };
-    let t = &opt.tuning;
-    let max_splits = (inner / (t.min_k_chunk.max(4) as usize)).max(1);
-    let want = SG_TARGET_GROUPS.div_ceil(rb * cb).max(1);
-    let splits = t.splits.map(|s| s as usize).unwrap_or(want.min(max_splits)).clamp(1, inner.max(1));
-    let k_chunk = inner.div_ceil(splits).next_multiple_of(4).max(4);
-    let splits = inner.div_ceil(k_chunk).max(1);
-    let colsp = cols.next_multiple_of(4);
-    let direct = splits == 1 && colsp == cols;
-    let part;
-    let dst = if direct {
-        out
-    } else {
-        let bytes = (splits * rows * colsp * 4) as u64;
-        let cap = gpu.limits.max_storage_buffer_binding_size as u64;
-        ensure_shape!(bytes <= cap, label, "split-K partials of '{}' need {bytes} bytes", out.name);
-        part = gpu.tensor(&format!("{label}.partials({})", out.name), &[splits, rows, colsp])?;
-        &part
-    };
+    let SplitK { splits, k_chunk, colsp, direct } = split_k(inner, cols, rb * cb, SG_TARGET_GROUPS, &opt.tuning);
+    let part = partials(gpu, label, out, (splits, rows, colsp), direct)?;
+    let dst = part.as_ref().unwrap_or(out);
     let p = MmTileParams {
         rows: rows as u32,
         cols: cols as u32,
