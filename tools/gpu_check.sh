@@ -8,13 +8,20 @@
 # loader and driver. If `.gl/*.deb` (libvulkan1 and friends, fetched with
 # `apt-get download` on a machine with the registries) is present, it unpacks
 # them first. It finishes in at most about 8 minutes: every step has its own
-# time limit, and a step that fails or times out is reported and skipped.
+# time limit (510 s in all at the most), and a step that fails or times out
+# is reported and skipped.
 #
 # Steps: `geoaware info` (adapter, subgroups, cooperative-matrix shapes);
 # `bench kernels --shapes paper --compare` (subgroup vs plain kernels);
-# `bench step` for configs/demo.toml and configs/paper_unet.toml with each
-# kernel family; a freshly rendered studio capture and 300 training steps of
-# configs/paper_unet.toml on it (steps per second from the training log).
+# `bench step` for configs/demo.toml and configs/paper_unet.toml (with and
+# without the perceptual term) with each kernel family; a freshly rendered
+# studio capture and 300 training steps of configs/paper_unet.toml on it
+# (steps per second from the training log).
+#
+# On this project's lent machine (the device tool): build here, then run
+#   bash tools/gpu_check.sh $OUT/gpu_report.txt
+# with carry = [".gl", "target/release/geoaware"] (see the device README for
+# fetching .gl/*.deb), and put the figures in README "On a real GPU".
 set -uo pipefail
 cd "$(dirname "$0")/.."
 REPORT="${1:-gpu_report.txt}"
@@ -66,19 +73,26 @@ step() {
   command -v nvidia-smi >/dev/null && nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader
 } > "$REPORT"
 
-step 60 "info" "$BIN" info
-step 150 "kernels at the paper's shapes (subgroup vs plain)" "$BIN" bench kernels --shapes paper --reps 9 --compare
-for cfg in demo paper_unet; do
-  for k in auto plain; do
-    step 60 "training step, configs/$cfg.toml, kernels $k" "$BIN" --kernels "$k" bench step --config "configs/$cfg.toml" --steps 10
-  done
+step 30 "info" "$BIN" info
+step 120 "kernels at the paper's shapes (subgroup vs plain)" "$BIN" bench kernels --shapes paper --reps 9 --compare
+# (paper_unet's perceptual ResNet-18: a random-init stand-in of the same cost
+# when data/resnet18.safetensors is missing; the second paper_unet line is
+# pixel loss alone.)
+for k in auto plain; do
+  step 30 "training step, configs/demo.toml, kernels $k" "$BIN" --kernels "$k" bench step --config configs/demo.toml --steps 10
+  step 30 "training step, configs/paper_unet.toml, kernels $k" "$BIN" --kernels "$k" bench step --config configs/paper_unet.toml --steps 10
+  step 30 "training step, configs/paper_unet.toml without the perceptual term, kernels $k" "$BIN" --kernels "$k" \
+    bench step --config configs/paper_unet.toml --steps 10 --set 'loss.resnet_weights=""'
 done
 rm -rf "$WORK"
-step 90 "studio capture for the training run" "$BIN" studio --out "$WORK/data" \
+step 60 "studio capture for the training run" "$BIN" studio --out "$WORK/data" \
   --set 'subjects=["S1","S5","S9"]' --set 'test_subjects=["S9"]' --set 'actions=["walking","turning"]' \
   --set frames_per_action=60
-step 200 "300 training steps of configs/paper_unet.toml" "$BIN" train --config configs/paper_unet.toml \
-  --out "$WORK/run" --set "data.root=\"$WORK/data\"" --set train.steps=300 --set train.log_every=50 \
+# With the ImageNet weights when they are there, else the pixel loss alone.
+weights='loss.resnet_weights=""'
+[ -f data/resnet18.safetensors ] && weights='loss.resnet_weights="data/resnet18.safetensors"'
+step 120 "300 training steps of configs/paper_unet.toml ($weights)" "$BIN" train --config configs/paper_unet.toml \
+  --out "$WORK/run" --set "data.root=\"$WORK/data\"" --set "$weights" --set train.steps=300 --set train.log_every=50 \
   --set train.preview_every=0 --set train.checkpoint_every=300
 if [ -f "$WORK/run/log.jsonl" ]; then
   section "training log (every 50 steps)"
