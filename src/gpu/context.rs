@@ -158,6 +158,8 @@ pub struct Gpu {
     pipelines: Mutex<HashMap<String, wgpu::ComputePipeline>>,
     /// Errors that escaped every error scope (kept instead of panicking).
     uncaptured: Arc<Mutex<Vec<String>>>,
+    /// The last readback staging buffer, reused by the next read it fits.
+    staging: Mutex<Option<wgpu::Buffer>>,
 }
 
 fn backend_rank(b: wgpu::Backend) -> u32 {
@@ -310,6 +312,7 @@ impl Gpu {
             modules: Mutex::new(HashMap::new()),
             pipelines: Mutex::new(HashMap::new()),
             uncaptured,
+            staging: Mutex::new(None),
         })
     }
 
@@ -324,6 +327,25 @@ impl Gpu {
         match e1.or(e2) {
             Some(e) => Err(error_text(&e)),
             None => Ok(out),
+        }
+    }
+
+    /// The kept staging buffer if it holds at least `size` bytes (taken out,
+    /// so that a read on another thread makes its own).
+    pub(crate) fn take_staging(&self, size: u64) -> Option<wgpu::Buffer> {
+        let mut s = self.staging.lock().ok()?;
+        match s.as_ref() {
+            Some(b) if b.size() >= size => s.take(),
+            _ => None,
+        }
+    }
+
+    /// Keeps `b` for the next read (the larger of it and the one kept).
+    pub(crate) fn keep_staging(&self, b: wgpu::Buffer) {
+        if let Ok(mut s) = self.staging.lock() {
+            if s.as_ref().is_none_or(|k| k.size() < b.size()) {
+                *s = Some(b);
+            }
         }
     }
 

@@ -146,23 +146,29 @@ impl Gpu {
             return Ok(Vec::new());
         }
         let err = |message: String| GpuError::Readback { name: t.name.clone(), message };
-        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("readback"),
-            size,
-            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
-            mapped_at_creation: false,
-        });
+        // Reuse the last staging buffer when it is large enough (a training
+        // loop reads its loss every few steps: no allocation per read).
+        let staging = match self.take_staging(size) {
+            Some(b) => b,
+            None => self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("readback"),
+                size: size.next_multiple_of(wgpu::COPY_BUFFER_ALIGNMENT),
+                usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            }),
+        };
         let mut enc = self.device.create_command_encoder(&Default::default());
         enc.copy_buffer_to_buffer(&t.buffer, t.offset, &staging, 0, size);
         self.scoped(|| self.queue.submit([enc.finish()])).map_err(err)?;
         let (tx, rx) = std::sync::mpsc::channel();
-        staging.map_async(wgpu::MapMode::Read, .., move |r| {
+        staging.map_async(wgpu::MapMode::Read, ..size, move |r| {
             let _ = tx.send(r);
         });
         self.wait()?;
         rx.recv().map_err(|e| err(e.to_string()))?.map_err(|e| err(e.to_string()))?;
-        let data = staging.get_mapped_range(..).map_err(|e| err(e.to_string()))?.to_vec();
+        let data = staging.get_mapped_range(..size).map_err(|e| err(e.to_string()))?.to_vec();
         staging.unmap();
+        self.keep_staging(staging);
         Ok(data)
     }
 }

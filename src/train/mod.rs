@@ -308,8 +308,20 @@ pub fn resolve_config(opts: &TrainOptions) -> Result<TrainConfig, TrainError> {
 /// image `target` (its image, background and `R_ij = R_j R_i^T`) and takes
 /// the appearance of sample `appearance` OF THE RESULT (an index < triples.len()).
 pub fn host_batch(b: &Batch, triples: &[(usize, usize, usize)]) -> HostBatch {
-    let n = 3 * b.size * b.size;
     let mut h = HostBatch::default();
+    host_batch_into(b, triples, &mut h);
+    h
+}
+
+/// [`host_batch`] into `h`, reusing its allocations (the training loop keeps
+/// one, so a step allocates nothing for it).
+pub fn host_batch_into(b: &Batch, triples: &[(usize, usize, usize)], h: &mut HostBatch) {
+    let n = 3 * b.size * b.size;
+    h.images.clear();
+    h.targets.clear();
+    h.backgrounds.clear();
+    h.rotations.clear();
+    h.perm.clear();
     for &(i, j, a) in triples {
         h.images.extend_from_slice(&b.images[i * n..(i + 1) * n]);
         h.targets.extend_from_slice(&b.images[j * n..(j + 1) * n]);
@@ -318,7 +330,6 @@ pub fn host_batch(b: &Batch, triples: &[(usize, usize, usize)]) -> HostBatch {
         h.rotations.extend(r.iter().flatten().map(|&v| v as f32));
         h.perm.push(a as u32);
     }
-    h
 }
 
 /// The (input, target, appearance) triples of a triplet batch (groups of 4:
@@ -529,11 +540,13 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
     let (mut t_last, mut s_last) = (Instant::now(), start);
     let mut timed: Option<(Instant, u64)> = None;
     let mut last_good = opts.resume.then_some(start);
+    let mut hb = HostBatch::default();
     for s in start + 1..=cfg.train.steps {
         let batch = prefetch.next_batch()?;
         let mut rng = Rng::new(stream_seed(seed, s, 2));
         let triples = triplet_triples(batch.n, cfg.batch.view_swap, cfg.batch.appearance_swap, &mut rng);
-        st.upload(gpu, &host_batch(&batch, &triples))?;
+        host_batch_into(&batch, &triples, &mut hb);
+        st.upload(gpu, &hb)?;
         st.run(gpu)?;
         let last = s == cfg.train.steps;
         let ckpt_now = last || s % ckpt_every == 0;
