@@ -246,7 +246,9 @@ fn fast3x3_weight_grad_row_chunks_match_cpu() {
 fn conv2d_fast1x1_matches_cpu() {
     let Some(gpu) = gpu() else { return };
     let cfg = Conv2dCfg { stride: 1, pad: 0 };
-    for (i, &(n, c, h, w, o, bias)) in [(2, 5, 3, 4, 7, true), (3, 8, 20, 16, 3, true), (1, 3, 2, 2, 9, false)].iter().enumerate() {
+    for (i, &(n, c, h, w, o, bias)) in
+        [(2, 5, 3, 4, 7, true), (3, 8, 20, 16, 3, true), (1, 3, 2, 2, 9, false)].iter().enumerate()
+    {
         let l = check_conv(gpu, n, c, h, w, o, 1, cfg, bias, 650 + 10 * i as u64);
         assert_eq!(l.iter().filter(|s| s.contains("conv1x1_fast")).count(), 2, "{l:?}");
     }
@@ -446,20 +448,20 @@ fn golden_pytorch_values() {
 #[test]
 fn backward_weight_is_deterministic() {
     for (_, gpu) in gpus() {
-    for (w, cfg) in [(16, Conv2dCfg { stride: 1, pad: 1 }), (15, Conv2dCfg { stride: 1, pad: 1 })] {
-        let xs = [4, 6, 9, w];
-        let x = gpu.tensor_from("x", &xs, &to32(&rand_vec(1, xs.iter().product()))).unwrap();
-        let dy = gpu.tensor_from("dy", &[4, 10, 9, w], &to32(&rand_vec(2, 4 * 10 * 9 * w))).unwrap();
-        let dw = gpu.tensor("dw", &[10, 6, 3, 3]).unwrap();
-        let db = gpu.tensor("db", &[10]).unwrap();
-        let p = conv::conv2d_backward_weight(gpu, &x, &dy, &dw, Some(&db), cfg).unwrap();
-        gpu.run(&p).unwrap();
-        let (a, ab) = (gpu.read(&dw).unwrap(), gpu.read(&db).unwrap());
-        gpu.run(&p).unwrap();
-        let (b, bb) = (gpu.read(&dw).unwrap(), gpu.read(&db).unwrap());
-        assert!(a.iter().zip(&b).all(|(u, v)| u.to_bits() == v.to_bits()), "dw differs between runs");
-        assert!(ab.iter().zip(&bb).all(|(u, v)| u.to_bits() == v.to_bits()), "db differs between runs");
-    }
+        for (w, cfg) in [(16, Conv2dCfg { stride: 1, pad: 1 }), (15, Conv2dCfg { stride: 1, pad: 1 })] {
+            let xs = [4, 6, 9, w];
+            let x = gpu.tensor_from("x", &xs, &to32(&rand_vec(1, xs.iter().product()))).unwrap();
+            let dy = gpu.tensor_from("dy", &[4, 10, 9, w], &to32(&rand_vec(2, 4 * 10 * 9 * w))).unwrap();
+            let dw = gpu.tensor("dw", &[10, 6, 3, 3]).unwrap();
+            let db = gpu.tensor("db", &[10]).unwrap();
+            let p = conv::conv2d_backward_weight(gpu, &x, &dy, &dw, Some(&db), cfg).unwrap();
+            gpu.run(&p).unwrap();
+            let (a, ab) = (gpu.read(&dw).unwrap(), gpu.read(&db).unwrap());
+            gpu.run(&p).unwrap();
+            let (b, bb) = (gpu.read(&dw).unwrap(), gpu.read(&db).unwrap());
+            assert!(a.iter().zip(&b).all(|(u, v)| u.to_bits() == v.to_bits()), "dw differs between runs");
+            assert!(ab.iter().zip(&bb).all(|(u, v)| u.to_bits() == v.to_bits()), "db differs between runs");
+        }
     }
 }
 

@@ -201,23 +201,26 @@ fn cpu_backward_matches_finite_differences() {
 #[test]
 fn split_k_is_deterministic_and_large_k_is_accurate() {
     for (family, gpu) in gpus() {
-    // Long inner dimension, small output: the auto plan splits K.
-    let (m, k, n) = (4, 4100, 12);
-    let kernel = if family == "subgroup" { ".sg_cols(" } else { ".tile(" };
-    let x = rand_vec(16, m * k);
-    let w = rand_vec(17, n * k);
-    let (tx, tw) = (up(gpu, "x", &[m, k], &x), up(gpu, "w", &[n, k], &w));
-    let ty = gpu.tensor("y", &[m, n]).unwrap();
-    let p = mm::linear_forward(gpu, &tx, &tw, None, &ty).unwrap();
-    let l = labels(&p);
-    assert!(l.len() == 2 && l[0].contains(kernel) && l[1].contains(".reduce("), "{family}: expected {kernel} and reduce: {l:?}");
-    run(gpu, &p);
-    let first = gpu.read(&ty).unwrap();
-    for _ in 0..3 {
+        // Long inner dimension, small output: the auto plan splits K.
+        let (m, k, n) = (4, 4100, 12);
+        let kernel = if family == "subgroup" { ".sg_cols(" } else { ".tile(" };
+        let x = rand_vec(16, m * k);
+        let w = rand_vec(17, n * k);
+        let (tx, tw) = (up(gpu, "x", &[m, k], &x), up(gpu, "w", &[n, k], &w));
+        let ty = gpu.tensor("y", &[m, n]).unwrap();
+        let p = mm::linear_forward(gpu, &tx, &tw, None, &ty).unwrap();
+        let l = labels(&p);
+        assert!(
+            l.len() == 2 && l[0].contains(kernel) && l[1].contains(".reduce("),
+            "{family}: expected {kernel} and reduce: {l:?}"
+        );
         run(gpu, &p);
-        assert_eq!(gpu.read(&ty).unwrap(), first, "results differ run to run");
-    }
-    assert_close("y large K", &first, &cpu::linear_forward(&x, &w, None, m, k, n), 2e-4, 2e-4);
+        let first = gpu.read(&ty).unwrap();
+        for _ in 0..3 {
+            run(gpu, &p);
+            assert_eq!(gpu.read(&ty).unwrap(), first, "results differ run to run");
+        }
+        assert_close("y large K", &first, &cpu::linear_forward(&x, &w, None, m, k, n), 2e-4, 2e-4);
     }
 }
 

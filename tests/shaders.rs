@@ -16,11 +16,8 @@ fn every_shader_parses_and_validates() {
         };
         // Plain shaders must validate with no capabilities at all (they run
         // on every adapter); subgroup twins with subgroup operations only.
-        let caps = if s.needs_subgroups() {
-            naga::valid::Capabilities::SUBGROUP
-        } else {
-            naga::valid::Capabilities::empty()
-        };
+        let caps =
+            if s.needs_subgroups() { naga::valid::Capabilities::SUBGROUP } else { naga::valid::Capabilities::empty() };
         let mut v = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), caps);
         v.subgroup_stages(naga::valid::ShaderStages::COMPUTE)
             .subgroup_operations(naga::valid::SubgroupOperationSet::all());

@@ -253,7 +253,10 @@ impl Gpu {
                      fix: use --kernels auto (or GEOAWARE_KERNELS=auto) to fall back to the plain kernels",
                     ai.name,
                     if caps.subgroups {
-                        format!("subgroups of {}..{} lanes (need >= {MIN_SUBGROUP_LANES})", ai.subgroup_min_size, ai.subgroup_max_size)
+                        format!(
+                            "subgroups of {}..{} lanes (need >= {MIN_SUBGROUP_LANES})",
+                            ai.subgroup_min_size, ai.subgroup_max_size
+                        )
                     } else {
                         "no subgroup operations".to_string()
                     }

@@ -152,7 +152,12 @@ impl Geom {
     }
     /// 1x1, stride 1, pad 0 on planes that are whole vec4s.
     fn fast1(&self) -> bool {
-        self.k == 1 && self.s == 1 && self.p == 0 && (self.h * self.w) % 4 == 0 && self.oh == self.h && self.ow == self.w
+        self.k == 1
+            && self.s == 1
+            && self.p == 0
+            && (self.h * self.w) % 4 == 0
+            && self.oh == self.h
+            && self.ow == self.w
     }
     /// 2x2, stride 2, pad 0, even width, output rows whole vec4s (an odd
     /// last input row is simply unused).
@@ -331,7 +336,17 @@ fn conv3x3_sg(
     pr.opad = (nob * 8) as u32;
     pr.nseg = g.w.div_ceil(8) as u32;
     let tiles = g.h.div_ceil(8) * g.w.div_ceil(8);
-    launch_on(gpu, plan, &CONV_SG, format!("{label}.conv3x3_sg"), "conv3x3_sg", pr, vec![x, wp, b, y], 8, [tiles, nob, g.n])
+    launch_on(
+        gpu,
+        plan,
+        &CONV_SG,
+        format!("{label}.conv3x3_sg"),
+        "conv3x3_sg",
+        pr,
+        vec![x, wp, b, y],
+        8,
+        [tiles, nob, g.n],
+    )
 }
 
 /// The 1x1 convolution (`conv1x1_fast`) of `x` `[n, c, h, w]` with weights

@@ -261,7 +261,17 @@ fn product(
         _ => false,
     };
     if subgroup {
-        return product_sg(gpu, label, (rows, cols, inner), (a, a_t, lda), (b, b_t, ldb), out, (bias_t, has_bias), opt, plan);
+        return product_sg(
+            gpu,
+            label,
+            (rows, cols, inner),
+            (a, a_t, lda),
+            (b, b_t, ldb),
+            out,
+            (bias_t, has_bias),
+            opt,
+            plan,
+        );
     }
     let t = &opt.tuning;
     let (rb, cb) = (rows.div_ceil(TILE.0), cols.div_ceil(TILE.1));
