@@ -130,28 +130,18 @@ const WG_PLANE4: u32 = 64;
 fn launch_ew(gpu: &Gpu, entry: &str, name: &str, p: BnParams, ts: Vec<&Tensor>) -> Result<Kernel> {
     let planes = (p.n * p.c) as usize;
     let hw = p.hw as usize;
-    if hw >= 64 && hw % 16 == 0 && planes <= gpu.limits.max_compute_workgroups_per_dimension as usize {
-        let entry = format!("{entry}_plane4");
-        return gpu.kernel(KernelSpec {
-            label: format!("{entry}({name})"),
-            shader: &NORM,
-            entry: &entry,
-            constants: vec![("WG", WG_PLANE4 as f64)],
-            params: p,
-            tensors: ts,
-            grid: Grid::Workgroups([(hw / 16).div_ceil(WG_PLANE4 as usize) as u32, planes as u32, 1]),
-        });
-    }
     if hw >= 64 && planes <= gpu.limits.max_compute_workgroups_per_dimension as usize {
-        let entry = format!("{entry}_plane");
+        // (entry suffix, workgroup size, elements per invocation)
+        let (suffix, wg, per) = if hw % 16 == 0 { ("_plane4", WG_PLANE4, 16) } else { ("_plane", WG, 1) };
+        let entry = format!("{entry}{suffix}");
         return gpu.kernel(KernelSpec {
             label: format!("{entry}({name})"),
             shader: &NORM,
             entry: &entry,
-            constants: vec![("WG", WG as f64)],
+            constants: vec![("WG", wg as f64)],
             params: p,
             tensors: ts,
-            grid: Grid::Workgroups([hw.div_ceil(WG as usize) as u32, planes as u32, 1]),
+            grid: Grid::Workgroups([(hw / per).div_ceil(wg as usize) as u32, planes as u32, 1]),
         });
     }
     launch(gpu, entry, name, p, ts, planes * hw)
