@@ -48,9 +48,13 @@ fn hsum(v: vec4<f32>) -> f32 {
 }
 
 // ---------------------------------------------------------------------------
-// conv_fwd_general: one y element per invocation. total = n*o*oh*ow.
+// conv_fwd_general: 4 output channels of one y pixel per invocation, any k,
+// stride and pad: each x tap is loaded once for the 4 channels, whose weights
+// are one vec4 of the repacked wp[c][ky][kx][opad] (opad = p.opad, a
+// multiple of 4, zero-padded). total = n * (opad / 4) * oh * ow, in the order
+// (n, o-block, oy, ox).
 @group(0) @binding(1) var<storage, read> gf_x: array<f32>;
-@group(0) @binding(2) var<storage, read> gf_w: array<f32>;
+@group(0) @binding(2) var<storage, read> gf_wp: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> gf_b: array<f32>;
 @group(0) @binding(4) var<storage, read_write> gf_y: array<f32>;
 
@@ -62,29 +66,38 @@ fn conv_fwd_general(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_
     var r = i / p.ow;
     let oy = r % p.oh;
     r = r / p.oh;
-    let o = r % p.o;
-    let n = r / p.o;
+    let nob = p.opad / 4u;
+    let ob = r % nob;
+    let n = r / nob;
     let k = p.k;
-    var acc = 0.0;
-    if ((p.flags & FLAG_BIAS) != 0u) { acc = gf_b[o]; }
+    var acc = vec4<f32>(0.0);
     let iy0 = i32(oy * p.stride) - i32(p.pad);
     let ix0 = i32(ox * p.stride) - i32(p.pad);
     for (var c = 0u; c < p.c; c += 1u) {
         let xb = (n * p.c + c) * p.h;
-        let wb = (o * p.c + c) * k;
+        let wb = c * k;
         for (var ky = 0u; ky < k; ky += 1u) {
             let iy = iy0 + i32(ky);
             if (iy < 0 || iy >= i32(p.h)) { continue; }
             let xrow = (xb + u32(iy)) * p.w;
-            let wrow = (wb + ky) * k;
+            let wrow = ((wb + ky) * k) * nob + ob;
             for (var kx = 0u; kx < k; kx += 1u) {
                 let ix = ix0 + i32(kx);
                 if (ix < 0 || ix >= i32(p.w)) { continue; }
-                acc = fma(gf_x[xrow + u32(ix)], gf_w[wrow + kx], acc);
+                acc = fma(vec4<f32>(gf_x[xrow + u32(ix)]), gf_wp[wrow + kx * nob], acc);
             }
         }
     }
-    gf_y[i] = acc;
+    let plane = p.oh * p.ow;
+    let pos = oy * p.ow + ox;
+    for (var j = 0u; j < 4u; j += 1u) {
+        let o = ob * 4u + j;
+        if (o < p.o) {
+            var v = acc[j];
+            if ((p.flags & FLAG_BIAS) != 0u) { v = v + gf_b[o]; }
+            gf_y[(n * p.o + o) * plane + pos] = v;
+        }
+    }
 }
 
 // ---------------------------------------------------------------------------
@@ -106,25 +119,27 @@ fn conv_bwd_input_general(@builtin(global_invocation_id) gid: vec3<u32>, @builti
     let c = r % p.c;
     let n = r / p.c;
     let k = p.k;
-    let s = i32(p.stride);
+    let s = p.stride;
     var acc = 0.0;
     if ((p.flags & FLAG_BIAS) != 0u) { acc = gi_b[c]; }
-    for (var o = 0u; o < p.o; o += 1u) {
-        let db = (n * p.o + o) * p.oh;
-        let wb = (o * p.c + c) * k;
-        for (var ky = 0u; ky < k; ky += 1u) {
-            let ty = i32(iy) + i32(p.pad) - i32(ky);
-            if (ty < 0 || ty % s != 0) { continue; }
-            let oy = ty / s;
-            if (oy >= i32(p.oh)) { continue; }
-            let drow = (db + u32(oy)) * p.ow;
-            let wrow = (wb + ky) * k;
-            for (var kx = 0u; kx < k; kx += 1u) {
-                let tx = i32(ix) + i32(p.pad) - i32(kx);
-                if (tx < 0 || tx % s != 0) { continue; }
-                let ox = tx / s;
-                if (ox >= i32(p.ow)) { continue; }
-                acc = fma(gi_dy[drow + u32(ox)], gi_w[wrow + kx], acc);
+    // Only the taps with (i + pad - k) a multiple of the stride reach an
+    // output: ky = (iy + pad) % s, + s, ...; later taps reach earlier rows.
+    let plane = p.oh * p.ow;
+    for (var ky = (iy + p.pad) % s; ky < k; ky += s) {
+        let ty = i32(iy + p.pad) - i32(ky);
+        if (ty < 0) { break; }
+        let oy = u32(ty) / s;
+        if (oy >= p.oh) { continue; }
+        for (var kx = (ix + p.pad) % s; kx < k; kx += s) {
+            let tx = i32(ix + p.pad) - i32(kx);
+            if (tx < 0) { break; }
+            let ox = u32(tx) / s;
+            if (ox >= p.ow) { continue; }
+            let d0 = n * p.o * plane + oy * p.ow + ox;
+            let w0 = (c * k + ky) * k + kx;
+            let wstep = p.c * k * k;
+            for (var o = 0u; o < p.o; o += 1u) {
+                acc = fma(gi_dy[d0 + o * plane], gi_w[w0 + o * wstep], acc);
             }
         }
     }

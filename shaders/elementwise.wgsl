@@ -35,6 +35,24 @@ fn relu_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     d_x[i] = select(0.0, d_y[i], y_in[i] > 0.0);
 }
 
+// relu6_forward: y = min(max(x, 0), 6) (bindings: p, x, y)
+@compute @workgroup_size(WG)
+fn relu6_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.n) { return; }
+    y[i] = clamp(x[i], 0.0, 6.0);
+}
+
+// relu6_backward: d_x = d_y * (0 < y < 6), from the forward output y (the
+// same mask as PyTorch's hardtanh_backward on the input). (bindings: p, y_in, d_y, d_x)
+@compute @workgroup_size(WG)
+fn relu6_backward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.n) { return; }
+    let v = y_in[i];
+    d_x[i] = select(0.0, d_y[i], v > 0.0 && v < 6.0);
+}
+
 // ---------------------------------------------------------------------------
 // sigmoid_forward: y = 1 / (1 + exp(-x)), evaluated stably for both signs.
 // (bindings: p, x, y)
@@ -282,6 +300,29 @@ fn relu_backward_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_
     for (var k = 0u; k < VPI; k = k + 1u) {
         let j = b + k;
         if (j < n4) { d_x4[j] = select(vec4<f32>(0.0), d_y4[j], y_in4[j] > vec4<f32>(0.0)); }
+    }
+}
+
+@compute @workgroup_size(WG)
+fn relu6_forward_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let b = first_vec(gid, nwg);
+    let n4 = p.n / 4u;
+    for (var k = 0u; k < VPI; k = k + 1u) {
+        let j = b + k;
+        if (j < n4) { y4[j] = clamp(x4[j], vec4<f32>(0.0), vec4<f32>(6.0)); }
+    }
+}
+
+@compute @workgroup_size(WG)
+fn relu6_backward_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let b = first_vec(gid, nwg);
+    let n4 = p.n / 4u;
+    for (var k = 0u; k < VPI; k = k + 1u) {
+        let j = b + k;
+        if (j < n4) {
+            let v = y_in4[j];
+            d_x4[j] = select(vec4<f32>(0.0), d_y4[j], v > vec4<f32>(0.0) & v < vec4<f32>(6.0));
+        }
     }
 }
 

@@ -34,6 +34,7 @@ shaders! {
     MATMUL => "matmul.wgsl",
     MATMUL_SG => "matmul_sg.wgsl",
     CONV_SG => "conv_sg.wgsl",
+    DEPTHWISE => "depthwise.wgsl",
     ROTATE => "rotate.wgsl",
     LOSS => "loss.wgsl",
     ADAM => "adam.wgsl",

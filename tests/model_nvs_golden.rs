@@ -37,7 +37,7 @@ use geoaware::gpu::Gpu;
 use geoaware::model::nvs::{NvsConfig, NvsModel};
 use geoaware::nn::checkpoint::{load_weights, safetensors};
 use geoaware::nn::ParamSet;
-use geoaware::train::step::{HostBatch, LossConfig, NvsStep, Perceptual, PerceptualNet, PixelLoss};
+use geoaware::train::step::{HostBatch, LossConfig, NvsStep, Perceptual, PerceptualNet, PerceptualNetKind, PixelLoss};
 
 const MAIN: &str = "tests/data/nvs_golden.safetensors";
 const VARIANT: &str = "tests/data/nvs_golden_variant.safetensors";
@@ -100,18 +100,21 @@ fn run_steps(gpu: &Gpu, g: &Golden) -> Run {
         p => panic!("pixel loss {p}"),
     };
     let weight: f32 = g.meta("perceptual_weight").parse().unwrap();
-    let (perceptual, net) = match g.meta("perceptual") {
-        "None" => (Perceptual::Code, None),
-        "code" => {
-            (Perceptual::Code, Some(PerceptualNet::load(gpu, Path::new(RESNET), Perceptual::Code, weight).unwrap()))
-        }
-        "paper" => {
-            (Perceptual::Paper, Some(PerceptualNet::load(gpu, Path::new(RESNET), Perceptual::Paper, weight).unwrap()))
-        }
+    let perceptual = match g.meta("perceptual") {
+        "None" | "code" => Perceptual::Code,
+        "paper" => Perceptual::Paper,
         p => panic!("perceptual loss {p}"),
     };
-    let resnet_weights = if net.is_some() { RESNET.to_string() } else { String::new() };
-    let loss_cfg = LossConfig { pixel, perceptual, perceptual_weight: weight, resnet_weights };
+    let on = g.meta("perceptual") != "None";
+    let loss_cfg = LossConfig {
+        pixel,
+        perceptual,
+        perceptual_weight: weight,
+        perceptual_net: PerceptualNetKind::ResNet18,
+        perceptual_weights: if on { RESNET.to_string() } else { String::new() },
+        ..LossConfig::default()
+    };
+    let net = on.then(|| PerceptualNet::load(gpu, Path::new(RESNET), &loss_cfg).unwrap());
     let lr: f32 = g.meta("lr").parse().unwrap();
     let mut st = NvsStep::new(gpu, &g.cfg, &loss_cfg, net, g.batch, lr, 7).unwrap();
     let report = load_weights(gpu, Path::new(g.path), &st.params, &[("weights.", "")]).unwrap();

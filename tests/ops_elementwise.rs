@@ -42,6 +42,35 @@ fn relu_backward_matches_cpu_and_finite_differences() {
 }
 
 #[test]
+fn relu6_matches_cpu_and_finite_differences() {
+    let Some(gpu) = gpu() else { return };
+    // Values spanning both clamps (x * 8 in [-8, 8)), plus the kinks 0 and 6 exactly.
+    for n in [N, N + 1] {
+        let mut x: Vec<f64> = rand_vec(4, n).iter().map(|v| v * 8.0).collect();
+        x[0] = 0.0;
+        x[1] = 6.0;
+        let dy = rand_vec(5, n);
+        let tx = gpu.tensor_from("x", &[n], &to32(&x)).unwrap();
+        let ty = gpu.tensor("y", &[n]).unwrap();
+        gpu.run_kernel(&ew::relu6_forward(gpu, &tx, &ty).unwrap()).unwrap();
+        let y = ew::cpu::relu6_forward(&x);
+        assert_close("relu6 y", &gpu.read(&ty).unwrap(), &y, 0.0, 0.0);
+        let tdy = gpu.tensor_from("dy", &[n], &to32(&dy)).unwrap();
+        let tdx = gpu.tensor("dx", &[n]).unwrap();
+        gpu.run_kernel(&ew::relu6_backward(gpu, &ty, &tdy, &tdx).unwrap()).unwrap();
+        let want = ew::cpu::relu6_backward(&y, &dy);
+        assert_eq!((want[0], want[1]), (0.0, 0.0), "at the kinks the gradient is 0, as in PyTorch");
+        assert_close("relu6 dx", &gpu.read(&tdx).unwrap(), &want, 0.0, 0.0);
+    }
+    // Finite differences away from the kinks.
+    let x: Vec<f64> = rand_vec(4, N).iter().map(|v| v * 8.0).collect();
+    let dy = rand_vec(5, N);
+    let want = ew::cpu::relu6_backward(&ew::cpu::relu6_forward(&x), &dy);
+    let fd = finite_diff(&x, 1e-6, |x| dot(&ew::cpu::relu6_forward(x), &dy));
+    assert_close64("relu6 dx vs fd", &want, &fd, 1e-6, 1e-6);
+}
+
+#[test]
 fn shape_mismatch_is_an_error_naming_the_tensor() {
     let Some(gpu) = gpu() else { return };
     let tx = gpu.tensor("x", &[10]).unwrap();

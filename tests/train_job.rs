@@ -180,9 +180,13 @@ fn bad_configs_and_inputs_give_clear_errors() {
     o.overrides[0] = format!("data.root={}", missing.display());
     let e = train::train(gpu, &o).unwrap_err().to_string();
     assert!(e.contains("data.root") && e.contains("nowhere") && e.contains("geoaware studio"), "{e}");
+    // The old key name still works; the message names the key and the fix for each network.
     let e = train::train(gpu, &opts(&dir, "run", &["loss.resnet_weights=no/such.safetensors"])).unwrap_err();
     let e = e.to_string();
-    assert!(e.contains("loss.resnet_weights") && e.contains("convert_torchvision"), "{e}");
+    assert!(e.contains("loss.perceptual_weights") && e.contains("fetch_mobilenet.py"), "{e}");
+    let set = ["loss.perceptual_net=\"resnet18\"", "loss.perceptual_weights=no/such.safetensors"];
+    let e = train::train(gpu, &opts(&dir, "run", &set)).unwrap_err().to_string();
+    assert!(e.contains("loss.perceptual_weights") && e.contains("convert_torchvision"), "{e}");
     let e = geoaware::eval::eval_nvs(gpu, &dir.join("not-a-run"), None, 1, false, true).unwrap_err().to_string();
     assert!(e.contains("config.toml") && e.contains("geoaware train"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);

@@ -327,9 +327,86 @@ class ResNetFeatures(nn.Module):
         return super().train(False)
 
 
+# ----------------------------------------------------------------------------
+# The perceptual MobileNetV2 trunk (the layout of tools/fetch_mobilenet.py's
+# weights: tonylins' MobileNetV2 `features.*`, width multiplier 1).
+
+# (expansion, output channels, stride) of features.1..17
+MOBILENET_BLOCKS = [(1, 16, 1), (6, 24, 2), (6, 24, 1), (6, 32, 2), (6, 32, 1), (6, 32, 1),
+                    (6, 64, 2), (6, 64, 1), (6, 64, 1), (6, 64, 1), (6, 96, 1), (6, 96, 1),
+                    (6, 96, 1), (6, 160, 2), (6, 160, 1), (6, 160, 1), (6, 320, 1)]
+
+
+class InvertedResidual(nn.Module):
+    """features.i: [expand 1x1 + BN + ReLU6] + depthwise 3x3 + BN + ReLU6 +
+    project 1x1 + BN, plus the input when stride is 1 and widths agree
+    (`conv` is one nn.Sequential, so its indices are the file's names)."""
+
+    def __init__(self, cin, cout, stride, t):
+        super().__init__()
+        hid = cin * t
+        self.residual = stride == 1 and cin == cout
+        layers = []
+        if t != 1:
+            layers += [nn.Conv2d(cin, hid, 1, 1, 0, bias=False), nn.BatchNorm2d(hid), nn.ReLU6()]
+        layers += [nn.Conv2d(hid, hid, 3, stride, 1, groups=hid, bias=False), nn.BatchNorm2d(hid), nn.ReLU6(),
+                   nn.Conv2d(hid, cout, 1, 1, 0, bias=False), nn.BatchNorm2d(cout)]
+        self.conv = nn.Sequential(*layers)
+
+    def forward(self, x):
+        y = self.conv(x)
+        return x + y if self.residual else y
+
+
+class MobileNetV2Features(nn.Module):
+    """The whole trunk features.0..18; forward returns the outputs of the
+    blocks in `taps` (ascending), computing no block beyond the deepest."""
+
+    def __init__(self, taps=(1, 3, 6)):
+        super().__init__()
+        self.taps = sorted(taps)
+        feats = [nn.Sequential(nn.Conv2d(3, 32, 3, 2, 1, bias=False), nn.BatchNorm2d(32), nn.ReLU6())]
+        cin = 32
+        for t, cout, s in MOBILENET_BLOCKS:
+            feats.append(InvertedResidual(cin, cout, s, t))
+            cin = cout
+        feats.append(nn.Sequential(nn.Conv2d(320, 1280, 1, 1, 0, bias=False), nn.BatchNorm2d(1280), nn.ReLU6()))
+        self.features = nn.Sequential(*feats)
+
+    def forward(self, x):
+        out = []
+        for i, f in enumerate(self.features):
+            x = f(x)
+            if i in self.taps:
+                out.append(x)
+            if i == self.taps[-1]:
+                break
+        return tuple(out)
+
+    @staticmethod
+    def from_state_dict(sd, taps=(1, 3, 6)):
+        """A frozen eval-mode trunk; every tensor of the 19 blocks must be in
+        `sd` and nothing else (strict load)."""
+        net = MobileNetV2Features(taps)
+        net.load_state_dict(sd, strict=True)
+        return net.frozen()
+
+    def frozen(self):
+        self.eval()
+        for p in self.parameters():
+            p.requires_grad_(False)
+        return self
+
+    def train(self, mode=True):
+        return super().train(False)
+
+
 class NvsLoss(nn.Module):
     """total = pixel + perceptual; pixel "l1" = mean|o - t|, "l2" = mean (o - t)^2;
-    perceptual (None, "code" or "paper") on a frozen ResNetFeatures."""
+    perceptual (None, "code" or "paper") on a frozen ResNetFeatures or
+    MobileNetV2Features (any module returning a tuple of feature maps): "code"
+    = weight / T * sum of the T maps' mean L1 differences, "paper" = weight *
+    mean squared difference of the deepest map."""
 
     def __init__(self, pixel="l1", perceptual=None, resnet=None, weight=2.0):
         super().__init__()
@@ -357,9 +434,9 @@ class NvsLoss(nn.Module):
             with torch.no_grad():
                 ft = self.resnet(target)
             if self.kind == "code":
-                per = self.weight / 3.0 * sum(F.l1_loss(a, b) for a, b in zip(fo, ft))
+                per = self.weight / len(fo) * sum(F.l1_loss(a, b) for a, b in zip(fo, ft))
             else:
-                per = self.weight * F.mse_loss(fo[2], ft[2])
+                per = self.weight * F.mse_loss(fo[-1], ft[-1])
         return pix + per, pix, per
 
 

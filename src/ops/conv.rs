@@ -12,8 +12,9 @@
 //! Three core operations (forward, backward-input = gather-form transposed
 //! convolution, backward-weight) serve both families: the transposed
 //! convolution's forward is the convolution's backward-input and vice versa.
-//! Each core has a general kernel (one output per invocation, any K, stride,
-//! pad) and fast register-tiled kernels (vec4 rows, `fma`, no workgroup
+//! Each core has a general kernel (any K, stride, pad; the forward computes
+//! 4 output channels per invocation from repacked weights, the backward-input
+//! visits only the taps its stride lets reach an output) and fast register-tiled kernels (vec4 rows, `fma`, no workgroup
 //! memory) that are chosen automatically:
 //! - 3x3, stride 1, pad 1, `W % 4 == 0`: forward, backward-input (same kernel
 //!   with flipped, transposed weights) and backward-weight;
@@ -310,8 +311,19 @@ fn core_fwd(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, w: &Tensor, b: Option<&
             [pos.div_ceil(WG as usize), nob, g.n],
         )?;
     } else {
-        let total = g.n * g.o * g.oh * g.ow;
-        launch(gpu, &mut plan, format!("{label}.conv_fwd_general"), "conv_fwd_general", pr, vec![x, w, bt, y], total)?;
+        let opad = g.o.div_ceil(4) * 4;
+        let wp = repack(gpu, &mut plan, label, w, g.o, g.c, g.k, opad, 0)?;
+        pr.opad = opad as u32;
+        let total = g.n * (opad / 4) * g.oh * g.ow;
+        launch(
+            gpu,
+            &mut plan,
+            format!("{label}.conv_fwd_general"),
+            "conv_fwd_general",
+            pr,
+            vec![x, &wp, bt, y],
+            total,
+        )?;
     }
     Ok(plan)
 }

@@ -143,6 +143,16 @@ pub fn relu_backward(gpu: &Gpu, y: &Tensor, d_y: &Tensor, d_x: &Tensor) -> Resul
     ew_fast(gpu, "relu_backward", &[y, d_y, d_x])
 }
 
+/// `y = min(max(x, 0), 6)` (MobileNetV2's activation); `y` must not be `x`.
+pub fn relu6_forward(gpu: &Gpu, x: &Tensor, y: &Tensor) -> Result<Kernel> {
+    ew_fast(gpu, "relu6_forward", &[x, y])
+}
+
+/// `d_x = d_y * (0 < y < 6)` from the forward output `y`; overwrites `d_x`.
+pub fn relu6_backward(gpu: &Gpu, y: &Tensor, d_y: &Tensor, d_x: &Tensor) -> Result<Kernel> {
+    ew_fast(gpu, "relu6_backward", &[y, d_y, d_x])
+}
+
 /// `y = sigmoid(x) = 1 / (1 + exp(-x))`. x, y: any shape, same element count.
 pub fn sigmoid_forward(gpu: &Gpu, x: &Tensor, y: &Tensor) -> Result<Kernel> {
     ew_fast(gpu, "sigmoid_forward", &[x, y])
@@ -320,6 +330,12 @@ pub mod cpu {
         y.iter().zip(d_y).map(|(y, d)| if *y > 0.0 { *d } else { 0.0 }).collect()
     }
 
+    pub fn relu6_forward(x: &[f64]) -> Vec<f64> {
+        x.iter().map(|&v| v.clamp(0.0, 6.0)).collect()
+    }
+    pub fn relu6_backward(y: &[f64], d_y: &[f64]) -> Vec<f64> {
+        y.iter().zip(d_y).map(|(&y, &d)| if y > 0.0 && y < 6.0 { d } else { 0.0 }).collect()
+    }
     pub fn sigmoid_forward(x: &[f64]) -> Vec<f64> {
         x.iter().map(|v| 1.0 / (1.0 + (-v).exp())).collect()
     }

@@ -11,6 +11,7 @@
 
 pub mod adam;
 pub mod conv;
+pub mod depthwise;
 pub mod elementwise;
 pub mod loss;
 pub mod matmul;
@@ -46,6 +47,7 @@ pub fn param_structs() -> Vec<ParamStruct> {
     let mut v = Vec::new();
     v.extend(elementwise::param_structs());
     v.extend(conv::param_structs());
+    v.extend(depthwise::param_structs());
     v.extend(pool::param_structs());
     v.extend(upsample::param_structs());
     v.extend(norm::param_structs());

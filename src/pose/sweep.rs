@@ -828,7 +828,7 @@ impl AblationCtx<'_> {
         };
         row.name = name.into();
         if key == "no_perceptual" && base.loss.perceptual_file().is_none() {
-            row.note = "equals the full model: the base has no perceptual term (loss.resnet_weights is empty or \
+            row.note = "equals the full model: the base has no perceptual term (loss.perceptual_weights is empty or \
                         loss.perceptual_weight is 0)"
                 .into();
             row.result = full.clone();

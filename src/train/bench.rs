@@ -13,8 +13,8 @@ use crate::nn::autoencoder::smooth_images;
 
 /// Times `steps` steps (after 2 warm-up steps) and prints one line per
 /// implementation; the perceptual term is included as training would
-/// (`--set loss.resnet_weights=FILE` adds it; a missing FILE is replaced by a
-/// random-init ResNet-18 of the same cost).
+/// (`--set loss.perceptual_weights=FILE` adds it; a missing FILE is replaced by
+/// a random-init network of the same kind and cost).
 pub fn bench_step(
     gpu: &Gpu,
     config: &Path,
@@ -24,16 +24,19 @@ pub fn bench_step(
     profile: bool,
 ) -> Result<(), TrainError> {
     let opts = TrainOptions { config: Some(config.into()), overrides: overrides.to_vec(), ..Default::default() };
-    let cfg = resolve_config(&opts)?;
-    // As training: a perceptual term only when a weights file is configured; a
-    // configured file that is missing here is replaced by a random-init
-    // torchvision-width ResNet-18 (same cost, meaningless features).
+    let mut cfg = resolve_config(&opts)?;
+    // As training: a perceptual term only when a weights file is configured
+    // ("auto": found); a configured file that is missing here is replaced by
+    // a random-init network of the same kind (same cost, meaningless features).
+    if let Some(note) = cfg.loss.resolve_auto() {
+        println!("({note})");
+    }
     let perceptual = match cfg.loss.perceptual_file() {
         None => None,
-        Some(p) if p.exists() => Some(PerceptualNet::load(gpu, &p, cfg.loss.perceptual, cfg.loss.perceptual_weight)?),
+        Some(p) if p.exists() => Some(PerceptualNet::load(gpu, &p, &cfg.loss)?),
         Some(p) => {
-            println!("({} does not exist: a random-init ResNet-18 stands in for the perceptual term)", p.display());
-            Some(PerceptualNet::random(gpu, 64, cfg.loss.perceptual, cfg.loss.perceptual_weight)?)
+            println!("({} does not exist: a random-init network stands in for the perceptual term)", p.display());
+            Some(PerceptualNet::random(gpu, &cfg.loss)?)
         }
     };
     let with_perceptual = perceptual.is_some();
@@ -67,7 +70,11 @@ pub fn bench_step(
         "batch {b}, {s}x{s}, feature_scale {}, pixel {:?}, perceptual {}",
         cfg.model.feature_scale,
         cfg.loss.pixel,
-        if with_perceptual { format!("{:?}", cfg.loss.perceptual) } else { "off".into() }
+        if with_perceptual {
+            format!("{:?} ({:?})", cfg.loss.perceptual, cfg.loss.perceptual_net)
+        } else {
+            "off".into()
+        }
     );
     println!("{what}");
     println!("geoaware ({}): {ours:.4} s/step", gpu.info.name);

@@ -418,7 +418,10 @@ pub fn read_log(path: &Path) -> Result<Vec<(u64, f64)>, TrainError> {
 
 /// Runs (or resumes) a training job.
 pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError> {
-    let cfg = resolve_config(opts)?;
+    let mut cfg = resolve_config(opts)?;
+    // "auto" weights become a path (or "") before the config is saved, so a
+    // resumed run uses the same perceptual term.
+    let auto_note = cfg.loss.resolve_auto();
     let out = &opts.out;
     let ckpt_path = out.join(CHECKPOINT_FILE);
     if !opts.resume && ckpt_path.exists() {
@@ -451,13 +454,19 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
     let loader = Arc::new(Loader::new(ds.clone(), cfg.crop.crop_config(cfg.model.size))?);
 
     let perceptual = match cfg.loss.perceptual_file() {
-        Some(p) => Some(PerceptualNet::load(gpu, &p, cfg.loss.perceptual, cfg.loss.perceptual_weight)?),
+        Some(p) => Some(PerceptualNet::load(gpu, &p, &cfg.loss)?),
         None => {
-            notice(
-                opts.quiet,
-                "note: no ResNet-18 weights configured (loss.resnet_weights), so training uses the pixel loss alone; \
-                 see the README, \"Perceptual loss\"",
-            );
+            if !auto_note.is_some_and(|n| {
+                notice(opts.quiet, &n);
+                true
+            }) && cfg.loss.perceptual_weight != 0.0
+            {
+                notice(
+                    opts.quiet,
+                    "note: no perceptual weights configured (loss.perceptual_weights = \"\"), so training uses the \
+                     pixel loss alone; see the README, \"Perceptual network\"",
+                );
+            }
             None
         }
     };

@@ -1,0 +1,276 @@
+// Depthwise convolution (groups = channels, one K x K filter per channel),
+// square stride and zero padding; see src/ops/depthwise.rs.
+//
+// x / d_x [N, C, H, W], w / d_w [C, 1, K, K], b / d_b [C],
+// y / d_y [N, C, OH, OW], OH = (H + 2 pad - K) / stride + 1.
+
+struct DwParams {
+    n: u32,
+    c: u32,
+    h: u32,
+    w: u32,
+    oh: u32,
+    ow: u32,
+    k: u32,
+    stride: u32,
+    pad: u32,
+    flags: u32,   // 1: bias, 2: clamp to [0, 6] (ReLU6, forward), 4: flip the taps (fast forward)
+    total: u32,   // invocations that do work
+    _pad0: u32,
+}
+
+override WG: u32 = 64;
+
+@group(0) @binding(0) var<uniform> p: DwParams;
+
+fn flat_index(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
+    return gid.x + gid.y * nwg.x * WG;
+}
+
+// ---------------------------------------------------------------------------
+// dw_forward: one invocation per output element (n, c, oy, ox).
+@group(0) @binding(1) var<storage, read> fx: array<f32>;
+@group(0) @binding(2) var<storage, read> fw: array<f32>;
+@group(0) @binding(3) var<storage, read> fb: array<f32>;
+@group(0) @binding(4) var<storage, read_write> fy: array<f32>;
+
+@compute @workgroup_size(WG)
+fn dw_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = flat_index(gid, nwg);
+    if (i >= p.total) { return; }
+    let ox = i % p.ow;
+    let oy = (i / p.ow) % p.oh;
+    let plane = i / (p.ow * p.oh);        // n * C + c
+    let c = plane % p.c;
+    let xb = plane * p.h * p.w;
+    let wb = c * p.k * p.k;
+    let iy0 = i32(oy * p.stride) - i32(p.pad);
+    let ix0 = i32(ox * p.stride) - i32(p.pad);
+    var acc = 0.0;
+    for (var ky = 0u; ky < p.k; ky = ky + 1u) {
+        let iy = iy0 + i32(ky);
+        if (iy < 0 || iy >= i32(p.h)) { continue; }
+        let row = xb + u32(iy) * p.w;
+        for (var kx = 0u; kx < p.k; kx = kx + 1u) {
+            let ix = ix0 + i32(kx);
+            if (ix < 0 || ix >= i32(p.w)) { continue; }
+            acc = fma(fx[row + u32(ix)], fw[wb + ky * p.k + kx], acc);
+        }
+    }
+    if ((p.flags & 1u) != 0u) { acc = acc + fb[c]; }
+    if ((p.flags & 2u) != 0u) { acc = clamp(acc, 0.0, 6.0); }
+    fy[i] = acc;
+}
+
+// ---------------------------------------------------------------------------
+// dw_backward_input: one invocation per input element (n, c, iy, ix), a
+// gather over the outputs whose window covers it (overwrites d_x):
+// d_x[iy, ix] = sum over (ky, kx) with iy + pad - ky = oy * stride of
+// d_y[oy, ox] * w[ky, kx].
+@group(0) @binding(1) var<storage, read> bdy: array<f32>;
+@group(0) @binding(2) var<storage, read> bw: array<f32>;
+@group(0) @binding(3) var<storage, read_write> bdx: array<f32>;
+
+@compute @workgroup_size(WG)
+fn dw_backward_input(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = flat_index(gid, nwg);
+    if (i >= p.total) { return; }
+    let ix = i % p.w;
+    let iy = (i / p.w) % p.h;
+    let plane = i / (p.w * p.h);
+    let c = plane % p.c;
+    let yb = plane * p.oh * p.ow;
+    let wb = c * p.k * p.k;
+    let s = i32(p.stride);
+    var acc = 0.0;
+    for (var ky = 0u; ky < p.k; ky = ky + 1u) {
+        let ty = i32(iy + p.pad) - i32(ky);       // oy * stride
+        if (ty < 0 || ty % s != 0) { continue; }
+        let oy = ty / s;
+        if (oy >= i32(p.oh)) { continue; }
+        let row = yb + u32(oy) * p.ow;
+        for (var kx = 0u; kx < p.k; kx = kx + 1u) {
+            let tx = i32(ix + p.pad) - i32(kx);
+            if (tx < 0 || tx % s != 0) { continue; }
+            let ox = tx / s;
+            if (ox >= i32(p.ow)) { continue; }
+            acc = fma(bdy[row + u32(ox)], bw[wb + ky * p.k + kx], acc);
+        }
+    }
+    bdx[i] = acc;
+}
+
+// ---------------------------------------------------------------------------
+// dw_backward_weight: one workgroup per channel c (grid x = C). Each of the
+// WG invocations sums a fixed strided subset of the (n, oy, ox) positions
+// for all K*K taps and the bias, then a fixed-order tree reduction in
+// workgroup memory: deterministic, no atomics. Overwrites d_w and d_b.
+//   d_w[c, ky, kx] = sum d_y[n, c, oy, ox] * x[n, c, oy s - pad + ky, ox s - pad + kx]
+//   d_b[c]         = sum d_y[n, c, oy, ox]
+const MAXT: u32 = 50u;   // K*K + 1 (bias) for K <= 7
+@group(0) @binding(1) var<storage, read> gx: array<f32>;
+@group(0) @binding(2) var<storage, read> gdy: array<f32>;
+@group(0) @binding(3) var<storage, read_write> gdw: array<f32>;
+@group(0) @binding(4) var<storage, read_write> gdb: array<f32>;
+
+var<workgroup> red: array<f32, 3200>;  // MAXT * 64 (WG <= 64)
+
+@compute @workgroup_size(WG)
+fn dw_backward_weight(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let c = wid.x;
+    let kk = p.k * p.k;
+    var acc: array<f32, MAXT>;
+    for (var t = 0u; t < MAXT; t = t + 1u) { acc[t] = 0.0; }
+    let per = p.oh * p.ow;
+    let count = p.n * per;
+    for (var j = lid; j < count; j = j + WG) {
+        let n = j / per;
+        let r = j - n * per;
+        let oy = r / p.ow;
+        let ox = r - oy * p.ow;
+        let plane = n * p.c + c;
+        let g = gdy[plane * per + r];
+        acc[kk] = acc[kk] + g;
+        let xb = plane * p.h * p.w;
+        let iy0 = i32(oy * p.stride) - i32(p.pad);
+        let ix0 = i32(ox * p.stride) - i32(p.pad);
+        for (var ky = 0u; ky < p.k; ky = ky + 1u) {
+            let iy = iy0 + i32(ky);
+            if (iy < 0 || iy >= i32(p.h)) { continue; }
+            let row = xb + u32(iy) * p.w;
+            for (var kx = 0u; kx < p.k; kx = kx + 1u) {
+                let ix = ix0 + i32(kx);
+                if (ix < 0 || ix >= i32(p.w)) { continue; }
+                let t = ky * p.k + kx;
+                acc[t] = fma(g, gx[row + u32(ix)], acc[t]);
+            }
+        }
+    }
+    for (var t = 0u; t <= kk; t = t + 1u) { red[t * WG + lid] = acc[t]; }
+    workgroupBarrier();
+    for (var half = WG / 2u; half > 0u; half = half / 2u) {
+        if (lid < half) {
+            for (var t = 0u; t <= kk; t = t + 1u) {
+                red[t * WG + lid] = red[t * WG + lid] + red[t * WG + lid + half];
+            }
+        }
+        workgroupBarrier();
+    }
+    if (lid <= kk) {
+        let v = red[lid * WG];
+        if (lid < kk) {
+            gdw[c * kk + lid] = v;
+        } else if ((p.flags & 1u) != 0u) {
+            gdb[c] = v;
+        }
+    }
+}
+
+// ---------------------------------------------------------------------------
+// Fast 3x3 pad-1 kernels (stride 1 or 2): 4 consecutive pixels of a row per
+// invocation, vec4 loads and stores. Need W % 4 == 0 and OW % 4 == 0 (and,
+// for stride 2, W == 2 OW). total = n * c * rows * (cols / 4), in the order
+// (plane, row, segment). Flags: 1 bias, 2 clamp the output to [0, 6]
+// (ReLU6 fused, forward only), 4 flip the taps (the stride-1 input gradient
+// is the forward of d_y with the flipped filter).
+@group(0) @binding(1) var<storage, read> vx: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> vw: array<f32>;
+@group(0) @binding(3) var<storage, read> vb: array<f32>;
+@group(0) @binding(4) var<storage, read_write> vy: array<vec4<f32>>;
+
+// Scalar j of the row starting at vec4 index r4 (0 outside 0..w).
+fn vxs(r4: u32, j: i32, w: u32) -> f32 {
+    if (j < 0 || j >= i32(w)) { return 0.0; }
+    return vx[r4 + u32(j) / 4u][u32(j) % 4u];
+}
+
+fn tap(wb: u32, ky: u32, kx: u32, flip: bool) -> f32 {
+    if (flip) { return vw[wb + (2u - ky) * 3u + (2u - kx)]; }
+    return vw[wb + ky * 3u + kx];
+}
+
+@compute @workgroup_size(WG)
+fn dw3_forward_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = flat_index(gid, nwg);
+    if (i >= p.total) { return; }
+    let segs = p.ow / 4u;
+    let sg = i % segs;
+    let oy = (i / segs) % p.oh;
+    let plane = i / (segs * p.oh);
+    let c = plane % p.c;
+    let wb = c * 9u;
+    let flip = (p.flags & 4u) != 0u;
+    let w4 = p.w / 4u;
+    let ox0 = sg * 4u;
+    var acc = vec4<f32>(0.0);
+    for (var ky = 0u; ky < 3u; ky += 1u) {
+        let iy = i32(oy * p.stride + ky) - 1;
+        if (iy < 0 || iy >= i32(p.h)) { continue; }
+        let r4 = (plane * p.h + u32(iy)) * w4;
+        let w0 = tap(wb, ky, 0u, flip);
+        let w1 = tap(wb, ky, 1u, flip);
+        let w2 = tap(wb, ky, 2u, flip);
+        if (p.stride == 1u) {
+            // inputs ox0-1 .. ox0+4
+            let m = vx[r4 + sg];
+            let l = vxs(r4, i32(ox0) - 1, p.w);
+            let rr = vxs(r4, i32(ox0) + 4, p.w);
+            let left = vec4<f32>(l, m.x, m.y, m.z);
+            let right = vec4<f32>(m.y, m.z, m.w, rr);
+            acc = fma(left, vec4<f32>(w0), acc);
+            acc = fma(m, vec4<f32>(w1), acc);
+            acc = fma(right, vec4<f32>(w2), acc);
+        } else {
+            // inputs 2 ox0 - 1 .. 2 ox0 + 7
+            let a = vx[r4 + 2u * sg];
+            let b = vx[r4 + 2u * sg + 1u];
+            let l = vxs(r4, 2 * i32(ox0) - 1, p.w);
+            let left = vec4<f32>(l, a.y, a.w, b.y);
+            let mid = vec4<f32>(a.x, a.z, b.x, b.z);
+            let right = vec4<f32>(a.y, a.w, b.y, b.w);
+            acc = fma(left, vec4<f32>(w0), acc);
+            acc = fma(mid, vec4<f32>(w1), acc);
+            acc = fma(right, vec4<f32>(w2), acc);
+        }
+    }
+    if ((p.flags & 1u) != 0u) { acc = acc + vec4<f32>(vb[c]); }
+    if ((p.flags & 2u) != 0u) { acc = clamp(acc, vec4<f32>(0.0), vec4<f32>(6.0)); }
+    vy[i] = acc;
+}
+
+// The stride-2 input gradient, 4 input pixels ix0..ix0+3 (ix0 % 4 == 0) of
+// row iy per invocation: with ox0 = ix0 / 2 and row weights w0..w2,
+//   dx[ix0]   = d[ox0] w1,            dx[ix0+1] = d[ox0+1] w0 + d[ox0] w2,
+//   dx[ix0+2] = d[ox0+1] w1,          dx[ix0+3] = d[ox0+2] w0 + d[ox0+1] w2,
+// summed over the rows ky with iy + 1 - ky = 2 oy (d = d_y row oy).
+// total = n * c * h * (w / 4); vx = d_y, vy = d_x.
+@compute @workgroup_size(WG)
+fn dw3s2_backward_input_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = flat_index(gid, nwg);
+    if (i >= p.total) { return; }
+    let segs = p.w / 4u;
+    let sg = i % segs;
+    let iy = (i / segs) % p.h;
+    let plane = i / (segs * p.h);
+    let c = plane % p.c;
+    let wb = c * 9u;
+    let ow4 = p.ow / 4u;
+    let ox0 = i32(sg * 2u);
+    var acc = vec4<f32>(0.0);
+    for (var ky = (iy + 1u) % 2u; ky < 3u; ky += 2u) {
+        let ty = i32(iy + 1u) - i32(ky);
+        if (ty < 0) { break; }
+        let oy = u32(ty) / 2u;
+        if (oy >= p.oh) { continue; }
+        let r4 = (plane * p.oh + oy) * ow4;
+        let d0 = vxs(r4, ox0, p.ow);
+        let d1 = vxs(r4, ox0 + 1, p.ow);
+        let d2 = vxs(r4, ox0 + 2, p.ow);
+        let w0 = vw[wb + ky * 3u];
+        let w1 = vw[wb + ky * 3u + 1u];
+        let w2 = vw[wb + ky * 3u + 2u];
+        acc = acc + vec4<f32>(d0 * w1, fma(d1, w0, d0 * w2), d1 * w1, fma(d2, w0, d1 * w2));
+    }
+    if ((p.flags & 1u) != 0u) { acc = acc + vec4<f32>(vb[c]); }  // (never set: keeps the 4 bindings of the family)
+    vy[i] = acc;
+}

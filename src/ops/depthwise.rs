@@ -1,0 +1,346 @@
+//! Depthwise convolution (`shaders/depthwise.wgsl`): PyTorch's
+//! `Conv2d(C, C, K, stride, pad, groups=C)`, one `K x K` filter per channel
+//! (MobileNetV2's 3x3 layers, stride 1 and 2).
+//!
+//! Shapes: x / d_x `[N, C, H, W]`, w / d_w `[C, 1, K, K]` (K odd or even,
+//! at most 7), b / d_b `[C]` (optional), y / d_y `[N, C, OH, OW]` with
+//! `OH = conv2d_out_size(H, K, cfg)`.
+//!
+//! Kernels: the general forward and input gradient are one invocation per
+//! element (the input gradient a gather, no atomics); for 3x3 pad 1 at
+//! stride 1 and 2 on rows of whole vec4s, fast twins handle 4 pixels of a
+//! row per invocation with vec4 loads and stores (the forward can clamp to
+//! [0, 6]: ReLU6 fused). The weight gradient is one workgroup per channel
+//! with a fixed-order reduction. All three are
+//! deterministic and overwrite their outputs. They are memory-bound: every
+//! element of x and y is touched K*K times from cache, once from memory.
+
+use bytemuck::{Pod, Zeroable};
+
+use crate::ensure_shape;
+use crate::gpu::{Gpu, Grid, Kernel, KernelSpec, Result, Tensor};
+use crate::param_struct;
+use crate::shaders::DEPTHWISE;
+
+pub use super::conv::{conv2d_out_size, Conv2dCfg};
+
+/// Workgroup size of every depthwise kernel (the weight gradient's
+/// reduction needs a power of two of at least K*K + 1).
+const WG: u32 = 64;
+/// Largest kernel side (the weight gradient keeps K*K + 1 sums per lane).
+pub const MAX_K: usize = 7;
+
+/// Mirrors `DwParams` in `depthwise.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub struct DwParams {
+    pub n: u32,
+    pub c: u32,
+    pub h: u32,
+    pub w: u32,
+    pub oh: u32,
+    pub ow: u32,
+    pub k: u32,
+    pub stride: u32,
+    pub pad: u32,
+    pub flags: u32,
+    pub total: u32,
+    pub _pad0: u32,
+}
+
+pub fn param_structs() -> Vec<super::ParamStruct> {
+    vec![param_struct!(DEPTHWISE, DwParams)]
+}
+
+/// Checks x-side `[N, C, H, W]`, w `[C, 1, K, K]`, y-side `[N, C, OH, OW]`.
+fn geometry(op: &str, x: &Tensor, w: &Tensor, y: &Tensor, cfg: Conv2dCfg) -> Result<DwParams> {
+    ensure_shape!(cfg.stride >= 1, op, "stride must be >= 1");
+    ensure_shape!(x.shape.len() == 4, op, "'{}' must be [N, C, H, W], got {:?}", x.name, x.shape);
+    let (n, c, h, wd) = (x.shape[0], x.shape[1], x.shape[2], x.shape[3]);
+    ensure_shape!(
+        w.shape.len() == 4 && w.shape[0] == c && w.shape[1] == 1 && w.shape[2] == w.shape[3],
+        op,
+        "'{}' {:?} must be [{c}, 1, K, K] for the {c} channels of '{}' {:?}",
+        w.name,
+        w.shape,
+        x.name,
+        x.shape
+    );
+    let k = w.shape[2];
+    ensure_shape!((1..=MAX_K).contains(&k), op, "kernel size {k} must be 1..={MAX_K}");
+    let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
+    ensure_shape!(y.shape == [n, c, oh, ow], op, "'{}' is {:?}, expected {:?}", y.name, y.shape, [n, c, oh, ow]);
+    ensure_shape!(n * c * oh * ow > 0, op, "'{}' would be {:?}: empty output", y.name, y.shape);
+    ensure_shape!(x.numel().max(y.numel()) <= u32::MAX as usize, op, "'{}' is too large for u32 indices", x.name);
+    Ok(DwParams {
+        n: n as u32,
+        c: c as u32,
+        h: h as u32,
+        w: wd as u32,
+        oh: oh as u32,
+        ow: ow as u32,
+        k: k as u32,
+        stride: cfg.stride as u32,
+        pad: cfg.pad as u32,
+        flags: 0,
+        total: 0,
+        _pad0: 0,
+    })
+}
+
+fn check_bias(op: &str, b: Option<&Tensor>, c: u32) -> Result<()> {
+    if let Some(b) = b {
+        ensure_shape!(b.shape == [c as usize], op, "'{}' {:?} must be [{c}]", b.name, b.shape);
+    }
+    Ok(())
+}
+
+fn launch(gpu: &Gpu, entry: &str, p: DwParams, ts: Vec<&Tensor>, grid: Grid) -> Result<Kernel> {
+    gpu.kernel(KernelSpec {
+        label: format!("{entry}({})", ts.last().map(|t| t.name.as_str()).unwrap_or("")),
+        shader: &DEPTHWISE,
+        entry,
+        constants: vec![("WG", WG as f64)],
+        params: p,
+        tensors: ts,
+        grid,
+    })
+}
+
+fn no_bias(gpu: &Gpu) -> Result<Tensor> {
+    gpu.tensor("depthwise.no_bias", &[4])
+}
+
+/// Which kernels a depthwise launch uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum DwPath {
+    /// The fast 3x3 kernels where they apply (k 3, pad 1, stride 1 or 2,
+    /// rows of whole vec4s, stride 2 halving exactly), else the general ones.
+    #[default]
+    Auto,
+    /// Always the general kernels (the plain twins, for tests).
+    General,
+}
+
+/// Whether the fast 3x3 kernels apply: k 3, pad 1, stride 1 (then the
+/// output has the input's size) or 2 with `W == 2 OW` and `H == 2 OH`, and
+/// `W % 4 == 0`, `OW % 4 == 0`.
+fn fast3(p: &DwParams) -> bool {
+    p.k == 3
+        && p.pad == 1
+        && p.w % 4 == 0
+        && p.ow % 4 == 0
+        && (p.stride == 1 || (p.stride == 2 && p.w == 2 * p.ow && p.h == 2 * p.oh))
+}
+
+/// `y = depthwise_conv2d(x, w) + b`, clamped to [0, 6] when `relu6` (the
+/// activation fused). x: [N, C, H, W], w: [C, 1, K, K], b: [C] (optional),
+/// y: [N, C, OH, OW].
+pub fn depthwise_forward(
+    gpu: &Gpu,
+    x: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    y: &Tensor,
+    cfg: Conv2dCfg,
+    relu6: bool,
+) -> Result<Kernel> {
+    depthwise_forward_with(gpu, x, w, b, y, cfg, relu6, DwPath::Auto)
+}
+
+/// [`depthwise_forward`] on a chosen path.
+#[allow(clippy::too_many_arguments)]
+pub fn depthwise_forward_with(
+    gpu: &Gpu,
+    x: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    y: &Tensor,
+    cfg: Conv2dCfg,
+    relu6: bool,
+    path: DwPath,
+) -> Result<Kernel> {
+    let op = "depthwise_forward";
+    let mut p = geometry(op, x, w, y, cfg)?;
+    check_bias(op, b, p.c)?;
+    if relu6 {
+        p.flags |= 2;
+    }
+    let dummy;
+    let bt = match b {
+        Some(b) => {
+            p.flags |= 1;
+            b
+        }
+        None => {
+            dummy = no_bias(gpu)?;
+            &dummy
+        }
+    };
+    let entry = if path == DwPath::Auto && fast3(&p) {
+        p.total = y.numel() as u32 / 4;
+        "dw3_forward_v4"
+    } else {
+        p.total = y.numel() as u32;
+        "dw_forward"
+    };
+    launch(gpu, entry, p, vec![x, w, bt, y], Grid::Threads { n: p.total as u64, wg: WG })
+}
+
+/// The input gradient (overwrites `d_x`). d_y: [N, C, OH, OW], w: [C, 1, K, K],
+/// d_x: [N, C, H, W].
+pub fn depthwise_backward_input(gpu: &Gpu, d_y: &Tensor, w: &Tensor, d_x: &Tensor, cfg: Conv2dCfg) -> Result<Kernel> {
+    depthwise_backward_input_with(gpu, d_y, w, d_x, cfg, DwPath::Auto)
+}
+
+/// [`depthwise_backward_input`] on a chosen path.
+pub fn depthwise_backward_input_with(
+    gpu: &Gpu,
+    d_y: &Tensor,
+    w: &Tensor,
+    d_x: &Tensor,
+    cfg: Conv2dCfg,
+    path: DwPath,
+) -> Result<Kernel> {
+    let mut p = geometry("depthwise_backward_input", d_x, w, d_y, cfg)?;
+    if path == DwPath::Auto && fast3(&p) {
+        p.total = d_x.numel() as u32 / 4;
+        let dummy = no_bias(gpu)?;
+        if p.stride == 1 {
+            // The forward of d_y with the flipped filter (same sizes both sides).
+            p.flags = 4;
+            let g = Grid::Threads { n: p.total as u64, wg: WG };
+            return launch(gpu, "dw3_forward_v4", p, vec![d_y, w, &dummy, d_x], g);
+        }
+        let g = Grid::Threads { n: p.total as u64, wg: WG };
+        return launch(gpu, "dw3s2_backward_input_v4", p, vec![d_y, w, &dummy, d_x], g);
+    }
+    p.total = d_x.numel() as u32;
+    launch(gpu, "dw_backward_input", p, vec![d_y, w, d_x], Grid::Threads { n: p.total as u64, wg: WG })
+}
+
+/// The weight and bias gradients (overwrite `d_w` and `d_b`; fixed-order
+/// sums over N, OH, OW). x: [N, C, H, W], d_y: [N, C, OH, OW], d_w: [C, 1, K, K],
+/// d_b: [C] (optional).
+pub fn depthwise_backward_weight(
+    gpu: &Gpu,
+    x: &Tensor,
+    d_y: &Tensor,
+    d_w: &Tensor,
+    d_b: Option<&Tensor>,
+    cfg: Conv2dCfg,
+) -> Result<Kernel> {
+    let op = "depthwise_backward_weight";
+    let mut p = geometry(op, x, d_w, d_y, cfg)?;
+    check_bias(op, d_b, p.c)?;
+    let dummy;
+    let bt = match d_b {
+        Some(b) => {
+            p.flags = 1;
+            b
+        }
+        None => {
+            dummy = no_bias(gpu)?;
+            &dummy
+        }
+    };
+    ensure_shape!(
+        p.c <= gpu.limits.max_compute_workgroups_per_dimension,
+        op,
+        "{} channels exceed the adapter's workgroup limit",
+        p.c
+    );
+    launch(gpu, "dw_backward_weight", p, vec![x, d_y, d_w, bt], Grid::Workgroups([p.c, 1, 1]))
+}
+
+/// f64 references (direct loops), the ground truth of the tests.
+pub mod cpu {
+    use super::{conv2d_out_size, Conv2dCfg};
+
+    /// x: [n, c, h, w], w: [c, 1, k, k], b: [c] or empty; returns [n, c, oh, ow].
+    pub fn forward(x: &[f64], xs: [usize; 4], w: &[f64], k: usize, b: &[f64], cfg: Conv2dCfg) -> Vec<f64> {
+        let [n, c, h, wd] = xs;
+        let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
+        let mut y = vec![0.0; n * c * oh * ow];
+        for ni in 0..n {
+            for ci in 0..c {
+                for oy in 0..oh {
+                    for ox in 0..ow {
+                        let mut acc = if b.is_empty() { 0.0 } else { b[ci] };
+                        for ky in 0..k {
+                            for kx in 0..k {
+                                let iy = (oy * cfg.stride + ky) as isize - cfg.pad as isize;
+                                let ix = (ox * cfg.stride + kx) as isize - cfg.pad as isize;
+                                if iy < 0 || ix < 0 || iy >= h as isize || ix >= wd as isize {
+                                    continue;
+                                }
+                                acc +=
+                                    x[((ni * c + ci) * h + iy as usize) * wd + ix as usize] * w[(ci * k + ky) * k + kx];
+                            }
+                        }
+                        y[((ni * c + ci) * oh + oy) * ow + ox] = acc;
+                    }
+                }
+            }
+        }
+        y
+    }
+
+    /// The input gradient (scatter form): returns d_x [n, c, h, w].
+    pub fn backward_input(d_y: &[f64], w: &[f64], k: usize, xs: [usize; 4], cfg: Conv2dCfg) -> Vec<f64> {
+        let [n, c, h, wd] = xs;
+        let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
+        let mut d_x = vec![0.0; n * c * h * wd];
+        for ni in 0..n {
+            for ci in 0..c {
+                for oy in 0..oh {
+                    for ox in 0..ow {
+                        let g = d_y[((ni * c + ci) * oh + oy) * ow + ox];
+                        for ky in 0..k {
+                            for kx in 0..k {
+                                let iy = (oy * cfg.stride + ky) as isize - cfg.pad as isize;
+                                let ix = (ox * cfg.stride + kx) as isize - cfg.pad as isize;
+                                if iy < 0 || ix < 0 || iy >= h as isize || ix >= wd as isize {
+                                    continue;
+                                }
+                                d_x[((ni * c + ci) * h + iy as usize) * wd + ix as usize] +=
+                                    g * w[(ci * k + ky) * k + kx];
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        d_x
+    }
+
+    /// The weight and bias gradients: returns (d_w [c, 1, k, k], d_b [c]).
+    pub fn backward_weight(x: &[f64], xs: [usize; 4], d_y: &[f64], k: usize, cfg: Conv2dCfg) -> (Vec<f64>, Vec<f64>) {
+        let [n, c, h, wd] = xs;
+        let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
+        let mut d_w = vec![0.0; c * k * k];
+        let mut d_b = vec![0.0; c];
+        for ni in 0..n {
+            for ci in 0..c {
+                for oy in 0..oh {
+                    for ox in 0..ow {
+                        let g = d_y[((ni * c + ci) * oh + oy) * ow + ox];
+                        d_b[ci] += g;
+                        for ky in 0..k {
+                            for kx in 0..k {
+                                let iy = (oy * cfg.stride + ky) as isize - cfg.pad as isize;
+                                let ix = (ox * cfg.stride + kx) as isize - cfg.pad as isize;
+                                if iy < 0 || ix < 0 || iy >= h as isize || ix >= wd as isize {
+                                    continue;
+                                }
+                                d_w[(ci * k + ky) * k + kx] +=
+                                    g * x[((ni * c + ci) * h + iy as usize) * wd + ix as usize];
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        (d_w, d_b)
+    }
+}

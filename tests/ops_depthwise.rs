@@ -1,0 +1,179 @@
+//! Depthwise convolution: GPU vs the f64 CPU reference (stride 1 and 2,
+//! odd sizes, with and without bias, several workgroups), the CPU backward
+//! vs finite differences, and shape errors.
+
+mod common;
+use common::*;
+use geoaware::gpu::{Gpu, Tensor};
+use geoaware::ops::depthwise::{self, cpu, Conv2dCfg, DwPath};
+
+fn up(gpu: &Gpu, name: &str, shape: &[usize], v: &[f64]) -> Tensor {
+    gpu.tensor_from(name, shape, &to32(v)).unwrap()
+}
+
+/// (xs, k, cfg) cases: MobileNetV2's 3x3 stride 1 / 2 pad 1, odd and even
+/// sizes, a 5x5, a 1x1, and one large enough for many workgroups.
+fn cases() -> Vec<([usize; 4], usize, Conv2dCfg)> {
+    vec![
+        ([2, 5, 7, 9], 3, Conv2dCfg { stride: 1, pad: 1 }),
+        ([2, 5, 7, 9], 3, Conv2dCfg { stride: 2, pad: 1 }),
+        ([1, 3, 8, 8], 3, Conv2dCfg { stride: 2, pad: 1 }),
+        ([1, 4, 6, 5], 5, Conv2dCfg { stride: 2, pad: 2 }),
+        ([2, 3, 5, 4], 1, Conv2dCfg { stride: 1, pad: 0 }),
+        ([1, 2, 5, 5], 3, Conv2dCfg { stride: 1, pad: 0 }),
+        ([3, 70, 17, 28], 3, Conv2dCfg { stride: 2, pad: 1 }),
+    ]
+}
+
+#[test]
+fn depthwise_matches_cpu() {
+    let Some(gpu) = gpu() else { return };
+    for (i, (xs, k, cfg)) in cases().into_iter().enumerate() {
+        let [n, c, h, w] = xs;
+        let (oh, ow) = (depthwise::conv2d_out_size(h, k, cfg), depthwise::conv2d_out_size(w, k, cfg));
+        let seed = 100 * i as u64;
+        let x = rand_vec(seed + 1, n * c * h * w);
+        let wt = rand_vec(seed + 2, c * k * k);
+        let b = rand_vec(seed + 3, c);
+        let dy = rand_vec(seed + 4, n * c * oh * ow);
+        let what = format!("{xs:?} k{k} {cfg:?}");
+        let (tx, tw, tb) = (up(gpu, "x", &xs, &x), up(gpu, "w", &[c, 1, k, k], &wt), up(gpu, "b", &[c], &b));
+        let tdy = up(gpu, "dy", &[n, c, oh, ow], &dy);
+        for bias in [false, true] {
+            let ty = gpu.tensor("y", &[n, c, oh, ow]).unwrap();
+            let kern = depthwise::depthwise_forward(gpu, &tx, &tw, bias.then_some(&tb), &ty, cfg, false).unwrap();
+            gpu.run_kernel(&kern).unwrap();
+            let want = cpu::forward(&x, xs, &wt, k, if bias { &b } else { &[] }, cfg);
+            assert_close(&format!("{what} bias {bias} y"), &gpu.read(&ty).unwrap(), &want, 1e-5, 1e-5);
+
+            // Outputs start as garbage: the kernels must overwrite.
+            let tdw = up(gpu, "dw", &[c, 1, k, k], &vec![7.0; c * k * k]);
+            let tdb = up(gpu, "db", &[c], &vec![7.0; c]);
+            let kern = depthwise::depthwise_backward_weight(gpu, &tx, &tdy, &tdw, bias.then_some(&tdb), cfg).unwrap();
+            gpu.run_kernel(&kern).unwrap();
+            let (dw, db) = cpu::backward_weight(&x, xs, &dy, k, cfg);
+            assert_close(&format!("{what} d_w"), &gpu.read(&tdw).unwrap(), &dw, 1e-4, 1e-5);
+            let db_got = gpu.read(&tdb).unwrap();
+            if bias {
+                assert_close(&format!("{what} d_b"), &db_got, &db, 1e-4, 1e-5);
+            } else {
+                assert!(db_got.iter().all(|&v| v == 7.0), "{what}: d_b written without a bias");
+            }
+        }
+        let tdx = up(gpu, "dx", &xs, &vec![7.0; n * c * h * w]);
+        gpu.run_kernel(&depthwise::depthwise_backward_input(gpu, &tdy, &tw, &tdx, cfg).unwrap()).unwrap();
+        let want = cpu::backward_input(&dy, &wt, k, xs, cfg);
+        assert_close(&format!("{what} d_x"), &gpu.read(&tdx).unwrap(), &want, 1e-5, 1e-5);
+    }
+}
+
+/// The fast 3x3 twins (stride 1 and 2, rows of whole vec4s) and the general
+/// kernels on the same shapes, both against the CPU reference, with the
+/// fused ReLU6; the labels show which kernel ran.
+#[test]
+fn depthwise_fast_and_general_paths_match_cpu() {
+    let Some(gpu) = gpu() else { return };
+    let shapes = [
+        ([2, 5, 8, 12], Conv2dCfg { stride: 1, pad: 1 }),
+        ([2, 5, 8, 16], Conv2dCfg { stride: 2, pad: 1 }),
+        ([1, 3, 4, 4], Conv2dCfg { stride: 1, pad: 1 }),
+        ([1, 3, 16, 8], Conv2dCfg { stride: 2, pad: 1 }),
+        ([3, 17, 12, 24], Conv2dCfg { stride: 2, pad: 1 }),
+    ];
+    for (i, (xs, cfg)) in shapes.into_iter().enumerate() {
+        let [n, c, h, w] = xs;
+        let (oh, ow) = (depthwise::conv2d_out_size(h, 3, cfg), depthwise::conv2d_out_size(w, 3, cfg));
+        let seed = 900 + 10 * i as u64;
+        // x * 4 spans the ReLU6 clamps.
+        let x: Vec<f64> = rand_vec(seed, n * c * h * w).iter().map(|v| v * 4.0).collect();
+        let wt = rand_vec(seed + 1, c * 9);
+        let b = rand_vec(seed + 2, c);
+        let dy = rand_vec(seed + 3, n * c * oh * ow);
+        let (tx, tw, tb) = (up(gpu, "x", &xs, &x), up(gpu, "w", &[c, 1, 3, 3], &wt), up(gpu, "b", &[c], &b));
+        let tdy = up(gpu, "dy", &[n, c, oh, ow], &dy);
+        for path in [DwPath::Auto, DwPath::General] {
+            let what = format!("{xs:?} {cfg:?} {path:?}");
+            for relu6 in [false, true] {
+                let ty = gpu.tensor("y", &[n, c, oh, ow]).unwrap();
+                let k = depthwise::depthwise_forward_with(gpu, &tx, &tw, Some(&tb), &ty, cfg, relu6, path).unwrap();
+                let fast = k.label.starts_with("dw3_forward_v4");
+                assert_eq!(fast, path == DwPath::Auto, "{what}: {}", k.label);
+                gpu.run_kernel(&k).unwrap();
+                let mut want = cpu::forward(&x, xs, &wt, 3, &b, cfg);
+                if relu6 {
+                    want = geoaware::ops::elementwise::cpu::relu6_forward(&want);
+                }
+                assert_close(&format!("{what} relu6 {relu6} y"), &gpu.read(&ty).unwrap(), &want, 1e-5, 1e-5);
+            }
+            let tdx = up(gpu, "dx", &xs, &vec![7.0; n * c * h * w]);
+            let k = depthwise::depthwise_backward_input_with(gpu, &tdy, &tw, &tdx, cfg, path).unwrap();
+            let want_kernel = match (path, cfg.stride) {
+                (DwPath::General, _) => "dw_backward_input",
+                (_, 1) => "dw3_forward_v4",
+                _ => "dw3s2_backward_input_v4",
+            };
+            assert!(k.label.starts_with(want_kernel), "{what}: {}", k.label);
+            gpu.run_kernel(&k).unwrap();
+            let want = cpu::backward_input(&dy, &wt, 3, xs, cfg);
+            assert_close(&format!("{what} d_x"), &gpu.read(&tdx).unwrap(), &want, 1e-5, 1e-5);
+        }
+    }
+}
+
+#[test]
+fn depthwise_is_deterministic() {
+    let Some(gpu) = gpu() else { return };
+    let (xs, k, cfg) = cases()[6];
+    let [n, c, h, w] = xs;
+    let (oh, ow) = (depthwise::conv2d_out_size(h, k, cfg), depthwise::conv2d_out_size(w, k, cfg));
+    let tx = up(gpu, "x", &xs, &rand_vec(1, n * c * h * w));
+    let tdy = up(gpu, "dy", &[n, c, oh, ow], &rand_vec(2, n * c * oh * ow));
+    let run = || {
+        let tdw = gpu.tensor("dw", &[c, 1, k, k]).unwrap();
+        let tdb = gpu.tensor("db", &[c]).unwrap();
+        gpu.run_kernel(&depthwise::depthwise_backward_weight(gpu, &tx, &tdy, &tdw, Some(&tdb), cfg).unwrap()).unwrap();
+        (gpu.read(&tdw).unwrap(), gpu.read(&tdb).unwrap())
+    };
+    let (a, b) = (run(), run());
+    assert!(a.0.iter().zip(&b.0).all(|(x, y)| x.to_bits() == y.to_bits()), "d_w differs between runs");
+    assert!(a.1.iter().zip(&b.1).all(|(x, y)| x.to_bits() == y.to_bits()), "d_b differs between runs");
+}
+
+#[test]
+fn depthwise_cpu_backward_matches_finite_differences() {
+    for (xs, k, cfg) in cases().into_iter().take(6) {
+        let [n, c, h, w] = xs;
+        let (oh, ow) = (depthwise::conv2d_out_size(h, k, cfg), depthwise::conv2d_out_size(w, k, cfg));
+        let x = rand_vec(11, n * c * h * w);
+        let wt = rand_vec(12, c * k * k);
+        let b = rand_vec(13, c);
+        let dy = rand_vec(14, n * c * oh * ow);
+        let what = format!("{xs:?} k{k} {cfg:?}");
+        let fd_x = finite_diff(&x, 1e-5, |x| dot(&cpu::forward(x, xs, &wt, k, &b, cfg), &dy));
+        assert_close64(&format!("{what} d_x"), &cpu::backward_input(&dy, &wt, k, xs, cfg), &fd_x, 1e-7, 1e-6);
+        let fd_w = finite_diff(&wt, 1e-5, |w| dot(&cpu::forward(&x, xs, w, k, &b, cfg), &dy));
+        let fd_b = finite_diff(&b, 1e-5, |b| dot(&cpu::forward(&x, xs, &wt, k, b, cfg), &dy));
+        let (dw, db) = cpu::backward_weight(&x, xs, &dy, k, cfg);
+        assert_close64(&format!("{what} d_w"), &dw, &fd_w, 1e-7, 1e-6);
+        assert_close64(&format!("{what} d_b"), &db, &fd_b, 1e-7, 1e-6);
+    }
+}
+
+#[test]
+fn depthwise_shape_errors_name_the_tensor() {
+    let Some(gpu) = gpu() else { return };
+    let x = gpu.tensor("x", &[1, 4, 8, 8]).unwrap();
+    let cfg = Conv2dCfg { stride: 2, pad: 1 };
+    let y = gpu.tensor("y", &[1, 4, 4, 4]).unwrap();
+    let w_bad = gpu.tensor("w_grouped_wrong", &[4, 2, 3, 3]).unwrap();
+    let e = depthwise::depthwise_forward(gpu, &x, &w_bad, None, &y, cfg, false).unwrap_err().to_string();
+    assert!(e.contains("w_grouped_wrong"), "{e}");
+    let w = gpu.tensor("w", &[4, 1, 3, 3]).unwrap();
+    let y_bad = gpu.tensor("y_wrong_size", &[1, 4, 8, 8]).unwrap();
+    let e = depthwise::depthwise_forward(gpu, &x, &w, None, &y_bad, cfg, false).unwrap_err().to_string();
+    assert!(e.contains("y_wrong_size") && e.contains("[1, 4, 4, 4]"), "{e}");
+    let w9 = gpu.tensor("w9", &[4, 1, 9, 9]).unwrap();
+    let y9 = gpu.tensor("y9", &[1, 4, 1, 1]).unwrap();
+    let e = depthwise::depthwise_forward(gpu, &x, &w9, None, &y9, Conv2dCfg { stride: 1, pad: 0 }, false).unwrap_err();
+    assert!(e.to_string().contains("kernel size 9"), "{e}");
+}
