@@ -898,3 +898,67 @@ fn conv1x1_fast(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
     c1_store(co + 2u, idx + 2u * hw4, a2);
     c1_store(co + 3u, idx + 3u * hw4, a3);
 }
+
+// ---------------------------------------------------------------------------
+// im2col: cols[r][j] with r = (n * oh + oy) * ow + ox and j = (c * k + ky) * k + kx
+// (the flattening of OIHW weights), x[n, c, oy*s-p+ky, ox*s-p+kx] or 0 outside;
+// columns j >= c*k*k up to p.opad are 0. total = n*oh*ow*opad.
+@group(0) @binding(1) var<storage, read> im_x: array<f32>;
+@group(0) @binding(2) var<storage, read_write> im_cols: array<f32>;
+
+@compute @workgroup_size(WG)
+fn im2col(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    let j = i % p.opad;
+    let r = i / p.opad;
+    let k = p.k;
+    var v = 0.0;
+    if (j < p.c * k * k) {
+        let kx = j % k;
+        let ky = (j / k) % k;
+        let c = j / (k * k);
+        let ox = r % p.ow;
+        let oy = (r / p.ow) % p.oh;
+        let n = r / (p.ow * p.oh);
+        let iy = i32(oy * p.stride + ky) - i32(p.pad);
+        let ix = i32(ox * p.stride + kx) - i32(p.pad);
+        if (iy >= 0 && iy < i32(p.h) && ix >= 0 && ix < i32(p.w)) {
+            v = im_x[((n * p.c + c) * p.h + u32(iy)) * p.w + u32(ix)];
+        }
+    }
+    im_cols[i] = v;
+}
+
+// col2im (gather form of the adjoint of im2col; overwrites dx):
+// dx[n, c, iy, ix] = sum over the taps (ky, kx) that reach an output (oy, ox)
+// of d_cols[(n * oh + oy) * ow + ox][(c * k + ky) * k + kx]. total = n*c*h*w.
+@group(0) @binding(1) var<storage, read> ci_cols: array<f32>;
+@group(0) @binding(2) var<storage, read_write> ci_dx: array<f32>;
+
+@compute @workgroup_size(WG)
+fn col2im(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    let ix = i % p.w;
+    let iy = (i / p.w) % p.h;
+    let c = (i / (p.w * p.h)) % p.c;
+    let n = i / (p.w * p.h * p.c);
+    let k = p.k;
+    let s = p.stride;
+    var acc = 0.0;
+    for (var ky = (iy + p.pad) % s; ky < k; ky += s) {
+        let ty = i32(iy + p.pad) - i32(ky);
+        if (ty < 0) { break; }
+        let oy = u32(ty) / s;
+        if (oy >= p.oh) { continue; }
+        for (var kx = (ix + p.pad) % s; kx < k; kx += s) {
+            let tx = i32(ix + p.pad) - i32(kx);
+            if (tx < 0) { break; }
+            let ox = u32(tx) / s;
+            if (ox >= p.ow) { continue; }
+            acc += ci_cols[((n * p.oh + oy) * p.ow + ox) * p.opad + (c * k + ky) * k + kx];
+        }
+    }
+    ci_dx[i] = acc;
+}

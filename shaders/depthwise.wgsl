@@ -274,3 +274,73 @@ fn dw3s2_backward_input_v4(@builtin(global_invocation_id) gid: vec3<u32>, @built
     if ((p.flags & 1u) != 0u) { acc = acc + vec4<f32>(vb[c]); }  // (never set: keeps the 4 bindings of the family)
     vy[i] = acc;
 }
+
+// ---------------------------------------------------------------------------
+// Channels-last twins: x / d_x [N, H, W, C], y / d_y [N, OH, OW, C], weights
+// [K, K, C], bias [C]; C % 4 == 0. One invocation per 4 channels of one
+// pixel (vec4 loads of x and w per tap). total = n * rows * cols * (c / 4).
+// Flags: 1 bias, 2 clamp to [0, 6] (forward).
+@group(0) @binding(1) var<storage, read> cx: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> cw: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> cb: array<vec4<f32>>;
+@group(0) @binding(4) var<storage, read_write> cy: array<vec4<f32>>;
+
+@compute @workgroup_size(WG)
+fn dwc_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = flat_index(gid, nwg);
+    if (i >= p.total) { return; }
+    let c4 = p.c / 4u;
+    let cq = i % c4;
+    let px = i / c4;
+    let ox = px % p.ow;
+    let oy = (px / p.ow) % p.oh;
+    let n = px / (p.ow * p.oh);
+    let iy0 = i32(oy * p.stride) - i32(p.pad);
+    let ix0 = i32(ox * p.stride) - i32(p.pad);
+    var acc = vec4<f32>(0.0);
+    for (var ky = 0u; ky < p.k; ky += 1u) {
+        let iy = iy0 + i32(ky);
+        if (iy < 0 || iy >= i32(p.h)) { continue; }
+        let row = (n * p.h + u32(iy)) * p.w;
+        for (var kx = 0u; kx < p.k; kx += 1u) {
+            let ix = ix0 + i32(kx);
+            if (ix < 0 || ix >= i32(p.w)) { continue; }
+            acc = fma(cx[(row + u32(ix)) * c4 + cq], cw[(ky * p.k + kx) * c4 + cq], acc);
+        }
+    }
+    if ((p.flags & 1u) != 0u) { acc = acc + cb[cq]; }
+    if ((p.flags & 2u) != 0u) { acc = clamp(acc, vec4<f32>(0.0), vec4<f32>(6.0)); }
+    cy[i] = acc;
+}
+
+// The input gradient, gathered: only the taps whose stride phase reaches an
+// output are visited. vx = d_y, vy = d_x; total = n * h * w * (c / 4).
+@compute @workgroup_size(WG)
+fn dwc_backward_input(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = flat_index(gid, nwg);
+    if (i >= p.total) { return; }
+    let c4 = p.c / 4u;
+    let cq = i % c4;
+    let px = i / c4;
+    let ix = px % p.w;
+    let iy = (px / p.w) % p.h;
+    let n = px / (p.w * p.h);
+    let s = p.stride;
+    var acc = vec4<f32>(0.0);
+    for (var ky = (iy + p.pad) % s; ky < p.k; ky += s) {
+        let ty = i32(iy + p.pad) - i32(ky);
+        if (ty < 0) { break; }
+        let oy = u32(ty) / s;
+        if (oy >= p.oh) { continue; }
+        let row = (n * p.oh + oy) * p.ow;
+        for (var kx = (ix + p.pad) % s; kx < p.k; kx += s) {
+            let tx = i32(ix + p.pad) - i32(kx);
+            if (tx < 0) { break; }
+            let ox = u32(tx) / s;
+            if (ox >= p.ow) { continue; }
+            acc = fma(cx[(row + ox) * c4 + cq], cw[(ky * p.k + kx) * c4 + cq], acc);
+        }
+    }
+    if ((p.flags & 1u) != 0u) { acc = acc + cb[cq]; }  // (never set: keeps the 4 bindings of the family)
+    cy[i] = acc;
+}

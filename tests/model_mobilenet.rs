@@ -25,6 +25,23 @@ fn want(g: &safetensors::SafeTensors, name: &str) -> Vec<f64> {
     g.tensors[name].1.iter().map(|&v| v as f64).collect()
 }
 
+/// A torch feature map `[B, C, H, W]` in our channels-last layout `[B, H, W, C]`.
+fn want_nhwc(g: &safetensors::SafeTensors, name: &str) -> (Vec<usize>, Vec<f64>) {
+    let (s, v) = &g.tensors[name];
+    let (b, c, h, w) = (s[0], s[1], s[2], s[3]);
+    let mut out = vec![0.0; v.len()];
+    for bi in 0..b {
+        for ci in 0..c {
+            for y in 0..h {
+                for x in 0..w {
+                    out[((bi * h + y) * w + x) * c + ci] = v[((bi * c + ci) * h + y) * w + x] as f64;
+                }
+            }
+        }
+    }
+    (vec![b, h, w, c], out)
+}
+
 /// |got - want| <= rtol * (|want| + max|want|): 1e-4 relative to the map's scale.
 fn close(what: &str, got: &[f32], want: &[f64], rtol: f64) {
     let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
@@ -48,8 +65,9 @@ fn mobilenet_matches_pytorch_blocks() {
         assert_eq!(f.taps.len(), 7);
         for (i, t) in f.taps.iter().enumerate() {
             let name = format!("block{i}");
-            assert_eq!(t.shape, g.tensors[&name].0, "{family} {name} shape");
-            close(&format!("{family} {name}"), &gpu.read(t).unwrap(), &want(&g, &name), 1e-4);
+            let (shape, w) = want_nhwc(&g, &name);
+            assert_eq!(t.shape, shape, "{family} {name} shape (channels-last)");
+            close(&format!("{family} {name}"), &gpu.read(t).unwrap(), &w, 1e-4);
         }
     }
 }
@@ -91,7 +109,7 @@ fn mobilenet_matches_pytorch_at_64_on_the_fast_kernels() {
         let net = MobileNetV2::load(gpu, Path::new(HEAD), &[1, 3, 6]).unwrap();
         let (maps, _, (loss, d)) = loss_and_grad_of(gpu, &net, &g, false, "64");
         for (m, i) in maps.iter().zip([1, 3, 6]) {
-            close(&format!("{family} block{i}_64"), m, &want(&g, &format!("block{i}_64")), 1e-4);
+            close(&format!("{family} block{i}_64"), m, &want_nhwc(&g, &format!("block{i}_64")).1, 1e-4);
         }
         close(&format!("{family} loss_code_64"), &loss, &want(&g, "loss_code_64"), 1e-4);
         close(&format!("{family} d_pred_code_64"), &d, &want(&g, "d_pred_code_64"), 1e-4);
@@ -124,7 +142,7 @@ fn mobilenet_folds_batch_norm_into_the_convolutions() {
     // 1 + 2 + 5 * 3 = 18 convolutions in features.0-6 (block 1 has two, 2-6 three).
     assert_eq!(folded.len(), 18);
     let (name, shape, w, b) = &folded[3]; // features.2.conv.0: 1x1 expand 16 -> 96, BN conv.1
-    assert_eq!((name.as_str(), shape.as_slice()), ("features.2.conv.0", &[96, 16, 1, 1][..]));
+    assert_eq!((name.as_str(), shape.as_slice()), ("features.2.conv.0", &[96, 16][..]));
     let t = |n: &str| &st.tensors[n].1;
     let (w0, g, beta, m, v) = (
         t("features.2.conv.0.weight"),
@@ -140,6 +158,16 @@ fn mobilenet_folds_batch_norm_into_the_convolutions() {
             assert_eq!(w[o * 16 + j], (w0[o * 16 + j] as f64 * sc) as f32, "weight {o},{j}");
         }
     }
+    // The stem [32, 28]: 27 taps and a zero column; depthwise weights tap-major [3, 3, C].
+    let (name, shape, w, _) = &folded[0];
+    assert_eq!((name.as_str(), shape.as_slice()), ("features.0.0", &[32, 28][..]));
+    assert!((0..32).all(|o| w[o * 28 + 27] == 0.0));
+    let (name, shape, w, _) = &folded[1];
+    assert_eq!((name.as_str(), shape.as_slice()), ("features.1.conv.0", &[3, 3, 32][..]));
+    let (w1, g1, v1) =
+        (t("features.1.conv.0.weight"), t("features.1.conv.1.weight"), t("features.1.conv.1.running_var"));
+    let sc = g1[5] as f64 / (v1[5] as f64 + mobilenet::BN_EPS).sqrt();
+    assert_eq!(w[7 * 32 + 5], (w1[5 * 9 + 7] as f64 * sc) as f32, "depthwise channel 5, tap 7");
 }
 
 #[test]

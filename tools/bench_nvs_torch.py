@@ -5,9 +5,9 @@ runs this script and reads its last stdout line).
 
 A step is what NvsStep runs: zero-grad, forward (train mode: batch
 statistics, dropout), pixel loss + optional perceptual loss through a frozen
-ResNet-18 (eval mode), backward, Adam. Weights are random (the perceptual
-ResNet is a random-init torchvision-width (64) ResNet-18: the same cost as
-the real one). The network is tools/nvs_torch.py's NvsNet.
+ResNet-18 or MobileNetV2 trunk (eval mode; --perceptual-net), backward, Adam.
+Weights are random (the perceptual network too: the same cost as the real
+one). The network is tools/nvs_torch.py's NvsNet.
 
     python3 tools/bench_nvs_torch.py --model-json '{"size": 64, "feature_scale": 2}' \\
         --batch 16 --pixel l1 --perceptual code --perceptual-weight 2 --lr 1e-3 --steps 5
@@ -23,7 +23,7 @@ import time
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from nvs_torch import NvsLoss, NvsNet, ResNetFeatures, full_cfg, make_adam  # noqa: E402
+from nvs_torch import MobileNetV2Features, NvsLoss, NvsNet, ResNetFeatures, full_cfg, make_adam  # noqa: E402
 
 
 def random_rotations(b, gen):
@@ -42,6 +42,8 @@ def main():
     ap.add_argument("--pixel", choices=["l1", "l2"], default="l1")
     ap.add_argument("--perceptual", choices=["code", "paper", "none"], default="code")
     ap.add_argument("--perceptual-weight", type=float, default=2.0)
+    ap.add_argument("--perceptual-net", choices=["resnet18", "mobilenet_v2"], default="resnet18")
+    ap.add_argument("--mobilenet-taps", default="1,3,6", help="tapped MobileNetV2 blocks, comma-separated")
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
@@ -53,7 +55,12 @@ def main():
     cfg = full_cfg(json.loads(a.model_json))
     net = NvsNet(cfg).train()
     perceptual = None if a.perceptual == "none" or a.perceptual_weight == 0 else a.perceptual
-    resnet = ResNetFeatures(64).frozen() if perceptual else None
+    if not perceptual:
+        resnet = None
+    elif a.perceptual_net == "mobilenet_v2":
+        resnet = MobileNetV2Features(tuple(int(t) for t in a.mobilenet_taps.split(","))).frozen()
+    else:
+        resnet = ResNetFeatures(64).frozen()
     crit = NvsLoss(a.pixel, perceptual, resnet, a.perceptual_weight)
     opt = make_adam(net.parameters(), a.lr)
 
@@ -82,7 +89,8 @@ def main():
     sec = (time.perf_counter() - t) / n
     nparams = sum(p.numel() for p in net.parameters())
     print(f"pytorch {torch.__version__} cpu, {threads} threads: batch {b}, {s}x{s}, feature_scale "
-          f"{cfg['feature_scale']}, {nparams} parameters, pixel {a.pixel}, perceptual {perceptual or 'off'}: "
+          f"{cfg['feature_scale']}, {nparams} parameters, pixel {a.pixel}, perceptual {perceptual or 'off'}"
+          f"{' (' + a.perceptual_net + ')' if perceptual else ''}: "
           f"{sec:.4f} s/step (last loss {loss:.4f})")
     print(json.dumps({"seconds_per_step": sec, "threads": threads}))
 

@@ -13,7 +13,12 @@
 //!   input when stride is 1 and the widths agree;
 //! - `features.18`: pointwise 320 -> 1280 + BN + ReLU6.
 //!
-//! Blocks and widths (output `[B, C, H / s, W / s]` of `features.i`):
+//! Activations are channels-last: the input image is `[B, 3, H, W]` (NCHW,
+//! as everywhere else), the output of `features.i` is `[B, H / s, W / s, C]`
+//! (NHWC), so that every 1x1 convolution is one matrix product
+//! (`[B H W, C] x [O, C]^T`, the tuned matmul kernels) and the stem is
+//! `im2col` plus a product. The loss compares the maps element-wise, so the
+//! layout does not change it. Blocks, widths and strides of `features.i`:
 //! 0: 32 @ /2, 1: 16 @ /2, 2-3: 24 @ /4, 4-6: 32 @ /8, 7-10: 64 @ /16,
 //! 11-13: 96 @ /16, 14-16: 160 @ /32, 17: 320 @ /32, 18: 1280 @ /32.
 //!
@@ -30,7 +35,7 @@ use crate::gpu::{Gpu, GpuError, Result, Tensor};
 use crate::nn::checkpoint::{safetensors, CheckpointError};
 use crate::nn::Ctx;
 use crate::ops::conv::{self, conv2d_out_size, Conv2dCfg};
-use crate::ops::{depthwise, elementwise as ew, loss};
+use crate::ops::{depthwise, elementwise as ew, loss, matmul};
 use crate::rng::Rng;
 
 /// Batch-norm epsilon of the trained network (PyTorch's default).
@@ -68,46 +73,115 @@ pub fn block_channels(i: usize) -> usize {
     }
 }
 
-/// A convolution with its batch norm folded in: dense `[O, C, K, K]` or
-/// depthwise `[C, 1, K, K]`, with bias `[O]`.
+/// How a folded convolution runs (activations are channels-last).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum ConvKind {
+    /// `features.0`: the image `[B, 3, H, W]` (NCHW) unfolded by `im2col`,
+    /// times the `[32, 28]` flattened weights (27 taps + a zero column):
+    /// output `[B, OH, OW, 32]`.
+    Stem,
+    /// 1x1: `[B, H, W, C]` viewed as `[B H W, C]` times the `[O, C]` weights.
+    Pointwise,
+    /// 3x3 depthwise on `[B, H, W, C]`, weights `[3, 3, C]`.
+    Depthwise,
+}
+
+/// A convolution with its batch norm folded in, bias `[O]`.
 #[derive(Clone, Debug)]
 struct FoldedConv {
     /// The conv's file name without `.weight` (e.g. `features.2.conv.3`).
     name: String,
-    depthwise: bool,
-    cin: usize,
+    kind: ConvKind,
     cout: usize,
     k: usize,
     cfg: Conv2dCfg,
     /// ReLU6 fused into the forward (depthwise layers; the backward masks by
     /// the clamped output).
     relu6: bool,
+    /// Stem `[32, 28]`, pointwise `[O, C]`, depthwise `[3, 3, C]`.
     w: Tensor,
     b: Tensor,
 }
 
 impl FoldedConv {
-    fn weight_shape(&self) -> Vec<usize> {
-        if self.depthwise {
-            vec![self.cout, 1, self.k, self.k]
-        } else {
-            vec![self.cout, self.cin, self.k, self.k]
-        }
+    /// Lays out the folded PyTorch weights (`[O, C, K, K]` or `[C, 1, K, K]`,
+    /// row-major) for its kernels.
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        gpu: &Gpu,
+        name: String,
+        kind: ConvKind,
+        cin: usize,
+        cout: usize,
+        k: usize,
+        cfg: Conv2dCfg,
+        wf: &[f32],
+        bf: &[f32],
+    ) -> Result<Self> {
+        let (shape, data) = match kind {
+            ConvKind::Stem => {
+                let width = conv::im2col_width(cin, k);
+                let per = cin * k * k;
+                let mut d = vec![0f32; cout * width];
+                for o in 0..cout {
+                    d[o * width..o * width + per].copy_from_slice(&wf[o * per..(o + 1) * per]);
+                }
+                (vec![cout, width], d)
+            }
+            ConvKind::Pointwise => (vec![cout, cin], wf.to_vec()),
+            ConvKind::Depthwise => {
+                let mut d = vec![0f32; k * k * cout];
+                for c in 0..cout {
+                    for t in 0..k * k {
+                        d[t * cout + c] = wf[c * k * k + t];
+                    }
+                }
+                (vec![k, k, cout], d)
+            }
+        };
+        let w = gpu.tensor_from(&format!("{name}.folded_weight"), &shape, &data)?;
+        let b = gpu.tensor_from(&format!("{name}.folded_bias"), &[cout], bf)?;
+        Ok(Self { name, kind, cout, k, cfg, relu6: false, w, b })
     }
+
+    /// The output shape for input `x` (NCHW for the stem, else NHWC).
     fn out_shape(&self, x: &[usize]) -> [usize; 4] {
-        [x[0], self.cout, conv2d_out_size(x[2], self.k, self.cfg), conv2d_out_size(x[3], self.k, self.cfg)]
+        let (h, w) = if self.kind == ConvKind::Stem { (x[2], x[3]) } else { (x[1], x[2]) };
+        [x[0], conv2d_out_size(h, self.k, self.cfg), conv2d_out_size(w, self.k, self.cfg), self.cout]
     }
+
     fn forward(&self, ctx: &mut Ctx, x: &Tensor) -> Result<Tensor> {
         let shape = self.out_shape(&x.shape);
         ensure_shape!(shape.iter().all(|&d| d > 0), &self.name, "input {:?} is too small", x.shape);
         let y = ctx.act(&format!("{}.out", self.name), &shape)?;
-        if self.depthwise {
-            ctx.fwd.push(depthwise::depthwise_forward(ctx.gpu, x, &self.w, Some(&self.b), &y, self.cfg, self.relu6)?);
-        } else {
-            ctx.fwd.add(conv::conv2d_forward(ctx.gpu, x, &self.w, Some(&self.b), &y, self.cfg)?);
+        let rows = shape[0] * shape[1] * shape[2];
+        match self.kind {
+            ConvKind::Stem => {
+                let cols = ctx.act(&format!("{}.cols", self.name), &[rows, self.w.shape[1]])?;
+                ctx.fwd.push(conv::im2col(ctx.gpu, x, &cols, self.k, self.cfg)?);
+                let y2 = y.reshape(&[rows, self.cout])?;
+                ctx.fwd.add(matmul::linear_forward(ctx.gpu, &cols, &self.w, Some(&self.b), &y2)?);
+            }
+            ConvKind::Pointwise => {
+                let x2 = x.reshape(&[rows, x.shape[3]])?;
+                let y2 = y.reshape(&[rows, self.cout])?;
+                ctx.fwd.add(matmul::linear_forward(ctx.gpu, &x2, &self.w, Some(&self.b), &y2)?);
+            }
+            ConvKind::Depthwise => {
+                ctx.fwd.push(depthwise::depthwise_nhwc_forward(
+                    ctx.gpu,
+                    x,
+                    &self.w,
+                    Some(&self.b),
+                    &y,
+                    self.cfg,
+                    self.relu6,
+                )?);
+            }
         }
         Ok(y)
     }
+
     /// `y` is this layer's forward output (the ReLU6 mask when fused).
     fn backward(&self, ctx: &mut Ctx, x_shape: &[usize], y: &Tensor, d_y: &Tensor) -> Result<Tensor> {
         let masked;
@@ -119,10 +193,21 @@ impl FoldedConv {
             d_y
         };
         let d_x = ctx.act(&format!("{}.d_in", self.name), x_shape)?;
-        if self.depthwise {
-            ctx.bwd.push(depthwise::depthwise_backward_input(ctx.gpu, d_y, &self.w, &d_x, self.cfg)?);
-        } else {
-            ctx.bwd.add(conv::conv2d_backward_input(ctx.gpu, d_y, &self.w, &d_x, self.cfg)?);
+        let rows = d_y.shape[0] * d_y.shape[1] * d_y.shape[2];
+        let d_y2 = d_y.reshape(&[rows, self.cout])?;
+        match self.kind {
+            ConvKind::Stem => {
+                let d_cols = ctx.act(&format!("{}.d_cols", self.name), &[rows, self.w.shape[1]])?;
+                ctx.bwd.add(matmul::linear_backward_input(ctx.gpu, &d_y2, &self.w, &d_cols)?);
+                ctx.bwd.push(conv::col2im(ctx.gpu, &d_cols, &d_x, self.k, self.cfg)?);
+            }
+            ConvKind::Pointwise => {
+                let d_x2 = d_x.reshape(&[rows, x_shape[3]])?;
+                ctx.bwd.add(matmul::linear_backward_input(ctx.gpu, &d_y2, &self.w, &d_x2)?);
+            }
+            ConvKind::Depthwise => {
+                ctx.bwd.push(depthwise::depthwise_nhwc_backward_input(ctx.gpu, d_y, &self.w, &d_x, self.cfg)?);
+            }
         }
         Ok(d_x)
     }
@@ -204,7 +289,7 @@ pub struct MobileNetV2 {
 /// The planned tapped feature maps of one forward, plus its tapes.
 #[derive(Clone, Debug)]
 pub struct MbFeatures {
-    /// `features.{taps[i]}` outputs, `[B, block_channels(taps[i]), H_i, W_i]`.
+    /// `features.{taps[i]}` outputs, channels-last `[B, H_i, W_i, block_channels(taps[i])]`.
     pub taps: Vec<Tensor>,
     x_shape: Vec<usize>,
     tapes: Vec<BlockTape>,
@@ -259,12 +344,21 @@ fn layout(last: usize) -> Layout {
     v
 }
 
+/// The stem is the only dense conv with 3 input channels (the image).
+fn kind_of(depthwise: bool, cin: usize) -> ConvKind {
+    match (depthwise, cin) {
+        (true, _) => ConvKind::Depthwise,
+        (false, 3) => ConvKind::Stem,
+        _ => ConvKind::Pointwise,
+    }
+}
+
 /// Fuses each ReLU6 that follows a depthwise convolution into it.
 fn fuse(stages: Vec<Stage>) -> Vec<Stage> {
     let mut out: Vec<Stage> = Vec::new();
     for s in stages {
         if let (Stage::Relu6, Some(Stage::Conv(c))) = (&s, out.last_mut()) {
-            if c.depthwise && !c.relu6 {
+            if c.kind == ConvKind::Depthwise && !c.relu6 {
                 c.relu6 = true;
                 continue;
             }
@@ -342,19 +436,8 @@ impl MobileNetV2 {
                     }
                     bf[o] = (beta[o] as f64 - m[o] as f64 * sc) as f32;
                 }
-                let wt = gpu.tensor_from(&format!("{name}.folded_weight"), &wshape, &wf)?;
-                let bt = gpu.tensor_from(&format!("{name}.folded_bias"), &[cout], &bf)?;
-                out.push(Stage::Conv(FoldedConv {
-                    name,
-                    depthwise: dw,
-                    cin,
-                    cout,
-                    k,
-                    cfg,
-                    relu6: false,
-                    w: wt,
-                    b: bt,
-                }));
+                let kind = kind_of(dw, cin);
+                out.push(Stage::Conv(FoldedConv::new(gpu, name, kind, cin, cout, k, cfg, &wf, &bf)?));
             }
             blocks.push(Block { name: bname, stages: fuse(out), residual });
         }
@@ -378,33 +461,25 @@ impl MobileNetV2 {
                 let fan_in = wshape[1] * k * k;
                 let bound = (1.0 / fan_in as f64).sqrt() * 3f64.sqrt();
                 let wf: Vec<f32> = (0..wshape.iter().product()).map(|_| rng.range(-bound, bound) as f32).collect();
-                let wt = gpu.tensor_from(&format!("{name}.folded_weight"), &wshape, &wf)?;
-                let bt = gpu.tensor_from(&format!("{name}.folded_bias"), &[cout], &vec![0.0; cout])?;
-                out.push(Stage::Conv(FoldedConv {
-                    name,
-                    depthwise: dw,
-                    cin,
-                    cout,
-                    k,
-                    cfg,
-                    relu6: false,
-                    w: wt,
-                    b: bt,
-                }));
+                let kind = kind_of(dw, cin);
+                let bf = vec![0.0; cout];
+                out.push(Stage::Conv(FoldedConv::new(gpu, name, kind, cin, cout, k, cfg, &wf, &bf)?));
             }
             blocks.push(Block { name: bname, stages: fuse(out), residual });
         }
         Ok(Self { taps, blocks })
     }
 
-    /// The folded weights and biases, `(conv name, weight shape, w, b)` per
-    /// convolution, read back from the GPU (tests, inspection).
+    /// The folded weights and biases as the kernels read them, `(conv name,
+    /// weight shape, w, b)` per convolution: stem `[32, 28]` (27 taps, a zero
+    /// column), pointwise `[O, C]`, depthwise `[3, 3, C]`; read back from
+    /// the GPU (tests, inspection).
     pub fn folded(&self, gpu: &Gpu) -> Result<Vec<(String, Vec<usize>, Vec<f32>, Vec<f32>)>> {
         let mut v = Vec::new();
         for b in &self.blocks {
             for s in &b.stages {
                 if let Stage::Conv(c) = s {
-                    v.push((c.name.clone(), c.weight_shape(), gpu.read(&c.w)?, gpu.read(&c.b)?));
+                    v.push((c.name.clone(), c.w.shape.clone(), gpu.read(&c.w)?, gpu.read(&c.b)?));
                 }
             }
         }

@@ -219,6 +219,89 @@ pub fn depthwise_backward_input_with(
     launch(gpu, "dw_backward_input", p, vec![d_y, w, d_x], Grid::Threads { n: p.total as u64, wg: WG })
 }
 
+/// Checks the channels-last geometry: x-side `[N, H, W, C]`, w `[K, K, C]`,
+/// y-side `[N, OH, OW, C]`, `C % 4 == 0`.
+fn geometry_nhwc(op: &str, x: &Tensor, w: &Tensor, y: &Tensor, cfg: Conv2dCfg) -> Result<DwParams> {
+    ensure_shape!(cfg.stride >= 1, op, "stride must be >= 1");
+    ensure_shape!(x.shape.len() == 4, op, "'{}' must be [N, H, W, C], got {:?}", x.name, x.shape);
+    let (n, h, wd, c) = (x.shape[0], x.shape[1], x.shape[2], x.shape[3]);
+    ensure_shape!(c % 4 == 0 && c > 0, op, "'{}' {:?}: the channel count must be a multiple of 4", x.name, x.shape);
+    ensure_shape!(
+        w.shape.len() == 3 && w.shape[2] == c && w.shape[0] == w.shape[1],
+        op,
+        "'{}' {:?} must be [K, K, {c}] for the {c} channels of '{}' {:?}",
+        w.name,
+        w.shape,
+        x.name,
+        x.shape
+    );
+    let k = w.shape[0];
+    ensure_shape!((1..=MAX_K).contains(&k), op, "kernel size {k} must be 1..={MAX_K}");
+    let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
+    ensure_shape!(y.shape == [n, oh, ow, c], op, "'{}' is {:?}, expected {:?}", y.name, y.shape, [n, oh, ow, c]);
+    ensure_shape!(n * oh * ow > 0, op, "'{}' would be {:?}: empty output", y.name, y.shape);
+    ensure_shape!(x.numel().max(y.numel()) <= u32::MAX as usize, op, "'{}' is too large for u32 indices", x.name);
+    Ok(DwParams {
+        n: n as u32,
+        c: c as u32,
+        h: h as u32,
+        w: wd as u32,
+        oh: oh as u32,
+        ow: ow as u32,
+        k: k as u32,
+        stride: cfg.stride as u32,
+        pad: cfg.pad as u32,
+        ..Default::default()
+    })
+}
+
+/// Channels-last forward: `y = depthwise_conv2d(x, w) + b`, clamped to
+/// [0, 6] when `relu6`. x: [N, H, W, C], w: [K, K, C] (tap-major: element
+/// (ky, kx, c) is PyTorch's `weight[c, 0, ky, kx]`), b: [C] (optional),
+/// y: [N, OH, OW, C]; C % 4 == 0.
+pub fn depthwise_nhwc_forward(
+    gpu: &Gpu,
+    x: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    y: &Tensor,
+    cfg: Conv2dCfg,
+    relu6: bool,
+) -> Result<Kernel> {
+    let op = "depthwise_nhwc_forward";
+    let mut p = geometry_nhwc(op, x, w, y, cfg)?;
+    check_bias(op, b, p.c)?;
+    p.flags = if relu6 { 2 } else { 0 };
+    let dummy;
+    let bt = match b {
+        Some(b) => {
+            p.flags |= 1;
+            b
+        }
+        None => {
+            dummy = no_bias(gpu)?;
+            &dummy
+        }
+    };
+    p.total = y.numel() as u32 / 4;
+    launch(gpu, "dwc_forward", p, vec![x, w, bt, y], Grid::Threads { n: p.total as u64, wg: WG })
+}
+
+/// Channels-last input gradient (overwrites `d_x`). d_y: [N, OH, OW, C],
+/// w: [K, K, C], d_x: [N, H, W, C].
+pub fn depthwise_nhwc_backward_input(
+    gpu: &Gpu,
+    d_y: &Tensor,
+    w: &Tensor,
+    d_x: &Tensor,
+    cfg: Conv2dCfg,
+) -> Result<Kernel> {
+    let mut p = geometry_nhwc("depthwise_nhwc_backward_input", d_x, w, d_y, cfg)?;
+    p.total = d_x.numel() as u32 / 4;
+    let dummy = no_bias(gpu)?;
+    launch(gpu, "dwc_backward_input", p, vec![d_y, w, &dummy, d_x], Grid::Threads { n: p.total as u64, wg: WG })
+}
+
 /// The weight and bias gradients (overwrite `d_w` and `d_b`; fixed-order
 /// sums over N, OH, OW). x: [N, C, H, W], d_y: [N, C, OH, OW], d_w: [C, 1, K, K],
 /// d_b: [C] (optional).

@@ -200,8 +200,16 @@ pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, TrainError>
     let st = ensure_nvs(gpu, Some(&nvs_config), &set, &nvs, opts.quiet)?;
     let nvs_cfg: TrainConfig = config::load(Some(&nvs.join(CONFIG_FILE)), &[])?;
     let nvs_steps = super::sweep::checkpoint_step(&nvs.join(CHECKPOINT_FILE))?;
+    let l = &nvs_cfg.loss;
+    let loss = match l.perceptual_file() {
+        Some(_) => format!("pixel {:?} + {} x {:?} perceptual", l.pixel, l.perceptual_weight, l.perceptual_net),
+        None => format!("pixel {:?} only, no perceptual weights", l.pixel),
+    };
     stages.push(StageTime {
-        name: format!("NVS training ({nvs_steps} steps, {} x {} crops)", nvs_cfg.model.size, nvs_cfg.model.size),
+        name: format!(
+            "NVS training ({nvs_steps} steps, {} x {} crops, {loss})",
+            nvs_cfg.model.size, nvs_cfg.model.size
+        ),
         what: st.word().into(),
         seconds: t.elapsed().as_secs_f64(),
     });

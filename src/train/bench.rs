@@ -90,9 +90,13 @@ pub fn bench_step(
         } else {
             "none".into()
         };
+        let net = serde_json::to_string(&cfg.loss.perceptual_net).unwrap_or_default().replace('"', "");
+        let taps: Vec<String> = cfg.loss.mobilenet_taps.iter().map(|t| t.to_string()).collect();
+        let taps = taps.join(",");
         let out = Command::new(py)
             .args([script, "--model-json", &model, "--batch", &b.to_string(), "--pixel", &pixel])
             .args(["--perceptual", &perc, "--perceptual-weight", &cfg.loss.perceptual_weight.to_string()])
+            .args(["--perceptual-net", &net, "--mobilenet-taps", &taps])
             .args(["--lr", &cfg.train.lr.to_string(), "--steps", &steps.max(1).to_string()])
             .output()
             .map_err(|e| TrainError::Usage(format!("could not start '{py} {script}': {e}")))?;
