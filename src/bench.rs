@@ -9,7 +9,7 @@ use std::process::{Command, Stdio};
 use std::time::Instant;
 
 use crate::gpu::{Gpu, GpuError, Plan, Result, Tensor};
-use crate::ops::{adam, conv, elementwise as ew, loss, matmul, norm, pool, rotate, upsample, warp};
+use crate::ops::{adam, conv, depthwise, elementwise as ew, loss, matmul, norm, pool, rotate, upsample, warp};
 use crate::rng::Rng;
 
 /// What a case's throughput is measured in.
@@ -114,6 +114,24 @@ pub fn cases(set: &str) -> std::result::Result<Vec<Case>, String> {
                     op,
                     dims: vec![m, k, n],
                     work: Work::Flops(f),
+                });
+            }
+        }
+        // The perceptual MobileNetV2's depthwise 3x3 layers at this crop size:
+        // features.2 (96 channels at s/2, stride 2) and features.3 (144 at s/4,
+        // stride 1); channels-last as the network runs them, and the NCHW op's
+        // weight gradient. Work: bytes of x, y and w read or written once.
+        for (c, h, stride) in [(96, s / 2, 2), (144, s / 4, 1)] {
+            let oh = h / stride;
+            let bytes = Work::Bytes(4.0 * (b * c * (h * h + oh * oh) + 9 * c) as f64);
+            for (op, name) in
+                [("dw_nhwc_fwd", "nhwc fwd"), ("dw_nhwc_bwd_input", "nhwc bwd_in"), ("dw_bwd_weight", "bwd_w")]
+            {
+                v.push(Case {
+                    key: format!("dw3x3 {name:<11} b{b} {c} {h}x{h} s{stride} [{tag}]"),
+                    op,
+                    dims: vec![b, c, h, h, stride],
+                    work: bytes,
                 });
             }
         }
@@ -261,6 +279,27 @@ pub fn plan_case(gpu: &Gpu, c: &Case) -> Result<Plan> {
                 "linear_bwd_input" => plan.add(matmul::linear_backward_input(gpu, &y, &w, &x)?),
                 _ => plan.add(matmul::linear_backward_weight(gpu, &x, &y, &w, Some(&b))?),
             };
+        }
+        "dw_nhwc_fwd" | "dw_nhwc_bwd_input" | "dw_bwd_weight" => {
+            let (n, ch, h, w, stride) = (d[0], d[1], d[2], d[3], d[4]);
+            let cfg = conv::Conv2dCfg { stride, pad: 1 };
+            let (oh, ow) = (conv::conv2d_out_size(h, 3, cfg), conv::conv2d_out_size(w, 3, cfg));
+            let b = rand_tensor(gpu, &mut r, "b", &[ch])?;
+            if c.op == "dw_bwd_weight" {
+                let x = rand_tensor(gpu, &mut r, "x", &[n, ch, h, w])?;
+                let dy = rand_tensor(gpu, &mut r, "dy", &[n, ch, oh, ow])?;
+                let dw = rand_tensor(gpu, &mut r, "dw", &[ch, 1, 3, 3])?;
+                plan.push(depthwise::depthwise_backward_weight(gpu, &x, &dy, &dw, Some(&b), cfg)?);
+            } else {
+                let x = rand_tensor(gpu, &mut r, "x", &[n, h, w, ch])?;
+                let wt = rand_tensor(gpu, &mut r, "w", &[3, 3, ch])?;
+                let y = rand_tensor(gpu, &mut r, "y", &[n, oh, ow, ch])?;
+                if c.op == "dw_nhwc_fwd" {
+                    plan.push(depthwise::depthwise_nhwc_forward(gpu, &x, &wt, Some(&b), &y, cfg, true)?);
+                } else {
+                    plan.push(depthwise::depthwise_nhwc_backward_input(gpu, &y, &wt, &x, cfg)?);
+                }
+            }
         }
         "maxpool_fwd" | "maxpool_bwd" => {
             let (n, ch, h, w) = (d[0], d[1], d[2], d[3]);

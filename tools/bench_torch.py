@@ -62,6 +62,16 @@ def make(op, d):
         if op == "linear_bwd_input":
             return lambda: dy @ w
         return lambda: (dy.t() @ x, dy.sum(0))
+    if op.startswith("dw_"):
+        # PyTorch's depthwise conv (groups = channels) in its own NCHW layout.
+        n, c, h, w, s = d
+        x, wt, b = r(n, c, h, w), r(c, 1, 3, 3), r(c)
+        y = F.conv2d(x, wt, b, s, 1, 1, c)
+        if op == "dw_nhwc_fwd":
+            return lambda: F.relu6(F.conv2d(x, wt, b, s, 1, 1, c))
+        if op == "dw_nhwc_bwd_input":
+            return lambda: torch.nn.grad.conv2d_input(x.shape, wt, y, s, 1, 1, c)
+        return lambda: (torch.nn.grad.conv2d_weight(x, wt.shape, y, s, 1, 1, c), y.sum((0, 2, 3)))
     if op.startswith("maxpool"):
         n, c, h, w = d
         x = r(n, c, h, w, requires_grad=True)

@@ -283,7 +283,10 @@ pub fn ensure_nvs(
         resume: false,
         quiet,
     };
-    let want = train::resolve_config(&opts)?;
+    let mut want = train::resolve_config(&opts)?;
+    // As `train` will: "auto" weights become the path found (or ""), which
+    // is what a finished run's config.toml holds.
+    let _ = want.loss.resolve_auto();
     let ckpt = out.join(CHECKPOINT_FILE);
     if !ckpt.exists() {
         train::train(gpu, &opts)?;
