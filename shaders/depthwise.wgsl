@@ -344,3 +344,136 @@ fn dwc_backward_input(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(nu
     if ((p.flags & 1u) != 0u) { acc = acc + cb[cq]; }  // (never set: keeps the 4 bindings of the family)
     cy[i] = acc;
 }
+
+// Channels-last 3x3 pad-1 fast twins: 4 channels x 4 consecutive pixels of a
+// row per invocation, so each weight vec4 is loaded once for 4 pixels and
+// each input vec4 once for the up to 3 outputs it feeds. Need the 4-pixel
+// side (OW for the forward, W for the stride-2 input gradient) % 4 == 0 and,
+// for stride 2, an exact halving. total = n * rows * (cols / 4) * (c / 4).
+// Flags as dwc_forward, plus 4: flip the taps (the stride-1 input gradient
+// is this forward of d_y with the flipped filter).
+fn cld(rowb: u32, ix: i32, w: u32, c4: u32, cq: u32) -> vec4<f32> {
+    if (ix < 0 || ix >= i32(w)) { return vec4<f32>(0.0); }
+    return cx[(rowb + u32(ix)) * c4 + cq];
+}
+
+fn ctap(ky: u32, kx: u32, flip: bool, c4: u32, cq: u32) -> vec4<f32> {
+    if (flip) { return cw[((2u - ky) * 3u + (2u - kx)) * c4 + cq]; }
+    return cw[(ky * 3u + kx) * c4 + cq];
+}
+
+@compute @workgroup_size(WG)
+fn dwc3_forward_x4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = flat_index(gid, nwg);
+    if (i >= p.total) { return; }
+    let c4 = p.c / 4u;
+    let cq = i % c4;
+    let seg = i / c4;
+    let segs = p.ow / 4u;
+    let ox0 = (seg % segs) * 4u;
+    let oy = (seg / segs) % p.oh;
+    let n = seg / (segs * p.oh);
+    let flip = (p.flags & 4u) != 0u;
+    var a0 = vec4<f32>(0.0);
+    var a1 = vec4<f32>(0.0);
+    var a2 = vec4<f32>(0.0);
+    var a3 = vec4<f32>(0.0);
+    for (var ky = 0u; ky < 3u; ky += 1u) {
+        let iy = i32(oy * p.stride + ky) - 1;
+        if (iy < 0 || iy >= i32(p.h)) { continue; }
+        let rowb = (n * p.h + u32(iy)) * p.w;
+        let w0 = ctap(ky, 0u, flip, c4, cq);
+        let w1 = ctap(ky, 1u, flip, c4, cq);
+        let w2 = ctap(ky, 2u, flip, c4, cq);
+        if (p.stride == 1u) {
+            let b = i32(ox0) - 1;
+            let x0 = cld(rowb, b, p.w, c4, cq);
+            let x1 = cld(rowb, b + 1, p.w, c4, cq);
+            let x2 = cld(rowb, b + 2, p.w, c4, cq);
+            let x3 = cld(rowb, b + 3, p.w, c4, cq);
+            let x4 = cld(rowb, b + 4, p.w, c4, cq);
+            let x5 = cld(rowb, b + 5, p.w, c4, cq);
+            a0 = fma(x0, w0, fma(x1, w1, fma(x2, w2, a0)));
+            a1 = fma(x1, w0, fma(x2, w1, fma(x3, w2, a1)));
+            a2 = fma(x2, w0, fma(x3, w1, fma(x4, w2, a2)));
+            a3 = fma(x3, w0, fma(x4, w1, fma(x5, w2, a3)));
+        } else {
+            let b = 2 * i32(ox0) - 1;
+            let x0 = cld(rowb, b, p.w, c4, cq);
+            let x1 = cld(rowb, b + 1, p.w, c4, cq);
+            let x2 = cld(rowb, b + 2, p.w, c4, cq);
+            let x3 = cld(rowb, b + 3, p.w, c4, cq);
+            let x4 = cld(rowb, b + 4, p.w, c4, cq);
+            let x5 = cld(rowb, b + 5, p.w, c4, cq);
+            let x6 = cld(rowb, b + 6, p.w, c4, cq);
+            let x7 = cld(rowb, b + 7, p.w, c4, cq);
+            let x8 = cld(rowb, b + 8, p.w, c4, cq);
+            a0 = fma(x0, w0, fma(x1, w1, fma(x2, w2, a0)));
+            a1 = fma(x2, w0, fma(x3, w1, fma(x4, w2, a1)));
+            a2 = fma(x4, w0, fma(x5, w1, fma(x6, w2, a2)));
+            a3 = fma(x6, w0, fma(x7, w1, fma(x8, w2, a3)));
+        }
+    }
+    var bias = vec4<f32>(0.0);
+    if ((p.flags & 1u) != 0u) { bias = cb[cq]; }
+    let relu6 = (p.flags & 2u) != 0u;
+    let ob = ((n * p.oh + oy) * p.ow + ox0) * c4 + cq;
+    var y0 = a0 + bias;
+    var y1 = a1 + bias;
+    var y2 = a2 + bias;
+    var y3 = a3 + bias;
+    if (relu6) {
+        y0 = clamp(y0, vec4<f32>(0.0), vec4<f32>(6.0));
+        y1 = clamp(y1, vec4<f32>(0.0), vec4<f32>(6.0));
+        y2 = clamp(y2, vec4<f32>(0.0), vec4<f32>(6.0));
+        y3 = clamp(y3, vec4<f32>(0.0), vec4<f32>(6.0));
+    }
+    cy[ob] = y0;
+    cy[ob + c4] = y1;
+    cy[ob + 2u * c4] = y2;
+    cy[ob + 3u * c4] = y3;
+}
+
+// The stride-2 input gradient, 4 input pixels ix0..ix0+3 (ix0 % 4 == 0) of
+// row iy for 4 channels (the formulas of dw3s2_backward_input_v4).
+// cx = d_y, cy = d_x; total = n * h * (w / 4) * (c / 4).
+@compute @workgroup_size(WG)
+fn dwc3s2_backward_input_x4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = flat_index(gid, nwg);
+    if (i >= p.total) { return; }
+    let c4 = p.c / 4u;
+    let cq = i % c4;
+    let seg = i / c4;
+    let segs = p.w / 4u;
+    let ix0 = (seg % segs) * 4u;
+    let iy = (seg / segs) % p.h;
+    let n = seg / (segs * p.h);
+    let ox0 = i32(ix0 / 2u);
+    var a0 = vec4<f32>(0.0);
+    var a1 = vec4<f32>(0.0);
+    var a2 = vec4<f32>(0.0);
+    var a3 = vec4<f32>(0.0);
+    for (var ky = (iy + 1u) % 2u; ky < 3u; ky += 2u) {
+        let ty = i32(iy + 1u) - i32(ky);
+        if (ty < 0) { break; }
+        let oy = u32(ty) / 2u;
+        if (oy >= p.oh) { continue; }
+        let rowb = (n * p.oh + oy) * p.ow;
+        let d0 = cld(rowb, ox0, p.ow, c4, cq);
+        let d1 = cld(rowb, ox0 + 1, p.ow, c4, cq);
+        let d2 = cld(rowb, ox0 + 2, p.ow, c4, cq);
+        let w0 = ctap(ky, 0u, false, c4, cq);
+        let w1 = ctap(ky, 1u, false, c4, cq);
+        let w2 = ctap(ky, 2u, false, c4, cq);
+        a0 = fma(d0, w1, a0);
+        a1 = fma(d1, w0, fma(d0, w2, a1));
+        a2 = fma(d1, w1, a2);
+        a3 = fma(d2, w0, fma(d1, w2, a3));
+    }
+    if ((p.flags & 1u) != 0u) { a0 = a0 + cb[cq]; }  // (never set: keeps the 4 bindings of the family)
+    let ob = ((n * p.h + iy) * p.w + ix0) * c4 + cq;
+    cy[ob] = a0;
+    cy[ob + c4] = a1;
+    cy[ob + 2u * c4] = a2;
+    cy[ob + 3u * c4] = a3;
+}

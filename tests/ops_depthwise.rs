@@ -177,3 +177,77 @@ fn depthwise_shape_errors_name_the_tensor() {
     let e = depthwise::depthwise_forward(gpu, &x, &w9, None, &y9, Conv2dCfg { stride: 1, pad: 0 }, false).unwrap_err();
     assert!(e.to_string().contains("kernel size 9"), "{e}");
 }
+
+/// `[N, C, H, W]` -> `[N, H, W, C]`.
+fn nhwc(v: &[f64], [n, c, h, w]: [usize; 4]) -> Vec<f64> {
+    let mut out = vec![0.0; v.len()];
+    for ni in 0..n {
+        for ci in 0..c {
+            for y in 0..h {
+                for x in 0..w {
+                    out[((ni * h + y) * w + x) * c + ci] = v[((ni * c + ci) * h + y) * w + x];
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The channels-last kernels (general, and the fast 3x3 twins where they
+/// apply) against the NCHW CPU reference, permuted; fused ReLU6 and bias.
+#[test]
+fn depthwise_nhwc_matches_cpu() {
+    let Some(gpu) = gpu() else { return };
+    let cases = [
+        ([2, 8, 8, 12], 3, Conv2dCfg { stride: 1, pad: 1 }, true),
+        ([2, 12, 16, 8], 3, Conv2dCfg { stride: 2, pad: 1 }, true),
+        ([1, 4, 4, 4], 3, Conv2dCfg { stride: 1, pad: 1 }, true),
+        ([3, 20, 9, 7], 3, Conv2dCfg { stride: 2, pad: 1 }, false),
+        ([2, 8, 7, 10], 3, Conv2dCfg { stride: 1, pad: 1 }, false),
+        ([1, 4, 6, 5], 5, Conv2dCfg { stride: 2, pad: 2 }, false),
+        ([2, 4, 5, 6], 3, Conv2dCfg { stride: 1, pad: 0 }, false),
+    ];
+    for (i, (xs, k, cfg, fast)) in cases.into_iter().enumerate() {
+        let [n, c, h, w] = xs;
+        let (oh, ow) = (depthwise::conv2d_out_size(h, k, cfg), depthwise::conv2d_out_size(w, k, cfg));
+        let seed = 500 + 10 * i as u64;
+        let x: Vec<f64> = rand_vec(seed, n * c * h * w).iter().map(|v| v * 4.0).collect();
+        let wt = rand_vec(seed + 1, c * k * k);
+        let b = rand_vec(seed + 2, c);
+        let dy = rand_vec(seed + 3, n * c * oh * ow);
+        // [C, 1, K, K] -> [K, K, C]
+        let w_hwc: Vec<f64> = (0..k * k * c).map(|j| wt[(j % c) * k * k + j / c]).collect();
+        let tx = up(gpu, "x", &[n, h, w, c], &nhwc(&x, xs));
+        let tw = up(gpu, "w", &[k, k, c], &w_hwc);
+        let tb = up(gpu, "b", &[c], &b);
+        let tdy = up(gpu, "dy", &[n, oh, ow, c], &nhwc(&dy, [n, c, oh, ow]));
+        for path in [DwPath::Auto, DwPath::General] {
+            let what = format!("{xs:?} k{k} {cfg:?} {path:?}");
+            for relu6 in [false, true] {
+                let ty = gpu.tensor("y", &[n, oh, ow, c]).unwrap();
+                let kern =
+                    depthwise::depthwise_nhwc_forward_with(gpu, &tx, &tw, Some(&tb), &ty, cfg, relu6, path).unwrap();
+                let want_fast = fast && path == DwPath::Auto;
+                assert_eq!(kern.label.starts_with("dwc3_forward_x4"), want_fast, "{what}: {}", kern.label);
+                gpu.run_kernel(&kern).unwrap();
+                let mut want = cpu::forward(&x, xs, &wt, k, &b, cfg);
+                if relu6 {
+                    want = geoaware::ops::elementwise::cpu::relu6_forward(&want);
+                }
+                let want = nhwc(&want, [n, c, oh, ow]);
+                assert_close(&format!("{what} relu6 {relu6} y"), &gpu.read(&ty).unwrap(), &want, 1e-5, 1e-5);
+            }
+            let tdx = up(gpu, "dx", &[n, h, w, c], &vec![7.0; n * c * h * w]);
+            let kern = depthwise::depthwise_nhwc_backward_input_with(gpu, &tdy, &tw, &tdx, cfg, path).unwrap();
+            let want_kernel = match (fast && path == DwPath::Auto, cfg.stride) {
+                (false, _) => "dwc_backward_input",
+                (true, 1) => "dwc3_forward_x4",
+                _ => "dwc3s2_backward_input_x4",
+            };
+            assert!(kern.label.starts_with(want_kernel), "{what}: {}", kern.label);
+            gpu.run_kernel(&kern).unwrap();
+            let want = nhwc(&cpu::backward_input(&dy, &wt, k, xs, cfg), xs);
+            assert_close(&format!("{what} d_x"), &gpu.read(&tdx).unwrap(), &want, 1e-5, 1e-5);
+        }
+    }
+}

@@ -268,6 +268,23 @@ pub fn depthwise_nhwc_forward(
     cfg: Conv2dCfg,
     relu6: bool,
 ) -> Result<Kernel> {
+    depthwise_nhwc_forward_with(gpu, x, w, b, y, cfg, relu6, DwPath::Auto)
+}
+
+/// [`depthwise_nhwc_forward`] on a chosen path (the fast twin: 4 channels x
+/// 4 pixels per invocation, where [`DwPath::Auto`] finds the 3x3 shapes it
+/// needs).
+#[allow(clippy::too_many_arguments)]
+pub fn depthwise_nhwc_forward_with(
+    gpu: &Gpu,
+    x: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    y: &Tensor,
+    cfg: Conv2dCfg,
+    relu6: bool,
+    path: DwPath,
+) -> Result<Kernel> {
     let op = "depthwise_nhwc_forward";
     let mut p = geometry_nhwc(op, x, w, y, cfg)?;
     check_bias(op, b, p.c)?;
@@ -283,8 +300,14 @@ pub fn depthwise_nhwc_forward(
             &dummy
         }
     };
-    p.total = y.numel() as u32 / 4;
-    launch(gpu, "dwc_forward", p, vec![x, w, bt, y], Grid::Threads { n: p.total as u64, wg: WG })
+    let entry = if path == DwPath::Auto && fast3(&p) {
+        p.total = y.numel() as u32 / 16;
+        "dwc3_forward_x4"
+    } else {
+        p.total = y.numel() as u32 / 4;
+        "dwc_forward"
+    };
+    launch(gpu, entry, p, vec![x, w, bt, y], Grid::Threads { n: p.total as u64, wg: WG })
 }
 
 /// Channels-last input gradient (overwrites `d_x`). d_y: [N, OH, OW, C],
@@ -296,10 +319,36 @@ pub fn depthwise_nhwc_backward_input(
     d_x: &Tensor,
     cfg: Conv2dCfg,
 ) -> Result<Kernel> {
+    depthwise_nhwc_backward_input_with(gpu, d_y, w, d_x, cfg, DwPath::Auto)
+}
+
+/// [`depthwise_nhwc_backward_input`] on a chosen path.
+pub fn depthwise_nhwc_backward_input_with(
+    gpu: &Gpu,
+    d_y: &Tensor,
+    w: &Tensor,
+    d_x: &Tensor,
+    cfg: Conv2dCfg,
+    path: DwPath,
+) -> Result<Kernel> {
     let mut p = geometry_nhwc("depthwise_nhwc_backward_input", d_x, w, d_y, cfg)?;
-    p.total = d_x.numel() as u32 / 4;
     let dummy = no_bias(gpu)?;
-    launch(gpu, "dwc_backward_input", p, vec![d_y, w, &dummy, d_x], Grid::Threads { n: p.total as u64, wg: WG })
+    let entry = match (path == DwPath::Auto && fast3(&p), p.stride) {
+        (true, 1) => {
+            p.flags = 4;
+            p.total = d_x.numel() as u32 / 16;
+            "dwc3_forward_x4"
+        }
+        (true, _) => {
+            p.total = d_x.numel() as u32 / 16;
+            "dwc3s2_backward_input_x4"
+        }
+        _ => {
+            p.total = d_x.numel() as u32 / 4;
+            "dwc_backward_input"
+        }
+    };
+    launch(gpu, entry, p, vec![d_y, w, &dummy, d_x], Grid::Threads { n: p.total as u64, wg: WG })
 }
 
 /// The weight and bias gradients (overwrite `d_w` and `d_b`; fixed-order
