@@ -2,7 +2,8 @@
 //! in `$GEOAWARE_WEIGHTS_DIR` (stored as an absolute path, so a resumed run
 //! uses the same term) or not found (the run trains without the term and its
 //! config says ""), and the MobileNetV2 head of tests/data in a real job.
-//! One test function: it sets an environment variable.
+//! Only the test that sets `GEOAWARE_WEIGHTS_DIR` reads it; old configs'
+//! `resnet_weights` key keeps its meaning.
 
 mod common;
 use common::*;
@@ -97,4 +98,30 @@ fn auto_weights_resolve_train_and_resume() {
     assert!(e.contains("features.7.conv.0.weight"), "{e}");
     std::env::remove_var("GEOAWARE_WEIGHTS_DIR");
     let _ = std::fs::remove_dir_all(&base);
+}
+
+/// Configs written before the MobileNet (`loss.resnet_weights`) still load,
+/// with their old meaning: "" no term, a file a ResNet-18.
+#[test]
+fn old_resnet_weights_key_keeps_its_meaning() {
+    use geoaware::train::step::PerceptualNetKind;
+    let d = dir("old_key");
+    let base = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/tiny.toml")).unwrap();
+    let old = base.replace("perceptual_weights = \"\"", "resnet_weights = \"\"");
+    assert_ne!(old, base, "tiny.toml's perceptual_weights line changed: update this test");
+    let f = d.join("old.toml");
+    std::fs::write(&f, &old).unwrap();
+    let c: TrainConfig = config::load(Some(&f), &[]).unwrap();
+    assert_eq!(c.loss.perceptual_weights, "");
+    assert!(c.loss.perceptual_file().is_none());
+    std::fs::write(&f, old.replace("resnet_weights = \"\"", "resnet_weights = \"r18.safetensors\"")).unwrap();
+    let c: TrainConfig = config::load(Some(&f), &[]).unwrap();
+    assert_eq!(
+        (c.loss.perceptual_net, c.loss.perceptual_weights.as_str()),
+        (PerceptualNetKind::ResNet18, "r18.safetensors")
+    );
+    // Saved again, the config uses the new keys only.
+    let text = toml::to_string(&c).unwrap();
+    assert!(text.contains("perceptual_net = \"resnet18\"") && !text.contains("resnet_weights"), "{text}");
+    let _ = std::fs::remove_dir_all(&d);
 }

@@ -167,6 +167,10 @@ fn bad_configs_and_inputs_give_clear_errors() {
         (&["batch.size=6"], &["batch.size", "multiple of 4"]),
         (&["model.appearance=64"], &["model.appearance"]),
         (&["loss.pixel=\"l3\""], &["unknown variant", "l3"]),
+        (&["loss.perceptual_net=\"vgg16\""], &["unknown variant", "vgg16", "mobilenet_v2"]),
+        (&["loss.mobilenet_taps=[]"], &["loss.mobilenet_taps", "at least one"]),
+        (&["loss.mobilenet_taps=[3, 3]"], &["loss.mobilenet_taps", "distinct"]),
+        (&["loss.mobilenet_taps=[1, 19]"], &["loss.mobilenet_taps", "0..=18"]),
     ];
     for (set, want) in cases {
         let e = train::resolve_config(&opts(&dir, "run", set)).unwrap_err().to_string();
@@ -180,12 +184,13 @@ fn bad_configs_and_inputs_give_clear_errors() {
     o.overrides[0] = format!("data.root={}", missing.display());
     let e = train::train(gpu, &o).unwrap_err().to_string();
     assert!(e.contains("data.root") && e.contains("nowhere") && e.contains("geoaware studio"), "{e}");
-    // The old key name still works; the message names the key and the fix for each network.
-    let e = train::train(gpu, &opts(&dir, "run", &["loss.resnet_weights=no/such.safetensors"])).unwrap_err();
+    // A missing weights file: the message names the key and each network's fix. The old
+    // key `resnet_weights` still means a ResNet-18 file.
+    let e = train::train(gpu, &opts(&dir, "run", &["loss.perceptual_weights=no/such.safetensors"])).unwrap_err();
     let e = e.to_string();
     assert!(e.contains("loss.perceptual_weights") && e.contains("fetch_mobilenet.py"), "{e}");
-    let set = ["loss.perceptual_net=\"resnet18\"", "loss.perceptual_weights=no/such.safetensors"];
-    let e = train::train(gpu, &opts(&dir, "run", &set)).unwrap_err().to_string();
+    let e = train::train(gpu, &opts(&dir, "run", &["loss.resnet_weights=no/such.safetensors"])).unwrap_err();
+    let e = e.to_string();
     assert!(e.contains("loss.perceptual_weights") && e.contains("convert_torchvision"), "{e}");
     let e = geoaware::eval::eval_nvs(gpu, &dir.join("not-a-run"), None, 1, false, true).unwrap_err().to_string();
     assert!(e.contains("config.toml") && e.contains("geoaware train"), "{e}");

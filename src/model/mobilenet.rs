@@ -368,7 +368,8 @@ fn fuse(stages: Vec<Stage>) -> Vec<Stage> {
     out
 }
 
-fn check_taps(taps: &[usize]) -> std::result::Result<Vec<usize>, String> {
+/// The taps sorted, or why they are not distinct block indices `0..=18`.
+pub fn check_taps(taps: &[usize]) -> std::result::Result<Vec<usize>, String> {
     let mut t = taps.to_vec();
     t.sort_unstable();
     t.dedup();

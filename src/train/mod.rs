@@ -196,6 +196,9 @@ impl TrainConfig {
         if !self.loss.perceptual_weight.is_finite() || self.loss.perceptual_weight < 0.0 {
             return bad("loss.perceptual_weight", "must be a finite number >= 0 (the paper uses 2)".into());
         }
+        if let Err(m) = crate::model::mobilenet::check_taps(&self.loss.mobilenet_taps) {
+            return bad("loss.mobilenet_taps", m);
+        }
         if self.data.root.is_empty() {
             return bad("data.root", "is empty: set it to a dataset directory (e.g. data/studio)".into());
         }
@@ -456,16 +459,13 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
     let perceptual = match cfg.loss.perceptual_file() {
         Some(p) => Some(PerceptualNet::load(gpu, &p, &cfg.loss)?),
         None => {
-            if !auto_note.is_some_and(|n| {
-                notice(opts.quiet, &n);
-                true
-            }) && cfg.loss.perceptual_weight != 0.0
-            {
-                notice(
-                    opts.quiet,
+            if cfg.loss.perceptual_weight != 0.0 {
+                let note = auto_note.unwrap_or_else(|| {
                     "note: no perceptual weights configured (loss.perceptual_weights = \"\"), so training uses the \
-                     pixel loss alone; see the README, \"Perceptual network\"",
-                );
+                     pixel loss alone; see the README, \"Perceptual network\""
+                        .into()
+                });
+                notice(opts.quiet, &note);
             }
             None
         }

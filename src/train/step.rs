@@ -79,7 +79,7 @@ pub const AUTO_WEIGHTS: &str = "auto";
 
 /// The `[loss]` table.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
+#[serde(from = "LossConfigFile")]
 pub struct LossConfig {
     pub pixel: PixelLoss,
     pub perceptual: Perceptual,
@@ -92,11 +92,58 @@ pub struct LossConfig {
     /// (the folder: `$GEOAWARE_WEIGHTS_DIR`, else `./weights`, else `weights/`
     /// beside the build's `target/`), else no perceptual term, said once.
     /// Training stores the resolved path in the run's `config.toml`.
-    /// (`resnet_weights` is the old name.)
-    #[serde(alias = "resnet_weights")]
     pub perceptual_weights: String,
     /// MobileNetV2 blocks (`features.i`) whose outputs are compared.
     pub mobilenet_taps: Vec<usize>,
+}
+
+/// The `[loss]` table as files spell it: [`LossConfig`]'s keys plus the
+/// old `resnet_weights` (a ResNet-18 file; written by runs made before the
+/// MobileNet). When given it wins: `perceptual_net = "resnet18"` and
+/// `perceptual_weights` = its value ("" keeps the term off).
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields, default)]
+struct LossConfigFile {
+    pixel: PixelLoss,
+    perceptual: Perceptual,
+    perceptual_weight: f32,
+    perceptual_net: PerceptualNetKind,
+    perceptual_weights: String,
+    mobilenet_taps: Vec<usize>,
+    resnet_weights: Option<String>,
+}
+
+impl Default for LossConfigFile {
+    fn default() -> Self {
+        let d = LossConfig::default();
+        Self {
+            pixel: d.pixel,
+            perceptual: d.perceptual,
+            perceptual_weight: d.perceptual_weight,
+            perceptual_net: d.perceptual_net,
+            perceptual_weights: d.perceptual_weights,
+            mobilenet_taps: d.mobilenet_taps,
+            resnet_weights: None,
+        }
+    }
+}
+
+impl From<LossConfigFile> for LossConfig {
+    fn from(f: LossConfigFile) -> Self {
+        let (net, weights) = match f.resnet_weights {
+            Some(r) if !r.is_empty() => (PerceptualNetKind::ResNet18, r),
+            Some(_) => (f.perceptual_net, String::new()),
+            None => (f.perceptual_net, f.perceptual_weights),
+        };
+        Self {
+            pixel: f.pixel,
+            perceptual: f.perceptual,
+            perceptual_weight: f.perceptual_weight,
+            perceptual_net: net,
+            perceptual_weights: weights,
+            mobilenet_taps: f.mobilenet_taps,
+        }
+    }
 }
 
 impl Default for LossConfig {
