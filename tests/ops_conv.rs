@@ -493,3 +493,98 @@ fn shape_mismatch_is_an_error_naming_the_tensor() {
     let yt = gpu.tensor("yt", &[2, 5, 18, 18]).unwrap();
     assert!(conv::conv_transpose2d_forward(gpu, &x, &wt, None, &yt, bad_cfg).is_err());
 }
+
+/// `im2col` against a direct CPU unfolding, `col2im` as its exact adjoint
+/// (<im2col(x), c> = <x, col2im(c)>, and against a CPU scatter); a product
+/// of the columns with the flattened weights equals the convolution
+/// (channels-last). Odd sizes, strides 1 and 2, pads 0..2, K 1, 3, 5.
+#[test]
+fn im2col_and_col2im_match_cpu() {
+    let Some(gpu) = gpu() else { return };
+    for (i, (xs, k, stride, pad)) in
+        [([2, 3, 9, 11], 3, 2, 1), ([1, 2, 7, 6], 3, 1, 1), ([2, 1, 8, 5], 5, 2, 2), ([1, 5, 4, 4], 1, 1, 0)]
+            .into_iter()
+            .enumerate()
+    {
+        let [n, c, h, w] = xs;
+        let cfg = Conv2dCfg { stride, pad };
+        let (oh, ow) = (conv::conv2d_out_size(h, k, cfg), conv::conv2d_out_size(w, k, cfg));
+        let width = conv::im2col_width(c, k);
+        assert_eq!(width % 4, 0);
+        let rows = n * oh * ow;
+        let x = rand_vec(700 + i as u64, n * c * h * w);
+        let mut want = vec![0.0; rows * width];
+        for ni in 0..n {
+            for oy in 0..oh {
+                for ox in 0..ow {
+                    let r = (ni * oh + oy) * ow + ox;
+                    for ci in 0..c {
+                        for ky in 0..k {
+                            for kx in 0..k {
+                                let iy = (oy * stride + ky) as isize - pad as isize;
+                                let ix = (ox * stride + kx) as isize - pad as isize;
+                                if iy >= 0 && ix >= 0 && (iy as usize) < h && (ix as usize) < w {
+                                    want[r * width + (ci * k + ky) * k + kx] =
+                                        x[((ni * c + ci) * h + iy as usize) * w + ix as usize];
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let what = format!("{xs:?} k{k} s{stride} p{pad}");
+        let tx = gpu.tensor_from("x", &xs, &to32(&x)).unwrap();
+        let tc = garbage(gpu, "cols", &[rows, width]);
+        gpu.run_kernel(&conv::im2col(gpu, &tx, &tc, k, cfg).unwrap()).unwrap();
+        assert_close(&format!("{what} im2col"), &gpu.read(&tc).unwrap(), &want, 0.0, 0.0);
+
+        // col2im: the scatter-add of the columns back to the image.
+        let cols = rand_vec(800 + i as u64, rows * width);
+        let mut dx = vec![0.0; n * c * h * w];
+        for ni in 0..n {
+            for oy in 0..oh {
+                for ox in 0..ow {
+                    let r = (ni * oh + oy) * ow + ox;
+                    for ci in 0..c {
+                        for ky in 0..k {
+                            for kx in 0..k {
+                                let iy = (oy * stride + ky) as isize - pad as isize;
+                                let ix = (ox * stride + kx) as isize - pad as isize;
+                                if iy >= 0 && ix >= 0 && (iy as usize) < h && (ix as usize) < w {
+                                    dx[((ni * c + ci) * h + iy as usize) * w + ix as usize] +=
+                                        cols[r * width + (ci * k + ky) * k + kx];
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let tcols = gpu.tensor_from("d_cols", &[rows, width], &to32(&cols)).unwrap();
+        let tdx = garbage(gpu, "d_x", &xs);
+        gpu.run_kernel(&conv::col2im(gpu, &tcols, &tdx, k, cfg).unwrap()).unwrap();
+        let got = gpu.read(&tdx).unwrap();
+        assert_close(&format!("{what} col2im"), &got, &dx, 1e-5, 1e-5);
+        let lhs = dot(&want, &cols);
+        let rhs = dot(&x, &to64(&got));
+        assert!((lhs - rhs).abs() <= 1e-4 * lhs.abs().max(1.0), "{what}: adjoint {lhs} vs {rhs}");
+
+        // cols x W^T (W the flattened [O, C K K] weights, zero-padded) = the convolution.
+        let o = 3;
+        let wt = rand_vec(900 + i as u64, o * c * k * k);
+        let mut wp = vec![0.0; o * width];
+        for oi in 0..o {
+            wp[oi * width..oi * width + c * k * k].copy_from_slice(&wt[oi * c * k * k..(oi + 1) * c * k * k]);
+        }
+        let y = cpu::conv2d_forward(&x, xs, &wt, [o, c, k, k], None, cfg);
+        for r in 0..rows {
+            for oi in 0..o {
+                let v: f64 = (0..width).map(|j| want[r * width + j] * wp[oi * width + j]).sum();
+                let (ni, p) = (r / (oh * ow), r % (oh * ow));
+                let yv = y[(ni * o + oi) * oh * ow + p];
+                assert!((v - yv).abs() < 1e-9, "{what}: product {v} vs conv {yv}");
+            }
+        }
+    }
+}
