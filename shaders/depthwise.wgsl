@@ -14,7 +14,7 @@ struct DwParams {
     k: u32,
     stride: u32,
     pad: u32,
-    flags: u32,   // 1: bias, 2: clamp to [0, 6] (ReLU6, forward), 4: flip the taps (fast forward)
+    flags: u32,   // FLAG_BIAS, FLAG_RELU6 (clamp to [0, 6], forward), FLAG_FLIP (taps mirrored, fast forward)
     total: u32,   // invocations that do work
     _pad0: u32,
 }
@@ -22,6 +22,10 @@ struct DwParams {
 override WG: u32 = 64;
 
 @group(0) @binding(0) var<uniform> p: DwParams;
+
+const FLAG_BIAS: u32 = 1u;
+const FLAG_RELU6: u32 = 2u;
+const FLAG_FLIP: u32 = 4u;
 
 fn flat_index(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
     return gid.x + gid.y * nwg.x * WG;
@@ -57,8 +61,8 @@ fn dw_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
             acc = fma(fx[row + u32(ix)], fw[wb + ky * p.k + kx], acc);
         }
     }
-    if ((p.flags & 1u) != 0u) { acc = acc + fb[c]; }
-    if ((p.flags & 2u) != 0u) { acc = clamp(acc, 0.0, 6.0); }
+    if ((p.flags & FLAG_BIAS) != 0u) { acc = acc + fb[c]; }
+    if ((p.flags & FLAG_RELU6) != 0u) { acc = clamp(acc, 0.0, 6.0); }
     fy[i] = acc;
 }
 
@@ -160,126 +164,17 @@ fn dw_backward_weight(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invo
         let v = red[lid * WG];
         if (lid < kk) {
             gdw[c * kk + lid] = v;
-        } else if ((p.flags & 1u) != 0u) {
+        } else if ((p.flags & FLAG_BIAS) != 0u) {
             gdb[c] = v;
         }
     }
 }
 
 // ---------------------------------------------------------------------------
-// Fast 3x3 pad-1 kernels (stride 1 or 2): 4 consecutive pixels of a row per
-// invocation, vec4 loads and stores. Need W % 4 == 0 and OW % 4 == 0 (and,
-// for stride 2, W == 2 OW). total = n * c * rows * (cols / 4), in the order
-// (plane, row, segment). Flags: 1 bias, 2 clamp the output to [0, 6]
-// (ReLU6 fused, forward only), 4 flip the taps (the stride-1 input gradient
-// is the forward of d_y with the flipped filter).
-@group(0) @binding(1) var<storage, read> vx: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> vw: array<f32>;
-@group(0) @binding(3) var<storage, read> vb: array<f32>;
-@group(0) @binding(4) var<storage, read_write> vy: array<vec4<f32>>;
-
-// Scalar j of the row starting at vec4 index r4 (0 outside 0..w).
-fn vxs(r4: u32, j: i32, w: u32) -> f32 {
-    if (j < 0 || j >= i32(w)) { return 0.0; }
-    return vx[r4 + u32(j) / 4u][u32(j) % 4u];
-}
-
-fn tap(wb: u32, ky: u32, kx: u32, flip: bool) -> f32 {
-    if (flip) { return vw[wb + (2u - ky) * 3u + (2u - kx)]; }
-    return vw[wb + ky * 3u + kx];
-}
-
-@compute @workgroup_size(WG)
-fn dw3_forward_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = flat_index(gid, nwg);
-    if (i >= p.total) { return; }
-    let segs = p.ow / 4u;
-    let sg = i % segs;
-    let oy = (i / segs) % p.oh;
-    let plane = i / (segs * p.oh);
-    let c = plane % p.c;
-    let wb = c * 9u;
-    let flip = (p.flags & 4u) != 0u;
-    let w4 = p.w / 4u;
-    let ox0 = sg * 4u;
-    var acc = vec4<f32>(0.0);
-    for (var ky = 0u; ky < 3u; ky += 1u) {
-        let iy = i32(oy * p.stride + ky) - 1;
-        if (iy < 0 || iy >= i32(p.h)) { continue; }
-        let r4 = (plane * p.h + u32(iy)) * w4;
-        let w0 = tap(wb, ky, 0u, flip);
-        let w1 = tap(wb, ky, 1u, flip);
-        let w2 = tap(wb, ky, 2u, flip);
-        if (p.stride == 1u) {
-            // inputs ox0-1 .. ox0+4
-            let m = vx[r4 + sg];
-            let l = vxs(r4, i32(ox0) - 1, p.w);
-            let rr = vxs(r4, i32(ox0) + 4, p.w);
-            let left = vec4<f32>(l, m.x, m.y, m.z);
-            let right = vec4<f32>(m.y, m.z, m.w, rr);
-            acc = fma(left, vec4<f32>(w0), acc);
-            acc = fma(m, vec4<f32>(w1), acc);
-            acc = fma(right, vec4<f32>(w2), acc);
-        } else {
-            // inputs 2 ox0 - 1 .. 2 ox0 + 7
-            let a = vx[r4 + 2u * sg];
-            let b = vx[r4 + 2u * sg + 1u];
-            let l = vxs(r4, 2 * i32(ox0) - 1, p.w);
-            let left = vec4<f32>(l, a.y, a.w, b.y);
-            let mid = vec4<f32>(a.x, a.z, b.x, b.z);
-            let right = vec4<f32>(a.y, a.w, b.y, b.w);
-            acc = fma(left, vec4<f32>(w0), acc);
-            acc = fma(mid, vec4<f32>(w1), acc);
-            acc = fma(right, vec4<f32>(w2), acc);
-        }
-    }
-    if ((p.flags & 1u) != 0u) { acc = acc + vec4<f32>(vb[c]); }
-    if ((p.flags & 2u) != 0u) { acc = clamp(acc, vec4<f32>(0.0), vec4<f32>(6.0)); }
-    vy[i] = acc;
-}
-
-// The stride-2 input gradient, 4 input pixels ix0..ix0+3 (ix0 % 4 == 0) of
-// row iy per invocation: with ox0 = ix0 / 2 and row weights w0..w2,
-//   dx[ix0]   = d[ox0] w1,            dx[ix0+1] = d[ox0+1] w0 + d[ox0] w2,
-//   dx[ix0+2] = d[ox0+1] w1,          dx[ix0+3] = d[ox0+2] w0 + d[ox0+1] w2,
-// summed over the rows ky with iy + 1 - ky = 2 oy (d = d_y row oy).
-// total = n * c * h * (w / 4); vx = d_y, vy = d_x.
-@compute @workgroup_size(WG)
-fn dw3s2_backward_input_v4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = flat_index(gid, nwg);
-    if (i >= p.total) { return; }
-    let segs = p.w / 4u;
-    let sg = i % segs;
-    let iy = (i / segs) % p.h;
-    let plane = i / (segs * p.h);
-    let c = plane % p.c;
-    let wb = c * 9u;
-    let ow4 = p.ow / 4u;
-    let ox0 = i32(sg * 2u);
-    var acc = vec4<f32>(0.0);
-    for (var ky = (iy + 1u) % 2u; ky < 3u; ky += 2u) {
-        let ty = i32(iy + 1u) - i32(ky);
-        if (ty < 0) { break; }
-        let oy = u32(ty) / 2u;
-        if (oy >= p.oh) { continue; }
-        let r4 = (plane * p.oh + oy) * ow4;
-        let d0 = vxs(r4, ox0, p.ow);
-        let d1 = vxs(r4, ox0 + 1, p.ow);
-        let d2 = vxs(r4, ox0 + 2, p.ow);
-        let w0 = vw[wb + ky * 3u];
-        let w1 = vw[wb + ky * 3u + 1u];
-        let w2 = vw[wb + ky * 3u + 2u];
-        acc = acc + vec4<f32>(d0 * w1, fma(d1, w0, d0 * w2), d1 * w1, fma(d2, w0, d1 * w2));
-    }
-    if ((p.flags & 1u) != 0u) { acc = acc + vec4<f32>(vb[c]); }  // (never set: keeps the 4 bindings of the family)
-    vy[i] = acc;
-}
-
-// ---------------------------------------------------------------------------
 // Channels-last twins: x / d_x [N, H, W, C], y / d_y [N, OH, OW, C], weights
 // [K, K, C], bias [C]; C % 4 == 0. One invocation per 4 channels of one
 // pixel (vec4 loads of x and w per tap). total = n * rows * cols * (c / 4).
-// Flags: 1 bias, 2 clamp to [0, 6] (forward).
+// Flags: FLAG_BIAS, FLAG_RELU6 (forward).
 @group(0) @binding(1) var<storage, read> cx: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> cw: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> cb: array<vec4<f32>>;
@@ -308,8 +203,8 @@ fn dwc_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
             acc = fma(cx[(row + u32(ix)) * c4 + cq], cw[(ky * p.k + kx) * c4 + cq], acc);
         }
     }
-    if ((p.flags & 1u) != 0u) { acc = acc + cb[cq]; }
-    if ((p.flags & 2u) != 0u) { acc = clamp(acc, vec4<f32>(0.0), vec4<f32>(6.0)); }
+    if ((p.flags & FLAG_BIAS) != 0u) { acc = acc + cb[cq]; }
+    if ((p.flags & FLAG_RELU6) != 0u) { acc = clamp(acc, vec4<f32>(0.0), vec4<f32>(6.0)); }
     cy[i] = acc;
 }
 
@@ -341,7 +236,7 @@ fn dwc_backward_input(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(nu
             acc = fma(cx[(row + ox) * c4 + cq], cw[(ky * p.k + kx) * c4 + cq], acc);
         }
     }
-    if ((p.flags & 1u) != 0u) { acc = acc + cb[cq]; }  // (never set: keeps the 4 bindings of the family)
+    if ((p.flags & FLAG_BIAS) != 0u) { acc = acc + cb[cq]; }  // (never set: keeps the 4 bindings of the family)
     cy[i] = acc;
 }
 
@@ -351,7 +246,12 @@ fn dwc_backward_input(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(nu
 // side (OW for the forward, W for the stride-2 input gradient) % 4 == 0 and,
 // for stride 2, an exact halving. total = n * rows * (cols / 4) * (c / 4).
 // Flags as dwc_forward, plus 4: flip the taps (the stride-1 input gradient
-// is this forward of d_y with the flipped filter).
+// is this forward of d_y with the flipped filter). With stride 2, the input
+// gradient of 4 input pixels ix0..ix0+3 (ix0 % 4 == 0), ox0 = ix0 / 2 and a
+// row's weights w0..w2 is
+//   dx[ix0]   = d[ox0] w1,            dx[ix0+1] = d[ox0+1] w0 + d[ox0] w2,
+//   dx[ix0+2] = d[ox0+1] w1,          dx[ix0+3] = d[ox0+2] w0 + d[ox0+1] w2,
+// summed over the rows ky with iy + 1 - ky = 2 oy (d = d_y row oy).
 fn cld(rowb: u32, ix: i32, w: u32, c4: u32, cq: u32) -> vec4<f32> {
     if (ix < 0 || ix >= i32(w)) { return vec4<f32>(0.0); }
     return cx[(rowb + u32(ix)) * c4 + cq];
@@ -373,7 +273,7 @@ fn dwc3_forward_x4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
     let ox0 = (seg % segs) * 4u;
     let oy = (seg / segs) % p.oh;
     let n = seg / (segs * p.oh);
-    let flip = (p.flags & 4u) != 0u;
+    let flip = (p.flags & FLAG_FLIP) != 0u;
     var a0 = vec4<f32>(0.0);
     var a1 = vec4<f32>(0.0);
     var a2 = vec4<f32>(0.0);
@@ -415,8 +315,8 @@ fn dwc3_forward_x4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
         }
     }
     var bias = vec4<f32>(0.0);
-    if ((p.flags & 1u) != 0u) { bias = cb[cq]; }
-    let relu6 = (p.flags & 2u) != 0u;
+    if ((p.flags & FLAG_BIAS) != 0u) { bias = cb[cq]; }
+    let relu6 = (p.flags & FLAG_RELU6) != 0u;
     let ob = ((n * p.oh + oy) * p.ow + ox0) * c4 + cq;
     var y0 = a0 + bias;
     var y1 = a1 + bias;
@@ -435,7 +335,7 @@ fn dwc3_forward_x4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
 }
 
 // The stride-2 input gradient, 4 input pixels ix0..ix0+3 (ix0 % 4 == 0) of
-// row iy for 4 channels (the formulas of dw3s2_backward_input_v4).
+// row iy for 4 channels (the formulas above).
 // cx = d_y, cy = d_x; total = n * h * (w / 4) * (c / 4).
 @compute @workgroup_size(WG)
 fn dwc3s2_backward_input_x4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -470,7 +370,7 @@ fn dwc3s2_backward_input_x4(@builtin(global_invocation_id) gid: vec3<u32>, @buil
         a2 = fma(d1, w1, a2);
         a3 = fma(d2, w0, fma(d1, w2, a3));
     }
-    if ((p.flags & 1u) != 0u) { a0 = a0 + cb[cq]; }  // (never set: keeps the 4 bindings of the family)
+    if ((p.flags & FLAG_BIAS) != 0u) { a0 = a0 + cb[cq]; }  // (never set: keeps the 4 bindings of the family)
     let ob = ((n * p.h + iy) * p.w + ix0) * c4 + cq;
     cy[ob] = a0;
     cy[ob + c4] = a1;

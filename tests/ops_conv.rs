@@ -536,7 +536,7 @@ fn im2col_and_col2im_match_cpu() {
         let what = format!("{xs:?} k{k} s{stride} p{pad}");
         let tx = gpu.tensor_from("x", &xs, &to32(&x)).unwrap();
         let tc = garbage(gpu, "cols", &[rows, width]);
-        gpu.run_kernel(&conv::im2col(gpu, &tx, &tc, k, cfg).unwrap()).unwrap();
+        gpu.run(&conv::im2col(gpu, &tx, &tc, k, cfg).unwrap()).unwrap();
         assert_close(&format!("{what} im2col"), &gpu.read(&tc).unwrap(), &want, 0.0, 0.0);
 
         // col2im: the scatter-add of the columns back to the image.
@@ -563,7 +563,7 @@ fn im2col_and_col2im_match_cpu() {
         }
         let tcols = gpu.tensor_from("d_cols", &[rows, width], &to32(&cols)).unwrap();
         let tdx = garbage(gpu, "d_x", &xs);
-        gpu.run_kernel(&conv::col2im(gpu, &tcols, &tdx, k, cfg).unwrap()).unwrap();
+        gpu.run(&conv::col2im(gpu, &tcols, &tdx, k, cfg).unwrap()).unwrap();
         let got = gpu.read(&tdx).unwrap();
         assert_close(&format!("{what} col2im"), &got, &dx, 1e-5, 1e-5);
         let lhs = dot(&want, &cols);

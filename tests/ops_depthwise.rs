@@ -1,6 +1,7 @@
 //! Depthwise convolution: GPU vs the f64 CPU reference (stride 1 and 2,
-//! odd sizes, with and without bias, several workgroups), the CPU backward
-//! vs finite differences, and shape errors.
+//! odd sizes, with and without bias, several workgroups; the NCHW layer and
+//! the channels-last kernels, general and fast), the CPU backward vs finite
+//! differences, and shape errors.
 
 mod common;
 use common::*;
@@ -64,59 +65,6 @@ fn depthwise_matches_cpu() {
         gpu.run_kernel(&depthwise::depthwise_backward_input(gpu, &tdy, &tw, &tdx, cfg).unwrap()).unwrap();
         let want = cpu::backward_input(&dy, &wt, k, xs, cfg);
         assert_close(&format!("{what} d_x"), &gpu.read(&tdx).unwrap(), &want, 1e-5, 1e-5);
-    }
-}
-
-/// The fast 3x3 twins (stride 1 and 2, rows of whole vec4s) and the general
-/// kernels on the same shapes, both against the CPU reference, with the
-/// fused ReLU6; the labels show which kernel ran.
-#[test]
-fn depthwise_fast_and_general_paths_match_cpu() {
-    let Some(gpu) = gpu() else { return };
-    let shapes = [
-        ([2, 5, 8, 12], Conv2dCfg { stride: 1, pad: 1 }),
-        ([2, 5, 8, 16], Conv2dCfg { stride: 2, pad: 1 }),
-        ([1, 3, 4, 4], Conv2dCfg { stride: 1, pad: 1 }),
-        ([1, 3, 16, 8], Conv2dCfg { stride: 2, pad: 1 }),
-        ([3, 17, 12, 24], Conv2dCfg { stride: 2, pad: 1 }),
-    ];
-    for (i, (xs, cfg)) in shapes.into_iter().enumerate() {
-        let [n, c, h, w] = xs;
-        let (oh, ow) = (depthwise::conv2d_out_size(h, 3, cfg), depthwise::conv2d_out_size(w, 3, cfg));
-        let seed = 900 + 10 * i as u64;
-        // x * 4 spans the ReLU6 clamps.
-        let x: Vec<f64> = rand_vec(seed, n * c * h * w).iter().map(|v| v * 4.0).collect();
-        let wt = rand_vec(seed + 1, c * 9);
-        let b = rand_vec(seed + 2, c);
-        let dy = rand_vec(seed + 3, n * c * oh * ow);
-        let (tx, tw, tb) = (up(gpu, "x", &xs, &x), up(gpu, "w", &[c, 1, 3, 3], &wt), up(gpu, "b", &[c], &b));
-        let tdy = up(gpu, "dy", &[n, c, oh, ow], &dy);
-        for path in [DwPath::Auto, DwPath::General] {
-            let what = format!("{xs:?} {cfg:?} {path:?}");
-            for relu6 in [false, true] {
-                let ty = gpu.tensor("y", &[n, c, oh, ow]).unwrap();
-                let k = depthwise::depthwise_forward_with(gpu, &tx, &tw, Some(&tb), &ty, cfg, relu6, path).unwrap();
-                let fast = k.label.starts_with("dw3_forward_v4");
-                assert_eq!(fast, path == DwPath::Auto, "{what}: {}", k.label);
-                gpu.run_kernel(&k).unwrap();
-                let mut want = cpu::forward(&x, xs, &wt, 3, &b, cfg);
-                if relu6 {
-                    want = geoaware::ops::elementwise::cpu::relu6_forward(&want);
-                }
-                assert_close(&format!("{what} relu6 {relu6} y"), &gpu.read(&ty).unwrap(), &want, 1e-5, 1e-5);
-            }
-            let tdx = up(gpu, "dx", &xs, &vec![7.0; n * c * h * w]);
-            let k = depthwise::depthwise_backward_input_with(gpu, &tdy, &tw, &tdx, cfg, path).unwrap();
-            let want_kernel = match (path, cfg.stride) {
-                (DwPath::General, _) => "dw_backward_input",
-                (_, 1) => "dw3_forward_v4",
-                _ => "dw3s2_backward_input_v4",
-            };
-            assert!(k.label.starts_with(want_kernel), "{what}: {}", k.label);
-            gpu.run_kernel(&k).unwrap();
-            let want = cpu::backward_input(&dy, &wt, 3, xs, cfg);
-            assert_close(&format!("{what} d_x"), &gpu.read(&tdx).unwrap(), &want, 1e-5, 1e-5);
-        }
     }
 }
 

@@ -64,15 +64,6 @@ const BLOCKS: [(usize, usize, usize); 17] = [
     (6, 320, 1),
 ];
 
-/// Output channels of `features.i`.
-pub fn block_channels(i: usize) -> usize {
-    match i {
-        0 => 32,
-        1..=17 => BLOCKS[i - 1].1,
-        _ => 1280,
-    }
-}
-
 /// How a folded convolution runs (activations are channels-last).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum ConvKind {
@@ -158,7 +149,7 @@ impl FoldedConv {
         match self.kind {
             ConvKind::Stem => {
                 let cols = ctx.act(&format!("{}.cols", self.name), &[rows, self.w.shape[1]])?;
-                ctx.fwd.push(conv::im2col(ctx.gpu, x, &cols, self.k, self.cfg)?);
+                ctx.fwd.add(conv::im2col(ctx.gpu, x, &cols, self.k, self.cfg)?);
                 let y2 = y.reshape(&[rows, self.cout])?;
                 ctx.fwd.add(matmul::linear_forward(ctx.gpu, &cols, &self.w, Some(&self.b), &y2)?);
             }
@@ -199,7 +190,7 @@ impl FoldedConv {
             ConvKind::Stem => {
                 let d_cols = ctx.act(&format!("{}.d_cols", self.name), &[rows, self.w.shape[1]])?;
                 ctx.bwd.add(matmul::linear_backward_input(ctx.gpu, &d_y2, &self.w, &d_cols)?);
-                ctx.bwd.push(conv::col2im(ctx.gpu, &d_cols, &d_x, self.k, self.cfg)?);
+                ctx.bwd.add(conv::col2im(ctx.gpu, &d_cols, &d_x, self.k, self.cfg)?);
             }
             ConvKind::Pointwise => {
                 let d_x2 = d_x.reshape(&[rows, x_shape[3]])?;
@@ -289,28 +280,48 @@ pub struct MobileNetV2 {
 /// The planned tapped feature maps of one forward, plus its tapes.
 #[derive(Clone, Debug)]
 pub struct MbFeatures {
-    /// `features.{taps[i]}` outputs, channels-last `[B, H_i, W_i, block_channels(taps[i])]`.
+    /// `features.{taps[i]}` outputs, channels-last `[B, H_i, W_i, C_i]` (widths in the module docs).
     pub taps: Vec<Tensor>,
     x_shape: Vec<usize>,
     tapes: Vec<BlockTape>,
 }
 
-/// The convolutions of the network up to block `last`, without weights:
-/// (conv name, bn name, depthwise, cin, cout, k, cfg) per stage, `None` for a ReLU6.
-type Layout = Vec<(String, Vec<Option<(String, String, bool, usize, usize, usize, Conv2dCfg)>>, bool)>;
+/// One convolution of the layout, without weights: its file names and geometry.
+struct ConvSpec {
+    /// The conv's file name without `.weight` (e.g. `features.2.conv.3`).
+    name: String,
+    /// Its batch norm's file name (e.g. `features.2.conv.4`).
+    bn: String,
+    depthwise: bool,
+    cin: usize,
+    cout: usize,
+    k: usize,
+    cfg: Conv2dCfg,
+}
 
-fn layout(last: usize) -> Layout {
-    let mut v: Layout = Vec::new();
+impl ConvSpec {
+    fn new(name: String, bn: String, depthwise: bool, cin: usize, cout: usize, k: usize, cfg: Conv2dCfg) -> Self {
+        Self { name, bn, depthwise, cin, cout, k, cfg }
+    }
+    /// PyTorch's weight shape: `[O, C, K, K]`, or `[C, 1, K, K]` depthwise.
+    fn weight_shape(&self) -> Vec<usize> {
+        let c = if self.depthwise { 1 } else { self.cin };
+        vec![self.cout, c, self.k, self.k]
+    }
+}
+
+/// A block of the layout: its name, its stages (`None` for a ReLU6), and
+/// whether the input is added to the output.
+type LayoutBlock = (String, Vec<Option<ConvSpec>>, bool);
+
+/// The blocks of the network up to block `last`.
+fn layout(last: usize) -> Vec<LayoutBlock> {
+    let mut v: Vec<LayoutBlock> = Vec::new();
     let s1 = Conv2dCfg { stride: 1, pad: 0 };
     let f = |i: usize, a: usize| format!("features.{i}.conv.{a}");
-    v.push((
-        "features.0".into(),
-        vec![
-            Some(("features.0.0".into(), "features.0.1".into(), false, 3, 32, 3, Conv2dCfg { stride: 2, pad: 1 })),
-            None,
-        ],
-        false,
-    ));
+    let stem =
+        ConvSpec::new("features.0.0".into(), "features.0.1".into(), false, 3, 32, 3, Conv2dCfg { stride: 2, pad: 1 });
+    v.push(("features.0".into(), vec![Some(stem), None], false));
     let mut cin = 32;
     for i in 1..=last.min(17) {
         let (t, cout, s) = BLOCKS[i - 1];
@@ -318,28 +329,25 @@ fn layout(last: usize) -> Layout {
         let hid = cin * t;
         let stages = if t == 1 {
             vec![
-                Some((f(i, 0), f(i, 1), true, cin, cin, 3, dw)),
+                Some(ConvSpec::new(f(i, 0), f(i, 1), true, cin, cin, 3, dw)),
                 None,
-                Some((f(i, 3), f(i, 4), false, cin, cout, 1, s1)),
+                Some(ConvSpec::new(f(i, 3), f(i, 4), false, cin, cout, 1, s1)),
             ]
         } else {
             vec![
-                Some((f(i, 0), f(i, 1), false, cin, hid, 1, s1)),
+                Some(ConvSpec::new(f(i, 0), f(i, 1), false, cin, hid, 1, s1)),
                 None,
-                Some((f(i, 3), f(i, 4), true, hid, hid, 3, dw)),
+                Some(ConvSpec::new(f(i, 3), f(i, 4), true, hid, hid, 3, dw)),
                 None,
-                Some((f(i, 6), f(i, 7), false, hid, cout, 1, s1)),
+                Some(ConvSpec::new(f(i, 6), f(i, 7), false, hid, cout, 1, s1)),
             ]
         };
         v.push((format!("features.{i}"), stages, s == 1 && cin == cout));
         cin = cout;
     }
     if last >= 18 {
-        v.push((
-            "features.18".into(),
-            vec![Some(("features.18.0".into(), "features.18.1".into(), false, 320, 1280, 1, s1)), None],
-            false,
-        ));
+        let head = ConvSpec::new("features.18.0".into(), "features.18.1".into(), false, 320, 1280, 1, s1);
+        v.push(("features.18".into(), vec![Some(head), None], false));
     }
     v
 }
@@ -406,43 +414,31 @@ impl MobileNetV2 {
                 },
             }
         };
-        let mut blocks = Vec::new();
-        for (bname, stages, residual) in layout(*taps.last().unwrap()) {
-            let mut out = Vec::new();
-            for s in stages {
-                let Some((name, bn, dw, cin, cout, k, cfg)) = s else {
-                    out.push(Stage::Relu6);
-                    continue;
-                };
-                let wshape = if dw { vec![cout, 1, k, k] } else { vec![cout, cin, k, k] };
-                let w = get(&format!("{name}.weight"), &wshape)?;
-                let g = get(&format!("{bn}.weight"), &[cout])?;
-                let beta = get(&format!("{bn}.bias"), &[cout])?;
-                let m = get(&format!("{bn}.running_mean"), &[cout])?;
-                let v = get(&format!("{bn}.running_var"), &[cout])?;
-                if let Some(o) = v.iter().position(|&x| (x as f64) + BN_EPS <= 0.0) {
-                    return Err(CheckpointError::Tensor {
-                        path: pstr.clone(),
-                        tensor: format!("{bn}.running_var"),
-                        message: format!("element {o} is {}: a variance must be >= 0", v[o]),
-                    });
-                }
-                let per = w.len() / cout;
-                let mut wf = vec![0f32; w.len()];
-                let mut bf = vec![0f32; cout];
-                for o in 0..cout {
-                    let sc = g[o] as f64 / (v[o] as f64 + BN_EPS).sqrt();
-                    for j in 0..per {
-                        wf[o * per + j] = (w[o * per + j] as f64 * sc) as f32;
-                    }
-                    bf[o] = (beta[o] as f64 - m[o] as f64 * sc) as f32;
-                }
-                let kind = kind_of(dw, cin);
-                out.push(Stage::Conv(FoldedConv::new(gpu, name, kind, cin, cout, k, cfg, &wf, &bf)?));
+        Self::build(gpu, taps, |c| {
+            let w = get(&format!("{}.weight", c.name), &c.weight_shape())?;
+            let g = get(&format!("{}.weight", c.bn), &[c.cout])?;
+            let beta = get(&format!("{}.bias", c.bn), &[c.cout])?;
+            let m = get(&format!("{}.running_mean", c.bn), &[c.cout])?;
+            let v = get(&format!("{}.running_var", c.bn), &[c.cout])?;
+            if let Some(o) = v.iter().position(|&x| (x as f64) + BN_EPS <= 0.0) {
+                return Err(CheckpointError::Tensor {
+                    path: pstr.clone(),
+                    tensor: format!("{}.running_var", c.bn),
+                    message: format!("element {o} is {}: a variance must be >= 0", v[o]),
+                });
             }
-            blocks.push(Block { name: bname, stages: fuse(out), residual });
-        }
-        Ok(Self { taps, blocks })
+            let per = w.len() / c.cout;
+            let mut wf = vec![0f32; w.len()];
+            let mut bf = vec![0f32; c.cout];
+            for o in 0..c.cout {
+                let sc = g[o] as f64 / (v[o] as f64 + BN_EPS).sqrt();
+                for j in 0..per {
+                    wf[o * per + j] = (w[o * per + j] as f64 * sc) as f32;
+                }
+                bf[o] = (beta[o] as f64 - m[o] as f64 * sc) as f32;
+            }
+            Ok((wf, bf))
+        })
     }
 
     /// A randomly initialised trunk (fan-in uniform weights, zero biases):
@@ -450,23 +446,34 @@ impl MobileNetV2 {
     pub fn random(gpu: &Gpu, taps: &[usize], seed: u64) -> Result<Self> {
         let taps = check_taps(taps).map_err(|m| GpuError::Shape { op: "mobilenet_v2".into(), message: m })?;
         let mut rng = Rng::new(seed);
+        Self::build(gpu, taps, |c| {
+            let shape = c.weight_shape();
+            let bound = (3.0 / (shape[1] * c.k * c.k) as f64).sqrt();
+            let wf = (0..shape.iter().product()).map(|_| rng.range(-bound, bound) as f32).collect();
+            Ok((wf, vec![0.0; c.cout]))
+        })
+    }
+
+    /// The network up to the deepest of `taps` (sorted, checked), with the
+    /// folded PyTorch-layout `(weight, bias)` of each convolution from `weights`.
+    fn build<E: From<GpuError>>(
+        gpu: &Gpu,
+        taps: Vec<usize>,
+        mut weights: impl FnMut(&ConvSpec) -> std::result::Result<(Vec<f32>, Vec<f32>), E>,
+    ) -> std::result::Result<Self, E> {
         let mut blocks = Vec::new();
-        for (bname, stages, residual) in layout(*taps.last().unwrap()) {
+        for (name, stages, residual) in layout(*taps.last().unwrap()) {
             let mut out = Vec::new();
             for s in stages {
-                let Some((name, _bn, dw, cin, cout, k, cfg)) = s else {
+                let Some(c) = s else {
                     out.push(Stage::Relu6);
                     continue;
                 };
-                let wshape = if dw { vec![cout, 1, k, k] } else { vec![cout, cin, k, k] };
-                let fan_in = wshape[1] * k * k;
-                let bound = (1.0 / fan_in as f64).sqrt() * 3f64.sqrt();
-                let wf: Vec<f32> = (0..wshape.iter().product()).map(|_| rng.range(-bound, bound) as f32).collect();
-                let kind = kind_of(dw, cin);
-                let bf = vec![0.0; cout];
-                out.push(Stage::Conv(FoldedConv::new(gpu, name, kind, cin, cout, k, cfg, &wf, &bf)?));
+                let (wf, bf) = weights(&c)?;
+                let kind = kind_of(c.depthwise, c.cin);
+                out.push(Stage::Conv(FoldedConv::new(gpu, c.name, kind, c.cin, c.cout, c.k, c.cfg, &wf, &bf)?));
             }
-            blocks.push(Block { name: bname, stages: fuse(out), residual });
+            blocks.push(Block { name, stages: fuse(out), residual });
         }
         Ok(Self { taps, blocks })
     }

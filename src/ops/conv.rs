@@ -27,7 +27,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::ensure_shape;
-use crate::gpu::{Gpu, Grid, Kernel, KernelSpec, Plan, Result, Tensor};
+use crate::gpu::{Gpu, Grid, KernelSpec, Plan, Result, Tensor};
 use crate::param_struct;
 use crate::shaders::{Shader, CONV, CONV_SG};
 
@@ -834,24 +834,25 @@ pub fn im2col_width(c: usize, k: usize) -> usize {
 /// (0 outside, and in the padding columns). A convolution is then
 /// `cols · W^T` with W the `[O, C K K]` weights zero-padded to the width,
 /// giving the output channels-last. x: [N, C, H, W], cols: [N OH OW, im2col_width(C, K)].
-pub fn im2col(gpu: &Gpu, x: &Tensor, cols: &Tensor, k: usize, cfg: Conv2dCfg) -> Result<Kernel> {
-    let op = "im2col";
-    let (pr, total) = col_params(op, x, cols, k, cfg)?;
-    conv_kernel(gpu, format!("{op}({})", cols.name), "im2col", pr, vec![x, cols], total)
+pub fn im2col(gpu: &Gpu, x: &Tensor, cols: &Tensor, k: usize, cfg: Conv2dCfg) -> Result<Plan> {
+    let pr = col_params("im2col", x, cols, k, cfg)?;
+    let mut plan = Plan::new();
+    launch(gpu, &mut plan, format!("im2col({})", cols.name), "im2col", pr, vec![x, cols], cols.numel())?;
+    Ok(plan)
 }
 
 /// The adjoint of [`im2col`] (gather form, overwrites `d_x`): every input
 /// element sums the column entries it was copied to. d_cols:
 /// [N OH OW, im2col_width(C, K)], d_x: [N, C, H, W].
-pub fn col2im(gpu: &Gpu, d_cols: &Tensor, d_x: &Tensor, k: usize, cfg: Conv2dCfg) -> Result<Kernel> {
-    let op = "col2im";
-    let (mut pr, _) = col_params(op, d_x, d_cols, k, cfg)?;
-    let total = d_x.numel();
-    pr.total = check_u32(op, "d_x", total)?;
-    conv_kernel(gpu, format!("{op}({})", d_x.name), "col2im", pr, vec![d_cols, d_x], total)
+pub fn col2im(gpu: &Gpu, d_cols: &Tensor, d_x: &Tensor, k: usize, cfg: Conv2dCfg) -> Result<Plan> {
+    let pr = col_params("col2im", d_x, d_cols, k, cfg)?;
+    let mut plan = Plan::new();
+    launch(gpu, &mut plan, format!("col2im({})", d_x.name), "col2im", pr, vec![d_cols, d_x], d_x.numel())?;
+    Ok(plan)
 }
 
-fn col_params(op: &str, x: &Tensor, cols: &Tensor, k: usize, cfg: Conv2dCfg) -> Result<(ConvParams, usize)> {
+/// The geometry of an unfolding of `x` into `cols` (checked), the width in `opad`.
+fn col_params(op: &str, x: &Tensor, cols: &Tensor, k: usize, cfg: Conv2dCfg) -> Result<ConvParams> {
     ensure_shape!(cfg.stride >= 1 && k >= 1, op, "stride and kernel size must be >= 1");
     let [n, c, h, w] = dims4(op, x)?;
     let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(w, k, cfg));
@@ -866,31 +867,9 @@ fn col_params(op: &str, x: &Tensor, cols: &Tensor, k: usize, cfg: Conv2dCfg) -> 
         x.name,
         x.shape
     );
-    let total = cols.numel();
-    let g = Geom { n, c, h, w, o: 0, oh, ow, k, s: cfg.stride, p: cfg.pad };
-    let mut pr = g.params();
+    let mut pr = Geom { n, c, h, w, o: 0, oh, ow, k, s: cfg.stride, p: cfg.pad }.params();
     pr.opad = width as u32;
-    pr.total = check_u32(op, "the columns", total)?;
-    Ok((pr, total))
-}
-
-fn conv_kernel(
-    gpu: &Gpu,
-    label: String,
-    entry: &str,
-    pr: ConvParams,
-    ts: Vec<&Tensor>,
-    total: usize,
-) -> Result<Kernel> {
-    gpu.kernel(KernelSpec {
-        label,
-        shader: &CONV,
-        entry,
-        constants: vec![("WG", WG as f64)],
-        params: pr,
-        tensors: ts,
-        grid: Grid::Threads { n: total as u64, wg: WG },
-    })
+    Ok(pr)
 }
 
 /// CPU references (f64), written directly from the definitions (scatter

@@ -4,16 +4,17 @@
 //!
 //! Shapes: x / d_x `[N, C, H, W]`, w / d_w `[C, 1, K, K]` (K odd or even,
 //! at most 7), b / d_b `[C]` (optional), y / d_y `[N, C, OH, OW]` with
-//! `OH = conv2d_out_size(H, K, cfg)`.
+//! `OH = conv2d_out_size(H, K, cfg)`; the channels-last twins (the frozen
+//! MobileNetV2's) take x `[N, H, W, C]`, w `[K, K, C]`, y `[N, OH, OW, C]`.
 //!
-//! Kernels: the general forward and input gradient are one invocation per
-//! element (the input gradient a gather, no atomics); for 3x3 pad 1 at
-//! stride 1 and 2 on rows of whole vec4s, fast twins handle 4 pixels of a
-//! row per invocation with vec4 loads and stores (the forward can clamp to
-//! [0, 6]: ReLU6 fused). The weight gradient is one workgroup per channel
-//! with a fixed-order reduction. All three are
-//! deterministic and overwrite their outputs. They are memory-bound: every
-//! element of x and y is touched K*K times from cache, once from memory.
+//! Kernels: the NCHW layer (forward, input gradient, weight gradient) is
+//! general: one invocation per element (the input gradient a gather, no
+//! atomics), and for the weights one workgroup per channel with a
+//! fixed-order reduction. The channels-last forward and input gradient
+//! compute 4 channels (a vec4) per invocation, and for 3x3 pad 1 at stride
+//! 1 and 2 fast twins compute 4 channels x 4 pixels. The forwards can clamp
+//! to [0, 6] (ReLU6 fused). Every kernel is deterministic and overwrites its
+//! outputs.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -52,6 +53,43 @@ pub fn param_structs() -> Vec<super::ParamStruct> {
     vec![param_struct!(DEPTHWISE, DwParams)]
 }
 
+/// Mirrors `FLAG_*` in `depthwise.wgsl`.
+const FLAG_BIAS: u32 = 1;
+const FLAG_RELU6: u32 = 2;
+const FLAG_FLIP: u32 = 4;
+
+/// The launch parameters of one geometry, after the checks both layouts
+/// share: kernel side within `1..=MAX_K`, the output size, u32 indices.
+/// `xs` / `ys` are the x-side and y-side tensors (for the messages).
+#[allow(clippy::too_many_arguments)]
+fn params(
+    op: &str,
+    xs: &Tensor,
+    ys: &Tensor,
+    want_y: &[usize],
+    (n, c, h, w): (usize, usize, usize, usize),
+    k: usize,
+    cfg: Conv2dCfg,
+) -> Result<DwParams> {
+    ensure_shape!((1..=MAX_K).contains(&k), op, "kernel size {k} must be 1..={MAX_K}");
+    ensure_shape!(ys.shape == want_y, op, "'{}' is {:?}, expected {:?}", ys.name, ys.shape, want_y);
+    ensure_shape!(ys.numel() > 0, op, "'{}' would be {:?}: empty output", ys.name, ys.shape);
+    ensure_shape!(xs.numel().max(ys.numel()) <= u32::MAX as usize, op, "'{}' is too large for u32 indices", xs.name);
+    let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(w, k, cfg));
+    Ok(DwParams {
+        n: n as u32,
+        c: c as u32,
+        h: h as u32,
+        w: w as u32,
+        oh: oh as u32,
+        ow: ow as u32,
+        k: k as u32,
+        stride: cfg.stride as u32,
+        pad: cfg.pad as u32,
+        ..Default::default()
+    })
+}
+
 /// Checks x-side `[N, C, H, W]`, w `[C, 1, K, K]`, y-side `[N, C, OH, OW]`.
 fn geometry(op: &str, x: &Tensor, w: &Tensor, y: &Tensor, cfg: Conv2dCfg) -> Result<DwParams> {
     ensure_shape!(cfg.stride >= 1, op, "stride must be >= 1");
@@ -67,156 +105,8 @@ fn geometry(op: &str, x: &Tensor, w: &Tensor, y: &Tensor, cfg: Conv2dCfg) -> Res
         x.shape
     );
     let k = w.shape[2];
-    ensure_shape!((1..=MAX_K).contains(&k), op, "kernel size {k} must be 1..={MAX_K}");
-    let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
-    ensure_shape!(y.shape == [n, c, oh, ow], op, "'{}' is {:?}, expected {:?}", y.name, y.shape, [n, c, oh, ow]);
-    ensure_shape!(n * c * oh * ow > 0, op, "'{}' would be {:?}: empty output", y.name, y.shape);
-    ensure_shape!(x.numel().max(y.numel()) <= u32::MAX as usize, op, "'{}' is too large for u32 indices", x.name);
-    Ok(DwParams {
-        n: n as u32,
-        c: c as u32,
-        h: h as u32,
-        w: wd as u32,
-        oh: oh as u32,
-        ow: ow as u32,
-        k: k as u32,
-        stride: cfg.stride as u32,
-        pad: cfg.pad as u32,
-        flags: 0,
-        total: 0,
-        _pad0: 0,
-    })
-}
-
-fn check_bias(op: &str, b: Option<&Tensor>, c: u32) -> Result<()> {
-    if let Some(b) = b {
-        ensure_shape!(b.shape == [c as usize], op, "'{}' {:?} must be [{c}]", b.name, b.shape);
-    }
-    Ok(())
-}
-
-fn launch(gpu: &Gpu, entry: &str, p: DwParams, ts: Vec<&Tensor>, grid: Grid) -> Result<Kernel> {
-    gpu.kernel(KernelSpec {
-        label: format!("{entry}({})", ts.last().map(|t| t.name.as_str()).unwrap_or("")),
-        shader: &DEPTHWISE,
-        entry,
-        constants: vec![("WG", WG as f64)],
-        params: p,
-        tensors: ts,
-        grid,
-    })
-}
-
-fn no_bias(gpu: &Gpu) -> Result<Tensor> {
-    gpu.tensor("depthwise.no_bias", &[4])
-}
-
-/// Which kernels a depthwise launch uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum DwPath {
-    /// The fast 3x3 kernels where they apply (k 3, pad 1, stride 1 or 2,
-    /// rows of whole vec4s, stride 2 halving exactly), else the general ones.
-    #[default]
-    Auto,
-    /// Always the general kernels (the plain twins, for tests).
-    General,
-}
-
-/// Whether the fast 3x3 kernels apply: k 3, pad 1, stride 1 (then the
-/// output has the input's size) or 2 with `W == 2 OW` and `H == 2 OH`, and
-/// `W % 4 == 0`, `OW % 4 == 0`.
-fn fast3(p: &DwParams) -> bool {
-    p.k == 3
-        && p.pad == 1
-        && p.w % 4 == 0
-        && p.ow % 4 == 0
-        && (p.stride == 1 || (p.stride == 2 && p.w == 2 * p.ow && p.h == 2 * p.oh))
-}
-
-/// `y = depthwise_conv2d(x, w) + b`, clamped to [0, 6] when `relu6` (the
-/// activation fused). x: [N, C, H, W], w: [C, 1, K, K], b: [C] (optional),
-/// y: [N, C, OH, OW].
-pub fn depthwise_forward(
-    gpu: &Gpu,
-    x: &Tensor,
-    w: &Tensor,
-    b: Option<&Tensor>,
-    y: &Tensor,
-    cfg: Conv2dCfg,
-    relu6: bool,
-) -> Result<Kernel> {
-    depthwise_forward_with(gpu, x, w, b, y, cfg, relu6, DwPath::Auto)
-}
-
-/// [`depthwise_forward`] on a chosen path.
-#[allow(clippy::too_many_arguments)]
-pub fn depthwise_forward_with(
-    gpu: &Gpu,
-    x: &Tensor,
-    w: &Tensor,
-    b: Option<&Tensor>,
-    y: &Tensor,
-    cfg: Conv2dCfg,
-    relu6: bool,
-    path: DwPath,
-) -> Result<Kernel> {
-    let op = "depthwise_forward";
-    let mut p = geometry(op, x, w, y, cfg)?;
-    check_bias(op, b, p.c)?;
-    if relu6 {
-        p.flags |= 2;
-    }
-    let dummy;
-    let bt = match b {
-        Some(b) => {
-            p.flags |= 1;
-            b
-        }
-        None => {
-            dummy = no_bias(gpu)?;
-            &dummy
-        }
-    };
-    let entry = if path == DwPath::Auto && fast3(&p) {
-        p.total = y.numel() as u32 / 4;
-        "dw3_forward_v4"
-    } else {
-        p.total = y.numel() as u32;
-        "dw_forward"
-    };
-    launch(gpu, entry, p, vec![x, w, bt, y], Grid::Threads { n: p.total as u64, wg: WG })
-}
-
-/// The input gradient (overwrites `d_x`). d_y: [N, C, OH, OW], w: [C, 1, K, K],
-/// d_x: [N, C, H, W].
-pub fn depthwise_backward_input(gpu: &Gpu, d_y: &Tensor, w: &Tensor, d_x: &Tensor, cfg: Conv2dCfg) -> Result<Kernel> {
-    depthwise_backward_input_with(gpu, d_y, w, d_x, cfg, DwPath::Auto)
-}
-
-/// [`depthwise_backward_input`] on a chosen path.
-pub fn depthwise_backward_input_with(
-    gpu: &Gpu,
-    d_y: &Tensor,
-    w: &Tensor,
-    d_x: &Tensor,
-    cfg: Conv2dCfg,
-    path: DwPath,
-) -> Result<Kernel> {
-    let mut p = geometry("depthwise_backward_input", d_x, w, d_y, cfg)?;
-    if path == DwPath::Auto && fast3(&p) {
-        p.total = d_x.numel() as u32 / 4;
-        let dummy = no_bias(gpu)?;
-        if p.stride == 1 {
-            // The forward of d_y with the flipped filter (same sizes both sides).
-            p.flags = 4;
-            let g = Grid::Threads { n: p.total as u64, wg: WG };
-            return launch(gpu, "dw3_forward_v4", p, vec![d_y, w, &dummy, d_x], g);
-        }
-        let g = Grid::Threads { n: p.total as u64, wg: WG };
-        return launch(gpu, "dw3s2_backward_input_v4", p, vec![d_y, w, &dummy, d_x], g);
-    }
-    p.total = d_x.numel() as u32;
-    launch(gpu, "dw_backward_input", p, vec![d_y, w, d_x], Grid::Threads { n: p.total as u64, wg: WG })
+    let want = [n, c, conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg)];
+    params(op, x, y, &want, (n, c, h, wd), k, cfg)
 }
 
 /// Checks the channels-last geometry: x-side `[N, H, W, C]`, w `[K, K, C]`,
@@ -236,23 +126,90 @@ fn geometry_nhwc(op: &str, x: &Tensor, w: &Tensor, y: &Tensor, cfg: Conv2dCfg) -
         x.shape
     );
     let k = w.shape[0];
-    ensure_shape!((1..=MAX_K).contains(&k), op, "kernel size {k} must be 1..={MAX_K}");
-    let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
-    ensure_shape!(y.shape == [n, oh, ow, c], op, "'{}' is {:?}, expected {:?}", y.name, y.shape, [n, oh, ow, c]);
-    ensure_shape!(n * oh * ow > 0, op, "'{}' would be {:?}: empty output", y.name, y.shape);
-    ensure_shape!(x.numel().max(y.numel()) <= u32::MAX as usize, op, "'{}' is too large for u32 indices", x.name);
-    Ok(DwParams {
-        n: n as u32,
-        c: c as u32,
-        h: h as u32,
-        w: wd as u32,
-        oh: oh as u32,
-        ow: ow as u32,
-        k: k as u32,
-        stride: cfg.stride as u32,
-        pad: cfg.pad as u32,
-        ..Default::default()
+    let want = [n, conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg), c];
+    params(op, x, y, &want, (n, c, h, wd), k, cfg)
+}
+
+/// `b` (checked `[C]`; sets `FLAG_BIAS` in `p`), or a placeholder to bind.
+fn bias_or_placeholder(gpu: &Gpu, op: &str, b: Option<&Tensor>, p: &mut DwParams) -> Result<Tensor> {
+    match b {
+        Some(b) => {
+            ensure_shape!(b.shape == [p.c as usize], op, "'{}' {:?} must be [{}]", b.name, b.shape, p.c);
+            p.flags |= FLAG_BIAS;
+            Ok(b.clone())
+        }
+        None => gpu.tensor("depthwise.no_bias", &[4]),
+    }
+}
+
+fn launch(gpu: &Gpu, entry: &str, p: DwParams, ts: Vec<&Tensor>, grid: Grid) -> Result<Kernel> {
+    gpu.kernel(KernelSpec {
+        label: format!("{entry}({})", ts.last().map(|t| t.name.as_str()).unwrap_or("")),
+        shader: &DEPTHWISE,
+        entry,
+        constants: vec![("WG", WG as f64)],
+        params: p,
+        tensors: ts,
+        grid,
     })
+}
+
+/// One invocation per `per` elements of `t`.
+fn threads(t: &Tensor, per: usize) -> Grid {
+    Grid::Threads { n: (t.numel() / per) as u64, wg: WG }
+}
+
+/// `y = depthwise_conv2d(x, w) + b`, clamped to [0, 6] when `relu6` (the
+/// activation fused). x: [N, C, H, W], w: [C, 1, K, K], b: [C] (optional),
+/// y: [N, C, OH, OW].
+pub fn depthwise_forward(
+    gpu: &Gpu,
+    x: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    y: &Tensor,
+    cfg: Conv2dCfg,
+    relu6: bool,
+) -> Result<Kernel> {
+    let op = "depthwise_forward";
+    let mut p = geometry(op, x, w, y, cfg)?;
+    let bt = bias_or_placeholder(gpu, op, b, &mut p)?;
+    if relu6 {
+        p.flags |= FLAG_RELU6;
+    }
+    p.total = y.numel() as u32;
+    launch(gpu, "dw_forward", p, vec![x, w, &bt, y], threads(y, 1))
+}
+
+/// The input gradient (overwrites `d_x`). d_y: [N, C, OH, OW], w: [C, 1, K, K],
+/// d_x: [N, C, H, W].
+pub fn depthwise_backward_input(gpu: &Gpu, d_y: &Tensor, w: &Tensor, d_x: &Tensor, cfg: Conv2dCfg) -> Result<Kernel> {
+    let mut p = geometry("depthwise_backward_input", d_x, w, d_y, cfg)?;
+    p.total = d_x.numel() as u32;
+    launch(gpu, "dw_backward_input", p, vec![d_y, w, d_x], threads(d_x, 1))
+}
+
+/// Which channels-last kernels a launch uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum DwPath {
+    /// The fast 3x3 kernels where they apply (k 3, pad 1, stride 1 or 2,
+    /// the 4-pixel side a multiple of 4, stride 2 halving exactly), else
+    /// the general ones.
+    #[default]
+    Auto,
+    /// Always the general kernels (the plain twins, for tests).
+    General,
+}
+
+/// Whether the fast 3x3 kernels apply: k 3, pad 1, stride 1 (then the
+/// output has the input's size) or 2 with `W == 2 OW` and `H == 2 OH`, and
+/// `W % 4 == 0`, `OW % 4 == 0`.
+fn fast3(p: &DwParams) -> bool {
+    p.k == 3
+        && p.pad == 1
+        && p.w % 4 == 0
+        && p.ow % 4 == 0
+        && (p.stride == 1 || (p.stride == 2 && p.w == 2 * p.ow && p.h == 2 * p.oh))
 }
 
 /// Channels-last forward: `y = depthwise_conv2d(x, w) + b`, clamped to
@@ -287,27 +244,13 @@ pub fn depthwise_nhwc_forward_with(
 ) -> Result<Kernel> {
     let op = "depthwise_nhwc_forward";
     let mut p = geometry_nhwc(op, x, w, y, cfg)?;
-    check_bias(op, b, p.c)?;
-    p.flags = if relu6 { 2 } else { 0 };
-    let dummy;
-    let bt = match b {
-        Some(b) => {
-            p.flags |= 1;
-            b
-        }
-        None => {
-            dummy = no_bias(gpu)?;
-            &dummy
-        }
-    };
-    let entry = if path == DwPath::Auto && fast3(&p) {
-        p.total = y.numel() as u32 / 16;
-        "dwc3_forward_x4"
-    } else {
-        p.total = y.numel() as u32 / 4;
-        "dwc_forward"
-    };
-    launch(gpu, entry, p, vec![x, w, bt, y], Grid::Threads { n: p.total as u64, wg: WG })
+    let bt = bias_or_placeholder(gpu, op, b, &mut p)?;
+    if relu6 {
+        p.flags |= FLAG_RELU6;
+    }
+    let (entry, per) = if path == DwPath::Auto && fast3(&p) { ("dwc3_forward_x4", 16) } else { ("dwc_forward", 4) };
+    p.total = (y.numel() / per) as u32;
+    launch(gpu, entry, p, vec![x, w, &bt, y], threads(y, per))
 }
 
 /// Channels-last input gradient (overwrites `d_x`). d_y: [N, OH, OW, C],
@@ -331,24 +274,21 @@ pub fn depthwise_nhwc_backward_input_with(
     cfg: Conv2dCfg,
     path: DwPath,
 ) -> Result<Kernel> {
-    let mut p = geometry_nhwc("depthwise_nhwc_backward_input", d_x, w, d_y, cfg)?;
-    let dummy = no_bias(gpu)?;
-    let entry = match (path == DwPath::Auto && fast3(&p), p.stride) {
+    let op = "depthwise_nhwc_backward_input";
+    let mut p = geometry_nhwc(op, d_x, w, d_y, cfg)?;
+    // No bias here; the placeholder fills the family's 4th binding.
+    let bt = bias_or_placeholder(gpu, op, None, &mut p)?;
+    let (entry, per) = match (path == DwPath::Auto && fast3(&p), p.stride) {
         (true, 1) => {
-            p.flags = 4;
-            p.total = d_x.numel() as u32 / 16;
-            "dwc3_forward_x4"
+            // The forward of d_y with the flipped filter (same sizes both sides).
+            p.flags = FLAG_FLIP;
+            ("dwc3_forward_x4", 16)
         }
-        (true, _) => {
-            p.total = d_x.numel() as u32 / 16;
-            "dwc3s2_backward_input_x4"
-        }
-        _ => {
-            p.total = d_x.numel() as u32 / 4;
-            "dwc_backward_input"
-        }
+        (true, _) => ("dwc3s2_backward_input_x4", 16),
+        _ => ("dwc_backward_input", 4),
     };
-    launch(gpu, entry, p, vec![d_y, w, &dummy, d_x], Grid::Threads { n: p.total as u64, wg: WG })
+    p.total = (d_x.numel() / per) as u32;
+    launch(gpu, entry, p, vec![d_y, w, &bt, d_x], threads(d_x, per))
 }
 
 /// The weight and bias gradients (overwrite `d_w` and `d_b`; fixed-order
@@ -364,25 +304,14 @@ pub fn depthwise_backward_weight(
 ) -> Result<Kernel> {
     let op = "depthwise_backward_weight";
     let mut p = geometry(op, x, d_w, d_y, cfg)?;
-    check_bias(op, d_b, p.c)?;
-    let dummy;
-    let bt = match d_b {
-        Some(b) => {
-            p.flags = 1;
-            b
-        }
-        None => {
-            dummy = no_bias(gpu)?;
-            &dummy
-        }
-    };
+    let bt = bias_or_placeholder(gpu, op, d_b, &mut p)?;
     ensure_shape!(
         p.c <= gpu.limits.max_compute_workgroups_per_dimension,
         op,
         "{} channels exceed the adapter's workgroup limit",
         p.c
     );
-    launch(gpu, "dw_backward_weight", p, vec![x, d_y, d_w, bt], Grid::Workgroups([p.c, 1, 1]))
+    launch(gpu, "dw_backward_weight", p, vec![x, d_y, d_w, &bt], Grid::Workgroups([p.c, 1, 1]))
 }
 
 /// f64 references (direct loops), the ground truth of the tests.
