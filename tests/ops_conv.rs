@@ -513,7 +513,8 @@ fn im2col_and_col2im_match_cpu() {
         assert_eq!(width % 4, 0);
         let rows = n * oh * ow;
         let x = rand_vec(700 + i as u64, n * c * h * w);
-        let mut want = vec![0.0; rows * width];
+        // Every (column entry, image element) pair the unfolding copies.
+        let mut pairs = Vec::new();
         for ni in 0..n {
             for oy in 0..oh {
                 for ox in 0..ow {
@@ -524,14 +525,18 @@ fn im2col_and_col2im_match_cpu() {
                                 let iy = (oy * stride + ky) as isize - pad as isize;
                                 let ix = (ox * stride + kx) as isize - pad as isize;
                                 if iy >= 0 && ix >= 0 && (iy as usize) < h && (ix as usize) < w {
-                                    want[r * width + (ci * k + ky) * k + kx] =
-                                        x[((ni * c + ci) * h + iy as usize) * w + ix as usize];
+                                    let xi = ((ni * c + ci) * h + iy as usize) * w + ix as usize;
+                                    pairs.push((r * width + (ci * k + ky) * k + kx, xi));
                                 }
                             }
                         }
                     }
                 }
             }
+        }
+        let mut want = vec![0.0; rows * width];
+        for &(col, xi) in &pairs {
+            want[col] = x[xi];
         }
         let what = format!("{xs:?} k{k} s{stride} p{pad}");
         let tx = gpu.tensor_from("x", &xs, &to32(&x)).unwrap();
@@ -542,24 +547,8 @@ fn im2col_and_col2im_match_cpu() {
         // col2im: the scatter-add of the columns back to the image.
         let cols = rand_vec(800 + i as u64, rows * width);
         let mut dx = vec![0.0; n * c * h * w];
-        for ni in 0..n {
-            for oy in 0..oh {
-                for ox in 0..ow {
-                    let r = (ni * oh + oy) * ow + ox;
-                    for ci in 0..c {
-                        for ky in 0..k {
-                            for kx in 0..k {
-                                let iy = (oy * stride + ky) as isize - pad as isize;
-                                let ix = (ox * stride + kx) as isize - pad as isize;
-                                if iy >= 0 && ix >= 0 && (iy as usize) < h && (ix as usize) < w {
-                                    dx[((ni * c + ci) * h + iy as usize) * w + ix as usize] +=
-                                        cols[r * width + (ci * k + ky) * k + kx];
-                                }
-                            }
-                        }
-                    }
-                }
-            }
+        for &(col, xi) in &pairs {
+            dx[xi] += cols[col];
         }
         let tcols = gpu.tensor_from("d_cols", &[rows, width], &to32(&cols)).unwrap();
         let tdx = garbage(gpu, "d_x", &xs);
