@@ -27,7 +27,7 @@ use crate::gpu::Gpu;
 use crate::model::nvs::NvsModel;
 use crate::nn::checkpoint;
 use crate::nn::{ParamSet, Params};
-use crate::train::{host_batch, NvsEval, TrainConfig, TrainError, CHECKPOINT_FILE, CONFIG_FILE};
+use crate::train::{file_err, host_batch, NvsEval, TrainConfig, TrainError, CHECKPOINT_FILE, CONFIG_FILE};
 
 /// PSNR is capped here (identical images).
 pub const PSNR_CAP_DB: f64 = 100.0;
@@ -145,7 +145,27 @@ pub struct NvsReport {
     pub equivariance_median_deg: f64,
     /// Whether the weights were freshly initialised (`--untrained`) instead of the checkpoint's.
     pub untrained: bool,
+    /// Does the decoder use the rotation? The pairs of about 90 degrees
+    /// decoded with `R_ij`, its transpose and the identity (None when the
+    /// rig has no such pair).
+    #[serde(default)]
+    pub rotation_control: Option<RotationControl>,
 }
+
+/// PSNR of the pairs whose camera angle lies in [[`ROTATION_CONTROL_DEG`]]
+/// decoded with the true rotation `R_ij`, with `R_ij^T` and with the identity
+/// (the same latent, appearance and background): a decoder that uses the
+/// rotation is clearly best with `R_ij`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct RotationControl {
+    pub pairs: usize,
+    pub psnr_rij: f64,
+    pub psnr_transposed: f64,
+    pub psnr_identity: f64,
+}
+
+/// The camera angles (degrees, `[lo, hi)`) of [`RotationControl`]'s pairs.
+pub const ROTATION_CONTROL_DEG: (f64, f64) = (60.0, 120.0);
 
 /// PSNR / SSIM of the pairs whose camera angle lies in `[lo_deg, hi_deg)`.
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -193,6 +213,13 @@ impl NvsReport {
             self.equivariance_median_deg,
             if self.untrained { " (untrained weights)" } else { "" }
         ));
+        if let Some(c) = &self.rotation_control {
+            t.push_str(&format!(
+                "\nrotation control ({} pairs of {:.0}-{:.0} deg): PSNR with R_ij {:.2}, with R_ij^T {:.2}, with the \
+                 identity {:.2} dB",
+                c.pairs, ROTATION_CONTROL_DEG.0, ROTATION_CONTROL_DEG.1, c.psnr_rij, c.psnr_transposed, c.psnr_identity
+            ));
+        }
         t
     }
 }
@@ -231,8 +258,33 @@ pub fn load_run_with(gpu: &Gpu, run: &Path, untrained: bool) -> Result<(TrainCon
     if !ckpt.exists() {
         return Err(TrainError::Usage(format!("{} does not exist: the run has no checkpoint yet", ckpt.display())));
     }
-    let state = checkpoint::load_checkpoint(gpu, &ckpt, &params, &cfg.architecture())?;
+    let state = cfg.load_checkpoint(gpu, &ckpt, &params)?;
     Ok((cfg, params, state.step))
+}
+
+/// Writes `to` as a run of `from`'s config whose checkpoint holds freshly
+/// initialised weights (step 0; seeded by the config): the "untrained
+/// encoder" control of the pose stage. Kept when `to` already holds such a
+/// run of the same config.
+pub fn write_untrained_run(gpu: &Gpu, from: &Path, to: &Path) -> Result<(), TrainError> {
+    let text = std::fs::read_to_string(from.join(CONFIG_FILE)).map_err(|e| file_err(&from.join(CONFIG_FILE), e))?;
+    let ckpt = to.join(CHECKPOINT_FILE);
+    if ckpt.is_file() && std::fs::read_to_string(to.join(CONFIG_FILE)).is_ok_and(|t| t == text) {
+        return Ok(());
+    }
+    std::fs::create_dir_all(to).map_err(|e| file_err(to, e))?;
+    crate::data::format::write_atomic(&to.join(CONFIG_FILE), text.as_bytes())
+        .map_err(|e| file_err(&to.join(CONFIG_FILE), e))?;
+    let (cfg, params, _) = load_run_with(gpu, to, true)?;
+    let mut state = checkpoint::TrainState {
+        step: 0,
+        rng_state: cfg.seed,
+        architecture: cfg.architecture(),
+        extra: Default::default(),
+    };
+    state.extra.insert("config".into(), text);
+    checkpoint::save_checkpoint(gpu, &ckpt, &params, &state)?;
+    Ok(())
 }
 
 struct Acc {
@@ -320,6 +372,9 @@ pub fn eval_nvs(
         (Acc { psnr: 0.0, ssim: 0.0, n: 0 }, Acc { psnr: 0.0, ssim: 0.0, n: 0 }, Acc { psnr: 0.0, ssim: 0.0, n: 0 });
     let mut bins: Vec<Acc> =
         (0..(180.0 / ANGLE_BIN_DEG).ceil() as usize).map(|_| Acc { psnr: 0.0, ssim: 0.0, n: 0 }).collect();
+    // The rotation control: (R_ij, R_ij^T, identity).
+    let mut control = [0.0f64; 3];
+    let mut control_n = 0usize;
     // (seq, frame, cam) -> (latent points, crop rotation), for the equivariance error.
     let mut latents: BTreeMap<(usize, usize, usize), (Vec<V3>, M3)> = BTreeMap::new();
     let bar = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(pairs.len() as u64) };
@@ -335,6 +390,35 @@ pub fn eval_nvs(
         let hb = host_batch(&b, &triples);
         let y = eval.run(gpu, &hb)?;
         let pts = gpu.read(&eval.points)?;
+        let in_control: Vec<bool> = (0..chunk.len())
+            .map(|k| {
+                let a = rotation_angle_deg(&m3_at(&hb.rotations, k));
+                (ROTATION_CONTROL_DEG.0..ROTATION_CONTROL_DEG.1).contains(&a)
+            })
+            .collect();
+        if in_control.iter().any(|&c| c) {
+            let mut alt = hb.clone();
+            for variant in [1usize, 2] {
+                for k in 0..bsz {
+                    let r: M3 = m3_at(&hb.rotations, k);
+                    let m =
+                        if variant == 1 { transpose(&r) } else { [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]] };
+                    for (e, v) in alt.rotations[9 * k..9 * k + 9].iter_mut().zip(m.iter().flatten()) {
+                        *e = *v as f32;
+                    }
+                }
+                let ya = eval.run(gpu, &alt)?;
+                for k in (0..chunk.len()).filter(|&k| in_control[k]) {
+                    let r = k * n..(k + 1) * n;
+                    control[variant] += psnr(&denormalise(&ya[r.clone()]), &denormalise(&hb.targets[r]));
+                }
+            }
+            for k in (0..chunk.len()).filter(|&k| in_control[k]) {
+                let r = k * n..(k + 1) * n;
+                control[0] += psnr(&denormalise(&y[r.clone()]), &denormalise(&hb.targets[r]));
+                control_n += 1;
+            }
+        }
         let np = cfg.model.points;
         for (k, (inp, tgt)) in chunk.iter().enumerate() {
             let r = k * n..(k + 1) * n;
@@ -419,5 +503,11 @@ pub fn eval_nvs(
         equivariance_mean_deg,
         equivariance_median_deg,
         untrained,
+        rotation_control: (control_n > 0).then(|| RotationControl {
+            pairs: control_n,
+            psnr_rij: control[0] / control_n as f64,
+            psnr_transposed: control[1] / control_n as f64,
+            psnr_identity: control[2] / control_n as f64,
+        }),
     })
 }

@@ -234,7 +234,8 @@ fn gradients_match_finite_differences() {
                 "decoder_fc.weight.part1",
                 "decoder.2.conv1.weight",
                 "background.conv1.weight",
-                "fusion.conv.weight",
+                "fusion.conv1.weight",
+                "fusion.conv2.bias",
                 "output.weight",
             ],
         ),
@@ -369,4 +370,26 @@ fn paper_config_splits_large_linears_into_named_row_blocks() {
     let app: Vec<_> = ps.params.iter().filter(|d| d.name == "appearance.weight").collect();
     assert_eq!(app.len(), 1, "the appearance head fits and keeps PyTorch's name");
     assert_eq!(app[0].shape, vec![128, 512 * 16 * 16]);
+}
+
+/// The background joins the last up-block as in the authors' `unetUp`: that
+/// block keeps only its conv-BN-ReLU, then conv3x3-ReLU (2 w0 -> w0) and
+/// conv3x3-ReLU (w0 -> w0) without batch norm follow the concatenation.
+#[test]
+fn fusion_follows_the_authors_last_block() {
+    let mut ps = ParamSet::new();
+    NvsModel::new(&mut ps, &tiny(), 1 << 27).unwrap();
+    let has = |n: &str| ps.params.iter().find(|d| d.name == n).map(|d| d.shape.clone());
+    let w0 = 4; // 64 / feature_scale 16
+    assert_eq!(has("fusion.conv1.weight"), Some(vec![w0, 2 * w0, 3, 3]));
+    assert_eq!(has("fusion.conv2.weight"), Some(vec![w0, w0, 3, 3]));
+    assert_eq!(has("decoder.3.conv1.weight"), Some(vec![w0, 2 * w0, 3, 3]));
+    assert!(has("decoder.3.conv2.weight").is_none() && has("decoder.3.conv3.weight").is_none());
+    assert!(has("decoder.2.conv3.weight").is_some(), "the upper blocks keep their two conv-ReLU");
+    assert!(!ps.buffers.iter().any(|d| d.name.starts_with("fusion.")), "no batch norm after the fusion");
+    // Without a background there is no fusion, and the last block is complete.
+    let mut ps = ParamSet::new();
+    NvsModel::new(&mut ps, &NvsConfig { background: Background::None, ..tiny() }, 1 << 27).unwrap();
+    assert!(ps.params.iter().any(|d| d.name == "decoder.3.conv3.weight"));
+    assert!(!ps.params.iter().any(|d| d.name.starts_with("fusion.")));
 }

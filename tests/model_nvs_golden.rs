@@ -4,8 +4,8 @@
 //! step's total / pixel / perceptual loss, every parameter gradient of step 1,
 //! the step-1 output and batch-norm running statistics, and a few parameters
 //! and running variances after step 10. Three cases: configs/tiny.toml's model
-//! (dropout 0) with pixel L1 + perceptual "code" (weight 2, the width-8
-//! ResNet of tests/data/resnet_tiny.safetensors); the variant no_3d_latent +
+//! (dropout 0) with pixel L1 + perceptual "code" (weight 2, the width-8 ResNet
+//! of tests/data/resnet_tiny.safetensors); the variant no_3d_latent +
 //! background "none" + bilinear_then_transposed with pixel L2; and the "no
 //! appearance" ablation (appearance = 0) with pixel L1.
 //!

@@ -8,8 +8,9 @@ use std::path::PathBuf;
 use geoaware::data::format::write_npy_f32;
 use geoaware::geom::{add, dot, mat_vec, norm, rot_axis, scale, sub, M3};
 use geoaware::pose::metrics::{
-    eval_npy, evaluate, mpjpe, n_mpjpe, n_mpjpe_scale, p_mpjpe, procrustes_align, read_poses_npy, root_centre, Pose,
-    PoseAccumulator, PoseError, PoseMetrics, PoseReport,
+    eval_npy, evaluate, evaluate_constant, mean_pose, mpjpe, n_mpjpe, n_mpjpe_scale, orientation_error_deg, p_mpjpe,
+    procrustes_align, read_poses_npy, root_centre, Orientation, Pose, PoseAccumulator, PoseError, PoseMetrics,
+    PoseReport,
 };
 use geoaware::rng::Rng;
 
@@ -234,7 +235,7 @@ fn accumulator_means_over_frames() {
     // Merging frame-weighted means.
     let mut merged = PoseAccumulator::new();
     merged.add_metrics(&m);
-    merged.add_metrics(&PoseMetrics { mpjpe: 0.0, n_mpjpe: 0.0, p_mpjpe: 0.0, frames: 4 });
+    merged.add_metrics(&PoseMetrics { mpjpe: 0.0, n_mpjpe: 0.0, p_mpjpe: 0.0, orientation_deg: 0.0, frames: 4 });
     assert!((merged.mean().unwrap().mpjpe - want[0] / 2.0).abs() < 1e-9);
 }
 
@@ -422,4 +423,73 @@ fn npy_errors_name_the_file() {
     let e = msg(eval_npy(&text, &gp).unwrap_err());
     assert!(e.contains("not_npy.npy"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn orientation_error_is_the_angle_procrustes_removes() {
+    for (seed, deg) in [(1u64, 0.0f64), (2, 17.0), (3, 65.0), (4, 120.0), (5, 175.0)] {
+        let gt = skeleton(seed + 200);
+        let rot = rot_axis([0.3, 1.0, -0.2], deg.to_radians());
+        // Rotated about the root, scaled and shifted: only the rotation counts.
+        let pred = similarity(&gt, gt[0], 0.8, &rot, [40.0, -10.0, 300.0]);
+        let got = orientation_error_deg(&pred, &gt);
+        assert!((got - deg).abs() < 1e-6, "rotated by {deg} deg: measured {got}");
+        assert!((PoseMetrics::of(&pred, &gt).orientation_deg - got).abs() < 1e-12);
+    }
+    // Joint noise alone gives a small angle, not zero.
+    let gt = skeleton(300);
+    let a = orientation_error_deg(&noisy(&gt, 1, 30.0), &gt);
+    assert!(a > 0.0 && a < 10.0, "{a}");
+}
+
+#[test]
+fn orientation_summary_has_median_and_share_beyond_90() {
+    let o = Orientation::of(&[10.0, 100.0, 30.0, 170.0]);
+    assert!((o.median_deg - 65.0).abs() < 1e-12 && (o.over_90 - 0.5).abs() < 1e-12, "{o:?}");
+    let o = Orientation::of(&[95.0, 10.0, 20.0]);
+    assert!((o.median_deg - 20.0).abs() < 1e-12 && (o.over_90 - 1.0 / 3.0).abs() < 1e-12, "{o:?}");
+    assert_eq!(Orientation::of(&[]), Orientation::default());
+    // evaluate fills it from the per-frame angles.
+    let (preds, gts) = test_set(5, 400);
+    let r = evaluate(&preds, &gts, None).unwrap();
+    let angles: Vec<f64> = preds.iter().zip(&gts).map(|(p, g)| orientation_error_deg(p, g)).collect();
+    assert_eq!(r.orientation, Orientation::of(&angles));
+    assert!((r.overall.orientation_deg - angles.iter().sum::<f64>() / 5.0).abs() < 1e-9);
+}
+
+#[test]
+fn constant_predictor_and_mean_pose() {
+    let gts: Vec<Pose> = (0..6).map(|i| skeleton(500 + i)).collect();
+    let m = mean_pose(&gts).expect("6 poses");
+    // Root-centred means: the root at the origin, each joint the mean of the root-centred joints.
+    assert_eq!(m[0], [0.0, 0.0, 0.0]);
+    for (j, mj) in m.iter().enumerate() {
+        let want: Vec<f64> = (0..3).map(|a| gts.iter().map(|g| root_centre(g)[j][a]).sum::<f64>() / 6.0).collect();
+        assert!((0..3).all(|a| (mj[a] - want[a]).abs() < 1e-9), "joint {j}");
+    }
+    assert!(mean_pose(&[]).is_none());
+    let c = evaluate_constant("mean pose", &m, &gts).unwrap();
+    let same = evaluate(&vec![m; 6], &gts, None).unwrap();
+    assert_eq!((c.metrics, c.orientation), (same.overall, same.orientation));
+    assert_eq!(c.what, "mean pose");
+    // A control row goes into the table, aligned with the others, and into the JSON.
+    let (preds, _) = test_set(6, 500);
+    let mut r = evaluate(&preds, &gts, None).unwrap();
+    r.controls.insert("mean_pose_train".into(), c.clone());
+    let t = r.table();
+    let lines: Vec<&str> = t.lines().collect();
+    assert!(lines[2].starts_with("controls"), "{t}");
+    assert!(lines[3].trim_start().starts_with("mean pose") && lines[3].len() == lines[1].len(), "{t}");
+    assert!(lines[3].contains(&format!("{:.1}", c.metrics.n_mpjpe)), "{t}");
+    let v: serde_json::Value = serde_json::from_str(&r.to_json()).unwrap();
+    assert!((v["controls"]["mean_pose_train"]["n_mpjpe"].as_f64().unwrap() - c.metrics.n_mpjpe).abs() < 1e-9);
+    assert_eq!(v["controls"]["mean_pose_train"]["what"], "mean pose");
+    assert!(v["orientation"]["median_deg"].is_f64());
+    // An older report without the new keys still reads.
+    let mut old = v.clone();
+    for k in ["controls", "orientation", "orientation_deg"] {
+        old.as_object_mut().unwrap().remove(k);
+    }
+    let back: PoseReport = serde_json::from_value(old).expect("old report");
+    assert!(back.controls.is_empty());
 }

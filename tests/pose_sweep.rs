@@ -9,7 +9,7 @@ use std::sync::OnceLock;
 
 use geoaware::data::fixture::{self, FixtureSpec};
 use geoaware::pose::demo::{run_demo, DemoOptions};
-use geoaware::pose::sweep::{run_sweep, Stage, SweepOptions};
+use geoaware::pose::sweep::{checkpoint_step, run_sweep, Stage, SweepOptions};
 use geoaware::train::{self, TrainOptions};
 
 /// (directory, tiny NVS run) shared by the tests of this binary.
@@ -71,13 +71,35 @@ fn sweep_writes_tables_and_plot_then_reuses_finished_runs() {
     assert_eq!((r.rows[0].ours.labelled_frames, r.rows[0].ours.labelled_images), (4, 16));
     assert_eq!((r.rows[1].ours.labelled_frames, r.rows[1].ours.labelled_images), (2, 8));
     for row in &r.rows {
-        assert_eq!((row.ours.stage, row.baseline.stage), (Stage::Trained, Stage::Trained));
+        let u = row.untrained.as_ref().expect("the untrained-encoder row is on by default");
+        assert_eq!((row.ours.stage, row.baseline.stage, u.stage), (Stage::Trained, Stage::Trained, Stage::Trained));
         assert_eq!(row.ours.labelled_images, row.baseline.labelled_images);
+        assert_eq!(u.labelled_images, row.ours.labelled_images);
         assert_eq!(row.ours.report.overall.frames, 4 * 4, "S9: 4 frames at 10 fps x 4 cameras");
+        // The controls are evaluated on the same frames.
+        for key in ["mean_pose_labelled", "mean_pose_train"] {
+            let c = &row.ours.report.controls[key];
+            assert_eq!(c.metrics.frames, 16, "{key}");
+            assert!(c.metrics.n_mpjpe.is_finite() && c.metrics.n_mpjpe > 0.0, "{key}");
+        }
+        assert_eq!(row.baseline.report.controls["mean_pose_train"], row.ours.report.controls["mean_pose_train"]);
     }
-    for f in
-        ["sweep.md", "sweep.csv", "sweep.png", "sweep_config.toml", "ours_S1/eval.json", "baseline_S1_50pct/eval.json"]
-    {
+    // The untrained run is the NVS run's config with a step-0 checkpoint.
+    let unt = out.join("nvs_untrained");
+    assert_eq!(
+        std::fs::read_to_string(unt.join("config.toml")).unwrap(),
+        std::fs::read_to_string(nvs.join("config.toml")).unwrap()
+    );
+    assert_eq!(checkpoint_step(&unt.join("checkpoint.safetensors")).unwrap(), 0);
+    for f in [
+        "sweep.md",
+        "sweep.csv",
+        "sweep.png",
+        "sweep_config.toml",
+        "ours_S1/eval.json",
+        "baseline_S1_50pct/eval.json",
+        "untrained_S1/eval.json",
+    ] {
         assert!(out.join(f).is_file(), "missing {f}");
     }
     // The baseline run is the end-to-end one.
@@ -90,11 +112,12 @@ fn sweep_writes_tables_and_plot_then_reuses_finished_runs() {
     assert_eq!(
         lines[0],
         "budget,labelled_frames,labelled_images,ours_mpjpe,ours_n_mpjpe,ours_p_mpjpe,baseline_mpjpe,baseline_n_mpjpe,\
-         baseline_p_mpjpe"
+         baseline_p_mpjpe,ours_orientation_median_deg,baseline_orientation_median_deg,mean_pose_labelled_n_mpjpe,\
+         mean_pose_train_n_mpjpe,untrained_n_mpjpe"
     );
     for (line, budget) in lines[1..].iter().zip(["S1", "S1:50%"]) {
         let cells: Vec<&str> = line.split(',').collect();
-        assert_eq!(cells.len(), 9, "{line}");
+        assert_eq!(cells.len(), 14, "{line}");
         assert_eq!(cells[0], budget);
         for c in &cells[1..] {
             let v: f64 = c.parse().unwrap_or_else(|_| panic!("'{c}' in '{line}' is not a number"));
@@ -103,12 +126,14 @@ fn sweep_writes_tables_and_plot_then_reuses_finished_runs() {
     }
     let md = std::fs::read_to_string(out.join("sweep.md")).unwrap();
     assert!(md.contains("| budget | labelled frames | labelled images | ours MPJPE |"), "{md}");
+    assert!(md.contains("mean pose N-MPJPE | untrained encoder N-MPJPE |"), "{md}");
+    assert!(md.contains("the mean pose of all training subjects gives MPJPE"), "{md}");
     assert!(md.contains("| S1:50% | 2 | 8 |"), "{md}");
     let png = image::open(out.join("sweep.png")).unwrap();
     assert_eq!((png.width(), png.height()), (900, 560));
 
     // A second sweep reads every finished run back.
-    let evals: Vec<PathBuf> = ["ours_S1", "baseline_S1", "ours_S1_50pct", "baseline_S1_50pct"]
+    let evals: Vec<PathBuf> = ["ours_S1", "baseline_S1", "ours_S1_50pct", "baseline_S1_50pct", "untrained_S1"]
         .iter()
         .map(|d| out.join(d).join("eval.json"))
         .collect();
@@ -268,12 +293,26 @@ fn demo_smoke_run_then_reuse() {
         "nvs/checkpoint.safetensors",
         "nvs/eval_nvs.json",
         "pose/eval.json",
+        "pose_baseline/eval.json",
         "views/turntable.gif",
     ] {
         assert!(dir.join(f).is_file(), "missing {f}");
     }
     let s = r.summary();
-    for needle in ["| total |", "MPJPE | N-MPJPE | P-MPJPE", "PSNR dB", "turntable"] {
+    // Ours, the baseline and the mean-pose controls side by side.
+    assert!(r.baseline.report.overall.n_mpjpe.is_finite());
+    assert!(dir.join("pose_baseline/config.toml").is_file());
+    assert!(std::fs::read_to_string(dir.join("pose_baseline/config.toml")).unwrap().contains("baseline = true"));
+    for needle in [
+        "| total |",
+        "MPJPE | N-MPJPE | P-MPJPE | orient. deg",
+        "| ours (pose MLP on the NVS encoder) |",
+        "| baseline (the same encoder + MLP trained on the labels alone) |",
+        "| control: mean pose of the labelled set (S1:10%) |",
+        "| control: mean pose of all training subjects |",
+        "PSNR dB",
+        "turntable",
+    ] {
         assert!(s.contains(needle), "summary lacks '{needle}':\n{s}");
     }
     // Again: data, NVS, pose and eval-nvs are read back.
@@ -281,7 +320,7 @@ fn demo_smoke_run_then_reuse() {
     let before = mtime(&ckpt);
     let again = run_demo(gpu, &opts).unwrap();
     let whats: Vec<&str> = again.stages.iter().map(|s| s.what.as_str()).collect();
-    assert_eq!(whats, ["reused", "reused", "reused", "reused", "reused", "rendered"], "{:?}", again.stages);
+    assert_eq!(whats, ["reused", "reused", "reused", "reused", "reused", "reused", "rendered"], "{:?}", again.stages);
     assert_eq!(mtime(&ckpt), before);
     assert_eq!(again.pose.report, r.pose.report);
     // More NVS steps: resumed, and the pose run (older than the checkpoint) trained again.
@@ -290,5 +329,6 @@ fn demo_smoke_run_then_reuse() {
     assert_eq!(third.nvs_steps, 30);
     assert_eq!(third.stages[1].what, "resumed");
     assert_eq!(third.pose.stage, Stage::Trained);
+    assert_eq!(third.baseline.stage, Stage::Trained);
     let _ = std::fs::remove_dir_all(&dir);
 }

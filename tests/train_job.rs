@@ -56,6 +56,11 @@ fn writes_every_output_and_learns() {
     for k in ["step", "loss", "pixel", "perceptual", "steps_per_s", "elapsed_s"] {
         assert!(v.get(k).is_some(), "log line lacks '{k}': {v}");
     }
+    // With an appearance space (tiny: A = 8) the log says how much of it is used.
+    for k in ["appearance_active", "appearance_alive"] {
+        let a = v[k].as_f64().unwrap_or_else(|| panic!("log line lacks '{k}': {v}"));
+        assert!((0.0..=1.0).contains(&a), "{k} = {a}");
+    }
     // The checkpoint holds PyTorch names and Adam's moments.
     let st = geoaware::nn::checkpoint::safetensors::read(&run.join("checkpoint.safetensors")).unwrap();
     assert_eq!(st.tensors["encoder.1.conv1.weight"].0, vec![4, 3, 3, 3]);
@@ -73,6 +78,10 @@ fn writes_every_output_and_learns() {
         assert!(v.is_finite(), "{r:?}");
     }
     assert!(r.psnr > 5.0 && r.psnr < 60.0, "{r:?}");
+    // The rotation control: the 8 ordered pairs of neighbouring cameras (90 degrees) per frame.
+    let c = r.rotation_control.as_ref().expect("the fixture's rig has 90-degree pairs");
+    assert_eq!(c.pairs, 3 * 8);
+    assert!([c.psnr_rij, c.psnr_transposed, c.psnr_identity].iter().all(|v| v.is_finite() && *v > 0.0), "{c:?}");
     let json = dir.join("eval.json");
     geoaware::eval::write_json(&r, &json).unwrap();
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
@@ -211,4 +220,16 @@ fn triplet_triples_follow_the_swap_switches() {
     let own = t.iter().filter(|x| x.1 == x.0).count();
     assert!(t.iter().all(|&(i, j, a)| a == i && j / 2 == i / 2));
     assert!((150..250).contains(&own), "random: about half reconstruct their own view ({own} of 400)");
+}
+
+#[test]
+fn appearance_activity_counts_entries_and_units() {
+    use geoaware::train::AppearanceActivity;
+    // 3 samples x 4 units: unit 0 always on, unit 2 once, units 1 and 3 never.
+    let a = [1.0, 0.0, 0.0, 0.0, 0.5, 0.0, 0.2, 0.0, 2.0, -0.0, 0.0, 0.0];
+    let act = AppearanceActivity::of(&a, 4);
+    assert!((act.active - 4.0 / 12.0).abs() < 1e-12, "{act:?}");
+    assert!((act.alive - 0.5).abs() < 1e-12, "{act:?}");
+    let dead = AppearanceActivity::of(&[0.0; 8], 4);
+    assert_eq!((dead.active, dead.alive), (0.0, 0.0));
 }

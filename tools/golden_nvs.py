@@ -74,12 +74,13 @@ MAX_SEEDS = 30
 
 AFTER = [
     "encoder.1.conv1.weight", "encoder.4.bn2.weight", "geometry.bias", "appearance.weight",
-    "decoder_fc.bias", "decoder.3.conv3.weight", "output.weight", "output.bias",
+    "decoder_fc.bias", "decoder.2.conv3.weight", "decoder.3.conv3.weight", "fusion.conv2.weight",
+    "output.weight", "output.bias",
 ]
 # Running variances only: the running means depend on the biases of the convs
 # before batch norm, whose gradient is zero up to rounding noise, so Adam moves
 # them by about +-lr per step in a direction set by that noise.
-AFTER_BUFFERS = ["encoder.1.bn1.running_var", "decoder.1.bn1.running_var", "fusion.bn.running_var"]
+AFTER_BUFFERS = ["encoder.1.bn1.running_var", "decoder.1.bn1.running_var"]
 
 
 def smooth_images(rng, b, c, s):

@@ -6,7 +6,7 @@ The module and state_dict names are exactly our parameter names
 (`encoder.1.conv1.weight`, `encoder.1.bn1.running_mean`, `geometry.weight`,
 `appearance.weight`, `decoder_fc.weight`, `decoder.2.up.weight` (transposed
 up-sampling only), `decoder.1.conv3.bias`, `background.bn2.weight`,
-`fusion.conv.weight`, `fusion.bn.running_var`, `output.weight`, ...), less
+`fusion.conv1.weight`, `output.weight`, ...), less
 PyTorch's `*.num_batches_tracked` (use `state_dict_ours`). Our row-split Linear
 layers (`NAME.weight.part{k}`, used only where a weight exceeds the storage
 binding limit) map to these plain names with `split_state_dict` /
@@ -106,16 +106,20 @@ class EncoderStage(nn.Module):
 class UpBlock(nn.Module):
     """Upsample x2 (bilinear align_corners=True, or ConvTranspose2d 2x2
     stride 2 keeping the channels, named `up`), conv3x3-BN-ReLU, 2 x
-    (conv3x3-ReLU)."""
+    (conv3x3-ReLU); `short`: without the 2 x (conv3x3-ReLU) (the last block
+    with background "fused", where they follow the background's
+    concatenation, as the authors' `unetUp`)."""
 
-    def __init__(self, cin, cout, transposed):
+    def __init__(self, cin, cout, transposed, short=False):
         super().__init__()
         self.transposed = transposed
+        self.short = short
         if transposed:
             self.up = nn.ConvTranspose2d(cin, cin, 2, 2, 0, bias=True)
         self.conv1, self.bn1 = conv3(cin, cout), bn(cout)
-        self.conv2 = conv3(cout, cout)
-        self.conv3 = conv3(cout, cout)
+        if not short:
+            self.conv2 = conv3(cout, cout)
+            self.conv3 = conv3(cout, cout)
 
     def forward(self, x):
         if self.transposed:
@@ -123,6 +127,8 @@ class UpBlock(nn.Module):
         else:
             x = F.interpolate(x, scale_factor=2, mode="bilinear", align_corners=True)
         x = F.relu(self.bn1(self.conv1(x)))
+        if self.short:
+            return x
         x = F.relu(self.conv2(x))
         return F.relu(self.conv3(x))
 
@@ -141,14 +147,15 @@ class BackgroundBlock(nn.Module):
 
 
 class FusionBlock(nn.Module):
-    """conv3x3-BN-ReLU, 2 w0 -> w0 (names fusion.conv, fusion.bn)."""
+    """After the concatenation [decoder, background]: 2 x (conv3x3-ReLU),
+    2 w0 -> w0 -> w0, no batch norm (names fusion.conv1, fusion.conv2)."""
 
     def __init__(self, w0):
         super().__init__()
-        self.conv, self.bn = conv3(2 * w0, w0), bn(w0)
+        self.conv1, self.conv2 = conv3(2 * w0, w0), conv3(w0, w0)
 
     def forward(self, x):
-        return F.relu(self.bn(self.conv(x)))
+        return F.relu(self.conv2(F.relu(self.conv1(x))))
 
 
 class NvsNet(nn.Module):
@@ -170,10 +177,11 @@ class NvsNet(nn.Module):
         dec_in = n3 + 9 if cfg["no_3d_latent"] else n3
         self.decoder_fc = nn.Linear(dec_in, (w[3] - cfg["appearance"]) * s8 * s8)
         transposed = cfg["upsampling"] == "bilinear_then_transposed"
+        fused = cfg["background"] == "fused"
         self.decoder = nn.ModuleDict(
-            {str(i + 1): UpBlock(w[3 - i], w[2 - i], transposed and i > 0) for i in range(3)}
+            {str(i + 1): UpBlock(w[3 - i], w[2 - i], transposed and i > 0, fused and i == 2) for i in range(3)}
         )
-        if cfg["background"] == "fused":
+        if fused:
             self.background = BackgroundBlock(w[0])
             self.fusion = FusionBlock(w[0])
         self.output = nn.Conv2d(w[0], 3, 1, 1, 0, bias=True)

@@ -18,16 +18,18 @@
 //!   or ConvTranspose2d 2x2 stride 2 keeping the channels), conv3x3-BN-ReLU,
 //!   2 x (conv3x3-ReLU) -> `[B,w0,S,S]`.
 //! - background "fused": background `[B,3,S,S]` -> 2 x (conv3x3-BN-ReLU) (3 -> w0),
-//!   concatenated after the decoder features (`[B,2 w0,S,S]`), conv3x3-BN-ReLU
-//!   (2 w0 -> w0), conv1x1 (w0 -> 3). Background "none": the conv1x1 directly on the
-//!   decoder features. No output activation (normalised image space).
+//!   concatenated after the last up-block's conv3x3-BN-ReLU (`[B,2 w0,S,S]`);
+//!   that block's two conv3x3-ReLU follow the concatenation (2 w0 -> w0 -> w0,
+//!   no batch norm; the authors' code, `unetUp`), then conv1x1 (w0 -> 3).
+//!   Background "none": the last up-block is complete and the conv1x1 reads
+//!   it. No output activation (normalised image space).
 //!
 //! # Parameter names (PyTorch-style)
 //! `encoder.{1..4}.conv{1,2}.{weight,bias}`, `encoder.{1..4}.bn{1,2}.{weight,bias,running_mean,running_var}`,
 //! `geometry.*`, `appearance.*`, `decoder_fc.*`, `decoder.{1..3}.up.*` (transposed
 //! up-sampling only), `decoder.{1..3}.conv{1,2,3}.*`, `decoder.{1..3}.bn1.*`,
-//! `background.conv{1,2}.*`, `background.bn{1,2}.*`, `fusion.conv.*`, `fusion.bn.*`,
-//! `output.*`.
+//! `background.conv{1,2}.*`, `background.bn{1,2}.*`, `fusion.conv{1,2}.*` (background
+//! "fused"; `decoder.3` then has only `conv1` / `bn1`), `output.*`.
 //!
 //! Row-split Linear layers: a Linear whose weight `[out, in]` would exceed the
 //! storage-binding limit (e.g. the geometry head at S = 128: 65536 x 600 floats)
@@ -421,6 +423,7 @@ impl NvsModel {
         let dec_in = if cfg.no_3d_latent { n3 + 9 } else { n3 };
         let dec_c = w[3] - cfg.appearance;
         let decoder_fc = SplitLinear::new(ps, "decoder_fc", dec_in, dec_c * s8 * s8, max_weight_bytes);
+        let fused = cfg.background == Background::Fused;
         let mut up = Sequential::new();
         for i in 0..3 {
             let (ci, co) = (w[3 - i], w[2 - i]);
@@ -432,19 +435,23 @@ impl NvsModel {
                 up.push(Upsample::new(&format!("{p}.up"), 2, true));
             }
             conv_bn_relu(&mut up, ps, &p, 1, ci, co);
+            if i == 2 && fused {
+                break; // its two conv-ReLU follow the fusion
+            }
             for j in 2..=3 {
                 up.push(conv3(ps, &format!("{p}.conv{j}"), co, co)).push(Relu::new(&format!("{p}.relu{j}")));
             }
         }
-        let background_first = (cfg.background == Background::Fused).then(|| conv3(ps, "background.conv1", 3, w[0]));
-        let bg = (cfg.background == Background::Fused).then(|| {
+        let background_first = fused.then(|| conv3(ps, "background.conv1", 3, w[0]));
+        let bg = fused.then(|| {
             let mut b = Sequential::new();
             b.push(BatchNorm::new(ps, "background.bn1", w[0])).push(Relu::new("background.relu1"));
             conv_bn_relu(&mut b, ps, "background", 2, w[0], w[0]);
             let mut f = Sequential::new();
-            f.push(conv3(ps, "fusion.conv", 2 * w[0], w[0]))
-                .push(BatchNorm::new(ps, "fusion.bn", w[0]))
-                .push(Relu::new("fusion.relu"));
+            f.push(conv3(ps, "fusion.conv1", 2 * w[0], w[0]))
+                .push(Relu::new("fusion.relu1"))
+                .push(conv3(ps, "fusion.conv2", w[0], w[0]))
+                .push(Relu::new("fusion.relu2"));
             (b, f)
         });
         let output = Conv2d::new(ps, "output", w[0], 3, 1, 1, 0, true);

@@ -10,16 +10,19 @@
 //!    the `--set` overrides into `DIR/nvs`: skipped when its checkpoint is at
 //!    the final step, resumed when it is at an earlier one;
 //! 3. stage two: the pose MLP on [`DEMO_LABELS`] (10 % of S1) into
-//!    `DIR/pose` ([`DEMO_POSE_SET`] then `--pose-set`), evaluated on the
-//!    held-out subjects (S9, S11) into `DIR/pose/eval.json`; trained again
-//!    when its config changed or the NVS checkpoint is newer;
+//!    `DIR/pose` ([`DEMO_POSE_SET`] then `--pose-set`), and the supervised
+//!    baseline on the same labels into `DIR/pose_baseline`, both evaluated on
+//!    the held-out subjects (S9, S11) into their `eval.json` (with the
+//!    mean-pose controls); trained again when their config changed or the
+//!    NVS checkpoint is newer;
 //! 4. `eval-nvs` into `DIR/nvs/eval_nvs.json` (every 10th frame);
 //! 5. a turntable of a held-out crop (the first test subject's `walking`
 //!    sequence, camera 0, frame 40) into `DIR/views`.
 //!
 //! [`DemoOutput::summary`] is the table `geoaware demo` prints: the wall time
-//! of each stage, the pose metrics, the NVS PSNR / SSIM beside the two
-//! trivial baselines, and the pictures.
+//! of each stage, the pose metrics of ours, the baseline and the mean-pose
+//! controls side by side, the NVS PSNR / SSIM beside the two trivial
+//! baselines, and the pictures.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -69,6 +72,8 @@ pub struct DemoOutput {
     pub total_seconds: f64,
     pub nvs_steps: u64,
     pub pose: PoseRun,
+    /// The supervised baseline on the same labels.
+    pub baseline: PoseRun,
     pub nvs: crate::eval::NvsReport,
     pub test_subjects: Vec<String>,
     /// The dataset reference of the turntable's crop.
@@ -85,19 +90,24 @@ impl DemoOutput {
             t += &format!("| {} | {} | {:.1} s |\n", s.name, s.what, s.seconds);
         }
         t += &format!("| total | | {:.1} s ({:.1} min) |\n", self.total_seconds, self.total_seconds / 60.0);
-        let m = &self.pose.report.overall;
+        let r = &self.pose.report;
         let tests = self.test_subjects.join(" + ");
         t += &format!(
-            "\n| 3D pose on {tests} ({} test images), mm | MPJPE | N-MPJPE | P-MPJPE |\n|---|---:|---:|---:|\n\
-             | ours, labels {} ({} frames, {} images) | {:.1} | {:.1} | {:.1} |\n",
-            m.frames,
-            self.pose.labels,
-            self.pose.labelled_frames,
-            self.pose.labelled_images,
-            m.mpjpe,
-            m.n_mpjpe,
-            m.p_mpjpe
+            "\n| 3D pose on {tests} ({} test images), labels {} ({} frames, {} images), mm | MPJPE | N-MPJPE | \
+             P-MPJPE | orient. deg |\n|---|---:|---:|---:|---:|\n",
+            r.overall.frames, self.pose.labels, self.pose.labelled_frames, self.pose.labelled_images,
         );
+        let row = |name: &str, m: &super::metrics::PoseMetrics, o: &super::metrics::Orientation| {
+            format!("| {name} | {:.1} | {:.1} | {:.1} | {:.1} |\n", m.mpjpe, m.n_mpjpe, m.p_mpjpe, o.median_deg)
+        };
+        t += &row("ours (pose MLP on the NVS encoder)", &r.overall, &r.orientation);
+        let b = &self.baseline.report;
+        t += &row("baseline (the same encoder + MLP trained on the labels alone)", &b.overall, &b.orientation);
+        for c in r.controls.values() {
+            t += &row(&format!("control: {}", c.what), &c.metrics, &c.orientation);
+        }
+        t += "\n(orient.: the median angle of the rotation that P-MPJPE's alignment removes; a constant pose \
+              gives about 90)\n";
         let n = &self.nvs;
         t += &format!(
             "\n| novel views on {tests} ({} pairs) | PSNR dB | SSIM |\n|---|---:|---:|\n\
@@ -244,6 +254,18 @@ pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, TrainError>
         seconds: pose.seconds - pose.train_seconds,
     });
     pictures.push(("pose loss curve".into(), pose_dir.join("loss.png")));
+    let baseline_dir = out.join("pose_baseline");
+    pset.push("baseline=true".into());
+    say(&format!("the supervised baseline on {DEMO_LABELS} into {}", baseline_dir.display()));
+    let baseline = ensure_pose(gpu, &ds, None, &pset, &baseline_dir, OnChange::Retrain, opts.quiet)?;
+    stages.push(StageTime {
+        name: format!(
+            "baseline training and evaluation ({}, {} labelled images)",
+            baseline.labels, baseline.labelled_images
+        ),
+        what: baseline.stage.word().into(),
+        seconds: baseline.seconds,
+    });
 
     // 4. eval-nvs.
     let eval_path = nvs.join("eval_nvs.json");
@@ -288,6 +310,7 @@ pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, TrainError>
         total_seconds: t_all.elapsed().as_secs_f64(),
         nvs_steps,
         pose,
+        baseline,
         nvs: figures,
         test_subjects,
         view_reference: reference,

@@ -17,9 +17,17 @@
 //!   [`procrustes_align`]), then the mean error over the 16 non-root joints of
 //!   the aligned prediction as it stands (no second root-centring).
 //!
+//! - [`orientation_error_deg`]: the angle of the rotation that
+//!   [`procrustes_align`] removes, i.e. how far the prediction's global
+//!   orientation is from the truth's; P-MPJPE is then the articulation part of
+//!   the error, and N-MPJPE - P-MPJPE roughly the orientation part.
+//!
 //! Over a test set ([`evaluate`], [`eval_npy`]) each metric is the mean of the
 //! per-frame values over all frames; per action, over that action's frames
 //! (the overall figure is frame-weighted, not a mean of the action means).
+//! [`PoseReport::controls`] holds trivial predictors on the same frames (e.g.
+//! one constant mean pose, [`evaluate_constant`]) for a reader to judge the
+//! figures against.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -27,7 +35,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::data::format::{self, FormatError, JOINTS};
-use crate::geom::{add, best_rotation, dot, mat_vec, norm, scale, sub, V3};
+use crate::geom::{add, best_rotation, dot, mat_vec, norm, rotation_angle_deg, scale, sub, M3, V3};
 
 /// Joints per pose.
 pub const NUM_JOINTS: usize = 17;
@@ -110,12 +118,7 @@ pub fn n_mpjpe(pred: &Pose, gt: &Pose) -> f64 {
 /// `t = m_g - s R m_p`. Returns `s R p_k + t` for every joint `k`, in the
 /// frame of the root-centred ground truth.
 pub fn procrustes_align(pred: &Pose, gt: &Pose) -> Pose {
-    let (p, g) = (root_centre(pred), root_centre(gt));
-    let mean = |q: &Pose| scale(q.iter().fold([0.0; 3], add), 1.0 / NUM_JOINTS as f64);
-    let (mp, mg) = (mean(&p), mean(&g));
-    let x: Vec<V3> = p.iter().map(|j| sub(j, mp)).collect();
-    let y: Vec<V3> = g.iter().map(|j| sub(j, mg)).collect();
-    let r = best_rotation(&x, &y);
+    let (x, y, mg, r) = procrustes_rotation(pred, gt);
     let rx: Vec<V3> = x.iter().map(|j| mat_vec(&r, j)).collect();
     let xx: f64 = x.iter().map(|j| dot(j, j)).sum();
     let yrx: f64 = y.iter().zip(&rx).map(|(a, b)| dot(a, b)).sum();
@@ -125,6 +128,25 @@ pub fn procrustes_align(pred: &Pose, gt: &Pose) -> Pose {
         *o = add(scale(j, s), mg);
     }
     out
+}
+
+/// The root-centred poses centred on their 17-joint means (`x` of `pred`, `y`
+/// of `gt`), the ground truth's mean `m_g` and the best proper rotation `R`
+/// taking `x` onto `y` (see [`procrustes_align`]).
+fn procrustes_rotation(pred: &Pose, gt: &Pose) -> (Vec<V3>, Vec<V3>, V3, M3) {
+    let (p, g) = (root_centre(pred), root_centre(gt));
+    let mean = |q: &Pose| scale(q.iter().fold([0.0; 3], add), 1.0 / NUM_JOINTS as f64);
+    let (mp, mg) = (mean(&p), mean(&g));
+    let x: Vec<V3> = p.iter().map(|j| sub(j, mp)).collect();
+    let y: Vec<V3> = g.iter().map(|j| sub(j, mg)).collect();
+    let r = best_rotation(&x, &y);
+    (x, y, mg, r)
+}
+
+/// The angle (degrees, 0..=180) of the rotation [`procrustes_align`] applies:
+/// the error of the prediction's global orientation.
+pub fn orientation_error_deg(pred: &Pose, gt: &Pose) -> f64 {
+    rotation_angle_deg(&procrustes_rotation(pred, gt).3)
 }
 
 /// P-MPJPE of one sample (mm): the mean error over the 16 non-root joints of
@@ -140,18 +162,63 @@ pub struct PoseMetrics {
     pub mpjpe: f64,
     pub n_mpjpe: f64,
     pub p_mpjpe: f64,
+    /// [`orientation_error_deg`] (degrees; a mean over frames).
+    #[serde(default)]
+    pub orientation_deg: f64,
     pub frames: usize,
 }
 
 impl PoseMetrics {
     /// The metrics of one sample (`frames` = 1).
     pub fn of(pred: &Pose, gt: &Pose) -> Self {
-        PoseMetrics { mpjpe: mpjpe(pred, gt), n_mpjpe: n_mpjpe(pred, gt), p_mpjpe: p_mpjpe(pred, gt), frames: 1 }
+        PoseMetrics {
+            mpjpe: mpjpe(pred, gt),
+            n_mpjpe: n_mpjpe(pred, gt),
+            p_mpjpe: p_mpjpe(pred, gt),
+            orientation_deg: orientation_error_deg(pred, gt),
+            frames: 1,
+        }
     }
 
     fn is_finite(&self) -> bool {
-        self.mpjpe.is_finite() && self.n_mpjpe.is_finite() && self.p_mpjpe.is_finite()
+        self.mpjpe.is_finite()
+            && self.n_mpjpe.is_finite()
+            && self.p_mpjpe.is_finite()
+            && self.orientation_deg.is_finite()
     }
+}
+
+/// How the per-frame orientation errors ([`orientation_error_deg`]) spread.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Orientation {
+    /// Median over the frames (degrees).
+    pub median_deg: f64,
+    /// Fraction of the frames beyond 90 degrees.
+    pub over_90: f64,
+}
+
+impl Orientation {
+    /// Of per-frame angles (degrees); zeros when empty.
+    pub fn of(angles: &[f64]) -> Self {
+        if angles.is_empty() {
+            return Self::default();
+        }
+        let mut v = angles.to_vec();
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        let median_deg = if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) };
+        Orientation { median_deg, over_90: v.iter().filter(|&&a| a > 90.0).count() as f64 / n as f64 }
+    }
+}
+
+/// A trivial predictor evaluated on the same frames as a report.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Control {
+    /// What it predicts, in words.
+    pub what: String,
+    #[serde(flatten)]
+    pub metrics: PoseMetrics,
+    pub orientation: Orientation,
 }
 
 /// Running sums of the per-sample metrics; [`PoseAccumulator::mean`] gives
@@ -161,6 +228,7 @@ pub struct PoseAccumulator {
     sum_mpjpe: f64,
     sum_n_mpjpe: f64,
     sum_p_mpjpe: f64,
+    sum_orientation: f64,
     frames: usize,
 }
 
@@ -183,6 +251,7 @@ impl PoseAccumulator {
         self.sum_mpjpe += m.mpjpe * w;
         self.sum_n_mpjpe += m.n_mpjpe * w;
         self.sum_p_mpjpe += m.p_mpjpe * w;
+        self.sum_orientation += m.orientation_deg * w;
         self.frames += m.frames;
     }
 
@@ -201,44 +270,86 @@ impl PoseAccumulator {
             mpjpe: self.sum_mpjpe / n,
             n_mpjpe: self.sum_n_mpjpe / n,
             p_mpjpe: self.sum_p_mpjpe / n,
+            orientation_deg: self.sum_orientation / n,
             frames: self.frames,
         })
     }
 }
 
 /// The metrics of a test set. JSON (see [`PoseReport::write_json`]): the
-/// overall `mpjpe`, `n_mpjpe`, `p_mpjpe` (mm) and `frames` at the top level,
-/// `per_action` (action -> `{mpjpe, n_mpjpe, p_mpjpe, frames}`, empty when
-/// no actions were given), and the protocol: `unit` ("mm"), `root`
+/// overall `mpjpe`, `n_mpjpe`, `p_mpjpe` (mm), `orientation_deg` (mean) and
+/// `frames` at the top level, `orientation` (`{median_deg, over_90}`),
+/// `per_action` (action -> `{mpjpe, n_mpjpe, p_mpjpe, orientation_deg,
+/// frames}`, empty when no actions were given), `controls` (name -> `{what,
+/// mpjpe, ..., orientation}`: trivial predictors on the same frames; empty
+/// when none were evaluated), and the protocol: `unit` ("mm"), `root`
 /// ("pelvis"), `joints` (16, the joints averaged over).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PoseReport {
     #[serde(flatten)]
     pub overall: PoseMetrics,
+    #[serde(default)]
+    pub orientation: Orientation,
     pub per_action: BTreeMap<String, PoseMetrics>,
+    #[serde(default)]
+    pub controls: BTreeMap<String, Control>,
     pub unit: String,
     pub root: String,
     pub joints: usize,
 }
 
 impl PoseReport {
-    fn new(overall: PoseMetrics, per_action: BTreeMap<String, PoseMetrics>) -> Self {
-        PoseReport { overall, per_action, unit: "mm".into(), root: JOINTS[ROOT].into(), joints: EVAL_JOINTS }
+    fn new(overall: PoseMetrics, orientation: Orientation, per_action: BTreeMap<String, PoseMetrics>) -> Self {
+        PoseReport {
+            overall,
+            orientation,
+            per_action,
+            controls: BTreeMap::new(),
+            unit: "mm".into(),
+            root: JOINTS[ROOT].into(),
+            joints: EVAL_JOINTS,
+        }
     }
 
-    /// A small aligned text table (mm, one decimal): the overall row, then one
-    /// row per action (sorted by name).
+    /// A small aligned text table (mm, one decimal): the overall row, one row
+    /// per action (sorted by name), then the controls; the last column is
+    /// the mean orientation error (degrees).
     pub fn table(&self) -> String {
-        let name_w = self.per_action.keys().map(|k| k.chars().count() + 2).max().unwrap_or(0).max("overall".len());
+        let name_w = self
+            .per_action
+            .keys()
+            .map(|k| k.chars().count() + 2)
+            .chain(self.controls.values().map(|c| c.what.chars().count() + 2))
+            .max()
+            .unwrap_or(0)
+            .max("overall".len());
         let row = |name: &str, m: &PoseMetrics| {
-            format!("{name:<name_w$}  {:>8}  {:>9.1}  {:>9.1}  {:>9.1}\n", m.frames, m.mpjpe, m.n_mpjpe, m.p_mpjpe)
+            format!(
+                "{name:<name_w$}  {:>8}  {:>9.1}  {:>9.1}  {:>9.1}  {:>11.1}\n",
+                m.frames, m.mpjpe, m.n_mpjpe, m.p_mpjpe, m.orientation_deg
+            )
         };
-        let mut out = format!("{:<name_w$}  {:>8}  {:>9}  {:>9}  {:>9}\n", "", "frames", "MPJPE", "N-MPJPE", "P-MPJPE");
+        let mut out = format!(
+            "{:<name_w$}  {:>8}  {:>9}  {:>9}  {:>9}  {:>11}\n",
+            "", "frames", "MPJPE", "N-MPJPE", "P-MPJPE", "orient. deg"
+        );
         out += &row("overall", &self.overall);
         for (action, m) in &self.per_action {
             out += &row(&format!("  {action}"), m);
         }
-        out += &format!("(mm; {EVAL_JOINTS} non-root joints, poses root-centred at the {})\n", self.root);
+        if !self.controls.is_empty() {
+            out += "controls (the same frames):\n";
+            for c in self.controls.values() {
+                out += &row(&format!("  {}", c.what), &c.metrics);
+            }
+        }
+        out += &format!(
+            "(mm; {EVAL_JOINTS} non-root joints, poses root-centred at the {}; orient.: the angle of the rotation \
+             P-MPJPE's alignment removes, mean; median {:.1} deg, {:.0}% of frames beyond 90 deg)\n",
+            self.root,
+            self.orientation.median_deg,
+            100.0 * self.orientation.over_90
+        );
         out
     }
 
@@ -296,18 +407,46 @@ pub fn evaluate(preds: &[Pose], gts: &[Pose], actions: Option<&[String]>) -> Res
     check_finite("ground truth", gts)?;
     let mut overall = PoseAccumulator::new();
     let mut per_action: BTreeMap<String, PoseAccumulator> = BTreeMap::new();
+    let mut angles = Vec::with_capacity(preds.len());
     for (frame, (p, g)) in preds.iter().zip(gts).enumerate() {
         let m = PoseMetrics::of(p, g);
         if !m.is_finite() {
             return Err(PoseError::Overflow { frame });
         }
+        angles.push(m.orientation_deg);
         overall.add_metrics(&m);
         if let Some(a) = actions {
             per_action.entry(a[frame].clone()).or_default().add_metrics(&m);
         }
     }
     let mean = |acc: &PoseAccumulator| acc.mean().unwrap_or_default();
-    Ok(PoseReport::new(mean(&overall), per_action.iter().map(|(k, acc)| (k.clone(), mean(acc))).collect()))
+    Ok(PoseReport::new(
+        mean(&overall),
+        Orientation::of(&angles),
+        per_action.iter().map(|(k, acc)| (k.clone(), mean(acc))).collect(),
+    ))
+}
+
+/// One constant pose `pose` predicted for every ground truth of `gts`,
+/// evaluated as [`evaluate`] does; `what` names it in tables.
+pub fn evaluate_constant(what: &str, pose: &Pose, gts: &[Pose]) -> Result<Control, PoseError> {
+    let preds = vec![*pose; gts.len()];
+    let r = evaluate(&preds, gts, None)?;
+    Ok(Control { what: what.to_string(), metrics: r.overall, orientation: r.orientation })
+}
+
+/// The mean of root-centred poses (joint by joint); None when empty.
+pub fn mean_pose(poses: &[Pose]) -> Option<Pose> {
+    if poses.is_empty() {
+        return None;
+    }
+    let mut m = [[0.0; 3]; NUM_JOINTS];
+    for p in poses {
+        for (mj, j) in m.iter_mut().zip(root_centre(p)) {
+            *mj = add(*mj, j);
+        }
+    }
+    Some(m.map(|j| scale(j, 1.0 / poses.len() as f64)))
 }
 
 /// Reads a `.npy` array of poses, shape `[F, 17, 3]` (float32 or float64,

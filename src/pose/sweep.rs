@@ -75,6 +75,10 @@ pub struct SweepConfig {
     pub ablation_rows: Vec<String>,
     /// The dataset of every run (empty: the NVS run's `data.root`).
     pub data_root: String,
+    /// Also the control row of an untrained encoder: the pose MLP on the NVS
+    /// run's architecture with freshly initialised weights (`DIR/nvs_untrained`)
+    /// at every budget.
+    pub untrained_row: bool,
 }
 
 impl Default for SweepConfig {
@@ -90,6 +94,7 @@ impl Default for SweepConfig {
             ablation_labels: "S1".into(),
             ablation_rows: s(&ABLATION_ROWS),
             data_root: String::new(),
+            untrained_row: true,
         }
     }
 }
@@ -453,12 +458,22 @@ pub struct SweepOptions {
     pub quiet: bool,
 }
 
-/// One budget: ours and the baseline.
+/// One budget: ours, the baseline and (with `untrained_row`) the pose MLP
+/// on an untrained encoder. The mean-pose controls are in each run's
+/// `report.controls`.
 #[derive(Clone, Debug)]
 pub struct SweepRow {
     pub budget: String,
     pub ours: PoseRun,
     pub baseline: PoseRun,
+    pub untrained: Option<PoseRun>,
+}
+
+impl SweepRow {
+    /// N-MPJPE of the mean pose of this budget's labelled set (ours' report).
+    pub fn mean_pose_labelled(&self) -> Option<f64> {
+        self.ours.report.controls.get("mean_pose_labelled").map(|c| c.metrics.n_mpjpe)
+    }
 }
 
 /// One row of the ablation table.
@@ -583,25 +598,33 @@ pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, TrainErr
             e => e,
         })?;
     }
-    let total = 2 * cfg.budgets.len();
+    let untrained_dir = out.join("nvs_untrained");
+    if cfg.untrained_row {
+        crate::eval::write_untrained_run(gpu, &nvs_dir, &untrained_dir)?;
+    }
+    let kinds: Vec<(&str, bool, &Path)> = [("ours", false, nvs_dir.as_path()), ("baseline", true, nvs_dir.as_path())]
+        .into_iter()
+        .chain(cfg.untrained_row.then_some(("untrained", false, untrained_dir.as_path())))
+        .collect();
+    let total = kinds.len() * cfg.budgets.len();
     let mut rows = Vec::new();
     for (i, b) in cfg.budgets.iter().enumerate() {
         let slug = budget_slug(b);
-        let mut pair = Vec::new();
-        for (k, (kind, baseline)) in [("ours", false), ("baseline", true)].into_iter().enumerate() {
+        let mut runs = Vec::new();
+        for (k, &(kind, baseline, nvs)) in kinds.iter().enumerate() {
             let dir = out.join(format!("{kind}_{slug}"));
             let r = ensure_pose(
                 gpu,
                 &ds,
                 pose_file.as_deref(),
-                &pose_overrides(&nvs_dir, b, baseline, &[]),
+                &pose_overrides(nvs, b, baseline, &[]),
                 &dir,
                 OnChange::Error,
                 opts.quiet,
             )?;
             say(format!(
                 "[{}/{total}] {kind} {b}: {} ({} labelled images) in {:.1} s: MPJPE {:.1}, N-MPJPE {:.1}, P-MPJPE {:.1} mm",
-                2 * i + k + 1,
+                kinds.len() * i + k + 1,
                 r.stage.word(),
                 r.labelled_images,
                 r.seconds,
@@ -609,11 +632,13 @@ pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, TrainErr
                 r.report.overall.n_mpjpe,
                 r.report.overall.p_mpjpe
             ));
-            pair.push(r);
+            runs.push(r);
         }
-        let baseline = pair.pop().expect("two runs");
-        let ours = pair.pop().expect("two runs");
-        rows.push(SweepRow { budget: b.clone(), ours, baseline });
+        let mut runs = runs.into_iter();
+        let (Some(ours), Some(baseline)) = (runs.next(), runs.next()) else {
+            unreachable!("ours and the baseline are always trained")
+        };
+        rows.push(SweepRow { budget: b.clone(), ours, baseline, untrained: runs.next() });
     }
     let mut files = Vec::new();
     let markdown = sweep_markdown(&rows);
@@ -685,29 +710,54 @@ pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, TrainErr
     Ok(SweepOutput { nvs_run: nvs_dir, nvs_stage, rows, ablations, markdown, ablation_markdown, files })
 }
 
-/// The sweep's Markdown table.
+/// The sweep's Markdown table: per budget ours, the baseline, and the
+/// controls (the mean pose of the labelled set; the untrained encoder when
+/// trained), then the mean pose of all training subjects below.
 pub fn sweep_markdown(rows: &[SweepRow]) -> String {
+    let untrained = rows.iter().any(|r| r.untrained.is_some());
     let mut t = String::from(
-        "| budget | labelled frames | labelled images | ours MPJPE | ours N-MPJPE | ours P-MPJPE | baseline MPJPE | \
-         baseline N-MPJPE | baseline P-MPJPE |\n|---|---:|---:|---:|---:|---:|---:|---:|---:|\n",
+        "| budget | labelled frames | labelled images | ours MPJPE | ours N-MPJPE | ours P-MPJPE | ours orient. deg | \
+         baseline MPJPE | baseline N-MPJPE | baseline P-MPJPE | baseline orient. deg | mean pose N-MPJPE |",
     );
+    t += if untrained { " untrained encoder N-MPJPE |\n" } else { "\n" };
+    t += "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|";
+    t += if untrained { "---:|\n" } else { "\n" };
+    let opt = |v: Option<f64>| v.map(mm).unwrap_or_else(|| "-".into());
     for r in rows {
         let (o, b) = (&r.ours.report.overall, &r.baseline.report.overall);
         t += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             r.budget,
             r.ours.labelled_frames,
             r.ours.labelled_images,
             mm(o.mpjpe),
             mm(o.n_mpjpe),
             mm(o.p_mpjpe),
+            mm(r.ours.report.orientation.median_deg),
             mm(b.mpjpe),
             mm(b.n_mpjpe),
-            mm(b.p_mpjpe)
+            mm(b.p_mpjpe),
+            mm(r.baseline.report.orientation.median_deg),
+            opt(r.mean_pose_labelled())
         );
+        if untrained {
+            t += &format!(" {} |", opt(r.untrained.as_ref().map(|u| u.report.overall.n_mpjpe)));
+        }
+        t += "\n";
     }
     let better = rows.iter().filter(|r| r.ours.report.overall.n_mpjpe < r.baseline.report.overall.n_mpjpe).count();
-    t += &format!("\nOurs has the lower N-MPJPE at {better} of {} budgets.\n", rows.len());
+    t += &format!("\nOurs has the lower N-MPJPE at {better} of {} budgets.", rows.len());
+    if let Some(c) = rows.first().and_then(|r| r.ours.report.controls.get("mean_pose_train")) {
+        t += &format!(
+            " Controls: the mean pose of all training subjects gives MPJPE {}, N-MPJPE {}, P-MPJPE {} mm; \
+             \"mean pose\" is the mean of each budget's labelled poses; \"orient.\" is the median angle of the \
+             rotation P-MPJPE's alignment removes (a constant pose: about 90).",
+            mm(c.metrics.mpjpe),
+            mm(c.metrics.n_mpjpe),
+            mm(c.metrics.p_mpjpe)
+        );
+    }
+    t += "\n";
     t
 }
 
@@ -715,12 +765,14 @@ pub fn sweep_markdown(rows: &[SweepRow]) -> String {
 pub fn sweep_csv(rows: &[SweepRow]) -> String {
     let mut t = String::from(
         "budget,labelled_frames,labelled_images,ours_mpjpe,ours_n_mpjpe,ours_p_mpjpe,baseline_mpjpe,baseline_n_mpjpe,\
-         baseline_p_mpjpe\n",
+         baseline_p_mpjpe,ours_orientation_median_deg,baseline_orientation_median_deg,mean_pose_labelled_n_mpjpe,\
+         mean_pose_train_n_mpjpe,untrained_n_mpjpe\n",
     );
+    let opt = |v: Option<f64>| v.map(|x| format!("{x:.3}")).unwrap_or_default();
     for r in rows {
         let (o, b) = (&r.ours.report.overall, &r.baseline.report.overall);
         t += &format!(
-            "{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3}\n",
+            "{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{},{},{}\n",
             csv_field(&r.budget),
             r.ours.labelled_frames,
             r.ours.labelled_images,
@@ -729,7 +781,12 @@ pub fn sweep_csv(rows: &[SweepRow]) -> String {
             o.p_mpjpe,
             b.mpjpe,
             b.n_mpjpe,
-            b.p_mpjpe
+            b.p_mpjpe,
+            r.ours.report.orientation.median_deg,
+            r.baseline.report.orientation.median_deg,
+            opt(r.mean_pose_labelled()),
+            opt(r.ours.report.controls.get("mean_pose_train").map(|c| c.metrics.n_mpjpe)),
+            opt(r.untrained.as_ref().map(|u| u.report.overall.n_mpjpe))
         );
     }
     t
@@ -759,7 +816,29 @@ pub fn sweep_plot(rows: &[SweepRow]) -> LinePlot {
         y_label: "N-MPJPE (mm)".into(),
         log_x: true,
         log_y: false,
-        series: vec![series("ours", pal[0], |r| &r.ours), series("baseline", pal[1], |r| &r.baseline)],
+        series: {
+            let mut v = vec![series("ours", pal[0], |r| &r.ours), series("baseline", pal[1], |r| &r.baseline)];
+            let mut mean: Vec<(f64, f64)> = rows
+                .iter()
+                .filter_map(|r| r.mean_pose_labelled().map(|m| (r.ours.labelled_images as f64, m)))
+                .collect();
+            mean.sort_by(|a, b| a.0.total_cmp(&b.0));
+            v.push(Series { name: "mean pose (control)".into(), points: mean, color: pal[2], markers: true });
+            let mut unt: Vec<(f64, f64)> = rows
+                .iter()
+                .filter_map(|r| r.untrained.as_ref().map(|u| (u.labelled_images as f64, u.report.overall.n_mpjpe)))
+                .collect();
+            unt.sort_by(|a, b| a.0.total_cmp(&b.0));
+            if !unt.is_empty() {
+                v.push(Series {
+                    name: "untrained encoder (control)".into(),
+                    points: unt,
+                    color: pal[3],
+                    markers: true,
+                });
+            }
+            v
+        },
     }
 }
 

@@ -18,7 +18,7 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use super::metrics::{self, PoseReport};
+use super::metrics::{self, Pose, PoseReport};
 use crate::config;
 use crate::data::crop::Aug;
 use crate::data::loader::{Dataset, Loader};
@@ -536,7 +536,46 @@ pub fn eval_pose(gpu: &Gpu, pose_run: &Path, data: Option<&Path>) -> Result<Pose
             }
         }
     }
-    metrics::evaluate(&preds, &gts, Some(&actions)).map_err(|e| TrainError::Usage(e.to_string()))
+    let mut report = metrics::evaluate(&preds, &gts, Some(&actions)).map_err(|e| TrainError::Usage(e.to_string()))?;
+    for (key, what, pose) in mean_pose_predictors(&ds, &loader, &cfg, &pred.stats)? {
+        let c = metrics::evaluate_constant(&what, &pose, &gts).map_err(|e| TrainError::Usage(e.to_string()))?;
+        report.controls.insert(key, c);
+    }
+    Ok(report)
+}
+
+/// The mean-pose controls of a pose run: (key, description, pose) for the
+/// mean of its labelled set (the training targets' mean) and the mean of
+/// every training subject's poses (every camera, frames at `cfg.fps`), both
+/// root-centred in the crop cameras' frames.
+pub fn mean_pose_predictors(
+    ds: &Dataset,
+    loader: &Loader,
+    cfg: &PoseConfig,
+    stats: &TargetStats,
+) -> Result<Vec<(String, String, Pose)>, TrainError> {
+    let to_pose = |v: &[f64]| -> Pose { std::array::from_fn(|j| [v[3 * j], v[3 * j + 1], v[3 * j + 2]]) };
+    let mut out = vec![(
+        "mean_pose_labelled".to_string(),
+        format!("mean pose of the labelled set ({})", cfg.labels),
+        to_pose(&stats.mean),
+    )];
+    let mut poses = Vec::new();
+    for seq in ds.split_sequences("train") {
+        let sq = &ds.sequences[seq];
+        let frames: Vec<(usize, usize)> =
+            (0..sq.frames).step_by(stride_for(sq.fps, cfg.fps)).map(|f| (seq, f)).collect();
+        for smp in samples_of(ds, &frames) {
+            let p = loader.pose(&smp)?;
+            if p.len() == K {
+                poses.push(std::array::from_fn(|j| p[j]));
+            }
+        }
+    }
+    if let Some(m) = metrics::mean_pose(&poses) {
+        out.push(("mean_pose_train".to_string(), "mean pose of all training subjects".to_string(), m));
+    }
+    Ok(out)
 }
 
 /// `geoaware predict`: poses of crops (files or dataset references) written

@@ -33,7 +33,7 @@ use crate::gpu::{Gpu, GpuError};
 use crate::model::nvs::NvsConfig;
 use crate::nn::checkpoint::{self, CheckpointError, TrainState};
 use crate::rng::Rng;
-pub use step::{HostBatch, LossConfig, Losses, NvsEval, NvsStep, PerceptualNet, StepError};
+pub use step::{AppearanceActivity, HostBatch, LossConfig, Losses, NvsEval, NvsStep, PerceptualNet, StepError};
 
 /// Which view each image is decoded into (SPEC section 1, "Batches").
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -208,6 +208,26 @@ impl TrainConfig {
     /// The string a checkpoint must match to be loaded into this model.
     pub fn architecture(&self) -> String {
         format!("nvs {}", serde_json::to_string(&self.model).unwrap_or_default())
+    }
+
+    /// Loads a checkpoint of this architecture into `params`; a checkpoint of
+    /// the decoder layout before `model.fusion` existed gets the way out named.
+    pub fn load_checkpoint(
+        &self,
+        gpu: &Gpu,
+        path: &Path,
+        params: &crate::nn::Params,
+    ) -> Result<TrainState, TrainError> {
+        checkpoint::load_checkpoint(gpu, path, params, &self.architecture()).map_err(|e| match e {
+            CheckpointError::Mismatch { path, message } if message.contains("fusion.bn.") => {
+                let message = format!(
+                    "{message}\n  this run was trained before 2026-12-17, when the last decoder block changed to \
+                     the authors' layout (README, \"Training\"); train it again"
+                );
+                TrainError::Checkpoint(CheckpointError::Mismatch { path, message })
+            }
+            e => TrainError::Checkpoint(e),
+        })
     }
 }
 
@@ -473,7 +493,7 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
     let mut st = NvsStep::new(gpu, &cfg.model, &cfg.loss, perceptual, cfg.batch.size, cfg.train.lr, cfg.seed)?;
     let mut start = 0;
     if opts.resume {
-        let state = checkpoint::load_checkpoint(gpu, &ckpt_path, &st.params, &cfg.architecture())?;
+        let state = cfg.load_checkpoint(gpu, &ckpt_path, &st.params)?;
         if state.rng_state != cfg.seed {
             return Err(TrainError::Usage(format!(
                 "{}: written with seed {}, the config says seed = {}; drop the seed override",
@@ -576,10 +596,14 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
                 let losses = format!("the loss is {} (pixel {}, perceptual {})", l.total, l.pixel, l.perceptual);
                 return Err(TrainError::NonFinite { step: s, losses, kept });
             }
-            let line = serde_json::json!({
+            let mut line = serde_json::json!({
                 "step": s, "loss": l.total, "pixel": l.pixel, "perceptual": l.perceptual,
                 "steps_per_s": sps, "elapsed_s": t0.elapsed().as_secs_f64(),
             });
+            if let Some(a) = st.read_appearance_activity(gpu)? {
+                line["appearance_active"] = a.active.into();
+                line["appearance_alive"] = a.alive.into();
+            }
             writeln!(log_file, "{line}").map_err(|e| file_err(&log_path, e))?;
             summary.log.push((s, l));
             bar.set_message(format!("loss {:.4}  {:.2} steps/s", l.total, sps));

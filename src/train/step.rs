@@ -379,6 +379,29 @@ pub struct NvsStep {
     /// Weighted perceptual loss `[1]` (None when off).
     pub perceptual_loss: Option<Tensor>,
     pub perceptual: Option<PerceptualNet>,
+    /// The appearance vectors of the last step `[B, A]` (train mode: after
+    /// dropout and ReLU; None when A = 0).
+    pub appearance: Option<Tensor>,
+}
+
+/// How much of the appearance space the last batch used (see
+/// [`NvsStep::read_appearance_activity`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AppearanceActivity {
+    /// Fraction of the `B x A` entries that are positive.
+    pub active: f64,
+    /// Fraction of the A units positive for at least one sample of the batch.
+    pub alive: f64,
+}
+
+impl AppearanceActivity {
+    /// Of appearance vectors `a` `[B, A]` (row-major).
+    pub fn of(a: &[f32], units: usize) -> Self {
+        let units = units.max(1);
+        let positive = a.iter().filter(|v| **v > 0.0).count();
+        let alive = (0..units).filter(|&u| a.iter().skip(u).step_by(units).any(|v| *v > 0.0)).count();
+        AppearanceActivity { active: positive as f64 / a.len().max(1) as f64, alive: alive as f64 / units as f64 }
+    }
 }
 
 impl NvsStep {
@@ -430,7 +453,18 @@ impl NvsStep {
         let reseed = std::mem::take(&mut ctx.reseed);
         let adam_cfg = AdamCfg { lr: lr as f64, ..AdamCfg::default() };
         let step = TrainStep::new(gpu, &params, body, total, reseed, adam_cfg)?;
-        Ok(Self { model, params, inputs, targets, output: out.output, step, pixel_loss, perceptual_loss, perceptual })
+        Ok(Self {
+            model,
+            params,
+            inputs,
+            targets,
+            output: out.output,
+            step,
+            pixel_loss,
+            perceptual_loss,
+            perceptual,
+            appearance: out.appearance,
+        })
     }
 
     /// Batch size B.
@@ -458,6 +492,14 @@ impl NvsStep {
             None => 0.0,
         };
         Ok(Losses { total, pixel, perceptual })
+    }
+
+    /// Waits and measures the last step's appearance vectors (None when A = 0).
+    pub fn read_appearance_activity(&self, gpu: &Gpu) -> GpuResult<Option<AppearanceActivity>> {
+        match &self.appearance {
+            Some(t) => Ok(Some(AppearanceActivity::of(&gpu.read(t)?, t.shape[1]))),
+            None => Ok(None),
+        }
     }
 }
 
