@@ -116,7 +116,7 @@ fn run_steps(gpu: &Gpu, g: &Golden) -> Run {
     };
     let net = on.then(|| PerceptualNet::load(gpu, Path::new(RESNET), &loss_cfg).unwrap());
     let lr: f32 = g.meta("lr").parse().unwrap();
-    let mut st = NvsStep::new(gpu, &g.cfg, &loss_cfg, net, g.batch, lr, 7).unwrap();
+    let mut st = NvsStep::new(gpu, &g.cfg, &loss_cfg, net, g.batch, lr, &[], 7).unwrap();
     let report = load_weights(gpu, Path::new(g.path), &st.params, &[("weights.", "")]).unwrap();
     assert!(report.missing.is_empty(), "{report}");
     assert!(!report.unused.iter().any(|n| n.starts_with("weights.")), "{report}");

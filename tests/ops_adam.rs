@@ -83,3 +83,78 @@ fn shape_mismatch_is_an_error_naming_the_tensor() {
     let e = adam::adam_step(gpu, &p, &g, &p, &p, &AdamCfg::default()).unwrap_err().to_string();
     assert!(e.contains("grad_short"), "{e}");
 }
+
+/// `TrainStep::with_lr_scales`: every parameter follows the CPU reference with
+/// its own learning rate, including parameters that share a chunk with
+/// differently scaled neighbours; without scales it is `TrainStep::new`.
+#[test]
+fn train_step_learning_rate_scales_per_parameter_prefix() {
+    use geoaware::gpu::Plan;
+    use geoaware::nn::{Init, ParamSet, Params, TrainStep};
+    use geoaware::ops::elementwise as ew;
+    let Some(gpu) = gpu() else { return };
+    // Odd sizes so the entries are padded to the offset alignment inside one chunk.
+    let decls = [("enc.weight", 37usize), ("app.weight", 21), ("app.bias", 3), ("dec.weight", 50), ("dec.bias", 5)];
+    let scales = vec![("app".to_string(), 0.1), ("dec.bias".to_string(), 0.0)];
+    let want_scale = |name: &str| match name {
+        n if n.starts_with("app") => 0.1,
+        "dec.bias" => 0.0,
+        _ => 1.0,
+    };
+    let cfg = AdamCfg { lr: 0.05, ..AdamCfg::default() };
+    // `scales`: None builds the step with TrainStep::new.
+    let build = |scales: Option<&[(String, f64)]>| {
+        let mut ps = ParamSet::new();
+        for (name, n) in decls {
+            ps.param(name, &[n], Init::Uniform(-1.0, 1.0));
+        }
+        let params = Params::allocate(gpu, ps, 3).unwrap();
+        // The body writes a fixed gradient into every parameter: g_k = source_k.
+        let mut body = Plan::new();
+        let mut sources = Vec::new();
+        for (k, (name, n)) in decls.iter().enumerate() {
+            let g: Vec<f32> = (0..*n).map(|i| ((i * 7 + k * 3) % 11) as f32 / 5.0 - 1.0).collect();
+            let src = gpu.tensor(&format!("src.{name}"), &[*n]).unwrap();
+            gpu.write(&src, &g).unwrap();
+            body.push(ew::copy(gpu, &src, &params.grads.entries[k]).unwrap());
+            sources.push(g);
+        }
+        let loss = gpu.tensor("loss", &[1]).unwrap();
+        let step = match scales {
+            Some(s) => TrainStep::with_lr_scales(gpu, &params, body, loss, vec![], cfg, s).unwrap(),
+            None => TrainStep::new(gpu, &params, body, loss, vec![], cfg).unwrap(),
+        };
+        (params, step, sources)
+    };
+    let (params, mut step, sources) = build(Some(&scales));
+    let init: Vec<Vec<f32>> = params.values.entries.iter().map(|t| gpu.read(t).unwrap()).collect();
+    for _ in 0..3 {
+        step.run(gpu).unwrap();
+    }
+    for (k, (name, n)) in decls.iter().enumerate() {
+        let mut p: Vec<f64> = init[k].iter().map(|&v| v as f64).collect();
+        let (mut m, mut v) = (vec![0.0; *n], vec![0.0; *n]);
+        let g: Vec<f64> = sources[k].iter().map(|&x| x as f64).collect();
+        let c = AdamCfg { lr: cfg.lr * want_scale(name), ..cfg };
+        for t in 1..=3 {
+            cpu::adam_step(&mut p, &g, &mut m, &mut v, &c, t);
+        }
+        let got = gpu.read(&params.values.entries[k]).unwrap();
+        for (a, b) in got.iter().zip(&p) {
+            assert!((*a as f64 - b).abs() < 1e-5, "{name}: {a} vs {b}");
+        }
+        if want_scale(name) == 0.0 {
+            assert_eq!(got, init[k], "{name} is frozen");
+        }
+    }
+    // Without scales: the same values as TrainStep::new (one kernel per chunk).
+    let (pa, mut sa, _) = build(Some(&[]));
+    let (pb, mut sb, _) = build(None);
+    for _ in 0..2 {
+        sa.run(gpu).unwrap();
+        sb.run(gpu).unwrap();
+    }
+    for (k, (name, _)) in decls.iter().enumerate() {
+        assert_eq!(gpu.read(&pa.values.entries[k]).unwrap(), gpu.read(&pb.values.entries[k]).unwrap(), "{name}");
+    }
+}

@@ -180,6 +180,8 @@ fn bad_configs_and_inputs_give_clear_errors() {
         (&["loss.mobilenet_taps=[]"], &["loss.mobilenet_taps", "at least one"]),
         (&["loss.mobilenet_taps=[3, 3]"], &["loss.mobilenet_taps", "distinct"]),
         (&["loss.mobilenet_taps=[1, 19]"], &["loss.mobilenet_taps", "0..=18"]),
+        (&["train.lr_scale.appearance=-1"], &["train.lr_scale.appearance", ">= 0"]),
+        (&["train.lr_scale.appearance=\"low\""], &["train.lr_scale", "invalid type"]),
     ];
     for (set, want) in cases {
         let e = train::resolve_config(&opts(&dir, "run", set)).unwrap_err().to_string();
@@ -203,6 +205,10 @@ fn bad_configs_and_inputs_give_clear_errors() {
     assert!(e.contains("loss.perceptual_weights") && e.contains("convert_torchvision"), "{e}");
     let e = geoaware::eval::eval_nvs(gpu, &dir.join("not-a-run"), None, 1, false, true).unwrap_err().to_string();
     assert!(e.contains("config.toml") && e.contains("geoaware train"), "{e}");
+    // A learning-rate scale for a prefix no parameter has: named before anything trains.
+    let e = train::train(gpu, &opts(&dir, "lr", &["train.lr_scale.apperance=0.1"])).unwrap_err().to_string();
+    assert!(e.contains("train.lr_scale") && e.contains("apperance") && e.contains("appearance"), "{e}");
+    assert!(!dir.join("lr").join("checkpoint.safetensors").exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -183,6 +183,8 @@ pub struct Arena {
     pub entries: Vec<Tensor>,
     /// Whole-buffer views (flat), the units of Adam and zero-grad.
     pub chunks: Vec<Tensor>,
+    /// (chunk index, byte offset) of every entry, in entry order.
+    pub placement: Vec<(usize, u64)>,
 }
 
 impl Arena {
@@ -225,15 +227,15 @@ impl Arena {
             .collect();
         let entries = entries
             .iter()
-            .zip(placed)
-            .map(|((ename, shape), (c, off))| Tensor {
+            .zip(&placed)
+            .map(|((ename, shape), &(c, off))| Tensor {
                 name: format!("{name}.{ename}"),
                 shape: shape.clone(),
                 buffer: buffers[c].clone(),
                 offset: off,
             })
             .collect();
-        Ok(Arena { entries, chunks })
+        Ok(Arena { entries, chunks, placement: placed })
     }
 
     /// A new zero-filled arena with the same layout (gradients, moments).

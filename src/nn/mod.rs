@@ -84,8 +84,12 @@ impl<'a> Ctx<'a> {
 /// step counter (and any per-step uniform) before the submit.
 pub struct TrainStep {
     pub plan: Plan,
+    /// Adam kernels: one per run of consecutive parameters of one chunk that
+    /// share a learning-rate scale (one per chunk without scales), with their
+    /// element counts and scales.
     adam: Vec<Kernel>,
     adam_sizes: Vec<usize>,
+    adam_scales: Vec<f64>,
     pub adam_cfg: AdamCfg,
     /// The scalar loss tensor `[1]` written by the plan.
     pub loss: Tensor,
@@ -106,34 +110,69 @@ impl TrainStep {
         reseed: Vec<Reseed>,
         adam_cfg: AdamCfg,
     ) -> Result<Self> {
+        Self::with_lr_scales(gpu, params, body, loss, reseed, adam_cfg, &[])
+    }
+
+    /// [`TrainStep::new`] where the parameters whose names start with a
+    /// prefix of `lr_scales` (`(prefix, scale)`; the first match counts) take
+    /// Adam steps with the learning rate `adam_cfg.lr * scale`. Parameters of
+    /// one scale that lie next to each other in a chunk share one kernel.
+    pub fn with_lr_scales(
+        gpu: &Gpu,
+        params: &Params,
+        body: Plan,
+        loss: Tensor,
+        reseed: Vec<Reseed>,
+        adam_cfg: AdamCfg,
+        lr_scales: &[(String, f64)],
+    ) -> Result<Self> {
         let mut plan = Plan::new();
         for c in &params.grads.chunks {
             plan.clear(c);
         }
         plan.extend(body);
-        let mut kernels = Vec::new();
-        for i in 0..params.values.chunks.len() {
-            let k = adam::adam_step(
-                gpu,
-                &params.values.chunks[i],
-                &params.grads.chunks[i],
-                &params.adam_m.chunks[i],
-                &params.adam_v.chunks[i],
-                &adam_cfg,
-            )?;
-            plan.push(k.clone());
-            kernels.push(k);
+        let scale_of = |name: &str| lr_scales.iter().find(|(p, _)| name.starts_with(p.as_str())).map_or(1.0, |x| x.1);
+        // Runs (chunk, first byte, scale); each ends where the next of its chunk starts.
+        let mut runs: Vec<(usize, u64, f64)> = Vec::new();
+        for (d, &(c, off)) in params.set.params.iter().zip(&params.values.placement) {
+            let s = scale_of(&d.name);
+            match runs.last() {
+                Some(&(rc, _, rs)) if rc == c && rs == s => {}
+                Some(&(rc, _, _)) if rc == c => runs.push((c, off, s)),
+                _ => runs.push((c, 0, s)),
+            }
         }
-        let adam_sizes = params.values.chunks.iter().map(|c| c.numel()).collect();
-        Ok(Self { plan, adam: kernels, adam_sizes, adam_cfg, loss, reseed, step: 0 })
+        let (mut kernels, mut adam_sizes, mut adam_scales) = (Vec::new(), Vec::new(), Vec::new());
+        for (k, &(c, start, s)) in runs.iter().enumerate() {
+            let chunk_bytes = params.values.chunks[c].numel() as u64 * 4;
+            let end = match runs.get(k + 1) {
+                Some(&(nc, next, _)) if nc == c => next,
+                _ => chunk_bytes,
+            };
+            let view = |a: &crate::gpu::Arena| Tensor {
+                name: format!("{}[{start}..{end}]", a.chunks[c].name),
+                shape: vec![((end - start) / 4) as usize],
+                buffer: a.chunks[c].buffer.clone(),
+                offset: start,
+            };
+            let cfg = AdamCfg { lr: adam_cfg.lr * s, ..adam_cfg };
+            let (pv, gv, mv, vv) =
+                (view(&params.values), view(&params.grads), view(&params.adam_m), view(&params.adam_v));
+            let kern = adam::adam_step(gpu, &pv, &gv, &mv, &vv, &cfg)?;
+            plan.push(kern.clone());
+            kernels.push(kern);
+            adam_sizes.push(pv.numel());
+            adam_scales.push(s);
+        }
+        Ok(Self { plan, adam: kernels, adam_sizes, adam_scales, adam_cfg, loss, reseed, step: 0 })
     }
 
     /// Submits one step (does not wait).
     pub fn run(&mut self, gpu: &Gpu) -> Result<()> {
         self.step += 1;
-        for (k, n) in self.adam.iter().zip(&self.adam_sizes) {
-            let n = *n;
-            adam::adam_set_step(k, gpu, n, &self.adam_cfg, self.step as u32);
+        for ((k, n), s) in self.adam.iter().zip(&self.adam_sizes).zip(&self.adam_scales) {
+            let cfg = AdamCfg { lr: self.adam_cfg.lr * s, ..self.adam_cfg };
+            adam::adam_set_step(k, gpu, *n, &cfg, self.step as u32);
         }
         for r in &self.reseed {
             set_dropout_seed(gpu, &r.kernel, r.n, r.cfg, r.seed(self.step));

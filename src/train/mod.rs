@@ -135,6 +135,19 @@ pub struct TrainSection {
     pub preview_samples: usize,
     /// Batches prepared ahead on a background thread.
     pub prefetch: usize,
+    /// Learning-rate scales by parameter-name prefix (`appearance = 0.01`:
+    /// the appearance head's Adam steps use `lr * 0.01`); empty: one `lr`.
+    pub lr_scale: std::collections::BTreeMap<String, f64>,
+}
+
+impl TrainSection {
+    /// [`TrainSection::lr_scale`] as (prefix, scale), longest prefix first
+    /// (so a longer prefix wins over a shorter one it extends).
+    pub fn lr_scales(&self) -> Vec<(String, f64)> {
+        let mut v: Vec<(String, f64)> = self.lr_scale.iter().map(|(k, s)| (k.clone(), *s)).collect();
+        v.sort_by(|a, b| b.0.len().cmp(&a.0.len()).then(a.0.cmp(&b.0)));
+        v
+    }
 }
 
 impl Default for TrainSection {
@@ -147,6 +160,7 @@ impl Default for TrainSection {
             checkpoint_every: 500,
             preview_samples: 4,
             prefetch: 4,
+            lr_scale: Default::default(),
         }
     }
 }
@@ -183,6 +197,17 @@ impl TrainConfig {
         }
         if self.train.log_every == 0 {
             return bad("train.log_every", "must be at least 1".into());
+        }
+        for (prefix, scale) in &self.train.lr_scale {
+            if !(scale.is_finite() && *scale >= 0.0) {
+                return bad(
+                    &format!("train.lr_scale.{prefix}"),
+                    format!("{scale} is not a finite number >= 0 (1 keeps train.lr, 0 freezes the parameters)"),
+                );
+            }
+            if prefix.is_empty() {
+                return bad("train.lr_scale", "has an empty prefix; name a parameter prefix, e.g. appearance".into());
+            }
         }
         if !(self.train.lr > 0.0 && self.train.lr.is_finite()) {
             return bad("train.lr", format!("{} is not a positive number (the paper uses 1e-3)", self.train.lr));
@@ -490,7 +515,16 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
             None
         }
     };
-    let mut st = NvsStep::new(gpu, &cfg.model, &cfg.loss, perceptual, cfg.batch.size, cfg.train.lr, cfg.seed)?;
+    let mut st = NvsStep::new(
+        gpu,
+        &cfg.model,
+        &cfg.loss,
+        perceptual,
+        cfg.batch.size,
+        cfg.train.lr,
+        &cfg.train.lr_scales(),
+        cfg.seed,
+    )?;
     let mut start = 0;
     if opts.resume {
         let state = cfg.load_checkpoint(gpu, &ckpt_path, &st.params)?;

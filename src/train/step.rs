@@ -408,6 +408,10 @@ impl NvsStep {
     /// Declares and initialises the network (weights seeded by `seed`) and
     /// plans the whole step for `batch` samples; the perceptual term (when a
     /// net is given) uses `loss_cfg.perceptual` and `loss_cfg.perceptual_weight`.
+    /// `lr_scales`: (parameter-name prefix, scale of `lr`), see
+    /// [`TrainStep::with_lr_scales`]; a prefix that names no parameter is an
+    /// error naming `train.lr_scale`.
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         gpu: &Gpu,
         cfg: &NvsConfig,
@@ -415,6 +419,7 @@ impl NvsStep {
         perceptual: Option<PerceptualNet>,
         batch: usize,
         lr: f32,
+        lr_scales: &[(String, f64)],
         seed: u64,
     ) -> Result<Self, StepError> {
         // The loss config decides the perceptual kind and weight, whatever the net was loaded with.
@@ -425,6 +430,17 @@ impl NvsStep {
         }
         let mut ps = ParamSet::new();
         let mut model = NvsModel::new(&mut ps, cfg, gpu.limits.max_storage_buffer_binding_size)?;
+        for (prefix, _) in lr_scales {
+            if !ps.params.iter().any(|d| d.name.starts_with(prefix.as_str())) {
+                let mut heads: Vec<&str> = ps.params.iter().map(|d| d.name.split('.').next().unwrap_or("")).collect();
+                heads.dedup();
+                return Err(StepError::Usage(format!(
+                    "train.lr_scale: \"{prefix}\" is the start of no parameter name of this model; use a prefix \
+                     such as {} (README, \"Checkpoints\" lists the names)",
+                    heads.join(", ")
+                )));
+            }
+        }
         let params = Params::allocate(gpu, ps, seed)?;
         let inputs = NvsInputs::new(gpu, batch, cfg.size)?;
         let targets = gpu.tensor("nvs.targets", &[batch, 3, cfg.size, cfg.size])?;
@@ -452,7 +468,7 @@ impl NvsStep {
         body.extend(std::mem::take(&mut ctx.bwd));
         let reseed = std::mem::take(&mut ctx.reseed);
         let adam_cfg = AdamCfg { lr: lr as f64, ..AdamCfg::default() };
-        let step = TrainStep::new(gpu, &params, body, total, reseed, adam_cfg)?;
+        let step = TrainStep::with_lr_scales(gpu, &params, body, total, reseed, adam_cfg, lr_scales)?;
         Ok(Self {
             model,
             params,
