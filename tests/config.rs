@@ -32,3 +32,42 @@ fn overrides_apply_and_errors_name_the_key() {
     let e = load::<Cfg>(Some(&d), &[]).unwrap_err().to_string();
     assert!(e.contains(&d.display().to_string()), "{e}");
 }
+
+/// Every shipped config loads into its job's config type and validates.
+#[test]
+fn every_shipped_config_loads_and_validates() {
+    use geoaware::pose::sweep::SweepConfig;
+    use geoaware::pose::train::PoseConfig;
+    use geoaware::studio::config::StudioConfig;
+    use geoaware::train::TrainConfig;
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
+    let mut seen = Vec::new();
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        let name = path.file_name().unwrap().to_string_lossy().to_string();
+        if !name.ends_with(".toml") {
+            continue;
+        }
+        match name.as_str() {
+            "pose.toml" => load::<PoseConfig>(Some(&path), &[]).map(|_| ()).unwrap_or_else(|e| panic!("{name}: {e}")),
+            "sweep_demo.toml" => {
+                let c: SweepConfig = load(Some(&path), &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
+                assert!(!c.budgets.is_empty(), "{name}");
+            }
+            "studio.toml" => {
+                load::<StudioConfig>(Some(&path), &[]).map(|_| ()).unwrap_or_else(|e| panic!("{name}: {e}"))
+            }
+            _ => {
+                let c: TrainConfig = load(Some(&path), &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
+                c.validate().unwrap_or_else(|e| panic!("{name}: {e}"));
+            }
+        }
+        seen.push(name);
+    }
+    for want in ["demo.toml", "studio_long.toml", "tiny.toml", "paper_unet.toml", "pose.toml"] {
+        assert!(seen.iter().any(|s| s == want), "configs/{want} was not checked: {seen:?}");
+    }
+    // The long config keeps the appearance head's learning-rate scale.
+    let long: TrainConfig = load(Some(&dir.join("studio_long.toml")), &[]).unwrap();
+    assert_eq!(long.train.lr_scale.get("appearance"), Some(&0.01));
+}
