@@ -114,10 +114,15 @@ for s in steps:
         continue
     row = [s, nvs["psnr"], nvs["ssim"], nvs.get("equivariance_median_deg", "")]
     for b in budgets:
-        ours = json.load(open(os.path.join(snap, f"ours_{slug(b)}", "eval.json")))
-        base = json.load(open(os.path.join(out, f"baseline_{slug(b)}", "eval.json")))
+        def read(*parts):
+            try:
+                return json.load(open(os.path.join(*parts, "eval.json")))
+            except OSError:
+                return {}
+        ours = read(snap, f"ours_{slug(b)}")
+        base = read(out, f"baseline_{slug(b)}")
         ctrl = ours.get("controls", {}).get("mean_pose_labelled", {})
-        row += [ours["n_mpjpe"], base["n_mpjpe"], ctrl.get("n_mpjpe", ""),
+        row += [ours.get("n_mpjpe", ""), base.get("n_mpjpe", ""), ctrl.get("n_mpjpe", ""),
                 ours.get("orientation", {}).get("median_deg", "")]
     try:
         sw = json.load(open(os.path.join(snap, "swap", "swap.json")))
