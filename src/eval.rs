@@ -22,7 +22,7 @@ use crate::config;
 use crate::data::crop::{Aug, MEAN, STD};
 use crate::data::loader::{Dataset, Loader};
 use crate::data::sampler::{Item, Sample};
-use crate::geom::{best_rotation, m3_at, mat_mul, rotation_angle_deg, transpose, M3, V3};
+use crate::geom::{best_rotation, m3_at, mat_mul, rotation_angle_deg, transpose, IDENTITY, M3, V3};
 use crate::gpu::Gpu;
 use crate::model::nvs::NvsModel;
 use crate::nn::checkpoint;
@@ -396,38 +396,36 @@ pub fn eval_nvs(
                 (ROTATION_CONTROL_DEG.0..ROTATION_CONTROL_DEG.1).contains(&a)
             })
             .collect();
+        // The pairs' targets in RGB, once (the control pairs decode them three times).
+        let targets: Vec<Vec<f64>> = (0..chunk.len()).map(|k| denormalise(&hb.targets[k * n..(k + 1) * n])).collect();
         if in_control.iter().any(|&c| c) {
             let mut alt = hb.clone();
             for variant in [1usize, 2] {
                 for k in 0..bsz {
-                    let r: M3 = m3_at(&hb.rotations, k);
-                    let m =
-                        if variant == 1 { transpose(&r) } else { [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]] };
+                    let m = if variant == 1 { transpose(&m3_at(&hb.rotations, k)) } else { IDENTITY };
                     for (e, v) in alt.rotations[9 * k..9 * k + 9].iter_mut().zip(m.iter().flatten()) {
                         *e = *v as f32;
                     }
                 }
                 let ya = eval.run(gpu, &alt)?;
                 for k in (0..chunk.len()).filter(|&k| in_control[k]) {
-                    let r = k * n..(k + 1) * n;
-                    control[variant] += psnr(&denormalise(&ya[r.clone()]), &denormalise(&hb.targets[r]));
+                    control[variant] += psnr(&denormalise(&ya[k * n..(k + 1) * n]), &targets[k]);
                 }
             }
             for k in (0..chunk.len()).filter(|&k| in_control[k]) {
-                let r = k * n..(k + 1) * n;
-                control[0] += psnr(&denormalise(&y[r.clone()]), &denormalise(&hb.targets[r]));
+                control[0] += psnr(&denormalise(&y[k * n..(k + 1) * n]), &targets[k]);
                 control_n += 1;
             }
         }
         let np = cfg.model.points;
         for (k, (inp, tgt)) in chunk.iter().enumerate() {
             let r = k * n..(k + 1) * n;
-            let target = denormalise(&hb.targets[r.clone()]);
+            let target = &targets[k];
             let out = denormalise(&y[r.clone()]);
-            model.add(&out, &target, size);
+            model.add(&out, target, size);
             let rij: M3 = m3_at(&hb.rotations, k);
             let bin = ((rotation_angle_deg(&rij) / ANGLE_BIN_DEG) as usize).min(bins.len() - 1);
-            bins[bin].add(&out, &target, size);
+            bins[bin].add(&out, target, size);
             let key = (inp.item.seq, inp.item.frame, inp.item.cam);
             latents.entry(key).or_insert_with(|| {
                 let p: Vec<V3> = pts[k * np * 3..(k + 1) * np * 3]
@@ -437,10 +435,10 @@ pub fn eval_nvs(
                 let ri: M3 = m3_at(&b.rotations, 2 * k);
                 (p, ri)
             });
-            base_in.add(&denormalise(&hb.images[r]), &target, size);
+            base_in.add(&denormalise(&hb.images[r]), target, size);
             let cam = &ds.sequences[tgt.item.seq].cameras[tgt.item.cam].name;
             if let Some(m) = mean_rgb.get(cam) {
-                base_mean.add(m, &target, size);
+                base_mean.add(m, target, size);
             }
         }
         bar.inc(chunk.len() as u64);

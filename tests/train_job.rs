@@ -82,6 +82,8 @@ fn writes_every_output_and_learns() {
     let c = r.rotation_control.as_ref().expect("the fixture's rig has 90-degree pairs");
     assert_eq!(c.pairs, 3 * 8);
     assert!([c.psnr_rij, c.psnr_transposed, c.psnr_identity].iter().all(|v| v.is_finite() && *v > 0.0), "{c:?}");
+    // The two other rotations were really decoded: 90-degree R_ij differs from R_ij^T and from I.
+    assert!(c.psnr_transposed != c.psnr_rij && c.psnr_identity != c.psnr_rij, "{c:?}");
     let json = dir.join("eval.json");
     geoaware::eval::write_json(&r, &json).unwrap();
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();

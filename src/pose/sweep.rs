@@ -804,9 +804,10 @@ fn csv_field(s: &str) -> String {
 /// N-MPJPE against the number of labelled images, log x (the paper's Fig. 4a).
 pub fn sweep_plot(rows: &[SweepRow]) -> LinePlot {
     let pal = plot::default_palette();
-    let series = |name: &str, color, f: fn(&SweepRow) -> &PoseRun| {
+    // One curve: N-MPJPE `f(row)` against the row's labelled images (rows without a value skipped).
+    let series = |name: &str, color, f: &dyn Fn(&SweepRow) -> Option<f64>| {
         let mut points: Vec<(f64, f64)> =
-            rows.iter().map(|r| (f(r).labelled_images as f64, f(r).report.overall.n_mpjpe)).collect();
+            rows.iter().filter_map(|r| f(r).map(|y| (r.ours.labelled_images as f64, y))).collect();
         points.sort_by(|a, b| a.0.total_cmp(&b.0));
         Series { name: name.into(), points, color, markers: true }
     };
@@ -817,25 +818,14 @@ pub fn sweep_plot(rows: &[SweepRow]) -> LinePlot {
         log_x: true,
         log_y: false,
         series: {
-            let mut v = vec![series("ours", pal[0], |r| &r.ours), series("baseline", pal[1], |r| &r.baseline)];
-            let mut mean: Vec<(f64, f64)> = rows
-                .iter()
-                .filter_map(|r| r.mean_pose_labelled().map(|m| (r.ours.labelled_images as f64, m)))
-                .collect();
-            mean.sort_by(|a, b| a.0.total_cmp(&b.0));
-            v.push(Series { name: "mean pose (control)".into(), points: mean, color: pal[2], markers: true });
-            let mut unt: Vec<(f64, f64)> = rows
-                .iter()
-                .filter_map(|r| r.untrained.as_ref().map(|u| (u.labelled_images as f64, u.report.overall.n_mpjpe)))
-                .collect();
-            unt.sort_by(|a, b| a.0.total_cmp(&b.0));
-            if !unt.is_empty() {
-                v.push(Series {
-                    name: "untrained encoder (control)".into(),
-                    points: unt,
-                    color: pal[3],
-                    markers: true,
-                });
+            let n = |p: &PoseRun| Some(p.report.overall.n_mpjpe);
+            let mut v = vec![
+                series("ours", pal[0], &|r| n(&r.ours)),
+                series("baseline", pal[1], &|r| n(&r.baseline)),
+                series("mean pose (control)", pal[2], &|r| r.mean_pose_labelled()),
+            ];
+            if rows.iter().any(|r| r.untrained.is_some()) {
+                v.push(series("untrained encoder (control)", pal[3], &|r| r.untrained.as_ref().and_then(n)));
             }
             v
         },

@@ -566,10 +566,10 @@ pub fn mean_pose_predictors(
         let frames: Vec<(usize, usize)> =
             (0..sq.frames).step_by(stride_for(sq.fps, cfg.fps)).map(|f| (seq, f)).collect();
         for smp in samples_of(ds, &frames) {
-            let p = loader.pose(&smp)?;
-            if p.len() == K {
-                poses.push(std::array::from_fn(|j| p[j]));
-            }
+            let p: Pose = loader.pose(&smp)?.try_into().map_err(|p: Vec<_>| {
+                TrainError::Usage(format!("{}: a pose of {} joints, expected {K}", ds.dir.display(), p.len()))
+            })?;
+            poses.push(p);
         }
     }
     if let Some(m) = metrics::mean_pose(&poses) {

@@ -236,7 +236,8 @@ impl TrainConfig {
     }
 
     /// Loads a checkpoint of this architecture into `params`; a checkpoint of
-    /// the decoder layout before `model.fusion` existed gets the way out named.
+    /// the decoder layout before 2026-12-17 (with `fusion.bn.*`) gets the way
+    /// out named.
     pub fn load_checkpoint(
         &self,
         gpu: &Gpu,
