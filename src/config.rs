@@ -48,32 +48,57 @@ pub fn load<T: DeserializeOwned + Serialize + Default>(
     file: Option<&std::path::Path>,
     overrides: &[String],
 ) -> Result<T, ConfigError> {
-    let (name, mut table) = match file {
+    match file {
         Some(p) => {
             let name = p.display().to_string();
-            let text = std::fs::read_to_string(p)
-                .map_err(|e| ConfigError::Invalid { source_name: name.clone(), message: e.to_string() })?;
-            let table: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Invalid {
-                source_name: name.clone(),
-                message: e.to_string(),
-            })?;
-            (name, table)
+            let text = crate::files::read_to_string(p)
+                .map_err(|e| ConfigError::Invalid { source_name: name.clone(), message: e.message })?;
+            load_text(&text, &name, overrides)
         }
         None => {
             let text = toml::to_string(&T::default())
                 .map_err(|e| ConfigError::Invalid { source_name: "defaults".into(), message: e.to_string() })?;
-            ("defaults".to_string(), text.parse().expect("defaults serialise to valid TOML"))
+            load_text(&text, "defaults", overrides)
         }
-    };
+    }
+}
+
+/// [`load`] from TOML text; `name` says where it came from in errors.
+pub fn load_text<T: DeserializeOwned>(text: &str, name: &str, overrides: &[String]) -> Result<T, ConfigError> {
+    let mut table: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| ConfigError::Invalid { source_name: name.into(), message: e.to_string() })?;
     for o in overrides {
         apply_override(&mut table, o)?;
     }
-    let label = if overrides.is_empty() { name } else { format!("{name} (with --set overrides)") };
+    let label = if overrides.is_empty() { name.to_string() } else { format!("{name} (with --set overrides)") };
     T::deserialize(toml::Value::Table(table))
         .map_err(|e| ConfigError::Invalid { source_name: label, message: e.to_string() })
 }
 
-/// The resolved config as TOML text (saved beside a job's outputs).
+/// The resolved config as TOML text (saved beside a job's outputs). A float
+/// field held in f32 is written as the user wrote it (`lr = 0.001`, not its
+/// f64 widening `0.0010000000474974513`); reading it back gives the same f32.
 pub fn to_toml<T: Serialize>(cfg: &T) -> String {
-    toml::to_string_pretty(cfg).unwrap_or_else(|e| format!("# could not serialise the config: {e}\n"))
+    let mut value = match toml::Value::try_from(cfg) {
+        Ok(v) => v,
+        Err(e) => return format!("# could not serialise the config: {e}\n"),
+    };
+    shortest_floats(&mut value);
+    toml::to_string_pretty(&value).unwrap_or_else(|e| format!("# could not serialise the config: {e}\n"))
+}
+
+/// Replaces every float that is exactly an f32 by the shortest decimal that
+/// reads back as that f32.
+fn shortest_floats(v: &mut toml::Value) {
+    match v {
+        toml::Value::Float(x) if x.is_finite() && (*x as f32) as f64 == *x => {
+            if let Ok(short) = (*x as f32).to_string().parse::<f64>() {
+                *x = short;
+            }
+        }
+        toml::Value::Array(a) => a.iter_mut().for_each(shortest_floats),
+        toml::Value::Table(t) => t.iter_mut().for_each(|(_, v)| shortest_floats(v)),
+        _ => {}
+    }
 }

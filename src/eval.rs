@@ -14,13 +14,12 @@
 
 use std::collections::BTreeMap;
 use std::path::Path;
-use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
 use crate::config;
 use crate::data::crop::{Aug, MEAN, STD};
-use crate::data::loader::{Dataset, Loader};
+use crate::data::loader::Loader;
 use crate::data::sampler::{Item, Sample};
 use crate::geom::{best_rotation, m3_at, mat_mul, rotation_angle_deg, transpose, IDENTITY, M3, V3};
 use crate::gpu::Gpu;
@@ -227,7 +226,7 @@ impl NvsReport {
 /// Writes the report as pretty JSON, atomically.
 pub fn write_json(r: &NvsReport, path: &Path) -> Result<(), TrainError> {
     let text = serde_json::to_string_pretty(r).map_err(|e| TrainError::Usage(e.to_string()))?;
-    crate::data::format::write_atomic(path, text.as_bytes()).map_err(|e| crate::train::file_err(path, e))
+    crate::files::write_atomic(path, text.as_bytes()).map_err(|e| crate::train::file_err(path, e))
 }
 
 /// Loads a run's config and checkpoint: (config, parameters, step).
@@ -238,14 +237,15 @@ pub fn load_run(gpu: &Gpu, run: &Path) -> Result<(TrainConfig, Params, u64), Tra
 /// [`load_run`]; `untrained`: the run's architecture with freshly initialised
 /// weights (seeded by its config; no checkpoint needed), step 0.
 pub fn load_run_with(gpu: &Gpu, run: &Path, untrained: bool) -> Result<(TrainConfig, Params, u64), TrainError> {
-    let cfg_path = run.join(CONFIG_FILE);
-    if !cfg_path.exists() {
-        return Err(TrainError::Usage(format!(
-            "{} does not exist: --run must be a directory written by `geoaware train`",
-            cfg_path.display()
-        )));
+    let (text, from) = crate::train::run_config_text(run)?;
+    if from != run.join(CONFIG_FILE) {
+        eprintln!(
+            "note: {} is missing; using the config stored in {}",
+            run.join(CONFIG_FILE).display(),
+            from.display()
+        );
     }
-    let cfg: TrainConfig = config::load(Some(&cfg_path), &[])?;
+    let cfg: TrainConfig = config::load_text(&text, &from.display().to_string(), &[])?;
     cfg.validate()?;
     let mut ps = ParamSet::new();
     NvsModel::new(&mut ps, &cfg.model, gpu.limits.max_storage_buffer_binding_size)
@@ -255,8 +255,16 @@ pub fn load_run_with(gpu: &Gpu, run: &Path, untrained: bool) -> Result<(TrainCon
         return Ok((cfg, params, 0));
     }
     let ckpt = run.join(CHECKPOINT_FILE);
-    if !ckpt.exists() {
-        return Err(TrainError::Usage(format!("{} does not exist: the run has no checkpoint yet", ckpt.display())));
+    match crate::train::checkpoint_at(run) {
+        crate::train::CheckpointAt::File => {}
+        crate::train::CheckpointAt::Missing => {
+            return Err(TrainError::Usage(format!(
+                "{} does not exist: the run has not written a checkpoint yet (it stopped before \
+                 train.checkpoint_every steps); train it again with `geoaware train`",
+                ckpt.display()
+            )))
+        }
+        crate::train::CheckpointAt::Unreadable(m) => return Err(file_err(&ckpt, m)),
     }
     let state = cfg.load_checkpoint(gpu, &ckpt, &params)?;
     Ok((cfg, params, state.step))
@@ -273,7 +281,7 @@ pub fn write_untrained_run(gpu: &Gpu, from: &Path, to: &Path) -> Result<(), Trai
         return Ok(());
     }
     std::fs::create_dir_all(to).map_err(|e| file_err(to, e))?;
-    crate::data::format::write_atomic(&to.join(CONFIG_FILE), text.as_bytes())
+    crate::files::write_atomic(&to.join(CONFIG_FILE), text.as_bytes())
         .map_err(|e| file_err(&to.join(CONFIG_FILE), e))?;
     let (cfg, params, _) = load_run_with(gpu, to, true)?;
     let mut state = checkpoint::TrainState {
@@ -314,12 +322,14 @@ pub fn eval_nvs(
     untrained: bool,
     quiet: bool,
 ) -> Result<NvsReport, TrainError> {
+    if stride == 0 {
+        return Err(TrainError::Usage("--stride 0: give a positive frame stride (1 = every frame)".into()));
+    }
     let (cfg, params, step) = load_run_with(gpu, run, untrained)?;
     let root = data_override.map(Path::to_path_buf).unwrap_or_else(|| cfg.data.root.clone().into());
-    let ds = Arc::new(Dataset::open(&root)?);
+    let ds = crate::train::open_run_dataset(&cfg, run, data_override)?;
     let size = cfg.model.size;
     let loader = Loader::new(ds.clone(), cfg.crop.crop_config(size))?;
-    let stride = stride.max(1);
     let test = ds.split_sequences("test");
     if test.is_empty() {
         return Err(TrainError::Usage(format!(

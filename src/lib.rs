@@ -10,6 +10,7 @@ pub mod bench;
 pub mod config;
 pub mod data;
 pub mod eval;
+pub mod files;
 pub mod geom;
 pub mod gpu;
 pub mod model;

@@ -66,8 +66,8 @@ enum Cmd {
         #[arg(long)]
         out: Option<std::path::PathBuf>,
         /// Use every this many frames of the test sequences.
-        #[arg(long, default_value_t = 10)]
-        stride: usize,
+        #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+        stride: u64,
         /// Override the dataset of the run's config (data.root).
         #[arg(long)]
         data: Option<std::path::PathBuf>,
@@ -241,14 +241,18 @@ enum Cmd {
         #[arg(long)]
         contact_sheet: Option<std::path::PathBuf>,
         /// The frame shown on the contact sheet.
-        #[arg(long, default_value_t = 40)]
-        sheet_frame: usize,
+        #[arg(long, default_value_t = 40, value_parser = clap::value_parser!(u64).range(0..=10_000_000))]
+        sheet_frame: u64,
         /// The action shown on the contact sheet (default: each subject's first sequence).
         #[arg(long)]
         sheet_action: Option<String>,
         /// Only write the contact sheet of the existing dataset in --out (no rendering).
         #[arg(long, requires = "contact_sheet")]
         sheet_only: bool,
+        /// --out may hold a dataset: render a new one beside it and swap it in
+        /// when complete (without this, an existing dataset is an error).
+        #[arg(long, conflicts_with = "sheet_only")]
+        replace: bool,
     },
 }
 
@@ -264,8 +268,8 @@ enum BenchCmd {
         #[arg(long = "set", value_name = "KEY=VALUE")]
         set: Vec<String>,
         /// Timed steps (after 2 warm-up steps).
-        #[arg(long, default_value_t = 5)]
-        steps: usize,
+        #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+        steps: u64,
         /// Also print the kernels taking the most GPU time.
         #[arg(long)]
         profile: bool,
@@ -280,8 +284,8 @@ enum BenchCmd {
         #[arg(long, default_value = "all")]
         shapes: String,
         /// Timed repetitions per kernel (the median is reported).
-        #[arg(long, default_value_t = 5)]
-        reps: usize,
+        #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..=10_000))]
+        reps: u64,
         /// Only rows whose name contains this text.
         #[arg(long)]
         filter: Option<String>,
@@ -302,23 +306,46 @@ enum BenchCmd {
         #[arg(long)]
         dir: Option<std::path::PathBuf>,
         /// Crop side S.
-        #[arg(long, default_value_t = 64)]
-        size: usize,
+        #[arg(long, default_value_t = 64, value_parser = clap::value_parser!(u64).range(8..=1024))]
+        size: u64,
         /// Samples per batch (a multiple of 4).
-        #[arg(long, default_value_t = 16)]
-        batch: usize,
+        #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u64).range(4..=4096))]
+        batch: u64,
         /// Timed batches.
-        #[arg(long, default_value_t = 50)]
-        batches: usize,
+        #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+        batches: u64,
     },
 }
 
 fn main() {
-    let cli = Cli::parse();
+    // Every error exits with status 1, a mistyped argument included; help
+    // and --version exit 0.
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) if e.use_stderr() => {
+            let _ = e.print();
+            std::process::exit(1);
+        }
+        Err(e) => e.exit(),
+    };
     if let Err(e) = run(cli) {
-        eprintln!("error: {e:#}");
+        eprintln!("error: {}", error_text(&e));
         std::process::exit(1);
     }
+}
+
+/// The error and its causes on one line, leaving out a cause whose text the
+/// line already holds (an error that quotes its source would say it twice).
+fn error_text(e: &anyhow::Error) -> String {
+    let mut text = e.to_string();
+    for cause in e.chain().skip(1) {
+        let c = cause.to_string();
+        if !text.contains(&c) {
+            text.push_str(": ");
+            text.push_str(&c);
+        }
+    }
+    text
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -332,12 +359,18 @@ fn run(cli: Cli) -> Result<()> {
             println!("{}", gpu.info);
         }
         Cmd::Bench { what: BenchCmd::Kernels { shapes, reps, filter, torch, compare } } => {
-            bench_kernels(&req, &shapes, reps, filter.as_deref(), torch.as_deref(), compare)?;
+            bench_kernels(&req, &shapes, reps as usize, filter.as_deref(), torch.as_deref(), compare)?;
         }
         Cmd::Validate { dir, quick } => geoaware::data::validate::run_validate(&dir, quick)?,
         Cmd::Bench { what: BenchCmd::Crops { dir, size, batch, batches } } => {
             let gpu = Gpu::new(&req).ok();
-            geoaware::data::loader::run_bench(dir.as_deref(), size, batch, batches, gpu.as_ref())?;
+            geoaware::data::bench::run_bench(
+                dir.as_deref(),
+                size as usize,
+                batch as usize,
+                batches as usize,
+                gpu.as_ref(),
+            )?;
         }
         Cmd::Train { config, out, set, resume } => {
             let gpu = Gpu::new(&req)?;
@@ -355,7 +388,7 @@ fn run(cli: Cli) -> Result<()> {
         }
         Cmd::EvalNvs { run, out, stride, data, untrained } => {
             let gpu = Gpu::new(&req)?;
-            let r = geoaware::eval::eval_nvs(&gpu, &run, data.as_deref(), stride, untrained, false)?;
+            let r = geoaware::eval::eval_nvs(&gpu, &run, data.as_deref(), stride as usize, untrained, false)?;
             let name = if untrained { "eval_nvs_untrained.json" } else { "eval_nvs.json" };
             let path = out.unwrap_or_else(|| run.join(name));
             geoaware::eval::write_json(&r, &path)?;
@@ -364,7 +397,7 @@ fn run(cli: Cli) -> Result<()> {
         }
         Cmd::Bench { what: BenchCmd::Step { config, set, steps, torch, profile } } => {
             let gpu = Gpu::new(&req)?;
-            geoaware::train::bench::bench_step(&gpu, &config, &set, steps, torch.as_deref(), profile)?;
+            geoaware::train::bench::bench_step(&gpu, &config, &set, steps as usize, torch.as_deref(), profile)?;
         }
         Cmd::Render { run, image, yaw, pitch, roll, background, appearance, blend, data, out } => {
             let gpu = Gpu::new(&req)?;
@@ -392,6 +425,10 @@ turntable: {}",
             }
         }
         Cmd::Latent { run, image, data, out, pose } => {
+            // Every check before the first file is written.
+            if let Some(p) = &pose {
+                geoaware::pose::train::check_pose_of_run(p, &run)?;
+            }
             let gpu = Gpu::new(&req)?;
             let pts = geoaware::render::latent(&gpu, &run, &image, data.as_deref(), &out)?;
             println!("wrote {} points to {}", pts.len(), out.display());
@@ -462,16 +499,17 @@ turntable: {}",
             let r = geoaware::pose::demo::run_demo(&gpu, &opts)?;
             println!("{}", r.summary());
         }
-        Cmd::Studio { out, config, set, bvh, contact_sheet, sheet_frame, sheet_action, sheet_only } => {
+        Cmd::Studio { out, config, set, bvh, contact_sheet, sheet_frame, sheet_action, sheet_only, replace } => {
             let args = geoaware::studio::StudioArgs {
                 out,
                 config,
                 set,
                 bvh,
                 contact_sheet,
-                sheet_frame,
+                sheet_frame: sheet_frame as usize,
                 sheet_action,
                 sheet_only,
+                replace,
             };
             geoaware::studio::run_cli(&req, &args)?;
         }

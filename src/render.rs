@@ -11,7 +11,6 @@
 //! product of the yaw, pitch and roll lists (in that nesting order).
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use image::{Rgb, RgbImage};
 
@@ -25,14 +24,28 @@ use crate::nn::Params;
 use crate::plot;
 use crate::train::{file_err, HostBatch, NvsEval, TrainConfig, TrainError};
 
+/// Largest angle magnitude accepted (degrees).
+pub const MAX_ANGLE: f64 = 360.0;
+
 /// Parses an angle list in degrees: `0,90,180`, a range `start:stop:step`
-/// (stop excluded, e.g. `0:360:45`), or a mix (`0,10:40:10`).
+/// (stop excluded, e.g. `0:360:45`), or a mix (`0,10:40:10`). Every angle
+/// is in [-360, 360], and no two are closer than the 0.1 degree of the view
+/// files' names (each view is one file).
 pub fn parse_angles(text: &str) -> Result<Vec<f64>, String> {
     let mut out = Vec::new();
     for part in text.split(',').map(str::trim).filter(|p| !p.is_empty()) {
         let nums: Vec<&str> = part.split(':').collect();
         let num = |s: &str| -> Result<f64, String> {
-            s.trim().parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| format!("'{s}' is not a number"))
+            let v = s
+                .trim()
+                .parse::<f64>()
+                .ok()
+                .filter(|v| v.is_finite())
+                .ok_or_else(|| format!("'{s}' is not a number"))?;
+            if v.abs() > MAX_ANGLE {
+                return Err(format!("{s} is not in [-{MAX_ANGLE}, {MAX_ANGLE}] degrees"));
+            }
+            Ok(v)
         };
         match nums.as_slice() {
             [v] => out.push(num(v)?),
@@ -52,6 +65,18 @@ pub fn parse_angles(text: &str) -> Result<Vec<f64>, String> {
     }
     if out.is_empty() {
         return Err("no angle given (e.g. 0,90,180 or 0:360:45)".into());
+    }
+    let mut seen: Vec<(i64, f64)> = Vec::new();
+    for &a in &out {
+        let key = (a * 10.0).round() as i64;
+        if let Some((_, b)) = seen.iter().find(|(k, _)| *k == key) {
+            return Err(if a == *b {
+                format!("angle {a} is given twice; each view is one file")
+            } else {
+                format!("angles {b} and {a} name the same view file (angles are written to 0.1 degree)")
+            });
+        }
+        seen.push((key, a));
     }
     Ok(out)
 }
@@ -83,7 +108,25 @@ fn normalise(img: &RgbImage) -> Vec<f32> {
     out
 }
 
-/// A PNG (any size) centre-cropped to a square and resized to `s x s`.
+/// What is wrong with a `w x h` image as a crop for a network of side `s`:
+/// its centre square (what the network sees) smaller than half the side
+/// (so upscaled more than 2x), or less than half of the image.
+pub fn crop_warning(w: u32, h: u32, s: usize) -> Option<String> {
+    let side = w.min(h) as usize;
+    let mut why = Vec::new();
+    if 2 * side < s {
+        why.push(format!("its centre square ({side} x {side} px) is upscaled to the network's {s} x {s}"));
+    }
+    if 2 * w.min(h) < w.max(h) {
+        why.push(format!(
+            "only its centre square ({side} x {side} of {w} x {h} px) is used; crop the image around the person"
+        ));
+    }
+    (!why.is_empty()).then(|| format!("the image is {w} x {h} px: {}", why.join("; ")))
+}
+
+/// A PNG (any size) centre-cropped to a square and resized to `s x s`; a
+/// warning on stderr when that loses the person (see [`crop_warning`]).
 pub fn load_png_square(path: &Path, s: usize) -> Result<RgbImage, TrainError> {
     let img = image::open(path)
         .map_err(|e| {
@@ -95,15 +138,13 @@ pub fn load_png_square(path: &Path, s: usize) -> Result<RgbImage, TrainError> {
             )
         })?
         .to_rgb8();
+    if let Some(w) = crop_warning(img.width(), img.height(), s) {
+        eprintln!("warning: {}: {w}", path.display());
+    }
     let side = img.width().min(img.height());
     let (x0, y0) = ((img.width() - side) / 2, (img.height() - side) / 2);
     let sq = image::imageops::crop_imm(&img, x0, y0, side, side).to_image();
     Ok(image::imageops::resize(&sq, s as u32, s as u32, image::imageops::FilterType::Triangle))
-}
-
-fn dataset_of(cfg: &TrainConfig, data: Option<&Path>) -> Result<Arc<Dataset>, TrainError> {
-    let root = data.map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from(&cfg.data.root));
-    Ok(Arc::new(Dataset::open(&root)?))
 }
 
 /// Finds `SUBJECT/SEQUENCE/CAMERA/FRAME` (camera by name or index) in `ds`.
@@ -145,6 +186,7 @@ pub struct RenderCtx {
     pub cfg: TrainConfig,
     pub params: Params,
     pub step: u64,
+    run: PathBuf,
     data: Option<PathBuf>,
     loader: Option<Loader>,
 }
@@ -153,12 +195,12 @@ impl RenderCtx {
     /// Loads `run` (config and checkpoint); `data` overrides its `data.root`.
     pub fn open(gpu: &Gpu, run: &Path, data: Option<&Path>) -> Result<Self, TrainError> {
         let (cfg, params, step) = load_run(gpu, run)?;
-        Ok(Self { cfg, params, step, data: data.map(Path::to_path_buf), loader: None })
+        Ok(Self { cfg, params, step, run: run.to_path_buf(), data: data.map(Path::to_path_buf), loader: None })
     }
 
     fn loader(&mut self) -> Result<&Loader, TrainError> {
         if self.loader.is_none() {
-            let ds = dataset_of(&self.cfg, self.data.as_deref())?;
+            let ds = crate::train::open_run_dataset(&self.cfg, &self.run, self.data.as_deref())?;
             self.loader = Some(Loader::new(ds, self.cfg.crop.crop_config(self.cfg.model.size))?);
         }
         Ok(self.loader.as_ref().expect("set above"))
@@ -408,7 +450,7 @@ fn write_gif(frames: &[RgbImage], path: &Path, delay_ms: u32) -> Result<(), Trai
             enc.encode_frame(frame).map_err(|e| ferr(&e))?;
         }
     }
-    crate::data::format::write_atomic(path, &bytes).map_err(|e| ferr(&e))
+    crate::files::write_atomic(path, &bytes).map_err(|e| ferr(&e))
 }
 
 /// Decodes `rots` again with the crop's own appearance and measures the swap
@@ -449,15 +491,13 @@ fn measure_swap(
         SwapReport { appearance: other.label.clone(), blend: a.blend, threshold: FOREGROUND_THRESHOLD, mean, views };
     let path = a.out.join("swap.json");
     let text = serde_json::to_string_pretty(&report).map_err(|e| file_err(&path, e))?;
-    crate::data::format::write_atomic(&path, text.as_bytes()).map_err(|e| file_err(&path, e))?;
+    crate::files::write_atomic(&path, text.as_bytes()).map_err(|e| file_err(&path, e))?;
     Ok((plain, report, path))
 }
 
 /// `geoaware render` (see the module docs): one PNG per view, a contact
 /// sheet (`sheet.png`) and a turntable GIF (`turntable.gif`) in `out`.
 pub fn render(gpu: &Gpu, a: &RenderArgs) -> Result<RenderOutput, TrainError> {
-    let mut ctx = RenderCtx::open(gpu, &a.run, a.data.as_deref())?;
-    let s = ctx.cfg.model.size;
     let angles = |v: &Option<String>, what: &str, default: &str| -> Result<Vec<f64>, TrainError> {
         parse_angles(v.as_deref().unwrap_or(default)).map_err(|m| TrainError::Usage(format!("--{what}: {m}")))
     };
@@ -472,6 +512,8 @@ pub fn render(gpu: &Gpu, a: &RenderArgs) -> Result<RenderOutput, TrainError> {
     if !(0.0..=1.0).contains(&a.blend) {
         return Err(TrainError::Usage(format!("--blend {} is not in [0, 1]", a.blend)));
     }
+    let mut ctx = RenderCtx::open(gpu, &a.run, a.data.as_deref())?;
+    let s = ctx.cfg.model.size;
     let crop = ctx.crop(&a.image)?;
     let background = match (&a.background, &crop.background) {
         (Some(b), _) => ctx.background(b, &crop)?,
@@ -576,7 +618,7 @@ pub fn latent(
         let (r, g, b) = ((255.0 * t) as u8, (255.0 * (1.0 - (2.0 * t - 1.0).abs())) as u8, (255.0 * (1.0 - t)) as u8);
         text.push_str(&format!("{} {} {} {r} {g} {b}\n", q[0], q[1], q[2]));
     }
-    crate::data::format::write_atomic(out, text.as_bytes()).map_err(|e| file_err(out, e))?;
+    crate::files::write_atomic(out, text.as_bytes()).map_err(|e| file_err(out, e))?;
     Ok(pts)
 }
 
@@ -606,15 +648,8 @@ pub fn latent_with_pose(
     pose_run: &Path,
     out_png: &Path,
 ) -> Result<[[f64; 3]; 17], TrainError> {
+    crate::pose::train::check_pose_of_run(pose_run, run)?;
     let pred = crate::pose::train::PosePredictor::open(gpu, pose_run)?;
-    if pred.cfg.nvs_run.is_empty() || Path::new(&pred.cfg.nvs_run).canonicalize().ok() != run.canonicalize().ok() {
-        return Err(TrainError::Usage(format!(
-            "--pose {} was trained on the NVS run '{}', not on --run {}",
-            pose_run.display(),
-            pred.cfg.nvs_run,
-            run.display()
-        )));
-    }
     let mut ctx = RenderCtx::open(gpu, run, data)?;
     let crop = ctx.crop(image)?;
     let pts = latent_points(gpu, &ctx, &crop)?;

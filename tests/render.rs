@@ -32,7 +32,7 @@ fn trained_run() -> Option<&'static PathBuf> {
         .map(|s| s.to_string())
         .collect();
         let cfg: geoaware::studio::config::StudioConfig = geoaware::config::load(None, &set).unwrap();
-        geoaware::studio::run_studio(gpu, &cfg, &data, None, false).unwrap();
+        geoaware::studio::run_studio(gpu, &cfg, &data, None, false, false).unwrap();
         let run = dir.join("run");
         let o = TrainOptions {
             config: Some(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/tiny.toml")),

@@ -42,7 +42,7 @@ fn projected_joints_land_on_the_rendered_body() {
         r#"subjects=["S1","S9"]"#,
         r#"actions=["walking","turning","arm_raises","crouching","reaching","waving"]"#,
     ]);
-    studio::run_studio(gpu, &cfg, &out, None, false).unwrap();
+    studio::run_studio(gpu, &cfg, &out, None, false, false).unwrap();
     let info: DatasetInfo = read_json(&out.join("dataset.json")).unwrap();
     let (mut visible, mut on_body, mut shifted_on_body) = (0usize, 0usize, 0usize);
     let mut misses = Vec::new();
@@ -161,10 +161,10 @@ fn rendered_dataset_is_complete_and_repeats_exactly() {
         "rig.cameras=3",
     ]);
     let (a, b) = (tmpdir("same-a"), tmpdir("same-b"));
-    let s = studio::run_studio(gpu, &cfg, &a, None, false).unwrap();
+    let s = studio::run_studio(gpu, &cfg, &a, None, false, false).unwrap();
     assert_eq!(s.images, 2 * 2 * 3 * (5 + 1));
     check_dataset(&a, &cfg);
-    studio::run_studio(gpu, &cfg, &b, None, false).unwrap();
+    studio::run_studio(gpu, &cfg, &b, None, false, false).unwrap();
     let mut n = 0;
     let mut stack = vec![PathBuf::new()];
     while let Some(rel) = stack.pop() {
@@ -185,7 +185,7 @@ fn rendered_dataset_is_complete_and_repeats_exactly() {
     let c = tmpdir("same-c");
     let mut cfg2 = cfg.clone();
     cfg2.seed += 1;
-    studio::run_studio(gpu, &cfg2, &c, None, false).unwrap();
+    studio::run_studio(gpu, &cfg2, &c, None, false, false).unwrap();
     let p = Path::new("S1/walking/cam0/000002.png");
     assert_ne!(std::fs::read(a.join(p)).unwrap(), std::fs::read(c.join(p)).unwrap());
     for d in [a, b, c] {
@@ -421,7 +421,7 @@ fn bvh_drives_the_rendered_body() {
     let path = dir.join("clip.bvh");
     std::fs::write(&path, bvh_text()).unwrap();
     let cfg = small(&["width=64", "height=64", r#"subjects=["S1"]"#, "bvh.scale=25.4"]);
-    let s = studio::run_studio(gpu, &cfg, &dir.join("out"), Some(&path), false).unwrap();
+    let s = studio::run_studio(gpu, &cfg, &dir.join("out"), Some(&path), false, false).unwrap();
     assert_eq!((s.sequences, s.frames), (1, 2));
     let info: DatasetInfo = read_json(&dir.join("out/dataset.json")).unwrap();
     assert_eq!(info.sequences[0].name, "bvh_clip");

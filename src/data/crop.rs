@@ -44,6 +44,25 @@ pub const STD: [f32; 3] = [0.229, 0.224, 0.225];
 /// the ImageNet mean, which normalises to about 0.
 pub const FILL_RGB: [u8; 3] = [124, 116, 104];
 
+/// One image of a dataset: sequence index (dataset.json order), camera index
+/// (cameras.json order) and frame index.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Item {
+    pub seq: usize,
+    pub cam: usize,
+    pub frame: usize,
+}
+
+/// An item with its augmentation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Sample {
+    pub item: Item,
+    pub aug: Aug,
+}
+
+/// The largest crop side the loader makes (pixels).
+pub const MAX_SIDE: usize = 1024;
+
 /// Crop settings (a `[crop]` table in a job's TOML config).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]

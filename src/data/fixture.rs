@@ -112,7 +112,7 @@ pub fn png_bytes(w: u32, h: u32, rgb: &[u8]) -> Result<Vec<u8>, String> {
 
 fn write_png(path: &Path, w: u32, h: u32, rgb: &[u8]) -> Result<(), FormatError> {
     let bytes = png_bytes(w, h, rgb).map_err(|m| FormatError::File { path: path.display().to_string(), message: m })?;
-    format::write_atomic(path, &bytes)
+    Ok(crate::files::write_atomic(path, &bytes)?)
 }
 
 /// The camera's background: a coloured checkerboard with a gradient.

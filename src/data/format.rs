@@ -143,30 +143,26 @@ pub enum FormatError {
     File { path: String, message: String },
 }
 
+impl From<crate::files::FileError> for FormatError {
+    fn from(e: crate::files::FileError) -> Self {
+        FormatError::File { path: e.path, message: e.message }
+    }
+}
+
 fn ferr(path: &std::path::Path, message: impl Into<String>) -> FormatError {
     FormatError::File { path: path.display().to_string(), message: message.into() }
 }
 
-/// Writes `bytes` to `path` atomically (temp file in the same directory, then rename).
-pub fn write_atomic(path: &std::path::Path, bytes: &[u8]) -> Result<(), FormatError> {
-    let dir = path.parent().unwrap_or(std::path::Path::new("."));
-    std::fs::create_dir_all(dir).map_err(|e| ferr(dir, e.to_string()))?;
-    let name = path.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
-    std::fs::write(&tmp, bytes).map_err(|e| ferr(&tmp, e.to_string()))?;
-    std::fs::rename(&tmp, path).map_err(|e| ferr(path, e.to_string()))
-}
-
 /// Reads and parses a JSON file; errors name the file, line and field.
 pub fn read_json<T: serde::de::DeserializeOwned>(path: &std::path::Path) -> Result<T, FormatError> {
-    let text = std::fs::read_to_string(path).map_err(|e| ferr(path, e.to_string()))?;
+    let text = crate::files::read_to_string(path)?;
     serde_json::from_str(&text).map_err(|e| ferr(path, e.to_string()))
 }
 
 /// Writes a value as pretty JSON, atomically.
 pub fn write_json<T: Serialize>(path: &std::path::Path, value: &T) -> Result<(), FormatError> {
     let text = serde_json::to_string_pretty(value).map_err(|e| ferr(path, e.to_string()))?;
-    write_atomic(path, text.as_bytes())
+    Ok(crate::files::write_atomic(path, text.as_bytes())?)
 }
 
 /// Writes a little-endian float32 `.npy` (version 1.0, C order), atomically.
@@ -190,13 +186,13 @@ pub fn write_npy_f32(path: &std::path::Path, shape: &[usize], data: &[f32]) -> R
     for v in data {
         bytes.extend_from_slice(&v.to_le_bytes());
     }
-    write_atomic(path, &bytes)
+    Ok(crate::files::write_atomic(path, &bytes)?)
 }
 
 /// Reads a little-endian float32 (`<f4`) or float64 (`<f8`, converted) C-order
 /// `.npy`; returns (shape, data).
 pub fn read_npy_f32(path: &std::path::Path) -> Result<(Vec<usize>, Vec<f32>), FormatError> {
-    let bytes = std::fs::read(path).map_err(|e| ferr(path, e.to_string()))?;
+    let bytes = crate::files::read(path)?;
     if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
         return Err(ferr(path, "not a .npy file (bad magic)"));
     }
@@ -219,7 +215,10 @@ pub fn read_npy_f32(path: &std::path::Path) -> Result<(Vec<usize>, Vec<f32>), Fo
     } else {
         return Err(ferr(
             path,
-            format!("dtype {} is not float32 or float64 ('<f4' / '<f8')", &descr[..descr.len().min(6)]),
+            format!(
+                "dtype {} is not float32 or float64 ('<f4' / '<f8')",
+                descr.chars().take_while(|&c| c != ',').take(12).collect::<String>()
+            ),
         ));
     };
     if field("fortran_order").is_some_and(|v| v.starts_with("True")) {
@@ -227,17 +226,21 @@ pub fn read_npy_f32(path: &std::path::Path) -> Result<(Vec<usize>, Vec<f32>), Fo
     }
     let shape_txt = field("shape").ok_or_else(|| ferr(path, "header has no 'shape'"))?;
     let close = shape_txt.find(')').ok_or_else(|| ferr(path, "bad shape"))?;
+    if !shape_txt.starts_with('(') {
+        return Err(ferr(path, "bad shape: expected a tuple such as (F, 17, 3)"));
+    }
     let shape: Vec<usize> = shape_txt[1..close]
         .split(',')
         .map(str::trim)
         .filter(|s| !s.is_empty())
         .map(|s| s.parse::<usize>().map_err(|_| ferr(path, format!("bad shape entry '{s}'"))))
         .collect::<Result<_, _>>()?;
-    let n: usize = shape.iter().product();
     let body = &bytes[hstart + hlen..];
     let width = if wide { 8 } else { 4 };
-    if body.len() != n * width {
-        return Err(ferr(path, format!("shape {shape:?} needs {} bytes of data, file has {}", n * width, body.len())));
+    let need = shape.iter().try_fold(width, |a: usize, &d| a.checked_mul(d));
+    if need != Some(body.len()) {
+        let need = need.map(|n| n.to_string()).unwrap_or_else(|| "more than 2^64".into());
+        return Err(ferr(path, format!("shape {shape:?} needs {need} bytes of data, file has {}", body.len())));
     }
     let data = if wide {
         body.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes")) as f32).collect()

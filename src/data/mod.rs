@@ -1,6 +1,7 @@
 //! Datasets: the on-disk format, the validator, the loader (crops, virtual
 //! cameras, augmentation, triplet sampler, label subsets, cache).
 
+pub mod bench;
 pub mod camera;
 pub mod crop;
 pub mod fixture;

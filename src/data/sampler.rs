@@ -2,24 +2,9 @@
 //! deterministic test iterator.
 
 use super::crop::Aug;
+pub use super::crop::{Item, Sample};
 use super::loader::Dataset;
 use crate::rng::Rng;
-
-/// One image of a dataset: sequence index (dataset.json order), camera index
-/// (cameras.json order) and frame index.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub struct Item {
-    pub seq: usize,
-    pub cam: usize,
-    pub frame: usize,
-}
-
-/// An item with its augmentation.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Sample {
-    pub item: Item,
-    pub aug: Aug,
-}
 
 /// Draws batches of triplet groups (SPEC section 1). A group is 4 samples of
 /// one sequence, in this order: `(t, cam a)`, `(t, cam b)`, `(t', cam c)`,
@@ -191,6 +176,17 @@ pub fn label_subset_strided(ds: &Dataset, spec: &str, seed: u64, stride: usize) 
             }
             terms.extend(train.iter().map(|n| LabelTerm { subject: n.to_string(), percent: t.percent }));
         } else {
+            if ds.info.subjects.iter().any(|s| s.name == t.subject && s.split == "test") {
+                let train: Vec<&str> =
+                    ds.info.subjects.iter().filter(|s| s.split == "train").map(|s| s.name.as_str()).collect();
+                return Err(format!(
+                    "label subset: '{}' is a test subject (dataset.json: split \"test\"), and the evaluation \
+                     reports on the test subjects, so its labels would leak into the figures; label a training \
+                     subject ({})",
+                    t.subject,
+                    if train.is_empty() { "none in this dataset".to_string() } else { train.join(", ") }
+                ));
+            }
             terms.push(t);
         }
     }

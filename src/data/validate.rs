@@ -132,7 +132,10 @@ pub fn validate_with(dir: &Path, opts: &ValidateOptions) -> Report {
         cx.bad(
             &info_path,
             "(file)",
-            "missing; every dataset has a dataset.json at its top (see the README, Dataset format)",
+            format!(
+                "{}; every dataset has a dataset.json at its top (see the README, Dataset format)",
+                absent(&info_path)
+            ),
         );
         return cx.r;
     }
@@ -180,6 +183,15 @@ fn fe_msg(e: format::FormatError) -> String {
     }
 }
 
+/// Why a required file is not usable: "missing", or what is there instead.
+fn absent(p: &Path) -> String {
+    if crate::files::something_at(p) {
+        crate::files::not_a_file(p).unwrap_or_else(|| "unreadable".into())
+    } else {
+        "missing".into()
+    }
+}
+
 fn safe_name(s: &str) -> bool {
     !s.is_empty() && s != "." && s != ".." && !s.contains(['/', '\\']) && !s.contains('\0')
 }
@@ -220,6 +232,18 @@ fn check_info(cx: &mut Ctx, p: &Path, info: &DatasetInfo) {
     }
     if info.subjects.is_empty() {
         cx.bad(p, "subjects", "no subjects");
+    } else if !info.subjects.iter().any(|s| s.split == "train") {
+        cx.bad(
+            p,
+            "subjects",
+            "no subject has split \"train\": stage one trains on the training subjects; mark at least one \"train\"",
+        );
+    } else if !info.subjects.iter().any(|s| s.split == "test") {
+        cx.warn(
+            p,
+            "subjects",
+            "no subject has split \"test\": training works, but eval-nvs and eval report on the test subjects",
+        );
     }
     let mut names = HashSet::new();
     for (i, s) in info.subjects.iter().enumerate() {
@@ -354,7 +378,7 @@ struct ImageJob {
 fn check_sequence(cx: &mut Ctx, sdir: &Path, frames: usize, images: &mut Vec<ImageJob>) {
     let cpath = sdir.join("cameras.json");
     let cams: Option<Vec<CameraJson>> = if !cpath.is_file() {
-        cx.bad(&cpath, "(file)", "missing; a list of cameras (name, width, height, K, R, t, dist)");
+        cx.bad(&cpath, "(file)", format!("{}; a list of cameras (name, width, height, K, R, t, dist)", absent(&cpath)));
         None
     } else {
         match format::read_json(&cpath) {
@@ -440,6 +464,9 @@ fn check_frames(cx: &mut Ctx, sdir: &Path, c: &CameraJson, frames: usize, images
     let bg = cdir.join("background.png");
     if bg.is_file() {
         images.push(job(bg));
+    } else if crate::files::something_at(&bg) {
+        let what = crate::files::not_a_file(&bg).unwrap_or_default();
+        cx.bad(&bg, "background", format!("{what}; the background must be a PNG file"));
     } else {
         cx.bad(
             &bg,
@@ -464,7 +491,17 @@ fn check_frames(cx: &mut Ctx, sdir: &Path, c: &CameraJson, frames: usize, images
     };
     for f in 0..frames {
         let p = sdir.join(format::frame_path(&c.name, f));
-        if p.is_file() {
+        let what = crate::files::not_a_file(&p);
+        if what.is_some() && crate::files::something_at(&p) {
+            // There, but not a readable file: say what it is (a directory, a
+            // FIFO, a broken link), not "missing".
+            if let Some(a) = start.take() {
+                flush(cx, a, f - 1);
+            }
+            cx.bad(&p, "frames", format!("{}; every frame must be a PNG file", what.unwrap_or_default()));
+            continue;
+        }
+        if what.is_none() {
             if let Some(a) = start.take() {
                 flush(cx, a, f - 1);
             }
@@ -502,7 +539,7 @@ fn check_frames(cx: &mut Ctx, sdir: &Path, c: &CameraJson, frames: usize, images
 
 fn check_boxes(cx: &mut Ctx, sdir: &Path, cams: Option<&[CameraJson]>, frames: usize) -> bool {
     let p = sdir.join("boxes.json");
-    if !p.exists() {
+    if !crate::files::something_at(&p) {
         return false;
     }
     let b: BoxesJson = match format::read_json(&p) {
@@ -539,6 +576,27 @@ fn check_boxes(cx: &mut Ctx, sdir: &Path, cams: Option<&[CameraJson]>, frames: u
                 format!("box {:?} must be finite [x0, y0, x1, y1] with x0 < x1, y0 < y1", list[i]),
             );
             ok = false;
+        } else if let Some(c) = cams.unwrap_or(&[]).iter().find(|c| c.name == *cam) {
+            // A box must overlap its image, or the crop shows no person.
+            let (w, h) = (c.width as f64, c.height as f64);
+            let outside: Vec<usize> = (0..list.len())
+                .filter(|&i| list[i][2] <= 0.0 || list[i][0] >= w || list[i][3] <= 0.0 || list[i][1] >= h)
+                .collect();
+            if let Some(&i) = outside.first() {
+                cx.bad(
+                    &p,
+                    format!("{cam}[{i}]"),
+                    format!(
+                        "box {:?} lies entirely outside camera '{cam}''s {}x{} image ({} such box(es)); boxes are \
+                         pixel coordinates [x0, y0, x1, y1] of the person in that image",
+                        list[i],
+                        c.width,
+                        c.height,
+                        outside.len()
+                    ),
+                );
+                ok = false;
+            }
         }
     }
     ok
@@ -547,7 +605,7 @@ fn check_boxes(cx: &mut Ctx, sdir: &Path, cams: Option<&[CameraJson]>, frames: u
 fn check_poses(cx: &mut Ctx, sdir: &Path, frames: usize, cams: &[CameraJson], boxes: bool) {
     let p = sdir.join("poses.npy");
     if !p.is_file() {
-        cx.bad(&p, "(file)", "missing; float32 [F, 17, 3] world joints in mm");
+        cx.bad(&p, "(file)", format!("{}; float32 [F, 17, 3] world joints in mm", absent(&p)));
         return;
     }
     let (shape, data) = match format::read_npy_f32(&p) {

@@ -123,11 +123,15 @@ impl NvsConfig {
         [64 / f, 128 / f, 256 / f, 512 / f]
     }
 
-    /// Checks every field; the error names the field and a fix.
+    /// Checks every field (not whether the network fits the adapter: the
+    /// trainer reports that when it builds it); the error names the field and a fix.
     pub fn validate(&self) -> std::result::Result<(), NvsConfigError> {
         let err = |field: &str, message: String| Err(NvsConfigError { field: field.into(), message });
-        if self.size < 8 || !self.size.is_multiple_of(8) {
-            return err("size", format!("{} is not a positive multiple of 8 (use e.g. 64 or 128)", self.size));
+        if self.size < 8 || !self.size.is_multiple_of(8) || self.size > MAX_SIZE {
+            return err(
+                "size",
+                format!("{} is not a multiple of 8 in 8..={MAX_SIZE} (use e.g. 64 or 128, the paper's)", self.size),
+            );
         }
         if self.feature_scale == 0 || 64 % self.feature_scale != 0 {
             return err(
@@ -156,6 +160,9 @@ impl NvsConfig {
         Ok(())
     }
 }
+
+/// The largest crop side accepted (`model.size`); the paper's is 128.
+pub const MAX_SIZE: usize = 1024;
 
 /// Tensors the trainer fills each step (allocated by [`NvsInputs::new`]).
 pub struct NvsInputs {

@@ -58,11 +58,11 @@ impl PoseMlpConfig {
 
     /// Checks the fields; the error names the field.
     pub fn validate(&self) -> Result<(), String> {
-        if self.hidden == 0 {
-            return Err("mlp.hidden: must be at least 1 (the paper uses 2048)".into());
+        if !(1..=65536).contains(&self.hidden) {
+            return Err(format!("mlp.hidden: {} is not in 1..=65536 (the paper uses 2048)", self.hidden));
         }
-        if self.layers == 0 {
-            return Err("mlp.layers: must be at least 1 (the paper uses 2)".into());
+        if !(1..=64).contains(&self.layers) {
+            return Err(format!("mlp.layers: {} is not in 1..=64 (the paper uses 2)", self.layers));
         }
         if !(0.0..1.0).contains(&self.dropout) {
             return Err(format!("mlp.dropout: {} is not in [0, 1)", self.dropout));

@@ -122,13 +122,38 @@ pub mod safetensors {
     /// then rename): a reader sees the old file or the new one, never a part.
     pub fn write(path: &Path, tensors: &[(&str, &[usize], &[f32])], metadata: &BTreeMap<String, String>) -> Result<()> {
         let bytes = to_bytes(path, tensors, metadata)?;
-        crate::data::format::write_atomic(path, &bytes).map_err(|e| ferr(path, e.to_string()))
+        crate::files::write_atomic(path, &bytes).map_err(|e| CheckpointError::File { path: e.path, message: e.message })
     }
 
     /// Reads a safetensors file; every tensor is converted to f32.
     pub fn read(path: &Path) -> Result<SafeTensors> {
-        let bytes = std::fs::read(path).map_err(|e| ferr(path, e.to_string()))?;
+        let bytes = crate::files::read(path).map_err(|e| ferr(path, e.message))?;
         parse(path, &bytes)
+    }
+
+    /// The metadata map of a safetensors file, reading only its header.
+    pub fn read_header(path: &Path) -> Result<BTreeMap<String, String>> {
+        use std::io::Read as _;
+        if let Some(m) = crate::files::not_a_file(path) {
+            return Err(ferr(path, m));
+        }
+        let io = |e: std::io::Error| ferr(path, e.to_string());
+        let mut f = std::fs::File::open(path).map_err(io)?;
+        let len = f.metadata().map_err(io)?.len();
+        let mut n8 = [0u8; 8];
+        f.read_exact(&mut n8).map_err(|_| ferr(path, format!("not a valid safetensors file: {len} bytes")))?;
+        let n = u64::from_le_bytes(n8);
+        if n > MAX_HEADER || n > len - 8 {
+            return Err(ferr(
+                path,
+                format!("not a valid safetensors file: header length {n} exceeds the file ({len} bytes) or the limit"),
+            ));
+        }
+        let mut head = vec![0u8; n as usize];
+        f.read_exact(&mut head).map_err(io)?;
+        let mut bytes = n8.to_vec();
+        bytes.extend_from_slice(&head);
+        Ok(parse_header(path, &bytes)?.1)
     }
 
     fn dtype_size(dtype: &str) -> Option<usize> {
@@ -172,8 +197,12 @@ pub mod safetensors {
         }
     }
 
-    /// Parses safetensors bytes (`path` only names the source in errors).
-    pub fn parse(path: &Path, bytes: &[u8]) -> Result<SafeTensors> {
+    /// The header of safetensors bytes: its JSON entries (metadata removed),
+    /// the metadata map and the offset of the data section.
+    fn parse_header(
+        path: &Path,
+        bytes: &[u8],
+    ) -> Result<(serde_json::Map<String, serde_json::Value>, BTreeMap<String, String>, usize)> {
         let bad = |m: String| ferr(path, format!("not a valid safetensors file: {m}"));
         if bytes.len() < 8 {
             return Err(bad(format!("{} bytes, shorter than the 8-byte header length", bytes.len())));
@@ -186,19 +215,29 @@ pub mod safetensors {
         let text = std::str::from_utf8(&bytes[8..8 + n]).map_err(|e| bad(format!("header is not UTF-8: {e}")))?;
         let header: serde_json::Value =
             serde_json::from_str(text).map_err(|e| bad(format!("header is not JSON: {e}")))?;
-        let header = header.as_object().ok_or_else(|| bad("header is not a JSON object".into()))?;
-        let data = &bytes[8 + n..];
-        let mut out = SafeTensors::default();
-        let mut ranges: Vec<(usize, usize, String)> = Vec::new();
-        for (name, entry) in header {
-            if name == METADATA_KEY {
-                let m = entry.as_object().ok_or_else(|| bad("__metadata__ is not an object".into()))?;
-                for (k, v) in m {
-                    let v = v.as_str().ok_or_else(|| bad(format!("__metadata__ value of '{k}' is not a string")))?;
-                    out.metadata.insert(k.clone(), v.to_string());
-                }
-                continue;
+        let serde_json::Value::Object(mut header) = header else {
+            return Err(bad("header is not a JSON object".into()));
+        };
+        let mut metadata = BTreeMap::new();
+        if let Some(entry) = header.remove(METADATA_KEY) {
+            let m = entry.as_object().ok_or_else(|| bad("__metadata__ is not an object".into()))?;
+            for (k, v) in m {
+                let v = v.as_str().ok_or_else(|| bad(format!("__metadata__ value of '{k}' is not a string")))?;
+                metadata.insert(k.clone(), v.to_string());
             }
+        }
+        Ok((header, metadata, 8 + n))
+    }
+
+    /// Parses safetensors bytes (`path` only names the source in errors).
+    /// As in the reference reader, the tensors must cover the data section
+    /// exactly: no overlaps, gaps or trailing bytes.
+    pub fn parse(path: &Path, bytes: &[u8]) -> Result<SafeTensors> {
+        let (header, metadata, start) = parse_header(path, bytes)?;
+        let data = &bytes[start..];
+        let mut out = SafeTensors { metadata, ..SafeTensors::default() };
+        let mut ranges: Vec<(usize, usize, String)> = Vec::new();
+        for (name, entry) in &header {
             let t = |m: String| terr(path, name, m);
             let e = entry.as_object().ok_or_else(|| t("entry is not an object".into()))?;
             let dtype = e.get("dtype").and_then(|d| d.as_str()).ok_or_else(|| t("no string 'dtype'".into()))?;
@@ -239,17 +278,41 @@ pub mod safetensors {
             out.tensors.insert(name.clone(), (shape, convert(dtype, &data[b..en])));
         }
         ranges.sort();
-        for w in ranges.windows(2) {
-            if w[1].0 < w[0].1 {
+        let mut end = 0usize;
+        let mut previous: Option<&(usize, usize, String)> = None;
+        for r in &ranges {
+            if r.0 < end {
+                let p = previous.expect("end > 0 only after a range");
                 return Err(terr(
                     path,
-                    &w[1].2,
+                    &r.2,
+                    format!("data_offsets [{}, {}] overlap tensor '{}' [{}, {}]", r.0, r.1, p.2, p.0, p.1),
+                ));
+            }
+            if r.0 > end {
+                return Err(terr(
+                    path,
+                    &r.2,
                     format!(
-                        "data_offsets [{}, {}] overlap tensor '{}' [{}, {}]",
-                        w[1].0, w[1].1, w[0].2, w[0].0, w[0].1
+                        "data_offsets [{}, {}] leave bytes {end}..{} of the data section unused; a safetensors \
+                         file's tensors cover its data section without gaps",
+                        r.0, r.1, r.0
                     ),
                 ));
             }
+            end = r.1;
+            previous = Some(r);
+        }
+        if end != data.len() {
+            return Err(ferr(
+                path,
+                format!(
+                    "not a valid safetensors file: {} bytes follow the last tensor's data (the data section has {} \
+                     bytes, the tensors cover {end}); the file is damaged or was appended to",
+                    data.len() - end,
+                    data.len()
+                ),
+            ));
         }
         Ok(out)
     }
@@ -383,11 +446,35 @@ fn list(names: &[String]) -> String {
     s
 }
 
+/// Refuses tensors holding NaN or infinity (the error names each, at most
+/// 10, with its count and first index): ReLU and max-pooling would hide such
+/// values while they spread through training.
+fn check_finite<'a>(path: &Path, tensors: impl Iterator<Item = (&'a str, &'a [f32])>, fix: &str) -> Result<()> {
+    let mut bad = Vec::new();
+    for (name, data) in tensors {
+        let count = data.iter().filter(|v| !v.is_finite()).count();
+        if count > 0 {
+            let first = data.iter().position(|v| !v.is_finite()).expect("count > 0");
+            bad.push(format!("'{name}' ({count} of {}, first at index {first}: {})", data.len(), data[first]));
+        }
+    }
+    if bad.is_empty() {
+        return Ok(());
+    }
+    let n = bad.len();
+    let mut list = bad.into_iter().take(10).collect::<Vec<_>>().join(", ");
+    if n > 10 {
+        list.push_str(&format!(", and {} more", n - 10));
+    }
+    Err(ferr(path, format!("{n} tensor(s) hold NaN or infinite values: {list}; {fix}")))
+}
+
 /// Loads a checkpoint written by [`save_checkpoint`] into `params` (values,
 /// buffers, Adam moments) and returns its training state. Every tensor must
 /// exist with the model's shape and the architecture string must equal
-/// `expected_architecture`; otherwise nothing is uploaded and the error lists
-/// the missing, unexpected and mismatched names.
+/// `expected_architecture`, and every value finite; otherwise nothing is
+/// uploaded and the error lists the missing, unexpected, mismatched or
+/// non-finite names.
 pub fn load_checkpoint(gpu: &Gpu, path: &Path, params: &Params, expected_architecture: &str) -> Result<TrainState> {
     let st = safetensors::read(path)?;
     match st.metadata.get("format") {
@@ -447,6 +534,12 @@ pub fn load_checkpoint(gpu: &Gpu, path: &Path, params: &Params, expected_archite
         let message = problems.iter().map(|p| format!("  {p}")).collect::<Vec<_>>().join("\n");
         return Err(CheckpointError::Mismatch { path: path.display().to_string(), message });
     }
+    check_finite(
+        path,
+        entries.iter().map(|l| (l.name.as_str(), st.tensors[&l.name].1.as_slice())),
+        "the run diverged before this checkpoint was written, or the file is damaged: use an earlier copy or train \
+         again",
+    )?;
     for l in &entries {
         l.write(gpu, &st.tensors[&l.name].1)?;
     }
@@ -510,6 +603,11 @@ pub fn load_weights(gpu: &Gpu, path: &Path, params: &Params, prefix_map: &[(&str
     if !mismatched.is_empty() {
         return Err(CheckpointError::Mismatch { path: path.display().to_string(), message: mismatched.join("\n") });
     }
+    check_finite(
+        path,
+        uploads.iter().map(|(l, d)| (l.name.as_str(), *d)),
+        "the file is damaged or its network diverged: fetch or convert it again",
+    )?;
     let loaded: BTreeSet<&str> = report.loaded.iter().map(|s| s.as_str()).collect();
     report.missing = model
         .iter()

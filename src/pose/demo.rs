@@ -27,7 +27,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use super::sweep::{absolute, ensure_nvs, ensure_pose, file_err, toml_str, OnChange, PoseRun, Stage};
+use super::sweep::{ensure_nvs, ensure_pose, file_err, toml_str, OnChange, PoseRun, Stage};
 use crate::config;
 use crate::data::loader::Dataset;
 use crate::gpu::Gpu;
@@ -166,7 +166,7 @@ fn older(a: &Path, b: &Path) -> bool {
 pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, TrainError> {
     let t_all = Instant::now();
     std::fs::create_dir_all(&opts.out).map_err(|e| file_err(&opts.out, e))?;
-    let out = absolute(&opts.out);
+    let out = crate::files::absolute(&opts.out);
     let say = |m: &str| {
         if !opts.quiet {
             eprintln!("demo: {m}");
@@ -183,7 +183,7 @@ pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, TrainError>
     } else {
         let cfg: crate::studio::config::StudioConfig = config::load(None, &opts.studio_set)?;
         say(&format!("rendering the studio data into {}", data.display()));
-        crate::studio::run_studio(gpu, &cfg, &data, None, !opts.quiet).map_err(|e| file_err(&data, e))?;
+        crate::studio::run_studio(gpu, &cfg, &data, None, !opts.quiet, false).map_err(|e| file_err(&data, e))?;
         "rendered"
     };
     let sheet = out.join("data_sheet.png");
@@ -202,7 +202,7 @@ pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, TrainError>
     // 2. Stage one.
     let nvs = out.join("nvs");
     let nvs_config = out.join("demo.toml");
-    crate::data::format::write_atomic(&nvs_config, DEMO_NVS_CONFIG.as_bytes()).map_err(|e| file_err(&nvs_config, e))?;
+    crate::files::write_atomic(&nvs_config, DEMO_NVS_CONFIG.as_bytes()).map_err(|e| file_err(&nvs_config, e))?;
     let mut set = vec![format!("data.root={}", toml_str(&data.display().to_string()))];
     set.extend(opts.nvs_set.iter().cloned());
     let t = Instant::now();

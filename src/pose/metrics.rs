@@ -361,7 +361,7 @@ impl PoseReport {
 
     /// Writes [`PoseReport::to_json`] to `path` atomically (temp file, rename).
     pub fn write_json(&self, path: &Path) -> Result<(), PoseError> {
-        format::write_atomic(path, self.to_json().as_bytes())?;
+        crate::files::write_atomic(path, self.to_json().as_bytes()).map_err(FormatError::from)?;
         Ok(())
     }
 }

@@ -188,11 +188,6 @@ pub fn toml_str(s: &str) -> String {
     toml::Value::String(s.to_string()).to_string()
 }
 
-/// An absolute form of `p` (canonical when it exists).
-pub(crate) fn absolute(p: &Path) -> PathBuf {
-    std::fs::canonicalize(p).unwrap_or_else(|_| std::env::current_dir().map(|d| d.join(p)).unwrap_or(p.to_path_buf()))
-}
-
 /// The step a checkpoint was written at (read from its safetensors header
 /// alone).
 pub fn checkpoint_step(path: &Path) -> Result<u64, TrainError> {
@@ -370,8 +365,7 @@ pub fn ensure_pose(
     on_change: OnChange,
     quiet: bool,
 ) -> Result<PoseRun, TrainError> {
-    let want: PoseConfig = config::load(config, overrides)?;
-    want.validate()?;
+    let want = PoseConfig::load(config, overrides)?;
     let (labelled_frames, labelled_images) = label_counts(ds, &want)?;
     let ckpt = dir.join(POSE_CHECKPOINT);
     let eval_path = dir.join(EVAL_FILE);
@@ -517,7 +511,7 @@ impl SweepOutput {
 }
 
 fn write_text(path: &Path, text: &str) -> Result<(), TrainError> {
-    crate::data::format::write_atomic(path, text.as_bytes()).map_err(|e| file_err(path, e))
+    crate::files::write_atomic(path, text.as_bytes()).map_err(|e| file_err(path, e))
 }
 
 fn mm(v: f64) -> String {
@@ -534,9 +528,9 @@ pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, TrainErr
         }
     };
     std::fs::create_dir_all(&opts.out).map_err(|e| file_err(&opts.out, e))?;
-    let out = absolute(&opts.out);
+    let out = crate::files::absolute(&opts.out);
     if !cfg.data_root.is_empty() {
-        cfg.data_root = absolute(Path::new(&cfg.data_root)).display().to_string();
+        cfg.data_root = crate::files::absolute(Path::new(&cfg.data_root)).display().to_string();
     }
     write_text(&out.join("sweep_config.toml"), &config::to_toml(&cfg))?;
 
@@ -551,14 +545,14 @@ pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, TrainErr
         if !file.is_file() {
             // The default config, absent here: the copy built into the binary.
             file = out.join("demo.toml");
-            crate::data::format::write_atomic(&file, super::demo::DEMO_NVS_CONFIG.as_bytes())
+            crate::files::write_atomic(&file, super::demo::DEMO_NVS_CONFIG.as_bytes())
                 .map_err(|e| file_err(&file, e))?;
         }
         say(format!("NVS run {} from {}", dir.display(), file.display()));
         let st = ensure_nvs(gpu, Some(&file), &set, &dir, opts.quiet)?;
         (dir, st)
     } else {
-        (absolute(Path::new(&cfg.nvs_run)), Stage::Reused)
+        (crate::files::absolute(Path::new(&cfg.nvs_run)), Stage::Reused)
     };
     let nvs_cfg: TrainConfig = config::load(Some(&nvs_dir.join(CONFIG_FILE)), &[])?;
     let root = if cfg.data_root.is_empty() { PathBuf::from(&nvs_cfg.data.root) } else { PathBuf::from(&cfg.data_root) };

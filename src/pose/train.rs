@@ -93,6 +93,20 @@ impl Default for PoseConfig {
 }
 
 impl PoseConfig {
+    /// Loads a pose config (file or defaults, then `--set` overrides),
+    /// validates it and makes `nvs_run` and `data_root` absolute, so that the
+    /// saved config works from any directory.
+    pub fn load(file: Option<&Path>, overrides: &[String]) -> Result<PoseConfig, TrainError> {
+        let mut cfg: PoseConfig = config::load(file, overrides)?;
+        cfg.validate()?;
+        for p in [&mut cfg.nvs_run, &mut cfg.data_root] {
+            if !p.is_empty() {
+                *p = crate::files::absolute(Path::new(p.as_str())).display().to_string();
+            }
+        }
+        Ok(cfg)
+    }
+
     pub fn validate(&self) -> Result<(), TrainError> {
         let bad = |field: &str, message: String| Err(TrainError::Field { field: field.into(), message });
         self.mlp.validate().map_err(|m| TrainError::Field { field: "mlp".into(), message: m })?;
@@ -102,8 +116,15 @@ impl PoseConfig {
         if !(self.fps > 0.0 && self.fps.is_finite()) {
             return bad("fps", format!("{} is not a positive frame rate (the paper uses 10)", self.fps));
         }
-        if self.train.steps == 0 || self.train.batch == 0 || self.train.log_every == 0 {
-            return bad("train", "steps, batch and log_every must be at least 1".into());
+        for (key, v) in
+            [("steps", self.train.steps), ("batch", self.train.batch as u64), ("log_every", self.train.log_every)]
+        {
+            if v == 0 {
+                return bad(&format!("train.{key}"), "must be at least 1".into());
+            }
+        }
+        if self.train.batch > 65536 {
+            return bad("train.batch", format!("{} is more samples per step than any adapter holds", self.train.batch));
         }
         if !(self.train.lr > 0.0 && self.train.lr.is_finite()) {
             return bad("train.lr", format!("{} is not a positive number", self.train.lr));
@@ -178,14 +199,11 @@ pub const POSE_CHECKPOINT: &str = "pose.safetensors";
 use crate::train::file_err as ferr;
 
 fn dataset_for(cfg: &PoseConfig, nvs: &TrainConfig) -> Result<Arc<Dataset>, TrainError> {
-    let root = if cfg.data_root.is_empty() { PathBuf::from(&nvs.data.root) } else { PathBuf::from(&cfg.data_root) };
-    if !root.join("dataset.json").exists() {
-        return Err(TrainError::Field {
-            field: "data_root".into(),
-            message: format!("{} has no dataset.json (default: the NVS run's data.root)", root.display()),
-        });
+    if cfg.data_root.is_empty() {
+        crate::train::open_run_dataset(nvs, Path::new(&cfg.nvs_run), None)
+    } else {
+        crate::train::open_dataset(Path::new(&cfg.data_root), "data_root", "point data_root at a dataset directory")
     }
-    Ok(Arc::new(Dataset::open(&root)?))
 }
 
 /// Every camera of the labelled frames, as samples without augmentation.
@@ -244,8 +262,7 @@ fn plan_mlp_eval(
 
 /// `geoaware train-pose`.
 pub fn train_pose(gpu: &Gpu, opts: &PoseOptions) -> Result<PoseSummary, TrainError> {
-    let cfg: PoseConfig = config::load(opts.config.as_deref(), &opts.overrides)?;
-    cfg.validate()?;
+    let cfg = PoseConfig::load(opts.config.as_deref(), &opts.overrides)?;
     let out = &opts.out;
     if out.join(POSE_CHECKPOINT).exists() {
         return Err(TrainError::Usage(format!(
@@ -264,7 +281,7 @@ pub fn train_pose(gpu: &Gpu, opts: &PoseOptions) -> Result<PoseSummary, TrainErr
     let loader = Loader::new(ds.clone(), nvs_cfg.crop.crop_config(nvs_cfg.model.size))?;
     std::fs::create_dir_all(out).map_err(|e| ferr(out, e))?;
     let cfg_text = config::to_toml(&cfg);
-    crate::data::format::write_atomic(&out.join(POSE_CONFIG), cfg_text.as_bytes())
+    crate::files::write_atomic(&out.join(POSE_CONFIG), cfg_text.as_bytes())
         .map_err(|e| ferr(&out.join(POSE_CONFIG), e))?;
     if !opts.quiet {
         eprintln!(
@@ -414,18 +431,41 @@ pub struct PosePredictor {
     _params: Params,
 }
 
+/// The config of a pose run (`POSE_RUN/config.toml`); the error says what
+/// `--pose` must be.
+pub fn pose_run_config(pose_run: &Path) -> Result<PoseConfig, TrainError> {
+    let cpath = pose_run.join(POSE_CONFIG);
+    if !crate::files::something_at(&cpath) {
+        return Err(TrainError::Usage(format!(
+            "{} does not exist: --pose must be a directory written by `geoaware train-pose`",
+            cpath.display()
+        )));
+    }
+    let cfg: PoseConfig = config::load(Some(&cpath), &[])?;
+    cfg.validate()?;
+    Ok(cfg)
+}
+
+/// Checks that `pose_run` was trained on the NVS run `nvs_run` (reads
+/// configs only, so a caller can check before it writes anything).
+pub fn check_pose_of_run(pose_run: &Path, nvs_run: &Path) -> Result<(), TrainError> {
+    let cfg = pose_run_config(pose_run)?;
+    let same = Path::new(&cfg.nvs_run).canonicalize().ok().is_some_and(|a| nvs_run.canonicalize().ok() == Some(a));
+    if !same {
+        return Err(TrainError::Usage(format!(
+            "--pose {} was trained on the NVS run '{}', not on --run {}",
+            pose_run.display(),
+            cfg.nvs_run,
+            nvs_run.display()
+        )));
+    }
+    Ok(())
+}
+
 impl PosePredictor {
     /// Loads `pose_run` (and the NVS run it names).
     pub fn open(gpu: &Gpu, pose_run: &Path) -> Result<Self, TrainError> {
-        let cpath = pose_run.join(POSE_CONFIG);
-        if !cpath.exists() {
-            return Err(TrainError::Usage(format!(
-                "{} does not exist: --pose must be a directory written by `geoaware train-pose`",
-                cpath.display()
-            )));
-        }
-        let cfg: PoseConfig = config::load(Some(&cpath), &[])?;
-        cfg.validate()?;
+        let cfg = pose_run_config(pose_run)?;
         let (nvs_cfg, nvs_params, _) = load_run(gpu, Path::new(&cfg.nvs_run))?;
         let n3 = 3 * nvs_cfg.model.points;
         let batch = 32;
@@ -582,6 +622,9 @@ pub fn mean_pose_predictors(
 /// to `out` as JSON (`{"images", "poses", "units", "frame"}`) or `.npy`
 /// (`[F, 17, 3]`); returns the count.
 pub fn predict_files(gpu: &Gpu, pose_run: &Path, images: &[String], out: &Path) -> Result<usize, TrainError> {
+    if !matches!(out.extension().and_then(|e| e.to_str()), Some("npy" | "json")) {
+        return Err(TrainError::Usage(format!("--out {}: use a .json or .npy file name", out.display())));
+    }
     let pred = PosePredictor::open(gpu, pose_run)?;
     let mut ctx = crate::render::RenderCtx::open(gpu, Path::new(&pred.cfg.nvs_run), None)?;
     let mut data = Vec::new();
@@ -603,7 +646,7 @@ pub fn predict_files(gpu: &Gpu, pose_run: &Path, images: &[String], out: &Path) 
                 "joints": crate::data::format::JOINTS,
             });
             let text = serde_json::to_string_pretty(&v).map_err(|e| TrainError::Usage(e.to_string()))?;
-            crate::data::format::write_atomic(out, text.as_bytes()).map_err(|e| ferr(out, e))?;
+            crate::files::write_atomic(out, text.as_bytes()).map_err(|e| ferr(out, e))?;
         }
         _ => return Err(TrainError::Usage(format!("--out {}: use a .json or .npy file name", out.display()))),
     }

@@ -44,6 +44,12 @@ pub enum StudioError {
     Io { path: String, message: String },
 }
 
+impl From<crate::files::FileError> for StudioError {
+    fn from(e: crate::files::FileError) -> Self {
+        StudioError::Io { path: e.path, message: e.message }
+    }
+}
+
 fn invalid(key: &str, message: impl Into<String>) -> StudioError {
     StudioError::Invalid { key: key.into(), message: message.into() }
 }
@@ -207,25 +213,108 @@ pub fn render_views(
     Ok((cams, imgs))
 }
 
-/// Renders the whole dataset into `out`. `bvh`: a BVH file whose motion
-/// replaces the procedural actions (one sequence per subject). `progress`:
-/// show a progress bar on stderr.
+/// Where a new dataset may go: `out` must not exist, be an empty directory,
+/// or (with `replace`) hold a dataset (a `dataset.json`).
+fn check_out(out: &Path, replace: bool) -> Result<(), StudioError> {
+    let io = |m: String| StudioError::Io { path: out.display().to_string(), message: m };
+    if !crate::files::something_at(out) {
+        return Ok(());
+    }
+    if !out.is_dir() {
+        return Err(io("exists and is not a directory; choose another --out".into()));
+    }
+    let empty = std::fs::read_dir(out).map_err(|e| io(e.to_string()))?.next().is_none();
+    if empty {
+        return Ok(());
+    }
+    if !out.join("dataset.json").is_file() {
+        return Err(io(
+            "holds files but no dataset (no dataset.json); choose a new or empty --out (nothing was changed)".into(),
+        ));
+    }
+    if !replace {
+        return Err(io(
+            "already holds a dataset; pass --replace to render a new one in its place (it is written beside it and \
+             swapped in when complete), or choose another --out (nothing was changed)"
+                .into(),
+        ));
+    }
+    Ok(())
+}
+
+/// Renders the whole dataset into `out`, atomically: into a directory beside
+/// it, renamed to `out` when complete, so `out` never mixes two renders and a
+/// failed render leaves it as it was. `out` must not exist or be empty; with
+/// `replace` it may hold a dataset, which the new one replaces. `bvh`: a BVH
+/// file whose motion replaces the procedural actions (one sequence per
+/// subject). `progress`: show a progress bar on stderr.
 pub fn run_studio(
     gpu: &Gpu,
     cfg: &StudioConfig,
     out: &Path,
     bvh_file: Option<&Path>,
     progress: bool,
+    replace: bool,
 ) -> Result<Summary, StudioError> {
     validate(cfg)?;
+    check_out(out, replace)?;
+    let name = out.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_else(|| "dataset".into());
+    let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent)
+        .map_err(|e| StudioError::Io { path: parent.display().to_string(), message: e.to_string() })?;
+    let staging = parent.join(format!(".{name}.rendering-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&staging);
+    let summary = match render_dataset(gpu, cfg, &staging, bvh_file, progress) {
+        Ok(s) => s,
+        Err(e) => {
+            let _ = std::fs::remove_dir_all(&staging);
+            return Err(e);
+        }
+    };
+    swap_in(&staging, out).inspect_err(|_| {
+        let _ = std::fs::remove_dir_all(&staging);
+    })?;
+    Ok(summary)
+}
+
+/// Moves the finished `staging` directory to `out` (an old dataset there is
+/// moved aside first, then removed).
+fn swap_in(staging: &Path, out: &Path) -> Result<(), StudioError> {
+    let io = |p: &Path, e: std::io::Error| StudioError::Io { path: p.display().to_string(), message: e.to_string() };
+    let old = staging.with_file_name(
+        staging.file_name().map(|n| n.to_string_lossy().replace(".rendering-", ".old-")).unwrap_or_default(),
+    );
+    let had = crate::files::something_at(out);
+    if had {
+        std::fs::rename(out, &old).map_err(|e| io(out, e))?;
+    }
+    if let Err(e) = std::fs::rename(staging, out) {
+        if had {
+            let _ = std::fs::rename(&old, out);
+        }
+        return Err(io(out, e));
+    }
+    if had {
+        std::fs::remove_dir_all(&old).map_err(|e| io(&old, e))?;
+    }
+    Ok(())
+}
+
+/// Renders the dataset into the directory `out` (see [`run_studio`]).
+fn render_dataset(
+    gpu: &Gpu,
+    cfg: &StudioConfig,
+    out: &Path,
+    bvh_file: Option<&Path>,
+    progress: bool,
+) -> Result<Summary, StudioError> {
     let start = std::time::Instant::now();
     let subs = subjects(cfg);
     let mut plans = Vec::new();
     let mut actions: Vec<String> = Vec::new();
     if let Some(path) = bvh_file {
         let name = path.display().to_string();
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| StudioError::Io { path: name.clone(), message: e.to_string() })?;
+        let text = crate::files::read_to_string(path)?;
         let clip = bvh::Bvh::parse(&text, &name)?;
         let (poses, fps) = bvh::to_poses(&clip, &cfg.bvh, cfg.frames_per_action, &name)?;
         let stem: String = path
@@ -274,7 +363,7 @@ pub fn run_studio(
         for (path, rgb) in rx {
             let png = encode_png(&rgb, w, h, &level)
                 .map_err(|m| StudioError::Io { path: path.display().to_string(), message: m })?;
-            format::write_atomic(&path, &png)?;
+            crate::files::write_atomic(&path, &png)?;
             n += 1;
         }
         Ok(n)
@@ -347,7 +436,7 @@ pub fn run_studio(
             bvh_file.map(|p| format!(", motion from {}", p.display())).unwrap_or_default()
         ),
     };
-    format::write_atomic(&out.join("studio.toml"), crate::config::to_toml(cfg).as_bytes())?;
+    crate::files::write_atomic(&out.join("studio.toml"), crate::config::to_toml(cfg).as_bytes())?;
     format::write_json(&out.join("dataset.json"), &info)?;
     Ok(Summary { sequences: plans.len(), frames, images, seconds: start.elapsed().as_secs_f64() })
 }
@@ -366,6 +455,8 @@ pub struct StudioArgs {
     pub sheet_action: Option<String>,
     /// Only write the contact sheet of the dataset already in `out`.
     pub sheet_only: bool,
+    /// `out` may hold a dataset: render a new one and swap it in.
+    pub replace: bool,
 }
 
 /// `geoaware studio`: loads the config, renders, prints a summary.
@@ -382,7 +473,7 @@ pub fn run_cli(req: &AdapterRequest, args: &StudioArgs) -> Result<(), StudioErro
             cfg.height,
             gpu.info.name
         );
-        let s = run_studio(&gpu, &cfg, &args.out, args.bvh.as_deref(), true)?;
+        let s = run_studio(&gpu, &cfg, &args.out, args.bvh.as_deref(), true, args.replace)?;
         eprintln!(
             "studio: wrote {} sequences, {} frames, {} images to {} in {:.1} s ({:.1} ms per frame)",
             s.sequences,
@@ -397,7 +488,7 @@ pub fn run_cli(req: &AdapterRequest, args: &StudioArgs) -> Result<(), StudioErro
         let img = sheet::contact_sheet(&args.out, args.sheet_frame, args.sheet_action.as_deref())?;
         let png = encode_png(img.as_raw(), img.width(), img.height(), "best")
             .map_err(|m| StudioError::Io { path: path.display().to_string(), message: m })?;
-        format::write_atomic(path, &png)?;
+        crate::files::write_atomic(path, &png)?;
         eprintln!("studio: contact sheet {}", path.display());
     }
     Ok(())

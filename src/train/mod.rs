@@ -165,6 +165,9 @@ impl Default for TrainSection {
     }
 }
 
+/// Most rows of a preview sheet (`train.preview_samples`).
+pub const MAX_PREVIEW_SAMPLES: usize = 64;
+
 /// A training job's config (`configs/*.toml`; unknown keys are errors).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -212,11 +215,45 @@ impl TrainConfig {
         if !(self.train.lr > 0.0 && self.train.lr.is_finite()) {
             return bad("train.lr", format!("{} is not a positive number (the paper uses 1e-3)", self.train.lr));
         }
-        if self.train.preview_samples == 0 {
-            return bad("train.preview_samples", "must be at least 1".into());
+        if !(1..=MAX_PREVIEW_SAMPLES).contains(&self.train.preview_samples) {
+            return bad(
+                "train.preview_samples",
+                format!(
+                    "{} is not in 1..={MAX_PREVIEW_SAMPLES} (one row of the preview sheet per sample)",
+                    self.train.preview_samples
+                ),
+            );
         }
-        if !(self.crop.margin > 0.0) || !self.crop.rotate_deg.is_finite() || !self.crop.scale_jitter.is_finite() {
-            return bad("crop", "margin must be > 0, rotate_deg and scale_jitter finite".into());
+        let c = &self.crop;
+        for (key, v, ok, range, what) in [
+            (
+                "crop.margin",
+                c.margin,
+                c.margin > 0.0 && c.margin <= 10.0,
+                "(0, 10]",
+                "the crop's side over the person's; the default is 1.3",
+            ),
+            (
+                "crop.rotate_deg",
+                c.rotate_deg,
+                (0.0..=180.0).contains(&c.rotate_deg),
+                "[0, 180]",
+                "the largest in-plane rotation, degrees; 0 turns it off",
+            ),
+            (
+                "crop.scale_jitter",
+                c.scale_jitter,
+                (0.0..=1.0).contains(&c.scale_jitter),
+                "[0, 1]",
+                "scale = exp(u), |u| <= scale_jitter; 0 turns it off",
+            ),
+        ] {
+            if !ok {
+                return bad(key, format!("{v} is not in {range} ({what})"));
+            }
+        }
+        if self.crop.cache_mib > 1 << 30 {
+            return bad("crop.cache_mib", format!("{} MiB is more memory than any machine has", self.crop.cache_mib));
         }
         if !self.loss.perceptual_weight.is_finite() || self.loss.perceptual_weight < 0.0 {
             return bad("loss.perceptual_weight", "must be a finite number >= 0 (the paper uses 2)".into());
@@ -264,8 +301,10 @@ pub enum TrainError {
     Config(#[from] ConfigError),
     #[error("config field '{field}': {message}")]
     Field { field: String, message: String },
+    /// (Not a `source`: the text already holds the loader's message, and the
+    /// CLI prints the chain of sources.)
     #[error("data.root: {0}")]
-    Data(#[from] DataError),
+    Data(DataError),
     #[error(transparent)]
     Gpu(#[from] GpuError),
     #[error(transparent)]
@@ -283,9 +322,15 @@ pub enum TrainError {
     NonFinite { step: u64, losses: String, kept: String },
 }
 
+impl From<DataError> for TrainError {
+    fn from(e: DataError) -> Self {
+        TrainError::Data(e)
+    }
+}
+
 /// A [`TrainError::File`] naming `path`.
 pub(crate) fn file_err(path: &Path, e: impl std::fmt::Display) -> TrainError {
-    TrainError::File { path: path.display().to_string(), message: e.to_string() }
+    TrainError::File { path: path.display().to_string(), message: crate::files::message_about(path, e) }
 }
 
 /// Options of one `geoaware train` call.
@@ -329,27 +374,134 @@ pub fn stream_seed(seed: u64, step: u64, stream: u64) -> u64 {
 /// with `resume`) plus the overrides, validated.
 pub fn resolve_config(opts: &TrainOptions) -> Result<TrainConfig, TrainError> {
     let saved = opts.out.join(CONFIG_FILE);
-    let file = if opts.resume {
+    let cfg: TrainConfig = if opts.resume {
         if opts.config.is_some() {
             return Err(TrainError::Usage(format!(
                 "--resume reads the run's own config ({}); drop --config (use --set to change e.g. train.steps)",
                 saved.display()
             )));
         }
-        if !saved.exists() {
-            return Err(TrainError::Usage(format!(
-                "--resume: {} does not exist; is {} a run directory? (start a run without --resume)",
-                saved.display(),
-                opts.out.display()
-            )));
+        let (text, from) = run_config_text(&opts.out)?;
+        if from != saved && !opts.quiet {
+            eprintln!("note: {} is missing; using the config stored in {}", saved.display(), from.display());
         }
-        Some(saved)
+        config::load_text(&text, &from.display().to_string(), &opts.overrides)?
     } else {
-        opts.config.clone()
+        let mut cfg: TrainConfig = config::load(opts.config.as_deref(), &opts.overrides)?;
+        // Stored absolute, so that the run works from any directory.
+        if !cfg.data.root.is_empty() {
+            cfg.data.root = crate::files::absolute(Path::new(&cfg.data.root)).display().to_string();
+        }
+        cfg
     };
-    let cfg: TrainConfig = config::load(file.as_deref(), &opts.overrides)?;
     cfg.validate()?;
     Ok(cfg)
+}
+
+/// Opens the dataset at `root`, which `key` names (e.g. `data.root`, or
+/// `data.root of RUN/config.toml`); `fix` says what to do when it holds no
+/// `dataset.json`. The error names the key and the absolute path looked for
+/// (a relative root is taken from the current directory).
+pub fn open_dataset(root: &Path, key: &str, fix: &str) -> Result<Arc<Dataset>, TrainError> {
+    let info = root.join("dataset.json");
+    if let Some(m) = crate::files::not_a_file(&info) {
+        let abs = crate::files::absolute(&info);
+        let relative = if root.is_relative() {
+            format!(" ('{}' is relative: it was looked for from the current directory)", root.display())
+        } else {
+            String::new()
+        };
+        return Err(TrainError::Field {
+            field: key.into(),
+            message: format!("{} {m}{relative}; {fix}", abs.display()),
+        });
+    }
+    Ok(Arc::new(Dataset::open(root)?))
+}
+
+/// [`open_dataset`] for the `data.root` of the run in `run` (or `data`, the
+/// command's `--data`, when given).
+pub fn open_run_dataset(cfg: &TrainConfig, run: &Path, data: Option<&Path>) -> Result<Arc<Dataset>, TrainError> {
+    match data {
+        Some(d) => open_dataset(d, "--data", "give the directory that holds the dataset's dataset.json"),
+        None => open_dataset(
+            Path::new(&cfg.data.root),
+            &format!("data.root of {}", run.join(CONFIG_FILE).display()),
+            "pass the dataset with --data DIR (or run from the directory the run was made in)",
+        ),
+    }
+}
+
+/// A network that does not fit the adapter (a tensor over its limits, or an
+/// allocation it refused) as an error naming the config keys to lower.
+fn too_large(e: StepError, keys: &str, what: &str) -> TrainError {
+    let fits_not = match &e {
+        StepError::Gpu(GpuError::TooLarge { .. }) => true,
+        StepError::Gpu(GpuError::Kernel { kernel, .. }) => kernel.starts_with("allocate"),
+        _ => false,
+    };
+    if fits_not {
+        TrainError::Field {
+            field: keys.into(),
+            message: format!("{what} does not fit this adapter: {e}; lower {keys}"),
+        }
+    } else {
+        e.into()
+    }
+}
+
+/// The state of a run's checkpoint file.
+pub enum CheckpointAt {
+    /// A readable regular file (or a link to one).
+    File,
+    /// Nothing there: the run has no checkpoint yet.
+    Missing,
+    /// Something unreadable (a directory, a FIFO, a dangling link or a link
+    /// loop): the message says what.
+    Unreadable(String),
+}
+
+/// What is at `RUN/checkpoint.safetensors`.
+pub fn checkpoint_at(run: &Path) -> CheckpointAt {
+    let p = run.join(CHECKPOINT_FILE);
+    match crate::files::not_a_file(&p) {
+        None => CheckpointAt::File,
+        Some(_) if !crate::files::something_at(&p) => CheckpointAt::Missing,
+        Some(m) => CheckpointAt::Unreadable(m),
+    }
+}
+
+/// The text of a run's config and the file it came from: `RUN/config.toml`,
+/// or, when that is missing, the copy every checkpoint keeps in its metadata
+/// (key `config`). The error says which files were looked for.
+pub fn run_config_text(run: &Path) -> Result<(String, PathBuf), TrainError> {
+    let cfg_path = run.join(CONFIG_FILE);
+    if crate::files::something_at(&cfg_path) {
+        let text = crate::files::read_to_string(&cfg_path).map_err(|e| file_err(&cfg_path, e))?;
+        return Ok((text, cfg_path));
+    }
+    let ckpt = run.join(CHECKPOINT_FILE);
+    match checkpoint_at(run) {
+        CheckpointAt::File => {
+            let header = checkpoint::safetensors::read_header(&ckpt)?;
+            match header.get("config") {
+                Some(text) => Ok((text.clone(), ckpt)),
+                None => Err(TrainError::Usage(format!(
+                    "{} is missing and {} holds no config (metadata key 'config'); put the run's config.toml back",
+                    cfg_path.display(),
+                    ckpt.display()
+                ))),
+            }
+        }
+        CheckpointAt::Unreadable(m) => {
+            Err(TrainError::Usage(format!("{} is missing, and {} {m}", cfg_path.display(), ckpt.display())))
+        }
+        CheckpointAt::Missing => Err(TrainError::Usage(format!(
+            "{} is not a run directory: it has neither {CONFIG_FILE} nor {CHECKPOINT_FILE} (a directory written by \
+             `geoaware train --out`)",
+            run.display()
+        ))),
+    }
 }
 
 /// The host batch of (input, target, appearance) triples: sample k of the
@@ -452,7 +604,7 @@ fn truncate_log(path: &Path, step: u64) -> Result<(), TrainError> {
         })
         .map(|l| format!("{l}\n"))
         .collect();
-    crate::data::format::write_atomic(path, kept.as_bytes()).map_err(|e| file_err(path, e))
+    crate::files::write_atomic(path, kept.as_bytes()).map_err(|e| file_err(path, e))
 }
 
 /// Reads (step, total loss) pairs of a run's log.
@@ -473,26 +625,36 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
     let auto_note = cfg.loss.resolve_auto();
     let out = &opts.out;
     let ckpt_path = out.join(CHECKPOINT_FILE);
-    if !opts.resume && ckpt_path.exists() {
+    if !opts.resume && crate::files::something_at(&ckpt_path) {
         return Err(TrainError::Usage(format!(
             "{} already holds a run ({}); continue it with --resume or choose another --out",
             out.display(),
             ckpt_path.display()
         )));
     }
-    let root = PathBuf::from(&cfg.data.root);
-    if !root.join("dataset.json").exists() {
-        return Err(TrainError::Field {
-            field: "data.root".into(),
-            message: format!(
-                "{} has no dataset.json; render the synthetic data with `geoaware studio --out {}` or point \
-                 data.root at a dataset in the README's format",
-                root.display(),
-                root.display()
-            ),
-        });
+    if opts.resume {
+        match checkpoint_at(out) {
+            CheckpointAt::File => {}
+            CheckpointAt::Missing => {
+                return Err(TrainError::Usage(format!(
+                    "--resume: {} does not exist: the run stopped before its first checkpoint \
+                     (train.checkpoint_every); start it again without --resume",
+                    ckpt_path.display()
+                )))
+            }
+            CheckpointAt::Unreadable(m) => return Err(file_err(&ckpt_path, format!("{m}; --resume needs it"))),
+        }
     }
-    let ds = Arc::new(Dataset::open(&root)?);
+    let root = PathBuf::from(&cfg.data.root);
+    let ds = open_dataset(
+        &root,
+        "data.root",
+        &format!(
+            "point data.root at a dataset in the README's format, or render the synthetic one with `geoaware studio \
+             --out {}`",
+            root.display()
+        ),
+    )?;
     let train_seqs = ds.split_sequences("train");
     let sampler =
         TripletSampler::new(&ds, train_seqs, cfg.batch.size, cfg.crop.rotate_deg, cfg.crop.scale_jitter, cfg.seed)
@@ -525,7 +687,18 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
         cfg.train.lr,
         &cfg.train.lr_scales(),
         cfg.seed,
-    )?;
+    )
+    .map_err(|e| too_large(e, "model.size, batch.size or model.feature_scale", "the training step"))?;
+    // The preview network too, before its crops are loaded.
+    let pairs = preview_pairs(&ds, cfg.train.preview_samples);
+    let preview_eval = if pairs.is_empty() {
+        None
+    } else {
+        Some(
+            NvsEval::new(gpu, &cfg.model, &st.params, pairs.len())
+                .map_err(|e| too_large(e, "train.preview_samples", "the preview network"))?,
+        )
+    };
     let mut start = 0;
     if opts.resume {
         let state = cfg.load_checkpoint(gpu, &ckpt_path, &st.params)?;
@@ -551,20 +724,18 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
     let previews = out.join("previews");
     std::fs::create_dir_all(&previews).map_err(|e| file_err(&previews, e))?;
     let cfg_text = config::to_toml(&cfg);
-    crate::data::format::write_atomic(&out.join(CONFIG_FILE), cfg_text.as_bytes())
+    crate::files::write_atomic(&out.join(CONFIG_FILE), cfg_text.as_bytes())
         .map_err(|e| file_err(&out.join(CONFIG_FILE), e))?;
 
     // Preview samples and their eval-mode forward.
-    let pairs = preview_pairs(&ds, cfg.train.preview_samples);
-    let preview = if pairs.is_empty() {
-        None
-    } else {
-        let samples: Vec<Sample> = pairs.iter().flat_map(|(a, b)| [*a, *b]).collect();
-        let b = loader.batch(&samples)?;
-        let triples: Vec<_> = (0..pairs.len()).map(|k| (2 * k, 2 * k + 1, k)).collect();
-        let hb = host_batch(&b, &triples);
-        let eval = NvsEval::new(gpu, &cfg.model, &st.params, pairs.len())?;
-        Some((hb, eval))
+    let preview = match preview_eval {
+        None => None,
+        Some(eval) => {
+            let samples: Vec<Sample> = pairs.iter().flat_map(|(a, b)| [*a, *b]).collect();
+            let b = loader.batch(&samples)?;
+            let triples: Vec<_> = (0..pairs.len()).map(|k| (2 * k, 2 * k + 1, k)).collect();
+            Some((host_batch(&b, &triples), eval))
+        }
     };
 
     let seed = cfg.seed;
@@ -644,13 +815,7 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
             bar.set_message(format!("loss {:.4}  {:.2} steps/s", l.total, sps));
         }
         bar.set_position(s);
-        if let Some((hb, eval)) = &preview {
-            if last || (cfg.train.preview_every > 0 && s % cfg.train.preview_every == 0) {
-                let y = eval.run(gpu, hb)?;
-                let path = previews.join(format!("step_{s:07}.png"));
-                report::preview_sheet(hb, &y, cfg.model.size, &path)?;
-            }
-        }
+        // The checkpoint first: a failing picture must never cost training.
         if ckpt_now {
             log_file.flush().map_err(|e| file_err(&log_path, e))?;
             let state =
@@ -659,7 +824,27 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
             state.extra.insert("config".into(), cfg_text.clone());
             checkpoint::save_checkpoint(gpu, &ckpt_path, &st.params, &state)?;
             last_good = Some(s);
-            report::loss_curve(&read_log(&log_path)?, &out.join(LOSS_PNG))?;
+            let curve = read_log(&log_path).and_then(|log| Ok(report::loss_curve(&log, &out.join(LOSS_PNG))?));
+            if let Err(e) = curve {
+                bar.suspend(|| eprintln!("warning: step {s}: the loss curve was not written ({e}); training goes on"));
+            }
+        }
+        if let Some((hb, eval)) = &preview {
+            if last || (cfg.train.preview_every > 0 && s % cfg.train.preview_every == 0) {
+                let path = previews.join(format!("step_{s:07}.png"));
+                let written = eval.run(gpu, hb).map_err(TrainError::from).and_then(|y| {
+                    report::preview_sheet(hb, &y, cfg.model.size, &path)?;
+                    Ok(())
+                });
+                if let Err(e) = written {
+                    bar.suspend(|| {
+                        eprintln!(
+                            "warning: step {s}: the preview {} was not written ({e}); training goes on",
+                            path.display()
+                        )
+                    });
+                }
+            }
         }
         summary.last_step = s;
     }
