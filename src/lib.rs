@@ -4,11 +4,15 @@
 //! Layers, bottom to top: [`shaders`] (WGSL registry), [`gpu`] (device,
 //! tensors, kernels, plans), [`ops`] (one module per op family: shape checks,
 //! launches, CPU references), [`nn`] (layers with forward / backward and the
-//! planned training step).
+//! planned training step), [`model`] (the paper's networks), the jobs
+//! ([`train`], [`eval`], [`render`], [`pose`]) on the models and [`data`],
+//! and [`demo`], which drives every stage. [`files`] (atomic writes) sits
+//! below them all.
 
 pub mod bench;
 pub mod config;
 pub mod data;
+pub mod demo;
 pub mod eval;
 pub mod files;
 pub mod geom;

@@ -495,8 +495,8 @@ turntable: {}",
         Cmd::Demo { out, set, pose_set, studio_set } => {
             let gpu = Gpu::new(&req)?;
             eprintln!("adapter: {}", gpu.info.name);
-            let opts = geoaware::pose::demo::DemoOptions { out, nvs_set: set, pose_set, studio_set, quiet: false };
-            let r = geoaware::pose::demo::run_demo(&gpu, &opts)?;
+            let opts = geoaware::demo::DemoOptions { out, nvs_set: set, pose_set, studio_set, quiet: false };
+            let r = geoaware::demo::run_demo(&gpu, &opts)?;
             println!("{}", r.summary());
         }
         Cmd::Studio { out, config, set, bvh, contact_sheet, sheet_frame, sheet_action, sheet_only, replace } => {

@@ -1,4 +1,4 @@
-//! `geoaware sweep` (src/pose/sweep.rs) and `geoaware demo` (src/pose/demo.rs)
+//! `geoaware sweep` (src/pose/sweep.rs) and `geoaware demo` (src/demo.rs)
 //! on a small fixture dataset and a tiny NVS run: the tables, the plot, the
 //! reuse of finished runs, the ablation rows, config errors, a demo smoke run.
 
@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use geoaware::data::fixture::{self, FixtureSpec};
-use geoaware::pose::demo::{run_demo, DemoOptions};
+use geoaware::demo::{run_demo, DemoOptions};
 use geoaware::pose::sweep::{checkpoint_step, run_sweep, Stage, SweepOptions};
 use geoaware::train::{self, TrainOptions};
 

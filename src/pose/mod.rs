@@ -1,8 +1,7 @@
 //! Stage two: 3D pose from the geometry latent (SPEC section 2) and its
 //! metrics (MPJPE, N-MPJPE, P-MPJPE; SPEC section 4); the label-budget sweep
-//! and ablations ([`sweep`]) and the one-command demo ([`demo`]).
+//! and ablations ([`sweep`]).
 
-pub mod demo;
 pub mod metrics;
 pub mod sweep;
 pub mod train;

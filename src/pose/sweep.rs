@@ -49,7 +49,7 @@ pub const ABLATION_ROWS: [&str; 7] =
 
 /// The default `nvs_config`; when no such file exists (the binary run
 /// elsewhere than the repository root) the demo config built into the binary
-/// ([`super::demo::DEMO_NVS_CONFIG`]) is used, copied to `DIR/demo.toml`.
+/// ([`crate::train::DEMO_NVS_CONFIG`]) is used, copied to `DIR/demo.toml`.
 pub const DEFAULT_NVS_CONFIG: &str = "configs/demo.toml";
 
 /// A sweep's config (`configs/sweep_demo.toml`; unknown keys are errors).
@@ -545,7 +545,7 @@ pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, TrainErr
         if !file.is_file() {
             // The default config, absent here: the copy built into the binary.
             file = out.join("demo.toml");
-            crate::files::write_atomic(&file, super::demo::DEMO_NVS_CONFIG.as_bytes())
+            crate::files::write_atomic(&file, crate::train::DEMO_NVS_CONFIG.as_bytes())
                 .map_err(|e| file_err(&file, e))?;
         }
         say(format!("NVS run {} from {}", dir.display(), file.display()));

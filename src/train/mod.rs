@@ -165,6 +165,10 @@ impl Default for TrainSection {
     }
 }
 
+/// The stage-one config of the demo and the sweep's default (the text of
+/// `configs/demo.toml`, built into the binary).
+pub const DEMO_NVS_CONFIG: &str = include_str!("../../configs/demo.toml");
+
 /// Most rows of a preview sheet (`train.preview_samples`).
 pub const MAX_PREVIEW_SAMPLES: usize = 64;
 

@@ -27,14 +27,13 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use super::sweep::{ensure_nvs, ensure_pose, file_err, toml_str, OnChange, PoseRun, Stage};
 use crate::config;
 use crate::data::loader::Dataset;
 use crate::gpu::Gpu;
+use crate::pose::sweep::{ensure_nvs, ensure_pose, file_err, toml_str, OnChange, PoseRun, Stage};
 use crate::train::{TrainConfig, TrainError, CHECKPOINT_FILE, CONFIG_FILE};
 
-/// The stage-one config of the demo (the text of `configs/demo.toml`).
-pub const DEMO_NVS_CONFIG: &str = include_str!("../../configs/demo.toml");
+pub use crate::train::DEMO_NVS_CONFIG;
 /// The demo's label budget.
 pub const DEMO_LABELS: &str = "S1:10%";
 /// The demo's pose settings (before `--pose-set`): the default pose config
@@ -97,7 +96,7 @@ impl DemoOutput {
              P-MPJPE | orient. deg |\n|---|---:|---:|---:|---:|\n",
             r.overall.frames, self.pose.labels, self.pose.labelled_frames, self.pose.labelled_images,
         );
-        let row = |name: &str, m: &super::metrics::PoseMetrics, o: &super::metrics::Orientation| {
+        let row = |name: &str, m: &crate::pose::metrics::PoseMetrics, o: &crate::pose::metrics::Orientation| {
             format!("| {name} | {:.1} | {:.1} | {:.1} | {:.1} |\n", m.mpjpe, m.n_mpjpe, m.p_mpjpe, o.median_deg)
         };
         t += &row("ours (pose MLP on the NVS encoder)", &r.overall, &r.orientation);
@@ -209,7 +208,7 @@ pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, TrainError>
     say(&format!("stage one (NVS) into {}", nvs.display()));
     let st = ensure_nvs(gpu, Some(&nvs_config), &set, &nvs, opts.quiet)?;
     let nvs_cfg: TrainConfig = config::load(Some(&nvs.join(CONFIG_FILE)), &[])?;
-    let nvs_steps = super::sweep::checkpoint_step(&nvs.join(CHECKPOINT_FILE))?;
+    let nvs_steps = crate::pose::sweep::checkpoint_step(&nvs.join(CHECKPOINT_FILE))?;
     let l = &nvs_cfg.loss;
     let loss = match l.perceptual_file() {
         Some(_) => format!("pixel {:?} + {} x {:?} perceptual", l.pixel, l.perceptual_weight, l.perceptual_net),
