@@ -223,6 +223,29 @@ enum Cmd {
         #[arg(long = "studio-set", value_name = "KEY=VALUE")]
         studio_set: Vec<String>,
     },
+    /// A line plot (PNG) of columns of a CSV table, e.g. the learning curve's
+    /// curve.csv or the sweep's sweep.csv.
+    Plot {
+        /// The table: a header line of column names, then rows of numbers
+        /// (an empty cell is a missing point).
+        #[arg(long)]
+        csv: std::path::PathBuf,
+        /// The x column.
+        #[arg(long)]
+        x: String,
+        /// The y columns, comma-separated (one curve each).
+        #[arg(long, value_delimiter = ',', required = true)]
+        y: Vec<String>,
+        /// Log scale on x.
+        #[arg(long)]
+        log_x: bool,
+        /// The title (default: the CSV's file name).
+        #[arg(long)]
+        title: Option<String>,
+        /// The PNG to write.
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
     /// Render a synthetic multi-view dataset (see README, "Synthetic studio").
     Studio {
         /// Output directory (the dataset's root).
@@ -498,6 +521,16 @@ turntable: {}",
             let opts = geoaware::demo::DemoOptions { out, nvs_set: set, pose_set, studio_set, quiet: false };
             let r = geoaware::demo::run_demo(&gpu, &opts)?;
             println!("{}", r.summary());
+        }
+        Cmd::Plot { csv, x, y, log_x, title, out } => {
+            let text = geoaware::files::read_to_string(&csv)?;
+            let name = csv.display().to_string();
+            let mut plot = geoaware::plot::csv_plot(&name, &text, &x, &y, log_x)?;
+            if let Some(t) = title {
+                plot.title = t;
+            }
+            geoaware::plot::save_png(&plot.render(900, 560), &out)?;
+            eprintln!("wrote {}", out.display());
         }
         Cmd::Studio { out, config, set, bvh, contact_sheet, sheet_frame, sheet_action, sheet_only, replace } => {
             let args = geoaware::studio::StudioArgs {

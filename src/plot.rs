@@ -512,3 +512,66 @@ pub fn save_png(img: &RgbImage, path: &Path) -> Result<()> {
         err(format!("writing via {}: {e}", tmp.display()))
     })
 }
+
+/// A line plot of columns of a CSV table (a header line of column names,
+/// then rows of numbers; an empty cell is a missing point): `ys` against `x`,
+/// one series per column. `name` names the table in errors, which say the
+/// line and the column.
+pub fn csv_plot(name: &str, text: &str, x: &str, ys: &[String], log_x: bool) -> Result<LinePlot> {
+    let bad = |m: String| PlotError::Input(format!("{name}: {m}"));
+    let mut lines = text.lines().filter(|l| !l.trim().is_empty());
+    let header: Vec<&str> =
+        lines.next().ok_or_else(|| bad("empty; expected a header line".into()))?.split(',').collect();
+    let col = |c: &str| {
+        header.iter().position(|h| h.trim() == c).ok_or_else(|| {
+            bad(format!(
+                "no column '{c}' (columns: {})",
+                header.iter().map(|h| h.trim()).collect::<Vec<_>>().join(", ")
+            ))
+        })
+    };
+    if ys.is_empty() {
+        return Err(bad("no y column given".into()));
+    }
+    let xi = col(x)?;
+    let yi: Vec<usize> = ys.iter().map(|y| col(y)).collect::<Result<_>>()?;
+    let mut rows: Vec<Vec<f64>> = Vec::new();
+    for (k, line) in lines.enumerate() {
+        let cells: Vec<&str> = line.split(',').collect();
+        if cells.len() != header.len() {
+            return Err(bad(format!("line {}: {} cells, the header has {}", k + 2, cells.len(), header.len())));
+        }
+        let mut row = Vec::with_capacity(cells.len());
+        for (c, cell) in cells.iter().enumerate() {
+            let t = cell.trim();
+            let v = if t.is_empty() {
+                f64::NAN
+            } else {
+                t.parse::<f64>()
+                    .map_err(|_| bad(format!("line {}, column '{}': '{t}' is not a number", k + 2, header[c].trim())))?
+            };
+            row.push(v);
+        }
+        rows.push(row);
+    }
+    let pal = default_palette();
+    let series = yi
+        .iter()
+        .zip(ys)
+        .enumerate()
+        .map(|(k, (&c, y))| Series {
+            name: y.clone(),
+            points: rows.iter().map(|r| (r[xi], r[c])).collect(),
+            color: pal[k % pal.len()],
+            markers: true,
+        })
+        .collect();
+    Ok(LinePlot {
+        title: name.into(),
+        x_label: format!("{x}{}", if log_x { " (log scale)" } else { "" }),
+        y_label: if ys.len() == 1 { ys[0].clone() } else { String::new() },
+        log_x,
+        log_y: false,
+        series,
+    })
+}

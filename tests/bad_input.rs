@@ -920,6 +920,24 @@ fn fuzz_user_files_name_the_file() {
     nan[at..].copy_from_slice(&f32::NAN.to_le_bytes());
     std::fs::write(&pred, &nan).unwrap();
     fails(&run(&["eval", "--pred", s(&pred), "--gt", s(&gt)]), "eval, a NaN", &["not a finite number"]);
+    // Tables given to plot.
+    let csv = d.join("t.csv");
+    let png = d.join("t.png");
+    for (what, body, want) in [
+        ("a bad cell", "steps,a\n1,x\n", "line 2, column 'a'"),
+        ("a short line", "steps,a\n1\n", "line 2"),
+        ("binary", "\u{0}\u{ff}", "t.csv"),
+    ] {
+        std::fs::write(&csv, body).unwrap();
+        let o = run(&["plot", "--csv", s(&csv), "--x", "steps", "--y", "a", "--out", s(&png)]);
+        fails(&o, &format!("plot, {what}"), &["t.csv", want]);
+    }
+    std::fs::write(&csv, "steps,a\n1,2\n").unwrap();
+    let o = run(&["plot", "--csv", s(&csv), "--x", "steps", "--y", "b", "--out", s(&png)]);
+    fails(&o, "plot, an unknown column", &["no column 'b'"]);
+    assert!(!png.exists());
+    ok(&run(&["plot", "--csv", s(&csv), "--x", "steps", "--y", "a", "--out", s(&png)]), "plot");
+    assert!(png.is_file());
     // Perceptual weights given to the trainer.
     let weights = d.join("weights.safetensors");
     for (what, bytes) in [("garbage", b"not a safetensors file at all".to_vec()), ("empty", Vec::new())] {

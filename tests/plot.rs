@@ -380,3 +380,24 @@ fn save_png_errors_name_the_file() {
     assert!(save_png(&RgbImage::new(3, 3), std::path::Path::new("/")).is_err());
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn csv_plots_name_the_line_and_column_of_a_bad_cell() {
+    let text = "steps,a,b\n1000,3.5,\n3000,2.5,7\n";
+    let p = csv_plot("t.csv", text, "steps", &["a".into(), "b".into()], true).unwrap();
+    assert_eq!(p.series.len(), 2);
+    assert_eq!(p.series[0].points, vec![(1000.0, 3.5), (3000.0, 2.5)]);
+    assert!(p.series[1].points[0].1.is_nan(), "an empty cell is a missing point");
+    assert!(p.log_x);
+    let img = p.render(300, 200);
+    assert_eq!((img.width(), img.height()), (300, 200));
+    for (text, x, want) in [
+        ("steps,a\n1,x\n", "steps", "line 2, column 'a': 'x' is not a number"),
+        ("steps,a\n1,2,3\n", "steps", "line 2: 3 cells"),
+        ("steps,a\n1,2\n", "step", "no column 'step' (columns: steps, a)"),
+        ("", "steps", "empty"),
+    ] {
+        let e = csv_plot("t.csv", text, x, &["a".into()], false).unwrap_err().to_string();
+        assert!(e.contains("t.csv") && e.contains(want), "{e}");
+    }
+}

@@ -136,3 +136,12 @@ open(tmp, "w").write("\n".join(lines) + "\n")
 os.replace(tmp, os.path.join(out, "curve.csv"))
 print("\n".join(lines))
 EOF
+
+# The plot: N-MPJPE of ours, the baseline and the mean pose per budget against the steps.
+cols=""
+for b in $BUDGETS; do
+    sb=$(slug "$b")
+    cols="$cols,ours_${sb}_n_mpjpe,baseline_${sb}_n_mpjpe,mean_pose_${sb}_n_mpjpe"
+done
+"$BIN" plot --csv "$OUT/curve.csv" --x steps --y "${cols#,}" --log-x \
+    --title "N-MPJPE (mm) against stage-one steps" --out "$OUT/curve.png"
