@@ -241,3 +241,52 @@ fn appearance_activity_counts_entries_and_units() {
     let dead = AppearanceActivity::of(&[0.0; 8], 4);
     assert_eq!((dead.active, dead.alive), (0.0, 0.0));
 }
+
+#[test]
+fn appearance_jitter_follows_the_appearance_source() {
+    use geoaware::data::crop::{MEAN, STD};
+    let (n, size) = (8, 2);
+    let plane = size * size;
+    // Batch images with known RGB values in [0.2, 0.6], normalised.
+    let mut rng = geoaware::rng::Rng::new(11);
+    let rgb: Vec<f32> = (0..n * 3 * plane).map(|_| rng.range(0.2, 0.6) as f32).collect();
+    let norm = |v: &[f32]| -> Vec<f32> {
+        v.iter().enumerate().map(|(i, &x)| (x - MEAN[(i / plane) % 3]) / STD[(i / plane) % 3]).collect()
+    };
+    let batch = geoaware::data::loader::Batch {
+        n,
+        size,
+        images: norm(&rgb),
+        backgrounds: norm(&rgb.iter().map(|x| 1.0 - x).collect::<Vec<_>>()),
+        rotations: (0..n).flat_map(|_| [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]).collect(),
+        poses: vec![0.0; n * 51],
+        items: vec![],
+    };
+    let triples = train::triplet_triples(n, train::ViewSwap::Always, true, &mut rng);
+    let gains = train::jitter_gains(n, 0.5, &mut geoaware::rng::Rng::new(3));
+    assert_eq!(gains, train::jitter_gains(n, 0.5, &mut geoaware::rng::Rng::new(3)), "seeded");
+    assert!(gains.iter().flatten().all(|&g| ((-0.5f32).exp()..=0.5f32.exp()).contains(&g)), "{gains:?}");
+    let mut h = train::host_batch(&batch, &triples);
+    let plain = h.clone();
+    train::apply_jitter(&mut h, &triples, &gains, size);
+    let back = |v: f32, c: usize| v * STD[c] + MEAN[c];
+    let n3 = 3 * plane;
+    for (k, &(i, _, a)) in triples.iter().enumerate() {
+        let (own, src) = (gains[i / 2], gains[triples[a].0 / 2]);
+        assert_ne!(i / 2, triples[a].0 / 2, "the appearance comes from the other time step");
+        for e in 0..n3 {
+            let c = e / plane;
+            let want = |x: &[f32], g: [f32; 3]| (back(x[k * n3 + e], c) * g[c]).clamp(0.0, 1.0);
+            assert!((back(h.images[k * n3 + e], c) - want(&plain.images, own)).abs() < 1e-5);
+            assert!((back(h.targets[k * n3 + e], c) - want(&plain.targets, src)).abs() < 1e-5);
+            assert!((back(h.backgrounds[k * n3 + e], c) - want(&plain.backgrounds, src)).abs() < 1e-5);
+        }
+    }
+    assert_eq!(h.perm, plain.perm);
+    assert_eq!(h.rotations, plain.rotations);
+    // Out of range: refused naming the key.
+    let dir = fixture_dir("jitter");
+    let e = train::resolve_config(&opts(&dir, "run", &["batch.appearance_jitter=2"])).unwrap_err().to_string();
+    assert!(e.contains("batch.appearance_jitter"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

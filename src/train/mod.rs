@@ -108,11 +108,18 @@ pub struct BatchConfig {
     /// image's own appearance; the "no appearance space" ablation sets
     /// `model.appearance` small instead).
     pub appearance_swap: bool,
+    /// Colour jitter that only the appearance can explain (a deviation from
+    /// the paper; 0 = off): each time step of a group gets per-channel gains
+    /// `exp(u)`, u uniform in +-`appearance_jitter`; an input image carries
+    /// its own time step's gains, and the target and its background carry
+    /// the gains of the appearance source's time step, so the person's
+    /// colours must come from the appearance vector.
+    pub appearance_jitter: f64,
 }
 
 impl Default for BatchConfig {
     fn default() -> Self {
-        Self { size: 16, view_swap: ViewSwap::Random, appearance_swap: true }
+        Self { size: 16, view_swap: ViewSwap::Random, appearance_swap: true, appearance_jitter: 0.0 }
     }
 }
 
@@ -225,6 +232,15 @@ impl TrainConfig {
                 format!(
                     "{} is not in 1..={MAX_PREVIEW_SAMPLES} (one row of the preview sheet per sample)",
                     self.train.preview_samples
+                ),
+            );
+        }
+        if !(0.0..=1.0).contains(&self.batch.appearance_jitter) {
+            return bad(
+                "batch.appearance_jitter",
+                format!(
+                    "{} is not in [0, 1] (gains exp(u), |u| <= appearance_jitter; 0 turns it off)",
+                    self.batch.appearance_jitter
                 ),
             );
         }
@@ -565,6 +581,38 @@ pub fn triplet_triples(
     out
 }
 
+/// Per-channel colour gains of each time step of a batch of `n` samples
+/// (`[n / 2][3]`: samples `2p` and `2p + 1` share time step `p`), `exp(u)`,
+/// u uniform in +-`jitter` (see [`BatchConfig::appearance_jitter`]).
+pub fn jitter_gains(n: usize, jitter: f64, rng: &mut Rng) -> Vec<[f32; 3]> {
+    (0..n / 2).map(|_| [0; 3].map(|_| ((2.0 * rng.uniform() - 1.0) * jitter).exp() as f32)).collect()
+}
+
+/// Applies the appearance colour jitter to a host batch made by
+/// [`host_batch_into`] from `triples`: input `k` (batch image `triples[k].0`)
+/// gets its time step's gains, target and background `k` the gains of the
+/// time step of its appearance source's image. Gains act on RGB in [0, 1]
+/// (clamped), the tensors staying ImageNet-normalised.
+pub fn apply_jitter(h: &mut HostBatch, triples: &[(usize, usize, usize)], gains: &[[f32; 3]], size: usize) {
+    let plane = size * size;
+    let scale = |x: &mut [f32], g: [f32; 3]| {
+        for (c, ch) in x.chunks_exact_mut(plane).enumerate() {
+            let (m, sd) = (crate::data::crop::MEAN[c], crate::data::crop::STD[c]);
+            for v in ch {
+                *v = (((*v * sd + m) * g[c]).clamp(0.0, 1.0) - m) / sd;
+            }
+        }
+    };
+    let n = 3 * plane;
+    for (k, &(i, _, a)) in triples.iter().enumerate() {
+        let own = gains[i / 2];
+        let source = gains[triples[a].0 / 2];
+        scale(&mut h.images[k * n..(k + 1) * n], own);
+        scale(&mut h.targets[k * n..(k + 1) * n], source);
+        scale(&mut h.backgrounds[k * n..(k + 1) * n], source);
+    }
+}
+
 /// Fixed preview samples: `rows` (input, target) camera pairs of held-out
 /// sequences (training sequences when there are none), spread over the frames.
 pub fn preview_pairs(ds: &Dataset, rows: usize) -> Vec<(Sample, Sample)> {
@@ -785,6 +833,10 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
         let mut rng = Rng::new(stream_seed(seed, s, 2));
         let triples = triplet_triples(batch.n, cfg.batch.view_swap, cfg.batch.appearance_swap, &mut rng);
         host_batch_into(&batch, &triples, &mut hb);
+        if cfg.batch.appearance_jitter > 0.0 {
+            let gains = jitter_gains(batch.n, cfg.batch.appearance_jitter, &mut Rng::new(stream_seed(seed, s, 3)));
+            apply_jitter(&mut hb, &triples, &gains, cfg.model.size);
+        }
         st.upload(gpu, &hb)?;
         st.run(gpu)?;
         let last = s == cfg.train.steps;
