@@ -15,7 +15,8 @@
 # BUDGETS ("S1:1% S1:10%"), POSE_STEPS (pose MLP steps, 1000), DATA (the
 # dataset, default: the config's data.root), SWAP_IMAGE / SWAP_OTHER (crops
 # of the swap). Results: OUT/curve.csv (one line per length) and the
-# per-snapshot files under OUT/snapshots/step_N.
+# per-snapshot files under OUT/snapshots/step_N; OUT/curve.png plots the
+# N-MPJPE columns against the steps (`geoaware plot`).
 set -euo pipefail
 if [ $# -lt 3 ]; then
     echo "usage: $0 OUT CONFIG \"STEPS...\" [--set key=value ...]" >&2
