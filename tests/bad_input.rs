@@ -243,7 +243,9 @@ fn d01_studio_refuses_an_existing_dataset_and_replaces_it_atomically() {
     let before = snapshot(&out);
     fails(&run(&args), "a second render over it", &["already holds a dataset", "--replace"]);
     unchanged(&before, &out, "refused render");
-    // Another length with --replace: the old render's frames must not stay.
+    // Another length with --replace: the old render's frames must not stay;
+    // the staging directory of a killed render (its process gone) is removed.
+    std::fs::create_dir_all(d.join(".studio.rendering-4000000000/S1")).unwrap();
     let mut three = args.clone();
     three.extend_from_slice(&["--set", "frames_per_action=3", "--replace"]);
     ok(&run(&three), "--replace");

@@ -262,6 +262,7 @@ pub fn run_studio(
     let parent = out.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     std::fs::create_dir_all(parent)
         .map_err(|e| StudioError::Io { path: parent.display().to_string(), message: e.to_string() })?;
+    remove_stale_staging(parent, &name);
     let staging = parent.join(format!(".{name}.rendering-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&staging);
     let summary = match render_dataset(gpu, cfg, &staging, bvh_file, progress) {
@@ -275,6 +276,28 @@ pub fn run_studio(
         let _ = std::fs::remove_dir_all(&staging);
     })?;
     Ok(summary)
+}
+
+/// Removes the staging directories of renders into `parent/name` that were
+/// killed: `.NAME.rendering-PID` (and `.NAME.old-PID`) whose process no longer
+/// runs. Only where `/proc` tells (Linux); elsewhere they stay.
+fn remove_stale_staging(parent: &Path, name: &str) {
+    if !Path::new("/proc/self").exists() {
+        return;
+    }
+    let Ok(entries) = std::fs::read_dir(parent) else { return };
+    for e in entries.flatten() {
+        let file = e.file_name().to_string_lossy().to_string();
+        let pid = [".rendering-", ".old-"]
+            .iter()
+            .find_map(|tag| file.strip_prefix(&format!(".{name}{tag}")))
+            .and_then(|p| p.parse::<u32>().ok());
+        if let Some(pid) = pid {
+            if pid != std::process::id() && !Path::new("/proc").join(pid.to_string()).exists() {
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+        }
+    }
 }
 
 /// Moves the finished `staging` directory to `out` (an old dataset there is
