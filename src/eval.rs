@@ -237,14 +237,7 @@ pub fn load_run(gpu: &Gpu, run: &Path) -> Result<(TrainConfig, Params, u64), Tra
 /// [`load_run`]; `untrained`: the run's architecture with freshly initialised
 /// weights (seeded by its config; no checkpoint needed), step 0.
 pub fn load_run_with(gpu: &Gpu, run: &Path, untrained: bool) -> Result<(TrainConfig, Params, u64), TrainError> {
-    let (text, from) = crate::train::run_config_text(run)?;
-    if from != run.join(CONFIG_FILE) {
-        eprintln!(
-            "note: {} is missing; using the config stored in {}",
-            run.join(CONFIG_FILE).display(),
-            from.display()
-        );
-    }
+    let (text, from) = crate::train::run_config_text(run, false)?;
     let cfg: TrainConfig = config::load_text(&text, &from.display().to_string(), &[])?;
     cfg.validate()?;
     let mut ps = ParamSet::new();

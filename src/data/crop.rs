@@ -63,6 +63,43 @@ pub struct Sample {
 /// The largest crop side the loader makes (pixels).
 pub const MAX_SIDE: usize = 1024;
 
+impl CropConfig {
+    /// Checks the ranges: `Err((field, message))` names the field of the
+    /// `[crop]` table (`size` is the job's `model.size`).
+    pub fn check(&self) -> Result<(), (&'static str, String)> {
+        for (field, v, ok, range, what) in [
+            ("size", self.size as f64, (2..=MAX_SIDE).contains(&self.size), "2..=1024", "the crop's side, pixels"),
+            (
+                "margin",
+                self.margin,
+                self.margin > 0.0 && self.margin <= 10.0,
+                "(0, 10]",
+                "the crop's side over the person's; the default is 1.3",
+            ),
+            (
+                "rotate_deg",
+                self.rotate_deg,
+                (0.0..=180.0).contains(&self.rotate_deg),
+                "[0, 180]",
+                "the largest in-plane rotation, degrees; 0 turns it off",
+            ),
+            (
+                "scale_jitter",
+                self.scale_jitter,
+                (0.0..=1.0).contains(&self.scale_jitter),
+                "[0, 1]",
+                "scale = exp(u), |u| <= scale_jitter; 0 turns it off",
+            ),
+            ("cache_mib", self.cache_mib as f64, self.cache_mib <= 1 << 30, "0..=2^30", "MiB of the crop cache"),
+        ] {
+            if !ok {
+                return Err((field, format!("{v} is not in {range} ({what})")));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Crop settings (a `[crop]` table in a job's TOML config).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]

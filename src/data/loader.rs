@@ -209,16 +209,8 @@ pub struct Loader {
 
 impl Loader {
     pub fn new(dataset: Arc<Dataset>, cfg: CropConfig) -> Result<Loader> {
-        if !(2..=crop::MAX_SIDE).contains(&cfg.size)
-            || !(cfg.margin > 0.0 && cfg.margin <= 10.0)
-            || !(0.0..=180.0).contains(&cfg.rotate_deg)
-            || !(0.0..=1.0).contains(&cfg.scale_jitter)
-        {
-            return Err(DataError::Usage(format!(
-                "crop config: size must be in 2..={}, margin in (0, 10], rotate_deg in [0, 180] and scale_jitter in \
-                 [0, 1] (got {cfg:?})",
-                crop::MAX_SIDE
-            )));
+        if let Err((field, message)) = cfg.check() {
+            return Err(DataError::Usage(format!("crop config: {field}: {message}")));
         }
         let p = crop::prepared_size(cfg.size, cfg.rotate_deg, cfg.scale_jitter);
         Ok(Loader {

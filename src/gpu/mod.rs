@@ -33,6 +33,9 @@ pub enum GpuError {
     Shader { shader: String, entry: String, message: String },
     #[error("kernel '{kernel}': {message}")]
     Kernel { kernel: String, message: String },
+    /// The device refused a buffer (out of memory).
+    #[error("allocating tensor '{name}': {message}")]
+    Allocation { name: String, message: String },
     #[error("shape error in '{op}': {message}")]
     Shape { op: String, message: String },
     #[error("GPU readback of '{name}' failed: {message}")]

@@ -82,7 +82,7 @@ impl Gpu {
                 mapped_at_creation: false,
             })
         })
-        .map_err(|message| GpuError::Kernel { kernel: format!("allocate '{name}'"), message })
+        .map_err(|message| GpuError::Allocation { name: name.into(), message })
     }
 
     /// A zero-filled tensor.

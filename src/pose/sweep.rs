@@ -24,7 +24,6 @@
 //! naming the run and the keys; delete it to train it again.
 
 use std::collections::BTreeSet;
-use std::io::Read as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -191,22 +190,8 @@ pub fn toml_str(s: &str) -> String {
 /// The step a checkpoint was written at (read from its safetensors header
 /// alone).
 pub fn checkpoint_step(path: &Path) -> Result<u64, TrainError> {
-    let bad = |m: String| file_err(path, m);
-    let mut f = std::fs::File::open(path).map_err(|e| bad(e.to_string()))?;
-    let mut len = [0u8; 8];
-    f.read_exact(&mut len).map_err(|e| bad(format!("reading the header length: {e}")))?;
-    let n = u64::from_le_bytes(len);
-    if n > crate::nn::checkpoint::safetensors::MAX_HEADER {
-        return Err(bad(format!("header length {n} is too large: not a safetensors file")));
-    }
-    let mut head = vec![0u8; n as usize];
-    f.read_exact(&mut head).map_err(|e| bad(format!("reading the header: {e}")))?;
-    let v: serde_json::Value = serde_json::from_slice(&head).map_err(|e| bad(format!("header is not JSON: {e}")))?;
-    v.get("__metadata__")
-        .and_then(|m| m.get("step"))
-        .and_then(|s| s.as_str())
-        .and_then(|s| s.parse().ok())
-        .ok_or_else(|| bad("the header's metadata has no step".into()))
+    let meta = crate::nn::checkpoint::safetensors::read_header(path)?;
+    meta.get("step").and_then(|s| s.parse().ok()).ok_or_else(|| file_err(path, "the header's metadata has no step"))
 }
 
 /// The dotted keys whose values differ between two TOML trees.

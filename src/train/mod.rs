@@ -244,36 +244,9 @@ impl TrainConfig {
                 ),
             );
         }
-        let c = &self.crop;
-        for (key, v, ok, range, what) in [
-            (
-                "crop.margin",
-                c.margin,
-                c.margin > 0.0 && c.margin <= 10.0,
-                "(0, 10]",
-                "the crop's side over the person's; the default is 1.3",
-            ),
-            (
-                "crop.rotate_deg",
-                c.rotate_deg,
-                (0.0..=180.0).contains(&c.rotate_deg),
-                "[0, 180]",
-                "the largest in-plane rotation, degrees; 0 turns it off",
-            ),
-            (
-                "crop.scale_jitter",
-                c.scale_jitter,
-                (0.0..=1.0).contains(&c.scale_jitter),
-                "[0, 1]",
-                "scale = exp(u), |u| <= scale_jitter; 0 turns it off",
-            ),
-        ] {
-            if !ok {
-                return bad(key, format!("{v} is not in {range} ({what})"));
-            }
-        }
-        if self.crop.cache_mib > 1 << 30 {
-            return bad("crop.cache_mib", format!("{} MiB is more memory than any machine has", self.crop.cache_mib));
+        if let Err((field, message)) = self.crop.crop_config(self.model.size).check() {
+            let field = if field == "size" { "model.size".to_string() } else { format!("crop.{field}") };
+            return bad(&field, message);
         }
         if !self.loss.perceptual_weight.is_finite() || self.loss.perceptual_weight < 0.0 {
             return bad("loss.perceptual_weight", "must be a finite number >= 0 (the paper uses 2)".into());
@@ -401,10 +374,7 @@ pub fn resolve_config(opts: &TrainOptions) -> Result<TrainConfig, TrainError> {
                 saved.display()
             )));
         }
-        let (text, from) = run_config_text(&opts.out)?;
-        if from != saved && !opts.quiet {
-            eprintln!("note: {} is missing; using the config stored in {}", saved.display(), from.display());
-        }
+        let (text, from) = run_config_text(&opts.out, opts.quiet)?;
         config::load_text(&text, &from.display().to_string(), &opts.overrides)?
     } else {
         let mut cfg: TrainConfig = config::load(opts.config.as_deref(), &opts.overrides)?;
@@ -455,12 +425,7 @@ pub fn open_run_dataset(cfg: &TrainConfig, run: &Path, data: Option<&Path>) -> R
 /// A network that does not fit the adapter (a tensor over its limits, or an
 /// allocation it refused) as an error naming the config keys to lower.
 fn too_large(e: StepError, keys: &str, what: &str) -> TrainError {
-    let fits_not = match &e {
-        StepError::Gpu(GpuError::TooLarge { .. }) => true,
-        StepError::Gpu(GpuError::Kernel { kernel, .. }) => kernel.starts_with("allocate"),
-        _ => false,
-    };
-    if fits_not {
+    if matches!(e, StepError::Gpu(GpuError::TooLarge { .. } | GpuError::Allocation { .. })) {
         TrainError::Field {
             field: keys.into(),
             message: format!("{what} does not fit this adapter: {e}; lower {keys}"),
@@ -493,8 +458,9 @@ pub fn checkpoint_at(run: &Path) -> CheckpointAt {
 
 /// The text of a run's config and the file it came from: `RUN/config.toml`,
 /// or, when that is missing, the copy every checkpoint keeps in its metadata
-/// (key `config`). The error says which files were looked for.
-pub fn run_config_text(run: &Path) -> Result<(String, PathBuf), TrainError> {
+/// (key `config`), said on stderr unless `quiet`. The error says which files
+/// were looked for.
+pub fn run_config_text(run: &Path, quiet: bool) -> Result<(String, PathBuf), TrainError> {
     let cfg_path = run.join(CONFIG_FILE);
     if crate::files::something_at(&cfg_path) {
         let text = crate::files::read_to_string(&cfg_path).map_err(|e| file_err(&cfg_path, e))?;
@@ -505,7 +471,16 @@ pub fn run_config_text(run: &Path) -> Result<(String, PathBuf), TrainError> {
         CheckpointAt::File => {
             let header = checkpoint::safetensors::read_header(&ckpt)?;
             match header.get("config") {
-                Some(text) => Ok((text.clone(), ckpt)),
+                Some(text) => {
+                    if !quiet {
+                        eprintln!(
+                            "note: {} is missing; using the config stored in {}",
+                            cfg_path.display(),
+                            ckpt.display()
+                        );
+                    }
+                    Ok((text.clone(), ckpt))
+                }
                 None => Err(TrainError::Usage(format!(
                     "{} is missing and {} holds no config (metadata key 'config'); put the run's config.toml back",
                     cfg_path.display(),
