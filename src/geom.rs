@@ -232,3 +232,37 @@ pub fn rotation_angle_deg(r: &M3) -> f64 {
     let s = 0.5 * norm([r[2][1] - r[1][2], r[0][2] - r[2][0], r[1][0] - r[0][1]]);
     s.atan2(c).to_degrees()
 }
+
+/// The rotation of a rotation vector (Rodrigues; OpenCV's `rvec`): angle
+/// `|v|` radians about `v / |v|`; the identity for `v = 0`.
+pub fn rodrigues(v: V3) -> M3 {
+    let a = norm(v);
+    if a < 1e-300 {
+        IDENTITY
+    } else {
+        rot_axis(scale(v, 1.0 / a), a)
+    }
+}
+
+/// The rotation vector of a rotation matrix (inverse of [`rodrigues`]),
+/// angle in [0, pi]; stable near 0 and near pi.
+pub fn rotation_vector(r: &M3) -> V3 {
+    let angle = rotation_angle_deg(r).to_radians();
+    let w = [r[2][1] - r[1][2], r[0][2] - r[2][0], r[1][0] - r[0][1]];
+    if angle < 1e-8 {
+        return scale(w, 0.5);
+    }
+    if angle < std::f64::consts::PI - 1e-4 {
+        return scale(w, angle / (2.0 * angle.sin()));
+    }
+    // Near pi: the axis from the largest diagonal of (R + I) / 2 = k k^T.
+    let b = |i: usize, j: usize| (r[i][j] + if i == j { 1.0 } else { 0.0 }) / 2.0;
+    let i = (0..3).max_by(|&a, &c| b(a, a).total_cmp(&b(c, c))).unwrap_or(0);
+    let mut k = [b(0, i), b(1, i), b(2, i)];
+    k = scale(k, 1.0 / b(i, i).max(1e-300).sqrt());
+    // Pick the sign that agrees with the skew part (which vanishes at pi exactly).
+    if dot(k, w) < 0.0 {
+        k = scale(k, -1.0);
+    }
+    scale(normalize_or(k, [0.0, 0.0, 1.0]), angle)
+}

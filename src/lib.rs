@@ -17,6 +17,7 @@ pub mod eval;
 pub mod files;
 pub mod geom;
 pub mod gpu;
+pub mod import;
 pub mod model;
 pub mod nn;
 pub mod ops;

@@ -246,6 +246,11 @@ enum Cmd {
         #[arg(long)]
         out: std::path::PathBuf,
     },
+    /// Turn real footage into a dataset (see README, "Your own footage").
+    Import {
+        #[command(subcommand)]
+        what: ImportCmd,
+    },
     /// Render a synthetic multi-view dataset (see README, "Synthetic studio").
     Studio {
         /// Output directory (the dataset's root).
@@ -277,6 +282,83 @@ enum Cmd {
         #[arg(long, conflicts_with = "sheet_only")]
         replace: bool,
     },
+}
+
+#[derive(Subcommand)]
+enum ImportCmd {
+    /// A calibrated, synchronised multi-camera capture of one person (videos
+    /// decoded with ffmpeg, or folders of frames) as one sequence of a
+    /// dataset: undistorted frames, a median background and person boxes per
+    /// camera, optional 3D poses. Validated before it is moved into --out.
+    Rig(RigArgs),
+}
+
+/// The flags of `geoaware import rig` (see `geoaware::import::RigOptions`).
+#[derive(clap::Args)]
+struct RigArgs {
+    /// Calibration: OpenCV JSON / YAML, anipose / Pose2Sim TOML, or Qualisys .qca.txt.
+    #[arg(long)]
+    calibration: std::path::PathBuf,
+    /// Calibration format (default: from the file's extension).
+    #[arg(long, value_enum)]
+    calibration_format: Option<geoaware::import::calibration::CalibrationFormat>,
+    /// Unit of the calibration's translations (auto: metres when the rig spans less than 50 units).
+    #[arg(long, value_enum, default_value = "auto")]
+    units: geoaware::import::calibration::Units,
+    /// Direction of the calibration's R, t.
+    #[arg(long, value_enum, default_value = "world-to-camera")]
+    convention: geoaware::import::calibration::Convention,
+    /// A camera's video or frame folder: CAM=PATH, or PATH in the calibration's camera order. Repeat per camera.
+    #[arg(long = "video", value_name = "[CAM=]PATH", required = true)]
+    videos: Vec<String>,
+    /// The dataset directory (new, or an existing dataset with --append).
+    #[arg(long)]
+    out: std::path::PathBuf,
+    /// Add to the existing dataset in --out.
+    #[arg(long)]
+    append: bool,
+    /// Subject name (the person).
+    #[arg(long)]
+    subject: String,
+    /// Action label.
+    #[arg(long, default_value = "capture")]
+    action: String,
+    /// Sequence directory name (default: the action).
+    #[arg(long)]
+    sequence: Option<String>,
+    /// The subject's split: train or test.
+    #[arg(long, default_value = "train")]
+    split: String,
+    /// Frames per second to keep (default: the source's).
+    #[arg(long)]
+    fps: Option<f64>,
+    /// Frame rate of frame folders (videos know theirs).
+    #[arg(long)]
+    source_fps: Option<f64>,
+    /// CAM=N: camera CAM's source frame N is the first synchronised frame. Repeat per camera.
+    #[arg(long = "offset", value_name = "CAM=N")]
+    offsets: Vec<String>,
+    /// Import at most this many frames.
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
+    max_frames: Option<u64>,
+    /// Image scale applied at import (K scaled to match), e.g. 0.5 for half size.
+    #[arg(long, default_value_t = 1.0)]
+    scale: f64,
+    /// CAM=IMAGE: the empty scene of a camera, instead of the temporal median.
+    #[arg(long = "background", value_name = "CAM=IMAGE")]
+    backgrounds: Vec<String>,
+    /// Background subtraction threshold (largest channel difference, 0..255).
+    #[arg(long, default_value_t = 30)]
+    threshold: u8,
+    /// 3D poses: .npy [frames, 17, 3] in mm on the synchronised source frames, or a .trc marker file.
+    #[arg(long)]
+    poses: Option<std::path::PathBuf>,
+    /// .trc mapping override: JOINT=MARKER[+MARKER...] (joint names as in dataset.json). Repeatable.
+    #[arg(long = "trc-joint", value_name = "JOINT=MARKERS")]
+    trc_joints: Vec<String>,
+    /// Put the last fraction of the frames into the test subject SUBJECT-heldout (for eval-nvs).
+    #[arg(long, default_value_t = 0.0)]
+    hold_out: f64,
 }
 
 #[derive(Subcommand)]
@@ -531,6 +613,83 @@ turntable: {}",
             }
             geoaware::plot::save_png(&plot.render(900, 560), &out)?;
             eprintln!("wrote {}", out.display());
+        }
+        Cmd::Import { what: ImportCmd::Rig(a) } => {
+            let pair = |flag: &str, v: &str| -> Result<(String, String)> {
+                v.split_once('=')
+                    .map(|(a, b)| (a.to_string(), b.to_string()))
+                    .ok_or_else(|| anyhow::anyhow!("{flag} {v}: give CAM=VALUE"))
+            };
+            let inputs = a
+                .videos
+                .iter()
+                .map(|v| match v.split_once('=') {
+                    Some((c, p)) => (Some(c.to_string()), std::path::PathBuf::from(p)),
+                    None => (None, std::path::PathBuf::from(v)),
+                })
+                .collect();
+            let offsets = a
+                .offsets
+                .iter()
+                .map(|v| {
+                    let (c, n) = pair("--offset", v)?;
+                    let n: usize =
+                        n.parse().map_err(|_| anyhow::anyhow!("--offset {v}: N must be a frame count >= 0"))?;
+                    Ok((c, n))
+                })
+                .collect::<Result<Vec<_>>>()?;
+            let backgrounds = a
+                .backgrounds
+                .iter()
+                .map(|v| pair("--background", v).map(|(c, p)| (c, std::path::PathBuf::from(p))))
+                .collect::<Result<Vec<_>>>()?;
+            let opts = geoaware::import::RigOptions {
+                calibration: a.calibration,
+                calibration_format: a.calibration_format,
+                units: a.units,
+                convention: a.convention,
+                inputs,
+                out: a.out,
+                subject: a.subject,
+                action: a.action,
+                sequence: a.sequence,
+                split: a.split,
+                fps: a.fps,
+                source_fps: a.source_fps,
+                offsets,
+                max_frames: a.max_frames.map(|m| m as usize),
+                scale: a.scale,
+                backgrounds,
+                threshold: a.threshold,
+                poses: a.poses,
+                trc_joints: a.trc_joints,
+                hold_out: a.hold_out,
+                append: a.append,
+            };
+            let r = geoaware::import::import_rig(&opts)?;
+            for n in &r.notes {
+                eprintln!("note: {n}");
+            }
+            for (cam, missing) in &r.boxes_filled {
+                if *missing > 0 {
+                    eprintln!(
+                        "note: camera '{cam}': {missing} of {} frames had no person region and took a neighbour's box",
+                        r.frames
+                    );
+                }
+            }
+            println!(
+                "imported {} ({} camera(s): {}; {} frames at {} fps, {:.1} s of footage) into {} in {:.1} s ({:.1} s per camera-minute)",
+                r.sequences.join(", "),
+                r.cameras.len(),
+                r.cameras.join(", "),
+                r.frames,
+                r.fps,
+                r.source_seconds,
+                opts.out.display(),
+                r.seconds,
+                r.seconds / (r.cameras.len() as f64 * r.source_seconds / 60.0).max(1e-9)
+            );
         }
         Cmd::Studio { out, config, set, bvh, contact_sheet, sheet_frame, sheet_action, sheet_only, replace } => {
             let args = geoaware::studio::StudioArgs {

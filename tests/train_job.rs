@@ -279,9 +279,9 @@ fn appearance_jitter_follows_the_appearance_source() {
             let want = |x: &[f32], g: [f32; 3]| (back(x[k * n3 + e], c) * g[c]).clamp(0.0, 1.0);
             assert!((back(h.images[k * n3 + e], c) - want(&plain.images, own)).abs() < 1e-5);
             assert!((back(h.targets[k * n3 + e], c) - want(&plain.targets, src)).abs() < 1e-5);
-            assert!((back(h.backgrounds[k * n3 + e], c) - want(&plain.backgrounds, src)).abs() < 1e-5);
         }
     }
+    assert_eq!(h.backgrounds, plain.backgrounds, "the background carries no gains: it would hand over the target's");
     assert_eq!(h.perm, plain.perm);
     assert_eq!(h.rotations, plain.rotations);
     // Out of range: refused naming the key.

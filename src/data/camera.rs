@@ -7,9 +7,9 @@
 //! `[[f64; 3]; 3]` (`m[row][col]`).
 //!
 //! Distortion (`dist`) is ignored by the projection and the crops: the loader
-//! treats every camera as an ideal pinhole. Undistort images (and set `dist` to
-//! zeros) before using a rig with noticeable lens distortion; `geoaware
-//! validate` warns when `dist` is non-zero.
+//! treats every camera as an ideal pinhole. `geoaware import rig` undistorts
+//! the images of a distorted rig ([`distort`], OpenCV's model) and writes
+//! `dist` as zeros; `geoaware validate` warns when `dist` is non-zero.
 
 use super::format::CameraJson;
 
@@ -104,4 +104,39 @@ pub fn project(k: &M3, p: &V3) -> Option<[f64; 2]> {
     }
     let q = mat_vec(k, p);
     Some([q[0] / q[2], q[1] / q[2]])
+}
+
+/// OpenCV's lens model on normalised image coordinates `(x, y) = (X/Z, Y/Z)`:
+/// `dist` = k1 k2 p1 p2 [k3 [k4 k5 k6]] (missing ones are 0), radial factor
+/// `(1 + k1 r^2 + k2 r^4 + k3 r^6) / (1 + k4 r^2 + k5 r^4 + k6 r^6)`, tangential
+/// `(2 p1 x y + p2 (r^2 + 2 x^2), p1 (r^2 + 2 y^2) + 2 p2 x y)`.
+pub fn distort(dist: &[f64], p: [f64; 2]) -> [f64; 2] {
+    let c = |i: usize| dist.get(i).copied().unwrap_or(0.0);
+    let [x, y] = p;
+    let r2 = x * x + y * y;
+    let radial = (1.0 + r2 * (c(0) + r2 * (c(1) + r2 * c(4)))) / (1.0 + r2 * (c(5) + r2 * (c(6) + r2 * c(7))));
+    [
+        x * radial + 2.0 * c(2) * x * y + c(3) * (r2 + 2.0 * x * x),
+        y * radial + c(2) * (r2 + 2.0 * y * y) + 2.0 * c(3) * x * y,
+    ]
+}
+
+/// Inverse of [`distort`] by fixed-point iteration (as OpenCV's
+/// `undistortPoints`, 20 rounds, stopping at 1e-12); `None` when it does not
+/// converge (far outside the calibrated field of view).
+pub fn undistort(dist: &[f64], q: [f64; 2]) -> Option<[f64; 2]> {
+    let mut p = q;
+    for _ in 0..50 {
+        let d = distort(dist, p);
+        let e = [q[0] - d[0], q[1] - d[1]];
+        p = [p[0] + e[0], p[1] + e[1]];
+        if e[0].abs().max(e[1].abs()) < 1e-12 {
+            return Some(p);
+        }
+        if !p[0].is_finite() || !p[1].is_finite() {
+            return None;
+        }
+    }
+    let d = distort(dist, p);
+    ((q[0] - d[0]).abs().max((q[1] - d[1]).abs()) < 1e-6).then_some(p)
 }

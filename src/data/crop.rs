@@ -295,31 +295,48 @@ fn apply(h: &M3, x: f64, y: f64) -> Option<(f64, f64)> {
 /// taps outside the source read `fill` (the conventions of `ops::warp`).
 pub fn warp_rgb8(src: &[u8], sw: usize, sh: usize, h: &M3, dw: usize, dh: usize, fill: [u8; 3]) -> Vec<u8> {
     let mut out = vec![0u8; dw * dh * 3];
-    let fillf = fill.map(|v| v as f32);
     for y in 0..dh {
         for x in 0..dw {
             let o = (y * dw + x) * 3;
-            let Some((xs, ys)) = apply(h, x as f64, y as f64) else {
-                out[o..o + 3].copy_from_slice(&fill);
-                continue;
-            };
-            let (x0, y0) = (xs.floor(), ys.floor());
-            let (lx, ly) = ((xs - x0) as f32, (ys - y0) as f32);
-            let tap = |ix: f64, iy: f64, c: usize| -> f32 {
-                if ix < 0.0 || iy < 0.0 || ix >= sw as f64 || iy >= sh as f64 {
-                    fillf[c]
-                } else {
-                    src[(iy as usize * sw + ix as usize) * 3 + c] as f32
-                }
-            };
-            for c in 0..3 {
-                let top = (1.0 - lx) * tap(x0, y0, c) + lx * tap(x0 + 1.0, y0, c);
-                let bot = (1.0 - lx) * tap(x0, y0 + 1.0, c) + lx * tap(x0 + 1.0, y0 + 1.0, c);
-                out[o + c] = ((1.0 - ly) * top + ly * bot).round().clamp(0.0, 255.0) as u8;
-            }
+            let at = apply(h, x as f64, y as f64);
+            sample_rgb8(src, sw, sh, at, fill, &mut out[o..o + 3]);
         }
     }
     out
+}
+
+/// A general remap of an RGB8 image: destination pixel `k` (row-major, `dw`
+/// wide) reads the source bilinearly at `map[k]` (source pixel coordinates,
+/// pixel centres at integers; `None` or taps outside read `fill`).
+pub fn remap_rgb8(src: &[u8], sw: usize, sh: usize, map: &[Option<(f64, f64)>], fill: [u8; 3]) -> Vec<u8> {
+    let mut out = vec![0u8; map.len() * 3];
+    for (k, at) in map.iter().enumerate() {
+        sample_rgb8(src, sw, sh, *at, fill, &mut out[3 * k..3 * k + 3]);
+    }
+    out
+}
+
+/// One bilinear RGB sample of `src` at `at` into `out[..3]`.
+fn sample_rgb8(src: &[u8], sw: usize, sh: usize, at: Option<(f64, f64)>, fill: [u8; 3], out: &mut [u8]) {
+    let Some((xs, ys)) = at else {
+        out.copy_from_slice(&fill);
+        return;
+    };
+    let fillf = fill.map(|v| v as f32);
+    let (x0, y0) = (xs.floor(), ys.floor());
+    let (lx, ly) = ((xs - x0) as f32, (ys - y0) as f32);
+    let tap = |ix: f64, iy: f64, c: usize| -> f32 {
+        if ix < 0.0 || iy < 0.0 || ix >= sw as f64 || iy >= sh as f64 {
+            fillf[c]
+        } else {
+            src[(iy as usize * sw + ix as usize) * 3 + c] as f32
+        }
+    };
+    for c in 0..3 {
+        let top = (1.0 - lx) * tap(x0, y0, c) + lx * tap(x0 + 1.0, y0, c);
+        let bot = (1.0 - lx) * tap(x0, y0 + 1.0, c) + lx * tap(x0 + 1.0, y0 + 1.0, c);
+        out[c] = ((1.0 - ly) * top + ly * bot).round().clamp(0.0, 255.0) as u8;
+    }
 }
 
 /// Per-channel lookup table u8 -> normalised value.

@@ -165,6 +165,23 @@ pub fn write_json<T: Serialize>(path: &std::path::Path, value: &T) -> Result<(),
     Ok(crate::files::write_atomic(path, text.as_bytes())?)
 }
 
+/// Encodes an RGB8 image as PNG.
+/// `level`: fast, default or best (see the `png` config key).
+pub fn encode_png(rgb: &[u8], w: u32, h: u32, level: &str) -> Result<Vec<u8>, String> {
+    use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+    use image::ImageEncoder;
+    let mut out = Vec::new();
+    let (c, f) = match level {
+        "best" => (CompressionType::Best, FilterType::Adaptive),
+        "default" => (CompressionType::Default, FilterType::Adaptive),
+        _ => (CompressionType::Fast, FilterType::Sub),
+    };
+    PngEncoder::new_with_quality(&mut out, c, f)
+        .write_image(rgb, w, h, image::ExtendedColorType::Rgb8)
+        .map_err(|e| e.to_string())?;
+    Ok(out)
+}
+
 /// Writes a little-endian float32 `.npy` (version 1.0, C order), atomically.
 pub fn write_npy_f32(path: &std::path::Path, shape: &[usize], data: &[f32]) -> Result<(), FormatError> {
     let n: usize = shape.iter().product();

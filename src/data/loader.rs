@@ -8,7 +8,8 @@
 //!   ([`crop::MEAN`], [`crop::STD`]); the background is the camera's
 //!   `background.png` cropped with the same warp;
 //! - `rotations`: f32 `[B, 3, 3]` row-major world-to-crop-camera rotations;
-//! - `poses`: f32 `[B, 17, 3]` root-centred joints in the crop camera, mm;
+//! - `poses`: f32 `[B, 17, 3]` root-centred joints in the crop camera, mm
+//!   (NaN for a sequence without `poses.npy`);
 //! - `items`: which (sequence, camera, frame) and augmentation each sample is.
 
 use std::collections::{HashMap, VecDeque};
@@ -53,7 +54,8 @@ pub struct Sequence {
     pub frames: usize,
     pub fps: f64,
     pub cameras: Vec<Camera>,
-    /// `[frame][joint]`, world coordinates, mm.
+    /// `[frame][joint]`, world coordinates, mm; empty for an unlabelled
+    /// sequence (no `poses.npy`; its crops come from `boxes.json`).
     pub poses: Vec<[V3; 17]>,
     /// `[camera][frame]` pixel boxes `[x0, y0, x1, y1]` from `boxes.json`.
     pub boxes: Option<Vec<Vec<[f64; 4]>>>,
@@ -63,6 +65,11 @@ impl Sequence {
     /// `subject/name`, for messages.
     pub fn label(&self) -> String {
         format!("{}/{}", self.subject, self.name)
+    }
+
+    /// Whether the sequence has 3D poses (`poses.npy`).
+    pub fn labelled(&self) -> bool {
+        !self.poses.is_empty()
     }
 }
 
@@ -96,11 +103,15 @@ impl Dataset {
                 .map(Camera::from_json)
                 .collect::<std::result::Result<Vec<_>, String>>()
                 .map_err(|m| DataError::Usage(format!("{}: {m}", sdir.join("cameras.json").display())))?;
-            let (_, data) = format::read_npy_f32(&sdir.join("poses.npy"))?;
-            let poses = data
-                .chunks_exact(51)
-                .map(|f| std::array::from_fn(|j| [f[3 * j] as f64, f[3 * j + 1] as f64, f[3 * j + 2] as f64]))
-                .collect();
+            let ppath = sdir.join("poses.npy");
+            let poses = if ppath.exists() {
+                let (_, data) = format::read_npy_f32(&ppath)?;
+                data.chunks_exact(51)
+                    .map(|f| std::array::from_fn(|j| [f[3 * j] as f64, f[3 * j + 1] as f64, f[3 * j + 2] as f64]))
+                    .collect()
+            } else {
+                Vec::new()
+            };
             let bpath = sdir.join("boxes.json");
             let boxes = if bpath.exists() {
                 let b: BoxesJson = format::read_json(&bpath)?;
@@ -248,10 +259,16 @@ impl Loader {
                 Some(bx) => CropGeom::around_box(cam, bx, self.cfg.margin),
                 None => Err("boxes.json has no box for this camera and frame".into()),
             },
-            _ => {
-                let pts: Vec<V3> = s.poses[it.frame].iter().map(|p| cam.to_cam(p)).collect();
-                CropGeom::around(&pts, self.cfg.margin)
-            }
+            _ => match s.poses.get(it.frame) {
+                Some(pose) => {
+                    let pts: Vec<V3> = pose.iter().map(|p| cam.to_cam(p)).collect();
+                    CropGeom::around(&pts, self.cfg.margin)
+                }
+                None if s.boxes.is_some() => {
+                    Err("the sequence has no 3D poses, only boxes.json; set crop.use_boxes = true".into())
+                }
+                None => Err("the sequence has neither poses.npy nor boxes.json".into()),
+            },
         };
         g.map_err(|m| self.crop_err(it, m))
     }
@@ -265,7 +282,10 @@ impl Loader {
     /// Root-centred pose (mm) of a sample in its crop camera.
     pub fn pose(&self, s: &Sample) -> Result<Vec<V3>> {
         let (seq, cam) = self.seq_cam(s.item)?;
-        Ok(self.view(s)?.pose(cam, &seq.poses[s.item.frame]))
+        match seq.poses.get(s.item.frame) {
+            Some(p) => Ok(self.view(s)?.pose(cam, p)),
+            None => Err(self.crop_err(s.item, "the sequence has no 3D poses (no poses.npy)".into())),
+        }
     }
 
     fn background(&self, seq: usize, cam: usize) -> Result<Arc<Rgb>> {
@@ -334,7 +354,11 @@ impl Loader {
             let prep = self.prepared(s.item)?;
             let view = prep.geom.view(cam, self.cfg.size, s.aug);
             b.rotations.extend(view.rot.iter().flatten().map(|&v| v as f32));
-            b.poses.extend(view.pose(cam, &seq.poses[s.item.frame]).iter().flatten().map(|&v| v as f32));
+            match seq.poses.get(s.item.frame) {
+                Some(p) => b.poses.extend(view.pose(cam, p).iter().flatten().map(|&v| v as f32)),
+                // Unlabelled: NaN, which every pose job refuses before reading.
+                None => b.poses.extend([f32::NAN; 51]),
+            }
             homs.push(crop::aug_homography(self.p, self.cfg.size, prep.geom.focal(self.cfg.size), s.aug));
             preps.push(prep);
         }

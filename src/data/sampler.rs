@@ -196,9 +196,15 @@ pub fn label_subset_strided(ds: &Dataset, spec: &str, seed: u64, stride: usize) 
             .sequences
             .iter()
             .enumerate()
-            .filter(|(_, s)| s.subject == t.subject)
+            .filter(|(_, s)| s.subject == t.subject && s.labelled())
             .flat_map(|(i, s)| (0..s.frames).step_by(stride).map(move |f| (i, f)))
             .collect();
+        if frames.is_empty() && ds.sequences.iter().any(|s| s.subject == t.subject) {
+            return Err(format!(
+                "label subset: subject '{}' has no 3D poses (no poses.npy in its sequences); label a subject with                  poses, or import this one with --poses",
+                t.subject
+            ));
+        }
         if frames.is_empty() {
             let known: Vec<&str> = ds.info.subjects.iter().map(|s| s.name.as_str()).collect();
             return Err(format!(

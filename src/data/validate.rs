@@ -9,7 +9,8 @@
 //! names; width / height > 0; K finite, upper-triangular, K\[2\]\[2\] = 1, focal
 //! lengths > 0; R finite, orthonormal and det = 1 to 1e-4; t finite; distortion
 //! length); `poses.npy` (shape `[F, 17, 3]` with F = the sequence's `frames`;
-//! finite; in front of every camera unless `boxes.json` gives the crops); the
+//! finite; in front of every camera unless `boxes.json` gives the crops;
+//! optional when `boxes.json` exists: an unlabelled sequence); the
 //! frame files (exactly `000000.png .. F-1` per camera, no other PNGs) and
 //! `background.png`, each a readable PNG of the camera's size; the optional
 //! `boxes.json` (cameras, one box per frame, finite, non-empty). Warnings
@@ -604,8 +605,18 @@ fn check_boxes(cx: &mut Ctx, sdir: &Path, cams: Option<&[CameraJson]>, frames: u
 
 fn check_poses(cx: &mut Ctx, sdir: &Path, frames: usize, cams: &[CameraJson], boxes: bool) {
     let p = sdir.join("poses.npy");
+    if !p.exists() && boxes {
+        return; // unlabelled: the crops come from boxes.json
+    }
     if !p.is_file() {
-        cx.bad(&p, "(file)", format!("{}; float32 [F, 17, 3] world joints in mm", absent(&p)));
+        cx.bad(
+            &p,
+            "(file)",
+            format!(
+                "{}; float32 [F, 17, 3] world joints in mm (or give boxes.json for a sequence without poses)",
+                absent(&p)
+            ),
+        );
         return;
     }
     let (shape, data) = match format::read_npy_f32(&p) {

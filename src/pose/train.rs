@@ -557,6 +557,13 @@ pub fn eval_pose(gpu: &Gpu, pose_run: &Path, data: Option<&Path>) -> Result<Pose
         return Err(TrainError::Usage(format!("{}: no subject has split \"test\"", ds.dir.display())));
     }
     let (mut preds, mut gts, mut actions) = (Vec::new(), Vec::new(), Vec::new());
+    if let Some(&u) = test.iter().find(|&&s| !ds.sequences[s].labelled()) {
+        return Err(TrainError::Usage(format!(
+            "{}: test sequence {} has no 3D poses (no poses.npy), so the pose metrics cannot be computed on it",
+            ds.dir.display(),
+            ds.sequences[u].label()
+        )));
+    }
     for &seq in &test {
         let sq = &ds.sequences[seq];
         let stride = stride_for(sq.fps, cfg.fps);
@@ -601,7 +608,7 @@ pub fn mean_pose_predictors(
         to_pose(&stats.mean),
     )];
     let mut poses = Vec::new();
-    for seq in ds.split_sequences("train") {
+    for seq in ds.split_sequences("train").into_iter().filter(|&s| ds.sequences[s].labelled()) {
         let sq = &ds.sequences[seq];
         let frames: Vec<(usize, usize)> =
             (0..sq.frames).step_by(stride_for(sq.fps, cfg.fps)).map(|f| (seq, f)).collect();

@@ -175,23 +175,6 @@ fn scene_uniform(cfg: &StudioConfig, pts: &[[f32; 4]]) -> SceneUniform {
     u
 }
 
-/// Encodes an RGB8 image as PNG.
-/// `level`: fast, default or best (see the `png` config key).
-pub fn encode_png(rgb: &[u8], w: u32, h: u32, level: &str) -> Result<Vec<u8>, String> {
-    use image::codecs::png::{CompressionType, FilterType, PngEncoder};
-    use image::ImageEncoder;
-    let mut out = Vec::new();
-    let (c, f) = match level {
-        "best" => (CompressionType::Best, FilterType::Adaptive),
-        "default" => (CompressionType::Default, FilterType::Adaptive),
-        _ => (CompressionType::Fast, FilterType::Sub),
-    };
-    PngEncoder::new_with_quality(&mut out, c, f)
-        .write_image(rgb, w, h, image::ExtendedColorType::Rgb8)
-        .map_err(|e| e.to_string())?;
-    Ok(out)
-}
-
 /// Renders the room and one pose from every camera of the subject's rig
 /// (RGB8 per camera): the building block of the dataset and of tests.
 pub fn render_views(
@@ -384,7 +367,7 @@ fn render_dataset(
     let writer = std::thread::spawn(move || -> Result<usize, StudioError> {
         let mut n = 0;
         for (path, rgb) in rx {
-            let png = encode_png(&rgb, w, h, &level)
+            let png = crate::data::format::encode_png(&rgb, w, h, &level)
                 .map_err(|m| StudioError::Io { path: path.display().to_string(), message: m })?;
             crate::files::write_atomic(&path, &png)?;
             n += 1;
@@ -509,7 +492,7 @@ pub fn run_cli(req: &AdapterRequest, args: &StudioArgs) -> Result<(), StudioErro
     }
     if let Some(path) = &args.contact_sheet {
         let img = sheet::contact_sheet(&args.out, args.sheet_frame, args.sheet_action.as_deref())?;
-        let png = encode_png(img.as_raw(), img.width(), img.height(), "best")
+        let png = crate::data::format::encode_png(img.as_raw(), img.width(), img.height(), "best")
             .map_err(|m| StudioError::Io { path: path.display().to_string(), message: m })?;
         crate::files::write_atomic(path, &png)?;
         eprintln!("studio: contact sheet {}", path.display());

@@ -111,9 +111,10 @@ pub struct BatchConfig {
     /// Colour jitter that only the appearance can explain (a deviation from
     /// the paper; 0 = off): each time step of a group gets per-channel gains
     /// `exp(u)`, u uniform in +-`appearance_jitter`; an input image carries
-    /// its own time step's gains, and the target and its background carry
-    /// the gains of the appearance source's time step, so the person's
-    /// colours must come from the appearance vector.
+    /// its own time step's gains and the target the gains of the appearance
+    /// source's time step; the background none (it would give the target's
+    /// gains away), so the target's colours must come from the appearance
+    /// vector.
     pub appearance_jitter: f64,
 }
 
@@ -565,9 +566,11 @@ pub fn jitter_gains(n: usize, jitter: f64, rng: &mut Rng) -> Vec<[f32; 3]> {
 
 /// Applies the appearance colour jitter to a host batch made by
 /// [`host_batch_into`] from `triples`: input `k` (batch image `triples[k].0`)
-/// gets its time step's gains, target and background `k` the gains of the
-/// time step of its appearance source's image. Gains act on RGB in [0, 1]
-/// (clamped), the tensors staying ImageNet-normalised.
+/// gets its time step's gains, target `k` the gains of the time step of its
+/// appearance source's image. The background stays as captured: a jittered
+/// background would hand the decoder the target's gains without the
+/// appearance vector. Gains act on RGB in [0, 1] (clamped), the tensors
+/// staying ImageNet-normalised.
 pub fn apply_jitter(h: &mut HostBatch, triples: &[(usize, usize, usize)], gains: &[[f32; 3]], size: usize) {
     let plane = size * size;
     let scale = |x: &mut [f32], g: [f32; 3]| {
@@ -584,7 +587,6 @@ pub fn apply_jitter(h: &mut HostBatch, triples: &[(usize, usize, usize)], gains:
         let source = gains[triples[a].0 / 2];
         scale(&mut h.images[k * n..(k + 1) * n], own);
         scale(&mut h.targets[k * n..(k + 1) * n], source);
-        scale(&mut h.backgrounds[k * n..(k + 1) * n], source);
     }
 }
 
