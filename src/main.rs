@@ -291,6 +291,32 @@ enum ImportCmd {
     /// dataset: undistorted frames, a median background and person boxes per
     /// camera, optional 3D poses. Validated before it is moved into --out.
     Rig(RigArgs),
+    /// Human3.6M as released (ROOT/S1/Videos/*.mp4, ROOT/S1/MyPoseFeatures/D3_Positions/*.cdf, ...)
+    /// with the published cameras: S1 S5 S6 S7 S8 train, S9 S11 test. Sequences
+    /// already in --out are skipped, so a stopped import continues.
+    H36m {
+        /// The extracted release (holds S1/, S5/, ...).
+        #[arg(long)]
+        root: std::path::PathBuf,
+        /// The dataset directory (new, or one this command started).
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// Subjects, comma-separated (default: all found under --root).
+        #[arg(long, value_delimiter = ',')]
+        subjects: Vec<String>,
+        /// Actions or sequences ("Walking", "Walking 1"), comma-separated (default: all).
+        #[arg(long, value_delimiter = ',')]
+        actions: Vec<String>,
+        /// Frames per second to keep (of 50).
+        #[arg(long, default_value_t = 10.0)]
+        fps: f64,
+        /// Image scale applied at import (the release is 1000 x 1000).
+        #[arg(long, default_value_t = 1.0)]
+        scale: f64,
+        /// At most this many frames per sequence.
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
+        max_frames: Option<u64>,
+    },
 }
 
 /// The flags of `geoaware import rig` (see `geoaware::import::RigOptions`).
@@ -613,6 +639,34 @@ turntable: {}",
             }
             geoaware::plot::save_png(&plot.render(900, 560), &out)?;
             eprintln!("wrote {}", out.display());
+        }
+        Cmd::Import { what: ImportCmd::H36m { root, out, subjects, actions, fps, scale, max_frames } } => {
+            let o = geoaware::import::h36m::H36mOptions {
+                root,
+                out,
+                subjects,
+                actions,
+                fps,
+                scale,
+                max_frames: max_frames.map(|m| m as usize),
+            };
+            let r = geoaware::import::h36m::import_h36m(&o)?;
+            for x in &r.imported {
+                println!(
+                    "imported {} ({} frames at {} fps) in {:.1} s",
+                    x.sequences.join(", "),
+                    x.frames,
+                    x.fps,
+                    x.seconds
+                );
+            }
+            for (s, why) in &r.left_out {
+                eprintln!("note: left out {s}: {why}");
+            }
+            if !r.skipped.is_empty() {
+                eprintln!("note: {} sequence(s) already in {} were skipped", r.skipped.len(), o.out.display());
+            }
+            println!("{} sequence(s) imported into {}", r.imported.len(), o.out.display());
         }
         Cmd::Import { what: ImportCmd::Rig(a) } => {
             let pair = |flag: &str, v: &str| -> Result<(String, String)> {

@@ -29,17 +29,6 @@ fn tmpdir(name: &str) -> PathBuf {
     d
 }
 
-fn have_ffmpeg() -> bool {
-    if video::ffmpeg_available() {
-        return true;
-    }
-    if std::env::var("REQUIRE_FFMPEG").is_ok_and(|v| v == "1") {
-        panic!("REQUIRE_FFMPEG=1 but ffmpeg does not run (apt-get install ffmpeg)");
-    }
-    eprintln!("skipping: ffmpeg is not installed (apt-get install ffmpeg)");
-    false
-}
-
 /// A short studio capture: S1 (train) and S9 (test) walking, 160 x 128, 24 frames at 25 fps.
 fn studio(dir: &Path) -> Option<PathBuf> {
     let gpu = common::gpu()?;
@@ -192,7 +181,7 @@ fn mean_abs(a: &[f32], b: &[f32]) -> f64 {
 
 #[test]
 fn videos_with_each_calibration_format_import_and_crop_like_the_studio() {
-    if !have_ffmpeg() {
+    if !common::have_ffmpeg() {
         return;
     }
     let dir = tmpdir("formats");

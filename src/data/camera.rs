@@ -125,9 +125,15 @@ pub fn distort(dist: &[f64], p: [f64; 2]) -> [f64; 2] {
 /// `undistortPoints`, 20 rounds, stopping at 1e-12); `None` when it does not
 /// converge (far outside the calibrated field of view).
 pub fn undistort(dist: &[f64], q: [f64; 2]) -> Option<[f64; 2]> {
+    undistort_with(|p| distort(dist, p), q)
+}
+
+/// The inverse of any lens model `distort` near the identity, by the same
+/// fixed-point iteration as [`undistort`].
+pub fn undistort_with(distort: impl Fn([f64; 2]) -> [f64; 2], q: [f64; 2]) -> Option<[f64; 2]> {
     let mut p = q;
     for _ in 0..50 {
-        let d = distort(dist, p);
+        let d = distort(p);
         let e = [q[0] - d[0], q[1] - d[1]];
         p = [p[0] + e[0], p[1] + e[1]];
         if e[0].abs().max(e[1].abs()) < 1e-12 {
@@ -137,6 +143,6 @@ pub fn undistort(dist: &[f64], q: [f64; 2]) -> Option<[f64; 2]> {
             return None;
         }
     }
-    let d = distort(dist, p);
+    let d = distort(p);
     ((q[0] - d[0]).abs().max((q[1] - d[1]).abs()) < 1e-6).then_some(p)
 }

@@ -88,7 +88,7 @@ impl CalibrationFormat {
 /// Length unit of the calibration's translations.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Units {
-    /// Metres if the cameras lie within 50 units of each other, else mm.
+    /// Metres if the rig spans less than 50 units (see the module docs), else mm.
     Auto,
     Mm,
     Cm,

@@ -26,6 +26,8 @@
 //! `eval-nvs` has held-out frames when the capture has one person.
 
 pub mod calibration;
+pub mod cdf;
+pub mod h36m;
 pub mod person;
 pub mod trc;
 pub mod video;
@@ -38,6 +40,26 @@ use crate::data::format::{self, BoxesJson, CameraJson, DatasetInfo, SequenceJson
 use crate::data::loader::Rgb;
 use calibration::{CalibrationFormat, Convention, Units};
 use video::FrameSource;
+
+/// A camera's lens model, for undistortion at import (`dist` of the
+/// calibration holds its coefficients).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Lens {
+    /// OpenCV's: k1 k2 p1 p2 [k3 [k4 k5 k6]] ([`camera::distort`]).
+    OpenCv,
+    /// Human3.6M's, with `dist` = k1 k2 p1 p2 k3 ([`h36m::distort`]).
+    Human36m,
+}
+
+impl Lens {
+    /// Normalised ideal coordinates to distorted ones.
+    pub fn distort(self, dist: &[f64], p: [f64; 2]) -> [f64; 2] {
+        match self {
+            Lens::OpenCv => camera::distort(dist, p),
+            Lens::Human36m => h36m::distort(dist, p),
+        }
+    }
+}
 
 /// Most frames kept in memory per camera for the median background.
 pub const MEDIAN_FRAMES: usize = 49;
@@ -145,16 +167,33 @@ struct CamJob {
     k_out: M3,
     size_out: (usize, usize),
     map: Option<Vec<Option<(f64, f64)>>>,
+    lens: Lens,
 }
 
 /// Runs `geoaware import rig` (see the module docs).
 pub fn import_rig(o: &RigOptions) -> Result<RigReport> {
-    let t0 = Instant::now();
     check_options(o)?;
     let cal = calibration::read(&o.calibration, o.calibration_format, o.units, o.convention)?;
-    let mut notes = cal.notes.clone();
     calibration::check_convention(&cal.cameras).map_err(|m| usage(format!("{}: {m}", o.calibration.display())))?;
-    let jobs = assign_inputs(o, &cal.cameras, &mut notes)?;
+    import_capture(o, &cal, Lens::OpenCv, None)
+}
+
+/// The part of [`import_rig`] after the calibration: `cal` read by the
+/// caller, `lens` its lens model, `poses` given directly (rows = synchronised
+/// source frames) instead of `o.poses`.
+pub fn import_capture(
+    o: &RigOptions,
+    cal: &calibration::Calibration,
+    lens: Lens,
+    poses: Option<Vec<[[f64; 3]; 17]>>,
+) -> Result<RigReport> {
+    let t0 = Instant::now();
+    check_options(o)?;
+    let mut notes = cal.notes.clone();
+    let mut jobs = assign_inputs(o, &cal.cameras, &mut notes)?;
+    for j in &mut jobs {
+        j.lens = lens;
+    }
     // Output: a new dataset or (with --append) an existing one.
     let info_path = o.out.join("dataset.json");
     let existing: Option<DatasetInfo> = if info_path.is_file() {
@@ -200,7 +239,7 @@ pub fn import_rig(o: &RigOptions) -> Result<RigReport> {
     }
     std::fs::create_dir_all(&o.out).map_err(|e| io_err(&o.out, e))?;
     let staging = o.out.join(format!(".import-{}", std::process::id()));
-    let result = import_into(o, &cal, jobs, &staging, &seq_name, &held_subject, existing, notes, t0);
+    let result = import_into(o, cal, jobs, &staging, &seq_name, &held_subject, existing, notes, poses, t0);
     if result.is_err() {
         let _ = std::fs::remove_dir_all(&staging);
     }
@@ -281,6 +320,7 @@ fn assign_inputs(o: &RigOptions, cams: &[CameraJson], notes: &mut Vec<String>) -
             k_out: cam.k,
             size_out: (0, 0),
             map: None,
+            lens: Lens::OpenCv,
         });
     }
     if jobs.len() < cams.len() {
@@ -326,7 +366,7 @@ fn plan_camera(j: &mut CamJob, w: usize, h: usize, scale: f64) {
     for v in 0..ho {
         for u in 0..wo {
             let p = camera::mat_vec(&k_out_inv, [u as f64, v as f64, 1.0]);
-            let q = camera::distort(&j.cam.dist, [p[0] / p[2], p[1] / p[2]]);
+            let q = j.lens.distort(&j.cam.dist, [p[0] / p[2], p[1] / p[2]]);
             let src = [k[0][0] * q[0] + k[0][1] * q[1] + k[0][2], k[1][1] * q[1] + k[1][2]];
             map.push(src.iter().all(|x| x.is_finite()).then_some((src[0], src[1])));
         }
@@ -368,6 +408,7 @@ fn import_into(
     held_subject: &str,
     existing: Option<DatasetInfo>,
     mut notes: Vec<String>,
+    given_poses: Option<Vec<[[f64; 3]; 17]>>,
     t0: Instant,
 ) -> Result<RigReport> {
     let seq_dir = staging.join(&o.subject).join(seq_name);
@@ -496,6 +537,7 @@ fn import_into(
         }
     }
     // Backgrounds and boxes.
+    let have_poses = given_poses.is_some();
     let mut boxes = BoxesJson::new();
     let mut boxes_filled = Vec::new();
     for (j, c) in jobs.iter().zip(per_cam.iter_mut()) {
@@ -531,7 +573,7 @@ fn import_into(
         };
         c.samples.clear();
         write_png(&seq_dir.join(format::background_path(&j.cam.name)), &bg)?;
-        if o.poses.is_none() {
+        if o.poses.is_none() && !have_poses {
             let bg_small = person::reduce(&bg, c.factor);
             let found: Vec<Option<[f64; 4]>> = c.small[..frames]
                 .iter()
@@ -551,9 +593,10 @@ fn import_into(
         c.small.clear();
     }
     // Poses.
-    let poses: Option<Vec<[[f64; 3]; 17]>> = match &o.poses {
-        None => None,
-        Some(p) => Some(read_poses(p, o, frames, step, src_fps)?),
+    let poses: Option<Vec<[[f64; 3]; 17]>> = match (&o.poses, given_poses) {
+        (_, Some(all)) => Some(subsample_poses(&all, 1.0, frames, step, &o.calibration)?),
+        (Some(p), None) => Some(read_poses(p, o, frames, step, src_fps)?),
+        (None, None) => None,
     };
     // Cameras as written: undistorted, scaled.
     let cams_out: Vec<CameraJson> = jobs
@@ -704,6 +747,17 @@ fn read_poses(p: &Path, o: &RigOptions, frames: usize, step: f64, src_fps: f64) 
             .collect();
         (rows, 1.0)
     };
+    subsample_poses(&all, rows_per_frame, frames, step, p)
+}
+
+/// Row `round(i * step * rows_per_frame)` of `all` for each kept frame `i`.
+fn subsample_poses(
+    all: &[[[f64; 3]; 17]],
+    rows_per_frame: f64,
+    frames: usize,
+    step: f64,
+    p: &Path,
+) -> Result<Vec<[[f64; 3]; 17]>> {
     let mut out = Vec::with_capacity(frames);
     for i in 0..frames {
         let r = (i as f64 * step * rows_per_frame).round() as usize;

@@ -124,3 +124,16 @@ pub fn rand_vec(seed: u64, n: usize) -> Vec<f64> {
     let mut r = Rng::new(seed);
     (0..n).map(|_| r.range(-1.0, 1.0) as f32 as f64).collect()
 }
+
+/// Whether the system ffmpeg runs; `false` (a skip, with a message) when it
+/// does not, unless `REQUIRE_FFMPEG=1` (then a failure).
+pub fn have_ffmpeg() -> bool {
+    if geoaware::import::video::ffmpeg_available() {
+        return true;
+    }
+    if std::env::var("REQUIRE_FFMPEG").is_ok_and(|v| v == "1") {
+        panic!("REQUIRE_FFMPEG=1 but ffmpeg does not run (apt-get install ffmpeg, or tools/install_ffmpeg.sh)");
+    }
+    eprintln!("skipping: ffmpeg is not installed (tools/install_ffmpeg.sh)");
+    false
+}
