@@ -781,3 +781,38 @@ fn an_imported_capture_trains_end_to_end() {
     assert!(!out.status.success() && err.contains("no 3D poses"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The CLI's own errors: a missing ffmpeg names the fix, bad flag values name
+/// the flag, and nothing is written.
+#[test]
+fn cli_errors_name_the_fix() {
+    let dir = tmpdir("cli");
+    let (_, cams, _) = fixture_capture(&dir);
+    let cal = dir.join("rig.json");
+    write_json_cal(&cal, &cams);
+    let video = dir.join("c0.mp4");
+    std::fs::write(&video, b"not really a video").unwrap();
+    let out = dir.join("out");
+    let run = |env: &[(&str, &str)], extra: &[&str]| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_geoaware"));
+        c.args(["import", "rig", "--calibration", &cal.display().to_string(), "--out", &out.display().to_string()]);
+        c.args(["--subject", "P1"]).args(extra);
+        for (k, v) in env {
+            c.env(k, v);
+        }
+        let o = c.output().unwrap();
+        (o.status.code(), String::from_utf8_lossy(&o.stderr).to_string())
+    };
+    let v = format!("c0={}", video.display());
+    let (code, err) = run(&[("FFMPEG", "/nonexistent/ffmpeg"), ("FFPROBE", "/nonexistent/ffprobe")], &["--video", &v]);
+    assert_eq!(code, Some(1), "{err}");
+    assert!(err.contains("install_ffmpeg") || err.contains("apt-get install ffmpeg"), "{err}");
+    let (code, err) = run(&[], &["--video", &v, "--offset", "c0=-3"]);
+    assert!(code == Some(1) && err.contains("--offset c0=-3"), "{err}");
+    let (code, err) = run(&[], &["--video", &v, "--background", "c0"]);
+    assert!(code == Some(1) && err.contains("--background c0"), "{err}");
+    let (code, err) = run(&[], &["--video", &v, "--scale", "0"]);
+    assert!(code == Some(1) && err.contains("--scale 0"), "{err}");
+    assert!(!out.exists(), "nothing is written on a refusal");
+    let _ = std::fs::remove_dir_all(&dir);
+}

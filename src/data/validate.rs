@@ -605,7 +605,7 @@ fn check_boxes(cx: &mut Ctx, sdir: &Path, cams: Option<&[CameraJson]>, frames: u
 
 fn check_poses(cx: &mut Ctx, sdir: &Path, frames: usize, cams: &[CameraJson], boxes: bool) {
     let p = sdir.join("poses.npy");
-    if !p.exists() && boxes {
+    if !crate::files::something_at(&p) && boxes {
         return; // unlabelled: the crops come from boxes.json
     }
     if !p.is_file() {

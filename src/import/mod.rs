@@ -237,11 +237,15 @@ pub fn import_capture(
             }
         }
     }
+    let created = !crate::files::something_at(&o.out);
     std::fs::create_dir_all(&o.out).map_err(|e| io_err(&o.out, e))?;
     let staging = o.out.join(format!(".import-{}", std::process::id()));
     let result = import_into(o, cal, jobs, &staging, &seq_name, &held_subject, existing, notes, poses, t0);
     if result.is_err() {
         let _ = std::fs::remove_dir_all(&staging);
+        if created {
+            let _ = std::fs::remove_dir(&o.out); // only when still empty
+        }
     }
     result
 }

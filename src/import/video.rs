@@ -41,8 +41,9 @@ pub fn ffmpeg_available() -> bool {
         .is_ok_and(|s| s.success())
 }
 
-const NO_FFMPEG: &str = "cannot run ffmpeg: install it (Debian / Ubuntu: `apt-get install ffmpeg`), set FFMPEG and \
-                         FFPROBE to the programs, or give a folder of frames with --frames";
+const NO_FFMPEG: &str = "cannot run ffmpeg: install it (tools/install_ffmpeg.sh, or `apt-get install ffmpeg`), set \
+                         FFMPEG and FFPROBE to the programs, or give each camera's frames as a folder (--video \
+                         CAM=FOLDER)";
 
 /// One camera's frames, in order.
 pub enum FrameSource {
