@@ -311,6 +311,27 @@ fn distortion_matches_opencv() {
             );
         }
     }
+    // A 9 x 9 grid over the normalised image, three lenses (tools/opencv_distortion_golden.py).
+    let g: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/opencv_distortion_grid.json"))
+            .unwrap(),
+    )
+    .unwrap();
+    let pts: Vec<[f64; 2]> = serde_json::from_value(g["points"].clone()).unwrap();
+    for case in g["cases"].as_array().unwrap() {
+        let d: Vec<f64> = serde_json::from_value(case["dist"].clone()).unwrap();
+        let want: Vec<[f64; 2]> = serde_json::from_value(case["distorted"].clone()).unwrap();
+        assert_eq!(pts.len(), 81);
+        for (p, w) in pts.iter().zip(&want) {
+            let q = camera::distort(&d, *p);
+            assert!((q[0] - w[0]).abs() < 1e-12 && (q[1] - w[1]).abs() < 1e-12, "{d:?} {p:?}: {q:?} vs {w:?}");
+            let back = camera::undistort(&d, q).unwrap();
+            assert!(
+                (back[0] - p[0]).abs() < 1e-9 && (back[1] - p[1]).abs() < 1e-9,
+                "{d:?}: undistort {back:?} vs {p:?}"
+            );
+        }
+    }
     // 4 coefficients = k3 0; none = identity.
     assert_eq!(camera::distort(&[], [0.3, -0.2]), [0.3, -0.2]);
     let a = camera::distort(&[-0.2, 0.05, 0.001, 0.002], [0.3, -0.2]);
