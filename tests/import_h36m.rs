@@ -181,6 +181,11 @@ fn a_release_layout_imports_with_its_poses_and_cameras() {
         ]
     );
     assert_eq!(info.subjects.iter().map(|s| s.split.as_str()).collect::<Vec<_>>(), ["train", "test"]);
+    assert!(
+        info.source.contains("Human3.6M S1/Walking 1") && info.source.contains("Human3.6M S9/Walking"),
+        "{}",
+        info.source
+    );
     // Poses: every second frame of the CDF's, as the 17 joints.
     let (_, p) = format::read_npy_f32(&out.join("S1/Walking_1/poses.npy")).unwrap();
     for (i, f) in (0..10).step_by(2).enumerate() {

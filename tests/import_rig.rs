@@ -593,6 +593,7 @@ fn append_and_bad_input_leave_the_dataset_as_it_was() {
     let rep = validate::validate(&out);
     assert!(rep.problems.is_empty(), "{:?}", rep.problems);
     assert!(out.join("P2/walking/boxes.json").is_file() && !out.join("P2/walking/poses.npy").exists());
+    assert!(info.source.contains("rig.json (Json)") && info.source.contains("c2w.json"), "{}", info.source);
     // A dataset with an unlabelled sequence still opens, and pose labels on it are refused clearly.
     let dsx = Arc::new(Dataset::open(&out).unwrap());
     assert!(dsx.sequences[0].labelled() && !dsx.sequences[2].labelled());

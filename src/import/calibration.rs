@@ -124,6 +124,8 @@ pub struct Calibration {
     pub units: Units,
     /// Notes for the user (the units chosen, conversions applied).
     pub notes: Vec<String>,
+    /// Where the cameras come from, for `dataset.json`'s `source`.
+    pub origin: String,
 }
 
 /// Reads a calibration (see the module docs); `format` `None` = by extension.
@@ -203,7 +205,8 @@ pub fn read(
         }
         check_camera(c).map_err(|(f, m)| err(&format!("{}.{f}", c.name), m))?;
     }
-    Ok(Calibration { cameras, format, units, notes })
+    let origin = format!("calibration {} ({format:?})", path.display());
+    Ok(Calibration { cameras, format, units, notes, origin })
 }
 
 /// Largest distance between two camera centres; for one camera, or cameras

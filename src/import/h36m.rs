@@ -246,6 +246,7 @@ pub fn import_h36m(o: &H36mOptions) -> Result<H36mReport, ImportError> {
                 format: CalibrationFormat::Json,
                 units: Units::Mm,
                 notes: Vec::new(),
+                origin: format!("Human3.6M {label} from {}, the published cameras", o.root.display()),
             };
             let ro = RigOptions {
                 calibration: cdf_path.clone(),

@@ -650,13 +650,7 @@ fn import_into(
         }
     }
     // The new sequences as a dataset of their own, validated before they move.
-    let source = format!(
-        "geoaware import rig: {} ({:?}), {} camera(s), {} frames at {out_fps} fps",
-        o.calibration.display(),
-        cal.format,
-        jobs.len(),
-        frames
-    );
+    let source = format!("geoaware import: {}, {} camera(s), {frames} frames at {out_fps} fps", cal.origin, jobs.len());
     let new_info = DatasetInfo {
         format: format::FORMAT_NAME.into(),
         version: format::FORMAT_VERSION,
