@@ -88,3 +88,22 @@ pub fn message_about(path: &Path, e: impl std::fmt::Display) -> String {
         None => text,
     }
 }
+
+/// Removes the entries of `dir` named `PREFIX<pid>` (for a prefix of
+/// `prefixes`) whose process no longer runs: the staging directories of
+/// killed jobs. Only where `/proc` tells (Linux); elsewhere they stay.
+pub fn remove_stale_staging(dir: &Path, prefixes: &[&str]) {
+    if !Path::new("/proc/self").exists() {
+        return;
+    }
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    for e in entries.flatten() {
+        let file = e.file_name().to_string_lossy().to_string();
+        let pid = prefixes.iter().find_map(|p| file.strip_prefix(p)).and_then(|p| p.parse::<u32>().ok());
+        if let Some(pid) = pid {
+            if pid != std::process::id() && !Path::new("/proc").join(pid.to_string()).exists() {
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+        }
+    }
+}

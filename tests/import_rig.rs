@@ -224,6 +224,11 @@ fn videos_with_each_calibration_format_import_and_crop_like_the_studio() {
         let (other, _) = crops(&st, 0, &all, &[3, 10, 18, 20], false);
         assert!(mean_abs(&other, &want_img) > 3.0 * d, "control");
     }
+    // Stopping before the end of the videos (ffmpeg is stopped, not an error).
+    let mut o = opts(&dir.join("rig.json"), videos.clone(), &dir.join("out-short"));
+    o.max_frames = Some(5);
+    o.poses = Some(seq.join("poses.npy"));
+    assert_eq!(imp::import_rig(&o).unwrap().frames, 5);
     // Without poses: boxes from background subtraction, close to the projected joints' boxes.
     let out = dir.join("out-boxes");
     let mut o = opts(&dir.join("rig.json"), videos.clone(), &out);
@@ -580,6 +585,8 @@ fn append_and_bad_input_leave_the_dataset_as_it_was() {
     x.convention = Convention::CameraToWorld;
     let r = imp::import_rig(&x).unwrap();
     assert_eq!(r.sequences, vec!["P1/take2".to_string()]);
+    // A killed import's staging directory (its process gone) is removed by the next import.
+    std::fs::create_dir_all(out.join(".import-999999999/P9")).unwrap();
     // Appending another subject (no poses: boxes) keeps the first.
     let mut y = again.clone();
     y.subject = "P2".into();

@@ -239,6 +239,7 @@ pub fn import_capture(
     }
     let created = !crate::files::something_at(&o.out);
     std::fs::create_dir_all(&o.out).map_err(|e| io_err(&o.out, e))?;
+    crate::files::remove_stale_staging(&o.out, &[".import-"]);
     let staging = o.out.join(format!(".import-{}", std::process::id()));
     let result = import_into(o, cal, jobs, &staging, &seq_name, &held_subject, existing, notes, poses, t0);
     if result.is_err() {
@@ -450,7 +451,7 @@ fn import_into(
                 return Err(usage(format!("--offset {}={}: the source has fewer frames", j.cam.name, j.offset)));
             }
         }
-        let (mut read_in, mut count) = (0usize, 0usize);
+        let (mut read_in, mut count, mut complete) = (0usize, 0usize, false);
         let mut small = Vec::new();
         let mut samples: Vec<Rgb> = Vec::new();
         let (mut stride, mut factor) = (1usize, 1usize);
@@ -462,6 +463,7 @@ fn import_into(
             let want = (count as f64 * step).round() as usize;
             while read_in < want {
                 if !src.skip()? {
+                    complete = true;
                     break;
                 }
                 read_in += 1;
@@ -469,7 +471,10 @@ fn import_into(
             if read_in < want {
                 break;
             }
-            let Some(im) = src.next_frame()? else { break };
+            let Some(im) = src.next_frame()? else {
+                complete = true;
+                break;
+            };
             read_in += 1;
             if count == 0 {
                 let (w, h) = (j.cam.width as usize, j.cam.height as usize);
@@ -514,7 +519,7 @@ fn import_into(
             }
             count += 1;
         }
-        src.finish()?;
+        src.finish(complete)?;
         if count == 0 {
             return Err(usage(format!("{}: no frames after the offset", j.input.display())));
         }

@@ -47,8 +47,20 @@ const NO_FFMPEG: &str = "cannot run ffmpeg: install it (tools/install_ffmpeg.sh,
 
 /// One camera's frames, in order.
 pub enum FrameSource {
-    Video { path: PathBuf, child: Child, out: BufReader<ChildStdout>, fps: Option<f64> },
-    Folder { dir: PathBuf, files: Vec<PathBuf>, next: usize },
+    Video {
+        path: PathBuf,
+        child: Child,
+        out: BufReader<ChildStdout>,
+        fps: Option<f64>,
+        /// ffmpeg's messages, read on a thread so a chatty ffmpeg never blocks
+        /// on a full pipe (the last 64 KiB are kept).
+        errors: std::thread::JoinHandle<String>,
+    },
+    Folder {
+        dir: PathBuf,
+        files: Vec<PathBuf>,
+        next: usize,
+    },
 }
 
 impl FrameSource {
@@ -87,7 +99,22 @@ impl FrameSource {
             .spawn()
             .map_err(|e| serr(path, format!("{NO_FFMPEG} ({e})")))?;
         let out = BufReader::with_capacity(1 << 20, child.stdout.take().ok_or_else(|| serr(path, "no ffmpeg output"))?);
-        Ok(FrameSource::Video { path: path.to_path_buf(), child, out, fps })
+        let mut stderr = child.stderr.take().ok_or_else(|| serr(path, "no ffmpeg messages"))?;
+        let errors = std::thread::spawn(move || {
+            let mut keep: Vec<u8> = Vec::new();
+            let mut buf = [0u8; 8192];
+            while let Ok(n) = stderr.read(&mut buf) {
+                if n == 0 {
+                    break;
+                }
+                keep.extend_from_slice(&buf[..n]);
+                if keep.len() > 1 << 16 {
+                    keep.drain(..keep.len() - (1 << 16));
+                }
+            }
+            String::from_utf8_lossy(&keep).to_string()
+        });
+        Ok(FrameSource::Video { path: path.to_path_buf(), child, out, fps, errors })
     }
 
     /// The source's frame rate when it knows one (videos).
@@ -128,22 +155,22 @@ impl FrameSource {
         }
     }
 
-    /// Ends the source; for a video, ffmpeg's failure (if any) is the error.
-    pub fn finish(self) -> Result<(), SourceError> {
+    /// Ends the source. `complete`: every frame was read (then ffmpeg's
+    /// failure, if any, is the error); otherwise ffmpeg is stopped.
+    pub fn finish(self, complete: bool) -> Result<(), SourceError> {
         match self {
             FrameSource::Folder { .. } => Ok(()),
-            FrameSource::Video { path, mut child, out, .. } => {
-                drop(out);
-                let mut msg = String::new();
-                if let Some(mut e) = child.stderr.take() {
-                    let _ = e.read_to_string(&mut msg);
+            FrameSource::Video { path, mut child, out, errors, .. } => {
+                if !complete {
+                    let _ = child.kill();
                 }
+                drop(out);
                 let status = child.wait().map_err(|e| serr(&path, e.to_string()))?;
-                // A closed pipe (we stopped reading early) is not a failure.
-                if status.success() || msg.contains("Broken pipe") || msg.trim().is_empty() {
+                let msg = errors.join().unwrap_or_default();
+                if !complete || status.success() {
                     Ok(())
                 } else {
-                    Err(serr(&path, format!("ffmpeg failed: {}", msg.trim())))
+                    Err(serr(&path, format!("ffmpeg failed ({status}): {}", msg.trim())))
                 }
             }
         }

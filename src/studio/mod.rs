@@ -263,24 +263,9 @@ pub fn run_studio(
 
 /// Removes the staging directories of renders into `parent/name` that were
 /// killed: `.NAME.rendering-PID` (and `.NAME.old-PID`) whose process no longer
-/// runs. Only where `/proc` tells (Linux); elsewhere they stay.
+/// runs (see [`crate::files::remove_stale_staging`]).
 fn remove_stale_staging(parent: &Path, name: &str) {
-    if !Path::new("/proc/self").exists() {
-        return;
-    }
-    let Ok(entries) = std::fs::read_dir(parent) else { return };
-    for e in entries.flatten() {
-        let file = e.file_name().to_string_lossy().to_string();
-        let pid = [".rendering-", ".old-"]
-            .iter()
-            .find_map(|tag| file.strip_prefix(&format!(".{name}{tag}")))
-            .and_then(|p| p.parse::<u32>().ok());
-        if let Some(pid) = pid {
-            if pid != std::process::id() && !Path::new("/proc").join(pid.to_string()).exists() {
-                let _ = std::fs::remove_dir_all(e.path());
-            }
-        }
-    }
+    crate::files::remove_stale_staging(parent, &[&format!(".{name}.rendering-"), &format!(".{name}.old-")]);
 }
 
 /// Moves the finished `staging` directory to `out` (an old dataset there is
