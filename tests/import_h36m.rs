@@ -28,7 +28,7 @@ fn tmpdir(name: &str) -> PathBuf {
 fn npy17(name: &str) -> Vec<[[f64; 3]; 17]> {
     let (shape, v) = format::read_npy_f32(&data(name)).unwrap();
     assert_eq!(&shape[1..], &[17, 3]);
-    v.chunks_exact(51).map(|f| std::array::from_fn(|j| std::array::from_fn(|c| f[3 * j + c] as f64))).collect()
+    format::poses_of(&v)
 }
 
 #[test]

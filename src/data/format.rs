@@ -182,6 +182,12 @@ pub fn encode_png(rgb: &[u8], w: u32, h: u32, level: &str) -> Result<Vec<u8>, St
     Ok(out)
 }
 
+/// Poses `[F][17]` (f64, mm) from the flat `[F, 17, 3]` values of a
+/// `poses.npy` (a trailing partial pose is dropped).
+pub fn poses_of(data: &[f32]) -> Vec<[[f64; 3]; 17]> {
+    data.chunks_exact(51).map(|f| std::array::from_fn(|j| std::array::from_fn(|c| f[3 * j + c] as f64))).collect()
+}
+
 /// Writes a little-endian float32 `.npy` (version 1.0, C order), atomically.
 pub fn write_npy_f32(path: &std::path::Path, shape: &[usize], data: &[f32]) -> Result<(), FormatError> {
     let n: usize = shape.iter().product();

@@ -105,10 +105,7 @@ impl Dataset {
                 .map_err(|m| DataError::Usage(format!("{}: {m}", sdir.join("cameras.json").display())))?;
             let ppath = sdir.join("poses.npy");
             let poses = if crate::files::something_at(&ppath) {
-                let (_, data) = format::read_npy_f32(&ppath)?;
-                data.chunks_exact(51)
-                    .map(|f| std::array::from_fn(|j| [f[3 * j] as f64, f[3 * j + 1] as f64, f[3 * j + 2] as f64]))
-                    .collect()
+                format::poses_of(&format::read_npy_f32(&ppath)?.1)
             } else {
                 Vec::new()
             };

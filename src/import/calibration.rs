@@ -119,9 +119,6 @@ pub enum Convention {
 #[derive(Clone, Debug)]
 pub struct Calibration {
     pub cameras: Vec<CameraJson>,
-    pub format: CalibrationFormat,
-    /// The unit the translations were read in.
-    pub units: Units,
     /// Notes for the user (the units chosen, conversions applied).
     pub notes: Vec<String>,
     /// Where the cameras come from, for `dataset.json`'s `source`.
@@ -206,7 +203,7 @@ pub fn read(
         check_camera(c).map_err(|(f, m)| err(&format!("{}.{f}", c.name), m))?;
     }
     let origin = format!("calibration {} ({format:?})", path.display());
-    Ok(Calibration { cameras, format, units, notes, origin })
+    Ok(Calibration { cameras, notes, origin })
 }
 
 /// Largest distance between two camera centres; for one camera, or cameras

@@ -24,7 +24,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use super::calibration::{Calibration, CalibrationFormat, Units};
+use super::calibration::{Calibration, Units};
 use super::{cdf, import_capture, ImportError, Lens, RigOptions, RigReport};
 use crate::data::format::{self, CameraJson, DatasetInfo};
 use crate::geom::{mat_vec, quat_to_mat, scale, transpose};
@@ -199,6 +199,15 @@ pub fn import_h36m(o: &H36mOptions) -> Result<H36mReport, ImportError> {
         )));
     }
     let mut report = H36mReport::default();
+    // The sequences already in --out (a resumed import skips them); read once:
+    // this run only adds new ones.
+    let info_path = o.out.join("dataset.json");
+    let done: Vec<(String, String)> = if info_path.is_file() {
+        let info: DatasetInfo = format::read_json(&info_path)?;
+        info.sequences.into_iter().map(|s| (s.subject, s.name)).collect()
+    } else {
+        Vec::new()
+    };
     for (subject, split) in subjects {
         let sdir = o.root.join(subject);
         let pdir = sdir.join("MyPoseFeatures").join("D3_Positions");
@@ -221,13 +230,9 @@ pub fn import_h36m(o: &H36mOptions) -> Result<H36mReport, ImportError> {
                 continue;
             }
             let seq = stem.replace(' ', "_");
-            let info_path = o.out.join("dataset.json");
-            if info_path.is_file() {
-                let info: DatasetInfo = format::read_json(&info_path)?;
-                if info.sequences.iter().any(|s| s.subject == subject && s.name == seq) {
-                    report.skipped.push(label);
-                    continue;
-                }
+            if done.iter().any(|(s, n)| s == subject && n == &seq) {
+                report.skipped.push(label);
+                continue;
             }
             let videos: Vec<(Option<String>, PathBuf)> = cams
                 .iter()
@@ -243,8 +248,6 @@ pub fn import_h36m(o: &H36mOptions) -> Result<H36mReport, ImportError> {
             let max_frames = Some(o.max_frames.unwrap_or(usize::MAX).min(with_poses.floor() as usize + 1));
             let cal = Calibration {
                 cameras: cams.clone(),
-                format: CalibrationFormat::Json,
-                units: Units::Mm,
                 notes: Vec::new(),
                 origin: format!("Human3.6M {label} from {}, the published cameras", o.root.display()),
             };

@@ -69,8 +69,6 @@ pub const MEDIAN_FRAMES: usize = 49;
 pub enum ImportError {
     #[error(transparent)]
     Calibration(#[from] calibration::CalibrationError),
-    #[error(transparent)]
-    Source(#[from] video::SourceError),
     #[error("{0}")]
     Usage(String),
     #[error("{path}: {message}")]
@@ -744,11 +742,7 @@ fn read_poses(p: &Path, o: &RigOptions, frames: usize, step: f64, src_fps: f64) 
         if shape.len() != 3 || shape[1] != 17 || shape[2] != 3 {
             return Err(io_err(p, format!("shape {shape:?}; give [frames, 17, 3] (Human3.6M joints, mm)")));
         }
-        let rows = data
-            .chunks_exact(51)
-            .map(|f| std::array::from_fn(|j| [f[3 * j] as f64, f[3 * j + 1] as f64, f[3 * j + 2] as f64]))
-            .collect();
-        (rows, 1.0)
+        (format::poses_of(&data), 1.0)
     };
     subsample_poses(&all, rows_per_frame, frames, step, p)
 }

@@ -7,19 +7,8 @@ use std::io::{BufRead, BufReader, Read};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdout, Command, Stdio};
 
+use super::{io_err as serr, ImportError};
 use crate::data::loader::Rgb;
-
-/// A source error, naming the file and what to do.
-#[derive(Debug, thiserror::Error)]
-#[error("{path}: {message}")]
-pub struct SourceError {
-    pub path: String,
-    pub message: String,
-}
-
-fn serr(path: &Path, message: impl Into<String>) -> SourceError {
-    SourceError { path: path.display().to_string(), message: message.into() }
-}
 
 /// The `ffmpeg` program (env `FFMPEG`, else `ffmpeg` on the PATH).
 pub fn ffmpeg_program() -> String {
@@ -65,7 +54,7 @@ pub enum FrameSource {
 
 impl FrameSource {
     /// Opens a video (with ffmpeg) or a folder of images.
-    pub fn open(path: &Path) -> Result<FrameSource, SourceError> {
+    pub fn open(path: &Path) -> Result<FrameSource, ImportError> {
         if path.is_dir() {
             let mut files: Vec<PathBuf> = std::fs::read_dir(path)
                 .map_err(|e| serr(path, format!("cannot list: {e}")))?
@@ -126,7 +115,7 @@ impl FrameSource {
     }
 
     /// The next frame, `None` at the end.
-    pub fn next_frame(&mut self) -> Result<Option<Rgb>, SourceError> {
+    pub fn next_frame(&mut self) -> Result<Option<Rgb>, ImportError> {
         match self {
             FrameSource::Folder { files, next, .. } => {
                 let Some(p) = files.get(*next).cloned() else { return Ok(None) };
@@ -144,7 +133,7 @@ impl FrameSource {
     }
 
     /// Skips the next frame without decoding it where possible.
-    pub fn skip(&mut self) -> Result<bool, SourceError> {
+    pub fn skip(&mut self) -> Result<bool, ImportError> {
         match self {
             FrameSource::Folder { files, next, .. } => {
                 let more = *next < files.len();
@@ -157,7 +146,7 @@ impl FrameSource {
 
     /// Ends the source. `complete`: every frame was read (then ffmpeg's
     /// failure, if any, is the error); otherwise ffmpeg is stopped.
-    pub fn finish(self, complete: bool) -> Result<(), SourceError> {
+    pub fn finish(self, complete: bool) -> Result<(), ImportError> {
         match self {
             FrameSource::Folder { .. } => Ok(()),
             FrameSource::Video { path, mut child, out, errors, .. } => {
@@ -186,7 +175,7 @@ impl FrameSource {
 }
 
 /// The average frame rate of a video's first video stream (ffprobe).
-fn probe_fps(path: &Path) -> Result<Option<f64>, SourceError> {
+fn probe_fps(path: &Path) -> Result<Option<f64>, ImportError> {
     let out = Command::new(ffprobe_program())
         .args(["-v", "error", "-select_streams", "v:0", "-show_entries", "stream=avg_frame_rate,r_frame_rate", "-of"])
         .arg("default=noprint_wrappers=1")
@@ -252,8 +241,8 @@ fn read_ppm(r: &mut impl BufRead) -> Result<Option<Rgb>, String> {
 }
 
 /// Decodes a PNG or JPEG to RGB8.
-pub fn read_image(path: &Path) -> Result<Rgb, SourceError> {
-    let bytes = crate::files::read(path).map_err(|e| serr(path, e.message))?;
+pub fn read_image(path: &Path) -> Result<Rgb, ImportError> {
+    let bytes = crate::files::read(path)?;
     let img = image::load_from_memory(&bytes).map_err(|e| serr(path, format!("cannot decode: {e}")))?.to_rgb8();
     Ok(Rgb { width: img.width() as usize, height: img.height() as usize, data: img.into_raw() })
 }
