@@ -363,3 +363,64 @@ fn shape_mismatch_is_an_error_naming_the_tensor() {
     let e = bn::batch_norm_backward_eval(gpu, &x1, &ok, &ok, &x1, &cfg).unwrap_err().to_string();
     assert!(e.contains("x_1d_bad"), "{e}");
 }
+
+/// `nn::BnRecalibration`: a training-mode plan with `bn_momentum = 1` leaves
+/// each batch's statistics in the running buffers; the recalibration writes
+/// the plain average of the batch means and of the unbiased batch variances
+/// (CPU reference), where the layer's own momentum (0.1) would have weighted
+/// the last batches.
+#[test]
+fn recalibration_averages_the_batch_statistics() {
+    use geoaware::nn::layers::BatchNorm;
+    use geoaware::nn::{BnRecalibration, Ctx, Layer, ParamSet, Params};
+    let Some(gpu) = gpu() else { return };
+    let (n, c, hw) = (4, 3, 10);
+    let shape = [n, c, 2, 5];
+    let run = |momentum: Option<f32>| {
+        let mut ps = ParamSet::new();
+        let mut layer = BatchNorm::new(&mut ps, "bn", c);
+        let params = Params::allocate(gpu, ps, 1).unwrap();
+        let x = gpu.tensor("x", &shape).unwrap();
+        let mut ctx = Ctx::new(gpu, &params, true);
+        ctx.bn_momentum = momentum;
+        layer.forward(&mut ctx, &x).unwrap();
+        let mut recal = BnRecalibration::new(std::mem::take(&mut ctx.bn_records));
+        let mut batches = Vec::new();
+        for k in 0..5u64 {
+            // A different offset per batch and channel, so that the batches' statistics differ.
+            let v: Vec<f64> = rand_vec(70 + k, n * c * hw)
+                .iter()
+                .enumerate()
+                .map(|(i, r)| (k as f64 + (i / hw % c) as f64) + (1.0 + k as f64) * r)
+                .collect();
+            gpu.write(&x, &to32(&v)).unwrap();
+            gpu.run(&ctx.fwd).unwrap();
+            recal.add(gpu, &params).unwrap();
+            batches.push(v);
+        }
+        (recal.finish(gpu, &params).unwrap(), batches)
+    };
+    let (stats, batches) = run(Some(1.0));
+    // CPU: per batch and channel the mean and the unbiased variance, averaged over the batches.
+    let (mut want_m, mut want_v) = (vec![0.0; c], vec![0.0; c]);
+    for v in &batches {
+        for ch in 0..c {
+            let vals: Vec<f64> = (0..n).flat_map(|i| (0..hw).map(move |j| v[(i * c + ch) * hw + j])).collect();
+            let m = vals.iter().sum::<f64>() / vals.len() as f64;
+            let var = vals.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (vals.len() - 1) as f64;
+            want_m[ch] += m / batches.len() as f64;
+            want_v[ch] += var / batches.len() as f64;
+        }
+    }
+    assert_eq!(stats.len(), 2);
+    assert_eq!((stats[0].0.as_str(), stats[1].0.as_str()), ("bn.running_mean", "bn.running_var"));
+    for ch in 0..c {
+        assert!((stats[0].1[ch] as f64 - want_m[ch]).abs() < 1e-4, "mean {ch}: {:?} vs {want_m:?}", stats[0].1);
+        assert!((stats[1].1[ch] as f64 - want_v[ch]).abs() < 1e-3, "var {ch}: {:?} vs {want_v:?}", stats[1].1);
+    }
+    // Control: with the layer's own momentum the buffers hold a running
+    // average, far from the plain average (so the check above can fail).
+    let (ema, _) = run(None);
+    let off = (0..c).map(|ch| (ema[0].1[ch] as f64 - want_m[ch]).abs()).fold(0.0, f64::max);
+    assert!(off > 0.5, "the momentum-0.1 buffers are {off} from the average");
+}

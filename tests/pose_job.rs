@@ -169,3 +169,61 @@ fn label_budgets_and_errors() {
     let e = pose::eval_pose(gpu, &nvs.parent().unwrap().join("nothing"), None).unwrap_err().to_string();
     assert!(e.contains("train-pose"), "{e}");
 }
+
+/// `encoder_bn = "training"`: the frozen encoder's batch-norm statistics are
+/// re-estimated on training images, saved in the pose run and used by its
+/// predictions; misuse is an error naming the key.
+#[test]
+fn the_encoder_batch_norm_can_be_re_estimated() {
+    use geoaware::nn::checkpoint::safetensors;
+    let Some(nvs) = nvs_run() else { return };
+    let gpu = gpu().unwrap();
+    let extra = ["encoder_bn=\"training\"", "bn_batches=3", "train.steps=20"];
+    pose::train_pose(gpu, &opts(nvs, "pose_bn", "S1", &extra)).unwrap();
+    let run = nvs.parent().unwrap().join("pose_bn");
+    let ck = run.join("pose.safetensors");
+    let st = safetensors::read(&ck).unwrap();
+    let nvs_ck = safetensors::read(&nvs.join("checkpoint.safetensors")).unwrap();
+    let stats: std::collections::BTreeMap<String, Vec<f32>> = serde_json::from_str(&st.metadata["encoder_bn"]).unwrap();
+    // Every batch norm of the encoder (and only of the encoder), both buffers, changed.
+    let encoder_bns: Vec<&String> =
+        nvs_ck.tensors.keys().filter(|k| k.starts_with("encoder") && k.contains("running_")).collect();
+    assert!(!encoder_bns.is_empty());
+    assert_eq!(stats.keys().collect::<Vec<_>>(), encoder_bns, "the encoder's running statistics, no others");
+    for (name, v) in &stats {
+        assert_ne!(v, &nvs_ck.tensors[name].1, "{name} was not re-estimated");
+    }
+    let r = pose::eval_pose(gpu, &run, None).unwrap();
+    assert!(r.overall.n_mpjpe.is_finite());
+
+    // The predictions read them: with the NVS run's own statistics written
+    // in their place, they change.
+    let refs = ["S9/walk/c0/3".to_string(), "S9/walk/c1/6".to_string()];
+    let read_poses = |f: &Path| geoaware::data::format::read_npy_f32(f).unwrap().1;
+    pose::predict_files(gpu, &run, &refs, &run.join("a.npy")).unwrap();
+    let rewrite = |meta: &std::collections::BTreeMap<String, String>| {
+        let t: Vec<(&str, &[usize], &[f32])> =
+            st.tensors.iter().map(|(k, (s, d))| (k.as_str(), s.as_slice(), d.as_slice())).collect();
+        safetensors::write(&ck, &t, meta).unwrap();
+    };
+    let mut meta = st.metadata.clone();
+    let own: std::collections::BTreeMap<&String, &Vec<f32>> = stats.keys().map(|k| (k, &nvs_ck.tensors[k].1)).collect();
+    meta.insert("encoder_bn".into(), serde_json::to_string(&own).unwrap());
+    rewrite(&meta);
+    pose::predict_files(gpu, &run, &refs, &run.join("b.npy")).unwrap();
+    assert_ne!(read_poses(&run.join("a.npy")), read_poses(&run.join("b.npy")));
+
+    // Missing or wrong metadata, and the key on the baseline, are errors.
+    meta.remove("encoder_bn");
+    rewrite(&meta);
+    let e = pose::eval_pose(gpu, &run, None).unwrap_err().to_string();
+    assert!(e.contains("encoder_bn") && e.contains("missing"), "{e}");
+    meta.insert("encoder_bn".into(), "{\"encoder.nothing.running_mean\": [1.0]}".into());
+    rewrite(&meta);
+    let e = pose::eval_pose(gpu, &run, None).unwrap_err().to_string();
+    assert!(e.contains("encoder.nothing.running_mean"), "{e}");
+    let e = pose::train_pose(gpu, &opts(nvs, "pose_bad_bn", "S1", &["baseline=true", "encoder_bn=\"labelled\""]))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("encoder_bn") && e.contains("baseline"), "{e}");
+}

@@ -10,7 +10,7 @@ use crate::gpu::{GpuError, Result, Tensor};
 use crate::ops::{conv, elementwise as ew, matmul, norm, pool, upsample};
 
 use super::params::{BufferId, Init, ParamId, ParamSet};
-use super::Ctx;
+use super::{BnRecord, Ctx};
 
 /// A layer of a sequential network.
 pub trait Layer {
@@ -232,7 +232,9 @@ impl Layer for BatchNorm {
         if ctx.train {
             let mean = ctx.act(&format!("{}.mean", self.name), &[c])?;
             let rstd = ctx.act(&format!("{}.rstd", self.name), &[c])?;
-            ctx.fwd.add(norm::batch_norm_forward_train(ctx.gpu, x, &g, &b, &rm, &rv, &mean, &rstd, &y, &self.cfg)?);
+            let cfg = norm::BnCfg { momentum: ctx.bn_momentum.unwrap_or(self.cfg.momentum), ..self.cfg };
+            ctx.fwd.add(norm::batch_norm_forward_train(ctx.gpu, x, &g, &b, &rm, &rv, &mean, &rstd, &y, &cfg)?);
+            ctx.bn_records.push(BnRecord { running_mean: self.running_mean, running_var: self.running_var });
             self.mean = Some(mean);
             self.rstd = Some(rstd);
         } else {

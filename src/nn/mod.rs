@@ -32,7 +32,20 @@ pub struct Ctx<'a> {
     pub allocated_bytes: u64,
     /// Dropout kernels whose seed changes every step.
     pub reseed: Vec<Reseed>,
+    /// Training mode only: when set, every batch norm planned updates its
+    /// running statistics with this momentum instead of its own (1.0: the
+    /// running statistics become the batch's, see [`BnRecalibration`]).
+    pub bn_momentum: Option<f32>,
+    /// Training mode: the running statistics of every batch norm planned, in order.
+    pub bn_records: Vec<BnRecord>,
     salts: u32,
+}
+
+/// The running statistics of one planned batch norm.
+#[derive(Clone, Debug)]
+pub struct BnRecord {
+    pub running_mean: BufferId,
+    pub running_var: BufferId,
 }
 
 /// A dropout kernel to reseed each step: its seed is a hash of the step and
@@ -63,6 +76,8 @@ impl<'a> Ctx<'a> {
             train,
             allocated_bytes: 0,
             reseed: Vec::new(),
+            bn_momentum: None,
+            bn_records: Vec::new(),
             salts: 0,
         }
     }
@@ -76,6 +91,59 @@ impl<'a> Ctx<'a> {
         let t = self.gpu.tensor(name, shape)?;
         self.allocated_bytes += t.bytes();
         Ok(t)
+    }
+}
+
+/// Batch-norm statistics re-estimated over many batches ("precise BN"): a
+/// training-mode forward planned with `ctx.bn_momentum = Some(1.0)` leaves
+/// each batch's own statistics in the running buffers; [`Self::add`] reads
+/// them after every batch and [`Self::finish`] writes the plain average of
+/// the batch means and of the (unbiased) batch variances. That is the
+/// estimate the running average with momentum 0.1 makes, without its weight
+/// on the last few batches.
+pub struct BnRecalibration {
+    records: Vec<BnRecord>,
+    /// Per record: the summed batch means and batch variances, per channel.
+    sums: Vec<(Vec<f64>, Vec<f64>)>,
+    batches: usize,
+}
+
+impl BnRecalibration {
+    pub fn new(records: Vec<BnRecord>) -> Self {
+        Self { records, sums: Vec::new(), batches: 0 }
+    }
+    /// Batches added so far.
+    pub fn batches(&self) -> usize {
+        self.batches
+    }
+    /// Adds the statistics of the batch the plan has just run on.
+    pub fn add(&mut self, gpu: &Gpu, params: &Params) -> Result<()> {
+        for (i, r) in self.records.iter().enumerate() {
+            let m = gpu.read(params.buffer(r.running_mean))?;
+            let v = gpu.read(params.buffer(r.running_var))?;
+            if self.sums.len() <= i {
+                self.sums.push((vec![0.0; m.len()], vec![0.0; v.len()]));
+            }
+            let (sm, sv) = &mut self.sums[i];
+            sm.iter_mut().zip(&m).for_each(|(a, &b)| *a += b as f64);
+            sv.iter_mut().zip(&v).for_each(|(a, &b)| *a += b as f64);
+        }
+        self.batches += 1;
+        Ok(())
+    }
+    /// Writes the averages into the running buffers; returns them by buffer
+    /// name (`<layer>.running_mean` / `.running_var`), in record order.
+    pub fn finish(self, gpu: &Gpu, params: &Params) -> Result<Vec<(String, Vec<f32>)>> {
+        let n = self.batches.max(1) as f64;
+        let mut out = Vec::new();
+        for (r, (sm, sv)) in self.records.iter().zip(&self.sums) {
+            for (id, sum) in [(r.running_mean, sm), (r.running_var, sv)] {
+                let avg: Vec<f32> = sum.iter().map(|&x| (x / n) as f32).collect();
+                gpu.write(params.buffer(id), &avg)?;
+                out.push((params.buffer_name(id).to_string(), avg));
+            }
+        }
+        Ok(out)
     }
 }
 

@@ -110,6 +110,14 @@ impl Params {
     pub fn buffer(&self, id: BufferId) -> &Tensor {
         &self.buffers.as_ref().expect("buffers declared").entries[id.0]
     }
+    /// The declared name of a buffer (`<layer>.running_mean`, ...).
+    pub fn buffer_name(&self, id: BufferId) -> &str {
+        &self.set.buffers[id.0].name
+    }
+    /// The buffer declared under `name`, if any.
+    pub fn buffer_named(&self, name: &str) -> Option<BufferId> {
+        self.set.buffers.iter().position(|d| d.name == name).map(BufferId)
+    }
     /// Uploads host values for one parameter (loading weights, tests).
     pub fn set_value(&self, gpu: &Gpu, id: ParamId, data: &[f32]) -> Result<()> {
         gpu.write(self.value(id), data)

@@ -29,11 +29,11 @@ use crate::model::nvs::NvsModel;
 use crate::model::pose_mlp::{pose_mlp, PoseMlpConfig};
 use crate::nn::checkpoint::{self, TrainState};
 use crate::nn::layers::Sequential;
-use crate::nn::{Ctx, Layer, ParamSet, Params, TrainStep};
+use crate::nn::{BnRecalibration, Ctx, Layer, ParamSet, Params, TrainStep};
 use crate::ops::adam::AdamCfg;
 use crate::ops::loss;
 use crate::rng::Rng;
-use crate::train::{stream_seed, HostBatch, NvsEval, TrainConfig, TrainError};
+use crate::train::{stream_seed, HostBatch, NvsEval, StepError, TrainConfig, TrainError};
 
 /// Joints of the skeleton.
 pub const K: usize = 17;
@@ -73,8 +73,29 @@ pub struct PoseConfig {
     /// The supervised baseline: the same encoder (freshly initialised) and MLP
     /// trained end to end on the labelled images only.
     pub baseline: bool,
+    /// Ours only: the frozen encoder's batch-norm statistics (README, "Pose
+    /// (stage two)").
+    pub encoder_bn: EncoderBn,
+    /// Batches of `train.batch` images that re-estimate them (`encoder_bn`
+    /// other than `running`).
+    pub bn_batches: usize,
     pub mlp: PoseMlpConfig,
     pub train: PoseTrainSection,
+}
+
+/// Which batch-norm statistics the frozen encoder uses for the latents.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum EncoderBn {
+    /// Stage one's running averages (momentum 0.1 over its last batches).
+    Running,
+    /// Re-estimated on random batches of the labelled images: what the
+    /// authors' stage two does, which runs the frozen encoder in training
+    /// mode on its batches and evaluates with the running averages that leaves.
+    Labelled,
+    /// Re-estimated on random batches of every training subject's images
+    /// (unlabelled ones too).
+    Training,
 }
 
 impl Default for PoseConfig {
@@ -86,6 +107,8 @@ impl Default for PoseConfig {
             data_root: String::new(),
             fps: 10.0,
             baseline: false,
+            encoder_bn: EncoderBn::Running,
+            bn_batches: 100,
             mlp: PoseMlpConfig::default(),
             train: PoseTrainSection::default(),
         }
@@ -122,6 +145,16 @@ impl PoseConfig {
             if v == 0 {
                 return bad(&format!("train.{key}"), "must be at least 1".into());
             }
+        }
+        if self.baseline && self.encoder_bn != EncoderBn::Running {
+            return bad(
+                "encoder_bn",
+                "applies to the frozen encoder of ours only: the baseline trains its encoder (set it to \"running\")"
+                    .into(),
+            );
+        }
+        if self.encoder_bn != EncoderBn::Running && self.bn_batches == 0 {
+            return bad("bn_batches", "must be at least 1 to re-estimate the encoder's batch norm".into());
         }
         if self.train.batch > 65536 {
             return bad("train.batch", format!("{} is more samples per step than any adapter holds", self.train.batch));
@@ -238,6 +271,74 @@ fn latents(gpu: &Gpu, loader: &Loader, eval: &NvsEval, samples: &[Sample]) -> Re
     Ok((feats, poses))
 }
 
+/// Re-estimates the batch-norm statistics of the frozen encoder of
+/// `nvs_params` in place (`cfg.encoder_bn`): `cfg.bn_batches` batches of
+/// `cfg.train.batch` images drawn from `pool` (seeded), each through the
+/// encoder in training mode; returns the new statistics by buffer name.
+fn recalibrate_encoder_bn(
+    gpu: &Gpu,
+    cfg: &PoseConfig,
+    nvs_cfg: &TrainConfig,
+    nvs_params: &Params,
+    loader: &Loader,
+    pool: &[Sample],
+) -> Result<Vec<(String, Vec<f32>)>, TrainError> {
+    if pool.is_empty() {
+        return Err(TrainError::Field {
+            field: "encoder_bn".into(),
+            message: "there are no images to re-estimate the encoder's batch norm on".into(),
+        });
+    }
+    let (b, s) = (cfg.train.batch, nvs_cfg.model.size);
+    let mut ps = ParamSet::new();
+    let mut model =
+        NvsModel::new(&mut ps, &nvs_cfg.model, gpu.limits.max_storage_buffer_binding_size).map_err(StepError::from)?;
+    let images = gpu.tensor("pose.bn_images", &[b, 3, s, s])?;
+    let mut ctx = Ctx::new(gpu, nvs_params, true);
+    ctx.bn_momentum = Some(1.0);
+    model.plan_points(&mut ctx, &images)?;
+    let mut recal = BnRecalibration::new(std::mem::take(&mut ctx.bn_records));
+    let mut rng = Rng::new(stream_seed(cfg.seed, 0, 7));
+    for _ in 0..cfg.bn_batches {
+        let batch: Vec<Sample> = (0..b).map(|_| pool[rng.below(pool.len())]).collect();
+        gpu.write(&images, &loader.batch(&batch)?.images)?;
+        gpu.run(&ctx.fwd)?;
+        recal.add(gpu, nvs_params)?;
+    }
+    Ok(recal.finish(gpu, nvs_params)?)
+}
+
+/// Every camera of every `stride`-th frame of the training subjects' sequences.
+fn training_pool(ds: &Dataset, stride: usize) -> Vec<Sample> {
+    let frames: Vec<(usize, usize)> = ds
+        .split_sequences("train")
+        .into_iter()
+        .flat_map(|seq| (0..ds.sequences[seq].frames).step_by(stride.max(1)).map(move |f| (seq, f)))
+        .collect();
+    samples_of(ds, &frames)
+}
+
+/// Writes the encoder statistics a pose run saved (`encoder_bn` metadata)
+/// into `nvs_params`.
+fn apply_encoder_bn(gpu: &Gpu, nvs_params: &Params, text: &str, ck: &Path) -> Result<(), TrainError> {
+    let stats: std::collections::BTreeMap<String, Vec<f32>> = serde_json::from_str(text)
+        .map_err(|e| ferr(ck, format!("metadata 'encoder_bn' is not a map of buffer names to numbers: {e}")))?;
+    for (name, v) in &stats {
+        let id = nvs_params.buffer_named(name).ok_or_else(|| {
+            ferr(ck, format!("metadata 'encoder_bn' names '{name}', which the NVS run's model does not have"))
+        })?;
+        let t = nvs_params.buffer(id);
+        if t.numel() != v.len() || v.iter().any(|x| !x.is_finite()) {
+            return Err(ferr(
+                ck,
+                format!("metadata 'encoder_bn': '{name}' needs {} finite numbers, has {}", t.numel(), v.len()),
+            ));
+        }
+        gpu.write(t, v)?;
+    }
+    Ok(())
+}
+
 /// The planned MLP (train or eval) on an input tensor.
 struct PlannedMlp {
     input: Tensor,
@@ -328,6 +429,7 @@ pub fn train_pose(gpu: &Gpu, opts: &PoseOptions) -> Result<PoseSummary, TrainErr
         TrainStep::new(gpu, &params, body, loss_t, reseed, AdamCfg { lr: cfg.train.lr as f64, ..AdamCfg::default() })?;
 
     // Host data: latents (ours) or the poses only (baseline; images per step).
+    let mut encoder_bn = None;
     let (feats, poses) = if cfg.baseline {
         let mut poses = Vec::with_capacity(samples.len() * 3 * K);
         for chunk in samples.chunks(64) {
@@ -336,6 +438,26 @@ pub fn train_pose(gpu: &Gpu, opts: &PoseOptions) -> Result<PoseSummary, TrainErr
         }
         (Vec::new(), poses)
     } else {
+        let pool = match cfg.encoder_bn {
+            EncoderBn::Running => None,
+            EncoderBn::Labelled => Some(samples.clone()),
+            EncoderBn::Training => Some(training_pool(&ds, stride)),
+        };
+        if let Some(pool) = pool {
+            let t = Instant::now();
+            let stats = recalibrate_encoder_bn(gpu, &cfg, &nvs_cfg, &nvs_params, &loader, &pool)?;
+            if !opts.quiet {
+                eprintln!(
+                    "encoder batch norm re-estimated ({:?}) on {} batches of {b} from {} images in {:.1} s",
+                    cfg.encoder_bn,
+                    cfg.bn_batches,
+                    pool.len(),
+                    t.elapsed().as_secs_f64()
+                );
+            }
+            let map: std::collections::BTreeMap<String, Vec<f32>> = stats.into_iter().collect();
+            encoder_bn = Some(serde_json::to_string(&map).unwrap_or_default());
+        }
         let eval = NvsEval::new(gpu, &nvs_cfg.model, &nvs_params, 32)?;
         latents(gpu, &loader, &eval, &samples)?
     };
@@ -373,6 +495,9 @@ pub fn train_pose(gpu: &Gpu, opts: &PoseOptions) -> Result<PoseSummary, TrainErr
     extra.insert("target_mean".into(), serde_json::to_string(&stats.mean).unwrap_or_default());
     extra.insert("target_std".into(), serde_json::to_string(&stats.std).unwrap_or_default());
     extra.insert("config".into(), cfg_text);
+    if let Some(t) = encoder_bn {
+        extra.insert("encoder_bn".into(), t);
+    }
     let state = TrainState {
         step: cfg.train.steps,
         rng_state: cfg.seed,
@@ -491,6 +616,11 @@ impl PosePredictor {
             let output = mlp.forward(&mut ctx, &pts)?;
             (None, Some(images), PlannedMlp { input: pts, output, plan: ctx.fwd })
         } else {
+            if let Some(t) = state.extra.get("encoder_bn") {
+                apply_encoder_bn(gpu, &nvs_params, t, &ck)?;
+            } else if cfg.encoder_bn != EncoderBn::Running {
+                return Err(ferr(&ck, "metadata 'encoder_bn' is missing, which the config's encoder_bn needs"));
+            }
             let eval = NvsEval::new(gpu, &nvs_cfg.model, &nvs_params, batch)?;
             let planned = plan_mlp_eval(gpu, &params, &cfg.mlp, n3, batch)?;
             (Some(eval), None, planned)
