@@ -2,8 +2,8 @@
 //!
 //! Stages (each skipped when its outputs exist, so a second call only
 //! prints the summary, and an interrupted one continues):
-//! 1. the studio data (the default studio config, `--studio-set` overrides)
-//!    into `DIR/data`, unless `DIR/data/dataset.json` exists; a contact sheet
+//! 1. the studio data (the default studio config with [`DEMO_STUDIO_SET`],
+//!    then the `--studio-set` overrides) into `DIR/data`, unless `DIR/data/dataset.json` exists; a contact sheet
 //!    `DIR/data_sheet.png`;
 //! 2. stage one: [`DEMO_NVS_CONFIG`] (`configs/demo.toml`, built into the
 //!    binary and written to `DIR/demo.toml`) with `data.root = DIR/data` and
@@ -11,11 +11,13 @@
 //!    the final step, resumed when it is at an earlier one;
 //! 3. stage two: the pose MLP on [`DEMO_LABELS`] (10 % of S1) into
 //!    `DIR/pose` ([`DEMO_POSE_SET`] then `--pose-set`), and the supervised
-//!    baseline on the same labels into `DIR/pose_baseline`, both evaluated on
+//!    baseline on the same labels into `DIR/pose_baseline` (also
+//!    [`DEMO_BASELINE_SET`]), both evaluated on
 //!    the held-out subjects (S9, S11) into their `eval.json` (with the
 //!    mean-pose controls); trained again when their config changed or the
 //!    NVS checkpoint is newer;
-//! 4. `eval-nvs` into `DIR/nvs/eval_nvs.json` (every 10th frame);
+//! 4. `eval-nvs` into `DIR/nvs/eval_nvs.json` (every
+//!    [`DEMO_EVAL_NVS_EVERY`]th frame);
 //! 5. a turntable of a held-out crop (the first test subject's `walking`
 //!    sequence, camera 0, frame 40) into `DIR/views`.
 //!
@@ -39,6 +41,17 @@ pub const DEMO_LABELS: &str = "S1:10%";
 /// The demo's pose settings (before `--pose-set`): the default pose config
 /// with fewer steps, so that the whole demo fits 20 minutes on 2 CPU cores.
 pub const DEMO_POSE_SET: [&str; 1] = ["train.steps=1000"];
+/// The supervised baseline's settings (after [`DEMO_POSE_SET`], before
+/// `--pose-set`): 500 steps of the encoder and MLP at batch 32, where its
+/// test error has levelled off (README, "Sweep and demo"); each of its steps
+/// costs about 4 of the pose MLP's.
+pub const DEMO_BASELINE_SET: [&str; 1] = ["train.steps=500"];
+/// The demo's studio settings (before `--studio-set`): the default capture,
+/// its PNGs written with the fast compression (the same pixels, larger
+/// files, less time).
+pub const DEMO_STUDIO_SET: [&str; 1] = ["png=\"fast\""];
+/// `eval-nvs` in the demo: every this many frames of the test sequences.
+pub const DEMO_EVAL_NVS_EVERY: usize = 20;
 
 /// Options of `geoaware demo`.
 #[derive(Clone, Debug, Default)]
@@ -180,7 +193,9 @@ pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, TrainError>
     let what = if data.join("dataset.json").is_file() {
         "reused"
     } else {
-        let cfg: crate::studio::config::StudioConfig = config::load(None, &opts.studio_set)?;
+        let mut set: Vec<String> = DEMO_STUDIO_SET.iter().map(|s| s.to_string()).collect();
+        set.extend(opts.studio_set.iter().cloned());
+        let cfg: crate::studio::config::StudioConfig = config::load(None, &set)?;
         say(&format!("rendering the studio data into {}", data.display()));
         crate::studio::run_studio(gpu, &cfg, &data, None, !opts.quiet, false).map_err(|e| file_err(&data, e))?;
         "rendered"
@@ -229,10 +244,14 @@ pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, TrainError>
 
     // 3. Stage two.
     let pose_dir = out.join("pose");
-    let mut pset: Vec<String> = DEMO_POSE_SET.iter().map(|s| s.to_string()).collect();
-    pset.extend(opts.pose_set.iter().cloned());
-    pset.push(format!("nvs_run={}", toml_str(&nvs.display().to_string())));
-    pset.push(format!("labels={}", toml_str(DEMO_LABELS)));
+    let pose_set = |extra: &[&str]| {
+        let mut v: Vec<String> = DEMO_POSE_SET.iter().chain(extra).map(|s| s.to_string()).collect();
+        v.extend(opts.pose_set.iter().cloned());
+        v.push(format!("nvs_run={}", toml_str(&nvs.display().to_string())));
+        v.push(format!("labels={}", toml_str(DEMO_LABELS)));
+        v
+    };
+    let pset = pose_set(&[]);
     say(&format!("stage two (pose MLP on {DEMO_LABELS}) into {}", pose_dir.display()));
     let pose = ensure_pose(gpu, &ds, None, &pset, &pose_dir, OnChange::Retrain, opts.quiet)?;
     let test_subjects: Vec<String> =
@@ -254,9 +273,10 @@ pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, TrainError>
     });
     pictures.push(("pose loss curve".into(), pose_dir.join("loss.png")));
     let baseline_dir = out.join("pose_baseline");
-    pset.push("baseline=true".into());
+    let mut bset = pose_set(&DEMO_BASELINE_SET);
+    bset.push("baseline=true".into());
     say(&format!("the supervised baseline on {DEMO_LABELS} into {}", baseline_dir.display()));
-    let baseline = ensure_pose(gpu, &ds, None, &pset, &baseline_dir, OnChange::Retrain, opts.quiet)?;
+    let baseline = ensure_pose(gpu, &ds, None, &bset, &baseline_dir, OnChange::Retrain, opts.quiet)?;
     stages.push(StageTime {
         name: format!(
             "baseline training and evaluation ({}, {} labelled images)",
@@ -272,13 +292,13 @@ pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, TrainError>
     let reuse = eval_path.is_file() && !older(&eval_path, &nvs.join(CHECKPOINT_FILE));
     if !reuse {
         say("eval-nvs");
-        let r = crate::eval::eval_nvs(gpu, &nvs, None, 10, false, opts.quiet)?;
+        let r = crate::eval::eval_nvs(gpu, &nvs, None, DEMO_EVAL_NVS_EVERY, false, opts.quiet)?;
         crate::eval::write_json(&r, &eval_path)?;
     }
     let text = std::fs::read_to_string(&eval_path).map_err(|e| file_err(&eval_path, e))?;
     let figures: crate::eval::NvsReport = serde_json::from_str(&text).map_err(|e| file_err(&eval_path, e))?;
     stages.push(StageTime {
-        name: "NVS evaluation (eval-nvs, every 10th frame)".into(),
+        name: format!("NVS evaluation (eval-nvs, every {DEMO_EVAL_NVS_EVERY}th frame)"),
         what: if reuse { "reused" } else { "evaluated" }.into(),
         seconds: t.elapsed().as_secs_f64(),
     });
