@@ -39,8 +39,9 @@ pub use crate::train::DEMO_NVS_CONFIG;
 /// The demo's label budget.
 pub const DEMO_LABELS: &str = "S1:10%";
 /// The demo's pose settings (before `--pose-set`): the default pose config
-/// with fewer steps, so that the whole demo fits 20 minutes on 2 CPU cores.
-pub const DEMO_POSE_SET: [&str; 1] = ["train.steps=1000"];
+/// with a quarter of its steps, so that the whole demo fits 20 minutes on 2
+/// CPU cores (README, "Sweep and demo": 500 against 1000 steps measured).
+pub const DEMO_POSE_SET: [&str; 1] = ["train.steps=500"];
 /// The supervised baseline's settings (after [`DEMO_POSE_SET`], before
 /// `--pose-set`): 500 steps of the encoder and MLP at batch 32, where its
 /// test error has levelled off (README, "Sweep and demo"); each of its steps
