@@ -74,6 +74,7 @@ fn ours_trains_evaluates_and_predicts() {
     assert_eq!(st.tensors["fc1.weight"].0, vec![64, 48]);
     assert_eq!(st.tensors["out.weight"].0, vec![51, 64]);
     assert!(st.tensors.contains_key("bn2.running_var"));
+    assert!(st.metadata.contains_key("encoder_bn"), "the default re-estimates the encoder's statistics (labelled)");
     let mean: Vec<f64> = serde_json::from_str(&st.metadata["target_mean"]).unwrap();
     assert_eq!(mean.len(), 51);
     assert_eq!(&mean[..3], &[0.0, 0.0, 0.0], "root-centred targets");
@@ -172,7 +173,7 @@ fn label_budgets_and_errors() {
 
 /// `encoder_bn = "training"`: the frozen encoder's batch-norm statistics are
 /// re-estimated on training images, saved in the pose run and used by its
-/// predictions; misuse is an error naming the key.
+/// predictions; bad values and metadata are errors naming the key.
 #[test]
 fn the_encoder_batch_norm_can_be_re_estimated() {
     use geoaware::nn::checkpoint::safetensors;
@@ -217,13 +218,13 @@ fn the_encoder_batch_norm_can_be_re_estimated() {
     meta.remove("encoder_bn");
     rewrite(&meta);
     let e = pose::eval_pose(gpu, &run, None).unwrap_err().to_string();
-    assert!(e.contains("encoder_bn") && e.contains("missing"), "{e}");
+    assert!(e.contains("encoder_bn") && e.contains("missing") && e.contains("encoder_bn = \"running\""), "{e}");
     meta.insert("encoder_bn".into(), "{\"encoder.nothing.running_mean\": [1.0]}".into());
     rewrite(&meta);
     let e = pose::eval_pose(gpu, &run, None).unwrap_err().to_string();
     assert!(e.contains("encoder.nothing.running_mean"), "{e}");
-    let e = pose::train_pose(gpu, &opts(nvs, "pose_bad_bn", "S1", &["baseline=true", "encoder_bn=\"labelled\""]))
-        .unwrap_err()
-        .to_string();
-    assert!(e.contains("encoder_bn") && e.contains("baseline"), "{e}");
+    let e = pose::train_pose(gpu, &opts(nvs, "pose_bad_bn", "S1", &["encoder_bn=\"batch\""])).unwrap_err().to_string();
+    assert!(e.contains("encoder_bn") && e.contains("labelled"), "{e}");
+    let e = pose::train_pose(gpu, &opts(nvs, "pose_bad_bn", "S1", &["bn_batches=0"])).unwrap_err().to_string();
+    assert!(e.contains("bn_batches"), "{e}");
 }

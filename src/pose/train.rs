@@ -73,8 +73,8 @@ pub struct PoseConfig {
     /// The supervised baseline: the same encoder (freshly initialised) and MLP
     /// trained end to end on the labelled images only.
     pub baseline: bool,
-    /// Ours only: the frozen encoder's batch-norm statistics (README, "Pose
-    /// (stage two)").
+    /// Ours only (the baseline trains its encoder and ignores it): the
+    /// frozen encoder's batch-norm statistics (README, "Pose (stage two)").
     pub encoder_bn: EncoderBn,
     /// Batches of `train.batch` images that re-estimate them (`encoder_bn`
     /// other than `running`).
@@ -107,7 +107,7 @@ impl Default for PoseConfig {
             data_root: String::new(),
             fps: 10.0,
             baseline: false,
-            encoder_bn: EncoderBn::Running,
+            encoder_bn: EncoderBn::Labelled,
             bn_batches: 100,
             mlp: PoseMlpConfig::default(),
             train: PoseTrainSection::default(),
@@ -145,13 +145,6 @@ impl PoseConfig {
             if v == 0 {
                 return bad(&format!("train.{key}"), "must be at least 1".into());
             }
-        }
-        if self.baseline && self.encoder_bn != EncoderBn::Running {
-            return bad(
-                "encoder_bn",
-                "applies to the frozen encoder of ours only: the baseline trains its encoder (set it to \"running\")"
-                    .into(),
-            );
         }
         if self.encoder_bn != EncoderBn::Running && self.bn_batches == 0 {
             return bad("bn_batches", "must be at least 1 to re-estimate the encoder's batch norm".into());
@@ -619,7 +612,15 @@ impl PosePredictor {
             if let Some(t) = state.extra.get("encoder_bn") {
                 apply_encoder_bn(gpu, &nvs_params, t, &ck)?;
             } else if cfg.encoder_bn != EncoderBn::Running {
-                return Err(ferr(&ck, "metadata 'encoder_bn' is missing, which the config's encoder_bn needs"));
+                return Err(ferr(
+                    &ck,
+                    format!(
+                        "metadata 'encoder_bn' is missing, which encoder_bn = {:?} needs; a pose run trained before \
+                         the key existed used stage one's statistics: add encoder_bn = \"running\" to {}",
+                        cfg.encoder_bn,
+                        pose_run.join(POSE_CONFIG).display()
+                    ),
+                ));
             }
             let eval = NvsEval::new(gpu, &nvs_cfg.model, &nvs_params, batch)?;
             let planned = plan_mlp_eval(gpu, &params, &cfg.mlp, n3, batch)?;
