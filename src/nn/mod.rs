@@ -112,10 +112,6 @@ impl BnRecalibration {
     pub fn new(records: Vec<BnRecord>) -> Self {
         Self { records, sums: Vec::new(), batches: 0 }
     }
-    /// Batches added so far.
-    pub fn batches(&self) -> usize {
-        self.batches
-    }
     /// Adds the statistics of the batch the plan has just run on.
     pub fn add(&mut self, gpu: &Gpu, params: &Params) -> Result<()> {
         for (i, r) in self.records.iter().enumerate() {
