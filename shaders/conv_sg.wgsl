@@ -40,6 +40,7 @@ override WG: u32 = 8;
 @group(0) @binding(0) var<uniform> p: ConvParams;
 
 const FLAG_BIAS: u32 = 1u;
+const FLAG_TRANSPOSE: u32 = 2u;
 
 fn hsum(v: vec4<f32>) -> f32 {
     return (v.x + v.y) + (v.z + v.w);
@@ -51,8 +52,10 @@ fn hsum(v: vec4<f32>) -> f32 {
 // Workgroups of 8 lanes, grid (tiles, nob = ceil(o / 8), n) with tiles =
 // ceil(h / 8) * nseg, nseg = ceil(w / 8). Lane j owns output channel
 // 8 ob + j and an 8 x 8 pixel tile (16 vec4 accumulators: two per row).
-// Weights repacked [c][ky][kx][opad] (opad = 8 nob, see repack_weight), so the
-// 8 lanes' weights of one tap are 8 consecutive floats. For every input
+// Weights as they are, OIHW [o][c][3][3]; with FLAG_TRANSPOSE (the input
+// gradient: x is dy and the output dx) they are the layer's [c][o][3][3],
+// read transposed and flipped. No repack pass: on llvmpipe every lane loads
+// its own weights one float at a time whatever their layout. For every input
 // channel the 10 x 10 input block around the tile is loaded once per
 // subgroup (block row r by lane r % 8) and broadcast.
 @group(0) @binding(1) var<storage, read> sx: array<vec4<f32>>;
@@ -117,6 +120,8 @@ fn conv3x3_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
     let co = wid.y * 8u + lid;
     let w4 = p.w / 4u;
     let src = min(sl, 7u);
+    let cco = min(co, p.o - 1u);
+    let wt = (p.flags & FLAG_TRANSPOSE) != 0u;
     var a00 = vec4<f32>(0.0);
     var a01 = vec4<f32>(0.0);
     var a10 = vec4<f32>(0.0);
@@ -137,7 +142,11 @@ fn conv3x3_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
         let xc = (n * p.c + c) * p.h * w4;
         // Block rows src and src + 8 (rows 8, 9 come from lanes 0, 1).
         let mine0 = load_row(xc, i32(oy0 + src) - 1, seg, w4);
-        let mine1 = load_row(xc, i32(oy0 + src + 8u) - 1, seg, w4);
+        // Only lanes 0, 1 load block rows 8, 9 (llvmpipe skips inactive lanes' loads).
+        var mine1 = BlockRow(0.0, vec4<f32>(0.0), vec4<f32>(0.0), 0.0);
+        if (sl < 2u) {
+            mine1 = load_row(xc, i32(oy0 + src + 8u) - 1, seg, w4);
+        }
         let r0 = BlockRow(subgroupBroadcast(mine0.l, 0u), subgroupBroadcast(mine0.a, 0u), subgroupBroadcast(mine0.b, 0u), subgroupBroadcast(mine0.r, 0u));
         let r1 = BlockRow(subgroupBroadcast(mine0.l, 1u), subgroupBroadcast(mine0.a, 1u), subgroupBroadcast(mine0.b, 1u), subgroupBroadcast(mine0.r, 1u));
         let r2 = BlockRow(subgroupBroadcast(mine0.l, 2u), subgroupBroadcast(mine0.a, 2u), subgroupBroadcast(mine0.b, 2u), subgroupBroadcast(mine0.r, 2u));
@@ -148,16 +157,17 @@ fn conv3x3_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
         let r7 = BlockRow(subgroupBroadcast(mine0.l, 7u), subgroupBroadcast(mine0.a, 7u), subgroupBroadcast(mine0.b, 7u), subgroupBroadcast(mine0.r, 7u));
         let r8 = BlockRow(subgroupBroadcast(mine1.l, 0u), subgroupBroadcast(mine1.a, 0u), subgroupBroadcast(mine1.b, 0u), subgroupBroadcast(mine1.r, 0u));
         let r9 = BlockRow(subgroupBroadcast(mine1.l, 1u), subgroupBroadcast(mine1.a, 1u), subgroupBroadcast(mine1.b, 1u), subgroupBroadcast(mine1.r, 1u));
-        let wb = c * 9u * p.opad + min(co, p.opad - 1u);
-        let w0 = sw[wb + 0u * p.opad];
-        let w1 = sw[wb + 1u * p.opad];
-        let w2 = sw[wb + 2u * p.opad];
-        let w3 = sw[wb + 3u * p.opad];
-        let w4 = sw[wb + 4u * p.opad];
-        let w5 = sw[wb + 5u * p.opad];
-        let w6 = sw[wb + 6u * p.opad];
-        let w7 = sw[wb + 7u * p.opad];
-        let w8 = sw[wb + 8u * p.opad];
+        // Tap t of w[co][c] (OIHW), or, for the input gradient, of w[c][co] flipped.
+        let wb = select(cco * p.c + c, c * p.o + cco, wt) * 9u;
+        let w0 = sw[wb + select(0u, 8u, wt)];
+        let w1 = sw[wb + select(1u, 7u, wt)];
+        let w2 = sw[wb + select(2u, 6u, wt)];
+        let w3 = sw[wb + select(3u, 5u, wt)];
+        let w4 = sw[wb + select(4u, 4u, wt)];
+        let w5 = sw[wb + select(5u, 3u, wt)];
+        let w6 = sw[wb + select(6u, 2u, wt)];
+        let w7 = sw[wb + select(7u, 1u, wt)];
+        let w8 = sw[wb + select(8u, 0u, wt)];
         tap_row(&a00, &a01, r0, w0, w1, w2);
         tap_row(&a00, &a01, r1, w3, w4, w5);
         tap_row(&a00, &a01, r2, w6, w7, w8);
@@ -198,10 +208,21 @@ fn conv3x3_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
 // conv3x3_bwd_weight_sg: the subgroup twin of conv3x3_bwd_weight_col (same
 // layout, grid, partial sums and reduce; see conv.wgsl): lanes own input
 // channels c, and the dy values, which are the same for all lanes, are loaded
-// once per subgroup and broadcast. Needs WG >= 8.
+// once per subgroup and broadcast. Unlike the plain kernel, each of the 36
+// (4 channels o x 9 taps) accumulators is one scalar: every row step adds the
+// 8-pixel dot product of dy and the shifted x row to it (summed as two vec4
+// products and a horizontal add), so the accumulators fit the registers
+// (llvmpipe holds a vec4 per lane in 4 SIMD registers: 36 vec4 spilled to
+// the stack). Needs WG >= 8.
 @group(0) @binding(1) var<storage, read> wb_x: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> wb_dy: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read_write> wb_part: array<f32>;
+
+// The 8-pixel dot product of (da, db) and (sa, sb).
+fn dot8(da: vec4<f32>, db: vec4<f32>, sa: vec4<f32>, sb: vec4<f32>) -> f32 {
+    let q = fma(db, sb, da * sa);
+    return (q.x + q.y) + (q.z + q.w);
+}
 
 @compute @workgroup_size(WG)
 fn conv3x3_bwd_weight_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
@@ -217,42 +238,10 @@ fn conv3x3_bwd_weight_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_i
     let w4 = p.w / 4u;
     let o0 = ob * 4u;
     let cs = p.h * w4;
-    var a0_0 = vec4<f32>(0.0);
-    var a0_1 = vec4<f32>(0.0);
-    var a0_2 = vec4<f32>(0.0);
-    var a0_3 = vec4<f32>(0.0);
-    var a0_4 = vec4<f32>(0.0);
-    var a0_5 = vec4<f32>(0.0);
-    var a0_6 = vec4<f32>(0.0);
-    var a0_7 = vec4<f32>(0.0);
-    var a0_8 = vec4<f32>(0.0);
-    var a1_0 = vec4<f32>(0.0);
-    var a1_1 = vec4<f32>(0.0);
-    var a1_2 = vec4<f32>(0.0);
-    var a1_3 = vec4<f32>(0.0);
-    var a1_4 = vec4<f32>(0.0);
-    var a1_5 = vec4<f32>(0.0);
-    var a1_6 = vec4<f32>(0.0);
-    var a1_7 = vec4<f32>(0.0);
-    var a1_8 = vec4<f32>(0.0);
-    var a2_0 = vec4<f32>(0.0);
-    var a2_1 = vec4<f32>(0.0);
-    var a2_2 = vec4<f32>(0.0);
-    var a2_3 = vec4<f32>(0.0);
-    var a2_4 = vec4<f32>(0.0);
-    var a2_5 = vec4<f32>(0.0);
-    var a2_6 = vec4<f32>(0.0);
-    var a2_7 = vec4<f32>(0.0);
-    var a2_8 = vec4<f32>(0.0);
-    var a3_0 = vec4<f32>(0.0);
-    var a3_1 = vec4<f32>(0.0);
-    var a3_2 = vec4<f32>(0.0);
-    var a3_3 = vec4<f32>(0.0);
-    var a3_4 = vec4<f32>(0.0);
-    var a3_5 = vec4<f32>(0.0);
-    var a3_6 = vec4<f32>(0.0);
-    var a3_7 = vec4<f32>(0.0);
-    var a3_8 = vec4<f32>(0.0);
+    var a0_0 = 0.0; var a0_1 = 0.0; var a0_2 = 0.0; var a0_3 = 0.0; var a0_4 = 0.0; var a0_5 = 0.0; var a0_6 = 0.0; var a0_7 = 0.0; var a0_8 = 0.0;
+    var a1_0 = 0.0; var a1_1 = 0.0; var a1_2 = 0.0; var a1_3 = 0.0; var a1_4 = 0.0; var a1_5 = 0.0; var a1_6 = 0.0; var a1_7 = 0.0; var a1_8 = 0.0;
+    var a2_0 = 0.0; var a2_1 = 0.0; var a2_2 = 0.0; var a2_3 = 0.0; var a2_4 = 0.0; var a2_5 = 0.0; var a2_6 = 0.0; var a2_7 = 0.0; var a2_8 = 0.0;
+    var a3_0 = 0.0; var a3_1 = 0.0; var a3_2 = 0.0; var a3_3 = 0.0; var a3_4 = 0.0; var a3_5 = 0.0; var a3_6 = 0.0; var a3_7 = 0.0; var a3_8 = 0.0;
     for (var n = n0; n < n1; n += 1u) {
         let xc = (n * p.c + c) * cs;
         let dc = (n * p.o + o0) * cs;
@@ -280,10 +269,10 @@ fn conv3x3_bwd_weight_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_i
             tl = select(0.0, wb_x[max(ti, 1u) - 1u].w, y0 >= 1u && hasl);
             tr = select(0.0, wb_x[ti + 2u].x, y0 >= 1u && hasr);
             let mi = xs + y0 * w4;
-            ma = select(vec4<f32>(0.0), wb_x[mi], true);
-            mb = select(vec4<f32>(0.0), wb_x[mi + 1u], true && has2);
-            ml = select(0.0, wb_x[max(mi, 1u) - 1u].w, true && hasl);
-            mr = select(0.0, wb_x[mi + 2u].x, true && hasr);
+            ma = wb_x[mi];
+            mb = select(vec4<f32>(0.0), wb_x[mi + 1u], has2);
+            ml = select(0.0, wb_x[max(mi, 1u) - 1u].w, hasl);
+            mr = select(0.0, wb_x[mi + 2u].x, hasr);
             for (var y = y0; y < y1; y += 1u) {
                 let ui = xs + min(y + 1u, p.h - 1u) * w4;
                 ua = select(vec4<f32>(0.0), wb_x[ui], y + 1u < p.h);
@@ -306,58 +295,52 @@ fn conv3x3_bwd_weight_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_i
                 let d3b = subgroupBroadcast(mine, 7u);
                 let s00a = vec4<f32>(tl, ta.xyz);
                 let s00b = vec4<f32>(ta.w, tb.xyz);
-                a0_0 = fma(d0a, s00a, fma(d0b, s00b, a0_0));
-                a1_0 = fma(d1a, s00a, fma(d1b, s00b, a1_0));
-                a2_0 = fma(d2a, s00a, fma(d2b, s00b, a2_0));
-                a3_0 = fma(d3a, s00a, fma(d3b, s00b, a3_0));
-                let s01a = ta;
-                let s01b = tb;
-                a0_1 = fma(d0a, s01a, fma(d0b, s01b, a0_1));
-                a1_1 = fma(d1a, s01a, fma(d1b, s01b, a1_1));
-                a2_1 = fma(d2a, s01a, fma(d2b, s01b, a2_1));
-                a3_1 = fma(d3a, s01a, fma(d3b, s01b, a3_1));
                 let s02a = vec4<f32>(ta.yzw, tb.x);
                 let s02b = vec4<f32>(tb.yzw, tr);
-                a0_2 = fma(d0a, s02a, fma(d0b, s02b, a0_2));
-                a1_2 = fma(d1a, s02a, fma(d1b, s02b, a1_2));
-                a2_2 = fma(d2a, s02a, fma(d2b, s02b, a2_2));
-                a3_2 = fma(d3a, s02a, fma(d3b, s02b, a3_2));
                 let s10a = vec4<f32>(ml, ma.xyz);
                 let s10b = vec4<f32>(ma.w, mb.xyz);
-                a0_3 = fma(d0a, s10a, fma(d0b, s10b, a0_3));
-                a1_3 = fma(d1a, s10a, fma(d1b, s10b, a1_3));
-                a2_3 = fma(d2a, s10a, fma(d2b, s10b, a2_3));
-                a3_3 = fma(d3a, s10a, fma(d3b, s10b, a3_3));
-                let s11a = ma;
-                let s11b = mb;
-                a0_4 = fma(d0a, s11a, fma(d0b, s11b, a0_4));
-                a1_4 = fma(d1a, s11a, fma(d1b, s11b, a1_4));
-                a2_4 = fma(d2a, s11a, fma(d2b, s11b, a2_4));
-                a3_4 = fma(d3a, s11a, fma(d3b, s11b, a3_4));
                 let s12a = vec4<f32>(ma.yzw, mb.x);
                 let s12b = vec4<f32>(mb.yzw, mr);
-                a0_5 = fma(d0a, s12a, fma(d0b, s12b, a0_5));
-                a1_5 = fma(d1a, s12a, fma(d1b, s12b, a1_5));
-                a2_5 = fma(d2a, s12a, fma(d2b, s12b, a2_5));
-                a3_5 = fma(d3a, s12a, fma(d3b, s12b, a3_5));
                 let s20a = vec4<f32>(ul, ua.xyz);
                 let s20b = vec4<f32>(ua.w, ub.xyz);
-                a0_6 = fma(d0a, s20a, fma(d0b, s20b, a0_6));
-                a1_6 = fma(d1a, s20a, fma(d1b, s20b, a1_6));
-                a2_6 = fma(d2a, s20a, fma(d2b, s20b, a2_6));
-                a3_6 = fma(d3a, s20a, fma(d3b, s20b, a3_6));
-                let s21a = ua;
-                let s21b = ub;
-                a0_7 = fma(d0a, s21a, fma(d0b, s21b, a0_7));
-                a1_7 = fma(d1a, s21a, fma(d1b, s21b, a1_7));
-                a2_7 = fma(d2a, s21a, fma(d2b, s21b, a2_7));
-                a3_7 = fma(d3a, s21a, fma(d3b, s21b, a3_7));
                 let s22a = vec4<f32>(ua.yzw, ub.x);
                 let s22b = vec4<f32>(ub.yzw, ur);
-                a0_8 = fma(d0a, s22a, fma(d0b, s22b, a0_8));
-                a1_8 = fma(d1a, s22a, fma(d1b, s22b, a1_8));
-                a2_8 = fma(d2a, s22a, fma(d2b, s22b, a2_8));
-                a3_8 = fma(d3a, s22a, fma(d3b, s22b, a3_8));
+                a0_0 += dot8(d0a, d0b, s00a, s00b);
+                a1_0 += dot8(d1a, d1b, s00a, s00b);
+                a2_0 += dot8(d2a, d2b, s00a, s00b);
+                a3_0 += dot8(d3a, d3b, s00a, s00b);
+                a0_1 += dot8(d0a, d0b, ta, tb);
+                a1_1 += dot8(d1a, d1b, ta, tb);
+                a2_1 += dot8(d2a, d2b, ta, tb);
+                a3_1 += dot8(d3a, d3b, ta, tb);
+                a0_2 += dot8(d0a, d0b, s02a, s02b);
+                a1_2 += dot8(d1a, d1b, s02a, s02b);
+                a2_2 += dot8(d2a, d2b, s02a, s02b);
+                a3_2 += dot8(d3a, d3b, s02a, s02b);
+                a0_3 += dot8(d0a, d0b, s10a, s10b);
+                a1_3 += dot8(d1a, d1b, s10a, s10b);
+                a2_3 += dot8(d2a, d2b, s10a, s10b);
+                a3_3 += dot8(d3a, d3b, s10a, s10b);
+                a0_4 += dot8(d0a, d0b, ma, mb);
+                a1_4 += dot8(d1a, d1b, ma, mb);
+                a2_4 += dot8(d2a, d2b, ma, mb);
+                a3_4 += dot8(d3a, d3b, ma, mb);
+                a0_5 += dot8(d0a, d0b, s12a, s12b);
+                a1_5 += dot8(d1a, d1b, s12a, s12b);
+                a2_5 += dot8(d2a, d2b, s12a, s12b);
+                a3_5 += dot8(d3a, d3b, s12a, s12b);
+                a0_6 += dot8(d0a, d0b, s20a, s20b);
+                a1_6 += dot8(d1a, d1b, s20a, s20b);
+                a2_6 += dot8(d2a, d2b, s20a, s20b);
+                a3_6 += dot8(d3a, d3b, s20a, s20b);
+                a0_7 += dot8(d0a, d0b, ua, ub);
+                a1_7 += dot8(d1a, d1b, ua, ub);
+                a2_7 += dot8(d2a, d2b, ua, ub);
+                a3_7 += dot8(d3a, d3b, ua, ub);
+                a0_8 += dot8(d0a, d0b, s22a, s22b);
+                a1_8 += dot8(d1a, d1b, s22a, s22b);
+                a2_8 += dot8(d2a, d2b, s22a, s22b);
+                a3_8 += dot8(d3a, d3b, s22a, s22b);
                 ta = ma;
                 tb = mb;
                 tl = ml;
@@ -373,48 +356,47 @@ fn conv3x3_bwd_weight_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_i
     let base = ((q * p.o + o0) * p.c + c) * 9u;
     let os = p.c * 9u;
     if (o0 + 0u < p.o) {
-        wb_part[base + 0u * os + 0u] = hsum(a0_0);
-        wb_part[base + 0u * os + 1u] = hsum(a0_1);
-        wb_part[base + 0u * os + 2u] = hsum(a0_2);
-        wb_part[base + 0u * os + 3u] = hsum(a0_3);
-        wb_part[base + 0u * os + 4u] = hsum(a0_4);
-        wb_part[base + 0u * os + 5u] = hsum(a0_5);
-        wb_part[base + 0u * os + 6u] = hsum(a0_6);
-        wb_part[base + 0u * os + 7u] = hsum(a0_7);
-        wb_part[base + 0u * os + 8u] = hsum(a0_8);
+        wb_part[base + 0u * os + 0u] = a0_0;
+        wb_part[base + 0u * os + 1u] = a0_1;
+        wb_part[base + 0u * os + 2u] = a0_2;
+        wb_part[base + 0u * os + 3u] = a0_3;
+        wb_part[base + 0u * os + 4u] = a0_4;
+        wb_part[base + 0u * os + 5u] = a0_5;
+        wb_part[base + 0u * os + 6u] = a0_6;
+        wb_part[base + 0u * os + 7u] = a0_7;
+        wb_part[base + 0u * os + 8u] = a0_8;
     }
     if (o0 + 1u < p.o) {
-        wb_part[base + 1u * os + 0u] = hsum(a1_0);
-        wb_part[base + 1u * os + 1u] = hsum(a1_1);
-        wb_part[base + 1u * os + 2u] = hsum(a1_2);
-        wb_part[base + 1u * os + 3u] = hsum(a1_3);
-        wb_part[base + 1u * os + 4u] = hsum(a1_4);
-        wb_part[base + 1u * os + 5u] = hsum(a1_5);
-        wb_part[base + 1u * os + 6u] = hsum(a1_6);
-        wb_part[base + 1u * os + 7u] = hsum(a1_7);
-        wb_part[base + 1u * os + 8u] = hsum(a1_8);
+        wb_part[base + 1u * os + 0u] = a1_0;
+        wb_part[base + 1u * os + 1u] = a1_1;
+        wb_part[base + 1u * os + 2u] = a1_2;
+        wb_part[base + 1u * os + 3u] = a1_3;
+        wb_part[base + 1u * os + 4u] = a1_4;
+        wb_part[base + 1u * os + 5u] = a1_5;
+        wb_part[base + 1u * os + 6u] = a1_6;
+        wb_part[base + 1u * os + 7u] = a1_7;
+        wb_part[base + 1u * os + 8u] = a1_8;
     }
     if (o0 + 2u < p.o) {
-        wb_part[base + 2u * os + 0u] = hsum(a2_0);
-        wb_part[base + 2u * os + 1u] = hsum(a2_1);
-        wb_part[base + 2u * os + 2u] = hsum(a2_2);
-        wb_part[base + 2u * os + 3u] = hsum(a2_3);
-        wb_part[base + 2u * os + 4u] = hsum(a2_4);
-        wb_part[base + 2u * os + 5u] = hsum(a2_5);
-        wb_part[base + 2u * os + 6u] = hsum(a2_6);
-        wb_part[base + 2u * os + 7u] = hsum(a2_7);
-        wb_part[base + 2u * os + 8u] = hsum(a2_8);
+        wb_part[base + 2u * os + 0u] = a2_0;
+        wb_part[base + 2u * os + 1u] = a2_1;
+        wb_part[base + 2u * os + 2u] = a2_2;
+        wb_part[base + 2u * os + 3u] = a2_3;
+        wb_part[base + 2u * os + 4u] = a2_4;
+        wb_part[base + 2u * os + 5u] = a2_5;
+        wb_part[base + 2u * os + 6u] = a2_6;
+        wb_part[base + 2u * os + 7u] = a2_7;
+        wb_part[base + 2u * os + 8u] = a2_8;
     }
     if (o0 + 3u < p.o) {
-        wb_part[base + 3u * os + 0u] = hsum(a3_0);
-        wb_part[base + 3u * os + 1u] = hsum(a3_1);
-        wb_part[base + 3u * os + 2u] = hsum(a3_2);
-        wb_part[base + 3u * os + 3u] = hsum(a3_3);
-        wb_part[base + 3u * os + 4u] = hsum(a3_4);
-        wb_part[base + 3u * os + 5u] = hsum(a3_5);
-        wb_part[base + 3u * os + 6u] = hsum(a3_6);
-        wb_part[base + 3u * os + 7u] = hsum(a3_7);
-        wb_part[base + 3u * os + 8u] = hsum(a3_8);
+        wb_part[base + 3u * os + 0u] = a3_0;
+        wb_part[base + 3u * os + 1u] = a3_1;
+        wb_part[base + 3u * os + 2u] = a3_2;
+        wb_part[base + 3u * os + 3u] = a3_3;
+        wb_part[base + 3u * os + 4u] = a3_4;
+        wb_part[base + 3u * os + 5u] = a3_5;
+        wb_part[base + 3u * os + 6u] = a3_6;
+        wb_part[base + 3u * os + 7u] = a3_7;
+        wb_part[base + 3u * os + 8u] = a3_8;
     }
 }
-

@@ -287,8 +287,7 @@ fn core_fwd(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, w: &Tensor, b: Option<&
     let mut pr = g.params();
     pr.flags = if b.is_some() { FLAG_BIAS } else { 0 };
     if g.fast3() && gpu.caps.subgroup_kernels() {
-        let wp = repack(gpu, &mut plan, label, w, g.o, g.c, 3, g.o.div_ceil(8) * 8, 0)?;
-        conv3x3_sg(gpu, &mut plan, label, g, pr, x, &wp, bt, y)?;
+        conv3x3_sg(gpu, &mut plan, label, g, pr, x, w, bt, y)?;
     } else if g.fast1() {
         let wp = repack(gpu, &mut plan, label, w, g.o, g.c, 1, g.o.div_ceil(4) * 4, 0)?;
         conv1x1(gpu, &mut plan, label, g, pr, x, &wp, bt, y)?;
@@ -329,8 +328,9 @@ fn core_fwd(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, w: &Tensor, b: Option<&
 }
 
 /// The subgroup 3x3 convolution (`conv3x3_sg` in `conv_sg.wgsl`) of `x`
-/// `[n, c, h, w]` with weights repacked `[c][3][3][8 ceil(o / 8)]` into
-/// `y` `[n, o, h, w]` (plus `b[o]` when `pr.flags` has the bias).
+/// `[n, c, h, w]` with weights `w` `[o, c, 3, 3]` (or, with `FLAG_TRANSPOSE`
+/// in `pr.flags`, `[c, o, 3, 3]` read transposed and flipped) into `y`
+/// `[n, o, h, w]` (plus `b[o]` when `pr.flags` has the bias).
 #[allow(clippy::too_many_arguments)]
 fn conv3x3_sg(
     gpu: &Gpu,
@@ -339,13 +339,12 @@ fn conv3x3_sg(
     g: Geom,
     mut pr: ConvParams,
     x: &Tensor,
-    wp: &Tensor,
+    w: &Tensor,
     b: &Tensor,
     y: &Tensor,
 ) -> Result<()> {
     let nob = g.o.div_ceil(8);
     pr.nob = nob as u32;
-    pr.opad = (nob * 8) as u32;
     pr.nseg = g.w.div_ceil(8) as u32;
     let tiles = g.h.div_ceil(8) * g.w.div_ceil(8);
     launch_on(
@@ -355,7 +354,7 @@ fn conv3x3_sg(
         format!("{label}.conv3x3_sg"),
         "conv3x3_sg",
         pr,
-        vec![x, wp, b, y],
+        vec![x, w, b, y],
         8,
         [tiles, nob, g.n],
     )
@@ -405,11 +404,10 @@ fn core_bwd_input(
     };
     let flags = if b.is_some() { FLAG_BIAS } else { 0 };
     if g.fast3() && gpu.caps.subgroup_kernels() {
-        let wp = repack(gpu, &mut plan, label, w, g.c, g.o, 3, g.c.div_ceil(8) * 8, FLAG_TRANSPOSE | FLAG_FLIP)?;
         let t = Geom { c: g.o, o: g.c, ..g };
         let mut pr = t.params();
-        pr.flags = flags;
-        conv3x3_sg(gpu, &mut plan, label, t, pr, dy, &wp, bt, dx)?;
+        pr.flags = flags | FLAG_TRANSPOSE;
+        conv3x3_sg(gpu, &mut plan, label, t, pr, dy, w, bt, dx)?;
     } else if g.fast1() {
         // dx = conv1x1(dy, w') with w'[c][o] = w[o][c].
         let wp = repack(gpu, &mut plan, label, w, g.c, g.o, 1, g.c.div_ceil(4) * 4, FLAG_TRANSPOSE)?;
