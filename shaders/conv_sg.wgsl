@@ -213,10 +213,14 @@ fn conv3x3_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
 // 8-pixel dot product of dy and the shifted x row to it (summed as two vec4
 // products and a horizontal add), so the accumulators fit the registers
 // (llvmpipe holds a vec4 per lane in 4 SIMD registers: 36 vec4 spilled to
-// the stack). Needs WG >= 8.
+// the stack). With FLAG_BIAS the kernel also sums dy per channel o over its
+// part (the bias gradient; lanes all hold the same sums) and lane 0 of the
+// workgroups of the first channel chunk writes them to wb_bpart [parts, o].
+// Needs WG >= 8.
 @group(0) @binding(1) var<storage, read> wb_x: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> wb_dy: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read_write> wb_part: array<f32>;
+@group(0) @binding(4) var<storage, read_write> wb_bpart: array<f32>;
 
 // The 8-pixel dot product of (da, db) and (sa, sb).
 fn dot8(da: vec4<f32>, db: vec4<f32>, sa: vec4<f32>, sb: vec4<f32>) -> f32 {
@@ -241,6 +245,10 @@ fn conv3x3_bwd_weight_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_i
     var a0_0 = 0.0; var a0_1 = 0.0; var a0_2 = 0.0; var a0_3 = 0.0; var a0_4 = 0.0; var a0_5 = 0.0; var a0_6 = 0.0; var a0_7 = 0.0; var a0_8 = 0.0;
     var a1_0 = 0.0; var a1_1 = 0.0; var a1_2 = 0.0; var a1_3 = 0.0; var a1_4 = 0.0; var a1_5 = 0.0; var a1_6 = 0.0; var a1_7 = 0.0; var a1_8 = 0.0;
     var a2_0 = 0.0; var a2_1 = 0.0; var a2_2 = 0.0; var a2_3 = 0.0; var a2_4 = 0.0; var a2_5 = 0.0; var a2_6 = 0.0; var a2_7 = 0.0; var a2_8 = 0.0;
+    var bs0 = 0.0;
+    var bs1 = 0.0;
+    var bs2 = 0.0;
+    var bs3 = 0.0;
     var a3_0 = 0.0; var a3_1 = 0.0; var a3_2 = 0.0; var a3_3 = 0.0; var a3_4 = 0.0; var a3_5 = 0.0; var a3_6 = 0.0; var a3_7 = 0.0; var a3_8 = 0.0;
     for (var n = n0; n < n1; n += 1u) {
         let xc = (n * p.c + c) * cs;
@@ -293,6 +301,10 @@ fn conv3x3_bwd_weight_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_i
                 let d2b = subgroupBroadcast(mine, 5u);
                 let d3a = subgroupBroadcast(mine, 6u);
                 let d3b = subgroupBroadcast(mine, 7u);
+                bs0 += hsum(d0a + d0b);
+                bs1 += hsum(d1a + d1b);
+                bs2 += hsum(d2a + d2b);
+                bs3 += hsum(d3a + d3b);
                 let s00a = vec4<f32>(tl, ta.xyz);
                 let s00b = vec4<f32>(ta.w, tb.xyz);
                 let s02a = vec4<f32>(ta.yzw, tb.x);
@@ -353,6 +365,13 @@ fn conv3x3_bwd_weight_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_i
         }
     }
     if (c_own >= p.c) { return; }
+    if ((p.flags & FLAG_BIAS) != 0u && c_own == 0u) {
+        let bb = q * p.o + o0;
+        wb_bpart[bb] = bs0;
+        if (o0 + 1u < p.o) { wb_bpart[bb + 1u] = bs1; }
+        if (o0 + 2u < p.o) { wb_bpart[bb + 2u] = bs2; }
+        if (o0 + 3u < p.o) { wb_bpart[bb + 3u] = bs3; }
+    }
     let base = ((q * p.o + o0) * p.c + c) * 9u;
     let os = p.c * 9u;
     if (o0 + 0u < p.o) {

@@ -189,7 +189,7 @@ fn fast3_labels(family: &str) -> (&'static str, &'static str) {
 /// Fast 3x3 s1 p1 path, plain and subgroup kernels: W a multiple of 8,
 /// W % 8 == 4 (a masked tail), heights that are not multiples of the 8-row
 /// tile, several row and column tiles, channel counts that are not multiples
-/// of 4 or 8, batch 3.
+/// of 4 or 8, batch 3; the bias gradient fused into the subgroup kernel.
 #[test]
 fn conv2d_fast3x3_matches_cpu() {
     let cfg = Conv2dCfg { stride: 1, pad: 1 };
@@ -208,6 +208,9 @@ fn conv2d_fast3x3_matches_cpu() {
         {
             let l = check_conv(gpu, n, c, h, w, o, 3, cfg, bias, 500 + 10 * i as u64);
             assert!(has(&l, fwd) && has(&l, bwd_w) && !has(&l, "general"), "{family}: {l:?}");
+            // The subgroup weight-gradient kernel sums the bias gradient itself.
+            let separate_bias = bias && family != "subgroup";
+            assert_eq!(has(&l, "bias_grad_partial"), separate_bias, "{family}: {l:?}");
         }
     }
 }

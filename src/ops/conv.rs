@@ -490,9 +490,20 @@ fn split_images(gpu: &Gpu, n: usize, m: usize, want: usize) -> (usize, usize) {
     (n.div_ceil(nper).max(1), nper)
 }
 
-/// Core backward-weight: dw[o,c,ky,kx] = sum dy[n,o,oy,ox] x[n,c,oy s - p + ky, ..].
-fn core_bwd_weight(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, dy: &Tensor, dw: &Tensor) -> Result<Plan> {
+/// Core backward-weight: dw[o,c,ky,kx] = sum dy[n,o,oy,ox] x[n,c,oy s - p + ky, ..],
+/// and, with `db`, db[o] = sum dy[n,o,oy,ox] (fused into the subgroup 3x3
+/// kernel where it runs, else its own pass).
+fn core_bwd_weight(
+    gpu: &Gpu,
+    label: &str,
+    g: Geom,
+    x: &Tensor,
+    dy: &Tensor,
+    dw: &Tensor,
+    db: Option<&Tensor>,
+) -> Result<Plan> {
     let mut plan = Plan::new();
+    let mut bias_done = false;
     let m = g.o * g.c * g.k * g.k;
     let mut pr = g.params();
     if g.fast3() || g.fast2() {
@@ -521,23 +532,28 @@ fn core_bwd_weight(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, dy: &Tensor, dw:
         pr.rparts = rparts as u32;
         pr.parts = parts as u32;
         let part = gpu.tensor(&format!("{label}.partial"), &[parts, m])?;
-        let (shader, entry) = match (g.fast3(), gpu.caps.subgroup_kernels()) {
+        let sg = g.fast3() && gpu.caps.subgroup_kernels();
+        let (shader, entry) = match (g.fast3(), sg) {
             (true, true) => (&CONV_SG, "conv3x3_bwd_weight_sg"),
             (true, false) => (&CONV, "conv3x3_bwd_weight_col"),
             _ => (&CONV, "w2x2_fast"),
         };
-        launch_on(
-            gpu,
-            &mut plan,
-            shader,
-            format!("{label}.{entry}"),
-            entry,
-            pr,
-            vec![x, dy, &part],
-            wg,
-            [cchunks, nob, parts],
-        )?;
+        let bias_part = match (sg, db) {
+            (true, Some(_)) => {
+                pr.flags = FLAG_BIAS;
+                Some(gpu.tensor(&format!("{label}.bias_partial"), &[parts, g.o])?)
+            }
+            (true, None) => Some(dummy(gpu)?),
+            (false, _) => None,
+        };
+        let mut tensors = vec![x, dy, &part];
+        tensors.extend(bias_part.as_ref());
+        launch_on(gpu, &mut plan, shader, format!("{label}.{entry}"), entry, pr, tensors, wg, [cchunks, nob, parts])?;
         reduce(gpu, &mut plan, label, &part, parts, dw)?;
+        if let (Some(bp), Some(db)) = (bias_part.as_ref(), db) {
+            reduce(gpu, &mut plan, &format!("{label}.bias"), bp, parts, db)?;
+            bias_done = true;
+        }
     } else {
         let (groups, nper) = split_images(gpu, g.n, m, 2048usize.div_ceil(m));
         pr.nper = nper as u32;
@@ -553,6 +569,9 @@ fn core_bwd_weight(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, dy: &Tensor, dw:
             groups * m,
         )?;
         reduce(gpu, &mut plan, label, &part, groups, dw)?;
+    }
+    if let (Some(db), false) = (db, bias_done) {
+        plan.extend(bias_grad(gpu, label, dy, g.n, g.o, g.oh, g.ow, db)?);
     }
     Ok(plan)
 }
@@ -681,11 +700,7 @@ pub fn conv2d_backward_weight(
     check_out(op, d_y, [n, o, oh, ow])?;
     let g = Geom { n, c, h, w: wd, o, oh, ow, k, s: cfg.stride, p: cfg.pad };
     let label = format!("{op}({})", d_w.name);
-    let mut plan = core_bwd_weight(gpu, &label, g, x, d_y, d_w)?;
-    if let Some(db) = d_b {
-        plan.extend(bias_grad(gpu, &label, d_y, n, o, oh, ow, db)?);
-    }
-    Ok(plan)
+    core_bwd_weight(gpu, &label, g, x, d_y, d_w, d_b)
 }
 
 fn check_transpose_cfg(op: &str, cfg: ConvTranspose2dCfg) -> Result<()> {
@@ -813,7 +828,7 @@ pub fn conv_transpose2d_backward_weight(
     let g = transpose_geom(op, xs, ws, cfg)?;
     let label = format!("{op}({})", d_w.name);
     // The core's x is d_y, its dy is x: dw[ci, co] = sum x[ci] * d_y[co] (shifted).
-    let mut plan = core_bwd_weight(gpu, &label, g, d_y, x, d_w)?;
+    let mut plan = core_bwd_weight(gpu, &label, g, d_y, x, d_w, None)?;
     if let Some(db) = d_b {
         plan.extend(bias_grad(gpu, &label, d_y, xs[0], ws[1], oh, ow, db)?);
     }
