@@ -15,7 +15,7 @@ struct BnParams {
     len: u32,
     count: u32,      // n * hw
     total: u32,      // n * c * hw
-    _pad0: u32,
+    flags: u32,      // FLAG_RELU: ReLU fused into the output (see below)
     eps: f32,
     momentum: f32,
     inv_count: f32,  // 1 / count
@@ -23,6 +23,29 @@ struct BnParams {
 }
 
 override WG: u32 = 256;
+
+// With FLAG_RELU the forward writes max(z, 0) for the normalised z, and the
+// training backward takes dy where z > 0 and 0 elsewhere, recomputing z from
+// x with the forward's own expression (so the mask is the forward's, bit for
+// bit): no separate ReLU pass, and no ReLU output kept for its backward.
+const FLAG_RELU: u32 = 1u;
+
+fn relu_if(z: f32) -> f32 {
+    return select(z, max(z, 0.0), (p.flags & FLAG_RELU) != 0u);
+}
+
+fn relu_if4(z: vec4<f32>) -> vec4<f32> {
+    return select(z, max(z, vec4<f32>(0.0)), (p.flags & FLAG_RELU) != 0u);
+}
+
+// dy masked by z > 0 under FLAG_RELU.
+fn relu_mask(dy: f32, z: f32) -> f32 {
+    return select(dy, 0.0, (p.flags & FLAG_RELU) != 0u && !(z > 0.0));
+}
+
+fn relu_mask4(dy: vec4<f32>, z: vec4<f32>) -> vec4<f32> {
+    return select(dy, vec4<f32>(0.0), vec4<bool>((p.flags & FLAG_RELU) != 0u) & !(z > vec4<f32>(0.0)));
+}
 
 @group(0) @binding(0) var<uniform> p: BnParams;
 
@@ -91,7 +114,7 @@ fn bn_finalize_stats(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num
 
 fn bn_apply_at(i: u32, c: u32) {
     let sc = ap_gamma[c] * ap_rstd[c];
-    ap_y[i] = fma(ap_x[i] - ap_mean[c], sc, ap_beta[c]);
+    ap_y[i] = relu_if(fma(ap_x[i] - ap_mean[c], sc, ap_beta[c]));
 }
 
 @compute @workgroup_size(WG)
@@ -119,7 +142,7 @@ fn bn_apply_plane(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocati
 
 fn bn_apply_eval_at(i: u32, c: u32) {
     let sc = ev_gamma[c] / sqrt(ev_rvar[c] + p.eps);
-    ev_y[i] = fma(ev_x[i] - ev_rmean[c], sc, ev_beta[c]);
+    ev_y[i] = relu_if(fma(ev_x[i] - ev_rmean[c], sc, ev_beta[c]));
 }
 
 @compute @workgroup_size(WG)
@@ -142,6 +165,9 @@ fn bn_apply_eval_plane(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_inv
 @group(0) @binding(2) var<storage, read> pg_dy: array<f32>;
 @group(0) @binding(3) var<storage, read> pg_mean: array<f32>;
 @group(0) @binding(4) var<storage, read_write> pg_part: array<f32>;
+@group(0) @binding(5) var<storage, read> pg_rstd: array<f32>;
+@group(0) @binding(6) var<storage, read> pg_gamma: array<f32>;
+@group(0) @binding(7) var<storage, read> pg_beta: array<f32>;
 
 @compute @workgroup_size(WG)
 fn bn_partial_grad(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -150,6 +176,8 @@ fn bn_partial_grad(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
     let c = i / p.parts;
     let part = i % p.parts;
     let mean = pg_mean[c];
+    let sc = pg_gamma[c] * pg_rstd[c];
+    let beta = pg_beta[c];
     let t0 = min(part * p.len, p.count);
     let t1 = min(t0 + p.len, p.count);
     var s1 = 0.0;
@@ -158,9 +186,10 @@ fn bn_partial_grad(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
     var s = t0 % p.hw;
     for (var t = t0; t < t1; t += 1u) {
         let a = (nn * p.c + c) * p.hw + s;
-        let g = pg_dy[a];
+        let xc = pg_x[a] - mean;
+        let g = relu_mask(pg_dy[a], fma(xc, sc, beta));
         s1 += g;
-        s2 = fma(g, pg_x[a] - mean, s2);
+        s2 = fma(g, xc, s2);
         s += 1u;
         if (s == p.hw) { s = 0u; nn += 1u; }
     }
@@ -198,11 +227,14 @@ fn bn_finalize_grad(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_
 @group(0) @binding(6) var<storage, read> bx_dgamma: array<f32>;
 @group(0) @binding(7) var<storage, read> bx_dbeta: array<f32>;
 @group(0) @binding(8) var<storage, read_write> bx_dx: array<f32>;
+@group(0) @binding(9) var<storage, read> bx_beta: array<f32>;
 
 fn bn_backward_dx_at(i: u32, c: u32) {
     let rstd = bx_rstd[c];
-    let xhat = (bx_x[i] - bx_mean[c]) * rstd;
-    let g = bx_dy[i] - bx_dbeta[c] * p.inv_count - xhat * (bx_dgamma[c] * p.inv_count);
+    let xc = bx_x[i] - bx_mean[c];
+    let xhat = xc * rstd;
+    let dy = relu_mask(bx_dy[i], fma(xc, bx_gamma[c] * rstd, bx_beta[c]));
+    let g = dy - bx_dbeta[c] * p.inv_count - xhat * (bx_dgamma[c] * p.inv_count);
     bx_dx[i] = bx_gamma[c] * rstd * g;
 }
 
@@ -269,7 +301,7 @@ fn bn_apply_plane4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocat
     let beta = vec4<f32>(ap4_beta[c]);
     let i = (wid.y * p.hw) / 4u + q * 4u;
     for (var j = 0u; j < 4u; j += 1u) {
-        ap4_y[i + j] = fma(ap4_x[i + j] - mean, sc, beta);
+        ap4_y[i + j] = relu_if4(fma(ap4_x[i + j] - mean, sc, beta));
     }
 }
 
@@ -290,7 +322,7 @@ fn bn_apply_eval_plane4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_in
     let beta = vec4<f32>(ev4_beta[c]);
     let i = (wid.y * p.hw) / 4u + q * 4u;
     for (var j = 0u; j < 4u; j += 1u) {
-        ev4_y[i + j] = fma(ev4_x[i + j] - mean, sc, beta);
+        ev4_y[i + j] = relu_if4(fma(ev4_x[i + j] - mean, sc, beta));
     }
 }
 
@@ -302,6 +334,7 @@ fn bn_apply_eval_plane4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_in
 @group(0) @binding(6) var<storage, read> bx4_dgamma: array<f32>;
 @group(0) @binding(7) var<storage, read> bx4_dbeta: array<f32>;
 @group(0) @binding(8) var<storage, read_write> bx4_dx: array<vec4<f32>>;
+@group(0) @binding(9) var<storage, read> bx4_beta: array<f32>;
 
 @compute @workgroup_size(WG)
 fn bn_backward_dx_plane4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
@@ -314,10 +347,13 @@ fn bn_backward_dx_plane4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_i
     let dg = vec4<f32>(bx4_dgamma[c] * p.inv_count);
     let scale = vec4<f32>(bx4_gamma[c] * rstd);
     let rs = vec4<f32>(rstd);
+    let beta = vec4<f32>(bx4_beta[c]);
     let i = (wid.y * p.hw) / 4u + q * 4u;
     for (var j = 0u; j < 4u; j += 1u) {
-        let xhat = (bx4_x[i + j] - mean) * rs;
-        bx4_dx[i + j] = scale * (bx4_dy[i + j] - db - xhat * dg);
+        let xc = bx4_x[i + j] - mean;
+        let xhat = xc * rs;
+        let dy = relu_mask4(bx4_dy[i + j], fma(xc, scale, beta));
+        bx4_dx[i + j] = scale * (dy - db - xhat * dg);
     }
 }
 

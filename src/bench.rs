@@ -344,7 +344,7 @@ pub fn plan_case(gpu: &Gpu, c: &Case) -> Result<Plan> {
                 gpu.run(&fwd)?;
                 let dx = gpu.tensor("dx", &[n, ch, h, w])?;
                 let (dg, db) = (gpu.tensor("dg", &[ch])?, gpu.tensor("db", &[ch])?);
-                plan.add(norm::batch_norm_backward(gpu, &x, &y, &mean, &rstd, &g, &dx, &dg, &db)?);
+                plan.add(norm::batch_norm_backward(gpu, &x, &y, &mean, &rstd, &g, &be, &dx, &dg, &db, &cfg)?);
             }
         }
         "relu_fwd" | "relu_bwd" => {

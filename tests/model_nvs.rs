@@ -179,10 +179,13 @@ fn rotation_changes_the_output() {
 }
 
 #[test]
-fn training_on_one_batch_lowers_the_loss_5x() {
+fn training_on_one_batch_lowers_the_loss_10x() {
     let Some(gpu) = gpu() else { return };
     // Dropout off: memorising one batch (with the 0.3 default the dropout
     // noise on the 24 latent coordinates keeps the loss near 0.07, a 3.4x fall).
+    // 300 steps, past the knee of the curve: around step 150 the two kernel
+    // families' rounding moves the loss by 20% (0.038 plain, 0.046 subgroup),
+    // by step 300 both are 18-23x down and by step 400 both at 0.007.
     let cfg = NvsConfig { dropout: 0.0, ..tiny() };
     let lr = 3e-3;
     let mut ps = ParamSet::new();
@@ -205,16 +208,16 @@ fn training_on_one_batch_lowers_the_loss_5x() {
     let reseed = std::mem::take(&mut ctx.reseed);
     let mut step = TrainStep::new(gpu, &params, body, loss_t, reseed, AdamCfg { lr, ..AdamCfg::default() }).unwrap();
     let mut losses = Vec::new();
-    for s in 0..150 {
+    for s in 0..300 {
         step.run(gpu).unwrap();
-        if s % 25 == 0 || s == 149 {
+        if s % 25 == 0 || s == 299 {
             losses.push(step.read_loss(gpu).unwrap());
         }
     }
     eprintln!("nvs losses: {losses:?}");
     assert!(losses.iter().all(|l| l.is_finite()), "{losses:?}");
     let (first, last) = (losses[0], *losses.last().unwrap());
-    assert!(last * 5.0 <= first, "loss fell only from {first} to {last}");
+    assert!(last * 10.0 <= first, "loss fell only from {first} to {last}");
 }
 
 /// Whole-network gradient check in inference mode (dropout off, BN running

@@ -30,13 +30,27 @@ fn setup(seed: u64, numel: usize, c: usize) -> Setup {
     }
 }
 
-/// Train forward, eval forward, train backward, eval backward on `shape`.
+/// Train forward, eval forward, train backward, eval backward on `shape`,
+/// plain and with the ReLU fused.
 fn check_all(gpu: &Gpu, shape: &[usize]) {
+    check_all_relu(gpu, shape, false);
+    check_all_relu(gpu, shape, true);
+}
+
+fn relu(v: &[f64]) -> Vec<f64> {
+    v.iter().map(|&z| z.max(0.0)).collect()
+}
+
+/// With `relu`: the CPU references of batch norm followed by ReLU. The
+/// backward's mask is the GPU forward's (`y > 0`), so a `z` within rounding
+/// of 0 cannot flip it, and the fused backward must reproduce it.
+fn check_all_relu(gpu: &Gpu, shape: &[usize], relu_on: bool) {
     let (n, c) = (shape[0], shape[1]);
     let hw: usize = shape[2..].iter().product();
     let numel = n * c * hw;
     let s = setup(21, numel, c);
-    let cfg = BnCfg { eps: 1e-3, momentum: 0.1 };
+    let cfg = BnCfg { eps: 1e-3, momentum: 0.1, relu: relu_on };
+    let act = |v: &[f64]| if relu_on { relu(v) } else { v.to_vec() };
     let tx = up(gpu, "x", shape, &s.x);
     let tg = up(gpu, "gamma", &[c], &s.gamma);
     let tb = up(gpu, "beta", &[c], &s.beta);
@@ -45,12 +59,17 @@ fn check_all(gpu: &Gpu, shape: &[usize]) {
     let tmean = gpu.tensor("mean", &[c]).unwrap();
     let trstd = gpu.tensor("rstd", &[c]).unwrap();
     let ty = gpu.tensor("y", shape).unwrap();
-    let what = format!("{shape:?}");
+    let what = format!("{shape:?} relu {relu_on}");
 
     let plan = bn::batch_norm_forward_train(gpu, &tx, &tg, &tb, &trm, &trv, &tmean, &trstd, &ty, &cfg).unwrap();
     gpu.run(&plan).unwrap();
     let want = cpu::forward_train(&s.x, n, c, hw, &s.gamma, &s.beta, &s.rm, &s.rv, 1e-3, 0.1);
-    assert_close(&format!("{what} y train"), &gpu.read(&ty).unwrap(), &want.y, 1e-5, 1e-4);
+    let y_train = gpu.read(&ty).unwrap();
+    assert_close(&format!("{what} y train"), &y_train, &act(&want.y), 1e-5, 1e-4);
+    if relu_on {
+        // Both signs occur, so the mask below is tested.
+        assert!(y_train.contains(&0.0) && y_train.iter().any(|&v| v > 0.0), "{what}");
+    }
     assert_close(&format!("{what} mean"), &gpu.read(&tmean).unwrap(), &want.mean, 1e-5, 1e-5);
     assert_close(&format!("{what} rstd"), &gpu.read(&trstd).unwrap(), &want.rstd, 1e-5, 1e-4);
     assert_close(&format!("{what} running_mean"), &gpu.read(&trm).unwrap(), &want.running_mean, 1e-5, 1e-5);
@@ -61,7 +80,7 @@ fn check_all(gpu: &Gpu, shape: &[usize]) {
     let rv1 = to64(&gpu.read(&trv).unwrap());
     gpu.run_kernel(&bn::batch_norm_forward_eval(gpu, &tx, &tg, &tb, &trm, &trv, &ty, &cfg).unwrap()).unwrap();
     let want_eval = cpu::forward_eval(&s.x, n, c, hw, &s.gamma, &s.beta, &rm1, &rv1, 1e-3);
-    assert_close(&format!("{what} y eval"), &gpu.read(&ty).unwrap(), &want_eval, 1e-5, 1e-5);
+    assert_close(&format!("{what} y eval"), &gpu.read(&ty).unwrap(), &act(&want_eval), 1e-5, 1e-5);
 
     // Train backward.
     let dy = rand_vec(31, numel);
@@ -69,9 +88,15 @@ fn check_all(gpu: &Gpu, shape: &[usize]) {
     let tdx = gpu.tensor("d_x", shape).unwrap();
     let tdg = up(gpu, "d_gamma", &[c], &vec![9.0; c]);
     let tdb = up(gpu, "d_beta", &[c], &vec![9.0; c]);
-    let plan = bn::batch_norm_backward(gpu, &tx, &tdy, &tmean, &trstd, &tg, &tdx, &tdg, &tdb).unwrap();
+    let plan = bn::batch_norm_backward(gpu, &tx, &tdy, &tmean, &trstd, &tg, &tb, &tdx, &tdg, &tdb, &cfg).unwrap();
     gpu.run(&plan).unwrap();
-    let (dx, dg, db) = cpu::backward_train(&s.x, &dy, n, c, hw, &s.gamma, 1e-3);
+    // The gradient reaching the batch norm's output through the ReLU.
+    let dz: Vec<f64> = if relu_on {
+        dy.iter().zip(&y_train).map(|(&d, &y)| if y > 0.0 { d } else { 0.0 }).collect()
+    } else {
+        dy.clone()
+    };
+    let (dx, dg, db) = cpu::backward_train(&s.x, &dz, n, c, hw, &s.gamma, 1e-3);
     assert_close(&format!("{what} d_x"), &gpu.read(&tdx).unwrap(), &dx, 1e-5, 1e-4);
     assert_close(&format!("{what} d_gamma"), &gpu.read(&tdg).unwrap(), &dg, 1e-4, 1e-4);
     assert_close(&format!("{what} d_beta"), &gpu.read(&tdb).unwrap(), &db, 1e-4, 1e-4);
@@ -118,6 +143,15 @@ fn cpu_backward_matches_finite_differences() {
     assert_close64("d_x vs fd", &dx, &fd_x, 1e-6, 1e-5);
     assert_close64("d_gamma vs fd", &dg, &fd_g, 1e-6, 1e-5);
     assert_close64("d_beta vs fd", &db, &fd_b, 1e-6, 1e-5);
+    // Batch norm then ReLU (what the fused kernels are checked against): the
+    // batch norm's backward of d_y masked by y > 0.
+    let fwd_relu = |x: &[f64]| relu(&fwd(x, &s.gamma, &s.beta));
+    let z = fwd(&s.x, &s.gamma, &s.beta);
+    assert!(z.iter().any(|&v| v < 0.0) && z.iter().any(|&v| v > 0.0));
+    let dz: Vec<f64> = dy.iter().zip(&z).map(|(&d, &z)| if z > 0.0 { d } else { 0.0 }).collect();
+    let (dx_r, _, _) = cpu::backward_train(&s.x, &dz, n, c, hw, &s.gamma, eps);
+    let fd_r = finite_diff(&s.x, h, |x| dot(&fwd_relu(x), &dy));
+    assert_close64("relu d_x vs fd", &dx_r, &fd_r, 1e-6, 1e-5);
     // Eval mode: y is affine in x.
     let fd_e =
         finite_diff(&s.x, h, |x| dot(&cpu::forward_eval(x, n, c, hw, &s.gamma, &s.beta, &s.rm, &s.rv, eps), &dy));
@@ -336,7 +370,8 @@ fn deterministic_run_to_run() {
     let tdx = gpu.tensor("dx", &shape).unwrap();
     let mut plan =
         bn::batch_norm_forward_train(gpu, &tx, &tg, &tb, &trm, &trv, &tmean, &trstd, &ty, &BnCfg::default()).unwrap();
-    plan.extend(bn::batch_norm_backward(gpu, &tx, &tdy, &tmean, &trstd, &tg, &tdx, &tdg, &tdb).unwrap());
+    let cfg = BnCfg::default();
+    plan.extend(bn::batch_norm_backward(gpu, &tx, &tdy, &tmean, &trstd, &tg, &tb, &tdx, &tdg, &tdb, &cfg).unwrap());
     gpu.run(&plan).unwrap();
     let first = (gpu.read(&ty).unwrap(), gpu.read(&tdx).unwrap(), gpu.read(&tdg).unwrap());
     gpu.run(&plan).unwrap();
@@ -357,8 +392,10 @@ fn shape_mismatch_is_an_error_naming_the_tensor() {
     let e = bn::batch_norm_forward_eval(gpu, &x, &ok, &ok, &ok, &ok, &y_bad, &cfg).unwrap_err().to_string();
     assert!(e.contains("y_bad"), "{e}");
     let dx_bad = gpu.tensor("dx_bad", &[2, 3, 4, 3]).unwrap();
-    let e = bn::batch_norm_backward(gpu, &x, &y, &ok, &ok, &ok, &dx_bad, &ok, &ok).unwrap_err().to_string();
+    let e = bn::batch_norm_backward(gpu, &x, &y, &ok, &ok, &ok, &ok, &dx_bad, &ok, &ok, &cfg).unwrap_err().to_string();
     assert!(e.contains("dx_bad"), "{e}");
+    let e = bn::batch_norm_backward(gpu, &x, &y, &ok, &ok, &ok, &bad, &y, &ok, &ok, &cfg).unwrap_err().to_string();
+    assert!(e.contains("gamma_bad"), "{e}");
     let x1 = gpu.tensor("x_1d_bad", &[5]).unwrap();
     let e = bn::batch_norm_backward_eval(gpu, &x1, &ok, &ok, &x1, &cfg).unwrap_err().to_string();
     assert!(e.contains("x_1d_bad"), "{e}");
@@ -423,4 +460,43 @@ fn recalibration_averages_the_batch_statistics() {
     let (ema, _) = run(None);
     let off = (0..c).map(|ch| (ema[0].1[ch] as f64 - want_m[ch]).abs()).fold(0.0, f64::max);
     assert!(off > 0.5, "the momentum-0.1 buffers are {off} from the average");
+}
+
+/// `BatchNorm::with_relu` (the fused passes) gives bit for bit what
+/// `BatchNorm` then `Relu` gives, in training and inference mode, forward and
+/// backward (`d_x`, `d_gamma`, `d_beta`).
+#[test]
+fn fused_relu_layer_equals_batch_norm_then_relu() {
+    use geoaware::nn::layers::{BatchNorm, Relu, Sequential};
+    use geoaware::nn::{Ctx, Layer, ParamSet, Params};
+    let Some(gpu) = gpu() else { return };
+    let shape = [2, 3, 8, 8];
+    let numel = 2 * 3 * 8 * 8;
+    for train in [true, false] {
+        let mut results = Vec::new();
+        for fused in [false, true] {
+            let mut ps = ParamSet::new();
+            let bn = BatchNorm::new(&mut ps, "bn", 3);
+            let (gamma, beta) = (bn.gamma, bn.beta);
+            let mut seq = Sequential::new();
+            if fused {
+                seq.push(bn.with_relu());
+            } else {
+                seq.push(bn).push(Relu::new("relu"));
+            }
+            let params = Params::allocate(gpu, ps, 3).unwrap();
+            let x = up(gpu, "x", &shape, &rand_vec(61, numel));
+            let d_y = up(gpu, "d_y", &shape, &rand_vec(62, numel));
+            let mut ctx = Ctx::new(gpu, &params, train);
+            let y = seq.forward(&mut ctx, &x).unwrap();
+            let d_x = seq.backward(&mut ctx, &d_y).unwrap();
+            gpu.run(&ctx.fwd).unwrap();
+            gpu.run(&ctx.bwd).unwrap();
+            let y = gpu.read(&y).unwrap();
+            assert!(y.contains(&0.0) && y.iter().any(|&v| v > 0.0), "train {train}");
+            let grads = (gpu.read(params.grad(gamma)).unwrap(), gpu.read(params.grad(beta)).unwrap());
+            results.push((y, gpu.read(&d_x).unwrap(), grads));
+        }
+        assert_eq!(results[0], results[1], "train {train}");
+    }
 }

@@ -394,8 +394,7 @@ fn conv3(ps: &mut ParamSet, name: &str, cin: usize, cout: usize) -> Conv2d {
 
 fn conv_bn_relu(seq: &mut Sequential, ps: &mut ParamSet, prefix: &str, j: usize, cin: usize, cout: usize) {
     seq.push(conv3(ps, &format!("{prefix}.conv{j}"), cin, cout))
-        .push(BatchNorm::new(ps, &format!("{prefix}.bn{j}"), cout))
-        .push(Relu::new(&format!("{prefix}.relu{j}")));
+        .push(BatchNorm::new(ps, &format!("{prefix}.bn{j}"), cout).with_relu());
 }
 
 impl NvsModel {
@@ -413,7 +412,7 @@ impl NvsModel {
         for (i, &wi) in w.iter().enumerate() {
             let p = format!("encoder.{}", i + 1);
             if i == 0 {
-                encoder.push(BatchNorm::new(ps, &format!("{p}.bn1"), wi)).push(Relu::new(&format!("{p}.relu1")));
+                encoder.push(BatchNorm::new(ps, &format!("{p}.bn1"), wi).with_relu());
             } else {
                 conv_bn_relu(&mut encoder, ps, &p, 1, cin, wi);
             }
@@ -452,7 +451,7 @@ impl NvsModel {
         let background_first = fused.then(|| conv3(ps, "background.conv1", 3, w[0]));
         let bg = fused.then(|| {
             let mut b = Sequential::new();
-            b.push(BatchNorm::new(ps, "background.bn1", w[0])).push(Relu::new("background.relu1"));
+            b.push(BatchNorm::new(ps, "background.bn1", w[0]).with_relu());
             conv_bn_relu(&mut b, ps, "background", 2, w[0], w[0]);
             let mut f = Sequential::new();
             f.push(conv3(ps, "fusion.conv1", 2 * w[0], w[0]))

@@ -188,6 +188,7 @@ impl Layer for Linear {
 /// Batch normalisation over channels: `[N, C, H, W]` (2d) or `[N, C]` (1d).
 /// Training mode (`ctx.train`): batch statistics, running statistics updated
 /// with momentum 0.1 (unbiased variance). Inference: running statistics.
+/// [`BatchNorm::with_relu`] fuses a following ReLU into its passes.
 pub struct BatchNorm {
     pub name: String,
     pub gamma: ParamId,
@@ -198,6 +199,8 @@ pub struct BatchNorm {
     x: Option<Tensor>,
     mean: Option<Tensor>,
     rstd: Option<Tensor>,
+    /// The output, kept for the inference-mode backward of a fused ReLU.
+    y: Option<Tensor>,
     train: bool,
 }
 
@@ -217,8 +220,16 @@ impl BatchNorm {
             x: None,
             mean: None,
             rstd: None,
+            y: None,
             train: true,
         }
+    }
+
+    /// This batch norm followed by a ReLU, fused (`BnCfg::relu`): the same
+    /// result as `BatchNorm` then `Relu`, without the ReLU's passes.
+    pub fn with_relu(mut self) -> Self {
+        self.cfg.relu = true;
+        self
     }
 }
 
@@ -241,6 +252,7 @@ impl Layer for BatchNorm {
             ctx.fwd.add(norm::batch_norm_forward_eval(ctx.gpu, x, &g, &b, &rm, &rv, &y, &self.cfg)?);
         }
         self.x = Some(x.clone());
+        self.y = Some(y.clone());
         Ok(y)
     }
     fn backward(&mut self, ctx: &mut Ctx, d_y: &Tensor) -> Result<Tensor> {
@@ -250,10 +262,19 @@ impl Layer for BatchNorm {
         let (dg, db) = (ctx.params.grad(self.gamma).clone(), ctx.params.grad(self.beta).clone());
         if self.train {
             let (mean, rstd) = (saved(&self.mean, &self.name)?.clone(), saved(&self.rstd, &self.name)?.clone());
-            ctx.bwd.add(norm::batch_norm_backward(ctx.gpu, &x, d_y, &mean, &rstd, &g, &d_x, &dg, &db)?);
+            let b = ctx.params.value(self.beta).clone();
+            ctx.bwd.add(norm::batch_norm_backward(ctx.gpu, &x, d_y, &mean, &rstd, &g, &b, &d_x, &dg, &db, &self.cfg)?);
         } else {
             let rv = ctx.params.buffer(self.running_var).clone();
-            ctx.bwd.add(norm::batch_norm_backward_eval(ctx.gpu, d_y, &g, &rv, &d_x, &self.cfg)?);
+            let d_z = if self.cfg.relu {
+                let y = saved(&self.y, &self.name)?.clone();
+                let d_z = ctx.act(&format!("{}.d_relu", self.name), &x.shape)?;
+                ctx.bwd.add(ew::relu_backward(ctx.gpu, &y, d_y, &d_z)?);
+                d_z
+            } else {
+                d_y.clone()
+            };
+            ctx.bwd.add(norm::batch_norm_backward_eval(ctx.gpu, &d_z, &g, &rv, &d_x, &self.cfg)?);
         }
         Ok(d_x)
     }

@@ -35,7 +35,8 @@ pub struct BnParams {
     pub len: u32,
     pub count: u32,
     pub total: u32,
-    pub _pad: u32,
+    /// `FLAG_RELU`: ReLU fused into the output.
+    pub flags: u32,
     pub eps: f32,
     pub momentum: f32,
     pub inv_count: f32,
@@ -51,13 +52,21 @@ pub fn param_structs() -> Vec<super::ParamStruct> {
 pub struct BnCfg {
     pub eps: f32,
     pub momentum: f32,
+    /// ReLU fused into the output: the forwards write `max(y, 0)` and the
+    /// training backward takes `d_y` only where `y > 0` (recomputed from `x`
+    /// bit for bit), so `BatchNorm` + `ReLU` run as the batch norm's passes
+    /// alone.
+    pub relu: bool,
 }
 
 impl Default for BnCfg {
     fn default() -> Self {
-        Self { eps: 1e-5, momentum: 0.1 }
+        Self { eps: 1e-5, momentum: 0.1, relu: false }
     }
 }
+
+/// `BnParams::flags` bit: ReLU fused (`FLAG_RELU` in `norm.wgsl`).
+const FLAG_RELU: u32 = 1;
 
 /// Invocations the first reduction stage aims for.
 const TARGET_PARTS_TOTAL: usize = 4096;
@@ -112,7 +121,7 @@ fn params(n: usize, c: usize, hw: usize, cfg: &BnCfg) -> BnParams {
         len: len as u32,
         count: count as u32,
         total: (n * c * hw) as u32,
-        _pad: 0,
+        flags: if cfg.relu { FLAG_RELU } else { 0 },
         eps: cfg.eps,
         momentum: cfg.momentum,
         inv_count: (1.0 / count.max(1) as f64) as f32,
@@ -159,8 +168,8 @@ fn launch(gpu: &Gpu, entry: &str, name: &str, p: BnParams, ts: Vec<&Tensor>, n: 
     })
 }
 
-/// Training-mode forward: `y = gamma * (x - mean) * rstd + beta` with the
-/// batch statistics; writes the saved `mean`, `rstd` and updates
+/// Training-mode forward: `y = gamma * (x - mean) * rstd + beta` (then
+/// `max(y, 0)` with `cfg.relu`) with the batch statistics; writes the saved `mean`, `rstd` and updates
 /// `running_mean`, `running_var` in place (unbiased variance, `cfg.momentum`).
 /// x, y: [N, C, H, W] or [N, C] or [N, C, L]; gamma, beta, running_mean,
 /// running_var, mean, rstd: [C].
@@ -192,7 +201,8 @@ pub fn batch_norm_forward_train(
 }
 
 /// Inference-mode forward:
-/// `y = gamma * (x - running_mean) / sqrt(running_var + eps) + beta`.
+/// `y = gamma * (x - running_mean) / sqrt(running_var + eps) + beta` (then
+/// `max(y, 0)` with `cfg.relu`).
 /// x, y: [N, C, H, W] or [N, C] or [N, C, L]; gamma, beta, running_mean, running_var: [C].
 pub fn batch_norm_forward_eval(
     gpu: &Gpu,
@@ -213,8 +223,11 @@ pub fn batch_norm_forward_eval(
 }
 
 /// Training-mode backward from the saved `mean` and `rstd`; overwrites
-/// `d_x`, `d_gamma` (= sum(d_y * xhat)), `d_beta` (= sum(d_y)).
-/// x, d_y, d_x: [N, C, H, W] or [N, C] or [N, C, L]; mean, rstd, gamma, d_gamma, d_beta: [C].
+/// `d_x`, `d_gamma` (= sum(d_y * xhat)), `d_beta` (= sum(d_y)). With
+/// `cfg.relu` (the forward's), `d_y` is the gradient of the ReLU's output and
+/// counts only where `gamma * xhat + beta > 0`; `beta` is read for that only.
+/// x, d_y, d_x: [N, C, H, W] or [N, C] or [N, C, L]; mean, rstd, gamma, beta,
+/// d_gamma, d_beta: [C].
 #[allow(clippy::too_many_arguments)]
 pub fn batch_norm_backward(
     gpu: &Gpu,
@@ -223,27 +236,32 @@ pub fn batch_norm_backward(
     mean: &Tensor,
     rstd: &Tensor,
     gamma: &Tensor,
+    beta: &Tensor,
     d_x: &Tensor,
     d_gamma: &Tensor,
     d_beta: &Tensor,
+    cfg: &BnCfg,
 ) -> Result<Plan> {
     let op = "batch_norm_backward";
     let (n, c, hw) = layout(op, x)?;
     same_shape(op, x, d_y)?;
     same_shape(op, x, d_x)?;
-    per_channel(op, c, &[mean, rstd, gamma, d_gamma, d_beta])?;
+    per_channel(op, c, &[mean, rstd, gamma, beta, d_gamma, d_beta])?;
     ensure_shape!(n * hw > 0, op, "'{}' {:?} has no elements per channel", x.name, x.shape);
-    let p = params(n, c, hw, &BnCfg::default());
+    let p = params(n, c, hw, cfg);
     let part = gpu.tensor(&format!("{}.bn_grad_partials", d_y.name), &[c * p.parts as usize * 2])?;
     let mut plan = Plan::new();
-    plan.push(launch(gpu, "bn_partial_grad", &d_y.name, p, vec![x, d_y, mean, &part], c * p.parts as usize)?);
+    let ts = vec![x, d_y, mean, &part, rstd, gamma, beta];
+    plan.push(launch(gpu, "bn_partial_grad", &d_y.name, p, ts, c * p.parts as usize)?);
     plan.push(launch(gpu, "bn_finalize_grad", &d_y.name, p, vec![&part, rstd, d_gamma, d_beta], c)?);
-    plan.push(launch_ew(gpu, "bn_backward_dx", &d_x.name, p, vec![x, d_y, mean, rstd, gamma, d_gamma, d_beta, d_x])?);
+    let ts = vec![x, d_y, mean, rstd, gamma, d_gamma, d_beta, d_x, beta];
+    plan.push(launch_ew(gpu, "bn_backward_dx", &d_x.name, p, ts)?);
     Ok(plan)
 }
 
 /// Inference-mode backward (frozen statistics):
-/// `d_x = d_y * gamma / sqrt(running_var + eps)`; overwrites d_x.
+/// `d_x = d_y * gamma / sqrt(running_var + eps)`; overwrites d_x. It ignores
+/// `cfg.relu`: mask `d_y` first (`relu_backward` of the output).
 /// d_y, d_x: [N, C, H, W] or [N, C] or [N, C, L]; gamma, running_var: [C].
 pub fn batch_norm_backward_eval(
     gpu: &Gpu,
