@@ -962,3 +962,48 @@ fn col2im(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
     }
     ci_dx[i] = acc;
 }
+
+// ---------------------------------------------------------------------------
+// The im2col route of a general convolution (see src/ops/conv.rs): the
+// unfolded windows times the weights as one product, which takes the tiled
+// matmul kernels. These three passes frame the product.
+
+// pad_weight: OIHW weights w [o, c*k*k] -> wp [o, opad], 0 in the columns
+// j >= c*k*k (the padding columns of im2col). total = o * opad.
+@group(0) @binding(1) var<storage, read> pw_w: array<f32>;
+@group(0) @binding(2) var<storage, read_write> pw_wp: array<f32>;
+
+@compute @workgroup_size(WG)
+fn pad_weight(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    let j = i % p.opad;
+    let r = i / p.opad;
+    let per = p.c * p.k * p.k;
+    pw_wp[i] = select(0.0, pw_w[r * per + min(j, per - 1u)], j < per);
+}
+
+// nhwc_to_nchw: x [n, hw, c] (channels last) -> y [n, c, hw]; nchw_to_nhwc:
+// the inverse. p.n, p.c, hw = p.h; total = n * c * hw (one per element of y).
+@group(0) @binding(1) var<storage, read> tp_x: array<f32>;
+@group(0) @binding(2) var<storage, read_write> tp_y: array<f32>;
+
+@compute @workgroup_size(WG)
+fn nhwc_to_nchw(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    let s = i % p.h;
+    let c = (i / p.h) % p.c;
+    let n = i / (p.h * p.c);
+    tp_y[i] = tp_x[(n * p.h + s) * p.c + c];
+}
+
+@compute @workgroup_size(WG)
+fn nchw_to_nhwc(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = gid.x + gid.y * nwg.x * WG;
+    if (i >= p.total) { return; }
+    let c = i % p.c;
+    let s = (i / p.c) % p.h;
+    let n = i / (p.c * p.h);
+    tp_y[i] = tp_x[(n * p.c + c) * p.h + s];
+}

@@ -156,23 +156,38 @@ fn out_sizes() {
     assert_eq!(conv::conv_transpose2d_out_size(5, 3, t(1, 1, 0)), 5);
 }
 
-/// General path: k = 1, 3, 5, 7; stride 1, 2; pad 0..=3; odd sizes; bias on/off.
+/// General path: k = 1, 3, 5, 7; stride 1, 2; pad 0..=3; odd sizes; bias
+/// on/off. The plain family runs the direct general kernels; the subgroup
+/// family the im2col route for the forward and the input gradient (c k k is
+/// never a multiple of 4 here, so the padding columns are exercised) and the
+/// general kernel for the weight gradient.
 #[test]
 fn conv2d_general_matches_cpu() {
-    let Some(gpu) = gpu() else { return };
-    let mut seed = 100;
-    for k in [1, 3, 5, 7] {
-        for stride in [1, 2] {
-            for pad in 0..=3 {
-                let cfg = Conv2dCfg { stride, pad };
-                if conv::conv2d_out_size(9, k, cfg) == 0 {
-                    continue;
+    for (family, gpu) in gpus() {
+        let mut seed = 100;
+        for k in [1, 3, 5, 7] {
+            for stride in [1, 2] {
+                for pad in 0..=3 {
+                    let cfg = Conv2dCfg { stride, pad };
+                    if conv::conv2d_out_size(9, k, cfg) == 0 {
+                        continue;
+                    }
+                    let bias = (k + stride + pad) % 2 == 0;
+                    let (n, c, o) = if k == 7 { (2, 2, 3) } else { (3, 3, 5) };
+                    let l = check_conv(gpu, n, c, 9, 11, o, k, cfg, bias, seed);
+                    assert!(!has(&l, "fast") && has(&l, "conv_bwd_weight_general"), "{family}: {l:?}");
+                    let im2col = family == "subgroup";
+                    for (label, route) in [
+                        ("conv_fwd_general", false),
+                        ("conv_bwd_input_general", false),
+                        ("im2col", true),
+                        ("col2im", true),
+                        ("nhwc_to_nchw", true),
+                    ] {
+                        assert_eq!(has(&l, label), route == im2col, "{family} {label}: {l:?}");
+                    }
+                    seed += 10;
                 }
-                let bias = (k + stride + pad) % 2 == 0;
-                let (n, c, o) = if k == 7 { (2, 2, 3) } else { (3, 3, 5) };
-                let l = check_conv(gpu, n, c, 9, 11, o, k, cfg, bias, seed);
-                assert!(!has(&l, "fast"), "{l:?}");
-                seed += 10;
             }
         }
     }

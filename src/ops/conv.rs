@@ -21,6 +21,13 @@
 //! - 2x2, stride 2, pad 0, exact halving (`H == 2 OH`, `W == 2 OW`), `OW % 4 == 0`:
 //!   the 2x2 stride-2 transposed convolution (up-sampling) and its gradients.
 //!
+//! With the subgroup kernels, the other geometries' forward and
+//! backward-input (without bias) take the im2col route instead of the direct
+//! general kernels: `im2col`, one product on the subgroup matmul kernels with
+//! the weights padded to the unfolded width, and a copy between channels-last
+//! and NCHW (`col2im` closes the backward-input). The weight gradient stays
+//! on the general kernel.
+//!
 //! Weight gradients are computed as partial sums over groups of images / rows
 //! and reduced in a fixed order: deterministic, no atomics.
 
@@ -30,6 +37,8 @@ use crate::ensure_shape;
 use crate::gpu::{Gpu, Grid, KernelSpec, Plan, Result, Tensor};
 use crate::param_struct;
 use crate::shaders::{Shader, CONV, CONV_SG};
+
+use super::matmul;
 
 /// Workgroup size of every conv kernel (`override WG`).
 const WG: u32 = 64;
@@ -273,6 +282,53 @@ fn repack(
     Ok(wp)
 }
 
+/// The width of the unfolded windows when a general convolution of `g` takes
+/// the im2col route: with the subgroup kernels (the plain family keeps the
+/// direct general kernels), when the unfolded windows and the channels-last
+/// copy of the output each fit one binding. On llvmpipe the route is 4-10x
+/// faster than the direct kernels at the strided layers of ResNet-18.
+fn im2col_route(gpu: &Gpu, g: Geom) -> Option<usize> {
+    let width = im2col_width(g.c, g.k);
+    let rows = g.n * g.oh * g.ow;
+    let cap = gpu.limits.max_storage_buffer_binding_size as usize / 4;
+    (gpu.caps.subgroup_kernels() && rows * width <= cap && rows * g.o.max(g.c) <= cap).then_some(width)
+}
+
+/// `w` `[o, c, k, k]` as `[o, width]`, zero in the columns past `c k k`.
+fn pad_weight(gpu: &Gpu, plan: &mut Plan, label: &str, w: &Tensor, g: Geom, width: usize) -> Result<Tensor> {
+    let wp = gpu.tensor(&format!("{label}.wpad"), &[g.o, width])?;
+    let pr = ConvParams {
+        o: g.o as u32,
+        c: g.c as u32,
+        k: g.k as u32,
+        opad: width as u32,
+        total: (g.o * width) as u32,
+        ..Default::default()
+    };
+    launch(gpu, plan, format!("{label}.pad_weight"), "pad_weight", pr, vec![w, &wp], g.o * width)?;
+    Ok(wp)
+}
+
+/// Copies `x` `[n, hw, c]` (channels last) to `y` `[n, c, hw]`
+/// (`to_nchw`), or `x` `[n, c, hw]` to `y` `[n, hw, c]`.
+#[allow(clippy::too_many_arguments)]
+fn permute_channels(
+    gpu: &Gpu,
+    plan: &mut Plan,
+    label: &str,
+    x: &Tensor,
+    y: &Tensor,
+    n: usize,
+    hw: usize,
+    c: usize,
+    to_nchw: bool,
+) -> Result<()> {
+    let entry = if to_nchw { "nhwc_to_nchw" } else { "nchw_to_nhwc" };
+    let total = n * c * hw;
+    let pr = ConvParams { n: n as u32, c: c as u32, h: hw as u32, total: total as u32, ..Default::default() };
+    launch(gpu, plan, format!("{label}.{entry}"), entry, pr, vec![x, y], total)
+}
+
 /// Core forward: y = conv(x, w) + b; w is OIHW `[o, c, k, k]`.
 fn core_fwd(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, w: &Tensor, b: Option<&Tensor>, y: &Tensor) -> Result<Plan> {
     let mut plan = Plan::new();
@@ -309,6 +365,15 @@ fn core_fwd(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, w: &Tensor, b: Option<&
             WG,
             [pos.div_ceil(WG as usize), nob, g.n],
         )?;
+    } else if let Some(width) = im2col_route(gpu, g) {
+        // y = im2col(x) · w^T (+ b), channels last, then to NCHW.
+        let rows = g.n * g.oh * g.ow;
+        let cols = gpu.tensor(&format!("{label}.cols"), &[rows, width])?;
+        plan.extend(im2col(gpu, x, &cols, g.k, Conv2dCfg { stride: g.s, pad: g.p })?);
+        let wp = pad_weight(gpu, &mut plan, label, w, g, width)?;
+        let y_cl = gpu.tensor(&format!("{label}.out_nhwc"), &[rows, g.o])?;
+        plan.extend(matmul::linear_forward(gpu, &cols, &wp, b, &y_cl)?);
+        permute_channels(gpu, &mut plan, label, &y_cl, y, g.n, g.oh * g.ow, g.o, true)?;
     } else {
         let opad = g.o.div_ceil(4) * 4;
         let wp = repack(gpu, &mut plan, label, w, g.o, g.c, g.k, opad, 0)?;
@@ -456,6 +521,15 @@ fn core_bwd_input(
             WG,
             [pos.div_ceil(WG as usize), nob, g.n],
         )?;
+    } else if let (Some(width), None) = (im2col_route(gpu, g), b) {
+        // dx = col2im(dy · w), dy taken channels last.
+        let rows = g.n * g.oh * g.ow;
+        let dy_cl = gpu.tensor(&format!("{label}.d_out_nhwc"), &[rows, g.o])?;
+        permute_channels(gpu, &mut plan, label, dy, &dy_cl, g.n, g.oh * g.ow, g.o, false)?;
+        let wp = pad_weight(gpu, &mut plan, label, w, g, width)?;
+        let d_cols = gpu.tensor(&format!("{label}.d_cols"), &[rows, width])?;
+        plan.extend(matmul::linear_backward_input(gpu, &dy_cl, &wp, &d_cols)?);
+        plan.extend(col2im(gpu, &d_cols, dx, g.k, Conv2dCfg { stride: g.s, pad: g.p })?);
     } else {
         let mut pr = g.params();
         pr.flags = flags;
