@@ -285,13 +285,14 @@ fn repack(
 /// The width of the unfolded windows when a general convolution of `g` takes
 /// the im2col route: with the subgroup kernels (the plain family keeps the
 /// direct general kernels), when the unfolded windows and the channels-last
-/// copy of the output each fit one binding. On llvmpipe the route is 4-10x
-/// faster than the direct kernels at the strided layers of ResNet-18.
+/// copy of the output side (`[rows, o]`) each fit one binding. On llvmpipe
+/// the route took the ResNet-18 term's strided layers from 4574 to 766 ms a
+/// `paper_unet` step (README, "Performance").
 fn im2col_route(gpu: &Gpu, g: Geom) -> Option<usize> {
     let width = im2col_width(g.c, g.k);
     let rows = g.n * g.oh * g.ow;
     let cap = gpu.limits.max_storage_buffer_binding_size as usize / 4;
-    (gpu.caps.subgroup_kernels() && rows * width <= cap && rows * g.o.max(g.c) <= cap).then_some(width)
+    (gpu.caps.subgroup_kernels() && rows * width <= cap && rows * g.o <= cap).then_some(width)
 }
 
 /// `w` `[o, c, k, k]` as `[o, width]`, zero in the columns past `c k k`.
