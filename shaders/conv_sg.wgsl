@@ -205,6 +205,165 @@ fn conv3x3_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
 }
 
 // ---------------------------------------------------------------------------
+// conv3x3_sg2: conv3x3_sg with two output channels per lane (16 per
+// workgroup: 8 ob2 + j and 8 ob2 + 8 + j with ob2 = 2 wid.y): the block rows
+// broadcast for one input channel feed twice the multiply-adds, for 32 vec4
+// accumulators (spilled; a spill is one vector move, a lane-varying load
+// about 8 instructions on llvmpipe). Grid (tiles, ceil(o / 16), n); used
+// when o > 8.
+@compute @workgroup_size(WG)
+fn conv3x3_sg2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
+               @builtin(subgroup_invocation_id) sl: u32) {
+    let seg = wid.x % p.nseg;
+    let ty = wid.x / p.nseg;
+    let oy0 = ty * 8u;
+    let n = wid.z;
+    let co0 = wid.y * 16u + lid;
+    let co1 = co0 + 8u;
+    let w4 = p.w / 4u;
+    let src = min(sl, 7u);
+    let cco0 = min(co0, p.o - 1u);
+    let cco1 = min(co1, p.o - 1u);
+    let wt = (p.flags & FLAG_TRANSPOSE) != 0u;
+    var b000 = vec4<f32>(0.0);
+    var b001 = vec4<f32>(0.0);
+    var b010 = vec4<f32>(0.0);
+    var b011 = vec4<f32>(0.0);
+    var b020 = vec4<f32>(0.0);
+    var b021 = vec4<f32>(0.0);
+    var b030 = vec4<f32>(0.0);
+    var b031 = vec4<f32>(0.0);
+    var b040 = vec4<f32>(0.0);
+    var b041 = vec4<f32>(0.0);
+    var b050 = vec4<f32>(0.0);
+    var b051 = vec4<f32>(0.0);
+    var b060 = vec4<f32>(0.0);
+    var b061 = vec4<f32>(0.0);
+    var b070 = vec4<f32>(0.0);
+    var b071 = vec4<f32>(0.0);
+    var b100 = vec4<f32>(0.0);
+    var b101 = vec4<f32>(0.0);
+    var b110 = vec4<f32>(0.0);
+    var b111 = vec4<f32>(0.0);
+    var b120 = vec4<f32>(0.0);
+    var b121 = vec4<f32>(0.0);
+    var b130 = vec4<f32>(0.0);
+    var b131 = vec4<f32>(0.0);
+    var b140 = vec4<f32>(0.0);
+    var b141 = vec4<f32>(0.0);
+    var b150 = vec4<f32>(0.0);
+    var b151 = vec4<f32>(0.0);
+    var b160 = vec4<f32>(0.0);
+    var b161 = vec4<f32>(0.0);
+    var b170 = vec4<f32>(0.0);
+    var b171 = vec4<f32>(0.0);
+    for (var c = 0u; c < p.c; c += 1u) {
+        let xc = (n * p.c + c) * p.h * w4;
+        let mine0 = load_row(xc, i32(oy0 + src) - 1, seg, w4);
+        var mine1 = BlockRow(0.0, vec4<f32>(0.0), vec4<f32>(0.0), 0.0);
+        if (sl < 2u) {
+            mine1 = load_row(xc, i32(oy0 + src + 8u) - 1, seg, w4);
+        }
+        let r0 = BlockRow(subgroupBroadcast(mine0.l, 0u), subgroupBroadcast(mine0.a, 0u), subgroupBroadcast(mine0.b, 0u), subgroupBroadcast(mine0.r, 0u));
+        let r1 = BlockRow(subgroupBroadcast(mine0.l, 1u), subgroupBroadcast(mine0.a, 1u), subgroupBroadcast(mine0.b, 1u), subgroupBroadcast(mine0.r, 1u));
+        let r2 = BlockRow(subgroupBroadcast(mine0.l, 2u), subgroupBroadcast(mine0.a, 2u), subgroupBroadcast(mine0.b, 2u), subgroupBroadcast(mine0.r, 2u));
+        let r3 = BlockRow(subgroupBroadcast(mine0.l, 3u), subgroupBroadcast(mine0.a, 3u), subgroupBroadcast(mine0.b, 3u), subgroupBroadcast(mine0.r, 3u));
+        let r4 = BlockRow(subgroupBroadcast(mine0.l, 4u), subgroupBroadcast(mine0.a, 4u), subgroupBroadcast(mine0.b, 4u), subgroupBroadcast(mine0.r, 4u));
+        let r5 = BlockRow(subgroupBroadcast(mine0.l, 5u), subgroupBroadcast(mine0.a, 5u), subgroupBroadcast(mine0.b, 5u), subgroupBroadcast(mine0.r, 5u));
+        let r6 = BlockRow(subgroupBroadcast(mine0.l, 6u), subgroupBroadcast(mine0.a, 6u), subgroupBroadcast(mine0.b, 6u), subgroupBroadcast(mine0.r, 6u));
+        let r7 = BlockRow(subgroupBroadcast(mine0.l, 7u), subgroupBroadcast(mine0.a, 7u), subgroupBroadcast(mine0.b, 7u), subgroupBroadcast(mine0.r, 7u));
+        let r8 = BlockRow(subgroupBroadcast(mine1.l, 0u), subgroupBroadcast(mine1.a, 0u), subgroupBroadcast(mine1.b, 0u), subgroupBroadcast(mine1.r, 0u));
+        let r9 = BlockRow(subgroupBroadcast(mine1.l, 1u), subgroupBroadcast(mine1.a, 1u), subgroupBroadcast(mine1.b, 1u), subgroupBroadcast(mine1.r, 1u));
+        let wb0 = select(cco0 * p.c + c, c * p.o + cco0, wt) * 9u;
+        let w00 = sw[wb0 + select(0u, 8u, wt)];
+        let w01 = sw[wb0 + select(1u, 7u, wt)];
+        let w02 = sw[wb0 + select(2u, 6u, wt)];
+        let w03 = sw[wb0 + select(3u, 5u, wt)];
+        let w04 = sw[wb0 + select(4u, 4u, wt)];
+        let w05 = sw[wb0 + select(5u, 3u, wt)];
+        let w06 = sw[wb0 + select(6u, 2u, wt)];
+        let w07 = sw[wb0 + select(7u, 1u, wt)];
+        let w08 = sw[wb0 + select(8u, 0u, wt)];
+        let wb1 = select(cco1 * p.c + c, c * p.o + cco1, wt) * 9u;
+        let w10 = sw[wb1 + select(0u, 8u, wt)];
+        let w11 = sw[wb1 + select(1u, 7u, wt)];
+        let w12 = sw[wb1 + select(2u, 6u, wt)];
+        let w13 = sw[wb1 + select(3u, 5u, wt)];
+        let w14 = sw[wb1 + select(4u, 4u, wt)];
+        let w15 = sw[wb1 + select(5u, 3u, wt)];
+        let w16 = sw[wb1 + select(6u, 2u, wt)];
+        let w17 = sw[wb1 + select(7u, 1u, wt)];
+        let w18 = sw[wb1 + select(8u, 0u, wt)];
+        tap_row(&b000, &b001, r0, w00, w01, w02);
+        tap_row(&b000, &b001, r1, w03, w04, w05);
+        tap_row(&b000, &b001, r2, w06, w07, w08);
+        tap_row(&b010, &b011, r1, w00, w01, w02);
+        tap_row(&b010, &b011, r2, w03, w04, w05);
+        tap_row(&b010, &b011, r3, w06, w07, w08);
+        tap_row(&b020, &b021, r2, w00, w01, w02);
+        tap_row(&b020, &b021, r3, w03, w04, w05);
+        tap_row(&b020, &b021, r4, w06, w07, w08);
+        tap_row(&b030, &b031, r3, w00, w01, w02);
+        tap_row(&b030, &b031, r4, w03, w04, w05);
+        tap_row(&b030, &b031, r5, w06, w07, w08);
+        tap_row(&b040, &b041, r4, w00, w01, w02);
+        tap_row(&b040, &b041, r5, w03, w04, w05);
+        tap_row(&b040, &b041, r6, w06, w07, w08);
+        tap_row(&b050, &b051, r5, w00, w01, w02);
+        tap_row(&b050, &b051, r6, w03, w04, w05);
+        tap_row(&b050, &b051, r7, w06, w07, w08);
+        tap_row(&b060, &b061, r6, w00, w01, w02);
+        tap_row(&b060, &b061, r7, w03, w04, w05);
+        tap_row(&b060, &b061, r8, w06, w07, w08);
+        tap_row(&b070, &b071, r7, w00, w01, w02);
+        tap_row(&b070, &b071, r8, w03, w04, w05);
+        tap_row(&b070, &b071, r9, w06, w07, w08);
+        tap_row(&b100, &b101, r0, w10, w11, w12);
+        tap_row(&b100, &b101, r1, w13, w14, w15);
+        tap_row(&b100, &b101, r2, w16, w17, w18);
+        tap_row(&b110, &b111, r1, w10, w11, w12);
+        tap_row(&b110, &b111, r2, w13, w14, w15);
+        tap_row(&b110, &b111, r3, w16, w17, w18);
+        tap_row(&b120, &b121, r2, w10, w11, w12);
+        tap_row(&b120, &b121, r3, w13, w14, w15);
+        tap_row(&b120, &b121, r4, w16, w17, w18);
+        tap_row(&b130, &b131, r3, w10, w11, w12);
+        tap_row(&b130, &b131, r4, w13, w14, w15);
+        tap_row(&b130, &b131, r5, w16, w17, w18);
+        tap_row(&b140, &b141, r4, w10, w11, w12);
+        tap_row(&b140, &b141, r5, w13, w14, w15);
+        tap_row(&b140, &b141, r6, w16, w17, w18);
+        tap_row(&b150, &b151, r5, w10, w11, w12);
+        tap_row(&b150, &b151, r6, w13, w14, w15);
+        tap_row(&b150, &b151, r7, w16, w17, w18);
+        tap_row(&b160, &b161, r6, w10, w11, w12);
+        tap_row(&b160, &b161, r7, w13, w14, w15);
+        tap_row(&b160, &b161, r8, w16, w17, w18);
+        tap_row(&b170, &b171, r7, w10, w11, w12);
+        tap_row(&b170, &b171, r8, w13, w14, w15);
+        tap_row(&b170, &b171, r9, w16, w17, w18);
+    }
+    let plane0 = n * p.o + co0;
+    store_row(co0, plane0, oy0 + 0u, seg, w4, b000, b001);
+    store_row(co0, plane0, oy0 + 1u, seg, w4, b010, b011);
+    store_row(co0, plane0, oy0 + 2u, seg, w4, b020, b021);
+    store_row(co0, plane0, oy0 + 3u, seg, w4, b030, b031);
+    store_row(co0, plane0, oy0 + 4u, seg, w4, b040, b041);
+    store_row(co0, plane0, oy0 + 5u, seg, w4, b050, b051);
+    store_row(co0, plane0, oy0 + 6u, seg, w4, b060, b061);
+    store_row(co0, plane0, oy0 + 7u, seg, w4, b070, b071);
+    let plane1 = n * p.o + co1;
+    store_row(co1, plane1, oy0 + 0u, seg, w4, b100, b101);
+    store_row(co1, plane1, oy0 + 1u, seg, w4, b110, b111);
+    store_row(co1, plane1, oy0 + 2u, seg, w4, b120, b121);
+    store_row(co1, plane1, oy0 + 3u, seg, w4, b130, b131);
+    store_row(co1, plane1, oy0 + 4u, seg, w4, b140, b141);
+    store_row(co1, plane1, oy0 + 5u, seg, w4, b150, b151);
+    store_row(co1, plane1, oy0 + 6u, seg, w4, b160, b161);
+    store_row(co1, plane1, oy0 + 7u, seg, w4, b170, b171);
+}
+
+// ---------------------------------------------------------------------------
 // conv3x3_bwd_weight_sg: the subgroup twin of conv3x3_bwd_weight_col (same
 // layout, grid, partial sums and reduce; see conv.wgsl): lanes own input
 // channels c, and the dy values, which are the same for all lanes, are loaded

@@ -393,7 +393,8 @@ fn core_fwd(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, w: &Tensor, b: Option<&
     Ok(plan)
 }
 
-/// The subgroup 3x3 convolution (`conv3x3_sg` in `conv_sg.wgsl`) of `x`
+/// The subgroup 3x3 convolution (`conv3x3_sg` in `conv_sg.wgsl`, or
+/// `conv3x3_sg2`, two output channels per lane, when `o > 8`) of `x`
 /// `[n, c, h, w]` with weights `w` `[o, c, 3, 3]` (or, with `FLAG_TRANSPOSE`
 /// in `pr.flags`, `[c, o, 3, 3]` read transposed and flipped) into `y`
 /// `[n, o, h, w]` (plus `b[o]` when `pr.flags` has the bias).
@@ -409,21 +410,13 @@ fn conv3x3_sg(
     b: &Tensor,
     y: &Tensor,
 ) -> Result<()> {
-    let nob = g.o.div_ceil(8);
+    // Two output channels per lane where a second block of 8 has work.
+    let (entry, per) = if g.o > 8 { ("conv3x3_sg2", 16) } else { ("conv3x3_sg", 8) };
+    let nob = g.o.div_ceil(per);
     pr.nob = nob as u32;
     pr.nseg = g.w.div_ceil(8) as u32;
     let tiles = g.h.div_ceil(8) * g.w.div_ceil(8);
-    launch_on(
-        gpu,
-        plan,
-        &CONV_SG,
-        format!("{label}.conv3x3_sg"),
-        "conv3x3_sg",
-        pr,
-        vec![x, w, b, y],
-        8,
-        [tiles, nob, g.n],
-    )
+    launch_on(gpu, plan, &CONV_SG, format!("{label}.{entry}"), entry, pr, vec![x, w, b, y], 8, [tiles, nob, g.n])
 }
 
 /// The 1x1 convolution (`conv1x1_fast`) of `x` `[n, c, h, w]` with weights
