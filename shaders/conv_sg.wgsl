@@ -367,12 +367,13 @@ fn conv3x3_sg2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
 // conv3x3_bwd_weight_sg: the subgroup twin of conv3x3_bwd_weight_col (same
 // layout, grid, partial sums and reduce; see conv.wgsl): lanes own input
 // channels c, and the dy values, which are the same for all lanes, are loaded
-// once per subgroup and broadcast. Unlike the plain kernel, each of the 36
-// (4 channels o x 9 taps) accumulators is one scalar: every row step adds the
-// 8-pixel dot product of dy and the shifted x row to it (summed as two vec4
-// products and a horizontal add), so the accumulators fit the registers
-// (llvmpipe holds a vec4 per lane in 4 SIMD registers: 36 vec4 spilled to
-// the stack). With FLAG_BIAS the kernel also sums dy per channel o over its
+// once per subgroup and broadcast. Unlike the plain kernel, each lane owns 8
+// output channels o (grid y = ceil(o / 8)) and each of its 72 (8 x 9 taps)
+// accumulators is one scalar: every row step adds the 8-pixel dot product of
+// dy and the shifted x row to it (summed as two vec4 products and a
+// horizontal add). llvmpipe holds a vec4 per lane in 4 SIMD registers, so
+// the plain kernel's 36 vec4 are 144 spilled floats; 72 scalars spill less,
+// and each x row loaded (lane by lane, the expensive part) feeds 8 channels. With FLAG_BIAS the kernel also sums dy per channel o over its
 // part (the bias gradient; lanes all hold the same sums) and lane 0 of the
 // workgroups of the first channel chunk writes them to wb_bpart [parts, o].
 // Needs WG >= 8.
@@ -399,16 +400,24 @@ fn conv3x3_bwd_weight_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_i
     let y0 = (q % p.rparts) * p.rows;
     let y1 = min(y0 + p.rows, p.h);
     let w4 = p.w / 4u;
-    let o0 = ob * 4u;
+    let o0 = ob * 8u;
     let cs = p.h * w4;
-    var a0_0 = 0.0; var a0_1 = 0.0; var a0_2 = 0.0; var a0_3 = 0.0; var a0_4 = 0.0; var a0_5 = 0.0; var a0_6 = 0.0; var a0_7 = 0.0; var a0_8 = 0.0;
-    var a1_0 = 0.0; var a1_1 = 0.0; var a1_2 = 0.0; var a1_3 = 0.0; var a1_4 = 0.0; var a1_5 = 0.0; var a1_6 = 0.0; var a1_7 = 0.0; var a1_8 = 0.0;
-    var a2_0 = 0.0; var a2_1 = 0.0; var a2_2 = 0.0; var a2_3 = 0.0; var a2_4 = 0.0; var a2_5 = 0.0; var a2_6 = 0.0; var a2_7 = 0.0; var a2_8 = 0.0;
     var bs0 = 0.0;
     var bs1 = 0.0;
     var bs2 = 0.0;
     var bs3 = 0.0;
+    var bs4 = 0.0;
+    var bs5 = 0.0;
+    var bs6 = 0.0;
+    var bs7 = 0.0;
+    var a0_0 = 0.0; var a0_1 = 0.0; var a0_2 = 0.0; var a0_3 = 0.0; var a0_4 = 0.0; var a0_5 = 0.0; var a0_6 = 0.0; var a0_7 = 0.0; var a0_8 = 0.0;
+    var a1_0 = 0.0; var a1_1 = 0.0; var a1_2 = 0.0; var a1_3 = 0.0; var a1_4 = 0.0; var a1_5 = 0.0; var a1_6 = 0.0; var a1_7 = 0.0; var a1_8 = 0.0;
+    var a2_0 = 0.0; var a2_1 = 0.0; var a2_2 = 0.0; var a2_3 = 0.0; var a2_4 = 0.0; var a2_5 = 0.0; var a2_6 = 0.0; var a2_7 = 0.0; var a2_8 = 0.0;
     var a3_0 = 0.0; var a3_1 = 0.0; var a3_2 = 0.0; var a3_3 = 0.0; var a3_4 = 0.0; var a3_5 = 0.0; var a3_6 = 0.0; var a3_7 = 0.0; var a3_8 = 0.0;
+    var a4_0 = 0.0; var a4_1 = 0.0; var a4_2 = 0.0; var a4_3 = 0.0; var a4_4 = 0.0; var a4_5 = 0.0; var a4_6 = 0.0; var a4_7 = 0.0; var a4_8 = 0.0;
+    var a5_0 = 0.0; var a5_1 = 0.0; var a5_2 = 0.0; var a5_3 = 0.0; var a5_4 = 0.0; var a5_5 = 0.0; var a5_6 = 0.0; var a5_7 = 0.0; var a5_8 = 0.0;
+    var a6_0 = 0.0; var a6_1 = 0.0; var a6_2 = 0.0; var a6_3 = 0.0; var a6_4 = 0.0; var a6_5 = 0.0; var a6_6 = 0.0; var a6_7 = 0.0; var a6_8 = 0.0;
+    var a7_0 = 0.0; var a7_1 = 0.0; var a7_2 = 0.0; var a7_3 = 0.0; var a7_4 = 0.0; var a7_5 = 0.0; var a7_6 = 0.0; var a7_7 = 0.0; var a7_8 = 0.0;
     for (var n = n0; n < n1; n += 1u) {
         let xc = (n * p.c + c) * cs;
         let dc = (n * p.o + o0) * cs;
@@ -447,11 +456,14 @@ fn conv3x3_bwd_weight_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_i
                 ul = select(0.0, wb_x[max(ui, 1u) - 1u].w, y + 1u < p.h && hasl);
                 ur = select(0.0, wb_x[ui + 2u].x, y + 1u < p.h && hasr);
                 let db = dc + y * w4 + seg * 2u;
-                // The 8 dy vec4 of this step are the same for every lane: lane
-                // i < 8 loads item i (channel o0 + i / 2, half i % 2) and broadcasts it.
+                // The 16 dy vec4 of this step are the same for every lane: lane
+                // i < 8 loads items i and i + 8 (item j: channel o0 + j / 2, half
+                // j % 2) and broadcasts them.
                 let it = min(sl, 7u);
                 let iok = o0 + it / 2u < p.o && ((it & 1u) == 0u || has2);
                 let mine = select(vec4<f32>(0.0), wb_dy[db + (it / 2u) * cs + (it & 1u)], iok);
+                let iok2 = o0 + 4u + it / 2u < p.o && ((it & 1u) == 0u || has2);
+                let mine2 = select(vec4<f32>(0.0), wb_dy[db + (4u + it / 2u) * cs + (it & 1u)], iok2);
                 let d0a = subgroupBroadcast(mine, 0u);
                 let d0b = subgroupBroadcast(mine, 1u);
                 let d1a = subgroupBroadcast(mine, 2u);
@@ -460,10 +472,22 @@ fn conv3x3_bwd_weight_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_i
                 let d2b = subgroupBroadcast(mine, 5u);
                 let d3a = subgroupBroadcast(mine, 6u);
                 let d3b = subgroupBroadcast(mine, 7u);
+                let d4a = subgroupBroadcast(mine2, 0u);
+                let d4b = subgroupBroadcast(mine2, 1u);
+                let d5a = subgroupBroadcast(mine2, 2u);
+                let d5b = subgroupBroadcast(mine2, 3u);
+                let d6a = subgroupBroadcast(mine2, 4u);
+                let d6b = subgroupBroadcast(mine2, 5u);
+                let d7a = subgroupBroadcast(mine2, 6u);
+                let d7b = subgroupBroadcast(mine2, 7u);
                 bs0 += hsum(d0a + d0b);
                 bs1 += hsum(d1a + d1b);
                 bs2 += hsum(d2a + d2b);
                 bs3 += hsum(d3a + d3b);
+                bs4 += hsum(d4a + d4b);
+                bs5 += hsum(d5a + d5b);
+                bs6 += hsum(d6a + d6b);
+                bs7 += hsum(d7a + d7b);
                 let s00a = vec4<f32>(tl, ta.xyz);
                 let s00b = vec4<f32>(ta.w, tb.xyz);
                 let s02a = vec4<f32>(ta.yzw, tb.x);
@@ -480,38 +504,74 @@ fn conv3x3_bwd_weight_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_i
                 a1_0 += dot8(d1a, d1b, s00a, s00b);
                 a2_0 += dot8(d2a, d2b, s00a, s00b);
                 a3_0 += dot8(d3a, d3b, s00a, s00b);
+                a4_0 += dot8(d4a, d4b, s00a, s00b);
+                a5_0 += dot8(d5a, d5b, s00a, s00b);
+                a6_0 += dot8(d6a, d6b, s00a, s00b);
+                a7_0 += dot8(d7a, d7b, s00a, s00b);
                 a0_1 += dot8(d0a, d0b, ta, tb);
                 a1_1 += dot8(d1a, d1b, ta, tb);
                 a2_1 += dot8(d2a, d2b, ta, tb);
                 a3_1 += dot8(d3a, d3b, ta, tb);
+                a4_1 += dot8(d4a, d4b, ta, tb);
+                a5_1 += dot8(d5a, d5b, ta, tb);
+                a6_1 += dot8(d6a, d6b, ta, tb);
+                a7_1 += dot8(d7a, d7b, ta, tb);
                 a0_2 += dot8(d0a, d0b, s02a, s02b);
                 a1_2 += dot8(d1a, d1b, s02a, s02b);
                 a2_2 += dot8(d2a, d2b, s02a, s02b);
                 a3_2 += dot8(d3a, d3b, s02a, s02b);
+                a4_2 += dot8(d4a, d4b, s02a, s02b);
+                a5_2 += dot8(d5a, d5b, s02a, s02b);
+                a6_2 += dot8(d6a, d6b, s02a, s02b);
+                a7_2 += dot8(d7a, d7b, s02a, s02b);
                 a0_3 += dot8(d0a, d0b, s10a, s10b);
                 a1_3 += dot8(d1a, d1b, s10a, s10b);
                 a2_3 += dot8(d2a, d2b, s10a, s10b);
                 a3_3 += dot8(d3a, d3b, s10a, s10b);
+                a4_3 += dot8(d4a, d4b, s10a, s10b);
+                a5_3 += dot8(d5a, d5b, s10a, s10b);
+                a6_3 += dot8(d6a, d6b, s10a, s10b);
+                a7_3 += dot8(d7a, d7b, s10a, s10b);
                 a0_4 += dot8(d0a, d0b, ma, mb);
                 a1_4 += dot8(d1a, d1b, ma, mb);
                 a2_4 += dot8(d2a, d2b, ma, mb);
                 a3_4 += dot8(d3a, d3b, ma, mb);
+                a4_4 += dot8(d4a, d4b, ma, mb);
+                a5_4 += dot8(d5a, d5b, ma, mb);
+                a6_4 += dot8(d6a, d6b, ma, mb);
+                a7_4 += dot8(d7a, d7b, ma, mb);
                 a0_5 += dot8(d0a, d0b, s12a, s12b);
                 a1_5 += dot8(d1a, d1b, s12a, s12b);
                 a2_5 += dot8(d2a, d2b, s12a, s12b);
                 a3_5 += dot8(d3a, d3b, s12a, s12b);
+                a4_5 += dot8(d4a, d4b, s12a, s12b);
+                a5_5 += dot8(d5a, d5b, s12a, s12b);
+                a6_5 += dot8(d6a, d6b, s12a, s12b);
+                a7_5 += dot8(d7a, d7b, s12a, s12b);
                 a0_6 += dot8(d0a, d0b, s20a, s20b);
                 a1_6 += dot8(d1a, d1b, s20a, s20b);
                 a2_6 += dot8(d2a, d2b, s20a, s20b);
                 a3_6 += dot8(d3a, d3b, s20a, s20b);
+                a4_6 += dot8(d4a, d4b, s20a, s20b);
+                a5_6 += dot8(d5a, d5b, s20a, s20b);
+                a6_6 += dot8(d6a, d6b, s20a, s20b);
+                a7_6 += dot8(d7a, d7b, s20a, s20b);
                 a0_7 += dot8(d0a, d0b, ua, ub);
                 a1_7 += dot8(d1a, d1b, ua, ub);
                 a2_7 += dot8(d2a, d2b, ua, ub);
                 a3_7 += dot8(d3a, d3b, ua, ub);
+                a4_7 += dot8(d4a, d4b, ua, ub);
+                a5_7 += dot8(d5a, d5b, ua, ub);
+                a6_7 += dot8(d6a, d6b, ua, ub);
+                a7_7 += dot8(d7a, d7b, ua, ub);
                 a0_8 += dot8(d0a, d0b, s22a, s22b);
                 a1_8 += dot8(d1a, d1b, s22a, s22b);
                 a2_8 += dot8(d2a, d2b, s22a, s22b);
                 a3_8 += dot8(d3a, d3b, s22a, s22b);
+                a4_8 += dot8(d4a, d4b, s22a, s22b);
+                a5_8 += dot8(d5a, d5b, s22a, s22b);
+                a6_8 += dot8(d6a, d6b, s22a, s22b);
+                a7_8 += dot8(d7a, d7b, s22a, s22b);
                 ta = ma;
                 tb = mb;
                 tl = ml;
@@ -526,10 +586,14 @@ fn conv3x3_bwd_weight_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_i
     if (c_own >= p.c) { return; }
     if ((p.flags & FLAG_BIAS) != 0u && c_own == 0u) {
         let bb = q * p.o + o0;
-        wb_bpart[bb] = bs0;
+        if (o0 + 0u < p.o) { wb_bpart[bb + 0u] = bs0; }
         if (o0 + 1u < p.o) { wb_bpart[bb + 1u] = bs1; }
         if (o0 + 2u < p.o) { wb_bpart[bb + 2u] = bs2; }
         if (o0 + 3u < p.o) { wb_bpart[bb + 3u] = bs3; }
+        if (o0 + 4u < p.o) { wb_bpart[bb + 4u] = bs4; }
+        if (o0 + 5u < p.o) { wb_bpart[bb + 5u] = bs5; }
+        if (o0 + 6u < p.o) { wb_bpart[bb + 6u] = bs6; }
+        if (o0 + 7u < p.o) { wb_bpart[bb + 7u] = bs7; }
     }
     let base = ((q * p.o + o0) * p.c + c) * 9u;
     let os = p.c * 9u;
@@ -576,5 +640,49 @@ fn conv3x3_bwd_weight_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_i
         wb_part[base + 3u * os + 6u] = a3_6;
         wb_part[base + 3u * os + 7u] = a3_7;
         wb_part[base + 3u * os + 8u] = a3_8;
+    }
+    if (o0 + 4u < p.o) {
+        wb_part[base + 4u * os + 0u] = a4_0;
+        wb_part[base + 4u * os + 1u] = a4_1;
+        wb_part[base + 4u * os + 2u] = a4_2;
+        wb_part[base + 4u * os + 3u] = a4_3;
+        wb_part[base + 4u * os + 4u] = a4_4;
+        wb_part[base + 4u * os + 5u] = a4_5;
+        wb_part[base + 4u * os + 6u] = a4_6;
+        wb_part[base + 4u * os + 7u] = a4_7;
+        wb_part[base + 4u * os + 8u] = a4_8;
+    }
+    if (o0 + 5u < p.o) {
+        wb_part[base + 5u * os + 0u] = a5_0;
+        wb_part[base + 5u * os + 1u] = a5_1;
+        wb_part[base + 5u * os + 2u] = a5_2;
+        wb_part[base + 5u * os + 3u] = a5_3;
+        wb_part[base + 5u * os + 4u] = a5_4;
+        wb_part[base + 5u * os + 5u] = a5_5;
+        wb_part[base + 5u * os + 6u] = a5_6;
+        wb_part[base + 5u * os + 7u] = a5_7;
+        wb_part[base + 5u * os + 8u] = a5_8;
+    }
+    if (o0 + 6u < p.o) {
+        wb_part[base + 6u * os + 0u] = a6_0;
+        wb_part[base + 6u * os + 1u] = a6_1;
+        wb_part[base + 6u * os + 2u] = a6_2;
+        wb_part[base + 6u * os + 3u] = a6_3;
+        wb_part[base + 6u * os + 4u] = a6_4;
+        wb_part[base + 6u * os + 5u] = a6_5;
+        wb_part[base + 6u * os + 6u] = a6_6;
+        wb_part[base + 6u * os + 7u] = a6_7;
+        wb_part[base + 6u * os + 8u] = a6_8;
+    }
+    if (o0 + 7u < p.o) {
+        wb_part[base + 7u * os + 0u] = a7_0;
+        wb_part[base + 7u * os + 1u] = a7_1;
+        wb_part[base + 7u * os + 2u] = a7_2;
+        wb_part[base + 7u * os + 3u] = a7_3;
+        wb_part[base + 7u * os + 4u] = a7_4;
+        wb_part[base + 7u * os + 5u] = a7_5;
+        wb_part[base + 7u * os + 6u] = a7_6;
+        wb_part[base + 7u * os + 7u] = a7_7;
+        wb_part[base + 7u * os + 8u] = a7_8;
     }
 }

@@ -575,8 +575,10 @@ fn core_bwd_weight(
     let m = g.o * g.c * g.k * g.k;
     let mut pr = g.params();
     if g.fast3() || g.fast2() {
-        // Channels o per invocation: 4 for 3x3 (36 accumulators), 8 for 2x2 (32).
-        let nob = g.o.div_ceil(if g.fast3() { 4 } else { 8 });
+        let sg = g.fast3() && gpu.caps.subgroup_kernels();
+        // Channels o per invocation: 4 for the plain 3x3 (36 vec4
+        // accumulators), 8 for the subgroup 3x3 (72 scalars) and the 2x2 (32).
+        let nob = g.o.div_ceil(if g.fast3() && !sg { 4 } else { 8 });
         // Lanes run over c; the workgroup size is c rounded up to the SIMD width
         // (8 on lavapipe), at most WG.
         let wg = (g.c.next_multiple_of(8) as u32).min(WG);
@@ -600,7 +602,6 @@ fn core_bwd_weight(
         pr.rparts = rparts as u32;
         pr.parts = parts as u32;
         let part = gpu.tensor(&format!("{label}.partial"), &[parts, m])?;
-        let sg = g.fast3() && gpu.caps.subgroup_kernels();
         let (shader, entry) = match (g.fast3(), sg) {
             (true, true) => (&CONV_SG, "conv3x3_bwd_weight_sg"),
             (true, false) => (&CONV, "conv3x3_bwd_weight_col"),
