@@ -36,6 +36,8 @@ struct ConvParams {
 }
 
 override WG: u32 = 8;
+// conv3x3_sg: two output channels per lane (see there).
+override PAIR: bool = false;
 
 @group(0) @binding(0) var<uniform> p: ConvParams;
 
@@ -49,9 +51,15 @@ fn hsum(v: vec4<f32>) -> f32 {
 // ---------------------------------------------------------------------------
 // conv3x3_sg: 3x3, stride 1, pad 1, w % 4 == 0 (so oh = h, ow = w); the
 // forward, and (with flipped, transposed weights) the backward-input.
-// Workgroups of 8 lanes, grid (tiles, nob = ceil(o / 8), n) with tiles =
-// ceil(h / 8) * nseg, nseg = ceil(w / 8). Lane j owns output channel
-// 8 ob + j and an 8 x 8 pixel tile (16 vec4 accumulators: two per row).
+// Workgroups of 8 lanes, grid (tiles, nob, n) with tiles = ceil(h / 8) *
+// nseg, nseg = ceil(w / 8). Lane j owns output channel 8 ob + j and an 8 x 8
+// pixel tile (16 vec4 accumulators: two per row), nob = ceil(o / 8). With
+// the override PAIR (layers with more than 8 outputs) it owns two, 16 ob + j
+// and 16 ob + 8 + j, nob = ceil(o / 16): the block rows broadcast for one
+// input channel feed twice the multiply-adds, for 32 vec4 accumulators
+// (spilled; a spill is one vector move, a lane-varying load about 8
+// instructions on llvmpipe). The constant folds the second channel's work
+// away when PAIR is false.
 // Weights as they are, OIHW [o][c][3][3]; with FLAG_TRANSPOSE (the input
 // gradient: x is dy and the output dx) they are the layer's [c][o][3][3],
 // read transposed and flipped. No repack pass: on llvmpipe every lane loads
@@ -117,108 +125,7 @@ fn conv3x3_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
     let ty = wid.x / p.nseg;
     let oy0 = ty * 8u;
     let n = wid.z;
-    let co = wid.y * 8u + lid;
-    let w4 = p.w / 4u;
-    let src = min(sl, 7u);
-    let cco = min(co, p.o - 1u);
-    let wt = (p.flags & FLAG_TRANSPOSE) != 0u;
-    var a00 = vec4<f32>(0.0);
-    var a01 = vec4<f32>(0.0);
-    var a10 = vec4<f32>(0.0);
-    var a11 = vec4<f32>(0.0);
-    var a20 = vec4<f32>(0.0);
-    var a21 = vec4<f32>(0.0);
-    var a30 = vec4<f32>(0.0);
-    var a31 = vec4<f32>(0.0);
-    var a40 = vec4<f32>(0.0);
-    var a41 = vec4<f32>(0.0);
-    var a50 = vec4<f32>(0.0);
-    var a51 = vec4<f32>(0.0);
-    var a60 = vec4<f32>(0.0);
-    var a61 = vec4<f32>(0.0);
-    var a70 = vec4<f32>(0.0);
-    var a71 = vec4<f32>(0.0);
-    for (var c = 0u; c < p.c; c += 1u) {
-        let xc = (n * p.c + c) * p.h * w4;
-        // Block rows src and src + 8 (rows 8, 9 come from lanes 0, 1).
-        let mine0 = load_row(xc, i32(oy0 + src) - 1, seg, w4);
-        // Only lanes 0, 1 load block rows 8, 9 (llvmpipe skips inactive lanes' loads).
-        var mine1 = BlockRow(0.0, vec4<f32>(0.0), vec4<f32>(0.0), 0.0);
-        if (sl < 2u) {
-            mine1 = load_row(xc, i32(oy0 + src + 8u) - 1, seg, w4);
-        }
-        let r0 = BlockRow(subgroupBroadcast(mine0.l, 0u), subgroupBroadcast(mine0.a, 0u), subgroupBroadcast(mine0.b, 0u), subgroupBroadcast(mine0.r, 0u));
-        let r1 = BlockRow(subgroupBroadcast(mine0.l, 1u), subgroupBroadcast(mine0.a, 1u), subgroupBroadcast(mine0.b, 1u), subgroupBroadcast(mine0.r, 1u));
-        let r2 = BlockRow(subgroupBroadcast(mine0.l, 2u), subgroupBroadcast(mine0.a, 2u), subgroupBroadcast(mine0.b, 2u), subgroupBroadcast(mine0.r, 2u));
-        let r3 = BlockRow(subgroupBroadcast(mine0.l, 3u), subgroupBroadcast(mine0.a, 3u), subgroupBroadcast(mine0.b, 3u), subgroupBroadcast(mine0.r, 3u));
-        let r4 = BlockRow(subgroupBroadcast(mine0.l, 4u), subgroupBroadcast(mine0.a, 4u), subgroupBroadcast(mine0.b, 4u), subgroupBroadcast(mine0.r, 4u));
-        let r5 = BlockRow(subgroupBroadcast(mine0.l, 5u), subgroupBroadcast(mine0.a, 5u), subgroupBroadcast(mine0.b, 5u), subgroupBroadcast(mine0.r, 5u));
-        let r6 = BlockRow(subgroupBroadcast(mine0.l, 6u), subgroupBroadcast(mine0.a, 6u), subgroupBroadcast(mine0.b, 6u), subgroupBroadcast(mine0.r, 6u));
-        let r7 = BlockRow(subgroupBroadcast(mine0.l, 7u), subgroupBroadcast(mine0.a, 7u), subgroupBroadcast(mine0.b, 7u), subgroupBroadcast(mine0.r, 7u));
-        let r8 = BlockRow(subgroupBroadcast(mine1.l, 0u), subgroupBroadcast(mine1.a, 0u), subgroupBroadcast(mine1.b, 0u), subgroupBroadcast(mine1.r, 0u));
-        let r9 = BlockRow(subgroupBroadcast(mine1.l, 1u), subgroupBroadcast(mine1.a, 1u), subgroupBroadcast(mine1.b, 1u), subgroupBroadcast(mine1.r, 1u));
-        // Tap t of w[co][c] (OIHW), or, for the input gradient, of w[c][co] flipped.
-        let wb = select(cco * p.c + c, c * p.o + cco, wt) * 9u;
-        let w0 = sw[wb + select(0u, 8u, wt)];
-        let w1 = sw[wb + select(1u, 7u, wt)];
-        let w2 = sw[wb + select(2u, 6u, wt)];
-        let w3 = sw[wb + select(3u, 5u, wt)];
-        let w4 = sw[wb + select(4u, 4u, wt)];
-        let w5 = sw[wb + select(5u, 3u, wt)];
-        let w6 = sw[wb + select(6u, 2u, wt)];
-        let w7 = sw[wb + select(7u, 1u, wt)];
-        let w8 = sw[wb + select(8u, 0u, wt)];
-        tap_row(&a00, &a01, r0, w0, w1, w2);
-        tap_row(&a00, &a01, r1, w3, w4, w5);
-        tap_row(&a00, &a01, r2, w6, w7, w8);
-        tap_row(&a10, &a11, r1, w0, w1, w2);
-        tap_row(&a10, &a11, r2, w3, w4, w5);
-        tap_row(&a10, &a11, r3, w6, w7, w8);
-        tap_row(&a20, &a21, r2, w0, w1, w2);
-        tap_row(&a20, &a21, r3, w3, w4, w5);
-        tap_row(&a20, &a21, r4, w6, w7, w8);
-        tap_row(&a30, &a31, r3, w0, w1, w2);
-        tap_row(&a30, &a31, r4, w3, w4, w5);
-        tap_row(&a30, &a31, r5, w6, w7, w8);
-        tap_row(&a40, &a41, r4, w0, w1, w2);
-        tap_row(&a40, &a41, r5, w3, w4, w5);
-        tap_row(&a40, &a41, r6, w6, w7, w8);
-        tap_row(&a50, &a51, r5, w0, w1, w2);
-        tap_row(&a50, &a51, r6, w3, w4, w5);
-        tap_row(&a50, &a51, r7, w6, w7, w8);
-        tap_row(&a60, &a61, r6, w0, w1, w2);
-        tap_row(&a60, &a61, r7, w3, w4, w5);
-        tap_row(&a60, &a61, r8, w6, w7, w8);
-        tap_row(&a70, &a71, r7, w0, w1, w2);
-        tap_row(&a70, &a71, r8, w3, w4, w5);
-        tap_row(&a70, &a71, r9, w6, w7, w8);
-    }
-    let plane = n * p.o + co;
-    store_row(co, plane, oy0 + 0u, seg, w4, a00, a01);
-    store_row(co, plane, oy0 + 1u, seg, w4, a10, a11);
-    store_row(co, plane, oy0 + 2u, seg, w4, a20, a21);
-    store_row(co, plane, oy0 + 3u, seg, w4, a30, a31);
-    store_row(co, plane, oy0 + 4u, seg, w4, a40, a41);
-    store_row(co, plane, oy0 + 5u, seg, w4, a50, a51);
-    store_row(co, plane, oy0 + 6u, seg, w4, a60, a61);
-    store_row(co, plane, oy0 + 7u, seg, w4, a70, a71);
-}
-
-// ---------------------------------------------------------------------------
-// conv3x3_sg2: conv3x3_sg with two output channels per lane (16 per
-// workgroup: 8 ob2 + j and 8 ob2 + 8 + j with ob2 = 2 wid.y): the block rows
-// broadcast for one input channel feed twice the multiply-adds, for 32 vec4
-// accumulators (spilled; a spill is one vector move, a lane-varying load
-// about 8 instructions on llvmpipe). Grid (tiles, ceil(o / 16), n); used
-// when o > 8.
-@compute @workgroup_size(WG)
-fn conv3x3_sg2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
-               @builtin(subgroup_invocation_id) sl: u32) {
-    let seg = wid.x % p.nseg;
-    let ty = wid.x / p.nseg;
-    let oy0 = ty * 8u;
-    let n = wid.z;
-    let co0 = wid.y * 16u + lid;
+    let co0 = wid.y * select(8u, 16u, PAIR) + lid;
     let co1 = co0 + 8u;
     let w4 = p.w / 4u;
     let src = min(sl, 7u);
@@ -259,6 +166,8 @@ fn conv3x3_sg2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
     var b171 = vec4<f32>(0.0);
     for (var c = 0u; c < p.c; c += 1u) {
         let xc = (n * p.c + c) * p.h * w4;
+        // Block rows src and src + 8 (rows 8, 9 come from lanes 0, 1; only
+        // they load them: llvmpipe skips inactive lanes' loads).
         let mine0 = load_row(xc, i32(oy0 + src) - 1, seg, w4);
         var mine1 = BlockRow(0.0, vec4<f32>(0.0), vec4<f32>(0.0), 0.0);
         if (sl < 2u) {
@@ -274,6 +183,7 @@ fn conv3x3_sg2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
         let r7 = BlockRow(subgroupBroadcast(mine0.l, 7u), subgroupBroadcast(mine0.a, 7u), subgroupBroadcast(mine0.b, 7u), subgroupBroadcast(mine0.r, 7u));
         let r8 = BlockRow(subgroupBroadcast(mine1.l, 0u), subgroupBroadcast(mine1.a, 0u), subgroupBroadcast(mine1.b, 0u), subgroupBroadcast(mine1.r, 0u));
         let r9 = BlockRow(subgroupBroadcast(mine1.l, 1u), subgroupBroadcast(mine1.a, 1u), subgroupBroadcast(mine1.b, 1u), subgroupBroadcast(mine1.r, 1u));
+        // Tap t of w[co][c] (OIHW), or, for the input gradient, of w[c][co] flipped.
         let wb0 = select(cco0 * p.c + c, c * p.o + cco0, wt) * 9u;
         let w00 = sw[wb0 + select(0u, 8u, wt)];
         let w01 = sw[wb0 + select(1u, 7u, wt)];
@@ -284,16 +194,6 @@ fn conv3x3_sg2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
         let w06 = sw[wb0 + select(6u, 2u, wt)];
         let w07 = sw[wb0 + select(7u, 1u, wt)];
         let w08 = sw[wb0 + select(8u, 0u, wt)];
-        let wb1 = select(cco1 * p.c + c, c * p.o + cco1, wt) * 9u;
-        let w10 = sw[wb1 + select(0u, 8u, wt)];
-        let w11 = sw[wb1 + select(1u, 7u, wt)];
-        let w12 = sw[wb1 + select(2u, 6u, wt)];
-        let w13 = sw[wb1 + select(3u, 5u, wt)];
-        let w14 = sw[wb1 + select(4u, 4u, wt)];
-        let w15 = sw[wb1 + select(5u, 3u, wt)];
-        let w16 = sw[wb1 + select(6u, 2u, wt)];
-        let w17 = sw[wb1 + select(7u, 1u, wt)];
-        let w18 = sw[wb1 + select(8u, 0u, wt)];
         tap_row(&b000, &b001, r0, w00, w01, w02);
         tap_row(&b000, &b001, r1, w03, w04, w05);
         tap_row(&b000, &b001, r2, w06, w07, w08);
@@ -318,30 +218,43 @@ fn conv3x3_sg2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
         tap_row(&b070, &b071, r7, w00, w01, w02);
         tap_row(&b070, &b071, r8, w03, w04, w05);
         tap_row(&b070, &b071, r9, w06, w07, w08);
-        tap_row(&b100, &b101, r0, w10, w11, w12);
-        tap_row(&b100, &b101, r1, w13, w14, w15);
-        tap_row(&b100, &b101, r2, w16, w17, w18);
-        tap_row(&b110, &b111, r1, w10, w11, w12);
-        tap_row(&b110, &b111, r2, w13, w14, w15);
-        tap_row(&b110, &b111, r3, w16, w17, w18);
-        tap_row(&b120, &b121, r2, w10, w11, w12);
-        tap_row(&b120, &b121, r3, w13, w14, w15);
-        tap_row(&b120, &b121, r4, w16, w17, w18);
-        tap_row(&b130, &b131, r3, w10, w11, w12);
-        tap_row(&b130, &b131, r4, w13, w14, w15);
-        tap_row(&b130, &b131, r5, w16, w17, w18);
-        tap_row(&b140, &b141, r4, w10, w11, w12);
-        tap_row(&b140, &b141, r5, w13, w14, w15);
-        tap_row(&b140, &b141, r6, w16, w17, w18);
-        tap_row(&b150, &b151, r5, w10, w11, w12);
-        tap_row(&b150, &b151, r6, w13, w14, w15);
-        tap_row(&b150, &b151, r7, w16, w17, w18);
-        tap_row(&b160, &b161, r6, w10, w11, w12);
-        tap_row(&b160, &b161, r7, w13, w14, w15);
-        tap_row(&b160, &b161, r8, w16, w17, w18);
-        tap_row(&b170, &b171, r7, w10, w11, w12);
-        tap_row(&b170, &b171, r8, w13, w14, w15);
-        tap_row(&b170, &b171, r9, w16, w17, w18);
+        if (PAIR) {
+            // Tap t of w[co][c] (OIHW), or, for the input gradient, of w[c][co] flipped.
+            let wb1 = select(cco1 * p.c + c, c * p.o + cco1, wt) * 9u;
+            let w10 = sw[wb1 + select(0u, 8u, wt)];
+            let w11 = sw[wb1 + select(1u, 7u, wt)];
+            let w12 = sw[wb1 + select(2u, 6u, wt)];
+            let w13 = sw[wb1 + select(3u, 5u, wt)];
+            let w14 = sw[wb1 + select(4u, 4u, wt)];
+            let w15 = sw[wb1 + select(5u, 3u, wt)];
+            let w16 = sw[wb1 + select(6u, 2u, wt)];
+            let w17 = sw[wb1 + select(7u, 1u, wt)];
+            let w18 = sw[wb1 + select(8u, 0u, wt)];
+            tap_row(&b100, &b101, r0, w10, w11, w12);
+            tap_row(&b100, &b101, r1, w13, w14, w15);
+            tap_row(&b100, &b101, r2, w16, w17, w18);
+            tap_row(&b110, &b111, r1, w10, w11, w12);
+            tap_row(&b110, &b111, r2, w13, w14, w15);
+            tap_row(&b110, &b111, r3, w16, w17, w18);
+            tap_row(&b120, &b121, r2, w10, w11, w12);
+            tap_row(&b120, &b121, r3, w13, w14, w15);
+            tap_row(&b120, &b121, r4, w16, w17, w18);
+            tap_row(&b130, &b131, r3, w10, w11, w12);
+            tap_row(&b130, &b131, r4, w13, w14, w15);
+            tap_row(&b130, &b131, r5, w16, w17, w18);
+            tap_row(&b140, &b141, r4, w10, w11, w12);
+            tap_row(&b140, &b141, r5, w13, w14, w15);
+            tap_row(&b140, &b141, r6, w16, w17, w18);
+            tap_row(&b150, &b151, r5, w10, w11, w12);
+            tap_row(&b150, &b151, r6, w13, w14, w15);
+            tap_row(&b150, &b151, r7, w16, w17, w18);
+            tap_row(&b160, &b161, r6, w10, w11, w12);
+            tap_row(&b160, &b161, r7, w13, w14, w15);
+            tap_row(&b160, &b161, r8, w16, w17, w18);
+            tap_row(&b170, &b171, r7, w10, w11, w12);
+            tap_row(&b170, &b171, r8, w13, w14, w15);
+            tap_row(&b170, &b171, r9, w16, w17, w18);
+        }
     }
     let plane0 = n * p.o + co0;
     store_row(co0, plane0, oy0 + 0u, seg, w4, b000, b001);
@@ -352,15 +265,17 @@ fn conv3x3_sg2(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_
     store_row(co0, plane0, oy0 + 5u, seg, w4, b050, b051);
     store_row(co0, plane0, oy0 + 6u, seg, w4, b060, b061);
     store_row(co0, plane0, oy0 + 7u, seg, w4, b070, b071);
-    let plane1 = n * p.o + co1;
-    store_row(co1, plane1, oy0 + 0u, seg, w4, b100, b101);
-    store_row(co1, plane1, oy0 + 1u, seg, w4, b110, b111);
-    store_row(co1, plane1, oy0 + 2u, seg, w4, b120, b121);
-    store_row(co1, plane1, oy0 + 3u, seg, w4, b130, b131);
-    store_row(co1, plane1, oy0 + 4u, seg, w4, b140, b141);
-    store_row(co1, plane1, oy0 + 5u, seg, w4, b150, b151);
-    store_row(co1, plane1, oy0 + 6u, seg, w4, b160, b161);
-    store_row(co1, plane1, oy0 + 7u, seg, w4, b170, b171);
+    if (PAIR) {
+        let plane1 = n * p.o + co1;
+        store_row(co1, plane1, oy0 + 0u, seg, w4, b100, b101);
+        store_row(co1, plane1, oy0 + 1u, seg, w4, b110, b111);
+        store_row(co1, plane1, oy0 + 2u, seg, w4, b120, b121);
+        store_row(co1, plane1, oy0 + 3u, seg, w4, b130, b131);
+        store_row(co1, plane1, oy0 + 4u, seg, w4, b140, b141);
+        store_row(co1, plane1, oy0 + 5u, seg, w4, b150, b151);
+        store_row(co1, plane1, oy0 + 6u, seg, w4, b160, b161);
+        store_row(co1, plane1, oy0 + 7u, seg, w4, b170, b171);
+    }
 }
 
 // ---------------------------------------------------------------------------

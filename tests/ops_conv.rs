@@ -225,8 +225,8 @@ fn conv2d_fast3x3_matches_cpu() {
             assert!(has(&l, fwd) && has(&l, bwd_w) && !has(&l, "general"), "{family}: {l:?}");
             // Two output channels per lane where the output (dx: c) has more than 8.
             if family == "subgroup" {
-                assert_eq!(has(&l, "conv2d_forward(y).conv3x3_sg2"), o > 8, "{l:?}");
-                assert_eq!(has(&l, "conv2d_backward_input(dx).conv3x3_sg2"), c > 8, "{l:?}");
+                assert_eq!(has(&l, "conv2d_forward(y).conv3x3_sg.pair"), o > 8, "{l:?}");
+                assert_eq!(has(&l, "conv2d_backward_input(dx).conv3x3_sg.pair"), c > 8, "{l:?}");
             }
             // The subgroup weight-gradient kernel sums the bias gradient itself.
             let separate_bias = bias && family != "subgroup";

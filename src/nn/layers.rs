@@ -199,7 +199,7 @@ pub struct BatchNorm {
     x: Option<Tensor>,
     mean: Option<Tensor>,
     rstd: Option<Tensor>,
-    /// The output, kept for the inference-mode backward of a fused ReLU.
+    /// The output, kept (with the fused ReLU only) for the inference-mode backward.
     y: Option<Tensor>,
     train: bool,
 }
@@ -252,7 +252,7 @@ impl Layer for BatchNorm {
             ctx.fwd.add(norm::batch_norm_forward_eval(ctx.gpu, x, &g, &b, &rm, &rv, &y, &self.cfg)?);
         }
         self.x = Some(x.clone());
-        self.y = Some(y.clone());
+        self.y = self.cfg.relu.then(|| y.clone());
         Ok(y)
     }
     fn backward(&mut self, ctx: &mut Ctx, d_y: &Tensor) -> Result<Tensor> {

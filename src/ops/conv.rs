@@ -241,19 +241,27 @@ fn launch_on(
     wg: u32,
     groups: [usize; 3],
 ) -> Result<()> {
+    launch_with(gpu, plan, shader, label, entry, params, tensors, vec![("WG", wg as f64)], groups)
+}
+
+/// [`launch_on`] with the pipeline's override `constants` (`WG` among them).
+#[allow(clippy::too_many_arguments)]
+fn launch_with(
+    gpu: &Gpu,
+    plan: &mut Plan,
+    shader: &'static Shader,
+    label: String,
+    entry: &str,
+    params: ConvParams,
+    tensors: Vec<&Tensor>,
+    constants: Vec<(&'static str, f64)>,
+    groups: [usize; 3],
+) -> Result<()> {
     let mut g = [0u32; 3];
     for i in 0..3 {
         g[i] = check_u32(&label, "the workgroup grid", groups[i])?;
     }
-    let k = gpu.kernel(KernelSpec {
-        label,
-        shader,
-        entry,
-        constants: vec![("WG", wg as f64)],
-        params,
-        tensors,
-        grid: Grid::Workgroups(g),
-    })?;
+    let k = gpu.kernel(KernelSpec { label, shader, entry, constants, params, tensors, grid: Grid::Workgroups(g) })?;
     plan.push(k);
     Ok(())
 }
@@ -394,7 +402,7 @@ fn core_fwd(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, w: &Tensor, b: Option<&
 }
 
 /// The subgroup 3x3 convolution (`conv3x3_sg` in `conv_sg.wgsl`, or
-/// `conv3x3_sg2`, two output channels per lane, when `o > 8`) of `x`
+/// with `PAIR`, two output channels per lane, when `o > 8`) of `x`
 /// `[n, c, h, w]` with weights `w` `[o, c, 3, 3]` (or, with `FLAG_TRANSPOSE`
 /// in `pr.flags`, `[c, o, 3, 3]` read transposed and flipped) into `y`
 /// `[n, o, h, w]` (plus `b[o]` when `pr.flags` has the bias).
@@ -411,12 +419,14 @@ fn conv3x3_sg(
     y: &Tensor,
 ) -> Result<()> {
     // Two output channels per lane where a second block of 8 has work.
-    let (entry, per) = if g.o > 8 { ("conv3x3_sg2", 16) } else { ("conv3x3_sg", 8) };
-    let nob = g.o.div_ceil(per);
+    let pair = g.o > 8;
+    let nob = g.o.div_ceil(if pair { 16 } else { 8 });
     pr.nob = nob as u32;
     pr.nseg = g.w.div_ceil(8) as u32;
     let tiles = g.h.div_ceil(8) * g.w.div_ceil(8);
-    launch_on(gpu, plan, &CONV_SG, format!("{label}.{entry}"), entry, pr, vec![x, w, b, y], 8, [tiles, nob, g.n])
+    let name = if pair { format!("{label}.conv3x3_sg.pair") } else { format!("{label}.conv3x3_sg") };
+    let constants = vec![("WG", 8.0), ("PAIR", if pair { 1.0 } else { 0.0 })];
+    launch_with(gpu, plan, &CONV_SG, name, "conv3x3_sg", pr, vec![x, w, b, y], constants, [tiles, nob, g.n])
 }
 
 /// The 1x1 convolution (`conv1x1_fast`) of `x` `[n, c, h, w]` with weights
