@@ -39,24 +39,49 @@ override B_T: bool = false;
 @group(0) @binding(3) var<storage, read> t_bias: array<f32>;
 @group(0) @binding(4) var<storage, read_write> tc: array<vec4<f32>>;
 
+// Specialised by the host from the shape (src/ops/matmul.rs): FULL_ROWS when
+// every row an invocation owns exists, FULL_COLS when every vec4 column it
+// owns exists, BIAS when the kernel adds the bias itself (one split). With
+// both FULL flags the stores below are straight-line and unmasked: llvmpipe
+// masks every store under a branch lane by lane, and indexing a local array
+// with a loop counter (the old store loop) becomes a gather from the stack.
+override FULL_ROWS: bool = false;
+override FULL_COLS: bool = false;
+override BIAS: bool = false;
+
+// v + bias[4 j4 .. 4 j4 + 3] with BIAS (indices clamped into the row), else v.
+fn bias4(v: vec4<f32>, j4: u32) -> vec4<f32> {
+    if (!BIAS) { return v; }
+    let l = tp.cols - 1u;
+    let j = min(j4 * 4u, l);
+    return v + vec4<f32>(t_bias[j], t_bias[min(j + 1u, l)], t_bias[min(j + 2u, l)], t_bias[min(j + 3u, l)]);
+}
+
 // Row r of the workgroup's column block (vec4 columns c4 .. c4 + 7) into
-// split plane `plane`: v[q] is vec4 column c4 + q.
+// split plane `plane`: vq is vec4 column c4 + q.
 fn store8(plane: u32, r: u32, c4: u32, v0: vec4<f32>, v1: vec4<f32>, v2: vec4<f32>, v3: vec4<f32>,
           v4: vec4<f32>, v5: vec4<f32>, v6: vec4<f32>, v7: vec4<f32>) {
     let cols4 = (tp.cols + 3u) >> 2u;
-    if (r >= tp.rows) { return; }
-    let v = array<vec4<f32>, 8>(v0, v1, v2, v3, v4, v5, v6, v7);
-    let o = (plane * tp.rows + r) * cols4;
-    for (var q = 0u; q < 8u; q += 1u) {
-        let j4 = c4 + q;
-        if (j4 < cols4) {
-            var x = v[q];
-            if (tp.has_bias != 0u) {
-                let j = j4 * 4u;
-                x += vec4<f32>(t_bias[j], t_bias[j + 1u], t_bias[j + 2u], t_bias[j + 3u]);
-            }
-            tc[o + j4] = x;
-        }
+    if (!FULL_ROWS && r >= tp.rows) { return; }
+    let o = (plane * tp.rows + r) * cols4 + c4;
+    if (FULL_COLS) {
+        tc[o] = bias4(v0, c4);
+        tc[o + 1u] = bias4(v1, c4 + 1u);
+        tc[o + 2u] = bias4(v2, c4 + 2u);
+        tc[o + 3u] = bias4(v3, c4 + 3u);
+        tc[o + 4u] = bias4(v4, c4 + 4u);
+        tc[o + 5u] = bias4(v5, c4 + 5u);
+        tc[o + 6u] = bias4(v6, c4 + 6u);
+        tc[o + 7u] = bias4(v7, c4 + 7u);
+    } else {
+        if (c4 < cols4) { tc[o] = bias4(v0, c4); }
+        if (c4 + 1u < cols4) { tc[o + 1u] = bias4(v1, c4 + 1u); }
+        if (c4 + 2u < cols4) { tc[o + 2u] = bias4(v2, c4 + 2u); }
+        if (c4 + 3u < cols4) { tc[o + 3u] = bias4(v3, c4 + 3u); }
+        if (c4 + 4u < cols4) { tc[o + 4u] = bias4(v4, c4 + 4u); }
+        if (c4 + 5u < cols4) { tc[o + 5u] = bias4(v5, c4 + 5u); }
+        if (c4 + 6u < cols4) { tc[o + 6u] = bias4(v6, c4 + 6u); }
+        if (c4 + 7u < cols4) { tc[o + 7u] = bias4(v7, c4 + 7u); }
     }
 }
 
@@ -317,17 +342,13 @@ fn mm_sg_cols(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
 
 // Row r, vec4 columns j4 and j4 + 1 of split plane `plane` (each when inside).
 fn store_pair(plane: u32, r: u32, j4: u32, cols4: u32, v0: vec4<f32>, v1: vec4<f32>) {
-    if (r >= tp.rows) { return; }
-    let o = (plane * tp.rows + r) * cols4;
-    for (var h = 0u; h < 2u; h += 1u) {
-        let jj = j4 + h;
-        if (jj < cols4) {
-            var v = select(v0, v1, h == 1u);
-            if (tp.has_bias != 0u) {
-                let j = jj * 4u;
-                v += vec4<f32>(t_bias[j], t_bias[j + 1u], t_bias[j + 2u], t_bias[j + 3u]);
-            }
-            tc[o + jj] = v;
-        }
+    if (!FULL_ROWS && r >= tp.rows) { return; }
+    let o = (plane * tp.rows + r) * cols4 + j4;
+    if (FULL_COLS) {
+        tc[o] = bias4(v0, j4);
+        tc[o + 1u] = bias4(v1, j4 + 1u);
+    } else {
+        if (j4 < cols4) { tc[o] = bias4(v0, j4); }
+        if (j4 + 1u < cols4) { tc[o + 1u] = bias4(v1, j4 + 1u); }
     }
 }

@@ -62,8 +62,27 @@ fn run(gpu: &Gpu, p: &Plan) {
 // columns per workgroup): partial row blocks everywhere, and A read
 // transposed in the weight backward of (12, 44, 20) and (20, 8, 4) (C = d_w
 // has N = 20 and 4 rows there).
-const SHAPES: &[(usize, usize, usize)] =
-    &[(5, 12, 20), (3, 36, 12), (12, 44, 20), (20, 8, 4), (3, 7, 5), (6, 16, 10), (40, 24, 68), (37, 20, 44)];
+// The last four fill whole row and column blocks of the subgroup kernels
+// somewhere (their FULL_ROWS / FULL_COLS stores, without bounds checks):
+// (64, 20, 64) both in the forward (lanes on rows), rows only in the input
+// backward; (16, 12, 64) both in the forward with the bias added in the
+// kernel (lanes on columns, one split), rows only in the input backward;
+// (32, 8, 20) rows only; (8, 16, 128) columns only in the forward and rows
+// only in the weight backward (128 rows of d_w).
+const SHAPES: &[(usize, usize, usize)] = &[
+    (5, 12, 20),
+    (3, 36, 12),
+    (12, 44, 20),
+    (20, 8, 4),
+    (3, 7, 5),
+    (6, 16, 10),
+    (40, 24, 68),
+    (37, 20, 44),
+    (64, 20, 64),
+    (16, 12, 64),
+    (32, 8, 20),
+    (8, 16, 128),
+];
 
 /// Whether the auto plan of each product (fwd, bwd_in, bwd_w, matmul) is tiled.
 fn expect_tiled(m: usize, k: usize, n: usize) -> [bool; 4] {

@@ -594,8 +594,11 @@ fn core_bwd_weight(
         let wg = (g.c.next_multiple_of(8) as u32).min(WG);
         let cchunks = g.c.div_ceil(wg as usize);
         let per_part = nob * cchunks;
-        // Aim for >= 128 workgroups; split images first, then rows.
-        let want = 128usize;
+        // Aim for the workgroups that keep the adapter busy (16 on a 2-core
+        // lavapipe, where more parts only add partial stores and reduce
+        // work: on 8x8 images 128 parts halved the rate); split images
+        // first, then rows.
+        let want = gpu.busy_groups();
         let (groups, nper) = split_images(gpu, g.n, m, want.div_ceil(per_part));
         let rows_total = g.oh;
         let cap_parts = (gpu.limits.max_storage_buffer_binding_size as usize / 4 / m.max(1)).max(1);

@@ -392,11 +392,26 @@ fn product_sg(
         _pad: 0,
     };
     let flag = |b: bool| b as u32 as f64;
+    // Whether every row and vec4 column an invocation owns exists (the
+    // stores then need no bounds checks), and whether the kernel adds the bias.
+    let cols4 = cols.div_ceil(4);
+    let (full_rows, full_cols) = if on_rows {
+        (rows % (SG_ROWS * SG_WG) == 0, cols4 % (SG_COLS / 4) == 0)
+    } else {
+        (rows % SG_COLS_ROWS == 0, cols4 % (SG_COLS_COLS / 4 * SG_WG) == 0)
+    };
     plan.push(gpu.kernel(KernelSpec {
         label: format!("{label}.{}({}, splits {splits})", &entry[3..], out.name),
         shader: &MATMUL_SG,
         entry,
-        constants: vec![("WG", SG_WG as f64), ("A_T", flag(a_t)), ("B_T", flag(b_t))],
+        constants: vec![
+            ("WG", SG_WG as f64),
+            ("A_T", flag(a_t)),
+            ("B_T", flag(b_t)),
+            ("FULL_ROWS", flag(full_rows)),
+            ("FULL_COLS", flag(full_cols)),
+            ("BIAS", flag(has_bias != 0 && direct)),
+        ],
         params: p,
         tensors: vec![a.t, b.t, bias_t, dst],
         grid: Grid::Workgroups([rb as u32, cb as u32, splits as u32]),
