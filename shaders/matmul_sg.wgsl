@@ -162,50 +162,79 @@ fn mm_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index)
         }
         // The 32 vec4 of B, column block q from lane q; c_iq += sum_t A(r0 + i, k + t) B(k + t, block q).
         let b00 = subgroupBroadcast(bt0, 0u); let b10 = subgroupBroadcast(bt1, 0u); let b20 = subgroupBroadcast(bt2, 0u); let b30 = subgroupBroadcast(bt3, 0u);
-        c00 = fma(vec4<f32>(a0.w), b30, fma(vec4<f32>(a0.z), b20, fma(vec4<f32>(a0.y), b10, fma(vec4<f32>(a0.x), b00, c00))));
-        c10 = fma(vec4<f32>(a1.w), b30, fma(vec4<f32>(a1.z), b20, fma(vec4<f32>(a1.y), b10, fma(vec4<f32>(a1.x), b00, c10))));
-        c20 = fma(vec4<f32>(a2.w), b30, fma(vec4<f32>(a2.z), b20, fma(vec4<f32>(a2.y), b10, fma(vec4<f32>(a2.x), b00, c20))));
-        c30 = fma(vec4<f32>(a3.w), b30, fma(vec4<f32>(a3.z), b20, fma(vec4<f32>(a3.y), b10, fma(vec4<f32>(a3.x), b00, c30))));
+        c00 = madd(c00, a0, b00, b10, b20, b30);
+        c10 = madd(c10, a1, b00, b10, b20, b30);
+        c20 = madd(c20, a2, b00, b10, b20, b30);
+        c30 = madd(c30, a3, b00, b10, b20, b30);
         let b01 = subgroupBroadcast(bt0, 1u); let b11 = subgroupBroadcast(bt1, 1u); let b21 = subgroupBroadcast(bt2, 1u); let b31 = subgroupBroadcast(bt3, 1u);
-        c01 = fma(vec4<f32>(a0.w), b31, fma(vec4<f32>(a0.z), b21, fma(vec4<f32>(a0.y), b11, fma(vec4<f32>(a0.x), b01, c01))));
-        c11 = fma(vec4<f32>(a1.w), b31, fma(vec4<f32>(a1.z), b21, fma(vec4<f32>(a1.y), b11, fma(vec4<f32>(a1.x), b01, c11))));
-        c21 = fma(vec4<f32>(a2.w), b31, fma(vec4<f32>(a2.z), b21, fma(vec4<f32>(a2.y), b11, fma(vec4<f32>(a2.x), b01, c21))));
-        c31 = fma(vec4<f32>(a3.w), b31, fma(vec4<f32>(a3.z), b21, fma(vec4<f32>(a3.y), b11, fma(vec4<f32>(a3.x), b01, c31))));
+        c01 = madd(c01, a0, b01, b11, b21, b31);
+        c11 = madd(c11, a1, b01, b11, b21, b31);
+        c21 = madd(c21, a2, b01, b11, b21, b31);
+        c31 = madd(c31, a3, b01, b11, b21, b31);
         let b02 = subgroupBroadcast(bt0, 2u); let b12 = subgroupBroadcast(bt1, 2u); let b22 = subgroupBroadcast(bt2, 2u); let b32 = subgroupBroadcast(bt3, 2u);
-        c02 = fma(vec4<f32>(a0.w), b32, fma(vec4<f32>(a0.z), b22, fma(vec4<f32>(a0.y), b12, fma(vec4<f32>(a0.x), b02, c02))));
-        c12 = fma(vec4<f32>(a1.w), b32, fma(vec4<f32>(a1.z), b22, fma(vec4<f32>(a1.y), b12, fma(vec4<f32>(a1.x), b02, c12))));
-        c22 = fma(vec4<f32>(a2.w), b32, fma(vec4<f32>(a2.z), b22, fma(vec4<f32>(a2.y), b12, fma(vec4<f32>(a2.x), b02, c22))));
-        c32 = fma(vec4<f32>(a3.w), b32, fma(vec4<f32>(a3.z), b22, fma(vec4<f32>(a3.y), b12, fma(vec4<f32>(a3.x), b02, c32))));
+        c02 = madd(c02, a0, b02, b12, b22, b32);
+        c12 = madd(c12, a1, b02, b12, b22, b32);
+        c22 = madd(c22, a2, b02, b12, b22, b32);
+        c32 = madd(c32, a3, b02, b12, b22, b32);
         let b03 = subgroupBroadcast(bt0, 3u); let b13 = subgroupBroadcast(bt1, 3u); let b23 = subgroupBroadcast(bt2, 3u); let b33 = subgroupBroadcast(bt3, 3u);
-        c03 = fma(vec4<f32>(a0.w), b33, fma(vec4<f32>(a0.z), b23, fma(vec4<f32>(a0.y), b13, fma(vec4<f32>(a0.x), b03, c03))));
-        c13 = fma(vec4<f32>(a1.w), b33, fma(vec4<f32>(a1.z), b23, fma(vec4<f32>(a1.y), b13, fma(vec4<f32>(a1.x), b03, c13))));
-        c23 = fma(vec4<f32>(a2.w), b33, fma(vec4<f32>(a2.z), b23, fma(vec4<f32>(a2.y), b13, fma(vec4<f32>(a2.x), b03, c23))));
-        c33 = fma(vec4<f32>(a3.w), b33, fma(vec4<f32>(a3.z), b23, fma(vec4<f32>(a3.y), b13, fma(vec4<f32>(a3.x), b03, c33))));
+        c03 = madd(c03, a0, b03, b13, b23, b33);
+        c13 = madd(c13, a1, b03, b13, b23, b33);
+        c23 = madd(c23, a2, b03, b13, b23, b33);
+        c33 = madd(c33, a3, b03, b13, b23, b33);
         let b04 = subgroupBroadcast(bt0, 4u); let b14 = subgroupBroadcast(bt1, 4u); let b24 = subgroupBroadcast(bt2, 4u); let b34 = subgroupBroadcast(bt3, 4u);
-        c04 = fma(vec4<f32>(a0.w), b34, fma(vec4<f32>(a0.z), b24, fma(vec4<f32>(a0.y), b14, fma(vec4<f32>(a0.x), b04, c04))));
-        c14 = fma(vec4<f32>(a1.w), b34, fma(vec4<f32>(a1.z), b24, fma(vec4<f32>(a1.y), b14, fma(vec4<f32>(a1.x), b04, c14))));
-        c24 = fma(vec4<f32>(a2.w), b34, fma(vec4<f32>(a2.z), b24, fma(vec4<f32>(a2.y), b14, fma(vec4<f32>(a2.x), b04, c24))));
-        c34 = fma(vec4<f32>(a3.w), b34, fma(vec4<f32>(a3.z), b24, fma(vec4<f32>(a3.y), b14, fma(vec4<f32>(a3.x), b04, c34))));
+        c04 = madd(c04, a0, b04, b14, b24, b34);
+        c14 = madd(c14, a1, b04, b14, b24, b34);
+        c24 = madd(c24, a2, b04, b14, b24, b34);
+        c34 = madd(c34, a3, b04, b14, b24, b34);
         let b05 = subgroupBroadcast(bt0, 5u); let b15 = subgroupBroadcast(bt1, 5u); let b25 = subgroupBroadcast(bt2, 5u); let b35 = subgroupBroadcast(bt3, 5u);
-        c05 = fma(vec4<f32>(a0.w), b35, fma(vec4<f32>(a0.z), b25, fma(vec4<f32>(a0.y), b15, fma(vec4<f32>(a0.x), b05, c05))));
-        c15 = fma(vec4<f32>(a1.w), b35, fma(vec4<f32>(a1.z), b25, fma(vec4<f32>(a1.y), b15, fma(vec4<f32>(a1.x), b05, c15))));
-        c25 = fma(vec4<f32>(a2.w), b35, fma(vec4<f32>(a2.z), b25, fma(vec4<f32>(a2.y), b15, fma(vec4<f32>(a2.x), b05, c25))));
-        c35 = fma(vec4<f32>(a3.w), b35, fma(vec4<f32>(a3.z), b25, fma(vec4<f32>(a3.y), b15, fma(vec4<f32>(a3.x), b05, c35))));
+        c05 = madd(c05, a0, b05, b15, b25, b35);
+        c15 = madd(c15, a1, b05, b15, b25, b35);
+        c25 = madd(c25, a2, b05, b15, b25, b35);
+        c35 = madd(c35, a3, b05, b15, b25, b35);
         let b06 = subgroupBroadcast(bt0, 6u); let b16 = subgroupBroadcast(bt1, 6u); let b26 = subgroupBroadcast(bt2, 6u); let b36 = subgroupBroadcast(bt3, 6u);
-        c06 = fma(vec4<f32>(a0.w), b36, fma(vec4<f32>(a0.z), b26, fma(vec4<f32>(a0.y), b16, fma(vec4<f32>(a0.x), b06, c06))));
-        c16 = fma(vec4<f32>(a1.w), b36, fma(vec4<f32>(a1.z), b26, fma(vec4<f32>(a1.y), b16, fma(vec4<f32>(a1.x), b06, c16))));
-        c26 = fma(vec4<f32>(a2.w), b36, fma(vec4<f32>(a2.z), b26, fma(vec4<f32>(a2.y), b16, fma(vec4<f32>(a2.x), b06, c26))));
-        c36 = fma(vec4<f32>(a3.w), b36, fma(vec4<f32>(a3.z), b26, fma(vec4<f32>(a3.y), b16, fma(vec4<f32>(a3.x), b06, c36))));
+        c06 = madd(c06, a0, b06, b16, b26, b36);
+        c16 = madd(c16, a1, b06, b16, b26, b36);
+        c26 = madd(c26, a2, b06, b16, b26, b36);
+        c36 = madd(c36, a3, b06, b16, b26, b36);
         let b07 = subgroupBroadcast(bt0, 7u); let b17 = subgroupBroadcast(bt1, 7u); let b27 = subgroupBroadcast(bt2, 7u); let b37 = subgroupBroadcast(bt3, 7u);
-        c07 = fma(vec4<f32>(a0.w), b37, fma(vec4<f32>(a0.z), b27, fma(vec4<f32>(a0.y), b17, fma(vec4<f32>(a0.x), b07, c07))));
-        c17 = fma(vec4<f32>(a1.w), b37, fma(vec4<f32>(a1.z), b27, fma(vec4<f32>(a1.y), b17, fma(vec4<f32>(a1.x), b07, c17))));
-        c27 = fma(vec4<f32>(a2.w), b37, fma(vec4<f32>(a2.z), b27, fma(vec4<f32>(a2.y), b17, fma(vec4<f32>(a2.x), b07, c27))));
-        c37 = fma(vec4<f32>(a3.w), b37, fma(vec4<f32>(a3.z), b27, fma(vec4<f32>(a3.y), b17, fma(vec4<f32>(a3.x), b07, c37))));
+        c07 = madd(c07, a0, b07, b17, b27, b37);
+        c17 = madd(c17, a1, b07, b17, b27, b37);
+        c27 = madd(c27, a2, b07, b17, b27, b37);
+        c37 = madd(c37, a3, b07, b17, b27, b37);
     }
     store8(wid.z, r0 + 0u, c4, c00, c01, c02, c03, c04, c05, c06, c07);
     store8(wid.z, r0 + 1u, c4, c10, c11, c12, c13, c14, c15, c16, c17);
     store8(wid.z, r0 + 2u, c4, c20, c21, c22, c23, c24, c25, c26, c27);
     store8(wid.z, r0 + 3u, c4, c30, c31, c32, c33, c34, c35, c36, c37);
+}
+
+// The 4 x 8 block of B per 4 inner indices that a lanes-on-columns
+// invocation owns: bth = B(k + t, 4 (j4a + h) .. + 3).
+struct BCols {
+    b00: vec4<f32>, b01: vec4<f32>,
+    b10: vec4<f32>, b11: vec4<f32>,
+    b20: vec4<f32>, b21: vec4<f32>,
+    b30: vec4<f32>, b31: vec4<f32>,
+}
+
+fn load_bcols(k: u32, j4a: u32) -> BCols {
+    let lc = tp.cols - 1u;
+    if (B_T) {
+        let j = j4a * 4u;
+        let lo = transpose(mat4x4<f32>(tb[(min(j + 0u, lc) * tp.ldb + k) >> 2u], tb[(min(j + 1u, lc) * tp.ldb + k) >> 2u], tb[(min(j + 2u, lc) * tp.ldb + k) >> 2u], tb[(min(j + 3u, lc) * tp.ldb + k) >> 2u]));
+        let hi = transpose(mat4x4<f32>(tb[(min(j + 4u, lc) * tp.ldb + k) >> 2u], tb[(min(j + 5u, lc) * tp.ldb + k) >> 2u], tb[(min(j + 6u, lc) * tp.ldb + k) >> 2u], tb[(min(j + 7u, lc) * tp.ldb + k) >> 2u]));
+        return BCols(lo[0], hi[0], lo[1], hi[1], lo[2], hi[2], lo[3], hi[3]);
+    }
+    let s = tp.ldb >> 2u;
+    let ja = min(j4a, (tp.cols >> 2u) - 1u);
+    let jb = min(j4a + 1u, (tp.cols >> 2u) - 1u);
+    return BCols(tb[k * s + ja], tb[k * s + jb], tb[(k + 1u) * s + ja], tb[(k + 1u) * s + jb],
+                 tb[(k + 2u) * s + ja], tb[(k + 2u) * s + jb], tb[(k + 3u) * s + ja], tb[(k + 3u) * s + jb]);
+}
+
+// c + sum_t a[t] b_t, as one fma chain in the order t = 0 .. 3.
+fn madd(c: vec4<f32>, a: vec4<f32>, b0: vec4<f32>, b1: vec4<f32>, b2: vec4<f32>, b3: vec4<f32>) -> vec4<f32> {
+    return fma(vec4<f32>(a.w), b3, fma(vec4<f32>(a.z), b2, fma(vec4<f32>(a.y), b1, fma(vec4<f32>(a.x), b0, c))));
 }
 
 // ---------------------------------------------------------------------------
@@ -225,7 +254,6 @@ fn mm_sg_cols(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
     let k0 = wid.z * tp.k_chunk;
     let k1 = min(k0 + tp.k_chunk, tp.inner);
     let lr = tp.rows - 1u;
-    let lc = tp.cols - 1u;
     var c00 = vec4<f32>(0.0);
     var c01 = vec4<f32>(0.0);
     var c10 = vec4<f32>(0.0);
@@ -287,48 +315,23 @@ fn mm_sg_cols(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
             a6 = m6;
             a7 = m7;
         }
-        // bth = B(k + t, 4 (j4a + h) .. + 3) for this lane's 8 columns.
-        var b00: vec4<f32>;
-        var b01: vec4<f32>;
-        var b10: vec4<f32>;
-        var b11: vec4<f32>;
-        var b20: vec4<f32>;
-        var b21: vec4<f32>;
-        var b30: vec4<f32>;
-        var b31: vec4<f32>;
-        if (B_T) {
-            let j = j4a * 4u;
-            let lo = transpose(mat4x4<f32>(tb[(min(j + 0u, lc) * tp.ldb + k) >> 2u], tb[(min(j + 1u, lc) * tp.ldb + k) >> 2u], tb[(min(j + 2u, lc) * tp.ldb + k) >> 2u], tb[(min(j + 3u, lc) * tp.ldb + k) >> 2u]));
-            let hi = transpose(mat4x4<f32>(tb[(min(j + 4u, lc) * tp.ldb + k) >> 2u], tb[(min(j + 5u, lc) * tp.ldb + k) >> 2u], tb[(min(j + 6u, lc) * tp.ldb + k) >> 2u], tb[(min(j + 7u, lc) * tp.ldb + k) >> 2u]));
-            b00 = lo[0]; b01 = hi[0];
-            b10 = lo[1]; b11 = hi[1];
-            b20 = lo[2]; b21 = hi[2];
-            b30 = lo[3]; b31 = hi[3];
-        } else {
-            let s = tp.ldb >> 2u;
-            let ja = min(j4a, (tp.cols >> 2u) - 1u);
-            let jb = min(j4a + 1u, (tp.cols >> 2u) - 1u);
-            b00 = tb[(k + 0u) * s + ja]; b01 = tb[(k + 0u) * s + jb];
-            b10 = tb[(k + 1u) * s + ja]; b11 = tb[(k + 1u) * s + jb];
-            b20 = tb[(k + 2u) * s + ja]; b21 = tb[(k + 2u) * s + jb];
-            b30 = tb[(k + 3u) * s + ja]; b31 = tb[(k + 3u) * s + jb];
-        }
-        c00 = fma(vec4<f32>(a0.w), b30, fma(vec4<f32>(a0.z), b20, fma(vec4<f32>(a0.y), b10, fma(vec4<f32>(a0.x), b00, c00))));
-        c01 = fma(vec4<f32>(a0.w), b31, fma(vec4<f32>(a0.z), b21, fma(vec4<f32>(a0.y), b11, fma(vec4<f32>(a0.x), b01, c01))));
-        c10 = fma(vec4<f32>(a1.w), b30, fma(vec4<f32>(a1.z), b20, fma(vec4<f32>(a1.y), b10, fma(vec4<f32>(a1.x), b00, c10))));
-        c11 = fma(vec4<f32>(a1.w), b31, fma(vec4<f32>(a1.z), b21, fma(vec4<f32>(a1.y), b11, fma(vec4<f32>(a1.x), b01, c11))));
-        c20 = fma(vec4<f32>(a2.w), b30, fma(vec4<f32>(a2.z), b20, fma(vec4<f32>(a2.y), b10, fma(vec4<f32>(a2.x), b00, c20))));
-        c21 = fma(vec4<f32>(a2.w), b31, fma(vec4<f32>(a2.z), b21, fma(vec4<f32>(a2.y), b11, fma(vec4<f32>(a2.x), b01, c21))));
-        c30 = fma(vec4<f32>(a3.w), b30, fma(vec4<f32>(a3.z), b20, fma(vec4<f32>(a3.y), b10, fma(vec4<f32>(a3.x), b00, c30))));
-        c31 = fma(vec4<f32>(a3.w), b31, fma(vec4<f32>(a3.z), b21, fma(vec4<f32>(a3.y), b11, fma(vec4<f32>(a3.x), b01, c31))));
-        c40 = fma(vec4<f32>(a4.w), b30, fma(vec4<f32>(a4.z), b20, fma(vec4<f32>(a4.y), b10, fma(vec4<f32>(a4.x), b00, c40))));
-        c41 = fma(vec4<f32>(a4.w), b31, fma(vec4<f32>(a4.z), b21, fma(vec4<f32>(a4.y), b11, fma(vec4<f32>(a4.x), b01, c41))));
-        c50 = fma(vec4<f32>(a5.w), b30, fma(vec4<f32>(a5.z), b20, fma(vec4<f32>(a5.y), b10, fma(vec4<f32>(a5.x), b00, c50))));
-        c51 = fma(vec4<f32>(a5.w), b31, fma(vec4<f32>(a5.z), b21, fma(vec4<f32>(a5.y), b11, fma(vec4<f32>(a5.x), b01, c51))));
-        c60 = fma(vec4<f32>(a6.w), b30, fma(vec4<f32>(a6.z), b20, fma(vec4<f32>(a6.y), b10, fma(vec4<f32>(a6.x), b00, c60))));
-        c61 = fma(vec4<f32>(a6.w), b31, fma(vec4<f32>(a6.z), b21, fma(vec4<f32>(a6.y), b11, fma(vec4<f32>(a6.x), b01, c61))));
-        c70 = fma(vec4<f32>(a7.w), b30, fma(vec4<f32>(a7.z), b20, fma(vec4<f32>(a7.y), b10, fma(vec4<f32>(a7.x), b00, c70))));
-        c71 = fma(vec4<f32>(a7.w), b31, fma(vec4<f32>(a7.z), b21, fma(vec4<f32>(a7.y), b11, fma(vec4<f32>(a7.x), b01, c71))));
+        let bb = load_bcols(k, j4a);
+        c00 = madd(c00, a0, bb.b00, bb.b10, bb.b20, bb.b30);
+        c01 = madd(c01, a0, bb.b01, bb.b11, bb.b21, bb.b31);
+        c10 = madd(c10, a1, bb.b00, bb.b10, bb.b20, bb.b30);
+        c11 = madd(c11, a1, bb.b01, bb.b11, bb.b21, bb.b31);
+        c20 = madd(c20, a2, bb.b00, bb.b10, bb.b20, bb.b30);
+        c21 = madd(c21, a2, bb.b01, bb.b11, bb.b21, bb.b31);
+        c30 = madd(c30, a3, bb.b00, bb.b10, bb.b20, bb.b30);
+        c31 = madd(c31, a3, bb.b01, bb.b11, bb.b21, bb.b31);
+        c40 = madd(c40, a4, bb.b00, bb.b10, bb.b20, bb.b30);
+        c41 = madd(c41, a4, bb.b01, bb.b11, bb.b21, bb.b31);
+        c50 = madd(c50, a5, bb.b00, bb.b10, bb.b20, bb.b30);
+        c51 = madd(c51, a5, bb.b01, bb.b11, bb.b21, bb.b31);
+        c60 = madd(c60, a6, bb.b00, bb.b10, bb.b20, bb.b30);
+        c61 = madd(c61, a6, bb.b01, bb.b11, bb.b21, bb.b31);
+        c70 = madd(c70, a7, bb.b00, bb.b10, bb.b20, bb.b30);
+        c71 = madd(c71, a7, bb.b01, bb.b11, bb.b21, bb.b31);
     }
     store_pair(wid.z, r0 + 0u, j4a, cols4, c00, c01);
     store_pair(wid.z, r0 + 1u, j4a, cols4, c10, c11);
@@ -338,6 +341,192 @@ fn mm_sg_cols(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
     store_pair(wid.z, r0 + 5u, j4a, cols4, c50, c51);
     store_pair(wid.z, r0 + 6u, j4a, cols4, c60, c61);
     store_pair(wid.z, r0 + 7u, j4a, cols4, c70, c71);
+}
+
+// ---------------------------------------------------------------------------
+// mm_sg_cols16: mm_sg_cols for blocks of 16 rows (a batch of 16, as in
+// configs/paper_unet.toml). Every invocation owns 8 columns of C (two vec4)
+// for all 16 rows of the workgroup's row block (32 vec4 accumulators); the
+// 16 x 4 block of A per 4 inner indices is the same for every lane: lane
+// i < 8 loads two vec4 of it and broadcasts them. Per 512 multiply-adds a
+// lane loads 10 vec4 (mm_sg_cols: 9 per 256).
+// Grid: (ceil(rows / 16), ceil(cols / (8 WG)), splits).
+@compute @workgroup_size(WG, 1, 1)
+fn mm_sg_cols16(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
+                @builtin(subgroup_invocation_id) sl: u32) {
+    let r0 = wid.x * 16u;
+    let j4a = (wid.y * WG + lid) * 2u;
+    let cols4 = (tp.cols + 3u) >> 2u;
+    let src = min(sl, 7u);
+    let k0 = wid.z * tp.k_chunk;
+    let k1 = min(k0 + tp.k_chunk, tp.inner);
+    let lr = tp.rows - 1u;
+    var c00 = vec4<f32>(0.0);
+    var c01 = vec4<f32>(0.0);
+    var c10 = vec4<f32>(0.0);
+    var c11 = vec4<f32>(0.0);
+    var c20 = vec4<f32>(0.0);
+    var c21 = vec4<f32>(0.0);
+    var c30 = vec4<f32>(0.0);
+    var c31 = vec4<f32>(0.0);
+    var c40 = vec4<f32>(0.0);
+    var c41 = vec4<f32>(0.0);
+    var c50 = vec4<f32>(0.0);
+    var c51 = vec4<f32>(0.0);
+    var c60 = vec4<f32>(0.0);
+    var c61 = vec4<f32>(0.0);
+    var c70 = vec4<f32>(0.0);
+    var c71 = vec4<f32>(0.0);
+    var c80 = vec4<f32>(0.0);
+    var c81 = vec4<f32>(0.0);
+    var c90 = vec4<f32>(0.0);
+    var c91 = vec4<f32>(0.0);
+    var ca0 = vec4<f32>(0.0);
+    var ca1 = vec4<f32>(0.0);
+    var cb0 = vec4<f32>(0.0);
+    var cb1 = vec4<f32>(0.0);
+    var cc0 = vec4<f32>(0.0);
+    var cc1 = vec4<f32>(0.0);
+    var cd0 = vec4<f32>(0.0);
+    var cd1 = vec4<f32>(0.0);
+    var ce0 = vec4<f32>(0.0);
+    var ce1 = vec4<f32>(0.0);
+    var cf0 = vec4<f32>(0.0);
+    var cf1 = vec4<f32>(0.0);
+    for (var k = k0; k < k1; k += 4u) {
+        // This lane's two vec4 of A: rows r0 + src and r0 + 8 + src at
+        // k .. k + 3 (A_T: rows r0 + 4 (src % 4) .. + 3 at inner indices
+        // k + src / 4 and k + 2 + src / 4).
+        var mine: vec4<f32>;
+        var mine2: vec4<f32>;
+        if (A_T) {
+            let rb = min(r0 + 4u * (src & 3u), tp.rows - 4u);
+            mine = ta[((k + src / 4u) * tp.lda + rb) >> 2u];
+            mine2 = ta[((k + 2u + src / 4u) * tp.lda + rb) >> 2u];
+        } else {
+            mine = ta[(min(r0 + src, lr) * tp.lda + k) >> 2u];
+            mine2 = ta[(min(r0 + 8u + src, lr) * tp.lda + k) >> 2u];
+        }
+        let m0 = subgroupBroadcast(mine, 0u);
+        let m1 = subgroupBroadcast(mine, 1u);
+        let m2 = subgroupBroadcast(mine, 2u);
+        let m3 = subgroupBroadcast(mine, 3u);
+        let m4 = subgroupBroadcast(mine, 4u);
+        let m5 = subgroupBroadcast(mine, 5u);
+        let m6 = subgroupBroadcast(mine, 6u);
+        let m7 = subgroupBroadcast(mine, 7u);
+        let n0 = subgroupBroadcast(mine2, 0u);
+        let n1 = subgroupBroadcast(mine2, 1u);
+        let n2 = subgroupBroadcast(mine2, 2u);
+        let n3 = subgroupBroadcast(mine2, 3u);
+        let n4 = subgroupBroadcast(mine2, 4u);
+        let n5 = subgroupBroadcast(mine2, 5u);
+        let n6 = subgroupBroadcast(mine2, 6u);
+        let n7 = subgroupBroadcast(mine2, 7u);
+        // ai = A(r0 + i, k .. k + 3).
+        var a0: vec4<f32>;
+        var a1: vec4<f32>;
+        var a2: vec4<f32>;
+        var a3: vec4<f32>;
+        var a4: vec4<f32>;
+        var a5: vec4<f32>;
+        var a6: vec4<f32>;
+        var a7: vec4<f32>;
+        var a8: vec4<f32>;
+        var a9: vec4<f32>;
+        var aa: vec4<f32>;
+        var ab: vec4<f32>;
+        var ac: vec4<f32>;
+        var ad: vec4<f32>;
+        var ae: vec4<f32>;
+        var af: vec4<f32>;
+        if (A_T) {
+            // Lane 4 t + b holds A(r0 + 4 b .. + 3, k + t) (mine, t < 2) and
+            // A(r0 + 4 b .. + 3, k + 2 + t) (mine2).
+            a0 = vec4<f32>(m0.x, m4.x, n0.x, n4.x);
+            a1 = vec4<f32>(m0.y, m4.y, n0.y, n4.y);
+            a2 = vec4<f32>(m0.z, m4.z, n0.z, n4.z);
+            a3 = vec4<f32>(m0.w, m4.w, n0.w, n4.w);
+            a4 = vec4<f32>(m1.x, m5.x, n1.x, n5.x);
+            a5 = vec4<f32>(m1.y, m5.y, n1.y, n5.y);
+            a6 = vec4<f32>(m1.z, m5.z, n1.z, n5.z);
+            a7 = vec4<f32>(m1.w, m5.w, n1.w, n5.w);
+            a8 = vec4<f32>(m2.x, m6.x, n2.x, n6.x);
+            a9 = vec4<f32>(m2.y, m6.y, n2.y, n6.y);
+            aa = vec4<f32>(m2.z, m6.z, n2.z, n6.z);
+            ab = vec4<f32>(m2.w, m6.w, n2.w, n6.w);
+            ac = vec4<f32>(m3.x, m7.x, n3.x, n7.x);
+            ad = vec4<f32>(m3.y, m7.y, n3.y, n7.y);
+            ae = vec4<f32>(m3.z, m7.z, n3.z, n7.z);
+            af = vec4<f32>(m3.w, m7.w, n3.w, n7.w);
+        } else {
+            a0 = m0;
+            a1 = m1;
+            a2 = m2;
+            a3 = m3;
+            a4 = m4;
+            a5 = m5;
+            a6 = m6;
+            a7 = m7;
+            a8 = n0;
+            a9 = n1;
+            aa = n2;
+            ab = n3;
+            ac = n4;
+            ad = n5;
+            ae = n6;
+            af = n7;
+        }
+        let bb = load_bcols(k, j4a);
+        c00 = madd(c00, a0, bb.b00, bb.b10, bb.b20, bb.b30);
+        c01 = madd(c01, a0, bb.b01, bb.b11, bb.b21, bb.b31);
+        c10 = madd(c10, a1, bb.b00, bb.b10, bb.b20, bb.b30);
+        c11 = madd(c11, a1, bb.b01, bb.b11, bb.b21, bb.b31);
+        c20 = madd(c20, a2, bb.b00, bb.b10, bb.b20, bb.b30);
+        c21 = madd(c21, a2, bb.b01, bb.b11, bb.b21, bb.b31);
+        c30 = madd(c30, a3, bb.b00, bb.b10, bb.b20, bb.b30);
+        c31 = madd(c31, a3, bb.b01, bb.b11, bb.b21, bb.b31);
+        c40 = madd(c40, a4, bb.b00, bb.b10, bb.b20, bb.b30);
+        c41 = madd(c41, a4, bb.b01, bb.b11, bb.b21, bb.b31);
+        c50 = madd(c50, a5, bb.b00, bb.b10, bb.b20, bb.b30);
+        c51 = madd(c51, a5, bb.b01, bb.b11, bb.b21, bb.b31);
+        c60 = madd(c60, a6, bb.b00, bb.b10, bb.b20, bb.b30);
+        c61 = madd(c61, a6, bb.b01, bb.b11, bb.b21, bb.b31);
+        c70 = madd(c70, a7, bb.b00, bb.b10, bb.b20, bb.b30);
+        c71 = madd(c71, a7, bb.b01, bb.b11, bb.b21, bb.b31);
+        c80 = madd(c80, a8, bb.b00, bb.b10, bb.b20, bb.b30);
+        c81 = madd(c81, a8, bb.b01, bb.b11, bb.b21, bb.b31);
+        c90 = madd(c90, a9, bb.b00, bb.b10, bb.b20, bb.b30);
+        c91 = madd(c91, a9, bb.b01, bb.b11, bb.b21, bb.b31);
+        ca0 = madd(ca0, aa, bb.b00, bb.b10, bb.b20, bb.b30);
+        ca1 = madd(ca1, aa, bb.b01, bb.b11, bb.b21, bb.b31);
+        cb0 = madd(cb0, ab, bb.b00, bb.b10, bb.b20, bb.b30);
+        cb1 = madd(cb1, ab, bb.b01, bb.b11, bb.b21, bb.b31);
+        cc0 = madd(cc0, ac, bb.b00, bb.b10, bb.b20, bb.b30);
+        cc1 = madd(cc1, ac, bb.b01, bb.b11, bb.b21, bb.b31);
+        cd0 = madd(cd0, ad, bb.b00, bb.b10, bb.b20, bb.b30);
+        cd1 = madd(cd1, ad, bb.b01, bb.b11, bb.b21, bb.b31);
+        ce0 = madd(ce0, ae, bb.b00, bb.b10, bb.b20, bb.b30);
+        ce1 = madd(ce1, ae, bb.b01, bb.b11, bb.b21, bb.b31);
+        cf0 = madd(cf0, af, bb.b00, bb.b10, bb.b20, bb.b30);
+        cf1 = madd(cf1, af, bb.b01, bb.b11, bb.b21, bb.b31);
+    }
+    store_pair(wid.z, r0 + 0u, j4a, cols4, c00, c01);
+    store_pair(wid.z, r0 + 1u, j4a, cols4, c10, c11);
+    store_pair(wid.z, r0 + 2u, j4a, cols4, c20, c21);
+    store_pair(wid.z, r0 + 3u, j4a, cols4, c30, c31);
+    store_pair(wid.z, r0 + 4u, j4a, cols4, c40, c41);
+    store_pair(wid.z, r0 + 5u, j4a, cols4, c50, c51);
+    store_pair(wid.z, r0 + 6u, j4a, cols4, c60, c61);
+    store_pair(wid.z, r0 + 7u, j4a, cols4, c70, c71);
+    store_pair(wid.z, r0 + 8u, j4a, cols4, c80, c81);
+    store_pair(wid.z, r0 + 9u, j4a, cols4, c90, c91);
+    store_pair(wid.z, r0 + 10u, j4a, cols4, ca0, ca1);
+    store_pair(wid.z, r0 + 11u, j4a, cols4, cb0, cb1);
+    store_pair(wid.z, r0 + 12u, j4a, cols4, cc0, cc1);
+    store_pair(wid.z, r0 + 13u, j4a, cols4, cd0, cd1);
+    store_pair(wid.z, r0 + 14u, j4a, cols4, ce0, ce1);
+    store_pair(wid.z, r0 + 15u, j4a, cols4, cf0, cf1);
 }
 
 // Row r, vec4 columns j4 and j4 + 1 of split plane `plane` (each when inside).

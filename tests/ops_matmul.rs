@@ -91,7 +91,7 @@ fn expect_tiled(m: usize, k: usize, n: usize) -> [bool; 4] {
 
 fn check_path(what: &str, p: &Plan, name: &str, tiled: bool) {
     let l = labels(p);
-    let sg = |s: &String| s.contains(".sg(") || s.contains(".sg_cols(");
+    let sg = |s: &String| s.contains(".sg(") || s.contains(".sg_cols(") || s.contains(".sg_cols16(");
     let is_tiled = l.iter().any(|s| s.contains(".tile(") || sg(s));
     if name.starts_with("subgroup") {
         assert_eq!(l.iter().any(sg), tiled, "{what} {name}: {l:?}");
@@ -265,4 +265,33 @@ fn shape_mismatch_is_an_error_naming_the_tensor() {
     let bm = gpu.tensor("bm", &[8, 5]).unwrap();
     let e = mm::matmul(gpu, &x, &bm, &c).unwrap_err().to_string();
     assert!(e.contains("c_bad"), "{e}");
+}
+
+#[test]
+fn subgroup_family_picks_its_kernel_by_the_rows_of_c() {
+    for (family, gpu) in gpus() {
+        if family != "subgroup" {
+            continue;
+        }
+        // C = y[m, 64]: lanes on columns with 8 rows a workgroup up to 8 rows,
+        // 16 rows a workgroup below 32, lanes on rows from 32.
+        for (m, kernel) in [
+            (3, ".sg_cols("),
+            (8, ".sg_cols("),
+            (9, ".sg_cols16("),
+            (16, ".sg_cols16("),
+            (31, ".sg_cols16("),
+            (32, ".sg("),
+        ] {
+            let x = rand_vec(m as u64, m * 8);
+            let w = rand_vec(5, 64 * 8);
+            let (tx, tw) = (up(gpu, "x", &[m, 8], &x), up(gpu, "w", &[64, 8], &w));
+            let ty = gpu.tensor("y", &[m, 64]).unwrap();
+            let p = mm::linear_forward(gpu, &tx, &tw, None, &ty).unwrap();
+            let l = labels(&p);
+            assert!(l.len() == 1 && l[0].contains(kernel), "m = {m}: expected {kernel}: {l:?}");
+            run(gpu, &p);
+            assert_close("forward", &gpu.read(&ty).unwrap(), &cpu::linear_forward(&x, &w, None, m, 8, 64), TOL, TOL);
+        }
+    }
 }

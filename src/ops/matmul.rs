@@ -25,8 +25,9 @@
 //! Where `Gpu::caps` allows subgroup kernels (or `MmPath::Subgroup` asks for
 //! them), the tiled shapes run the subgroup twins in `matmul_sg.wgsl`
 //! instead (same preconditions, partial planes and reduce): `mm_sg` (lanes
-//! on rows, B broadcast) when C has at least 32 rows, `mm_sg_cols` (lanes on
-//! columns, A broadcast) below that.
+//! on rows, B broadcast) when C has at least 32 rows, below that the lanes
+//! on columns with A broadcast: `mm_sg_cols16` (16 rows a workgroup) above 8
+//! rows, `mm_sg_cols` (8 rows) for 8 rows or fewer.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -186,7 +187,8 @@ const TILE: (usize, usize) = (8, 8);
 /// `mm_sg`: rows per invocation, columns per workgroup.
 const SG_ROWS: usize = 4;
 const SG_COLS: usize = 32;
-/// `mm_sg_cols`: rows per workgroup, columns per invocation.
+/// `mm_sg_cols`: rows per workgroup, columns per invocation
+/// (`mm_sg_cols16`: twice the rows).
 const SG_COLS_ROWS: usize = 8;
 const SG_COLS_COLS: usize = 8;
 /// `mm_sg` and `mm_sg_cols`: invocations per workgroup, and the workgroups
@@ -371,12 +373,16 @@ fn product_sg(
     plan: &mut Plan,
 ) -> Result<()> {
     // Lanes on rows (4 rows x 32 columns each) unless there are too few rows
-    // to keep the lanes busy: then lanes on columns (8 columns x 8 rows each).
+    // to keep the lanes busy: then lanes on columns (8 columns x 16 rows
+    // each, or x 8 rows for 8 rows or fewer).
     let on_rows = rows >= SG_ROWS * SG_WG;
+    let block_rows = if rows > SG_COLS_ROWS { 2 * SG_COLS_ROWS } else { SG_COLS_ROWS };
     let (entry, rb, cb) = if on_rows {
         ("mm_sg", rows.div_ceil(SG_ROWS * SG_WG), cols.div_ceil(SG_COLS))
+    } else if block_rows > SG_COLS_ROWS {
+        ("mm_sg_cols16", rows.div_ceil(block_rows), cols.div_ceil(SG_COLS_COLS * SG_WG))
     } else {
-        ("mm_sg_cols", rows.div_ceil(SG_COLS_ROWS), cols.div_ceil(SG_COLS_COLS * SG_WG))
+        ("mm_sg_cols", rows.div_ceil(block_rows), cols.div_ceil(SG_COLS_COLS * SG_WG))
     };
     let SplitK { splits, k_chunk, colsp, direct } = split_k(inner, cols, rb * cb, SG_TARGET_GROUPS, &opt.tuning);
     let part = partials(gpu, label, out, (splits, rows, colsp), direct)?;
@@ -398,7 +404,7 @@ fn product_sg(
     let (full_rows, full_cols) = if on_rows {
         (rows % (SG_ROWS * SG_WG) == 0, cols4 % (SG_COLS / 4) == 0)
     } else {
-        (rows % SG_COLS_ROWS == 0, cols4 % (SG_COLS_COLS / 4 * SG_WG) == 0)
+        (rows % block_rows == 0, cols4 % (SG_COLS_COLS / 4 * SG_WG) == 0)
     };
     plan.push(gpu.kernel(KernelSpec {
         label: format!("{label}.{}({}, splits {splits})", &entry[3..], out.name),
