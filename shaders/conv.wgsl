@@ -932,9 +932,11 @@ fn im2col(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
 
 // col2im (gather form of the adjoint of im2col; overwrites dx):
 // dx[n, c, iy, ix] = sum over the taps (ky, kx) that reach an output (oy, ox)
-// of d_cols[(n * oh + oy) * ow + ox][(c * k + ky) * k + kx]. total = n*c*h*w.
+// of d_cols[(n * oh + oy) * ow + ox][(c * k + ky) * k + kx], plus b[c] with
+// FLAG_BIAS (a transposed convolution's forward). total = n*c*h*w.
 @group(0) @binding(1) var<storage, read> ci_cols: array<f32>;
 @group(0) @binding(2) var<storage, read_write> ci_dx: array<f32>;
+@group(0) @binding(3) var<storage, read> ci_b: array<f32>;
 
 @compute @workgroup_size(WG)
 fn col2im(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -960,6 +962,7 @@ fn col2im(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
             acc += ci_cols[((n * p.oh + oy) * p.ow + ox) * p.opad + (c * k + ky) * k + kx];
         }
     }
+    if ((p.flags & FLAG_BIAS) != 0u) { acc += ci_b[c]; }
     ci_dx[i] = acc;
 }
 
@@ -1006,4 +1009,101 @@ fn nchw_to_nhwc(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
     let s = (i / p.c) % p.h;
     let n = i / (p.c * p.h);
     tp_y[i] = tp_x[(n * p.c + c) * p.h + s];
+}
+
+// ---------------------------------------------------------------------------
+// The layout copies of the product routes for whole vec4s: one invocation
+// moves a 4 x 4 block with a handful of index divisions (llvmpipe divides
+// lane by lane, and the one-element copies above spend most of their time
+// there).
+
+// The vec4 indices a 2x2 copy invocation works from: xi of x[n, c, 2 oy,
+// 2 ox0] (its rows are w / 4 vec4 apart), ci of cols[(n oh + oy) ow + ox0][4 c]
+// (its rows are c vec4 apart).
+struct Quad {
+    xi: u32,
+    ci: u32,
+}
+
+fn quad_of(gid: vec3<u32>) -> Quad {
+    let q4 = p.ow / 4u;
+    let oy = gid.x / q4;
+    let ox0 = (gid.x - oy * q4) * 4u;
+    let c = gid.y;
+    let n = gid.z;
+    let xi = ((n * p.c + c) * p.h + 2u * oy) * (p.w / 4u) + ox0 / 2u;
+    return Quad(xi, ((n * p.oh + oy) * p.ow + ox0) * p.c + c);
+}
+
+// s2d2x2: im2col for 2x2, stride 2, pad 0 (a space-to-depth copy), with
+// w == 2 * ow, ow % 4 == 0 and h >= 2 * oh: cols[(n oh + oy) ow + ox][c 4 +
+// ky 2 + kx] = x[n, c, 2 oy + ky, 2 ox + kx]. Grid: (ceil(oh * ow / 4 / WG),
+// c, n); invocation gid.x takes the 4 outputs from ox = 4 (gid.x % (ow / 4)).
+@group(0) @binding(1) var<storage, read> sd_x: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> sd_cols: array<vec4<f32>>;
+
+@compute @workgroup_size(WG)
+fn s2d2x2(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= p.oh * (p.ow / 4u)) { return; }
+    let q = quad_of(gid);
+    let w4 = p.w / 4u;
+    let a0 = sd_x[q.xi];
+    let a1 = sd_x[q.xi + 1u];
+    let b0 = sd_x[q.xi + w4];
+    let b1 = sd_x[q.xi + w4 + 1u];
+    sd_cols[q.ci] = vec4<f32>(a0.x, a0.y, b0.x, b0.y);
+    sd_cols[q.ci + p.c] = vec4<f32>(a0.z, a0.w, b0.z, b0.w);
+    sd_cols[q.ci + 2u * p.c] = vec4<f32>(a1.x, a1.y, b1.x, b1.y);
+    sd_cols[q.ci + 3u * p.c] = vec4<f32>(a1.z, a1.w, b1.z, b1.w);
+}
+
+// d2s2x2: col2im for 2x2, stride 2, pad 0 with h == 2 * oh (a depth-to-space
+// copy, plus b[c] with FLAG_BIAS): the inverse of s2d2x2, same grid.
+@group(0) @binding(1) var<storage, read> ds_cols: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> ds_dx: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read> ds_b: array<f32>;
+
+@compute @workgroup_size(WG)
+fn d2s2x2(@builtin(global_invocation_id) gid: vec3<u32>) {
+    if (gid.x >= p.oh * (p.ow / 4u)) { return; }
+    let q = quad_of(gid);
+    var bias = 0.0;
+    if ((p.flags & FLAG_BIAS) != 0u) { bias = ds_b[gid.y]; }
+    let v0 = ds_cols[q.ci] + vec4<f32>(bias);
+    let v1 = ds_cols[q.ci + p.c] + vec4<f32>(bias);
+    let v2 = ds_cols[q.ci + 2u * p.c] + vec4<f32>(bias);
+    let v3 = ds_cols[q.ci + 3u * p.c] + vec4<f32>(bias);
+    let w4 = p.w / 4u;
+    ds_dx[q.xi] = vec4<f32>(v0.x, v0.y, v1.x, v1.y);
+    ds_dx[q.xi + 1u] = vec4<f32>(v2.x, v2.y, v3.x, v3.y);
+    ds_dx[q.xi + w4] = vec4<f32>(v0.z, v0.w, v1.z, v1.w);
+    ds_dx[q.xi + w4 + 1u] = vec4<f32>(v2.z, v2.w, v3.z, v3.w);
+}
+
+// permute4: nhwc_to_nchw (FLAG_TRANSPOSE) or nchw_to_nhwc in 4 x 4 blocks,
+// for c % 4 == 0 and hw % 4 == 0 (hw = p.h). Grid: (ceil(hw / 4 / WG), c / 4,
+// n); invocation gid.x takes the pixels 4 gid.x .. + 3 of channels 4 gid.y ..
+// + 3: their vec4 in the channels-last layout start at (n hw + 4 gid.x) c/4 +
+// gid.y, one pixel c/4 apart; in NCHW at (n c + 4 gid.y) hw/4 + gid.x, one
+// channel hw/4 apart.
+@group(0) @binding(1) var<storage, read> tq_x: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> tq_y: array<vec4<f32>>;
+
+@compute @workgroup_size(WG)
+fn permute4(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let hw4 = p.h / 4u;
+    if (gid.x >= hw4) { return; }
+    let c4 = p.c / 4u;
+    let cl = (gid.z * p.h + gid.x * 4u) * c4 + gid.y;
+    let cf = (gid.z * p.c + gid.y * 4u) * hw4 + gid.x;
+    let to_nchw = (p.flags & FLAG_TRANSPOSE) != 0u;
+    let xi = select(cf, cl, to_nchw);
+    let xs = select(hw4, c4, to_nchw);
+    let yi = select(cl, cf, to_nchw);
+    let ys = select(c4, hw4, to_nchw);
+    let m = transpose(mat4x4<f32>(tq_x[xi], tq_x[xi + xs], tq_x[xi + 2u * xs], tq_x[xi + 3u * xs]));
+    tq_y[yi] = m[0];
+    tq_y[yi + ys] = m[1];
+    tq_y[yi + 2u * ys] = m[2];
+    tq_y[yi + 3u * ys] = m[3];
 }

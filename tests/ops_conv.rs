@@ -246,7 +246,7 @@ fn fast_paths_with_many_channels_match_cpu() {
         assert!(has(&l, fast3_labels(family).0), "{family}: {l:?}");
         let tcfg = ConvTranspose2dCfg { stride: 2, pad: 0, output_pad: 0 };
         let l = check_convt(gpu, 1, 3, 2, 4, 70, 2, tcfg, true, 610);
-        assert!(has(&l, "w2x2_fast"), "{family}: {l:?}");
+        assert_fast2_route(family, &l);
     }
 }
 
@@ -277,16 +277,38 @@ fn conv2d_fast1x1_matches_cpu() {
     }
 }
 
+/// The 2x2 stride-2 layers (conv2d and conv_transpose2d, all three
+/// products): the plain family runs the direct kernels, the subgroup family
+/// the product route (the vec4 space-to-depth and depth-to-space copies
+/// and channel permutes around the matmul kernels), and neither the general
+/// convolution kernels.
+fn assert_fast2_route(family: &str, l: &[String]) {
+    let direct = ["down2x2_fast", "up2x2_fast", "w2x2_fast"];
+    let route = ["s2d2x2", "d2s2x2", "nchw_to_nhwc", "nhwc_to_nchw", "linear_backward_weight"];
+    let sg = family == "subgroup";
+    for k in direct {
+        assert_eq!(has(l, k), !sg, "{family} {k}: {l:?}");
+    }
+    for k in route {
+        assert_eq!(has(l, k), sg, "{family} {k}: {l:?}");
+    }
+    for k in ["conv_fwd_general", "conv_bwd_input_general", "conv_bwd_weight_general"] {
+        assert!(!has(l, k), "{family} {k}: {l:?}");
+    }
+}
+
 /// conv2d 2x2 stride 2 (fast down-sampling kernel) and its gradients.
 #[test]
 fn conv2d_fast2x2_stride2_matches_cpu() {
-    let Some(gpu) = gpu() else { return };
-    let cfg = Conv2dCfg { stride: 2, pad: 0 };
-    let l = check_conv(gpu, 2, 3, 6, 16, 5, 2, cfg, true, 700);
-    assert!(has(&l, "down2x2_fast") && has(&l, "up2x2_fast") && has(&l, "w2x2_fast"), "{l:?}");
-    // Odd height (the last input row is unused) and a 4-wide tail.
-    let l = check_conv(gpu, 1, 2, 5, 8, 9, 2, cfg, false, 710);
-    assert!(has(&l, "down2x2_fast"), "{l:?}");
+    for (family, gpu) in gpus() {
+        let cfg = Conv2dCfg { stride: 2, pad: 0 };
+        let l = check_conv(gpu, 2, 3, 6, 16, 5, 2, cfg, true, 700);
+        assert_fast2_route(family, &l);
+        // Odd height (the last input row is unused) and a 4-wide tail.
+        let l = check_conv(gpu, 1, 2, 5, 8, 9, 2, cfg, false, 710);
+        let fwd = if family == "subgroup" { "s2d2x2" } else { "down2x2_fast" };
+        assert!(has(&l, fwd), "{family}: {l:?}");
+    }
 }
 
 /// General transposed conv: k 1..4, stride 1..3, pad 0..1, every output_pad < stride.
@@ -314,25 +336,30 @@ fn conv_transpose2d_general_matches_cpu() {
     }
 }
 
-/// Fast 2x2 stride 2 transposed conv (up-sampling) and its gradients.
+/// Fast 2x2 stride 2 transposed conv (up-sampling) and its gradients, with
+/// and without bias (the subgroup family adds it in the depth-to-space copy).
 #[test]
 fn conv_transpose2d_fast2x2_matches_cpu() {
-    let Some(gpu) = gpu() else { return };
-    let cfg = ConvTranspose2dCfg { stride: 2, pad: 0, output_pad: 0 };
-    for (i, &(n, cin, h, w, cout, bias)) in
-        [(2, 5, 3, 4, 6, true), (1, 3, 2, 8, 9, false), (2, 4, 3, 12, 3, true), (3, 9, 1, 16, 5, true)]
-            .iter()
-            .enumerate()
-    {
-        let l = check_convt(gpu, n, cin, h, w, cout, 2, cfg, bias, 800 + 10 * i as u64);
-        assert!(
-            has(&l, "up2x2_fast") && has(&l, "down2x2_fast") && has(&l, "w2x2_fast") && !has(&l, "general"),
-            "{l:?}"
-        );
+    for (family, gpu) in gpus() {
+        let cfg = ConvTranspose2dCfg { stride: 2, pad: 0, output_pad: 0 };
+        for (i, &(n, cin, h, w, cout, bias)) in
+            [(2, 5, 3, 4, 6, true), (1, 3, 2, 8, 9, false), (2, 4, 3, 12, 3, true), (3, 9, 1, 16, 5, true)]
+                .iter()
+                .enumerate()
+        {
+            let l = check_convt(gpu, n, cin, h, w, cout, 2, cfg, bias, 800 + 10 * i as u64);
+            assert_fast2_route(family, &l);
+            // 4 input channels and 36 pixels: the channel permutes in 4 x 4 blocks.
+            if family == "subgroup" && cin % 4 == 0 && (h * w) % 4 == 0 {
+                assert!(has(&l, "nchw_to_nhwc4") && has(&l, "nhwc_to_nchw4"), "{l:?}");
+            }
+        }
+        // W not a multiple of 4: the general kernel, or the im2col route
+        // with the subgroup kernels.
+        let l = check_convt(gpu, 2, 3, 3, 5, 4, 2, cfg, true, 900);
+        let fwd = if family == "subgroup" { "col2im" } else { "conv_bwd_input_general" };
+        assert!(has(&l, fwd), "{family}: {l:?}");
     }
-    // W not a multiple of 4: the general path.
-    let l = check_convt(gpu, 2, 3, 3, 5, 4, 2, cfg, true, 900);
-    assert!(has(&l, "conv_bwd_input_general"), "{l:?}");
 }
 
 fn fd_conv(xs: [usize; 4], o: usize, k: usize, cfg: Conv2dCfg, seed: u64) {

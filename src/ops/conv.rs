@@ -270,6 +270,15 @@ fn dummy(gpu: &Gpu) -> Result<Tensor> {
     gpu.tensor("conv.no_bias", &[4])
 }
 
+/// The tensor to bind for an optional bias (a dummy without one) and the
+/// flag that says whether it is real.
+fn bias_binding(gpu: &Gpu, b: Option<&Tensor>) -> Result<(Tensor, u32)> {
+    match b {
+        Some(b) => Ok((b.clone(), FLAG_BIAS)),
+        None => Ok((dummy(gpu)?, 0)),
+    }
+}
+
 /// Repacks `w` into `[c'][k][k][opad]` (see `repack_weight` in the shader).
 fn repack(
     gpu: &Gpu,
@@ -303,8 +312,12 @@ fn im2col_route(gpu: &Gpu, g: Geom) -> Option<usize> {
     (gpu.caps.subgroup_kernels() && rows * width <= cap && rows * g.o <= cap).then_some(width)
 }
 
-/// `w` `[o, c, k, k]` as `[o, width]`, zero in the columns past `c k k`.
+/// `w` `[o, c, k, k]` as `[o, width]`, zero in the columns past `c k k`
+/// (the same buffer, reshaped, when `c k k` is the width already).
 fn pad_weight(gpu: &Gpu, plan: &mut Plan, label: &str, w: &Tensor, g: Geom, width: usize) -> Result<Tensor> {
+    if width == g.c * g.k * g.k {
+        return w.reshape(&[g.o, width]);
+    }
     let wp = gpu.tensor(&format!("{label}.wpad"), &[g.o, width])?;
     let pr = ConvParams {
         o: g.o as u32,
@@ -335,7 +348,46 @@ fn permute_channels(
     let entry = if to_nchw { "nhwc_to_nchw" } else { "nchw_to_nhwc" };
     let total = n * c * hw;
     let pr = ConvParams { n: n as u32, c: c as u32, h: hw as u32, total: total as u32, ..Default::default() };
+    if c % 4 == 0 && hw % 4 == 0 {
+        // In 4 x 4 blocks (`permute4`).
+        let groups = [(hw / 4).div_ceil(WG as usize), c / 4, n];
+        let pr = ConvParams { flags: if to_nchw { FLAG_TRANSPOSE } else { 0 }, ..pr };
+        return launch_wg(gpu, plan, format!("{label}.{entry}4"), "permute4", pr, vec![x, y], WG, groups);
+    }
     launch(gpu, plan, format!("{label}.{entry}"), entry, pr, vec![x, y], total)
+}
+
+/// [`im2col`] of `x` into `cols` `[n oh ow, c 4]` for a 2x2 stride-2 layer
+/// (`g.fast2()`): the vec4 space-to-depth copy `s2d2x2`, else `im2col`.
+fn unfold(gpu: &Gpu, plan: &mut Plan, label: &str, x: &Tensor, cols: &Tensor, g: Geom) -> Result<()> {
+    if !g.fast2() {
+        plan.extend(im2col(gpu, x, cols, g.k, Conv2dCfg { stride: g.s, pad: g.p })?);
+        return Ok(());
+    }
+    let groups = [(g.oh * g.ow / 4).div_ceil(WG as usize), g.c, g.n];
+    launch_wg(gpu, plan, format!("{label}.s2d2x2"), "s2d2x2", g.params(), vec![x, cols], WG, groups)
+}
+
+/// [`col2im`] of `d_cols` into `dx` (plus `b[c]`): the vec4 depth-to-space
+/// copy `d2s2x2` for an exact 2x2 stride-2 layer (`g.fast2_exact()`).
+fn fold(
+    gpu: &Gpu,
+    plan: &mut Plan,
+    label: &str,
+    d_cols: &Tensor,
+    dx: &Tensor,
+    b: Option<&Tensor>,
+    g: Geom,
+) -> Result<()> {
+    if !g.fast2_exact() {
+        plan.extend(col2im_bias(gpu, d_cols, dx, b, g.k, Conv2dCfg { stride: g.s, pad: g.p })?);
+        return Ok(());
+    }
+    let mut pr = g.params();
+    let (bt, flags) = bias_binding(gpu, b)?;
+    pr.flags = flags;
+    let groups = [(g.oh * g.ow / 4).div_ceil(WG as usize), g.c, g.n];
+    launch_wg(gpu, plan, format!("{label}.d2s2x2"), "d2s2x2", pr, vec![d_cols, dx, &bt], WG, groups)
 }
 
 /// Core forward: y = conv(x, w) + b; w is OIHW `[o, c, k, k]`.
@@ -356,6 +408,18 @@ fn core_fwd(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, w: &Tensor, b: Option<&
     } else if g.fast1() {
         let wp = repack(gpu, &mut plan, label, w, g.o, g.c, 1, g.o.div_ceil(4) * 4, 0)?;
         conv1x1(gpu, &mut plan, label, g, pr, x, &wp, bt, y)?;
+    } else if let Some(width) = im2col_route(gpu, g).filter(|_| !g.fast3()) {
+        // y = im2col(x) · w^T (+ b), channels last, then to NCHW. For the 2x2
+        // stride-2 layers (the U-Net's transposed convolutions' input
+        // gradient) the unfolding is the space-to-depth copy `s2d2x2`: 2.6x
+        // the rate of `down2x2_fast` at the paper's shapes.
+        let rows = g.n * g.oh * g.ow;
+        let cols = gpu.tensor(&format!("{label}.cols"), &[rows, width])?;
+        unfold(gpu, &mut plan, label, x, &cols, g)?;
+        let wp = pad_weight(gpu, &mut plan, label, w, g, width)?;
+        let y_cl = gpu.tensor(&format!("{label}.out_nhwc"), &[rows, g.o])?;
+        plan.extend(matmul::linear_forward(gpu, &cols, &wp, b, &y_cl)?);
+        permute_channels(gpu, &mut plan, label, &y_cl, y, g.n, g.oh * g.ow, g.o, true)?;
     } else if g.fast3() || g.fast2() {
         let nob = g.o.div_ceil(8);
         let wp = repack(gpu, &mut plan, label, w, g.o, g.c, g.k, nob * 8, 0)?;
@@ -374,15 +438,6 @@ fn core_fwd(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, w: &Tensor, b: Option<&
             WG,
             [pos.div_ceil(WG as usize), nob, g.n],
         )?;
-    } else if let Some(width) = im2col_route(gpu, g) {
-        // y = im2col(x) · w^T (+ b), channels last, then to NCHW.
-        let rows = g.n * g.oh * g.ow;
-        let cols = gpu.tensor(&format!("{label}.cols"), &[rows, width])?;
-        plan.extend(im2col(gpu, x, &cols, g.k, Conv2dCfg { stride: g.s, pad: g.p })?);
-        let wp = pad_weight(gpu, &mut plan, label, w, g, width)?;
-        let y_cl = gpu.tensor(&format!("{label}.out_nhwc"), &[rows, g.o])?;
-        plan.extend(matmul::linear_forward(gpu, &cols, &wp, b, &y_cl)?);
-        permute_channels(gpu, &mut plan, label, &y_cl, y, g.n, g.oh * g.ow, g.o, true)?;
     } else {
         let opad = g.o.div_ceil(4) * 4;
         let wp = repack(gpu, &mut plan, label, w, g.o, g.c, g.k, opad, 0)?;
@@ -505,6 +560,18 @@ fn core_bwd_input(
             WG,
             [pos.div_ceil(WG as usize), nob, g.n],
         )?;
+    } else if let Some(width) = im2col_route(gpu, g) {
+        // dx = col2im(dy · w) (+ b), dy taken channels last. For the 2x2
+        // stride-2 transposed convolutions' forward, col2im is the
+        // depth-to-space copy `d2s2x2`: 2.2x the rate of `up2x2_fast` at the
+        // paper's shapes.
+        let rows = g.n * g.oh * g.ow;
+        let dy_cl = gpu.tensor(&format!("{label}.d_out_nhwc"), &[rows, g.o])?;
+        permute_channels(gpu, &mut plan, label, dy, &dy_cl, g.n, g.oh * g.ow, g.o, false)?;
+        let wp = pad_weight(gpu, &mut plan, label, w, g, width)?;
+        let d_cols = gpu.tensor(&format!("{label}.d_cols"), &[rows, width])?;
+        plan.extend(matmul::linear_backward_input(gpu, &dy_cl, &wp, &d_cols)?);
+        fold(gpu, &mut plan, label, &d_cols, dx, b, g)?;
     } else if g.fast2_exact() {
         // Repack to [o][a][b][c] (c padded to a multiple of 4).
         let nob = g.c.div_ceil(4);
@@ -525,15 +592,6 @@ fn core_bwd_input(
             WG,
             [pos.div_ceil(WG as usize), nob, g.n],
         )?;
-    } else if let (Some(width), None) = (im2col_route(gpu, g), b) {
-        // dx = col2im(dy · w), dy taken channels last.
-        let rows = g.n * g.oh * g.ow;
-        let dy_cl = gpu.tensor(&format!("{label}.d_out_nhwc"), &[rows, g.o])?;
-        permute_channels(gpu, &mut plan, label, dy, &dy_cl, g.n, g.oh * g.ow, g.o, false)?;
-        let wp = pad_weight(gpu, &mut plan, label, w, g, width)?;
-        let d_cols = gpu.tensor(&format!("{label}.d_cols"), &[rows, width])?;
-        plan.extend(matmul::linear_backward_input(gpu, &dy_cl, &wp, &d_cols)?);
-        plan.extend(col2im(gpu, &d_cols, dx, g.k, Conv2dCfg { stride: g.s, pad: g.p })?);
     } else {
         let mut pr = g.params();
         pr.flags = flags;
@@ -584,7 +642,22 @@ fn core_bwd_weight(
     let mut bias_done = false;
     let m = g.o * g.c * g.k * g.k;
     let mut pr = g.params();
-    if g.fast3() || g.fast2() {
+    let route = im2col_route(gpu, g).filter(|_| g.fast2());
+    if let Some(width) = route {
+        // dw = dy_cl^T · s2d2x2(x), db = the column sums of dy_cl, for the
+        // 2x2 stride-2 layers (the unfolded width is c k k itself: dw needs
+        // no unpadding): 4x the rate of `w2x2_fast` at the paper's shapes.
+        // Other shapes keep their kernels (the general im2col divides lane
+        // by lane, and the output 1x1 layer's 3 channels take the general
+        // product: slower than `conv_bwd_weight_general`).
+        let rows = g.n * g.oh * g.ow;
+        let cols = gpu.tensor(&format!("{label}.cols"), &[rows, width])?;
+        unfold(gpu, &mut plan, label, x, &cols, g)?;
+        let dy_cl = gpu.tensor(&format!("{label}.d_out_nhwc"), &[rows, g.o])?;
+        permute_channels(gpu, &mut plan, label, dy, &dy_cl, g.n, g.oh * g.ow, g.o, false)?;
+        plan.extend(matmul::linear_backward_weight(gpu, &cols, &dy_cl, &dw.reshape(&[g.o, width])?, db)?);
+        bias_done = true;
+    } else if g.fast3() || g.fast2() {
         let sg = g.fast3() && gpu.caps.subgroup_kernels();
         // Channels o per invocation: 4 for the plain 3x3 (36 vec4
         // accumulators), 8 for the subgroup 3x3 (72 scalars) and the 2x2 (32).
@@ -940,9 +1013,17 @@ pub fn im2col(gpu: &Gpu, x: &Tensor, cols: &Tensor, k: usize, cfg: Conv2dCfg) ->
 /// element sums the column entries it was copied to. d_cols:
 /// [N OH OW, im2col_width(C, K)], d_x: [N, C, H, W].
 pub fn col2im(gpu: &Gpu, d_cols: &Tensor, d_x: &Tensor, k: usize, cfg: Conv2dCfg) -> Result<Plan> {
-    let pr = col_params("col2im", d_x, d_cols, k, cfg)?;
+    col2im_bias(gpu, d_cols, d_x, None, k, cfg)
+}
+
+/// [`col2im`] plus `b[c]` on every element of channel `c` (b: [C]): the
+/// forward of a transposed convolution with bias on the im2col route.
+fn col2im_bias(gpu: &Gpu, d_cols: &Tensor, d_x: &Tensor, b: Option<&Tensor>, k: usize, cfg: Conv2dCfg) -> Result<Plan> {
+    let mut pr = col_params("col2im", d_x, d_cols, k, cfg)?;
+    let (bt, flags) = bias_binding(gpu, b)?;
+    pr.flags = flags;
     let mut plan = Plan::new();
-    launch(gpu, &mut plan, format!("col2im({})", d_x.name), "col2im", pr, vec![d_cols, d_x], d_x.numel())?;
+    launch(gpu, &mut plan, format!("col2im({})", d_x.name), "col2im", pr, vec![d_cols, d_x, &bt], d_x.numel())?;
     Ok(plan)
 }
 
