@@ -902,32 +902,43 @@ fn conv1x1_fast(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
 // ---------------------------------------------------------------------------
 // im2col: cols[r][j] with r = (n * oh + oy) * ow + ox and j = (c * k + ky) * k + kx
 // (the flattening of OIHW weights), x[n, c, oy*s-p+ky, ox*s-p+kx] or 0 outside;
-// columns j >= c*k*k up to p.opad are 0. total = n*oh*ow*opad.
+// columns j >= c*k*k up to p.opad are 0. One invocation writes the k*k
+// columns of one (r, c) (and the zero columns, for the last c): four index
+// divisions an invocation, where one a column cost five (llvmpipe divides
+// lane by lane). Grid: (ceil(n * oh * ow / WG), c, 1).
 @group(0) @binding(1) var<storage, read> im_x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> im_cols: array<f32>;
 
 @compute @workgroup_size(WG)
-fn im2col(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = gid.x + gid.y * nwg.x * WG;
-    if (i >= p.total) { return; }
-    let j = i % p.opad;
-    let r = i / p.opad;
+fn im2col(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let r = gid.x;
+    if (r >= p.n * p.oh * p.ow) { return; }
+    let c = gid.y;
     let k = p.k;
-    var v = 0.0;
-    if (j < p.c * k * k) {
-        let kx = j % k;
-        let ky = (j / k) % k;
-        let c = j / (k * k);
-        let ox = r % p.ow;
-        let oy = (r / p.ow) % p.oh;
-        let n = r / (p.ow * p.oh);
+    let ox = r % p.ow;
+    let t = r / p.ow;
+    let oy = t % p.oh;
+    let n = t / p.oh;
+    let xc = (n * p.c + c) * p.h;
+    let base = r * p.opad + c * k * k;
+    for (var ky = 0u; ky < k; ky += 1u) {
         let iy = i32(oy * p.stride + ky) - i32(p.pad);
-        let ix = i32(ox * p.stride + kx) - i32(p.pad);
-        if (iy >= 0 && iy < i32(p.h) && ix >= 0 && ix < i32(p.w)) {
-            v = im_x[((n * p.c + c) * p.h + u32(iy)) * p.w + u32(ix)];
+        let row_in = iy >= 0 && iy < i32(p.h);
+        let xr = (xc + u32(max(iy, 0))) * p.w;
+        for (var kx = 0u; kx < k; kx += 1u) {
+            let ix = i32(ox * p.stride + kx) - i32(p.pad);
+            var v = 0.0;
+            if (row_in && ix >= 0 && ix < i32(p.w)) {
+                v = im_x[xr + u32(ix)];
+            }
+            im_cols[base + ky * k + kx] = v;
         }
     }
-    im_cols[i] = v;
+    if (c + 1u == p.c) {
+        for (var j = p.c * k * k; j < p.opad; j += 1u) {
+            im_cols[r * p.opad + j] = 0.0;
+        }
+    }
 }
 
 // col2im (gather form of the adjoint of im2col; overwrites dx):

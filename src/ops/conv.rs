@@ -1005,7 +1005,9 @@ pub fn im2col_width(c: usize, k: usize) -> usize {
 pub fn im2col(gpu: &Gpu, x: &Tensor, cols: &Tensor, k: usize, cfg: Conv2dCfg) -> Result<Plan> {
     let pr = col_params("im2col", x, cols, k, cfg)?;
     let mut plan = Plan::new();
-    launch(gpu, &mut plan, format!("im2col({})", cols.name), "im2col", pr, vec![x, cols], cols.numel())?;
+    let rows = (pr.n * pr.oh * pr.ow) as usize;
+    let groups = [rows.div_ceil(WG as usize), pr.c as usize, 1];
+    launch_wg(gpu, &mut plan, format!("im2col({})", cols.name), "im2col", pr, vec![x, cols], WG, groups)?;
     Ok(plan)
 }
 
