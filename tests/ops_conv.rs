@@ -250,13 +250,18 @@ fn fast_paths_with_many_channels_match_cpu() {
     }
 }
 
-/// Many output channels: the 3x3 weight-gradient kernel splits the rows into
-/// chunks (here 0..5 and 5..9, so a chunk starts inside the image and the last
-/// one is shorter), W % 8 == 4 (a masked column tail), o not a multiple of 4.
+/// The 3x3 weight-gradient kernel's parts: many output channels (202, not a
+/// multiple of 4, 26 channel blocks over 2 images); and one image with 24
+/// output channels, whose 9 rows are split into chunks (at least 16
+/// workgroups are wanted, `Gpu::busy_groups`: with 3 channel blocks the rows
+/// go in 5 chunks of 2, so chunks start inside the image and the last is
+/// shorter). W % 8 == 4 (a masked column tail) in both.
 #[test]
 fn fast3x3_weight_grad_row_chunks_match_cpu() {
     for (family, gpu) in gpus() {
         let l = check_conv(gpu, 2, 9, 9, 12, 202, 3, Conv2dCfg { stride: 1, pad: 1 }, true, 620);
+        assert!(has(&l, fast3_labels(family).1), "{family}: {l:?}");
+        let l = check_conv(gpu, 1, 9, 9, 12, 24, 3, Conv2dCfg { stride: 1, pad: 1 }, true, 630);
         assert!(has(&l, fast3_labels(family).1), "{family}: {l:?}");
     }
 }

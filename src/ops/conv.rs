@@ -667,11 +667,15 @@ fn core_bwd_weight(
         let wg = (g.c.next_multiple_of(8) as u32).min(WG);
         let cchunks = g.c.div_ceil(wg as usize);
         let per_part = nob * cchunks;
-        // Aim for the workgroups that keep the adapter busy (16 on a 2-core
-        // lavapipe, where more parts only add partial stores and reduce
-        // work: on 8x8 images 128 parts halved the rate); split images
-        // first, then rows.
-        let want = gpu.busy_groups();
+        // Workgroups: enough to keep the adapter busy (16 on a 2-core
+        // lavapipe) and, up to 128, as many as leave each about 256 row
+        // steps. Smaller parts only add partial stores and reduce work (on
+        // the demo's 8x8 images 128 parts of 4 row steps each halved the
+        // rate); at the paper's sizes 128 parts ran 5-10% faster than 16.
+        // Split images first, then rows.
+        let nseg = if g.fast3() { g.ow.div_ceil(8) } else { g.ow / 4 };
+        let busy = gpu.busy_groups();
+        let want = (per_part * g.n * g.oh * nseg / 256).clamp(busy.min(128), busy.max(128));
         let (groups, nper) = split_images(gpu, g.n, m, want.div_ceil(per_part));
         let rows_total = g.oh;
         let cap_parts = (gpu.limits.max_storage_buffer_binding_size as usize / 4 / m.max(1)).max(1);
@@ -682,7 +686,7 @@ fn core_bwd_weight(
         let rparts = rows_total.div_ceil(rows).max(1);
         let parts = groups * rparts;
         pr.nob = nob as u32;
-        pr.nseg = if g.fast3() { g.ow.div_ceil(8) } else { g.ow / 4 } as u32;
+        pr.nseg = nseg as u32;
         pr.nper = nper as u32;
         pr.rows = rows as u32;
         pr.rparts = rparts as u32;
