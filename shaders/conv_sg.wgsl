@@ -96,26 +96,106 @@ fn load_row(xc: u32, iy: i32, seg: u32, w4: u32) -> BlockRow {
     return row;
 }
 
-// acc0 / acc1 (pixels 0..3 / 4..7 of one output row) += the three taps of
-// one kernel row over input row `v`.
-fn tap_row(acc0: ptr<function, vec4<f32>>, acc1: ptr<function, vec4<f32>>, v: BlockRow, w0: f32, w1: f32, w2: f32) {
+// One output row's accumulators: pixels 0..3 (a) and 4..7 (b).
+struct RowAcc {
+    a: vec4<f32>,
+    b: vec4<f32>,
+}
+
+// The 8 x 8 output tile of one channel, rows 0..7.
+struct Tile {
+    y0: RowAcc,
+    y1: RowAcc,
+    y2: RowAcc,
+    y3: RowAcc,
+    y4: RowAcc,
+    y5: RowAcc,
+    y6: RowAcc,
+    y7: RowAcc,
+}
+
+// The 10 rows of the input block around the tile.
+struct Block {
+    r0: BlockRow,
+    r1: BlockRow,
+    r2: BlockRow,
+    r3: BlockRow,
+    r4: BlockRow,
+    r5: BlockRow,
+    r6: BlockRow,
+    r7: BlockRow,
+    r8: BlockRow,
+    r9: BlockRow,
+}
+
+// The 9 taps of one (output, input) channel pair, row-major.
+struct Taps {
+    t0: f32,
+    t1: f32,
+    t2: f32,
+    t3: f32,
+    t4: f32,
+    t5: f32,
+    t6: f32,
+    t7: f32,
+    t8: f32,
+}
+
+// acc += the three taps w0, w1, w2 of one kernel row over input row `v`.
+fn tap_row(acc: RowAcc, v: BlockRow, w0: f32, w1: f32, w2: f32) -> RowAcc {
     let s00 = vec4<f32>(v.l, v.a.xyz);
     let s01 = vec4<f32>(v.a.w, v.b.xyz);
     let s20 = vec4<f32>(v.a.yzw, v.b.x);
     let s21 = vec4<f32>(v.b.yzw, v.r);
-    *acc0 = fma(vec4<f32>(w2), s20, fma(vec4<f32>(w1), v.a, fma(vec4<f32>(w0), s00, *acc0)));
-    *acc1 = fma(vec4<f32>(w2), s21, fma(vec4<f32>(w1), v.b, fma(vec4<f32>(w0), s01, *acc1)));
+    return RowAcc(fma(vec4<f32>(w2), s20, fma(vec4<f32>(w1), v.a, fma(vec4<f32>(w0), s00, acc.a))),
+                  fma(vec4<f32>(w2), s21, fma(vec4<f32>(w1), v.b, fma(vec4<f32>(w0), s01, acc.b))));
+}
+
+// acc += the 3 x 3 taps over input rows u, v, w (the output row's row above,
+// own row and row below).
+fn tap_rows(acc: RowAcc, u: BlockRow, v: BlockRow, w: BlockRow, t: Taps) -> RowAcc {
+    return tap_row(tap_row(tap_row(acc, u, t.t0, t.t1, t.t2), v, t.t3, t.t4, t.t5), w, t.t6, t.t7, t.t8);
+}
+
+// The tile plus one input channel's contribution.
+fn conv_tile(y: Tile, b: Block, t: Taps) -> Tile {
+    return Tile(tap_rows(y.y0, b.r0, b.r1, b.r2, t), tap_rows(y.y1, b.r1, b.r2, b.r3, t),
+                tap_rows(y.y2, b.r2, b.r3, b.r4, t), tap_rows(y.y3, b.r3, b.r4, b.r5, t),
+                tap_rows(y.y4, b.r4, b.r5, b.r6, t), tap_rows(y.y5, b.r5, b.r6, b.r7, t),
+                tap_rows(y.y6, b.r6, b.r7, b.r8, t), tap_rows(y.y7, b.r7, b.r8, b.r9, t));
+}
+
+// The taps of w[co][c] (OIHW), or, with `wt` (the input gradient), of
+// w[c][co] flipped.
+fn taps(co: u32, c: u32, wt: bool) -> Taps {
+    let wb = select(co * p.c + c, c * p.o + co, wt) * 9u;
+    return Taps(sw[wb + select(0u, 8u, wt)], sw[wb + select(1u, 7u, wt)], sw[wb + select(2u, 6u, wt)],
+                sw[wb + select(3u, 5u, wt)], sw[wb + 4u], sw[wb + select(5u, 3u, wt)],
+                sw[wb + select(6u, 2u, wt)], sw[wb + select(7u, 1u, wt)], sw[wb + select(8u, 0u, wt)]);
 }
 
 // Output row oy of channel co (plane n * o + co of y): pixels seg * 8 ..
 // seg * 8 + 7 (the second vec4 only when inside the row).
-fn store_row(co: u32, plane: u32, oy: u32, seg: u32, w4: u32, v0: vec4<f32>, v1: vec4<f32>) {
+fn store_row(co: u32, plane: u32, oy: u32, seg: u32, w4: u32, v: RowAcc) {
     if (co >= p.o || oy >= p.h) { return; }
     var b = 0.0;
     if ((p.flags & FLAG_BIAS) != 0u) { b = sb[co]; }
     let idx = (plane * p.h + oy) * w4 + seg * 2u;
-    sy[idx] = v0 + vec4<f32>(b);
-    if (seg * 8u + 4u < p.w) { sy[idx + 1u] = v1 + vec4<f32>(b); }
+    sy[idx] = v.a + vec4<f32>(b);
+    if (seg * 8u + 4u < p.w) { sy[idx + 1u] = v.b + vec4<f32>(b); }
+}
+
+// The tile of channel co from output row oy0.
+fn store_tile(co: u32, n: u32, oy0: u32, seg: u32, w4: u32, y: Tile) {
+    let plane = n * p.o + co;
+    store_row(co, plane, oy0, seg, w4, y.y0);
+    store_row(co, plane, oy0 + 1u, seg, w4, y.y1);
+    store_row(co, plane, oy0 + 2u, seg, w4, y.y2);
+    store_row(co, plane, oy0 + 3u, seg, w4, y.y3);
+    store_row(co, plane, oy0 + 4u, seg, w4, y.y4);
+    store_row(co, plane, oy0 + 5u, seg, w4, y.y5);
+    store_row(co, plane, oy0 + 6u, seg, w4, y.y6);
+    store_row(co, plane, oy0 + 7u, seg, w4, y.y7);
 }
 
 @compute @workgroup_size(WG)
@@ -132,38 +212,9 @@ fn conv3x3_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
     let cco0 = min(co0, p.o - 1u);
     let cco1 = min(co1, p.o - 1u);
     let wt = (p.flags & FLAG_TRANSPOSE) != 0u;
-    var b000 = vec4<f32>(0.0);
-    var b001 = vec4<f32>(0.0);
-    var b010 = vec4<f32>(0.0);
-    var b011 = vec4<f32>(0.0);
-    var b020 = vec4<f32>(0.0);
-    var b021 = vec4<f32>(0.0);
-    var b030 = vec4<f32>(0.0);
-    var b031 = vec4<f32>(0.0);
-    var b040 = vec4<f32>(0.0);
-    var b041 = vec4<f32>(0.0);
-    var b050 = vec4<f32>(0.0);
-    var b051 = vec4<f32>(0.0);
-    var b060 = vec4<f32>(0.0);
-    var b061 = vec4<f32>(0.0);
-    var b070 = vec4<f32>(0.0);
-    var b071 = vec4<f32>(0.0);
-    var b100 = vec4<f32>(0.0);
-    var b101 = vec4<f32>(0.0);
-    var b110 = vec4<f32>(0.0);
-    var b111 = vec4<f32>(0.0);
-    var b120 = vec4<f32>(0.0);
-    var b121 = vec4<f32>(0.0);
-    var b130 = vec4<f32>(0.0);
-    var b131 = vec4<f32>(0.0);
-    var b140 = vec4<f32>(0.0);
-    var b141 = vec4<f32>(0.0);
-    var b150 = vec4<f32>(0.0);
-    var b151 = vec4<f32>(0.0);
-    var b160 = vec4<f32>(0.0);
-    var b161 = vec4<f32>(0.0);
-    var b170 = vec4<f32>(0.0);
-    var b171 = vec4<f32>(0.0);
+    let zero = RowAcc(vec4<f32>(0.0), vec4<f32>(0.0));
+    var y0 = Tile(zero, zero, zero, zero, zero, zero, zero, zero);
+    var y1 = y0;
     for (var c = 0u; c < p.c; c += 1u) {
         let xc = (n * p.c + c) * p.h * w4;
         // Block rows src and src + 8 (rows 8, 9 come from lanes 0, 1; only
@@ -173,108 +224,28 @@ fn conv3x3_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
         if (sl < 2u) {
             mine1 = load_row(xc, i32(oy0 + src + 8u) - 1, seg, w4);
         }
-        let r0 = BlockRow(subgroupBroadcast(mine0.l, 0u), subgroupBroadcast(mine0.a, 0u), subgroupBroadcast(mine0.b, 0u), subgroupBroadcast(mine0.r, 0u));
-        let r1 = BlockRow(subgroupBroadcast(mine0.l, 1u), subgroupBroadcast(mine0.a, 1u), subgroupBroadcast(mine0.b, 1u), subgroupBroadcast(mine0.r, 1u));
-        let r2 = BlockRow(subgroupBroadcast(mine0.l, 2u), subgroupBroadcast(mine0.a, 2u), subgroupBroadcast(mine0.b, 2u), subgroupBroadcast(mine0.r, 2u));
-        let r3 = BlockRow(subgroupBroadcast(mine0.l, 3u), subgroupBroadcast(mine0.a, 3u), subgroupBroadcast(mine0.b, 3u), subgroupBroadcast(mine0.r, 3u));
-        let r4 = BlockRow(subgroupBroadcast(mine0.l, 4u), subgroupBroadcast(mine0.a, 4u), subgroupBroadcast(mine0.b, 4u), subgroupBroadcast(mine0.r, 4u));
-        let r5 = BlockRow(subgroupBroadcast(mine0.l, 5u), subgroupBroadcast(mine0.a, 5u), subgroupBroadcast(mine0.b, 5u), subgroupBroadcast(mine0.r, 5u));
-        let r6 = BlockRow(subgroupBroadcast(mine0.l, 6u), subgroupBroadcast(mine0.a, 6u), subgroupBroadcast(mine0.b, 6u), subgroupBroadcast(mine0.r, 6u));
-        let r7 = BlockRow(subgroupBroadcast(mine0.l, 7u), subgroupBroadcast(mine0.a, 7u), subgroupBroadcast(mine0.b, 7u), subgroupBroadcast(mine0.r, 7u));
-        let r8 = BlockRow(subgroupBroadcast(mine1.l, 0u), subgroupBroadcast(mine1.a, 0u), subgroupBroadcast(mine1.b, 0u), subgroupBroadcast(mine1.r, 0u));
-        let r9 = BlockRow(subgroupBroadcast(mine1.l, 1u), subgroupBroadcast(mine1.a, 1u), subgroupBroadcast(mine1.b, 1u), subgroupBroadcast(mine1.r, 1u));
-        // Tap t of w[co][c] (OIHW), or, for the input gradient, of w[c][co] flipped.
-        let wb0 = select(cco0 * p.c + c, c * p.o + cco0, wt) * 9u;
-        let w00 = sw[wb0 + select(0u, 8u, wt)];
-        let w01 = sw[wb0 + select(1u, 7u, wt)];
-        let w02 = sw[wb0 + select(2u, 6u, wt)];
-        let w03 = sw[wb0 + select(3u, 5u, wt)];
-        let w04 = sw[wb0 + select(4u, 4u, wt)];
-        let w05 = sw[wb0 + select(5u, 3u, wt)];
-        let w06 = sw[wb0 + select(6u, 2u, wt)];
-        let w07 = sw[wb0 + select(7u, 1u, wt)];
-        let w08 = sw[wb0 + select(8u, 0u, wt)];
-        tap_row(&b000, &b001, r0, w00, w01, w02);
-        tap_row(&b000, &b001, r1, w03, w04, w05);
-        tap_row(&b000, &b001, r2, w06, w07, w08);
-        tap_row(&b010, &b011, r1, w00, w01, w02);
-        tap_row(&b010, &b011, r2, w03, w04, w05);
-        tap_row(&b010, &b011, r3, w06, w07, w08);
-        tap_row(&b020, &b021, r2, w00, w01, w02);
-        tap_row(&b020, &b021, r3, w03, w04, w05);
-        tap_row(&b020, &b021, r4, w06, w07, w08);
-        tap_row(&b030, &b031, r3, w00, w01, w02);
-        tap_row(&b030, &b031, r4, w03, w04, w05);
-        tap_row(&b030, &b031, r5, w06, w07, w08);
-        tap_row(&b040, &b041, r4, w00, w01, w02);
-        tap_row(&b040, &b041, r5, w03, w04, w05);
-        tap_row(&b040, &b041, r6, w06, w07, w08);
-        tap_row(&b050, &b051, r5, w00, w01, w02);
-        tap_row(&b050, &b051, r6, w03, w04, w05);
-        tap_row(&b050, &b051, r7, w06, w07, w08);
-        tap_row(&b060, &b061, r6, w00, w01, w02);
-        tap_row(&b060, &b061, r7, w03, w04, w05);
-        tap_row(&b060, &b061, r8, w06, w07, w08);
-        tap_row(&b070, &b071, r7, w00, w01, w02);
-        tap_row(&b070, &b071, r8, w03, w04, w05);
-        tap_row(&b070, &b071, r9, w06, w07, w08);
+        // The block's rows from the lanes that loaded them (subgroupBroadcast
+        // needs a constant lane).
+        let blk = Block(
+            BlockRow(subgroupBroadcast(mine0.l, 0u), subgroupBroadcast(mine0.a, 0u), subgroupBroadcast(mine0.b, 0u), subgroupBroadcast(mine0.r, 0u)),
+            BlockRow(subgroupBroadcast(mine0.l, 1u), subgroupBroadcast(mine0.a, 1u), subgroupBroadcast(mine0.b, 1u), subgroupBroadcast(mine0.r, 1u)),
+            BlockRow(subgroupBroadcast(mine0.l, 2u), subgroupBroadcast(mine0.a, 2u), subgroupBroadcast(mine0.b, 2u), subgroupBroadcast(mine0.r, 2u)),
+            BlockRow(subgroupBroadcast(mine0.l, 3u), subgroupBroadcast(mine0.a, 3u), subgroupBroadcast(mine0.b, 3u), subgroupBroadcast(mine0.r, 3u)),
+            BlockRow(subgroupBroadcast(mine0.l, 4u), subgroupBroadcast(mine0.a, 4u), subgroupBroadcast(mine0.b, 4u), subgroupBroadcast(mine0.r, 4u)),
+            BlockRow(subgroupBroadcast(mine0.l, 5u), subgroupBroadcast(mine0.a, 5u), subgroupBroadcast(mine0.b, 5u), subgroupBroadcast(mine0.r, 5u)),
+            BlockRow(subgroupBroadcast(mine0.l, 6u), subgroupBroadcast(mine0.a, 6u), subgroupBroadcast(mine0.b, 6u), subgroupBroadcast(mine0.r, 6u)),
+            BlockRow(subgroupBroadcast(mine0.l, 7u), subgroupBroadcast(mine0.a, 7u), subgroupBroadcast(mine0.b, 7u), subgroupBroadcast(mine0.r, 7u)),
+            BlockRow(subgroupBroadcast(mine1.l, 0u), subgroupBroadcast(mine1.a, 0u), subgroupBroadcast(mine1.b, 0u), subgroupBroadcast(mine1.r, 0u)),
+            BlockRow(subgroupBroadcast(mine1.l, 1u), subgroupBroadcast(mine1.a, 1u), subgroupBroadcast(mine1.b, 1u), subgroupBroadcast(mine1.r, 1u)),
+        );
+        y0 = conv_tile(y0, blk, taps(cco0, c, wt));
         if (PAIR) {
-            // Tap t of w[co][c] (OIHW), or, for the input gradient, of w[c][co] flipped.
-            let wb1 = select(cco1 * p.c + c, c * p.o + cco1, wt) * 9u;
-            let w10 = sw[wb1 + select(0u, 8u, wt)];
-            let w11 = sw[wb1 + select(1u, 7u, wt)];
-            let w12 = sw[wb1 + select(2u, 6u, wt)];
-            let w13 = sw[wb1 + select(3u, 5u, wt)];
-            let w14 = sw[wb1 + select(4u, 4u, wt)];
-            let w15 = sw[wb1 + select(5u, 3u, wt)];
-            let w16 = sw[wb1 + select(6u, 2u, wt)];
-            let w17 = sw[wb1 + select(7u, 1u, wt)];
-            let w18 = sw[wb1 + select(8u, 0u, wt)];
-            tap_row(&b100, &b101, r0, w10, w11, w12);
-            tap_row(&b100, &b101, r1, w13, w14, w15);
-            tap_row(&b100, &b101, r2, w16, w17, w18);
-            tap_row(&b110, &b111, r1, w10, w11, w12);
-            tap_row(&b110, &b111, r2, w13, w14, w15);
-            tap_row(&b110, &b111, r3, w16, w17, w18);
-            tap_row(&b120, &b121, r2, w10, w11, w12);
-            tap_row(&b120, &b121, r3, w13, w14, w15);
-            tap_row(&b120, &b121, r4, w16, w17, w18);
-            tap_row(&b130, &b131, r3, w10, w11, w12);
-            tap_row(&b130, &b131, r4, w13, w14, w15);
-            tap_row(&b130, &b131, r5, w16, w17, w18);
-            tap_row(&b140, &b141, r4, w10, w11, w12);
-            tap_row(&b140, &b141, r5, w13, w14, w15);
-            tap_row(&b140, &b141, r6, w16, w17, w18);
-            tap_row(&b150, &b151, r5, w10, w11, w12);
-            tap_row(&b150, &b151, r6, w13, w14, w15);
-            tap_row(&b150, &b151, r7, w16, w17, w18);
-            tap_row(&b160, &b161, r6, w10, w11, w12);
-            tap_row(&b160, &b161, r7, w13, w14, w15);
-            tap_row(&b160, &b161, r8, w16, w17, w18);
-            tap_row(&b170, &b171, r7, w10, w11, w12);
-            tap_row(&b170, &b171, r8, w13, w14, w15);
-            tap_row(&b170, &b171, r9, w16, w17, w18);
+            y1 = conv_tile(y1, blk, taps(cco1, c, wt));
         }
     }
-    let plane0 = n * p.o + co0;
-    store_row(co0, plane0, oy0 + 0u, seg, w4, b000, b001);
-    store_row(co0, plane0, oy0 + 1u, seg, w4, b010, b011);
-    store_row(co0, plane0, oy0 + 2u, seg, w4, b020, b021);
-    store_row(co0, plane0, oy0 + 3u, seg, w4, b030, b031);
-    store_row(co0, plane0, oy0 + 4u, seg, w4, b040, b041);
-    store_row(co0, plane0, oy0 + 5u, seg, w4, b050, b051);
-    store_row(co0, plane0, oy0 + 6u, seg, w4, b060, b061);
-    store_row(co0, plane0, oy0 + 7u, seg, w4, b070, b071);
+    store_tile(co0, n, oy0, seg, w4, y0);
     if (PAIR) {
-        let plane1 = n * p.o + co1;
-        store_row(co1, plane1, oy0 + 0u, seg, w4, b100, b101);
-        store_row(co1, plane1, oy0 + 1u, seg, w4, b110, b111);
-        store_row(co1, plane1, oy0 + 2u, seg, w4, b120, b121);
-        store_row(co1, plane1, oy0 + 3u, seg, w4, b130, b131);
-        store_row(co1, plane1, oy0 + 4u, seg, w4, b140, b141);
-        store_row(co1, plane1, oy0 + 5u, seg, w4, b150, b151);
-        store_row(co1, plane1, oy0 + 6u, seg, w4, b160, b161);
-        store_row(co1, plane1, oy0 + 7u, seg, w4, b170, b171);
+        store_tile(co1, n, oy0, seg, w4, y1);
     }
 }
 

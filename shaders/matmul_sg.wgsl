@@ -237,6 +237,72 @@ fn madd(c: vec4<f32>, a: vec4<f32>, b0: vec4<f32>, b1: vec4<f32>, b2: vec4<f32>,
     return fma(vec4<f32>(a.w), b3, fma(vec4<f32>(a.z), b2, fma(vec4<f32>(a.y), b1, fma(vec4<f32>(a.x), b0, c))));
 }
 
+// A lanes-on-columns invocation's accumulators for one row: its columns
+// 4 j4a .. + 3 (lo) and + 4 .. + 7 (hi).
+struct ColPair {
+    lo: vec4<f32>,
+    hi: vec4<f32>,
+}
+
+// Eight rows of them (rows r .. r + 7 of C).
+struct Rows8 {
+    r0: ColPair,
+    r1: ColPair,
+    r2: ColPair,
+    r3: ColPair,
+    r4: ColPair,
+    r5: ColPair,
+    r6: ColPair,
+    r7: ColPair,
+}
+
+// A(r + i, k .. k + 3) for eight rows r + i, or before `a8_transposed` the
+// eight broadcast vec4 of A as the lanes loaded them.
+struct A8 {
+    a0: vec4<f32>,
+    a1: vec4<f32>,
+    a2: vec4<f32>,
+    a3: vec4<f32>,
+    a4: vec4<f32>,
+    a5: vec4<f32>,
+    a6: vec4<f32>,
+    a7: vec4<f32>,
+}
+
+fn madd2(c: ColPair, a: vec4<f32>, bb: BCols) -> ColPair {
+    return ColPair(madd(c.lo, a, bb.b00, bb.b10, bb.b20, bb.b30), madd(c.hi, a, bb.b01, bb.b11, bb.b21, bb.b31));
+}
+
+// c + A B for eight rows of A and the invocation's 4 x 8 block of B.
+fn madd8(c: Rows8, a: A8, bb: BCols) -> Rows8 {
+    return Rows8(madd2(c.r0, a.a0, bb), madd2(c.r1, a.a1, bb), madd2(c.r2, a.a2, bb), madd2(c.r3, a.a3, bb),
+                 madd2(c.r4, a.a4, bb), madd2(c.r5, a.a5, bb), madd2(c.r6, a.a6, bb), madd2(c.r7, a.a7, bb));
+}
+
+// Rows r .. r + 7 of split plane `plane` (each when inside).
+fn store_rows8(plane: u32, r: u32, j4a: u32, cols4: u32, c: Rows8) {
+    store_pair(plane, r, j4a, cols4, c.r0.lo, c.r0.hi);
+    store_pair(plane, r + 1u, j4a, cols4, c.r1.lo, c.r1.hi);
+    store_pair(plane, r + 2u, j4a, cols4, c.r2.lo, c.r2.hi);
+    store_pair(plane, r + 3u, j4a, cols4, c.r3.lo, c.r3.hi);
+    store_pair(plane, r + 4u, j4a, cols4, c.r4.lo, c.r4.hi);
+    store_pair(plane, r + 5u, j4a, cols4, c.r5.lo, c.r5.hi);
+    store_pair(plane, r + 6u, j4a, cols4, c.r6.lo, c.r6.hi);
+    store_pair(plane, r + 7u, j4a, cols4, c.r7.lo, c.r7.hi);
+}
+
+// Row 4 b + e of A from four broadcast vec4 that hold rows 4 b .. + 3 at the
+// inner indices k .. k + 3 (A stored transposed): component e of each.
+fn a_row(p0: vec4<f32>, p1: vec4<f32>, p2: vec4<f32>, p3: vec4<f32>, e: u32) -> vec4<f32> {
+    return vec4<f32>(p0[e], p1[e], p2[e], p3[e]);
+}
+
+// The zero accumulators.
+fn rows8_zero() -> Rows8 {
+    let z = ColPair(vec4<f32>(0.0), vec4<f32>(0.0));
+    return Rows8(z, z, z, z, z, z, z, z);
+}
+
 // ---------------------------------------------------------------------------
 // mm_sg_cols: the same product for few rows (rows < 32, e.g. a batch of 8),
 // where mm_sg would leave most lanes idle. Every invocation owns 8 columns of
@@ -254,22 +320,7 @@ fn mm_sg_cols(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
     let k0 = wid.z * tp.k_chunk;
     let k1 = min(k0 + tp.k_chunk, tp.inner);
     let lr = tp.rows - 1u;
-    var c00 = vec4<f32>(0.0);
-    var c01 = vec4<f32>(0.0);
-    var c10 = vec4<f32>(0.0);
-    var c11 = vec4<f32>(0.0);
-    var c20 = vec4<f32>(0.0);
-    var c21 = vec4<f32>(0.0);
-    var c30 = vec4<f32>(0.0);
-    var c31 = vec4<f32>(0.0);
-    var c40 = vec4<f32>(0.0);
-    var c41 = vec4<f32>(0.0);
-    var c50 = vec4<f32>(0.0);
-    var c51 = vec4<f32>(0.0);
-    var c60 = vec4<f32>(0.0);
-    var c61 = vec4<f32>(0.0);
-    var c70 = vec4<f32>(0.0);
-    var c71 = vec4<f32>(0.0);
+    var c = rows8_zero();
     for (var k = k0; k < k1; k += 4u) {
         // This lane's share of A: row r0 + src, k .. k + 3 (A_T: rows
         // r0 + 4 (src % 2) .. + 3 at inner index k + src / 2).
@@ -279,68 +330,21 @@ fn mm_sg_cols(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
         } else {
             mine = ta[(min(r0 + src, lr) * tp.lda + k) >> 2u];
         }
-        let m0 = subgroupBroadcast(mine, 0u);
-        let m1 = subgroupBroadcast(mine, 1u);
-        let m2 = subgroupBroadcast(mine, 2u);
-        let m3 = subgroupBroadcast(mine, 3u);
-        let m4 = subgroupBroadcast(mine, 4u);
-        let m5 = subgroupBroadcast(mine, 5u);
-        let m6 = subgroupBroadcast(mine, 6u);
-        let m7 = subgroupBroadcast(mine, 7u);
-        // ai = A(r0 + i, k .. k + 3).
-        var a0: vec4<f32>;
-        var a1: vec4<f32>;
-        var a2: vec4<f32>;
-        var a3: vec4<f32>;
-        var a4: vec4<f32>;
-        var a5: vec4<f32>;
-        var a6: vec4<f32>;
-        var a7: vec4<f32>;
+        let m = A8(subgroupBroadcast(mine, 0u), subgroupBroadcast(mine, 1u), subgroupBroadcast(mine, 2u),
+                   subgroupBroadcast(mine, 3u), subgroupBroadcast(mine, 4u), subgroupBroadcast(mine, 5u),
+                   subgroupBroadcast(mine, 6u), subgroupBroadcast(mine, 7u));
+        // A(r0 + i, k .. k + 3): lane i's vec4, or (A_T) lane 2 t + b holds
+        // rows 4 b .. + 3 at inner index k + t.
+        var a = m;
         if (A_T) {
-            a0 = vec4<f32>(m0.x, m2.x, m4.x, m6.x);
-            a1 = vec4<f32>(m0.y, m2.y, m4.y, m6.y);
-            a2 = vec4<f32>(m0.z, m2.z, m4.z, m6.z);
-            a3 = vec4<f32>(m0.w, m2.w, m4.w, m6.w);
-            a4 = vec4<f32>(m1.x, m3.x, m5.x, m7.x);
-            a5 = vec4<f32>(m1.y, m3.y, m5.y, m7.y);
-            a6 = vec4<f32>(m1.z, m3.z, m5.z, m7.z);
-            a7 = vec4<f32>(m1.w, m3.w, m5.w, m7.w);
-        } else {
-            a0 = m0;
-            a1 = m1;
-            a2 = m2;
-            a3 = m3;
-            a4 = m4;
-            a5 = m5;
-            a6 = m6;
-            a7 = m7;
+            a = A8(a_row(m.a0, m.a2, m.a4, m.a6, 0u), a_row(m.a0, m.a2, m.a4, m.a6, 1u),
+                   a_row(m.a0, m.a2, m.a4, m.a6, 2u), a_row(m.a0, m.a2, m.a4, m.a6, 3u),
+                   a_row(m.a1, m.a3, m.a5, m.a7, 0u), a_row(m.a1, m.a3, m.a5, m.a7, 1u),
+                   a_row(m.a1, m.a3, m.a5, m.a7, 2u), a_row(m.a1, m.a3, m.a5, m.a7, 3u));
         }
-        let bb = load_bcols(k, j4a);
-        c00 = madd(c00, a0, bb.b00, bb.b10, bb.b20, bb.b30);
-        c01 = madd(c01, a0, bb.b01, bb.b11, bb.b21, bb.b31);
-        c10 = madd(c10, a1, bb.b00, bb.b10, bb.b20, bb.b30);
-        c11 = madd(c11, a1, bb.b01, bb.b11, bb.b21, bb.b31);
-        c20 = madd(c20, a2, bb.b00, bb.b10, bb.b20, bb.b30);
-        c21 = madd(c21, a2, bb.b01, bb.b11, bb.b21, bb.b31);
-        c30 = madd(c30, a3, bb.b00, bb.b10, bb.b20, bb.b30);
-        c31 = madd(c31, a3, bb.b01, bb.b11, bb.b21, bb.b31);
-        c40 = madd(c40, a4, bb.b00, bb.b10, bb.b20, bb.b30);
-        c41 = madd(c41, a4, bb.b01, bb.b11, bb.b21, bb.b31);
-        c50 = madd(c50, a5, bb.b00, bb.b10, bb.b20, bb.b30);
-        c51 = madd(c51, a5, bb.b01, bb.b11, bb.b21, bb.b31);
-        c60 = madd(c60, a6, bb.b00, bb.b10, bb.b20, bb.b30);
-        c61 = madd(c61, a6, bb.b01, bb.b11, bb.b21, bb.b31);
-        c70 = madd(c70, a7, bb.b00, bb.b10, bb.b20, bb.b30);
-        c71 = madd(c71, a7, bb.b01, bb.b11, bb.b21, bb.b31);
+        c = madd8(c, a, load_bcols(k, j4a));
     }
-    store_pair(wid.z, r0 + 0u, j4a, cols4, c00, c01);
-    store_pair(wid.z, r0 + 1u, j4a, cols4, c10, c11);
-    store_pair(wid.z, r0 + 2u, j4a, cols4, c20, c21);
-    store_pair(wid.z, r0 + 3u, j4a, cols4, c30, c31);
-    store_pair(wid.z, r0 + 4u, j4a, cols4, c40, c41);
-    store_pair(wid.z, r0 + 5u, j4a, cols4, c50, c51);
-    store_pair(wid.z, r0 + 6u, j4a, cols4, c60, c61);
-    store_pair(wid.z, r0 + 7u, j4a, cols4, c70, c71);
+    store_rows8(wid.z, r0, j4a, cols4, c);
 }
 
 // ---------------------------------------------------------------------------
@@ -361,38 +365,8 @@ fn mm_sg_cols16(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
     let k0 = wid.z * tp.k_chunk;
     let k1 = min(k0 + tp.k_chunk, tp.inner);
     let lr = tp.rows - 1u;
-    var c00 = vec4<f32>(0.0);
-    var c01 = vec4<f32>(0.0);
-    var c10 = vec4<f32>(0.0);
-    var c11 = vec4<f32>(0.0);
-    var c20 = vec4<f32>(0.0);
-    var c21 = vec4<f32>(0.0);
-    var c30 = vec4<f32>(0.0);
-    var c31 = vec4<f32>(0.0);
-    var c40 = vec4<f32>(0.0);
-    var c41 = vec4<f32>(0.0);
-    var c50 = vec4<f32>(0.0);
-    var c51 = vec4<f32>(0.0);
-    var c60 = vec4<f32>(0.0);
-    var c61 = vec4<f32>(0.0);
-    var c70 = vec4<f32>(0.0);
-    var c71 = vec4<f32>(0.0);
-    var c80 = vec4<f32>(0.0);
-    var c81 = vec4<f32>(0.0);
-    var c90 = vec4<f32>(0.0);
-    var c91 = vec4<f32>(0.0);
-    var ca0 = vec4<f32>(0.0);
-    var ca1 = vec4<f32>(0.0);
-    var cb0 = vec4<f32>(0.0);
-    var cb1 = vec4<f32>(0.0);
-    var cc0 = vec4<f32>(0.0);
-    var cc1 = vec4<f32>(0.0);
-    var cd0 = vec4<f32>(0.0);
-    var cd1 = vec4<f32>(0.0);
-    var ce0 = vec4<f32>(0.0);
-    var ce1 = vec4<f32>(0.0);
-    var cf0 = vec4<f32>(0.0);
-    var cf1 = vec4<f32>(0.0);
+    var c_top = rows8_zero();
+    var c_bottom = rows8_zero();
     for (var k = k0; k < k1; k += 4u) {
         // This lane's two vec4 of A: rows r0 + src and r0 + 8 + src at
         // k .. k + 3 (A_T: rows r0 + 4 (src % 4) .. + 3 at inner indices
@@ -407,126 +381,33 @@ fn mm_sg_cols16(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
             mine = ta[(min(r0 + src, lr) * tp.lda + k) >> 2u];
             mine2 = ta[(min(r0 + 8u + src, lr) * tp.lda + k) >> 2u];
         }
-        let m0 = subgroupBroadcast(mine, 0u);
-        let m1 = subgroupBroadcast(mine, 1u);
-        let m2 = subgroupBroadcast(mine, 2u);
-        let m3 = subgroupBroadcast(mine, 3u);
-        let m4 = subgroupBroadcast(mine, 4u);
-        let m5 = subgroupBroadcast(mine, 5u);
-        let m6 = subgroupBroadcast(mine, 6u);
-        let m7 = subgroupBroadcast(mine, 7u);
-        let n0 = subgroupBroadcast(mine2, 0u);
-        let n1 = subgroupBroadcast(mine2, 1u);
-        let n2 = subgroupBroadcast(mine2, 2u);
-        let n3 = subgroupBroadcast(mine2, 3u);
-        let n4 = subgroupBroadcast(mine2, 4u);
-        let n5 = subgroupBroadcast(mine2, 5u);
-        let n6 = subgroupBroadcast(mine2, 6u);
-        let n7 = subgroupBroadcast(mine2, 7u);
-        // ai = A(r0 + i, k .. k + 3).
-        var a0: vec4<f32>;
-        var a1: vec4<f32>;
-        var a2: vec4<f32>;
-        var a3: vec4<f32>;
-        var a4: vec4<f32>;
-        var a5: vec4<f32>;
-        var a6: vec4<f32>;
-        var a7: vec4<f32>;
-        var a8: vec4<f32>;
-        var a9: vec4<f32>;
-        var aa: vec4<f32>;
-        var ab: vec4<f32>;
-        var ac: vec4<f32>;
-        var ad: vec4<f32>;
-        var ae: vec4<f32>;
-        var af: vec4<f32>;
+        let m = A8(subgroupBroadcast(mine, 0u), subgroupBroadcast(mine, 1u), subgroupBroadcast(mine, 2u),
+                   subgroupBroadcast(mine, 3u), subgroupBroadcast(mine, 4u), subgroupBroadcast(mine, 5u),
+                   subgroupBroadcast(mine, 6u), subgroupBroadcast(mine, 7u));
+        let n = A8(subgroupBroadcast(mine2, 0u), subgroupBroadcast(mine2, 1u), subgroupBroadcast(mine2, 2u),
+                   subgroupBroadcast(mine2, 3u), subgroupBroadcast(mine2, 4u), subgroupBroadcast(mine2, 5u),
+                   subgroupBroadcast(mine2, 6u), subgroupBroadcast(mine2, 7u));
+        // A(r0 + i, k .. k + 3) for rows 0..7 (top) and 8..15 (bottom):
+        // lane i's vec4 of mine and mine2, or (A_T) lane 4 t + b holds rows
+        // 4 b .. + 3 at inner index k + t (mine) and k + 2 + t (mine2).
+        var top = m;
+        var bottom = n;
         if (A_T) {
-            // Lane 4 t + b holds A(r0 + 4 b .. + 3, k + t) (mine, t < 2) and
-            // A(r0 + 4 b .. + 3, k + 2 + t) (mine2).
-            a0 = vec4<f32>(m0.x, m4.x, n0.x, n4.x);
-            a1 = vec4<f32>(m0.y, m4.y, n0.y, n4.y);
-            a2 = vec4<f32>(m0.z, m4.z, n0.z, n4.z);
-            a3 = vec4<f32>(m0.w, m4.w, n0.w, n4.w);
-            a4 = vec4<f32>(m1.x, m5.x, n1.x, n5.x);
-            a5 = vec4<f32>(m1.y, m5.y, n1.y, n5.y);
-            a6 = vec4<f32>(m1.z, m5.z, n1.z, n5.z);
-            a7 = vec4<f32>(m1.w, m5.w, n1.w, n5.w);
-            a8 = vec4<f32>(m2.x, m6.x, n2.x, n6.x);
-            a9 = vec4<f32>(m2.y, m6.y, n2.y, n6.y);
-            aa = vec4<f32>(m2.z, m6.z, n2.z, n6.z);
-            ab = vec4<f32>(m2.w, m6.w, n2.w, n6.w);
-            ac = vec4<f32>(m3.x, m7.x, n3.x, n7.x);
-            ad = vec4<f32>(m3.y, m7.y, n3.y, n7.y);
-            ae = vec4<f32>(m3.z, m7.z, n3.z, n7.z);
-            af = vec4<f32>(m3.w, m7.w, n3.w, n7.w);
-        } else {
-            a0 = m0;
-            a1 = m1;
-            a2 = m2;
-            a3 = m3;
-            a4 = m4;
-            a5 = m5;
-            a6 = m6;
-            a7 = m7;
-            a8 = n0;
-            a9 = n1;
-            aa = n2;
-            ab = n3;
-            ac = n4;
-            ad = n5;
-            ae = n6;
-            af = n7;
+            top = A8(a_row(m.a0, m.a4, n.a0, n.a4, 0u), a_row(m.a0, m.a4, n.a0, n.a4, 1u),
+                     a_row(m.a0, m.a4, n.a0, n.a4, 2u), a_row(m.a0, m.a4, n.a0, n.a4, 3u),
+                     a_row(m.a1, m.a5, n.a1, n.a5, 0u), a_row(m.a1, m.a5, n.a1, n.a5, 1u),
+                     a_row(m.a1, m.a5, n.a1, n.a5, 2u), a_row(m.a1, m.a5, n.a1, n.a5, 3u));
+            bottom = A8(a_row(m.a2, m.a6, n.a2, n.a6, 0u), a_row(m.a2, m.a6, n.a2, n.a6, 1u),
+                        a_row(m.a2, m.a6, n.a2, n.a6, 2u), a_row(m.a2, m.a6, n.a2, n.a6, 3u),
+                        a_row(m.a3, m.a7, n.a3, n.a7, 0u), a_row(m.a3, m.a7, n.a3, n.a7, 1u),
+                        a_row(m.a3, m.a7, n.a3, n.a7, 2u), a_row(m.a3, m.a7, n.a3, n.a7, 3u));
         }
         let bb = load_bcols(k, j4a);
-        c00 = madd(c00, a0, bb.b00, bb.b10, bb.b20, bb.b30);
-        c01 = madd(c01, a0, bb.b01, bb.b11, bb.b21, bb.b31);
-        c10 = madd(c10, a1, bb.b00, bb.b10, bb.b20, bb.b30);
-        c11 = madd(c11, a1, bb.b01, bb.b11, bb.b21, bb.b31);
-        c20 = madd(c20, a2, bb.b00, bb.b10, bb.b20, bb.b30);
-        c21 = madd(c21, a2, bb.b01, bb.b11, bb.b21, bb.b31);
-        c30 = madd(c30, a3, bb.b00, bb.b10, bb.b20, bb.b30);
-        c31 = madd(c31, a3, bb.b01, bb.b11, bb.b21, bb.b31);
-        c40 = madd(c40, a4, bb.b00, bb.b10, bb.b20, bb.b30);
-        c41 = madd(c41, a4, bb.b01, bb.b11, bb.b21, bb.b31);
-        c50 = madd(c50, a5, bb.b00, bb.b10, bb.b20, bb.b30);
-        c51 = madd(c51, a5, bb.b01, bb.b11, bb.b21, bb.b31);
-        c60 = madd(c60, a6, bb.b00, bb.b10, bb.b20, bb.b30);
-        c61 = madd(c61, a6, bb.b01, bb.b11, bb.b21, bb.b31);
-        c70 = madd(c70, a7, bb.b00, bb.b10, bb.b20, bb.b30);
-        c71 = madd(c71, a7, bb.b01, bb.b11, bb.b21, bb.b31);
-        c80 = madd(c80, a8, bb.b00, bb.b10, bb.b20, bb.b30);
-        c81 = madd(c81, a8, bb.b01, bb.b11, bb.b21, bb.b31);
-        c90 = madd(c90, a9, bb.b00, bb.b10, bb.b20, bb.b30);
-        c91 = madd(c91, a9, bb.b01, bb.b11, bb.b21, bb.b31);
-        ca0 = madd(ca0, aa, bb.b00, bb.b10, bb.b20, bb.b30);
-        ca1 = madd(ca1, aa, bb.b01, bb.b11, bb.b21, bb.b31);
-        cb0 = madd(cb0, ab, bb.b00, bb.b10, bb.b20, bb.b30);
-        cb1 = madd(cb1, ab, bb.b01, bb.b11, bb.b21, bb.b31);
-        cc0 = madd(cc0, ac, bb.b00, bb.b10, bb.b20, bb.b30);
-        cc1 = madd(cc1, ac, bb.b01, bb.b11, bb.b21, bb.b31);
-        cd0 = madd(cd0, ad, bb.b00, bb.b10, bb.b20, bb.b30);
-        cd1 = madd(cd1, ad, bb.b01, bb.b11, bb.b21, bb.b31);
-        ce0 = madd(ce0, ae, bb.b00, bb.b10, bb.b20, bb.b30);
-        ce1 = madd(ce1, ae, bb.b01, bb.b11, bb.b21, bb.b31);
-        cf0 = madd(cf0, af, bb.b00, bb.b10, bb.b20, bb.b30);
-        cf1 = madd(cf1, af, bb.b01, bb.b11, bb.b21, bb.b31);
+        c_top = madd8(c_top, top, bb);
+        c_bottom = madd8(c_bottom, bottom, bb);
     }
-    store_pair(wid.z, r0 + 0u, j4a, cols4, c00, c01);
-    store_pair(wid.z, r0 + 1u, j4a, cols4, c10, c11);
-    store_pair(wid.z, r0 + 2u, j4a, cols4, c20, c21);
-    store_pair(wid.z, r0 + 3u, j4a, cols4, c30, c31);
-    store_pair(wid.z, r0 + 4u, j4a, cols4, c40, c41);
-    store_pair(wid.z, r0 + 5u, j4a, cols4, c50, c51);
-    store_pair(wid.z, r0 + 6u, j4a, cols4, c60, c61);
-    store_pair(wid.z, r0 + 7u, j4a, cols4, c70, c71);
-    store_pair(wid.z, r0 + 8u, j4a, cols4, c80, c81);
-    store_pair(wid.z, r0 + 9u, j4a, cols4, c90, c91);
-    store_pair(wid.z, r0 + 10u, j4a, cols4, ca0, ca1);
-    store_pair(wid.z, r0 + 11u, j4a, cols4, cb0, cb1);
-    store_pair(wid.z, r0 + 12u, j4a, cols4, cc0, cc1);
-    store_pair(wid.z, r0 + 13u, j4a, cols4, cd0, cd1);
-    store_pair(wid.z, r0 + 14u, j4a, cols4, ce0, ce1);
-    store_pair(wid.z, r0 + 15u, j4a, cols4, cf0, cf1);
+    store_rows8(wid.z, r0, j4a, cols4, c_top);
+    store_rows8(wid.z, r0 + 8u, j4a, cols4, c_bottom);
 }
 
 // Row r, vec4 columns j4 and j4 + 1 of split plane `plane` (each when inside).

@@ -58,17 +58,21 @@ fn run(gpu: &Gpu, p: &Plan) {
 // (3, 7, 5) is general everywhere.
 // (40, 24, 68) and (37, 20, 44) span several workgroups of the subgroup kernel
 // with lanes on rows (32 rows x 32 columns each) in both directions; the
-// others (fewer than 32 rows of C) run its lanes-on-columns twin (8 rows x 64
-// columns per workgroup): partial row blocks everywhere, and A read
-// transposed in the weight backward of (12, 44, 20) and (20, 8, 4) (C = d_w
-// has N = 20 and 4 rows there).
-// The last four fill whole row and column blocks of the subgroup kernels
+// others (fewer than 32 rows of C) run its lanes-on-columns twins (16 rows x
+// 64 columns per workgroup above 8 rows, 8 x 64 up to 8): partial row blocks
+// everywhere, and A read transposed in the weight backward of (12, 44, 20)
+// (C = d_w has N = 20 rows: the 16-row kernel) and (20, 8, 4) (4 rows: the
+// 8-row kernel).
+// The next four fill whole row and column blocks of the subgroup kernels
 // somewhere (their FULL_ROWS / FULL_COLS stores, without bounds checks):
 // (64, 20, 64) both in the forward (lanes on rows), rows only in the input
 // backward; (16, 12, 64) both in the forward with the bias added in the
 // kernel (lanes on columns, one split), rows only in the input backward;
 // (32, 8, 20) rows only; (8, 16, 128) columns only in the forward and rows
-// only in the weight backward (128 rows of d_w).
+// only in the weight backward (128 rows of d_w). (12, 20, 8) reads A
+// transposed in the 8-row lanes-on-columns kernel with all 8 rows present
+// (C = d_w has 8 rows; the shapes above with fewer than 32 rows of d_w run
+// the 16-row kernel, or have 4 rows).
 const SHAPES: &[(usize, usize, usize)] = &[
     (5, 12, 20),
     (3, 36, 12),
@@ -82,6 +86,7 @@ const SHAPES: &[(usize, usize, usize)] = &[
     (16, 12, 64),
     (32, 8, 20),
     (8, 16, 128),
+    (12, 20, 8),
 ];
 
 /// Whether the auto plan of each product (fwd, bwd_in, bwd_w, matmul) is tiled.

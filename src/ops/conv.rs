@@ -225,26 +225,11 @@ fn launch_wg(
     wg: u32,
     groups: [usize; 3],
 ) -> Result<()> {
-    launch_on(gpu, plan, &CONV, label, entry, params, tensors, wg, groups)
+    launch_with(gpu, plan, &CONV, label, entry, params, tensors, vec![("WG", wg as f64)], groups)
 }
 
-/// [`launch_wg`] of a kernel in `shader`.
-#[allow(clippy::too_many_arguments)]
-fn launch_on(
-    gpu: &Gpu,
-    plan: &mut Plan,
-    shader: &'static Shader,
-    label: String,
-    entry: &str,
-    params: ConvParams,
-    tensors: Vec<&Tensor>,
-    wg: u32,
-    groups: [usize; 3],
-) -> Result<()> {
-    launch_with(gpu, plan, shader, label, entry, params, tensors, vec![("WG", wg as f64)], groups)
-}
-
-/// [`launch_on`] with the pipeline's override `constants` (`WG` among them).
+/// A launch of a kernel in `shader` on an explicit workgroup grid with the
+/// pipeline's override `constants` (`WG` among them).
 #[allow(clippy::too_many_arguments)]
 fn launch_with(
     gpu: &Gpu,
@@ -393,16 +378,10 @@ fn fold(
 /// Core forward: y = conv(x, w) + b; w is OIHW `[o, c, k, k]`.
 fn core_fwd(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, w: &Tensor, b: Option<&Tensor>, y: &Tensor) -> Result<Plan> {
     let mut plan = Plan::new();
-    let dummy_b;
-    let bt = match b {
-        Some(b) => b,
-        None => {
-            dummy_b = dummy(gpu)?;
-            &dummy_b
-        }
-    };
+    let (bias_t, flags) = bias_binding(gpu, b)?;
+    let bt = &bias_t;
     let mut pr = g.params();
-    pr.flags = if b.is_some() { FLAG_BIAS } else { 0 };
+    pr.flags = flags;
     if g.fast3() && gpu.caps.subgroup_kernels() {
         conv3x3_sg(gpu, &mut plan, label, g, pr, x, w, bt, y)?;
     } else if g.fast1() {
@@ -518,15 +497,8 @@ fn core_bwd_input(
     dx: &Tensor,
 ) -> Result<Plan> {
     let mut plan = Plan::new();
-    let dummy_b;
-    let bt = match b {
-        Some(b) => b,
-        None => {
-            dummy_b = dummy(gpu)?;
-            &dummy_b
-        }
-    };
-    let flags = if b.is_some() { FLAG_BIAS } else { 0 };
+    let (bias_t, flags) = bias_binding(gpu, b)?;
+    let bt = &bias_t;
     if g.fast3() && gpu.caps.subgroup_kernels() {
         let t = Geom { c: g.o, o: g.c, ..g };
         let mut pr = t.params();
@@ -707,7 +679,18 @@ fn core_bwd_weight(
         };
         let mut tensors = vec![x, dy, &part];
         tensors.extend(bias_part.as_ref());
-        launch_on(gpu, &mut plan, shader, format!("{label}.{entry}"), entry, pr, tensors, wg, [cchunks, nob, parts])?;
+        let constants = vec![("WG", wg as f64)];
+        launch_with(
+            gpu,
+            &mut plan,
+            shader,
+            format!("{label}.{entry}"),
+            entry,
+            pr,
+            tensors,
+            constants,
+            [cchunks, nob, parts],
+        )?;
         reduce(gpu, &mut plan, label, &part, parts, dw)?;
         if let (Some(bp), Some(db)) = (bias_part.as_ref(), db) {
             reduce(gpu, &mut plan, &format!("{label}.bias"), bp, parts, db)?;
