@@ -16,7 +16,8 @@
 // llvmpipe). Every lane stays active through the loop (indices clamped, no
 // early return): only the stores are guarded.
 //
-// Grid: (ceil(rows / (4 WG)), ceil(cols / 32), splits).
+// Grid: (ceil(rows / (4 WG)), ceil(cols / 32), splits), the first two
+// swapped with COLS_FIRST.
 
 struct MmTileParams {
     rows: u32,
@@ -48,6 +49,9 @@ override B_T: bool = false;
 override FULL_ROWS: bool = false;
 override FULL_COLS: bool = false;
 override BIAS: bool = false;
+// mm_sg: grid x counts column blocks and y row blocks (the host's choice for
+// short inner dimensions, where the order of the stores is what matters).
+override COLS_FIRST: bool = false;
 
 // v + bias[4 j4 .. 4 j4 + 3] with BIAS (indices clamped into the row), else v.
 fn bias4(v: vec4<f32>, j4: u32) -> vec4<f32> {
@@ -88,8 +92,10 @@ fn store8(plane: u32, r: u32, c4: u32, v0: vec4<f32>, v1: vec4<f32>, v2: vec4<f3
 @compute @workgroup_size(WG, 1, 1)
 fn mm_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
          @builtin(subgroup_invocation_id) sl: u32) {
-    let r0 = (wid.x * WG + lid) * 4u;
-    let c4 = wid.y * 8u;
+    let rbk = select(wid.x, wid.y, COLS_FIRST);
+    let cbk = select(wid.y, wid.x, COLS_FIRST);
+    let r0 = (rbk * WG + lid) * 4u;
+    let c4 = cbk * 8u;
     // The column block this lane loads for the broadcast (lanes past 7 load a copy of 7).
     let jq = c4 + min(sl, 7u);
     let k0 = wid.z * tp.k_chunk;

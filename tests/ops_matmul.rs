@@ -72,7 +72,9 @@ fn run(gpu: &Gpu, p: &Plan) {
 // only in the weight backward (128 rows of d_w). (12, 20, 8) reads A
 // transposed in the 8-row lanes-on-columns kernel with all 8 rows present
 // (C = d_w has 8 rows; the shapes above with fewer than 32 rows of d_w run
-// the 16-row kernel, or have 4 rows).
+// the 16-row kernel, or have 4 rows). The lanes-on-rows kernel walks column
+// blocks first when inner <= 64 (every shape above with >= 32 rows of C);
+// (40, 72, 36) walks row blocks first in the forward (inner 72, 2 x 2 blocks).
 const SHAPES: &[(usize, usize, usize)] = &[
     (5, 12, 20),
     (3, 36, 12),
@@ -87,6 +89,7 @@ const SHAPES: &[(usize, usize, usize)] = &[
     (32, 8, 20),
     (8, 16, 128),
     (12, 20, 8),
+    (40, 72, 36),
 ];
 
 /// Whether the auto plan of each product (fwd, bwd_in, bwd_w, matmul) is tiled.
@@ -297,6 +300,34 @@ fn subgroup_family_picks_its_kernel_by_the_rows_of_c() {
             assert!(l.len() == 1 && l[0].contains(kernel), "m = {m}: expected {kernel}: {l:?}");
             run(gpu, &p);
             assert_close("forward", &gpu.read(&ty).unwrap(), &cpu::linear_forward(&x, &w, None, m, 8, 64), TOL, TOL);
+        }
+    }
+}
+
+#[test]
+fn lanes_on_rows_kernel_orders_its_blocks_by_the_inner_length() {
+    for (family, gpu) in gpus() {
+        if family != "subgroup" {
+            continue;
+        }
+        // y[40, n] = x[40, k] w^T: 2 row blocks, 2 or 3 column blocks.
+        for (k, n, cols_first) in [(24, 68, true), (64, 36, true), (68, 36, false), (72, 68, false)] {
+            let x = rand_vec(k as u64, 40 * k);
+            let w = rand_vec(n as u64, n * k);
+            let (tx, tw) = (up(gpu, "x", &[40, k], &x), up(gpu, "w", &[n, k], &w));
+            let ty = gpu.tensor("y", &[40, n]).unwrap();
+            let p = mm::linear_forward(gpu, &tx, &tw, None, &ty).unwrap();
+            let l = labels(&p);
+            assert!(l.len() == 1 && l[0].contains(".sg("), "k = {k}: {l:?}");
+            assert_eq!(l[0].contains("cols first"), cols_first, "k = {k}: {l:?}");
+            run(gpu, &p);
+            assert_close(
+                &format!("forward k = {k}"),
+                &gpu.read(&ty).unwrap(),
+                &cpu::linear_forward(&x, &w, None, 40, k, n),
+                TOL,
+                TOL,
+            );
         }
     }
 }

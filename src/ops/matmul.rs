@@ -27,7 +27,9 @@
 //! instead (same preconditions, partial planes and reduce): `mm_sg` (lanes
 //! on rows, B broadcast) when C has at least 32 rows, below that the lanes
 //! on columns with A broadcast: `mm_sg_cols16` (16 rows a workgroup) above 8
-//! rows, `mm_sg_cols` (8 rows) for 8 rows or fewer.
+//! rows, `mm_sg_cols` (8 rows) for 8 rows or fewer. `mm_sg` takes its
+//! column blocks first (one row block's neighbouring columns in turn) when
+//! `inner <= 64`, where the stores dominate, else its row blocks first.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -195,6 +197,11 @@ const SG_COLS_COLS: usize = 8;
 /// split-K aims for.
 const SG_WG: usize = 8;
 const SG_TARGET_GROUPS: usize = 48;
+/// `mm_sg` walks column blocks first (grid x = column blocks) up to this
+/// `inner`: there a workgroup's A rows and B columns (at most 8 KB each) stay
+/// in the L1 cache whatever the order, and only the order of its stores
+/// matters. Linear weight gradients (inner 8, 16, 32): 1.15-1.4x.
+const SG_COLS_FIRST_MAX_INNER: usize = 64;
 
 /// Plans `out[rows, cols] = A B (+ bias[cols])`, `out` row-major: the tiled
 /// kernel when the layout allows it, else the general one.
@@ -398,6 +405,11 @@ fn product_sg(
         _pad: 0,
     };
     let flag = |b: bool| b as u32 as f64;
+    // Short products (the weight gradients, inner = the batch) are bound by
+    // their stores: consecutive workgroups then take neighbouring column
+    // blocks of the same rows, so C is written row by row rather than down
+    // its columns (a new page per row of C when its rows are long).
+    let cols_first = on_rows && inner <= SG_COLS_FIRST_MAX_INNER;
     // Whether every row and vec4 column an invocation owns exists (the
     // stores then need no bounds checks), and whether the kernel adds the bias.
     let cols4 = cols.div_ceil(4);
@@ -407,7 +419,7 @@ fn product_sg(
         (rows % block_rows == 0, cols4 % (SG_COLS_COLS / 4 * SG_WG) == 0)
     };
     plan.push(gpu.kernel(KernelSpec {
-        label: format!("{label}.{}({}, splits {splits})", &entry[3..], out.name),
+        label: format!("{label}.{}({}, splits {splits}{})", &entry[3..], out.name, if cols_first { ", cols first" } else { "" }),
         shader: &MATMUL_SG,
         entry,
         constants: vec![
@@ -417,10 +429,11 @@ fn product_sg(
             ("FULL_ROWS", flag(full_rows)),
             ("FULL_COLS", flag(full_cols)),
             ("BIAS", flag(has_bias != 0 && direct)),
+            ("COLS_FIRST", flag(cols_first)),
         ],
         params: p,
         tensors: vec![a.t, b.t, bias_t, dst],
-        grid: Grid::Workgroups([rb as u32, cb as u32, splits as u32]),
+        grid: Grid::Workgroups(if cols_first { [cb as u32, rb as u32, splits as u32] } else { [rb as u32, cb as u32, splits as u32] }),
     })?);
     if !direct {
         reduce_splits(gpu, label, (rows, cols, colsp, splits), has_bias, dst, bias_t, out, plan)?;

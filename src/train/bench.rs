@@ -144,7 +144,11 @@ fn print_profile(gpu: &Gpu, st: &NvsStep) -> Result<(), TrainError> {
     let total: f64 = ns.iter().sum();
     let mut v: Vec<_> = groups.into_iter().collect();
     v.sort_by(|a, b| b.1 .0.total_cmp(&a.1 .0));
-    println!("profile (GPU time, median of 3; kernels timed one pass each): total {:.1} ms", total / 1e6);
+    println!(
+        "profile (GPU time, median of 3; kernels timed one pass each): total {:.1} ms in {} kernels",
+        total / 1e6,
+        ns.len()
+    );
     for (k, (t, n)) in v.iter().take(30) {
         println!("  {:>8.2} ms {:>5.1}%  x{n:<3} {k}", t / 1e6, 100.0 * t / total.max(1.0));
     }
