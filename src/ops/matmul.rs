@@ -419,7 +419,12 @@ fn product_sg(
         (rows % block_rows == 0, cols4 % (SG_COLS_COLS / 4 * SG_WG) == 0)
     };
     plan.push(gpu.kernel(KernelSpec {
-        label: format!("{label}.{}({}, splits {splits}{})", &entry[3..], out.name, if cols_first { ", cols first" } else { "" }),
+        label: format!(
+            "{label}.{}({}, splits {splits}{})",
+            &entry[3..],
+            out.name,
+            if cols_first { ", cols first" } else { "" }
+        ),
         shader: &MATMUL_SG,
         entry,
         constants: vec![
@@ -433,7 +438,11 @@ fn product_sg(
         ],
         params: p,
         tensors: vec![a.t, b.t, bias_t, dst],
-        grid: Grid::Workgroups(if cols_first { [cb as u32, rb as u32, splits as u32] } else { [rb as u32, cb as u32, splits as u32] }),
+        grid: Grid::Workgroups(if cols_first {
+            [cb as u32, rb as u32, splits as u32]
+        } else {
+            [rb as u32, cb as u32, splits as u32]
+        }),
     })?);
     if !direct {
         reduce_splits(gpu, label, (rows, cols, colsp, splits), has_bias, dst, bias_t, out, plan)?;
