@@ -250,19 +250,28 @@ fn fast_paths_with_many_channels_match_cpu() {
     }
 }
 
-/// The 3x3 weight-gradient kernel's parts: many output channels (202, not a
-/// multiple of 4, 26 channel blocks over 2 images); and one image with 24
-/// output channels, whose 9 rows are split into chunks (at least 16
-/// workgroups are wanted, `Gpu::busy_groups`: with 3 channel blocks the rows
-/// go in 5 chunks of 2, so chunks start inside the image and the last is
-/// shorter). W % 8 == 4 (a masked column tail) in both.
+/// The 3x3 weight-gradient kernel's parts (`Gpu::busy_groups` workgroups
+/// at least: one per thread on lavapipe; a workgroup per block of 8 output
+/// channels in the subgroup family, 4 in the plain one, with 9 input
+/// channels). 4 output channels make one workgroup a part: one image is
+/// split into row chunks (2 threads: 5 + 4 rows, so a chunk starts inside
+/// the image and the last is shorter), two images into image groups. Many
+/// output channels (202, not a multiple of 4) or 24 fill the adapter with
+/// one part on a few threads: the kernel writes d_w and d_b itself, with no
+/// reduce pass (the outputs start as garbage). W % 8 == 4 (a masked column
+/// tail) everywhere.
 #[test]
-fn fast3x3_weight_grad_row_chunks_match_cpu() {
+fn fast3x3_weight_grad_parts_match_cpu() {
+    let cfg = Conv2dCfg { stride: 1, pad: 1 };
     for (family, gpu) in gpus() {
-        let l = check_conv(gpu, 2, 9, 9, 12, 202, 3, Conv2dCfg { stride: 1, pad: 1 }, true, 620);
-        assert!(has(&l, fast3_labels(family).1), "{family}: {l:?}");
-        let l = check_conv(gpu, 1, 9, 9, 12, 24, 3, Conv2dCfg { stride: 1, pad: 1 }, true, 630);
-        assert!(has(&l, fast3_labels(family).1), "{family}: {l:?}");
+        let busy = gpu.busy_groups();
+        let per_block = if family == "subgroup" { 8 } else { 4 };
+        for (n, o, seed) in [(1, 4, 620), (2, 4, 630), (1, 8, 640), (2, 202, 650), (1, 24, 660)] {
+            let l = check_conv(gpu, n, 9, 9, 12, o, 3, cfg, true, seed);
+            assert!(has(&l, fast3_labels(family).1), "{family}: {l:?}");
+            let parts = busy.div_ceil(o.div_ceil(per_block));
+            assert_eq!(has(&l, "(dw).reduce"), parts > 1, "{family} n{n} o{o}, busy {busy}: {l:?}");
+        }
     }
 }
 

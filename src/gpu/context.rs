@@ -336,9 +336,11 @@ impl Gpu {
     /// How many workgroups a dispatch should offer when a kernel can trade
     /// parallelism for partial-sum traffic (the convolution weight gradient
     /// splits images and rows into parts that a reduce pass then sums).
-    /// A CPU adapter runs workgroups on its threads (lavapipe: `LP_NUM_THREADS`,
-    /// by default one per core), so 8 per thread balance it; every part beyond
-    /// that only adds stores and reduce work. Other adapters: 128.
+    /// A CPU adapter runs each workgroup on one of its threads (lavapipe:
+    /// `LP_NUM_THREADS`, by default one per core), so workgroups of equal
+    /// size, one per thread, keep it busy; every part beyond that only adds
+    /// stores and reduce work (and one part needs no reduce at all). Other
+    /// adapters: 128.
     pub fn busy_groups(&self) -> usize {
         if !self.info.is_software {
             return 128;
@@ -348,7 +350,7 @@ impl Gpu {
             .and_then(|v| v.trim().parse::<usize>().ok())
             .filter(|&t| t > 0)
             .unwrap_or_else(|| std::thread::available_parallelism().map_or(2, |n| n.get()));
-        8 * threads
+        threads
     }
 
     /// The kept staging buffer if it holds at least `size` bytes (taken out,

@@ -639,12 +639,13 @@ fn core_bwd_weight(
         let wg = (g.c.next_multiple_of(8) as u32).min(WG);
         let cchunks = g.c.div_ceil(wg as usize);
         let per_part = nob * cchunks;
-        // Workgroups: enough to keep the adapter busy (16 on a 2-core
+        // Workgroups: enough to keep the adapter busy (2 on a 2-core
         // lavapipe) and, up to 128, as many as leave each about 256 row
         // steps. Smaller parts only add partial stores and reduce work (on
         // the demo's 8x8 images 128 parts of 4 row steps each halved the
-        // rate); at the paper's sizes 128 parts ran 5-10% faster than 16.
-        // Split images first, then rows.
+        // rate, and one part instead of 2 at 64 channels ran 1.2-1.8x: no
+        // reduce passes); at the paper's sizes 128 parts ran 5-10% faster
+        // than 16. Split images first, then rows.
         let nseg = if g.fast3() { g.ow.div_ceil(8) } else { g.ow / 4 };
         let busy = gpu.busy_groups();
         let want = (per_part * g.n * g.oh * nseg / 256).clamp(busy.min(128), busy.max(128));
@@ -663,16 +664,18 @@ fn core_bwd_weight(
         pr.rows = rows as u32;
         pr.rparts = rparts as u32;
         pr.parts = parts as u32;
-        let part = gpu.tensor(&format!("{label}.partial"), &[parts, m])?;
+        // One part: the kernel writes d_w (and d_b) itself, no reduce.
+        let direct = parts == 1;
+        let part = if direct { dw.clone() } else { gpu.tensor(&format!("{label}.partial"), &[parts, m])? };
         let (shader, entry) = match (g.fast3(), sg) {
             (true, true) => (&CONV_SG, "conv3x3_bwd_weight_sg"),
             (true, false) => (&CONV, "conv3x3_bwd_weight_col"),
             _ => (&CONV, "w2x2_fast"),
         };
         let bias_part = match (sg, db) {
-            (true, Some(_)) => {
+            (true, Some(db)) => {
                 pr.flags = FLAG_BIAS;
-                Some(gpu.tensor(&format!("{label}.bias_partial"), &[parts, g.o])?)
+                Some(if direct { db.clone() } else { gpu.tensor(&format!("{label}.bias_partial"), &[parts, g.o])? })
             }
             (true, None) => Some(dummy(gpu)?),
             (false, _) => None,
@@ -691,9 +694,13 @@ fn core_bwd_weight(
             constants,
             [cchunks, nob, parts],
         )?;
-        reduce(gpu, &mut plan, label, &part, parts, dw)?;
+        if !direct {
+            reduce(gpu, &mut plan, label, &part, parts, dw)?;
+        }
         if let (Some(bp), Some(db)) = (bias_part.as_ref(), db) {
-            reduce(gpu, &mut plan, &format!("{label}.bias"), bp, parts, db)?;
+            if !direct {
+                reduce(gpu, &mut plan, &format!("{label}.bias"), bp, parts, db)?;
+            }
             bias_done = true;
         }
     } else {
