@@ -254,12 +254,14 @@ fn conv3x3_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
 // layout, grid, partial sums and reduce; see conv.wgsl): lanes own input
 // channels c, and the dy values, which are the same for all lanes, are loaded
 // once per subgroup and broadcast. Unlike the plain kernel, each lane owns 8
-// output channels o (grid y = ceil(o / 8)) and each of its 72 (8 x 9 taps)
+// output channels o (grid y = ceil(o / 8)), or 16 with the override OB16
+// (grid y = ceil(o / 16)), and each of its 72 (8 x 9 taps) or 144
 // accumulators is one scalar: every row step adds the 8-pixel dot product of
 // dy and the shifted x row to it (summed as two vec4 products and a
 // horizontal add). llvmpipe holds a vec4 per lane in 4 SIMD registers, so
-// the plain kernel's 36 vec4 are 144 spilled floats; 72 scalars spill less,
-// and each x row loaded (lane by lane, the expensive part) feeds 8 channels. With FLAG_BIAS the kernel also sums dy per channel o over its
+// the plain kernel's 36 vec4 are 144 spilled floats; scalars spill less, and
+// each x row loaded (lane by lane, the expensive part) feeds 8 or 16
+// channels. With FLAG_BIAS the kernel also sums dy per channel o over its
 // part (the bias gradient; lanes all hold the same sums) and lane 0 of the
 // workgroups of the first channel chunk writes them to wb_bpart [parts, o].
 // Needs WG >= 8.
@@ -268,10 +270,134 @@ fn conv3x3_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
 @group(0) @binding(3) var<storage, read_write> wb_part: array<f32>;
 @group(0) @binding(4) var<storage, read_write> wb_bpart: array<f32>;
 
+override OB16: bool = false;
+
 // The 8-pixel dot product of (da, db) and (sa, sb).
 fn dot8(da: vec4<f32>, db: vec4<f32>, sa: vec4<f32>, sb: vec4<f32>) -> f32 {
     let q = fma(db, sb, da * sa);
     return (q.x + q.y) + (q.z + q.w);
+}
+
+// The 8 pixels of one output channel's dy row segment.
+struct DyRow {
+    a: vec4<f32>,
+    b: vec4<f32>,
+}
+
+// dy rows of 8 output channels, broadcast from the lanes that loaded them:
+// lane i < 8 holds item i of `lo` and item i + 8 of `hi` (item j: channel
+// j / 2, half j % 2).
+struct Dy8 {
+    d0: DyRow, d1: DyRow, d2: DyRow, d3: DyRow,
+    d4: DyRow, d5: DyRow, d6: DyRow, d7: DyRow,
+}
+
+fn dy8(lo: vec4<f32>, hi: vec4<f32>) -> Dy8 {
+    return Dy8(DyRow(subgroupBroadcast(lo, 0u), subgroupBroadcast(lo, 1u)),
+               DyRow(subgroupBroadcast(lo, 2u), subgroupBroadcast(lo, 3u)),
+               DyRow(subgroupBroadcast(lo, 4u), subgroupBroadcast(lo, 5u)),
+               DyRow(subgroupBroadcast(lo, 6u), subgroupBroadcast(lo, 7u)),
+               DyRow(subgroupBroadcast(hi, 0u), subgroupBroadcast(hi, 1u)),
+               DyRow(subgroupBroadcast(hi, 2u), subgroupBroadcast(hi, 3u)),
+               DyRow(subgroupBroadcast(hi, 4u), subgroupBroadcast(hi, 5u)),
+               DyRow(subgroupBroadcast(hi, 6u), subgroupBroadcast(hi, 7u)));
+}
+
+// taps + the products of one output channel's dy row d with the shifted x
+// rows above (t), at (m) and below (u) it.
+fn grad_taps(g: Taps, d: DyRow, t: BlockRow, m: BlockRow, u: BlockRow) -> Taps {
+    return Taps(g.t0 + dot8(d.a, d.b, vec4<f32>(t.l, t.a.xyz), vec4<f32>(t.a.w, t.b.xyz)),
+                g.t1 + dot8(d.a, d.b, t.a, t.b),
+                g.t2 + dot8(d.a, d.b, vec4<f32>(t.a.yzw, t.b.x), vec4<f32>(t.b.yzw, t.r)),
+                g.t3 + dot8(d.a, d.b, vec4<f32>(m.l, m.a.xyz), vec4<f32>(m.a.w, m.b.xyz)),
+                g.t4 + dot8(d.a, d.b, m.a, m.b),
+                g.t5 + dot8(d.a, d.b, vec4<f32>(m.a.yzw, m.b.x), vec4<f32>(m.b.yzw, m.r)),
+                g.t6 + dot8(d.a, d.b, vec4<f32>(u.l, u.a.xyz), vec4<f32>(u.a.w, u.b.xyz)),
+                g.t7 + dot8(d.a, d.b, u.a, u.b),
+                g.t8 + dot8(d.a, d.b, vec4<f32>(u.a.yzw, u.b.x), vec4<f32>(u.b.yzw, u.r)));
+}
+
+// The tap sums of 8 output channels for this lane's input channel, and
+// their dy sums (the bias gradient: channels 0..3 in lo, 4..7 in hi).
+struct Grad8 {
+    g0: Taps, g1: Taps, g2: Taps, g3: Taps,
+    g4: Taps, g5: Taps, g6: Taps, g7: Taps,
+    blo: vec4<f32>,
+    bhi: vec4<f32>,
+}
+
+fn grad8_zero() -> Grad8 {
+    let z = Taps(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0);
+    return Grad8(z, z, z, z, z, z, z, z, vec4<f32>(0.0), vec4<f32>(0.0));
+}
+
+fn grad8(g: Grad8, d: Dy8, t: BlockRow, m: BlockRow, u: BlockRow) -> Grad8 {
+    let blo = vec4<f32>(hsum(d.d0.a + d.d0.b), hsum(d.d1.a + d.d1.b), hsum(d.d2.a + d.d2.b), hsum(d.d3.a + d.d3.b));
+    let bhi = vec4<f32>(hsum(d.d4.a + d.d4.b), hsum(d.d5.a + d.d5.b), hsum(d.d6.a + d.d6.b), hsum(d.d7.a + d.d7.b));
+    return Grad8(grad_taps(g.g0, d.d0, t, m, u), grad_taps(g.g1, d.d1, t, m, u),
+                 grad_taps(g.g2, d.d2, t, m, u), grad_taps(g.g3, d.d3, t, m, u),
+                 grad_taps(g.g4, d.d4, t, m, u), grad_taps(g.g5, d.d5, t, m, u),
+                 grad_taps(g.g6, d.d6, t, m, u), grad_taps(g.g7, d.d7, t, m, u),
+                 g.blo + blo, g.bhi + bhi);
+}
+
+// Row y (zero outside the image) of the input channel plane at vec4 index
+// `xs` (this lane's channel, offset by its segment), the segment's pixels
+// x0 - 1 .. x0 + 8.
+fn grad_row(xs: u32, y: u32, inside: bool, w4: u32, has2: bool, hasl: bool, hasr: bool) -> BlockRow {
+    let i = xs + min(y, p.h - 1u) * w4;
+    return BlockRow(select(0.0, wb_x[max(i, 1u) - 1u].w, inside && hasl),
+                    select(vec4<f32>(0.0), wb_x[i], inside),
+                    select(vec4<f32>(0.0), wb_x[i + 1u], inside && has2),
+                    select(0.0, wb_x[i + 2u].x, inside && hasr));
+}
+
+// This lane's share of the dy row segment of output channels o0 .. o0 + 7
+// (items `it` and it + 8, see Dy8) at vec4 index db of channel o0's plane.
+fn dy_items(db: u32, o0: u32, it: u32, cs: u32, has2: bool) -> DyRow {
+    let ok = o0 + it / 2u < p.o && ((it & 1u) == 0u || has2);
+    let ok2 = o0 + 4u + it / 2u < p.o && ((it & 1u) == 0u || has2);
+    return DyRow(select(vec4<f32>(0.0), wb_dy[db + (it / 2u) * cs + (it & 1u)], ok),
+                 select(vec4<f32>(0.0), wb_dy[db + (4u + it / 2u) * cs + (it & 1u)], ok2));
+}
+
+// The 9 tap sums of output channel o (plane o of part q) for input channel c.
+fn store_taps(q: u32, o: u32, c: u32, g: Taps) {
+    if (o >= p.o) { return; }
+    let base = ((q * p.o + o) * p.c + c) * 9u;
+    wb_part[base] = g.t0;
+    wb_part[base + 1u] = g.t1;
+    wb_part[base + 2u] = g.t2;
+    wb_part[base + 3u] = g.t3;
+    wb_part[base + 4u] = g.t4;
+    wb_part[base + 5u] = g.t5;
+    wb_part[base + 6u] = g.t6;
+    wb_part[base + 7u] = g.t7;
+    wb_part[base + 8u] = g.t8;
+}
+
+fn store_bias(bb: u32, o0: u32, v: vec4<f32>) {
+    if (o0 < p.o) { wb_bpart[bb] = v.x; }
+    if (o0 + 1u < p.o) { wb_bpart[bb + 1u] = v.y; }
+    if (o0 + 2u < p.o) { wb_bpart[bb + 2u] = v.z; }
+    if (o0 + 3u < p.o) { wb_bpart[bb + 3u] = v.w; }
+}
+
+// Output channels o0 .. o0 + 7 of part q.
+fn store_grad8(q: u32, o0: u32, c: u32, first_lane: bool, g: Grad8) {
+    if ((p.flags & FLAG_BIAS) != 0u && first_lane) {
+        let bb = q * p.o + o0;
+        store_bias(bb, o0, g.blo);
+        store_bias(bb + 4u, o0 + 4u, g.bhi);
+    }
+    store_taps(q, o0, c, g.g0);
+    store_taps(q, o0 + 1u, c, g.g1);
+    store_taps(q, o0 + 2u, c, g.g2);
+    store_taps(q, o0 + 3u, c, g.g3);
+    store_taps(q, o0 + 4u, c, g.g4);
+    store_taps(q, o0 + 5u, c, g.g5);
+    store_taps(q, o0 + 6u, c, g.g6);
+    store_taps(q, o0 + 7u, c, g.g7);
 }
 
 @compute @workgroup_size(WG)
@@ -279,31 +405,17 @@ fn conv3x3_bwd_weight_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_i
                          @builtin(subgroup_invocation_id) sl: u32) {
     let c_own = wid.x * WG + lid;
     let c = min(c_own, p.c - 1u);
-    let ob = wid.y;
     let q = wid.z;
     let n0 = (q / p.rparts) * p.nper;
     let n1 = min(n0 + p.nper, p.n);
     let y0 = (q % p.rparts) * p.rows;
     let y1 = min(y0 + p.rows, p.h);
     let w4 = p.w / 4u;
-    let o0 = ob * 8u;
+    let o0 = wid.y * select(8u, 16u, OB16);
     let cs = p.h * w4;
-    var bs0 = 0.0;
-    var bs1 = 0.0;
-    var bs2 = 0.0;
-    var bs3 = 0.0;
-    var bs4 = 0.0;
-    var bs5 = 0.0;
-    var bs6 = 0.0;
-    var bs7 = 0.0;
-    var a0_0 = 0.0; var a0_1 = 0.0; var a0_2 = 0.0; var a0_3 = 0.0; var a0_4 = 0.0; var a0_5 = 0.0; var a0_6 = 0.0; var a0_7 = 0.0; var a0_8 = 0.0;
-    var a1_0 = 0.0; var a1_1 = 0.0; var a1_2 = 0.0; var a1_3 = 0.0; var a1_4 = 0.0; var a1_5 = 0.0; var a1_6 = 0.0; var a1_7 = 0.0; var a1_8 = 0.0;
-    var a2_0 = 0.0; var a2_1 = 0.0; var a2_2 = 0.0; var a2_3 = 0.0; var a2_4 = 0.0; var a2_5 = 0.0; var a2_6 = 0.0; var a2_7 = 0.0; var a2_8 = 0.0;
-    var a3_0 = 0.0; var a3_1 = 0.0; var a3_2 = 0.0; var a3_3 = 0.0; var a3_4 = 0.0; var a3_5 = 0.0; var a3_6 = 0.0; var a3_7 = 0.0; var a3_8 = 0.0;
-    var a4_0 = 0.0; var a4_1 = 0.0; var a4_2 = 0.0; var a4_3 = 0.0; var a4_4 = 0.0; var a4_5 = 0.0; var a4_6 = 0.0; var a4_7 = 0.0; var a4_8 = 0.0;
-    var a5_0 = 0.0; var a5_1 = 0.0; var a5_2 = 0.0; var a5_3 = 0.0; var a5_4 = 0.0; var a5_5 = 0.0; var a5_6 = 0.0; var a5_7 = 0.0; var a5_8 = 0.0;
-    var a6_0 = 0.0; var a6_1 = 0.0; var a6_2 = 0.0; var a6_3 = 0.0; var a6_4 = 0.0; var a6_5 = 0.0; var a6_6 = 0.0; var a6_7 = 0.0; var a6_8 = 0.0;
-    var a7_0 = 0.0; var a7_1 = 0.0; var a7_2 = 0.0; var a7_3 = 0.0; var a7_4 = 0.0; var a7_5 = 0.0; var a7_6 = 0.0; var a7_7 = 0.0; var a7_8 = 0.0;
+    let it = min(sl, 7u);
+    var g = grad8_zero();
+    var g2 = grad8_zero();
     for (var n = n0; n < n1; n += 1u) {
         let xc = (n * p.c + c) * cs;
         let dc = (n * p.o + o0) * cs;
@@ -313,262 +425,26 @@ fn conv3x3_bwd_weight_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_i
             let hasl = x0 > 0u;
             let hasr = x0 + 8u < p.w;
             let xs = xc + seg * 2u;
-            var ta: vec4<f32>;
-            var tb: vec4<f32>;
-            var tl: f32;
-            var tr: f32;
-            var ma: vec4<f32>;
-            var mb: vec4<f32>;
-            var ml: f32;
-            var mr: f32;
-            var ua: vec4<f32>;
-            var ub: vec4<f32>;
-            var ul: f32;
-            var ur: f32;
-            let ti = xs + (max(y0, 1u) - 1u) * w4;
-            ta = select(vec4<f32>(0.0), wb_x[ti], y0 >= 1u);
-            tb = select(vec4<f32>(0.0), wb_x[ti + 1u], y0 >= 1u && has2);
-            tl = select(0.0, wb_x[max(ti, 1u) - 1u].w, y0 >= 1u && hasl);
-            tr = select(0.0, wb_x[ti + 2u].x, y0 >= 1u && hasr);
-            let mi = xs + y0 * w4;
-            ma = wb_x[mi];
-            mb = select(vec4<f32>(0.0), wb_x[mi + 1u], has2);
-            ml = select(0.0, wb_x[max(mi, 1u) - 1u].w, hasl);
-            mr = select(0.0, wb_x[mi + 2u].x, hasr);
+            // The rows above and at the first output row of the part.
+            var t = grad_row(xs, max(y0, 1u) - 1u, y0 >= 1u, w4, has2, hasl, hasr);
+            var m = grad_row(xs, y0, true, w4, has2, hasl, hasr);
             for (var y = y0; y < y1; y += 1u) {
-                let ui = xs + min(y + 1u, p.h - 1u) * w4;
-                ua = select(vec4<f32>(0.0), wb_x[ui], y + 1u < p.h);
-                ub = select(vec4<f32>(0.0), wb_x[ui + 1u], y + 1u < p.h && has2);
-                ul = select(0.0, wb_x[max(ui, 1u) - 1u].w, y + 1u < p.h && hasl);
-                ur = select(0.0, wb_x[ui + 2u].x, y + 1u < p.h && hasr);
+                let u = grad_row(xs, y + 1u, y + 1u < p.h, w4, has2, hasl, hasr);
                 let db = dc + y * w4 + seg * 2u;
-                // The 16 dy vec4 of this step are the same for every lane: lane
-                // i < 8 loads items i and i + 8 (item j: channel o0 + j / 2, half
-                // j % 2) and broadcasts them.
-                let it = min(sl, 7u);
-                let iok = o0 + it / 2u < p.o && ((it & 1u) == 0u || has2);
-                let mine = select(vec4<f32>(0.0), wb_dy[db + (it / 2u) * cs + (it & 1u)], iok);
-                let iok2 = o0 + 4u + it / 2u < p.o && ((it & 1u) == 0u || has2);
-                let mine2 = select(vec4<f32>(0.0), wb_dy[db + (4u + it / 2u) * cs + (it & 1u)], iok2);
-                let d0a = subgroupBroadcast(mine, 0u);
-                let d0b = subgroupBroadcast(mine, 1u);
-                let d1a = subgroupBroadcast(mine, 2u);
-                let d1b = subgroupBroadcast(mine, 3u);
-                let d2a = subgroupBroadcast(mine, 4u);
-                let d2b = subgroupBroadcast(mine, 5u);
-                let d3a = subgroupBroadcast(mine, 6u);
-                let d3b = subgroupBroadcast(mine, 7u);
-                let d4a = subgroupBroadcast(mine2, 0u);
-                let d4b = subgroupBroadcast(mine2, 1u);
-                let d5a = subgroupBroadcast(mine2, 2u);
-                let d5b = subgroupBroadcast(mine2, 3u);
-                let d6a = subgroupBroadcast(mine2, 4u);
-                let d6b = subgroupBroadcast(mine2, 5u);
-                let d7a = subgroupBroadcast(mine2, 6u);
-                let d7b = subgroupBroadcast(mine2, 7u);
-                bs0 += hsum(d0a + d0b);
-                bs1 += hsum(d1a + d1b);
-                bs2 += hsum(d2a + d2b);
-                bs3 += hsum(d3a + d3b);
-                bs4 += hsum(d4a + d4b);
-                bs5 += hsum(d5a + d5b);
-                bs6 += hsum(d6a + d6b);
-                bs7 += hsum(d7a + d7b);
-                let s00a = vec4<f32>(tl, ta.xyz);
-                let s00b = vec4<f32>(ta.w, tb.xyz);
-                let s02a = vec4<f32>(ta.yzw, tb.x);
-                let s02b = vec4<f32>(tb.yzw, tr);
-                let s10a = vec4<f32>(ml, ma.xyz);
-                let s10b = vec4<f32>(ma.w, mb.xyz);
-                let s12a = vec4<f32>(ma.yzw, mb.x);
-                let s12b = vec4<f32>(mb.yzw, mr);
-                let s20a = vec4<f32>(ul, ua.xyz);
-                let s20b = vec4<f32>(ua.w, ub.xyz);
-                let s22a = vec4<f32>(ua.yzw, ub.x);
-                let s22b = vec4<f32>(ub.yzw, ur);
-                a0_0 += dot8(d0a, d0b, s00a, s00b);
-                a1_0 += dot8(d1a, d1b, s00a, s00b);
-                a2_0 += dot8(d2a, d2b, s00a, s00b);
-                a3_0 += dot8(d3a, d3b, s00a, s00b);
-                a4_0 += dot8(d4a, d4b, s00a, s00b);
-                a5_0 += dot8(d5a, d5b, s00a, s00b);
-                a6_0 += dot8(d6a, d6b, s00a, s00b);
-                a7_0 += dot8(d7a, d7b, s00a, s00b);
-                a0_1 += dot8(d0a, d0b, ta, tb);
-                a1_1 += dot8(d1a, d1b, ta, tb);
-                a2_1 += dot8(d2a, d2b, ta, tb);
-                a3_1 += dot8(d3a, d3b, ta, tb);
-                a4_1 += dot8(d4a, d4b, ta, tb);
-                a5_1 += dot8(d5a, d5b, ta, tb);
-                a6_1 += dot8(d6a, d6b, ta, tb);
-                a7_1 += dot8(d7a, d7b, ta, tb);
-                a0_2 += dot8(d0a, d0b, s02a, s02b);
-                a1_2 += dot8(d1a, d1b, s02a, s02b);
-                a2_2 += dot8(d2a, d2b, s02a, s02b);
-                a3_2 += dot8(d3a, d3b, s02a, s02b);
-                a4_2 += dot8(d4a, d4b, s02a, s02b);
-                a5_2 += dot8(d5a, d5b, s02a, s02b);
-                a6_2 += dot8(d6a, d6b, s02a, s02b);
-                a7_2 += dot8(d7a, d7b, s02a, s02b);
-                a0_3 += dot8(d0a, d0b, s10a, s10b);
-                a1_3 += dot8(d1a, d1b, s10a, s10b);
-                a2_3 += dot8(d2a, d2b, s10a, s10b);
-                a3_3 += dot8(d3a, d3b, s10a, s10b);
-                a4_3 += dot8(d4a, d4b, s10a, s10b);
-                a5_3 += dot8(d5a, d5b, s10a, s10b);
-                a6_3 += dot8(d6a, d6b, s10a, s10b);
-                a7_3 += dot8(d7a, d7b, s10a, s10b);
-                a0_4 += dot8(d0a, d0b, ma, mb);
-                a1_4 += dot8(d1a, d1b, ma, mb);
-                a2_4 += dot8(d2a, d2b, ma, mb);
-                a3_4 += dot8(d3a, d3b, ma, mb);
-                a4_4 += dot8(d4a, d4b, ma, mb);
-                a5_4 += dot8(d5a, d5b, ma, mb);
-                a6_4 += dot8(d6a, d6b, ma, mb);
-                a7_4 += dot8(d7a, d7b, ma, mb);
-                a0_5 += dot8(d0a, d0b, s12a, s12b);
-                a1_5 += dot8(d1a, d1b, s12a, s12b);
-                a2_5 += dot8(d2a, d2b, s12a, s12b);
-                a3_5 += dot8(d3a, d3b, s12a, s12b);
-                a4_5 += dot8(d4a, d4b, s12a, s12b);
-                a5_5 += dot8(d5a, d5b, s12a, s12b);
-                a6_5 += dot8(d6a, d6b, s12a, s12b);
-                a7_5 += dot8(d7a, d7b, s12a, s12b);
-                a0_6 += dot8(d0a, d0b, s20a, s20b);
-                a1_6 += dot8(d1a, d1b, s20a, s20b);
-                a2_6 += dot8(d2a, d2b, s20a, s20b);
-                a3_6 += dot8(d3a, d3b, s20a, s20b);
-                a4_6 += dot8(d4a, d4b, s20a, s20b);
-                a5_6 += dot8(d5a, d5b, s20a, s20b);
-                a6_6 += dot8(d6a, d6b, s20a, s20b);
-                a7_6 += dot8(d7a, d7b, s20a, s20b);
-                a0_7 += dot8(d0a, d0b, ua, ub);
-                a1_7 += dot8(d1a, d1b, ua, ub);
-                a2_7 += dot8(d2a, d2b, ua, ub);
-                a3_7 += dot8(d3a, d3b, ua, ub);
-                a4_7 += dot8(d4a, d4b, ua, ub);
-                a5_7 += dot8(d5a, d5b, ua, ub);
-                a6_7 += dot8(d6a, d6b, ua, ub);
-                a7_7 += dot8(d7a, d7b, ua, ub);
-                a0_8 += dot8(d0a, d0b, s22a, s22b);
-                a1_8 += dot8(d1a, d1b, s22a, s22b);
-                a2_8 += dot8(d2a, d2b, s22a, s22b);
-                a3_8 += dot8(d3a, d3b, s22a, s22b);
-                a4_8 += dot8(d4a, d4b, s22a, s22b);
-                a5_8 += dot8(d5a, d5b, s22a, s22b);
-                a6_8 += dot8(d6a, d6b, s22a, s22b);
-                a7_8 += dot8(d7a, d7b, s22a, s22b);
-                ta = ma;
-                tb = mb;
-                tl = ml;
-                tr = mr;
-                ma = ua;
-                mb = ub;
-                ml = ul;
-                mr = ur;
+                let mine = dy_items(db, o0, it, cs, has2);
+                g = grad8(g, dy8(mine.a, mine.b), t, m, u);
+                if (OB16) {
+                    let mine2 = dy_items(db + 8u * cs, o0 + 8u, it, cs, has2);
+                    g2 = grad8(g2, dy8(mine2.a, mine2.b), t, m, u);
+                }
+                t = m;
+                m = u;
             }
         }
     }
     if (c_own >= p.c) { return; }
-    if ((p.flags & FLAG_BIAS) != 0u && c_own == 0u) {
-        let bb = q * p.o + o0;
-        if (o0 + 0u < p.o) { wb_bpart[bb + 0u] = bs0; }
-        if (o0 + 1u < p.o) { wb_bpart[bb + 1u] = bs1; }
-        if (o0 + 2u < p.o) { wb_bpart[bb + 2u] = bs2; }
-        if (o0 + 3u < p.o) { wb_bpart[bb + 3u] = bs3; }
-        if (o0 + 4u < p.o) { wb_bpart[bb + 4u] = bs4; }
-        if (o0 + 5u < p.o) { wb_bpart[bb + 5u] = bs5; }
-        if (o0 + 6u < p.o) { wb_bpart[bb + 6u] = bs6; }
-        if (o0 + 7u < p.o) { wb_bpart[bb + 7u] = bs7; }
-    }
-    let base = ((q * p.o + o0) * p.c + c) * 9u;
-    let os = p.c * 9u;
-    if (o0 + 0u < p.o) {
-        wb_part[base + 0u * os + 0u] = a0_0;
-        wb_part[base + 0u * os + 1u] = a0_1;
-        wb_part[base + 0u * os + 2u] = a0_2;
-        wb_part[base + 0u * os + 3u] = a0_3;
-        wb_part[base + 0u * os + 4u] = a0_4;
-        wb_part[base + 0u * os + 5u] = a0_5;
-        wb_part[base + 0u * os + 6u] = a0_6;
-        wb_part[base + 0u * os + 7u] = a0_7;
-        wb_part[base + 0u * os + 8u] = a0_8;
-    }
-    if (o0 + 1u < p.o) {
-        wb_part[base + 1u * os + 0u] = a1_0;
-        wb_part[base + 1u * os + 1u] = a1_1;
-        wb_part[base + 1u * os + 2u] = a1_2;
-        wb_part[base + 1u * os + 3u] = a1_3;
-        wb_part[base + 1u * os + 4u] = a1_4;
-        wb_part[base + 1u * os + 5u] = a1_5;
-        wb_part[base + 1u * os + 6u] = a1_6;
-        wb_part[base + 1u * os + 7u] = a1_7;
-        wb_part[base + 1u * os + 8u] = a1_8;
-    }
-    if (o0 + 2u < p.o) {
-        wb_part[base + 2u * os + 0u] = a2_0;
-        wb_part[base + 2u * os + 1u] = a2_1;
-        wb_part[base + 2u * os + 2u] = a2_2;
-        wb_part[base + 2u * os + 3u] = a2_3;
-        wb_part[base + 2u * os + 4u] = a2_4;
-        wb_part[base + 2u * os + 5u] = a2_5;
-        wb_part[base + 2u * os + 6u] = a2_6;
-        wb_part[base + 2u * os + 7u] = a2_7;
-        wb_part[base + 2u * os + 8u] = a2_8;
-    }
-    if (o0 + 3u < p.o) {
-        wb_part[base + 3u * os + 0u] = a3_0;
-        wb_part[base + 3u * os + 1u] = a3_1;
-        wb_part[base + 3u * os + 2u] = a3_2;
-        wb_part[base + 3u * os + 3u] = a3_3;
-        wb_part[base + 3u * os + 4u] = a3_4;
-        wb_part[base + 3u * os + 5u] = a3_5;
-        wb_part[base + 3u * os + 6u] = a3_6;
-        wb_part[base + 3u * os + 7u] = a3_7;
-        wb_part[base + 3u * os + 8u] = a3_8;
-    }
-    if (o0 + 4u < p.o) {
-        wb_part[base + 4u * os + 0u] = a4_0;
-        wb_part[base + 4u * os + 1u] = a4_1;
-        wb_part[base + 4u * os + 2u] = a4_2;
-        wb_part[base + 4u * os + 3u] = a4_3;
-        wb_part[base + 4u * os + 4u] = a4_4;
-        wb_part[base + 4u * os + 5u] = a4_5;
-        wb_part[base + 4u * os + 6u] = a4_6;
-        wb_part[base + 4u * os + 7u] = a4_7;
-        wb_part[base + 4u * os + 8u] = a4_8;
-    }
-    if (o0 + 5u < p.o) {
-        wb_part[base + 5u * os + 0u] = a5_0;
-        wb_part[base + 5u * os + 1u] = a5_1;
-        wb_part[base + 5u * os + 2u] = a5_2;
-        wb_part[base + 5u * os + 3u] = a5_3;
-        wb_part[base + 5u * os + 4u] = a5_4;
-        wb_part[base + 5u * os + 5u] = a5_5;
-        wb_part[base + 5u * os + 6u] = a5_6;
-        wb_part[base + 5u * os + 7u] = a5_7;
-        wb_part[base + 5u * os + 8u] = a5_8;
-    }
-    if (o0 + 6u < p.o) {
-        wb_part[base + 6u * os + 0u] = a6_0;
-        wb_part[base + 6u * os + 1u] = a6_1;
-        wb_part[base + 6u * os + 2u] = a6_2;
-        wb_part[base + 6u * os + 3u] = a6_3;
-        wb_part[base + 6u * os + 4u] = a6_4;
-        wb_part[base + 6u * os + 5u] = a6_5;
-        wb_part[base + 6u * os + 6u] = a6_6;
-        wb_part[base + 6u * os + 7u] = a6_7;
-        wb_part[base + 6u * os + 8u] = a6_8;
-    }
-    if (o0 + 7u < p.o) {
-        wb_part[base + 7u * os + 0u] = a7_0;
-        wb_part[base + 7u * os + 1u] = a7_1;
-        wb_part[base + 7u * os + 2u] = a7_2;
-        wb_part[base + 7u * os + 3u] = a7_3;
-        wb_part[base + 7u * os + 4u] = a7_4;
-        wb_part[base + 7u * os + 5u] = a7_5;
-        wb_part[base + 7u * os + 6u] = a7_6;
-        wb_part[base + 7u * os + 7u] = a7_7;
-        wb_part[base + 7u * os + 8u] = a7_8;
+    store_grad8(q, o0, c, c_own == 0u, g);
+    if (OB16) {
+        store_grad8(q, o0 + 8u, c, c_own == 0u, g2);
     }
 }

@@ -250,26 +250,43 @@ fn fast_paths_with_many_channels_match_cpu() {
     }
 }
 
-/// The 3x3 weight-gradient kernel's parts (`Gpu::busy_groups` workgroups
-/// at least: one per thread on lavapipe; a workgroup per block of 8 output
-/// channels in the subgroup family, 4 in the plain one, with 9 input
-/// channels). 4 output channels make one workgroup a part: one image is
+/// The 3x3 weight-gradient kernel's parts: at least `Gpu::busy_groups`
+/// workgroups (one per thread on lavapipe), and up to 128 as many as leave
+/// each about 256 row steps; a workgroup per block of output channels (plain
+/// family: 4; subgroup family: 8, or 16 from 32 output channels on), with 9
+/// input channels. 4 output channels make one workgroup a part: one image is
 /// split into row chunks (2 threads: 5 + 4 rows, so a chunk starts inside
 /// the image and the last is shorter), two images into image groups. Many
-/// output channels (202, not a multiple of 4) or 24 fill the adapter with
-/// one part on a few threads: the kernel writes d_w and d_b itself, with no
-/// reduce pass (the outputs start as garbage). W % 8 == 4 (a masked column
-/// tail) everywhere.
+/// output channels (202, not a multiple of 4 nor of 16; 40, whose last
+/// 16-channel block holds 8), or 24, fill the adapter with one part on a few
+/// threads: the kernel writes d_w and d_b itself, with no reduce pass (the
+/// outputs start as garbage). 32 channels over 2 images of 140 rows take
+/// several parts in both families. W % 8 == 4 (a masked column tail)
+/// everywhere.
 #[test]
 fn fast3x3_weight_grad_parts_match_cpu() {
     let cfg = Conv2dCfg { stride: 1, pad: 1 };
     for (family, gpu) in gpus() {
         let busy = gpu.busy_groups();
-        let per_block = if family == "subgroup" { 8 } else { 4 };
-        for (n, o, seed) in [(1, 4, 620), (2, 4, 630), (1, 8, 640), (2, 202, 650), (1, 24, 660)] {
-            let l = check_conv(gpu, n, 9, 9, 12, o, 3, cfg, true, seed);
+        for (n, h, o, seed) in [
+            (1, 9, 4, 620),
+            (2, 9, 4, 630),
+            (1, 9, 8, 640),
+            (2, 9, 202, 650),
+            (1, 9, 40, 660),
+            (1, 9, 24, 670),
+            (2, 140, 32, 680),
+        ] {
+            let l = check_conv(gpu, n, 9, h, 12, o, 3, cfg, true, seed);
             assert!(has(&l, fast3_labels(family).1), "{family}: {l:?}");
-            let parts = busy.div_ceil(o.div_ceil(per_block));
+            let per_block = match family {
+                "subgroup" if o >= 32 => 16,
+                "subgroup" => 8,
+                _ => 4,
+            };
+            let blocks = o.div_ceil(per_block);
+            let want = (blocks * n * h * 2 / 256).clamp(busy.min(128), busy.max(128));
+            let parts = want.div_ceil(blocks);
             assert_eq!(has(&l, "(dw).reduce"), parts > 1, "{family} n{n} o{o}, busy {busy}: {l:?}");
         }
     }

@@ -632,8 +632,17 @@ fn core_bwd_weight(
     } else if g.fast3() || g.fast2() {
         let sg = g.fast3() && gpu.caps.subgroup_kernels();
         // Channels o per invocation: 4 for the plain 3x3 (36 vec4
-        // accumulators), 8 for the subgroup 3x3 (72 scalars) and the 2x2 (32).
-        let nob = g.o.div_ceil(if g.fast3() && !sg { 4 } else { 8 });
+        // accumulators), 8 for the subgroup 3x3 (72 scalars) or 16 from 32
+        // output channels on (144 scalars: each x row loaded feeds twice the
+        // products; 1.2x at the paper's sizes), and 8 for the 2x2 (32).
+        let ob16 = sg && g.o >= 32;
+        let nob = g.o.div_ceil(if g.fast3() && !sg {
+            4
+        } else if ob16 {
+            16
+        } else {
+            8
+        });
         // Lanes run over c; the workgroup size is c rounded up to the SIMD width
         // (8 on lavapipe), at most WG.
         let wg = (g.c.next_multiple_of(8) as u32).min(WG);
@@ -682,7 +691,10 @@ fn core_bwd_weight(
         };
         let mut tensors = vec![x, dy, &part];
         tensors.extend(bias_part.as_ref());
-        let constants = vec![("WG", wg as f64)];
+        let mut constants = vec![("WG", wg as f64)];
+        if sg {
+            constants.push(("OB16", ob16 as u32 as f64));
+        }
         launch_with(
             gpu,
             &mut plan,
