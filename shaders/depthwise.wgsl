@@ -240,18 +240,18 @@ fn dwc_backward_input(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(nu
     cy[i] = acc;
 }
 
-// Channels-last 3x3 pad-1 fast twins: 4 channels x 4 consecutive pixels of a
-// row per invocation, so each weight vec4 is loaded once for 4 pixels and
-// each input vec4 once for the up to 3 outputs it feeds. Need the 4-pixel
-// side (OW for the forward, W for the stride-2 input gradient) % 4 == 0 and,
-// for stride 2, an exact halving. total = n * rows * (cols / 4) * (c / 4).
-// Flags as dwc_forward, plus 4: flip the taps (the stride-1 input gradient
-// is this forward of d_y with the flipped filter). With stride 2, the input
+// Channels-last 3x3 pad-1 fast twins (dwc3_tile, dwc3s2_backward_input_x4).
+// Need the 4-pixel side (OW for the forward, W for the stride-2 input
+// gradient) % 4 == 0 and, for stride 2, an exact halving. Flags as
+// dwc_forward, plus 4: flip the taps (the stride-1 input gradient is the
+// forward of d_y with the flipped filter). With stride 2, the input
 // gradient of 4 input pixels ix0..ix0+3 (ix0 % 4 == 0), ox0 = ix0 / 2 and a
 // row's weights w0..w2 is
 //   dx[ix0]   = d[ox0] w1,            dx[ix0+1] = d[ox0+1] w0 + d[ox0] w2,
 //   dx[ix0+2] = d[ox0+1] w1,          dx[ix0+3] = d[ox0+2] w0 + d[ox0+1] w2,
-// summed over the rows ky with iy + 1 - ky = 2 oy (d = d_y row oy).
+// summed over the rows ky with iy + 1 - ky = 2 oy (d = d_y row oy), 4
+// channels x 4 consecutive pixels per invocation;
+// total = n * h * (w / 4) * (c / 4).
 fn cld(rowb: u32, ix: i32, w: u32, c4: u32, cq: u32) -> vec4<f32> {
     if (ix < 0 || ix >= i32(w)) { return vec4<f32>(0.0); }
     return cx[(rowb + u32(ix)) * c4 + cq];
@@ -262,76 +262,180 @@ fn ctap(ky: u32, kx: u32, flip: bool, c4: u32, cq: u32) -> vec4<f32> {
     return cw[(ky * 3u + kx) * c4 + cq];
 }
 
-@compute @workgroup_size(WG)
-fn dwc3_forward_x4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = flat_index(gid, nwg);
-    if (i >= p.total) { return; }
-    let c4 = p.c / 4u;
-    let cq = i % c4;
-    let seg = i / c4;
-    let segs = p.ow / 4u;
-    let ox0 = (seg % segs) * 4u;
-    let oy = (seg / segs) % p.oh;
-    let n = seg / (segs * p.oh);
-    let flip = (p.flags & FLAG_FLIP) != 0u;
-    var a0 = vec4<f32>(0.0);
-    var a1 = vec4<f32>(0.0);
-    var a2 = vec4<f32>(0.0);
-    var a3 = vec4<f32>(0.0);
-    for (var ky = 0u; ky < 3u; ky += 1u) {
-        let iy = i32(oy * p.stride + ky) - 1;
-        if (iy < 0 || iy >= i32(p.h)) { continue; }
-        let rowb = (n * p.h + u32(iy)) * p.w;
-        let w0 = ctap(ky, 0u, flip, c4, cq);
-        let w1 = ctap(ky, 1u, flip, c4, cq);
-        let w2 = ctap(ky, 2u, flip, c4, cq);
-        if (p.stride == 1u) {
-            let b = i32(ox0) - 1;
-            let x0 = cld(rowb, b, p.w, c4, cq);
-            let x1 = cld(rowb, b + 1, p.w, c4, cq);
-            let x2 = cld(rowb, b + 2, p.w, c4, cq);
-            let x3 = cld(rowb, b + 3, p.w, c4, cq);
-            let x4 = cld(rowb, b + 4, p.w, c4, cq);
-            let x5 = cld(rowb, b + 5, p.w, c4, cq);
-            a0 = fma(x0, w0, fma(x1, w1, fma(x2, w2, a0)));
-            a1 = fma(x1, w0, fma(x2, w1, fma(x3, w2, a1)));
-            a2 = fma(x2, w0, fma(x3, w1, fma(x4, w2, a2)));
-            a3 = fma(x3, w0, fma(x4, w1, fma(x5, w2, a3)));
-        } else {
-            let b = 2 * i32(ox0) - 1;
-            let x0 = cld(rowb, b, p.w, c4, cq);
-            let x1 = cld(rowb, b + 1, p.w, c4, cq);
-            let x2 = cld(rowb, b + 2, p.w, c4, cq);
-            let x3 = cld(rowb, b + 3, p.w, c4, cq);
-            let x4 = cld(rowb, b + 4, p.w, c4, cq);
-            let x5 = cld(rowb, b + 5, p.w, c4, cq);
-            let x6 = cld(rowb, b + 6, p.w, c4, cq);
-            let x7 = cld(rowb, b + 7, p.w, c4, cq);
-            let x8 = cld(rowb, b + 8, p.w, c4, cq);
-            a0 = fma(x0, w0, fma(x1, w1, fma(x2, w2, a0)));
-            a1 = fma(x2, w0, fma(x3, w1, fma(x4, w2, a1)));
-            a2 = fma(x4, w0, fma(x5, w1, fma(x6, w2, a2)));
-            a3 = fma(x6, w0, fma(x7, w1, fma(x8, w2, a3)));
-        }
+// dwc3_tile: the forward at stride 1 or 2 (override T_S2), and with
+// FLAG_FLIP the stride-1 input gradient, for 4 channels x 4 pixels x 4
+// output rows per invocation: each weight vec4 is loaded once for 16
+// outputs and each input vec4 once for the up to 9 outputs it feeds (at
+// stride 1, 45 vec4 loads per 16 outputs; 4 pixels of one row took 27 per
+// 4). llvmpipe loads lane by lane, so the loads are the cost. The index is
+// split by the overrides T_C4 (c / 4), T_SEGS (ow / 4) and T_RB
+// (ceil(oh / 4)): constants, which the compiler turns into multiplies
+// (llvmpipe divides by a variable lane by lane). No early return: lanes
+// past the end compute a clamped copy and only the stores are guarded (a
+// lane that returned would put every later load under a mask).
+// total = n * T_RB * T_SEGS * T_C4.
+override T_C4: u32 = 1u;
+override T_SEGS: u32 = 1u;
+override T_RB: u32 = 1u;
+override T_S2: bool = false;
+
+// 4 consecutive pixels of 4 channels.
+struct Px4 {
+    p0: vec4<f32>,
+    p1: vec4<f32>,
+    p2: vec4<f32>,
+    p3: vec4<f32>,
+}
+
+// The 3 taps of one kernel row for 4 channels.
+struct Tap3 {
+    w0: vec4<f32>,
+    w1: vec4<f32>,
+    w2: vec4<f32>,
+}
+
+// Input pixels ix0 .. ix0 + 5 (stride 1) or ix0 .. ix0 + 8 (stride 2) of
+// one row; zero outside the image.
+struct Seg {
+    x0: vec4<f32>,
+    x1: vec4<f32>,
+    x2: vec4<f32>,
+    x3: vec4<f32>,
+    x4: vec4<f32>,
+    x5: vec4<f32>,
+    x6: vec4<f32>,
+    x7: vec4<f32>,
+    x8: vec4<f32>,
+}
+
+fn tile_x(rowb: u32, ix: i32, inside: bool, cq: u32) -> vec4<f32> {
+    let ok = inside && ix >= 0 && ix < i32(p.w);
+    return select(vec4<f32>(0.0), cx[(rowb + u32(clamp(ix, 0, i32(p.w) - 1))) * T_C4 + cq], ok);
+}
+
+// Row iy of image n (zero outside) from pixel ix0 on.
+fn tile_seg(n: u32, iy: i32, ix0: i32, cq: u32) -> Seg {
+    let inside = iy >= 0 && iy < i32(p.h);
+    let rowb = (n * p.h + u32(clamp(iy, 0, i32(p.h) - 1))) * p.w;
+    var s = Seg(tile_x(rowb, ix0, inside, cq), tile_x(rowb, ix0 + 1, inside, cq), tile_x(rowb, ix0 + 2, inside, cq),
+                tile_x(rowb, ix0 + 3, inside, cq), tile_x(rowb, ix0 + 4, inside, cq), tile_x(rowb, ix0 + 5, inside, cq),
+                vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    if (T_S2) {
+        s.x6 = tile_x(rowb, ix0 + 6, inside, cq);
+        s.x7 = tile_x(rowb, ix0 + 7, inside, cq);
+        s.x8 = tile_x(rowb, ix0 + 8, inside, cq);
     }
+    return s;
+}
+
+fn tile_taps(ky: u32, flip: bool, cq: u32) -> Tap3 {
+    return Tap3(ctap(ky, 0u, flip, T_C4, cq), ctap(ky, 1u, flip, T_C4, cq), ctap(ky, 2u, flip, T_C4, cq));
+}
+
+// a + one kernel row's taps over the input row s (output pixel j reads
+// s.x[j + kx] at stride 1, s.x[2 j + kx] at stride 2), in dwc_forward's order.
+fn tile_row(a: Px4, s: Seg, t: Tap3) -> Px4 {
+    if (T_S2) {
+        return Px4(fma(s.x0, t.w0, fma(s.x1, t.w1, fma(s.x2, t.w2, a.p0))),
+                   fma(s.x2, t.w0, fma(s.x3, t.w1, fma(s.x4, t.w2, a.p1))),
+                   fma(s.x4, t.w0, fma(s.x5, t.w1, fma(s.x6, t.w2, a.p2))),
+                   fma(s.x6, t.w0, fma(s.x7, t.w1, fma(s.x8, t.w2, a.p3))));
+    }
+    return Px4(fma(s.x0, t.w0, fma(s.x1, t.w1, fma(s.x2, t.w2, a.p0))),
+               fma(s.x1, t.w0, fma(s.x2, t.w1, fma(s.x3, t.w2, a.p1))),
+               fma(s.x2, t.w0, fma(s.x3, t.w1, fma(s.x4, t.w2, a.p2))),
+               fma(s.x3, t.w0, fma(s.x4, t.w1, fma(s.x5, t.w2, a.p3))));
+}
+
+// Output row oy of image n, pixels ox0 .. ox0 + 3: bias, ReLU6, store.
+fn tile_store(n: u32, oy: u32, ox0: u32, cq: u32, ok: bool, a: Px4) {
+    if (!ok || oy >= p.oh) { return; }
     var bias = vec4<f32>(0.0);
     if ((p.flags & FLAG_BIAS) != 0u) { bias = cb[cq]; }
-    let relu6 = (p.flags & FLAG_RELU6) != 0u;
-    let ob = ((n * p.oh + oy) * p.ow + ox0) * c4 + cq;
-    var y0 = a0 + bias;
-    var y1 = a1 + bias;
-    var y2 = a2 + bias;
-    var y3 = a3 + bias;
-    if (relu6) {
-        y0 = clamp(y0, vec4<f32>(0.0), vec4<f32>(6.0));
-        y1 = clamp(y1, vec4<f32>(0.0), vec4<f32>(6.0));
-        y2 = clamp(y2, vec4<f32>(0.0), vec4<f32>(6.0));
-        y3 = clamp(y3, vec4<f32>(0.0), vec4<f32>(6.0));
+    var y = Px4(a.p0 + bias, a.p1 + bias, a.p2 + bias, a.p3 + bias);
+    if ((p.flags & FLAG_RELU6) != 0u) {
+        let lo = vec4<f32>(0.0);
+        let hi = vec4<f32>(6.0);
+        y = Px4(clamp(y.p0, lo, hi), clamp(y.p1, lo, hi), clamp(y.p2, lo, hi), clamp(y.p3, lo, hi));
     }
-    cy[ob] = y0;
-    cy[ob + c4] = y1;
-    cy[ob + 2u * c4] = y2;
-    cy[ob + 3u * c4] = y3;
+    let ob = ((n * p.oh + oy) * p.ow + ox0) * T_C4 + cq;
+    cy[ob] = y.p0;
+    cy[ob + T_C4] = y.p1;
+    cy[ob + 2u * T_C4] = y.p2;
+    cy[ob + 3u * T_C4] = y.p3;
+}
+
+@compute @workgroup_size(WG)
+fn dwc3_tile(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i_own = flat_index(gid, nwg);
+    let ok = i_own < p.total;
+    let i = min(i_own, p.total - 1u);
+    let cq = i % T_C4;
+    let t = i / T_C4;
+    let ox0 = (t % T_SEGS) * 4u;
+    let t2 = t / T_SEGS;
+    let oy0 = (t2 % T_RB) * 4u;
+    let n = t2 / T_RB;
+    let flip = (p.flags & FLAG_FLIP) != 0u;
+    let k0 = tile_taps(0u, flip, cq);
+    let k1 = tile_taps(1u, flip, cq);
+    let k2 = tile_taps(2u, flip, cq);
+    let z = Px4(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
+    var a0 = z;
+    var a1 = z;
+    var a2 = z;
+    var a3 = z;
+    // Input row r (from oy0 s - 1) feeds output row q through kernel row r - q s.
+    if (T_S2) {
+        let iy = i32(oy0 * 2u) - 1;
+        let ix0 = i32(ox0 * 2u) - 1;
+        var s = tile_seg(n, iy, ix0, cq);
+        a0 = tile_row(a0, s, k0);
+        s = tile_seg(n, iy + 1, ix0, cq);
+        a0 = tile_row(a0, s, k1);
+        s = tile_seg(n, iy + 2, ix0, cq);
+        a0 = tile_row(a0, s, k2);
+        a1 = tile_row(a1, s, k0);
+        s = tile_seg(n, iy + 3, ix0, cq);
+        a1 = tile_row(a1, s, k1);
+        s = tile_seg(n, iy + 4, ix0, cq);
+        a1 = tile_row(a1, s, k2);
+        a2 = tile_row(a2, s, k0);
+        s = tile_seg(n, iy + 5, ix0, cq);
+        a2 = tile_row(a2, s, k1);
+        s = tile_seg(n, iy + 6, ix0, cq);
+        a2 = tile_row(a2, s, k2);
+        a3 = tile_row(a3, s, k0);
+        s = tile_seg(n, iy + 7, ix0, cq);
+        a3 = tile_row(a3, s, k1);
+        s = tile_seg(n, iy + 8, ix0, cq);
+        a3 = tile_row(a3, s, k2);
+    } else {
+        let iy = i32(oy0) - 1;
+        let ix0 = i32(ox0) - 1;
+        var s = tile_seg(n, iy, ix0, cq);
+        a0 = tile_row(a0, s, k0);
+        s = tile_seg(n, iy + 1, ix0, cq);
+        a0 = tile_row(a0, s, k1);
+        a1 = tile_row(a1, s, k0);
+        s = tile_seg(n, iy + 2, ix0, cq);
+        a0 = tile_row(a0, s, k2);
+        a1 = tile_row(a1, s, k1);
+        a2 = tile_row(a2, s, k0);
+        s = tile_seg(n, iy + 3, ix0, cq);
+        a1 = tile_row(a1, s, k2);
+        a2 = tile_row(a2, s, k1);
+        a3 = tile_row(a3, s, k0);
+        s = tile_seg(n, iy + 4, ix0, cq);
+        a2 = tile_row(a2, s, k2);
+        a3 = tile_row(a3, s, k1);
+        s = tile_seg(n, iy + 5, ix0, cq);
+        a3 = tile_row(a3, s, k2);
+    }
+    tile_store(n, oy0, ox0, cq, ok, a0);
+    tile_store(n, oy0 + 1u, ox0, cq, ok, a1);
+    tile_store(n, oy0 + 2u, ox0, cq, ok, a2);
+    tile_store(n, oy0 + 3u, ox0, cq, ok, a3);
 }
 
 // The stride-2 input gradient, 4 input pixels ix0..ix0+3 (ix0 % 4 == 0) of

@@ -150,6 +150,9 @@ fn depthwise_nhwc_matches_cpu() {
         ([2, 8, 8, 12], 3, Conv2dCfg { stride: 1, pad: 1 }, true),
         ([2, 12, 16, 8], 3, Conv2dCfg { stride: 2, pad: 1 }, true),
         ([1, 4, 4, 4], 3, Conv2dCfg { stride: 1, pad: 1 }, true),
+        // 6 output rows: the second block of 4 rows holds 2.
+        ([1, 8, 6, 8], 3, Conv2dCfg { stride: 1, pad: 1 }, true),
+        ([1, 4, 12, 16], 3, Conv2dCfg { stride: 2, pad: 1 }, true),
         ([3, 20, 9, 7], 3, Conv2dCfg { stride: 2, pad: 1 }, false),
         ([2, 8, 7, 10], 3, Conv2dCfg { stride: 1, pad: 1 }, false),
         ([1, 4, 6, 5], 5, Conv2dCfg { stride: 2, pad: 2 }, false),
@@ -176,7 +179,7 @@ fn depthwise_nhwc_matches_cpu() {
                 let kern =
                     depthwise::depthwise_nhwc_forward_with(gpu, &tx, &tw, Some(&tb), &ty, cfg, relu6, path).unwrap();
                 let want_fast = fast && path == DwPath::Auto;
-                assert_eq!(kern.label.starts_with("dwc3_forward_x4"), want_fast, "{what}: {}", kern.label);
+                assert_eq!(kern.label.starts_with("dwc3_tile"), want_fast, "{what}: {}", kern.label);
                 gpu.run_kernel(&kern).unwrap();
                 let mut want = cpu::forward(&x, xs, &wt, k, &b, cfg);
                 if relu6 {
@@ -189,7 +192,7 @@ fn depthwise_nhwc_matches_cpu() {
             let kern = depthwise::depthwise_nhwc_backward_input_with(gpu, &tdy, &tw, &tdx, cfg, path).unwrap();
             let want_kernel = match (fast && path == DwPath::Auto, cfg.stride) {
                 (false, _) => "dwc_backward_input",
-                (true, 1) => "dwc3_forward_x4",
+                (true, 1) => "dwc3_tile",
                 _ => "dwc3s2_backward_input_x4",
             };
             assert!(kern.label.starts_with(want_kernel), "{what}: {}", kern.label);

@@ -12,7 +12,8 @@
 //! atomics), and for the weights one workgroup per channel with a
 //! fixed-order reduction. The channels-last forward and input gradient
 //! compute 4 channels (a vec4) per invocation, and for 3x3 pad 1 at stride
-//! 1 and 2 fast twins compute 4 channels x 4 pixels. The forwards can clamp
+//! 1 and 2 fast twins compute 4 channels x 4 pixels (x 4 output rows for the
+//! forward and the stride-1 input gradient, `dwc3_tile`). The forwards can clamp
 //! to [0, 6] (ReLU6 fused). Every kernel is deterministic and overwrites its
 //! outputs.
 
@@ -229,7 +230,7 @@ pub fn depthwise_nhwc_forward(
 }
 
 /// [`depthwise_nhwc_forward`] on a chosen path (the fast twin: 4 channels x
-/// 4 pixels per invocation, where [`DwPath::Auto`] finds the 3x3 shapes it
+/// 4 pixels x 4 rows per invocation, where [`DwPath::Auto`] finds the 3x3 shapes it
 /// needs).
 #[allow(clippy::too_many_arguments)]
 pub fn depthwise_nhwc_forward_with(
@@ -248,9 +249,34 @@ pub fn depthwise_nhwc_forward_with(
     if relu6 {
         p.flags |= FLAG_RELU6;
     }
-    let (entry, per) = if path == DwPath::Auto && fast3(&p) { ("dwc3_forward_x4", 16) } else { ("dwc_forward", 4) };
-    p.total = (y.numel() / per) as u32;
-    launch(gpu, entry, p, vec![x, w, &bt, y], threads(y, per))
+    if path == DwPath::Auto && fast3(&p) {
+        return launch_tile(gpu, p, vec![x, w, &bt, y]);
+    }
+    p.total = (y.numel() / 4) as u32;
+    launch(gpu, "dwc_forward", p, vec![x, w, &bt, y], threads(y, 4))
+}
+
+/// `dwc3_tile` (4 channels x 4 pixels x 4 output rows per invocation) for
+/// the fast 3x3 forward geometry `p`, specialised to its sizes.
+fn launch_tile(gpu: &Gpu, mut p: DwParams, ts: Vec<&Tensor>) -> Result<Kernel> {
+    let (c4, segs, rb) = (p.c / 4, p.ow / 4, p.oh.div_ceil(4));
+    let total = p.n as u64 * rb as u64 * segs as u64 * c4 as u64;
+    p.total = total as u32;
+    gpu.kernel(KernelSpec {
+        label: format!("dwc3_tile({})", ts.last().map(|t| t.name.as_str()).unwrap_or("")),
+        shader: &DEPTHWISE,
+        entry: "dwc3_tile",
+        constants: vec![
+            ("WG", WG as f64),
+            ("T_C4", c4 as f64),
+            ("T_SEGS", segs as f64),
+            ("T_RB", rb as f64),
+            ("T_S2", (p.stride == 2) as u32 as f64),
+        ],
+        params: p,
+        tensors: ts,
+        grid: Grid::Threads { n: total, wg: WG },
+    })
 }
 
 /// Channels-last input gradient (overwrites `d_x`). d_y: [N, OH, OW, C],
@@ -282,7 +308,7 @@ pub fn depthwise_nhwc_backward_input_with(
         (true, 1) => {
             // The forward of d_y with the flipped filter (same sizes both sides).
             p.flags = FLAG_FLIP;
-            ("dwc3_forward_x4", 16)
+            return launch_tile(gpu, p, vec![d_y, w, &bt, d_x]);
         }
         (true, _) => ("dwc3s2_backward_input_x4", 16),
         _ => ("dwc_backward_input", 4),
