@@ -39,6 +39,20 @@ override LANES_ON_ROWS: bool = false;
 // A is stored [inner, rows] (requires rows % 4 == 0); B is stored [cols, inner].
 override A_T: bool = false;
 override B_T: bool = false;
+// Clamp every output to [0, 6] (a ReLU6 fused into the product). The host
+// sets it only where the final output is written: mm_tile with one split,
+// mm_reduce after split-K, mm_general.
+override RELU6: bool = false;
+
+fn act(v: f32) -> f32 {
+    if (RELU6) { return clamp(v, 0.0, 6.0); }
+    return v;
+}
+
+fn act4(v: vec4<f32>) -> vec4<f32> {
+    if (RELU6) { return clamp(v, vec4<f32>(0.0), vec4<f32>(6.0)); }
+    return v;
+}
 
 @group(0) @binding(0) var<uniform> tp: MmTileParams;
 @group(0) @binding(1) var<storage, read> ta: array<vec4<f32>>;
@@ -83,11 +97,11 @@ fn store2(plane: u32, r: u32, j4: u32, v0: vec4<f32>, v1: vec4<f32>) {
     let o = (plane * tp.rows + r) * cols4 + j4;
     if (tp.has_bias != 0u) {
         let j = j4 * 4u;
-        tc[o] = v0 + vec4<f32>(t_bias[j], t_bias[j + 1u], t_bias[j + 2u], t_bias[j + 3u]);
-        if (j4 + 1u < cols4) { tc[o + 1u] = v1 + vec4<f32>(t_bias[j + 4u], t_bias[j + 5u], t_bias[j + 6u], t_bias[j + 7u]); }
+        tc[o] = act4(v0 + vec4<f32>(t_bias[j], t_bias[j + 1u], t_bias[j + 2u], t_bias[j + 3u]));
+        if (j4 + 1u < cols4) { tc[o + 1u] = act4(v1 + vec4<f32>(t_bias[j + 4u], t_bias[j + 5u], t_bias[j + 6u], t_bias[j + 7u])); }
     } else {
-        tc[o] = v0;
-        if (j4 + 1u < cols4) { tc[o + 1u] = v1; }
+        tc[o] = act4(v0);
+        if (j4 + 1u < cols4) { tc[o + 1u] = act4(v1); }
     }
 }
 
@@ -163,7 +177,7 @@ fn mm_reduce(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgro
     if (rp.has_bias != 0u) {
         v += r_bias[j];
     }
-    r_out[idx] = v;
+    r_out[idx] = act(v);
 }
 
 // General strided product, one output per invocation:
@@ -198,7 +212,7 @@ fn mm_general(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
     if (gp.has_bias != 0u) {
         v += g_bias[j];
     }
-    g_out[idx] = v;
+    g_out[idx] = act(v);
 }
 
 // d_b[j] = sum_i d_y[i, j] over the rows of d_y [rows, cols], in order.

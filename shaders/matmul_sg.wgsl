@@ -52,13 +52,21 @@ override BIAS: bool = false;
 // mm_sg: grid x counts column blocks and y row blocks (the host's choice for
 // short inner dimensions, where the order of the stores is what matters).
 override COLS_FIRST: bool = false;
+// Clamp every output to [0, 6] (a ReLU6 fused into the product; only with
+// one split: after split-K, mm_reduce applies it).
+override RELU6: bool = false;
 
-// v + bias[4 j4 .. 4 j4 + 3] with BIAS (indices clamped into the row), else v.
+// v + bias[4 j4 .. 4 j4 + 3] with BIAS (indices clamped into the row), else
+// v; clamped to [0, 6] with RELU6.
 fn bias4(v: vec4<f32>, j4: u32) -> vec4<f32> {
-    if (!BIAS) { return v; }
-    let l = tp.cols - 1u;
-    let j = min(j4 * 4u, l);
-    return v + vec4<f32>(t_bias[j], t_bias[min(j + 1u, l)], t_bias[min(j + 2u, l)], t_bias[min(j + 3u, l)]);
+    var r = v;
+    if (BIAS) {
+        let l = tp.cols - 1u;
+        let j = min(j4 * 4u, l);
+        r = v + vec4<f32>(t_bias[j], t_bias[min(j + 1u, l)], t_bias[min(j + 2u, l)], t_bias[min(j + 3u, l)]);
+    }
+    if (RELU6) { r = clamp(r, vec4<f32>(0.0), vec4<f32>(6.0)); }
+    return r;
 }
 
 // Row r of the workgroup's column block (vec4 columns c4 .. c4 + 7) into

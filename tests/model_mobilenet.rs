@@ -9,7 +9,7 @@ mod common;
 use common::*;
 use std::path::Path;
 
-use geoaware::gpu::{Gpu, Tensor};
+use geoaware::gpu::{Gpu, Step, Tensor};
 use geoaware::model::mobilenet::{self, perceptual_loss, MobileNetV2};
 use geoaware::nn::checkpoint::safetensors;
 use geoaware::nn::{Ctx, ParamSet, Params};
@@ -95,6 +95,10 @@ fn loss_and_grad_of(
     let (loss, grads) = perceptual_loss(&mut ctx, &fp, &ft, l2, 2.0).unwrap();
     let d: Tensor = net.backward_features(&mut ctx, &fp, &grads).unwrap();
     assert_eq!(d.shape, shape);
+    // Every ReLU6 is fused into the convolution before it (the depthwise
+    // kernel's clamp, the products' epilogue): no separate forward pass.
+    let separate = ctx.fwd.steps.iter().filter(|s| matches!(s, Step::Kernel(k) if k.label.contains("relu6"))).count();
+    assert_eq!(separate, 0, "ReLU6 passes left in the forward plan");
     let mut plan = ctx.fwd;
     plan.extend(ctx.bwd);
     gpu.run(&plan).unwrap();

@@ -151,12 +151,12 @@ impl FoldedConv {
                 let cols = ctx.act(&format!("{}.cols", self.name), &[rows, self.w.shape[1]])?;
                 ctx.fwd.add(conv::im2col(ctx.gpu, x, &cols, self.k, self.cfg)?);
                 let y2 = y.reshape(&[rows, self.cout])?;
-                ctx.fwd.add(matmul::linear_forward(ctx.gpu, &cols, &self.w, Some(&self.b), &y2)?);
+                ctx.fwd.add(self.product(ctx, &cols, &y2)?);
             }
             ConvKind::Pointwise => {
                 let x2 = x.reshape(&[rows, x.shape[3]])?;
                 let y2 = y.reshape(&[rows, self.cout])?;
-                ctx.fwd.add(matmul::linear_forward(ctx.gpu, &x2, &self.w, Some(&self.b), &y2)?);
+                ctx.fwd.add(self.product(ctx, &x2, &y2)?);
             }
             ConvKind::Depthwise => {
                 ctx.fwd.push(depthwise::depthwise_nhwc_forward(
@@ -171,6 +171,16 @@ impl FoldedConv {
             }
         }
         Ok(y)
+    }
+
+    /// The stem's and the pointwise layers' product `y = x w^T + b`, with the
+    /// ReLU6 in its kernel when fused.
+    fn product(&self, ctx: &Ctx, x: &Tensor, y: &Tensor) -> Result<crate::gpu::Plan> {
+        if self.relu6 {
+            matmul::linear_forward_relu6(ctx.gpu, x, &self.w, Some(&self.b), y)
+        } else {
+            matmul::linear_forward(ctx.gpu, x, &self.w, Some(&self.b), y)
+        }
     }
 
     /// `y` is this layer's forward output (the ReLU6 mask when fused).
@@ -361,12 +371,13 @@ fn kind_of(depthwise: bool, cin: usize) -> ConvKind {
     }
 }
 
-/// Fuses each ReLU6 that follows a depthwise convolution into it.
+/// Fuses each ReLU6 that follows a convolution into it (the depthwise
+/// kernel's clamp, the products' epilogue).
 fn fuse(stages: Vec<Stage>) -> Vec<Stage> {
     let mut out: Vec<Stage> = Vec::new();
     for s in stages {
         if let (Stage::Relu6, Some(Stage::Conv(c))) = (&s, out.last_mut()) {
-            if c.kind == ConvKind::Depthwise && !c.relu6 {
+            if !c.relu6 {
                 c.relu6 = true;
                 continue;
             }

@@ -139,6 +139,9 @@ impl Default for MmTuning {
 pub struct MmOptions {
     pub path: MmPath,
     pub tuning: MmTuning,
+    /// Clamp the output to [0, 6] in the kernel that writes it (a ReLU6
+    /// fused: no separate pass); [`linear_forward_relu6`] sets it.
+    pub relu6: bool,
 }
 
 const OP: &str = "matmul";
@@ -250,7 +253,7 @@ fn product(
             label: format!("{label}.general({})", out.name),
             shader: &MATMUL,
             entry: "mm_general",
-            constants: vec![("WG", WG as f64)],
+            constants: vec![("WG", WG as f64), ("RELU6", opt.relu6 as u32 as f64)],
             params: p,
             tensors: vec![a.t, b.t, bias_t, out],
             grid: Grid::Threads { n: (rows * cols) as u64, wg: WG },
@@ -312,13 +315,14 @@ fn product(
             ("LANES_ON_ROWS", flag(lanes_on_rows)),
             ("A_T", flag(a_t)),
             ("B_T", flag(b_t)),
+            ("RELU6", flag(opt.relu6 && direct)),
         ],
         params: p,
         tensors: vec![a.t, b.t, bias_t, dst],
         grid: Grid::Workgroups([lane_blocks.div_ceil(wg) as u32, other_blocks as u32, splits as u32]),
     })?);
     if !direct {
-        reduce_splits(gpu, label, (rows, cols, colsp, splits), has_bias, dst, bias_t, out, plan)?;
+        reduce_splits(gpu, label, (rows, cols, colsp, splits), (has_bias, opt.relu6), dst, bias_t, out, plan)?;
     }
     Ok(())
 }
@@ -435,6 +439,7 @@ fn product_sg(
             ("FULL_COLS", flag(full_cols)),
             ("BIAS", flag(has_bias != 0 && direct)),
             ("COLS_FIRST", flag(cols_first)),
+            ("RELU6", flag(opt.relu6 && direct)),
         ],
         params: p,
         tensors: vec![a.t, b.t, bias_t, dst],
@@ -445,19 +450,19 @@ fn product_sg(
         }),
     })?);
     if !direct {
-        reduce_splits(gpu, label, (rows, cols, colsp, splits), has_bias, dst, bias_t, out, plan)?;
+        reduce_splits(gpu, label, (rows, cols, colsp, splits), (has_bias, opt.relu6), dst, bias_t, out, plan)?;
     }
     Ok(())
 }
 
 /// Sums the split-K partial planes `part: [splits, rows, colsp]` into `out`
-/// in a fixed order, adding the bias.
+/// in a fixed order, adding the bias (and clamping to [0, 6] with `relu6`).
 #[allow(clippy::too_many_arguments)]
 fn reduce_splits(
     gpu: &Gpu,
     label: &str,
     (rows, cols, colsp, splits): (usize, usize, usize, usize),
-    has_bias: u32,
+    (has_bias, relu6): (u32, bool),
     part: &Tensor,
     bias: &Tensor,
     out: &Tensor,
@@ -475,7 +480,7 @@ fn reduce_splits(
         label: format!("{label}.reduce({})", out.name),
         shader: &MATMUL,
         entry: "mm_reduce",
-        constants: vec![("WG", WG as f64)],
+        constants: vec![("WG", WG as f64), ("RELU6", relu6 as u32 as f64)],
         params: rp,
         tensors: vec![part, bias, out],
         grid: Grid::Threads { n: (rows * cols) as u64, wg: WG },
@@ -488,7 +493,14 @@ pub fn linear_forward(gpu: &Gpu, x: &Tensor, w: &Tensor, b: Option<&Tensor>, y: 
     linear_forward_with(gpu, x, w, b, y, &MmOptions::default())
 }
 
-/// [`linear_forward`] with explicit path / tuning options.
+/// [`linear_forward`] clamped to [0, 6]: `y = min(max(x w^T + b, 0), 6)`,
+/// the ReLU6 in the kernel that writes `y` (MobileNetV2's expansion layers).
+pub fn linear_forward_relu6(gpu: &Gpu, x: &Tensor, w: &Tensor, b: Option<&Tensor>, y: &Tensor) -> Result<Plan> {
+    linear_forward_with(gpu, x, w, b, y, &MmOptions { relu6: true, ..Default::default() })
+}
+
+/// [`linear_forward`] with explicit path / tuning options (and the ReLU6 of
+/// [`linear_forward_relu6`] with `opt.relu6`).
 pub fn linear_forward_with(
     gpu: &Gpu,
     x: &Tensor,
@@ -520,6 +532,7 @@ pub fn linear_backward_input(gpu: &Gpu, d_y: &Tensor, w: &Tensor, d_x: &Tensor) 
 /// [`linear_backward_input`] with explicit path / tuning options.
 pub fn linear_backward_input_with(gpu: &Gpu, d_y: &Tensor, w: &Tensor, d_x: &Tensor, opt: &MmOptions) -> Result<Plan> {
     let op = "linear_backward_input";
+    ensure_shape!(!opt.relu6, op, "relu6 is a forward epilogue; a gradient is not clamped");
     let (m, n) = dims2(op, d_y)?;
     let (n2, k) = dims2(op, w)?;
     ensure_shape!(
@@ -554,6 +567,7 @@ pub fn linear_backward_weight_with(
     opt: &MmOptions,
 ) -> Result<Plan> {
     let op = "linear_backward_weight";
+    ensure_shape!(!opt.relu6, op, "relu6 is a forward epilogue; a gradient is not clamped");
     let (m, k) = dims2(op, x)?;
     let (m2, n) = dims2(op, d_y)?;
     ensure_shape!(m == m2, op, "'{}' {:?} and '{}' {:?} disagree on M (batch)", x.name, x.shape, d_y.name, d_y.shape);
