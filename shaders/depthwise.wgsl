@@ -14,7 +14,7 @@ struct DwParams {
     k: u32,
     stride: u32,
     pad: u32,
-    flags: u32,   // FLAG_BIAS, FLAG_RELU6 (clamp to [0, 6], forward), FLAG_FLIP (taps mirrored, fast forward)
+    flags: u32,   // FLAG_BIAS, FLAG_RELU6 (clamp to [0, 6], forward), FLAG_FLIP (taps mirrored, fast forward), FLAG_MASK6 (input gradients)
     total: u32,   // invocations that do work
     _pad0: u32,
 }
@@ -26,6 +26,14 @@ override WG: u32 = 64;
 const FLAG_BIAS: u32 = 1u;
 const FLAG_RELU6: u32 = 2u;
 const FLAG_FLIP: u32 = 4u;
+// The input gradients: multiply by [0 < m < 6], m the ReLU6 output at the
+// same place of d_x (the bias binding holds it, [N, H, W, C]): the backward
+// of the ReLU6 before the layer, fused.
+const FLAG_MASK6: u32 = 8u;
+
+fn keep6(v: vec4<f32>, m: vec4<f32>) -> vec4<f32> {
+    return select(vec4<f32>(0.0), v, m > vec4<f32>(0.0) & m < vec4<f32>(6.0));
+}
 
 fn flat_index(gid: vec3<u32>, nwg: vec3<u32>) -> u32 {
     return gid.x + gid.y * nwg.x * WG;
@@ -174,7 +182,7 @@ fn dw_backward_weight(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invo
 // Channels-last twins: x / d_x [N, H, W, C], y / d_y [N, OH, OW, C], weights
 // [K, K, C], bias [C]; C % 4 == 0. One invocation per 4 channels of one
 // pixel (vec4 loads of x and w per tap). total = n * rows * cols * (c / 4).
-// Flags: FLAG_BIAS, FLAG_RELU6 (forward).
+// Flags: FLAG_BIAS, FLAG_RELU6 (forward), FLAG_MASK6 (input gradient).
 @group(0) @binding(1) var<storage, read> cx: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> cw: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read> cb: array<vec4<f32>>;
@@ -236,7 +244,7 @@ fn dwc_backward_input(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(nu
             acc = fma(cx[(row + ox) * c4 + cq], cw[(ky * p.k + kx) * c4 + cq], acc);
         }
     }
-    if ((p.flags & FLAG_BIAS) != 0u) { acc = acc + cb[cq]; }  // (never set: keeps the 4 bindings of the family)
+    if ((p.flags & FLAG_MASK6) != 0u) { acc = keep6(acc, cb[i]); }
     cy[i] = acc;
 }
 
@@ -359,6 +367,9 @@ fn tile_store(n: u32, oy: u32, ox0: u32, cq: u32, ok: bool, a: Px4) {
         y = Px4(clamp(y.p0, lo, hi), clamp(y.p1, lo, hi), clamp(y.p2, lo, hi), clamp(y.p3, lo, hi));
     }
     let ob = ((n * p.oh + oy) * p.ow + ox0) * T_C4 + cq;
+    if ((p.flags & FLAG_MASK6) != 0u) {
+        y = Px4(keep6(y.p0, cb[ob]), keep6(y.p1, cb[ob + T_C4]), keep6(y.p2, cb[ob + 2u * T_C4]), keep6(y.p3, cb[ob + 3u * T_C4]));
+    }
     cy[ob] = y.p0;
     cy[ob + T_C4] = y.p1;
     cy[ob + 2u * T_C4] = y.p2;
@@ -474,8 +485,13 @@ fn dwc3s2_backward_input_x4(@builtin(global_invocation_id) gid: vec3<u32>, @buil
         a2 = fma(d1, w1, a2);
         a3 = fma(d2, w0, fma(d1, w2, a3));
     }
-    if ((p.flags & FLAG_BIAS) != 0u) { a0 = a0 + cb[cq]; }  // (never set: keeps the 4 bindings of the family)
     let ob = ((n * p.h + iy) * p.w + ix0) * c4 + cq;
+    if ((p.flags & FLAG_MASK6) != 0u) {
+        a0 = keep6(a0, cb[ob]);
+        a1 = keep6(a1, cb[ob + c4]);
+        a2 = keep6(a2, cb[ob + 2u * c4]);
+        a3 = keep6(a3, cb[ob + 3u * c4]);
+    }
     cy[ob] = a0;
     cy[ob + c4] = a1;
     cy[ob + 2u * c4] = a2;

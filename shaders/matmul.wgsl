@@ -54,6 +54,15 @@ fn act4(v: vec4<f32>) -> vec4<f32> {
     return v;
 }
 
+// Multiply every output by [0 < m < 6], m the ReLU6 output at the same place
+// (the bias binding holds it, [rows, cols]): a ReLU6's backward fused. The
+// host sets it where the final output is written, as RELU6.
+override MASK6: bool = false;
+
+fn keep6(m: f32) -> bool {
+    return m > 0.0 && m < 6.0;
+}
+
 @group(0) @binding(0) var<uniform> tp: MmTileParams;
 @group(0) @binding(1) var<storage, read> ta: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> tb: array<vec4<f32>>;
@@ -90,11 +99,24 @@ fn fma4(c: vec4<f32>, a: vec4<f32>, b: mat4x4<f32>) -> vec4<f32> {
     return fma(vec4<f32>(a.w), b[3], fma(vec4<f32>(a.z), b[2], fma(vec4<f32>(a.y), b[1], fma(vec4<f32>(a.x), b[0], c))));
 }
 
+// v masked by the ReLU6 output at row r, columns 4 j4 .. + 3 (MASK6; one
+// split, so cols % 4 == 0 or the tail masked by the clamp), else v.
+fn mask4(v: vec4<f32>, r: u32, j4: u32) -> vec4<f32> {
+    if (!MASK6) { return v; }
+    let l = tp.cols - 1u;
+    let j = min(j4 * 4u, l);
+    let b = r * tp.cols;
+    let m = vec4<f32>(t_bias[b + j], t_bias[b + min(j + 1u, l)], t_bias[b + min(j + 2u, l)], t_bias[b + min(j + 3u, l)]);
+    return select(vec4<f32>(0.0), v, m > vec4<f32>(0.0) & m < vec4<f32>(6.0));
+}
+
 // Writes C row r, vec4 columns j4 and j4 + 1 of split plane `plane`.
-fn store2(plane: u32, r: u32, j4: u32, v0: vec4<f32>, v1: vec4<f32>) {
+fn store2(plane: u32, r: u32, j4: u32, v0_in: vec4<f32>, v1_in: vec4<f32>) {
     let cols4 = (tp.cols + 3u) >> 2u;
     if (r >= tp.rows) { return; }
     let o = (plane * tp.rows + r) * cols4 + j4;
+    let v0 = mask4(v0_in, r, j4);
+    let v1 = mask4(v1_in, r, j4 + 1u);
     if (tp.has_bias != 0u) {
         let j = j4 * 4u;
         tc[o] = act4(v0 + vec4<f32>(t_bias[j], t_bias[j + 1u], t_bias[j + 2u], t_bias[j + 3u]));
@@ -177,6 +199,7 @@ fn mm_reduce(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgro
     if (rp.has_bias != 0u) {
         v += r_bias[j];
     }
+    if (MASK6 && !keep6(r_bias[idx])) { v = 0.0; }
     r_out[idx] = act(v);
 }
 
@@ -212,6 +235,7 @@ fn mm_general(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
     if (gp.has_bias != 0u) {
         v += g_bias[j];
     }
+    if (MASK6 && !keep6(g_bias[idx])) { v = 0.0; }
     g_out[idx] = act(v);
 }
 

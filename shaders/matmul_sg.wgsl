@@ -55,18 +55,29 @@ override COLS_FIRST: bool = false;
 // Clamp every output to [0, 6] (a ReLU6 fused into the product; only with
 // one split: after split-K, mm_reduce applies it).
 override RELU6: bool = false;
+// Multiply every output by [0 < m < 6], m the ReLU6 output at the same
+// place (binding 3 holds it instead of a bias; only with one split: after
+// split-K, mm_reduce applies it).
+override MASK6: bool = false;
 
-// v + bias[4 j4 .. 4 j4 + 3] with BIAS (indices clamped into the row), else
-// v; clamped to [0, 6] with RELU6.
-fn bias4(v: vec4<f32>, j4: u32) -> vec4<f32> {
-    var r = v;
+// The value stored at row r, vec4 column j4 of C: v + bias[4 j4 .. + 3]
+// with BIAS (indices clamped into the row), clamped to [0, 6] with RELU6,
+// and with MASK6 multiplied by [0 < m < 6] for m = t_bias[r, 4 j4 .. + 3]
+// (a ReLU6's backward fused: t_bias holds the ReLU6 output, [rows, cols]).
+fn finish4(v: vec4<f32>, r: u32, j4: u32) -> vec4<f32> {
+    var o = v;
+    let l = tp.cols - 1u;
+    let j = min(j4 * 4u, l);
     if (BIAS) {
-        let l = tp.cols - 1u;
-        let j = min(j4 * 4u, l);
-        r = v + vec4<f32>(t_bias[j], t_bias[min(j + 1u, l)], t_bias[min(j + 2u, l)], t_bias[min(j + 3u, l)]);
+        o = v + vec4<f32>(t_bias[j], t_bias[min(j + 1u, l)], t_bias[min(j + 2u, l)], t_bias[min(j + 3u, l)]);
     }
-    if (RELU6) { r = clamp(r, vec4<f32>(0.0), vec4<f32>(6.0)); }
-    return r;
+    if (RELU6) { o = clamp(o, vec4<f32>(0.0), vec4<f32>(6.0)); }
+    if (MASK6) {
+        let b = min(r, tp.rows - 1u) * tp.cols;
+        let m = vec4<f32>(t_bias[b + j], t_bias[b + min(j + 1u, l)], t_bias[b + min(j + 2u, l)], t_bias[b + min(j + 3u, l)]);
+        o = select(vec4<f32>(0.0), o, m > vec4<f32>(0.0) & m < vec4<f32>(6.0));
+    }
+    return o;
 }
 
 // Row r of the workgroup's column block (vec4 columns c4 .. c4 + 7) into
@@ -77,23 +88,23 @@ fn store8(plane: u32, r: u32, c4: u32, v0: vec4<f32>, v1: vec4<f32>, v2: vec4<f3
     if (!FULL_ROWS && r >= tp.rows) { return; }
     let o = (plane * tp.rows + r) * cols4 + c4;
     if (FULL_COLS) {
-        tc[o] = bias4(v0, c4);
-        tc[o + 1u] = bias4(v1, c4 + 1u);
-        tc[o + 2u] = bias4(v2, c4 + 2u);
-        tc[o + 3u] = bias4(v3, c4 + 3u);
-        tc[o + 4u] = bias4(v4, c4 + 4u);
-        tc[o + 5u] = bias4(v5, c4 + 5u);
-        tc[o + 6u] = bias4(v6, c4 + 6u);
-        tc[o + 7u] = bias4(v7, c4 + 7u);
+        tc[o] = finish4(v0, r, c4);
+        tc[o + 1u] = finish4(v1, r, c4 + 1u);
+        tc[o + 2u] = finish4(v2, r, c4 + 2u);
+        tc[o + 3u] = finish4(v3, r, c4 + 3u);
+        tc[o + 4u] = finish4(v4, r, c4 + 4u);
+        tc[o + 5u] = finish4(v5, r, c4 + 5u);
+        tc[o + 6u] = finish4(v6, r, c4 + 6u);
+        tc[o + 7u] = finish4(v7, r, c4 + 7u);
     } else {
-        if (c4 < cols4) { tc[o] = bias4(v0, c4); }
-        if (c4 + 1u < cols4) { tc[o + 1u] = bias4(v1, c4 + 1u); }
-        if (c4 + 2u < cols4) { tc[o + 2u] = bias4(v2, c4 + 2u); }
-        if (c4 + 3u < cols4) { tc[o + 3u] = bias4(v3, c4 + 3u); }
-        if (c4 + 4u < cols4) { tc[o + 4u] = bias4(v4, c4 + 4u); }
-        if (c4 + 5u < cols4) { tc[o + 5u] = bias4(v5, c4 + 5u); }
-        if (c4 + 6u < cols4) { tc[o + 6u] = bias4(v6, c4 + 6u); }
-        if (c4 + 7u < cols4) { tc[o + 7u] = bias4(v7, c4 + 7u); }
+        if (c4 < cols4) { tc[o] = finish4(v0, r, c4); }
+        if (c4 + 1u < cols4) { tc[o + 1u] = finish4(v1, r, c4 + 1u); }
+        if (c4 + 2u < cols4) { tc[o + 2u] = finish4(v2, r, c4 + 2u); }
+        if (c4 + 3u < cols4) { tc[o + 3u] = finish4(v3, r, c4 + 3u); }
+        if (c4 + 4u < cols4) { tc[o + 4u] = finish4(v4, r, c4 + 4u); }
+        if (c4 + 5u < cols4) { tc[o + 5u] = finish4(v5, r, c4 + 5u); }
+        if (c4 + 6u < cols4) { tc[o + 6u] = finish4(v6, r, c4 + 6u); }
+        if (c4 + 7u < cols4) { tc[o + 7u] = finish4(v7, r, c4 + 7u); }
     }
 }
 
@@ -429,10 +440,10 @@ fn store_pair(plane: u32, r: u32, j4: u32, cols4: u32, v0: vec4<f32>, v1: vec4<f
     if (!FULL_ROWS && r >= tp.rows) { return; }
     let o = (plane * tp.rows + r) * cols4 + j4;
     if (FULL_COLS) {
-        tc[o] = bias4(v0, j4);
-        tc[o + 1u] = bias4(v1, j4 + 1u);
+        tc[o] = finish4(v0, r, j4);
+        tc[o + 1u] = finish4(v1, r, j4 + 1u);
     } else {
-        if (j4 < cols4) { tc[o] = bias4(v0, j4); }
-        if (j4 + 1u < cols4) { tc[o + 1u] = bias4(v1, j4 + 1u); }
+        if (j4 < cols4) { tc[o] = finish4(v0, r, j4); }
+        if (j4 + 1u < cols4) { tc[o + 1u] = finish4(v1, r, j4 + 1u); }
     }
 }

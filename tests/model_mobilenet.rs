@@ -99,6 +99,11 @@ fn loss_and_grad_of(
     // kernel's clamp, the products' epilogue): no separate forward pass.
     let separate = ctx.fwd.steps.iter().filter(|s| matches!(s, Step::Kernel(k) if k.label.contains("relu6"))).count();
     assert_eq!(separate, 0, "ReLU6 passes left in the forward plan");
+    // In the backward, the next stage's input-gradient kernel applies each
+    // fused ReLU6's mask; only the stem's (the last stage of its block, whose
+    // gradient comes from the next block) has a pass of its own.
+    let separate = ctx.bwd.steps.iter().filter(|s| matches!(s, Step::Kernel(k) if k.label.contains("relu6"))).count();
+    assert_eq!(separate, 1, "ReLU6 passes in the backward plan");
     let mut plan = ctx.fwd;
     plan.extend(ctx.bwd);
     gpu.run(&plan).unwrap();

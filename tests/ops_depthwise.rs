@@ -199,6 +199,17 @@ fn depthwise_nhwc_matches_cpu() {
             gpu.run_kernel(&kern).unwrap();
             let want = nhwc(&cpu::backward_input(&dy, &wt, k, xs, cfg), xs);
             assert_close(&format!("{what} d_x"), &gpu.read(&tdx).unwrap(), &want, 1e-5, 1e-5);
+            // Through a ReLU6 before the layer (its output m): the mask in the same kernel.
+            let mv: Vec<f64> = (0..n * c * h * w).map(|i| [-1.0, 0.0, 3.0, 6.0, 7.5][(i * 7 + i / c) % 5]).collect();
+            let tm = up(gpu, "m", &[n, h, w, c], &mv);
+            gpu.write(&tdx, &vec![7.0; n * c * h * w]).unwrap();
+            let kern =
+                depthwise::depthwise_nhwc_backward_input_relu6_with(gpu, &tdy, &tw, &tdx, cfg, &tm, path).unwrap();
+            assert!(kern.label.starts_with(want_kernel), "{what}: {}", kern.label);
+            gpu.run_kernel(&kern).unwrap();
+            let masked: Vec<f64> =
+                want.iter().zip(&mv).map(|(&d, &v)| if v > 0.0 && v < 6.0 { d } else { 0.0 }).collect();
+            assert_close(&format!("{what} masked d_x"), &gpu.read(&tdx).unwrap(), &masked, 1e-5, 1e-5);
         }
     }
 }

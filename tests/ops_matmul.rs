@@ -186,6 +186,36 @@ fn linear_backward_input_matches_cpu() {
     }
 }
 
+/// The backward of a ReLU6 before the layer fused into the input gradient
+/// (`linear_backward_input_relu6`): d_x = (d_y w) [0 < m < 6] on every path
+/// (the mask in the product's stores, in mm_reduce after split-K, in the
+/// general kernel). m cycles through -1, 0, 3, 6 and 7.5, so both edges of
+/// the mask (0 and 6 are masked) and both sides of it occur in every shape.
+#[test]
+fn linear_backward_input_relu6_matches_cpu() {
+    let Some(gpu) = gpu() else { return };
+    for &(m, k, n) in SHAPES {
+        let dy = rand_vec(14, m * n);
+        let w = rand_vec(15, n * k);
+        let mk: Vec<f64> = (0..m * k).map(|i| [-1.0, 0.0, 3.0, 6.0, 7.5][(i * 7 + i / k) % 5]).collect();
+        let (tdy, tw, tm) = (up(gpu, "dy", &[m, n], &dy), up(gpu, "w", &[n, k], &w), up(gpu, "m", &[m, k], &mk));
+        let tdx = gpu.tensor("dx", &[m, k]).unwrap();
+        let full = cpu::linear_backward_input(&dy, &w, m, k, n);
+        let want: Vec<f64> = full.iter().zip(&mk).map(|(&d, &v)| if v > 0.0 && v < 6.0 { d } else { 0.0 }).collect();
+        for (name, opt) in variants(gpu) {
+            gpu.write(&tdx, &vec![7.0; m * k]).unwrap();
+            let p = mm::linear_backward_input_relu6_with(gpu, &tdy, &tw, &tdx, &tm, &opt).unwrap();
+            check_path("bwd_in relu6", &p, name, expect_tiled(m, k, n)[1]);
+            run(gpu, &p);
+            assert_close(&format!("masked dx {m}x{k}x{n} {name}"), &gpu.read(&tdx).unwrap(), &want, TOL, TOL);
+        }
+    }
+    let (tdy, tw) = (gpu.tensor("dy", &[4, 8]).unwrap(), gpu.tensor("w", &[8, 4]).unwrap());
+    let (tdx, bad) = (gpu.tensor("dx", &[4, 4]).unwrap(), gpu.tensor("m_bad", &[4, 5]).unwrap());
+    let e = mm::linear_backward_input_relu6(gpu, &tdy, &tw, &tdx, &bad).unwrap_err().to_string();
+    assert!(e.contains("m_bad"), "{e}");
+}
+
 #[test]
 fn linear_backward_weight_matches_cpu() {
     let Some(gpu) = gpu() else { return };

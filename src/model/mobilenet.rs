@@ -183,10 +183,22 @@ impl FoldedConv {
         }
     }
 
-    /// `y` is this layer's forward output (the ReLU6 mask when fused).
-    fn backward(&self, ctx: &mut Ctx, x_shape: &[usize], y: &Tensor, d_y: &Tensor) -> Result<Tensor> {
+    /// `y` is this layer's forward output (the ReLU6 mask when fused);
+    /// `d_y_masked`: `d_y` already carries that mask (the layer after this
+    /// one applied it). `mask_x`: the output of the ReLU6 before this layer
+    /// (fused into the layer before), whose mask `d_x` then carries, applied
+    /// in the kernel that writes it.
+    fn backward(
+        &self,
+        ctx: &mut Ctx,
+        x_shape: &[usize],
+        y: &Tensor,
+        d_y: &Tensor,
+        d_y_masked: bool,
+        mask_x: Option<&Tensor>,
+    ) -> Result<Tensor> {
         let masked;
-        let d_y = if self.relu6 {
+        let d_y = if self.relu6 && !d_y_masked {
             masked = ctx.act(&format!("{}.relu6.d_in", self.name), &d_y.shape)?;
             ctx.bwd.push(ew::relu6_backward(ctx.gpu, y, d_y, &masked)?);
             &masked
@@ -201,13 +213,33 @@ impl FoldedConv {
                 let d_cols = ctx.act(&format!("{}.d_cols", self.name), &[rows, self.w.shape[1]])?;
                 ctx.bwd.add(matmul::linear_backward_input(ctx.gpu, &d_y2, &self.w, &d_cols)?);
                 ctx.bwd.add(conv::col2im(ctx.gpu, &d_cols, &d_x, self.k, self.cfg)?);
+                if let Some(m) = mask_x {
+                    // (the stem reads the image: no ReLU6 before it in this trunk)
+                    let d_m = ctx.act(&format!("{}.d_in.relu6", self.name), x_shape)?;
+                    ctx.bwd.push(ew::relu6_backward(ctx.gpu, m, &d_x, &d_m)?);
+                    return Ok(d_m);
+                }
             }
             ConvKind::Pointwise => {
                 let d_x2 = d_x.reshape(&[rows, x_shape[3]])?;
-                ctx.bwd.add(matmul::linear_backward_input(ctx.gpu, &d_y2, &self.w, &d_x2)?);
+                ctx.bwd.add(match mask_x {
+                    Some(m) => matmul::linear_backward_input_relu6(
+                        ctx.gpu,
+                        &d_y2,
+                        &self.w,
+                        &d_x2,
+                        &m.reshape(&[rows, x_shape[3]])?,
+                    )?,
+                    None => matmul::linear_backward_input(ctx.gpu, &d_y2, &self.w, &d_x2)?,
+                });
             }
             ConvKind::Depthwise => {
-                ctx.bwd.push(depthwise::depthwise_nhwc_backward_input(ctx.gpu, d_y, &self.w, &d_x, self.cfg)?);
+                ctx.bwd.push(match mask_x {
+                    Some(m) => {
+                        depthwise::depthwise_nhwc_backward_input_relu6(ctx.gpu, d_y, &self.w, &d_x, self.cfg, m)?
+                    }
+                    None => depthwise::depthwise_nhwc_backward_input(ctx.gpu, d_y, &self.w, &d_x, self.cfg)?,
+                });
             }
         }
         Ok(d_x)
@@ -260,12 +292,25 @@ impl Block {
         Ok((h, tape))
     }
     /// `d_out` is only read; the returned gradient is a new tensor.
+    /// Within a block, the ReLU6 fused into a convolution is applied to the
+    /// gradient by the next stage's input-gradient kernel.
     fn backward(&self, ctx: &mut Ctx, t: &BlockTape, d_out: &Tensor) -> Result<Tensor> {
         let mut d = d_out.clone();
+        // Whether d already carries the mask of the ReLU6 fused into the stage it is the gradient of.
+        let mut masked = false;
         for (j, s) in self.stages.iter().enumerate().rev() {
+            let below = match j.checked_sub(1).map(|i| &self.stages[i]) {
+                Some(Stage::Conv(c)) if c.relu6 => Some(&t.outs[j - 1]),
+                _ => None,
+            };
             d = match s {
-                Stage::Conv(c) => c.backward(ctx, &t.in_shapes[j], &t.outs[j], &d)?,
+                Stage::Conv(c) => {
+                    let d_x = c.backward(ctx, &t.in_shapes[j], &t.outs[j], &d, masked, below)?;
+                    masked = below.is_some();
+                    d_x
+                }
                 Stage::Relu6 => {
+                    masked = false;
                     let d_x = ctx.act(&format!("{}.relu6_{j}.d_in", self.name), &d.shape)?;
                     ctx.bwd.push(ew::relu6_backward(ctx.gpu, &t.outs[j], &d, &d_x)?);
                     d_x

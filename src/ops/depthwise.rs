@@ -58,6 +58,7 @@ pub fn param_structs() -> Vec<super::ParamStruct> {
 const FLAG_BIAS: u32 = 1;
 const FLAG_RELU6: u32 = 2;
 const FLAG_FLIP: u32 = 4;
+const FLAG_MASK6: u32 = 8;
 
 /// The launch parameters of one geometry, after the checks both layouts
 /// share: kernel side within `1..=MAX_K`, the output size, u32 indices.
@@ -300,14 +301,68 @@ pub fn depthwise_nhwc_backward_input_with(
     cfg: Conv2dCfg,
     path: DwPath,
 ) -> Result<Kernel> {
+    backward_input_nhwc(gpu, d_y, w, d_x, cfg, None, path)
+}
+
+/// [`depthwise_nhwc_backward_input`] through the ReLU6 before the layer:
+/// `d_x *= [0 < m < 6]`, with `m` (`[N, H, W, C]`, like `d_x`) that ReLU6's
+/// output, in the same kernel (no separate pass).
+pub fn depthwise_nhwc_backward_input_relu6(
+    gpu: &Gpu,
+    d_y: &Tensor,
+    w: &Tensor,
+    d_x: &Tensor,
+    cfg: Conv2dCfg,
+    m: &Tensor,
+) -> Result<Kernel> {
+    backward_input_nhwc(gpu, d_y, w, d_x, cfg, Some(m), DwPath::Auto)
+}
+
+/// [`depthwise_nhwc_backward_input_relu6`] on a chosen path.
+pub fn depthwise_nhwc_backward_input_relu6_with(
+    gpu: &Gpu,
+    d_y: &Tensor,
+    w: &Tensor,
+    d_x: &Tensor,
+    cfg: Conv2dCfg,
+    m: &Tensor,
+    path: DwPath,
+) -> Result<Kernel> {
+    backward_input_nhwc(gpu, d_y, w, d_x, cfg, Some(m), path)
+}
+
+fn backward_input_nhwc(
+    gpu: &Gpu,
+    d_y: &Tensor,
+    w: &Tensor,
+    d_x: &Tensor,
+    cfg: Conv2dCfg,
+    mask: Option<&Tensor>,
+    path: DwPath,
+) -> Result<Kernel> {
     let op = "depthwise_nhwc_backward_input";
     let mut p = geometry_nhwc(op, d_x, w, d_y, cfg)?;
-    // No bias here; the placeholder fills the family's 4th binding.
-    let bt = bias_or_placeholder(gpu, op, None, &mut p)?;
+    // No bias here: the 4th binding holds the ReLU6 output for the mask, or
+    // a placeholder.
+    let bt = match mask {
+        Some(m) => {
+            ensure_shape!(
+                m.shape == d_x.shape,
+                op,
+                "ReLU6 output '{}' is {:?}, expected {:?}",
+                m.name,
+                m.shape,
+                d_x.shape
+            );
+            p.flags |= FLAG_MASK6;
+            m.clone()
+        }
+        None => bias_or_placeholder(gpu, op, None, &mut p)?,
+    };
     let (entry, per) = match (path == DwPath::Auto && fast3(&p), p.stride) {
         (true, 1) => {
             // The forward of d_y with the flipped filter (same sizes both sides).
-            p.flags = FLAG_FLIP;
+            p.flags |= FLAG_FLIP;
             return launch_tile(gpu, p, vec![d_y, w, &bt, d_x]);
         }
         (true, _) => ("dwc3s2_backward_input_x4", 16),

@@ -217,12 +217,16 @@ fn product(
     b: Operand<'_>,
     out: &Tensor,
     bias: Option<&Tensor>,
+    mask: Option<&Tensor>,
     opt: &MmOptions,
     plan: &mut Plan,
 ) -> Result<()> {
+    // Binding 3: the bias, or the ReLU6 output whose mask multiplies the
+    // result (a ReLU6's backward fused), or a placeholder.
     let dummy = gpu.tensor(&format!("{label}.nobias"), &[1])?;
-    let bias_t = bias.unwrap_or(&dummy);
+    let bias_t = bias.or(mask).unwrap_or(&dummy);
     let has_bias = bias.is_some() as u32;
+    let masked = mask.is_some();
     let (rows32, cols32, inner32) =
         (u32_of(label, "rows", rows)?, u32_of(label, "cols", cols)?, u32_of(label, "inner", inner)?);
     let tiled = match (a.layout(), b.layout()) {
@@ -253,7 +257,7 @@ fn product(
             label: format!("{label}.general({})", out.name),
             shader: &MATMUL,
             entry: "mm_general",
-            constants: vec![("WG", WG as f64), ("RELU6", opt.relu6 as u32 as f64)],
+            constants: vec![("WG", WG as f64), ("RELU6", opt.relu6 as u32 as f64), ("MASK6", masked as u32 as f64)],
             params: p,
             tensors: vec![a.t, b.t, bias_t, out],
             grid: Grid::Threads { n: (rows * cols) as u64, wg: WG },
@@ -280,7 +284,7 @@ fn product(
             (a, a_t, lda),
             (b, b_t, ldb),
             out,
-            (bias_t, has_bias),
+            (bias_t, has_bias, masked),
             opt,
             plan,
         );
@@ -316,13 +320,14 @@ fn product(
             ("A_T", flag(a_t)),
             ("B_T", flag(b_t)),
             ("RELU6", flag(opt.relu6 && direct)),
+            ("MASK6", flag(masked && direct)),
         ],
         params: p,
         tensors: vec![a.t, b.t, bias_t, dst],
         grid: Grid::Workgroups([lane_blocks.div_ceil(wg) as u32, other_blocks as u32, splits as u32]),
     })?);
     if !direct {
-        reduce_splits(gpu, label, (rows, cols, colsp, splits), (has_bias, opt.relu6), dst, bias_t, out, plan)?;
+        reduce_splits(gpu, label, (rows, cols, colsp, splits), (has_bias, opt.relu6, masked), dst, bias_t, out, plan)?;
     }
     Ok(())
 }
@@ -379,7 +384,7 @@ fn product_sg(
     (a, a_t, lda): (Operand<'_>, bool, usize),
     (b, b_t, ldb): (Operand<'_>, bool, usize),
     out: &Tensor,
-    (bias_t, has_bias): (&Tensor, u32),
+    (bias_t, has_bias, masked): (&Tensor, u32, bool),
     opt: &MmOptions,
     plan: &mut Plan,
 ) -> Result<()> {
@@ -440,6 +445,7 @@ fn product_sg(
             ("BIAS", flag(has_bias != 0 && direct)),
             ("COLS_FIRST", flag(cols_first)),
             ("RELU6", flag(opt.relu6 && direct)),
+            ("MASK6", flag(masked && direct)),
         ],
         params: p,
         tensors: vec![a.t, b.t, bias_t, dst],
@@ -450,19 +456,20 @@ fn product_sg(
         }),
     })?);
     if !direct {
-        reduce_splits(gpu, label, (rows, cols, colsp, splits), (has_bias, opt.relu6), dst, bias_t, out, plan)?;
+        reduce_splits(gpu, label, (rows, cols, colsp, splits), (has_bias, opt.relu6, masked), dst, bias_t, out, plan)?;
     }
     Ok(())
 }
 
 /// Sums the split-K partial planes `part: [splits, rows, colsp]` into `out`
-/// in a fixed order, adding the bias (and clamping to [0, 6] with `relu6`).
+/// in a fixed order, adding the bias (and clamping to [0, 6] with `relu6`,
+/// or with `masked` multiplying by the ReLU6 mask that `bias` then holds).
 #[allow(clippy::too_many_arguments)]
 fn reduce_splits(
     gpu: &Gpu,
     label: &str,
     (rows, cols, colsp, splits): (usize, usize, usize, usize),
-    (has_bias, relu6): (u32, bool),
+    (has_bias, relu6, masked): (u32, bool, bool),
     part: &Tensor,
     bias: &Tensor,
     out: &Tensor,
@@ -480,7 +487,7 @@ fn reduce_splits(
         label: format!("{label}.reduce({})", out.name),
         shader: &MATMUL,
         entry: "mm_reduce",
-        constants: vec![("WG", WG as f64), ("RELU6", relu6 as u32 as f64)],
+        constants: vec![("WG", WG as f64), ("RELU6", relu6 as u32 as f64), ("MASK6", masked as u32 as f64)],
         params: rp,
         tensors: vec![part, bias, out],
         grid: Grid::Threads { n: (rows * cols) as u64, wg: WG },
@@ -520,7 +527,7 @@ pub fn linear_forward_with(
     // y[M, N] = x[M, K] * w^T (w read as B^T).
     let mut plan = Plan::new();
     let (xa, wb) = (Operand { t: x, s0: k, s1: 1 }, Operand { t: w, s0: 1, s1: k });
-    product(gpu, op, (m, n, k), xa, wb, y, b, opt, &mut plan)?;
+    product(gpu, op, (m, n, k), xa, wb, y, b, None, opt, &mut plan)?;
     Ok(plan)
 }
 
@@ -531,6 +538,36 @@ pub fn linear_backward_input(gpu: &Gpu, d_y: &Tensor, w: &Tensor, d_x: &Tensor) 
 
 /// [`linear_backward_input`] with explicit path / tuning options.
 pub fn linear_backward_input_with(gpu: &Gpu, d_y: &Tensor, w: &Tensor, d_x: &Tensor, opt: &MmOptions) -> Result<Plan> {
+    backward_input(gpu, d_y, w, d_x, None, opt)
+}
+
+/// [`linear_backward_input`] through the ReLU6 before the layer: `d_x =
+/// (d_y w) * [0 < m < 6]`, with `m` (`[M, K]`, like `d_x`) that ReLU6's
+/// output, in the kernel that writes `d_x` (no separate pass).
+pub fn linear_backward_input_relu6(gpu: &Gpu, d_y: &Tensor, w: &Tensor, d_x: &Tensor, m: &Tensor) -> Result<Plan> {
+    linear_backward_input_relu6_with(gpu, d_y, w, d_x, m, &MmOptions::default())
+}
+
+/// [`linear_backward_input_relu6`] with explicit path / tuning options.
+pub fn linear_backward_input_relu6_with(
+    gpu: &Gpu,
+    d_y: &Tensor,
+    w: &Tensor,
+    d_x: &Tensor,
+    m: &Tensor,
+    opt: &MmOptions,
+) -> Result<Plan> {
+    backward_input(gpu, d_y, w, d_x, Some(m), opt)
+}
+
+fn backward_input(
+    gpu: &Gpu,
+    d_y: &Tensor,
+    w: &Tensor,
+    d_x: &Tensor,
+    mask: Option<&Tensor>,
+    opt: &MmOptions,
+) -> Result<Plan> {
     let op = "linear_backward_input";
     ensure_shape!(!opt.relu6, op, "relu6 is a forward epilogue; a gradient is not clamped");
     let (m, n) = dims2(op, d_y)?;
@@ -545,9 +582,18 @@ pub fn linear_backward_input_with(gpu: &Gpu, d_y: &Tensor, w: &Tensor, d_x: &Ten
         w.shape
     );
     ensure_shape!(d_x.shape == [m, k], op, "'{}' has shape {:?}, expected [{m}, {k}]", d_x.name, d_x.shape);
+    if let Some(mt) = mask {
+        ensure_shape!(
+            mt.shape == d_x.shape,
+            op,
+            "ReLU6 output '{}' has shape {:?}, expected [{m}, {k}]",
+            mt.name,
+            mt.shape
+        );
+    }
     let mut plan = Plan::new();
     let (dya, wb) = (Operand { t: d_y, s0: n, s1: 1 }, Operand { t: w, s0: k, s1: 1 });
-    product(gpu, op, (m, k, n), dya, wb, d_x, None, opt, &mut plan)?;
+    product(gpu, op, (m, k, n), dya, wb, d_x, None, mask, opt, &mut plan)?;
     Ok(plan)
 }
 
@@ -578,7 +624,7 @@ pub fn linear_backward_weight_with(
     // d_w[N, K] = d_y^T * x[M, K] (d_y read as A^T).
     let mut plan = Plan::new();
     let (dya, xb) = (Operand { t: d_y, s0: 1, s1: n }, Operand { t: x, s0: k, s1: 1 });
-    product(gpu, op, (n, k, m), dya, xb, d_w, None, opt, &mut plan)?;
+    product(gpu, op, (n, k, m), dya, xb, d_w, None, None, opt, &mut plan)?;
     if let Some(d_b) = d_b {
         plan.push(gpu.kernel(KernelSpec {
             label: format!("{op}.colsum({})", d_b.name),
@@ -606,7 +652,7 @@ pub fn matmul_with(gpu: &Gpu, a: &Tensor, b: &Tensor, c: &Tensor, opt: &MmOption
     ensure_shape!(c.shape == [m, n], OP, "'{}' has shape {:?}, expected [{m}, {n}]", c.name, c.shape);
     let mut plan = Plan::new();
     let (aa, bb) = (Operand { t: a, s0: k, s1: 1 }, Operand { t: b, s0: n, s1: 1 });
-    product(gpu, OP, (m, n, k), aa, bb, c, None, opt, &mut plan)?;
+    product(gpu, OP, (m, n, k), aa, bb, c, None, None, opt, &mut plan)?;
     Ok(plan)
 }
 
