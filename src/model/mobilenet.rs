@@ -86,8 +86,9 @@ struct FoldedConv {
     cout: usize,
     k: usize,
     cfg: Conv2dCfg,
-    /// ReLU6 fused into the forward (depthwise layers; the backward masks by
-    /// the clamped output).
+    /// ReLU6 fused into the forward (the depthwise kernel's clamp, the
+    /// products' epilogue); the backward masks by the clamped output, in the
+    /// next stage's input-gradient kernel when the block has one.
     relu6: bool,
     /// Stem `[32, 28]`, pointwise `[O, C]`, depthwise `[3, 3, C]`.
     w: Tensor,
