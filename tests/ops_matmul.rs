@@ -134,13 +134,20 @@ fn linear_forward_matches_cpu() {
     }
 }
 
+/// The shapes the fused epilogues run on: one of each kernel and layout
+/// (lanes on columns with 8 and 16 rows, lanes on rows walking columns first
+/// and rows first, partial planes, the general kernel), to keep the number of
+/// pipelines the tests compile down.
+const EPILOGUE_SHAPES: &[(usize, usize, usize)] =
+    &[(5, 12, 20), (12, 44, 20), (40, 24, 68), (40, 72, 36), (6, 16, 10), (3, 7, 5)];
+
 /// The ReLU6 fused into the forward (`opt.relu6`): on every path, in the
 /// kernel that writes y (the product itself, or mm_reduce after split-K).
 /// Inputs scaled so that outputs fall below 0 and above 6 in every shape.
 #[test]
 fn linear_forward_relu6_matches_cpu() {
     let Some(gpu) = gpu() else { return };
-    for &(m, k, n) in SHAPES {
+    for &(m, k, n) in EPILOGUE_SHAPES {
         let x: Vec<f64> = rand_vec(11, m * k).iter().map(|v| 6.0 * v).collect();
         let w = rand_vec(12, n * k);
         let b: Vec<f64> = rand_vec(13, n).iter().map(|v| 3.0 + 4.0 * v).collect();
@@ -194,7 +201,7 @@ fn linear_backward_input_matches_cpu() {
 #[test]
 fn linear_backward_input_relu6_matches_cpu() {
     let Some(gpu) = gpu() else { return };
-    for &(m, k, n) in SHAPES {
+    for &(m, k, n) in EPILOGUE_SHAPES {
         let dy = rand_vec(14, m * n);
         let w = rand_vec(15, n * k);
         let mk: Vec<f64> = (0..m * k).map(|i| [-1.0, 0.0, 3.0, 6.0, 7.5][(i * 7 + i / k) % 5]).collect();
