@@ -144,8 +144,9 @@ fn print_profile(gpu: &Gpu, st: &NvsStep) -> Result<(), TrainError> {
     let total: f64 = ns.iter().sum();
     let mut v: Vec<_> = groups.into_iter().collect();
     v.sort_by(|a, b| b.1 .0.total_cmp(&a.1 .0));
+    let kernels = plan.steps.iter().filter(|s| matches!(s, crate::gpu::Step::Kernel(_))).count();
     println!(
-        "profile (GPU time, median of 3; kernels timed one pass each): total {:.1} ms in {} kernels",
+        "profile (GPU time, median of 3; kernels timed one pass each): total {:.1} ms in {kernels} kernels ({} steps)",
         total / 1e6,
         ns.len()
     );
