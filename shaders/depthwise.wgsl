@@ -355,6 +355,38 @@ fn tile_row(a: Px4, s: Seg, t: Tap3) -> Px4 {
                fma(s.x3, t.w0, fma(s.x4, t.w1, fma(s.x5, t.w2, a.p3))));
 }
 
+// The 3 x 3 taps of 4 channels, by kernel row.
+struct Taps3 {
+    k0: Tap3,
+    k1: Tap3,
+    k2: Tap3,
+}
+
+// The accumulators of the 4 output rows.
+struct Rows4 {
+    a0: Px4,
+    a1: Px4,
+    a2: Px4,
+    a3: Px4,
+}
+
+// a + kernel row ky over input row s, when 0 <= ky <= 2.
+fn tile_feed_row(a: Px4, s: Seg, ky: i32, k: Taps3) -> Px4 {
+    if (ky == 0) { return tile_row(a, s, k.k0); }
+    if (ky == 1) { return tile_row(a, s, k.k1); }
+    if (ky == 2) { return tile_row(a, s, k.k2); }
+    return a;
+}
+
+// Input row r (counted from the tile's first, oy0 s - 1) feeds output row q
+// through kernel row r - q s; in increasing r each output adds its kernel
+// rows 0, 1, 2 in turn, as dwc_forward does.
+fn tile_feed(a: Rows4, s: Seg, r: i32, k: Taps3) -> Rows4 {
+    let st = select(1, 2, T_S2);
+    return Rows4(tile_feed_row(a.a0, s, r, k), tile_feed_row(a.a1, s, r - st, k),
+                 tile_feed_row(a.a2, s, r - 2 * st, k), tile_feed_row(a.a3, s, r - 3 * st, k));
+}
+
 // Output row oy of image n, pixels ox0 .. ox0 + 3: bias, ReLU6, store.
 fn tile_store(n: u32, oy: u32, ox0: u32, cq: u32, ok: bool, a: Px4) {
     if (!ok || oy >= p.oh) { return; }
@@ -388,65 +420,20 @@ fn dwc3_tile(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgro
     let oy0 = (t2 % T_RB) * 4u;
     let n = t2 / T_RB;
     let flip = (p.flags & FLAG_FLIP) != 0u;
-    let k0 = tile_taps(0u, flip, cq);
-    let k1 = tile_taps(1u, flip, cq);
-    let k2 = tile_taps(2u, flip, cq);
+    let k = Taps3(tile_taps(0u, flip, cq), tile_taps(1u, flip, cq), tile_taps(2u, flip, cq));
     let z = Px4(vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0), vec4<f32>(0.0));
-    var a0 = z;
-    var a1 = z;
-    var a2 = z;
-    var a3 = z;
-    // Input row r (from oy0 s - 1) feeds output row q through kernel row r - q s.
-    if (T_S2) {
-        let iy = i32(oy0 * 2u) - 1;
-        let ix0 = i32(ox0 * 2u) - 1;
-        var s = tile_seg(n, iy, ix0, cq);
-        a0 = tile_row(a0, s, k0);
-        s = tile_seg(n, iy + 1, ix0, cq);
-        a0 = tile_row(a0, s, k1);
-        s = tile_seg(n, iy + 2, ix0, cq);
-        a0 = tile_row(a0, s, k2);
-        a1 = tile_row(a1, s, k0);
-        s = tile_seg(n, iy + 3, ix0, cq);
-        a1 = tile_row(a1, s, k1);
-        s = tile_seg(n, iy + 4, ix0, cq);
-        a1 = tile_row(a1, s, k2);
-        a2 = tile_row(a2, s, k0);
-        s = tile_seg(n, iy + 5, ix0, cq);
-        a2 = tile_row(a2, s, k1);
-        s = tile_seg(n, iy + 6, ix0, cq);
-        a2 = tile_row(a2, s, k2);
-        a3 = tile_row(a3, s, k0);
-        s = tile_seg(n, iy + 7, ix0, cq);
-        a3 = tile_row(a3, s, k1);
-        s = tile_seg(n, iy + 8, ix0, cq);
-        a3 = tile_row(a3, s, k2);
-    } else {
-        let iy = i32(oy0) - 1;
-        let ix0 = i32(ox0) - 1;
-        var s = tile_seg(n, iy, ix0, cq);
-        a0 = tile_row(a0, s, k0);
-        s = tile_seg(n, iy + 1, ix0, cq);
-        a0 = tile_row(a0, s, k1);
-        a1 = tile_row(a1, s, k0);
-        s = tile_seg(n, iy + 2, ix0, cq);
-        a0 = tile_row(a0, s, k2);
-        a1 = tile_row(a1, s, k1);
-        a2 = tile_row(a2, s, k0);
-        s = tile_seg(n, iy + 3, ix0, cq);
-        a1 = tile_row(a1, s, k2);
-        a2 = tile_row(a2, s, k1);
-        a3 = tile_row(a3, s, k0);
-        s = tile_seg(n, iy + 4, ix0, cq);
-        a2 = tile_row(a2, s, k2);
-        a3 = tile_row(a3, s, k1);
-        s = tile_seg(n, iy + 5, ix0, cq);
-        a3 = tile_row(a3, s, k2);
+    var a = Rows4(z, z, z, z);
+    // Input rows from oy0 s - 1: 6 at stride 1, 9 at stride 2.
+    let st = select(1u, 2u, T_S2);
+    let iy = i32(oy0 * st) - 1;
+    let ix0 = i32(ox0 * st) - 1;
+    for (var r = 0; r < i32(3u * st + 3u); r += 1) {
+        a = tile_feed(a, tile_seg(n, iy + r, ix0, cq), r, k);
     }
-    tile_store(n, oy0, ox0, cq, ok, a0);
-    tile_store(n, oy0 + 1u, ox0, cq, ok, a1);
-    tile_store(n, oy0 + 2u, ox0, cq, ok, a2);
-    tile_store(n, oy0 + 3u, ox0, cq, ok, a3);
+    tile_store(n, oy0, ox0, cq, ok, a.a0);
+    tile_store(n, oy0 + 1u, ox0, cq, ok, a.a1);
+    tile_store(n, oy0 + 2u, ox0, cq, ok, a.a2);
+    tile_store(n, oy0 + 3u, ox0, cq, ok, a.a3);
 }
 
 // The stride-2 input gradient, 4 input pixels ix0..ix0+3 (ix0 % 4 == 0) of

@@ -18,7 +18,7 @@ fn general() -> MmOptions {
 
 fn split(path: MmPath, splits: u32, wg: u32) -> MmOptions {
     let tuning = MmTuning { splits: Some(splits), wg, ..Default::default() };
-    MmOptions { path, tuning, ..Default::default() }
+    MmOptions { path, tuning }
 }
 
 /// Options every forward/backward case runs with: default, the plain tiled
@@ -141,7 +141,7 @@ fn linear_forward_matches_cpu() {
 const EPILOGUE_SHAPES: &[(usize, usize, usize)] =
     &[(5, 12, 20), (12, 44, 20), (40, 24, 68), (40, 72, 36), (6, 16, 10), (3, 7, 5)];
 
-/// The ReLU6 fused into the forward (`opt.relu6`): on every path, in the
+/// The ReLU6 fused into the forward (`linear_forward_relu6`): on every path, in the
 /// kernel that writes y (the product itself, or mm_reduce after split-K).
 /// Inputs scaled so that outputs fall below 0 and above 6 in every shape.
 #[test]
@@ -157,8 +157,7 @@ fn linear_forward_relu6_matches_cpu() {
         assert!(pre.iter().any(|&v| v < 0.0) && pre.iter().any(|&v| v > 6.0), "{m}x{k}x{n}: no value clamped");
         let want: Vec<f64> = pre.iter().map(|v| v.clamp(0.0, 6.0)).collect();
         for (name, opt) in variants(gpu) {
-            let opt = MmOptions { relu6: true, ..opt };
-            let p = mm::linear_forward_with(gpu, &tx, &tw, Some(&tb), &ty, &opt).unwrap();
+            let p = mm::linear_forward_relu6_with(gpu, &tx, &tw, Some(&tb), &ty, &opt).unwrap();
             check_path("fwd relu6", &p, name, expect_tiled(m, k, n)[0]);
             run(gpu, &p);
             assert_close(&format!("relu6 y {m}x{k}x{n} {name}"), &gpu.read(&ty).unwrap(), &want, TOL, TOL);
@@ -166,12 +165,6 @@ fn linear_forward_relu6_matches_cpu() {
         run(gpu, &mm::linear_forward_relu6(gpu, &tx, &tw, Some(&tb), &ty).unwrap());
         assert_close(&format!("linear_forward_relu6 {m}x{k}x{n}"), &gpu.read(&ty).unwrap(), &want, TOL, TOL);
     }
-    // A gradient is never clamped: the backward products refuse the option.
-    let (tdy, tw) = (gpu.tensor("dy", &[4, 8]).unwrap(), gpu.tensor("w", &[8, 4]).unwrap());
-    let tdx = gpu.tensor("dx", &[4, 4]).unwrap();
-    let opt = MmOptions { relu6: true, ..Default::default() };
-    let e = mm::linear_backward_input_with(gpu, &tdy, &tw, &tdx, &opt).unwrap_err().to_string();
-    assert!(e.contains("relu6"), "{e}");
 }
 
 #[test]

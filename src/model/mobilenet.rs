@@ -174,6 +174,12 @@ impl FoldedConv {
         Ok(y)
     }
 
+    /// Whether the input-gradient kernel can apply the mask of a ReLU6
+    /// before the layer (the stem's col2im cannot; it reads the image).
+    fn masks_input(&self) -> bool {
+        self.kind != ConvKind::Stem
+    }
+
     /// The stem's and the pointwise layers' product `y = x w^T + b`, with the
     /// ReLU6 in its kernel when fused.
     fn product(&self, ctx: &Ctx, x: &Tensor, y: &Tensor) -> Result<crate::gpu::Plan> {
@@ -188,7 +194,7 @@ impl FoldedConv {
     /// `d_y_masked`: `d_y` already carries that mask (the layer after this
     /// one applied it). `mask_x`: the output of the ReLU6 before this layer
     /// (fused into the layer before), whose mask `d_x` then carries, applied
-    /// in the kernel that writes it.
+    /// in the kernel that writes it (only where [`Self::masks_input`]).
     fn backward(
         &self,
         ctx: &mut Ctx,
@@ -198,6 +204,7 @@ impl FoldedConv {
         d_y_masked: bool,
         mask_x: Option<&Tensor>,
     ) -> Result<Tensor> {
+        ensure_shape!(mask_x.is_none() || self.masks_input(), &self.name, "the stem cannot mask its input gradient");
         let masked;
         let d_y = if self.relu6 && !d_y_masked {
             masked = ctx.act(&format!("{}.relu6.d_in", self.name), &d_y.shape)?;
@@ -214,12 +221,6 @@ impl FoldedConv {
                 let d_cols = ctx.act(&format!("{}.d_cols", self.name), &[rows, self.w.shape[1]])?;
                 ctx.bwd.add(matmul::linear_backward_input(ctx.gpu, &d_y2, &self.w, &d_cols)?);
                 ctx.bwd.add(conv::col2im(ctx.gpu, &d_cols, &d_x, self.k, self.cfg)?);
-                if let Some(m) = mask_x {
-                    // (the stem reads the image: no ReLU6 before it in this trunk)
-                    let d_m = ctx.act(&format!("{}.d_in.relu6", self.name), x_shape)?;
-                    ctx.bwd.push(ew::relu6_backward(ctx.gpu, m, &d_x, &d_m)?);
-                    return Ok(d_m);
-                }
             }
             ConvKind::Pointwise => {
                 let d_x2 = d_x.reshape(&[rows, x_shape[3]])?;
@@ -306,6 +307,7 @@ impl Block {
             };
             d = match s {
                 Stage::Conv(c) => {
+                    let below = below.filter(|_| c.masks_input());
                     let d_x = c.backward(ctx, &t.in_shapes[j], &t.outs[j], &d, masked, below)?;
                     masked = below.is_some();
                     d_x

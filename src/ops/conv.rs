@@ -636,13 +636,12 @@ fn core_bwd_weight(
         // output channels on (144 scalars: each x row loaded feeds twice the
         // products; 1.2x at the paper's sizes), and 8 for the 2x2 (32).
         let ob16 = sg && g.o >= 32;
-        let nob = g.o.div_ceil(if g.fast3() && !sg {
-            4
-        } else if ob16 {
-            16
-        } else {
-            8
-        });
+        let per_invocation = match (g.fast3() && !sg, ob16) {
+            (true, _) => 4,
+            (false, true) => 16,
+            (false, false) => 8,
+        };
+        let nob = g.o.div_ceil(per_invocation);
         // Lanes run over c; the workgroup size is c rounded up to the SIMD width
         // (8 on lavapipe), at most WG.
         let wg = (g.c.next_multiple_of(8) as u32).min(WG);

@@ -315,7 +315,7 @@ pub fn depthwise_nhwc_backward_input_relu6(
     cfg: Conv2dCfg,
     m: &Tensor,
 ) -> Result<Kernel> {
-    backward_input_nhwc(gpu, d_y, w, d_x, cfg, Some(m), DwPath::Auto)
+    depthwise_nhwc_backward_input_relu6_with(gpu, d_y, w, d_x, cfg, m, DwPath::Auto)
 }
 
 /// [`depthwise_nhwc_backward_input_relu6`] on a chosen path.

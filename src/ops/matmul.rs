@@ -139,9 +139,18 @@ impl Default for MmTuning {
 pub struct MmOptions {
     pub path: MmPath,
     pub tuning: MmTuning,
-    /// Clamp the output to [0, 6] in the kernel that writes it (a ReLU6
-    /// fused: no separate pass); [`linear_forward_relu6`] sets it.
-    pub relu6: bool,
+}
+
+/// What the kernel that writes a product's output does to it (in that
+/// kernel, no separate pass): add a bias per column, clamp to [0, 6] (a
+/// ReLU6 after the product), or multiply by [0 < m < 6] with `m` `[rows,
+/// cols]` (the backward of a ReLU6 before the layer). The bias and the mask
+/// share binding 3, so a product has at most one of them.
+#[derive(Clone, Copy, Default)]
+struct Epilogue<'a> {
+    bias: Option<&'a Tensor>,
+    relu6: bool,
+    mask: Option<&'a Tensor>,
 }
 
 const OP: &str = "matmul";
@@ -206,8 +215,8 @@ const SG_TARGET_GROUPS: usize = 48;
 /// matters. Linear weight gradients (inner 8, 16, 32): 1.15-1.4x.
 const SG_COLS_FIRST_MAX_INNER: usize = 64;
 
-/// Plans `out[rows, cols] = A B (+ bias[cols])`, `out` row-major: the tiled
-/// kernel when the layout allows it, else the general one.
+/// Plans `out[rows, cols] = A B` and its epilogue, `out` row-major: the
+/// tiled kernel when the layout allows it, else the general one.
 #[allow(clippy::too_many_arguments)]
 fn product(
     gpu: &Gpu,
@@ -216,17 +225,16 @@ fn product(
     a: Operand<'_>,
     b: Operand<'_>,
     out: &Tensor,
-    bias: Option<&Tensor>,
-    mask: Option<&Tensor>,
+    epi: Epilogue<'_>,
     opt: &MmOptions,
     plan: &mut Plan,
 ) -> Result<()> {
     // Binding 3: the bias, or the ReLU6 output whose mask multiplies the
-    // result (a ReLU6's backward fused), or a placeholder.
+    // result, or a placeholder.
     let dummy = gpu.tensor(&format!("{label}.nobias"), &[1])?;
-    let bias_t = bias.or(mask).unwrap_or(&dummy);
-    let has_bias = bias.is_some() as u32;
-    let masked = mask.is_some();
+    let bias_t = epi.bias.or(epi.mask).unwrap_or(&dummy);
+    let has_bias = epi.bias.is_some() as u32;
+    let (relu6, masked) = (epi.relu6, epi.mask.is_some());
     let (rows32, cols32, inner32) =
         (u32_of(label, "rows", rows)?, u32_of(label, "cols", cols)?, u32_of(label, "inner", inner)?);
     let tiled = match (a.layout(), b.layout()) {
@@ -257,7 +265,7 @@ fn product(
             label: format!("{label}.general({})", out.name),
             shader: &MATMUL,
             entry: "mm_general",
-            constants: vec![("WG", WG as f64), ("RELU6", opt.relu6 as u32 as f64), ("MASK6", masked as u32 as f64)],
+            constants: vec![("WG", WG as f64), ("RELU6", relu6 as u32 as f64), ("MASK6", masked as u32 as f64)],
             params: p,
             tensors: vec![a.t, b.t, bias_t, out],
             grid: Grid::Threads { n: (rows * cols) as u64, wg: WG },
@@ -284,7 +292,7 @@ fn product(
             (a, a_t, lda),
             (b, b_t, ldb),
             out,
-            (bias_t, has_bias, masked),
+            (bias_t, has_bias, relu6, masked),
             opt,
             plan,
         );
@@ -319,7 +327,7 @@ fn product(
             ("LANES_ON_ROWS", flag(lanes_on_rows)),
             ("A_T", flag(a_t)),
             ("B_T", flag(b_t)),
-            ("RELU6", flag(opt.relu6 && direct)),
+            ("RELU6", flag(relu6 && direct)),
             ("MASK6", flag(masked && direct)),
         ],
         params: p,
@@ -327,7 +335,7 @@ fn product(
         grid: Grid::Workgroups([lane_blocks.div_ceil(wg) as u32, other_blocks as u32, splits as u32]),
     })?);
     if !direct {
-        reduce_splits(gpu, label, (rows, cols, colsp, splits), (has_bias, opt.relu6, masked), dst, bias_t, out, plan)?;
+        reduce_splits(gpu, label, (rows, cols, colsp, splits), (has_bias, relu6, masked), dst, bias_t, out, plan)?;
     }
     Ok(())
 }
@@ -384,7 +392,7 @@ fn product_sg(
     (a, a_t, lda): (Operand<'_>, bool, usize),
     (b, b_t, ldb): (Operand<'_>, bool, usize),
     out: &Tensor,
-    (bias_t, has_bias, masked): (&Tensor, u32, bool),
+    (bias_t, has_bias, relu6, masked): (&Tensor, u32, bool, bool),
     opt: &MmOptions,
     plan: &mut Plan,
 ) -> Result<()> {
@@ -444,7 +452,7 @@ fn product_sg(
             ("FULL_COLS", flag(full_cols)),
             ("BIAS", flag(has_bias != 0 && direct)),
             ("COLS_FIRST", flag(cols_first)),
-            ("RELU6", flag(opt.relu6 && direct)),
+            ("RELU6", flag(relu6 && direct)),
             ("MASK6", flag(masked && direct)),
         ],
         params: p,
@@ -456,7 +464,7 @@ fn product_sg(
         }),
     })?);
     if !direct {
-        reduce_splits(gpu, label, (rows, cols, colsp, splits), (has_bias, opt.relu6, masked), dst, bias_t, out, plan)?;
+        reduce_splits(gpu, label, (rows, cols, colsp, splits), (has_bias, relu6, masked), dst, bias_t, out, plan)?;
     }
     Ok(())
 }
@@ -503,11 +511,22 @@ pub fn linear_forward(gpu: &Gpu, x: &Tensor, w: &Tensor, b: Option<&Tensor>, y: 
 /// [`linear_forward`] clamped to [0, 6]: `y = min(max(x w^T + b, 0), 6)`,
 /// the ReLU6 in the kernel that writes `y` (MobileNetV2's expansion layers).
 pub fn linear_forward_relu6(gpu: &Gpu, x: &Tensor, w: &Tensor, b: Option<&Tensor>, y: &Tensor) -> Result<Plan> {
-    linear_forward_with(gpu, x, w, b, y, &MmOptions { relu6: true, ..Default::default() })
+    linear_forward_relu6_with(gpu, x, w, b, y, &MmOptions::default())
 }
 
-/// [`linear_forward`] with explicit path / tuning options (and the ReLU6 of
-/// [`linear_forward_relu6`] with `opt.relu6`).
+/// [`linear_forward_relu6`] with explicit path / tuning options.
+pub fn linear_forward_relu6_with(
+    gpu: &Gpu,
+    x: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    y: &Tensor,
+    opt: &MmOptions,
+) -> Result<Plan> {
+    forward(gpu, x, w, Epilogue { bias: b, relu6: true, mask: None }, y, opt)
+}
+
+/// [`linear_forward`] with explicit path / tuning options.
 pub fn linear_forward_with(
     gpu: &Gpu,
     x: &Tensor,
@@ -516,6 +535,11 @@ pub fn linear_forward_with(
     y: &Tensor,
     opt: &MmOptions,
 ) -> Result<Plan> {
+    forward(gpu, x, w, Epilogue { bias: b, ..Default::default() }, y, opt)
+}
+
+fn forward(gpu: &Gpu, x: &Tensor, w: &Tensor, epi: Epilogue<'_>, y: &Tensor, opt: &MmOptions) -> Result<Plan> {
+    let b = epi.bias;
     let op = "linear_forward";
     let (m, k) = dims2(op, x)?;
     let (n, k2) = dims2(op, w)?;
@@ -527,7 +551,7 @@ pub fn linear_forward_with(
     // y[M, N] = x[M, K] * w^T (w read as B^T).
     let mut plan = Plan::new();
     let (xa, wb) = (Operand { t: x, s0: k, s1: 1 }, Operand { t: w, s0: 1, s1: k });
-    product(gpu, op, (m, n, k), xa, wb, y, b, None, opt, &mut plan)?;
+    product(gpu, op, (m, n, k), xa, wb, y, epi, opt, &mut plan)?;
     Ok(plan)
 }
 
@@ -569,7 +593,6 @@ fn backward_input(
     opt: &MmOptions,
 ) -> Result<Plan> {
     let op = "linear_backward_input";
-    ensure_shape!(!opt.relu6, op, "relu6 is a forward epilogue; a gradient is not clamped");
     let (m, n) = dims2(op, d_y)?;
     let (n2, k) = dims2(op, w)?;
     ensure_shape!(
@@ -593,7 +616,7 @@ fn backward_input(
     }
     let mut plan = Plan::new();
     let (dya, wb) = (Operand { t: d_y, s0: n, s1: 1 }, Operand { t: w, s0: k, s1: 1 });
-    product(gpu, op, (m, k, n), dya, wb, d_x, None, mask, opt, &mut plan)?;
+    product(gpu, op, (m, k, n), dya, wb, d_x, Epilogue { mask, ..Default::default() }, opt, &mut plan)?;
     Ok(plan)
 }
 
@@ -613,7 +636,6 @@ pub fn linear_backward_weight_with(
     opt: &MmOptions,
 ) -> Result<Plan> {
     let op = "linear_backward_weight";
-    ensure_shape!(!opt.relu6, op, "relu6 is a forward epilogue; a gradient is not clamped");
     let (m, k) = dims2(op, x)?;
     let (m2, n) = dims2(op, d_y)?;
     ensure_shape!(m == m2, op, "'{}' {:?} and '{}' {:?} disagree on M (batch)", x.name, x.shape, d_y.name, d_y.shape);
@@ -624,7 +646,7 @@ pub fn linear_backward_weight_with(
     // d_w[N, K] = d_y^T * x[M, K] (d_y read as A^T).
     let mut plan = Plan::new();
     let (dya, xb) = (Operand { t: d_y, s0: 1, s1: n }, Operand { t: x, s0: k, s1: 1 });
-    product(gpu, op, (n, k, m), dya, xb, d_w, None, None, opt, &mut plan)?;
+    product(gpu, op, (n, k, m), dya, xb, d_w, Epilogue::default(), opt, &mut plan)?;
     if let Some(d_b) = d_b {
         plan.push(gpu.kernel(KernelSpec {
             label: format!("{op}.colsum({})", d_b.name),
@@ -652,7 +674,7 @@ pub fn matmul_with(gpu: &Gpu, a: &Tensor, b: &Tensor, c: &Tensor, opt: &MmOption
     ensure_shape!(c.shape == [m, n], OP, "'{}' has shape {:?}, expected [{m}, {n}]", c.name, c.shape);
     let mut plan = Plan::new();
     let (aa, bb) = (Operand { t: a, s0: k, s1: 1 }, Operand { t: b, s0: n, s1: 1 });
-    product(gpu, OP, (m, n, k), aa, bb, c, None, None, opt, &mut plan)?;
+    product(gpu, OP, (m, n, k), aa, bb, c, Epilogue::default(), opt, &mut plan)?;
     Ok(plan)
 }
 
