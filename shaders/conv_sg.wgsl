@@ -38,6 +38,9 @@ struct ConvParams {
 override WG: u32 = 8;
 // conv3x3_sg: two output channels per lane (see there).
 override PAIR: bool = false;
+// conv3x3_sg: also write each tile's batch-norm partial statistics (see
+// `store_stats`).
+override STATS: bool = false;
 
 @group(0) @binding(0) var<uniform> p: ConvParams;
 
@@ -70,6 +73,8 @@ fn hsum(v: vec4<f32>) -> f32 {
 @group(0) @binding(2) var<storage, read> sw: array<f32>;
 @group(0) @binding(3) var<storage, read> sb: array<f32>;
 @group(0) @binding(4) var<storage, read_write> sy: array<vec4<f32>>;
+// With STATS: [o, parts, 4] (see `store_stats`); a placeholder otherwise.
+@group(0) @binding(5) var<storage, read_write> s_stats: array<f32>;
 
 // One row of the 10 x 10 input block: x[ox0 - 1], x[ox0 .. ox0 + 7] (a, b), x[ox0 + 8].
 struct BlockRow {
@@ -198,6 +203,56 @@ fn store_tile(co: u32, n: u32, oy0: u32, seg: u32, w4: u32, y: Tile) {
     store_row(co, plane, oy0 + 7u, seg, w4, y.y7);
 }
 
+// Sum of output row v's pixels inside the image (the second vec4 only when
+// `wide`), and the sum of their squared differences from c.
+fn row_sum(v: RowAcc, wide: bool) -> f32 {
+    return hsum(v.a) + select(0.0, hsum(v.b), wide);
+}
+
+fn row_dev2(v: RowAcc, wide: bool, c: f32) -> f32 {
+    let da = v.a - vec4<f32>(c);
+    let db = v.b - vec4<f32>(c);
+    return dot(da, da) + select(0.0, dot(db, db), wide);
+}
+
+// The batch-norm partial statistics of channel co's tile (rows 0 .. rows - 1
+// inside the image) of the output as stored (bias b included): its pixel
+// count, the pivot b, the sum of (output - b) (the accumulators themselves),
+// and the sum of squared deviations from the tile's own mean, into
+// s_stats[(co * parts + part) * 4 ..]. `bn_finalize_parts` (norm.wgsl)
+// combines the parts in order. Deviations from the tile's mean need no other
+// shift against cancellation; the pivot keeps a channel whose inputs are all
+// zero (output = b everywhere) exactly constant, as the batch norm's own pass
+// does. Rows in a fixed order: deterministic.
+fn store_stats(co: u32, part: u32, y: Tile, rows: u32, wide: bool) {
+    if (co >= p.o) { return; }
+    var b = 0.0;
+    if ((p.flags & FLAG_BIAS) != 0u) { b = sb[co]; }
+    let cnt = f32(rows * select(4u, 8u, wide));
+    var s = row_sum(y.y0, wide);
+    s += select(0.0, row_sum(y.y1, wide), rows > 1u);
+    s += select(0.0, row_sum(y.y2, wide), rows > 2u);
+    s += select(0.0, row_sum(y.y3, wide), rows > 3u);
+    s += select(0.0, row_sum(y.y4, wide), rows > 4u);
+    s += select(0.0, row_sum(y.y5, wide), rows > 5u);
+    s += select(0.0, row_sum(y.y6, wide), rows > 6u);
+    s += select(0.0, row_sum(y.y7, wide), rows > 7u);
+    let m = s / cnt;
+    var q = row_dev2(y.y0, wide, m);
+    q += select(0.0, row_dev2(y.y1, wide, m), rows > 1u);
+    q += select(0.0, row_dev2(y.y2, wide, m), rows > 2u);
+    q += select(0.0, row_dev2(y.y3, wide, m), rows > 3u);
+    q += select(0.0, row_dev2(y.y4, wide, m), rows > 4u);
+    q += select(0.0, row_dev2(y.y5, wide, m), rows > 5u);
+    q += select(0.0, row_dev2(y.y6, wide, m), rows > 6u);
+    q += select(0.0, row_dev2(y.y7, wide, m), rows > 7u);
+    let o = (co * p.parts + part) * 4u;
+    s_stats[o] = cnt;
+    s_stats[o + 1u] = b;
+    s_stats[o + 2u] = s;
+    s_stats[o + 3u] = q;
+}
+
 @compute @workgroup_size(WG)
 fn conv3x3_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
               @builtin(subgroup_invocation_id) sl: u32) {
@@ -246,6 +301,16 @@ fn conv3x3_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
     store_tile(co0, n, oy0, seg, w4, y0);
     if (PAIR) {
         store_tile(co1, n, oy0, seg, w4, y1);
+    }
+    if (STATS) {
+        // Part n * tiles + tile of each channel (wid.x is the tile).
+        let part = n * p.nseg * ((p.h + 7u) / 8u) + wid.x;
+        let rows = min(p.h - oy0, 8u);
+        let wide = seg * 8u + 4u < p.w;
+        store_stats(co0, part, y0, rows, wide);
+        if (PAIR) {
+            store_stats(co1, part, y1, rows, wide);
+        }
     }
 }
 

@@ -104,6 +104,42 @@ fn bn_finalize_stats(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num
     fs_rvar[c] = (1.0 - p.momentum) * fs_rvar[c] + p.momentum * (var_b * p.unbias);
 }
 
+// ---- training forward, stage 2 from a convolution's per-tile partials
+// (`store_stats` in conv_sg.wgsl): part q of channel c is (count, pivot, sum
+// of (x - pivot), sum of squared deviations from the part's mean) at
+// fp_part[(c * parts + q) * 4], the pivot the same in every part. Combined in
+// order: mean = pivot + sum / count, and the squared deviations from it are
+// each part's own plus count_q (mean_q - mean)^2 (two passes).
+@group(0) @binding(1) var<storage, read> fp_part: array<f32>;
+@group(0) @binding(2) var<storage, read_write> fp_mean: array<f32>;
+@group(0) @binding(3) var<storage, read_write> fp_rstd: array<f32>;
+@group(0) @binding(4) var<storage, read_write> fp_rmean: array<f32>;
+@group(0) @binding(5) var<storage, read_write> fp_rvar: array<f32>;
+
+@compute @workgroup_size(WG)
+fn bn_finalize_parts(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let c = gid.x + gid.y * nwg.x * WG;
+    if (c >= p.c) { return; }
+    let b = c * p.parts * 4u;
+    var s = 0.0;
+    for (var q = 0u; q < p.parts; q += 1u) {
+        s += fp_part[b + 4u * q + 2u];
+    }
+    let md = s * p.inv_count;
+    var m2 = 0.0;
+    for (var q = 0u; q < p.parts; q += 1u) {
+        let n = fp_part[b + 4u * q];
+        let d = fp_part[b + 4u * q + 2u] / n - md;
+        m2 += fp_part[b + 4u * q + 3u] + n * d * d;
+    }
+    let var_b = max(m2 * p.inv_count, 0.0);
+    let mean = fp_part[b + 1u] + md;
+    fp_mean[c] = mean;
+    fp_rstd[c] = 1.0 / sqrt(var_b + p.eps);
+    fp_rmean[c] = (1.0 - p.momentum) * fp_rmean[c] + p.momentum * mean;
+    fp_rvar[c] = (1.0 - p.momentum) * fp_rvar[c] + p.momentum * (var_b * p.unbias);
+}
+
 // ---- training forward, stage 3: y = gamma * (x - mean) * rstd + beta
 @group(0) @binding(1) var<storage, read> ap_x: array<f32>;
 @group(0) @binding(2) var<storage, read> ap_mean: array<f32>;

@@ -396,3 +396,35 @@ fn fusion_follows_the_authors_last_block() {
     assert!(ps.params.iter().any(|d| d.name == "decoder.3.conv3.weight"));
     assert!(!ps.params.iter().any(|d| d.name.starts_with("fusion.")));
 }
+
+/// In training, every batch norm of the network takes its statistics from the
+/// convolution before it where that kernel writes them (the subgroup 3x3
+/// kernel; all 13 conv-BN pairs of the network at these sizes): no separate
+/// statistics pass is planned. The plain family keeps the batch norm's own
+/// pass, and inference plans neither.
+#[test]
+fn batch_norm_statistics_come_from_the_convolutions() {
+    use geoaware::gpu::Step;
+    for (family, gpu) in gpus() {
+        for train in [true, false] {
+            let cfg = tiny();
+            let mut ps = ParamSet::new();
+            let mut m = NvsModel::new(&mut ps, &cfg, gpu.limits.max_storage_buffer_binding_size).unwrap();
+            let params = Params::allocate(gpu, ps, 3).unwrap();
+            let inp = NvsInputs::new(gpu, B, cfg.size).unwrap();
+            let mut ctx = Ctx::new(gpu, &params, train);
+            m.plan(&mut ctx, &inp).unwrap();
+            let count = |entry: &str| {
+                ctx.fwd.steps.iter().filter(|s| matches!(s, Step::Kernel(k) if k.label.starts_with(entry))).count()
+            };
+            let (own, from_conv) = (count("bn_partial_stats("), count("bn_finalize_parts("));
+            let want = match (train, family) {
+                (false, _) => (0, 0),
+                (true, "subgroup") => (0, 13),
+                (true, _) => (13, 0),
+            };
+            assert_eq!((own, from_conv), want, "{family} train {train}");
+            assert!(ctx.bn_partials.is_none(), "{family}: every statistics written was taken");
+        }
+    }
+}

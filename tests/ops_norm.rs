@@ -500,3 +500,119 @@ fn fused_relu_layer_equals_batch_norm_then_relu() {
         assert_eq!(results[0], results[1], "train {train}");
     }
 }
+
+/// `conv2d_forward_bn_stats` then `batch_norm_forward_train_partials`: the
+/// batch statistics written by the convolution's own kernel (one part per
+/// 8 x 8 tile) give the CPU reference's output, mean, rstd and running
+/// statistics, on tiles cut by the image's bottom row (h % 8 != 0) and right
+/// edge (w % 8 == 4), with one and two output channels a lane (o <= 8, o > 8,
+/// a partial second block), and a mean far from 0 (outputs about 50 +- 1).
+/// The subgroup family writes them; the plain family returns none and its
+/// plan is the plain forward (then the batch norm's own pass runs). An input
+/// of zeros (a layer after dead ReLUs) gives each channel its bias exactly,
+/// and the batch norm then gives beta exactly, as its own pass does.
+#[test]
+fn conv_tile_statistics_match_cpu() {
+    use geoaware::ops::conv::{self, Conv2dCfg};
+    let cfg3 = Conv2dCfg { stride: 1, pad: 1 };
+    for (family, gpu) in gpus() {
+        // (n, c, h, w, o, bias)
+        for &(n, c, h, w, o, bias) in &[
+            (2, 3, 12, 12, 8, true),
+            (3, 5, 8, 20, 20, true),
+            (1, 4, 9, 4, 16, false),
+            (2, 8, 16, 16, 24, true),
+            (2, 3, 12, 12, 20, true),
+        ] {
+            let zeros = o == 20 && h == 12;
+            let what = format!("{family} n{n} c{c} {h}x{w} o{o} bias {bias}");
+            let xs = [n, c, h, w];
+            let ws = [o, c, 3, 3];
+            let xv = rand_vec(71, n * c * h * w);
+            let wv: Vec<f64> = rand_vec(72, o * c * 9).iter().map(|v| 0.3 * v).collect();
+            // The bias (or, without one, an input offset) puts the mean near 50.
+            let bv: Vec<f64> = rand_vec(73, o).iter().map(|v| 50.0 + v).collect();
+            let xv: Vec<f64> = if zeros {
+                vec![0.0; xv.len()]
+            } else if bias {
+                xv
+            } else {
+                xv.iter().map(|v| v + 20.0).collect()
+            };
+            let yv = conv::cpu::conv2d_forward(&xv, xs, &wv, ws, bias.then_some(&bv[..]), cfg3);
+            let s = setup(74, n * o * h * w, o);
+            let want = cpu::forward_train(&yv, n, o, h * w, &s.gamma, &s.beta, &s.rm, &s.rv, 1e-3, 0.1);
+
+            let tx = up(gpu, "x", &xs, &xv);
+            let tw = up(gpu, "w", &ws, &wv);
+            let tbias = up(gpu, "b", &[o], &bv);
+            let ty = gpu.tensor("y", &[n, o, h, w]).unwrap();
+            let (plan, stats) =
+                conv::conv2d_forward_bn_stats(gpu, &tx, &tw, bias.then_some(&tbias), &ty, cfg3).unwrap();
+            gpu.run(&plan).unwrap();
+            assert_close(&format!("{what} conv"), &gpu.read(&ty).unwrap(), &yv, 1e-4, 1e-5);
+            let Some(stats) = stats else {
+                assert_eq!(family, "plain", "{what}: the subgroup family writes the statistics");
+                continue;
+            };
+            assert_eq!(family, "subgroup", "{what}");
+            assert_eq!(stats.parts, n * h.div_ceil(8) * w.div_ceil(8), "{what}");
+            let tg = up(gpu, "gamma", &[o], &s.gamma);
+            let tb = up(gpu, "beta", &[o], &s.beta);
+            let trm = up(gpu, "running_mean", &[o], &s.rm);
+            let trv = up(gpu, "running_var", &[o], &s.rv);
+            let tmean = gpu.tensor("mean", &[o]).unwrap();
+            let trstd = gpu.tensor("rstd", &[o]).unwrap();
+            let tz = gpu.tensor("z", &[n, o, h, w]).unwrap();
+            let cfg = BnCfg { eps: 1e-3, momentum: 0.1, relu: false };
+            let plan = bn::batch_norm_forward_train_partials(
+                gpu, &ty, &stats, &tg, &tb, &trm, &trv, &tmean, &trstd, &tz, &cfg,
+            )
+            .unwrap();
+            gpu.run(&plan).unwrap();
+            // The counts sum to each channel's elements.
+            let parts = gpu.read(&stats.tensor).unwrap();
+            for ch in 0..o {
+                let count: f32 = (0..stats.parts).map(|q| parts[(ch * stats.parts + q) * bn::PARTIAL_LEN]).sum();
+                assert_eq!(count as usize, n * h * w, "{what} channel {ch}");
+            }
+            if zeros {
+                let (tz, mean) = (gpu.read(&tz).unwrap(), gpu.read(&tmean).unwrap());
+                for ch in 0..o {
+                    assert_eq!(mean[ch], bv[ch] as f32, "{what}: channel {ch}'s mean is its bias");
+                    let plane = &tz[ch * h * w..(ch + 1) * h * w];
+                    assert!(plane.iter().all(|&v| v == s.beta[ch] as f32), "{what}: channel {ch} is beta");
+                }
+            }
+            assert_close(&format!("{what} y"), &gpu.read(&tz).unwrap(), &want.y, 1e-4, 1e-4);
+            assert_close(&format!("{what} mean"), &gpu.read(&tmean).unwrap(), &want.mean, 1e-4, 1e-6);
+            assert_close(&format!("{what} rstd"), &gpu.read(&trstd).unwrap(), &want.rstd, 1e-5, 1e-4);
+            assert_close(&format!("{what} running_mean"), &gpu.read(&trm).unwrap(), &want.running_mean, 1e-4, 1e-6);
+            assert_close(&format!("{what} running_var"), &gpu.read(&trv).unwrap(), &want.running_var, 1e-5, 1e-4);
+        }
+    }
+}
+
+/// Partial statistics of another tensor, or of the wrong size, are refused
+/// with an error naming both tensors.
+#[test]
+fn partial_statistics_of_another_tensor_are_refused() {
+    use geoaware::ops::norm::BnPartials;
+    let Some(gpu) = gpu() else { return };
+    let x = gpu.tensor("x", &[2, 3, 4, 4]).unwrap();
+    let other = gpu.tensor("other", &[2, 3, 4, 4]).unwrap();
+    let c1 = |name: &str| gpu.tensor(name, &[3]).unwrap();
+    let (g, b, rm, rv, m, r) = (c1("g"), c1("b"), c1("rm"), c1("rv"), c1("m"), c1("r"));
+    let y = gpu.tensor("y", &[2, 3, 4, 4]).unwrap();
+    let cfg = BnCfg::default();
+    let wrong_of = BnPartials { of: other.clone(), tensor: gpu.tensor("st", &[3 * 2 * 4]).unwrap(), parts: 2 };
+    let e = bn::batch_norm_forward_train_partials(gpu, &x, &wrong_of, &g, &b, &rm, &rv, &m, &r, &y, &cfg)
+        .err()
+        .expect("statistics of another tensor");
+    assert!(e.to_string().contains("'other'") && e.to_string().contains("'x'"), "{e}");
+    let wrong_size = BnPartials { of: x.clone(), tensor: gpu.tensor("st", &[3 * 2 * 2]).unwrap(), parts: 2 };
+    let e = bn::batch_norm_forward_train_partials(gpu, &x, &wrong_size, &g, &b, &rm, &rv, &m, &r, &y, &cfg)
+        .err()
+        .expect("statistics of the wrong size");
+    assert!(e.to_string().contains("'st'") && e.to_string().contains("[24]"), "{e}");
+}

@@ -393,7 +393,7 @@ fn conv3(ps: &mut ParamSet, name: &str, cin: usize, cout: usize) -> Conv2d {
 }
 
 fn conv_bn_relu(seq: &mut Sequential, ps: &mut ParamSet, prefix: &str, j: usize, cin: usize, cout: usize) {
-    seq.push(conv3(ps, &format!("{prefix}.conv{j}"), cin, cout))
+    seq.push(conv3(ps, &format!("{prefix}.conv{j}"), cin, cout).with_bn_stats())
         .push(BatchNorm::new(ps, &format!("{prefix}.bn{j}"), cout).with_relu());
 }
 
@@ -408,7 +408,7 @@ impl NvsModel {
         let flat = w[3] * s8 * s8;
         let mut encoder = Sequential::new();
         let mut cin = 3;
-        let encoder_first = conv3(ps, "encoder.1.conv1", 3, w[0]);
+        let encoder_first = conv3(ps, "encoder.1.conv1", 3, w[0]).with_bn_stats();
         for (i, &wi) in w.iter().enumerate() {
             let p = format!("encoder.{}", i + 1);
             if i == 0 {
@@ -448,7 +448,7 @@ impl NvsModel {
                 up.push(conv3(ps, &format!("{p}.conv{j}"), co, co)).push(Relu::new(&format!("{p}.relu{j}")));
             }
         }
-        let background_first = fused.then(|| conv3(ps, "background.conv1", 3, w[0]));
+        let background_first = fused.then(|| conv3(ps, "background.conv1", 3, w[0]).with_bn_stats());
         let bg = fused.then(|| {
             let mut b = Sequential::new();
             b.push(BatchNorm::new(ps, "background.bn1", w[0]).with_relu());

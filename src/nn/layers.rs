@@ -34,6 +34,9 @@ pub struct Conv2d {
     /// Skip computing `d_x` (first layer of a network): backward returns an
     /// unwritten tensor.
     pub no_input_grad: bool,
+    /// In training, also plan the batch-norm statistics of the output where
+    /// the kernel can write them ([`Conv2d::with_bn_stats`]).
+    pub bn_stats: bool,
     x: Option<Tensor>,
 }
 
@@ -51,7 +54,25 @@ impl Conv2d {
         let fan_in = cin * k * k;
         let w = ps.param(&format!("{name}.weight"), &[cout, cin, k, k], Init::FanIn(fan_in));
         let b = bias.then(|| ps.param(&format!("{name}.bias"), &[cout], Init::FanIn(fan_in)));
-        Self { name: name.into(), w, b, cfg: conv::Conv2dCfg { stride, pad }, k, no_input_grad: false, x: None }
+        Self {
+            name: name.into(),
+            w,
+            b,
+            cfg: conv::Conv2dCfg { stride, pad },
+            k,
+            no_input_grad: false,
+            bn_stats: false,
+            x: None,
+        }
+    }
+
+    /// This convolution followed by a [`BatchNorm`]: in training its kernel
+    /// also writes the batch statistics of its output where it can
+    /// (`conv::conv2d_forward_bn_stats`), and the batch norm then takes them
+    /// from `ctx.bn_partials` instead of a pass of its own.
+    pub fn with_bn_stats(mut self) -> Self {
+        self.bn_stats = true;
+        self
     }
 }
 
@@ -64,8 +85,13 @@ impl Layer for Conv2d {
         let ow = conv::conv2d_out_size(wd, self.k, self.cfg);
         let y = ctx.act(&format!("{}.out", self.name), &[n, w.shape[0], oh, ow])?;
         let b = self.b.map(|b| ctx.params.value(b).clone());
-        let k = conv::conv2d_forward(ctx.gpu, x, &w, b.as_ref(), &y, self.cfg)?;
-        ctx.fwd.add(k);
+        if ctx.train && self.bn_stats {
+            let (k, stats) = conv::conv2d_forward_bn_stats(ctx.gpu, x, &w, b.as_ref(), &y, self.cfg)?;
+            ctx.fwd.add(k);
+            ctx.bn_partials = stats;
+        } else {
+            ctx.fwd.add(conv::conv2d_forward(ctx.gpu, x, &w, b.as_ref(), &y, self.cfg)?);
+        }
         self.x = Some(x.clone());
         Ok(y)
     }
@@ -244,7 +270,13 @@ impl Layer for BatchNorm {
             let mean = ctx.act(&format!("{}.mean", self.name), &[c])?;
             let rstd = ctx.act(&format!("{}.rstd", self.name), &[c])?;
             let cfg = norm::BnCfg { momentum: ctx.bn_momentum.unwrap_or(self.cfg.momentum), ..self.cfg };
-            ctx.fwd.add(norm::batch_norm_forward_train(ctx.gpu, x, &g, &b, &rm, &rv, &mean, &rstd, &y, &cfg)?);
+            let plan = match ctx.bn_partials.take().filter(|s| s.is_of(x)) {
+                Some(s) => {
+                    norm::batch_norm_forward_train_partials(ctx.gpu, x, &s, &g, &b, &rm, &rv, &mean, &rstd, &y, &cfg)?
+                }
+                None => norm::batch_norm_forward_train(ctx.gpu, x, &g, &b, &rm, &rv, &mean, &rstd, &y, &cfg)?,
+            };
+            ctx.fwd.add(plan);
             ctx.bn_records.push(BnRecord { running_mean: self.running_mean, running_var: self.running_var });
             self.mean = Some(mean);
             self.rstd = Some(rstd);

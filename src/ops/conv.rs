@@ -38,7 +38,7 @@ use crate::gpu::{Gpu, Grid, KernelSpec, Plan, Result, Tensor};
 use crate::param_struct;
 use crate::shaders::{Shader, CONV, CONV_SG};
 
-use super::matmul;
+use super::{matmul, norm};
 
 /// Workgroup size of every conv kernel (`override WG`).
 const WG: u32 = 64;
@@ -383,7 +383,7 @@ fn core_fwd(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, w: &Tensor, b: Option<&
     let mut pr = g.params();
     pr.flags = flags;
     if g.fast3() && gpu.caps.subgroup_kernels() {
-        conv3x3_sg(gpu, &mut plan, label, g, pr, x, w, bt, y)?;
+        conv3x3_sg(gpu, &mut plan, label, g, pr, x, w, bt, y, None)?;
     } else if g.fast1() {
         let wp = repack(gpu, &mut plan, label, w, g.o, g.c, 1, g.o.div_ceil(4) * 4, 0)?;
         conv1x1(gpu, &mut plan, label, g, pr, x, &wp, bt, y)?;
@@ -439,7 +439,10 @@ fn core_fwd(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, w: &Tensor, b: Option<&
 /// with `PAIR`, two output channels per lane, when `o > 8`) of `x`
 /// `[n, c, h, w]` with weights `w` `[o, c, 3, 3]` (or, with `FLAG_TRANSPOSE`
 /// in `pr.flags`, `[c, o, 3, 3]` read transposed and flipped) into `y`
-/// `[n, o, h, w]` (plus `b[o]` when `pr.flags` has the bias).
+/// `[n, o, h, w]` (plus `b[o]` when `pr.flags` has the bias). With `stats`
+/// (`[o * stats_parts(g) * norm::PARTIAL_LEN]`) the kernel also writes the batch-norm
+/// partial statistics of `y`, one part per 8 x 8 tile (`STATS`; the layout
+/// of [`norm::BnPartials`]).
 #[allow(clippy::too_many_arguments)]
 fn conv3x3_sg(
     gpu: &Gpu,
@@ -451,16 +454,35 @@ fn conv3x3_sg(
     w: &Tensor,
     b: &Tensor,
     y: &Tensor,
+    stats: Option<&Tensor>,
 ) -> Result<()> {
     // Two output channels per lane where a second block of 8 has work.
     let pair = g.o > 8;
     let nob = g.o.div_ceil(if pair { 16 } else { 8 });
     pr.nob = nob as u32;
     pr.nseg = g.w.div_ceil(8) as u32;
+    pr.parts = check_u32(label, "the statistics' parts", stats_parts(g))?;
     let tiles = g.h.div_ceil(8) * g.w.div_ceil(8);
-    let name = if pair { format!("{label}.conv3x3_sg.pair") } else { format!("{label}.conv3x3_sg") };
-    let constants = vec![("WG", 8.0), ("PAIR", if pair { 1.0 } else { 0.0 })];
-    launch_with(gpu, plan, &CONV_SG, name, "conv3x3_sg", pr, vec![x, w, b, y], constants, [tiles, nob, g.n])
+    let mut name = if pair { format!("{label}.conv3x3_sg.pair") } else { format!("{label}.conv3x3_sg") };
+    if stats.is_some() {
+        name.push_str(".stats");
+    }
+    let constants =
+        vec![("WG", 8.0), ("PAIR", if pair { 1.0 } else { 0.0 }), ("STATS", if stats.is_some() { 1.0 } else { 0.0 })];
+    let placeholder;
+    let st = match stats {
+        Some(t) => t,
+        None => {
+            placeholder = dummy(gpu)?;
+            &placeholder
+        }
+    };
+    launch_with(gpu, plan, &CONV_SG, name, "conv3x3_sg", pr, vec![x, w, b, y, st], constants, [tiles, nob, g.n])
+}
+
+/// Parts per channel of `conv3x3_sg`'s statistics: one per image and 8 x 8 tile.
+fn stats_parts(g: Geom) -> usize {
+    g.n * g.h.div_ceil(8) * g.w.div_ceil(8)
 }
 
 /// The 1x1 convolution (`conv1x1_fast`) of `x` `[n, c, h, w]` with weights
@@ -503,7 +525,7 @@ fn core_bwd_input(
         let t = Geom { c: g.o, o: g.c, ..g };
         let mut pr = t.params();
         pr.flags = flags | FLAG_TRANSPOSE;
-        conv3x3_sg(gpu, &mut plan, label, t, pr, dy, w, bt, dx)?;
+        conv3x3_sg(gpu, &mut plan, label, t, pr, dy, w, bt, dx, None)?;
     } else if g.fast1() {
         // dx = conv1x1(dy, w') with w'[c][o] = w[o][c].
         let wp = repack(gpu, &mut plan, label, w, g.c, g.o, 1, g.c.div_ceil(4) * 4, FLAG_TRANSPOSE)?;
@@ -800,6 +822,18 @@ fn check_out(op: &str, t: &Tensor, want: [usize; 4]) -> Result<()> {
     Ok(())
 }
 
+/// The checked geometry of a convolution forward (shapes as [`conv2d_forward`]).
+fn forward_geom(op: &str, x: &Tensor, w: &Tensor, b: Option<&Tensor>, y: &Tensor, cfg: Conv2dCfg) -> Result<Geom> {
+    ensure_shape!(cfg.stride >= 1, op, "stride must be >= 1");
+    let [n, c, h, wd] = dims4(op, x)?;
+    let [o, _, k, _] = check_weight(op, w, c, "channels", x)?;
+    check_bias(op, b, o)?;
+    let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
+    check_out(op, y, [n, o, oh, ow])?;
+    let g = Geom { n, c, h, w: wd, o, oh, ow, k, s: cfg.stride, p: cfg.pad };
+    Ok(g)
+}
+
 /// Convolution forward: `y = conv2d(x, w) + b`.
 ///
 /// x: [N, C, H, W], w: [O, C, K, K], b: [O] (optional), y: [N, O, OH, OW]
@@ -813,14 +847,37 @@ pub fn conv2d_forward(
     cfg: Conv2dCfg,
 ) -> Result<Plan> {
     let op = "conv2d_forward";
-    ensure_shape!(cfg.stride >= 1, op, "stride must be >= 1");
-    let [n, c, h, wd] = dims4(op, x)?;
-    let [o, _, k, _] = check_weight(op, w, c, "channels", x)?;
-    check_bias(op, b, o)?;
-    let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
-    check_out(op, y, [n, o, oh, ow])?;
-    let g = Geom { n, c, h, w: wd, o, oh, ow, k, s: cfg.stride, p: cfg.pad };
+    let g = forward_geom(op, x, w, b, y, cfg)?;
     core_fwd(gpu, &format!("{op}({})", y.name), g, x, w, b, y)
+}
+
+/// [`conv2d_forward`] that also gives the batch-norm partial statistics of
+/// `y` where its kernel can write them (the subgroup 3x3 kernel: 3x3, stride
+/// 1, pad 1, `W % 4 == 0`), so that a batch norm of `y` needs no pass of its
+/// own over `y` ([`norm::batch_norm_forward_train_partials`]). Elsewhere the
+/// statistics are `None` and the plan is `conv2d_forward`'s.
+pub fn conv2d_forward_bn_stats(
+    gpu: &Gpu,
+    x: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    y: &Tensor,
+    cfg: Conv2dCfg,
+) -> Result<(Plan, Option<norm::BnPartials>)> {
+    let op = "conv2d_forward_bn_stats";
+    let g = forward_geom(op, x, w, b, y, cfg)?;
+    let label = format!("{op}({})", y.name);
+    if !(g.fast3() && gpu.caps.subgroup_kernels()) {
+        return Ok((core_fwd(gpu, &label, g, x, w, b, y)?, None));
+    }
+    let parts = stats_parts(g);
+    let stats = gpu.tensor(&format!("{}.bn_tile_stats", y.name), &[g.o * parts * norm::PARTIAL_LEN])?;
+    let mut plan = Plan::new();
+    let (bias_t, flags) = bias_binding(gpu, b)?;
+    let mut pr = g.params();
+    pr.flags = flags;
+    conv3x3_sg(gpu, &mut plan, &label, g, pr, x, w, &bias_t, y, Some(&stats))?;
+    Ok((plan, Some(norm::BnPartials { of: y.clone(), tensor: stats, parts })))
 }
 
 /// Convolution backward with respect to the input (overwrites `d_x`): the

@@ -187,15 +187,95 @@ pub fn batch_norm_forward_train(
     cfg: &BnCfg,
 ) -> Result<Plan> {
     let op = "batch_norm_forward_train";
-    let (n, c, hw) = layout(op, x)?;
-    same_shape(op, x, y)?;
-    per_channel(op, c, &[gamma, beta, running_mean, running_var, mean, rstd])?;
-    ensure_shape!(n * hw > 0, op, "'{}' {:?} has no elements per channel", x.name, x.shape);
-    let p = params(n, c, hw, cfg);
+    let p = train_params(op, x, y, &[gamma, beta, running_mean, running_var, mean, rstd], cfg)?;
+    let c = p.c as usize;
     let part = gpu.tensor(&format!("{}.bn_partials", x.name), &[c * p.parts as usize * 2])?;
     let mut plan = Plan::new();
     plan.push(launch(gpu, "bn_partial_stats", &x.name, p, vec![x, &part], c * p.parts as usize)?);
     plan.push(launch(gpu, "bn_finalize_stats", &x.name, p, vec![&part, x, mean, rstd, running_mean, running_var], c)?);
+    plan.push(launch_ew(gpu, "bn_apply", &y.name, p, vec![x, mean, rstd, gamma, beta, y])?);
+    Ok(plan)
+}
+
+/// Checks a training forward's tensors (as [`batch_norm_forward_train`]
+/// takes them; `per_ch` all `[C]`) and gives its parameters.
+fn train_params(op: &str, x: &Tensor, y: &Tensor, per_ch: &[&Tensor], cfg: &BnCfg) -> Result<BnParams> {
+    let (n, c, hw) = layout(op, x)?;
+    same_shape(op, x, y)?;
+    per_channel(op, c, per_ch)?;
+    ensure_shape!(n * hw > 0, op, "'{}' {:?} has no elements per channel", x.name, x.shape);
+    Ok(params(n, c, hw, cfg))
+}
+
+/// Floats per part of [`BnPartials`].
+pub const PARTIAL_LEN: usize = 4;
+
+/// Batch-norm partial statistics of a tensor `x` `[N, C, H, W]`, written by
+/// the kernel that produced `x` (`conv::conv2d_forward_bn_stats`): `tensor`
+/// is `[C * parts * PARTIAL_LEN]`, part `q` of channel `c` at
+/// `(c * parts + q) * PARTIAL_LEN` as (element count, pivot, sum of
+/// `x - pivot`, sum of squared deviations from the part's own mean), the
+/// pivot the same in every part of a channel. The parts of a channel cover
+/// its `N * H * W` elements once.
+#[derive(Clone, Debug)]
+pub struct BnPartials {
+    /// The tensor the statistics are of.
+    pub of: Tensor,
+    /// The statistics, `[C * parts * PARTIAL_LEN]`.
+    pub tensor: Tensor,
+    /// Parts per channel.
+    pub parts: usize,
+}
+
+impl BnPartials {
+    /// Whether these are the statistics of `x` (the same buffer, offset and shape).
+    pub fn is_of(&self, x: &Tensor) -> bool {
+        self.of.buffer == x.buffer && self.of.offset == x.offset && self.of.shape == x.shape
+    }
+}
+
+/// [`batch_norm_forward_train`] with the statistics combined from
+/// `partials` (of `x`) instead of a pass over `x`: the same outputs, up to
+/// rounding (the partials' own order of summation).
+#[allow(clippy::too_many_arguments)]
+pub fn batch_norm_forward_train_partials(
+    gpu: &Gpu,
+    x: &Tensor,
+    partials: &BnPartials,
+    gamma: &Tensor,
+    beta: &Tensor,
+    running_mean: &Tensor,
+    running_var: &Tensor,
+    mean: &Tensor,
+    rstd: &Tensor,
+    y: &Tensor,
+    cfg: &BnCfg,
+) -> Result<Plan> {
+    let op = "batch_norm_forward_train_partials";
+    let mut p = train_params(op, x, y, &[gamma, beta, running_mean, running_var, mean, rstd], cfg)?;
+    let c = p.c as usize;
+    ensure_shape!(
+        partials.is_of(x),
+        op,
+        "the partial statistics are of '{}' {:?}, not of '{}' {:?}",
+        partials.of.name,
+        partials.of.shape,
+        x.name,
+        x.shape
+    );
+    ensure_shape!(
+        partials.parts >= 1 && partials.tensor.shape == [c * partials.parts * PARTIAL_LEN],
+        op,
+        "'{}' has shape {:?}, expected [{}] ({c} channels x {} parts x {PARTIAL_LEN})",
+        partials.tensor.name,
+        partials.tensor.shape,
+        c * partials.parts * PARTIAL_LEN,
+        partials.parts
+    );
+    p.parts = partials.parts as u32;
+    let mut plan = Plan::new();
+    let ts = vec![&partials.tensor, mean, rstd, running_mean, running_var];
+    plan.push(launch(gpu, "bn_finalize_parts", &x.name, p, ts, c)?);
     plan.push(launch_ew(gpu, "bn_apply", &y.name, p, vec![x, mean, rstd, gamma, beta, y])?);
     Ok(plan)
 }
