@@ -101,3 +101,36 @@ fn plan_orders_dispatches_and_timestamps_are_positive() {
         assert!(t.iter().all(|&ns| ns > 0.0), "{t:?}");
     }
 }
+
+#[test]
+fn compile_plan_dispatches_one_workgroup_of_each_kernel_last_first() {
+    let Some(gpu) = gpu() else { return };
+    let n = 1 << 16;
+    let (ones, twos, dst) =
+        (gpu.tensor("ones", &[n]).unwrap(), gpu.tensor("twos", &[n]).unwrap(), gpu.tensor("dst", &[n]).unwrap());
+    gpu.write(&ones, &vec![1.0; n]).unwrap();
+    gpu.write(&twos, &vec![2.0; n]).unwrap();
+    gpu.write(&dst, &vec![0.0; n]).unwrap();
+    let mut plan = Plan::new();
+    plan.push(ew::copy(gpu, &ones, &dst).unwrap());
+    plan.push(ew::copy(gpu, &twos, &dst).unwrap());
+    gpu.compile_plan(&plan).unwrap();
+    let got = gpu.read(&dst).unwrap();
+    // The plan's last kernel went first, so the first kernel's 1.0 is what stands,
+    // over one workgroup's elements only.
+    let written = got.iter().take_while(|&&v| v == 1.0).count();
+    assert!(written > 0 && written < n / 4, "{written} of {n} elements written");
+    assert!(got[written..].iter().all(|&v| v == 0.0), "only the first workgroup's elements are written");
+    // The plan itself is unchanged: run in order, the second copy wins everywhere.
+    gpu.run(&plan).unwrap();
+    assert!(gpu.read(&dst).unwrap().iter().all(|&v| v == 2.0));
+}
+
+#[test]
+fn a_twin_device_opens_the_same_adapter_and_family() {
+    for (family, gpu) in gpus() {
+        let twin = Gpu::new(&gpu.twin).unwrap();
+        assert_eq!(twin.info.name, gpu.info.name, "{family}");
+        assert_eq!(twin.caps.subgroup_kernels(), gpu.caps.subgroup_kernels(), "{family}");
+    }
+}

@@ -1,5 +1,6 @@
 //! Two fresh trainings of one config, each in its own process, give
-//! bit-identical losses and checkpoint bytes (every kernel family).
+//! bit-identical losses and checkpoint bytes (every kernel family), and so
+//! does a third without the pipeline prewarm (`train.prewarm = false`).
 //!
 //! Each run is the CLI (`geoaware train`) started anew, so nothing is shared
 //! between the two: not the device, not the pipeline cache, not the crop
@@ -13,7 +14,7 @@ use std::process::Command;
 use geoaware::data::fixture::{self, FixtureSpec};
 use geoaware::train;
 
-fn train_once(data: &Path, out: &Path, kernels: &str) -> Vec<u8> {
+fn train_once(data: &Path, out: &Path, kernels: &str, prewarm: bool) -> Vec<u8> {
     let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/tiny.toml");
     let status = Command::new(env!("CARGO_BIN_EXE_geoaware"))
         .args(["--kernels", kernels, "train", "--config"])
@@ -24,7 +25,7 @@ fn train_once(data: &Path, out: &Path, kernels: &str) -> Vec<u8> {
         // Long enough to cross the preview, checkpoint and log points, with
         // dropout, both swaps and the prefetch thread running ahead.
         .args(["--set", "train.steps=40", "--set", "train.log_every=1", "--set", "train.checkpoint_every=20"])
-        .args(["--set", "train.preview_every=10"])
+        .args(["--set", "train.preview_every=10", "--set", &format!("train.prewarm={prewarm}")])
         .env_remove("GEOAWARE_KERNELS")
         .status()
         .expect("running geoaware train");
@@ -34,6 +35,12 @@ fn train_once(data: &Path, out: &Path, kernels: &str) -> Vec<u8> {
 
 fn toml_str(s: &str) -> String {
     format!("\"{}\"", s.replace('\\', "\\\\").replace('"', "\\\""))
+}
+
+/// A safetensors file's JSON header and its tensor bytes.
+fn split_safetensors(bytes: &[u8]) -> (String, &[u8]) {
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    (String::from_utf8(bytes[8..8 + n].to_vec()).unwrap(), &bytes[8 + n..])
 }
 
 /// (step, loss bits) of every logged step.
@@ -49,16 +56,28 @@ fn two_fresh_trainings_are_bit_identical() {
     let spec = FixtureSpec { frames: 6, width: 96, height: 96, ..FixtureSpec::default() };
     fixture::write(&dir.join("data"), &spec).unwrap();
     for (family, _) in gpus() {
-        let a = train_once(&dir.join("data"), &dir.join(format!("{family}_a")), family);
-        let b = train_once(&dir.join("data"), &dir.join(format!("{family}_b")), family);
-        let (la, lb) = (loss_bits(&dir.join(format!("{family}_a"))), loss_bits(&dir.join(format!("{family}_b"))));
+        let a = train_once(&dir.join("data"), &dir.join(format!("{family}_a")), family, true);
+        let la = loss_bits(&dir.join(format!("{family}_a")));
         assert_eq!(la.len(), 40, "{family}: one loss per step");
-        if let Some(i) = la.iter().zip(&lb).position(|(x, y)| x != y) {
-            panic!("{family}: the losses of two fresh runs part at step {} ({:?} vs {:?})", la[i].0, la[i], lb[i]);
-        }
-        assert_eq!(a.len(), b.len(), "{family}: checkpoint sizes differ");
-        if let Some(i) = a.iter().zip(&b).position(|(x, y)| x != y) {
-            panic!("{family}: the checkpoints of two fresh runs differ from byte {i} on");
+        // b: the same config; c: the same without the pipeline prewarm, which
+        // must not change a bit (its device shares nothing with the run).
+        for (run, prewarm) in [("b", true), ("c", false)] {
+            let b = train_once(&dir.join("data"), &dir.join(format!("{family}_{run}")), family, prewarm);
+            let lb = loss_bits(&dir.join(format!("{family}_{run}")));
+            let what = if prewarm { "two fresh runs" } else { "runs with and without the prewarm" };
+            if let Some(i) = la.iter().zip(&lb).position(|(x, y)| x != y) {
+                panic!("{family}: the losses of {what} part at step {} ({:?} vs {:?})", la[i].0, la[i], lb[i]);
+            }
+            // The checkpoint's header holds the run's config, prewarm key included.
+            let (ha, da) = split_safetensors(&a);
+            let (hb, db) = split_safetensors(&b);
+            // (padded with spaces to 8 bytes, so "false" may change the padding)
+            let hb = hb.replace("prewarm = false", "prewarm = true");
+            assert!(ha.trim_end() == hb.trim_end(), "{family}: the checkpoint headers of {what} differ");
+            assert_eq!(da.len(), db.len(), "{family}: checkpoint sizes of {what} differ");
+            if let Some(i) = da.iter().zip(db).position(|(x, y)| x != y) {
+                panic!("{family}: the checkpoints of {what} differ from tensor byte {i} on");
+            }
         }
     }
     let _ = std::fs::remove_dir_all(&dir);

@@ -154,6 +154,9 @@ pub struct Gpu {
     pub features: wgpu::Features,
     /// What decides which kernel an op plans (see [`Caps`]).
     pub caps: Caps,
+    /// A request that opens this adapter again (by its name, with the
+    /// kernel family in use): a second device of the same kind.
+    pub twin: AdapterRequest,
     modules: Mutex<HashMap<&'static str, wgpu::ShaderModule>>,
     pipelines: Mutex<HashMap<String, wgpu::ComputePipeline>>,
     /// Errors that escaped every error scope (kept instead of panicking).
@@ -312,6 +315,7 @@ impl Gpu {
             limits,
             features,
             caps,
+            twin: AdapterRequest { adapter: Some(ai.name.clone()), kernels: choice },
             modules: Mutex::new(HashMap::new()),
             pipelines: Mutex::new(HashMap::new()),
             uncaptured,

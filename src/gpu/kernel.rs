@@ -145,6 +145,33 @@ impl Gpu {
         .map_err(|message| GpuError::Submit { message })
     }
 
+    /// Dispatches one workgroup of every kernel of `plan`, last kernel first,
+    /// and waits (other steps are skipped): a driver that compiles each
+    /// pipeline at its first dispatch (llvmpipe) has then compiled them all,
+    /// in the order opposite to the plan's own first run. What the kernels
+    /// write is meaningless; use it on a device of its own
+    /// (`train::prewarm`).
+    pub fn compile_plan(&self, plan: &Plan) -> Result<()> {
+        self.scoped(|| {
+            let mut enc = self.device.create_command_encoder(&Default::default());
+            {
+                let mut pass = enc.begin_compute_pass(&Default::default());
+                for s in plan.steps.iter().rev() {
+                    if let Step::Kernel(k) = s {
+                        if k.workgroups.iter().all(|&w| w > 0) {
+                            pass.set_pipeline(&k.pipeline);
+                            pass.set_bind_group(0, &k.bind_group, &[]);
+                            pass.dispatch_workgroups(1, 1, 1);
+                        }
+                    }
+                }
+            }
+            self.queue.submit([enc.finish()]);
+        })
+        .map_err(|message| GpuError::Submit { message })?;
+        self.wait()
+    }
+
     /// Runs a single kernel (tests and one-off launches).
     pub fn run_kernel(&self, k: &Kernel) -> Result<()> {
         self.run(&Plan { steps: vec![Step::Kernel(k.clone())] })

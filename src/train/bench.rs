@@ -41,8 +41,7 @@ pub fn bench_step(
     };
     let with_perceptual = perceptual.is_some();
     let (b, s) = (cfg.batch.size, cfg.model.size);
-    let mut st =
-        NvsStep::new(gpu, &cfg.model, &cfg.loss, perceptual, b, cfg.train.lr, &cfg.train.lr_scales(), cfg.seed)?;
+    let mut st = cfg.plan_step(gpu, perceptual)?;
     let mut rot = Vec::new();
     for i in 0..b {
         let t = 0.3 + 0.5 * i as f64;

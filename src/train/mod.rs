@@ -14,6 +14,7 @@
 //! step), so `--resume` continues to exactly the losses of an uninterrupted run.
 
 pub mod bench;
+pub mod prewarm;
 pub mod report;
 pub mod step;
 
@@ -143,6 +144,10 @@ pub struct TrainSection {
     pub preview_samples: usize,
     /// Batches prepared ahead on a background thread.
     pub prefetch: usize,
+    /// On a CPU adapter, compile the step's pipelines on a second device in
+    /// a background thread while the first step compiles them too
+    /// ([`prewarm`]); no effect on other adapters or on the results.
+    pub prewarm: bool,
     /// Learning-rate scales by parameter-name prefix (`appearance = 0.01`:
     /// the appearance head's Adam steps use `lr * 0.01`); empty: one `lr`.
     pub lr_scale: std::collections::BTreeMap<String, f64>,
@@ -168,6 +173,7 @@ impl Default for TrainSection {
             checkpoint_every: 500,
             preview_samples: 4,
             prefetch: 4,
+            prewarm: true,
             lr_scale: Default::default(),
         }
     }
@@ -195,6 +201,12 @@ pub struct TrainConfig {
 }
 
 impl TrainConfig {
+    /// The training step of this config (see [`NvsStep::new`]).
+    pub fn plan_step(&self, gpu: &Gpu, perceptual: Option<PerceptualNet>) -> Result<NvsStep, StepError> {
+        let t = &self.train;
+        NvsStep::new(gpu, &self.model, &self.loss, perceptual, self.batch.size, t.lr, &t.lr_scales(), self.seed)
+    }
+
     /// Checks the fields the types do not; the error names the field and a fix.
     pub fn validate(&self) -> Result<(), TrainError> {
         let bad = |field: &str, message: String| Err(TrainError::Field { field: field.into(), message });
@@ -707,17 +719,9 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
             None
         }
     };
-    let mut st = NvsStep::new(
-        gpu,
-        &cfg.model,
-        &cfg.loss,
-        perceptual,
-        cfg.batch.size,
-        cfg.train.lr,
-        &cfg.train.lr_scales(),
-        cfg.seed,
-    )
-    .map_err(|e| too_large(e, "model.size, batch.size or model.feature_scale", "the training step"))?;
+    let mut st = cfg
+        .plan_step(gpu, perceptual)
+        .map_err(|e| too_large(e, "model.size, batch.size or model.feature_scale", "the training step"))?;
     // The preview network too, before its crops are loaded.
     let pairs = preview_pairs(&ds, cfg.train.preview_samples);
     let preview_eval = if pairs.is_empty() {
@@ -728,6 +732,7 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
                 .map_err(|e| too_large(e, "train.preview_samples", "the preview network"))?,
         )
     };
+    let mut prewarm = prewarm::spawn(gpu, &cfg, pairs.len());
     let mut start = 0;
     if opts.resume {
         let state = cfg.load_checkpoint(gpu, &ckpt_path, &st.params)?;
@@ -820,6 +825,9 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
         let ckpt_now = last || s % ckpt_every == 0;
         if s % cfg.train.log_every == 0 || last || ckpt_now {
             let l = st.read_losses(gpu)?;
+            if prewarm.as_ref().is_some_and(|h| h.is_finished()) {
+                let _ = prewarm.take().map(|h| h.join());
+            }
             let now = Instant::now();
             let sps = (s - s_last) as f64 / now.duration_since(t_last).as_secs_f64().max(1e-9);
             (t_last, s_last) = (now, s);
@@ -882,6 +890,9 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
         summary.last_step = s;
     }
     bar.finish();
+    if let Some(h) = prewarm {
+        let _ = h.join();
+    }
     if let Some((t, s0)) = timed {
         let n = summary.last_step.saturating_sub(s0);
         summary.seconds_per_step = if n > 0 {

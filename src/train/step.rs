@@ -540,6 +540,11 @@ pub struct NvsEval {
 }
 
 impl NvsEval {
+    /// The planned forward.
+    pub fn plan(&self) -> &Plan {
+        &self.plan
+    }
+
     /// Plans the forward for `batch` samples with the parameters of `params`.
     pub fn new(gpu: &Gpu, cfg: &NvsConfig, params: &Params, batch: usize) -> Result<Self, StepError> {
         let mut ps = ParamSet::new();
