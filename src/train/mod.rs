@@ -732,7 +732,6 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
                 .map_err(|e| too_large(e, "train.preview_samples", "the preview network"))?,
         )
     };
-    let mut prewarm = prewarm::spawn(gpu, &cfg, pairs.len());
     let mut start = 0;
     if opts.resume {
         let state = cfg.load_checkpoint(gpu, &ckpt_path, &st.params)?;
@@ -755,6 +754,7 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
         }
         truncate_log(&out.join(LOG_FILE), start)?;
     }
+    let mut prewarm = prewarm::spawn(gpu, &cfg, pairs.len());
     let previews = out.join("previews");
     std::fs::create_dir_all(&previews).map_err(|e| file_err(&previews, e))?;
     let cfg_text = config::to_toml(&cfg);
