@@ -50,13 +50,18 @@ pub struct Kernel {
 impl Kernel {
     /// Records the dispatch into an open compute pass.
     pub fn dispatch(&self, pass: &mut wgpu::ComputePass<'_>) {
-        let [x, y, z] = self.workgroups;
-        if x == 0 || y == 0 || z == 0 {
+        self.dispatch_groups(pass, self.workgroups);
+    }
+
+    /// Records this kernel over `groups` workgroups instead of its own grid
+    /// (none when its own grid is empty).
+    fn dispatch_groups(&self, pass: &mut wgpu::ComputePass<'_>, groups: [u32; 3]) {
+        if self.workgroups.contains(&0) {
             return;
         }
         pass.set_pipeline(&self.pipeline);
         pass.set_bind_group(0, &self.bind_group, &[]);
-        pass.dispatch_workgroups(x, y, z);
+        pass.dispatch_workgroups(groups[0], groups[1], groups[2]);
     }
     /// Rewrites the uniform parameters (e.g. Adam's step or a dropout seed);
     /// queued, so it takes effect at the next submit.
@@ -158,11 +163,7 @@ impl Gpu {
                 let mut pass = enc.begin_compute_pass(&Default::default());
                 for s in plan.steps.iter().rev() {
                     if let Step::Kernel(k) = s {
-                        if k.workgroups.iter().all(|&w| w > 0) {
-                            pass.set_pipeline(&k.pipeline);
-                            pass.set_bind_group(0, &k.bind_group, &[]);
-                            pass.dispatch_workgroups(1, 1, 1);
-                        }
+                        k.dispatch_groups(&mut pass, [1, 1, 1]);
                     }
                 }
             }

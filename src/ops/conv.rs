@@ -375,15 +375,33 @@ fn fold(
     launch_wg(gpu, plan, format!("{label}.d2s2x2"), "d2s2x2", pr, vec![d_cols, dx, &bt], WG, groups)
 }
 
-/// Core forward: y = conv(x, w) + b; w is OIHW `[o, c, k, k]`.
-fn core_fwd(gpu: &Gpu, label: &str, g: Geom, x: &Tensor, w: &Tensor, b: Option<&Tensor>, y: &Tensor) -> Result<Plan> {
+/// Whether the forward of `g` runs on the kernel that can also write the
+/// batch-norm statistics of its output (`conv3x3_sg`).
+fn writes_bn_stats(gpu: &Gpu, g: Geom) -> bool {
+    g.fast3() && gpu.caps.subgroup_kernels()
+}
+
+/// Core forward: y = conv(x, w) + b; w is OIHW `[o, c, k, k]`. `stats`
+/// (only where [`writes_bn_stats`]): also the batch-norm partial statistics
+/// of `y` (see [`conv3x3_sg`]).
+#[allow(clippy::too_many_arguments)]
+fn core_fwd(
+    gpu: &Gpu,
+    label: &str,
+    g: Geom,
+    x: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    y: &Tensor,
+    stats: Option<&Tensor>,
+) -> Result<Plan> {
     let mut plan = Plan::new();
     let (bias_t, flags) = bias_binding(gpu, b)?;
     let bt = &bias_t;
     let mut pr = g.params();
     pr.flags = flags;
-    if g.fast3() && gpu.caps.subgroup_kernels() {
-        conv3x3_sg(gpu, &mut plan, label, g, pr, x, w, bt, y, None)?;
+    if writes_bn_stats(gpu, g) {
+        conv3x3_sg(gpu, &mut plan, label, g, pr, x, w, bt, y, stats)?;
     } else if g.fast1() {
         let wp = repack(gpu, &mut plan, label, w, g.o, g.c, 1, g.o.div_ceil(4) * 4, 0)?;
         conv1x1(gpu, &mut plan, label, g, pr, x, &wp, bt, y)?;
@@ -848,7 +866,7 @@ pub fn conv2d_forward(
 ) -> Result<Plan> {
     let op = "conv2d_forward";
     let g = forward_geom(op, x, w, b, y, cfg)?;
-    core_fwd(gpu, &format!("{op}({})", y.name), g, x, w, b, y)
+    core_fwd(gpu, &format!("{op}({})", y.name), g, x, w, b, y, None)
 }
 
 /// [`conv2d_forward`] that also gives the batch-norm partial statistics of
@@ -866,18 +884,12 @@ pub fn conv2d_forward_bn_stats(
 ) -> Result<(Plan, Option<norm::BnPartials>)> {
     let op = "conv2d_forward_bn_stats";
     let g = forward_geom(op, x, w, b, y, cfg)?;
-    let label = format!("{op}({})", y.name);
-    if !(g.fast3() && gpu.caps.subgroup_kernels()) {
-        return Ok((core_fwd(gpu, &label, g, x, w, b, y)?, None));
-    }
     let parts = stats_parts(g);
-    let stats = gpu.tensor(&format!("{}.bn_tile_stats", y.name), &[g.o * parts * norm::PARTIAL_LEN])?;
-    let mut plan = Plan::new();
-    let (bias_t, flags) = bias_binding(gpu, b)?;
-    let mut pr = g.params();
-    pr.flags = flags;
-    conv3x3_sg(gpu, &mut plan, &label, g, pr, x, w, &bias_t, y, Some(&stats))?;
-    Ok((plan, Some(norm::BnPartials { of: y.clone(), tensor: stats, parts })))
+    let stats = writes_bn_stats(gpu, g)
+        .then(|| gpu.tensor(&format!("{}.bn_tile_stats", y.name), &[g.o * parts * norm::PARTIAL_LEN]))
+        .transpose()?;
+    let plan = core_fwd(gpu, &format!("{op}({})", y.name), g, x, w, b, y, stats.as_ref())?;
+    Ok((plan, stats.map(|tensor| norm::BnPartials { of: y.clone(), tensor, parts })))
 }
 
 /// Convolution backward with respect to the input (overwrites `d_x`): the
@@ -1008,7 +1020,7 @@ pub fn conv_transpose2d_backward_input(
     let ow = conv_transpose2d_out_size(xs[3], ws[2], cfg);
     check_out(op, d_y, [xs[0], ws[1], oh, ow])?;
     let g = transpose_geom(op, xs, ws, cfg)?;
-    core_fwd(gpu, &format!("{op}({})", d_x.name), g, d_y, w, None, d_x)
+    core_fwd(gpu, &format!("{op}({})", d_x.name), g, d_y, w, None, d_x, None)
 }
 
 /// Transposed convolution backward with respect to the weights and bias
