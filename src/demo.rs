@@ -40,11 +40,11 @@ pub use crate::train::DEMO_NVS_CONFIG;
 pub const DEMO_LABELS: &str = "S1:10%";
 /// The demo's pose settings (before `--pose-set`): the default pose config
 /// with a quarter of its steps, so that the whole demo fits 20 minutes on 2
-/// CPU cores (README, "Sweep and demo": 500 against 1000 steps measured).
+/// CPU cores (docs/experiments.md: 500 against 1000 steps measured).
 pub const DEMO_POSE_SET: [&str; 1] = ["train.steps=500"];
 /// The supervised baseline's settings (after [`DEMO_POSE_SET`], before
 /// `--pose-set`): 500 steps of the encoder and MLP at batch 32, where its
-/// test error has levelled off (README, "Sweep and demo"); each of its steps
+/// test error has levelled off (docs/experiments.md); each of its steps
 /// costs about 4 of the pose MLP's.
 pub const DEMO_BASELINE_SET: [&str; 1] = ["train.steps=500"];
 /// The demo's studio settings (before `--studio-set`): the default capture,
@@ -293,7 +293,15 @@ pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, TrainError>
     let reuse = eval_path.is_file() && !older(&eval_path, &nvs.join(CHECKPOINT_FILE));
     if !reuse {
         say("eval-nvs");
-        let r = crate::eval::eval_nvs(gpu, &nvs, None, DEMO_EVAL_NVS_EVERY, false, opts.quiet)?;
+        let r = crate::eval::eval_nvs(
+            gpu,
+            &nvs,
+            None,
+            DEMO_EVAL_NVS_EVERY,
+            crate::eval::EvalSplit::Test,
+            false,
+            opts.quiet,
+        )?;
         crate::eval::write_json(&r, &eval_path)?;
     }
     let text = std::fs::read_to_string(&eval_path).map_err(|e| file_err(&eval_path, e))?;

@@ -7,8 +7,15 @@
 //! its points rotated by `R_ij` and decoded with its own appearance and camera
 //! j's background; the output is compared with camera j's real crop. Images
 //! are compared in RGB in [0, 1] (the normalisation undone, then clamped).
-//! Baselines: the input crop itself, and the mean training crop of the target
-//! camera (same camera name, training subjects, the same frame stride).
+//! Baselines: the input crop itself, the mean training crop of the target
+//! camera (same camera name, training subjects, the same frame stride), and
+//! the target camera's background crop (which the decoder is given).
+//! The person region: the pixels where the target differs from its background
+//! by more than [`PERSON_THRESHOLD`] in some channel; its PSNR (the error over
+//! those pixels only) says how well the person is drawn, apart from the
+//! background the decoder can copy.
+//! `--split train` measures the training subjects instead (underfitting or
+//! a gap between subjects).
 //! Diagnostics: the figures per angle between the two cameras (30-degree
 //! bins), and the latent equivariance error (see [`NvsReport`]).
 
@@ -27,6 +34,53 @@ use crate::model::nvs::NvsModel;
 use crate::nn::checkpoint;
 use crate::nn::{ParamSet, Params};
 use crate::train::{file_err, host_batch, NvsEval, TrainConfig, TrainError, CHECKPOINT_FILE, CONFIG_FILE};
+
+/// A pixel belongs to the person region when the target and its background
+/// differ by more than this in some channel (RGB in [0, 1]).
+pub const PERSON_THRESHOLD: f64 = 0.1;
+
+/// Which subjects `eval-nvs` measures.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum EvalSplit {
+    /// The held-out subjects (dataset split "test").
+    Test,
+    /// The training subjects (dataset split "train").
+    Train,
+}
+
+impl EvalSplit {
+    /// The dataset's split name.
+    pub fn name(self) -> &'static str {
+        match self {
+            EvalSplit::Test => "test",
+            EvalSplit::Train => "train",
+        }
+    }
+}
+
+/// PSNR over the pixels of `mask` (one flag per pixel, `[S*S]`) of two CHW
+/// RGB images in [0, 1]; None when the mask is empty.
+pub fn masked_psnr(a: &[f64], b: &[f64], mask: &[bool]) -> Option<f64> {
+    let hw = mask.len();
+    let (mut se, mut n) = (0.0, 0usize);
+    for c in 0..a.len() / hw {
+        for (p, _) in mask.iter().enumerate().filter(|(_, &m)| m) {
+            let d = a[c * hw + p] - b[c * hw + p];
+            se += d * d;
+            n += 1;
+        }
+    }
+    (n > 0).then(|| if se == 0.0 { PSNR_CAP_DB } else { (10.0 * (n as f64 / se).log10()).min(PSNR_CAP_DB) })
+}
+
+/// The person region of a target: pixels where it differs from its
+/// background by more than [`PERSON_THRESHOLD`] in some channel (CHW RGB).
+pub fn person_mask(target: &[f64], background: &[f64], hw: usize) -> Vec<bool> {
+    (0..hw)
+        .map(|p| (0..target.len() / hw).any(|c| (target[c * hw + p] - background[c * hw + p]).abs() > PERSON_THRESHOLD))
+        .collect()
+}
 
 /// PSNR is capped here (identical images).
 pub const PSNR_CAP_DB: f64 = 100.0;
@@ -135,6 +189,25 @@ pub struct NvsReport {
     pub baseline_input_ssim: f64,
     pub baseline_mean_psnr: f64,
     pub baseline_mean_ssim: f64,
+    /// The target view's background crop as the output.
+    #[serde(default)]
+    pub baseline_background_psnr: f64,
+    #[serde(default)]
+    pub baseline_background_ssim: f64,
+    /// Which subjects were measured ("test" or "train").
+    #[serde(default = "default_split")]
+    pub split: String,
+    /// The mean fraction of a target's pixels in its person region.
+    #[serde(default)]
+    pub person_fraction: f64,
+    /// PSNR over the person region (see the module docs) of the model and of
+    /// the background and mean-target baselines.
+    #[serde(default)]
+    pub person_psnr: f64,
+    #[serde(default)]
+    pub baseline_background_person_psnr: f64,
+    #[serde(default)]
+    pub baseline_mean_person_psnr: f64,
     /// The figures per angle between the input and the target camera.
     pub by_angle: Vec<AngleBin>,
     /// Latent equivariance error (degrees): for two views i, j of one moment,
@@ -149,6 +222,10 @@ pub struct NvsReport {
     /// rig has no such pair).
     #[serde(default)]
     pub rotation_control: Option<RotationControl>,
+}
+
+fn default_split() -> String {
+    "test".into()
 }
 
 /// PSNR of the pairs whose camera angle lies in [[`ROTATION_CONTROL_DEG`]]
@@ -183,21 +260,29 @@ impl NvsReport {
     /// A small text table.
     pub fn table(&self) -> String {
         let mut t = format!(
-            "{} pairs of {} (step {}), test subjects {}\n\
-             method                      PSNR dB    SSIM\n\
-             model                      {:8.2}  {:6.4}\n\
+            "{} pairs of {} (step {}), {} subjects {}\n\
+             method                      PSNR dB    SSIM   person PSNR dB ({:.1}% of the pixels)\n\
+             model                      {:8.2}  {:6.4}  {:8.2}\n\
              baseline: input view       {:8.2}  {:6.4}\n\
-             baseline: mean target view {:8.2}  {:6.4}",
+             baseline: mean target view {:8.2}  {:6.4}  {:8.2}\n\
+             baseline: target background{:8.2}  {:6.4}  {:8.2}",
             self.images,
             self.run,
             self.step,
+            self.split,
             self.test_subjects.join(", "),
+            100.0 * self.person_fraction,
             self.psnr,
             self.ssim,
+            self.person_psnr,
             self.baseline_input_psnr,
             self.baseline_input_ssim,
             self.baseline_mean_psnr,
-            self.baseline_mean_ssim
+            self.baseline_mean_ssim,
+            self.baseline_mean_person_psnr,
+            self.baseline_background_psnr,
+            self.baseline_background_ssim,
+            self.baseline_background_person_psnr,
         );
         t.push_str("\ncamera angle     pairs  PSNR dB    SSIM");
         for b in &self.by_angle {
@@ -312,6 +397,7 @@ pub fn eval_nvs(
     run: &Path,
     data_override: Option<&Path>,
     stride: usize,
+    split: EvalSplit,
     untrained: bool,
     quiet: bool,
 ) -> Result<NvsReport, TrainError> {
@@ -323,11 +409,13 @@ pub fn eval_nvs(
     let ds = crate::train::open_run_dataset(&cfg, run, data_override)?;
     let size = cfg.model.size;
     let loader = Loader::new(ds.clone(), cfg.crop.crop_config(size))?;
-    let test = ds.split_sequences("test");
+    let test = ds.split_sequences(split.name());
     if test.is_empty() {
         return Err(TrainError::Usage(format!(
-            "{}: dataset.json marks no subject as split \"test\"; eval-nvs needs held-out subjects",
-            root.display()
+            "{}: dataset.json marks no subject as split \"{}\"; eval-nvs --split {} needs such subjects",
+            root.display(),
+            split.name(),
+            split.name()
         )));
     }
     let mk = |seq, cam, frame| Sample { item: Item { seq, cam, frame }, aug: Aug::NONE };
@@ -371,8 +459,12 @@ pub fn eval_nvs(
     }
     let bsz = cfg.batch.size.clamp(1, 32);
     let eval = NvsEval::new(gpu, &cfg.model, &params, bsz)?;
-    let (mut model, mut base_in, mut base_mean) =
-        (Acc { psnr: 0.0, ssim: 0.0, n: 0 }, Acc { psnr: 0.0, ssim: 0.0, n: 0 }, Acc { psnr: 0.0, ssim: 0.0, n: 0 });
+    let acc = || Acc { psnr: 0.0, ssim: 0.0, n: 0 };
+    let (mut model, mut base_in, mut base_mean, mut base_bg) = (acc(), acc(), acc(), acc());
+    // Person-region PSNR sums (model, background, mean target), the images
+    // with a non-empty region, and the sum of the region's fractions.
+    let mut person = [0.0f64; 3];
+    let (mut person_n, mut person_frac) = (0usize, 0.0f64);
     let mut bins: Vec<Acc> =
         (0..(180.0 / ANGLE_BIN_DEG).ceil() as usize).map(|_| Acc { psnr: 0.0, ssim: 0.0, n: 0 }).collect();
     // The rotation control: (R_ij, R_ij^T, identity).
@@ -438,10 +530,21 @@ pub fn eval_nvs(
                 let ri: M3 = m3_at(&b.rotations, 2 * k);
                 (p, ri)
             });
+            let bg = denormalise(&hb.backgrounds[r.clone()]);
             base_in.add(&denormalise(&hb.images[r]), target, size);
+            base_bg.add(&bg, target, size);
             let cam = &ds.sequences[tgt.item.seq].cameras[tgt.item.cam].name;
-            if let Some(m) = mean_rgb.get(cam) {
+            let mean = mean_rgb.get(cam);
+            if let Some(m) = mean {
                 base_mean.add(m, target, size);
+            }
+            let mask = person_mask(target, &bg, size * size);
+            person_frac += mask.iter().filter(|&&m| m).count() as f64 / mask.len() as f64;
+            if let (Some(pm), Some(pb)) = (masked_psnr(&out, target, &mask), masked_psnr(&bg, target, &mask)) {
+                person[0] += pm;
+                person[1] += pb;
+                person[2] += mean.and_then(|m| masked_psnr(m, target, &mask)).unwrap_or(0.0);
+                person_n += 1;
             }
         }
         bar.inc(chunk.len() as u64);
@@ -487,6 +590,8 @@ pub fn eval_nvs(
     let (p, s) = model.mean();
     let (pi, si) = base_in.mean();
     let (pm, sm) = base_mean.mean();
+    let (pb, sb) = base_bg.mean();
+    let pn = person_n.max(1) as f64;
     Ok(NvsReport {
         run: run.display().to_string(),
         dataset: root.display().to_string(),
@@ -500,6 +605,13 @@ pub fn eval_nvs(
         baseline_input_ssim: si,
         baseline_mean_psnr: pm,
         baseline_mean_ssim: sm,
+        baseline_background_psnr: pb,
+        baseline_background_ssim: sb,
+        split: split.name().into(),
+        person_fraction: person_frac / model.n.max(1) as f64,
+        person_psnr: person[0] / pn,
+        baseline_background_person_psnr: person[1] / pn,
+        baseline_mean_person_psnr: person[2] / pn,
         by_angle,
         equivariance_mean_deg,
         equivariance_median_deg,

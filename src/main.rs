@@ -27,7 +27,7 @@ struct Cli {
 enum Cmd {
     /// Print the adapter, backend, driver and the limits that matter.
     Info,
-    /// Check a dataset (the format of the README's "Dataset format"): reports
+    /// Check a dataset (the format of docs/dataset.md): reports
     /// every problem with its file and field; exits non-zero on any.
     Validate {
         /// The dataset's top directory (the one with dataset.json).
@@ -41,7 +41,7 @@ enum Cmd {
         #[command(subcommand)]
         what: BenchCmd,
     },
-    /// Train the novel-view-synthesis network (stage one); see README, "Training".
+    /// Train the novel-view-synthesis network (stage one); see docs/training.md.
     Train {
         /// Config file (e.g. configs/demo.toml); default: the built-in defaults.
         #[arg(long)]
@@ -75,10 +75,14 @@ enum Cmd {
         /// instead of its checkpoint (a reference for the diagnostics).
         #[arg(long)]
         untrained: bool,
+        /// Which subjects: the held-out ones (test) or the training ones
+        /// (train: is the model underfitting, or is the gap between subjects?).
+        #[arg(long, value_enum, default_value_t = geoaware::eval::EvalSplit::Test)]
+        split: geoaware::eval::EvalSplit,
     },
     /// Novel views of a crop from a trained run: rotations of its geometry
     /// latent, appearance swaps or blends, background swaps; one PNG per view,
-    /// a contact sheet and a turntable GIF (see README, "Novel views").
+    /// a contact sheet and a turntable GIF (see docs/novel_views.md).
     Render {
         /// The run directory written by `geoaware train`.
         #[arg(long)]
@@ -136,7 +140,7 @@ enum Cmd {
     },
     /// Stage two: train the pose MLP on a run's frozen encoder from a label
     /// subset (or, with --baseline, the same encoder + MLP end to end on the
-    /// labelled images only); see README, "Pose (stage two)".
+    /// labelled images only); see docs/pose.md.
     TrainPose {
         /// The NVS run (`geoaware train --out RUN`).
         #[arg(long)]
@@ -190,7 +194,7 @@ enum Cmd {
     },
     /// The label-budget sweep (ours and the baseline per budget; tables and the
     /// N-MPJPE plot of the paper's Fig. 4a) and, with --ablations, the rows of
-    /// its Table 1; see README, "Sweep and demo".
+    /// its Table 1; see docs/pose.md.
     Sweep {
         /// Sweep config (e.g. configs/sweep_demo.toml); default: the built-in defaults.
         #[arg(long)]
@@ -246,12 +250,12 @@ enum Cmd {
         #[arg(long)]
         out: std::path::PathBuf,
     },
-    /// Turn real footage into a dataset (see README, "Your own footage").
+    /// Turn real footage into a dataset (see docs/import.md).
     Import {
         #[command(subcommand)]
         what: ImportCmd,
     },
-    /// Render a synthetic multi-view dataset (see README, "Synthetic studio").
+    /// Render a synthetic multi-view dataset (see docs/studio.md).
     Studio {
         /// Output directory (the dataset's root).
         #[arg(long)]
@@ -517,10 +521,15 @@ fn run(cli: Cli) -> Result<()> {
                 out.display()
             );
         }
-        Cmd::EvalNvs { run, out, stride, data, untrained } => {
+        Cmd::EvalNvs { run, out, stride, data, untrained, split } => {
             let gpu = Gpu::new(&req)?;
-            let r = geoaware::eval::eval_nvs(&gpu, &run, data.as_deref(), stride as usize, untrained, false)?;
-            let name = if untrained { "eval_nvs_untrained.json" } else { "eval_nvs.json" };
+            let r = geoaware::eval::eval_nvs(&gpu, &run, data.as_deref(), stride as usize, split, untrained, false)?;
+            let name = match (untrained, split) {
+                (false, geoaware::eval::EvalSplit::Test) => "eval_nvs.json",
+                (true, geoaware::eval::EvalSplit::Test) => "eval_nvs_untrained.json",
+                (false, geoaware::eval::EvalSplit::Train) => "eval_nvs_train.json",
+                (true, geoaware::eval::EvalSplit::Train) => "eval_nvs_train_untrained.json",
+            };
             let path = out.unwrap_or_else(|| run.join(name));
             geoaware::eval::write_json(&r, &path)?;
             println!("{}", r.table());

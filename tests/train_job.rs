@@ -70,7 +70,7 @@ fn writes_every_output_and_learns() {
     assert_eq!(st.metadata["step"], "60");
 
     // eval-nvs on the held-out subject.
-    let r = geoaware::eval::eval_nvs(gpu, &run, None, 2, false, true).unwrap();
+    let r = geoaware::eval::eval_nvs(gpu, &run, None, 2, geoaware::eval::EvalSplit::Test, false, true).unwrap();
     assert_eq!(r.test_subjects, vec!["S9".to_string()]);
     assert_eq!(r.images, 3 * 4 * 3, "3 frames x 12 ordered camera pairs");
     assert_eq!(r.step, 60);
@@ -205,7 +205,10 @@ fn bad_configs_and_inputs_give_clear_errors() {
     let e = train::train(gpu, &opts(&dir, "run", &["loss.resnet_weights=no/such.safetensors"])).unwrap_err();
     let e = e.to_string();
     assert!(e.contains("loss.perceptual_weights") && e.contains("convert_torchvision"), "{e}");
-    let e = geoaware::eval::eval_nvs(gpu, &dir.join("not-a-run"), None, 1, false, true).unwrap_err().to_string();
+    let e =
+        geoaware::eval::eval_nvs(gpu, &dir.join("not-a-run"), None, 1, geoaware::eval::EvalSplit::Test, false, true)
+            .unwrap_err()
+            .to_string();
     assert!(e.contains("config.toml") && e.contains("geoaware train"), "{e}");
     // A learning-rate scale for a prefix no parameter has: named before anything trains.
     let e = train::train(gpu, &opts(&dir, "lr", &["train.lr_scale.apperance=0.1"])).unwrap_err().to_string();

@@ -21,7 +21,7 @@
 # On this project's lent machine (the device tool): build here, then run
 #   bash tools/gpu_check.sh $OUT/gpu_report.txt
 # with carry = [".gl", "target/release/geoaware"] (see the device README for
-# fetching .gl/*.deb), and put the figures in README "On a real GPU".
+# fetching .gl/*.deb), and put the figures in docs/gpu.md.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 REPORT="${1:-gpu_report.txt}"

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The learning-curve study of stage one (README, "Learning curve"): trains one
+# The learning-curve study of stage one (docs/experiments.md): trains one
 # NVS run to each length in STEPS (resuming the same run, so every point lies
 # on one trajectory), keeps a snapshot run directory per length and measures
 # each snapshot: eval-nvs (PSNR, SSIM, latent equivariance error), the pose

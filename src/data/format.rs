@@ -1,5 +1,4 @@
-//! The on-disk multi-view dataset format (documented in the README, section
-//! "Dataset format"). Shared by the studio (writer), the validator and the
+//! The on-disk multi-view dataset format (documented in docs/dataset.md). Shared by the studio (writer), the validator and the
 //! loader (readers).
 //!
 //! ```text

@@ -133,10 +133,7 @@ pub fn validate_with(dir: &Path, opts: &ValidateOptions) -> Report {
         cx.bad(
             &info_path,
             "(file)",
-            format!(
-                "{}; every dataset has a dataset.json at its top (see the README, Dataset format)",
-                absent(&info_path)
-            ),
+            format!("{}; every dataset has a dataset.json at its top (see docs/dataset.md)", absent(&info_path)),
         );
         return cx.r;
     }

@@ -1,7 +1,7 @@
 //! `geoaware import rig`: a calibrated, synchronised multi-camera capture of
 //! one person (videos or folders of frames) into the dataset format.
 //!
-//! What it does, per camera (see the README, "Your own footage"):
+//! What it does, per camera (see docs/import.md):
 //! 1. reads the calibration ([`calibration`]: OpenCV JSON / YAML, anipose /
 //!    Pose2Sim TOML, Qualisys `.qca.txt`), in mm, world-to-camera;
 //! 2. decodes the frames ([`video`]), skips the camera's `--offset` frames, and

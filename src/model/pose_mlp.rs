@@ -4,7 +4,7 @@
 //! # Shapes (batch B)
 //! `x [B, 3N] -> (Linear -> BatchNorm1d -> ReLU -> Dropout) x layers -> Linear -> [B, 3K]`,
 //! K = 17, hidden width 2048 in the paper. That is `bn = "before_relu"`, our
-//! default and a deviation (README, "Pose MLP and batch norm"); `bn =
+//! default and a deviation (docs/pose.md, "Pose MLP and batch norm"); `bn =
 //! "after_relu"` is SPEC's order, Linear -> ReLU -> BatchNorm1d. Parameter
 //! names: `fc{1..}.{weight,bias}`, `bn{1..}.{weight,bias,running_mean,running_var}`,
 //! `out.{weight,bias}`.

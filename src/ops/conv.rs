@@ -289,7 +289,7 @@ fn repack(
 /// direct general kernels), when the unfolded windows and the channels-last
 /// copy of the output side (`[rows, o]`) each fit one binding. On llvmpipe
 /// the route took the ResNet-18 term's strided layers from 4574 to 766 ms a
-/// `paper_unet` step (README, "Performance").
+/// `paper_unet` step (docs/performance.md).
 fn im2col_route(gpu: &Gpu, g: Geom) -> Option<usize> {
     let width = im2col_width(g.c, g.k);
     let rows = g.n * g.oh * g.ow;

@@ -74,7 +74,7 @@ pub struct PoseConfig {
     /// trained end to end on the labelled images only.
     pub baseline: bool,
     /// Ours only (the baseline trains its encoder and ignores it): the
-    /// frozen encoder's batch-norm statistics (README, "Pose (stage two)").
+    /// frozen encoder's batch-norm statistics (docs/pose.md).
     pub encoder_bn: EncoderBn,
     /// Batches of `train.batch` images that re-estimate them (`encoder_bn`
     /// other than `running`).

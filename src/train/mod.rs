@@ -291,7 +291,7 @@ impl TrainConfig {
             CheckpointError::Mismatch { path, message } if message.contains("fusion.bn.") => {
                 let message = format!(
                     "{message}\n  this run was trained before 2026-12-17, when the last decoder block changed to \
-                     the authors' layout (README, \"Training\"); train it again"
+                     the authors' layout (docs/training.md); train it again"
                 );
                 TrainError::Checkpoint(CheckpointError::Mismatch { path, message })
             }
@@ -691,7 +691,7 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
         &root,
         "data.root",
         &format!(
-            "point data.root at a dataset in the README's format, or render the synthetic one with `geoaware studio \
+            "point data.root at a dataset in the format of docs/dataset.md, or render the synthetic one with `geoaware studio \
              --out {}`",
             root.display()
         ),
@@ -711,7 +711,7 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, TrainError>
             if cfg.loss.perceptual_weight != 0.0 {
                 let note = auto_note.unwrap_or_else(|| {
                     "note: no perceptual weights configured (loss.perceptual_weights = \"\"), so training uses the \
-                     pixel loss alone; see the README, \"Perceptual network\""
+                     pixel loss alone; see docs/training.md, \"Perceptual network\""
                         .into()
                 });
                 notice(opts.quiet, &note);

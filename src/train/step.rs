@@ -284,7 +284,7 @@ impl PerceptualNet {
             return Err(StepError::Weights(CheckpointError::File {
                 path: path.display().to_string(),
                 message: format!(
-                    "does not exist; {} (README, \"Perceptual network\"), or set loss.perceptual_weights = \"\" to \
+                    "does not exist; {} (docs/training.md, \"Perceptual network\"), or set loss.perceptual_weights = \"\" to \
                      train with the pixel loss alone",
                     cfg.perceptual_net.how_to_get()
                 ),
@@ -436,7 +436,7 @@ impl NvsStep {
                 heads.dedup();
                 return Err(StepError::Usage(format!(
                     "train.lr_scale: \"{prefix}\" is the start of no parameter name of this model; use a prefix \
-                     such as {} (README, \"Checkpoints\" lists the names)",
+                     such as {} (docs/training.md, \"Checkpoints\", lists the names)",
                     heads.join(", ")
                 )));
             }
