@@ -45,6 +45,9 @@ pub enum ViewSwap {
     /// A random shuffle within the pair: half the time the image reconstructs
     /// its own view (the authors' code).
     Random,
+    /// Never: every image reconstructs its own view (a control, not the
+    /// method: the same network as a plain autoencoder, no rotation to learn).
+    Never,
 }
 
 /// `[data]`
@@ -557,6 +560,7 @@ pub fn triplet_triples(
             let swap = match view_swap {
                 ViewSwap::Always => true,
                 ViewSwap::Random => rng.uniform() < 0.5,
+                ViewSwap::Never => false,
             };
             for k in 0..2 {
                 let i = base + k;
