@@ -192,6 +192,29 @@ enum Cmd {
         #[arg(long)]
         out: std::path::PathBuf,
     },
+    /// Does a stage-one run's geometry latent contain the pose? A ridge probe
+    /// fitted on the frozen latent of every labelled training image, evaluated
+    /// on the held-out subjects; see docs/pose.md, "Probe".
+    Probe {
+        /// The stage-one run (`geoaware train --out RUN`).
+        #[arg(long)]
+        nvs: std::path::PathBuf,
+        /// Probe the run's architecture with freshly initialised weights.
+        #[arg(long)]
+        untrained: bool,
+        /// Override the dataset of the run's config (data.root).
+        #[arg(long)]
+        data: Option<std::path::PathBuf>,
+        /// Subsample the sequences to this frame rate.
+        #[arg(long, default_value_t = 10.0)]
+        fps: f64,
+        /// Batches of 32 training images that re-estimate the encoder's batch norm.
+        #[arg(long, default_value_t = 100)]
+        bn_batches: usize,
+        /// Write the figures as JSON here (default: RUN/probe.json, or RUN/probe_untrained.json).
+        #[arg(long)]
+        out: Option<std::path::PathBuf>,
+    },
     /// The label-budget sweep (ours and the baseline per budget; tables and the
     /// N-MPJPE plot of the paper's Fig. 4a) and, with --ablations, the rows of
     /// its Table 1; see docs/pose.md.
@@ -615,6 +638,16 @@ turntable: {}",
             let gpu = Gpu::new(&req)?;
             let n = geoaware::pose::train::predict_files(&gpu, &pose, &images, &out)?;
             eprintln!("wrote {n} poses to {}", out.display());
+        }
+        Cmd::Probe { nvs, untrained, data, fps, bn_batches, out } => {
+            let gpu = Gpu::new(&req)?;
+            let opts =
+                geoaware::pose::probe::ProbeOptions { nvs: nvs.clone(), untrained, data, fps, bn_batches, seed: 1 };
+            let r = geoaware::pose::probe::probe(&gpu, &opts)?;
+            let path = out.unwrap_or_else(|| nvs.join(if untrained { "probe_untrained.json" } else { "probe.json" }));
+            geoaware::pose::probe::write_json(&r, &path)?;
+            println!("{}", r.table());
+            eprintln!("wrote {}", path.display());
         }
         Cmd::Sweep { config, out, set, ablations } => {
             let gpu = Gpu::new(&req)?;

@@ -228,3 +228,56 @@ fn the_encoder_batch_norm_can_be_re_estimated() {
     let e = pose::train_pose(gpu, &opts(nvs, "pose_bad_bn", "S1", &["bn_batches=0"])).unwrap_err().to_string();
     assert!(e.contains("bn_batches"), "{e}");
 }
+
+#[test]
+fn the_ridge_probe_recovers_a_linear_map_and_its_penalty_shrinks() {
+    use geoaware::pose::probe::Ridge;
+    // y = x A + c exactly, 300 rows of 5 features, 3 targets.
+    let (n, d, k) = (300, 5, 3);
+    let x = rand_vec(3, n * d);
+    let a = rand_vec(4, d * k);
+    let y: Vec<f64> = (0..n)
+        .flat_map(|r| {
+            let x = &x;
+            let a = &a;
+            (0..k).map(move |c| 2.0 + (0..d).map(|j| x[r * d + j] * a[j * k + c]).sum::<f64>())
+        })
+        .collect();
+    let r = Ridge::fit(&x, &y, d, k, 1e-12).unwrap();
+    assert_close64("ridge, no penalty", &r.predict(&x), &y, 1e-8, 1e-8);
+    // A large penalty shrinks every prediction towards the targets' mean.
+    let big = Ridge::fit(&x, &y, d, k, 1e6).unwrap().predict(&x);
+    let mean: Vec<f64> = (0..k).map(|c| (0..n).map(|i| y[i * k + c]).sum::<f64>() / n as f64).collect();
+    for (i, v) in big.iter().enumerate() {
+        assert!((v - mean[i % k]).abs() < 1e-3, "row {i}: {v} vs the mean {}", mean[i % k]);
+    }
+    assert!(Ridge::fit(&[], &[], d, k, 1.0).is_none(), "no rows: no probe");
+}
+
+#[test]
+fn the_probe_fits_the_latent_and_reports_its_controls() {
+    let Some(nvs) = nvs_run() else { return };
+    let gpu = gpu().unwrap();
+    use geoaware::pose::probe::{probe, write_json, ProbeOptions};
+    let o = ProbeOptions { nvs: nvs.clone(), fps: 50.0, bn_batches: 2, ..ProbeOptions::default() };
+    let r = probe(gpu, &o).unwrap();
+    assert_eq!(r.features, 48, "3 x the 16 points of configs/tiny.toml");
+    assert_eq!(r.validation_subject, "S5", "the last training subject by name");
+    assert!(r.train_images > 0 && r.test_images > 0);
+    assert!(r.test.overall.mpjpe.is_finite() && r.train_fit.mpjpe.is_finite());
+    let c = &r.test.controls["mean_pose_train"];
+    assert!(c.metrics.mpjpe > 0.0);
+    let u = probe(gpu, &ProbeOptions { untrained: true, ..o.clone() }).unwrap();
+    assert!(u.untrained && u.test.overall.mpjpe.is_finite());
+    let path = nvs.parent().unwrap().join("probe.json");
+    write_json(&r, &path).unwrap();
+    let back: geoaware::pose::probe::ProbeReport =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    assert_eq!(back.lambda, r.lambda);
+    assert!(r.table().contains("control: mean training pose"));
+    // Errors name the fix.
+    let e = probe(gpu, &ProbeOptions { fps: 0.0, ..o.clone() }).unwrap_err().to_string();
+    assert!(e.contains("--fps"), "{e}");
+    let e = probe(gpu, &ProbeOptions { nvs: nvs.join("nope"), ..o }).unwrap_err().to_string();
+    assert!(e.contains("nope"), "{e}");
+}

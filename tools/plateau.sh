@@ -3,7 +3,8 @@
 # "Why novel-view synthesis levels off"): the same data, seed and steps for every
 # variant, one change each, run one after another; each variant is trained
 # into OUT/NAME and measured with eval-nvs on the held-out subjects and on
-# the training subjects (`--split train`). Finished variants are skipped and
+# the training subjects (`--split train`), and probed (`geoaware probe`: a
+# ridge map from the latent to the pose with every training label). Finished variants are skipped and
 # an interrupted one resumes from its checkpoint, so running it again
 # carries the study on.
 #
@@ -12,7 +13,7 @@
 # VARIANTS_FILE: one variant a line, `NAME key=value key=value ...` (the
 # keys are `geoaware train --set` overrides of configs/demo.toml; `base`
 # with no keys is the config as shipped). Lines starting with # are skipped.
-# Results: OUT/NAME/eval_nvs.json and eval_nvs_train.json (and .txt), the
+# Results: OUT/NAME/eval_nvs.json, eval_nvs_train.json and probe.json (and .txt), the
 # training's output in OUT/NAME.train.log; a variant that fails leaves
 # OUT/NAME.failed and the study goes on. tools/plateau_table.py OUT VARIANTS_FILE
 # prints the table.
@@ -39,7 +40,7 @@ next_variant() {
     while read -r name rest; do
         [ -z "$name" ] && continue
         [[ $name == \#* ]] && continue
-        [ -f "$OUT/$name/eval_nvs_train.json" ] && continue
+        [ -f "$OUT/$name/probe.json" ] && continue
         [ -f "$OUT/$name.failed" ] && continue
         echo "$name $rest"
         return 0
@@ -61,7 +62,8 @@ while line=$(next_variant); do
             "$BIN" train --config "$CONFIG" --out "$run" "${sets[@]}" > "$run.train.log" 2>&1
         fi &&
         "$BIN" eval-nvs --run "$run" --stride "$STRIDE" > "$run/eval_nvs.txt" &&
-        "$BIN" eval-nvs --run "$run" --stride "$STRIDE" --split train --out "$run/eval_nvs_train.json" > "$run/eval_nvs_train.txt"
+        "$BIN" eval-nvs --run "$run" --stride "$STRIDE" --split train --out "$run/eval_nvs_train.json" > "$run/eval_nvs_train.txt" &&
+        "$BIN" probe --nvs "$run" > "$run/probe.txt"
     }; then
         echo "failed: $name (see $run.train.log)"
         touch "$run.failed"

@@ -11,7 +11,9 @@ Columns: PSNR and person-region PSNR (dB) on the test and the training
 subjects, SSIM (test), the latent equivariance error (median, degrees), the
 rotation control's PSNR with R_ij minus with the identity (dB: how much the
 decoder uses the rotation), the training loss (mean of the last 10 logged
-steps) and the fraction of live appearance units. Standard library only.
+steps), the fraction of live appearance units, and the ridge probe's N-MPJPE
+and median orientation error on the test subjects (OUT/NAME/probe.json, when
+present). Standard library only.
 """
 import csv
 import json
@@ -59,6 +61,11 @@ def main(argv):
             except (OSError, ValueError):
                 continue
             loss, alive, step = last_losses(os.path.join(d, "log.jsonl"))
+            try:
+                pr = load(os.path.join(d, "probe.json"))
+                probe_n, probe_o = pr["test"]["n_mpjpe"], pr["test"]["orientation"]["median_deg"]
+            except (OSError, ValueError, KeyError):
+                probe_n, probe_o = float("nan"), float("nan")
             rc = te.get("rotation_control") or {}
             rot = rc.get("psnr_rij", float("nan")) - rc.get("psnr_identity", float("nan"))
             rows.append({
@@ -74,6 +81,8 @@ def main(argv):
                 "rotation_gain_db": rot,
                 "train_loss": loss,
                 "appearance_alive": alive,
+                "probe_n_mpjpe": probe_n,
+                "probe_orientation_deg": probe_o,
             })
             if controls is None:
                 controls = (te, tr)
@@ -81,21 +90,22 @@ def main(argv):
         print(f"error: no finished variant of {variants} under {out}", file=sys.stderr)
         return 1
     head = ("| variant | change | steps | test PSNR | test person PSNR | train PSNR | train person PSNR "
-            "| test SSIM | equivariance median deg | R_ij - identity dB | training loss | appearance alive |")
+            "| test SSIM | equivariance median deg | R_ij - identity dB | training loss | appearance alive "
+            "| probe N-MPJPE mm | probe orient. deg |")
     print(head)
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['variant']} | `{r['change']}` | {r['steps']} | {r['test_psnr']:.2f} | {r['test_person_psnr']:.2f} "
               f"| {r['train_psnr']:.2f} | {r['train_person_psnr']:.2f} | {r['test_ssim']:.3f} "
               f"| {r['equivariance_median_deg']:.1f} | {r['rotation_gain_db']:+.2f} | {r['train_loss']:.3f} "
-              f"| {r['appearance_alive']:.2f} |")
+              f"| {r['appearance_alive']:.2f} | {r['probe_n_mpjpe']:.1f} | {r['probe_orientation_deg']:.1f} |")
     te, tr = controls
     print(f"| control: target background | | | {te['baseline_background_psnr']:.2f} "
           f"| {te['baseline_background_person_psnr']:.2f} | {tr['baseline_background_psnr']:.2f} "
-          f"| {tr['baseline_background_person_psnr']:.2f} | {te['baseline_background_ssim']:.3f} | | | | |")
+          f"| {tr['baseline_background_person_psnr']:.2f} | {te['baseline_background_ssim']:.3f} | | | | | | |")
     print(f"| control: mean target crop | | | {te['baseline_mean_psnr']:.2f} "
           f"| {te['baseline_mean_person_psnr']:.2f} | {tr['baseline_mean_psnr']:.2f} "
-          f"| {tr['baseline_mean_person_psnr']:.2f} | {te['baseline_mean_ssim']:.3f} | | | | |")
+          f"| {tr['baseline_mean_person_psnr']:.2f} | {te['baseline_mean_ssim']:.3f} | | | | | | |")
     print(f"\nPerson region: {100 * te['person_fraction']:.1f}% of the test targets' pixels, "
           f"{100 * tr['person_fraction']:.1f}% of the training ones'.")
     if len(argv) == 5:

@@ -3,5 +3,6 @@
 //! and ablations ([`sweep`]).
 
 pub mod metrics;
+pub mod probe;
 pub mod sweep;
 pub mod train;

@@ -233,7 +233,7 @@ fn dataset_for(cfg: &PoseConfig, nvs: &TrainConfig) -> Result<Arc<Dataset>, Trai
 }
 
 /// Every camera of the labelled frames, as samples without augmentation.
-fn samples_of(ds: &Dataset, frames: &[(usize, usize)]) -> Vec<Sample> {
+pub(crate) fn samples_of(ds: &Dataset, frames: &[(usize, usize)]) -> Vec<Sample> {
     frames
         .iter()
         .flat_map(|&(seq, frame)| {
@@ -245,7 +245,12 @@ fn samples_of(ds: &Dataset, frames: &[(usize, usize)]) -> Vec<Sample> {
 
 /// Geometry latents `[M, 3N]` of `samples` through the frozen encoder, and
 /// the poses `[M, 51]`.
-fn latents(gpu: &Gpu, loader: &Loader, eval: &NvsEval, samples: &[Sample]) -> Result<(Vec<f32>, Vec<f32>), TrainError> {
+pub(crate) fn latents(
+    gpu: &Gpu,
+    loader: &Loader,
+    eval: &NvsEval,
+    samples: &[Sample],
+) -> Result<(Vec<f32>, Vec<f32>), TrainError> {
     let b = eval.batch();
     let (mut feats, mut poses) = (Vec::new(), Vec::new());
     let n3 = eval.points.numel() / b;
@@ -268,7 +273,7 @@ fn latents(gpu: &Gpu, loader: &Loader, eval: &NvsEval, samples: &[Sample]) -> Re
 /// `nvs_params` in place (`cfg.encoder_bn`): `cfg.bn_batches` batches of
 /// `cfg.train.batch` images drawn from `pool` (seeded), each through the
 /// encoder in training mode; returns the new statistics by buffer name.
-fn recalibrate_encoder_bn(
+pub(crate) fn recalibrate_encoder_bn(
     gpu: &Gpu,
     cfg: &PoseConfig,
     nvs_cfg: &TrainConfig,
@@ -302,7 +307,7 @@ fn recalibrate_encoder_bn(
 }
 
 /// Every camera of every `stride`-th frame of the training subjects' sequences.
-fn training_pool(ds: &Dataset, stride: usize) -> Vec<Sample> {
+pub(crate) fn training_pool(ds: &Dataset, stride: usize) -> Vec<Sample> {
     let frames: Vec<(usize, usize)> = ds
         .split_sequences("train")
         .into_iter()

@@ -1,0 +1,371 @@
+//! `geoaware probe`: does a stage-one run's geometry latent contain the pose?
+//!
+//! A ridge-regression probe is fitted on the frozen latent of *every*
+//! labelled image of the training subjects (frames at `fps`, every camera)
+//! and evaluated on the held-out subjects with the pose metrics (MPJPE,
+//! N-MPJPE, P-MPJPE, the orientation error) and the mean-pose control. With
+//! all labels and a linear map, a low error says the pose is in the latent
+//! (stage two is then the bottleneck at small budgets); an error near the
+//! mean pose's says stage one lost it. `--untrained` probes the same
+//! architecture with freshly initialised weights, the reference any
+//! training must beat.
+//!
+//! # Protocol
+//! - Features: the unrotated geometry latent `[M, 3N]`; the encoder's
+//!   batch-norm statistics are re-estimated on batches of the training
+//!   subjects' images (as `train-pose` with `encoder_bn = "training"`), so
+//!   an untrained encoder is probed with settled statistics too.
+//! - Targets: root-centred poses in the crop camera's frame `[M, 51]`, mm.
+//! - Ridge: features standardised by the training set's mean and std,
+//!   targets centred; `W = (X^T X + lambda M I)^-1 X^T Y`, solved by Cholesky
+//!   in f64. `lambda` is chosen from [`LAMBDAS`] by the error on the last
+//!   training subject (by name) with the probe fitted on the others, then
+//!   the probe is refitted on every training subject.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::metrics::{self, Pose, PoseMetrics, PoseReport};
+use super::train::{latents, recalibrate_encoder_bn, samples_of, stride_for, training_pool, EncoderBn, PoseConfig, K};
+use crate::data::loader::{Dataset, Loader};
+use crate::data::sampler::Sample;
+use crate::eval::load_run_with;
+use crate::gpu::Gpu;
+use crate::train::{NvsEval, TrainError};
+
+/// The ridge penalties tried (times the number of training rows).
+pub const LAMBDAS: [f64; 7] = [1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0];
+
+/// Options of `geoaware probe`.
+#[derive(Clone, Debug)]
+pub struct ProbeOptions {
+    /// The stage-one run.
+    pub nvs: PathBuf,
+    /// Probe the run's architecture with freshly initialised weights.
+    pub untrained: bool,
+    /// Another dataset than the run's `data.root`.
+    pub data: Option<PathBuf>,
+    /// Frames per second the sequences are subsampled to (10, as stage two).
+    pub fps: f64,
+    /// Batches of 32 images that re-estimate the encoder's batch norm.
+    pub bn_batches: usize,
+    pub seed: u64,
+}
+
+impl Default for ProbeOptions {
+    fn default() -> Self {
+        Self { nvs: PathBuf::new(), untrained: false, data: None, fps: 10.0, bn_batches: 100, seed: 1 }
+    }
+}
+
+/// What `geoaware probe` reports (JSON keys as the field names).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ProbeReport {
+    pub run: String,
+    pub step: u64,
+    pub untrained: bool,
+    /// Latent size 3N.
+    pub features: usize,
+    pub train_images: usize,
+    pub test_images: usize,
+    /// The chosen penalty (relative to the number of rows) and the
+    /// validation subject it was chosen on.
+    pub lambda: f64,
+    pub validation_subject: String,
+    /// The probe on the held-out subjects, with the mean-pose control.
+    pub test: PoseReport,
+    /// The probe on the rows it was fitted on (how much it can fit at all).
+    pub train_fit: PoseMetrics,
+}
+
+impl ProbeReport {
+    /// A small text table.
+    pub fn table(&self) -> String {
+        let c = self.test.controls.get("mean_pose_train");
+        let row = |what: &str, m: &PoseMetrics, o: Option<f64>| {
+            format!(
+                "{what:<34} {:8.1} {:8.1} {:8.1} {}",
+                m.mpjpe,
+                m.n_mpjpe,
+                m.p_mpjpe,
+                o.map(|v| format!("{v:8.1}")).unwrap_or_default()
+            )
+        };
+        let mut t = format!(
+            "ridge probe of {} (step {}{}): {} features, fitted on {} training images (lambda {:e}, chosen on {}), \
+             {} test images; mm\n{:<34} {:>8} {:>8} {:>8} {:>8}\n",
+            self.run,
+            self.step,
+            if self.untrained { ", untrained weights" } else { "" },
+            self.features,
+            self.train_images,
+            self.lambda,
+            self.validation_subject,
+            self.test_images,
+            "",
+            "MPJPE",
+            "N-MPJPE",
+            "P-MPJPE",
+            "orient."
+        );
+        t.push_str(&row("probe, test subjects", &self.test.overall, Some(self.test.orientation.median_deg)));
+        t.push('\n');
+        t.push_str(&row("probe, its own training rows", &self.train_fit, None));
+        if let Some(c) = c {
+            t.push('\n');
+            t.push_str(&row("control: mean training pose", &c.metrics, Some(c.orientation.median_deg)));
+        }
+        t
+    }
+}
+
+/// Ridge regression `Y ~ X W + b` on standardised features (see the module docs).
+#[derive(Clone, Debug)]
+pub struct Ridge {
+    mean_x: Vec<f64>,
+    std_x: Vec<f64>,
+    mean_y: Vec<f64>,
+    /// `[d, k]` row-major.
+    w: Vec<f64>,
+    d: usize,
+    k: usize,
+}
+
+impl Ridge {
+    /// Fits `x` `[n, d]` to `y` `[n, k]` with penalty `lambda * n`. None when
+    /// the system is not positive definite (no rows).
+    pub fn fit(x: &[f64], y: &[f64], d: usize, k: usize, lambda: f64) -> Option<Ridge> {
+        let n = x.len() / d;
+        if n == 0 || x.len() != n * d || y.len() != n * k {
+            return None;
+        }
+        let mean = |v: &[f64], w: usize| -> Vec<f64> {
+            let mut m = vec![0.0; w];
+            for r in v.chunks(w) {
+                for (a, b) in m.iter_mut().zip(r) {
+                    *a += b / n as f64;
+                }
+            }
+            m
+        };
+        let mean_x = mean(x, d);
+        let mean_y = mean(y, k);
+        let mut std_x = vec![0.0; d];
+        for r in x.chunks(d) {
+            for ((s, v), m) in std_x.iter_mut().zip(r).zip(&mean_x) {
+                *s += (v - m).powi(2) / n as f64;
+            }
+        }
+        for s in std_x.iter_mut() {
+            *s = if s.sqrt() > 1e-12 { s.sqrt() } else { 1.0 };
+        }
+        // A = Z^T Z + lambda n I, B = Z^T Yc.
+        let mut a = vec![0.0; d * d];
+        let mut b = vec![0.0; d * k];
+        let mut z = vec![0.0; d];
+        for (r, t) in x.chunks(d).zip(y.chunks(k)) {
+            for j in 0..d {
+                z[j] = (r[j] - mean_x[j]) / std_x[j];
+            }
+            for i in 0..d {
+                let zi = z[i];
+                if zi == 0.0 {
+                    continue;
+                }
+                let row = &mut a[i * d..(i + 1) * d];
+                for j in 0..=i {
+                    row[j] += zi * z[j];
+                }
+                for c in 0..k {
+                    b[i * k + c] += zi * (t[c] - mean_y[c]);
+                }
+            }
+        }
+        for i in 0..d {
+            for j in 0..i {
+                a[j * d + i] = a[i * d + j];
+            }
+            a[i * d + i] += lambda * n as f64;
+        }
+        let w = cholesky_solve(&mut a, &mut b, d, k)?;
+        Some(Ridge { mean_x, std_x, mean_y, w, d, k })
+    }
+
+    /// Predictions `[n, k]` of `x` `[n, d]`.
+    pub fn predict(&self, x: &[f64]) -> Vec<f64> {
+        let mut out = Vec::with_capacity(x.len() / self.d * self.k);
+        for r in x.chunks(self.d) {
+            let mut p = self.mean_y.clone();
+            for j in 0..self.d {
+                let z = (r[j] - self.mean_x[j]) / self.std_x[j];
+                for (c, pc) in p.iter_mut().enumerate() {
+                    *pc += z * self.w[j * self.k + c];
+                }
+            }
+            out.extend(p);
+        }
+        out
+    }
+}
+
+/// Solves `A X = B` for symmetric positive-definite `A` `[d, d]` (overwritten
+/// by its Cholesky factor) and `B` `[d, k]`; None when `A` is not positive definite.
+fn cholesky_solve(a: &mut [f64], b: &mut [f64], d: usize, k: usize) -> Option<Vec<f64>> {
+    for j in 0..d {
+        let mut s = a[j * d + j];
+        for p in 0..j {
+            s -= a[j * d + p] * a[j * d + p];
+        }
+        if s <= 0.0 || !s.is_finite() {
+            return None;
+        }
+        let l = s.sqrt();
+        a[j * d + j] = l;
+        for i in j + 1..d {
+            let mut s = a[i * d + j];
+            for p in 0..j {
+                s -= a[i * d + p] * a[j * d + p];
+            }
+            a[i * d + j] = s / l;
+        }
+    }
+    // L y = b, then L^T x = y, column by column.
+    for c in 0..k {
+        for i in 0..d {
+            let mut s = b[i * k + c];
+            for p in 0..i {
+                s -= a[i * d + p] * b[p * k + c];
+            }
+            b[i * k + c] = s / a[i * d + i];
+        }
+        for i in (0..d).rev() {
+            let mut s = b[i * k + c];
+            for p in i + 1..d {
+                s -= a[p * d + i] * b[p * k + c];
+            }
+            b[i * k + c] = s / a[i * d + i];
+        }
+    }
+    Some(b.to_vec())
+}
+
+fn to_poses(v: &[f64]) -> Vec<Pose> {
+    v.chunks(3 * K).map(|r| std::array::from_fn(|j| [r[3 * j], r[3 * j + 1], r[3 * j + 2]])).collect()
+}
+
+fn err_of(pred: &[f64], gt: &[f64]) -> Result<PoseReport, TrainError> {
+    metrics::evaluate(&to_poses(pred), &to_poses(gt), None).map_err(|e| TrainError::Usage(e.to_string()))
+}
+
+/// Every camera of every frame at `stride` of the labelled sequences `seqs`.
+fn frames_of(ds: &Dataset, seqs: &[usize], fps: f64) -> Vec<Sample> {
+    let frames: Vec<(usize, usize)> = seqs
+        .iter()
+        .filter(|&&s| ds.sequences[s].labelled())
+        .flat_map(|&s| {
+            let sq = &ds.sequences[s];
+            (0..sq.frames).step_by(stride_for(sq.fps, fps)).map(move |f| (s, f))
+        })
+        .collect();
+    samples_of(ds, &frames)
+}
+
+/// `geoaware probe` (see the module docs).
+pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, TrainError> {
+    if !(opts.fps > 0.0 && opts.fps.is_finite()) {
+        return Err(TrainError::Usage(format!("--fps {}: give a positive frame rate (10 = the paper's)", opts.fps)));
+    }
+    if opts.bn_batches == 0 {
+        return Err(TrainError::Usage("--bn-batches 0: give at least 1 batch (100 is the default)".into()));
+    }
+    let (nvs_cfg, nvs_params, step) = load_run_with(gpu, &opts.nvs, opts.untrained)?;
+    let ds = crate::train::open_run_dataset(&nvs_cfg, &opts.nvs, opts.data.as_deref())?;
+    let loader = Loader::new(ds.clone(), nvs_cfg.crop.crop_config(nvs_cfg.model.size))?;
+    let train_seqs = ds.split_sequences("train");
+    let test_seqs = ds.split_sequences("test");
+    let train = frames_of(&ds, &train_seqs, opts.fps);
+    let test = frames_of(&ds, &test_seqs, opts.fps);
+    if train.is_empty() || test.is_empty() {
+        return Err(TrainError::Usage(format!(
+            "{}: the probe needs 3D poses (poses.npy) of training and test subjects; found {} labelled training and \
+             {} labelled test images",
+            ds.dir.display(),
+            train.len(),
+            test.len()
+        )));
+    }
+    let mut subjects: Vec<String> = train_seqs.iter().map(|&s| ds.sequences[s].subject.clone()).collect();
+    subjects.sort();
+    subjects.dedup();
+    if subjects.len() < 2 {
+        return Err(TrainError::Usage(format!(
+            "{}: the probe chooses its penalty on one training subject with the probe fitted on the others, so it \
+             needs at least 2 training subjects (found {})",
+            ds.dir.display(),
+            subjects.len()
+        )));
+    }
+    let validation_subject = subjects.last().cloned().unwrap_or_default();
+
+    // Latents through the encoder with re-estimated batch norm.
+    let pose_cfg = PoseConfig {
+        seed: opts.seed,
+        encoder_bn: EncoderBn::Training,
+        bn_batches: opts.bn_batches,
+        ..PoseConfig::default()
+    };
+    let pool = training_pool(&ds, stride_for(ds.sequences[train_seqs[0]].fps, opts.fps));
+    recalibrate_encoder_bn(gpu, &pose_cfg, &nvs_cfg, &nvs_params, &loader, &pool)?;
+    let eval = NvsEval::new(gpu, &nvs_cfg.model, &nvs_params, 32)?;
+    let (xtr, ytr) = latents(gpu, &loader, &eval, &train)?;
+    let (xte, yte) = latents(gpu, &loader, &eval, &test)?;
+    let f64s = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+    let (xtr, ytr, xte, yte) = (f64s(&xtr), f64s(&ytr), f64s(&xte), f64s(&yte));
+    let d = 3 * nvs_cfg.model.points;
+    let k = 3 * K;
+
+    // The penalty, chosen on the validation subject.
+    let is_val: Vec<bool> = train.iter().map(|s| ds.sequences[s.item.seq].subject == validation_subject).collect();
+    let pick = |v: &[f64], w: usize, val: bool| -> Vec<f64> {
+        v.chunks(w).zip(&is_val).filter(|(_, &iv)| iv == val).flat_map(|(r, _)| r.iter().copied()).collect()
+    };
+    let (xa, ya, xv, yv) = (pick(&xtr, d, false), pick(&ytr, k, false), pick(&xtr, d, true), pick(&ytr, k, true));
+    let mut best: Option<(f64, f64)> = None;
+    for &lambda in &LAMBDAS {
+        if let Some(r) = Ridge::fit(&xa, &ya, d, k, lambda) {
+            let e = err_of(&r.predict(&xv), &yv)?.overall.mpjpe;
+            if best.is_none_or(|(_, b)| e < b) {
+                best = Some((lambda, e));
+            }
+        }
+    }
+    let lambda = best.map(|b| b.0).unwrap_or(LAMBDAS[LAMBDAS.len() - 1]);
+    let ridge = Ridge::fit(&xtr, &ytr, d, k, lambda)
+        .ok_or_else(|| TrainError::Usage("the probe's normal equations are singular".into()))?;
+    let mut test_report = err_of(&ridge.predict(&xte), &yte)?;
+    let train_fit = err_of(&ridge.predict(&xtr), &ytr)?.overall;
+    if let Some(m) = metrics::mean_pose(&to_poses(&ytr)) {
+        let c = metrics::evaluate_constant("mean pose of all training subjects", &m, &to_poses(&yte))
+            .map_err(|e| TrainError::Usage(e.to_string()))?;
+        test_report.controls.insert("mean_pose_train".into(), c);
+    }
+    Ok(ProbeReport {
+        run: opts.nvs.display().to_string(),
+        step,
+        untrained: opts.untrained,
+        features: d,
+        train_images: train.len(),
+        test_images: test.len(),
+        lambda,
+        validation_subject,
+        test: test_report,
+        train_fit,
+    })
+}
+
+/// Writes the report as pretty JSON, atomically.
+pub fn write_json(r: &ProbeReport, path: &Path) -> Result<(), TrainError> {
+    let text = serde_json::to_string_pretty(r).map_err(|e| TrainError::Usage(e.to_string()))?;
+    crate::files::write_atomic(path, text.as_bytes()).map_err(|e| crate::train::file_err(path, e))
+}
