@@ -56,8 +56,9 @@ enum Cmd {
         #[arg(long)]
         resume: bool,
     },
-    /// Novel-view PSNR / SSIM of a trained run on the held-out subjects, with
-    /// two trivial baselines (the input view; the target camera's mean training image).
+    /// Novel-view PSNR / SSIM of a trained run on the held-out (or training)
+    /// subjects, overall and over the person region, with three controls (the
+    /// input view; the target camera's mean training image; the target's background).
     EvalNvs {
         /// The run directory written by `geoaware train`.
         #[arg(long)]

@@ -830,7 +830,9 @@ fn fuzz_numeric_arguments_name_the_argument() {
             "--blend".into(),
         ));
     }
-    for v in ["S1:200%", "S1:-5%", "S1:abc%", "", "XX", "S1:0%", "S9", ",,", "all:nan%", "S1:10"] {
+    for v in
+        ["S1:200%", "S1:-5%", "S1:abc%", "", "XX", "S1:0%", "S9", ",,", "all:nan%", "S1:10.5", "S1:0", "S1:99999999"]
+    {
         cases.push((strs(&["train-pose", "--nvs", run_dir, &format!("--labels={v}"), "--out", o]), "label".into()));
     }
     for (img, want) in

@@ -346,10 +346,23 @@ fn label_subsets_are_deterministic_and_sized() {
     let mixed = sampler::label_subset(&ds, "S1:10%, S5:50%", 7).unwrap();
     assert_eq!(mixed.len(), 90);
     assert_eq!(mixed.iter().filter(|x| x.0 <= 1).copied().collect::<Vec<_>>(), ten);
-    for bad in ["S1:10", "S1:0%", "S1:150%", "S1:x%", "S2", ""] {
+    for bad in ["S1:10.5", "S1:0", "S1:0%", "S1:150%", "S1:x%", "S1:x", "S2", ""] {
         let e = sampler::label_subset(&ds, bad, 7).unwrap_err();
         assert!(!e.is_empty(), "{bad}");
     }
+    // Counts of images (2 cameras a frame here): the fewest frames holding
+    // them, nested with each other and with the percentages of one seed.
+    let c100 = sampler::label_subset(&ds, "S1:100", 7).unwrap();
+    assert_eq!(c100.len(), 50, "100 images = 50 frames of 2 cameras");
+    assert_eq!(c100, ten, "S1:100 images is S1:10% of S1's 500 frames");
+    assert_eq!(sampler::label_subset(&ds, "S1:11", 7).unwrap().len(), 6, "11 images need 6 frames");
+    let c10 = sampler::label_subset(&ds, "S1:10", 7).unwrap();
+    assert!(c10.len() == 5 && c10.iter().all(|x| c100.contains(x)), "smaller counts are subsets");
+    assert_eq!(sampler::label_subset(&ds, "S1:1000", 7).unwrap().len(), 500, "every image");
+    let e = sampler::label_subset(&ds, "S1:1001", 7).unwrap_err();
+    assert!(e.contains("1000 labelled images") && e.contains("at most 1000"), "{e}");
+    let e = sampler::label_subset(&ds, "S1:10.5", 7).unwrap_err();
+    assert!(e.contains("count of images") && e.contains("percentage"), "{e}");
 }
 
 #[test]

@@ -13,7 +13,8 @@
 # VARIANTS_FILE: one variant a line, `NAME key=value key=value ...` (the
 # keys are `geoaware train --set` overrides of configs/demo.toml; `base`
 # with no keys is the config as shipped). Lines starting with # are skipped.
-# Results: OUT/NAME/eval_nvs.json, eval_nvs_train.json and probe.json (and .txt), the
+# Results: OUT/NAME/eval_nvs.json, eval_nvs_train.json and probe.json (and .txt;
+# OUT/NAME/plateau.done marks a finished variant), the
 # training's output in OUT/NAME.train.log; a variant that fails leaves
 # OUT/NAME.failed and the study goes on. tools/plateau_table.py OUT VARIANTS_FILE
 # prints the table.
@@ -40,7 +41,7 @@ next_variant() {
     while read -r name rest; do
         [ -z "$name" ] && continue
         [[ $name == \#* ]] && continue
-        [ -f "$OUT/$name/probe.json" ] && continue
+        [ -f "$OUT/$name/plateau.done" ] && continue
         [ -f "$OUT/$name.failed" ] && continue
         echo "$name $rest"
         return 0
@@ -62,12 +63,15 @@ while line=$(next_variant); do
             "$BIN" train --config "$CONFIG" --out "$run" "${sets[@]}" > "$run.train.log" 2>&1
         fi &&
         "$BIN" eval-nvs --run "$run" --stride "$STRIDE" > "$run/eval_nvs.txt" &&
-        "$BIN" eval-nvs --run "$run" --stride "$STRIDE" --split train --out "$run/eval_nvs_train.json" > "$run/eval_nvs_train.txt" &&
-        "$BIN" probe --nvs "$run" > "$run/probe.txt"
+        "$BIN" eval-nvs --run "$run" --stride "$STRIDE" --split train --out "$run/eval_nvs_train.json" > "$run/eval_nvs_train.txt"
     }; then
         echo "failed: $name (see $run.train.log)"
         touch "$run.failed"
         continue
     fi
+    # The probe needs 3D poses of two training subjects and the test ones; a
+    # variant on other data is kept without it.
+    "$BIN" probe --nvs "$run" > "$run/probe.txt" 2>&1 || echo "no probe for $name (see $run/probe.txt)"
+    touch "$run/plateau.done"
     echo "done: $name"
 done

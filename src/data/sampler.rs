@@ -110,39 +110,63 @@ pub fn test_items<'a>(ds: &'a Dataset, seqs: &'a [usize], stride: usize) -> impl
     })
 }
 
-/// One term of a label subset: a subject and the percentage of its frames.
+/// How much of a subject a label term takes.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LabelAmount {
+    /// This percentage of its frames (every camera of each), in (0, 100].
+    Percent(f64),
+    /// At least this many labelled images (frames x cameras), the paper's
+    /// way of giving a budget ("500 images").
+    Images(usize),
+}
+
+/// One term of a label subset: a subject and how much of it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LabelTerm {
     pub subject: String,
-    pub percent: f64,
+    pub amount: LabelAmount,
 }
 
-/// Parses `S1,S5` (all frames of S1 and S5) or `S1:10%` (10 % of S1's frames),
-/// terms separated by commas, e.g. `S1:50%,S5`.
+/// Parses `S1,S5` (all frames of S1 and S5), `S1:10%` (10 % of S1's frames)
+/// or `S1:500` (500 of S1's labelled images), terms separated by commas, e.g.
+/// `S1:50%,S5` or `S1:2000,S5:500`.
 pub fn parse_label_spec(spec: &str) -> Result<Vec<LabelTerm>, String> {
     let mut out = Vec::new();
     for term in spec.split(',').map(str::trim).filter(|t| !t.is_empty()) {
-        let (subject, percent) = match term.split_once(':') {
-            None => (term, 100.0),
-            Some((s, p)) => {
-                let num = p.trim().strip_suffix('%').ok_or_else(|| {
-                    format!("label subset '{term}': write a percentage with '%', e.g. {}:10%", s.trim())
-                })?;
-                let v: f64 =
-                    num.trim().parse().map_err(|_| format!("label subset '{term}': '{num}' is not a number"))?;
-                if !(v > 0.0 && v <= 100.0) {
-                    return Err(format!("label subset '{term}': the percentage must be in (0, 100]"));
+        let (subject, amount) = match term.split_once(':') {
+            None => (term, LabelAmount::Percent(100.0)),
+            Some((s, p)) => match p.trim().strip_suffix('%') {
+                Some(num) => {
+                    let v: f64 =
+                        num.trim().parse().map_err(|_| format!("label subset '{term}': '{num}' is not a number"))?;
+                    if !(v > 0.0 && v <= 100.0) {
+                        return Err(format!("label subset '{term}': the percentage must be in (0, 100]"));
+                    }
+                    (s.trim(), LabelAmount::Percent(v))
                 }
-                (s.trim(), v)
-            }
+                None => {
+                    let num = p.trim();
+                    let v: usize = num.parse().map_err(|_| {
+                        format!(
+                            "label subset '{term}': '{num}' is neither a count of images (a whole number, e.g. \
+                             {0}:500) nor a percentage (e.g. {0}:10%)",
+                            s.trim()
+                        )
+                    })?;
+                    if v == 0 {
+                        return Err(format!("label subset '{term}': give at least 1 image"));
+                    }
+                    (s.trim(), LabelAmount::Images(v))
+                }
+            },
         };
         if subject.is_empty() {
             return Err(format!("label subset '{term}': no subject name"));
         }
-        out.push(LabelTerm { subject: subject.to_string(), percent });
+        out.push(LabelTerm { subject: subject.to_string(), amount });
     }
     if out.is_empty() {
-        return Err("empty label subset; write e.g. S1,S5 or S1:10%".into());
+        return Err("empty label subset; write e.g. S1,S5, S1:10% or S1:500".into());
     }
     Ok(out)
 }
@@ -153,9 +177,11 @@ fn fnv(s: &str) -> u64 {
 
 /// The labelled frames `(sequence, frame)` of a label subset (all cameras of a
 /// labelled frame carry its label), sorted. A percentage keeps
-/// `max(1, round(p / 100 * n))` of the subject's `n` frames, the first ones of a
-/// permutation seeded by `seed` and the subject's name, so the result depends
-/// only on (seed, subject, p) and smaller percentages are subsets of larger ones.
+/// `max(1, round(p / 100 * n))` of the subject's `n` frames, a count of
+/// images the fewest frames whose cameras hold at least that many images;
+/// both take the first frames of a permutation seeded by `seed` and the
+/// subject's name, so the result depends only on (seed, subject, amount) and
+/// smaller budgets are subsets of larger ones.
 pub fn label_subset(ds: &Dataset, spec: &str, seed: u64) -> Result<Vec<(usize, usize)>, String> {
     label_subset_strided(ds, spec, seed, 1)
 }
@@ -174,7 +200,7 @@ pub fn label_subset_strided(ds: &Dataset, spec: &str, seed: u64, stride: usize) 
             if train.is_empty() {
                 return Err("label subset 'all': dataset.json marks no subject as split \"train\"".into());
             }
-            terms.extend(train.iter().map(|n| LabelTerm { subject: n.to_string(), percent: t.percent }));
+            terms.extend(train.iter().map(|n| LabelTerm { subject: n.to_string(), amount: t.amount }));
         } else {
             if ds.info.subjects.iter().any(|s| s.name == t.subject && s.split == "test") {
                 let train: Vec<&str> =
@@ -214,13 +240,40 @@ pub fn label_subset_strided(ds: &Dataset, spec: &str, seed: u64, stride: usize) 
             ));
         }
         let n = frames.len();
-        let k = ((t.percent / 100.0 * n as f64).round() as usize).clamp(1, n);
+        let cams = |i: usize| ds.sequences[frames[i].0].cameras.len().max(1);
+        let k = match t.amount {
+            LabelAmount::Percent(p) => ((p / 100.0 * n as f64).round() as usize).clamp(1, n),
+            LabelAmount::Images(c) => {
+                let have: usize = (0..n).map(cams).sum();
+                if c > have {
+                    return Err(format!(
+                        "label subset '{}:{c}': {} has {have} labelled images ({n} frames x cameras) at this frame \
+                         rate (every {stride} frames); ask for at most {have}, or give a percentage",
+                        t.subject, t.subject
+                    ));
+                }
+                n
+            }
+        };
         let mut perm: Vec<usize> = (0..n).collect();
         let mut rng = Rng::new(seed ^ fnv(&t.subject));
         for i in 0..k {
             let j = i + rng.below(n - i);
             perm.swap(i, j);
         }
+        // A count of images: the shortest prefix of the permutation that holds them.
+        let k = match t.amount {
+            LabelAmount::Images(c) => {
+                let mut got = 0;
+                perm.iter()
+                    .position(|&i| {
+                        got += cams(i);
+                        got >= c
+                    })
+                    .map_or(n, |p| p + 1)
+            }
+            LabelAmount::Percent(_) => k,
+        };
         out.extend(perm[..k].iter().map(|&i| frames[i]));
     }
     out.sort_unstable();
