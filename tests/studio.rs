@@ -43,6 +43,14 @@ fn projected_joints_land_on_the_rendered_body() {
         r#"actions=["walking","turning","arm_raises","crouching","reaching","waving"]"#,
     ]);
     studio::run_studio(gpu, &cfg, &out, None, false, false).unwrap();
+    assert_joints_on_body(&out);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// At least 95% of the visible projected joints of a rendered dataset land
+/// on pixels that differ from the background, and the same joints 25 pixels
+/// to the side mostly do not (so the check can fail).
+fn assert_joints_on_body(out: &Path) {
     let info: DatasetInfo = read_json(&out.join("dataset.json")).unwrap();
     let (mut visible, mut on_body, mut shifted_on_body) = (0usize, 0usize, 0usize);
     let mut misses = Vec::new();
@@ -88,7 +96,6 @@ fn projected_joints_land_on_the_rendered_body() {
     let shifted = shifted_on_body as f64 / visible as f64;
     eprintln!("shifted by 25 px: {:.1}% differ from the background", 100.0 * shifted);
     assert!(shifted < 0.6, "shifted joints still hit the body {:.1}% of the time", 100.0 * shifted);
-    let _ = std::fs::remove_dir_all(&out);
 }
 
 fn check_dataset(out: &Path, cfg: &StudioConfig) {
@@ -452,4 +459,178 @@ fn config_errors_name_the_key() {
     let file = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/studio.toml");
     let from_file: StudioConfig = config::load(Some(&file), &[]).unwrap();
     assert_eq!(from_file, StudioConfig::default());
+}
+
+/// A DeepMimic frame: duration, root position, then identity rotations and
+/// the given knee / elbow angles, with the root turned by `yaw` about y.
+fn dm_frame(t: f64, knee: f64, elbow: f64, yaw: f64) -> Vec<f64> {
+    let (s, c) = (0.5 * yaw).sin_cos();
+    let id = [1.0, 0.0, 0.0, 0.0];
+    let mut f = vec![1.0 / 30.0, 0.2 * t, 0.86, 0.0, c, 0.0, s, 0.0];
+    f.extend(id); // chest
+    f.extend(id); // neck
+    f.extend(id); // right hip
+    f.push(knee);
+    f.extend(id); // right ankle
+    f.extend(id); // right shoulder
+    f.push(elbow);
+    f.extend(id); // left hip
+    f.push(knee);
+    f.extend(id); // left ankle
+    f.extend(id); // left shoulder
+    f.push(elbow);
+    f
+}
+
+fn dm_clip(frames: &[Vec<f64>]) -> String {
+    serde_json::json!({"Loop": "none", "Frames": frames}).to_string()
+}
+
+#[test]
+fn deepmimic_forward_kinematics_matches_the_humanoid() {
+    use geoaware::studio::deepmimic::{offsets, Clip};
+    let clip = Clip::parse(&dm_clip(&[dm_frame(0.0, 0.0, 0.0, 0.0)]), "rest.txt").unwrap();
+    assert!((clip.fps() - 30.0).abs() < 1e-9);
+    let j = clip.joints(0);
+    let d = |a: usize, b: usize| ((0..3).map(|k| (j[a][k] - j[b][k]).powi(2)).sum::<f64>()).sqrt();
+    // Standing straight: the right hip at +z (the clip's frame), knees and
+    // ankles straight below, bone lengths as the humanoid's offsets.
+    assert!((j[1][2] - offsets::HIP[2]).abs() < 1e-12 && (j[4][2] + offsets::HIP[2]).abs() < 1e-12);
+    assert!((d(1, 2) + offsets::KNEE[1]).abs() < 1e-12 && (d(2, 3) + offsets::ANKLE[1]).abs() < 1e-12);
+    assert!((j[3][1] - (0.86 + offsets::KNEE[1] + offsets::ANKLE[1])).abs() < 1e-12, "ankle below the hip");
+    assert!((d(15, 16) + offsets::WRIST[1]).abs() < 1e-12, "forearm");
+    // A knee bent by 90 degrees (about z, negative: backwards) puts the ankle behind the knee.
+    let bent = Clip::parse(&dm_clip(&[dm_frame(0.0, -std::f64::consts::FRAC_PI_2, 0.0, 0.0)]), "b.txt").unwrap();
+    let jb = bent.joints(0);
+    assert!((jb[3][0] - (jb[2][0] + offsets::ANKLE[1])).abs() < 1e-9, "ankle behind: {:?} {:?}", jb[2], jb[3]);
+    assert!((jb[3][1] - jb[2][1]).abs() < 1e-9, "at knee height");
+    // The root turned 90 degrees about the vertical (y): the right hip moves from +z to +x.
+    let turned = Clip::parse(&dm_clip(&[dm_frame(0.0, 0.0, 0.0, std::f64::consts::FRAC_PI_2)]), "t.txt").unwrap();
+    let jt = turned.joints(0);
+    assert!((jt[1][0] - offsets::HIP[2]).abs() < 1e-9 && jt[1][2].abs() < 1e-9, "{:?}", jt[1]);
+}
+
+#[test]
+fn deepmimic_clips_are_checked_and_name_their_file() {
+    use geoaware::studio::deepmimic::Clip;
+    for (text, want) in [
+        ("not json", "not a DeepMimic clip"),
+        ("{\"Loop\": \"wrap\"}", "no \"Frames\""),
+        ("{\"Frames\": []}", "no frames"),
+        ("{\"Frames\": [[0.03, 1, 2]]}", "frame 0 has 3 numbers"),
+    ] {
+        let e = Clip::parse(text, "clips/x.txt").unwrap_err().to_string();
+        assert!(e.starts_with("clips/x.txt: ") && e.contains(want), "{e}");
+    }
+    let mut zero = dm_frame(0.0, 0.0, 0.0, 0.0);
+    zero[8..12].copy_from_slice(&[0.0; 4]);
+    let e = Clip::parse(&dm_clip(&[zero]), "z.txt").unwrap_err().to_string();
+    assert!(e.contains("chest quaternion is zero"), "{e}");
+}
+
+#[test]
+fn mocap_clips_drive_the_rendered_body_with_each_subjects_bones() {
+    let Some(gpu) = common::gpu() else { return };
+    let dir = tmpdir("mocap");
+    std::fs::create_dir_all(dir.join("clips")).unwrap();
+    // Two seconds of a knee bend and an arm swing, walking forward slowly.
+    let frames: Vec<Vec<f64>> = (0..60)
+        .map(|i| {
+            let t = i as f64 / 30.0;
+            dm_frame(t, -0.8 * (1.0 - (3.0 * t).cos()), 1.2 * (2.0 * t).sin().abs(), 0.3 * t)
+        })
+        .collect();
+    std::fs::write(dir.join("clips/humanoid3d_bend.txt"), dm_clip(&frames)).unwrap();
+    let clips = dir.join("clips").display().to_string();
+    let cfg = small(&[
+        "width=128",
+        "height=128",
+        "frames_per_action=40",
+        "fps=10",
+        r#"subjects=["S1","S9"]"#,
+        r#"actions=["walking"]"#,
+        r#"mocap=["bend"]"#,
+        &format!("mocap_dir=\"{clips}\""),
+    ]);
+    let out = dir.join("out");
+    let s = studio::run_studio(gpu, &cfg, &out, None, false, false).unwrap();
+    assert_eq!(s.sequences, 4, "walking and mocap_bend for each subject");
+    let info: DatasetInfo = read_json(&out.join("dataset.json")).unwrap();
+    let seq = info.sequences.iter().find(|q| q.name == "mocap_bend" && q.subject == "S1").unwrap();
+    assert_eq!(seq.frames, 20, "the clip's 2 s at 10 fps (fewer than frames_per_action)");
+    let (_, poses) = read_npy_f32(&out.join("S1/mocap_bend/poses.npy")).unwrap();
+    let subject = &studio::subjects(&cfg)[0];
+    let rest = geoaware::studio::motion::fk(&subject.skeleton, &Default::default());
+    let len =
+        |p: &[[f64; 3]; 17], a: usize, b: usize| ((0..3).map(|k| (p[a][k] - p[b][k]).powi(2)).sum::<f64>()).sqrt();
+    let mut lowest = f64::INFINITY;
+    for f in 0..seq.frames {
+        let p = joints_of(&poses, f);
+        for &[a, b] in &geoaware::data::format::BONES {
+            assert!((len(&p, a, b) - len(&rest, a, b)).abs() < 0.01, "frame {f}: bone {a}-{b} keeps S1's length");
+        }
+        lowest = lowest.min(p[3][2]).min(p[6][2]);
+    }
+    assert!((lowest - subject.skeleton.ankle_height).abs() < 0.01, "grounded: lowest ankle {lowest}");
+    assert_joints_on_body(&out);
+    // A missing clip names the folder and the fetch tool.
+    let mut bad = cfg.clone();
+    bad.mocap = vec!["nope".into()];
+    let e = studio::run_studio(gpu, &bad, &dir.join("out2"), None, false, false).unwrap_err().to_string();
+    assert!(e.contains("nope") && e.contains("fetch_motions.py"), "{e}");
+    bad.mocap = vec!["a/b".into()];
+    let e = studio::run_studio(gpu, &bad, &dir.join("out3"), None, false, false).unwrap_err().to_string();
+    assert!(e.contains("mocap") && e.contains("clip name"), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The DeepMimic clips of `tools/fetch_motions.py` (`motions/deepmimic`) on
+/// the rendered body: skipped when they are not fetched, unless
+/// `REQUIRE_MOCAP=1` (CI fetches them).
+#[test]
+fn real_mocap_clips_land_on_the_rendered_body() {
+    let Some(gpu) = common::gpu() else { return };
+    let clips = Path::new(env!("CARGO_MANIFEST_DIR")).join("motions/deepmimic");
+    if !clips.join("humanoid3d_walk.txt").is_file() {
+        assert!(
+            std::env::var("REQUIRE_MOCAP").is_err(),
+            "REQUIRE_MOCAP is set but {} holds no clips (python3 tools/fetch_motions.py)",
+            clips.display()
+        );
+        eprintln!("skipping: no DeepMimic clips in {} (python3 tools/fetch_motions.py)", clips.display());
+        return;
+    }
+    let out = tmpdir("mocap-real");
+    let names = [
+        "walk",
+        "run",
+        "jump",
+        "kick",
+        "punch",
+        "spin",
+        "spinkick",
+        "dance_a",
+        "dance_b",
+        "cartwheel",
+        "crawl",
+        "roll",
+        "backflip",
+        "getup_faceup",
+        "getup_facedown",
+    ];
+    let list = names.iter().map(|n| format!("\"{n}\"")).collect::<Vec<_>>().join(",");
+    let cfg = small(&[
+        "width=128",
+        "height=128",
+        "frames_per_action=40",
+        "fps=8",
+        r#"subjects=["S1"]"#,
+        r#"actions=["walking"]"#,
+        &format!("mocap=[{list}]"),
+        &format!("mocap_dir=\"{}\"", clips.display()),
+    ]);
+    let s = studio::run_studio(gpu, &cfg, &out, None, false, false).unwrap();
+    assert_eq!(s.sequences, 1 + names.len());
+    assert_joints_on_body(&out);
+    let _ = std::fs::remove_dir_all(&out);
 }

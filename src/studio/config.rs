@@ -23,6 +23,13 @@ pub struct StudioConfig {
     pub test_subjects: Vec<String>,
     /// Procedural actions: any of walking, turning, arm_raises, crouching, reaching, waving.
     pub actions: Vec<String>,
+    /// Real motion: DeepMimic clips (`mocap_dir/humanoid3d_NAME.txt` or
+    /// `mocap_dir/NAME.txt`, e.g. walk, run, jump, kick, punch, spin,
+    /// dance_a, cartwheel, crawl, getup_faceup) that every subject performs
+    /// once each, as sequences `mocap_NAME`, beside the procedural actions.
+    pub mocap: Vec<String>,
+    /// Where the clips are (`python3 tools/fetch_motions.py` puts them in motions/deepmimic).
+    pub mocap_dir: String,
     /// PNG compression: fast, default (zlib's default level: 2.5x smaller than fast) or best.
     pub png: String,
     pub rig: RigConfig,
@@ -102,6 +109,8 @@ impl Default for StudioConfig {
             subjects: s(&["S1", "S5", "S6", "S7", "S8", "S9", "S11"]),
             test_subjects: s(&["S9", "S11"]),
             actions: s(&["walking", "turning", "arm_raises", "crouching", "reaching"]),
+            mocap: vec![],
+            mocap_dir: "motions/deepmimic".into(),
             png: "default".into(),
             rig: RigConfig::default(),
             light: LightConfig::default(),

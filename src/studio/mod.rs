@@ -12,6 +12,7 @@
 pub mod body;
 pub mod bvh;
 pub mod config;
+pub mod deepmimic;
 pub mod motion;
 pub mod render;
 pub mod scene;
@@ -38,6 +39,8 @@ pub enum StudioError {
     Gpu(#[from] crate::gpu::GpuError),
     #[error(transparent)]
     Bvh(#[from] bvh::BvhError),
+    #[error(transparent)]
+    Clip(#[from] deepmimic::ClipError),
     #[error("rendering: {message}")]
     Render { message: String },
     #[error("{path}: {message}")]
@@ -52,6 +55,27 @@ impl From<crate::files::FileError> for StudioError {
 
 fn invalid(key: &str, message: impl Into<String>) -> StudioError {
     StudioError::Invalid { key: key.into(), message: message.into() }
+}
+
+/// The DeepMimic clip `name` of `cfg.mocap_dir` (`humanoid3d_NAME.txt`, else `NAME.txt`).
+fn read_mocap(cfg: &StudioConfig, name: &str) -> Result<deepmimic::Clip, StudioError> {
+    let dir = Path::new(&cfg.mocap_dir);
+    let file = [format!("humanoid3d_{name}.txt"), format!("{name}.txt")]
+        .into_iter()
+        .map(|f| dir.join(f))
+        .find(|p| p.is_file())
+        .ok_or_else(|| {
+            invalid(
+                "mocap",
+                format!(
+                    "no clip '{name}' in {} (looked for humanoid3d_{name}.txt and {name}.txt); run `python3 \
+                     tools/fetch_motions.py` to fetch the DeepMimic clips there, or set mocap_dir",
+                    dir.display()
+                ),
+            )
+        })?;
+    let text = crate::files::read_to_string(&file)?;
+    Ok(deepmimic::Clip::parse(&text, &file.display().to_string())?)
 }
 
 /// Checks a config; errors name the key and say what is allowed.
@@ -77,6 +101,17 @@ pub fn validate(cfg: &StudioConfig) -> Result<(), StudioError> {
         }
         if cfg.subjects[..i].contains(s) {
             return Err(invalid("subjects", format!("'{s}' is listed twice")));
+        }
+    }
+    for (i, m) in cfg.mocap.iter().enumerate() {
+        if m.is_empty() || !m.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+            return Err(invalid(
+                "mocap",
+                format!("'{m}' is not a clip name (letters, digits and _, e.g. \"walk\" for humanoid3d_walk.txt)"),
+            ));
+        }
+        if cfg.mocap[..i].contains(m) {
+            return Err(invalid("mocap", format!("'{m}' is listed twice")));
         }
     }
     if cfg.actions.is_empty() {
@@ -325,6 +360,18 @@ fn render_dataset(
                 let poses = motion::generate(a, &s.skeleton, cfg.frames_per_action, cfg.fps, &mut rng)
                     .ok_or_else(|| invalid("actions", format!("unknown action '{a}'")))?;
                 plans.push(SeqPlan { subject: i, name: a.clone(), action: a.clone(), poses, fps: cfg.fps });
+            }
+        }
+        for name in &cfg.mocap {
+            let clip = read_mocap(cfg, name)?;
+            let action = format!("mocap_{name}");
+            actions.push(action.clone());
+            for (i, s) in subs.iter().enumerate() {
+                // A facing of its own for every (subject, clip).
+                let mut rng = Rng::new(cfg.seed ^ body::name_hash(&s.name) ^ body::name_hash(&action).rotate_left(17));
+                let yaw = rng.range(-std::f64::consts::PI, std::f64::consts::PI);
+                let poses = deepmimic::poses(&clip, &s.skeleton, cfg.frames_per_action, cfg.fps, yaw);
+                plans.push(SeqPlan { subject: i, name: action.clone(), action: action.clone(), poses, fps: cfg.fps });
             }
         }
     }
