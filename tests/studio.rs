@@ -634,3 +634,48 @@ fn real_mocap_clips_land_on_the_rendered_body() {
     assert_joints_on_body(&out);
     let _ = std::fs::remove_dir_all(&out);
 }
+
+#[test]
+fn front_cues_show_from_the_front_only() {
+    let Some(gpu) = common::gpu() else { return };
+    let dir = tmpdir("front-cues");
+    let base =
+        ["width=160", "height=160", "frames_per_action=6", "fps=5", r#"subjects=["S1"]"#, r#"actions=["turning"]"#];
+    let plain = small(&base);
+    let mut with: Vec<&str> = base.to_vec();
+    with.push("front_cues=true");
+    let cued = small(&with);
+    studio::run_studio(gpu, &plain, &dir.join("plain"), None, false, false).unwrap();
+    studio::run_studio(gpu, &cued, &dir.join("cued"), None, false, false).unwrap();
+    let seq = "S1/turning";
+    let cams: Vec<CameraJson> = read_json(&dir.join("plain").join(seq).join("cameras.json")).unwrap();
+    let (_, poses) = read_npy_f32(&dir.join("plain").join(seq).join("poses.npy")).unwrap();
+    let (mut front, mut back) = (0usize, 0usize);
+    for f in 0..6 {
+        let j = joints_of(&poses, f);
+        // The body's forward direction (horizontal): left (right hip -> left hip) x up.
+        let l = [j[4][0] - j[1][0], j[4][1] - j[1][1]];
+        let fwd = [l[1], -l[0]];
+        let n = (fwd[0] * fwd[0] + fwd[1] * fwd[1]).sqrt();
+        for c in &cams {
+            // The camera's centre -R^T t, seen from the pelvis.
+            let centre: Vec<f64> = (0..3).map(|i| -(0..3).map(|k| c.r[k][i] * c.t[k]).sum::<f64>()).collect();
+            let to_cam = [centre[0] - j[0][0], centre[1] - j[0][1]];
+            let m = (to_cam[0] * to_cam[0] + to_cam[1] * to_cam[1]).sqrt();
+            let facing = (fwd[0] * to_cam[0] + fwd[1] * to_cam[1]) / (n * m);
+            let a = sheet::load_rgb(&dir.join("plain").join(seq).join(frame_path(&c.name, f))).unwrap();
+            let b = sheet::load_rgb(&dir.join("cued").join(seq).join(frame_path(&c.name, f))).unwrap();
+            let differ = a.pixels().zip(b.pixels()).filter(|(p, q)| p != q).count();
+            if facing > 0.6 {
+                assert!(differ > 20, "frame {f} {}: facing the camera, only {differ} pixels show the cues", c.name);
+                front += 1;
+            } else if facing < -0.6 {
+                // From behind: at most an eye's edge at the head's outline.
+                assert!(differ <= 3, "frame {f} {}: seen from behind, {differ} pixels show the cues", c.name);
+                back += 1;
+            }
+        }
+    }
+    assert!(front > 0 && back > 0, "views from the front ({front}) and from behind ({back})");
+    let _ = std::fs::remove_dir_all(&dir);
+}

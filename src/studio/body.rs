@@ -16,6 +16,11 @@ pub struct Subject {
     /// Limb and torso thickness factor (1 = average).
     pub girth: f64,
     pub look: Look,
+    /// Cues that tell the front from the back ([`StudioConfig::front_cues`]):
+    /// eyes and a mouth on the face, a print on the chest's front.
+    ///
+    /// [`StudioConfig::front_cues`]: crate::studio::StudioConfig::front_cues
+    pub front_cues: bool,
 }
 
 /// Clothing, skin and hair.
@@ -100,7 +105,14 @@ impl Subject {
             long_sleeves: rng.uniform() < 0.5,
             shorts: rng.uniform() < 0.2,
         };
-        Subject { name: name.into(), test, skeleton: Skeleton::new(height, legs, arms, shoulders), girth, look }
+        Subject {
+            name: name.into(),
+            test,
+            skeleton: Skeleton::new(height, legs, arms, shoulders),
+            girth,
+            look,
+            front_cues: false,
+        }
     }
 
     /// The body at `pose` (world mm): primitives for the impostor pipeline, and
@@ -161,6 +173,29 @@ impl Subject {
             [22.0 * hr, 14.0 * hr, 24.0 * hr],
             &skin,
         ));
+        if self.front_cues {
+            // Eyes and a mouth on the face, a print on the chest's front (the
+            // top's complementary colour): the back stays plain.
+            let eye = Material { specular: 0.3, ..Material::solid([0.04, 0.04, 0.05]) };
+            for side in [-1.0, 1.0] {
+                let c = add(
+                    add(j[10], scale(fwd_h, 84.0 * hr)),
+                    add(scale(left_h, side * 34.0 * hr), scale(up_h, 18.0 * hr)),
+                );
+                p.push(Prim::ellipsoid(c, (fwd_h, left_h, up_h), [14.0 * hr, 13.0 * hr, 11.0 * hr], &eye));
+            }
+            let mouth = Material::solid([0.55, 0.12, 0.12]);
+            let c = add(add(j[10], scale(fwd_h, 80.0 * hr)), scale(up_h, -48.0 * hr));
+            p.push(Prim::ellipsoid(c, (fwd_h, left_h, up_h), [14.0 * hr, 26.0 * hr, 8.0 * hr], &mouth));
+            let print = Material::solid(top.c0.map(|v| 1.0 - 0.8 * v));
+            let c = add(chest, scale(fwd_t, 115.0 * g - 20.0));
+            p.push(Prim::ellipsoid(
+                c,
+                (fwd_t, left_t, up_c),
+                [30.0, 0.5 * s.shoulder_half, 0.35 * norm(sub(j[8], j[7])) + 20.0],
+                &print,
+            ));
+        }
         let hair_c = add(add(j[10], scale(up_h, 22.0 * hr)), scale(fwd_h, -14.0 * hr));
         let hair_r = if lk.long_hair { [96.0, 88.0, 118.0] } else { [93.0, 86.0, 104.0] };
         p.push(Prim::ellipsoid(hair_c, (fwd_h, left_h, up_h), scale(hair_r, hr), &hair));

@@ -30,6 +30,10 @@ pub struct StudioConfig {
     pub mocap: Vec<String>,
     /// Where the clips are (`python3 tools/fetch_motions.py` puts them in motions/deepmimic).
     pub mocap_dir: String,
+    /// Give the bodies visible front / back cues: eyes and a mouth on the
+    /// face and a print on the chest's front (real people are not symmetric
+    /// front to back; the default bodies almost are at 64 px).
+    pub front_cues: bool,
     /// PNG compression: fast, default (zlib's default level: 2.5x smaller than fast) or best.
     pub png: String,
     pub rig: RigConfig,
@@ -111,6 +115,7 @@ impl Default for StudioConfig {
             actions: s(&["walking", "turning", "arm_raises", "crouching", "reaching"]),
             mocap: vec![],
             mocap_dir: "motions/deepmimic".into(),
+            front_cues: false,
             png: "default".into(),
             rig: RigConfig::default(),
             light: LightConfig::default(),

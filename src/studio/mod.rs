@@ -184,7 +184,7 @@ pub fn subjects(cfg: &StudioConfig) -> Vec<body::Subject> {
             let test = cfg.test_subjects.contains(name);
             let idx = if test { &mut ntest } else { &mut ntrain };
             *idx += 1;
-            body::Subject::new(name, test, *idx - 1, cfg.seed)
+            body::Subject { front_cues: cfg.front_cues, ..body::Subject::new(name, test, *idx - 1, cfg.seed) }
         })
         .collect()
 }
