@@ -50,12 +50,13 @@ fn every_shipped_config_loads_and_validates() {
         }
         match name.as_str() {
             "pose.toml" => load::<PoseConfig>(Some(&path), &[]).map(|_| ()).unwrap_or_else(|e| panic!("{name}: {e}")),
-            "sweep_demo.toml" => {
+            "sweep_demo.toml" | "sweep_large.toml" => {
                 let c: SweepConfig = load(Some(&path), &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
                 assert!(!c.budgets.is_empty(), "{name}");
             }
-            "studio.toml" => {
-                load::<StudioConfig>(Some(&path), &[]).map(|_| ()).unwrap_or_else(|e| panic!("{name}: {e}"))
+            "studio.toml" | "studio_mocap.toml" | "studio_large.toml" => {
+                let c: StudioConfig = load(Some(&path), &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
+                geoaware::studio::validate(&c).unwrap_or_else(|e| panic!("{name}: {e}"));
             }
             _ => {
                 let c: TrainConfig = load(Some(&path), &[]).unwrap_or_else(|e| panic!("{name}: {e}"));
@@ -64,7 +65,16 @@ fn every_shipped_config_loads_and_validates() {
         }
         seen.push(name);
     }
-    for want in ["demo.toml", "studio_long.toml", "tiny.toml", "paper_unet.toml", "pose.toml"] {
+    for want in [
+        "demo.toml",
+        "studio_long.toml",
+        "tiny.toml",
+        "paper_unet.toml",
+        "pose.toml",
+        "studio_mocap.toml",
+        "studio_large.toml",
+        "sweep_large.toml",
+    ] {
         assert!(seen.iter().any(|s| s == want), "configs/{want} was not checked: {seen:?}");
     }
     // The long config keeps the appearance head's learning-rate scale.
