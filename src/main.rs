@@ -212,7 +212,15 @@ enum Cmd {
         /// Batches of 32 training images that re-estimate the encoder's batch norm.
         #[arg(long, default_value_t = 100)]
         bn_batches: usize,
-        /// Write the figures as JSON here (default: RUN/probe.json, or RUN/probe_untrained.json).
+        /// Fit on this label subset only (e.g. S1:10%, S1:500), the penalty
+        /// chosen by cross-validation within it; default: every training label.
+        #[arg(long)]
+        labels: Option<String>,
+        /// Draws the label subset and the batch-norm batches.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Write the figures as JSON here (default: RUN/probe.json, RUN/probe_untrained.json,
+        /// or with --labels RUN/probe_LABELS.json).
         #[arg(long)]
         out: Option<std::path::PathBuf>,
     },
@@ -640,12 +648,30 @@ turntable: {}",
             let n = geoaware::pose::train::predict_files(&gpu, &pose, &images, &out)?;
             eprintln!("wrote {n} poses to {}", out.display());
         }
-        Cmd::Probe { nvs, untrained, data, fps, bn_batches, out } => {
+        Cmd::Probe { nvs, untrained, data, fps, bn_batches, labels, seed, out } => {
             let gpu = Gpu::new(&req)?;
-            let opts =
-                geoaware::pose::probe::ProbeOptions { nvs: nvs.clone(), untrained, data, fps, bn_batches, seed: 1 };
+            let opts = geoaware::pose::probe::ProbeOptions {
+                nvs: nvs.clone(),
+                untrained,
+                data,
+                fps,
+                bn_batches,
+                labels: labels.clone(),
+                seed,
+            };
             let r = geoaware::pose::probe::probe(&gpu, &opts)?;
-            let path = out.unwrap_or_else(|| nvs.join(if untrained { "probe_untrained.json" } else { "probe.json" }));
+            let path = out.unwrap_or_else(|| {
+                let tag: String = labels
+                    .as_deref()
+                    .map(|l| {
+                        format!(
+                            "_{}",
+                            l.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }).collect::<String>()
+                        )
+                    })
+                    .unwrap_or_default();
+                nvs.join(format!("probe{}{tag}.json", if untrained { "_untrained" } else { "" }))
+            });
             geoaware::pose::probe::write_json(&r, &path)?;
             println!("{}", r.table());
             eprintln!("wrote {}", path.display());

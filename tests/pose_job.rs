@@ -262,7 +262,8 @@ fn the_probe_fits_the_latent_and_reports_its_controls() {
     let o = ProbeOptions { nvs: nvs.clone(), fps: 50.0, bn_batches: 2, ..ProbeOptions::default() };
     let r = probe(gpu, &o).unwrap();
     assert_eq!(r.features, 48, "3 x the 16 points of configs/tiny.toml");
-    assert_eq!(r.validation_subject, "S5", "the last training subject by name");
+    assert!(r.validation.contains("S5"), "the last training subject by name: {}", r.validation);
+    assert_eq!(r.labels, "all");
     assert!(r.train_images > 0 && r.test_images > 0);
     assert!(r.test.overall.mpjpe.is_finite() && r.train_fit.mpjpe.is_finite());
     let c = &r.test.controls["mean_pose_train"];
@@ -275,6 +276,14 @@ fn the_probe_fits_the_latent_and_reports_its_controls() {
         serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
     assert_eq!(back.lambda, r.lambda);
     assert!(r.table().contains("control: mean training pose"));
+    // A label subset: fitted on its images only, the penalty by cross-validation.
+    let sub = probe(gpu, &ProbeOptions { labels: Some("S1:50%".into()), ..o.clone() }).unwrap();
+    assert_eq!(sub.labels, "S1:50%");
+    assert!(sub.train_images < r.train_images, "{} of {}", sub.train_images, r.train_images);
+    assert!(sub.validation.contains("cross-validation"), "{}", sub.validation);
+    assert_eq!(sub.test_images, r.test_images, "the same test set");
+    let e = probe(gpu, &ProbeOptions { labels: Some("S9".into()), ..o.clone() }).unwrap_err().to_string();
+    assert!(e.contains("test subject"), "{e}");
     // Errors name the fix.
     let e = probe(gpu, &ProbeOptions { fps: 0.0, ..o.clone() }).unwrap_err().to_string();
     assert!(e.contains("--fps"), "{e}");

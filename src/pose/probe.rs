@@ -21,6 +21,11 @@
 //!   in f64. `lambda` is chosen from [`LAMBDAS`] by the error on the last
 //!   training subject (by name) with the probe fitted on the others, then
 //!   the probe is refitted on every training subject.
+//! - `--labels SPEC` fits on a label subset only (the budgets of
+//!   `train-pose`): the penalty is then chosen by [`FOLDS`]-fold
+//!   cross-validation over the subset's frames, so no label outside the
+//!   budget is used. Against `train-pose` at the same budget it says whether
+//!   the pose MLP or the latent limits stage two.
 
 use std::path::{Path, PathBuf};
 
@@ -29,13 +34,16 @@ use serde::{Deserialize, Serialize};
 use super::metrics::{self, Pose, PoseMetrics, PoseReport};
 use super::train::{latents, recalibrate_encoder_bn, samples_of, stride_for, training_pool, EncoderBn, PoseConfig, K};
 use crate::data::loader::{Dataset, Loader};
-use crate::data::sampler::Sample;
+use crate::data::sampler::{label_subset_strided, Sample};
 use crate::eval::load_run_with;
 use crate::gpu::Gpu;
 use crate::train::{NvsEval, TrainError};
 
 /// The ridge penalties tried (times the number of training rows).
-pub const LAMBDAS: [f64; 7] = [1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0];
+pub const LAMBDAS: [f64; 9] = [1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0];
+
+/// Folds of the cross-validation that chooses the penalty with `--labels`.
+pub const FOLDS: usize = 5;
 
 /// Options of `geoaware probe`.
 #[derive(Clone, Debug)]
@@ -50,12 +58,16 @@ pub struct ProbeOptions {
     pub fps: f64,
     /// Batches of 32 images that re-estimate the encoder's batch norm.
     pub bn_batches: usize,
+    /// Fit on this label subset only (e.g. `S1:10%`, `S1:500`; see
+    /// `train-pose --labels`) instead of every training label.
+    pub labels: Option<String>,
+    /// Draws the label subset and the batch-norm batches.
     pub seed: u64,
 }
 
 impl Default for ProbeOptions {
     fn default() -> Self {
-        Self { nvs: PathBuf::new(), untrained: false, data: None, fps: 10.0, bn_batches: 100, seed: 1 }
+        Self { nvs: PathBuf::new(), untrained: false, data: None, fps: 10.0, bn_batches: 100, labels: None, seed: 1 }
     }
 }
 
@@ -67,12 +79,13 @@ pub struct ProbeReport {
     pub untrained: bool,
     /// Latent size 3N.
     pub features: usize,
+    /// The label subset fitted on ("all": every training label).
+    pub labels: String,
     pub train_images: usize,
     pub test_images: usize,
-    /// The chosen penalty (relative to the number of rows) and the
-    /// validation subject it was chosen on.
+    /// The chosen penalty (relative to the number of rows) and how it was chosen.
     pub lambda: f64,
-    pub validation_subject: String,
+    pub validation: String,
     /// The probe on the held-out subjects, with the mean-pose control.
     pub test: PoseReport,
     /// The probe on the rows it was fitted on (how much it can fit at all).
@@ -93,15 +106,16 @@ impl ProbeReport {
             )
         };
         let mut t = format!(
-            "ridge probe of {} (step {}{}): {} features, fitted on {} training images (lambda {:e}, chosen on {}), \
-             {} test images; mm\n{:<34} {:>8} {:>8} {:>8} {:>8}\n",
+            "ridge probe of {} (step {}{}): {} features, fitted on {} training images (labels {}; lambda {:e}, \
+             chosen by {}), {} test images; mm\n{:<34} {:>8} {:>8} {:>8} {:>8}\n",
             self.run,
             self.step,
             if self.untrained { ", untrained weights" } else { "" },
             self.features,
             self.train_images,
+            self.labels,
             self.lambda,
-            self.validation_subject,
+            self.validation,
             self.test_images,
             "",
             "MPJPE",
@@ -284,7 +298,15 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, TrainError> 
     let loader = Loader::new(ds.clone(), nvs_cfg.crop.crop_config(nvs_cfg.model.size))?;
     let train_seqs = ds.split_sequences("train");
     let test_seqs = ds.split_sequences("test");
-    let train = frames_of(&ds, &train_seqs, opts.fps);
+    let train = match &opts.labels {
+        None => frames_of(&ds, &train_seqs, opts.fps),
+        Some(spec) => {
+            let stride = stride_for(ds.sequences[train_seqs.first().copied().unwrap_or(0)].fps, opts.fps);
+            let frames = label_subset_strided(&ds, spec, opts.seed, stride)
+                .map_err(|m| TrainError::Field { field: "labels".into(), message: m })?;
+            samples_of(&ds, &frames)
+        }
+    };
     let test = frames_of(&ds, &test_seqs, opts.fps);
     if train.is_empty() || test.is_empty() {
         return Err(TrainError::Usage(format!(
@@ -298,7 +320,7 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, TrainError> 
     let mut subjects: Vec<String> = train_seqs.iter().map(|&s| ds.sequences[s].subject.clone()).collect();
     subjects.sort();
     subjects.dedup();
-    if subjects.len() < 2 {
+    if opts.labels.is_none() && subjects.len() < 2 {
         return Err(TrainError::Usage(format!(
             "{}: the probe chooses its penalty on one training subject with the probe fitted on the others, so it \
              needs at least 2 training subjects (found {})",
@@ -307,6 +329,20 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, TrainError> 
         )));
     }
     let validation_subject = subjects.last().cloned().unwrap_or_default();
+    // The frames of the fitted rows (a frame's cameras stay in one fold).
+    let mut frame_ids: Vec<(usize, usize)> = train.iter().map(|s| (s.item.seq, s.item.frame)).collect();
+    frame_ids.sort_unstable();
+    frame_ids.dedup();
+    if opts.labels.is_some() && frame_ids.len() < 2 {
+        return Err(TrainError::Field {
+            field: "labels".into(),
+            message: format!(
+                "the probe chooses its penalty by cross-validation over the labelled frames, so it needs at least 2 \
+                 (this subset has {})",
+                frame_ids.len()
+            ),
+        });
+    }
 
     // Latents through the encoder with re-estimated batch norm.
     let pose_cfg = PoseConfig {
@@ -325,19 +361,36 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, TrainError> 
     let d = 3 * nvs_cfg.model.points;
     let k = 3 * K;
 
-    // The penalty, chosen on the validation subject.
-    let is_val: Vec<bool> = train.iter().map(|s| ds.sequences[s.item.seq].subject == validation_subject).collect();
-    let pick = |v: &[f64], w: usize, val: bool| -> Vec<f64> {
-        v.chunks(w).zip(&is_val).filter(|(_, &iv)| iv == val).flat_map(|(r, _)| r.iter().copied()).collect()
+    // The penalty: with every label, chosen on the validation subject with
+    // the probe fitted on the others; with a label subset, by cross-validation
+    // over its frames (no label outside the budget is used).
+    let fold_of: Vec<usize> = match &opts.labels {
+        None => train.iter().map(|s| usize::from(ds.sequences[s.item.seq].subject == validation_subject)).collect(),
+        Some(_) => {
+            let folds = FOLDS.min(frame_ids.len());
+            train.iter().map(|s| frame_ids.binary_search(&(s.item.seq, s.item.frame)).unwrap_or(0) % folds).collect()
+        }
     };
-    let (xa, ya, xv, yv) = (pick(&xtr, d, false), pick(&ytr, k, false), pick(&xtr, d, true), pick(&ytr, k, true));
+    let folds: Vec<usize> = match &opts.labels {
+        None => vec![1],
+        Some(_) => (0..FOLDS.min(frame_ids.len())).collect(),
+    };
+    let pick = |v: &[f64], w: usize, fold: usize, inside: bool| -> Vec<f64> {
+        v.chunks(w).zip(&fold_of).filter(|(_, &f)| (f == fold) == inside).flat_map(|(r, _)| r.iter().copied()).collect()
+    };
     let mut best: Option<(f64, f64)> = None;
     for &lambda in &LAMBDAS {
-        if let Some(r) = Ridge::fit(&xa, &ya, d, k, lambda) {
-            let e = err_of(&r.predict(&xv), &yv)?.overall.mpjpe;
-            if best.is_none_or(|(_, b)| e < b) {
-                best = Some((lambda, e));
+        let mut e = 0.0;
+        for &fold in &folds {
+            let (xa, ya) = (pick(&xtr, d, fold, false), pick(&ytr, k, fold, false));
+            let (xv, yv) = (pick(&xtr, d, fold, true), pick(&ytr, k, fold, true));
+            match Ridge::fit(&xa, &ya, d, k, lambda) {
+                Some(r) => e += err_of(&r.predict(&xv), &yv)?.overall.mpjpe,
+                None => e = f64::INFINITY,
             }
+        }
+        if e.is_finite() && best.is_none_or(|(_, b)| e < b) {
+            best = Some((lambda, e));
         }
     }
     let lambda = best.map(|b| b.0).unwrap_or(LAMBDAS[LAMBDAS.len() - 1]);
@@ -355,10 +408,14 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, TrainError> 
         step,
         untrained: opts.untrained,
         features: d,
+        labels: opts.labels.clone().unwrap_or_else(|| "all".into()),
         train_images: train.len(),
         test_images: test.len(),
         lambda,
-        validation_subject,
+        validation: match &opts.labels {
+            None => format!("the error on {validation_subject} with the probe fitted on the other training subjects"),
+            Some(_) => format!("{}-fold cross-validation over the labelled frames", folds.len()),
+        },
         test: test_report,
         train_fit,
     })
