@@ -2,7 +2,8 @@
 # The learning-curve study of stage one (docs/experiments.md): trains one
 # NVS run to each length in STEPS (resuming the same run, so every point lies
 # on one trajectory), keeps a snapshot run directory per length and measures
-# each snapshot: eval-nvs (PSNR, SSIM, latent equivariance error), the pose
+# each snapshot: eval-nvs (PSNR, SSIM, latent equivariance error), the ridge
+# probe of the latent with every training label (`geoaware probe`), the pose
 # MLP at each label budget (ours, plus the supervised baseline once per
 # budget: it does not read stage one's weights) with `geoaware eval`
 # (which prints the mean-pose controls), and the appearance swap of one
@@ -80,6 +81,8 @@ h=open(sys.argv[1],"rb"); n=int.from_bytes(h.read(8),"little"); print(json.loads
         mv "$snap.tmp" "$snap"
     fi
     [ -f "$snap/eval_nvs.json" ] || "$BIN" eval-nvs --run "$snap" > "$snap/eval_nvs.txt"
+    # Does the latent hold the pose? The ridge probe with every training label.
+    [ -f "$snap/probe.json" ] || "$BIN" probe --nvs "$snap" > "$snap/probe.txt"
     for b in $BUDGETS; do
         dir=$snap/ours_$(slug "$b")
         if [ ! -f "$dir/eval.json" ]; then
@@ -101,7 +104,8 @@ python3 - "$OUT" "$STEPS" "$BUDGETS" <<'EOF'
 import json, os, sys
 out, steps, budgets = sys.argv[1], sys.argv[2].split(), sys.argv[3].split()
 slug = lambda b: b.replace(":", "_").replace("%", "p").replace(",", "-")
-cols = ["steps", "psnr", "ssim", "equivariance_median_deg"]
+cols = ["steps", "psnr", "person_psnr", "ssim", "equivariance_median_deg", "probe_n_mpjpe",
+        "probe_orientation_median_deg"]
 for b in budgets:
     cols += [f"ours_{slug(b)}_n_mpjpe", f"baseline_{slug(b)}_n_mpjpe", f"mean_pose_{slug(b)}_n_mpjpe",
              f"ours_{slug(b)}_orientation_median_deg"]
@@ -113,7 +117,12 @@ for s in steps:
         nvs = json.load(open(os.path.join(snap, "eval_nvs.json")))
     except OSError:
         continue
-    row = [s, nvs["psnr"], nvs["ssim"], nvs.get("equivariance_median_deg", "")]
+    try:
+        probe = json.load(open(os.path.join(snap, "probe.json")))["test"]
+    except (OSError, KeyError):
+        probe = {}
+    row = [s, nvs["psnr"], nvs.get("person_psnr", ""), nvs["ssim"], nvs.get("equivariance_median_deg", ""),
+           probe.get("n_mpjpe", ""), probe.get("orientation", {}).get("median_deg", "")]
     for b in budgets:
         def read(*parts):
             try:
