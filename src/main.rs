@@ -219,6 +219,10 @@ enum Cmd {
         /// Draws the label subset and the batch-norm batches.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// A diagnostic, not a protocol result: centre every latent on its
+        /// subject's mean (test subjects: over all their images, unlabelled).
+        #[arg(long)]
+        subject_centred: bool,
         /// Write the figures as JSON here (default: RUN/probe.json, RUN/probe_untrained.json,
         /// or with --labels RUN/probe_LABELS.json).
         #[arg(long)]
@@ -648,7 +652,7 @@ turntable: {}",
             let n = geoaware::pose::train::predict_files(&gpu, &pose, &images, &out)?;
             eprintln!("wrote {n} poses to {}", out.display());
         }
-        Cmd::Probe { nvs, untrained, data, fps, bn_batches, labels, seed, out } => {
+        Cmd::Probe { nvs, untrained, data, fps, bn_batches, labels, seed, subject_centred, out } => {
             let gpu = Gpu::new(&req)?;
             let opts = geoaware::pose::probe::ProbeOptions {
                 nvs: nvs.clone(),
@@ -657,6 +661,7 @@ turntable: {}",
                 fps,
                 bn_batches,
                 labels: labels.clone(),
+                subject_centred,
                 seed,
             };
             let r = geoaware::pose::probe::probe(&gpu, &opts)?;
@@ -670,7 +675,8 @@ turntable: {}",
                         )
                     })
                     .unwrap_or_default();
-                nvs.join(format!("probe{}{tag}.json", if untrained { "_untrained" } else { "" }))
+                let centred = if subject_centred { "_centred" } else { "" };
+                nvs.join(format!("probe{}{centred}{tag}.json", if untrained { "_untrained" } else { "" }))
             });
             geoaware::pose::probe::write_json(&r, &path)?;
             println!("{}", r.table());

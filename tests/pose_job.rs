@@ -282,6 +282,9 @@ fn the_probe_fits_the_latent_and_reports_its_controls() {
     assert!(sub.train_images < r.train_images, "{} of {}", sub.train_images, r.train_images);
     assert!(sub.validation.contains("cross-validation"), "{}", sub.validation);
     assert_eq!(sub.test_images, r.test_images, "the same test set");
+    let c = probe(gpu, &ProbeOptions { subject_centred: true, ..o.clone() }).unwrap();
+    assert!(c.subject_centred && c.table().contains("centred per subject") && c.test.overall.mpjpe.is_finite());
+    assert_ne!(c.test.overall.mpjpe, r.test.overall.mpjpe, "centring changes the features");
     let e = probe(gpu, &ProbeOptions { labels: Some("S9".into()), ..o.clone() }).unwrap_err().to_string();
     assert!(e.contains("test subject"), "{e}");
     // Errors name the fix.

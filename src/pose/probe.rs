@@ -61,13 +61,27 @@ pub struct ProbeOptions {
     /// Fit on this label subset only (e.g. `S1:10%`, `S1:500`; see
     /// `train-pose --labels`) instead of every training label.
     pub labels: Option<String>,
+    /// A diagnostic, not a protocol result: subtract from every latent the
+    /// mean latent of its subject's rows (the fitted rows for training
+    /// subjects, every test image, unlabelled, for test subjects), which
+    /// removes what is constant per person.
+    pub subject_centred: bool,
     /// Draws the label subset and the batch-norm batches.
     pub seed: u64,
 }
 
 impl Default for ProbeOptions {
     fn default() -> Self {
-        Self { nvs: PathBuf::new(), untrained: false, data: None, fps: 10.0, bn_batches: 100, labels: None, seed: 1 }
+        Self {
+            nvs: PathBuf::new(),
+            untrained: false,
+            data: None,
+            fps: 10.0,
+            bn_batches: 100,
+            labels: None,
+            subject_centred: false,
+            seed: 1,
+        }
     }
 }
 
@@ -81,6 +95,9 @@ pub struct ProbeReport {
     pub features: usize,
     /// The label subset fitted on ("all": every training label).
     pub labels: String,
+    /// Latents centred per subject (see [`ProbeOptions::subject_centred`]).
+    #[serde(default)]
+    pub subject_centred: bool,
     pub train_images: usize,
     pub test_images: usize,
     /// The chosen penalty (relative to the number of rows) and how it was chosen.
@@ -106,11 +123,12 @@ impl ProbeReport {
             )
         };
         let mut t = format!(
-            "ridge probe of {} (step {}{}): {} features, fitted on {} training images (labels {}; lambda {:e}, \
+            "ridge probe of {} (step {}{}{}): {} features, fitted on {} training images (labels {}; lambda {:e}, \
              chosen by {}), {} test images; mm\n{:<34} {:>8} {:>8} {:>8} {:>8}\n",
             self.run,
             self.step,
             if self.untrained { ", untrained weights" } else { "" },
+            if self.subject_centred { ", latents centred per subject" } else { "" },
             self.features,
             self.train_images,
             self.labels,
@@ -272,6 +290,24 @@ fn err_of(pred: &[f64], gt: &[f64]) -> Result<PoseReport, TrainError> {
     metrics::evaluate(&to_poses(pred), &to_poses(gt), None).map_err(|e| TrainError::Usage(e.to_string()))
 }
 
+/// Subtracts from each row of `x` `[M, d]` the mean row of its sample's subject.
+fn centre_by_subject(x: &mut [f64], d: usize, samples: &[Sample], ds: &Dataset) {
+    let mut sums: std::collections::BTreeMap<&str, (Vec<f64>, usize)> = Default::default();
+    for (row, s) in x.chunks(d).zip(samples) {
+        let e = sums.entry(ds.sequences[s.item.seq].subject.as_str()).or_insert_with(|| (vec![0.0; d], 0));
+        for (a, v) in e.0.iter_mut().zip(row) {
+            *a += v;
+        }
+        e.1 += 1;
+    }
+    for (row, s) in x.chunks_mut(d).zip(samples) {
+        let (sum, n) = &sums[ds.sequences[s.item.seq].subject.as_str()];
+        for (v, a) in row.iter_mut().zip(sum) {
+            *v -= a / *n as f64;
+        }
+    }
+}
+
 /// Every camera of every frame at `stride` of the labelled sequences `seqs`.
 fn frames_of(ds: &Dataset, seqs: &[usize], fps: f64) -> Vec<Sample> {
     let frames: Vec<(usize, usize)> = seqs
@@ -357,9 +393,13 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, TrainError> 
     let (xtr, ytr) = latents(gpu, &loader, &eval, &train)?;
     let (xte, yte) = latents(gpu, &loader, &eval, &test)?;
     let f64s = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
-    let (xtr, ytr, xte, yte) = (f64s(&xtr), f64s(&ytr), f64s(&xte), f64s(&yte));
+    let (mut xtr, ytr, mut xte, yte) = (f64s(&xtr), f64s(&ytr), f64s(&xte), f64s(&yte));
     let d = 3 * nvs_cfg.model.points;
     let k = 3 * K;
+    if opts.subject_centred {
+        centre_by_subject(&mut xtr, d, &train, &ds);
+        centre_by_subject(&mut xte, d, &test, &ds);
+    }
 
     // The penalty: with every label, chosen on the validation subject with
     // the probe fitted on the others; with a label subset, by cross-validation
@@ -409,6 +449,7 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, TrainError> 
         untrained: opts.untrained,
         features: d,
         labels: opts.labels.clone().unwrap_or_else(|| "all".into()),
+        subject_centred: opts.subject_centred,
         train_images: train.len(),
         test_images: test.len(),
         lambda,
