@@ -300,6 +300,7 @@ pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, TrainError>
             DEMO_EVAL_NVS_EVERY,
             crate::eval::EvalSplit::Test,
             false,
+            false,
             opts.quiet,
         )?;
         crate::eval::write_json(&r, &eval_path)?;

@@ -15,7 +15,9 @@
 //! those pixels only) says how well the person is drawn, apart from the
 //! background the decoder can copy.
 //! `--split train` measures the training subjects instead (underfitting or
-//! a gap between subjects).
+//! a gap between subjects); `--same-view` decodes every crop into its own
+//! view (pairs (i, i), identity rotation): how well the network reconstructs
+//! at all, an upper bound for the novel views.
 //! Diagnostics: the figures per angle between the two cameras (30-degree
 //! bins), and the latent equivariance error (see [`NvsReport`]).
 
@@ -197,6 +199,10 @@ pub struct NvsReport {
     /// Which subjects were measured ("test" or "train").
     #[serde(default = "default_split")]
     pub split: String,
+    /// Each crop decoded into its own view (identity rotation) instead of
+    /// the other cameras': the network as an autoencoder, an upper bound.
+    #[serde(default)]
+    pub same_view: bool,
     /// The mean fraction of a target's pixels in its person region.
     #[serde(default)]
     pub person_fraction: f64,
@@ -261,7 +267,7 @@ impl NvsReport {
     pub fn table(&self) -> String {
         let mut t = format!(
             "{} pairs of {} (step {}), {} subjects {}\n\
-             method                      PSNR dB    SSIM   person PSNR dB ({:.1}% of the pixels)\n\
+             {}method                      PSNR dB    SSIM   person PSNR dB ({:.1}% of the pixels)\n\
              model                      {:8.2}  {:6.4}  {:8.2}\n\
              baseline: input view       {:8.2}  {:6.4}\n\
              baseline: mean target view {:8.2}  {:6.4}  {:8.2}\n\
@@ -271,6 +277,7 @@ impl NvsReport {
             self.step,
             self.split,
             self.test_subjects.join(", "),
+            if self.same_view { "each crop decoded into its own view (--same-view)\n" } else { "" },
             100.0 * self.person_fraction,
             self.psnr,
             self.ssim,
@@ -398,6 +405,7 @@ pub fn eval_nvs(
     data_override: Option<&Path>,
     stride: usize,
     split: EvalSplit,
+    same_view: bool,
     untrained: bool,
     quiet: bool,
 ) -> Result<NvsReport, TrainError> {
@@ -450,7 +458,7 @@ pub fn eval_nvs(
         for frame in (0..s.frames).step_by(stride) {
             for i in 0..s.cameras.len() {
                 for j in 0..s.cameras.len() {
-                    if i != j {
+                    if (i == j) == same_view {
                         pairs.push((mk(seq, i, frame), mk(seq, j, frame)));
                     }
                 }
@@ -608,6 +616,7 @@ pub fn eval_nvs(
         baseline_background_psnr: pb,
         baseline_background_ssim: sb,
         split: split.name().into(),
+        same_view,
         person_fraction: person_frac / model.n.max(1) as f64,
         person_psnr: person[0] / pn,
         baseline_background_person_psnr: person[1] / pn,

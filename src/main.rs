@@ -80,6 +80,10 @@ enum Cmd {
         /// (train: is the model underfitting, or is the gap between subjects?).
         #[arg(long, value_enum, default_value_t = geoaware::eval::EvalSplit::Test)]
         split: geoaware::eval::EvalSplit,
+        /// Decode each crop into its own view instead of the other cameras'
+        /// (the network as an autoencoder: an upper bound for the novel views).
+        #[arg(long)]
+        same_view: bool,
     },
     /// Novel views of a crop from a trained run: rotations of its geometry
     /// latent, appearance swaps or blends, background swaps; one PNG per view,
@@ -557,15 +561,25 @@ fn run(cli: Cli) -> Result<()> {
                 out.display()
             );
         }
-        Cmd::EvalNvs { run, out, stride, data, untrained, split } => {
+        Cmd::EvalNvs { run, out, stride, data, untrained, split, same_view } => {
             let gpu = Gpu::new(&req)?;
-            let r = geoaware::eval::eval_nvs(&gpu, &run, data.as_deref(), stride as usize, split, untrained, false)?;
-            let name = match (untrained, split) {
-                (false, geoaware::eval::EvalSplit::Test) => "eval_nvs.json",
-                (true, geoaware::eval::EvalSplit::Test) => "eval_nvs_untrained.json",
-                (false, geoaware::eval::EvalSplit::Train) => "eval_nvs_train.json",
-                (true, geoaware::eval::EvalSplit::Train) => "eval_nvs_train_untrained.json",
-            };
+            let r = geoaware::eval::eval_nvs(
+                &gpu,
+                &run,
+                data.as_deref(),
+                stride as usize,
+                split,
+                same_view,
+                untrained,
+                false,
+            )?;
+            // eval_nvs[_train][_same_view][_untrained].json
+            let name = format!(
+                "eval_nvs{}{}{}.json",
+                if split == geoaware::eval::EvalSplit::Train { "_train" } else { "" },
+                if same_view { "_same_view" } else { "" },
+                if untrained { "_untrained" } else { "" }
+            );
             let path = out.unwrap_or_else(|| run.join(name));
             geoaware::eval::write_json(&r, &path)?;
             println!("{}", r.table());

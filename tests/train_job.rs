@@ -70,7 +70,7 @@ fn writes_every_output_and_learns() {
     assert_eq!(st.metadata["step"], "60");
 
     // eval-nvs on the held-out subject.
-    let r = geoaware::eval::eval_nvs(gpu, &run, None, 2, geoaware::eval::EvalSplit::Test, false, true).unwrap();
+    let r = geoaware::eval::eval_nvs(gpu, &run, None, 2, geoaware::eval::EvalSplit::Test, false, false, true).unwrap();
     assert_eq!(r.test_subjects, vec!["S9".to_string()]);
     assert_eq!(r.images, 3 * 4 * 3, "3 frames x 12 ordered camera pairs");
     assert_eq!(r.step, 60);
@@ -84,6 +84,23 @@ fn writes_every_output_and_learns() {
     assert!([c.psnr_rij, c.psnr_transposed, c.psnr_identity].iter().all(|v| v.is_finite() && *v > 0.0), "{c:?}");
     // The two other rotations were really decoded: 90-degree R_ij differs from R_ij^T and from I.
     assert!(c.psnr_transposed != c.psnr_rij && c.psnr_identity != c.psnr_rij, "{c:?}");
+    // The training split, the person region and the background control.
+    let t = geoaware::eval::eval_nvs(gpu, &run, None, 2, geoaware::eval::EvalSplit::Train, false, false, true).unwrap();
+    assert_eq!(t.split, "train");
+    assert!(t.test_subjects.iter().all(|s| s != "S9"), "{:?}", t.test_subjects);
+    for x in [&r, &t] {
+        assert!(x.person_fraction > 0.0 && x.person_fraction < 1.0, "{x:?}");
+        for v in [x.person_psnr, x.baseline_background_psnr, x.baseline_background_person_psnr] {
+            assert!(v.is_finite() && v > 0.0, "{x:?}");
+        }
+        // Outside the person region the background is the target, so the
+        // background's PSNR over the whole crop beats its PSNR over the person.
+        assert!(x.baseline_background_psnr > x.baseline_background_person_psnr, "{x:?}");
+    }
+    // Each crop into its own view: one pair per crop, identity rotations.
+    let s = geoaware::eval::eval_nvs(gpu, &run, None, 2, geoaware::eval::EvalSplit::Test, true, false, true).unwrap();
+    assert!(s.same_view && s.images == 3 * 4, "3 frames x 4 cameras: {}", s.images);
+    assert!(s.rotation_control.is_none() && s.by_angle.len() == 1 && s.by_angle[0].lo_deg == 0.0, "{s:?}");
     let json = dir.join("eval.json");
     geoaware::eval::write_json(&r, &json).unwrap();
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
@@ -205,10 +222,18 @@ fn bad_configs_and_inputs_give_clear_errors() {
     let e = train::train(gpu, &opts(&dir, "run", &["loss.resnet_weights=no/such.safetensors"])).unwrap_err();
     let e = e.to_string();
     assert!(e.contains("loss.perceptual_weights") && e.contains("convert_torchvision"), "{e}");
-    let e =
-        geoaware::eval::eval_nvs(gpu, &dir.join("not-a-run"), None, 1, geoaware::eval::EvalSplit::Test, false, true)
-            .unwrap_err()
-            .to_string();
+    let e = geoaware::eval::eval_nvs(
+        gpu,
+        &dir.join("not-a-run"),
+        None,
+        1,
+        geoaware::eval::EvalSplit::Test,
+        false,
+        false,
+        true,
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("config.toml") && e.contains("geoaware train"), "{e}");
     // A learning-rate scale for a prefix no parameter has: named before anything trains.
     let e = train::train(gpu, &opts(&dir, "lr", &["train.lr_scale.apperance=0.1"])).unwrap_err().to_string();
@@ -231,6 +256,8 @@ fn triplet_triples_follow_the_swap_switches() {
     let own = t.iter().filter(|x| x.1 == x.0).count();
     assert!(t.iter().all(|&(i, j, a)| a == i && j / 2 == i / 2));
     assert!((150..250).contains(&own), "random: about half reconstruct their own view ({own} of 400)");
+    let t = train::triplet_triples(8, train::ViewSwap::Never, true, &mut rng);
+    assert!(t.iter().all(|&(i, j, a)| j == i && (a % 4) / 2 != (i % 4) / 2), "never: each its own view");
 }
 
 #[test]
