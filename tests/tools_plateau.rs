@@ -52,7 +52,7 @@ fn the_plateau_study_runs_resumes_and_tabulates() {
     assert!(log.contains("done: base") && log.contains("done: slow"), "{log}");
     assert!(log.contains("failed: broken"), "an invalid variant is marked, not fatal: {log}");
     for v in ["base", "slow"] {
-        for f in ["eval_nvs.json", "eval_nvs_train.json", "probe.json", "plateau.done"] {
+        for f in ["eval_nvs.json", "eval_nvs_train.json", "eval_nvs_same_view.json", "probe.json", "plateau.done"] {
             assert!(out.join(v).join(f).is_file(), "{v}/{f}");
         }
     }

@@ -3,7 +3,8 @@
 # "Why novel-view synthesis levels off"): the same data, seed and steps for every
 # variant, one change each, run one after another; each variant is trained
 # into OUT/NAME and measured with eval-nvs on the held-out subjects and on
-# the training subjects (`--split train`), and probed (`geoaware probe`: a
+# the training subjects (`--split train`), decoded into its own views
+# (`--same-view`: the network as an autoencoder), and probed (`geoaware probe`: a
 # ridge map from the latent to the pose with every training label). Finished variants are skipped and
 # an interrupted one resumes from its checkpoint, so running it again
 # carries the study on.
@@ -13,7 +14,8 @@
 # VARIANTS_FILE: one variant a line, `NAME key=value key=value ...` (the
 # keys are `geoaware train --set` overrides of configs/demo.toml; `base`
 # with no keys is the config as shipped). Lines starting with # are skipped.
-# Results: OUT/NAME/eval_nvs.json, eval_nvs_train.json and probe.json (and .txt;
+# Results: OUT/NAME/eval_nvs.json, eval_nvs_train.json, eval_nvs_same_view.json
+# and probe.json (and .txt;
 # OUT/NAME/plateau.done marks a finished variant), the
 # training's output in OUT/NAME.train.log; a variant that fails leaves
 # OUT/NAME.failed and the study goes on. tools/plateau_table.py OUT VARIANTS_FILE
@@ -63,7 +65,8 @@ while line=$(next_variant); do
             "$BIN" train --config "$CONFIG" --out "$run" "${sets[@]}" > "$run.train.log" 2>&1
         fi &&
         "$BIN" eval-nvs --run "$run" --stride "$STRIDE" > "$run/eval_nvs.txt" &&
-        "$BIN" eval-nvs --run "$run" --stride "$STRIDE" --split train --out "$run/eval_nvs_train.json" > "$run/eval_nvs_train.txt"
+        "$BIN" eval-nvs --run "$run" --stride "$STRIDE" --split train --out "$run/eval_nvs_train.json" > "$run/eval_nvs_train.txt" &&
+        "$BIN" eval-nvs --run "$run" --stride "$STRIDE" --same-view --out "$run/eval_nvs_same_view.json" > "$run/eval_nvs_same_view.txt"
     }; then
         echo "failed: $name (see $run.train.log)"
         touch "$run.failed"

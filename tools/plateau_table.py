@@ -8,7 +8,9 @@ training crop as the output) of the first finished variant.
   python3 tools/plateau_table.py OUT VARIANTS_FILE [--csv FILE]
 
 Columns: PSNR and person-region PSNR (dB) on the test and the training
-subjects, SSIM (test), the latent equivariance error (median, degrees), the
+subjects, SSIM (test), the person-region PSNR with each test crop decoded
+into its own view (OUT/NAME/eval_nvs_same_view.json: the network as an
+autoencoder), the latent equivariance error (median, degrees), the
 rotation control's PSNR with R_ij minus with the identity (dB: how much the
 decoder uses the rotation), the training loss (mean of the last 10 logged
 steps), the fraction of live appearance units, and the ridge probe's N-MPJPE
@@ -62,6 +64,11 @@ def main(argv):
                 continue
             loss, alive, step = last_losses(os.path.join(d, "log.jsonl"))
             try:
+                sv = load(os.path.join(d, "eval_nvs_same_view.json"))
+                same_person = sv["person_psnr"]
+            except (OSError, ValueError, KeyError):
+                same_person = float("nan")
+            try:
                 pr = load(os.path.join(d, "probe.json"))
                 probe_n, probe_o = pr["test"]["n_mpjpe"], pr["test"]["orientation"]["median_deg"]
             except (OSError, ValueError, KeyError):
@@ -77,6 +84,7 @@ def main(argv):
                 "train_psnr": tr["psnr"],
                 "train_person_psnr": tr.get("person_psnr", float("nan")),
                 "test_ssim": te["ssim"],
+                "same_view_person_psnr": same_person,
                 "equivariance_median_deg": te["equivariance_median_deg"],
                 "rotation_gain_db": rot,
                 "train_loss": loss,
@@ -90,22 +98,23 @@ def main(argv):
         print(f"error: no finished variant of {variants} under {out}", file=sys.stderr)
         return 1
     head = ("| variant | change | steps | test PSNR | test person PSNR | train PSNR | train person PSNR "
-            "| test SSIM | equivariance median deg | R_ij - identity dB | training loss | appearance alive "
+            "| test SSIM | own view, person PSNR | equivariance median deg | R_ij - identity dB | training loss | appearance alive "
             "| probe N-MPJPE mm | probe orient. deg |")
     print(head)
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['variant']} | `{r['change']}` | {r['steps']} | {r['test_psnr']:.2f} | {r['test_person_psnr']:.2f} "
               f"| {r['train_psnr']:.2f} | {r['train_person_psnr']:.2f} | {r['test_ssim']:.3f} "
+              f"| {r['same_view_person_psnr']:.2f} "
               f"| {r['equivariance_median_deg']:.1f} | {r['rotation_gain_db']:+.2f} | {r['train_loss']:.3f} "
               f"| {r['appearance_alive']:.2f} | {r['probe_n_mpjpe']:.1f} | {r['probe_orientation_deg']:.1f} |")
     te, tr = controls
     print(f"| control: target background | | | {te['baseline_background_psnr']:.2f} "
           f"| {te['baseline_background_person_psnr']:.2f} | {tr['baseline_background_psnr']:.2f} "
-          f"| {tr['baseline_background_person_psnr']:.2f} | {te['baseline_background_ssim']:.3f} | | | | | | |")
+          f"| {tr['baseline_background_person_psnr']:.2f} | {te['baseline_background_ssim']:.3f} | | | | | | | |")
     print(f"| control: mean target crop | | | {te['baseline_mean_psnr']:.2f} "
           f"| {te['baseline_mean_person_psnr']:.2f} | {tr['baseline_mean_psnr']:.2f} "
-          f"| {tr['baseline_mean_person_psnr']:.2f} | {te['baseline_mean_ssim']:.3f} | | | | | | |")
+          f"| {tr['baseline_mean_person_psnr']:.2f} | {te['baseline_mean_ssim']:.3f} | | | | | | | |")
     print(f"\nPerson region: {100 * te['person_fraction']:.1f}% of the test targets' pixels, "
           f"{100 * tr['person_fraction']:.1f}% of the training ones'.")
     if len(argv) == 5:
