@@ -197,7 +197,7 @@ fn small_flags(line: &str) -> Vec<&'static str> {
         "--set",
         "frames_per_action=42",
         "--set",
-        r#"subjects=["S1","S9"]"#,
+        r#"subjects=["S1","S5","S9"]"#,
         "--set",
         r#"test_subjects=["S9"]"#,
         "--set",
