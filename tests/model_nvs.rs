@@ -251,9 +251,10 @@ fn gradients_match_finite_differences() {
                 upsampling: Upsampling::BilinearThenTransposed,
                 background: Background::None,
                 no_3d_latent: true,
+                appearance_relu: false,
                 ..NvsConfig::default()
             },
-            vec!["geometry.weight.part0", "decoder_fc.weight.part3", "decoder.3.up.weight", "output.bias"],
+            vec!["geometry.weight.part0", "appearance.weight", "decoder_fc.weight.part3", "decoder.3.up.weight", "output.bias"],
         ),
     ] {
         let mut ps = ParamSet::new();

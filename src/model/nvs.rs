@@ -5,7 +5,8 @@
 //! - encoder: 4 stages of 2 x (conv3x3 pad 1 -> BN -> ReLU), 2x2 max-pool after
 //!   stages 1-3: `images [B,3,S,S] -> [B,w3,s,s]`, flattened to `[B, w3 s^2]`.
 //! - geometry head: Linear(w3 s^2 -> 3N) + Dropout (no activation) -> points `[B,N,3]`.
-//! - appearance head: Linear(w3 s^2 -> A) + Dropout + ReLU -> `[B,A]`; sample `i`
+//! - appearance head: Linear(w3 s^2 -> A) + Dropout + ReLU (`appearance_relu`;
+//!   without it the head is linear, so its units cannot die) -> `[B,A]`; sample `i`
 //!   uses the appearance vector of sample `perm[i]` (the appearance swap).
 //!   A = 0 (the "no appearance" ablation): no head, no swap, no tiling.
 //! - latent rotation `P' = P R^T` (`ops::rotate`), flattened to `[B, 3N]`. With
@@ -87,6 +88,9 @@ pub struct NvsConfig {
     pub appearance: usize,
     /// Dropout probability of the three Linear heads, in [0, 1).
     pub dropout: f32,
+    /// The appearance head ends in a ReLU (the paper and the authors' code);
+    /// false: it is linear, so none of its units can die.
+    pub appearance_relu: bool,
     pub upsampling: Upsampling,
     pub background: Background,
     /// Ablation: plain latent vector, rotation entries as an extra decoder input.
@@ -101,6 +105,7 @@ impl Default for NvsConfig {
             points: 200,
             appearance: 128,
             dropout: 0.3,
+            appearance_relu: true,
             upsampling: Upsampling::Bilinear,
             background: Background::Fused,
             no_3d_latent: false,
@@ -518,7 +523,7 @@ impl NvsModel {
             Some(head) => {
                 let app = head.forward(ctx, &flat)?;
                 let app = self.appearance_drop.forward(ctx, &app)?;
-                Some(self.appearance_relu.forward(ctx, &app)?)
+                Some(if cfg.appearance_relu { self.appearance_relu.forward(ctx, &app)? } else { app })
             }
             None => None,
         };
@@ -665,7 +670,7 @@ impl NvsModel {
         let d_g = self.geometry_drop.backward(ctx, &d_g)?;
         let d_flat = self.geometry.backward(ctx, &d_g)?;
         if let (Some(head), Some(d_app)) = (self.appearance.as_mut(), d_app) {
-            let d_app = self.appearance_relu.backward(ctx, &d_app)?;
+            let d_app = if cfg.appearance_relu { self.appearance_relu.backward(ctx, &d_app)? } else { d_app };
             let d_app = self.appearance_drop.backward(ctx, &d_app)?;
             let d_flat2 = head.backward(ctx, &d_app)?;
             ctx.bwd.add(ew::accumulate(ctx.gpu, &d_flat2, &d_flat)?);
