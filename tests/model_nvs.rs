@@ -254,7 +254,13 @@ fn gradients_match_finite_differences() {
                 appearance_relu: false,
                 ..NvsConfig::default()
             },
-            vec!["geometry.weight.part0", "appearance.weight", "decoder_fc.weight.part3", "decoder.3.up.weight", "output.bias"],
+            vec![
+                "geometry.weight.part0",
+                "appearance.weight",
+                "decoder_fc.weight.part3",
+                "decoder.3.up.weight",
+                "output.bias",
+            ],
         ),
     ] {
         let mut ps = ParamSet::new();

@@ -230,8 +230,8 @@ fn sweep_config_errors_name_the_field() {
     };
     let e = err("e1.toml", "budgets = [\"S1\", \"S1:150%\"]");
     assert!(e.contains("budgets[1]") && e.contains("150%"), "{e}");
-    let e = err("e2.toml", "budgets = [\"S1:10\"]");
-    assert!(e.contains("budgets[0]") && e.contains("'%'"), "{e}");
+    let e = err("e2.toml", "budgets = [\"S1:10.5\"]");
+    assert!(e.contains("budgets[0]") && e.contains("count of images") && e.contains("percentage"), "{e}");
     let e = err("e3.toml", "budgets = [\"S7\"]");
     assert!(e.contains("budgets[0]") && e.contains("S7"), "{e}");
     let e = err("e4.toml", "budgets = [\"S1\", \"S1\"]");
