@@ -1,4 +1,4 @@
-//! Image metrics of src/eval.rs: PSNR and SSIM against closed forms and a
+//! Image metrics of src/eval.rs: PSNR, SSIM and the person region against closed forms and a
 //! direct (non-separable) SSIM.
 
 use geoaware::eval::{denormalise, psnr, ssim, PSNR_CAP_DB};
@@ -84,4 +84,26 @@ fn denormalise_undoes_imagenet_normalisation() {
     let x = [0.0f32, (1.0 - 0.456) / 0.224, -5.0];
     let y = denormalise(&x);
     assert!((y[0] - 0.485).abs() < 1e-6 && (y[1] - 1.0).abs() < 1e-6 && y[2] == 0.0, "{y:?}");
+}
+
+#[test]
+fn the_person_region_and_its_psnr() {
+    use geoaware::eval::{masked_psnr, person_mask, PERSON_THRESHOLD};
+    // 2 channels x 4 pixels (CHW): pixel 1 differs by 0.2 in channel 0, pixel 3
+    // by exactly the threshold (not in the region), pixel 2 by 0.15 in channel 1.
+    let bg = vec![0.5; 8];
+    let mut t = bg.clone();
+    t[1] += 0.2;
+    t[3] += PERSON_THRESHOLD;
+    t[4 + 2] -= 0.15;
+    assert_eq!(person_mask(&t, &bg, 4), vec![false, true, true, false]);
+    let mask = person_mask(&t, &bg, 4);
+    // Over the region (2 pixels x 2 channels): squared errors 0.04, 0, 0, 0.0225.
+    let p = masked_psnr(&bg, &t, &mask).unwrap();
+    assert!((p - 10.0 * (4.0f64 / 0.0625).log10()).abs() < 1e-9, "{p}");
+    // Pixels outside the region do not count.
+    let mut far = t.clone();
+    far[0] = 0.0;
+    assert_eq!(masked_psnr(&far, &t, &mask), Some(PSNR_CAP_DB));
+    assert_eq!(masked_psnr(&t, &t, &[false; 4]), None, "an empty region has no PSNR");
 }
