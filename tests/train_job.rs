@@ -243,6 +243,21 @@ fn bad_configs_and_inputs_give_clear_errors() {
 }
 
 #[test]
+fn checkpoints_made_before_a_new_model_key_still_match() {
+    // The architecture string of the default network is the one checkpoints
+    // were written with before `appearance_relu` existed.
+    let mut c = train::TrainConfig::default();
+    let a = c.architecture();
+    assert!(a.starts_with("nvs {\"size\":64,") && !a.contains("appearance_relu"), "{a}");
+    assert!(
+        a.ends_with("\"dropout\":0.3,\"upsampling\":\"bilinear\",\"background\":\"fused\",\"no_3d_latent\":false}"),
+        "{a}"
+    );
+    c.model.appearance_relu = false;
+    assert!(c.architecture().contains("\"appearance_relu\":false"), "another network: {}", c.architecture());
+}
+
+#[test]
 fn triplet_triples_follow_the_swap_switches() {
     let mut rng = geoaware::rng::Rng::new(3);
     let t = train::triplet_triples(8, train::ViewSwap::Always, true, &mut rng);

@@ -182,6 +182,10 @@ impl Default for TrainSection {
     }
 }
 
+/// `[model]` keys newer than the first checkpoints, left out of
+/// [`TrainConfig::architecture`] at their default.
+pub const ARCHITECTURE_KEYS_SINCE: [&str; 1] = ["appearance_relu"];
+
 /// The stage-one config of the demo and the sweep's default (the text of
 /// `configs/demo.toml`, built into the binary).
 pub const DEMO_NVS_CONFIG: &str = include_str!("../../configs/demo.toml");
@@ -276,9 +280,22 @@ impl TrainConfig {
         Ok(())
     }
 
-    /// The string a checkpoint must match to be loaded into this model.
+    /// The string a checkpoint must match to be loaded into this model: the
+    /// `[model]` table as JSON. Keys added since checkpoints were first
+    /// written ([`ARCHITECTURE_KEYS_SINCE`]) are left out at their default,
+    /// so a checkpoint made before them still loads into the same network.
     pub fn architecture(&self) -> String {
-        format!("nvs {}", serde_json::to_string(&self.model).unwrap_or_default())
+        let mut text = serde_json::to_string(&self.model).unwrap_or_default();
+        let (mine, defaults) = (serde_json::to_value(&self.model), serde_json::to_value(NvsConfig::default()));
+        if let (Ok(m), Ok(d)) = (mine, defaults) {
+            for key in ARCHITECTURE_KEYS_SINCE {
+                if let (Some(v), true) = (m.get(key), m.get(key) == d.get(key)) {
+                    let field = format!("\"{key}\":{v}");
+                    text = text.replace(&format!("{field},"), "").replace(&format!(",{field}"), "");
+                }
+            }
+        }
+        format!("nvs {text}")
     }
 
     /// Loads a checkpoint of this architecture into `params`; a checkpoint of
