@@ -22,7 +22,7 @@
 //! and the whole sequence is turned about the vertical axis by `yaw`.
 
 use crate::data::format::BONES;
-use crate::geom::V3;
+use crate::geom::{add, mat_mul, mat_vec, norm, quat_to_mat, rot_z, sub, M3, V3};
 use crate::studio::motion::{fk, Angles, Pose, Skeleton};
 
 /// The character's joint offsets from their parent joints (m, the clip's
@@ -55,45 +55,6 @@ pub struct Clip {
 pub struct ClipError {
     pub file: String,
     pub message: String,
-}
-
-type Q = [f64; 4];
-
-fn q_mul(a: Q, b: Q) -> Q {
-    [
-        a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3],
-        a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2],
-        a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1],
-        a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0],
-    ]
-}
-
-fn q_rot(q: Q, v: V3) -> V3 {
-    let p = q_mul(q_mul(q, [0.0, v[0], v[1], v[2]]), [q[0], -q[1], -q[2], -q[3]]);
-    [p[1], p[2], p[3]]
-}
-
-fn q_norm(q: &[f64]) -> Q {
-    let n = (q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3]).sqrt();
-    [q[0] / n, q[1] / n, q[2] / n, q[3] / n]
-}
-
-/// A rotation of `angle` radians about z, as a quaternion.
-fn q_z(angle: f64) -> Q {
-    let (s, c) = (0.5 * angle).sin_cos();
-    [c, 0.0, 0.0, s]
-}
-
-fn add(a: V3, b: V3) -> V3 {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
-}
-
-fn sub(a: V3, b: V3) -> V3 {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
-
-fn norm(a: V3) -> f64 {
-    (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt()
 }
 
 fn mirror_z(v: V3) -> V3 {
@@ -150,41 +111,44 @@ impl Clip {
     /// The character's 17 joints of frame `f` (m, the clip's frame).
     pub fn joints(&self, f: usize) -> [V3; 17] {
         let r = &self.frames[f];
-        let q = |at: usize| q_norm(&r[at..at + 4]);
+        // The rotation of the quaternion `w x y z` at `at`, and a child's
+        // world position: parent position + parent rotation x offset.
+        let q = |at: usize| quat_to_mat([r[at], r[at + 1], r[at + 2], r[at + 3]]);
+        let place = |p: V3, rot: &M3, offset: V3| add(p, mat_vec(rot, offset));
         let root_p: V3 = [r[1], r[2], r[3]];
         let root = q(4);
-        let chest = q_mul(root, q(8));
-        let neck = q_mul(chest, q(12));
+        let chest = mat_mul(&root, &q(8));
+        let neck = mat_mul(&chest, &q(12));
         let mut j = [[0.0; 3]; 17];
         j[0] = root_p;
-        let chest_p = add(root_p, q_rot(root, offsets::CHEST));
-        let neck_p = add(chest_p, q_rot(chest, offsets::NECK));
+        let chest_p = place(root_p, &root, offsets::CHEST);
+        let neck_p = place(chest_p, &chest, offsets::NECK);
         // spine = the chest joint, thorax = the neck's base between the
         // shoulders, then the neck and the skull's centre above it.
         j[7] = chest_p;
         j[8] = neck_p;
-        j[9] = add(neck_p, q_rot(neck, [0.0, 0.5 * offsets::HEAD[1], 0.0]));
-        j[10] = add(neck_p, q_rot(neck, offsets::HEAD));
+        j[9] = place(neck_p, &neck, [0.0, 0.5 * offsets::HEAD[1], 0.0]);
+        j[10] = place(neck_p, &neck, offsets::HEAD);
         // Legs and arms: (hip quaternion, knee angle, ...) at these offsets per side;
         // the right side at +z in the clip.
         for (side, base_leg, base_arm, hip_at, knee_at, sh_at, el_at) in
             [(0usize, 1usize, 14usize, 16usize, 20usize, 25usize, 29usize), (1, 4, 11, 30, 34, 39, 43)]
         {
             let m = |v: V3| if side == 0 { v } else { mirror_z(v) };
-            let hip = q_mul(root, q(hip_at));
-            let hip_p = add(root_p, q_rot(root, m(offsets::HIP)));
-            let knee = q_mul(hip, q_z(r[knee_at]));
-            let knee_p = add(hip_p, q_rot(hip, offsets::KNEE));
+            let hip = mat_mul(&root, &q(hip_at));
+            let hip_p = place(root_p, &root, m(offsets::HIP));
+            let knee = mat_mul(&hip, &rot_z(r[knee_at]));
+            let knee_p = place(hip_p, &hip, offsets::KNEE);
             j[base_leg] = hip_p;
             j[base_leg + 1] = knee_p;
-            j[base_leg + 2] = add(knee_p, q_rot(knee, offsets::ANKLE));
-            let sh = q_mul(chest, q(sh_at));
-            let sh_p = add(chest_p, q_rot(chest, m(offsets::SHOULDER)));
-            let el = q_mul(sh, q_z(r[el_at]));
-            let el_p = add(sh_p, q_rot(sh, offsets::ELBOW));
+            j[base_leg + 2] = place(knee_p, &knee, offsets::ANKLE);
+            let sh = mat_mul(&chest, &q(sh_at));
+            let sh_p = place(chest_p, &chest, m(offsets::SHOULDER));
+            let el = mat_mul(&sh, &rot_z(r[el_at]));
+            let el_p = place(sh_p, &sh, offsets::ELBOW);
             j[base_arm] = sh_p;
             j[base_arm + 1] = el_p;
-            j[base_arm + 2] = add(el_p, q_rot(el, offsets::WRIST));
+            j[base_arm + 2] = place(el_p, &el, offsets::WRIST);
         }
         j
     }
