@@ -32,10 +32,10 @@ use std::time::Instant;
 use crate::config;
 use crate::data::loader::Dataset;
 use crate::gpu::Gpu;
-use crate::pose::sweep::{ensure_nvs, ensure_pose, file_err, toml_str, OnChange, PoseRun, Stage};
-use crate::train::{TrainConfig, TrainError, CHECKPOINT_FILE, CONFIG_FILE};
+use crate::run::{file_err, JobError, TrainConfig, CHECKPOINT_FILE, CONFIG_FILE};
+use crate::stages::{checkpoint_step, ensure_nvs, ensure_pose, toml_str, OnChange, PoseRun, Stage};
 
-pub use crate::train::DEMO_NVS_CONFIG;
+pub use crate::run::config::DEMO_NVS_CONFIG;
 /// The demo's label budget.
 pub const DEMO_LABELS: &str = "S1:10%";
 /// The demo's pose settings (before `--pose-set`): the default pose config
@@ -156,16 +156,16 @@ fn last_preview(run: &Path) -> Option<PathBuf> {
 
 /// The turntable's crop: the first test subject's `walking` sequence (else
 /// its first), its first camera, frame 40 (or the last one).
-fn view_reference(ds: &Dataset) -> Result<String, TrainError> {
+fn view_reference(ds: &Dataset) -> Result<String, JobError> {
     let test = ds.info.subjects.iter().find(|s| s.split == "test").ok_or_else(|| {
-        TrainError::Usage(format!("{}: dataset.json marks no subject as split \"test\"", ds.dir.display()))
+        JobError::Usage(format!("{}: dataset.json marks no subject as split \"test\"", ds.dir.display()))
     })?;
     let seqs: Vec<_> = ds.sequences.iter().filter(|s| s.subject == test.name).collect();
     let seq = seqs
         .iter()
         .find(|s| s.name == "walking")
         .or(seqs.first())
-        .ok_or_else(|| TrainError::Usage(format!("{}: subject {} has no sequence", ds.dir.display(), test.name)))?;
+        .ok_or_else(|| JobError::Usage(format!("{}: subject {} has no sequence", ds.dir.display(), test.name)))?;
     let cam = seq.cameras.first().map(|c| c.name.clone()).unwrap_or_else(|| "0".into());
     Ok(format!("{}/{}/{cam}/{}", seq.subject, seq.name, 40.min(seq.frames.saturating_sub(1))))
 }
@@ -176,7 +176,7 @@ fn older(a: &Path, b: &Path) -> bool {
 }
 
 /// `geoaware demo` (see the module docs).
-pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, TrainError> {
+pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, JobError> {
     let t_all = Instant::now();
     std::fs::create_dir_all(&opts.out).map_err(|e| file_err(&opts.out, e))?;
     let out = crate::files::absolute(&opts.out);
@@ -224,7 +224,7 @@ pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, TrainError>
     say(&format!("stage one (NVS) into {}", nvs.display()));
     let st = ensure_nvs(gpu, Some(&nvs_config), &set, &nvs, opts.quiet)?;
     let nvs_cfg: TrainConfig = config::load(Some(&nvs.join(CONFIG_FILE)), &[])?;
-    let nvs_steps = crate::pose::sweep::checkpoint_step(&nvs.join(CHECKPOINT_FILE))?;
+    let nvs_steps = checkpoint_step(&nvs.join(CHECKPOINT_FILE))?;
     let l = &nvs_cfg.loss;
     let loss = match l.perceptual_file() {
         Some(_) => format!("pixel {:?} + {} x {:?} perceptual", l.pixel, l.perceptual_weight, l.perceptual_net),
@@ -317,14 +317,14 @@ pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, TrainError>
     let reference = view_reference(&ds)?;
     let views = out.join("views");
     let t = Instant::now();
-    let args = crate::render::RenderArgs {
+    let args = crate::views::RenderArgs {
         run: nvs.clone(),
         image: reference.clone(),
         blend: 1.0,
         out: views.clone(),
         ..Default::default()
     };
-    let r = crate::render::render(gpu, &args)?;
+    let r = crate::views::render(gpu, &args)?;
     stages.push(StageTime {
         name: format!("novel views ({reference}, yaw 0..315)"),
         what: "rendered".into(),

@@ -26,16 +26,14 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::config;
-use crate::data::crop::{Aug, MEAN, STD};
+use crate::data::crop::{denormalise, Aug};
 use crate::data::loader::Loader;
 use crate::data::sampler::{Item, Sample};
 use crate::geom::{best_rotation, m3_at, mat_mul, rotation_angle_deg, transpose, IDENTITY, M3, V3};
 use crate::gpu::Gpu;
-use crate::model::nvs::NvsModel;
-use crate::nn::checkpoint;
-use crate::nn::{ParamSet, Params};
-use crate::train::{file_err, host_batch, NvsEval, TrainConfig, TrainError, CHECKPOINT_FILE, CONFIG_FILE};
+use crate::model::forward::NvsEval;
+use crate::run::batch::host_batch;
+use crate::run::{file_err, load_run_with, open_run_dataset, JobError};
 
 /// A pixel belongs to the person region when the target and its background
 /// differ by more than this in some channel (RGB in [0, 1]).
@@ -160,18 +158,6 @@ pub fn ssim(a: &[f64], b: &[f64], c: usize, h: usize, w: usize) -> f64 {
         total += s / n as f64;
     }
     total / c as f64
-}
-
-/// A normalised `[3, S, S]` image back to RGB in [0, 1] (clamped).
-pub fn denormalise(x: &[f32]) -> Vec<f64> {
-    let n = x.len() / 3;
-    x.iter()
-        .enumerate()
-        .map(|(i, &v)| {
-            let c = (i / n.max(1)).min(2);
-            (v as f64 * STD[c] as f64 + MEAN[c] as f64).clamp(0.0, 1.0)
-        })
-        .collect()
 }
 
 /// The figures of `eval-nvs` (JSON keys as the field names).
@@ -316,68 +302,9 @@ impl NvsReport {
 }
 
 /// Writes the report as pretty JSON, atomically.
-pub fn write_json(r: &NvsReport, path: &Path) -> Result<(), TrainError> {
-    let text = serde_json::to_string_pretty(r).map_err(|e| TrainError::Usage(e.to_string()))?;
-    crate::files::write_atomic(path, text.as_bytes()).map_err(|e| crate::train::file_err(path, e))
-}
-
-/// Loads a run's config and checkpoint: (config, parameters, step).
-pub fn load_run(gpu: &Gpu, run: &Path) -> Result<(TrainConfig, Params, u64), TrainError> {
-    load_run_with(gpu, run, false)
-}
-
-/// [`load_run`]; `untrained`: the run's architecture with freshly initialised
-/// weights (seeded by its config; no checkpoint needed), step 0.
-pub fn load_run_with(gpu: &Gpu, run: &Path, untrained: bool) -> Result<(TrainConfig, Params, u64), TrainError> {
-    let (text, from) = crate::train::run_config_text(run, false)?;
-    let cfg: TrainConfig = config::load_text(&text, &from.display().to_string(), &[])?;
-    cfg.validate()?;
-    let mut ps = ParamSet::new();
-    NvsModel::new(&mut ps, &cfg.model, gpu.limits.max_storage_buffer_binding_size)
-        .map_err(crate::train::StepError::from)?;
-    let params = Params::allocate(gpu, ps, cfg.seed)?;
-    if untrained {
-        return Ok((cfg, params, 0));
-    }
-    let ckpt = run.join(CHECKPOINT_FILE);
-    match crate::train::checkpoint_at(run) {
-        crate::train::CheckpointAt::File => {}
-        crate::train::CheckpointAt::Missing => {
-            return Err(TrainError::Usage(format!(
-                "{} does not exist: the run has not written a checkpoint yet (it stopped before \
-                 train.checkpoint_every steps); train it again with `geoaware train`",
-                ckpt.display()
-            )))
-        }
-        crate::train::CheckpointAt::Unreadable(m) => return Err(file_err(&ckpt, m)),
-    }
-    let state = cfg.load_checkpoint(gpu, &ckpt, &params)?;
-    Ok((cfg, params, state.step))
-}
-
-/// Writes `to` as a run of `from`'s config whose checkpoint holds freshly
-/// initialised weights (step 0; seeded by the config): the "untrained
-/// encoder" control of the pose stage. Kept when `to` already holds such a
-/// run of the same config.
-pub fn write_untrained_run(gpu: &Gpu, from: &Path, to: &Path) -> Result<(), TrainError> {
-    let text = std::fs::read_to_string(from.join(CONFIG_FILE)).map_err(|e| file_err(&from.join(CONFIG_FILE), e))?;
-    let ckpt = to.join(CHECKPOINT_FILE);
-    if ckpt.is_file() && std::fs::read_to_string(to.join(CONFIG_FILE)).is_ok_and(|t| t == text) {
-        return Ok(());
-    }
-    std::fs::create_dir_all(to).map_err(|e| file_err(to, e))?;
-    crate::files::write_atomic(&to.join(CONFIG_FILE), text.as_bytes())
-        .map_err(|e| file_err(&to.join(CONFIG_FILE), e))?;
-    let (cfg, params, _) = load_run_with(gpu, to, true)?;
-    let mut state = checkpoint::TrainState {
-        step: 0,
-        rng_state: cfg.seed,
-        architecture: cfg.architecture(),
-        extra: Default::default(),
-    };
-    state.extra.insert("config".into(), text);
-    checkpoint::save_checkpoint(gpu, &ckpt, &params, &state)?;
-    Ok(())
+pub fn write_json(r: &NvsReport, path: &Path) -> Result<(), JobError> {
+    let text = serde_json::to_string_pretty(r).map_err(|e| JobError::Usage(e.to_string()))?;
+    crate::files::write_atomic(path, text.as_bytes()).map_err(|e| file_err(path, e))
 }
 
 struct Acc {
@@ -408,18 +335,18 @@ pub fn eval_nvs(
     same_view: bool,
     untrained: bool,
     quiet: bool,
-) -> Result<NvsReport, TrainError> {
+) -> Result<NvsReport, JobError> {
     if stride == 0 {
-        return Err(TrainError::Usage("--stride 0: give a positive frame stride (1 = every frame)".into()));
+        return Err(JobError::Usage("--stride 0: give a positive frame stride (1 = every frame)".into()));
     }
     let (cfg, params, step) = load_run_with(gpu, run, untrained)?;
     let root = data_override.map(Path::to_path_buf).unwrap_or_else(|| cfg.data.root.clone().into());
-    let ds = crate::train::open_run_dataset(&cfg, run, data_override)?;
+    let ds = open_run_dataset(&cfg, run, data_override)?;
     let size = cfg.model.size;
     let loader = Loader::new(ds.clone(), cfg.crop.crop_config(size))?;
     let test = ds.split_sequences(split.name());
     if test.is_empty() {
-        return Err(TrainError::Usage(format!(
+        return Err(JobError::Usage(format!(
             "{}: dataset.json marks no subject as split \"{}\"; eval-nvs --split {} needs such subjects",
             root.display(),
             split.name(),
@@ -559,7 +486,7 @@ pub fn eval_nvs(
     }
     bar.finish_and_clear();
     if base_mean.n < model.n {
-        return Err(TrainError::Usage(format!(
+        return Err(JobError::Usage(format!(
             "{}: some test cameras have no training camera of the same name, so the mean-image baseline is undefined",
             root.display()
         )));

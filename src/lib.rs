@@ -4,10 +4,13 @@
 //! Layers, bottom to top: [`shaders`] (WGSL registry), [`gpu`] (device,
 //! tensors, kernels, plans), [`ops`] (one module per op family: shape checks,
 //! launches, CPU references), [`nn`] (layers with forward / backward and the
-//! planned training step), [`model`] (the paper's networks), the jobs
-//! ([`train`], [`eval`], [`render`], [`pose`]) on the models and [`data`],
-//! and [`demo`], which drives every stage. [`files`] (atomic writes) sits
-//! below them all.
+//! planned training step), [`model`] (the paper's networks), [`run`] (a
+//! stage-one run on disk: config, loading, crops, the jobs' error), the jobs
+//! ([`train`], [`eval`], [`views`], [`pose`]) on [`run`], the models and
+//! [`data`], none using another; on top [`stages`] (what the sweep and the
+//! demo share), [`sweep`] and [`demo`], which drive the jobs. [`files`]
+//! (atomic writes) sits below them all. `tools/module_graph.py` checks that
+//! no two modules import each other, directly or round a circle.
 
 pub mod bench;
 pub mod config;
@@ -23,8 +26,11 @@ pub mod nn;
 pub mod ops;
 pub mod plot;
 pub mod pose;
-pub mod render;
 pub mod rng;
+pub mod run;
 pub mod shaders;
+pub mod stages;
 pub mod studio;
+pub mod sweep;
 pub mod train;
+pub mod views;

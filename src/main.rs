@@ -592,8 +592,8 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::Render { run, image, yaw, pitch, roll, background, appearance, blend, data, out } => {
             let gpu = Gpu::new(&req)?;
             let args =
-                geoaware::render::RenderArgs { run, image, yaw, pitch, roll, background, appearance, blend, data, out };
-            let r = geoaware::render::render(&gpu, &args)?;
+                geoaware::views::RenderArgs { run, image, yaw, pitch, roll, background, appearance, blend, data, out };
+            let r = geoaware::views::render(&gpu, &args)?;
             for (y, p, ro, path) in &r.views {
                 println!("yaw {y:7.1} pitch {p:6.1} roll {ro:6.1}  {}", path.display());
             }
@@ -617,14 +617,14 @@ turntable: {}",
         Cmd::Latent { run, image, data, out, pose } => {
             // Every check before the first file is written.
             if let Some(p) = &pose {
-                geoaware::pose::train::check_pose_of_run(p, &run)?;
+                geoaware::pose::predict::check_pose_of_run(p, &run)?;
             }
             let gpu = Gpu::new(&req)?;
-            let pts = geoaware::render::latent(&gpu, &run, &image, data.as_deref(), &out)?;
+            let pts = geoaware::views::latent(&gpu, &run, &image, data.as_deref(), &out)?;
             println!("wrote {} points to {}", pts.len(), out.display());
             if let Some(p) = pose {
                 let png = out.with_extension("png");
-                geoaware::render::latent_with_pose(&gpu, &run, &image, data.as_deref(), &p, &png)?;
+                geoaware::pose::latent::latent_with_pose(&gpu, &run, &image, data.as_deref(), &p, &png)?;
                 println!("wrote the points beside the predicted pose to {}", png.display());
             }
         }
@@ -650,7 +650,7 @@ turntable: {}",
             let (report, default_out) = match (pose, pred, gt) {
                 (Some(p), _, _) => {
                     let gpu = Gpu::new(&req)?;
-                    (geoaware::pose::train::eval_pose(&gpu, &p, data.as_deref())?, Some(p.join("eval.json")))
+                    (geoaware::pose::predict::eval_pose(&gpu, &p, data.as_deref())?, Some(p.join("eval.json")))
                 }
                 (None, Some(p), Some(g)) => (geoaware::pose::metrics::eval_npy(&p, &g)?, None),
                 _ => anyhow::bail!("give --pose POSE_RUN, or --pred P.npy --gt G.npy"),
@@ -663,7 +663,7 @@ turntable: {}",
         }
         Cmd::Predict { pose, images, out } => {
             let gpu = Gpu::new(&req)?;
-            let n = geoaware::pose::train::predict_files(&gpu, &pose, &images, &out)?;
+            let n = geoaware::pose::predict::predict_files(&gpu, &pose, &images, &out)?;
             eprintln!("wrote {n} poses to {}", out.display());
         }
         Cmd::Probe { nvs, untrained, data, fps, bn_batches, labels, seed, subject_centred, out } => {
@@ -698,8 +698,8 @@ turntable: {}",
         }
         Cmd::Sweep { config, out, set, ablations } => {
             let gpu = Gpu::new(&req)?;
-            let opts = geoaware::pose::sweep::SweepOptions { config, overrides: set, out, ablations, quiet: false };
-            let r = geoaware::pose::sweep::run_sweep(&gpu, &opts)?;
+            let opts = geoaware::sweep::SweepOptions { config, overrides: set, out, ablations, quiet: false };
+            let r = geoaware::sweep::run_sweep(&gpu, &opts)?;
             println!("{}", r.markdown);
             if ablations {
                 println!("{}", r.ablation_markdown);

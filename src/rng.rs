@@ -48,3 +48,9 @@ impl Rng {
         (0..n).map(|_| self.range(lo as f64, hi as f64) as f32).collect()
     }
 }
+
+/// Mixes a seed with a step and a stream number (SplitMix-style).
+pub fn stream_seed(seed: u64, step: u64, stream: u64) -> u64 {
+    let mut r = Rng::new(seed ^ step.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ stream.wrapping_mul(0xD1B5_4A32_D192_ED03));
+    r.next_u64()
+}

@@ -39,7 +39,7 @@ shaders! {
     LOSS => "loss.wgsl",
     ADAM => "adam.wgsl",
     WARP => "warp.wgsl",
-    RENDER => "render.wgsl",
+    RASTER => "raster.wgsl",
 }
 
 /// Size in bytes of the WGSL struct `name` in `shader` as naga lays it out

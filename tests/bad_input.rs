@@ -212,7 +212,7 @@ fn checkpoint_step(run: &Path) -> String {
 }
 
 fn log_last_step(run: &Path) -> u64 {
-    geoaware::train::read_log(&run.join("log.jsonl")).unwrap().last().unwrap().0
+    geoaware::run::log::read_log(&run.join("log.jsonl")).unwrap().last().unwrap().0
 }
 
 const STUDIO_SMALL: &[&str] = &[
@@ -756,7 +756,7 @@ fn fuzz_configs_name_the_key() {
     let sweep = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/sweep_demo.toml");
     // (Tests run in the package's directory, where nvs_config's default is.)
     fuzz_keys("configs/sweep_demo.toml", |set| {
-        let cfg: geoaware::pose::sweep::SweepConfig =
+        let cfg: geoaware::sweep::SweepConfig =
             geoaware::config::load(Some(&sweep), &[set]).map_err(|e| e.to_string())?;
         cfg.validate().map_err(|e| e.to_string())
     });

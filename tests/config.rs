@@ -36,10 +36,10 @@ fn overrides_apply_and_errors_name_the_key() {
 /// Every shipped config loads into its job's config type and validates.
 #[test]
 fn every_shipped_config_loads_and_validates() {
-    use geoaware::pose::sweep::SweepConfig;
     use geoaware::pose::train::PoseConfig;
+    use geoaware::run::TrainConfig;
     use geoaware::studio::config::StudioConfig;
-    use geoaware::train::TrainConfig;
+    use geoaware::sweep::SweepConfig;
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs");
     let mut seen = Vec::new();
     for entry in std::fs::read_dir(&dir).unwrap() {

@@ -67,9 +67,9 @@ fn check<T: Serialize>(cfg: &T, doc: &str, name: &str) -> Vec<String> {
 #[test]
 fn config_reference_documents_every_key_and_no_other() {
     let mut problems = Vec::new();
-    problems.extend(check(&geoaware::train::TrainConfig::default(), "docs/training.md", "train"));
+    problems.extend(check(&geoaware::run::TrainConfig::default(), "docs/training.md", "train"));
     problems.extend(check(&geoaware::pose::train::PoseConfig::default(), "docs/pose.md", "pose"));
-    problems.extend(check(&geoaware::pose::sweep::SweepConfig::default(), "docs/pose.md", "sweep"));
+    problems.extend(check(&geoaware::sweep::SweepConfig::default(), "docs/pose.md", "sweep"));
     problems.extend(check(&geoaware::studio::StudioConfig::default(), "docs/studio.md", "studio"));
     assert!(problems.is_empty(), "the config reference is out of date:\n{}", problems.join("\n"));
 }

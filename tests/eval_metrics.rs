@@ -1,7 +1,8 @@
 //! Image metrics of src/eval.rs: PSNR, SSIM and the person region against closed forms and a
 //! direct (non-separable) SSIM.
 
-use geoaware::eval::{denormalise, psnr, ssim, PSNR_CAP_DB};
+use geoaware::data::crop::denormalise;
+use geoaware::eval::{psnr, ssim, PSNR_CAP_DB};
 use geoaware::rng::Rng;
 
 fn rand_img(seed: u64, n: usize) -> Vec<f64> {

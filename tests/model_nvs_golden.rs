@@ -34,10 +34,12 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use geoaware::gpu::Gpu;
+use geoaware::model::forward::HostBatch;
 use geoaware::model::nvs::{NvsConfig, NvsModel};
 use geoaware::nn::checkpoint::{load_weights, safetensors};
 use geoaware::nn::ParamSet;
-use geoaware::train::step::{HostBatch, LossConfig, NvsStep, Perceptual, PerceptualNet, PerceptualNetKind, PixelLoss};
+use geoaware::run::config::{LossConfig, Perceptual, PerceptualNetKind, PixelLoss};
+use geoaware::train::step::{NvsStep, PerceptualNet};
 
 const MAIN: &str = "tests/data/nvs_golden.safetensors";
 const VARIANT: &str = "tests/data/nvs_golden_variant.safetensors";

@@ -11,7 +11,8 @@ use std::path::{Path, PathBuf};
 
 use geoaware::config;
 use geoaware::data::fixture::{self, FixtureSpec};
-use geoaware::train::{self, TrainConfig, TrainOptions};
+use geoaware::run::TrainConfig;
+use geoaware::train::{self, TrainOptions};
 
 fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("geoaware-perc-{}-{name}", std::process::id()));
@@ -34,7 +35,7 @@ fn opts(data: &Path, out: &Path, extra: &[&str]) -> TrainOptions {
 }
 
 fn saved(out: &Path) -> TrainConfig {
-    config::load(Some(&out.join(train::CONFIG_FILE)), &[]).unwrap()
+    config::load(Some(&out.join(geoaware::run::CONFIG_FILE)), &[]).unwrap()
 }
 
 #[test]
@@ -53,7 +54,7 @@ fn auto_weights_resolve_train_and_resume() {
     let out = base.join("run_without");
     train::train(gpu, &opts(&data, &out, &["loss.perceptual_weights=\"auto\""])).unwrap();
     assert_eq!(saved(&out).loss.perceptual_weights, "");
-    let log = std::fs::read_to_string(out.join(train::LOG_FILE)).unwrap();
+    let log = std::fs::read_to_string(out.join(geoaware::run::LOG_FILE)).unwrap();
     assert!(log.contains("\"perceptual\":0.0"), "{log}");
 
     // "auto" with the head in the folder under the default file name: the
@@ -67,7 +68,7 @@ fn auto_weights_resolve_train_and_resume() {
     let cfg = saved(&out);
     let want = std::path::absolute(full.join("mobilenet_v2.safetensors")).unwrap();
     assert_eq!(cfg.loss.perceptual_weights, want.display().to_string());
-    let losses: Vec<serde_json::Value> = std::fs::read_to_string(out.join(train::LOG_FILE))
+    let losses: Vec<serde_json::Value> = std::fs::read_to_string(out.join(geoaware::run::LOG_FILE))
         .unwrap()
         .lines()
         .map(|l| serde_json::from_str(l).unwrap())
@@ -79,7 +80,7 @@ fn auto_weights_resolve_train_and_resume() {
     o.resume = true;
     o.overrides.retain(|s| !s.starts_with("data.root") && !s.starts_with("train.steps=6"));
     train::train(gpu, &o).unwrap();
-    let n = std::fs::read_to_string(out.join(train::LOG_FILE)).unwrap().lines().count();
+    let n = std::fs::read_to_string(out.join(geoaware::run::LOG_FILE)).unwrap().lines().count();
     assert_eq!(n, 3, "steps 3, 6, 9 logged");
 
     // The file moved away: resuming names the file and the fix.
@@ -104,7 +105,7 @@ fn auto_weights_resolve_train_and_resume() {
 /// with their old meaning: "" no term, a file a ResNet-18.
 #[test]
 fn old_resnet_weights_key_keeps_its_meaning() {
-    use geoaware::train::step::PerceptualNetKind;
+    use geoaware::run::config::PerceptualNetKind;
     let d = dir("old_key");
     let base = std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/tiny.toml")).unwrap();
     let old = base.replace("perceptual_weights = \"\"", "resnet_weights = \"\"");

@@ -79,7 +79,7 @@ fn ours_trains_evaluates_and_predicts() {
     assert_eq!(mean.len(), 51);
     assert_eq!(&mean[..3], &[0.0, 0.0, 0.0], "root-centred targets");
 
-    let r = pose::eval_pose(gpu, &run, None).unwrap();
+    let r = geoaware::pose::predict::eval_pose(gpu, &run, None).unwrap();
     assert_eq!(r.overall.frames, 40, "S9: 10 frames x 4 cameras");
     assert_eq!(r.per_action.len(), 1);
     for v in [r.overall.mpjpe, r.overall.n_mpjpe, r.overall.p_mpjpe] {
@@ -90,24 +90,24 @@ fn ours_trains_evaluates_and_predicts() {
     // predict: JSON and .npy agree; the .npy evaluates against itself to 0.
     let refs = ["S9/walk/c0/3".to_string(), "S9/walk/c2/7".to_string()];
     let json = run.join("p.json");
-    assert_eq!(pose::predict_files(gpu, &run, &refs, &json).unwrap(), 2);
+    assert_eq!(geoaware::pose::predict::predict_files(gpu, &run, &refs, &json).unwrap(), 2);
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
     assert_eq!(v["poses"].as_array().unwrap().len(), 2);
     assert_eq!(v["poses"][0].as_array().unwrap().len(), 17);
     let npy = run.join("p.npy");
-    pose::predict_files(gpu, &run, &refs, &npy).unwrap();
+    geoaware::pose::predict::predict_files(gpu, &run, &refs, &npy).unwrap();
     let (shape, data) = geoaware::data::format::read_npy_f32(&npy).unwrap();
     assert_eq!(shape, vec![2, 17, 3]);
     let j0 = v["poses"][1][5][1].as_f64().unwrap();
     assert!((data[17 * 3 + 5 * 3 + 1] as f64 - j0).abs() < 1e-3, "json and npy differ");
     let self_eval = geoaware::pose::metrics::eval_npy(&npy, &npy).unwrap();
     assert!(self_eval.overall.mpjpe < 1e-9);
-    let e = pose::predict_files(gpu, &run, &refs, &run.join("p.txt")).unwrap_err().to_string();
+    let e = geoaware::pose::predict::predict_files(gpu, &run, &refs, &run.join("p.txt")).unwrap_err().to_string();
     assert!(e.contains(".json or .npy"), "{e}");
 
     // latent --pose: the crop, its latent points and the predicted skeleton side by side.
     let png = run.join("latent.png");
-    let p = geoaware::render::latent_with_pose(gpu, nvs, "S9/walk/c0/3", None, &run, &png).unwrap();
+    let p = geoaware::pose::latent::latent_with_pose(gpu, nvs, "S9/walk/c0/3", None, &run, &png).unwrap();
     let img = image::open(&png).unwrap().to_rgb8();
     assert_eq!((img.width(), img.height()), (768, 276));
     for panel in 1..3u32 {
@@ -121,7 +121,7 @@ fn ours_trains_evaluates_and_predicts() {
     assert!((p[4][2] - want[4][2].as_f64().unwrap()).abs() < 1e-3, "the same pose as predict");
     let other = nvs.parent().unwrap().join("nvs_copy");
     let _ = std::fs::create_dir_all(&other);
-    let e = geoaware::render::latent_with_pose(gpu, &other, "S9/walk/c0/3", None, &run, &png).unwrap_err();
+    let e = geoaware::pose::latent::latent_with_pose(gpu, &other, "S9/walk/c0/3", None, &run, &png).unwrap_err();
     assert!(e.to_string().contains("was trained on the NVS run"), "{e}");
 }
 
@@ -140,7 +140,7 @@ fn the_baseline_trains_end_to_end() {
     let st = geoaware::nn::checkpoint::safetensors::read(&run.join("pose.safetensors")).unwrap();
     let nvs_ck = geoaware::nn::checkpoint::safetensors::read(&nvs.join("checkpoint.safetensors")).unwrap();
     assert_ne!(st.tensors["encoder.1.conv1.weight"].1, nvs_ck.tensors["encoder.1.conv1.weight"].1);
-    let r = pose::eval_pose(gpu, &run, None).unwrap();
+    let r = geoaware::pose::predict::eval_pose(gpu, &run, None).unwrap();
     assert_eq!(r.overall.frames, 40);
     assert!(r.overall.n_mpjpe.is_finite());
 }
@@ -167,7 +167,8 @@ fn label_budgets_and_errors() {
     // A finished pose run is not overwritten.
     let e = pose::train_pose(gpu, &opts(nvs, "pose_all", "all", &[])).unwrap_err().to_string();
     assert!(e.contains("already holds a pose run"), "{e}");
-    let e = pose::eval_pose(gpu, &nvs.parent().unwrap().join("nothing"), None).unwrap_err().to_string();
+    let e =
+        geoaware::pose::predict::eval_pose(gpu, &nvs.parent().unwrap().join("nothing"), None).unwrap_err().to_string();
     assert!(e.contains("train-pose"), "{e}");
 }
 
@@ -194,14 +195,14 @@ fn the_encoder_batch_norm_can_be_re_estimated() {
     for (name, v) in &stats {
         assert_ne!(v, &nvs_ck.tensors[name].1, "{name} was not re-estimated");
     }
-    let r = pose::eval_pose(gpu, &run, None).unwrap();
+    let r = geoaware::pose::predict::eval_pose(gpu, &run, None).unwrap();
     assert!(r.overall.n_mpjpe.is_finite());
 
     // The predictions read them: with the NVS run's own statistics written
     // in their place, they change.
     let refs = ["S9/walk/c0/3".to_string(), "S9/walk/c1/6".to_string()];
     let read_poses = |f: &Path| geoaware::data::format::read_npy_f32(f).unwrap().1;
-    pose::predict_files(gpu, &run, &refs, &run.join("a.npy")).unwrap();
+    geoaware::pose::predict::predict_files(gpu, &run, &refs, &run.join("a.npy")).unwrap();
     let rewrite = |meta: &std::collections::BTreeMap<String, String>| {
         let t: Vec<(&str, &[usize], &[f32])> =
             st.tensors.iter().map(|(k, (s, d))| (k.as_str(), s.as_slice(), d.as_slice())).collect();
@@ -211,17 +212,17 @@ fn the_encoder_batch_norm_can_be_re_estimated() {
     let own: std::collections::BTreeMap<&String, &Vec<f32>> = stats.keys().map(|k| (k, &nvs_ck.tensors[k].1)).collect();
     meta.insert("encoder_bn".into(), serde_json::to_string(&own).unwrap());
     rewrite(&meta);
-    pose::predict_files(gpu, &run, &refs, &run.join("b.npy")).unwrap();
+    geoaware::pose::predict::predict_files(gpu, &run, &refs, &run.join("b.npy")).unwrap();
     assert_ne!(read_poses(&run.join("a.npy")), read_poses(&run.join("b.npy")));
 
     // Missing or wrong metadata, and the key on the baseline, are errors.
     meta.remove("encoder_bn");
     rewrite(&meta);
-    let e = pose::eval_pose(gpu, &run, None).unwrap_err().to_string();
+    let e = geoaware::pose::predict::eval_pose(gpu, &run, None).unwrap_err().to_string();
     assert!(e.contains("encoder_bn") && e.contains("missing") && e.contains("encoder_bn = \"running\""), "{e}");
     meta.insert("encoder_bn".into(), "{\"encoder.nothing.running_mean\": [1.0]}".into());
     rewrite(&meta);
-    let e = pose::eval_pose(gpu, &run, None).unwrap_err().to_string();
+    let e = geoaware::pose::predict::eval_pose(gpu, &run, None).unwrap_err().to_string();
     assert!(e.contains("encoder.nothing.running_mean"), "{e}");
     let e = pose::train_pose(gpu, &opts(nvs, "pose_bad_bn", "S1", &["encoder_bn=\"batch\""])).unwrap_err().to_string();
     assert!(e.contains("encoder_bn") && e.contains("labelled"), "{e}");

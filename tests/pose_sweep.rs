@@ -9,7 +9,8 @@ use std::sync::OnceLock;
 
 use geoaware::data::fixture::{self, FixtureSpec};
 use geoaware::demo::{run_demo, DemoOptions};
-use geoaware::pose::sweep::{checkpoint_step, run_sweep, Stage, SweepOptions};
+use geoaware::stages::{checkpoint_step, Stage};
+use geoaware::sweep::{run_sweep, SweepOptions};
 use geoaware::train::{self, TrainOptions};
 
 /// (directory, tiny NVS run) shared by the tests of this binary.

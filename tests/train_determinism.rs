@@ -12,7 +12,6 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use geoaware::data::fixture::{self, FixtureSpec};
-use geoaware::train;
 
 fn train_once(data: &Path, out: &Path, kernels: &str, prewarm: bool) -> Vec<u8> {
     let config = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/tiny.toml");
@@ -30,7 +29,7 @@ fn train_once(data: &Path, out: &Path, kernels: &str, prewarm: bool) -> Vec<u8> 
         .status()
         .expect("running geoaware train");
     assert!(status.success(), "geoaware train ({kernels}) failed");
-    std::fs::read(out.join(train::CHECKPOINT_FILE)).expect("reading the checkpoint")
+    std::fs::read(out.join(geoaware::run::CHECKPOINT_FILE)).expect("reading the checkpoint")
 }
 
 fn toml_str(s: &str) -> String {
@@ -45,7 +44,11 @@ fn split_safetensors(bytes: &[u8]) -> (String, &[u8]) {
 
 /// (step, loss bits) of every logged step.
 fn loss_bits(run: &Path) -> Vec<(u64, u64)> {
-    train::read_log(&run.join(train::LOG_FILE)).unwrap().into_iter().map(|(s, l)| (s, l.to_bits())).collect()
+    geoaware::run::log::read_log(&run.join(geoaware::run::LOG_FILE))
+        .unwrap()
+        .into_iter()
+        .map(|(s, l)| (s, l.to_bits()))
+        .collect()
 }
 
 #[test]

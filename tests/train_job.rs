@@ -6,7 +6,8 @@ use common::*;
 use std::path::{Path, PathBuf};
 
 use geoaware::data::fixture::{self, FixtureSpec};
-use geoaware::train::{self, TrainError, TrainOptions};
+use geoaware::run::JobError;
+use geoaware::train::{self, TrainOptions};
 
 fn fixture_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!("geoaware-train-{name}-{}", std::process::id()));
@@ -27,7 +28,7 @@ fn opts(dir: &Path, run: &str, extra: &[&str]) -> TrainOptions {
 }
 
 fn log_losses(run: &Path) -> Vec<(u64, f64)> {
-    train::read_log(&run.join(train::LOG_FILE)).unwrap()
+    geoaware::run::log::read_log(&run.join(geoaware::run::LOG_FILE)).unwrap()
 }
 
 #[test]
@@ -42,7 +43,7 @@ fn writes_every_output_and_learns() {
         assert!(run.join(f).is_file(), "missing {f}");
     }
     // The saved config is the resolved one (overrides included) and loads back.
-    let saved: train::TrainConfig = geoaware::config::load(Some(&run.join("config.toml")), &[]).unwrap();
+    let saved: geoaware::run::TrainConfig = geoaware::config::load(Some(&run.join("config.toml")), &[]).unwrap();
     assert_eq!(saved.train.steps, 60);
     assert!(saved.data.root.ends_with("data"));
     let log = log_losses(&run);
@@ -163,7 +164,7 @@ fn resume_with_another_architecture_is_refused() {
     };
     let e = train::train(gpu, &resume).unwrap_err();
     let msg = e.to_string();
-    assert!(matches!(e, TrainError::Checkpoint(_)), "{msg}");
+    assert!(matches!(e, JobError::Checkpoint(_)), "{msg}");
     assert!(msg.contains("architecture") && msg.contains("geometry.weight"), "{msg}");
     assert_eq!(std::fs::read(dir.join("run/checkpoint.safetensors")).unwrap(), before, "checkpoint changed");
     let _ = std::fs::remove_dir_all(&dir);
@@ -177,7 +178,7 @@ fn a_non_finite_loss_stops_training_and_keeps_the_last_checkpoint() {
     let o = opts(&dir, "run", &["train.steps=10", "train.log_every=1", "train.checkpoint_every=1", "train.lr=3e38"]);
     let e = train::train(gpu, &o).unwrap_err();
     let msg = e.to_string();
-    let TrainError::NonFinite { step, .. } = e else { panic!("expected NonFinite, got {msg}") };
+    let JobError::NonFinite { step, .. } = e else { panic!("expected NonFinite, got {msg}") };
     assert!(step >= 2, "{msg}");
     assert!(msg.contains("training stopped") && msg.contains("train.lr"), "{msg}");
     assert!(msg.contains(&format!("step {}", step - 1)), "{msg}");
@@ -246,7 +247,7 @@ fn bad_configs_and_inputs_give_clear_errors() {
 fn checkpoints_made_before_a_new_model_key_still_match() {
     // The architecture string of the default network is the one checkpoints
     // were written with before `appearance_relu` existed.
-    let mut c = train::TrainConfig::default();
+    let mut c = geoaware::run::TrainConfig::default();
     let a = c.architecture();
     assert!(a.starts_with("nvs {\"size\":64,") && !a.contains("appearance_relu"), "{a}");
     assert!(
@@ -260,18 +261,18 @@ fn checkpoints_made_before_a_new_model_key_still_match() {
 #[test]
 fn triplet_triples_follow_the_swap_switches() {
     let mut rng = geoaware::rng::Rng::new(3);
-    let t = train::triplet_triples(8, train::ViewSwap::Always, true, &mut rng);
+    let t = train::triplet_triples(8, geoaware::run::config::ViewSwap::Always, true, &mut rng);
     for (k, &(i, j, a)) in t.iter().enumerate() {
         assert_eq!(i, k);
         assert_eq!(j, i ^ 1, "always: the other camera of the pair");
         assert_eq!(a / 4, i / 4, "appearance from the same group");
         assert_ne!((a % 4) / 2, (i % 4) / 2, "appearance from the other time step");
     }
-    let t = train::triplet_triples(400, train::ViewSwap::Random, false, &mut rng);
+    let t = train::triplet_triples(400, geoaware::run::config::ViewSwap::Random, false, &mut rng);
     let own = t.iter().filter(|x| x.1 == x.0).count();
     assert!(t.iter().all(|&(i, j, a)| a == i && j / 2 == i / 2));
     assert!((150..250).contains(&own), "random: about half reconstruct their own view ({own} of 400)");
-    let t = train::triplet_triples(8, train::ViewSwap::Never, true, &mut rng);
+    let t = train::triplet_triples(8, geoaware::run::config::ViewSwap::Never, true, &mut rng);
     assert!(t.iter().all(|&(i, j, a)| j == i && (a % 4) / 2 != (i % 4) / 2), "never: each its own view");
 }
 
@@ -307,11 +308,11 @@ fn appearance_jitter_follows_the_appearance_source() {
         poses: vec![0.0; n * 51],
         items: vec![],
     };
-    let triples = train::triplet_triples(n, train::ViewSwap::Always, true, &mut rng);
+    let triples = train::triplet_triples(n, geoaware::run::config::ViewSwap::Always, true, &mut rng);
     let gains = train::jitter_gains(n, 0.5, &mut geoaware::rng::Rng::new(3));
     assert_eq!(gains, train::jitter_gains(n, 0.5, &mut geoaware::rng::Rng::new(3)), "seeded");
     assert!(gains.iter().flatten().all(|&g| ((-0.5f32).exp()..=0.5f32.exp()).contains(&g)), "{gains:?}");
-    let mut h = train::host_batch(&batch, &triples);
+    let mut h = geoaware::run::batch::host_batch(&batch, &triples);
     let plain = h.clone();
     train::apply_jitter(&mut h, &triples, &gains, size);
     let back = |v: f32, c: usize| v * STD[c] + MEAN[c];

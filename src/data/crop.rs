@@ -395,3 +395,15 @@ pub fn warp_normalised(src: &[u8], sw: usize, sh: usize, h: &M3, d: usize, lut: 
         }
     }
 }
+
+/// A normalised `[3, S, S]` image back to RGB in [0, 1] (clamped).
+pub fn denormalise(x: &[f32]) -> Vec<f64> {
+    let n = x.len() / 3;
+    x.iter()
+        .enumerate()
+        .map(|(i, &v)| {
+            let c = (i / n.max(1)).min(2);
+            (v as f64 * STD[c] as f64 + MEAN[c] as f64).clamp(0.0, 1.0)
+        })
+        .collect()
+}

@@ -3,6 +3,7 @@
 //! section 1), and the frozen ImageNet networks of the perceptual loss:
 //! [`mobilenet`] (MobileNetV2, the default) and [`resnet`] (ResNet-18).
 
+pub mod forward;
 pub mod mobilenet;
 pub mod nvs;
 pub mod pose_mlp;

@@ -35,9 +35,9 @@ use super::metrics::{self, Pose, PoseMetrics, PoseReport};
 use super::train::{latents, recalibrate_encoder_bn, samples_of, stride_for, training_pool, EncoderBn, PoseConfig, K};
 use crate::data::loader::{Dataset, Loader};
 use crate::data::sampler::{label_subset_strided, Sample};
-use crate::eval::load_run_with;
 use crate::gpu::Gpu;
-use crate::train::{NvsEval, TrainError};
+use crate::model::forward::NvsEval;
+use crate::run::{file_err, load_run_with, open_run_dataset, JobError};
 
 /// The ridge penalties tried (times the number of training rows).
 pub const LAMBDAS: [f64; 9] = [1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0];
@@ -286,8 +286,8 @@ fn to_poses(v: &[f64]) -> Vec<Pose> {
     v.chunks(3 * K).map(|r| std::array::from_fn(|j| [r[3 * j], r[3 * j + 1], r[3 * j + 2]])).collect()
 }
 
-fn err_of(pred: &[f64], gt: &[f64]) -> Result<PoseReport, TrainError> {
-    metrics::evaluate(&to_poses(pred), &to_poses(gt), None).map_err(|e| TrainError::Usage(e.to_string()))
+fn err_of(pred: &[f64], gt: &[f64]) -> Result<PoseReport, JobError> {
+    metrics::evaluate(&to_poses(pred), &to_poses(gt), None).map_err(|e| JobError::Usage(e.to_string()))
 }
 
 /// Subtracts from each row of `x` `[M, d]` the mean row of its sample's subject.
@@ -322,15 +322,15 @@ fn frames_of(ds: &Dataset, seqs: &[usize], fps: f64) -> Vec<Sample> {
 }
 
 /// `geoaware probe` (see the module docs).
-pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, TrainError> {
+pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, JobError> {
     if !(opts.fps > 0.0 && opts.fps.is_finite()) {
-        return Err(TrainError::Usage(format!("--fps {}: give a positive frame rate (10 = the paper's)", opts.fps)));
+        return Err(JobError::Usage(format!("--fps {}: give a positive frame rate (10 = the paper's)", opts.fps)));
     }
     if opts.bn_batches == 0 {
-        return Err(TrainError::Usage("--bn-batches 0: give at least 1 batch (100 is the default)".into()));
+        return Err(JobError::Usage("--bn-batches 0: give at least 1 batch (100 is the default)".into()));
     }
     let (nvs_cfg, nvs_params, step) = load_run_with(gpu, &opts.nvs, opts.untrained)?;
-    let ds = crate::train::open_run_dataset(&nvs_cfg, &opts.nvs, opts.data.as_deref())?;
+    let ds = open_run_dataset(&nvs_cfg, &opts.nvs, opts.data.as_deref())?;
     let loader = Loader::new(ds.clone(), nvs_cfg.crop.crop_config(nvs_cfg.model.size))?;
     let train_seqs = ds.split_sequences("train");
     let test_seqs = ds.split_sequences("test");
@@ -339,13 +339,13 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, TrainError> 
         Some(spec) => {
             let stride = stride_for(ds.sequences[train_seqs.first().copied().unwrap_or(0)].fps, opts.fps);
             let frames = label_subset_strided(&ds, spec, opts.seed, stride)
-                .map_err(|m| TrainError::Field { field: "labels".into(), message: m })?;
+                .map_err(|m| JobError::Field { field: "labels".into(), message: m })?;
             samples_of(&ds, &frames)
         }
     };
     let test = frames_of(&ds, &test_seqs, opts.fps);
     if train.is_empty() || test.is_empty() {
-        return Err(TrainError::Usage(format!(
+        return Err(JobError::Usage(format!(
             "{}: the probe needs 3D poses (poses.npy) of training and test subjects; found {} labelled training and \
              {} labelled test images",
             ds.dir.display(),
@@ -357,7 +357,7 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, TrainError> 
     subjects.sort();
     subjects.dedup();
     if opts.labels.is_none() && subjects.len() < 2 {
-        return Err(TrainError::Usage(format!(
+        return Err(JobError::Usage(format!(
             "{}: the probe chooses its penalty on one training subject with the probe fitted on the others, so it \
              needs at least 2 training subjects (found {})",
             ds.dir.display(),
@@ -370,7 +370,7 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, TrainError> 
     frame_ids.sort_unstable();
     frame_ids.dedup();
     if opts.labels.is_some() && frame_ids.len() < 2 {
-        return Err(TrainError::Field {
+        return Err(JobError::Field {
             field: "labels".into(),
             message: format!(
                 "the probe chooses its penalty by cross-validation over the labelled frames, so it needs at least 2 \
@@ -435,12 +435,12 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, TrainError> 
     }
     let lambda = best.map(|b| b.0).unwrap_or(LAMBDAS[LAMBDAS.len() - 1]);
     let ridge = Ridge::fit(&xtr, &ytr, d, k, lambda)
-        .ok_or_else(|| TrainError::Usage("the probe's normal equations are singular".into()))?;
+        .ok_or_else(|| JobError::Usage("the probe's normal equations are singular".into()))?;
     let mut test_report = err_of(&ridge.predict(&xte), &yte)?;
     let train_fit = err_of(&ridge.predict(&xtr), &ytr)?.overall;
     if let Some(m) = metrics::mean_pose(&to_poses(&ytr)) {
         let c = metrics::evaluate_constant("mean pose of all training subjects", &m, &to_poses(&yte))
-            .map_err(|e| TrainError::Usage(e.to_string()))?;
+            .map_err(|e| JobError::Usage(e.to_string()))?;
         test_report.controls.insert("mean_pose_train".into(), c);
     }
     Ok(ProbeReport {
@@ -463,7 +463,7 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, TrainError> 
 }
 
 /// Writes the report as pretty JSON, atomically.
-pub fn write_json(r: &ProbeReport, path: &Path) -> Result<(), TrainError> {
-    let text = serde_json::to_string_pretty(r).map_err(|e| TrainError::Usage(e.to_string()))?;
-    crate::files::write_atomic(path, text.as_bytes()).map_err(|e| crate::train::file_err(path, e))
+pub fn write_json(r: &ProbeReport, path: &Path) -> Result<(), JobError> {
+    let text = serde_json::to_string_pretty(r).map_err(|e| JobError::Usage(e.to_string()))?;
+    crate::files::write_atomic(path, text.as_bytes()).map_err(|e| file_err(path, e))
 }

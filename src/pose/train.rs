@@ -1,6 +1,6 @@
-//! Stage two (SPEC section 2) as jobs: `geoaware train-pose` (the MLP on the
-//! frozen encoder, or the supervised baseline end to end), `geoaware eval
-//! --pose` and `geoaware predict`.
+//! Stage two (SPEC section 2): `geoaware train-pose` (the MLP on the frozen
+//! encoder, or the supervised baseline end to end); a trained run is used by
+//! [`super::predict`].
 //!
 //! # A pose run directory (`--out POSE_RUN`)
 //! `config.toml` (resolved), `log.jsonl` (`step`, `loss`, `steps_per_s`),
@@ -18,13 +18,12 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use super::metrics::{self, Pose, PoseReport};
 use crate::config;
 use crate::data::crop::Aug;
 use crate::data::loader::{Dataset, Loader};
 use crate::data::sampler::{label_subset_strided, Item, Sample};
-use crate::eval::load_run;
 use crate::gpu::{Gpu, Plan, Tensor};
+use crate::model::forward::{HostBatch, NvsEval, StepError};
 use crate::model::nvs::NvsModel;
 use crate::model::pose_mlp::{pose_mlp, PoseMlpConfig};
 use crate::nn::checkpoint::{self, TrainState};
@@ -32,8 +31,9 @@ use crate::nn::layers::Sequential;
 use crate::nn::{BnRecalibration, Ctx, Layer, ParamSet, Params, TrainStep};
 use crate::ops::adam::AdamCfg;
 use crate::ops::loss;
+use crate::rng::stream_seed;
 use crate::rng::Rng;
-use crate::train::{stream_seed, HostBatch, NvsEval, StepError, TrainConfig, TrainError};
+use crate::run::{file_err as ferr, load_run, open_dataset, open_run_dataset, JobError, TrainConfig};
 
 /// Joints of the skeleton.
 pub const K: usize = 17;
@@ -119,7 +119,7 @@ impl PoseConfig {
     /// Loads a pose config (file or defaults, then `--set` overrides),
     /// validates it and makes `nvs_run` and `data_root` absolute, so that the
     /// saved config works from any directory.
-    pub fn load(file: Option<&Path>, overrides: &[String]) -> Result<PoseConfig, TrainError> {
+    pub fn load(file: Option<&Path>, overrides: &[String]) -> Result<PoseConfig, JobError> {
         let mut cfg: PoseConfig = config::load(file, overrides)?;
         cfg.validate()?;
         for p in [&mut cfg.nvs_run, &mut cfg.data_root] {
@@ -130,9 +130,9 @@ impl PoseConfig {
         Ok(cfg)
     }
 
-    pub fn validate(&self) -> Result<(), TrainError> {
-        let bad = |field: &str, message: String| Err(TrainError::Field { field: field.into(), message });
-        self.mlp.validate().map_err(|m| TrainError::Field { field: "mlp".into(), message: m })?;
+    pub fn validate(&self) -> Result<(), JobError> {
+        let bad = |field: &str, message: String| Err(JobError::Field { field: field.into(), message });
+        self.mlp.validate().map_err(|m| JobError::Field { field: "mlp".into(), message: m })?;
         if self.nvs_run.is_empty() {
             return bad("nvs_run", "is empty: give the NVS run with --nvs RUN".into());
         }
@@ -195,7 +195,7 @@ impl TargetStats {
     fn normalise(&self, t: &[f32]) -> Vec<f32> {
         t.iter().enumerate().map(|(i, v)| ((*v as f64 - self.mean[i % 51]) / self.std[i % 51]) as f32).collect()
     }
-    fn denormalise(&self, t: &[f32]) -> Vec<f64> {
+    pub(crate) fn denormalise(&self, t: &[f32]) -> Vec<f64> {
         t.iter().enumerate().map(|(i, v)| *v as f64 * self.std[i % 51] + self.mean[i % 51]).collect()
     }
 }
@@ -222,13 +222,11 @@ pub struct PoseOptions {
 pub const POSE_CONFIG: &str = "config.toml";
 pub const POSE_CHECKPOINT: &str = "pose.safetensors";
 
-use crate::train::file_err as ferr;
-
-fn dataset_for(cfg: &PoseConfig, nvs: &TrainConfig) -> Result<Arc<Dataset>, TrainError> {
+pub(crate) fn dataset_for(cfg: &PoseConfig, nvs: &TrainConfig) -> Result<Arc<Dataset>, JobError> {
     if cfg.data_root.is_empty() {
-        crate::train::open_run_dataset(nvs, Path::new(&cfg.nvs_run), None)
+        open_run_dataset(nvs, Path::new(&cfg.nvs_run), None)
     } else {
-        crate::train::open_dataset(Path::new(&cfg.data_root), "data_root", "point data_root at a dataset directory")
+        open_dataset(Path::new(&cfg.data_root), "data_root", "point data_root at a dataset directory")
     }
 }
 
@@ -250,7 +248,7 @@ pub(crate) fn latents(
     loader: &Loader,
     eval: &NvsEval,
     samples: &[Sample],
-) -> Result<(Vec<f32>, Vec<f32>), TrainError> {
+) -> Result<(Vec<f32>, Vec<f32>), JobError> {
     let b = eval.batch();
     let (mut feats, mut poses) = (Vec::new(), Vec::new());
     let n3 = eval.points.numel() / b;
@@ -280,9 +278,9 @@ pub(crate) fn recalibrate_encoder_bn(
     nvs_params: &Params,
     loader: &Loader,
     pool: &[Sample],
-) -> Result<Vec<(String, Vec<f32>)>, TrainError> {
+) -> Result<Vec<(String, Vec<f32>)>, JobError> {
     if pool.is_empty() {
-        return Err(TrainError::Field {
+        return Err(JobError::Field {
             field: "encoder_bn".into(),
             message: "there are no images to re-estimate the encoder's batch norm on".into(),
         });
@@ -318,7 +316,7 @@ pub(crate) fn training_pool(ds: &Dataset, stride: usize) -> Vec<Sample> {
 
 /// Writes the encoder statistics a pose run saved (`encoder_bn` metadata)
 /// into `nvs_params`.
-fn apply_encoder_bn(gpu: &Gpu, nvs_params: &Params, text: &str, ck: &Path) -> Result<(), TrainError> {
+pub(crate) fn apply_encoder_bn(gpu: &Gpu, nvs_params: &Params, text: &str, ck: &Path) -> Result<(), JobError> {
     let stats: std::collections::BTreeMap<String, Vec<f32>> = serde_json::from_str(text)
         .map_err(|e| ferr(ck, format!("metadata 'encoder_bn' is not a map of buffer names to numbers: {e}")))?;
     for (name, v) in &stats {
@@ -338,19 +336,19 @@ fn apply_encoder_bn(gpu: &Gpu, nvs_params: &Params, text: &str, ck: &Path) -> Re
 }
 
 /// The planned MLP (train or eval) on an input tensor.
-struct PlannedMlp {
-    input: Tensor,
-    output: Tensor,
-    plan: Plan,
+pub(crate) struct PlannedMlp {
+    pub(crate) input: Tensor,
+    pub(crate) output: Tensor,
+    pub(crate) plan: Plan,
 }
 
-fn plan_mlp_eval(
+pub(crate) fn plan_mlp_eval(
     gpu: &Gpu,
     params: &Params,
     cfg: &PoseMlpConfig,
     inp: usize,
     b: usize,
-) -> Result<PlannedMlp, TrainError> {
+) -> Result<PlannedMlp, JobError> {
     let mut ps = ParamSet::new();
     let mut mlp = pose_mlp(&mut ps, cfg, inp, 3 * K);
     let input = gpu.tensor("pose.input", &[b, inp])?;
@@ -360,11 +358,11 @@ fn plan_mlp_eval(
 }
 
 /// `geoaware train-pose`.
-pub fn train_pose(gpu: &Gpu, opts: &PoseOptions) -> Result<PoseSummary, TrainError> {
+pub fn train_pose(gpu: &Gpu, opts: &PoseOptions) -> Result<PoseSummary, JobError> {
     let cfg = PoseConfig::load(opts.config.as_deref(), &opts.overrides)?;
     let out = &opts.out;
     if out.join(POSE_CHECKPOINT).exists() {
-        return Err(TrainError::Usage(format!(
+        return Err(JobError::Usage(format!(
             "{} already holds a pose run; choose another --out (or delete it)",
             out.display()
         )));
@@ -375,7 +373,7 @@ pub fn train_pose(gpu: &Gpu, opts: &PoseOptions) -> Result<PoseSummary, TrainErr
     let fps_seq = ds.sequences.first().map(|s| s.fps).unwrap_or(cfg.fps);
     let stride = stride_for(fps_seq, cfg.fps);
     let frames = label_subset_strided(&ds, &cfg.labels, cfg.seed, stride)
-        .map_err(|m| TrainError::Field { field: "labels".into(), message: m })?;
+        .map_err(|m| JobError::Field { field: "labels".into(), message: m })?;
     let samples = samples_of(&ds, &frames);
     let loader = Loader::new(ds.clone(), nvs_cfg.crop.crop_config(nvs_cfg.model.size))?;
     std::fs::create_dir_all(out).map_err(|e| ferr(out, e))?;
@@ -478,7 +476,7 @@ pub fn train_pose(gpu: &Gpu, opts: &PoseOptions) -> Result<PoseSummary, TrainErr
         if k % cfg.train.log_every == 0 || k == cfg.train.steps {
             let l = step.read_loss(gpu)?;
             if !l.is_finite() {
-                return Err(TrainError::NonFinite {
+                return Err(JobError::NonFinite {
                     step: k,
                     losses: format!("the pose loss is {l}"),
                     kept: "No pose checkpoint was written.".into(),
@@ -504,24 +502,21 @@ pub fn train_pose(gpu: &Gpu, opts: &PoseOptions) -> Result<PoseSummary, TrainErr
     };
     checkpoint::save_checkpoint(gpu, &out.join(POSE_CHECKPOINT), &params, &state)?;
     let log: Vec<(u64, f64)> = summary.log.iter().map(|&(s, l)| (s, l as f64)).collect();
-    crate::train::report::loss_curve(&log, &out.join("loss.png"))?;
+    crate::run::log::loss_curve(&log, &out.join("loss.png"))?;
     summary.seconds = t0.elapsed().as_secs_f64();
     Ok(summary)
 }
 
 /// Declares the pose network in `ps`: the encoder (the baseline only,
 /// trained end to end) and F `[B, 3N] -> [B, 3K]`, in checkpoint order.
-fn declare_pose_net(
+pub(crate) fn declare_pose_net(
     gpu: &Gpu,
     ps: &mut ParamSet,
     cfg: &PoseConfig,
     nvs_cfg: &TrainConfig,
-) -> Result<(Option<NvsModel>, Sequential), TrainError> {
+) -> Result<(Option<NvsModel>, Sequential), JobError> {
     let model = if cfg.baseline {
-        Some(
-            NvsModel::new(ps, &nvs_cfg.model, gpu.limits.max_storage_buffer_binding_size)
-                .map_err(crate::train::StepError::from)?,
-        )
+        Some(NvsModel::new(ps, &nvs_cfg.model, gpu.limits.max_storage_buffer_binding_size).map_err(StepError::from)?)
     } else {
         None
     };
@@ -529,269 +524,11 @@ fn declare_pose_net(
     Ok((model, mlp))
 }
 
-fn pose_architecture(cfg: &PoseConfig, nvs: &TrainConfig) -> String {
+pub(crate) fn pose_architecture(cfg: &PoseConfig, nvs: &TrainConfig) -> String {
     format!(
         "pose baseline={} mlp={} nvs={}",
         cfg.baseline,
         cfg.mlp.architecture_json(),
         serde_json::to_string(&nvs.model).unwrap_or_default()
     )
-}
-
-/// A trained pose run, ready to predict.
-pub struct PosePredictor {
-    pub cfg: PoseConfig,
-    pub nvs_cfg: TrainConfig,
-    stats: TargetStats,
-    /// Batch of every forward.
-    pub batch: usize,
-    /// Ours: the frozen encoder's eval forward; the MLP reads its points.
-    nvs_eval: Option<NvsEval>,
-    _nvs_params: Option<Params>,
-    /// Baseline: the images tensor of the one plan.
-    images: Option<Tensor>,
-    mlp: PlannedMlp,
-    _params: Params,
-}
-
-/// The config of a pose run (`POSE_RUN/config.toml`); the error says what
-/// `--pose` must be.
-pub fn pose_run_config(pose_run: &Path) -> Result<PoseConfig, TrainError> {
-    let cpath = pose_run.join(POSE_CONFIG);
-    if !crate::files::something_at(&cpath) {
-        return Err(TrainError::Usage(format!(
-            "{} does not exist: --pose must be a directory written by `geoaware train-pose`",
-            cpath.display()
-        )));
-    }
-    let cfg: PoseConfig = config::load(Some(&cpath), &[])?;
-    cfg.validate()?;
-    Ok(cfg)
-}
-
-/// Checks that `pose_run` was trained on the NVS run `nvs_run` (reads
-/// configs only, so a caller can check before it writes anything).
-pub fn check_pose_of_run(pose_run: &Path, nvs_run: &Path) -> Result<(), TrainError> {
-    let cfg = pose_run_config(pose_run)?;
-    let same = Path::new(&cfg.nvs_run).canonicalize().ok().is_some_and(|a| nvs_run.canonicalize().ok() == Some(a));
-    if !same {
-        return Err(TrainError::Usage(format!(
-            "--pose {} was trained on the NVS run '{}', not on --run {}",
-            pose_run.display(),
-            cfg.nvs_run,
-            nvs_run.display()
-        )));
-    }
-    Ok(())
-}
-
-impl PosePredictor {
-    /// Loads `pose_run` (and the NVS run it names).
-    pub fn open(gpu: &Gpu, pose_run: &Path) -> Result<Self, TrainError> {
-        let cfg = pose_run_config(pose_run)?;
-        let (nvs_cfg, nvs_params, _) = load_run(gpu, Path::new(&cfg.nvs_run))?;
-        let n3 = 3 * nvs_cfg.model.points;
-        let batch = 32;
-        let mut ps = ParamSet::new();
-        let (mut model, mut mlp) = declare_pose_net(gpu, &mut ps, &cfg, &nvs_cfg)?;
-        let params = Params::allocate(gpu, ps, 0)?;
-        let ck = pose_run.join(POSE_CHECKPOINT);
-        let state = checkpoint::load_checkpoint(gpu, &ck, &params, &pose_architecture(&cfg, &nvs_cfg))?;
-        let parse = |k: &str| -> Result<Vec<f64>, TrainError> {
-            state
-                .extra
-                .get(k)
-                .and_then(|t| serde_json::from_str::<Vec<f64>>(t).ok())
-                .filter(|v| v.len() == 3 * K)
-                .ok_or_else(|| ferr(&ck, format!("metadata '{k}' is missing or not 51 numbers")))
-        };
-        let stats = TargetStats { mean: parse("target_mean")?, std: parse("target_std")? };
-        let s = nvs_cfg.model.size;
-        let (nvs_eval, images, planned) = if let Some(m) = model.as_mut() {
-            let images = gpu.tensor("pose.images", &[batch, 3, s, s])?;
-            let mut ctx = Ctx::new(gpu, &params, false);
-            let pts = m.plan_points(&mut ctx, &images)?.reshape(&[batch, n3])?;
-            let output = mlp.forward(&mut ctx, &pts)?;
-            (None, Some(images), PlannedMlp { input: pts, output, plan: ctx.fwd })
-        } else {
-            if let Some(t) = state.extra.get("encoder_bn") {
-                apply_encoder_bn(gpu, &nvs_params, t, &ck)?;
-            } else if cfg.encoder_bn != EncoderBn::Running {
-                return Err(ferr(
-                    &ck,
-                    format!(
-                        "metadata 'encoder_bn' is missing, which encoder_bn = {:?} needs; a pose run trained before \
-                         the key existed used stage one's statistics: add encoder_bn = \"running\" to {}",
-                        cfg.encoder_bn,
-                        pose_run.join(POSE_CONFIG).display()
-                    ),
-                ));
-            }
-            let eval = NvsEval::new(gpu, &nvs_cfg.model, &nvs_params, batch)?;
-            let planned = plan_mlp_eval(gpu, &params, &cfg.mlp, n3, batch)?;
-            (Some(eval), None, planned)
-        };
-        Ok(Self {
-            cfg,
-            nvs_cfg,
-            stats,
-            batch,
-            nvs_eval,
-            _nvs_params: Some(nvs_params),
-            images,
-            mlp: planned,
-            _params: params,
-        })
-    }
-
-    /// Poses (mm, root-centred, crop camera frame) of normalised crops
-    /// `images` `[n, 3, S, S]` (any n).
-    pub fn predict(&self, gpu: &Gpu, images: &[f32]) -> Result<Vec<[[f64; 3]; K]>, TrainError> {
-        let s = self.nvs_cfg.model.size;
-        let per = 3 * s * s;
-        let n = images.len() / per;
-        let mut out = Vec::with_capacity(n);
-        for c in 0..n.div_ceil(self.batch) {
-            let lo = c * self.batch;
-            let hi = (lo + self.batch).min(n);
-            let mut chunk = images[lo * per..hi * per].to_vec();
-            chunk.resize(self.batch * per, 0.0);
-            if let Some(eval) = &self.nvs_eval {
-                let hb = HostBatch::unrotated(chunk, vec![0.0; self.batch * per], self.batch);
-                eval.run(gpu, &hb)?;
-                let p = gpu.read(&eval.points)?;
-                gpu.write(&self.mlp.input, &p)?;
-            } else if let Some(t) = &self.images {
-                gpu.write(t, &chunk)?;
-            }
-            gpu.run(&self.mlp.plan)?;
-            let y = self.stats.denormalise(&gpu.read(&self.mlp.output)?);
-            for i in 0..hi - lo {
-                let mut p = [[0.0; 3]; K];
-                for (j, q) in p.iter_mut().enumerate() {
-                    *q = [y[i * 51 + 3 * j], y[i * 51 + 3 * j + 1], y[i * 51 + 3 * j + 2]];
-                }
-                out.push(p);
-            }
-        }
-        Ok(out)
-    }
-}
-
-/// `geoaware eval --pose POSE_RUN`: the three metrics on the held-out
-/// subjects (every camera of the frames at `fps`), overall and per action.
-pub fn eval_pose(gpu: &Gpu, pose_run: &Path, data: Option<&Path>) -> Result<PoseReport, TrainError> {
-    let pred = PosePredictor::open(gpu, pose_run)?;
-    let mut cfg = pred.cfg.clone();
-    if let Some(d) = data {
-        cfg.data_root = d.display().to_string();
-    }
-    let ds = dataset_for(&cfg, &pred.nvs_cfg)?;
-    let loader = Loader::new(ds.clone(), pred.nvs_cfg.crop.crop_config(pred.nvs_cfg.model.size))?;
-    let test = ds.split_sequences("test");
-    if test.is_empty() {
-        return Err(TrainError::Usage(format!("{}: no subject has split \"test\"", ds.dir.display())));
-    }
-    let (mut preds, mut gts, mut actions) = (Vec::new(), Vec::new(), Vec::new());
-    if let Some(&u) = test.iter().find(|&&s| !ds.sequences[s].labelled()) {
-        return Err(TrainError::Usage(format!(
-            "{}: test sequence {} has no 3D poses (no poses.npy), so the pose metrics cannot be computed on it",
-            ds.dir.display(),
-            ds.sequences[u].label()
-        )));
-    }
-    for &seq in &test {
-        let sq = &ds.sequences[seq];
-        let stride = stride_for(sq.fps, cfg.fps);
-        let frames: Vec<(usize, usize)> = (0..sq.frames).step_by(stride).map(|f| (seq, f)).collect();
-        let samples = samples_of(&ds, &frames);
-        for chunk in samples.chunks(pred.batch) {
-            let b = loader.batch(chunk)?;
-            preds.extend(pred.predict(gpu, &b.images)?);
-            for i in 0..chunk.len() {
-                let mut g = [[0.0; 3]; K];
-                for (j, q) in g.iter_mut().enumerate() {
-                    let o = i * 51 + 3 * j;
-                    *q = [b.poses[o] as f64, b.poses[o + 1] as f64, b.poses[o + 2] as f64];
-                }
-                gts.push(g);
-                actions.push(sq.action.clone());
-            }
-        }
-    }
-    let mut report = metrics::evaluate(&preds, &gts, Some(&actions)).map_err(|e| TrainError::Usage(e.to_string()))?;
-    for (key, what, pose) in mean_pose_predictors(&ds, &loader, &cfg, &pred.stats)? {
-        let c = metrics::evaluate_constant(&what, &pose, &gts).map_err(|e| TrainError::Usage(e.to_string()))?;
-        report.controls.insert(key, c);
-    }
-    Ok(report)
-}
-
-/// The mean-pose controls of a pose run: (key, description, pose) for the
-/// mean of its labelled set (the training targets' mean) and the mean of
-/// every training subject's poses (every camera, frames at `cfg.fps`), both
-/// root-centred in the crop cameras' frames.
-pub fn mean_pose_predictors(
-    ds: &Dataset,
-    loader: &Loader,
-    cfg: &PoseConfig,
-    stats: &TargetStats,
-) -> Result<Vec<(String, String, Pose)>, TrainError> {
-    let to_pose = |v: &[f64]| -> Pose { std::array::from_fn(|j| [v[3 * j], v[3 * j + 1], v[3 * j + 2]]) };
-    let mut out = vec![(
-        "mean_pose_labelled".to_string(),
-        format!("mean pose of the labelled set ({})", cfg.labels),
-        to_pose(&stats.mean),
-    )];
-    let mut poses = Vec::new();
-    for seq in ds.split_sequences("train").into_iter().filter(|&s| ds.sequences[s].labelled()) {
-        let sq = &ds.sequences[seq];
-        let frames: Vec<(usize, usize)> =
-            (0..sq.frames).step_by(stride_for(sq.fps, cfg.fps)).map(|f| (seq, f)).collect();
-        for smp in samples_of(ds, &frames) {
-            let p: Pose = loader.pose(&smp)?.try_into().map_err(|p: Vec<_>| {
-                TrainError::Usage(format!("{}: a pose of {} joints, expected {K}", ds.dir.display(), p.len()))
-            })?;
-            poses.push(p);
-        }
-    }
-    if let Some(m) = metrics::mean_pose(&poses) {
-        out.push(("mean_pose_train".to_string(), "mean pose of all training subjects".to_string(), m));
-    }
-    Ok(out)
-}
-
-/// `geoaware predict`: poses of crops (files or dataset references) written
-/// to `out` as JSON (`{"images", "poses", "units", "frame"}`) or `.npy`
-/// (`[F, 17, 3]`); returns the count.
-pub fn predict_files(gpu: &Gpu, pose_run: &Path, images: &[String], out: &Path) -> Result<usize, TrainError> {
-    if !matches!(out.extension().and_then(|e| e.to_str()), Some("npy" | "json")) {
-        return Err(TrainError::Usage(format!("--out {}: use a .json or .npy file name", out.display())));
-    }
-    let pred = PosePredictor::open(gpu, pose_run)?;
-    let mut ctx = crate::render::RenderCtx::open(gpu, Path::new(&pred.cfg.nvs_run), None)?;
-    let mut data = Vec::new();
-    for im in images {
-        data.extend(ctx.crop(im)?.image);
-    }
-    let poses = pred.predict(gpu, &data)?;
-    match out.extension().and_then(|e| e.to_str()) {
-        Some("npy") => {
-            let flat: Vec<f32> = poses.iter().flatten().flatten().map(|&v| v as f32).collect();
-            crate::data::format::write_npy_f32(out, &[poses.len(), K, 3], &flat).map_err(|e| ferr(out, e))?;
-        }
-        Some("json") => {
-            let v = serde_json::json!({
-                "images": images,
-                "poses": poses,
-                "units": "mm",
-                "frame": "root-centred (pelvis = joint 0), crop camera coordinates (x right, y down, z forward)",
-                "joints": crate::data::format::JOINTS,
-            });
-            let text = serde_json::to_string_pretty(&v).map_err(|e| TrainError::Usage(e.to_string()))?;
-            crate::files::write_atomic(out, text.as_bytes()).map_err(|e| ferr(out, e))?;
-        }
-        _ => return Err(TrainError::Usage(format!("--out {}: use a .json or .npy file name", out.display()))),
-    }
-    Ok(poses.len())
 }

@@ -3,7 +3,7 @@
 //! 17 joints of a pose.
 
 use super::motion::{Pose, Skeleton};
-use super::render::{basis_from, Material, Pattern, Prim};
+use super::raster::{basis_from, Material, Pattern, Prim};
 use crate::geom::*;
 use crate::rng::Rng;
 

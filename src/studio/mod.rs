@@ -6,7 +6,7 @@
 //!   capsules / ellipsoids on the 17 joints;
 //! - [`motion`]: procedural actions and forward kinematics; [`bvh`]: BVH import;
 //! - [`scene`]: the room and the camera rig; [`render`]: the rasteriser
-//!   (`shaders/render.wgsl`); [`sheet`]: contact sheets;
+//!   (`shaders/raster.wgsl`); [`sheet`]: contact sheets;
 //! - [`config`], the keys of `configs/studio.toml`.
 
 pub mod body;
@@ -14,7 +14,7 @@ pub mod bvh;
 pub mod config;
 pub mod deepmimic;
 pub mod motion;
-pub mod render;
+pub mod raster;
 pub mod scene;
 pub mod sheet;
 
@@ -24,7 +24,7 @@ use crate::data::format::{self, CameraJson, DatasetInfo, SequenceJson, SubjectJs
 use crate::gpu::{AdapterRequest, Gpu};
 use crate::rng::Rng;
 pub use config::StudioConfig;
-use render::{Cam, Renderer, SceneUniform, MAX_SHADOW_PTS};
+use raster::{Cam, Renderer, SceneUniform, MAX_SHADOW_PTS};
 
 /// Errors of the studio; each names the config key, file or stage.
 #[derive(Debug, thiserror::Error)]

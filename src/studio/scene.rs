@@ -1,7 +1,7 @@
 //! The static room (tiled floor, panelled walls, a few boxes) and the camera rig.
 
 use super::config::RigConfig;
-use super::render::{Cam, Material, Pattern, Prim};
+use super::raster::{Cam, Material, Pattern, Prim};
 use crate::geom::*;
 use crate::rng::Rng;
 

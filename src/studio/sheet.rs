@@ -6,7 +6,7 @@ use std::path::Path;
 
 use image::{Rgb, RgbImage};
 
-use super::render::Cam;
+use super::raster::Cam;
 use super::StudioError;
 use crate::data::format::{self, CameraJson, DatasetInfo, BONES};
 

@@ -7,7 +7,7 @@ use std::path::Path;
 use std::process::Command;
 use std::time::Instant;
 
-use super::{resolve_config, HostBatch, NvsStep, PerceptualNet, TrainError, TrainOptions};
+use super::{resolve_config, HostBatch, JobError, NvsStep, PerceptualNet, TrainOptions};
 use crate::gpu::Gpu;
 use crate::nn::autoencoder::smooth_images;
 
@@ -22,7 +22,7 @@ pub fn bench_step(
     steps: usize,
     torch: Option<&str>,
     profile: bool,
-) -> Result<(), TrainError> {
+) -> Result<(), JobError> {
     let opts = TrainOptions { config: Some(config.into()), overrides: overrides.to_vec(), ..Default::default() };
     let mut cfg = resolve_config(&opts)?;
     // As training: a perceptual term only when a weights file is configured
@@ -83,7 +83,7 @@ pub fn bench_step(
     }
     if let Some(py) = torch {
         let script = concat!(env!("CARGO_MANIFEST_DIR"), "/tools/bench_nvs_torch.py");
-        let model = serde_json::to_string(&cfg.model).map_err(|e| TrainError::Usage(e.to_string()))?;
+        let model = serde_json::to_string(&cfg.model).map_err(|e| JobError::Usage(e.to_string()))?;
         let pixel = serde_json::to_string(&cfg.loss.pixel).unwrap_or_default().replace('"', "");
         let perc = if with_perceptual {
             serde_json::to_string(&cfg.loss.perceptual).unwrap_or_default().replace('"', "")
@@ -99,9 +99,9 @@ pub fn bench_step(
             .args(["--perceptual-net", &net, "--mobilenet-taps", &taps])
             .args(["--lr", &cfg.train.lr.to_string(), "--steps", &steps.max(1).to_string()])
             .output()
-            .map_err(|e| TrainError::Usage(format!("could not start '{py} {script}': {e}")))?;
+            .map_err(|e| JobError::Usage(format!("could not start '{py} {script}': {e}")))?;
         if !out.status.success() {
-            return Err(TrainError::Usage(format!(
+            return Err(JobError::Usage(format!(
                 "{script} failed (is PyTorch installed for '{py}'?): {}",
                 String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("")
             )));
@@ -111,7 +111,7 @@ pub fn bench_step(
             .lines()
             .last()
             .and_then(|l| serde_json::from_str(l).ok())
-            .ok_or_else(|| TrainError::Usage(format!("{script} printed no JSON line: {text}")))?;
+            .ok_or_else(|| JobError::Usage(format!("{script} printed no JSON line: {text}")))?;
         let theirs = v.get("seconds_per_step").and_then(|x| x.as_f64()).unwrap_or(f64::NAN);
         let threads = v.get("threads").and_then(|x| x.as_u64()).unwrap_or(0);
         println!("pytorch-cpu ({threads} threads): {theirs:.4} s/step");
@@ -123,7 +123,7 @@ pub fn bench_step(
 /// Prints the kernels of the step that take the most GPU time, grouped by
 /// op and kernel: the label up to its first '(' plus what follows its last
 /// ')', e.g. `conv2d_forward.conv3x3_sg` (needs timestamp queries).
-fn print_profile(gpu: &Gpu, st: &NvsStep) -> Result<(), TrainError> {
+fn print_profile(gpu: &Gpu, st: &NvsStep) -> Result<(), JobError> {
     let plan = &st.step.plan;
     let Some(ns) = gpu.time_plan(plan, 3)? else {
         println!("profile: this adapter has no timestamp queries");

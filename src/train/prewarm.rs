@@ -14,9 +14,10 @@
 
 use std::thread::JoinHandle;
 
-use super::step::{NvsEval, PerceptualNet};
+use super::step::PerceptualNet;
 use super::TrainConfig;
 use crate::gpu::Gpu;
+use crate::model::forward::NvsEval;
 
 /// Whether a prewarm would help on `gpu`: a CPU adapter whose driver keeps
 /// a shader cache (`MESA_SHADER_CACHE_DISABLE` unset or false).

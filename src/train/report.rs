@@ -2,31 +2,13 @@
 
 use std::path::Path;
 
-use super::{HostBatch, TrainError};
-use crate::plot::{self, LinePlot, Series};
-
-/// Draws the (step, loss) curve (log y axis) to `path`.
-pub fn loss_curve(log: &[(u64, f64)], path: &Path) -> Result<(), TrainError> {
-    let plot = LinePlot {
-        title: "training loss".into(),
-        x_label: "step".into(),
-        y_label: "loss".into(),
-        log_x: false,
-        log_y: true,
-        series: vec![Series {
-            name: String::new(),
-            points: log.iter().map(|&(s, l)| (s as f64, l)).collect(),
-            color: [31, 119, 180],
-            markers: false,
-        }],
-    };
-    Ok(plot::save_png(&plot.render(800, 500), path)?)
-}
+use super::{HostBatch, JobError};
+use crate::plot;
 
 /// A preview sheet (the directory of `path` must exist): one row per sample of `hb`, columns input, target view,
 /// target background, output (`output` `[B,3,S,S]`), |error| (mean over the
 /// channels, in normalised units, 0..2 mapped to black..white).
-pub fn preview_sheet(hb: &HostBatch, output: &[f32], size: usize, path: &Path) -> Result<(), TrainError> {
+pub fn preview_sheet(hb: &HostBatch, output: &[f32], size: usize, path: &Path) -> Result<(), JobError> {
     let n = 3 * size * size;
     let b = hb.perm.len();
     let mut rows = Vec::with_capacity(b);

@@ -1,6 +1,6 @@
 //! Offscreen rendering with wgpu's rasteriser: all cameras of one frame side by
 //! side in one colour target (one viewport each), a depth buffer, and a
-//! readback with rows padded to 256 bytes. Shader: `shaders/render.wgsl`.
+//! readback with rows padded to 256 bytes. Shader: `shaders/raster.wgsl`.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -8,7 +8,7 @@ use super::StudioError;
 use crate::geom::*;
 use crate::gpu::Gpu;
 
-/// Surface patterns of `shaders/render.wgsl` (`c0.w`).
+/// Surface patterns of `shaders/raster.wgsl` (`c0.w`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Pattern {
     Solid = 0,
@@ -41,7 +41,7 @@ impl Material {
     }
 }
 
-/// One primitive as the shader reads it (128 bytes; see `struct Prim` in render.wgsl).
+/// One primitive as the shader reads it (128 bytes; see `struct Prim` in raster.wgsl).
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable, PartialEq)]
 pub struct Prim {
@@ -231,11 +231,11 @@ impl<'g> Renderer<'g> {
         let module = gpu
             .scoped(|| {
                 dev.create_shader_module(wgpu::ShaderModuleDescriptor {
-                    label: Some("render.wgsl"),
-                    source: wgpu::ShaderSource::Wgsl(crate::shaders::RENDER.source.into()),
+                    label: Some("raster.wgsl"),
+                    source: wgpu::ShaderSource::Wgsl(crate::shaders::RASTER.source.into()),
                 })
             })
-            .map_err(gpu_err("render.wgsl"))?;
+            .map_err(gpu_err("raster.wgsl"))?;
         let vis = wgpu::ShaderStages::VERTEX_FRAGMENT;
         let bgl = dev.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("studio"),

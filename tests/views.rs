@@ -8,8 +8,8 @@ use common::*;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use geoaware::render::{self, parse_angles, RenderArgs};
 use geoaware::train::{self, TrainOptions};
+use geoaware::views::{self, parse_angles, RenderArgs};
 
 /// A small studio capture (3 subjects, one action) and a tiny run trained on
 /// it, made once per test process.
@@ -83,7 +83,7 @@ fn views_exist_and_differ_across_angles() {
     let Some(run) = trained_run() else { return };
     let gpu = gpu().unwrap();
     let a = RenderArgs { yaw: Some("0:360:90".into()), ..args(run, "turn") };
-    let r = render::render(gpu, &a).unwrap();
+    let r = views::render(gpu, &a).unwrap();
     assert_eq!(r.views.len(), 4);
     for (_, _, _, p) in &r.views {
         let img = image::open(p).unwrap();
@@ -100,16 +100,16 @@ fn views_exist_and_differ_across_angles() {
     }
     // Rotating by 0 reproduces the plain reconstruction; 360 equals 0.
     let a0 = RenderArgs { yaw: Some("0,360".into()), ..args(run, "turn0") };
-    let r0 = render::render(gpu, &a0).unwrap();
+    let r0 = views::render(gpu, &a0).unwrap();
     assert!(mean_abs(&r0.images[0], &r.images[0]) < 1e-6);
     assert!(mean_abs(&r0.images[0], &r0.images[1]) < 1e-4, "360 degrees is the identity");
     // Background swap: a white background changes the output where the background shows.
     let w = RenderArgs { yaw: Some("0".into()), background: Some("white".into()), ..args(run, "white") };
-    let rw = render::render(gpu, &w).unwrap();
+    let rw = views::render(gpu, &w).unwrap();
     assert!(mean_abs(&rw.images[0], &r.images[0]) > 0.05, "the background swap had no effect");
     // Another camera's background works for a dataset crop.
     let c = RenderArgs { yaw: Some("0".into()), background: Some("cam2".into()), ..args(run, "cam2") };
-    render::render(gpu, &c).unwrap();
+    views::render(gpu, &c).unwrap();
 }
 
 #[test]
@@ -117,13 +117,13 @@ fn latent_points_and_errors() {
     let Some(run) = trained_run() else { return };
     let gpu = gpu().unwrap();
     let ply = run.parent().unwrap().join("points.ply");
-    let pts = render::latent(gpu, run, "S9/walking/cam1/3", None, &ply).unwrap();
+    let pts = views::latent(gpu, run, "S9/walking/cam1/3", None, &ply).unwrap();
     assert_eq!(pts.len(), 16);
     let text = std::fs::read_to_string(&ply).unwrap();
     assert!(text.starts_with("ply\nformat ascii 1.0\n") && text.contains("element vertex 16\n"));
     assert_eq!(text.lines().skip_while(|l| *l != "end_header").count(), 17);
     let bad = |a: RenderArgs, want: &[&str]| {
-        let e = render::render(gpu, &a).unwrap_err().to_string();
+        let e = views::render(gpu, &a).unwrap_err().to_string();
         for w in want {
             assert!(e.contains(w), "'{e}' lacks '{w}'");
         }
@@ -138,7 +138,7 @@ fn latent_points_and_errors() {
     let png = run.parent().unwrap().join("user.png");
     let img = image::RgbImage::from_fn(50, 40, |x, y| image::Rgb([(x * 5) as u8, (y * 6) as u8, 90]));
     img.save(&png).unwrap();
-    let r = render::render(
+    let r = views::render(
         gpu,
         &RenderArgs { image: png.display().to_string(), yaw: Some("0,90".into()), ..args(run, "file") },
     )
@@ -171,17 +171,17 @@ fn swap_effect_measures_silhouette_and_colour() {
     // Same silhouette, new colours: IoU 1, the person's colour changes by
     // mean(|0.9-0.1|, |0.1-0.1|, |0.1-0.9|) = 0.533, nothing else.
     let blue = square(8, grey, [0.1, 0.1, 0.9], 2, 4);
-    let e = render::swap_effect(&red, &blue, &bg);
+    let e = views::swap_effect(&red, &blue, &bg);
     assert!((e.iou - 1.0).abs() < 1e-9, "{e:?}");
     assert!((e.foreground_change - 1.6 / 3.0).abs() < 1e-5, "{e:?}");
     assert!(e.background_change < 1e-6 && (e.foreground_fraction - 16.0 / 64.0).abs() < 1e-9, "{e:?}");
     // Shifted by one column: 12 shared pixels of a union of 20.
     let shifted = square(8, grey, [0.9, 0.1, 0.1], 3, 4);
-    let e = render::swap_effect(&red, &shifted, &bg);
+    let e = views::swap_effect(&red, &shifted, &bg);
     assert!((e.iou - 0.6).abs() < 1e-9 && e.foreground_change < 1e-6, "{e:?}");
     // A change below the threshold is no person at all.
     let faint = square(8, grey, [0.55, 0.5, 0.5], 2, 4);
-    assert_eq!(render::foreground_mask(&faint, &bg, render::FOREGROUND_THRESHOLD).iter().filter(|&&m| m).count(), 0);
+    assert_eq!(views::foreground_mask(&faint, &bg, views::FOREGROUND_THRESHOLD).iter().filter(|&&m| m).count(), 0);
 }
 
 #[test]
@@ -189,21 +189,21 @@ fn appearance_swap_writes_its_measurement() {
     let Some(run) = trained_run() else { return };
     let gpu = gpu().unwrap();
     let a = RenderArgs { yaw: Some("0,90".into()), appearance: Some("S1/walking/cam0/6".into()), ..args(run, "swap") };
-    let r = render::render(gpu, &a).unwrap();
+    let r = views::render(gpu, &a).unwrap();
     let (report, path) = r.swap.as_ref().expect("a swap report");
     assert_eq!(report.views.len(), 2);
     assert_eq!(report.appearance, "S1/walking/cam0/6");
-    let saved: render::SwapReport = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let saved: views::SwapReport = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     assert_eq!(&saved, report, "swap.json reads back exactly");
     assert!((0.0..=1.0).contains(&report.mean.iou));
     // The plain views are the renders without --appearance.
-    let p = render::render(gpu, &RenderArgs { yaw: Some("0,90".into()), ..args(run, "noswap") }).unwrap();
+    let p = views::render(gpu, &RenderArgs { yaw: Some("0,90".into()), ..args(run, "noswap") }).unwrap();
     assert!(p.swap.is_none() && p.plain_images.is_empty());
     for k in 0..2 {
         assert!(mean_abs(&p.images[k], &r.plain_images[k]) < 1e-6, "view {k}");
     }
     // blend 0 is no swap at all.
-    let z = render::render(gpu, &RenderArgs { blend: 0.0, ..a.clone() }).unwrap();
+    let z = views::render(gpu, &RenderArgs { blend: 0.0, ..a.clone() }).unwrap();
     let (zr, _) = z.swap.as_ref().unwrap();
     assert!((zr.mean.iou - 1.0).abs() < 1e-9 && zr.mean.foreground_change < 1e-6, "{:?}", zr.mean);
 }

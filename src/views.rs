@@ -12,17 +12,15 @@
 
 use std::path::{Path, PathBuf};
 
-use image::{Rgb, RgbImage};
+use image::RgbImage;
 
-use crate::data::crop::{Aug, MEAN, STD};
-use crate::data::loader::{Batch, Dataset, Loader};
-use crate::data::sampler::{Item, Sample};
-use crate::eval::load_run;
-use crate::geom::{mat_mul, mat_vec, rot_axis, M3};
+use crate::geom::{mat_mul, rot_axis, M3};
 use crate::gpu::Gpu;
+use crate::model::forward::{HostBatch, NvsEval};
 use crate::nn::Params;
 use crate::plot;
-use crate::train::{file_err, HostBatch, NvsEval, TrainConfig, TrainError};
+use crate::run::crops::latent_points;
+use crate::run::{file_err, Crop, JobError, LoadedRun, TrainConfig};
 
 /// Largest angle magnitude accepted (degrees).
 pub const MAX_ANGLE: f64 = 360.0;
@@ -81,205 +79,6 @@ pub fn parse_angles(text: &str) -> Result<Vec<f64>, String> {
     Ok(out)
 }
 
-/// One crop, ready for the network.
-#[derive(Clone, Debug)]
-pub struct Crop {
-    /// What the user gave (for messages and labels).
-    pub label: String,
-    /// `[3, S, S]`, normalised.
-    pub image: Vec<f32>,
-    /// The crop's own background `[3, S, S]` (dataset crops only).
-    pub background: Option<Vec<f32>>,
-    /// The vertical axis in the crop camera's frame.
-    pub up: [f64; 3],
-    /// Dataset crops: the sample and its world-to-camera rotation.
-    pub sample: Option<(Sample, M3)>,
-}
-
-/// Normalises an RGB8 image `[h, w, 3]` to `[3, h, w]`.
-fn normalise(img: &RgbImage) -> Vec<f32> {
-    let (w, h) = (img.width() as usize, img.height() as usize);
-    let mut out = vec![0f32; 3 * w * h];
-    for (i, p) in img.pixels().enumerate() {
-        for c in 0..3 {
-            out[c * w * h + i] = (p[c] as f32 / 255.0 - MEAN[c]) / STD[c];
-        }
-    }
-    out
-}
-
-/// What is wrong with a `w x h` image as a crop for a network of side `s`:
-/// its centre square (what the network sees) smaller than half the side
-/// (so upscaled more than 2x), or less than half of the image.
-pub fn crop_warning(w: u32, h: u32, s: usize) -> Option<String> {
-    let side = w.min(h) as usize;
-    let mut why = Vec::new();
-    if 2 * side < s {
-        why.push(format!("its centre square ({side} x {side} px) is upscaled to the network's {s} x {s}"));
-    }
-    if 2 * w.min(h) < w.max(h) {
-        why.push(format!(
-            "only its centre square ({side} x {side} of {w} x {h} px) is used; crop the image around the person"
-        ));
-    }
-    (!why.is_empty()).then(|| format!("the image is {w} x {h} px: {}", why.join("; ")))
-}
-
-/// A PNG (any size) centre-cropped to a square and resized to `s x s`; a
-/// warning on stderr when that loses the person (see [`crop_warning`]).
-pub fn load_png_square(path: &Path, s: usize) -> Result<RgbImage, TrainError> {
-    let img = image::open(path)
-        .map_err(|e| {
-            file_err(
-                path,
-                format!(
-                    "cannot read the image ({e}); give a PNG crop or a dataset reference SUBJECT/SEQUENCE/CAMERA/FRAME"
-                ),
-            )
-        })?
-        .to_rgb8();
-    if let Some(w) = crop_warning(img.width(), img.height(), s) {
-        eprintln!("warning: {}: {w}", path.display());
-    }
-    let side = img.width().min(img.height());
-    let (x0, y0) = ((img.width() - side) / 2, (img.height() - side) / 2);
-    let sq = image::imageops::crop_imm(&img, x0, y0, side, side).to_image();
-    Ok(image::imageops::resize(&sq, s as u32, s as u32, image::imageops::FilterType::Triangle))
-}
-
-/// Finds `SUBJECT/SEQUENCE/CAMERA/FRAME` (camera by name or index) in `ds`.
-pub fn find_sample(ds: &Dataset, text: &str) -> Result<Sample, TrainError> {
-    let parts: Vec<&str> = text.split('/').collect();
-    let usage = |m: String| {
-        TrainError::Usage(format!(
-            "'{text}': {m}; a crop is a PNG file or SUBJECT/SEQUENCE/CAMERA/FRAME, e.g. S9/walking/cam0/40"
-        ))
-    };
-    let [subject, name, cam, frame] = parts.as_slice() else {
-        return Err(usage("not an existing file, nor 4 parts separated by '/'".into()));
-    };
-    let (seq, s) =
-        ds.sequences.iter().enumerate().find(|(_, s)| s.subject == *subject && s.name == *name).ok_or_else(|| {
-            let have: Vec<String> = ds.sequences.iter().take(8).map(|s| s.label()).collect();
-            usage(format!("no sequence {subject}/{name} in {} (some: {})", ds.dir.display(), have.join(", ")))
-        })?;
-    let cam = s
-        .cameras
-        .iter()
-        .position(|c| c.name == *cam)
-        .or_else(|| cam.parse::<usize>().ok().filter(|&i| i < s.cameras.len()))
-        .ok_or_else(|| {
-            let names: Vec<&str> = s.cameras.iter().map(|c| c.name.as_str()).collect();
-            usage(format!("no camera '{cam}' (cameras: {})", names.join(", ")))
-        })?;
-    let frame = frame
-        .parse::<usize>()
-        .ok()
-        .filter(|&f| f < s.frames)
-        .ok_or_else(|| usage(format!("frame '{frame}' is not in 0..{}", s.frames)))?;
-    Ok(Sample { item: Item { seq, cam, frame }, aug: Aug::NONE })
-}
-
-/// The context of a render: the run, its parameters, the dataset (opened
-/// only when a dataset reference is used) and the crop loader.
-pub struct RenderCtx {
-    pub cfg: TrainConfig,
-    pub params: Params,
-    pub step: u64,
-    run: PathBuf,
-    data: Option<PathBuf>,
-    loader: Option<Loader>,
-}
-
-impl RenderCtx {
-    /// Loads `run` (config and checkpoint); `data` overrides its `data.root`.
-    pub fn open(gpu: &Gpu, run: &Path, data: Option<&Path>) -> Result<Self, TrainError> {
-        let (cfg, params, step) = load_run(gpu, run)?;
-        Ok(Self { cfg, params, step, run: run.to_path_buf(), data: data.map(Path::to_path_buf), loader: None })
-    }
-
-    fn loader(&mut self) -> Result<&Loader, TrainError> {
-        if self.loader.is_none() {
-            let ds = crate::train::open_run_dataset(&self.cfg, &self.run, self.data.as_deref())?;
-            self.loader = Some(Loader::new(ds, self.cfg.crop.crop_config(self.cfg.model.size))?);
-        }
-        Ok(self.loader.as_ref().expect("set above"))
-    }
-
-    /// The crops of dataset samples (image, background, rotation).
-    pub fn batch(&mut self, samples: &[Sample]) -> Result<Batch, TrainError> {
-        Ok(self.loader()?.batch(samples)?)
-    }
-
-    /// Resolves a crop argument: an existing image file, else a dataset reference.
-    pub fn crop(&mut self, text: &str) -> Result<Crop, TrainError> {
-        let s = self.cfg.model.size;
-        let path = Path::new(text);
-        if path.is_file() {
-            let img = load_png_square(path, s)?;
-            return Ok(Crop {
-                label: text.into(),
-                image: normalise(&img),
-                background: None,
-                up: [0.0, -1.0, 0.0],
-                sample: None,
-            });
-        }
-        let sample = {
-            let l = self.loader()?;
-            find_sample(&l.dataset, text)?
-        };
-        let b = self.batch(&[sample])?;
-        let r: M3 = crate::geom::m3_at(&b.rotations, 0);
-        Ok(Crop {
-            label: text.into(),
-            image: b.images.clone(),
-            background: Some(b.backgrounds.clone()),
-            up: mat_vec(&r, [0.0, 0.0, 1.0]),
-            sample: Some((sample, r)),
-        })
-    }
-
-    /// A background argument: `white`, `black`, an image file, or the name
-    /// (or index) of another camera of the crop's sequence (its background
-    /// seen from that camera's crop of the same frame).
-    pub fn background(&mut self, text: &str, crop: &Crop) -> Result<Vec<f32>, TrainError> {
-        let s = self.cfg.model.size;
-        let flat = |v: u8| normalise(&RgbImage::from_pixel(s as u32, s as u32, Rgb([v, v, v])));
-        match text {
-            "white" => return Ok(flat(255)),
-            "black" => return Ok(flat(0)),
-            _ => {}
-        }
-        let path = Path::new(text);
-        if path.is_file() {
-            return Ok(normalise(&load_png_square(path, s)?));
-        }
-        let Some((sample, _)) = crop.sample else {
-            return Err(TrainError::Usage(format!(
-                "--background '{text}': not white, black or an image file (a camera name needs a dataset crop)"
-            )));
-        };
-        let l = self.loader()?;
-        let seq = &l.dataset.sequences[sample.item.seq];
-        let cam = seq
-            .cameras
-            .iter()
-            .position(|c| c.name == text)
-            .or_else(|| text.parse::<usize>().ok().filter(|&i| i < seq.cameras.len()))
-            .ok_or_else(|| {
-                let names: Vec<&str> = seq.cameras.iter().map(|c| c.name.as_str()).collect();
-                TrainError::Usage(format!(
-                    "--background '{text}': not white, black, an image file or a camera of {} ({})",
-                    seq.label(),
-                    names.join(", ")
-                ))
-            })?;
-        let other = Sample { item: Item { cam, ..sample.item }, aug: Aug::NONE };
-        Ok(self.batch(&[other])?.backgrounds)
-    }
-}
-
 /// The rotation of one view (degrees) about `up`, the camera x and z axes.
 pub fn view_rotation(up: [f64; 3], yaw: f64, pitch: f64, roll: f64) -> M3 {
     let ry = rot_axis(up, yaw.to_radians());
@@ -327,7 +126,7 @@ pub struct SwapEffect {
 
 /// Foreground mask `[S*S]` of `x` against `decoded_bg` (both `[3, S, S]` normalised).
 pub fn foreground_mask(x: &[f32], decoded_bg: &[f32], threshold: f64) -> Vec<bool> {
-    mask_rgb(&crate::eval::denormalise(x), &crate::eval::denormalise(decoded_bg), threshold)
+    mask_rgb(&crate::data::crop::denormalise(x), &crate::data::crop::denormalise(decoded_bg), threshold)
 }
 
 /// [`foreground_mask`] of images already in RGB [0, 1].
@@ -338,7 +137,7 @@ fn mask_rgb(a: &[f64], bg: &[f64], threshold: f64) -> Vec<bool> {
 
 /// Measures an appearance swap (see [`SwapEffect`]).
 pub fn swap_effect(plain: &[f32], swapped: &[f32], decoded_bg: &[f32]) -> SwapEffect {
-    let den = crate::eval::denormalise;
+    let den = crate::data::crop::denormalise;
     let (a, b, bg) = (den(plain), den(swapped), den(decoded_bg));
     let (mp, ms) = (mask_rgb(&a, &bg, FOREGROUND_THRESHOLD), mask_rgb(&b, &bg, FOREGROUND_THRESHOLD));
     let n = mp.len();
@@ -407,7 +206,7 @@ pub fn decode_views(
     rots: &[M3],
     other: Option<&Crop>,
     blend: f64,
-) -> Result<Vec<Vec<f32>>, TrainError> {
+) -> Result<Vec<Vec<f32>>, JobError> {
     let k = rots.len();
     let b = k + 1;
     let eval = NvsEval::new(gpu, &cfg.model, params, b)?;
@@ -433,11 +232,11 @@ pub fn decode_views(
     Ok((0..k).map(|i| y[i * n..(i + 1) * n].to_vec()).collect())
 }
 
-fn tile(x: &[f32], s: usize) -> Result<RgbImage, TrainError> {
+fn tile(x: &[f32], s: usize) -> Result<RgbImage, JobError> {
     Ok(plot::tile_from_normalised_chw(x, 3, s, s)?)
 }
 
-fn write_gif(frames: &[RgbImage], path: &Path, delay_ms: u32) -> Result<(), TrainError> {
+fn write_gif(frames: &[RgbImage], path: &Path, delay_ms: u32) -> Result<(), JobError> {
     use image::codecs::gif::{GifEncoder, Repeat};
     let ferr = |e: &dyn std::fmt::Display| file_err(path, e);
     let mut bytes = Vec::new();
@@ -459,7 +258,7 @@ fn write_gif(frames: &[RgbImage], path: &Path, delay_ms: u32) -> Result<(), Trai
 #[allow(clippy::too_many_arguments)]
 fn measure_swap(
     gpu: &Gpu,
-    ctx: &RenderCtx,
+    ctx: &LoadedRun,
     crop: &Crop,
     background: &[f32],
     rots: &[M3],
@@ -467,7 +266,7 @@ fn measure_swap(
     swapped: &[Vec<f32>],
     other: &Crop,
     a: &RenderArgs,
-) -> Result<(Vec<Vec<f32>>, SwapReport, PathBuf), TrainError> {
+) -> Result<(Vec<Vec<f32>>, SwapReport, PathBuf), JobError> {
     let plain = decode_views(gpu, &ctx.cfg, &ctx.params, crop, background, rots, None, 0.0)?;
     // The model's picture of the empty scene: the background crop encoded and decoded.
     let empty = Crop { image: background.to_vec(), ..crop.clone() };
@@ -497,9 +296,9 @@ fn measure_swap(
 
 /// `geoaware render` (see the module docs): one PNG per view, a contact
 /// sheet (`sheet.png`) and a turntable GIF (`turntable.gif`) in `out`.
-pub fn render(gpu: &Gpu, a: &RenderArgs) -> Result<RenderOutput, TrainError> {
-    let angles = |v: &Option<String>, what: &str, default: &str| -> Result<Vec<f64>, TrainError> {
-        parse_angles(v.as_deref().unwrap_or(default)).map_err(|m| TrainError::Usage(format!("--{what}: {m}")))
+pub fn render(gpu: &Gpu, a: &RenderArgs) -> Result<RenderOutput, JobError> {
+    let angles = |v: &Option<String>, what: &str, default: &str| -> Result<Vec<f64>, JobError> {
+        parse_angles(v.as_deref().unwrap_or(default)).map_err(|m| JobError::Usage(format!("--{what}: {m}")))
     };
     let none_given = a.yaw.is_none() && a.pitch.is_none() && a.roll.is_none();
     let yaws = angles(&a.yaw, "yaw", if none_given { "0:360:45" } else { "0" })?;
@@ -507,12 +306,12 @@ pub fn render(gpu: &Gpu, a: &RenderArgs) -> Result<RenderOutput, TrainError> {
     let rolls = angles(&a.roll, "roll", "0")?;
     let n_views = yaws.len() * pitches.len() * rolls.len();
     if n_views > 360 {
-        return Err(TrainError::Usage(format!("{n_views} views requested; at most 360")));
+        return Err(JobError::Usage(format!("{n_views} views requested; at most 360")));
     }
     if !(0.0..=1.0).contains(&a.blend) {
-        return Err(TrainError::Usage(format!("--blend {} is not in [0, 1]", a.blend)));
+        return Err(JobError::Usage(format!("--blend {} is not in [0, 1]", a.blend)));
     }
-    let mut ctx = RenderCtx::open(gpu, &a.run, a.data.as_deref())?;
+    let mut ctx = LoadedRun::open(gpu, &a.run, a.data.as_deref())?;
     let s = ctx.cfg.model.size;
     let crop = ctx.crop(&a.image)?;
     let background = match (&a.background, &crop.background) {
@@ -583,26 +382,10 @@ pub fn render(gpu: &Gpu, a: &RenderArgs) -> Result<RenderOutput, TrainError> {
     Ok(RenderOutput { views, sheet, gif, images, plain_images, swap })
 }
 
-/// The geometry latent of `crop` (N points `[x, y, z]`, the crop camera's frame).
-pub fn latent_points(gpu: &Gpu, ctx: &RenderCtx, crop: &Crop) -> Result<Vec<[f32; 3]>, TrainError> {
-    let eval = NvsEval::new(gpu, &ctx.cfg.model, &ctx.params, 1)?;
-    let bg = crop.background.clone().unwrap_or_else(|| vec![0.0; crop.image.len()]);
-    let hb = HostBatch::unrotated(crop.image.clone(), bg, 1);
-    eval.run(gpu, &hb)?;
-    let p = gpu.read(&eval.points)?;
-    Ok(p.chunks(3).map(|c| [c[0], c[1], c[2]]).collect())
-}
-
 /// `geoaware latent`: the crop's geometry latent (N points, the crop
 /// camera's frame) as an ASCII PLY file, points coloured by index.
-pub fn latent(
-    gpu: &Gpu,
-    run: &Path,
-    image: &str,
-    data: Option<&Path>,
-    out: &Path,
-) -> Result<Vec<[f32; 3]>, TrainError> {
-    let mut ctx = RenderCtx::open(gpu, run, data)?;
+pub fn latent(gpu: &Gpu, run: &Path, image: &str, data: Option<&Path>, out: &Path) -> Result<Vec<[f32; 3]>, JobError> {
+    let mut ctx = LoadedRun::open(gpu, run, data)?;
     let crop = ctx.crop(image)?;
     let pts = latent_points(gpu, &ctx, &crop)?;
     let mut text = format!(
@@ -620,67 +403,4 @@ pub fn latent(
     }
     crate::files::write_atomic(out, text.as_bytes()).map_err(|e| file_err(out, e))?;
     Ok(pts)
-}
-
-/// Maps (x, y) points into a `side` x `side` panel at `x0` (equal scale on
-/// both axes, 10 % margin; camera y points down as in the image).
-fn panel_map(pts: &[(f64, f64)], x0: f64, top: f64, side: f64) -> impl Fn((f64, f64)) -> (f64, f64) {
-    let (mut lo, mut hi) = ((f64::MAX, f64::MAX), (f64::MIN, f64::MIN));
-    for p in pts.iter().filter(|p| p.0.is_finite() && p.1.is_finite()) {
-        lo = (lo.0.min(p.0), lo.1.min(p.1));
-        hi = (hi.0.max(p.0), hi.1.max(p.1));
-    }
-    let span = (hi.0 - lo.0).max(hi.1 - lo.1).max(1e-9);
-    let (cx, cy) = ((lo.0 + hi.0) / 2.0, (lo.1 + hi.1) / 2.0);
-    let s = 0.8 * side / span;
-    move |p: (f64, f64)| (x0 + side / 2.0 + s * (p.0 - cx), top + side / 2.0 + s * (p.1 - cy))
-}
-
-/// `geoaware latent --pose`: a PNG with the crop, its latent points (x, y
-/// of the crop camera's frame, coloured by index as in the PLY) and the pose
-/// predicted by `pose_run` (joints and bones, x / y in the crop camera's
-/// frame), side by side; returns the predicted pose (mm).
-pub fn latent_with_pose(
-    gpu: &Gpu,
-    run: &Path,
-    image: &str,
-    data: Option<&Path>,
-    pose_run: &Path,
-    out_png: &Path,
-) -> Result<[[f64; 3]; 17], TrainError> {
-    crate::pose::train::check_pose_of_run(pose_run, run)?;
-    let pred = crate::pose::train::PosePredictor::open(gpu, pose_run)?;
-    let mut ctx = RenderCtx::open(gpu, run, data)?;
-    let crop = ctx.crop(image)?;
-    let pts = latent_points(gpu, &ctx, &crop)?;
-    let pose = pred.predict(gpu, &crop.image)?.remove(0);
-    let side = 256u32;
-    let mut img = RgbImage::from_pixel(3 * side, side + 20, Rgb([255, 255, 255]));
-    let s = ctx.cfg.model.size;
-    let t = image::imageops::resize(&tile(&crop.image, s)?, side, side, image::imageops::FilterType::Nearest);
-    image::imageops::overlay(&mut img, &t, 0, 20);
-    let whole = plot::PlotArea::whole(&img);
-    let p2: Vec<(f64, f64)> = pts.iter().map(|p| (p[0] as f64, p[1] as f64)).collect();
-    let map = panel_map(&p2, side as f64, 20.0, side as f64);
-    let n = pts.len().max(1);
-    for (i, p) in p2.iter().enumerate() {
-        let u = i as f64 / n as f64;
-        let c = [(255.0 * u) as u8, (255.0 * (1.0 - (2.0 * u - 1.0).abs())) as u8, (255.0 * (1.0 - u)) as u8];
-        let (x, y) = map(*p);
-        plot::dot(&mut img, x, y, 5, c, whole);
-    }
-    let j2: Vec<(f64, f64)> = pose.iter().map(|j| (j[0], j[1])).collect();
-    let map = panel_map(&j2, 2.0 * side as f64, 20.0, side as f64);
-    for b in crate::data::format::BONES {
-        plot::line(&mut img, map(j2[b[0]]), map(j2[b[1]]), [40, 90, 200], whole);
-    }
-    for j in &j2 {
-        let (x, y) = map(*j);
-        plot::dot(&mut img, x, y, 7, [200, 40, 40], whole);
-    }
-    for (k, label) in ["input", "latent points (x, y)", "predicted pose (x, y, mm)"].iter().enumerate() {
-        plot::draw_text(&mut img, 4 + (k as u32 * side) as i32, 4, label, [0, 0, 0], 1);
-    }
-    plot::save_png(&img, out_png)?;
-    Ok(pose)
 }

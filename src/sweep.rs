@@ -6,7 +6,7 @@
 //! - `sweep_config.toml`: the resolved [`SweepConfig`];
 //! - `nvs/`: the NVS run, when the config names none (`nvs_run = ""`);
 //! - `ours_<slug>/`, `baseline_<slug>/`: one pose run per budget (see
-//!   [`super::train`]), each with its `eval.json` (the held-out subjects);
+//!   [`crate::pose::train`]), each with its `eval.json` (the held-out subjects);
 //!   the slug of `S1:10%` is `S1_10pct`, of `S1,S5` `S1+S5`;
 //! - `sweep.md`, `sweep.csv`: budget, labelled frames, labelled images, ours
 //!   MPJPE / N-MPJPE / P-MPJPE, baseline MPJPE / N-MPJPE / P-MPJPE (mm);
@@ -25,22 +25,21 @@
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
-use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
-use super::metrics::{PoseMetrics, PoseReport};
-use super::train::{eval_pose, stride_for, train_pose, PoseConfig, PoseOptions, POSE_CHECKPOINT, POSE_CONFIG};
 use crate::config;
 use crate::data::loader::Dataset;
-use crate::data::sampler::{label_subset_strided, parse_label_spec};
+use crate::data::sampler::parse_label_spec;
 use crate::gpu::Gpu;
 use crate::model::nvs::Upsampling;
 use crate::plot::{self, LinePlot, Series};
-use crate::train::{self, TrainConfig, TrainError, TrainOptions, CHECKPOINT_FILE, CONFIG_FILE};
-
-/// The evaluation file of a pose run.
-pub const EVAL_FILE: &str = "eval.json";
+use crate::pose::metrics::PoseMetrics;
+use crate::pose::train::PoseConfig;
+use crate::run::config::DEMO_NVS_CONFIG;
+use crate::run::load::write_untrained_run;
+use crate::run::{file_err, JobError, TrainConfig, CHECKPOINT_FILE, CONFIG_FILE};
+use crate::stages::{ensure_nvs, ensure_pose, label_counts, toml_str, OnChange, PoseRun, Stage};
 
 /// The rows of the paper's Table 1, in its order (keys of `ablation_rows`).
 pub const ABLATION_ROWS: [&str; 7] =
@@ -48,7 +47,7 @@ pub const ABLATION_ROWS: [&str; 7] =
 
 /// The default `nvs_config`; when no such file exists (the binary run
 /// elsewhere than the repository root) the demo config built into the binary
-/// ([`crate::train::DEMO_NVS_CONFIG`]) is used, copied to `DIR/demo.toml`.
+/// ([`DEMO_NVS_CONFIG`]) is used, copied to `DIR/demo.toml`.
 pub const DEFAULT_NVS_CONFIG: &str = "configs/demo.toml";
 
 /// A sweep's config (`configs/sweep_demo.toml`; unknown keys are errors).
@@ -98,15 +97,13 @@ impl Default for SweepConfig {
     }
 }
 
-fn field(field: &str, message: String) -> TrainError {
-    TrainError::Field { field: field.into(), message }
+fn field(field: &str, message: String) -> JobError {
+    JobError::Field { field: field.into(), message }
 }
-
-pub(crate) use crate::train::file_err;
 
 impl SweepConfig {
     /// Checks the fields that need no dataset; the error names the field.
-    pub fn validate(&self) -> Result<(), TrainError> {
+    pub fn validate(&self) -> Result<(), JobError> {
         if self.budgets.is_empty() {
             return Err(field("budgets", "is empty; list label subsets, e.g. [\"S1\", \"S1:10%\"]".into()));
         }
@@ -182,247 +179,6 @@ pub fn budget_slug(spec: &str) -> String {
         .collect()
 }
 
-/// A TOML string literal (for a `key=<value>` override built from text).
-pub fn toml_str(s: &str) -> String {
-    toml::Value::String(s.to_string()).to_string()
-}
-
-/// The step a checkpoint was written at (read from its safetensors header
-/// alone).
-pub fn checkpoint_step(path: &Path) -> Result<u64, TrainError> {
-    let meta = crate::nn::checkpoint::safetensors::read_header(path)?;
-    meta.get("step").and_then(|s| s.parse().ok()).ok_or_else(|| file_err(path, "the header's metadata has no step"))
-}
-
-/// The dotted keys whose values differ between two TOML trees.
-fn diff_keys(a: &toml::Table, b: &toml::Table, prefix: &str, out: &mut Vec<String>) {
-    let keys: BTreeSet<&String> = a.keys().chain(b.keys()).collect();
-    for k in keys {
-        let name = if prefix.is_empty() { k.clone() } else { format!("{prefix}.{k}") };
-        match (a.get(k), b.get(k)) {
-            (Some(toml::Value::Table(x)), Some(toml::Value::Table(y))) => diff_keys(x, y, &name, out),
-            (x, y) if x != y => out.push(name),
-            _ => {}
-        }
-    }
-}
-
-/// The keys (dotted) in which two configs differ, `ignore`d ones left out.
-fn config_diff<T: Serialize>(saved: &T, wanted: &T, ignore: &[&str]) -> Vec<String> {
-    let table = |v: &T| match toml::Value::try_from(v) {
-        Ok(toml::Value::Table(t)) => t,
-        _ => toml::Table::new(),
-    };
-    let mut out = Vec::new();
-    diff_keys(&table(saved), &table(wanted), "", &mut out);
-    out.retain(|k| !ignore.contains(&k.as_str()));
-    out
-}
-
-/// Whether `a` was modified before `b` (false when either has no mtime).
-fn older(a: &Path, b: &Path) -> bool {
-    let m = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
-    matches!((m(a), m(b)), (Some(x), Some(y)) if x < y)
-}
-
-/// What a stage did.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Stage {
-    /// Its outputs existed and were read back.
-    Reused,
-    /// A run at an earlier step was continued.
-    Resumed,
-    /// A trained pose run had no `eval.json`: evaluated only.
-    Evaluated,
-    /// Trained (and evaluated) in this call.
-    Trained,
-}
-
-impl Stage {
-    pub fn word(self) -> &'static str {
-        match self {
-            Stage::Reused => "reused",
-            Stage::Resumed => "resumed",
-            Stage::Evaluated => "evaluated",
-            Stage::Trained => "trained",
-        }
-    }
-}
-
-/// Makes sure `out` holds an NVS run trained to the `train.steps` of
-/// `config` + `overrides`: trains it when `out` has no checkpoint, resumes it
-/// when the checkpoint is at an earlier step, and leaves it alone otherwise.
-/// A run whose saved config differs (besides `train.steps`) is an error
-/// naming the keys.
-pub fn ensure_nvs(
-    gpu: &Gpu,
-    config: Option<&Path>,
-    overrides: &[String],
-    out: &Path,
-    quiet: bool,
-) -> Result<Stage, TrainError> {
-    let mut opts = TrainOptions {
-        config: config.map(Path::to_path_buf),
-        overrides: overrides.to_vec(),
-        out: out.into(),
-        resume: false,
-        quiet,
-    };
-    let mut want = train::resolve_config(&opts)?;
-    // As `train` will: "auto" weights become the path found (or ""), which
-    // is what a finished run's config.toml holds.
-    let _ = want.loss.resolve_auto();
-    let ckpt = out.join(CHECKPOINT_FILE);
-    if !ckpt.exists() {
-        train::train(gpu, &opts)?;
-        return Ok(Stage::Trained);
-    }
-    let saved_path = out.join(CONFIG_FILE);
-    let saved: TrainConfig = config::load(Some(&saved_path), &[])?;
-    let diff = config_diff(&saved, &want, &["train.steps"]);
-    if !diff.is_empty() {
-        return Err(TrainError::Usage(format!(
-            "{} holds an NVS run trained with another config (keys that differ: {}); delete it to train it again, \
-             or choose another --out",
-            out.display(),
-            diff.join(", ")
-        )));
-    }
-    let step = checkpoint_step(&ckpt)?;
-    if step >= want.train.steps {
-        return Ok(Stage::Reused);
-    }
-    if !quiet {
-        eprintln!("{}: checkpoint at step {step}; resuming to step {}", out.display(), want.train.steps);
-    }
-    opts.config = None;
-    opts.resume = true;
-    opts.overrides.push(format!("train.steps={}", want.train.steps));
-    train::train(gpu, &opts)?;
-    Ok(Stage::Resumed)
-}
-
-/// What to do with a finished pose run whose config (or NVS checkpoint) changed.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum OnChange {
-    /// Stop with an error naming the run and the keys (the sweep).
-    Error,
-    /// Delete its checkpoint and evaluation and train it again (the demo).
-    Retrain,
-}
-
-/// One trained and evaluated pose run.
-#[derive(Clone, Debug)]
-pub struct PoseRun {
-    pub dir: PathBuf,
-    pub labels: String,
-    pub labelled_frames: usize,
-    pub labelled_images: usize,
-    /// The metrics on the held-out subjects (the run's `eval.json`).
-    pub report: PoseReport,
-    pub stage: Stage,
-    /// Wall time of this call's training and evaluation (0 when reused).
-    pub seconds: f64,
-    /// Of which training.
-    pub train_seconds: f64,
-}
-
-/// The labelled frames and images (frames x cameras) of a pose config's label
-/// subset on `ds` (as `train-pose` draws them).
-pub fn label_counts(ds: &Dataset, cfg: &PoseConfig) -> Result<(usize, usize), TrainError> {
-    let fps_seq = ds.sequences.first().map(|s| s.fps).unwrap_or(cfg.fps);
-    let frames = label_subset_strided(ds, &cfg.labels, cfg.seed, stride_for(fps_seq, cfg.fps))
-        .map_err(|m| field("labels", m))?;
-    let images = frames.iter().map(|&(seq, _)| ds.sequences[seq].cameras.len()).sum();
-    Ok((frames.len(), images))
-}
-
-/// Makes sure `dir` holds a pose run of `config` + `overrides` and its
-/// `eval.json`: reads them back when both exist, evaluates a trained run
-/// without one, trains and evaluates otherwise. `ds`: the run's dataset (for
-/// the label counts).
-pub fn ensure_pose(
-    gpu: &Gpu,
-    ds: &Dataset,
-    config: Option<&Path>,
-    overrides: &[String],
-    dir: &Path,
-    on_change: OnChange,
-    quiet: bool,
-) -> Result<PoseRun, TrainError> {
-    let want = PoseConfig::load(config, overrides)?;
-    let (labelled_frames, labelled_images) = label_counts(ds, &want)?;
-    let ckpt = dir.join(POSE_CHECKPOINT);
-    let eval_path = dir.join(EVAL_FILE);
-    let t0 = Instant::now();
-    if ckpt.exists() {
-        let saved: PoseConfig = config::load(Some(&dir.join(POSE_CONFIG)), &[])?;
-        let diff = config_diff(&saved, &want, &[]);
-        let nvs_ckpt = Path::new(&want.nvs_run).join(CHECKPOINT_FILE);
-        let problem = if !diff.is_empty() {
-            Some(format!("was trained with another config (keys that differ: {})", diff.join(", ")))
-        } else if older(&ckpt, &nvs_ckpt) {
-            Some(format!("is older than its NVS checkpoint {}", nvs_ckpt.display()))
-        } else {
-            None
-        };
-        if let Some(p) = problem {
-            match on_change {
-                OnChange::Error => {
-                    return Err(TrainError::Usage(format!(
-                        "{} {p}; delete it to train it again, or choose another --out",
-                        dir.display()
-                    )))
-                }
-                OnChange::Retrain => {
-                    if !quiet {
-                        eprintln!("{} {p}: training it again", dir.display());
-                    }
-                    for f in [&ckpt, &eval_path] {
-                        if f.exists() {
-                            std::fs::remove_file(f).map_err(|e| file_err(f, e))?;
-                        }
-                    }
-                }
-            }
-        }
-    }
-    let mut stage = Stage::Reused;
-    if !ckpt.exists() {
-        let opts = PoseOptions {
-            config: config.map(Path::to_path_buf),
-            overrides: overrides.to_vec(),
-            out: dir.into(),
-            quiet,
-        };
-        train_pose(gpu, &opts)?;
-        stage = Stage::Trained;
-    }
-    let train_seconds = t0.elapsed().as_secs_f64();
-    let report = if stage == Stage::Reused && eval_path.exists() {
-        let text = std::fs::read_to_string(&eval_path).map_err(|e| file_err(&eval_path, e))?;
-        serde_json::from_str::<PoseReport>(&text)
-            .map_err(|e| file_err(&eval_path, format!("{e} (delete it to evaluate the run again)")))?
-    } else {
-        if stage == Stage::Reused {
-            stage = Stage::Evaluated;
-        }
-        let r = eval_pose(gpu, dir, None)?;
-        r.write_json(&eval_path).map_err(|e| file_err(&eval_path, e))?;
-        r
-    };
-    Ok(PoseRun {
-        dir: dir.into(),
-        labels: want.labels,
-        labelled_frames,
-        labelled_images,
-        report,
-        stage,
-        seconds: t0.elapsed().as_secs_f64(),
-        train_seconds,
-    })
-}
-
 /// Options of `geoaware sweep`.
 #[derive(Clone, Debug, Default)]
 pub struct SweepOptions {
@@ -495,7 +251,7 @@ impl SweepOutput {
     }
 }
 
-fn write_text(path: &Path, text: &str) -> Result<(), TrainError> {
+fn write_text(path: &Path, text: &str) -> Result<(), JobError> {
     crate::files::write_atomic(path, text.as_bytes()).map_err(|e| file_err(path, e))
 }
 
@@ -504,7 +260,7 @@ fn mm(v: f64) -> String {
 }
 
 /// `geoaware sweep` (see the module docs).
-pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, TrainError> {
+pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, JobError> {
     let mut cfg: SweepConfig = config::load(opts.config.as_deref(), &opts.overrides)?;
     cfg.validate()?;
     let say = |m: String| {
@@ -530,8 +286,7 @@ pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, TrainErr
         if !file.is_file() {
             // The default config, absent here: the copy built into the binary.
             file = out.join("demo.toml");
-            crate::files::write_atomic(&file, crate::train::DEMO_NVS_CONFIG.as_bytes())
-                .map_err(|e| file_err(&file, e))?;
+            crate::files::write_atomic(&file, DEMO_NVS_CONFIG.as_bytes()).map_err(|e| file_err(&file, e))?;
         }
         say(format!("NVS run {} from {}", dir.display(), file.display()));
         let st = ensure_nvs(gpu, Some(&file), &set, &dir, opts.quiet)?;
@@ -564,7 +319,7 @@ pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, TrainErr
     for (i, b) in cfg.budgets.iter().enumerate() {
         let pc: PoseConfig = config::load(pose_file.as_deref(), &pose_overrides(&nvs_dir, b, false, &[]))?;
         label_counts(&ds, &pc).map_err(|e| match e {
-            TrainError::Field { message, .. } => field(&format!("budgets[{i}]"), format!("\"{b}\": {message}")),
+            JobError::Field { message, .. } => field(&format!("budgets[{i}]"), format!("\"{b}\": {message}")),
             e => e,
         })?;
     }
@@ -573,13 +328,13 @@ pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, TrainErr
         let pc: PoseConfig =
             config::load(pose_file.as_deref(), &pose_overrides(&nvs_dir, &cfg.ablation_labels, false, &[]))?;
         label_counts(&ds, &pc).map_err(|e| match e {
-            TrainError::Field { message, .. } => field("ablation_labels", message),
+            JobError::Field { message, .. } => field("ablation_labels", message),
             e => e,
         })?;
     }
     let untrained_dir = out.join("nvs_untrained");
     if cfg.untrained_row {
-        crate::eval::write_untrained_run(gpu, &nvs_dir, &untrained_dir)?;
+        write_untrained_run(gpu, &nvs_dir, &untrained_dir)?;
     }
     let kinds: Vec<(&str, bool, &Path)> = [("ours", false, nvs_dir.as_path()), ("baseline", true, nvs_dir.as_path())]
         .into_iter()
