@@ -14,14 +14,11 @@ import sys
 
 
 def top_modules(src):
-    mods = set()
-    for name in os.listdir(src):
-        path = os.path.join(src, name)
-        if name.endswith(".rs") and name not in ("lib.rs", "main.rs"):
-            mods.add(name[:-3])
-        elif os.path.isdir(path) and os.path.exists(os.path.join(path, "mod.rs")):
-            mods.add(name)
-    return mods
+    """The modules lib.rs declares (`pub mod x;` / `mod x;`); the binary's
+    own modules (main.rs and below) are not the library's layers."""
+    with open(os.path.join(src, "lib.rs"), encoding="utf-8") as fh:
+        text = strip_comments(fh.read())
+    return set(re.findall(r"^\s*(?:pub(?:\([^)]*\))?\s+)?mod\s+(\w+)\s*;", text, flags=re.M))
 
 
 def strip_comments(text):

@@ -1,0 +1,35 @@
+//! The subcommands of `geoaware`: one clap args struct and one function
+//! each, grouped by stage; [`GpuFlags`] are the flags every command shares.
+
+pub mod bench;
+pub mod data;
+pub mod stage_one;
+pub mod stage_two;
+
+use anyhow::Result;
+use geoaware::gpu::{AdapterRequest, KernelChoice};
+
+/// The flags of every subcommand: which adapter and which kernel family.
+#[derive(clap::Args)]
+pub struct GpuFlags {
+    /// Adapter: auto (default), software, hardware, or part of an adapter's name.
+    /// Also read from WGPU_ADAPTER_NAME; WGPU_BACKEND picks the backend.
+    #[arg(long, global = true)]
+    pub adapter: Option<String>,
+    /// Kernel family where a plain kernel and a subgroup twin exist: auto
+    /// (subgroup kernels when the adapter has subgroups of >= 8 lanes), plain
+    /// or subgroup. Also read from GEOAWARE_KERNELS.
+    #[arg(long, global = true)]
+    pub kernels: Option<String>,
+}
+
+impl GpuFlags {
+    /// The adapter request of these flags (and the environment).
+    pub fn request(&self) -> Result<AdapterRequest> {
+        let mut req = AdapterRequest::from_flag_or_env(self.adapter.as_deref());
+        if let Some(k) = self.kernels.as_deref() {
+            req.kernels = KernelChoice::parse(k).map_err(|m| anyhow::anyhow!("--kernels: {m}"))?;
+        }
+        Ok(req)
+    }
+}

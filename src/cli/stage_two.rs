@@ -1,0 +1,236 @@
+//! `geoaware train-pose`, `eval`, `predict`, `probe`, `sweep` and `demo`: stage two and the study.
+
+use anyhow::Result;
+use geoaware::gpu::{AdapterRequest, Gpu};
+
+#[derive(clap::Args)]
+pub struct TrainPoseArgs {
+    /// The NVS run (`geoaware train --out RUN`).
+    #[arg(long)]
+    pub nvs: std::path::PathBuf,
+    /// Label subset: S1, S1,S5, all, S1:10%, S1:1%, S1:0.1%, ...
+    #[arg(long)]
+    pub labels: String,
+    /// Output directory.
+    #[arg(long)]
+    pub out: std::path::PathBuf,
+    /// Config file (e.g. configs/pose.toml); default: the built-in defaults.
+    #[arg(long)]
+    pub config: Option<std::path::PathBuf>,
+    /// Config override, e.g. --set train.steps=500 --set mlp.layers=1.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Train the supervised baseline (no NVS pretraining).
+    #[arg(long)]
+    pub baseline: bool,
+}
+
+#[derive(clap::Args)]
+pub struct EvalArgs {
+    /// A pose run (`geoaware train-pose --out POSE_RUN`).
+    #[arg(long, conflicts_with_all = ["pred", "gt"])]
+    pub pose: Option<std::path::PathBuf>,
+    /// With --pose: the dataset (default: the run's).
+    #[arg(long, requires = "pose")]
+    pub data: Option<std::path::PathBuf>,
+    /// Predicted poses, .npy F x 17 x 3 in mm.
+    #[arg(long, requires = "gt")]
+    pub pred: Option<std::path::PathBuf>,
+    /// Ground-truth poses, .npy F x 17 x 3 in mm.
+    #[arg(long, requires = "pred")]
+    pub gt: Option<std::path::PathBuf>,
+    /// Write the figures as JSON here (default for --pose: POSE_RUN/eval.json).
+    #[arg(long)]
+    pub out: Option<std::path::PathBuf>,
+}
+
+#[derive(clap::Args)]
+pub struct PredictArgs {
+    /// A pose run.
+    #[arg(long)]
+    pub pose: std::path::PathBuf,
+    /// The crops.
+    #[arg(long, num_args = 1.., required = true)]
+    pub images: Vec<String>,
+    /// poses.json or poses.npy (F x 17 x 3, mm, root-centred, crop camera frame).
+    #[arg(long)]
+    pub out: std::path::PathBuf,
+}
+
+#[derive(clap::Args)]
+pub struct ProbeArgs {
+    /// The stage-one run (`geoaware train --out RUN`).
+    #[arg(long)]
+    pub nvs: std::path::PathBuf,
+    /// Probe the run's architecture with freshly initialised weights.
+    #[arg(long)]
+    pub untrained: bool,
+    /// Override the dataset of the run's config (data.root).
+    #[arg(long)]
+    pub data: Option<std::path::PathBuf>,
+    /// Subsample the sequences to this frame rate.
+    #[arg(long, default_value_t = 10.0)]
+    pub fps: f64,
+    /// Batches of 32 training images that re-estimate the encoder's batch norm.
+    #[arg(long, default_value_t = 100)]
+    pub bn_batches: usize,
+    /// Fit on this label subset only (e.g. S1:10%, S1:500), the penalty
+    /// chosen by cross-validation within it; default: every training label.
+    #[arg(long)]
+    pub labels: Option<String>,
+    /// Draws the label subset and the batch-norm batches.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// A diagnostic, not a protocol result: centre every latent on its
+    /// subject's mean (test subjects: over all their images, unlabelled).
+    #[arg(long)]
+    pub subject_centred: bool,
+    /// Write the figures as JSON here (default: RUN/probe.json, RUN/probe_untrained.json,
+    /// or with --labels RUN/probe_LABELS.json).
+    #[arg(long)]
+    pub out: Option<std::path::PathBuf>,
+}
+
+#[derive(clap::Args)]
+pub struct SweepArgs {
+    /// Sweep config (e.g. configs/sweep_demo.toml); default: the built-in defaults.
+    #[arg(long)]
+    pub config: Option<std::path::PathBuf>,
+    /// Output directory (runs, sweep.md, sweep.csv, sweep.png; reruns reuse finished runs).
+    #[arg(long)]
+    pub out: std::path::PathBuf,
+    /// Sweep config override, e.g. --set 'budgets=["S1","S1:10%"]' --set nvs_run=runs/demo.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Also train the ablation rows (ablations.md, ablations.csv).
+    #[arg(long)]
+    pub ablations: bool,
+}
+
+#[derive(clap::Args)]
+pub struct DemoArgs {
+    /// Output directory (data/, nvs/, pose/, views/).
+    #[arg(long)]
+    pub out: std::path::PathBuf,
+    /// Override of the NVS training, e.g. --set train.steps=50 (a quick smoke run).
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    pub set: Vec<String>,
+    /// Override of the pose run, e.g. --pose-set train.steps=100.
+    #[arg(long = "pose-set", value_name = "KEY=VALUE")]
+    pub pose_set: Vec<String>,
+    /// Override of the studio render, e.g. --studio-set frames_per_action=30.
+    #[arg(long = "studio-set", value_name = "KEY=VALUE")]
+    pub studio_set: Vec<String>,
+}
+
+/// `geoaware train-pose`.
+pub fn train_pose(args: TrainPoseArgs, req: &AdapterRequest) -> Result<()> {
+    let TrainPoseArgs { nvs, labels, out, config, mut set, baseline } = args;
+    let gpu = Gpu::new(req)?;
+    set.insert(0, format!("nvs_run={}", geoaware::stages::toml_str(&nvs.display().to_string())));
+    set.insert(1, format!("labels={}", geoaware::stages::toml_str(&labels)));
+    if baseline {
+        set.push("baseline=true".into());
+    }
+    let opts = geoaware::pose::train::PoseOptions { config, overrides: set, out: out.clone(), quiet: false };
+    let s = geoaware::pose::train::train_pose(&gpu, &opts)?;
+    let last = s.log.last().map(|x| x.1).unwrap_or(f32::NAN);
+    eprintln!(
+        "trained on {} labelled images ({} frames) in {:.1} s, final loss {last:.4}; outputs in {}",
+        s.labelled_images,
+        s.labelled_frames,
+        s.seconds,
+        out.display()
+    );
+    Ok(())
+}
+
+/// `geoaware eval`.
+pub fn eval(args: EvalArgs, req: &AdapterRequest) -> Result<()> {
+    let EvalArgs { pose, data, pred, gt, out } = args;
+    let (report, default_out) = match (pose, pred, gt) {
+        (Some(p), _, _) => {
+            let gpu = Gpu::new(req)?;
+            (geoaware::pose::predict::eval_pose(&gpu, &p, data.as_deref())?, Some(p.join("eval.json")))
+        }
+        (None, Some(p), Some(g)) => (geoaware::pose::metrics::eval_npy(&p, &g)?, None),
+        _ => anyhow::bail!("give --pose POSE_RUN, or --pred P.npy --gt G.npy"),
+    };
+    println!("{}", report.table());
+    if let Some(path) = out.or(default_out) {
+        report.write_json(&path)?;
+        eprintln!("wrote {}", path.display());
+    }
+    Ok(())
+}
+
+/// `geoaware predict`.
+pub fn predict(args: PredictArgs, req: &AdapterRequest) -> Result<()> {
+    let PredictArgs { pose, images, out } = args;
+    let gpu = Gpu::new(req)?;
+    let n = geoaware::pose::predict::predict_files(&gpu, &pose, &images, &out)?;
+    eprintln!("wrote {n} poses to {}", out.display());
+    Ok(())
+}
+
+/// `geoaware probe`.
+pub fn probe(args: ProbeArgs, req: &AdapterRequest) -> Result<()> {
+    let ProbeArgs { nvs, untrained, data, fps, bn_batches, labels, seed, subject_centred, out } = args;
+    let gpu = Gpu::new(req)?;
+    let opts = geoaware::pose::probe::ProbeOptions {
+        nvs: nvs.clone(),
+        untrained,
+        data,
+        fps,
+        bn_batches,
+        labels: labels.clone(),
+        subject_centred,
+        seed,
+    };
+    let r = geoaware::pose::probe::probe(&gpu, &opts)?;
+    let path = out.unwrap_or_else(|| {
+        let tag: String = labels
+            .as_deref()
+            .map(|l| {
+                format!("_{}", l.chars().map(|c| if c.is_ascii_alphanumeric() { c } else { '_' }).collect::<String>())
+            })
+            .unwrap_or_default();
+        let centred = if subject_centred { "_centred" } else { "" };
+        nvs.join(format!("probe{}{centred}{tag}.json", if untrained { "_untrained" } else { "" }))
+    });
+    geoaware::pose::probe::write_json(&r, &path)?;
+    println!("{}", r.table());
+    eprintln!("wrote {}", path.display());
+    Ok(())
+}
+
+/// `geoaware sweep`.
+pub fn sweep(args: SweepArgs, req: &AdapterRequest) -> Result<()> {
+    let SweepArgs { config, out, set, ablations } = args;
+    let gpu = Gpu::new(req)?;
+    let opts = geoaware::sweep::SweepOptions { config, overrides: set, out, ablations, quiet: false };
+    let r = geoaware::sweep::run_sweep(&gpu, &opts)?;
+    println!("{}", r.markdown);
+    if ablations {
+        println!("{}", r.ablation_markdown);
+    }
+    for f in &r.files {
+        eprintln!("wrote {}", f.display());
+    }
+    let failed = r.failed();
+    if !failed.is_empty() {
+        anyhow::bail!("{} ablation row(s) failed:\n  {}", failed.len(), failed.join("\n  "));
+    }
+    Ok(())
+}
+
+/// `geoaware demo`.
+pub fn demo(args: DemoArgs, req: &AdapterRequest) -> Result<()> {
+    let DemoArgs { out, set, pose_set, studio_set } = args;
+    let gpu = Gpu::new(req)?;
+    eprintln!("adapter: {}", gpu.info.name);
+    let opts = geoaware::demo::DemoOptions { out, nvs_set: set, pose_set, studio_set, quiet: false };
+    let r = geoaware::demo::run_demo(&gpu, &opts)?;
+    println!("{}", r.summary());
+    Ok(())
+}
