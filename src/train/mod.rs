@@ -25,7 +25,7 @@ use std::time::Instant;
 
 use crate::config::{self};
 use crate::data::crop::Aug;
-use crate::data::loader::{Dataset, Loader, Prefetch};
+use crate::data::loader::{Batch, Dataset, Loader, Prefetch};
 use crate::data::sampler::{Item, Sample, TripletSampler};
 use crate::gpu::{Gpu, GpuError};
 use crate::model::forward::{HostBatch, NvsEval, StepError};
@@ -214,15 +214,11 @@ fn truncate_log(path: &Path, step: u64) -> Result<(), JobError> {
     crate::files::write_atomic(path, kept.as_bytes()).map_err(|e| file_err(path, e))
 }
 
-/// Runs (or resumes) a training job.
-pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, JobError> {
-    let mut cfg = resolve_config(opts)?;
-    // "auto" weights become a path (or "") before the config is saved, so a
-    // resumed run uses the same perceptual term.
-    let auto_note = cfg.loss.resolve_auto();
+/// Checks `--out` against `--resume` before anything is written: a fresh run
+/// must not land on a checkpoint, a resumed one needs a readable one.
+fn check_run_dir(opts: &TrainOptions, ckpt_path: &Path) -> Result<(), JobError> {
     let out = &opts.out;
-    let ckpt_path = out.join(CHECKPOINT_FILE);
-    if !opts.resume && crate::files::something_at(&ckpt_path) {
+    if !opts.resume && crate::files::something_at(ckpt_path) {
         return Err(JobError::Usage(format!(
             "{} already holds a run ({}); continue it with --resume or choose another --out",
             out.display(),
@@ -239,9 +235,15 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, JobError> {
                     ckpt_path.display()
                 )))
             }
-            CheckpointAt::Unreadable(m) => return Err(file_err(&ckpt_path, format!("{m}; --resume needs it"))),
+            CheckpointAt::Unreadable(m) => return Err(file_err(ckpt_path, format!("{m}; --resume needs it"))),
         }
     }
+    Ok(())
+}
+
+/// The training data of `cfg`: the dataset, the triplet sampler over its
+/// training sequences and the crop loader.
+fn open_training_data(cfg: &TrainConfig) -> Result<(Arc<Dataset>, TripletSampler, Arc<Loader>), JobError> {
     let root = PathBuf::from(&cfg.data.root);
     let ds = open_dataset(
         &root,
@@ -260,9 +262,19 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, JobError> {
                 message: format!("{}: {m}", root.display()),
             })?;
     let loader = Arc::new(Loader::new(ds.clone(), cfg.crop.crop_config(cfg.model.size))?);
+    Ok((ds, sampler, loader))
+}
 
-    let perceptual = match cfg.loss.perceptual_file() {
-        Some(p) => Some(PerceptualNet::load(gpu, &p, &cfg.loss)?),
+/// The frozen perceptual network of `cfg` (None: no perceptual term, said
+/// unless `quiet` when the config weights one; `auto_note` says why).
+fn load_perceptual(
+    gpu: &Gpu,
+    cfg: &TrainConfig,
+    auto_note: Option<String>,
+    quiet: bool,
+) -> Result<Option<PerceptualNet>, JobError> {
+    match cfg.loss.perceptual_file() {
+        Some(p) => Ok(Some(PerceptualNet::load(gpu, &p, &cfg.loss)?)),
         None => {
             if cfg.loss.perceptual_weight != 0.0 {
                 let note = auto_note.unwrap_or_else(|| {
@@ -270,11 +282,201 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, JobError> {
                      pixel loss alone; see docs/training.md, \"Perceptual network\""
                         .into()
                 });
-                notice(opts.quiet, &note);
+                notice(quiet, &note);
             }
-            None
+            Ok(None)
         }
+    }
+}
+
+/// Loads the run's checkpoint into `st` and returns its step; the log keeps
+/// the lines up to it. Refused: another seed, or nothing left to train.
+fn resume_from(gpu: &Gpu, cfg: &TrainConfig, st: &mut NvsStep, out: &Path) -> Result<u64, JobError> {
+    let ckpt_path = out.join(CHECKPOINT_FILE);
+    let state = cfg.load_checkpoint(gpu, &ckpt_path, &st.params)?;
+    if state.rng_state != cfg.seed {
+        return Err(JobError::Usage(format!(
+            "{}: written with seed {}, the config says seed = {}; drop the seed override",
+            ckpt_path.display(),
+            state.rng_state,
+            cfg.seed
+        )));
+    }
+    let start = state.step;
+    st.step.step = start;
+    if start >= cfg.train.steps {
+        return Err(JobError::Usage(format!(
+            "{} is at step {start}, train.steps is {}: nothing to do (raise it with --set train.steps=N)",
+            out.display(),
+            cfg.train.steps
+        )));
+    }
+    truncate_log(&out.join(LOG_FILE), start)?;
+    Ok(start)
+}
+
+/// The preview sheets: fixed held-out samples, their eval-mode forward and
+/// the folder the sheets go to.
+struct Previews {
+    batch: HostBatch,
+    eval: NvsEval,
+    dir: PathBuf,
+}
+
+impl Previews {
+    /// Writes the sheet of step `s`; a failure is a warning, never the end
+    /// of the training.
+    fn write(&self, gpu: &Gpu, s: u64, size: usize, bar: &indicatif::ProgressBar) {
+        let path = self.dir.join(format!("step_{s:07}.png"));
+        let written = self.eval.run(gpu, &self.batch).map_err(JobError::from).and_then(|y| {
+            report::preview_sheet(&self.batch, &y, size, &path)?;
+            Ok(())
+        });
+        if let Err(e) = written {
+            bar.suspend(|| {
+                eprintln!("warning: step {s}: the preview {} was not written ({e}); training goes on", path.display())
+            });
+        }
+    }
+}
+
+/// The progress bar of a training from `start` to `steps` (hidden when `quiet`).
+fn progress_bar(quiet: bool, steps: u64, start: u64) -> indicatif::ProgressBar {
+    if quiet {
+        return indicatif::ProgressBar::hidden();
+    }
+    let b = indicatif::ProgressBar::new(steps);
+    b.set_style(
+        indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {msg}  [{elapsed_precise}<{eta_precise}]")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    b.set_position(start);
+    b
+}
+
+/// `log.jsonl` as the training appends to it, with the clocks of its
+/// `steps_per_s` and `elapsed_s` and of the summary's seconds per step.
+struct RunLog {
+    path: PathBuf,
+    file: std::fs::File,
+    t0: Instant,
+    t_last: Instant,
+    s_last: u64,
+    /// The first logged step and its time (the summary's timing starts there).
+    timed: Option<(Instant, u64)>,
+}
+
+impl RunLog {
+    fn open(path: PathBuf, start: u64) -> Result<Self, JobError> {
+        let file = std::fs::OpenOptions::new().create(true).append(true).open(&path).map_err(|e| file_err(&path, e))?;
+        let now = Instant::now();
+        Ok(Self { path, file, t0: now, t_last: now, s_last: start, timed: None })
+    }
+
+    /// Steps per second since the last call (the first call's interval
+    /// includes compiling the kernels).
+    fn tick(&mut self, s: u64) -> f64 {
+        let now = Instant::now();
+        let sps = (s - self.s_last) as f64 / now.duration_since(self.t_last).as_secs_f64().max(1e-9);
+        (self.t_last, self.s_last) = (now, s);
+        if self.timed.is_none() {
+            self.timed = Some((now, s));
+        }
+        sps
+    }
+
+    /// Appends the line of step `s`.
+    fn write(&mut self, s: u64, l: &Losses, sps: f64, appearance: Option<AppearanceActivity>) -> Result<(), JobError> {
+        let mut line = serde_json::json!({
+            "step": s, "loss": l.total, "pixel": l.pixel, "perceptual": l.perceptual,
+            "steps_per_s": sps, "elapsed_s": self.t0.elapsed().as_secs_f64(),
+        });
+        if let Some(a) = appearance {
+            line["appearance_active"] = a.active.into();
+            line["appearance_alive"] = a.alive.into();
+        }
+        writeln!(self.file, "{line}").map_err(|e| file_err(&self.path, e))
+    }
+
+    fn flush(&mut self) -> Result<(), JobError> {
+        self.file.flush().map_err(|e| file_err(&self.path, e))
+    }
+
+    /// Mean seconds per step from the first logged step to `last` (from the
+    /// start when only one step was logged).
+    fn seconds_per_step(&self, start: u64, last: u64) -> f64 {
+        let Some((t, s0)) = self.timed else { return 0.0 };
+        let n = last.saturating_sub(s0);
+        if n > 0 {
+            self.t_last.duration_since(t).as_secs_f64() / n as f64
+        } else {
+            self.t0.elapsed().as_secs_f64() / (last - start).max(1) as f64
+        }
+    }
+}
+
+/// The error of a non-finite loss at step `s`, naming the checkpoint kept.
+fn non_finite(l: &Losses, s: u64, last_good: Option<u64>, ckpt_path: &Path) -> Option<JobError> {
+    if l.total.is_finite() && l.pixel.is_finite() && l.perceptual.is_finite() {
+        return None;
+    }
+    let kept = match last_good {
+        Some(g) => format!("The last good checkpoint (step {g}) is kept: {}.", ckpt_path.display()),
+        None => "No checkpoint was written yet.".to_string(),
     };
+    let losses = format!("the loss is {} (pixel {}, perceptual {})", l.total, l.pixel, l.perceptual);
+    Some(JobError::NonFinite { step: s, losses, kept })
+}
+
+/// The host batch of step `s` from the loader's `batch`: the triples of the
+/// view and appearance swaps, then the colour jitter (both seeded by step).
+fn step_batch(cfg: &TrainConfig, batch: &Batch, s: u64, hb: &mut HostBatch) {
+    let mut rng = Rng::new(stream_seed(cfg.seed, s, 2));
+    let triples = triplet_triples(batch.n, cfg.batch.view_swap, cfg.batch.appearance_swap, &mut rng);
+    host_batch_into(batch, &triples, hb);
+    if cfg.batch.appearance_jitter > 0.0 {
+        let gains = jitter_gains(batch.n, cfg.batch.appearance_jitter, &mut Rng::new(stream_seed(cfg.seed, s, 3)));
+        apply_jitter(hb, &triples, &gains, cfg.model.size);
+    }
+}
+
+/// Writes the checkpoint of step `s` (the config in its metadata), then the
+/// loss curve (a failure there is a warning).
+fn save_step(
+    gpu: &Gpu,
+    cfg: &TrainConfig,
+    cfg_text: &str,
+    st: &NvsStep,
+    s: u64,
+    out: &Path,
+    log: &mut RunLog,
+    bar: &indicatif::ProgressBar,
+) -> Result<(), JobError> {
+    log.flush()?;
+    let mut state =
+        TrainState { step: s, rng_state: cfg.seed, architecture: cfg.architecture(), extra: Default::default() };
+    state.extra.insert("config".into(), cfg_text.to_string());
+    checkpoint::save_checkpoint(gpu, &out.join(CHECKPOINT_FILE), &st.params, &state)?;
+    let curve = crate::run::log::read_log(&log.path).and_then(|l| crate::run::log::loss_curve(&l, &out.join(LOSS_PNG)));
+    if let Err(e) = curve {
+        bar.suspend(|| eprintln!("warning: step {s}: the loss curve was not written ({e}); training goes on"));
+    }
+    Ok(())
+}
+
+/// Runs (or resumes) a training job: checks, data, the planned step, the
+/// previews, then one step per batch with its log line, checkpoint and
+/// preview as configured.
+pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, JobError> {
+    let mut cfg = resolve_config(opts)?;
+    // "auto" weights become a path (or "") before the config is saved, so a
+    // resumed run uses the same perceptual term.
+    let auto_note = cfg.loss.resolve_auto();
+    let out = &opts.out;
+    let ckpt_path = out.join(CHECKPOINT_FILE);
+    check_run_dir(opts, &ckpt_path)?;
+    let (ds, mut sampler, loader) = open_training_data(&cfg)?;
+    let perceptual = load_perceptual(gpu, &cfg, auto_note, opts.quiet)?;
     let mut st = cfg
         .plan_step(gpu, perceptual)
         .map_err(|e| too_large(e, "model.size, batch.size or model.feature_scale", "the training step"))?;
@@ -288,48 +490,24 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, JobError> {
                 .map_err(|e| too_large(e, "train.preview_samples", "the preview network"))?,
         )
     };
-    let mut start = 0;
-    if opts.resume {
-        let state = cfg.load_checkpoint(gpu, &ckpt_path, &st.params)?;
-        if state.rng_state != cfg.seed {
-            return Err(JobError::Usage(format!(
-                "{}: written with seed {}, the config says seed = {}; drop the seed override",
-                ckpt_path.display(),
-                state.rng_state,
-                cfg.seed
-            )));
-        }
-        start = state.step;
-        st.step.step = start;
-        if start >= cfg.train.steps {
-            return Err(JobError::Usage(format!(
-                "{} is at step {start}, train.steps is {}: nothing to do (raise it with --set train.steps=N)",
-                out.display(),
-                cfg.train.steps
-            )));
-        }
-        truncate_log(&out.join(LOG_FILE), start)?;
-    }
+    let start = if opts.resume { resume_from(gpu, &cfg, &mut st, out)? } else { 0 };
     let mut prewarm = prewarm::spawn(gpu, &cfg, pairs.len());
-    let previews = out.join("previews");
-    std::fs::create_dir_all(&previews).map_err(|e| file_err(&previews, e))?;
+    let previews_dir = out.join("previews");
+    std::fs::create_dir_all(&previews_dir).map_err(|e| file_err(&previews_dir, e))?;
     let cfg_text = config::to_toml(&cfg);
     crate::files::write_atomic(&out.join(CONFIG_FILE), cfg_text.as_bytes())
         .map_err(|e| file_err(&out.join(CONFIG_FILE), e))?;
-
-    // Preview samples and their eval-mode forward.
-    let preview = match preview_eval {
+    let previews = match preview_eval {
         None => None,
         Some(eval) => {
             let samples: Vec<Sample> = pairs.iter().flat_map(|(a, b)| [*a, *b]).collect();
             let b = loader.batch(&samples)?;
             let triples: Vec<_> = (0..pairs.len()).map(|k| (2 * k, 2 * k + 1, k)).collect();
-            Some((host_batch(&b, &triples), eval))
+            Some(Previews { batch: host_batch(&b, &triples), eval, dir: previews_dir })
         }
     };
 
     let seed = cfg.seed;
-    let mut sampler = sampler;
     let mut k = start;
     let prefetch = Prefetch::spawn(
         loader.clone(),
@@ -340,41 +518,18 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, JobError> {
         },
         cfg.train.prefetch,
     );
-    let log_path = out.join(LOG_FILE);
-    let mut log_file =
-        std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(|e| file_err(&log_path, e))?;
-    let bar = if opts.quiet {
-        indicatif::ProgressBar::hidden()
-    } else {
-        let b = indicatif::ProgressBar::new(cfg.train.steps);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{bar:30} {pos}/{len} steps  {msg}  [{elapsed_precise}<{eta_precise}]",
-            )
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-        );
-        b.set_position(start);
-        b
-    };
+    let mut log = RunLog::open(out.join(LOG_FILE), start)?;
+    let bar = progress_bar(opts.quiet, cfg.train.steps, start);
     let ckpt_every = match cfg.train.checkpoint_every {
         0 => cfg.train.steps,
         c => c.div_ceil(cfg.train.log_every) * cfg.train.log_every,
     };
     let mut summary = TrainSummary { first_step: start + 1, last_step: start, log: vec![], seconds_per_step: 0.0 };
-    let t0 = Instant::now();
-    let (mut t_last, mut s_last) = (Instant::now(), start);
-    let mut timed: Option<(Instant, u64)> = None;
     let mut last_good = opts.resume.then_some(start);
     let mut hb = HostBatch::default();
     for s in start + 1..=cfg.train.steps {
         let batch = prefetch.next_batch()?;
-        let mut rng = Rng::new(stream_seed(seed, s, 2));
-        let triples = triplet_triples(batch.n, cfg.batch.view_swap, cfg.batch.appearance_swap, &mut rng);
-        host_batch_into(&batch, &triples, &mut hb);
-        if cfg.batch.appearance_jitter > 0.0 {
-            let gains = jitter_gains(batch.n, cfg.batch.appearance_jitter, &mut Rng::new(stream_seed(seed, s, 3)));
-            apply_jitter(&mut hb, &triples, &gains, cfg.model.size);
-        }
+        step_batch(&cfg, &batch, s, &mut hb);
         st.upload(gpu, &hb)?;
         st.run(gpu)?;
         let last = s == cfg.train.steps;
@@ -384,64 +539,24 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, JobError> {
             if prewarm.as_ref().is_some_and(|h| h.is_finished()) {
                 let _ = prewarm.take().map(|h| h.join());
             }
-            let now = Instant::now();
-            let sps = (s - s_last) as f64 / now.duration_since(t_last).as_secs_f64().max(1e-9);
-            (t_last, s_last) = (now, s);
-            if timed.is_none() {
-                timed = Some((now, s));
-            }
-            if !(l.total.is_finite() && l.pixel.is_finite() && l.perceptual.is_finite()) {
+            let sps = log.tick(s);
+            if let Some(e) = non_finite(&l, s, last_good, &ckpt_path) {
                 bar.abandon();
-                let kept = match last_good {
-                    Some(g) => format!("The last good checkpoint (step {g}) is kept: {}.", ckpt_path.display()),
-                    None => "No checkpoint was written yet.".to_string(),
-                };
-                let losses = format!("the loss is {} (pixel {}, perceptual {})", l.total, l.pixel, l.perceptual);
-                return Err(JobError::NonFinite { step: s, losses, kept });
+                return Err(e);
             }
-            let mut line = serde_json::json!({
-                "step": s, "loss": l.total, "pixel": l.pixel, "perceptual": l.perceptual,
-                "steps_per_s": sps, "elapsed_s": t0.elapsed().as_secs_f64(),
-            });
-            if let Some(a) = st.read_appearance_activity(gpu)? {
-                line["appearance_active"] = a.active.into();
-                line["appearance_alive"] = a.alive.into();
-            }
-            writeln!(log_file, "{line}").map_err(|e| file_err(&log_path, e))?;
+            log.write(s, &l, sps, st.read_appearance_activity(gpu)?)?;
             summary.log.push((s, l));
             bar.set_message(format!("loss {:.4}  {:.2} steps/s", l.total, sps));
         }
         bar.set_position(s);
         // The checkpoint first: a failing picture must never cost training.
         if ckpt_now {
-            log_file.flush().map_err(|e| file_err(&log_path, e))?;
-            let state =
-                TrainState { step: s, rng_state: seed, architecture: cfg.architecture(), extra: Default::default() };
-            let mut state = state;
-            state.extra.insert("config".into(), cfg_text.clone());
-            checkpoint::save_checkpoint(gpu, &ckpt_path, &st.params, &state)?;
+            save_step(gpu, &cfg, &cfg_text, &st, s, out, &mut log, &bar)?;
             last_good = Some(s);
-            let curve = crate::run::log::read_log(&log_path)
-                .and_then(|log| crate::run::log::loss_curve(&log, &out.join(LOSS_PNG)));
-            if let Err(e) = curve {
-                bar.suspend(|| eprintln!("warning: step {s}: the loss curve was not written ({e}); training goes on"));
-            }
         }
-        if let Some((hb, eval)) = &preview {
+        if let Some(p) = &previews {
             if last || (cfg.train.preview_every > 0 && s % cfg.train.preview_every == 0) {
-                let path = previews.join(format!("step_{s:07}.png"));
-                let written = eval.run(gpu, hb).map_err(JobError::from).and_then(|y| {
-                    report::preview_sheet(hb, &y, cfg.model.size, &path)?;
-                    Ok(())
-                });
-                if let Err(e) = written {
-                    bar.suspend(|| {
-                        eprintln!(
-                            "warning: step {s}: the preview {} was not written ({e}); training goes on",
-                            path.display()
-                        )
-                    });
-                }
+                p.write(gpu, s, cfg.model.size, &bar);
             }
         }
         summary.last_step = s;
@@ -450,13 +565,6 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, JobError> {
     if let Some(h) = prewarm {
         let _ = h.join();
     }
-    if let Some((t, s0)) = timed {
-        let n = summary.last_step.saturating_sub(s0);
-        summary.seconds_per_step = if n > 0 {
-            t_last.duration_since(t).as_secs_f64() / n as f64
-        } else {
-            t0.elapsed().as_secs_f64() / (summary.last_step - start).max(1) as f64
-        };
-    }
+    summary.seconds_per_step = log.seconds_per_step(start, summary.last_step);
     Ok(summary)
 }
