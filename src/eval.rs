@@ -27,11 +27,11 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::data::crop::{denormalise, Aug};
-use crate::data::loader::Loader;
+use crate::data::loader::{Dataset, Loader};
 use crate::data::sampler::{Item, Sample};
 use crate::geom::{best_rotation, m3_at, mat_mul, rotation_angle_deg, transpose, IDENTITY, M3, V3};
 use crate::gpu::Gpu;
-use crate::model::forward::NvsEval;
+use crate::model::forward::{HostBatch, NvsEval};
 use crate::run::batch::host_batch;
 use crate::run::{file_err, load_run_with, open_run_dataset, JobError};
 
@@ -307,6 +307,7 @@ pub fn write_json(r: &NvsReport, path: &Path) -> Result<(), JobError> {
     crate::files::write_atomic(path, text.as_bytes()).map_err(|e| file_err(path, e))
 }
 
+#[derive(Default)]
 struct Acc {
     psnr: f64,
     ssim: f64,
@@ -325,7 +326,214 @@ impl Acc {
     }
 }
 
+fn sample(seq: usize, cam: usize, frame: usize) -> Sample {
+    Sample { item: Item { seq, cam, frame }, aug: Aug::NONE }
+}
+
+/// The mean training crop of each camera name (RGB in [0, 1], `[3, S, S]`),
+/// over every `stride`-th frame of the training sequences.
+fn mean_training_crops(
+    ds: &Dataset,
+    loader: &Loader,
+    stride: usize,
+    size: usize,
+) -> Result<BTreeMap<String, Vec<f64>>, JobError> {
+    let n = 3 * size * size;
+    let mut means: BTreeMap<String, (Vec<f64>, usize)> = BTreeMap::new();
+    for &seq in &ds.split_sequences("train") {
+        let s = &ds.sequences[seq];
+        for frame in (0..s.frames).step_by(stride) {
+            let samples: Vec<Sample> = (0..s.cameras.len()).map(|c| sample(seq, c, frame)).collect();
+            let b = loader.batch(&samples)?;
+            for (c, cam) in s.cameras.iter().enumerate() {
+                let e = means.entry(cam.name.clone()).or_insert_with(|| (vec![0.0; n], 0));
+                for (acc, v) in e.0.iter_mut().zip(&b.images[c * n..(c + 1) * n]) {
+                    *acc += *v as f64;
+                }
+                e.1 += 1;
+            }
+        }
+    }
+    Ok(means
+        .into_iter()
+        .map(|(k, (sum, cnt))| {
+            let m: Vec<f32> = sum.iter().map(|v| (v / cnt.max(1) as f64) as f32).collect();
+            (k, denormalise(&m))
+        })
+        .collect())
+}
+
+/// Every (input, target) pair of cameras of the same frame, every
+/// `stride`-th frame of `seqs`: the other cameras, or with `same_view` the
+/// camera itself.
+fn eval_pairs(ds: &Dataset, seqs: &[usize], stride: usize, same_view: bool) -> Vec<(Sample, Sample)> {
+    let mut pairs = Vec::new();
+    for &seq in seqs {
+        let s = &ds.sequences[seq];
+        for frame in (0..s.frames).step_by(stride) {
+            for i in 0..s.cameras.len() {
+                for j in 0..s.cameras.len() {
+                    if (i == j) == same_view {
+                        pairs.push((sample(seq, i, frame), sample(seq, j, frame)));
+                    }
+                }
+            }
+        }
+    }
+    pairs
+}
+
+/// The sums of every figure of the report, pair by pair.
+#[derive(Default)]
+struct Tally {
+    model: Acc,
+    base_in: Acc,
+    base_mean: Acc,
+    base_bg: Acc,
+    /// Person-region PSNR sums (model, background, mean target).
+    person: [f64; 3],
+    /// The images with a non-empty person region.
+    person_n: usize,
+    /// The sum of the person region's fractions.
+    person_frac: f64,
+    bins: Vec<Acc>,
+    /// The rotation control's PSNR sums: (R_ij, R_ij^T, identity).
+    control: [f64; 3],
+    control_n: usize,
+    /// (seq, frame, cam) -> (latent points, crop rotation), for the equivariance error.
+    latents: BTreeMap<(usize, usize, usize), (Vec<V3>, M3)>,
+}
+
+impl Tally {
+    fn new() -> Self {
+        let bins = (0..(180.0 / ANGLE_BIN_DEG).ceil() as usize).map(|_| Acc::default()).collect();
+        Tally { bins, ..Default::default() }
+    }
+
+    /// The rotation control of the chunk's pairs whose `R_ij` is between
+    /// [`ROTATION_CONTROL_DEG`]: the PSNR decoded with `R_ij` (`y`), its
+    /// transpose and the identity.
+    fn add_rotation_control(
+        &mut self,
+        gpu: &Gpu,
+        eval: &NvsEval,
+        hb: &HostBatch,
+        y: &[f32],
+        targets: &[Vec<f64>],
+    ) -> Result<(), JobError> {
+        let (chunk, bsz, n) = (targets.len(), eval.batch(), hb.images.len() / eval.batch());
+        let in_control: Vec<bool> = (0..chunk)
+            .map(|k| {
+                let a = rotation_angle_deg(&m3_at(&hb.rotations, k));
+                (ROTATION_CONTROL_DEG.0..ROTATION_CONTROL_DEG.1).contains(&a)
+            })
+            .collect();
+        if !in_control.iter().any(|&c| c) {
+            return Ok(());
+        }
+        let mut alt = hb.clone();
+        for variant in [1usize, 2] {
+            for k in 0..bsz {
+                let m = if variant == 1 { transpose(&m3_at(&hb.rotations, k)) } else { IDENTITY };
+                for (e, v) in alt.rotations[9 * k..9 * k + 9].iter_mut().zip(m.iter().flatten()) {
+                    *e = *v as f32;
+                }
+            }
+            let ya = eval.run(gpu, &alt)?;
+            for k in (0..chunk).filter(|&k| in_control[k]) {
+                self.control[variant] += psnr(&denormalise(&ya[k * n..(k + 1) * n]), &targets[k]);
+            }
+        }
+        for k in (0..chunk).filter(|&k| in_control[k]) {
+            self.control[0] += psnr(&denormalise(&y[k * n..(k + 1) * n]), &targets[k]);
+            self.control_n += 1;
+        }
+        Ok(())
+    }
+
+    /// Pair `k` of a chunk: the output `out` against `target`, the three
+    /// image controls, the person region, the angle bin and the input's latent.
+    #[allow(clippy::too_many_arguments)]
+    fn add_pair(
+        &mut self,
+        k: usize,
+        inp: &Sample,
+        out: &[f64],
+        target: &[f64],
+        hb: &HostBatch,
+        crop_rotation: M3,
+        points: &[f32],
+        mean: Option<&Vec<f64>>,
+        size: usize,
+    ) {
+        let n = 3 * size * size;
+        let r = k * n..(k + 1) * n;
+        self.model.add(out, target, size);
+        let rij: M3 = m3_at(&hb.rotations, k);
+        let bin = ((rotation_angle_deg(&rij) / ANGLE_BIN_DEG) as usize).min(self.bins.len() - 1);
+        self.bins[bin].add(out, target, size);
+        let key = (inp.item.seq, inp.item.frame, inp.item.cam);
+        self.latents.entry(key).or_insert_with(|| {
+            let p: Vec<V3> = points.chunks(3).map(|c| [c[0] as f64, c[1] as f64, c[2] as f64]).collect();
+            (p, crop_rotation)
+        });
+        let bg = denormalise(&hb.backgrounds[r.clone()]);
+        self.base_in.add(&denormalise(&hb.images[r]), target, size);
+        self.base_bg.add(&bg, target, size);
+        if let Some(m) = mean {
+            self.base_mean.add(m, target, size);
+        }
+        let mask = person_mask(target, &bg, size * size);
+        self.person_frac += mask.iter().filter(|&&m| m).count() as f64 / mask.len() as f64;
+        if let (Some(pm), Some(pb)) = (masked_psnr(out, target, &mask), masked_psnr(&bg, target, &mask)) {
+            self.person[0] += pm;
+            self.person[1] += pb;
+            self.person[2] += mean.and_then(|m| masked_psnr(m, target, &mask)).unwrap_or(0.0);
+            self.person_n += 1;
+        }
+    }
+
+    /// The equivariance error of the latents (mean, median; degrees): for
+    /// every two cameras of a frame, the angle between the rotation that best
+    /// maps one's points onto the other's and the cameras' `R_ij`.
+    fn equivariance(&self) -> (f64, f64) {
+        let mut equi = Vec::new();
+        for (&(seq, frame, ci), (pi, ri)) in &self.latents {
+            for (&(seq2, frame2, cj), (pj, rj)) in self.latents.range((seq, frame, 0)..(seq, frame + 1, 0)) {
+                if (seq2, frame2) != (seq, frame) || cj == ci {
+                    continue;
+                }
+                let rij = mat_mul(rj, &transpose(ri));
+                let fit = best_rotation(pi, pj);
+                equi.push(rotation_angle_deg(&mat_mul(&fit, &transpose(&rij))));
+            }
+        }
+        equi.sort_by(|a, b| a.total_cmp(b));
+        let mean = equi.iter().sum::<f64>() / equi.len().max(1) as f64;
+        (mean, equi.get(equi.len() / 2).copied().unwrap_or(f64::NAN))
+    }
+
+    fn by_angle(&self) -> Vec<AngleBin> {
+        self.bins
+            .iter()
+            .enumerate()
+            .filter(|(_, a)| a.n > 0)
+            .map(|(i, a)| {
+                let (p, s) = a.mean();
+                AngleBin {
+                    lo_deg: i as f64 * ANGLE_BIN_DEG,
+                    hi_deg: (i + 1) as f64 * ANGLE_BIN_DEG,
+                    pairs: a.n,
+                    psnr: p,
+                    ssim: s,
+                }
+            })
+            .collect()
+    }
+}
+
 /// `geoaware eval-nvs` (see the module docs).
+#[allow(clippy::too_many_arguments)]
 pub fn eval_nvs(
     gpu: &Gpu,
     run: &Path,
@@ -353,62 +561,15 @@ pub fn eval_nvs(
             split.name()
         )));
     }
-    let mk = |seq, cam, frame| Sample { item: Item { seq, cam, frame }, aug: Aug::NONE };
-    // Mean training crop per camera name.
     let n = 3 * size * size;
-    let mut means: BTreeMap<String, (Vec<f64>, usize)> = BTreeMap::new();
-    for &seq in &ds.split_sequences("train") {
-        let s = &ds.sequences[seq];
-        for frame in (0..s.frames).step_by(stride) {
-            let samples: Vec<Sample> = (0..s.cameras.len()).map(|c| mk(seq, c, frame)).collect();
-            let b = loader.batch(&samples)?;
-            for (c, cam) in s.cameras.iter().enumerate() {
-                let e = means.entry(cam.name.clone()).or_insert_with(|| (vec![0.0; n], 0));
-                for (acc, v) in e.0.iter_mut().zip(&b.images[c * n..(c + 1) * n]) {
-                    *acc += *v as f64;
-                }
-                e.1 += 1;
-            }
-        }
-    }
-    let mean_rgb: BTreeMap<String, Vec<f64>> = means
-        .into_iter()
-        .map(|(k, (sum, cnt))| {
-            let m: Vec<f32> = sum.iter().map(|v| (v / cnt.max(1) as f64) as f32).collect();
-            (k, denormalise(&m))
-        })
-        .collect();
-    // All (input, target) pairs.
-    let mut pairs = Vec::new();
-    for &seq in &test {
-        let s = &ds.sequences[seq];
-        for frame in (0..s.frames).step_by(stride) {
-            for i in 0..s.cameras.len() {
-                for j in 0..s.cameras.len() {
-                    if (i == j) == same_view {
-                        pairs.push((mk(seq, i, frame), mk(seq, j, frame)));
-                    }
-                }
-            }
-        }
-    }
+    let mean_rgb = mean_training_crops(&ds, &loader, stride, size)?;
+    let pairs = eval_pairs(&ds, &test, stride, same_view);
     let bsz = cfg.batch.size.clamp(1, 32);
     let eval = NvsEval::new(gpu, &cfg.model, &params, bsz)?;
-    let acc = || Acc { psnr: 0.0, ssim: 0.0, n: 0 };
-    let (mut model, mut base_in, mut base_mean, mut base_bg) = (acc(), acc(), acc(), acc());
-    // Person-region PSNR sums (model, background, mean target), the images
-    // with a non-empty region, and the sum of the region's fractions.
-    let mut person = [0.0f64; 3];
-    let (mut person_n, mut person_frac) = (0usize, 0.0f64);
-    let mut bins: Vec<Acc> =
-        (0..(180.0 / ANGLE_BIN_DEG).ceil() as usize).map(|_| Acc { psnr: 0.0, ssim: 0.0, n: 0 }).collect();
-    // The rotation control: (R_ij, R_ij^T, identity).
-    let mut control = [0.0f64; 3];
-    let mut control_n = 0usize;
-    // (seq, frame, cam) -> (latent points, crop rotation), for the equivariance error.
-    let mut latents: BTreeMap<(usize, usize, usize), (Vec<V3>, M3)> = BTreeMap::new();
+    let mut t = Tally::new();
     let bar = if quiet { indicatif::ProgressBar::hidden() } else { indicatif::ProgressBar::new(pairs.len() as u64) };
     for chunk in pairs.chunks(bsz) {
+        // A short last chunk is padded with its last pair (not counted).
         let mut samples: Vec<Sample> = chunk.iter().flat_map(|(a, b)| [*a, *b]).collect();
         while samples.len() < 2 * bsz {
             let k = samples.len() - 2;
@@ -420,120 +581,40 @@ pub fn eval_nvs(
         let hb = host_batch(&b, &triples);
         let y = eval.run(gpu, &hb)?;
         let pts = gpu.read(&eval.points)?;
-        let in_control: Vec<bool> = (0..chunk.len())
-            .map(|k| {
-                let a = rotation_angle_deg(&m3_at(&hb.rotations, k));
-                (ROTATION_CONTROL_DEG.0..ROTATION_CONTROL_DEG.1).contains(&a)
-            })
-            .collect();
         // The pairs' targets in RGB, once (the control pairs decode them three times).
         let targets: Vec<Vec<f64>> = (0..chunk.len()).map(|k| denormalise(&hb.targets[k * n..(k + 1) * n])).collect();
-        if in_control.iter().any(|&c| c) {
-            let mut alt = hb.clone();
-            for variant in [1usize, 2] {
-                for k in 0..bsz {
-                    let m = if variant == 1 { transpose(&m3_at(&hb.rotations, k)) } else { IDENTITY };
-                    for (e, v) in alt.rotations[9 * k..9 * k + 9].iter_mut().zip(m.iter().flatten()) {
-                        *e = *v as f32;
-                    }
-                }
-                let ya = eval.run(gpu, &alt)?;
-                for k in (0..chunk.len()).filter(|&k| in_control[k]) {
-                    control[variant] += psnr(&denormalise(&ya[k * n..(k + 1) * n]), &targets[k]);
-                }
-            }
-            for k in (0..chunk.len()).filter(|&k| in_control[k]) {
-                control[0] += psnr(&denormalise(&y[k * n..(k + 1) * n]), &targets[k]);
-                control_n += 1;
-            }
-        }
-        let np = cfg.model.points;
+        t.add_rotation_control(gpu, &eval, &hb, &y, &targets)?;
+        let np3 = 3 * cfg.model.points;
         for (k, (inp, tgt)) in chunk.iter().enumerate() {
-            let r = k * n..(k + 1) * n;
-            let target = &targets[k];
-            let out = denormalise(&y[r.clone()]);
-            model.add(&out, target, size);
-            let rij: M3 = m3_at(&hb.rotations, k);
-            let bin = ((rotation_angle_deg(&rij) / ANGLE_BIN_DEG) as usize).min(bins.len() - 1);
-            bins[bin].add(&out, target, size);
-            let key = (inp.item.seq, inp.item.frame, inp.item.cam);
-            latents.entry(key).or_insert_with(|| {
-                let p: Vec<V3> = pts[k * np * 3..(k + 1) * np * 3]
-                    .chunks(3)
-                    .map(|c| [c[0] as f64, c[1] as f64, c[2] as f64])
-                    .collect();
-                let ri: M3 = m3_at(&b.rotations, 2 * k);
-                (p, ri)
-            });
-            let bg = denormalise(&hb.backgrounds[r.clone()]);
-            base_in.add(&denormalise(&hb.images[r]), target, size);
-            base_bg.add(&bg, target, size);
-            let cam = &ds.sequences[tgt.item.seq].cameras[tgt.item.cam].name;
-            let mean = mean_rgb.get(cam);
-            if let Some(m) = mean {
-                base_mean.add(m, target, size);
-            }
-            let mask = person_mask(target, &bg, size * size);
-            person_frac += mask.iter().filter(|&&m| m).count() as f64 / mask.len() as f64;
-            if let (Some(pm), Some(pb)) = (masked_psnr(&out, target, &mask), masked_psnr(&bg, target, &mask)) {
-                person[0] += pm;
-                person[1] += pb;
-                person[2] += mean.and_then(|m| masked_psnr(m, target, &mask)).unwrap_or(0.0);
-                person_n += 1;
-            }
+            let out = denormalise(&y[k * n..(k + 1) * n]);
+            let mean = mean_rgb.get(&ds.sequences[tgt.item.seq].cameras[tgt.item.cam].name);
+            let (points, ri) = (&pts[k * np3..(k + 1) * np3], m3_at(&b.rotations, 2 * k));
+            t.add_pair(k, inp, &out, &targets[k], &hb, ri, points, mean, size);
         }
         bar.inc(chunk.len() as u64);
     }
     bar.finish_and_clear();
-    if base_mean.n < model.n {
+    if t.base_mean.n < t.model.n {
         return Err(JobError::Usage(format!(
             "{}: some test cameras have no training camera of the same name, so the mean-image baseline is undefined",
             root.display()
         )));
     }
-    let mut equi = Vec::new();
-    for (&(seq, frame, ci), (pi, ri)) in &latents {
-        for (&(seq2, frame2, cj), (pj, rj)) in latents.range((seq, frame, 0)..(seq, frame + 1, 0)) {
-            if (seq2, frame2) != (seq, frame) || cj == ci {
-                continue;
-            }
-            let rij = mat_mul(rj, &transpose(ri));
-            let fit = best_rotation(pi, pj);
-            equi.push(rotation_angle_deg(&mat_mul(&fit, &transpose(&rij))));
-        }
-    }
-    equi.sort_by(|a, b| a.total_cmp(b));
-    let equivariance_mean_deg = equi.iter().sum::<f64>() / equi.len().max(1) as f64;
-    let equivariance_median_deg = equi.get(equi.len() / 2).copied().unwrap_or(f64::NAN);
-    let by_angle: Vec<AngleBin> = bins
-        .iter()
-        .enumerate()
-        .filter(|(_, a)| a.n > 0)
-        .map(|(i, a)| {
-            let (p, s) = a.mean();
-            AngleBin {
-                lo_deg: i as f64 * ANGLE_BIN_DEG,
-                hi_deg: (i + 1) as f64 * ANGLE_BIN_DEG,
-                pairs: a.n,
-                psnr: p,
-                ssim: s,
-            }
-        })
-        .collect();
+    let (equivariance_mean_deg, equivariance_median_deg) = t.equivariance();
     let mut subjects: Vec<String> = test.iter().map(|&i| ds.sequences[i].subject.clone()).collect();
     subjects.dedup();
-    let (p, s) = model.mean();
-    let (pi, si) = base_in.mean();
-    let (pm, sm) = base_mean.mean();
-    let (pb, sb) = base_bg.mean();
-    let pn = person_n.max(1) as f64;
+    let (p, s) = t.model.mean();
+    let (pi, si) = t.base_in.mean();
+    let (pm, sm) = t.base_mean.mean();
+    let (pb, sb) = t.base_bg.mean();
+    let pn = t.person_n.max(1) as f64;
     Ok(NvsReport {
         run: run.display().to_string(),
         dataset: root.display().to_string(),
         step,
         test_subjects: subjects,
         stride,
-        images: model.n,
+        images: t.model.n,
         psnr: p,
         ssim: s,
         baseline_input_psnr: pi,
@@ -544,19 +625,19 @@ pub fn eval_nvs(
         baseline_background_ssim: sb,
         split: split.name().into(),
         same_view,
-        person_fraction: person_frac / model.n.max(1) as f64,
-        person_psnr: person[0] / pn,
-        baseline_background_person_psnr: person[1] / pn,
-        baseline_mean_person_psnr: person[2] / pn,
-        by_angle,
+        person_fraction: t.person_frac / t.model.n.max(1) as f64,
+        person_psnr: t.person[0] / pn,
+        baseline_background_person_psnr: t.person[1] / pn,
+        baseline_mean_person_psnr: t.person[2] / pn,
+        by_angle: t.by_angle(),
         equivariance_mean_deg,
         equivariance_median_deg,
         untrained,
-        rotation_control: (control_n > 0).then(|| RotationControl {
-            pairs: control_n,
-            psnr_rij: control[0] / control_n as f64,
-            psnr_transposed: control[1] / control_n as f64,
-            psnr_identity: control[2] / control_n as f64,
+        rotation_control: (t.control_n > 0).then(|| RotationControl {
+            pairs: t.control_n,
+            psnr_rij: t.control[0] / t.control_n as f64,
+            psnr_transposed: t.control[1] / t.control_n as f64,
+            psnr_identity: t.control[2] / t.control_n as f64,
         }),
     })
 }
