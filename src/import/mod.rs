@@ -401,6 +401,281 @@ struct CamFrames {
     factor: usize,
 }
 
+/// The (source, output) frame rates of camera `j`'s source: the output
+/// rate must not exceed the source's, and every camera must share the rate
+/// of the first (`first`).
+fn camera_rate(o: &RigOptions, j: &CamJob, src: &FrameSource, first: Option<(f64, f64)>) -> Result<(f64, f64)> {
+    let src_fps = src.fps().or(o.source_fps);
+    let out_fps = o.fps.or(src_fps).unwrap_or(25.0);
+    let src_fps = src_fps.unwrap_or(out_fps);
+    if out_fps > src_fps * 1.0001 {
+        return Err(usage(format!(
+            "--fps {out_fps}: above camera '{}''s {src_fps} frames per second ({})",
+            j.cam.name,
+            j.input.display()
+        )));
+    }
+    match first {
+        Some((s, _)) if (s - src_fps).abs() > 1e-3 * s => Err(usage(format!(
+            "camera '{}' runs at {src_fps} frames per second, the first camera at {s}; resample the videos \
+             to one rate first (frames are synchronised by index)",
+            j.cam.name
+        ))),
+        _ => Ok((src_fps, out_fps)),
+    }
+}
+
+/// Checks the first frame's size against the calibration's image, then
+/// plans the camera's output (scale and undistortion) for it.
+fn check_first_frame(j: &mut CamJob, im: &Rgb, scale: f64) -> Result<()> {
+    let (w, h) = (j.cam.width as usize, j.cam.height as usize);
+    if (w, h) != (0, 0) && (w, h) != (im.width, im.height) {
+        let hint = if (w, h) == (im.height, im.width) {
+            " (portrait against landscape: the calibration was made on the frames as the camera stored them; \
+             rotate the video to match, or calibrate the rotated frames)"
+        } else {
+            ""
+        };
+        return Err(usage(format!(
+            "{}: frames are {}x{} but the calibration of camera '{}' says {w}x{h}{hint}",
+            j.input.display(),
+            im.width,
+            im.height,
+            j.cam.name
+        )));
+    }
+    j.cam.width = im.width as u32;
+    j.cam.height = im.height as u32;
+    plan_camera(j, im.width, im.height, scale);
+    Ok(())
+}
+
+/// Pass 1 for one camera: its frames at the output rate (`step` source
+/// frames apart, after its offset) written as PNGs to `dir`, each reduced
+/// for the person detection, and up to [`MEDIAN_FRAMES`] spread samples for
+/// the median background.
+fn read_camera(o: &RigOptions, j: &mut CamJob, mut src: FrameSource, step: f64, dir: &Path) -> Result<CamFrames> {
+    std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
+    for _ in 0..j.offset {
+        if !src.skip()? {
+            return Err(usage(format!("--offset {}={}: the source has fewer frames", j.cam.name, j.offset)));
+        }
+    }
+    let (mut read_in, mut count, mut complete) = (0usize, 0usize, false);
+    let mut small = Vec::new();
+    let mut samples: Vec<Rgb> = Vec::new();
+    let (mut stride, mut factor) = (1usize, 1usize);
+    loop {
+        if o.max_frames.is_some_and(|m| count >= m) {
+            break;
+        }
+        // Skip to source frame round(count * step).
+        let want = (count as f64 * step).round() as usize;
+        while read_in < want {
+            if !src.skip()? {
+                complete = true;
+                break;
+            }
+            read_in += 1;
+        }
+        if read_in < want {
+            break;
+        }
+        let Some(im) = src.next_frame()? else {
+            complete = true;
+            break;
+        };
+        read_in += 1;
+        if count == 0 {
+            check_first_frame(j, &im, o.scale)?;
+            factor = person::detect_factor(j.size_out.0, j.size_out.1);
+        } else if (im.width, im.height) != (j.cam.width as usize, j.cam.height as usize) {
+            return Err(usage(format!(
+                "{}: frame {count} is {}x{}, the first {}x{}",
+                j.input.display(),
+                im.width,
+                im.height,
+                j.cam.width,
+                j.cam.height
+            )));
+        }
+        let im = remap(j, im);
+        write_png(&dir.join(format!("{count:06}.png")), &im)?;
+        small.push(person::reduce(&im, factor));
+        if count % stride == 0 {
+            samples.push(im);
+            if samples.len() > 2 * MEDIAN_FRAMES {
+                samples = samples.into_iter().step_by(2).collect();
+                stride *= 2;
+            }
+        }
+        count += 1;
+    }
+    src.finish(complete)?;
+    if count == 0 {
+        return Err(usage(format!("{}: no frames after the offset", j.input.display())));
+    }
+    if samples.len() > MEDIAN_FRAMES {
+        let k = samples.len().div_ceil(MEDIAN_FRAMES);
+        samples = samples.into_iter().step_by(k).collect();
+    }
+    Ok(CamFrames { count, small, samples, factor })
+}
+
+/// Drops every camera's frames beyond the shortest camera's (said in a
+/// note); returns the frame count kept.
+fn trim_to_shortest(jobs: &[CamJob], per_cam: &[CamFrames], seq_dir: &Path, notes: &mut Vec<String>) -> Result<usize> {
+    let frames = per_cam.iter().map(|c| c.count).min().unwrap_or(0);
+    for (j, c) in jobs.iter().zip(per_cam) {
+        for f in frames..c.count {
+            let p = seq_dir.join(&j.cam.name).join(format!("{f:06}.png"));
+            std::fs::remove_file(&p).map_err(|e| io_err(&p, e))?;
+        }
+        if c.count > frames {
+            notes.push(format!(
+                "camera '{}': {} frames beyond the shortest camera dropped",
+                j.cam.name,
+                c.count - frames
+            ));
+        }
+    }
+    Ok(frames)
+}
+
+/// Camera `j`'s background: its `--background` image, else the median of
+/// its sampled frames (with a note when they are few).
+fn camera_background(o: &RigOptions, j: &CamJob, c: &CamFrames, notes: &mut Vec<String>) -> Result<Rgb> {
+    match o.backgrounds.iter().find(|(n, _)| n == &j.cam.name) {
+        Some((_, p)) => {
+            let im = video::read_image(p)?;
+            if (im.width, im.height) != (j.cam.width as usize, j.cam.height as usize) {
+                return Err(usage(format!(
+                    "--background {}={}: {}x{}, the camera's frames are {}x{}",
+                    j.cam.name,
+                    p.display(),
+                    im.width,
+                    im.height,
+                    j.cam.width,
+                    j.cam.height
+                )));
+            }
+            Ok(remap(j, im))
+        }
+        None => {
+            if c.samples.len() < 9 {
+                notes.push(format!(
+                    "camera '{}': the background is the median of only {} frames; give --background {}=IMAGE \
+                     for a clean one",
+                    j.cam.name,
+                    c.samples.len(),
+                    j.cam.name
+                ));
+            }
+            let refs: Vec<&Rgb> = c.samples.iter().collect();
+            Ok(person::median(&refs))
+        }
+    }
+}
+
+/// The person boxes of camera `j`'s first `frames` frames, found against
+/// its background `bg`, gaps filled from neighbours; also how many were missing.
+fn camera_boxes(o: &RigOptions, j: &CamJob, c: &CamFrames, bg: &Rgb, frames: usize) -> Result<(Vec<[f64; 4]>, usize)> {
+    let bg_small = person::reduce(bg, c.factor);
+    let found: Vec<Option<[f64; 4]>> =
+        c.small[..frames].iter().map(|f| person::detect(f, &bg_small, c.factor, o.threshold, j.size_out)).collect();
+    let missing = found.iter().filter(|b| b.is_none()).count();
+    let filled = person::fill_gaps(&found).ok_or_else(|| {
+        usage(format!(
+            "camera '{}': no person found in any frame (nothing differs from the background by more than \
+             --threshold {}); lower --threshold, give --background {}=IMAGE of the empty scene, or give --poses",
+            j.cam.name, o.threshold, j.cam.name
+        ))
+    })?;
+    Ok((filled, missing))
+}
+
+/// Moves the last `frames - n_train` frames of every camera (and a copy of
+/// its background) from `seq_dir` to the held-out subject's sequence.
+fn move_held_out(jobs: &[CamJob], seq_dir: &Path, held_dir: &Path, n_train: usize, frames: usize) -> Result<()> {
+    for j in jobs {
+        let (from, to) = (seq_dir.join(&j.cam.name), held_dir.join(&j.cam.name));
+        std::fs::create_dir_all(&to).map_err(|e| io_err(&to, e))?;
+        for f in n_train..frames {
+            let (a, b) = (from.join(format!("{f:06}.png")), to.join(format!("{:06}.png", f - n_train)));
+            std::fs::rename(&a, &b).map_err(|e| io_err(&a, e))?;
+        }
+        let bg = format::background_path(&j.cam.name);
+        std::fs::copy(seq_dir.join(&bg), held_dir.join(&bg)).map_err(|e| io_err(&held_dir.join(&bg), e))?;
+    }
+    Ok(())
+}
+
+/// The sequences an import writes: (subject, split, first frame, end frame).
+type Written = Vec<(String, String, usize, usize)>;
+
+/// Validates the staged dataset (the one complaint a lone sequence always
+/// raises, no training subject, left out).
+fn validate_staging(staging: &Path) -> Result<()> {
+    let report =
+        crate::data::validate::validate_with(staging, &crate::data::validate::ValidateOptions { decode: false });
+    let problems: Vec<String> = report
+        .problems
+        .iter()
+        .filter(|p| !(p.field == "subjects" && p.message.contains("train")))
+        .map(|p| p.to_string())
+        .collect();
+    match problems.first() {
+        Some(first) => Err(usage(format!(
+            "the imported sequence does not validate ({} problem(s)); first: {first}",
+            problems.len()
+        ))),
+        None => Ok(()),
+    }
+}
+
+/// Moves the staged sequences into `o.out` (undoing the moves on a failure),
+/// then writes its `dataset.json` (atomically) with them added to `existing`.
+fn move_into_place(
+    o: &RigOptions,
+    staging: &Path,
+    seq_name: &str,
+    written: &Written,
+    existing: Option<DatasetInfo>,
+    new_info: &DatasetInfo,
+) -> Result<()> {
+    let mut info =
+        existing.unwrap_or(DatasetInfo { subjects: vec![], sequences: vec![], actions: vec![], ..new_info.clone() });
+    let mut moved = Vec::new();
+    for (subject, split, _, _) in written {
+        let (from, to) = (staging.join(subject).join(seq_name), o.out.join(subject).join(seq_name));
+        if to.exists() {
+            return Err(usage(format!("{} exists (not listed in dataset.json); move it away first", to.display())));
+        }
+        std::fs::create_dir_all(o.out.join(subject)).map_err(|e| io_err(&o.out.join(subject), e))?;
+        if let Err(e) = std::fs::rename(&from, &to) {
+            for (f, t) in moved {
+                let _ = std::fs::rename(t, f);
+            }
+            return Err(io_err(&to, e));
+        }
+        moved.push((from, to));
+        if !info.subjects.iter().any(|s| &s.name == subject) {
+            info.subjects.push(SubjectJson { name: subject.clone(), split: split.clone() });
+        }
+    }
+    info.sequences.extend(new_info.sequences.iter().cloned());
+    if !info.actions.contains(&o.action) {
+        info.actions.push(o.action.clone());
+    }
+    let source = &new_info.source;
+    info.source = if info.source.is_empty() { source.clone() } else { format!("{}; {source}", info.source) };
+    format::write_json(&o.out.join("dataset.json"), &info)?;
+    Ok(())
+}
+
+/// The import after the options are checked and the cameras planned: every
+/// camera's frames (pass 1), backgrounds and boxes, poses, the held-out
+/// split, the sequence files, validation, then the move into `o.out`.
 #[allow(clippy::too_many_arguments)]
 fn import_into(
     o: &RigOptions,
@@ -415,191 +690,33 @@ fn import_into(
     t0: Instant,
 ) -> Result<RigReport> {
     let seq_dir = staging.join(&o.subject).join(seq_name);
-    // Pass 1: frames of every camera.
     let mut per_cam: Vec<CamFrames> = Vec::new();
     let mut rate: Option<(f64, f64)> = None; // (source fps, output fps)
     for j in jobs.iter_mut() {
-        let mut src = FrameSource::open(&j.input)?;
-        let src_fps = src.fps().or(o.source_fps);
-        let out_fps = o.fps.or(src_fps).unwrap_or(25.0);
-        let src_fps = src_fps.unwrap_or(out_fps);
-        if out_fps > src_fps * 1.0001 {
-            return Err(usage(format!(
-                "--fps {out_fps}: above camera '{}''s {src_fps} frames per second ({})",
-                j.cam.name,
-                j.input.display()
-            )));
-        }
-        match rate {
-            None => rate = Some((src_fps, out_fps)),
-            Some((s, _)) if (s - src_fps).abs() > 1e-3 * s => {
-                return Err(usage(format!(
-                    "camera '{}' runs at {src_fps} frames per second, the first camera at {s}; resample the videos \
-                     to one rate first (frames are synchronised by index)",
-                    j.cam.name
-                )))
-            }
-            _ => {}
-        }
-        let step = src_fps / out_fps;
+        let src = FrameSource::open(&j.input)?;
+        let (src_fps, out_fps) = camera_rate(o, j, &src, rate)?;
+        rate.get_or_insert((src_fps, out_fps));
         let dir = seq_dir.join(&j.cam.name);
-        std::fs::create_dir_all(&dir).map_err(|e| io_err(&dir, e))?;
-        for _ in 0..j.offset {
-            if !src.skip()? {
-                return Err(usage(format!("--offset {}={}: the source has fewer frames", j.cam.name, j.offset)));
-            }
-        }
-        let (mut read_in, mut count, mut complete) = (0usize, 0usize, false);
-        let mut small = Vec::new();
-        let mut samples: Vec<Rgb> = Vec::new();
-        let (mut stride, mut factor) = (1usize, 1usize);
-        loop {
-            if o.max_frames.is_some_and(|m| count >= m) {
-                break;
-            }
-            // Skip to source frame round(count * step).
-            let want = (count as f64 * step).round() as usize;
-            while read_in < want {
-                if !src.skip()? {
-                    complete = true;
-                    break;
-                }
-                read_in += 1;
-            }
-            if read_in < want {
-                break;
-            }
-            let Some(im) = src.next_frame()? else {
-                complete = true;
-                break;
-            };
-            read_in += 1;
-            if count == 0 {
-                let (w, h) = (j.cam.width as usize, j.cam.height as usize);
-                if (w, h) != (0, 0) && (w, h) != (im.width, im.height) {
-                    let hint = if (w, h) == (im.height, im.width) {
-                        " (portrait against landscape: the calibration was made on the frames as the camera stored them; \
-                         rotate the video to match, or calibrate the rotated frames)"
-                    } else {
-                        ""
-                    };
-                    return Err(usage(format!(
-                        "{}: frames are {}x{} but the calibration of camera '{}' says {w}x{h}{hint}",
-                        j.input.display(),
-                        im.width,
-                        im.height,
-                        j.cam.name
-                    )));
-                }
-                j.cam.width = im.width as u32;
-                j.cam.height = im.height as u32;
-                plan_camera(j, im.width, im.height, o.scale);
-                factor = person::detect_factor(j.size_out.0, j.size_out.1);
-            } else if (im.width, im.height) != (j.cam.width as usize, j.cam.height as usize) {
-                return Err(usage(format!(
-                    "{}: frame {count} is {}x{}, the first {}x{}",
-                    j.input.display(),
-                    im.width,
-                    im.height,
-                    j.cam.width,
-                    j.cam.height
-                )));
-            }
-            let im = remap(j, im);
-            write_png(&dir.join(format!("{count:06}.png")), &im)?;
-            small.push(person::reduce(&im, factor));
-            if count % stride == 0 {
-                samples.push(im);
-                if samples.len() > 2 * MEDIAN_FRAMES {
-                    samples = samples.into_iter().step_by(2).collect();
-                    stride *= 2;
-                }
-            }
-            count += 1;
-        }
-        src.finish(complete)?;
-        if count == 0 {
-            return Err(usage(format!("{}: no frames after the offset", j.input.display())));
-        }
-        if samples.len() > MEDIAN_FRAMES {
-            let k = samples.len().div_ceil(MEDIAN_FRAMES);
-            samples = samples.into_iter().step_by(k).collect();
-        }
-        per_cam.push(CamFrames { count, small, samples, factor });
+        per_cam.push(read_camera(o, j, src, src_fps / out_fps, &dir)?);
     }
     let (src_fps, out_fps) = rate.unwrap_or((25.0, 25.0));
     let step = src_fps / out_fps;
-    let frames = per_cam.iter().map(|c| c.count).min().unwrap_or(0);
-    for (j, c) in jobs.iter().zip(&per_cam) {
-        for f in frames..c.count {
-            let p = seq_dir.join(&j.cam.name).join(format!("{f:06}.png"));
-            std::fs::remove_file(&p).map_err(|e| io_err(&p, e))?;
-        }
-        if c.count > frames {
-            notes.push(format!(
-                "camera '{}': {} frames beyond the shortest camera dropped",
-                j.cam.name,
-                c.count - frames
-            ));
-        }
-    }
+    let frames = trim_to_shortest(&jobs, &per_cam, &seq_dir, &mut notes)?;
     // Backgrounds and boxes.
     let have_poses = given_poses.is_some();
     let mut boxes = BoxesJson::new();
     let mut boxes_filled = Vec::new();
     for (j, c) in jobs.iter().zip(per_cam.iter_mut()) {
-        let bg = match o.backgrounds.iter().find(|(n, _)| n == &j.cam.name) {
-            Some((_, p)) => {
-                let im = video::read_image(p)?;
-                if (im.width, im.height) != (j.cam.width as usize, j.cam.height as usize) {
-                    return Err(usage(format!(
-                        "--background {}={}: {}x{}, the camera's frames are {}x{}",
-                        j.cam.name,
-                        p.display(),
-                        im.width,
-                        im.height,
-                        j.cam.width,
-                        j.cam.height
-                    )));
-                }
-                remap(j, im)
-            }
-            None => {
-                if c.samples.len() < 9 {
-                    notes.push(format!(
-                        "camera '{}': the background is the median of only {} frames; give --background {}=IMAGE \
-                         for a clean one",
-                        j.cam.name,
-                        c.samples.len(),
-                        j.cam.name
-                    ));
-                }
-                let refs: Vec<&Rgb> = c.samples.iter().collect();
-                person::median(&refs)
-            }
-        };
+        let bg = camera_background(o, j, c, &mut notes)?;
         c.samples.clear();
         write_png(&seq_dir.join(format::background_path(&j.cam.name)), &bg)?;
         if o.poses.is_none() && !have_poses {
-            let bg_small = person::reduce(&bg, c.factor);
-            let found: Vec<Option<[f64; 4]>> = c.small[..frames]
-                .iter()
-                .map(|f| person::detect(f, &bg_small, c.factor, o.threshold, j.size_out))
-                .collect();
-            let missing = found.iter().filter(|b| b.is_none()).count();
-            let filled = person::fill_gaps(&found).ok_or_else(|| {
-                usage(format!(
-                    "camera '{}': no person found in any frame (nothing differs from the background by more than \
-                     --threshold {}); lower --threshold, give --background {}=IMAGE of the empty scene, or give --poses",
-                    j.cam.name, o.threshold, j.cam.name
-                ))
-            })?;
+            let (filled, missing) = camera_boxes(o, j, c, &bg, frames)?;
             boxes_filled.push((j.cam.name.clone(), missing));
             boxes.insert(j.cam.name.clone(), filled);
         }
         c.small.clear();
     }
-    // Poses.
     let poses: Option<Vec<[[f64; 3]; 17]>> = match (&o.poses, given_poses) {
         (_, Some(all)) => Some(subsample_poses(&all, 1.0, frames, step, &o.calibration)?),
         (Some(p), None) => Some(read_poses(p, o, frames, step, src_fps)?),
@@ -625,20 +742,10 @@ fn import_into(
     if n_test > 0 && n_train == 0 {
         return Err(usage(format!("--hold-out {} leaves no frame of {frames} to train on", o.hold_out)));
     }
-    let mut written = vec![(o.subject.clone(), o.split.clone(), 0usize, n_train)];
+    let mut written: Written = vec![(o.subject.clone(), o.split.clone(), 0usize, n_train)];
     if n_test > 0 {
         written.push((held_subject.to_string(), "test".to_string(), n_train, frames));
-        let hdir = staging.join(held_subject).join(seq_name);
-        for j in &jobs {
-            let (from, to) = (seq_dir.join(&j.cam.name), hdir.join(&j.cam.name));
-            std::fs::create_dir_all(&to).map_err(|e| io_err(&to, e))?;
-            for f in n_train..frames {
-                let (a, b) = (from.join(format!("{f:06}.png")), to.join(format!("{:06}.png", f - n_train)));
-                std::fs::rename(&a, &b).map_err(|e| io_err(&a, e))?;
-            }
-            let bg = format::background_path(&j.cam.name);
-            std::fs::copy(seq_dir.join(&bg), hdir.join(&bg)).map_err(|e| io_err(&hdir.join(&bg), e))?;
-        }
+        move_held_out(&jobs, &seq_dir, &staging.join(held_subject).join(seq_name), n_train, frames)?;
     }
     for (subject, _, a, b) in &written {
         let dir = staging.join(subject).join(seq_name);
@@ -672,50 +779,11 @@ fn import_into(
         actions: vec![o.action.clone()],
         joints: format::JOINTS.iter().map(|s| s.to_string()).collect(),
         bones: format::BONES.to_vec(),
-        source: source.clone(),
+        source,
     };
     format::write_json(&staging.join("dataset.json"), &new_info)?;
-    let report =
-        crate::data::validate::validate_with(staging, &crate::data::validate::ValidateOptions { decode: false });
-    let problems: Vec<String> = report
-        .problems
-        .iter()
-        .filter(|p| !(p.field == "subjects" && p.message.contains("train")))
-        .map(|p| p.to_string())
-        .collect();
-    if let Some(first) = problems.first() {
-        return Err(usage(format!(
-            "the imported sequence does not validate ({} problem(s)); first: {first}",
-            problems.len()
-        )));
-    }
-    // Move into place, then dataset.json (atomically).
-    let mut info =
-        existing.unwrap_or(DatasetInfo { subjects: vec![], sequences: vec![], actions: vec![], ..new_info.clone() });
-    let mut moved = Vec::new();
-    for (subject, split, _, _) in &written {
-        let (from, to) = (staging.join(subject).join(seq_name), o.out.join(subject).join(seq_name));
-        if to.exists() {
-            return Err(usage(format!("{} exists (not listed in dataset.json); move it away first", to.display())));
-        }
-        std::fs::create_dir_all(o.out.join(subject)).map_err(|e| io_err(&o.out.join(subject), e))?;
-        if let Err(e) = std::fs::rename(&from, &to) {
-            for (f, t) in moved {
-                let _ = std::fs::rename(t, f);
-            }
-            return Err(io_err(&to, e));
-        }
-        moved.push((from, to));
-        if !info.subjects.iter().any(|s| &s.name == subject) {
-            info.subjects.push(SubjectJson { name: subject.clone(), split: split.clone() });
-        }
-    }
-    info.sequences.extend(new_info.sequences.iter().cloned());
-    if !info.actions.contains(&o.action) {
-        info.actions.push(o.action.clone());
-    }
-    info.source = if info.source.is_empty() { source } else { format!("{}; {source}", info.source) };
-    format::write_json(&o.out.join("dataset.json"), &info)?;
+    validate_staging(staging)?;
+    move_into_place(o, staging, seq_name, &written, existing, &new_info)?;
     let _ = std::fs::remove_dir_all(staging);
     Ok(RigReport {
         sequences: written.iter().map(|(s, _, _, _)| format!("{s}/{seq_name}")).collect(),
