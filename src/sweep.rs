@@ -263,37 +263,13 @@ fn mm(v: f64) -> String {
 pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, JobError> {
     let mut cfg: SweepConfig = config::load(opts.config.as_deref(), &opts.overrides)?;
     cfg.validate()?;
-    let say = |m: String| {
-        if !opts.quiet {
-            eprintln!("{m}");
-        }
-    };
     std::fs::create_dir_all(&opts.out).map_err(|e| file_err(&opts.out, e))?;
     let out = crate::files::absolute(&opts.out);
     if !cfg.data_root.is_empty() {
         cfg.data_root = crate::files::absolute(Path::new(&cfg.data_root)).display().to_string();
     }
     write_text(&out.join("sweep_config.toml"), &config::to_toml(&cfg))?;
-
-    // Stage one: the NVS run.
-    let (nvs_dir, nvs_stage) = if cfg.nvs_run.is_empty() {
-        let dir = out.join("nvs");
-        let mut set = cfg.nvs_set.clone();
-        if !cfg.data_root.is_empty() {
-            set.push(format!("data.root={}", toml_str(&cfg.data_root)));
-        }
-        let mut file = PathBuf::from(&cfg.nvs_config);
-        if !file.is_file() {
-            // The default config, absent here: the copy built into the binary.
-            file = out.join("demo.toml");
-            crate::files::write_atomic(&file, DEMO_NVS_CONFIG.as_bytes()).map_err(|e| file_err(&file, e))?;
-        }
-        say(format!("NVS run {} from {}", dir.display(), file.display()));
-        let st = ensure_nvs(gpu, Some(&file), &set, &dir, opts.quiet)?;
-        (dir, st)
-    } else {
-        (crate::files::absolute(Path::new(&cfg.nvs_run)), Stage::Reused)
-    };
+    let (nvs_dir, nvs_stage) = sweep_nvs_run(gpu, &cfg, &out, opts.quiet)?;
     let nvs_cfg: TrainConfig = config::load(Some(&nvs_dir.join(CONFIG_FILE)), &[])?;
     let root = if cfg.data_root.is_empty() { PathBuf::from(&nvs_cfg.data.root) } else { PathBuf::from(&cfg.data_root) };
     if !root.join("dataset.json").is_file() {
@@ -303,35 +279,8 @@ pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, JobError
         ));
     }
     let ds = Dataset::open(&root)?;
-    let pose_file = (!cfg.pose_config.is_empty()).then(|| PathBuf::from(&cfg.pose_config));
-    let pose_overrides = |nvs: &Path, labels: &str, baseline: bool, extra: &[&str]| -> Vec<String> {
-        let mut v = cfg.pose_set.clone();
-        v.push(format!("nvs_run={}", toml_str(&nvs.display().to_string())));
-        v.push(format!("labels={}", toml_str(labels)));
-        if !cfg.data_root.is_empty() {
-            v.push(format!("data_root={}", toml_str(&cfg.data_root)));
-        }
-        v.push(format!("baseline={baseline}"));
-        v.extend(extra.iter().map(|s| s.to_string()));
-        v
-    };
-    // Every budget must exist in the dataset before anything trains.
-    for (i, b) in cfg.budgets.iter().enumerate() {
-        let pc: PoseConfig = config::load(pose_file.as_deref(), &pose_overrides(&nvs_dir, b, false, &[]))?;
-        label_counts(&ds, &pc).map_err(|e| match e {
-            JobError::Field { message, .. } => field(&format!("budgets[{i}]"), format!("\"{b}\": {message}")),
-            e => e,
-        })?;
-    }
-
-    if opts.ablations {
-        let pc: PoseConfig =
-            config::load(pose_file.as_deref(), &pose_overrides(&nvs_dir, &cfg.ablation_labels, false, &[]))?;
-        label_counts(&ds, &pc).map_err(|e| match e {
-            JobError::Field { message, .. } => field("ablation_labels", message),
-            e => e,
-        })?;
-    }
+    let sets = PoseSets { cfg: &cfg, file: (!cfg.pose_config.is_empty()).then(|| PathBuf::from(&cfg.pose_config)) };
+    sets.check_budgets(&ds, &nvs_dir, opts.ablations)?;
     let untrained_dir = out.join("nvs_untrained");
     if cfg.untrained_row {
         write_untrained_run(gpu, &nvs_dir, &untrained_dir)?;
@@ -340,41 +289,7 @@ pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, JobError
         .into_iter()
         .chain(cfg.untrained_row.then_some(("untrained", false, untrained_dir.as_path())))
         .collect();
-    let total = kinds.len() * cfg.budgets.len();
-    let mut rows = Vec::new();
-    for (i, b) in cfg.budgets.iter().enumerate() {
-        let slug = budget_slug(b);
-        let mut runs = Vec::new();
-        for (k, &(kind, baseline, nvs)) in kinds.iter().enumerate() {
-            let dir = out.join(format!("{kind}_{slug}"));
-            let r = ensure_pose(
-                gpu,
-                &ds,
-                pose_file.as_deref(),
-                &pose_overrides(nvs, b, baseline, &[]),
-                &dir,
-                OnChange::Error,
-                opts.quiet,
-            )?;
-            say(format!(
-                "[{}/{total}] {kind} {b}: {} ({} labelled images) in {:.1} s: MPJPE {:.1}, N-MPJPE {:.1}, P-MPJPE {:.1} mm",
-                kinds.len() * i + k + 1,
-                r.stage.word(),
-                r.labelled_images,
-                r.seconds,
-                r.report.overall.mpjpe,
-                r.report.overall.n_mpjpe,
-                r.report.overall.p_mpjpe
-            ));
-            runs.push(r);
-        }
-        let mut runs = runs.into_iter();
-        let (Some(ours), Some(baseline)) = (runs.next(), runs.next()) else {
-            unreachable!("ours and the baseline are always trained")
-        };
-        rows.push(SweepRow { budget: b.clone(), ours, baseline, untrained: runs.next() });
-    }
-    let mut files = Vec::new();
+    let rows = sets.budget_rows(gpu, &ds, &out, &kinds, opts.quiet)?;
     let markdown = sweep_markdown(&rows);
     let md = format!(
         "# Label-budget sweep\n\nNVS run: `{}`; dataset: `{}`; test frames: {} (every camera of the held-out \
@@ -387,10 +302,8 @@ pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, JobError
     write_text(&out.join("sweep.csv"), &sweep_csv(&rows))?;
     let png = out.join("sweep.png");
     plot::save_png(&sweep_plot(&rows).render(900, 560), &png)?;
-    files.extend([out.join("sweep.md"), out.join("sweep.csv"), png]);
-
-    let mut ablations = Vec::new();
-    let mut ablation_markdown = String::new();
+    let mut files = vec![out.join("sweep.md"), out.join("sweep.csv"), png];
+    let (mut ablations, mut ablation_markdown) = (Vec::new(), String::new());
     if opts.ablations {
         let ctx = AblationCtx {
             gpu,
@@ -399,37 +312,10 @@ pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, JobError
             nvs_dir: &nvs_dir,
             nvs_cfg: &nvs_cfg,
             data_root: &cfg.data_root,
-            pose_file: pose_file.as_deref(),
+            pose_file: sets.file.as_deref(),
             quiet: opts.quiet,
         };
-        let full_overrides = pose_overrides(&nvs_dir, &cfg.ablation_labels, false, &[]);
-        let full = ensure_pose(
-            gpu,
-            &ds,
-            pose_file.as_deref(),
-            &full_overrides,
-            &out.join(format!("ours_{}", budget_slug(&cfg.ablation_labels))),
-            OnChange::Error,
-            opts.quiet,
-        );
-        let full = full.map_err(|e| e.to_string());
-        for key in ABLATION_ROWS.iter().filter(|k| cfg.ablation_rows.iter().any(|r| r == *k)) {
-            let row = ctx
-                .row(key, &full, |nvs: &Path, extra: &[&str]| pose_overrides(nvs, &cfg.ablation_labels, false, extra));
-            match &row.result {
-                Ok(r) => say(format!(
-                    "ablation {}: {} in {:.1} s: N-MPJPE {:.1}, P-MPJPE {:.1} mm{}",
-                    row.name,
-                    r.stage.word(),
-                    r.seconds,
-                    r.report.overall.n_mpjpe,
-                    r.report.overall.p_mpjpe,
-                    if row.note.is_empty() { String::new() } else { format!(" ({})", row.note) }
-                )),
-                Err(e) => say(format!("ablation {}: FAILED: {e}", row.name)),
-            }
-            ablations.push(row);
-        }
+        ablations = sets.ablation_rows(&ctx);
         ablation_markdown = ablation_table(&ablations);
         let md = format!(
             "# Ablations (paper Table 1)\n\nLabels: `{}`; NVS runs trained with the base run's config (`{}`) and one \
@@ -442,6 +328,158 @@ pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, JobError
         files.extend([out.join("ablations.md"), out.join("ablations.csv")]);
     }
     Ok(SweepOutput { nvs_run: nvs_dir, nvs_stage, rows, ablations, markdown, ablation_markdown, files })
+}
+
+fn say(quiet: bool, m: String) {
+    if !quiet {
+        eprintln!("{m}");
+    }
+}
+
+/// The sweep's stage one: the NVS run it names, or `OUT/nvs` trained (or
+/// resumed, or reused) from `nvs_config` (the built-in demo config when that
+/// file is absent).
+fn sweep_nvs_run(gpu: &Gpu, cfg: &SweepConfig, out: &Path, quiet: bool) -> Result<(PathBuf, Stage), JobError> {
+    if !cfg.nvs_run.is_empty() {
+        return Ok((crate::files::absolute(Path::new(&cfg.nvs_run)), Stage::Reused));
+    }
+    let dir = out.join("nvs");
+    let mut set = cfg.nvs_set.clone();
+    if !cfg.data_root.is_empty() {
+        set.push(format!("data.root={}", toml_str(&cfg.data_root)));
+    }
+    let mut file = PathBuf::from(&cfg.nvs_config);
+    if !file.is_file() {
+        // The default config, absent here: the copy built into the binary.
+        file = out.join("demo.toml");
+        crate::files::write_atomic(&file, DEMO_NVS_CONFIG.as_bytes()).map_err(|e| file_err(&file, e))?;
+    }
+    say(quiet, format!("NVS run {} from {}", dir.display(), file.display()));
+    let st = ensure_nvs(gpu, Some(&file), &set, &dir, quiet)?;
+    Ok((dir, st))
+}
+
+/// The pose runs of a sweep: its pose config file and the overrides of each run.
+struct PoseSets<'a> {
+    cfg: &'a SweepConfig,
+    file: Option<PathBuf>,
+}
+
+impl PoseSets<'_> {
+    /// The `--set` overrides of a pose run on `nvs` with `labels`.
+    fn overrides(&self, nvs: &Path, labels: &str, baseline: bool, extra: &[&str]) -> Vec<String> {
+        let mut v = self.cfg.pose_set.clone();
+        v.push(format!("nvs_run={}", toml_str(&nvs.display().to_string())));
+        v.push(format!("labels={}", toml_str(labels)));
+        if !self.cfg.data_root.is_empty() {
+            v.push(format!("data_root={}", toml_str(&self.cfg.data_root)));
+        }
+        v.push(format!("baseline={baseline}"));
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    }
+
+    /// Every budget (and the ablations' labels) must exist in the dataset
+    /// before anything trains; the error names the config key.
+    fn check_budgets(&self, ds: &Dataset, nvs_dir: &Path, ablations: bool) -> Result<(), JobError> {
+        let counts = |labels: &str| -> Result<(usize, usize), JobError> {
+            let pc: PoseConfig = config::load(self.file.as_deref(), &self.overrides(nvs_dir, labels, false, &[]))?;
+            label_counts(ds, &pc)
+        };
+        for (i, b) in self.cfg.budgets.iter().enumerate() {
+            counts(b).map_err(|e| match e {
+                JobError::Field { message, .. } => field(&format!("budgets[{i}]"), format!("\"{b}\": {message}")),
+                e => e,
+            })?;
+        }
+        if ablations {
+            counts(&self.cfg.ablation_labels).map_err(|e| match e {
+                JobError::Field { message, .. } => field("ablation_labels", message),
+                e => e,
+            })?;
+        }
+        Ok(())
+    }
+
+    /// One row per budget: a pose run of each kind (name, baseline, NVS run)
+    /// in `OUT/<kind>_<slug>`, trained and evaluated or read back.
+    fn budget_rows(
+        &self,
+        gpu: &Gpu,
+        ds: &Dataset,
+        out: &Path,
+        kinds: &[(&str, bool, &Path)],
+        quiet: bool,
+    ) -> Result<Vec<SweepRow>, JobError> {
+        let total = kinds.len() * self.cfg.budgets.len();
+        let mut rows = Vec::new();
+        for (i, b) in self.cfg.budgets.iter().enumerate() {
+            let slug = budget_slug(b);
+            let mut runs = Vec::new();
+            for (k, &(kind, baseline, nvs)) in kinds.iter().enumerate() {
+                let dir = out.join(format!("{kind}_{slug}"));
+                let sets = self.overrides(nvs, b, baseline, &[]);
+                let r = ensure_pose(gpu, ds, self.file.as_deref(), &sets, &dir, OnChange::Error, quiet)?;
+                say(
+                    quiet,
+                    format!(
+                        "[{}/{total}] {kind} {b}: {} ({} labelled images) in {:.1} s: MPJPE {:.1}, N-MPJPE {:.1}, P-MPJPE {:.1} mm",
+                        kinds.len() * i + k + 1,
+                        r.stage.word(),
+                        r.labelled_images,
+                        r.seconds,
+                        r.report.overall.mpjpe,
+                        r.report.overall.n_mpjpe,
+                        r.report.overall.p_mpjpe
+                    ),
+                );
+                runs.push(r);
+            }
+            let mut runs = runs.into_iter();
+            let (Some(ours), Some(baseline)) = (runs.next(), runs.next()) else {
+                unreachable!("ours and the baseline are always trained")
+            };
+            rows.push(SweepRow { budget: b.clone(), ours, baseline, untrained: runs.next() });
+        }
+        Ok(rows)
+    }
+
+    /// The ablation rows the config asks for, each against the full model at
+    /// `ablation_labels` (a failed row is kept with its error).
+    fn ablation_rows(&self, ctx: &AblationCtx) -> Vec<AblationRow> {
+        let labels = &self.cfg.ablation_labels;
+        let full = ensure_pose(
+            ctx.gpu,
+            ctx.ds,
+            self.file.as_deref(),
+            &self.overrides(ctx.nvs_dir, labels, false, &[]),
+            &ctx.out.join(format!("ours_{}", budget_slug(labels))),
+            OnChange::Error,
+            ctx.quiet,
+        )
+        .map_err(|e| e.to_string());
+        let mut rows = Vec::new();
+        for key in ABLATION_ROWS.iter().filter(|k| self.cfg.ablation_rows.iter().any(|r| r == *k)) {
+            let row = ctx.row(key, &full, |nvs: &Path, extra: &[&str]| self.overrides(nvs, labels, false, extra));
+            match &row.result {
+                Ok(r) => say(
+                    ctx.quiet,
+                    format!(
+                        "ablation {}: {} in {:.1} s: N-MPJPE {:.1}, P-MPJPE {:.1} mm{}",
+                        row.name,
+                        r.stage.word(),
+                        r.seconds,
+                        r.report.overall.n_mpjpe,
+                        r.report.overall.p_mpjpe,
+                        if row.note.is_empty() { String::new() } else { format!(" ({})", row.note) }
+                    ),
+                ),
+                Err(e) => say(ctx.quiet, format!("ablation {}: FAILED: {e}", row.name)),
+            }
+            rows.push(row);
+        }
+        rows
+    }
 }
 
 /// The sweep's Markdown table: per budget ours, the baseline, and the
