@@ -33,7 +33,7 @@ use crate::config;
 use crate::data::loader::Dataset;
 use crate::gpu::Gpu;
 use crate::run::{file_err, JobError, TrainConfig, CHECKPOINT_FILE, CONFIG_FILE};
-use crate::stages::{checkpoint_step, ensure_nvs, ensure_pose, toml_str, OnChange, PoseRun, Stage};
+use crate::stages::{checkpoint_step, ensure_nvs, ensure_pose, older, toml_str, OnChange, PoseRun, Stage};
 
 pub use crate::run::config::DEMO_NVS_CONFIG;
 /// The demo's label budget.
@@ -170,9 +170,164 @@ fn view_reference(ds: &Dataset) -> Result<String, JobError> {
     Ok(format!("{}/{}/{cam}/{}", seq.subject, seq.name, 40.min(seq.frames.saturating_sub(1))))
 }
 
-fn older(a: &Path, b: &Path) -> bool {
-    let m = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
-    matches!((m(a), m(b)), (Some(x), Some(y)) if x < y)
+/// A demo in progress: its folder, options, and the stage times and
+/// pictures the summary lists.
+struct Demo<'a> {
+    gpu: &'a Gpu,
+    opts: &'a DemoOptions,
+    out: PathBuf,
+    stages: Vec<StageTime>,
+    pictures: Vec<(String, PathBuf)>,
+}
+
+impl Demo<'_> {
+    fn say(&self, m: &str) {
+        if !self.opts.quiet {
+            eprintln!("demo: {m}");
+        }
+    }
+
+    fn stage(&mut self, name: String, what: &str, seconds: f64) {
+        self.stages.push(StageTime { name, what: what.into(), seconds });
+    }
+
+    /// 1. The studio data in `OUT/data` (rendered unless there) and its contact sheet.
+    fn studio_data(&mut self) -> Result<Dataset, JobError> {
+        let data = self.out.join("data");
+        let t = Instant::now();
+        let what = if data.join("dataset.json").is_file() {
+            "reused"
+        } else {
+            let mut set: Vec<String> = DEMO_STUDIO_SET.iter().map(|s| s.to_string()).collect();
+            set.extend(self.opts.studio_set.iter().cloned());
+            let cfg: crate::studio::config::StudioConfig = config::load(None, &set)?;
+            self.say(&format!("rendering the studio data into {}", data.display()));
+            crate::studio::run_studio(self.gpu, &cfg, &data, None, !self.opts.quiet, false)
+                .map_err(|e| file_err(&data, e))?;
+            "rendered"
+        };
+        let sheet = self.out.join("data_sheet.png");
+        if !sheet.exists() {
+            let img = crate::studio::sheet::contact_sheet(&data, 40, None).map_err(|e| file_err(&data, e))?;
+            crate::plot::save_png(&img, &sheet)?;
+        }
+        self.pictures.push(("contact sheet of the data (a training and a test subject, with skeletons)".into(), sheet));
+        self.stage(format!("studio data ({})", data.display()), what, t.elapsed().as_secs_f64());
+        Ok(Dataset::open(&data)?)
+    }
+
+    /// 2. Stage one in `OUT/nvs` from the built-in demo config; returns its
+    /// directory and checkpoint step.
+    fn stage_one(&mut self) -> Result<(PathBuf, u64), JobError> {
+        let (data, nvs) = (self.out.join("data"), self.out.join("nvs"));
+        let nvs_config = self.out.join("demo.toml");
+        crate::files::write_atomic(&nvs_config, DEMO_NVS_CONFIG.as_bytes()).map_err(|e| file_err(&nvs_config, e))?;
+        let mut set = vec![format!("data.root={}", toml_str(&data.display().to_string()))];
+        set.extend(self.opts.nvs_set.iter().cloned());
+        let t = Instant::now();
+        self.say(&format!("stage one (NVS) into {}", nvs.display()));
+        let st = ensure_nvs(self.gpu, Some(&nvs_config), &set, &nvs, self.opts.quiet)?;
+        let nvs_cfg: TrainConfig = config::load(Some(&nvs.join(CONFIG_FILE)), &[])?;
+        let nvs_steps = checkpoint_step(&nvs.join(CHECKPOINT_FILE))?;
+        let l = &nvs_cfg.loss;
+        let loss = match l.perceptual_file() {
+            Some(_) => format!("pixel {:?} + {} x {:?} perceptual", l.pixel, l.perceptual_weight, l.perceptual_net),
+            None => format!("pixel {:?} only, no perceptual weights", l.pixel),
+        };
+        let size = nvs_cfg.model.size;
+        self.stage(
+            format!("NVS training ({nvs_steps} steps, {size} x {size} crops, {loss})"),
+            st.word(),
+            t.elapsed().as_secs_f64(),
+        );
+        self.pictures.push(("NVS loss curve".into(), nvs.join("loss.png")));
+        if let Some(p) = last_preview(&nvs) {
+            self.pictures.push(("NVS preview sheet (input, target, background, output, |error|)".into(), p));
+        }
+        Ok((nvs, nvs_steps))
+    }
+
+    /// 3. Stage two on [`DEMO_LABELS`]: ours in `OUT/pose`, the supervised
+    /// baseline in `OUT/pose_baseline`.
+    fn stage_two(
+        &mut self,
+        ds: &Dataset,
+        nvs: &Path,
+        test_subjects: &[String],
+    ) -> Result<(PoseRun, PoseRun), JobError> {
+        let pose_set = |extra: &[&str]| {
+            let mut v: Vec<String> = DEMO_POSE_SET.iter().chain(extra).map(|s| s.to_string()).collect();
+            v.extend(self.opts.pose_set.iter().cloned());
+            v.push(format!("nvs_run={}", toml_str(&nvs.display().to_string())));
+            v.push(format!("labels={}", toml_str(DEMO_LABELS)));
+            v
+        };
+        let pose_dir = self.out.join("pose");
+        self.say(&format!("stage two (pose MLP on {DEMO_LABELS}) into {}", pose_dir.display()));
+        let pose = ensure_pose(self.gpu, ds, None, &pose_set(&[]), &pose_dir, OnChange::Retrain, self.opts.quiet)?;
+        let trained = pose.stage == Stage::Trained;
+        let name = format!("pose training ({}, {} labelled images)", pose.labels, pose.labelled_images);
+        self.stage(name, if trained { "trained" } else { "reused" }, pose.train_seconds);
+        let evaluated = if pose.stage == Stage::Reused { "reused" } else { "evaluated" };
+        let name = format!("pose evaluation ({})", test_subjects.join(", "));
+        self.stage(name, evaluated, pose.seconds - pose.train_seconds);
+        self.pictures.push(("pose loss curve".into(), pose_dir.join("loss.png")));
+        let baseline_dir = self.out.join("pose_baseline");
+        let mut bset = pose_set(&DEMO_BASELINE_SET);
+        bset.push("baseline=true".into());
+        self.say(&format!("the supervised baseline on {DEMO_LABELS} into {}", baseline_dir.display()));
+        let baseline = ensure_pose(self.gpu, ds, None, &bset, &baseline_dir, OnChange::Retrain, self.opts.quiet)?;
+        let name = format!(
+            "baseline training and evaluation ({}, {} labelled images)",
+            baseline.labels, baseline.labelled_images
+        );
+        self.stage(name, baseline.stage.word(), baseline.seconds);
+        Ok((pose, baseline))
+    }
+
+    /// 4. `eval-nvs` of the stage-one run (reused while newer than its checkpoint).
+    fn eval_nvs(&mut self, nvs: &Path) -> Result<crate::eval::NvsReport, JobError> {
+        let eval_path = nvs.join("eval_nvs.json");
+        let t = Instant::now();
+        let reuse = eval_path.is_file() && !older(&eval_path, &nvs.join(CHECKPOINT_FILE));
+        if !reuse {
+            self.say("eval-nvs");
+            let r = crate::eval::eval_nvs(
+                self.gpu,
+                nvs,
+                None,
+                DEMO_EVAL_NVS_EVERY,
+                crate::eval::EvalSplit::Test,
+                false,
+                false,
+                self.opts.quiet,
+            )?;
+            crate::eval::write_json(&r, &eval_path)?;
+        }
+        let text = std::fs::read_to_string(&eval_path).map_err(|e| file_err(&eval_path, e))?;
+        let figures: crate::eval::NvsReport = serde_json::from_str(&text).map_err(|e| file_err(&eval_path, e))?;
+        let name = format!("NVS evaluation (eval-nvs, every {DEMO_EVAL_NVS_EVERY}th frame)");
+        self.stage(name, if reuse { "reused" } else { "evaluated" }, t.elapsed().as_secs_f64());
+        Ok(figures)
+    }
+
+    /// 5. The turntable of a test crop in `OUT/views`; returns the crop's reference.
+    fn novel_views(&mut self, ds: &Dataset, nvs: &Path) -> Result<String, JobError> {
+        let reference = view_reference(ds)?;
+        let t = Instant::now();
+        let args = crate::views::RenderArgs {
+            run: nvs.to_path_buf(),
+            image: reference.clone(),
+            blend: 1.0,
+            out: self.out.join("views"),
+            ..Default::default()
+        };
+        let r = crate::views::render(self.gpu, &args)?;
+        self.stage(format!("novel views ({reference}, yaw 0..315)"), "rendered", t.elapsed().as_secs_f64());
+        self.pictures.push((format!("novel views of {reference} (input, background, 8 yaw angles)"), r.sheet));
+        self.pictures.push(("turntable".into(), r.gif));
+        Ok(reference)
+    }
 }
 
 /// `geoaware demo` (see the module docs).
@@ -180,162 +335,17 @@ pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, JobError> {
     let t_all = Instant::now();
     std::fs::create_dir_all(&opts.out).map_err(|e| file_err(&opts.out, e))?;
     let out = crate::files::absolute(&opts.out);
-    let say = |m: &str| {
-        if !opts.quiet {
-            eprintln!("demo: {m}");
-        }
-    };
-    let mut stages = Vec::new();
-    let mut pictures = Vec::new();
-
-    // 1. The studio data.
-    let data = out.join("data");
-    let t = Instant::now();
-    let what = if data.join("dataset.json").is_file() {
-        "reused"
-    } else {
-        let mut set: Vec<String> = DEMO_STUDIO_SET.iter().map(|s| s.to_string()).collect();
-        set.extend(opts.studio_set.iter().cloned());
-        let cfg: crate::studio::config::StudioConfig = config::load(None, &set)?;
-        say(&format!("rendering the studio data into {}", data.display()));
-        crate::studio::run_studio(gpu, &cfg, &data, None, !opts.quiet, false).map_err(|e| file_err(&data, e))?;
-        "rendered"
-    };
-    let sheet = out.join("data_sheet.png");
-    if !sheet.exists() {
-        let img = crate::studio::sheet::contact_sheet(&data, 40, None).map_err(|e| file_err(&data, e))?;
-        crate::plot::save_png(&img, &sheet)?;
-    }
-    pictures.push(("contact sheet of the data (a training and a test subject, with skeletons)".into(), sheet));
-    stages.push(StageTime {
-        name: format!("studio data ({})", data.display()),
-        what: what.into(),
-        seconds: t.elapsed().as_secs_f64(),
-    });
-    let ds = Dataset::open(&data)?;
-
-    // 2. Stage one.
-    let nvs = out.join("nvs");
-    let nvs_config = out.join("demo.toml");
-    crate::files::write_atomic(&nvs_config, DEMO_NVS_CONFIG.as_bytes()).map_err(|e| file_err(&nvs_config, e))?;
-    let mut set = vec![format!("data.root={}", toml_str(&data.display().to_string()))];
-    set.extend(opts.nvs_set.iter().cloned());
-    let t = Instant::now();
-    say(&format!("stage one (NVS) into {}", nvs.display()));
-    let st = ensure_nvs(gpu, Some(&nvs_config), &set, &nvs, opts.quiet)?;
-    let nvs_cfg: TrainConfig = config::load(Some(&nvs.join(CONFIG_FILE)), &[])?;
-    let nvs_steps = checkpoint_step(&nvs.join(CHECKPOINT_FILE))?;
-    let l = &nvs_cfg.loss;
-    let loss = match l.perceptual_file() {
-        Some(_) => format!("pixel {:?} + {} x {:?} perceptual", l.pixel, l.perceptual_weight, l.perceptual_net),
-        None => format!("pixel {:?} only, no perceptual weights", l.pixel),
-    };
-    stages.push(StageTime {
-        name: format!(
-            "NVS training ({nvs_steps} steps, {} x {} crops, {loss})",
-            nvs_cfg.model.size, nvs_cfg.model.size
-        ),
-        what: st.word().into(),
-        seconds: t.elapsed().as_secs_f64(),
-    });
-    pictures.push(("NVS loss curve".into(), nvs.join("loss.png")));
-    if let Some(p) = last_preview(&nvs) {
-        pictures.push(("NVS preview sheet (input, target, background, output, |error|)".into(), p));
-    }
-
-    // 3. Stage two.
-    let pose_dir = out.join("pose");
-    let pose_set = |extra: &[&str]| {
-        let mut v: Vec<String> = DEMO_POSE_SET.iter().chain(extra).map(|s| s.to_string()).collect();
-        v.extend(opts.pose_set.iter().cloned());
-        v.push(format!("nvs_run={}", toml_str(&nvs.display().to_string())));
-        v.push(format!("labels={}", toml_str(DEMO_LABELS)));
-        v
-    };
-    let pset = pose_set(&[]);
-    say(&format!("stage two (pose MLP on {DEMO_LABELS}) into {}", pose_dir.display()));
-    let pose = ensure_pose(gpu, &ds, None, &pset, &pose_dir, OnChange::Retrain, opts.quiet)?;
+    let mut demo = Demo { gpu, opts, out, stages: Vec::new(), pictures: Vec::new() };
+    let ds = demo.studio_data()?;
+    let (nvs, nvs_steps) = demo.stage_one()?;
     let test_subjects: Vec<String> =
         ds.info.subjects.iter().filter(|s| s.split == "test").map(|s| s.name.clone()).collect();
-    let trained = pose.stage == Stage::Trained;
-    stages.push(StageTime {
-        name: format!("pose training ({}, {} labelled images)", pose.labels, pose.labelled_images),
-        what: if trained { "trained" } else { "reused" }.into(),
-        seconds: pose.train_seconds,
-    });
-    stages.push(StageTime {
-        name: format!("pose evaluation ({})", test_subjects.join(", ")),
-        what: match pose.stage {
-            Stage::Reused => "reused",
-            _ => "evaluated",
-        }
-        .into(),
-        seconds: pose.seconds - pose.train_seconds,
-    });
-    pictures.push(("pose loss curve".into(), pose_dir.join("loss.png")));
-    let baseline_dir = out.join("pose_baseline");
-    let mut bset = pose_set(&DEMO_BASELINE_SET);
-    bset.push("baseline=true".into());
-    say(&format!("the supervised baseline on {DEMO_LABELS} into {}", baseline_dir.display()));
-    let baseline = ensure_pose(gpu, &ds, None, &bset, &baseline_dir, OnChange::Retrain, opts.quiet)?;
-    stages.push(StageTime {
-        name: format!(
-            "baseline training and evaluation ({}, {} labelled images)",
-            baseline.labels, baseline.labelled_images
-        ),
-        what: baseline.stage.word().into(),
-        seconds: baseline.seconds,
-    });
-
-    // 4. eval-nvs.
-    let eval_path = nvs.join("eval_nvs.json");
-    let t = Instant::now();
-    let reuse = eval_path.is_file() && !older(&eval_path, &nvs.join(CHECKPOINT_FILE));
-    if !reuse {
-        say("eval-nvs");
-        let r = crate::eval::eval_nvs(
-            gpu,
-            &nvs,
-            None,
-            DEMO_EVAL_NVS_EVERY,
-            crate::eval::EvalSplit::Test,
-            false,
-            false,
-            opts.quiet,
-        )?;
-        crate::eval::write_json(&r, &eval_path)?;
-    }
-    let text = std::fs::read_to_string(&eval_path).map_err(|e| file_err(&eval_path, e))?;
-    let figures: crate::eval::NvsReport = serde_json::from_str(&text).map_err(|e| file_err(&eval_path, e))?;
-    stages.push(StageTime {
-        name: format!("NVS evaluation (eval-nvs, every {DEMO_EVAL_NVS_EVERY}th frame)"),
-        what: if reuse { "reused" } else { "evaluated" }.into(),
-        seconds: t.elapsed().as_secs_f64(),
-    });
-
-    // 5. Novel views.
-    let reference = view_reference(&ds)?;
-    let views = out.join("views");
-    let t = Instant::now();
-    let args = crate::views::RenderArgs {
-        run: nvs.clone(),
-        image: reference.clone(),
-        blend: 1.0,
-        out: views.clone(),
-        ..Default::default()
-    };
-    let r = crate::views::render(gpu, &args)?;
-    stages.push(StageTime {
-        name: format!("novel views ({reference}, yaw 0..315)"),
-        what: "rendered".into(),
-        seconds: t.elapsed().as_secs_f64(),
-    });
-    pictures.push((format!("novel views of {reference} (input, background, 8 yaw angles)"), r.sheet));
-    pictures.push(("turntable".into(), r.gif));
-
+    let (pose, baseline) = demo.stage_two(&ds, &nvs, &test_subjects)?;
+    let figures = demo.eval_nvs(&nvs)?;
+    let reference = demo.novel_views(&ds, &nvs)?;
     Ok(DemoOutput {
-        out,
-        stages,
+        out: demo.out,
+        stages: demo.stages,
         total_seconds: t_all.elapsed().as_secs_f64(),
         nvs_steps,
         pose,
@@ -343,6 +353,6 @@ pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, JobError> {
         nvs: figures,
         test_subjects,
         view_reference: reference,
-        pictures,
+        pictures: demo.pictures,
     })
 }

@@ -60,7 +60,7 @@ fn config_diff<T: Serialize>(saved: &T, wanted: &T, ignore: &[&str]) -> Vec<Stri
 }
 
 /// Whether `a` was modified before `b` (false when either has no mtime).
-fn older(a: &Path, b: &Path) -> bool {
+pub(crate) fn older(a: &Path, b: &Path) -> bool {
     let m = |p: &Path| std::fs::metadata(p).and_then(|m| m.modified()).ok();
     matches!((m(a), m(b)), (Some(x), Some(y)) if x < y)
 }
