@@ -357,7 +357,123 @@ pub(crate) fn plan_mlp_eval(
     Ok(PlannedMlp { input, output, plan: ctx.fwd })
 }
 
-/// `geoaware train-pose`.
+/// The planned pose step: features (the frozen encoder's latents,
+/// precomputed) or images (the baseline, its encoder trained) -> F -> MSE,
+/// backward and Adam.
+struct PoseStep {
+    step: TrainStep,
+    params: Params,
+    /// `[B, 3N]` latents, or `[B, 3, S, S]` images for the baseline.
+    input: Tensor,
+    /// `[B, 3K]` normalised poses.
+    target: Tensor,
+}
+
+fn plan_pose_step(gpu: &Gpu, cfg: &PoseConfig, nvs_cfg: &TrainConfig) -> Result<PoseStep, JobError> {
+    let (b, n3, s) = (cfg.train.batch, 3 * nvs_cfg.model.points, nvs_cfg.model.size);
+    let mut ps = ParamSet::new();
+    let (mut nvs_model, mut mlp) = declare_pose_net(gpu, &mut ps, cfg, nvs_cfg)?;
+    let params = Params::allocate(gpu, ps, cfg.seed)?;
+    let input =
+        if cfg.baseline { gpu.tensor("pose.images", &[b, 3, s, s])? } else { gpu.tensor("pose.latent", &[b, n3])? };
+    let target = gpu.tensor("pose.target", &[b, 3 * K])?;
+    let mut ctx = Ctx::new(gpu, &params, true);
+    let feats_t = match nvs_model.as_mut() {
+        Some(m) => m.plan_points(&mut ctx, &input)?.reshape(&[b, n3])?,
+        None => input.clone(),
+    };
+    let y = mlp.forward(&mut ctx, &feats_t)?;
+    let loss_t = ctx.act("pose.loss", &[1])?;
+    let d_y = ctx.act("pose.d_out", &y.shape)?;
+    ctx.fwd.add(loss::l2_loss(gpu, &y, &target, &loss_t, &d_y, 1.0)?);
+    let d_x = mlp.backward(&mut ctx, &d_y)?;
+    if let Some(m) = nvs_model.as_mut() {
+        m.backward_points(&mut ctx, &d_x.reshape(&[b, nvs_cfg.model.points, 3])?)?;
+    }
+    let mut body = Plan::new();
+    body.extend(std::mem::take(&mut ctx.fwd));
+    body.extend(std::mem::take(&mut ctx.bwd));
+    let reseed = std::mem::take(&mut ctx.reseed);
+    let adam = AdamCfg { lr: cfg.train.lr as f64, ..AdamCfg::default() };
+    let step = TrainStep::new(gpu, &params, body, loss_t, reseed, adam)?;
+    Ok(PoseStep { step, params, input, target })
+}
+
+/// The poses `[M * 3K]` of the labelled samples.
+fn labelled_poses(loader: &Loader, samples: &[Sample]) -> Result<Vec<f32>, JobError> {
+    let mut poses = Vec::with_capacity(samples.len() * 3 * K);
+    for chunk in samples.chunks(64) {
+        let (bm, _, _) = loader.batch_meta(chunk)?;
+        poses.extend(bm.poses);
+    }
+    Ok(poses)
+}
+
+/// Ours: the frozen encoder's batch norm re-estimated as `encoder_bn` says
+/// (None: its running statistics kept), as the JSON the checkpoint stores.
+#[allow(clippy::too_many_arguments)]
+fn encoder_bn_stats(
+    gpu: &Gpu,
+    cfg: &PoseConfig,
+    nvs_cfg: &TrainConfig,
+    nvs_params: &Params,
+    ds: &Dataset,
+    loader: &Loader,
+    samples: &[Sample],
+    stride: usize,
+    quiet: bool,
+) -> Result<Option<String>, JobError> {
+    let pool = match cfg.encoder_bn {
+        EncoderBn::Running => return Ok(None),
+        EncoderBn::Labelled => samples.to_vec(),
+        EncoderBn::Training => training_pool(ds, stride),
+    };
+    let t = Instant::now();
+    let stats = recalibrate_encoder_bn(gpu, cfg, nvs_cfg, nvs_params, loader, &pool)?;
+    if !quiet {
+        eprintln!(
+            "encoder batch norm re-estimated ({:?}) on {} batches of {} from {} images in {:.1} s",
+            cfg.encoder_bn,
+            cfg.bn_batches,
+            cfg.train.batch,
+            pool.len(),
+            t.elapsed().as_secs_f64()
+        );
+    }
+    let map: std::collections::BTreeMap<String, Vec<f32>> = stats.into_iter().collect();
+    Ok(Some(serde_json::to_string(&map).unwrap_or_default()))
+}
+
+/// Writes the pose checkpoint (the target statistics, the config and the
+/// encoder's batch-norm statistics in its metadata) and the loss curve.
+fn save_pose_run(
+    gpu: &Gpu,
+    out: &Path,
+    cfg: &PoseConfig,
+    nvs_cfg: &TrainConfig,
+    params: &Params,
+    stats: &TargetStats,
+    extra_items: (String, Option<String>),
+    log: &[(u64, f32)],
+) -> Result<(), JobError> {
+    let (cfg_text, encoder_bn) = extra_items;
+    let mut extra = std::collections::BTreeMap::new();
+    extra.insert("target_mean".into(), serde_json::to_string(&stats.mean).unwrap_or_default());
+    extra.insert("target_std".into(), serde_json::to_string(&stats.std).unwrap_or_default());
+    extra.insert("config".into(), cfg_text);
+    if let Some(t) = encoder_bn {
+        extra.insert("encoder_bn".into(), t);
+    }
+    let architecture = pose_architecture(cfg, nvs_cfg);
+    let state = TrainState { step: cfg.train.steps, rng_state: cfg.seed, architecture, extra };
+    checkpoint::save_checkpoint(gpu, &out.join(POSE_CHECKPOINT), params, &state)?;
+    let log: Vec<(u64, f64)> = log.iter().map(|&(s, l)| (s, l as f64)).collect();
+    crate::run::log::loss_curve(&log, &out.join("loss.png"))
+}
+
+/// `geoaware train-pose`: the labelled subset, the planned step, the host
+/// data (latents or the baseline's poses), the steps with their log lines,
+/// then the checkpoint.
 pub fn train_pose(gpu: &Gpu, opts: &PoseOptions) -> Result<PoseSummary, JobError> {
     let cfg = PoseConfig::load(opts.config.as_deref(), &opts.overrides)?;
     let out = &opts.out;
@@ -388,74 +504,21 @@ pub fn train_pose(gpu: &Gpu, opts: &PoseOptions) -> Result<PoseSummary, JobError
             samples.len()
         );
     }
-    let n3 = 3 * nvs_cfg.model.points;
-    let b = cfg.train.batch;
+    let (n3, b) = (3 * nvs_cfg.model.points, cfg.train.batch);
     let t0 = Instant::now();
     let log_path = out.join("log.jsonl");
     let mut log_file = std::fs::File::create(&log_path).map_err(|e| ferr(&log_path, e))?;
     let mut summary =
         PoseSummary { labelled_images: samples.len(), labelled_frames: frames.len(), log: vec![], seconds: 0.0 };
-
-    // The step: features (frozen encoder, precomputed) or images (baseline) -> MLP -> MSE.
-    let mut ps = ParamSet::new();
-    let (mut nvs_model, mut mlp) = declare_pose_net(gpu, &mut ps, &cfg, &nvs_cfg)?;
-    let params = Params::allocate(gpu, ps, cfg.seed)?;
-    let s = nvs_cfg.model.size;
-    let input =
-        if cfg.baseline { gpu.tensor("pose.images", &[b, 3, s, s])? } else { gpu.tensor("pose.latent", &[b, n3])? };
-    let target = gpu.tensor("pose.target", &[b, 3 * K])?;
-    let mut ctx = Ctx::new(gpu, &params, true);
-    let feats_t = match nvs_model.as_mut() {
-        Some(m) => m.plan_points(&mut ctx, &input)?.reshape(&[b, n3])?,
-        None => input.clone(),
-    };
-    let y = mlp.forward(&mut ctx, &feats_t)?;
-    let loss_t = ctx.act("pose.loss", &[1])?;
-    let d_y = ctx.act("pose.d_out", &y.shape)?;
-    ctx.fwd.add(loss::l2_loss(gpu, &y, &target, &loss_t, &d_y, 1.0)?);
-    let d_x = mlp.backward(&mut ctx, &d_y)?;
-    if let Some(m) = nvs_model.as_mut() {
-        m.backward_points(&mut ctx, &d_x.reshape(&[b, nvs_cfg.model.points, 3])?)?;
-    }
-    let mut body = Plan::new();
-    body.extend(std::mem::take(&mut ctx.fwd));
-    body.extend(std::mem::take(&mut ctx.bwd));
-    let reseed = std::mem::take(&mut ctx.reseed);
-    let mut step =
-        TrainStep::new(gpu, &params, body, loss_t, reseed, AdamCfg { lr: cfg.train.lr as f64, ..AdamCfg::default() })?;
-
+    let mut ps = plan_pose_step(gpu, &cfg, &nvs_cfg)?;
     // Host data: latents (ours) or the poses only (baseline; images per step).
-    let mut encoder_bn = None;
-    let (feats, poses) = if cfg.baseline {
-        let mut poses = Vec::with_capacity(samples.len() * 3 * K);
-        for chunk in samples.chunks(64) {
-            let (bm, _, _) = loader.batch_meta(chunk)?;
-            poses.extend(bm.poses);
-        }
-        (Vec::new(), poses)
+    let (feats, poses, encoder_bn) = if cfg.baseline {
+        (Vec::new(), labelled_poses(&loader, &samples)?, None)
     } else {
-        let pool = match cfg.encoder_bn {
-            EncoderBn::Running => None,
-            EncoderBn::Labelled => Some(samples.clone()),
-            EncoderBn::Training => Some(training_pool(&ds, stride)),
-        };
-        if let Some(pool) = pool {
-            let t = Instant::now();
-            let stats = recalibrate_encoder_bn(gpu, &cfg, &nvs_cfg, &nvs_params, &loader, &pool)?;
-            if !opts.quiet {
-                eprintln!(
-                    "encoder batch norm re-estimated ({:?}) on {} batches of {b} from {} images in {:.1} s",
-                    cfg.encoder_bn,
-                    cfg.bn_batches,
-                    pool.len(),
-                    t.elapsed().as_secs_f64()
-                );
-            }
-            let map: std::collections::BTreeMap<String, Vec<f32>> = stats.into_iter().collect();
-            encoder_bn = Some(serde_json::to_string(&map).unwrap_or_default());
-        }
+        let bn = encoder_bn_stats(gpu, &cfg, &nvs_cfg, &nvs_params, &ds, &loader, &samples, stride, opts.quiet)?;
         let eval = NvsEval::new(gpu, &nvs_cfg.model, &nvs_params, 32)?;
-        latents(gpu, &loader, &eval, &samples)?
+        let (feats, poses) = latents(gpu, &loader, &eval, &samples)?;
+        (feats, poses, bn)
     };
     let stats = TargetStats::of(&poses);
     let targets_n = stats.normalise(&poses);
@@ -464,17 +527,17 @@ pub fn train_pose(gpu: &Gpu, opts: &PoseOptions) -> Result<PoseSummary, JobError
         let mut rng = Rng::new(stream_seed(cfg.seed, k, 3));
         let idx: Vec<usize> = (0..b).map(|_| rng.below(m)).collect();
         let tb: Vec<f32> = idx.iter().flat_map(|&i| targets_n[i * 51..(i + 1) * 51].iter().copied()).collect();
-        gpu.write(&target, &tb)?;
+        gpu.write(&ps.target, &tb)?;
         if cfg.baseline {
             let ss: Vec<Sample> = idx.iter().map(|&i| samples[i]).collect();
-            gpu.write(&input, &loader.batch(&ss)?.images)?;
+            gpu.write(&ps.input, &loader.batch(&ss)?.images)?;
         } else {
             let xb: Vec<f32> = idx.iter().flat_map(|&i| feats[i * n3..(i + 1) * n3].iter().copied()).collect();
-            gpu.write(&input, &xb)?;
+            gpu.write(&ps.input, &xb)?;
         }
-        step.run(gpu)?;
+        ps.step.run(gpu)?;
         if k % cfg.train.log_every == 0 || k == cfg.train.steps {
-            let l = step.read_loss(gpu)?;
+            let l = ps.step.read_loss(gpu)?;
             if !l.is_finite() {
                 return Err(JobError::NonFinite {
                     step: k,
@@ -487,22 +550,7 @@ pub fn train_pose(gpu: &Gpu, opts: &PoseOptions) -> Result<PoseSummary, JobError
             summary.log.push((k, l));
         }
     }
-    let mut extra = std::collections::BTreeMap::new();
-    extra.insert("target_mean".into(), serde_json::to_string(&stats.mean).unwrap_or_default());
-    extra.insert("target_std".into(), serde_json::to_string(&stats.std).unwrap_or_default());
-    extra.insert("config".into(), cfg_text);
-    if let Some(t) = encoder_bn {
-        extra.insert("encoder_bn".into(), t);
-    }
-    let state = TrainState {
-        step: cfg.train.steps,
-        rng_state: cfg.seed,
-        architecture: pose_architecture(&cfg, &nvs_cfg),
-        extra,
-    };
-    checkpoint::save_checkpoint(gpu, &out.join(POSE_CHECKPOINT), &params, &state)?;
-    let log: Vec<(u64, f64)> = summary.log.iter().map(|&(s, l)| (s, l as f64)).collect();
-    crate::run::log::loss_curve(&log, &out.join("loss.png"))?;
+    save_pose_run(gpu, out, &cfg, &nvs_cfg, &ps.params, &stats, (cfg_text, encoder_bn), &summary.log)?;
     summary.seconds = t0.elapsed().as_secs_f64();
     Ok(summary)
 }
