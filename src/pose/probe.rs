@@ -321,29 +321,29 @@ fn frames_of(ds: &Dataset, seqs: &[usize], fps: f64) -> Vec<Sample> {
     samples_of(ds, &frames)
 }
 
-/// `geoaware probe` (see the module docs).
-pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, JobError> {
-    if !(opts.fps > 0.0 && opts.fps.is_finite()) {
-        return Err(JobError::Usage(format!("--fps {}: give a positive frame rate (10 = the paper's)", opts.fps)));
-    }
-    if opts.bn_batches == 0 {
-        return Err(JobError::Usage("--bn-batches 0: give at least 1 batch (100 is the default)".into()));
-    }
-    let (nvs_cfg, nvs_params, step) = load_run_with(gpu, &opts.nvs, opts.untrained)?;
-    let ds = open_run_dataset(&nvs_cfg, &opts.nvs, opts.data.as_deref())?;
-    let loader = Loader::new(ds.clone(), nvs_cfg.crop.crop_config(nvs_cfg.model.size))?;
+/// The probe's fitted (training) and evaluated (test) samples, the training
+/// subjects, and the fitted rows' frames (a frame's cameras stay in one fold).
+struct ProbeSets {
+    train: Vec<Sample>,
+    test: Vec<Sample>,
+    subjects: Vec<String>,
+    frame_ids: Vec<(usize, usize)>,
+}
+
+/// The samples of a probe; refused when they cannot choose a penalty.
+fn probe_sets(ds: &Dataset, opts: &ProbeOptions) -> Result<ProbeSets, JobError> {
     let train_seqs = ds.split_sequences("train");
     let test_seqs = ds.split_sequences("test");
     let train = match &opts.labels {
-        None => frames_of(&ds, &train_seqs, opts.fps),
+        None => frames_of(ds, &train_seqs, opts.fps),
         Some(spec) => {
             let stride = stride_for(ds.sequences[train_seqs.first().copied().unwrap_or(0)].fps, opts.fps);
-            let frames = label_subset_strided(&ds, spec, opts.seed, stride)
+            let frames = label_subset_strided(ds, spec, opts.seed, stride)
                 .map_err(|m| JobError::Field { field: "labels".into(), message: m })?;
-            samples_of(&ds, &frames)
+            samples_of(ds, &frames)
         }
     };
-    let test = frames_of(&ds, &test_seqs, opts.fps);
+    let test = frames_of(ds, &test_seqs, opts.fps);
     if train.is_empty() || test.is_empty() {
         return Err(JobError::Usage(format!(
             "{}: the probe needs 3D poses (poses.npy) of training and test subjects; found {} labelled training and \
@@ -364,8 +364,6 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, JobError> {
             subjects.len()
         )));
     }
-    let validation_subject = subjects.last().cloned().unwrap_or_default();
-    // The frames of the fitted rows (a frame's cameras stay in one fold).
     let mut frame_ids: Vec<(usize, usize)> = train.iter().map(|s| (s.item.seq, s.item.frame)).collect();
     frame_ids.sort_unstable();
     frame_ids.dedup();
@@ -379,51 +377,22 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, JobError> {
             ),
         });
     }
+    Ok(ProbeSets { train, test, subjects, frame_ids })
+}
 
-    // Latents through the encoder with re-estimated batch norm.
-    let pose_cfg = PoseConfig {
-        seed: opts.seed,
-        encoder_bn: EncoderBn::Training,
-        bn_batches: opts.bn_batches,
-        ..PoseConfig::default()
-    };
-    let pool = training_pool(&ds, stride_for(ds.sequences[train_seqs[0]].fps, opts.fps));
-    recalibrate_encoder_bn(gpu, &pose_cfg, &nvs_cfg, &nvs_params, &loader, &pool)?;
-    let eval = NvsEval::new(gpu, &nvs_cfg.model, &nvs_params, 32)?;
-    let (xtr, ytr) = latents(gpu, &loader, &eval, &train)?;
-    let (xte, yte) = latents(gpu, &loader, &eval, &test)?;
-    let f64s = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
-    let (mut xtr, ytr, mut xte, yte) = (f64s(&xtr), f64s(&ytr), f64s(&xte), f64s(&yte));
-    let d = 3 * nvs_cfg.model.points;
+/// The ridge penalty with the lowest validation MPJPE over [`LAMBDAS`]: the rows
+/// of each fold of `folds` are held out in turn (`fold_of`: each row's fold).
+fn choose_lambda(xtr: &[f64], ytr: &[f64], d: usize, fold_of: &[usize], folds: &[usize]) -> Result<f64, JobError> {
     let k = 3 * K;
-    if opts.subject_centred {
-        centre_by_subject(&mut xtr, d, &train, &ds);
-        centre_by_subject(&mut xte, d, &test, &ds);
-    }
-
-    // The penalty: with every label, chosen on the validation subject with
-    // the probe fitted on the others; with a label subset, by cross-validation
-    // over its frames (no label outside the budget is used).
-    let fold_of: Vec<usize> = match &opts.labels {
-        None => train.iter().map(|s| usize::from(ds.sequences[s.item.seq].subject == validation_subject)).collect(),
-        Some(_) => {
-            let folds = FOLDS.min(frame_ids.len());
-            train.iter().map(|s| frame_ids.binary_search(&(s.item.seq, s.item.frame)).unwrap_or(0) % folds).collect()
-        }
-    };
-    let folds: Vec<usize> = match &opts.labels {
-        None => vec![1],
-        Some(_) => (0..FOLDS.min(frame_ids.len())).collect(),
-    };
     let pick = |v: &[f64], w: usize, fold: usize, inside: bool| -> Vec<f64> {
-        v.chunks(w).zip(&fold_of).filter(|(_, &f)| (f == fold) == inside).flat_map(|(r, _)| r.iter().copied()).collect()
+        v.chunks(w).zip(fold_of).filter(|(_, &f)| (f == fold) == inside).flat_map(|(r, _)| r.iter().copied()).collect()
     };
     let mut best: Option<(f64, f64)> = None;
     for &lambda in &LAMBDAS {
         let mut e = 0.0;
-        for &fold in &folds {
-            let (xa, ya) = (pick(&xtr, d, fold, false), pick(&ytr, k, fold, false));
-            let (xv, yv) = (pick(&xtr, d, fold, true), pick(&ytr, k, fold, true));
+        for &fold in folds {
+            let (xa, ya) = (pick(xtr, d, fold, false), pick(ytr, k, fold, false));
+            let (xv, yv) = (pick(xtr, d, fold, true), pick(ytr, k, fold, true));
             match Ridge::fit(&xa, &ya, d, k, lambda) {
                 Some(r) => e += err_of(&r.predict(&xv), &yv)?.overall.mpjpe,
                 None => e = f64::INFINITY,
@@ -433,8 +402,60 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, JobError> {
             best = Some((lambda, e));
         }
     }
-    let lambda = best.map(|b| b.0).unwrap_or(LAMBDAS[LAMBDAS.len() - 1]);
-    let ridge = Ridge::fit(&xtr, &ytr, d, k, lambda)
+    Ok(best.map(|b| b.0).unwrap_or(LAMBDAS[LAMBDAS.len() - 1]))
+}
+
+/// `geoaware probe` (see the module docs).
+pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, JobError> {
+    if !(opts.fps > 0.0 && opts.fps.is_finite()) {
+        return Err(JobError::Usage(format!("--fps {}: give a positive frame rate (10 = the paper's)", opts.fps)));
+    }
+    if opts.bn_batches == 0 {
+        return Err(JobError::Usage("--bn-batches 0: give at least 1 batch (100 is the default)".into()));
+    }
+    let (nvs_cfg, nvs_params, step) = load_run_with(gpu, &opts.nvs, opts.untrained)?;
+    let ds = open_run_dataset(&nvs_cfg, &opts.nvs, opts.data.as_deref())?;
+    let loader = Loader::new(ds.clone(), nvs_cfg.crop.crop_config(nvs_cfg.model.size))?;
+    let ProbeSets { train, test, subjects, frame_ids } = probe_sets(&ds, opts)?;
+    let validation_subject = subjects.last().cloned().unwrap_or_default();
+
+    // Latents through the encoder with re-estimated batch norm.
+    let pose_cfg = PoseConfig {
+        seed: opts.seed,
+        encoder_bn: EncoderBn::Training,
+        bn_batches: opts.bn_batches,
+        ..PoseConfig::default()
+    };
+    let train_seqs = ds.split_sequences("train");
+    let pool = training_pool(&ds, stride_for(ds.sequences[train_seqs[0]].fps, opts.fps));
+    recalibrate_encoder_bn(gpu, &pose_cfg, &nvs_cfg, &nvs_params, &loader, &pool)?;
+    let eval = NvsEval::new(gpu, &nvs_cfg.model, &nvs_params, 32)?;
+    let (xtr, ytr) = latents(gpu, &loader, &eval, &train)?;
+    let (xte, yte) = latents(gpu, &loader, &eval, &test)?;
+    let f64s = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();
+    let (mut xtr, ytr, mut xte, yte) = (f64s(&xtr), f64s(&ytr), f64s(&xte), f64s(&yte));
+    let d = 3 * nvs_cfg.model.points;
+    if opts.subject_centred {
+        centre_by_subject(&mut xtr, d, &train, &ds);
+        centre_by_subject(&mut xte, d, &test, &ds);
+    }
+
+    // The penalty: with every label, chosen on the validation subject with
+    // the probe fitted on the others; with a label subset, by cross-validation
+    // over its frames (no label outside the budget is used).
+    let (fold_of, folds): (Vec<usize>, Vec<usize>) = match &opts.labels {
+        None => (
+            train.iter().map(|s| usize::from(ds.sequences[s.item.seq].subject == validation_subject)).collect(),
+            vec![1],
+        ),
+        Some(_) => {
+            let n = FOLDS.min(frame_ids.len());
+            let of = train.iter().map(|s| frame_ids.binary_search(&(s.item.seq, s.item.frame)).unwrap_or(0) % n);
+            (of.collect(), (0..n).collect())
+        }
+    };
+    let lambda = choose_lambda(&xtr, &ytr, d, &fold_of, &folds)?;
+    let ridge = Ridge::fit(&xtr, &ytr, d, 3 * K, lambda)
         .ok_or_else(|| JobError::Usage("the probe's normal equations are singular".into()))?;
     let mut test_report = err_of(&ridge.predict(&xte), &yte)?;
     let train_fit = err_of(&ridge.predict(&xtr), &ytr)?.overall;
