@@ -81,143 +81,9 @@ pub fn cases(set: &str) -> std::result::Result<Vec<Case>, String> {
         for (i, &c) in w.iter().enumerate() {
             conv_cases(&mut v, tag, b, c, s >> i);
         }
-        // First conv of the encoder (3 input channels).
-        let f = 2.0 * (b * 3 * w[0] * 9 * s * s) as f64;
-        v.push(Case {
-            key: format!("conv3x3 fwd    b{b} 3->{} {s}x{s} [{tag}]", w[0]),
-            op: "conv2d_fwd",
-            dims: vec![b, 3, w[0], s, s, 3, 1, 1],
-            work: Work::Flops(f),
-        });
-        // Transposed 2x2 stride-2 up-convolution from the bottleneck.
-        let (ci, co, h) = (w[3], w[2], s / 8);
-        let f = 2.0 * (b * ci * co * 4 * h * h) as f64;
-        for (op, name) in [("convT_fwd", "fwd"), ("convT_bwd_input", "bwd_in"), ("convT_bwd_weight", "bwd_w")] {
-            v.push(Case {
-                key: format!("convT2x2 {name:<6} b{b} {ci}->{co} {h}x{h} [{tag}]"),
-                op,
-                dims: vec![b, ci, co, h, h, 2, 2],
-                work: Work::Flops(f),
-            });
-        }
-        // Heads and decoder input: K = w3 * (s/8)^2 features.
-        let feat = w[3] * (s / 8) * (s / 8);
-        let appearance = 128;
-        let dec_out = (w[3] - appearance.min(w[3] / 2)) * (s / 8) * (s / 8);
-        for (m, k, n, what) in
-            [(b, feat, appearance, "appearance head"), (b, 600, dec_out, "decoder in"), (32, 2048, 2048, "pose MLP")]
-        {
-            let f = 2.0 * (m * k * n) as f64;
-            for (op, name) in [("linear_fwd", "fwd"), ("linear_bwd_input", "bwd_in"), ("linear_bwd_weight", "bwd_w")] {
-                v.push(Case {
-                    key: format!("linear {name:<6} {m}x{k}->{n} ({what}) [{tag}]"),
-                    op,
-                    dims: vec![m, k, n],
-                    work: Work::Flops(f),
-                });
-            }
-        }
-        // The perceptual MobileNetV2's depthwise 3x3 layers at this crop size:
-        // features.2 (96 channels at s/2, stride 2) and features.3 (144 at s/4,
-        // stride 1); channels-last as the network runs them, and the NCHW op's
-        // weight gradient. Work: bytes of x, y and w read or written once.
-        for (c, h, stride) in [(96, s / 2, 2), (144, s / 4, 1)] {
-            let oh = h / stride;
-            let bytes = Work::Bytes(4.0 * (b * c * (h * h + oh * oh) + 9 * c) as f64);
-            for (op, name) in
-                [("dw_nhwc_fwd", "nhwc fwd"), ("dw_nhwc_bwd_input", "nhwc bwd_in"), ("dw_bwd_weight", "bwd_w")]
-            {
-                v.push(Case {
-                    key: format!("dw3x3 {name:<11} b{b} {c} {h}x{h} s{stride} [{tag}]"),
-                    op,
-                    dims: vec![b, c, h, h, stride],
-                    work: bytes,
-                });
-            }
-        }
-        let (c0, n0) = (w[0], b * w[0] * s * s);
-        let mb = |elems: usize, passes: f64| Work::Bytes(4.0 * elems as f64 * passes);
-        v.push(Case {
-            key: format!("maxpool2x2 fwd b{b} {c0}x{s}x{s} [{tag}]"),
-            op: "maxpool_fwd",
-            dims: vec![b, c0, s, s],
-            work: mb(n0, 1.5),
-        });
-        v.push(Case {
-            key: format!("maxpool2x2 bwd b{b} {c0}x{s}x{s} [{tag}]"),
-            op: "maxpool_bwd",
-            dims: vec![b, c0, s, s],
-            work: mb(n0, 1.5),
-        });
-        let (cu, hu) = (w[3], s / 8);
-        let nu = b * cu * hu * hu;
-        v.push(Case {
-            key: format!("bilinear x2 fwd b{b} {cu}x{hu}x{hu} [{tag}]"),
-            op: "upsample_fwd",
-            dims: vec![b, cu, hu, hu],
-            work: mb(nu, 5.0),
-        });
-        v.push(Case {
-            key: format!("bilinear x2 bwd b{b} {cu}x{hu}x{hu} [{tag}]"),
-            op: "upsample_bwd",
-            dims: vec![b, cu, hu, hu],
-            work: mb(nu, 5.0),
-        });
-        v.push(Case {
-            key: format!("batchnorm train fwd b{b} {c0}x{s}x{s} [{tag}]"),
-            op: "bn_fwd",
-            dims: vec![b, c0, s, s],
-            work: mb(n0, 3.0),
-        });
-        v.push(Case {
-            key: format!("batchnorm train bwd b{b} {c0}x{s}x{s} [{tag}]"),
-            op: "bn_bwd",
-            dims: vec![b, c0, s, s],
-            work: mb(n0, 5.0),
-        });
-        v.push(Case {
-            key: format!("relu fwd b{b} {c0}x{s}x{s} [{tag}]"),
-            op: "relu_fwd",
-            dims: vec![n0],
-            work: mb(n0, 2.0),
-        });
-        v.push(Case {
-            key: format!("relu bwd b{b} {c0}x{s}x{s} [{tag}]"),
-            op: "relu_bwd",
-            dims: vec![n0],
-            work: mb(n0, 3.0),
-        });
-        let ni = b * 3 * s * s;
-        v.push(Case {
-            key: format!("l1 loss+grad b{b} 3x{s}x{s} [{tag}]"),
-            op: "l1_loss",
-            dims: vec![ni],
-            work: mb(ni, 3.0),
-        });
-        v.push(Case {
-            key: format!("dropout fwd b{b} 600 [{tag}]"),
-            op: "dropout_fwd",
-            dims: vec![b * 600],
-            work: mb(b * 600, 2.0),
-        });
-        v.push(Case {
-            key: format!("concat ch b{b} 2x{}x{hu}x{hu} [{tag}]", cu / 2),
-            op: "concat",
-            dims: vec![b, cu / 2, cu / 2, hu, hu],
-            work: mb(nu, 2.0),
-        });
-        v.push(Case {
-            key: format!("rotate points b{b} 200x3 [{tag}]"),
-            op: "rotate_fwd",
-            dims: vec![b, 200],
-            work: mb(b * 600, 2.0),
-        });
-        v.push(Case {
-            key: format!("warp b{b} 3x256x256->{s}x{s} [{tag}]"),
-            op: "warp",
-            dims: vec![b, 3, 256, 256, s, s],
-            work: mb(b * 3 * s * s, 5.0),
-        });
+        product_cases(&mut v, tag, s, w, b);
+        depthwise_cases(&mut v, tag, s, b);
+        memory_cases(&mut v, tag, s, w, b);
     }
     let np = 10_000_000;
     v.push(Case {
@@ -229,6 +95,157 @@ pub fn cases(set: &str) -> std::result::Result<Vec<Case>, String> {
     Ok(v)
 }
 
+/// The encoder's first conv, the transposed up-convolution and the products
+/// (heads, decoder input, pose MLP) of a network of side `s`, widths `w`, batch `b`.
+fn product_cases(v: &mut Vec<Case>, tag: &str, s: usize, w: [usize; 4], b: usize) {
+    // First conv of the encoder (3 input channels).
+    let f = 2.0 * (b * 3 * w[0] * 9 * s * s) as f64;
+    v.push(Case {
+        key: format!("conv3x3 fwd    b{b} 3->{} {s}x{s} [{tag}]", w[0]),
+        op: "conv2d_fwd",
+        dims: vec![b, 3, w[0], s, s, 3, 1, 1],
+        work: Work::Flops(f),
+    });
+    // Transposed 2x2 stride-2 up-convolution from the bottleneck.
+    let (ci, co, h) = (w[3], w[2], s / 8);
+    let f = 2.0 * (b * ci * co * 4 * h * h) as f64;
+    for (op, name) in [("convT_fwd", "fwd"), ("convT_bwd_input", "bwd_in"), ("convT_bwd_weight", "bwd_w")] {
+        v.push(Case {
+            key: format!("convT2x2 {name:<6} b{b} {ci}->{co} {h}x{h} [{tag}]"),
+            op,
+            dims: vec![b, ci, co, h, h, 2, 2],
+            work: Work::Flops(f),
+        });
+    }
+    // Heads and decoder input: K = w3 * (s/8)^2 features.
+    let feat = w[3] * (s / 8) * (s / 8);
+    let appearance = 128;
+    let dec_out = (w[3] - appearance.min(w[3] / 2)) * (s / 8) * (s / 8);
+    for (m, k, n, what) in
+        [(b, feat, appearance, "appearance head"), (b, 600, dec_out, "decoder in"), (32, 2048, 2048, "pose MLP")]
+    {
+        let f = 2.0 * (m * k * n) as f64;
+        for (op, name) in [("linear_fwd", "fwd"), ("linear_bwd_input", "bwd_in"), ("linear_bwd_weight", "bwd_w")] {
+            v.push(Case {
+                key: format!("linear {name:<6} {m}x{k}->{n} ({what}) [{tag}]"),
+                op,
+                dims: vec![m, k, n],
+                work: Work::Flops(f),
+            });
+        }
+    }
+}
+
+/// The perceptual MobileNetV2's depthwise layers at crop side `s`.
+fn depthwise_cases(v: &mut Vec<Case>, tag: &str, s: usize, b: usize) {
+    // The perceptual MobileNetV2's depthwise 3x3 layers at this crop size:
+    // features.2 (96 channels at s/2, stride 2) and features.3 (144 at s/4,
+    // stride 1); channels-last as the network runs them, and the NCHW op's
+    // weight gradient. Work: bytes of x, y and w read or written once.
+    for (c, h, stride) in [(96, s / 2, 2), (144, s / 4, 1)] {
+        let oh = h / stride;
+        let bytes = Work::Bytes(4.0 * (b * c * (h * h + oh * oh) + 9 * c) as f64);
+        for (op, name) in
+            [("dw_nhwc_fwd", "nhwc fwd"), ("dw_nhwc_bwd_input", "nhwc bwd_in"), ("dw_bwd_weight", "bwd_w")]
+        {
+            v.push(Case {
+                key: format!("dw3x3 {name:<11} b{b} {c} {h}x{h} s{stride} [{tag}]"),
+                op,
+                dims: vec![b, c, h, h, stride],
+                work: bytes,
+            });
+        }
+    }
+}
+
+/// The memory-bound ops (pooling, upsampling, batch norm, ReLU, loss,
+/// dropout, concatenation, rotation, warp); work in bytes moved.
+fn memory_cases(v: &mut Vec<Case>, tag: &str, s: usize, w: [usize; 4], b: usize) {
+    let (c0, n0) = (w[0], b * w[0] * s * s);
+    let mb = |elems: usize, passes: f64| Work::Bytes(4.0 * elems as f64 * passes);
+    v.push(Case {
+        key: format!("maxpool2x2 fwd b{b} {c0}x{s}x{s} [{tag}]"),
+        op: "maxpool_fwd",
+        dims: vec![b, c0, s, s],
+        work: mb(n0, 1.5),
+    });
+    v.push(Case {
+        key: format!("maxpool2x2 bwd b{b} {c0}x{s}x{s} [{tag}]"),
+        op: "maxpool_bwd",
+        dims: vec![b, c0, s, s],
+        work: mb(n0, 1.5),
+    });
+    let (cu, hu) = (w[3], s / 8);
+    let nu = b * cu * hu * hu;
+    v.push(Case {
+        key: format!("bilinear x2 fwd b{b} {cu}x{hu}x{hu} [{tag}]"),
+        op: "upsample_fwd",
+        dims: vec![b, cu, hu, hu],
+        work: mb(nu, 5.0),
+    });
+    v.push(Case {
+        key: format!("bilinear x2 bwd b{b} {cu}x{hu}x{hu} [{tag}]"),
+        op: "upsample_bwd",
+        dims: vec![b, cu, hu, hu],
+        work: mb(nu, 5.0),
+    });
+    v.push(Case {
+        key: format!("batchnorm train fwd b{b} {c0}x{s}x{s} [{tag}]"),
+        op: "bn_fwd",
+        dims: vec![b, c0, s, s],
+        work: mb(n0, 3.0),
+    });
+    v.push(Case {
+        key: format!("batchnorm train bwd b{b} {c0}x{s}x{s} [{tag}]"),
+        op: "bn_bwd",
+        dims: vec![b, c0, s, s],
+        work: mb(n0, 5.0),
+    });
+    v.push(Case {
+        key: format!("relu fwd b{b} {c0}x{s}x{s} [{tag}]"),
+        op: "relu_fwd",
+        dims: vec![n0],
+        work: mb(n0, 2.0),
+    });
+    v.push(Case {
+        key: format!("relu bwd b{b} {c0}x{s}x{s} [{tag}]"),
+        op: "relu_bwd",
+        dims: vec![n0],
+        work: mb(n0, 3.0),
+    });
+    let ni = b * 3 * s * s;
+    v.push(Case {
+        key: format!("l1 loss+grad b{b} 3x{s}x{s} [{tag}]"),
+        op: "l1_loss",
+        dims: vec![ni],
+        work: mb(ni, 3.0),
+    });
+    v.push(Case {
+        key: format!("dropout fwd b{b} 600 [{tag}]"),
+        op: "dropout_fwd",
+        dims: vec![b * 600],
+        work: mb(b * 600, 2.0),
+    });
+    v.push(Case {
+        key: format!("concat ch b{b} 2x{}x{hu}x{hu} [{tag}]", cu / 2),
+        op: "concat",
+        dims: vec![b, cu / 2, cu / 2, hu, hu],
+        work: mb(nu, 2.0),
+    });
+    v.push(Case {
+        key: format!("rotate points b{b} 200x3 [{tag}]"),
+        op: "rotate_fwd",
+        dims: vec![b, 200],
+        work: mb(b * 600, 2.0),
+    });
+    v.push(Case {
+        key: format!("warp b{b} 3x256x256->{s}x{s} [{tag}]"),
+        op: "warp",
+        dims: vec![b, 3, 256, 256, s, s],
+        work: mb(b * 3 * s * s, 5.0),
+    });
+}
+
 fn rand_tensor(gpu: &Gpu, rng: &mut Rng, name: &str, shape: &[usize]) -> Result<Tensor> {
     let n: usize = shape.iter().product();
     gpu.tensor_from(name, shape, &rng.vec_f32(n, -1.0, 1.0))
@@ -236,6 +253,17 @@ fn rand_tensor(gpu: &Gpu, rng: &mut Rng, name: &str, shape: &[usize]) -> Result<
 
 /// Plans the kernels of one case on fresh random tensors.
 pub fn plan_case(gpu: &Gpu, c: &Case) -> Result<Plan> {
+    match c.op {
+        "conv2d_fwd" | "conv2d_bwd_input" | "conv2d_bwd_weight" | "convT_fwd" | "convT_bwd_input"
+        | "convT_bwd_weight" | "linear_fwd" | "linear_bwd_input" | "linear_bwd_weight" | "dw_nhwc_fwd"
+        | "dw_nhwc_bwd_input" | "dw_bwd_weight" => plan_product_case(gpu, c),
+        _ => plan_memory_case(gpu, c),
+    }
+}
+
+/// [`plan_case`] for the convolutions, transposed convolutions, products
+/// and depthwise convolutions.
+fn plan_product_case(gpu: &Gpu, c: &Case) -> Result<Plan> {
     let mut r = Rng::new(1);
     let d = &c.dims;
     let mut plan = Plan::new();
@@ -301,6 +329,19 @@ pub fn plan_case(gpu: &Gpu, c: &Case) -> Result<Plan> {
                 }
             }
         }
+        other => {
+            return Err(GpuError::Kernel { kernel: other.into(), message: "unknown benchmark op".into() });
+        }
+    }
+    Ok(plan)
+}
+
+/// [`plan_case`] for the memory-bound ops and Adam.
+fn plan_memory_case(gpu: &Gpu, c: &Case) -> Result<Plan> {
+    let mut r = Rng::new(1);
+    let d = &c.dims;
+    let mut plan = Plan::new();
+    match c.op {
         "maxpool_fwd" | "maxpool_bwd" => {
             let (n, ch, h, w) = (d[0], d[1], d[2], d[3]);
             let cfg = pool::MaxPoolCfg { kernel: 2, stride: 2, pad: 0 };
