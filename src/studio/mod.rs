@@ -326,16 +326,14 @@ fn swap_in(staging: &Path, out: &Path) -> Result<(), StudioError> {
     Ok(())
 }
 
-/// Renders the dataset into the directory `out` (see [`run_studio`]).
-fn render_dataset(
-    gpu: &Gpu,
+/// The sequences to render: every (subject, action) of `cfg` with its
+/// procedural motion, plus its mocap clips, or with `bvh_file` that clip for
+/// every subject; and the action names.
+fn plan_sequences(
     cfg: &StudioConfig,
-    out: &Path,
+    subs: &[body::Subject],
     bvh_file: Option<&Path>,
-    progress: bool,
-) -> Result<Summary, StudioError> {
-    let start = std::time::Instant::now();
-    let subs = subjects(cfg);
+) -> Result<(Vec<SeqPlan>, Vec<String>), StudioError> {
     let mut plans = Vec::new();
     let mut actions: Vec<String> = Vec::new();
     if let Some(path) = bvh_file {
@@ -375,21 +373,74 @@ fn render_dataset(
             }
         }
     }
-    let ncams = cfg.rig.cameras;
-    let total: usize = plans.iter().map(|p| p.poses.len() * ncams).sum();
-    let bar = if progress {
-        let b = indicatif::ProgressBar::new(total as u64);
-        b.set_style(
-            indicatif::ProgressStyle::with_template(
-                "{elapsed_precise} [{bar:40}] {pos}/{len} images {msg} (eta {eta})",
-            )
+    Ok((plans, actions))
+}
+
+/// The progress bar of `total` images (hidden without `progress`).
+fn progress_bar(progress: bool, total: usize) -> indicatif::ProgressBar {
+    if !progress {
+        return indicatif::ProgressBar::hidden();
+    }
+    let b = indicatif::ProgressBar::new(total as u64);
+    b.set_style(
+        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} images {msg} (eta {eta})")
             .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
             .progress_chars("=> "),
-        );
-        b
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
+    );
+    b
+}
+
+/// The `dataset.json` of a rendered studio.
+fn dataset_info(
+    cfg: &StudioConfig,
+    subs: &[body::Subject],
+    plans: &[SeqPlan],
+    actions: Vec<String>,
+    bvh_file: Option<&Path>,
+) -> DatasetInfo {
+    DatasetInfo {
+        format: format::FORMAT_NAME.into(),
+        version: format::FORMAT_VERSION,
+        units: "mm".into(),
+        subjects: subs
+            .iter()
+            .map(|s| SubjectJson { name: s.name.clone(), split: if s.test { "test" } else { "train" }.into() })
+            .collect(),
+        sequences: plans
+            .iter()
+            .map(|p| SequenceJson {
+                subject: subs[p.subject].name.clone(),
+                name: p.name.clone(),
+                action: p.action.clone(),
+                frames: p.poses.len(),
+                fps: p.fps,
+            })
+            .collect(),
+        actions,
+        joints: format::JOINTS.iter().map(|s| s.to_string()).collect(),
+        bones: format::BONES.to_vec(),
+        source: format!(
+            "geoaware studio (seed {}{}); config in studio.toml",
+            cfg.seed,
+            bvh_file.map(|p| format!(", motion from {}", p.display())).unwrap_or_default()
+        ),
+    }
+}
+
+/// Renders the dataset into the directory `out` (see [`run_studio`]).
+fn render_dataset(
+    gpu: &Gpu,
+    cfg: &StudioConfig,
+    out: &Path,
+    bvh_file: Option<&Path>,
+    progress: bool,
+) -> Result<Summary, StudioError> {
+    let start = std::time::Instant::now();
+    let subs = subjects(cfg);
+    let (plans, actions) = plan_sequences(cfg, &subs, bvh_file)?;
+    let ncams = cfg.rig.cameras;
+    let total: usize = plans.iter().map(|p| p.poses.len() * ncams).sum();
+    let bar = progress_bar(progress, total);
     let renderer = Renderer::new(gpu, cfg.width, cfg.height, ncams, 96)?;
     let room = scene::room();
     let (w, h) = (cfg.width, cfg.height);
@@ -447,33 +498,7 @@ fn render_dataset(
     result?;
     let images = written?;
     bar.finish_and_clear();
-    let info = DatasetInfo {
-        format: format::FORMAT_NAME.into(),
-        version: format::FORMAT_VERSION,
-        units: "mm".into(),
-        subjects: subs
-            .iter()
-            .map(|s| SubjectJson { name: s.name.clone(), split: if s.test { "test" } else { "train" }.into() })
-            .collect(),
-        sequences: plans
-            .iter()
-            .map(|p| SequenceJson {
-                subject: subs[p.subject].name.clone(),
-                name: p.name.clone(),
-                action: p.action.clone(),
-                frames: p.poses.len(),
-                fps: p.fps,
-            })
-            .collect(),
-        actions,
-        joints: format::JOINTS.iter().map(|s| s.to_string()).collect(),
-        bones: format::BONES.to_vec(),
-        source: format!(
-            "geoaware studio (seed {}{}); config in studio.toml",
-            cfg.seed,
-            bvh_file.map(|p| format!(", motion from {}", p.display())).unwrap_or_default()
-        ),
-    };
+    let info = dataset_info(cfg, &subs, &plans, actions, bvh_file);
     crate::files::write_atomic(&out.join("studio.toml"), crate::config::to_toml(cfg).as_bytes())?;
     format::write_json(&out.join("dataset.json"), &info)?;
     Ok(Summary { sequences: plans.len(), frames, images, seconds: start.elapsed().as_secs_f64() })
