@@ -639,8 +639,8 @@ fn split_images(gpu: &Gpu, n: usize, m: usize, want: usize) -> (usize, usize) {
 }
 
 /// Core backward-weight: dw[o,c,ky,kx] = sum dy[n,o,oy,ox] x[n,c,oy s - p + ky, ..],
-/// and, with `db`, db[o] = sum dy[n,o,oy,ox] (fused into the subgroup 3x3
-/// kernel where it runs, else its own pass).
+/// and, with `db`, db[o] = sum dy[n,o,oy,ox] (fused into the im2col product
+/// and the subgroup 3x3 kernel where they run, else its own pass).
 fn core_bwd_weight(
     gpu: &Gpu,
     label: &str,
@@ -651,129 +651,173 @@ fn core_bwd_weight(
     db: Option<&Tensor>,
 ) -> Result<Plan> {
     let mut plan = Plan::new();
-    let mut bias_done = false;
-    let m = g.o * g.c * g.k * g.k;
-    let mut pr = g.params();
     let route = im2col_route(gpu, g).filter(|_| g.fast2());
-    if let Some(width) = route {
-        // dw = dy_cl^T · s2d2x2(x), db = the column sums of dy_cl, for the
-        // 2x2 stride-2 layers (the unfolded width is c k k itself: dw needs
-        // no unpadding): 4x the rate of `w2x2_fast` at the paper's shapes.
-        // Other shapes keep their kernels (the general im2col divides lane
-        // by lane, and the output 1x1 layer's 3 channels take the general
-        // product: slower than `conv_bwd_weight_general`).
-        let rows = g.n * g.oh * g.ow;
-        let cols = gpu.tensor(&format!("{label}.cols"), &[rows, width])?;
-        unfold(gpu, &mut plan, label, x, &cols, g)?;
-        let dy_cl = gpu.tensor(&format!("{label}.d_out_nhwc"), &[rows, g.o])?;
-        permute_channels(gpu, &mut plan, label, dy, &dy_cl, g.n, g.oh * g.ow, g.o, false)?;
-        plan.extend(matmul::linear_backward_weight(gpu, &cols, &dy_cl, &dw.reshape(&[g.o, width])?, db)?);
-        bias_done = true;
+    let bias_done = if let Some(width) = route {
+        bwd_weight_im2col(gpu, &mut plan, label, g, width, x, dy, dw, db)?
     } else if g.fast3() || g.fast2() {
-        let sg = g.fast3() && gpu.caps.subgroup_kernels();
-        // Channels o per invocation: 4 for the plain 3x3 (36 vec4
-        // accumulators), 8 for the subgroup 3x3 (72 scalars) or 16 from 32
-        // output channels on (144 scalars: each x row loaded feeds twice the
-        // products; 1.2x at the paper's sizes), and 8 for the 2x2 (32).
-        let ob16 = sg && g.o >= 32;
-        let per_invocation = match (g.fast3() && !sg, ob16) {
-            (true, _) => 4,
-            (false, true) => 16,
-            (false, false) => 8,
-        };
-        let nob = g.o.div_ceil(per_invocation);
-        // Lanes run over c; the workgroup size is c rounded up to the SIMD width
-        // (8 on lavapipe), at most WG.
-        let wg = (g.c.next_multiple_of(8) as u32).min(WG);
-        let cchunks = g.c.div_ceil(wg as usize);
-        let per_part = nob * cchunks;
-        // Workgroups: enough to keep the adapter busy (2 on a 2-core
-        // lavapipe) and, up to 128, as many as leave each about 256 row
-        // steps. Smaller parts only add partial stores and reduce work (on
-        // the demo's 8x8 images 128 parts of 4 row steps each halved the
-        // rate, and one part instead of 2 at 64 channels ran 1.2-1.8x: no
-        // reduce passes); at the paper's sizes 128 parts ran 5-10% faster
-        // than 16. Split images first, then rows.
-        let nseg = if g.fast3() { g.ow.div_ceil(8) } else { g.ow / 4 };
-        let busy = gpu.busy_groups();
-        let want = (per_part * g.n * g.oh * nseg / 256).clamp(busy.min(128), busy.max(128));
-        let (groups, nper) = split_images(gpu, g.n, m, want.div_ceil(per_part));
-        let rows_total = g.oh;
-        let cap_parts = (gpu.limits.max_storage_buffer_binding_size as usize / 4 / m.max(1)).max(1);
-        let want_r = want.div_ceil(per_part * groups).clamp(1, rows_total.max(1));
-        let rparts_max = (cap_parts / groups).max(1);
-        let rparts0 = want_r.min(rparts_max);
-        let rows = rows_total.div_ceil(rparts0).max(1);
-        let rparts = rows_total.div_ceil(rows).max(1);
-        let parts = groups * rparts;
-        pr.nob = nob as u32;
-        pr.nseg = nseg as u32;
-        pr.nper = nper as u32;
-        pr.rows = rows as u32;
-        pr.rparts = rparts as u32;
-        pr.parts = parts as u32;
-        // One part: the kernel writes d_w (and d_b) itself, no reduce.
-        let direct = parts == 1;
-        let part = if direct { dw.clone() } else { gpu.tensor(&format!("{label}.partial"), &[parts, m])? };
-        let (shader, entry) = match (g.fast3(), sg) {
-            (true, true) => (&CONV_SG, "conv3x3_bwd_weight_sg"),
-            (true, false) => (&CONV, "conv3x3_bwd_weight_col"),
-            _ => (&CONV, "w2x2_fast"),
-        };
-        let bias_part = match (sg, db) {
-            (true, Some(db)) => {
-                pr.flags = FLAG_BIAS;
-                Some(if direct { db.clone() } else { gpu.tensor(&format!("{label}.bias_partial"), &[parts, g.o])? })
-            }
-            (true, None) => Some(dummy(gpu)?),
-            (false, _) => None,
-        };
-        let mut tensors = vec![x, dy, &part];
-        tensors.extend(bias_part.as_ref());
-        let mut constants = vec![("WG", wg as f64)];
-        if sg {
-            constants.push(("OB16", ob16 as u32 as f64));
-        }
-        launch_with(
-            gpu,
-            &mut plan,
-            shader,
-            format!("{label}.{entry}"),
-            entry,
-            pr,
-            tensors,
-            constants,
-            [cchunks, nob, parts],
-        )?;
-        if !direct {
-            reduce(gpu, &mut plan, label, &part, parts, dw)?;
-        }
-        if let (Some(bp), Some(db)) = (bias_part.as_ref(), db) {
-            if !direct {
-                reduce(gpu, &mut plan, &format!("{label}.bias"), bp, parts, db)?;
-            }
-            bias_done = true;
-        }
+        bwd_weight_fast(gpu, &mut plan, label, g, x, dy, dw, db)?
     } else {
-        let (groups, nper) = split_images(gpu, g.n, m, 2048usize.div_ceil(m));
-        pr.nper = nper as u32;
-        pr.parts = groups as u32;
-        let part = gpu.tensor(&format!("{label}.partial"), &[groups, m])?;
-        launch(
-            gpu,
-            &mut plan,
-            format!("{label}.conv_bwd_weight_general"),
-            "conv_bwd_weight_general",
-            pr,
-            vec![x, dy, &part],
-            groups * m,
-        )?;
-        reduce(gpu, &mut plan, label, &part, groups, dw)?;
-    }
+        bwd_weight_general(gpu, &mut plan, label, g, x, dy, dw)?
+    };
     if let (Some(db), false) = (db, bias_done) {
         plan.extend(bias_grad(gpu, label, dy, g.n, g.o, g.oh, g.ow, db)?);
     }
     Ok(plan)
+}
+
+/// The 2x2 stride-2 layers as a product: dw = dy_cl^T · s2d2x2(x) and db =
+/// the column sums of dy_cl (the unfolded width is c k k itself: dw needs no
+/// unpadding). Other shapes keep their kernels (the general im2col divides
+/// lane by lane, and the output 1x1 layer's 3 channels suit the general
+/// kernel better; docs/performance.md). Returns whether db was written.
+#[allow(clippy::too_many_arguments)]
+fn bwd_weight_im2col(
+    gpu: &Gpu,
+    plan: &mut Plan,
+    label: &str,
+    g: Geom,
+    width: usize,
+    x: &Tensor,
+    dy: &Tensor,
+    dw: &Tensor,
+    db: Option<&Tensor>,
+) -> Result<bool> {
+    let rows = g.n * g.oh * g.ow;
+    let cols = gpu.tensor(&format!("{label}.cols"), &[rows, width])?;
+    unfold(gpu, plan, label, x, &cols, g)?;
+    let dy_cl = gpu.tensor(&format!("{label}.d_out_nhwc"), &[rows, g.o])?;
+    permute_channels(gpu, plan, label, dy, &dy_cl, g.n, g.oh * g.ow, g.o, false)?;
+    plan.extend(matmul::linear_backward_weight(gpu, &cols, &dy_cl, &dw.reshape(&[g.o, width])?, db)?);
+    Ok(true)
+}
+
+/// How the weight gradient's sum over images and rows is split into parts
+/// (each part writes its partial sums, a reduce adds them): `groups` image
+/// groups of `nper` images, each in `rparts` parts of `rows` rows.
+struct WeightParts {
+    nper: usize,
+    rows: usize,
+    rparts: usize,
+    parts: usize,
+}
+
+/// Enough parts to keep the adapter busy and, up to 128, as many as leave
+/// each about 256 row steps (smaller parts only add partial stores and
+/// reduce work); images are split first, then rows; the partial sums stay
+/// within the binding limit. `per_part`: workgroups of one part; `m`: dw's size.
+fn weight_parts(gpu: &Gpu, g: Geom, per_part: usize, nseg: usize, m: usize) -> WeightParts {
+    let busy = gpu.busy_groups();
+    let want = (per_part * g.n * g.oh * nseg / 256).clamp(busy.min(128), busy.max(128));
+    let (groups, nper) = split_images(gpu, g.n, m, want.div_ceil(per_part));
+    let rows_total = g.oh;
+    let cap_parts = (gpu.limits.max_storage_buffer_binding_size as usize / 4 / m.max(1)).max(1);
+    let want_r = want.div_ceil(per_part * groups).clamp(1, rows_total.max(1));
+    let rparts_max = (cap_parts / groups).max(1);
+    let rparts0 = want_r.min(rparts_max);
+    let rows = rows_total.div_ceil(rparts0).max(1);
+    let rparts = rows_total.div_ceil(rows).max(1);
+    WeightParts { nper, rows, rparts, parts: groups * rparts }
+}
+
+/// The 3x3 stride-1 (plain or subgroup kernel) and 2x2 stride-2 weight
+/// gradients: each invocation accumulates several output channels over its
+/// lane's input channel; with the subgroup 3x3 kernel db is fused. Returns
+/// whether db was written.
+#[allow(clippy::too_many_arguments)]
+fn bwd_weight_fast(
+    gpu: &Gpu,
+    plan: &mut Plan,
+    label: &str,
+    g: Geom,
+    x: &Tensor,
+    dy: &Tensor,
+    dw: &Tensor,
+    db: Option<&Tensor>,
+) -> Result<bool> {
+    let m = g.o * g.c * g.k * g.k;
+    let mut pr = g.params();
+    let sg = g.fast3() && gpu.caps.subgroup_kernels();
+    // Channels o per invocation: 4 for the plain 3x3 (36 vec4
+    // accumulators), 8 for the subgroup 3x3 (72 scalars) or 16 from 32
+    // output channels on (144 scalars: each x row loaded feeds twice the
+    // products), and 8 for the 2x2 (32).
+    let ob16 = sg && g.o >= 32;
+    let per_invocation = match (g.fast3() && !sg, ob16) {
+        (true, _) => 4,
+        (false, true) => 16,
+        (false, false) => 8,
+    };
+    let nob = g.o.div_ceil(per_invocation);
+    // Lanes run over c; the workgroup size is c rounded up to 8 lanes, at most WG.
+    let wg = (g.c.next_multiple_of(8) as u32).min(WG);
+    let cchunks = g.c.div_ceil(wg as usize);
+    let nseg = if g.fast3() { g.ow.div_ceil(8) } else { g.ow / 4 };
+    let wp = weight_parts(gpu, g, nob * cchunks, nseg, m);
+    pr.nob = nob as u32;
+    pr.nseg = nseg as u32;
+    pr.nper = wp.nper as u32;
+    pr.rows = wp.rows as u32;
+    pr.rparts = wp.rparts as u32;
+    pr.parts = wp.parts as u32;
+    // One part: the kernel writes d_w (and d_b) itself, no reduce.
+    let direct = wp.parts == 1;
+    let part = if direct { dw.clone() } else { gpu.tensor(&format!("{label}.partial"), &[wp.parts, m])? };
+    let (shader, entry) = match (g.fast3(), sg) {
+        (true, true) => (&CONV_SG, "conv3x3_bwd_weight_sg"),
+        (true, false) => (&CONV, "conv3x3_bwd_weight_col"),
+        _ => (&CONV, "w2x2_fast"),
+    };
+    let bias_part = match (sg, db) {
+        (true, Some(db)) => {
+            pr.flags = FLAG_BIAS;
+            Some(if direct { db.clone() } else { gpu.tensor(&format!("{label}.bias_partial"), &[wp.parts, g.o])? })
+        }
+        (true, None) => Some(dummy(gpu)?),
+        (false, _) => None,
+    };
+    let mut tensors = vec![x, dy, &part];
+    tensors.extend(bias_part.as_ref());
+    let mut constants = vec![("WG", wg as f64)];
+    if sg {
+        constants.push(("OB16", ob16 as u32 as f64));
+    }
+    let grid = [cchunks, nob, wp.parts];
+    launch_with(gpu, plan, shader, format!("{label}.{entry}"), entry, pr, tensors, constants, grid)?;
+    if !direct {
+        reduce(gpu, plan, label, &part, wp.parts, dw)?;
+    }
+    match (bias_part.as_ref(), db) {
+        (Some(bp), Some(db)) => {
+            if !direct {
+                reduce(gpu, plan, &format!("{label}.bias"), bp, wp.parts, db)?;
+            }
+            Ok(true)
+        }
+        _ => Ok(false),
+    }
+}
+
+/// Any other shape: one invocation per weight and image group, then a
+/// reduce over the groups. db is left to its own pass.
+fn bwd_weight_general(
+    gpu: &Gpu,
+    plan: &mut Plan,
+    label: &str,
+    g: Geom,
+    x: &Tensor,
+    dy: &Tensor,
+    dw: &Tensor,
+) -> Result<bool> {
+    let m = g.o * g.c * g.k * g.k;
+    let mut pr = g.params();
+    let (groups, nper) = split_images(gpu, g.n, m, 2048usize.div_ceil(m));
+    pr.nper = nper as u32;
+    pr.parts = groups as u32;
+    let part = gpu.tensor(&format!("{label}.partial"), &[groups, m])?;
+    let entry = "conv_bwd_weight_general";
+    launch(gpu, plan, format!("{label}.{entry}"), entry, pr, vec![x, dy, &part], groups * m)?;
+    reduce(gpu, plan, label, &part, groups, dw)?;
+    Ok(false)
 }
 
 /// db[o] = sum over n, oy, ox of dy[n, o, oy, ox].
