@@ -215,8 +215,14 @@ const SG_TARGET_GROUPS: usize = 48;
 /// matters. Linear weight gradients (inner 8, 16, 32): 1.15-1.4x.
 const SG_COLS_FIRST_MAX_INNER: usize = 64;
 
+/// The epilogue's operands as the kernels bind them: binding 3 (the bias,
+/// or the ReLU6 output whose mask multiplies the result, or a placeholder),
+/// whether it is a bias, ReLU6, and the mask.
+type EpilogueBinding<'a> = (&'a Tensor, u32, bool, bool);
+
 /// Plans `out[rows, cols] = A B` and its epilogue, `out` row-major: the
-/// tiled kernel when the layout allows it, else the general one.
+/// tiled kernel (or its subgroup twin) when the layout allows it, else the
+/// general one.
 #[allow(clippy::too_many_arguments)]
 fn product(
     gpu: &Gpu,
@@ -229,14 +235,9 @@ fn product(
     opt: &MmOptions,
     plan: &mut Plan,
 ) -> Result<()> {
-    // Binding 3: the bias, or the ReLU6 output whose mask multiplies the
-    // result, or a placeholder.
     let dummy = gpu.tensor(&format!("{label}.nobias"), &[1])?;
     let bias_t = epi.bias.or(epi.mask).unwrap_or(&dummy);
-    let has_bias = epi.bias.is_some() as u32;
-    let (relu6, masked) = (epi.relu6, epi.mask.is_some());
-    let (rows32, cols32, inner32) =
-        (u32_of(label, "rows", rows)?, u32_of(label, "cols", cols)?, u32_of(label, "inner", inner)?);
+    let eb: EpilogueBinding = (bias_t, epi.bias.is_some() as u32, epi.relu6, epi.mask.is_some());
     let tiled = match (a.layout(), b.layout()) {
         (Some((a_t, lda)), Some((b_t, ldb)))
             if opt.path != MmPath::General
@@ -251,26 +252,7 @@ fn product(
         _ => None,
     };
     let Some((a_t, lda, b_t, ldb)) = tiled else {
-        let p = MmGeneralParams {
-            rows: rows32,
-            cols: cols32,
-            inner: inner32,
-            sa0: u32_of(label, "stride", a.s0)?,
-            sa1: u32_of(label, "stride", a.s1)?,
-            sb0: u32_of(label, "stride", b.s0)?,
-            sb1: u32_of(label, "stride", b.s1)?,
-            has_bias,
-        };
-        plan.push(gpu.kernel(KernelSpec {
-            label: format!("{label}.general({})", out.name),
-            shader: &MATMUL,
-            entry: "mm_general",
-            constants: vec![("WG", WG as f64), ("RELU6", relu6 as u32 as f64), ("MASK6", masked as u32 as f64)],
-            params: p,
-            tensors: vec![a.t, b.t, bias_t, out],
-            grid: Grid::Threads { n: (rows * cols) as u64, wg: WG },
-        })?);
-        return Ok(());
+        return product_general(gpu, label, (rows, cols, inner), a, b, out, eb, plan);
     };
     let subgroup = match opt.path {
         MmPath::Subgroup => {
@@ -284,19 +266,66 @@ fn product(
         MmPath::Auto => gpu.caps.subgroup_kernels(),
         _ => false,
     };
+    let (a, b) = ((a, a_t, lda), (b, b_t, ldb));
     if subgroup {
-        return product_sg(
-            gpu,
-            label,
-            (rows, cols, inner),
-            (a, a_t, lda),
-            (b, b_t, ldb),
-            out,
-            (bias_t, has_bias, relu6, masked),
-            opt,
-            plan,
-        );
+        product_sg(gpu, label, (rows, cols, inner), a, b, out, eb, opt, plan)
+    } else {
+        product_tile(gpu, label, (rows, cols, inner), a, b, out, eb, opt, plan)
     }
+}
+
+/// `mm_general`: one invocation per output element, any strides.
+#[allow(clippy::too_many_arguments)]
+fn product_general(
+    gpu: &Gpu,
+    label: &str,
+    (rows, cols, inner): (usize, usize, usize),
+    a: Operand<'_>,
+    b: Operand<'_>,
+    out: &Tensor,
+    (bias_t, has_bias, relu6, masked): EpilogueBinding<'_>,
+    plan: &mut Plan,
+) -> Result<()> {
+    let (rows32, cols32, inner32) =
+        (u32_of(label, "rows", rows)?, u32_of(label, "cols", cols)?, u32_of(label, "inner", inner)?);
+    let p = MmGeneralParams {
+        rows: rows32,
+        cols: cols32,
+        inner: inner32,
+        sa0: u32_of(label, "stride", a.s0)?,
+        sa1: u32_of(label, "stride", a.s1)?,
+        sb0: u32_of(label, "stride", b.s0)?,
+        sb1: u32_of(label, "stride", b.s1)?,
+        has_bias,
+    };
+    plan.push(gpu.kernel(KernelSpec {
+        label: format!("{label}.general({})", out.name),
+        shader: &MATMUL,
+        entry: "mm_general",
+        constants: vec![("WG", WG as f64), ("RELU6", relu6 as u32 as f64), ("MASK6", masked as u32 as f64)],
+        params: p,
+        tensors: vec![a.t, b.t, bias_t, out],
+        grid: Grid::Threads { n: (rows * cols) as u64, wg: WG },
+    })?);
+    Ok(())
+}
+
+/// `mm_tile`: 8 x 8 output tiles, split-K when the tiles are too few to fill
+/// the adapter, then a reduce of the splits with the epilogue.
+#[allow(clippy::too_many_arguments)]
+fn product_tile(
+    gpu: &Gpu,
+    label: &str,
+    (rows, cols, inner): (usize, usize, usize),
+    (a, a_t, lda): (Operand<'_>, bool, usize),
+    (b, b_t, ldb): (Operand<'_>, bool, usize),
+    out: &Tensor,
+    (bias_t, has_bias, relu6, masked): EpilogueBinding<'_>,
+    opt: &MmOptions,
+    plan: &mut Plan,
+) -> Result<()> {
+    let (rows32, cols32, inner32) =
+        (u32_of(label, "rows", rows)?, u32_of(label, "cols", cols)?, u32_of(label, "inner", inner)?);
     let t = &opt.tuning;
     let (rb, cb) = (rows.div_ceil(TILE.0), cols.div_ceil(TILE.1));
     // Split-K: enough invocations to fill the cores, but not too short a range.
@@ -392,7 +421,7 @@ fn product_sg(
     (a, a_t, lda): (Operand<'_>, bool, usize),
     (b, b_t, ldb): (Operand<'_>, bool, usize),
     out: &Tensor,
-    (bias_t, has_bias, relu6, masked): (&Tensor, u32, bool, bool),
+    (bias_t, has_bias, relu6, masked): EpilogueBinding<'_>,
     opt: &MmOptions,
     plan: &mut Plan,
 ) -> Result<()> {
