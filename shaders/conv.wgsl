@@ -314,11 +314,12 @@ fn fx_store_all(acc: ptr<function, array<vec4<f32>, 16>>, co0: u32, idx0: u32, c
 
 // conv3x3_fast: 3x3, stride 1, pad 1, w % 4 == 0 (so oh = h, ow = w).
 // nseg = ceil(w/8), nob = ceil(o/8), opad = 8*nob.
-// Measured on lavapipe (Mesa 25): the tap-row loop must keep a runtime trip count
-// (p.k, = 3): with a constant bound NIR unrolls it and the straight-line body is up
-// to 2x slower (register spills); the boundary rows use `continue` (faster than
-// select-masked loads); 16 named accumulators and all six weight vec4s of a row
-// loaded before the multiply-adds gave about +15% over the array-of-accumulators form.
+// The tap-row loop keeps a runtime trip count (p.k, = 3): with a constant bound
+// NIR unrolls it and the straight-line body spills registers. The boundary rows
+// use `continue` rather than select-masked loads; 16 named accumulators and all
+// six weight vec4s of a row are loaded before the multiply-adds, rather than an
+// array of accumulators (llvmpipe indexes a local array through the stack).
+// docs/performance.md, "Choices in the kernels", has the measurements.
 @compute @workgroup_size(WG)
 fn conv3x3_fast(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let pos = wid.x * WG + lid;

@@ -39,8 +39,8 @@ pub use crate::run::config::DEMO_NVS_CONFIG;
 /// The demo's label budget.
 pub const DEMO_LABELS: &str = "S1:10%";
 /// The demo's pose settings (before `--pose-set`): the default pose config
-/// with a quarter of its steps, so that the whole demo fits 20 minutes on 2
-/// CPU cores (docs/experiments.md: 500 against 1000 steps measured).
+/// with a quarter of its steps, so that the whole demo stays short on 2 CPU
+/// cores (docs/experiments.md compares 500 against 1000 steps).
 pub const DEMO_POSE_SET: [&str; 1] = ["train.steps=500"];
 /// The supervised baseline's settings (after [`DEMO_POSE_SET`], before
 /// `--pose-set`): 500 steps of the encoder and MLP at batch 32, where its

@@ -171,6 +171,49 @@ fn resume_with_another_architecture_is_refused() {
 }
 
 #[test]
+fn checkpoints_carry_their_layout_and_an_old_layout_names_the_way_out() {
+    use geoaware::nn::checkpoint::safetensors;
+    let Some(gpu) = gpu() else { return };
+    let dir = fixture_dir("layout");
+    train::train(gpu, &opts(&dir, "run", &["train.steps=2", "train.log_every=1"])).unwrap();
+    let ckpt = dir.join("run/checkpoint.safetensors");
+    let meta = safetensors::read_header(&ckpt).unwrap();
+    assert_eq!(meta.get("layout_version").map(String::as_str), Some("2"), "{meta:?}");
+    let resume = |steps: &str| TrainOptions {
+        config: None,
+        overrides: vec![format!("train.steps={steps}")],
+        out: dir.join("run"),
+        resume: true,
+        quiet: true,
+    };
+    // The same file rewritten with a layout-1 tensor and no layout key (as
+    // checkpoints of that layout were written): refused, naming the layout.
+    let st = safetensors::read(&ckpt).unwrap();
+    let write = |extra: Option<(&str, &str)>, drop_layout: bool| {
+        let mut meta = st.metadata.clone();
+        if drop_layout {
+            meta.remove("layout_version");
+        }
+        if let Some((k, v)) = extra {
+            meta.insert(k.into(), v.into());
+        }
+        let mut tensors: Vec<(&str, &[usize], &[f32])> =
+            st.tensors.iter().map(|(n, (sh, v))| (n.as_str(), sh.as_slice(), v.as_slice())).collect();
+        let bn = vec![1.0f32; 4];
+        tensors.push(("decoder.fusion.bn.weight", &[4], &bn));
+        safetensors::write(&ckpt, &tensors, &meta).unwrap();
+    };
+    write(None, true);
+    let msg = train::train(gpu, &resume("4")).unwrap_err().to_string();
+    assert!(msg.contains("layout version 1") && msg.contains("train the run again"), "{msg}");
+    // A layout newer than this build: update geoaware.
+    write(Some(("layout_version", "3")), true);
+    let msg = train::train(gpu, &resume("4")).unwrap_err().to_string();
+    assert!(msg.contains("layout version 3") && msg.contains("update geoaware"), "{msg}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
 fn a_non_finite_loss_stops_training_and_keeps_the_last_checkpoint() {
     let Some(gpu) = gpu() else { return };
     let dir = fixture_dir("nan");

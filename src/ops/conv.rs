@@ -287,9 +287,9 @@ fn repack(
 /// The width of the unfolded windows when a general convolution of `g` takes
 /// the im2col route: with the subgroup kernels (the plain family keeps the
 /// direct general kernels), when the unfolded windows and the channels-last
-/// copy of the output side (`[rows, o]`) each fit one binding. On llvmpipe
-/// the route took the ResNet-18 term's strided layers from 4574 to 766 ms a
-/// `paper_unet` step (docs/performance.md).
+/// copy of the output side (`[rows, o]`) each fit one binding: on llvmpipe
+/// a product beats the direct general kernels on the ResNet-18 term's
+/// strided layers (docs/performance.md, "Choices in the kernels").
 fn im2col_route(gpu: &Gpu, g: Geom) -> Option<usize> {
     let width = im2col_width(g.c, g.k);
     let rows = g.n * g.oh * g.ow;
@@ -408,8 +408,8 @@ fn core_fwd(
     } else if let Some(width) = im2col_route(gpu, g).filter(|_| !g.fast3()) {
         // y = im2col(x) · w^T (+ b), channels last, then to NCHW. For the 2x2
         // stride-2 layers (the U-Net's transposed convolutions' input
-        // gradient) the unfolding is the space-to-depth copy `s2d2x2`: 2.6x
-        // the rate of `down2x2_fast` at the paper's shapes.
+        // gradient) the unfolding is the space-to-depth copy `s2d2x2`, faster
+        // than `down2x2_fast` at the paper's shapes (docs/performance.md).
         let rows = g.n * g.oh * g.ow;
         let cols = gpu.tensor(&format!("{label}.cols"), &[rows, width])?;
         unfold(gpu, &mut plan, label, x, &cols, g)?;
@@ -575,8 +575,8 @@ fn core_bwd_input(
     } else if let Some(width) = im2col_route(gpu, g) {
         // dx = col2im(dy · w) (+ b), dy taken channels last. For the 2x2
         // stride-2 transposed convolutions' forward, col2im is the
-        // depth-to-space copy `d2s2x2`: 2.2x the rate of `up2x2_fast` at the
-        // paper's shapes.
+        // depth-to-space copy `d2s2x2`, faster than `up2x2_fast` at the
+        // paper's shapes (docs/performance.md).
         let rows = g.n * g.oh * g.ow;
         let dy_cl = gpu.tensor(&format!("{label}.d_out_nhwc"), &[rows, g.o])?;
         permute_channels(gpu, &mut plan, label, dy, &dy_cl, g.n, g.oh * g.ow, g.o, false)?;

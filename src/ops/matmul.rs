@@ -212,7 +212,7 @@ const SG_TARGET_GROUPS: usize = 48;
 /// `mm_sg` walks column blocks first (grid x = column blocks) up to this
 /// `inner`: there a workgroup's A rows and B columns (at most 8 KB each) stay
 /// in the L1 cache whatever the order, and only the order of its stores
-/// matters. Linear weight gradients (inner 8, 16, 32): 1.15-1.4x.
+/// matters (docs/performance.md, "Choices in the kernels").
 const SG_COLS_FIRST_MAX_INNER: usize = 64;
 
 /// The epilogue's operands as the kernels bind them: binding 3 (the bias,

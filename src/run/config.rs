@@ -267,20 +267,56 @@ impl TrainConfig {
         format!("nvs {text}")
     }
 
-    /// Loads a checkpoint of this architecture into `params`; a checkpoint of
-    /// the decoder layout before 2026-12-17 (with `fusion.bn.*`) gets the way
-    /// out named.
+    /// The checkpoint state of this config's run at `step`: the seed, the
+    /// architecture, and in the metadata the config's text and [`LAYOUT_VERSION`].
+    pub fn train_state(&self, step: u64, config_text: &str) -> TrainState {
+        let mut extra = std::collections::BTreeMap::new();
+        extra.insert("config".into(), config_text.to_string());
+        extra.insert(LAYOUT_KEY.into(), LAYOUT_VERSION.to_string());
+        TrainState { step, rng_state: self.seed, architecture: self.architecture(), extra }
+    }
+
+    /// Loads a checkpoint of this architecture into `params`; a checkpoint
+    /// of another [`LAYOUT_VERSION`] that does not match gets the way out named.
     pub fn load_checkpoint(&self, gpu: &Gpu, path: &Path, params: &crate::nn::Params) -> Result<TrainState, JobError> {
         checkpoint::load_checkpoint(gpu, path, params, &self.architecture()).map_err(|e| match e {
-            CheckpointError::Mismatch { path, message } if message.contains("fusion.bn.") => {
-                let message = format!(
-                    "{message}\n  this run was trained before 2026-12-17, when the last decoder block changed to \
-                     the authors' layout (docs/training.md); train it again"
-                );
-                JobError::Checkpoint(CheckpointError::Mismatch { path, message })
+            CheckpointError::Mismatch { path: p, message } => {
+                let layout = checkpoint_layout(path, &message);
+                let message = match layout {
+                    Some(l) if l < LAYOUT_VERSION => format!(
+                        "{message}\n  the checkpoint has layout version {l}, from before the last decoder block \
+                         followed the authors' code (docs/training.md); this geoaware reads layout \
+                         {LAYOUT_VERSION}: train the run again"
+                    ),
+                    Some(l) if l > LAYOUT_VERSION => format!(
+                        "{message}\n  the checkpoint has layout version {l}, written by a newer geoaware; this one \
+                         reads layout {LAYOUT_VERSION}: update geoaware"
+                    ),
+                    _ => message,
+                };
+                JobError::Checkpoint(CheckpointError::Mismatch { path: p, message })
             }
             e => JobError::Checkpoint(e),
         })
+    }
+}
+
+/// The layout of a stage-one checkpoint's tensors, in its metadata under
+/// [`LAYOUT_KEY`]. 1: the last decoder block before it followed the authors'
+/// code (all three convolutions before the concatenation, `fusion.bn.*`);
+/// 2: the current layout. A checkpoint without the key is layout 1 when it
+/// holds `fusion.bn.*` tensors, else 2.
+pub const LAYOUT_VERSION: u32 = 2;
+pub const LAYOUT_KEY: &str = "layout_version";
+
+/// The layout version of the checkpoint at `path` that failed to load with
+/// `message` (None: its metadata cannot be read or the key is not a number).
+fn checkpoint_layout(path: &Path, message: &str) -> Option<u32> {
+    let meta = checkpoint::safetensors::read_header(path).ok()?;
+    match meta.get(LAYOUT_KEY) {
+        Some(v) => v.parse().ok(),
+        None if message.contains("fusion.bn.") => Some(1),
+        None => Some(LAYOUT_VERSION),
     }
 }
 

@@ -155,13 +155,6 @@ pub fn write_untrained_run(gpu: &Gpu, from: &Path, to: &Path) -> Result<(), JobE
     crate::files::write_atomic(&to.join(CONFIG_FILE), text.as_bytes())
         .map_err(|e| file_err(&to.join(CONFIG_FILE), e))?;
     let (cfg, params, _) = load_run_with(gpu, to, true)?;
-    let mut state = checkpoint::TrainState {
-        step: 0,
-        rng_state: cfg.seed,
-        architecture: cfg.architecture(),
-        extra: Default::default(),
-    };
-    state.extra.insert("config".into(), text);
-    checkpoint::save_checkpoint(gpu, &ckpt, &params, &state)?;
+    checkpoint::save_checkpoint(gpu, &ckpt, &params, &cfg.train_state(0, &text))?;
     Ok(())
 }

@@ -29,7 +29,7 @@ use crate::data::loader::{Batch, Dataset, Loader, Prefetch};
 use crate::data::sampler::{Item, Sample, TripletSampler};
 use crate::gpu::{Gpu, GpuError};
 use crate::model::forward::{HostBatch, NvsEval, StepError};
-use crate::nn::checkpoint::{self, TrainState};
+use crate::nn::checkpoint;
 use crate::rng::{stream_seed, Rng};
 use crate::run::batch::{host_batch, host_batch_into};
 use crate::run::config::ViewSwap;
@@ -453,10 +453,7 @@ fn save_step(
     bar: &indicatif::ProgressBar,
 ) -> Result<(), JobError> {
     log.flush()?;
-    let mut state =
-        TrainState { step: s, rng_state: cfg.seed, architecture: cfg.architecture(), extra: Default::default() };
-    state.extra.insert("config".into(), cfg_text.to_string());
-    checkpoint::save_checkpoint(gpu, &out.join(CHECKPOINT_FILE), &st.params, &state)?;
+    checkpoint::save_checkpoint(gpu, &out.join(CHECKPOINT_FILE), &st.params, &cfg.train_state(s, cfg_text))?;
     let curve = crate::run::log::read_log(&log.path).and_then(|l| crate::run::log::loss_curve(&l, &out.join(LOSS_PNG)));
     if let Err(e) = curve {
         bar.suspend(|| eprintln!("warning: step {s}: the loss curve was not written ({e}); training goes on"));

@@ -1,6 +1,7 @@
 //! Halves a cold start on llvmpipe. llvmpipe compiles each compute pipeline
-//! at its first dispatch, one after another on its queue thread: the demo's
-//! first training step compiled for about 65 s on one core of two. With
+//! at its first dispatch, one after another on its queue thread, so a first
+//! training step waits for every kernel of the plan to compile
+//! (docs/performance.md, "Cold start and pipeline compiles"). With
 //! `train.prewarm` (the default), a background thread opens a second device
 //! on the same adapter, plans the same step (and the preview forward) there
 //! and dispatches one workgroup of each kernel, last kernel first
