@@ -431,7 +431,6 @@ fn batch_norm_statistics_come_from_the_convolutions() {
                 (true, _) => (13, 0),
             };
             assert_eq!((own, from_conv), want, "{family} train {train}");
-            assert!(ctx.bn_partials.is_none(), "{family}: every statistics written was taken");
         }
     }
 }

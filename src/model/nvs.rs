@@ -48,7 +48,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::ensure_shape;
 use crate::gpu::{Gpu, GpuError, Result, Tensor};
-use crate::nn::layers::{BatchNorm, Conv2d, ConvTranspose2d, Dropout, Layer, MaxPool, Relu, Sequential, Upsample};
+use crate::nn::layers::{
+    BatchNorm, Conv2d, ConvBn, ConvTranspose2d, Dropout, Layer, MaxPool, Relu, Sequential, Upsample,
+};
 use crate::nn::{Ctx, Init, ParamId, ParamSet};
 use crate::ops::{elementwise as ew, matmul, rotate};
 
@@ -374,10 +376,11 @@ pub struct NvsModel {
     /// Plan the gradients of the images and backgrounds too (tests; the
     /// trainer leaves it off and the first convs skip `d_x`). Set before `plan`.
     pub input_grad: bool,
-    /// `encoder.1.conv1`, kept apart so its `d_x` can be skipped.
-    encoder_first: Conv2d,
+    /// `encoder.1.conv1` and `bn1`, kept apart so its `d_x` can be skipped.
+    encoder_first: ConvBn,
     encoder: Sequential,
-    background_first: Option<Conv2d>,
+    /// `background.conv1` and `bn1`, apart for the same reason.
+    background_first: Option<ConvBn>,
     geometry: SplitLinear,
     geometry_drop: Dropout,
     /// None when A = 0.
@@ -397,9 +400,10 @@ fn conv3(ps: &mut ParamSet, name: &str, cin: usize, cout: usize) -> Conv2d {
     Conv2d::new(ps, name, cin, cout, 3, 1, 1, true)
 }
 
-fn conv_bn_relu(seq: &mut Sequential, ps: &mut ParamSet, prefix: &str, j: usize, cin: usize, cout: usize) {
-    seq.push(conv3(ps, &format!("{prefix}.conv{j}"), cin, cout).with_bn_stats())
-        .push(BatchNorm::new(ps, &format!("{prefix}.bn{j}"), cout).with_relu());
+/// `{prefix}.conv{j}` (3x3) then `{prefix}.bn{j}` with its ReLU, declared in that order.
+fn conv_bn_relu(ps: &mut ParamSet, prefix: &str, j: usize, cin: usize, cout: usize) -> ConvBn {
+    let conv = conv3(ps, &format!("{prefix}.conv{j}"), cin, cout);
+    ConvBn::new(conv, BatchNorm::new(ps, &format!("{prefix}.bn{j}"), cout).with_relu())
 }
 
 impl NvsModel {
@@ -413,15 +417,13 @@ impl NvsModel {
         let flat = w[3] * s8 * s8;
         let mut encoder = Sequential::new();
         let mut cin = 3;
-        let encoder_first = conv3(ps, "encoder.1.conv1", 3, w[0]).with_bn_stats();
+        let encoder_first = conv_bn_relu(ps, "encoder.1", 1, 3, w[0]);
         for (i, &wi) in w.iter().enumerate() {
             let p = format!("encoder.{}", i + 1);
-            if i == 0 {
-                encoder.push(BatchNorm::new(ps, &format!("{p}.bn1"), wi).with_relu());
-            } else {
-                conv_bn_relu(&mut encoder, ps, &p, 1, cin, wi);
+            if i > 0 {
+                encoder.push(conv_bn_relu(ps, &p, 1, cin, wi));
             }
-            conv_bn_relu(&mut encoder, ps, &p, 2, wi, wi);
+            encoder.push(conv_bn_relu(ps, &p, 2, wi, wi));
             if i < 3 {
                 encoder.push(MaxPool::new(&format!("{p}.pool"), 2, 2, 0));
             }
@@ -445,7 +447,7 @@ impl NvsModel {
             } else {
                 up.push(Upsample::new(&format!("{p}.up"), 2, true));
             }
-            conv_bn_relu(&mut up, ps, &p, 1, ci, co);
+            up.push(conv_bn_relu(ps, &p, 1, ci, co));
             if i == 2 && fused {
                 break; // its two conv-ReLU follow the fusion
             }
@@ -453,11 +455,10 @@ impl NvsModel {
                 up.push(conv3(ps, &format!("{p}.conv{j}"), co, co)).push(Relu::new(&format!("{p}.relu{j}")));
             }
         }
-        let background_first = fused.then(|| conv3(ps, "background.conv1", 3, w[0]).with_bn_stats());
+        let background_first = fused.then(|| conv_bn_relu(ps, "background", 1, 3, w[0]));
         let bg = fused.then(|| {
             let mut b = Sequential::new();
-            b.push(BatchNorm::new(ps, "background.bn1", w[0]).with_relu());
-            conv_bn_relu(&mut b, ps, "background", 2, w[0], w[0]);
+            b.push(conv_bn_relu(ps, "background", 2, w[0], w[0]));
             let mut f = Sequential::new();
             f.push(conv3(ps, "fusion.conv1", 2 * w[0], w[0]))
                 .push(Relu::new("fusion.relu1"))
@@ -506,9 +507,9 @@ impl NvsModel {
             "rotations {:?} must be [{b}, 3, 3]",
             input.rotations.shape
         );
-        self.encoder_first.no_input_grad = !self.input_grad;
+        self.encoder_first.conv.no_input_grad = !self.input_grad;
         if let Some(c) = self.background_first.as_mut() {
-            c.no_input_grad = !self.input_grad;
+            c.conv.no_input_grad = !self.input_grad;
         }
         let w = cfg.widths();
         let s8 = s / 8;
@@ -587,7 +588,7 @@ impl NvsModel {
             images.shape
         );
         let w = self.cfg.widths();
-        self.encoder_first.no_input_grad = true;
+        self.encoder_first.conv.no_input_grad = true;
         let h = self.encoder_first.forward(ctx, images)?;
         let feat = self.encoder.forward(ctx, &h)?;
         let flat = feat.reshape(&[b, w[3] * (s / 8) * (s / 8)])?;

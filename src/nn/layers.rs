@@ -7,6 +7,7 @@
 
 use crate::ensure_shape;
 use crate::gpu::{GpuError, Result, Tensor};
+use crate::ops::norm::BnPartials;
 use crate::ops::{conv, elementwise as ew, matmul, norm, pool, upsample};
 
 use super::params::{BufferId, Init, ParamId, ParamSet};
@@ -34,9 +35,6 @@ pub struct Conv2d {
     /// Skip computing `d_x` (first layer of a network): backward returns an
     /// unwritten tensor.
     pub no_input_grad: bool,
-    /// In training, also plan the batch-norm statistics of the output where
-    /// the kernel can write them ([`Conv2d::with_bn_stats`]).
-    pub bn_stats: bool,
     x: Option<Tensor>,
 }
 
@@ -54,30 +52,13 @@ impl Conv2d {
         let fan_in = cin * k * k;
         let w = ps.param(&format!("{name}.weight"), &[cout, cin, k, k], Init::FanIn(fan_in));
         let b = bias.then(|| ps.param(&format!("{name}.bias"), &[cout], Init::FanIn(fan_in)));
-        Self {
-            name: name.into(),
-            w,
-            b,
-            cfg: conv::Conv2dCfg { stride, pad },
-            k,
-            no_input_grad: false,
-            bn_stats: false,
-            x: None,
-        }
+        Self { name: name.into(), w, b, cfg: conv::Conv2dCfg { stride, pad }, k, no_input_grad: false, x: None }
     }
 
-    /// This convolution followed by a [`BatchNorm`]: in training its kernel
-    /// also writes the batch statistics of its output where it can
-    /// (`conv::conv2d_forward_bn_stats`), and the batch norm then takes them
-    /// from `ctx.bn_partials` instead of a pass of its own.
-    pub fn with_bn_stats(mut self) -> Self {
-        self.bn_stats = true;
-        self
-    }
-}
-
-impl Layer for Conv2d {
-    fn forward(&mut self, ctx: &mut Ctx, x: &Tensor) -> Result<Tensor> {
+    /// The forward; with `bn_stats`, in training, the kernel also writes the
+    /// batch statistics of its output where it can
+    /// (`conv::conv2d_forward_bn_stats`), returned for the batch norm after it.
+    fn forward_stats(&mut self, ctx: &mut Ctx, x: &Tensor, bn_stats: bool) -> Result<(Tensor, Option<BnPartials>)> {
         ensure_shape!(x.shape.len() == 4, &self.name, "input '{}' must be [N,C,H,W], got {:?}", x.name, x.shape);
         let w = ctx.params.value(self.w).clone();
         let (n, h, wd) = (x.shape[0], x.shape[2], x.shape[3]);
@@ -85,15 +66,22 @@ impl Layer for Conv2d {
         let ow = conv::conv2d_out_size(wd, self.k, self.cfg);
         let y = ctx.act(&format!("{}.out", self.name), &[n, w.shape[0], oh, ow])?;
         let b = self.b.map(|b| ctx.params.value(b).clone());
-        if ctx.train && self.bn_stats {
-            let (k, stats) = conv::conv2d_forward_bn_stats(ctx.gpu, x, &w, b.as_ref(), &y, self.cfg)?;
+        let mut stats = None;
+        if ctx.train && bn_stats {
+            let (k, s) = conv::conv2d_forward_bn_stats(ctx.gpu, x, &w, b.as_ref(), &y, self.cfg)?;
             ctx.fwd.add(k);
-            ctx.bn_partials = stats;
+            stats = s;
         } else {
             ctx.fwd.add(conv::conv2d_forward(ctx.gpu, x, &w, b.as_ref(), &y, self.cfg)?);
         }
         self.x = Some(x.clone());
-        Ok(y)
+        Ok((y, stats))
+    }
+}
+
+impl Layer for Conv2d {
+    fn forward(&mut self, ctx: &mut Ctx, x: &Tensor) -> Result<Tensor> {
+        Ok(self.forward_stats(ctx, x, false)?.0)
     }
     fn backward(&mut self, ctx: &mut Ctx, d_y: &Tensor) -> Result<Tensor> {
         let x = saved(&self.x, &self.name)?.clone();
@@ -259,8 +247,10 @@ impl BatchNorm {
     }
 }
 
-impl Layer for BatchNorm {
-    fn forward(&mut self, ctx: &mut Ctx, x: &Tensor) -> Result<Tensor> {
+impl BatchNorm {
+    /// The forward; in training, `partials` (the statistics the convolution
+    /// before it wrote of `x`) replace the statistics pass.
+    fn forward_partials(&mut self, ctx: &mut Ctx, x: &Tensor, partials: Option<BnPartials>) -> Result<Tensor> {
         let c = ctx.params.value(self.gamma).shape[0];
         let y = ctx.act(&format!("{}.out", self.name), &x.shape)?;
         let (g, b) = (ctx.params.value(self.gamma).clone(), ctx.params.value(self.beta).clone());
@@ -270,7 +260,7 @@ impl Layer for BatchNorm {
             let mean = ctx.act(&format!("{}.mean", self.name), &[c])?;
             let rstd = ctx.act(&format!("{}.rstd", self.name), &[c])?;
             let cfg = norm::BnCfg { momentum: ctx.bn_momentum.unwrap_or(self.cfg.momentum), ..self.cfg };
-            let plan = match ctx.bn_partials.take().filter(|s| s.is_of(x)) {
+            let plan = match partials.filter(|s| s.is_of(x)) {
                 Some(s) => {
                     norm::batch_norm_forward_train_partials(ctx.gpu, x, &s, &g, &b, &rm, &rv, &mean, &rstd, &y, &cfg)?
                 }
@@ -286,6 +276,12 @@ impl Layer for BatchNorm {
         self.x = Some(x.clone());
         self.y = self.cfg.relu.then(|| y.clone());
         Ok(y)
+    }
+}
+
+impl Layer for BatchNorm {
+    fn forward(&mut self, ctx: &mut Ctx, x: &Tensor) -> Result<Tensor> {
+        self.forward_partials(ctx, x, None)
     }
     fn backward(&mut self, ctx: &mut Ctx, d_y: &Tensor) -> Result<Tensor> {
         let x = saved(&self.x, &self.name)?.clone();
@@ -309,6 +305,33 @@ impl Layer for BatchNorm {
             ctx.bwd.add(norm::batch_norm_backward_eval(ctx.gpu, &d_z, &g, &rv, &d_x, &self.cfg)?);
         }
         Ok(d_x)
+    }
+}
+
+/// A convolution and the batch norm after it as one layer: in training the
+/// convolution's kernel writes the batch statistics of its output where it
+/// can (`conv::conv2d_forward_bn_stats`), and the batch norm takes them
+/// instead of a statistics pass of its own. In eval mode, and where the
+/// kernel cannot write them, the two run as they would apart.
+pub struct ConvBn {
+    pub conv: Conv2d,
+    pub bn: BatchNorm,
+}
+
+impl ConvBn {
+    pub fn new(conv: Conv2d, bn: BatchNorm) -> Self {
+        Self { conv, bn }
+    }
+}
+
+impl Layer for ConvBn {
+    fn forward(&mut self, ctx: &mut Ctx, x: &Tensor) -> Result<Tensor> {
+        let (y, stats) = self.conv.forward_stats(ctx, x, true)?;
+        self.bn.forward_partials(ctx, &y, stats)
+    }
+    fn backward(&mut self, ctx: &mut Ctx, d_y: &Tensor) -> Result<Tensor> {
+        let d = self.bn.backward(ctx, d_y)?;
+        self.conv.backward(ctx, &d)
     }
 }
 

@@ -38,10 +38,6 @@ pub struct Ctx<'a> {
     pub bn_momentum: Option<f32>,
     /// Training mode: the running statistics of every batch norm planned, in order.
     pub bn_records: Vec<BnRecord>,
-    /// Training mode: the batch-norm partial statistics of the last
-    /// convolution output planned with them ([`layers::Conv2d::with_bn_stats`]),
-    /// for the batch norm that takes that output next.
-    pub bn_partials: Option<crate::ops::norm::BnPartials>,
     salts: u32,
 }
 
@@ -82,7 +78,6 @@ impl<'a> Ctx<'a> {
             reseed: Vec::new(),
             bn_momentum: None,
             bn_records: Vec::new(),
-            bn_partials: None,
             salts: 0,
         }
     }
