@@ -12,7 +12,6 @@
 //! (atomic writes) sits below them all. `tools/module_graph.py` checks that
 //! no two modules import each other, directly or round a circle.
 
-pub mod bench;
 pub mod config;
 pub mod data;
 pub mod demo;
@@ -21,6 +20,7 @@ pub mod files;
 pub mod geom;
 pub mod gpu;
 pub mod import;
+pub mod kernel_bench;
 pub mod model;
 pub mod nn;
 pub mod ops;

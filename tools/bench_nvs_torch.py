@@ -1,6 +1,6 @@
 #!/usr/bin/env python3
 """Seconds per training step of the NVS network in PyTorch on the CPU: the
-column beside ours in `geoaware bench step --torch python3` (src/train/bench.rs
+column beside ours in `geoaware bench step --torch python3` (src/train/step_bench.rs
 runs this script and reads its last stdout line).
 
 A step is what NvsStep runs: zero-grad, forward (train mode: batch

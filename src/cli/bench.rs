@@ -2,8 +2,8 @@
 
 use anyhow::{Context as _, Result};
 use clap::Subcommand;
-use geoaware::bench;
 use geoaware::gpu::{AdapterRequest, Gpu};
+use geoaware::kernel_bench;
 
 /// `geoaware info`.
 pub fn info(req: &AdapterRequest) -> Result<()> {
@@ -20,12 +20,12 @@ pub fn bench(args: BenchArgs, req: &AdapterRequest) -> Result<()> {
         }
         BenchCmd::Step { config, set, steps, torch, profile } => {
             let gpu = Gpu::new(req)?;
-            geoaware::train::bench::bench_step(&gpu, &config, &set, steps as usize, torch.as_deref(), profile)?;
+            geoaware::train::step_bench::bench_step(&gpu, &config, &set, steps as usize, torch.as_deref(), profile)?;
             Ok(())
         }
         BenchCmd::Crops { dir, size, batch, batches } => {
             let gpu = Gpu::new(req).ok();
-            geoaware::data::bench::run_bench(
+            geoaware::data::loader_bench::run_bench(
                 dir.as_deref(),
                 size as usize,
                 batch as usize,
@@ -119,7 +119,7 @@ pub fn bench_kernels(
     } else {
         None
     };
-    let mut cases = bench::cases(shapes).map_err(anyhow::Error::msg)?;
+    let mut cases = kernel_bench::cases(shapes).map_err(anyhow::Error::msg)?;
     if let Some(f) = filter {
         cases.retain(|c| c.key.contains(f));
     }
@@ -133,31 +133,37 @@ pub fn bench_kernels(
         cases.len()
     );
     let torch_ms = match torch {
-        Some(py) => bench::torch_times(py, &cases, reps).map_err(anyhow::Error::msg)?,
+        Some(py) => kernel_bench::torch_times(py, &cases, reps).map_err(anyhow::Error::msg)?,
         None => Vec::new(),
     };
     let mut rows = Vec::new();
     for c in cases {
-        let plan = bench::plan_case(&gpu, &c).with_context(|| format!("planning '{}'", c.key))?;
+        let plan = kernel_bench::plan_case(&gpu, &c).with_context(|| format!("planning '{}'", c.key))?;
         let (ms, plain_ms) = match &plain {
-            None => (bench::time_plan_ms(&gpu, &plan, reps).with_context(|| format!("timing '{}'", c.key))?, None),
+            None => {
+                (kernel_bench::time_plan_ms(&gpu, &plan, reps).with_context(|| format!("timing '{}'", c.key))?, None)
+            }
             Some(pg) => {
                 // Alternate the two families three times; keep each one's fastest median.
-                let pplan = bench::plan_case(pg, &c).with_context(|| format!("planning '{}' (plain)", c.key))?;
+                let pplan = kernel_bench::plan_case(pg, &c).with_context(|| format!("planning '{}' (plain)", c.key))?;
                 let (mut a, mut b) = (f64::INFINITY, f64::INFINITY);
                 for _ in 0..3 {
-                    a = a.min(bench::time_plan_ms(&gpu, &plan, reps).with_context(|| format!("timing '{}'", c.key))?);
-                    b = b.min(bench::time_plan_ms(pg, &pplan, reps).with_context(|| format!("timing '{}'", c.key))?);
+                    a = a.min(
+                        kernel_bench::time_plan_ms(&gpu, &plan, reps).with_context(|| format!("timing '{}'", c.key))?,
+                    );
+                    b = b.min(
+                        kernel_bench::time_plan_ms(pg, &pplan, reps).with_context(|| format!("timing '{}'", c.key))?,
+                    );
                 }
                 (a, Some(b))
             }
         };
         let t = torch_ms.iter().find(|(k, _)| *k == c.key).map(|x| x.1);
-        let row = bench::Row { case: c, ms, torch_ms: t, plain_ms };
+        let row = kernel_bench::Row { case: c, ms, torch_ms: t, plain_ms };
         let (rate, unit) = row.rate(ms);
         eprintln!("  {:<58} {ms:9.3} ms {rate:8.2} {unit}", row.case.key);
         rows.push(row);
     }
-    print!("{}", bench::table(&rows));
+    print!("{}", kernel_bench::table(&rows));
     Ok(())
 }

@@ -1,6 +1,9 @@
 //! Op families, one module per WGSL file: shape checks, launch planning
-//! (`fn ..._forward(gpu, inputs.., outputs.., cfg) -> Result<Kernel>`), and the
-//! CPU reference (`cpu` submodule, f64) that tests compare against.
+//! (`fn ..._forward(gpu, inputs.., outputs.., cfg)`), and the CPU reference
+//! (`cpu` submodule, f64) that tests compare against. An op that is one
+//! dispatch returns `Result<Kernel>`; one whose route takes several (a
+//! repack, a product and a reduce, split-K partial sums) returns
+//! `Result<Plan>`; both go into a plan with `Plan::add`.
 //!
 //! Conventions for every op:
 //! - tensors are NCHW (images) or row-major `[rows, cols]`, f32;

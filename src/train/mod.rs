@@ -13,10 +13,10 @@
 //! Batches are a pure function of (seed, step) (the sampler is reseeded per
 //! step), so `--resume` continues to exactly the losses of an uninterrupted run.
 
-pub mod bench;
 pub mod prewarm;
 pub mod report;
 pub mod step;
+pub mod step_bench;
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
