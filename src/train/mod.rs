@@ -13,28 +13,31 @@
 //! Batches are a pure function of (seed, step) (the sampler is reseeded per
 //! step), so `--resume` continues to exactly the losses of an uninterrupted run.
 
+pub mod batch;
+pub mod log;
 pub mod prewarm;
 pub mod report;
 pub mod step;
 pub mod step_bench;
 
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::time::Instant;
 
 use crate::config::{self};
-use crate::data::crop::Aug;
-use crate::data::loader::{Batch, Dataset, Loader, Prefetch};
-use crate::data::sampler::{Item, Sample, TripletSampler};
+use crate::data::loader::{Dataset, Loader, Prefetch};
+use crate::data::sampler::{Sample, TripletSampler};
 use crate::gpu::{Gpu, GpuError};
 use crate::model::forward::{HostBatch, NvsEval, StepError};
 use crate::nn::checkpoint;
-use crate::rng::{stream_seed, Rng};
-use crate::run::batch::{host_batch, host_batch_into};
-use crate::run::config::ViewSwap;
+use crate::rng::stream_seed;
+use crate::run::batch::host_batch;
 use crate::run::load::{checkpoint_at, open_dataset, run_config_text, CheckpointAt};
 use crate::run::{file_err, JobError, TrainConfig, CHECKPOINT_FILE, CONFIG_FILE, LOG_FILE, LOSS_PNG};
+use batch::step_batch;
+pub use batch::{apply_jitter, jitter_gains, triplet_triples};
+use log::{truncate_log, RunLog};
+pub use report::preview_pairs;
+use report::Previews;
 pub use step::{AppearanceActivity, Losses, NvsStep, PerceptualNet};
 
 impl TrainConfig {
@@ -106,112 +109,10 @@ fn too_large(e: StepError, keys: &str, what: &str) -> JobError {
     }
 }
 
-/// The (input, target, appearance) triples of a triplet batch (groups of 4:
-/// two cameras at t, two at t'): targets per `view_swap`, the appearance from
-/// a random camera of the other time step when `appearance_swap`.
-pub fn triplet_triples(
-    n: usize,
-    view_swap: ViewSwap,
-    appearance_swap: bool,
-    rng: &mut Rng,
-) -> Vec<(usize, usize, usize)> {
-    let mut out = Vec::with_capacity(n);
-    for g in 0..n / 4 {
-        for pair in 0..2 {
-            let base = 4 * g + 2 * pair;
-            let swap = match view_swap {
-                ViewSwap::Always => true,
-                ViewSwap::Random => rng.uniform() < 0.5,
-                ViewSwap::Never => false,
-            };
-            for k in 0..2 {
-                let i = base + k;
-                let j = if swap { base + 1 - k } else { i };
-                let a = if appearance_swap { 4 * g + 2 * (1 - pair) + rng.below(2) } else { i };
-                out.push((i, j, a));
-            }
-        }
-    }
-    out
-}
-
-/// Per-channel colour gains of each time step of a batch of `n` samples
-/// (`[n / 2][3]`: samples `2p` and `2p + 1` share time step `p`), `exp(u)`,
-/// u uniform in +-`jitter` (see [`BatchConfig::appearance_jitter`]).
-pub fn jitter_gains(n: usize, jitter: f64, rng: &mut Rng) -> Vec<[f32; 3]> {
-    (0..n / 2).map(|_| [0; 3].map(|_| ((2.0 * rng.uniform() - 1.0) * jitter).exp() as f32)).collect()
-}
-
-/// Applies the appearance colour jitter to a host batch made by
-/// [`host_batch_into`] from `triples`: input `k` (batch image `triples[k].0`)
-/// gets its time step's gains, target `k` the gains of the time step of its
-/// appearance source's image. The background stays as captured: a jittered
-/// background would hand the decoder the target's gains without the
-/// appearance vector. Gains act on RGB in [0, 1] (clamped), the tensors
-/// staying ImageNet-normalised.
-pub fn apply_jitter(h: &mut HostBatch, triples: &[(usize, usize, usize)], gains: &[[f32; 3]], size: usize) {
-    let plane = size * size;
-    let scale = |x: &mut [f32], g: [f32; 3]| {
-        for (c, ch) in x.chunks_exact_mut(plane).enumerate() {
-            let (m, sd) = (crate::data::crop::MEAN[c], crate::data::crop::STD[c]);
-            for v in ch {
-                *v = (((*v * sd + m) * g[c]).clamp(0.0, 1.0) - m) / sd;
-            }
-        }
-    };
-    let n = 3 * plane;
-    for (k, &(i, _, a)) in triples.iter().enumerate() {
-        let own = gains[i / 2];
-        let source = gains[triples[a].0 / 2];
-        scale(&mut h.images[k * n..(k + 1) * n], own);
-        scale(&mut h.targets[k * n..(k + 1) * n], source);
-    }
-}
-
-/// Fixed preview samples: `rows` (input, target) camera pairs of held-out
-/// sequences (training sequences when there are none), spread over the frames.
-pub fn preview_pairs(ds: &Dataset, rows: usize) -> Vec<(Sample, Sample)> {
-    let mut seqs = ds.split_sequences("test");
-    if seqs.is_empty() {
-        seqs = ds.split_sequences("train");
-    }
-    let mut out = Vec::new();
-    for r in 0..rows {
-        let Some(&seq) = seqs.get(r % seqs.len().max(1)) else { break };
-        let s = &ds.sequences[seq];
-        if s.cameras.len() < 2 {
-            continue;
-        }
-        let frame = (s.frames * (2 * r + 1) / (2 * rows)).min(s.frames - 1);
-        let cam = r % s.cameras.len();
-        let other = (cam + 1 + r / s.cameras.len()) % s.cameras.len();
-        let other = if other == cam { (cam + 1) % s.cameras.len() } else { other };
-        let mk = |cam| Sample { item: Item { seq, cam, frame }, aug: Aug::NONE };
-        out.push((mk(cam), mk(other)));
-    }
-    out
-}
-
 fn notice(quiet: bool, msg: &str) {
     if !quiet {
         eprintln!("{msg}");
     }
-}
-
-/// Keeps the log lines of steps <= `step` (a resumed run rewrites what follows).
-fn truncate_log(path: &Path, step: u64) -> Result<(), JobError> {
-    let Ok(text) = std::fs::read_to_string(path) else { return Ok(()) };
-    let kept: String = text
-        .lines()
-        .filter(|l| {
-            serde_json::from_str::<serde_json::Value>(l)
-                .ok()
-                .and_then(|v| v.get("step").and_then(|s| s.as_u64()))
-                .is_some_and(|s| s <= step)
-        })
-        .map(|l| format!("{l}\n"))
-        .collect();
-    crate::files::write_atomic(path, kept.as_bytes()).map_err(|e| file_err(path, e))
 }
 
 /// Checks `--out` against `--resume` before anything is written: a fresh run
@@ -315,31 +216,6 @@ fn resume_from(gpu: &Gpu, cfg: &TrainConfig, st: &mut NvsStep, out: &Path) -> Re
     Ok(start)
 }
 
-/// The preview sheets: fixed held-out samples, their eval-mode forward and
-/// the folder the sheets go to.
-struct Previews {
-    batch: HostBatch,
-    eval: NvsEval,
-    dir: PathBuf,
-}
-
-impl Previews {
-    /// Writes the sheet of step `s`; a failure is a warning, never the end
-    /// of the training.
-    fn write(&self, gpu: &Gpu, s: u64, size: usize, bar: &indicatif::ProgressBar) {
-        let path = self.dir.join(format!("step_{s:07}.png"));
-        let written = self.eval.run(gpu, &self.batch).map_err(JobError::from).and_then(|y| {
-            report::preview_sheet(&self.batch, &y, size, &path)?;
-            Ok(())
-        });
-        if let Err(e) = written {
-            bar.suspend(|| {
-                eprintln!("warning: step {s}: the preview {} was not written ({e}); training goes on", path.display())
-            });
-        }
-    }
-}
-
 /// The progress bar of a training from `start` to `steps` (hidden when `quiet`).
 fn progress_bar(quiet: bool, steps: u64, start: u64) -> indicatif::ProgressBar {
     if quiet {
@@ -354,67 +230,6 @@ fn progress_bar(quiet: bool, steps: u64, start: u64) -> indicatif::ProgressBar {
     b
 }
 
-/// `log.jsonl` as the training appends to it, with the clocks of its
-/// `steps_per_s` and `elapsed_s` and of the summary's seconds per step.
-struct RunLog {
-    path: PathBuf,
-    file: std::fs::File,
-    t0: Instant,
-    t_last: Instant,
-    s_last: u64,
-    /// The first logged step and its time (the summary's timing starts there).
-    timed: Option<(Instant, u64)>,
-}
-
-impl RunLog {
-    fn open(path: PathBuf, start: u64) -> Result<Self, JobError> {
-        let file = std::fs::OpenOptions::new().create(true).append(true).open(&path).map_err(|e| file_err(&path, e))?;
-        let now = Instant::now();
-        Ok(Self { path, file, t0: now, t_last: now, s_last: start, timed: None })
-    }
-
-    /// Steps per second since the last call (the first call's interval
-    /// includes compiling the kernels).
-    fn tick(&mut self, s: u64) -> f64 {
-        let now = Instant::now();
-        let sps = (s - self.s_last) as f64 / now.duration_since(self.t_last).as_secs_f64().max(1e-9);
-        (self.t_last, self.s_last) = (now, s);
-        if self.timed.is_none() {
-            self.timed = Some((now, s));
-        }
-        sps
-    }
-
-    /// Appends the line of step `s`.
-    fn write(&mut self, s: u64, l: &Losses, sps: f64, appearance: Option<AppearanceActivity>) -> Result<(), JobError> {
-        let mut line = serde_json::json!({
-            "step": s, "loss": l.total, "pixel": l.pixel, "perceptual": l.perceptual,
-            "steps_per_s": sps, "elapsed_s": self.t0.elapsed().as_secs_f64(),
-        });
-        if let Some(a) = appearance {
-            line["appearance_active"] = a.active.into();
-            line["appearance_alive"] = a.alive.into();
-        }
-        writeln!(self.file, "{line}").map_err(|e| file_err(&self.path, e))
-    }
-
-    fn flush(&mut self) -> Result<(), JobError> {
-        self.file.flush().map_err(|e| file_err(&self.path, e))
-    }
-
-    /// Mean seconds per step from the first logged step to `last` (from the
-    /// start when only one step was logged).
-    fn seconds_per_step(&self, start: u64, last: u64) -> f64 {
-        let Some((t, s0)) = self.timed else { return 0.0 };
-        let n = last.saturating_sub(s0);
-        if n > 0 {
-            self.t_last.duration_since(t).as_secs_f64() / n as f64
-        } else {
-            self.t0.elapsed().as_secs_f64() / (last - start).max(1) as f64
-        }
-    }
-}
-
 /// The error of a non-finite loss at step `s`, naming the checkpoint kept.
 fn non_finite(l: &Losses, s: u64, last_good: Option<u64>, ckpt_path: &Path) -> Option<JobError> {
     if l.total.is_finite() && l.pixel.is_finite() && l.perceptual.is_finite() {
@@ -426,18 +241,6 @@ fn non_finite(l: &Losses, s: u64, last_good: Option<u64>, ckpt_path: &Path) -> O
     };
     let losses = format!("the loss is {} (pixel {}, perceptual {})", l.total, l.pixel, l.perceptual);
     Some(JobError::NonFinite { step: s, losses, kept })
-}
-
-/// The host batch of step `s` from the loader's `batch`: the triples of the
-/// view and appearance swaps, then the colour jitter (both seeded by step).
-fn step_batch(cfg: &TrainConfig, batch: &Batch, s: u64, hb: &mut HostBatch) {
-    let mut rng = Rng::new(stream_seed(cfg.seed, s, 2));
-    let triples = triplet_triples(batch.n, cfg.batch.view_swap, cfg.batch.appearance_swap, &mut rng);
-    host_batch_into(batch, &triples, hb);
-    if cfg.batch.appearance_jitter > 0.0 {
-        let gains = jitter_gains(batch.n, cfg.batch.appearance_jitter, &mut Rng::new(stream_seed(cfg.seed, s, 3)));
-        apply_jitter(hb, &triples, &gains, cfg.model.size);
-    }
 }
 
 /// Writes the checkpoint of step `s` (the config in its metadata), then the
