@@ -333,7 +333,7 @@ impl Demo<'_> {
 /// `geoaware demo` (see the module docs).
 pub fn run_demo(gpu: &Gpu, opts: &DemoOptions) -> Result<DemoOutput, JobError> {
     let t_all = Instant::now();
-    std::fs::create_dir_all(&opts.out).map_err(|e| file_err(&opts.out, e))?;
+    let _lock = crate::files::claim_dir(&opts.out, crate::files::DirKind::Demo)?;
     let out = crate::files::absolute(&opts.out);
     let mut demo = Demo { gpu, opts, out, stages: Vec::new(), pictures: Vec::new() };
     let ds = demo.studio_data()?;

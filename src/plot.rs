@@ -490,17 +490,18 @@ pub fn tile_from_gray(data: &[f32], h: usize, w: usize, lo: f32, hi: f32) -> Res
 // ---------------------------------------------------------------- files
 
 /// Writes `img` as PNG to `path` atomically: encodes in memory, writes and
-/// syncs `path` + ".tmp" in the same directory, then renames it over `path`
-/// (the temporary file is removed on failure). Errors name `path`.
+/// syncs a temporary file of its own in the same directory, then renames it
+/// over `path` (the temporary file is removed on failure). Errors name `path`
+/// and the fix.
 pub fn save_png(img: &RgbImage, path: &Path) -> Result<()> {
     let err = |m: String| PlotError::File { path: path.display().to_string(), message: m };
-    let name = path.file_name().ok_or_else(|| err("not a file path".into()))?;
+    if path.file_name().is_none() {
+        return Err(err("not a file path".into()));
+    }
     let mut buf = Vec::new();
     img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
         .map_err(|e| err(format!("encoding PNG: {e}")))?;
-    let mut tmp_name = name.to_os_string();
-    tmp_name.push(".tmp");
-    let tmp = path.with_file_name(tmp_name);
+    let tmp = crate::files::temp_beside(path);
     let write = || -> std::io::Result<()> {
         let mut f = std::fs::File::create(&tmp)?;
         f.write_all(&buf)?;
@@ -509,15 +510,40 @@ pub fn save_png(img: &RgbImage, path: &Path) -> Result<()> {
     };
     write().map_err(|e| {
         let _ = std::fs::remove_file(&tmp);
-        err(format!("writing via {}: {e}", tmp.display()))
+        err(format!("writing: {}", crate::files::io_message(&e, path)))
     })
 }
 
+/// A line plot of a CSV table and what it could not draw.
+#[derive(Debug)]
+pub struct CsvPlot {
+    pub plot: LinePlot,
+    /// One line per y column with points left out of the plot: how many and
+    /// why (an empty cell; a value that is not finite or beyond f32; x <= 0 on
+    /// a log x axis).
+    pub dropped: Vec<String>,
+}
+
+/// Why a CSV cell is not drawn (None: it is).
+fn undrawable(v: f64, is_x: bool, log_x: bool) -> Option<&'static str> {
+    if v.is_nan() || v.is_infinite() {
+        Some("not finite (nan or inf)")
+    } else if v.abs() > f32::MAX as f64 {
+        Some("beyond the range of f32")
+    } else if is_x && log_x && v <= 0.0 {
+        Some("x <= 0 on the log x axis")
+    } else {
+        None
+    }
+}
+
 /// A line plot of columns of a CSV table (a header line of column names,
-/// then rows of numbers; an empty cell is a missing point): `ys` against `x`,
-/// one series per column. `name` names the table in errors, which say the
-/// line and the column.
-pub fn csv_plot(name: &str, text: &str, x: &str, ys: &[String], log_x: bool) -> Result<LinePlot> {
+/// then rows of numbers; an empty cell is a missing point, a gap in its
+/// line): `ys` against `x`, one series per column; columns not named are not
+/// read. `name` names the table in errors, which say the line and the
+/// column. Points that cannot be drawn are gaps, counted in
+/// [`CsvPlot::dropped`]; a table with nothing to draw is an error.
+pub fn csv_plot(name: &str, text: &str, x: &str, ys: &[String], log_x: bool) -> Result<CsvPlot> {
     let bad = |m: String| PlotError::Input(format!("{name}: {m}"));
     let mut lines = text.lines().filter(|l| !l.trim().is_empty());
     let header: Vec<&str> =
@@ -535,43 +561,67 @@ pub fn csv_plot(name: &str, text: &str, x: &str, ys: &[String], log_x: bool) -> 
     }
     let xi = col(x)?;
     let yi: Vec<usize> = ys.iter().map(|y| col(y)).collect::<Result<_>>()?;
-    let mut rows: Vec<Vec<f64>> = Vec::new();
+    // The cells of the columns plotted, by column index (None: empty).
+    let mut cols: std::collections::BTreeMap<usize, Vec<Option<f64>>> =
+        std::iter::once(xi).chain(yi.iter().copied()).map(|c| (c, Vec::new())).collect();
     for (k, line) in lines.enumerate() {
         let cells: Vec<&str> = line.split(',').collect();
         if cells.len() != header.len() {
             return Err(bad(format!("line {}: {} cells, the header has {}", k + 2, cells.len(), header.len())));
         }
-        let mut row = Vec::with_capacity(cells.len());
-        for (c, cell) in cells.iter().enumerate() {
-            let t = cell.trim();
-            let v = if t.is_empty() {
-                f64::NAN
+        for (&c, values) in cols.iter_mut() {
+            let t = cells[c].trim();
+            values.push(if t.is_empty() {
+                None
             } else {
-                t.parse::<f64>()
-                    .map_err(|_| bad(format!("line {}, column '{}': '{t}' is not a number", k + 2, header[c].trim())))?
-            };
-            row.push(v);
+                Some(t.parse::<f64>().map_err(|_| {
+                    bad(format!("line {}, column '{}': '{t}' is not a number", k + 2, header[c].trim()))
+                })?)
+            });
         }
-        rows.push(row);
+    }
+    let rows = cols[&xi].len();
+    if rows == 0 {
+        return Err(bad("no rows below the header: nothing to draw".into()));
     }
     let pal = default_palette();
-    let series = yi
-        .iter()
-        .zip(ys)
-        .enumerate()
-        .map(|(k, (&c, y))| Series {
-            name: y.clone(),
-            points: rows.iter().map(|r| (r[xi], r[c])).collect(),
-            color: pal[k % pal.len()],
-            markers: true,
-        })
-        .collect();
-    Ok(LinePlot {
+    let (mut series, mut dropped, mut drawn) = (Vec::new(), Vec::new(), 0usize);
+    for (k, (&c, y)) in yi.iter().zip(ys).enumerate() {
+        let mut why: std::collections::BTreeMap<&str, usize> = Default::default();
+        let mut points = Vec::with_capacity(rows);
+        for (&xv, &yv) in cols[&xi].iter().zip(&cols[&c]) {
+            let reason = match (xv, yv) {
+                (Some(xv), Some(yv)) => undrawable(xv, true, log_x).or_else(|| undrawable(yv, false, false)),
+                _ => Some("empty cells (gaps)"),
+            };
+            match (reason, xv, yv) {
+                (None, Some(xv), Some(yv)) => {
+                    drawn += 1;
+                    points.push((xv, yv));
+                }
+                (w, xv, _) => {
+                    *why.entry(w.unwrap_or("empty cells (gaps)")).or_default() += 1;
+                    points.push((xv.unwrap_or(f64::NAN), f64::NAN));
+                }
+            }
+        }
+        let lost: usize = why.values().sum();
+        if lost > 0 {
+            let parts: Vec<String> = why.iter().map(|(w, n)| format!("{n} {w}")).collect();
+            dropped.push(format!("column '{y}': {lost} of {rows} points not drawn: {}", parts.join(", ")));
+        }
+        series.push(Series { name: y.clone(), points, color: pal[k % pal.len()], markers: true });
+    }
+    if drawn == 0 {
+        return Err(bad(format!("nothing to draw: {}", dropped.join("; "))));
+    }
+    let plot = LinePlot {
         title: name.into(),
         x_label: format!("{x}{}", if log_x { " (log scale)" } else { "" }),
         y_label: if ys.len() == 1 { ys[0].clone() } else { String::new() },
         log_x,
         log_y: false,
         series,
-    })
+    };
+    Ok(CsvPlot { plot, dropped })
 }

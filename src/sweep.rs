@@ -263,7 +263,7 @@ fn mm(v: f64) -> String {
 pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, JobError> {
     let mut cfg: SweepConfig = config::load(opts.config.as_deref(), &opts.overrides)?;
     cfg.validate()?;
-    std::fs::create_dir_all(&opts.out).map_err(|e| file_err(&opts.out, e))?;
+    let _lock = crate::files::claim_dir(&opts.out, crate::files::DirKind::Sweep)?;
     let out = crate::files::absolute(&opts.out);
     if !cfg.data_root.is_empty() {
         cfg.data_root = crate::files::absolute(Path::new(&cfg.data_root)).display().to_string();

@@ -330,7 +330,7 @@ pub fn render(gpu: &Gpu, a: &RenderArgs) -> Result<RenderOutput, JobError> {
     }
     let rots: Vec<M3> = combos.iter().map(|&(y, p, r)| view_rotation(crop.up, y, p, r)).collect();
     let images = decode_views(gpu, &ctx.cfg, &ctx.params, &crop, &background, &rots, other.as_ref(), a.blend)?;
-    std::fs::create_dir_all(&a.out).map_err(|e| file_err(&a.out, e))?;
+    let _lock = crate::files::claim_dir(&a.out, crate::files::DirKind::Views)?;
     let (plain_images, swap) = match &other {
         Some(o) => {
             let (plain, report, path) = measure_swap(gpu, &ctx, &crop, &background, &rots, &combos, &images, o, a)?;

@@ -193,7 +193,7 @@ fn bad_dataset_json_is_rejected() {
     expect(&r, "dataset.json", "format", "not a known format");
     expect(&r, "dataset.json", "version", "7");
     expect(&r, "dataset.json", "units", "mm");
-    expect(&r, "S9/run", "sequences[1]", "directory missing");
+    expect(&r, "S9/run", "sequences[1]", "sequence directory does not exist");
     expect(&r, "dataset.json", "subjects[0].split", "train");
     // Unknown field.
     edit_json(&p, |v| v["colour"] = serde_json::json!("red"));

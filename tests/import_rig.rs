@@ -72,6 +72,7 @@ fn opts(cal: &Path, inputs: Vec<(Option<String>, PathBuf)>, out: &Path) -> RigOp
         trc_joints: vec![],
         hold_out: 0.0,
         append: false,
+        frame_align: Default::default(),
     }
 }
 

@@ -383,8 +383,21 @@ fn save_png_errors_name_the_file() {
 
 #[test]
 fn csv_plots_name_the_line_and_column_of_a_bad_cell() {
+    // What cannot be drawn is counted, per column and reason; a text column
+    // that is not plotted is not read.
+    let text = "name,steps,loss\nrun,0,1.0\nrun,10,nan\nrun,20,1e39\nrun,30,inf\nrun,40,0.5\n";
+    let c = csv_plot("t.csv", text, "steps", &["loss".into()], true).unwrap();
+    assert_eq!(
+        c.dropped,
+        vec!["column 'loss': 4 of 5 points not drawn: 1 beyond the range of f32, 2 not finite (nan or inf), 1 x <= \
+             0 on the log x axis"
+            .to_string()]
+    );
+    assert_eq!(c.plot.series[0].points[4], (40.0, 0.5));
     let text = "steps,a,b\n1000,3.5,\n3000,2.5,7\n";
-    let p = csv_plot("t.csv", text, "steps", &["a".into(), "b".into()], true).unwrap();
+    let c = csv_plot("t.csv", text, "steps", &["a".into(), "b".into()], true).unwrap();
+    assert_eq!(c.dropped, vec!["column 'b': 1 of 2 points not drawn: 1 empty cells (gaps)".to_string()]);
+    let p = c.plot;
     assert_eq!(p.series.len(), 2);
     assert_eq!(p.series[0].points, vec![(1000.0, 3.5), (3000.0, 2.5)]);
     assert!(p.series[1].points[0].1.is_nan(), "an empty cell is a missing point");
@@ -396,8 +409,11 @@ fn csv_plots_name_the_line_and_column_of_a_bad_cell() {
         ("steps,a\n1,2,3\n", "steps", "line 2: 3 cells"),
         ("steps,a\n1,2\n", "step", "no column 'step' (columns: steps, a)"),
         ("", "steps", "empty"),
+        ("steps,a\n", "steps", "no rows below the header"),
+        ("steps,a\n0,1\n-1,2\n", "steps", "nothing to draw: column 'a': 2 of 2 points not drawn: 2 x <= 0"),
     ] {
-        let e = csv_plot("t.csv", text, x, &["a".into()], false).unwrap_err().to_string();
+        let log = text.starts_with("steps,a\n0");
+        let e = csv_plot("t.csv", text, x, &["a".into()], log).unwrap_err().to_string();
         assert!(e.contains("t.csv") && e.contains(want), "{e}");
     }
 }

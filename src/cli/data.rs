@@ -79,7 +79,10 @@ pub fn plot(args: PlotArgs) -> Result<()> {
     let PlotArgs { csv, x, y, log_x, title, out } = args;
     let text = geoaware::files::read_to_string(&csv)?;
     let name = csv.display().to_string();
-    let mut plot = geoaware::plot::csv_plot(&name, &text, &x, &y, log_x)?;
+    let geoaware::plot::CsvPlot { mut plot, dropped } = geoaware::plot::csv_plot(&name, &text, &x, &y, log_x)?;
+    for d in &dropped {
+        eprintln!("note: {name}: {d}");
+    }
     if let Some(t) = title {
         plot.title = t;
     }
@@ -165,6 +168,11 @@ pub struct RigArgs {
     /// Add to the existing dataset in --out.
     #[arg(long)]
     pub append: bool,
+    /// Frames up to 16 px off the calibration's image size (a codec's block
+    /// padding): top-left crops or pads at the right and bottom, centre on
+    /// both sides, off refuses them.
+    #[arg(long, value_enum, default_value = "top-left")]
+    pub frame_align: geoaware::import::FrameAlign,
     /// Subject name (the person).
     #[arg(long)]
     pub subject: String,
@@ -302,6 +310,7 @@ fn import_rig(a: RigArgs) -> Result<()> {
         trc_joints: a.trc_joints,
         hold_out: a.hold_out,
         append: a.append,
+        frame_align: a.frame_align,
     };
     let r = geoaware::import::import_rig(&opts)?;
     for n in &r.notes {

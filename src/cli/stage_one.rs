@@ -126,6 +126,12 @@ pub fn train(args: TrainArgs, req: &AdapterRequest) -> Result<()> {
 /// `geoaware eval-nvs`.
 pub fn eval_nvs(args: EvalNvsArgs, req: &AdapterRequest) -> Result<()> {
     let EvalNvsArgs { run, out, stride, data, untrained, split, same_view } = args;
+    // Writing into the run: one writer at a time.
+    geoaware::files::expect_kind(&run, geoaware::files::DirKind::StageOne, "--run")?;
+    let _lock = match (&out, run.is_dir()) {
+        (None, true) => Some(geoaware::files::claim_dir(&run, geoaware::files::DirKind::StageOne)?),
+        _ => None,
+    };
     let gpu = Gpu::new(req)?;
     let r = geoaware::eval::eval_nvs(&gpu, &run, data.as_deref(), stride as usize, split, same_view, untrained, false)?;
     // eval_nvs[_train][_same_view][_untrained].json

@@ -176,6 +176,12 @@ pub fn predict(args: PredictArgs, req: &AdapterRequest) -> Result<()> {
 /// `geoaware probe`.
 pub fn probe(args: ProbeArgs, req: &AdapterRequest) -> Result<()> {
     let ProbeArgs { nvs, untrained, data, fps, bn_batches, labels, seed, subject_centred, out } = args;
+    // Writing into the run: one writer at a time.
+    geoaware::files::expect_kind(&nvs, geoaware::files::DirKind::StageOne, "--nvs")?;
+    let _lock = match (&out, nvs.is_dir()) {
+        (None, true) => Some(geoaware::files::claim_dir(&nvs, geoaware::files::DirKind::StageOne)?),
+        _ => None,
+    };
     let gpu = Gpu::new(req)?;
     let opts = geoaware::pose::probe::ProbeOptions {
         nvs: nvs.clone(),

@@ -121,12 +121,28 @@ impl Ctx {
     }
 }
 
+/// What is at `path` when it is not a directory: "does not exist", "is a
+/// file, not a directory", "is a symbolic link to nothing", or the operating
+/// system's words (a link loop, a name too long); None for a directory.
+fn not_a_dir(path: &Path) -> Option<String> {
+    match std::fs::metadata(path) {
+        Ok(m) if m.is_dir() => None,
+        Ok(_) => Some("is a file, not a directory".into()),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Some(if std::fs::symlink_metadata(path).is_ok() {
+            "is a symbolic link to nothing (its target does not exist)".into()
+        } else {
+            "does not exist".into()
+        }),
+        Err(e) => Some(format!("cannot be opened ({e})")),
+    }
+}
+
 /// Validates `dir`.
 pub fn validate_with(dir: &Path, opts: &ValidateOptions) -> Report {
     let mut cx = Ctx { r: Report { dir: dir.to_path_buf(), ..Report::default() } };
     let info_path = dir.join("dataset.json");
-    if !dir.is_dir() {
-        cx.bad(dir, "(directory)", "not a directory; give the dataset's top directory (the one with dataset.json)");
+    if let Some(why) = not_a_dir(dir) {
+        cx.bad(dir, "(directory)", format!("{why}; give the dataset's top directory (the one with dataset.json)"));
         return cx.r;
     }
     if !info_path.is_file() {
@@ -152,11 +168,11 @@ pub fn validate_with(dir: &Path, opts: &ValidateOptions) -> Report {
             continue; // reported by check_info
         }
         let sdir = dir.join(&s.subject).join(&s.name);
-        if !sdir.is_dir() {
+        if let Some(why) = not_a_dir(&sdir) {
             cx.bad(
                 &sdir,
                 format!("sequences[{i}]"),
-                format!("sequence directory missing (dataset.json names {}/{})", s.subject, s.name),
+                format!("the sequence directory {why} (dataset.json names {}/{})", s.subject, s.name),
             );
             continue;
         }

@@ -511,6 +511,20 @@ fn yaml_to_json(y: &yaml_rust2::Yaml) -> Value {
 
 fn toml_value(text: &str) -> std::result::Result<Value, String> {
     let t: toml::Value = toml::from_str(text).map_err(|e| e.to_string())?;
+    // JSON has no nan or inf (they would become null): name the key instead.
+    fn non_finite(v: &toml::Value, at: &str) -> Option<String> {
+        match v {
+            toml::Value::Float(f) if !f.is_finite() => Some(format!("{at} is {f}")),
+            toml::Value::Array(a) => a.iter().enumerate().find_map(|(i, x)| non_finite(x, &format!("{at}[{i}]"))),
+            toml::Value::Table(t) => {
+                t.iter().find_map(|(k, x)| non_finite(x, &if at.is_empty() { k.clone() } else { format!("{at}.{k}") }))
+            }
+            _ => None,
+        }
+    }
+    if let Some(m) = non_finite(&t, "") {
+        return Err(format!("{m}: calibration values must be finite numbers"));
+    }
     serde_json::to_value(t).map_err(|e| e.to_string())
 }
 

@@ -273,6 +273,7 @@ pub fn import_h36m(o: &H36mOptions) -> Result<H36mReport, ImportError> {
                 trc_joints: Vec::new(),
                 hold_out: 0.0,
                 append: info_path.is_file(),
+                frame_align: Default::default(),
             };
             report.imported.push(import_capture(&ro, &cal, Lens::Human36m, Some(poses))?);
         }

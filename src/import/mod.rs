@@ -137,7 +137,28 @@ pub struct RigOptions {
     pub hold_out: f64,
     /// Add to an existing dataset at `out`.
     pub append: bool,
+    /// Frames a few pixels off their calibration's image size: how to align them.
+    pub frame_align: FrameAlign,
 }
+
+/// How frames up to [`MAX_FRAME_MISMATCH`] pixels off the calibration's
+/// image size (a codec's block padding: 1080 rows stored as 1088) are
+/// brought to that size; the calibration's intrinsics, the principal point
+/// included, are kept as they are.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum FrameAlign {
+    /// The frame's top-left corner on the image's: crop or pad (edge pixels
+    /// repeated) at the right and bottom.
+    #[default]
+    TopLeft,
+    /// The frame's centre on the image's: crop or pad equally on both sides.
+    Centre,
+    /// Refuse frames of another size.
+    Off,
+}
+
+/// The largest difference, in pixels per side, that [`FrameAlign`] aligns.
+pub const MAX_FRAME_MISMATCH: usize = 16;
 
 /// What an import did.
 #[derive(Clone, Debug)]
@@ -166,6 +187,34 @@ struct CamJob {
     size_out: (usize, usize),
     map: Option<Vec<Option<(f64, f64)>>>,
     lens: Lens,
+    /// The size of the source's frames (set from its first frame).
+    raw: (usize, usize),
+    /// Frames of another size than the calibration's image: brought to that
+    /// size (width, height) with this alignment first.
+    fit: Option<((usize, usize), FrameAlign)>,
+}
+
+/// `im` brought to the calibration's image size of `j` (when they differ):
+/// cropped, or padded by repeating its edge pixels, as `j.fit` aligns it.
+fn fit_frame(j: &CamJob, im: Rgb) -> Rgb {
+    let Some(((tw, th), align)) = j.fit else { return im };
+    if (im.width, im.height) == (tw, th) || im.width == 0 || im.height == 0 {
+        return im;
+    }
+    let (ox, oy) = match align {
+        FrameAlign::Centre => ((tw as i64 - im.width as i64) / 2, (th as i64 - im.height as i64) / 2),
+        _ => (0, 0),
+    };
+    let mut data = vec![0u8; tw * th * 3];
+    for y in 0..th {
+        let sy = (y as i64 - oy).clamp(0, im.height as i64 - 1) as usize;
+        for x in 0..tw {
+            let sx = (x as i64 - ox).clamp(0, im.width as i64 - 1) as usize;
+            let (d, s) = (3 * (y * tw + x), 3 * (sy * im.width + sx));
+            data[d..d + 3].copy_from_slice(&im.data[s..s + 3]);
+        }
+    }
+    Rgb { width: tw, height: th, data }
 }
 
 /// Runs `geoaware import rig` (see the module docs).
@@ -192,7 +241,24 @@ pub fn import_capture(
     for j in &mut jobs {
         j.lens = lens;
     }
-    // Output: a new dataset or (with --append) an existing one.
+    // Output: a new dataset or (with --append) an existing one, claimed for
+    // this import alone; the staging folders of killed imports are removed.
+    let lock = crate::files::claim_dir(&o.out, crate::files::DirKind::Dataset)?;
+    crate::files::remove_stale_staging(&o.out, &[".import-"]);
+    let result = import_claimed(o, cal, jobs, notes, poses, t0);
+    drop(lock); // removes a directory it created that is still empty
+    result
+}
+
+/// [`import_capture`] once `o.out` is claimed.
+fn import_claimed(
+    o: &RigOptions,
+    cal: &calibration::Calibration,
+    jobs: Vec<CamJob>,
+    notes: Vec<String>,
+    poses: Option<Vec<[[f64; 3]; 17]>>,
+    t0: Instant,
+) -> Result<RigReport> {
     let info_path = o.out.join("dataset.json");
     let existing: Option<DatasetInfo> = if info_path.is_file() {
         if !o.append {
@@ -203,7 +269,7 @@ pub fn import_capture(
         }
         Some(format::read_json(&info_path)?)
     } else {
-        if o.out.exists() && std::fs::read_dir(&o.out).map_err(|e| io_err(&o.out, e))?.next().is_some() {
+        if std::fs::read_dir(&o.out).map_err(|e| io_err(&o.out, e))?.next().is_some() {
             return Err(usage(format!(
                 "{} is not empty and holds no dataset.json; give an empty or new directory",
                 o.out.display()
@@ -235,16 +301,10 @@ pub fn import_capture(
             }
         }
     }
-    let created = !crate::files::something_at(&o.out);
-    std::fs::create_dir_all(&o.out).map_err(|e| io_err(&o.out, e))?;
-    crate::files::remove_stale_staging(&o.out, &[".import-"]);
     let staging = o.out.join(format!(".import-{}", std::process::id()));
     let result = import_into(o, cal, jobs, &staging, &seq_name, &held_subject, existing, notes, poses, t0);
     if result.is_err() {
         let _ = std::fs::remove_dir_all(&staging);
-        if created {
-            let _ = std::fs::remove_dir(&o.out); // only when still empty
-        }
     }
     result
 }
@@ -324,6 +384,8 @@ fn assign_inputs(o: &RigOptions, cams: &[CameraJson], notes: &mut Vec<String>) -
             size_out: (0, 0),
             map: None,
             lens: Lens::OpenCv,
+            raw: (0, 0),
+            fit: None,
         });
     }
     if jobs.len() < cams.len() {
@@ -403,10 +465,25 @@ struct CamFrames {
 
 /// The (source, output) frame rates of camera `j`'s source: the output
 /// rate must not exceed the source's, and every camera must share the rate
-/// of the first (`first`).
-fn camera_rate(o: &RigOptions, j: &CamJob, src: &FrameSource, first: Option<(f64, f64)>) -> Result<(f64, f64)> {
+/// of the first (`first`). A source without a rate of its own (a frame
+/// folder) and no `--source-fps` is taken at the output rate (25 fps
+/// without `--fps`), said once in `notes`.
+fn camera_rate(
+    o: &RigOptions,
+    j: &CamJob,
+    src: &FrameSource,
+    first: Option<(f64, f64)>,
+    notes: &mut Vec<String>,
+) -> Result<(f64, f64)> {
     let src_fps = src.fps().or(o.source_fps);
     let out_fps = o.fps.or(src_fps).unwrap_or(25.0);
+    if src_fps.is_none() && !notes.iter().any(|n| n.starts_with("frame folders have no frame rate")) {
+        notes.push(format!(
+            "frame folders have no frame rate of their own (camera '{}'): taken as {out_fps} fps; give \
+             --source-fps N (and --fps) if they were captured at another rate",
+            j.cam.name
+        ));
+    }
     let src_fps = src_fps.unwrap_or(out_fps);
     if out_fps > src_fps * 1.0001 {
         return Err(usage(format!(
@@ -425,10 +502,45 @@ fn camera_rate(o: &RigOptions, j: &CamJob, src: &FrameSource, first: Option<(f64
     }
 }
 
-/// Checks the first frame's size against the calibration's image, then
-/// plans the camera's output (scale and undistortion) for it.
-fn check_first_frame(j: &mut CamJob, im: &Rgb, scale: f64) -> Result<()> {
+/// Checks the first frame's size against the calibration's image (a frame
+/// at most [`MAX_FRAME_MISMATCH`] pixels off is aligned with it as
+/// `o.frame_align` says, in a note), then plans the camera's output (scale
+/// and undistortion) for it.
+fn check_first_frame(o: &RigOptions, j: &mut CamJob, im: &Rgb, notes: &mut Vec<String>) -> Result<()> {
     let (w, h) = (j.cam.width as usize, j.cam.height as usize);
+    j.raw = (im.width, im.height);
+    // Near, and not the image turned a quarter (portrait against landscape).
+    let near = w.abs_diff(im.width) <= MAX_FRAME_MISMATCH
+        && h.abs_diff(im.height) <= MAX_FRAME_MISMATCH
+        && (w, h) != (im.height, im.width);
+    if (w, h) != (0, 0) && (w, h) != (im.width, im.height) && near && o.frame_align != FrameAlign::Off {
+        let how = |have: usize, want: usize, side: &str| match have.cmp(&want) {
+            std::cmp::Ordering::Less => format!("padded by {} px {side}", want - have),
+            std::cmp::Ordering::Greater => format!("cropped by {} px {side}", have - want),
+            std::cmp::Ordering::Equal => String::new(),
+        };
+        let (sx, sy) = match o.frame_align {
+            FrameAlign::Centre => ("split between left and right", "split between top and bottom"),
+            _ => ("at the right", "at the bottom"),
+        };
+        let parts: Vec<String> =
+            [how(im.width, w, sx), how(im.height, h, sy)].into_iter().filter(|s| !s.is_empty()).collect();
+        notes.push(format!(
+            "camera '{}': frames are {}x{}, the calibration's image {w}x{h} (a codec's padding): {} to match, the \
+             calibration kept as it is (--frame-align {}; off refuses)",
+            j.cam.name,
+            im.width,
+            im.height,
+            parts.join(" and "),
+            match o.frame_align {
+                FrameAlign::Centre => "centre",
+                _ => "top-left",
+            }
+        ));
+        j.fit = Some(((w, h), o.frame_align));
+        plan_camera(j, w, h, o.scale);
+        return Ok(());
+    }
     if (w, h) != (0, 0) && (w, h) != (im.width, im.height) {
         let hint = if (w, h) == (im.height, im.width) {
             " (portrait against landscape: the calibration was made on the frames as the camera stored them; \
@@ -446,7 +558,7 @@ fn check_first_frame(j: &mut CamJob, im: &Rgb, scale: f64) -> Result<()> {
     }
     j.cam.width = im.width as u32;
     j.cam.height = im.height as u32;
-    plan_camera(j, im.width, im.height, scale);
+    plan_camera(j, im.width, im.height, o.scale);
     Ok(())
 }
 
@@ -454,7 +566,14 @@ fn check_first_frame(j: &mut CamJob, im: &Rgb, scale: f64) -> Result<()> {
 /// frames apart, after its offset) written as PNGs to `dir`, each reduced
 /// for the person detection, and up to [`MEDIAN_FRAMES`] spread samples for
 /// the median background.
-fn read_camera(o: &RigOptions, j: &mut CamJob, mut src: FrameSource, step: f64, dir: &Path) -> Result<CamFrames> {
+fn read_camera(
+    o: &RigOptions,
+    j: &mut CamJob,
+    mut src: FrameSource,
+    step: f64,
+    dir: &Path,
+    notes: &mut Vec<String>,
+) -> Result<CamFrames> {
     std::fs::create_dir_all(dir).map_err(|e| io_err(dir, e))?;
     for _ in 0..j.offset {
         if !src.skip()? {
@@ -487,19 +606,19 @@ fn read_camera(o: &RigOptions, j: &mut CamJob, mut src: FrameSource, step: f64, 
         };
         read_in += 1;
         if count == 0 {
-            check_first_frame(j, &im, o.scale)?;
+            check_first_frame(o, j, &im, notes)?;
             factor = person::detect_factor(j.size_out.0, j.size_out.1);
-        } else if (im.width, im.height) != (j.cam.width as usize, j.cam.height as usize) {
+        } else if (im.width, im.height) != j.raw {
             return Err(usage(format!(
                 "{}: frame {count} is {}x{}, the first {}x{}",
                 j.input.display(),
                 im.width,
                 im.height,
-                j.cam.width,
-                j.cam.height
+                j.raw.0,
+                j.raw.1
             )));
         }
-        let im = remap(j, im);
+        let im = remap(j, fit_frame(j, im));
         write_png(&dir.join(format!("{count:06}.png")), &im)?;
         small.push(person::reduce(&im, factor));
         if count % stride == 0 {
@@ -547,7 +666,10 @@ fn trim_to_shortest(jobs: &[CamJob], per_cam: &[CamFrames], seq_dir: &Path, note
 fn camera_background(o: &RigOptions, j: &CamJob, c: &CamFrames, notes: &mut Vec<String>) -> Result<Rgb> {
     match o.backgrounds.iter().find(|(n, _)| n == &j.cam.name) {
         Some((_, p)) => {
-            let im = video::read_image(p)?;
+            let mut im = video::read_image(p)?;
+            if (im.width, im.height) == j.raw {
+                im = fit_frame(j, im); // a still of the frames' own size
+            }
             if (im.width, im.height) != (j.cam.width as usize, j.cam.height as usize) {
                 return Err(usage(format!(
                     "--background {}={}: {}x{}, the camera's frames are {}x{}",
@@ -694,10 +816,10 @@ fn import_into(
     let mut rate: Option<(f64, f64)> = None; // (source fps, output fps)
     for j in jobs.iter_mut() {
         let src = FrameSource::open(&j.input)?;
-        let (src_fps, out_fps) = camera_rate(o, j, &src, rate)?;
+        let (src_fps, out_fps) = camera_rate(o, j, &src, rate, &mut notes)?;
         rate.get_or_insert((src_fps, out_fps));
         let dir = seq_dir.join(&j.cam.name);
-        per_cam.push(read_camera(o, j, src, src_fps / out_fps, &dir)?);
+        per_cam.push(read_camera(o, j, src, src_fps / out_fps, &dir, &mut notes)?);
     }
     let (src_fps, out_fps) = rate.unwrap_or((25.0, 25.0));
     let step = src_fps / out_fps;

@@ -77,6 +77,9 @@ impl FrameSource {
         if !path.is_file() {
             return Err(serr(path, "no such video file or frame folder"));
         }
+        if std::fs::metadata(path).is_ok_and(|m| m.len() == 0) {
+            return Err(serr(path, "is empty (0 bytes), not a video: the recording or the copy did not finish"));
+        }
         let fps = probe_fps(path)?;
         let mut child = Command::new(ffmpeg_program())
             .args(["-v", "error", "-nostdin", "-i"])
@@ -159,7 +162,7 @@ impl FrameSource {
                 if !complete || status.success() {
                     Ok(())
                 } else {
-                    Err(serr(&path, format!("ffmpeg failed ({status}): {}", msg.trim())))
+                    Err(serr(&path, format!("ffmpeg failed ({status}): {}", ffmpeg_summary(&msg, &path))))
                 }
             }
         }
@@ -174,6 +177,19 @@ impl FrameSource {
     }
 }
 
+/// ffmpeg's messages in one line (its last, the path it names left out),
+/// then the whole text indented below it.
+fn ffmpeg_summary(text: &str, path: &Path) -> String {
+    let lines: Vec<&str> = text.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+    let Some(last) = lines.last() else { return "no message".into() };
+    let shown = path.display().to_string();
+    let head = last.strip_prefix(&format!("{shown}: ")).unwrap_or(last);
+    if lines.len() == 1 && head == *last {
+        return head.to_string();
+    }
+    format!("{head}\n  ffmpeg said:\n    {}", lines.join("\n    "))
+}
+
 /// The average frame rate of a video's first video stream (ffprobe).
 fn probe_fps(path: &Path) -> Result<Option<f64>, ImportError> {
     let out = Command::new(ffprobe_program())
@@ -183,7 +199,8 @@ fn probe_fps(path: &Path) -> Result<Option<f64>, ImportError> {
         .output()
         .map_err(|e| serr(path, format!("{NO_FFMPEG} ({e})")))?;
     if !out.status.success() {
-        return Err(serr(path, format!("not a readable video: {}", String::from_utf8_lossy(&out.stderr).trim())));
+        let msg = String::from_utf8_lossy(&out.stderr);
+        return Err(serr(path, format!("not a readable video: {}", ffmpeg_summary(&msg, path))));
     }
     let text = String::from_utf8_lossy(&out.stdout);
     let rate = |key: &str| {

@@ -480,13 +480,17 @@ pub fn load_checkpoint(gpu: &Gpu, path: &Path, params: &Params, expected_archite
     match st.metadata.get("format") {
         Some(f) if f == FORMAT => {}
         other => {
+            let found = match other {
+                Some(f) => format!("its metadata 'format' is '{f}'"),
+                None => "its metadata has no 'format'".to_string(),
+            };
             return Err(ferr(
                 path,
                 format!(
-                    "not a geoaware checkpoint (metadata 'format' is {other:?}, expected '{FORMAT}'); \
-                     to take matching weights from a foreign file use load_weights"
+                    "not a geoaware checkpoint ({found}, expected '{FORMAT}'); to take matching weights from a \
+                     foreign file use load_weights"
                 ),
-            ))
+            ));
         }
     }
     let step = meta_u64(path, &st.metadata, "step")?;

@@ -37,6 +37,7 @@ pub struct PosePredictor {
 /// The config of a pose run (`POSE_RUN/config.toml`); the error says what
 /// `--pose` must be.
 pub fn pose_run_config(pose_run: &Path) -> Result<PoseConfig, JobError> {
+    crate::files::expect_kind(pose_run, crate::files::DirKind::Pose, "--pose")?;
     let cpath = pose_run.join(POSE_CONFIG);
     if !crate::files::something_at(&cpath) {
         return Err(JobError::Usage(format!(

@@ -477,6 +477,7 @@ fn save_pose_run(
 pub fn train_pose(gpu: &Gpu, opts: &PoseOptions) -> Result<PoseSummary, JobError> {
     let cfg = PoseConfig::load(opts.config.as_deref(), &opts.overrides)?;
     let out = &opts.out;
+    let _lock = crate::files::claim_dir(out, crate::files::DirKind::Pose)?;
     if out.join(POSE_CHECKPOINT).exists() {
         return Err(JobError::Usage(format!(
             "{} already holds a pose run; choose another --out (or delete it)",

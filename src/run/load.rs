@@ -69,6 +69,7 @@ pub fn checkpoint_at(run: &Path) -> CheckpointAt {
 /// (key `config`), said on stderr unless `quiet`. The error says which files
 /// were looked for.
 pub fn run_config_text(run: &Path, quiet: bool) -> Result<(String, PathBuf), JobError> {
+    crate::files::expect_kind(run, crate::files::DirKind::StageOne, "this command")?;
     let cfg_path = run.join(CONFIG_FILE);
     if crate::files::something_at(&cfg_path) {
         let text = crate::files::read_to_string(&cfg_path).map_err(|e| file_err(&cfg_path, e))?;

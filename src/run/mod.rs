@@ -56,6 +56,12 @@ impl From<DataError> for JobError {
     }
 }
 
+impl From<crate::files::FileError> for JobError {
+    fn from(e: crate::files::FileError) -> Self {
+        JobError::File { path: e.path, message: e.message }
+    }
+}
+
 /// A [`JobError::File`] naming `path`.
 pub fn file_err(path: &Path, e: impl std::fmt::Display) -> JobError {
     JobError::File { path: path.display().to_string(), message: crate::files::message_about(path, e) }

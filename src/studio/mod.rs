@@ -495,8 +495,9 @@ fn render_dataset(
     })();
     drop(tx);
     let written = writer.join().map_err(|_| StudioError::Render { message: "the PNG writer panicked".into() })?;
-    result?;
+    // The writer's own error first: when it fails, the render only sees it stop.
     let images = written?;
+    result?;
     bar.finish_and_clear();
     let info = dataset_info(cfg, &subs, &plans, actions, bvh_file);
     crate::files::write_atomic(&out.join("studio.toml"), crate::config::to_toml(cfg).as_bytes())?;

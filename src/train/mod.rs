@@ -26,6 +26,7 @@ use std::sync::Arc;
 use crate::config::{self};
 use crate::data::loader::{Dataset, Loader, Prefetch};
 use crate::data::sampler::{Sample, TripletSampler};
+use crate::files::{claim_dir, DirKind};
 use crate::gpu::{Gpu, GpuError};
 use crate::model::forward::{HostBatch, NvsEval, StepError};
 use crate::nn::checkpoint;
@@ -273,6 +274,7 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, JobError> {
     // resumed run uses the same perceptual term.
     let auto_note = cfg.loss.resolve_auto();
     let out = &opts.out;
+    let _lock = claim_dir(out, DirKind::StageOne)?;
     let ckpt_path = out.join(CHECKPOINT_FILE);
     check_run_dir(opts, &ckpt_path)?;
     let (ds, mut sampler, loader) = open_training_data(&cfg)?;
