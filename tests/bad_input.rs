@@ -951,3 +951,472 @@ fn fuzz_user_files_name_the_file() {
         fails(&o, &format!("perceptual weights, {what}"), &["weights.safetensors"]);
     }
 }
+
+// ------------------------------------------------------------------------
+// The reliability findings: one writer per directory, directories that say
+// their kind, retries after a kill, plot's dropped points, assumed values
+// said, errors that name the fix, frames a codec padded (r01 .. r09), then
+// two writers on one run and a full disk.
+
+/// A running `geoaware train` of configs/tiny.toml into `out` (`steps` steps).
+fn spawn_train(data: &Path, out: &Path, steps: u32) -> std::process::Child {
+    let root = format!("data.root={}", toml_str(data));
+    Command::new(exe())
+        .args(["train", "--config", s(&tiny_config()), "--out", s(out), "--set", &root])
+        .args([
+            "--set",
+            &format!("train.steps={steps}"),
+            "--set",
+            "train.log_every=10",
+            "--set",
+            "train.preview_every=0",
+        ])
+        .args(["--set", "train.checkpoint_every=50"])
+        .env("RUST_BACKTRACE", "0")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("the geoaware binary runs")
+}
+
+/// Waits (up to a minute) until `path` exists.
+fn wait_for(path: &Path) {
+    let t = std::time::Instant::now();
+    while !path.exists() {
+        assert!(t.elapsed().as_secs() < 60, "{} did not appear", path.display());
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn r01_a_second_writer_of_a_run_is_refused_naming_the_holder() {
+    let Some(w) = world() else { return };
+    let d = scratch(w, "r01");
+    let run_dir = d.join("run");
+    let mut a = spawn_train(&w.data, &run_dir, 3000);
+    // The config is written once the run is claimed.
+    wait_for(&run_dir.join("config.toml"));
+    let pid = a.id().to_string();
+    for args in [
+        vec!["train", "--out", s(&run_dir), "--resume", "--set", "train.steps=4000"],
+        vec!["train", "--config", s(&tiny_config()), "--out", s(&run_dir)],
+        vec!["eval-nvs", "--run", s(&run_dir)],
+    ] {
+        let r = run(&args);
+        let err = fails(&r, &args.join(" "), &["is in use by PID", &pid, "wait for it or stop it"]);
+        assert!(err.contains("train") && err.contains(s(&run_dir)), "the holder's command: {err}");
+    }
+    // Readers are not blocked: the run's files are there to read meanwhile.
+    let _ = a.kill();
+    let _ = a.wait();
+    // A killed writer leaves no lock behind: the run resumes.
+    let log = std::fs::read_to_string(run_dir.join("log.jsonl")).unwrap_or_default();
+    if run_dir.join("checkpoint.safetensors").is_file() {
+        let r = run(&["train", "--out", s(&run_dir), "--resume", "--set", "train.steps=60"]);
+        if !log.contains("\"step\":60,") {
+            ok(&r, "resuming after the writer was killed");
+        }
+    }
+}
+
+#[test]
+fn r02_a_directory_of_another_kind_is_refused_naming_both_kinds() {
+    let Some(w) = world() else { return };
+    let d = scratch(w, "r02");
+    let (run_copy, pose_copy, data_copy) = (d.join("run"), d.join("pose"), d.join("data"));
+    copy_dir(&w.run, &run_copy);
+    copy_dir(&w.pose, &pose_copy);
+    copy_dir(&w.data, &data_copy);
+    let before: Vec<_> = [&run_copy, &pose_copy, &data_copy].iter().map(|p| snapshot(p)).collect();
+    let (tiny, pjson, p2) = (tiny_config(), d.join("p.json"), d.join("p2"));
+    let cases: Vec<(Vec<&str>, Vec<&str>)> = vec![
+        (
+            vec!["train-pose", "--nvs", s(&run_copy), "--labels", "S1", "--out", s(&run_copy)],
+            vec!["is a stage-one run (made by geoaware train)", "writes a pose run"],
+        ),
+        (
+            vec!["train", "--config", s(&tiny), "--out", s(&pose_copy)],
+            vec!["is a pose run (made by geoaware train-pose)", "writes a stage-one run"],
+        ),
+        (vec!["train", "--config", s(&tiny), "--out", s(&data_copy)], vec!["is a dataset", "writes a stage-one run"]),
+        (vec!["demo", "--out", s(&run_copy)], vec!["is a stage-one run", "writes a demo"]),
+        (
+            vec!["render", "--run", s(&run_copy), "--image", "S9/walk/c0/1", "--out", s(&pose_copy)],
+            vec!["is a pose run", "writes a folder of novel views"],
+        ),
+        // Readers given the other kind say what they want.
+        (
+            vec!["eval", "--pose", s(&run_copy)],
+            vec![
+                "is a stage-one run (made by geoaware train)",
+                "--pose wants a pose run (made by geoaware train-pose)",
+            ],
+        ),
+        (
+            vec!["predict", "--pose", s(&run_copy), "--images", "S9/walk/c0/1", "--out", s(&pjson)],
+            vec!["--pose wants a pose run"],
+        ),
+        (
+            vec!["train-pose", "--nvs", s(&pose_copy), "--labels", "S1", "--out", s(&p2)],
+            vec!["is a pose run", "wants a stage-one run"],
+        ),
+        (vec!["eval-nvs", "--run", s(&pose_copy)], vec!["is a pose run", "--run wants a stage-one run"]),
+    ];
+    for (args, want) in &cases {
+        let r = run(args);
+        let err = fails(&r, &args.join(" "), want);
+        assert!(!err.contains("unknown field"), "names the kinds, not a parse error: {err}");
+    }
+    for (p, b) in [&run_copy, &pose_copy, &data_copy].iter().zip(&before) {
+        unchanged(b, p, "a refused writer");
+    }
+    assert!(!d.join("p2").exists() && !d.join("p.json").exists());
+}
+
+/// A JSON calibration of the world's fixture cameras (`width` x `height`).
+fn fixture_calibration(dir: &Path, width: u32) -> PathBuf {
+    let spec = FixtureSpec { cameras: 2, frames: 6, width: 64, height: 64, ..FixtureSpec::default() };
+    let cams = fixture::cameras(&spec);
+    let m: serde_json::Map<String, serde_json::Value> = cams
+        .iter()
+        .map(|c| {
+            (c.name.clone(), serde_json::json!({"K": c.k, "R": c.r, "t": c.t, "width": width, "height": c.height}))
+        })
+        .collect();
+    let p = dir.join("rig.json");
+    std::fs::write(&p, serde_json::Value::Object(m).to_string()).unwrap();
+    p
+}
+
+/// `geoaware import rig` of the cameras c0 and c1 (`PATH`: a video or a
+/// frame folder) with `cal` into `out` as subject P1, then `extra`.
+fn import_args(cal: &Path, c0: &Path, c1: &Path, out: &Path, extra: &[&str]) -> Vec<String> {
+    let mut v: Vec<String> = ["import", "rig", "--calibration", s(cal)].iter().map(|x| x.to_string()).collect();
+    v.extend(["--video".into(), format!("c0={}", s(c0)), "--video".into(), format!("c1={}", s(c1))]);
+    v.extend(["--out", s(out), "--subject", "P1"].iter().map(|x| x.to_string()));
+    v.extend(extra.iter().map(|x| x.to_string()));
+    v
+}
+
+fn run_strings(args: &[String]) -> Output {
+    run(&args.iter().map(String::as_str).collect::<Vec<_>>())
+}
+
+#[test]
+fn r03_a_killed_import_does_not_block_its_retry() {
+    let Some(w) = world() else { return };
+    let d = scratch(w, "r03");
+    let cal = fixture_calibration(&d, 64);
+    let out = d.join("out");
+    // What a killed import leaves: its staging folder, its process gone.
+    std::fs::create_dir_all(out.join(".import-4000000000/P1/walk/c0")).unwrap();
+    std::fs::write(out.join(".import-4000000000/P1/walk/c0/000000.png"), b"half").unwrap();
+    let frames = w.data.join("S1/walk");
+    let args = import_args(&cal, &frames.join("c0"), &frames.join("c1"), &out, &["--source-fps", "25"]);
+    ok(&run_strings(&args), "the retry of a killed import");
+    assert!(!out.join(".import-4000000000").exists(), "the stale staging folder is removed");
+    ok(&run(&["validate", s(&out)]), "the imported dataset validates");
+}
+
+#[test]
+fn r04_plot_says_what_it_drops_and_fails_with_nothing_to_draw() {
+    let Some(w) = world() else { return };
+    let d = scratch(w, "r04");
+    let csv = d.join("t.csv");
+    std::fs::write(&csv, "name,step,loss\nrun,0,1.0\nrun,10,nan\nrun,20,1e39\nrun,30,inf\nrun,40,0.5\n").unwrap();
+    let png = d.join("t.png");
+    let r = run(&["plot", "--csv", s(&csv), "--x", "step", "--y", "loss", "--log-x", "--out", s(&png)]);
+    ok(&r, "a text column not plotted is not read");
+    let all = text(&r);
+    for want in ["4 of 5 points not drawn", "1 x <= 0 on the log x axis", "2 not finite", "1 beyond the range of f32"] {
+        assert!(all.contains(want), "'{want}' in:\n{all}");
+    }
+    std::fs::write(&csv, "step,loss\n").unwrap();
+    let r = run(&["plot", "--csv", s(&csv), "--x", "step", "--y", "loss", "--out", s(&d.join("u.png"))]);
+    fails(&r, "a header only", &["no rows below the header"]);
+    std::fs::write(&csv, "step,loss\n0,1\n-5,2\n").unwrap();
+    let r = run(&["plot", "--csv", s(&csv), "--x", "step", "--y", "loss", "--log-x", "--out", s(&d.join("u.png"))]);
+    fails(&r, "every x <= 0 on a log axis", &["nothing to draw", "x <= 0 on the log x axis"]);
+    assert!(!d.join("u.png").exists());
+}
+
+#[test]
+fn r05_the_wrong_kind_of_run_is_named() {
+    // r02 covers the readers (eval --pose, predict --pose, train-pose --nvs,
+    // eval-nvs --run); here the pose run given where a stage-one run is wanted
+    // by render and probe.
+    let Some(w) = world() else { return };
+    let d = scratch(w, "r05");
+    for args in [
+        vec!["render", "--run", s(&w.pose), "--image", "S9/walk/c0/1", "--out", s(&d.join("v"))],
+        vec!["probe", "--nvs", s(&w.pose), "--out", s(&d.join("p.json"))],
+        vec!["latent", "--run", s(&w.pose), "--image", "S9/walk/c0/1", "--out", s(&d.join("l.ply"))],
+    ] {
+        let r = run(&args);
+        let err = fails(&r, &args.join(" "), &["is a pose run (made by geoaware train-pose)", "stage-one run"]);
+        assert!(!err.contains("unknown field"), "{err}");
+    }
+    assert!(std::fs::read_dir(&d).unwrap().next().is_none(), "nothing written");
+}
+
+#[test]
+fn r06_frame_folders_without_a_frame_rate_are_said_to_be_assumed() {
+    let Some(w) = world() else { return };
+    let d = scratch(w, "r06");
+    let cal = fixture_calibration(&d, 64);
+    let frames = w.data.join("S1/walk");
+    let base = |out: &Path| import_args(&cal, &frames.join("c0"), &frames.join("c1"), out, &[]);
+    let a = base(&d.join("a"));
+    let r = run_strings(&a);
+    ok(&r, "frame folders without --source-fps");
+    let all = text(&r);
+    assert_eq!(all.matches("frame folders have no frame rate").count(), 1, "said once:\n{all}");
+    assert!(all.contains("taken as 25 fps") && all.contains("--source-fps"), "{all}");
+    let mut b = base(&d.join("b"));
+    b.extend(["--source-fps".to_string(), "25".to_string()]);
+    let r = run_strings(&b);
+    ok(&r, "with --source-fps");
+    assert!(!text(&r).contains("no frame rate"), "no assumption to say:\n{}", text(&r));
+}
+
+#[test]
+fn r07_os_errors_name_the_path_and_the_fix() {
+    let Some(w) = world() else { return };
+    let d = scratch(w, "r07");
+    let afile = d.join("afile");
+    std::fs::write(&afile, "x").unwrap();
+    // A file where a directory is wanted.
+    let r = run(&["train", "--config", s(&tiny_config()), "--out", s(&afile.join("run"))]);
+    let err = fails(&r, "--out under a file", &["a part of this path is a file, not a directory"]);
+    assert!(!err.contains(".tmp"), "names the user's path, not a temporary file: {err}");
+    let r = run(&["render", "--run", s(&w.run), "--image", "S9/walk/c0/1", "--out", s(&afile)]);
+    fails(&r, "render --out a file", &[s(&afile)]);
+    // A read-only directory (root may write anyway: then nothing to check).
+    let ro = d.join("ro");
+    std::fs::create_dir_all(&ro).unwrap();
+    let mut perm = std::fs::metadata(&ro).unwrap().permissions();
+    perm.set_readonly(true);
+    std::fs::set_permissions(&ro, perm).unwrap();
+    let probe = std::fs::write(ro.join("probe"), "x").is_err();
+    if probe {
+        let csv = d.join("t.csv");
+        std::fs::write(&csv, "a,b\n1,2\n").unwrap();
+        let r = run(&["plot", "--csv", s(&csv), "--x", "a", "--y", "b", "--out", s(&ro.join("t.png"))]);
+        fails(&r, "a read-only --out", &["permission denied", "writable"]);
+    }
+    let mut perm = std::fs::metadata(&ro).unwrap().permissions();
+    #[allow(clippy::permissions_set_readonly_false)]
+    perm.set_readonly(false);
+    std::fs::set_permissions(&ro, perm).unwrap();
+}
+
+#[test]
+fn r08_messages_name_the_real_problem() {
+    let Some(w) = world() else { return };
+    let d = scratch(w, "r08");
+    // A sequence folder that is a symbolic-link loop.
+    let ds = d.join("data");
+    copy_dir(&w.data, &ds);
+    std::fs::remove_dir_all(ds.join("S9/walk")).unwrap();
+    #[cfg(unix)]
+    std::os::unix::fs::symlink(ds.join("S9/walk"), ds.join("S9/walk")).unwrap();
+    let r = run(&["validate", s(&ds)]);
+    let err = fails(&r, "a link loop", &["cannot be opened"]);
+    assert!(!err.contains("missing"), "{err}");
+    // A root path far too long.
+    let long = d.join("x".repeat(300)).join("y".repeat(300));
+    let r = run(&["validate", s(&long)]);
+    fails(&r, "a long path", &["File name too long"]);
+    // A calibration TOML with nan.
+    let toml = d.join("rig.toml");
+    std::fs::write(
+        &toml,
+        "[cam_0]\nname = \"c0\"\nsize = [64, 64]\nmatrix = [[nan, 0, 32], [0, 50, 32], [0, 0, 1]]\n\
+        distortions = [0, 0, 0, 0]\nrotation = [0, 0, 0]\ntranslation = [0, 0, 3000]\n",
+    )
+    .unwrap();
+    let r = run(&[
+        "import",
+        "rig",
+        "--calibration",
+        s(&toml),
+        "--video",
+        s(&w.data.join("S1/walk/c0")),
+        "--out",
+        s(&d.join("o")),
+        "--subject",
+        "P1",
+    ]);
+    let err = fails(&r, "nan in a calibration", &["cam_0.matrix[0][0] is NaN", "finite"]);
+    assert!(!err.contains("got null"), "{err}");
+    // A zero-byte video.
+    let cal = fixture_calibration(&d, 64);
+    let empty = d.join("c0.mp4");
+    std::fs::write(&empty, b"").unwrap();
+    let r = run(&[
+        "import",
+        "rig",
+        "--calibration",
+        s(&cal),
+        "--video",
+        &format!("c0={}", s(&empty)),
+        "--video",
+        &format!("c1={}", s(&w.data.join("S1/walk/c1"))),
+        "--out",
+        s(&d.join("o2")),
+        "--subject",
+        "P1",
+    ]);
+    let err = fails(&r, "an empty video", &["is empty (0 bytes)"]);
+    assert_eq!(err.lines().filter(|l| l.starts_with("error:")).count(), 1, "{err}");
+    // A checkpoint of another format.
+    let run_copy = d.join("run");
+    copy_dir(&w.run, &run_copy);
+    edit_safetensors(&run_copy.join("checkpoint.safetensors"), |st| {
+        st.metadata.insert("format".into(), "other".into());
+    });
+    let r = run(&["eval-nvs", "--run", s(&run_copy), "--out", s(&d.join("e.json"))]);
+    let err = fails(&r, "another format", &["its metadata 'format' is 'other'"]);
+    assert!(!err.contains("Some(") && !err.contains("None"), "{err}");
+}
+
+#[test]
+fn r09_frames_a_codec_padded_are_aligned_with_their_calibration() {
+    let Some(w) = world() else { return };
+    if !common::have_ffmpeg() {
+        return;
+    }
+    let d = scratch(w, "r09");
+    // c0 as a video 8 px narrower than its calibration's 64 (as 1080 against 1088).
+    let video = d.join("c0.mp4");
+    let st = Command::new(geoaware::import::video::ffmpeg_program())
+        .args(["-v", "error", "-y", "-framerate", "25", "-i"])
+        .arg(w.data.join("S1/walk/c0/%06d.png"))
+        .args(["-vf", "crop=56:64:0:0", "-c:v", "libx264", "-pix_fmt", "yuv444p", "-crf", "10"])
+        .arg(&video)
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let cal = fixture_calibration(&d, 64);
+    let c1 = w.data.join("S1/walk/c1");
+    let args = |out: &Path, extra: &[&str]| {
+        let mut e = vec!["--source-fps", "25"];
+        e.extend(extra);
+        import_args(&cal, &video, &c1, out, &e)
+    };
+    let a = args(&d.join("a"), &[]);
+    let r = run_strings(&a);
+    ok(&r, "8 px off the calibration");
+    let all = text(&r);
+    assert!(
+        all.contains("camera 'c0': frames are 56x64, the calibration's image 64x64")
+            && all.contains("padded by 8 px at the right"),
+        "{all}"
+    );
+    ok(&run(&["validate", s(&d.join("a"))]), "the aligned import validates");
+    let seq = std::fs::read_dir(d.join("a/P1")).unwrap().flatten().next().unwrap().path();
+    let frame = image::open(seq.join("c0/000000.png")).unwrap();
+    assert_eq!((frame.width(), frame.height()), (64, 64), "frames at the calibration's size");
+    let b = args(&d.join("b"), &["--frame-align", "off"]);
+    let r = run_strings(&b);
+    fails(&r, "--frame-align off", &["frames are 56x64 but the calibration of camera 'c0' says 64x64"]);
+    // More than a codec's block (16 px) stays an error.
+    let cal40 = fixture_calibration(&d, 80);
+    let mut c = args(&d.join("c"), &[]);
+    c[3] = s(&cal40).to_string();
+    let r = run_strings(&c);
+    fails(&r, "24 px off", &["but the calibration of camera 'c0' says 80x64"]);
+}
+
+#[test]
+fn two_writers_on_one_run_the_second_refused_the_first_as_a_lone_run() {
+    let Some(w) = world() else { return };
+    let d = scratch(w, "two-writers");
+    let (shared, lone) = (d.join("shared"), d.join("lone"));
+    let mut a = spawn_train(&w.data, &shared, 400);
+    wait_for(&shared.join("config.toml"));
+    // The same command again, and a resume, while the first trains.
+    let root = format!("data.root={}", toml_str(&w.data));
+    let again = run(&["train", "--config", s(&tiny_config()), "--out", s(&shared), "--set", &root]);
+    let resume = run(&["train", "--out", s(&shared), "--resume", "--set", "train.steps=800"]);
+    let status = a.wait().unwrap();
+    assert!(status.success(), "the first writer finished");
+    fails(&again, "a second fresh writer", &["is in use by PID"]);
+    fails(&resume, "a second writer resuming", &["is in use by PID"]);
+    let mut b = spawn_train(&w.data, &lone, 400);
+    assert!(b.wait().unwrap().success());
+    let st = |p: &Path| safetensors::read(&p.join("checkpoint.safetensors")).unwrap().tensors;
+    assert!(st(&shared) == st(&lone), "the first writer's checkpoint equals a lone run's");
+    let losses = |p: &Path| -> Vec<(u64, String)> {
+        std::fs::read_to_string(p.join("log.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let v: serde_json::Value = serde_json::from_str(l).unwrap();
+                (v["step"].as_u64().unwrap(), v["loss"].to_string())
+            })
+            .collect()
+    };
+    assert_eq!(losses(&shared), losses(&lone), "its log equals a lone run's");
+    assert_eq!(losses(&shared).len(), 40);
+}
+
+#[test]
+fn a_full_disk_loses_nothing_already_written_and_names_the_fix() {
+    let Some(w) = world() else { return };
+    let d = scratch(w, "full-disk");
+    let mnt = d.join("small");
+    std::fs::create_dir_all(&mnt).unwrap();
+    let mounted = Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "size=4m", "tmpfs"])
+        .arg(&mnt)
+        .status()
+        .is_ok_and(|s| s.success());
+    if !mounted {
+        assert!(std::env::var("REQUIRE_TMPFS").map_or(true, |v| v != "1"), "REQUIRE_TMPFS=1 but tmpfs did not mount");
+        eprintln!("skipping: this machine does not allow mounting a tmpfs");
+        return;
+    }
+    let umount = || {
+        let _ = Command::new("umount").arg(&mnt).status();
+    };
+    // A run trained there until the disk fills.
+    let run_dir = mnt.join("run");
+    copy_dir(&w.run, &run_dir);
+    let before = snapshot(&run_dir);
+    let filler = mnt.join("filler");
+    let free = (4 << 20) - before.values().map(|v| v.len().next_multiple_of(4096)).sum::<usize>();
+    let _ = std::fs::write(&filler, vec![0u8; free.saturating_sub(4096)]);
+    let r = run(&[
+        "train",
+        "--out",
+        s(&run_dir),
+        "--resume",
+        "--set",
+        "train.steps=8",
+        "--set",
+        "train.checkpoint_every=2",
+    ]);
+    let all = text(&r);
+    umount_check(&all, &r);
+    // What was written before stays whole: the old checkpoint loads.
+    let ok_ckpt = safetensors::read(&run_dir.join("checkpoint.safetensors")).is_ok();
+    let leftovers: Vec<_> = std::fs::read_dir(&run_dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.contains(".tmp"))
+        .collect();
+    umount();
+    assert!(ok_ckpt, "the checkpoint is whole");
+    assert!(leftovers.is_empty(), "no temporary file is left: {leftovers:?}");
+}
+
+/// The full-disk run's output: a clean refusal naming the disk and the fix.
+#[track_caller]
+fn umount_check(all: &str, r: &Output) {
+    assert_eq!(r.status.code(), Some(1), "{all}");
+    assert!(!all.contains("panicked"), "{all}");
+    assert!(all.contains("the disk is full") && all.contains("give another --out"), "{all}");
+    assert!(!all.contains(".tmp"), "names the user's file, not a temporary one: {all}");
+}
