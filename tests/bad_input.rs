@@ -1190,7 +1190,15 @@ fn r07_os_errors_name_the_path_and_the_fix() {
     let err = fails(&r, "--out under a file", &["a part of this path is a file, not a directory"]);
     assert!(!err.contains(".tmp"), "names the user's path, not a temporary file: {err}");
     let r = run(&["render", "--run", s(&w.run), "--image", "S9/walk/c0/1", "--out", s(&afile)]);
-    fails(&r, "render --out a file", &[s(&afile)]);
+    fails(&r, "render --out a file", &[s(&afile), "exists already: move it away or choose another name"]);
+    let r = run(&["sweep", "--out", s(&afile)]);
+    fails(&r, "sweep --out a file", &[s(&afile), "exists already"]);
+    // A directory where a file is wanted.
+    let dir_json = d.join("poses.json");
+    std::fs::create_dir_all(&dir_json).unwrap();
+    let r = run(&["predict", "--pose", s(&w.pose), "--images", "S9/walk/c0/1", "--out", s(&dir_json)]);
+    let err = fails(&r, "predict --out a directory", &[s(&dir_json), "this is a directory, not a file"]);
+    assert!(!err.contains(".tmp"), "{err}");
     // A read-only directory (root may write anyway: then nothing to check).
     let ro = d.join("ro");
     std::fs::create_dir_all(&ro).unwrap();
@@ -1407,9 +1415,33 @@ fn a_full_disk_loses_nothing_already_written_and_names_the_fix() {
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .filter(|n| n.contains(".tmp"))
         .collect();
+    // The studio on a full disk names the disk, not its writer thread.
+    let r = run(&["studio", "--out", s(&mnt.join("studio")), "--set", "frames_per_action=40"]);
+    let all = text(&r);
     umount();
     assert!(ok_ckpt, "the checkpoint is whole");
     assert!(leftovers.is_empty(), "no temporary file is left: {leftovers:?}");
+    fails(&r, "the studio on a full disk", &["the disk is full"]);
+    assert!(!all.contains("the PNG writer stopped"), "{all}");
+    // A read-only file system.
+    let ro = d.join("ro");
+    std::fs::create_dir_all(&ro).unwrap();
+    let mounted = Command::new("mount")
+        .args(["-t", "tmpfs", "-o", "ro,size=64k", "tmpfs"])
+        .arg(&ro)
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(mounted, "a read-only tmpfs mounts where a tmpfs did");
+    let csv = d.join("t.csv");
+    std::fs::write(&csv, "a,b\n1,2\n").unwrap();
+    let r = run(&["plot", "--csv", s(&csv), "--x", "a", "--y", "b", "--out", s(&ro.join("t.png"))]);
+    let _ = Command::new("umount").arg(&ro).status();
+    let err = fails(
+        &r,
+        "a read-only --out",
+        &[s(&ro.join("t.png")), "read-only file system: give an --out on a writable disk"],
+    );
+    assert!(!err.contains(".tmp"), "{err}");
 }
 
 /// The full-disk run's output: a clean refusal naming the disk and the fix.
