@@ -161,19 +161,26 @@ fn safetensors_rejects_broken_files_naming_file_and_tensor() {
 #[test]
 fn writes_replace_the_file_by_rename_and_a_failed_write_keeps_the_old_one() {
     let dir = tmpdir("atomic");
-    let p = dir.join("ckpt.safetensors");
     let meta = BTreeMap::new();
-    safetensors::write(&p, &[("x", &[2], &[1.0, 2.0])], &meta).unwrap();
-    let first = std::fs::read(&p).unwrap();
-    // An interrupted write: the temp file cannot be written (a directory sits
-    // at its path); the old checkpoint must stay intact and readable.
-    let tmp = dir.join(format!(".ckpt.safetensors.tmp{}", std::process::id()));
-    std::fs::create_dir(&tmp).unwrap();
-    let e = safetensors::write(&p, &[("x", &[2], &[3.0, 4.0])], &meta).unwrap_err();
-    assert!(e.to_string().contains("ckpt.safetensors"), "{e}");
-    assert_eq!(std::fs::read(&p).unwrap(), first, "a failed write changed the old file");
-    assert_eq!(safetensors::read(&p).unwrap().tensors["x"].1, vec![1.0, 2.0]);
-    std::fs::remove_dir(&tmp).unwrap();
+    // An interrupted write: the temporary file cannot be made (its name,
+    // longer than the file's, is past the file system's 255 bytes); the old
+    // checkpoint must stay intact and readable, and the error names the file.
+    let long = dir.join(format!("{}.safetensors", "c".repeat(238)));
+    let bytes = std::fs::read({
+        let p = dir.join("first.safetensors");
+        safetensors::write(&p, &[("x", &[2], &[1.0, 2.0])], &meta).unwrap();
+        p
+    })
+    .unwrap();
+    std::fs::write(&long, &bytes).unwrap();
+    let e = safetensors::write(&long, &[("x", &[2], &[3.0, 4.0])], &meta).unwrap_err();
+    assert!(e.to_string().contains(&long.display().to_string()), "{e}");
+    assert!(!e.to_string().contains(".tmp"), "names the file, not the temporary one: {e}");
+    assert_eq!(std::fs::read(&long).unwrap(), bytes, "a failed write changed the old file");
+    assert_eq!(safetensors::read(&long).unwrap().tensors["x"].1, vec![1.0, 2.0]);
+    std::fs::remove_file(&long).unwrap();
+    let p = dir.join("ckpt.safetensors");
+    std::fs::rename(dir.join("first.safetensors"), &p).unwrap();
     // A successful write replaces the file by rename (a new inode) and leaves no temp file.
     #[cfg(unix)]
     let ino = std::os::unix::fs::MetadataExt::ino(&std::fs::metadata(&p).unwrap());

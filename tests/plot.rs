@@ -376,7 +376,9 @@ fn save_png_errors_name_the_file() {
     std::fs::create_dir(&blocked).unwrap();
     let e = save_png(&RgbImage::new(3, 3), &blocked).unwrap_err();
     assert!(e.to_string().contains("blocked.png"), "{e}");
-    assert!(!d.join("blocked.png.tmp").exists());
+    let left: Vec<String> =
+        std::fs::read_dir(&d).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    assert_eq!(left, vec!["blocked.png".to_string()], "no temporary file is left");
     assert!(save_png(&RgbImage::new(3, 3), std::path::Path::new("/")).is_err());
     std::fs::remove_dir_all(&d).unwrap();
 }

@@ -125,22 +125,30 @@ pub fn conv_transpose2d_out_size(h: usize, k: usize, cfg: ConvTranspose2dCfg) ->
 }
 
 /// Geometry of a core operation: x / dx `[n, c, h, w]`, y / dy `[n, o, oh, ow]`,
-/// weights `[o, c, k, k]`.
-#[derive(Clone, Copy, Debug)]
-struct Geom {
-    n: usize,
-    c: usize,
-    h: usize,
-    w: usize,
-    o: usize,
-    oh: usize,
-    ow: usize,
-    k: usize,
-    s: usize,
-    p: usize,
+/// weights `[o, c, k, k]`, stride `s`, padding `p`. A transposed convolution
+/// is the core of its gradient (see [`conv_transpose2d_forward`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConvGeom {
+    pub n: usize,
+    pub c: usize,
+    pub h: usize,
+    pub w: usize,
+    pub o: usize,
+    pub oh: usize,
+    pub ow: usize,
+    pub k: usize,
+    pub s: usize,
+    pub p: usize,
 }
 
-impl Geom {
+impl ConvGeom {
+    /// The geometry of a convolution of `x` `[n, c, h, w]` with `o` kernels of
+    /// `k x k`, `cfg`'s stride and padding.
+    pub fn conv2d(n: usize, c: usize, h: usize, w: usize, o: usize, k: usize, cfg: Conv2dCfg) -> Self {
+        let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(w, k, cfg));
+        ConvGeom { n, c, h, w, o, oh, ow, k, s: cfg.stride, p: cfg.pad }
+    }
+
     fn params(&self) -> ConvParams {
         ConvParams {
             n: self.n as u32,
@@ -157,11 +165,11 @@ impl Geom {
         }
     }
     /// 3x3, stride 1, pad 1 on rows that are whole vec4s.
-    fn fast3(&self) -> bool {
+    pub fn fast3(&self) -> bool {
         self.k == 3 && self.s == 1 && self.p == 1 && self.w % 4 == 0 && self.oh == self.h && self.ow == self.w
     }
     /// 1x1, stride 1, pad 0 on planes that are whole vec4s.
-    fn fast1(&self) -> bool {
+    pub fn fast1(&self) -> bool {
         self.k == 1
             && self.s == 1
             && self.p == 0
@@ -171,11 +179,11 @@ impl Geom {
     }
     /// 2x2, stride 2, pad 0, even width, output rows whole vec4s (an odd
     /// last input row is simply unused).
-    fn fast2(&self) -> bool {
+    pub fn fast2(&self) -> bool {
         self.k == 2 && self.s == 2 && self.p == 0 && self.w == 2 * self.ow && self.ow % 4 == 0
     }
     /// `fast2` with exact halving (every input row receives a gradient).
-    fn fast2_exact(&self) -> bool {
+    pub fn fast2_exact(&self) -> bool {
         self.fast2() && self.h == 2 * self.oh
     }
 }
@@ -284,22 +292,192 @@ fn repack(
     Ok(wp)
 }
 
-/// The width of the unfolded windows when a general convolution of `g` takes
-/// the im2col route: with the subgroup kernels (the plain family keeps the
-/// direct general kernels), when the unfolded windows and the channels-last
-/// copy of the output side (`[rows, o]`) each fit one binding: on llvmpipe
-/// a product beats the direct general kernels on the ResNet-18 term's
-/// strided layers (docs/performance.md, "Choices in the kernels").
-fn im2col_route(gpu: &Gpu, g: Geom) -> Option<usize> {
+/// What the choice of a convolution's kernels depends on besides the shape
+/// (a pure function of these and [`ConvGeom`]: [`fwd_route`],
+/// [`bwd_input_route`], [`bwd_weight_route`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RouteCaps {
+    /// The subgroup kernel family is in use (`--kernels`, and the adapter has
+    /// subgroups of at least 8 lanes).
+    pub subgroup_kernels: bool,
+    /// The adapter has subgroups of at least 8 lanes (a subgroup route can be forced).
+    pub subgroups_usable: bool,
+    /// The largest storage binding, bytes.
+    pub max_binding_bytes: u64,
+}
+
+impl RouteCaps {
+    pub fn of(gpu: &Gpu) -> Self {
+        RouteCaps {
+            subgroup_kernels: gpu.caps.subgroup_kernels(),
+            subgroups_usable: gpu.caps.subgroups_usable(),
+            max_binding_bytes: gpu.limits.max_storage_buffer_binding_size,
+        }
+    }
+}
+
+/// The kernels of a forward (and of a transposed convolution's input gradient).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FwdRoute {
+    /// `conv3x3_sg` (subgroups): 3x3 stride 1; also writes batch-norm statistics.
+    Subgroup3x3,
+    /// `conv1x1_fast`: 1x1 stride 1.
+    Fast1x1,
+    /// The windows unfolded (`im2col`, or `s2d2x2` for 2x2 stride 2), a
+    /// product, then back to NCHW.
+    Im2col,
+    /// `conv3x3_fast`: 3x3 stride 1.
+    Fast3x3,
+    /// `down2x2_fast`: 2x2 stride 2.
+    Down2x2,
+    /// `conv_fwd_general`: any shape.
+    General,
+}
+
+/// The kernels of an input gradient (and of a transposed convolution's forward).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BwdInputRoute {
+    /// `conv3x3_sg` on the transposed, flipped weights.
+    Subgroup3x3,
+    /// `conv1x1_fast` on the transposed weights.
+    Fast1x1,
+    /// `conv3x3_fast` on the transposed, flipped weights.
+    Fast3x3,
+    /// A product, then the windows folded back (`col2im`, or `d2s2x2`).
+    Im2col,
+    /// `up2x2_fast`: 2x2 stride 2 with exact halving.
+    Up2x2,
+    /// `conv_bwd_input_general`: any shape.
+    General,
+}
+
+/// The kernels of a weight gradient.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WeightRoute {
+    /// The unfolded windows' product with the output gradient (2x2 stride 2).
+    Im2col,
+    /// `conv3x3_bwd_weight_sg` (subgroups; the bias gradient fused).
+    Subgroup3x3,
+    /// `conv3x3_bwd_weight_col`.
+    Fast3x3,
+    /// `w2x2_fast`.
+    Fast2x2,
+    /// `conv_bwd_weight_general`, then a reduce: any shape.
+    General,
+}
+
+/// The unfolded width when the im2col route's two tensors (the windows and
+/// the channels-last output side) each fit one binding.
+fn im2col_fits(g: ConvGeom, caps: RouteCaps) -> Option<usize> {
     let width = im2col_width(g.c, g.k);
     let rows = g.n * g.oh * g.ow;
-    let cap = gpu.limits.max_storage_buffer_binding_size as usize / 4;
-    (gpu.caps.subgroup_kernels() && rows * width <= cap && rows * g.o <= cap).then_some(width)
+    let cap = caps.max_binding_bytes as usize / 4;
+    (rows * width <= cap && rows * g.o <= cap).then_some(width)
+}
+
+/// The forward's route: the subgroup 3x3 kernel, the 1x1 kernel, the
+/// im2col product for the other shapes on the subgroup family (a product
+/// beats the direct general kernels on llvmpipe; docs/performance.md), the
+/// plain 3x3 and 2x2 kernels, else the general kernel.
+pub fn fwd_route(g: ConvGeom, caps: RouteCaps) -> FwdRoute {
+    if g.fast3() && caps.subgroup_kernels {
+        FwdRoute::Subgroup3x3
+    } else if g.fast1() {
+        FwdRoute::Fast1x1
+    } else if caps.subgroup_kernels && !g.fast3() && im2col_fits(g, caps).is_some() {
+        FwdRoute::Im2col
+    } else if g.fast3() {
+        FwdRoute::Fast3x3
+    } else if g.fast2() {
+        FwdRoute::Down2x2
+    } else {
+        FwdRoute::General
+    }
+}
+
+/// The input gradient's route, in the same spirit as [`fwd_route`].
+pub fn bwd_input_route(g: ConvGeom, caps: RouteCaps) -> BwdInputRoute {
+    if g.fast3() && caps.subgroup_kernels {
+        BwdInputRoute::Subgroup3x3
+    } else if g.fast1() {
+        BwdInputRoute::Fast1x1
+    } else if g.fast3() {
+        BwdInputRoute::Fast3x3
+    } else if caps.subgroup_kernels && im2col_fits(g, caps).is_some() {
+        BwdInputRoute::Im2col
+    } else if g.fast2_exact() {
+        BwdInputRoute::Up2x2
+    } else {
+        BwdInputRoute::General
+    }
+}
+
+/// The weight gradient's route: the product for 2x2 stride 2 on the
+/// subgroup family, the 3x3 and 2x2 kernels, else the general kernel.
+pub fn bwd_weight_route(g: ConvGeom, caps: RouteCaps) -> WeightRoute {
+    if g.fast2() && caps.subgroup_kernels && im2col_fits(g, caps).is_some() {
+        WeightRoute::Im2col
+    } else if g.fast3() && caps.subgroup_kernels {
+        WeightRoute::Subgroup3x3
+    } else if g.fast3() {
+        WeightRoute::Fast3x3
+    } else if g.fast2() {
+        WeightRoute::Fast2x2
+    } else {
+        WeightRoute::General
+    }
+}
+
+/// Why `route` cannot run `g` on `caps` (None: it can); a forced route is
+/// checked with this before it is planned.
+pub fn route_refusal(route: Route, g: ConvGeom, caps: RouteCaps) -> Option<String> {
+    let sub = caps.subgroups_usable;
+    let fits = im2col_fits(g, caps).is_some();
+    let (ok, needs) = match route {
+        Route::Fwd(FwdRoute::Subgroup3x3) | Route::BwdInput(BwdInputRoute::Subgroup3x3) => {
+            (g.fast3() && sub, "3x3, stride 1, pad 1, width a multiple of 4, and subgroups of >= 8 lanes")
+        }
+        Route::Weight(WeightRoute::Subgroup3x3) => {
+            (g.fast3() && sub, "3x3, stride 1, pad 1, width a multiple of 4, and subgroups of >= 8 lanes")
+        }
+        Route::Fwd(FwdRoute::Fast1x1) | Route::BwdInput(BwdInputRoute::Fast1x1) => {
+            (g.fast1(), "1x1, stride 1, pad 0, planes a multiple of 4")
+        }
+        Route::Fwd(FwdRoute::Fast3x3)
+        | Route::BwdInput(BwdInputRoute::Fast3x3)
+        | Route::Weight(WeightRoute::Fast3x3) => (g.fast3(), "3x3, stride 1, pad 1, width a multiple of 4"),
+        Route::Fwd(FwdRoute::Down2x2) | Route::Weight(WeightRoute::Fast2x2) => {
+            (g.fast2(), "2x2, stride 2, pad 0, output width a multiple of 4")
+        }
+        Route::BwdInput(BwdInputRoute::Up2x2) => (g.fast2_exact(), "2x2, stride 2, pad 0, exact halving"),
+        Route::Fwd(FwdRoute::Im2col) | Route::BwdInput(BwdInputRoute::Im2col) => {
+            (fits, "the unfolded windows within one binding")
+        }
+        Route::Weight(WeightRoute::Im2col) => (g.fast2() && fits, "2x2, stride 2, pad 0, within one binding"),
+        Route::Fwd(FwdRoute::General)
+        | Route::BwdInput(BwdInputRoute::General)
+        | Route::Weight(WeightRoute::General) => (true, ""),
+    };
+    (!ok).then(|| format!("the {route:?} route needs {needs}; this convolution is {g:?}"))
+}
+
+/// A route of any pass (for [`route_refusal`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Route {
+    Fwd(FwdRoute),
+    BwdInput(BwdInputRoute),
+    Weight(WeightRoute),
+}
+
+/// The width of the unfolded windows of `g` on the im2col route (it fits:
+/// the route was chosen or checked with [`im2col_fits`]).
+fn im2col_route(gpu: &Gpu, g: ConvGeom) -> usize {
+    im2col_fits(g, RouteCaps::of(gpu)).unwrap_or_else(|| im2col_width(g.c, g.k))
 }
 
 /// `w` `[o, c, k, k]` as `[o, width]`, zero in the columns past `c k k`
 /// (the same buffer, reshaped, when `c k k` is the width already).
-fn pad_weight(gpu: &Gpu, plan: &mut Plan, label: &str, w: &Tensor, g: Geom, width: usize) -> Result<Tensor> {
+fn pad_weight(gpu: &Gpu, plan: &mut Plan, label: &str, w: &Tensor, g: ConvGeom, width: usize) -> Result<Tensor> {
     if width == g.c * g.k * g.k {
         return w.reshape(&[g.o, width]);
     }
@@ -344,7 +522,7 @@ fn permute_channels(
 
 /// [`im2col`] of `x` into `cols` `[n oh ow, c 4]` for a 2x2 stride-2 layer
 /// (`g.fast2()`): the vec4 space-to-depth copy `s2d2x2`, else `im2col`.
-fn unfold(gpu: &Gpu, plan: &mut Plan, label: &str, x: &Tensor, cols: &Tensor, g: Geom) -> Result<()> {
+fn unfold(gpu: &Gpu, plan: &mut Plan, label: &str, x: &Tensor, cols: &Tensor, g: ConvGeom) -> Result<()> {
     if !g.fast2() {
         plan.extend(im2col(gpu, x, cols, g.k, Conv2dCfg { stride: g.s, pad: g.p })?);
         return Ok(());
@@ -362,7 +540,7 @@ fn fold(
     d_cols: &Tensor,
     dx: &Tensor,
     b: Option<&Tensor>,
-    g: Geom,
+    g: ConvGeom,
 ) -> Result<()> {
     if !g.fast2_exact() {
         plan.extend(col2im_bias(gpu, d_cols, dx, b, g.k, Conv2dCfg { stride: g.s, pad: g.p })?);
@@ -375,20 +553,15 @@ fn fold(
     launch_wg(gpu, plan, format!("{label}.d2s2x2"), "d2s2x2", pr, vec![d_cols, dx, &bt], WG, groups)
 }
 
-/// Whether the forward of `g` runs on the kernel that can also write the
-/// batch-norm statistics of its output (`conv3x3_sg`).
-fn writes_bn_stats(gpu: &Gpu, g: Geom) -> bool {
-    g.fast3() && gpu.caps.subgroup_kernels()
-}
-
-/// Core forward: y = conv(x, w) + b; w is OIHW `[o, c, k, k]`. `stats`
-/// (only where [`writes_bn_stats`]): also the batch-norm partial statistics
+/// Core forward on `route`: y = conv(x, w) + b; w is OIHW `[o, c, k, k]`.
+/// `stats` (only on [`FwdRoute::Subgroup3x3`]): also the batch-norm partial statistics
 /// of `y` (see [`conv3x3_sg`]).
 #[allow(clippy::too_many_arguments)]
 fn core_fwd(
     gpu: &Gpu,
     label: &str,
-    g: Geom,
+    route: FwdRoute,
+    g: ConvGeom,
     x: &Tensor,
     w: &Tensor,
     b: Option<&Tensor>,
@@ -400,55 +573,62 @@ fn core_fwd(
     let bt = &bias_t;
     let mut pr = g.params();
     pr.flags = flags;
-    if writes_bn_stats(gpu, g) {
-        conv3x3_sg(gpu, &mut plan, label, g, pr, x, w, bt, y, stats)?;
-    } else if g.fast1() {
-        let wp = repack(gpu, &mut plan, label, w, g.o, g.c, 1, g.o.div_ceil(4) * 4, 0)?;
-        conv1x1(gpu, &mut plan, label, g, pr, x, &wp, bt, y)?;
-    } else if let Some(width) = im2col_route(gpu, g).filter(|_| !g.fast3()) {
-        // y = im2col(x) · w^T (+ b), channels last, then to NCHW. For the 2x2
-        // stride-2 layers (the U-Net's transposed convolutions' input
-        // gradient) the unfolding is the space-to-depth copy `s2d2x2`, faster
-        // than `down2x2_fast` at the paper's shapes (docs/performance.md).
-        let rows = g.n * g.oh * g.ow;
-        let cols = gpu.tensor(&format!("{label}.cols"), &[rows, width])?;
-        unfold(gpu, &mut plan, label, x, &cols, g)?;
-        let wp = pad_weight(gpu, &mut plan, label, w, g, width)?;
-        let y_cl = gpu.tensor(&format!("{label}.out_nhwc"), &[rows, g.o])?;
-        plan.extend(matmul::linear_forward(gpu, &cols, &wp, b, &y_cl)?);
-        permute_channels(gpu, &mut plan, label, &y_cl, y, g.n, g.oh * g.ow, g.o, true)?;
-    } else if g.fast3() || g.fast2() {
-        let nob = g.o.div_ceil(8);
-        let wp = repack(gpu, &mut plan, label, w, g.o, g.c, g.k, nob * 8, 0)?;
-        pr.nob = nob as u32;
-        pr.opad = (nob * 8) as u32;
-        pr.nseg = g.ow.div_ceil(8) as u32;
-        let pos = g.oh * g.ow.div_ceil(8);
-        let entry = if g.fast3() { "conv3x3_fast" } else { "down2x2_fast" };
-        launch_wg(
-            gpu,
-            &mut plan,
-            format!("{label}.{entry}"),
-            entry,
-            pr,
-            vec![x, &wp, bt, y],
-            WG,
-            [pos.div_ceil(WG as usize), nob, g.n],
-        )?;
-    } else {
-        let opad = g.o.div_ceil(4) * 4;
-        let wp = repack(gpu, &mut plan, label, w, g.o, g.c, g.k, opad, 0)?;
-        pr.opad = opad as u32;
-        let total = g.n * (opad / 4) * g.oh * g.ow;
-        launch(
-            gpu,
-            &mut plan,
-            format!("{label}.conv_fwd_general"),
-            "conv_fwd_general",
-            pr,
-            vec![x, &wp, bt, y],
-            total,
-        )?;
+    match route {
+        FwdRoute::Subgroup3x3 => {
+            conv3x3_sg(gpu, &mut plan, label, g, pr, x, w, bt, y, stats)?;
+        }
+        FwdRoute::Fast1x1 => {
+            let wp = repack(gpu, &mut plan, label, w, g.o, g.c, 1, g.o.div_ceil(4) * 4, 0)?;
+            conv1x1(gpu, &mut plan, label, g, pr, x, &wp, bt, y)?;
+        }
+        FwdRoute::Im2col => {
+            let width = im2col_route(gpu, g);
+            // y = im2col(x) · w^T (+ b), channels last, then to NCHW. For the 2x2
+            // stride-2 layers (the U-Net's transposed convolutions' input
+            // gradient) the unfolding is the space-to-depth copy `s2d2x2`, faster
+            // than `down2x2_fast` at the paper's shapes (docs/performance.md).
+            let rows = g.n * g.oh * g.ow;
+            let cols = gpu.tensor(&format!("{label}.cols"), &[rows, width])?;
+            unfold(gpu, &mut plan, label, x, &cols, g)?;
+            let wp = pad_weight(gpu, &mut plan, label, w, g, width)?;
+            let y_cl = gpu.tensor(&format!("{label}.out_nhwc"), &[rows, g.o])?;
+            plan.extend(matmul::linear_forward(gpu, &cols, &wp, b, &y_cl)?);
+            permute_channels(gpu, &mut plan, label, &y_cl, y, g.n, g.oh * g.ow, g.o, true)?;
+        }
+        FwdRoute::Fast3x3 | FwdRoute::Down2x2 => {
+            let nob = g.o.div_ceil(8);
+            let wp = repack(gpu, &mut plan, label, w, g.o, g.c, g.k, nob * 8, 0)?;
+            pr.nob = nob as u32;
+            pr.opad = (nob * 8) as u32;
+            pr.nseg = g.ow.div_ceil(8) as u32;
+            let pos = g.oh * g.ow.div_ceil(8);
+            let entry = if g.fast3() { "conv3x3_fast" } else { "down2x2_fast" };
+            launch_wg(
+                gpu,
+                &mut plan,
+                format!("{label}.{entry}"),
+                entry,
+                pr,
+                vec![x, &wp, bt, y],
+                WG,
+                [pos.div_ceil(WG as usize), nob, g.n],
+            )?;
+        }
+        FwdRoute::General => {
+            let opad = g.o.div_ceil(4) * 4;
+            let wp = repack(gpu, &mut plan, label, w, g.o, g.c, g.k, opad, 0)?;
+            pr.opad = opad as u32;
+            let total = g.n * (opad / 4) * g.oh * g.ow;
+            launch(
+                gpu,
+                &mut plan,
+                format!("{label}.conv_fwd_general"),
+                "conv_fwd_general",
+                pr,
+                vec![x, &wp, bt, y],
+                total,
+            )?;
+        }
     }
     Ok(plan)
 }
@@ -466,7 +646,7 @@ fn conv3x3_sg(
     gpu: &Gpu,
     plan: &mut Plan,
     label: &str,
-    g: Geom,
+    g: ConvGeom,
     mut pr: ConvParams,
     x: &Tensor,
     w: &Tensor,
@@ -499,7 +679,7 @@ fn conv3x3_sg(
 }
 
 /// Parts per channel of `conv3x3_sg`'s statistics: one per image and 8 x 8 tile.
-fn stats_parts(g: Geom) -> usize {
+fn stats_parts(g: ConvGeom) -> usize {
     g.n * g.h.div_ceil(8) * g.w.div_ceil(8)
 }
 
@@ -511,7 +691,7 @@ fn conv1x1(
     gpu: &Gpu,
     plan: &mut Plan,
     label: &str,
-    g: Geom,
+    g: ConvGeom,
     mut pr: ConvParams,
     x: &Tensor,
     wp: &Tensor,
@@ -530,7 +710,8 @@ fn conv1x1(
 fn core_bwd_input(
     gpu: &Gpu,
     label: &str,
-    g: Geom,
+    route: BwdInputRoute,
+    g: ConvGeom,
     dy: &Tensor,
     w: &Tensor,
     b: Option<&Tensor>,
@@ -539,84 +720,92 @@ fn core_bwd_input(
     let mut plan = Plan::new();
     let (bias_t, flags) = bias_binding(gpu, b)?;
     let bt = &bias_t;
-    if g.fast3() && gpu.caps.subgroup_kernels() {
-        let t = Geom { c: g.o, o: g.c, ..g };
-        let mut pr = t.params();
-        pr.flags = flags | FLAG_TRANSPOSE;
-        conv3x3_sg(gpu, &mut plan, label, t, pr, dy, w, bt, dx, None)?;
-    } else if g.fast1() {
-        // dx = conv1x1(dy, w') with w'[c][o] = w[o][c].
-        let wp = repack(gpu, &mut plan, label, w, g.c, g.o, 1, g.c.div_ceil(4) * 4, FLAG_TRANSPOSE)?;
-        let t = Geom { c: g.o, o: g.c, ..g };
-        let mut pr = t.params();
-        pr.flags = flags;
-        conv1x1(gpu, &mut plan, label, t, pr, dy, &wp, bt, dx)?;
-    } else if g.fast3() {
-        // dx = conv3x3(dy, w') with w'[c][o][ky][kx] = w[o][c][2-ky][2-kx].
-        let nob = g.c.div_ceil(8);
-        let wp = repack(gpu, &mut plan, label, w, g.c, g.o, 3, nob * 8, FLAG_TRANSPOSE | FLAG_FLIP)?;
-        let t = Geom { c: g.o, o: g.c, ..g };
-        let mut pr = t.params();
-        pr.flags = flags;
-        pr.nob = nob as u32;
-        pr.opad = (nob * 8) as u32;
-        pr.nseg = g.w.div_ceil(8) as u32;
-        let pos = g.h * g.w.div_ceil(8);
-        launch_wg(
-            gpu,
-            &mut plan,
-            format!("{label}.conv3x3_fast"),
-            "conv3x3_fast",
-            pr,
-            vec![dy, &wp, bt, dx],
-            WG,
-            [pos.div_ceil(WG as usize), nob, g.n],
-        )?;
-    } else if let Some(width) = im2col_route(gpu, g) {
-        // dx = col2im(dy · w) (+ b), dy taken channels last. For the 2x2
-        // stride-2 transposed convolutions' forward, col2im is the
-        // depth-to-space copy `d2s2x2`, faster than `up2x2_fast` at the
-        // paper's shapes (docs/performance.md).
-        let rows = g.n * g.oh * g.ow;
-        let dy_cl = gpu.tensor(&format!("{label}.d_out_nhwc"), &[rows, g.o])?;
-        permute_channels(gpu, &mut plan, label, dy, &dy_cl, g.n, g.oh * g.ow, g.o, false)?;
-        let wp = pad_weight(gpu, &mut plan, label, w, g, width)?;
-        let d_cols = gpu.tensor(&format!("{label}.d_cols"), &[rows, width])?;
-        plan.extend(matmul::linear_backward_input(gpu, &dy_cl, &wp, &d_cols)?);
-        fold(gpu, &mut plan, label, &d_cols, dx, b, g)?;
-    } else if g.fast2_exact() {
-        // Repack to [o][a][b][c] (c padded to a multiple of 4).
-        let nob = g.c.div_ceil(4);
-        let wp = repack(gpu, &mut plan, label, w, g.c, g.o, 2, nob * 4, FLAG_TRANSPOSE)?;
-        let mut pr = g.params();
-        pr.flags = flags;
-        pr.nob = nob as u32;
-        pr.opad = (nob * 4) as u32;
-        pr.nseg = g.ow.div_ceil(8) as u32;
-        let pos = g.oh * g.ow.div_ceil(8);
-        launch_wg(
-            gpu,
-            &mut plan,
-            format!("{label}.up2x2_fast"),
-            "up2x2_fast",
-            pr,
-            vec![dy, &wp, bt, dx],
-            WG,
-            [pos.div_ceil(WG as usize), nob, g.n],
-        )?;
-    } else {
-        let mut pr = g.params();
-        pr.flags = flags;
-        let total = g.n * g.c * g.h * g.w;
-        launch(
-            gpu,
-            &mut plan,
-            format!("{label}.conv_bwd_input_general"),
-            "conv_bwd_input_general",
-            pr,
-            vec![dy, w, bt, dx],
-            total,
-        )?;
+    match route {
+        BwdInputRoute::Subgroup3x3 => {
+            let t = ConvGeom { c: g.o, o: g.c, ..g };
+            let mut pr = t.params();
+            pr.flags = flags | FLAG_TRANSPOSE;
+            conv3x3_sg(gpu, &mut plan, label, t, pr, dy, w, bt, dx, None)?;
+        }
+        BwdInputRoute::Fast1x1 => {
+            // dx = conv1x1(dy, w') with w'[c][o] = w[o][c].
+            let wp = repack(gpu, &mut plan, label, w, g.c, g.o, 1, g.c.div_ceil(4) * 4, FLAG_TRANSPOSE)?;
+            let t = ConvGeom { c: g.o, o: g.c, ..g };
+            let mut pr = t.params();
+            pr.flags = flags;
+            conv1x1(gpu, &mut plan, label, t, pr, dy, &wp, bt, dx)?;
+        }
+        BwdInputRoute::Fast3x3 => {
+            // dx = conv3x3(dy, w') with w'[c][o][ky][kx] = w[o][c][2-ky][2-kx].
+            let nob = g.c.div_ceil(8);
+            let wp = repack(gpu, &mut plan, label, w, g.c, g.o, 3, nob * 8, FLAG_TRANSPOSE | FLAG_FLIP)?;
+            let t = ConvGeom { c: g.o, o: g.c, ..g };
+            let mut pr = t.params();
+            pr.flags = flags;
+            pr.nob = nob as u32;
+            pr.opad = (nob * 8) as u32;
+            pr.nseg = g.w.div_ceil(8) as u32;
+            let pos = g.h * g.w.div_ceil(8);
+            launch_wg(
+                gpu,
+                &mut plan,
+                format!("{label}.conv3x3_fast"),
+                "conv3x3_fast",
+                pr,
+                vec![dy, &wp, bt, dx],
+                WG,
+                [pos.div_ceil(WG as usize), nob, g.n],
+            )?;
+        }
+        BwdInputRoute::Im2col => {
+            let width = im2col_route(gpu, g);
+            // dx = col2im(dy · w) (+ b), dy taken channels last. For the 2x2
+            // stride-2 transposed convolutions' forward, col2im is the
+            // depth-to-space copy `d2s2x2`, faster than `up2x2_fast` at the
+            // paper's shapes (docs/performance.md).
+            let rows = g.n * g.oh * g.ow;
+            let dy_cl = gpu.tensor(&format!("{label}.d_out_nhwc"), &[rows, g.o])?;
+            permute_channels(gpu, &mut plan, label, dy, &dy_cl, g.n, g.oh * g.ow, g.o, false)?;
+            let wp = pad_weight(gpu, &mut plan, label, w, g, width)?;
+            let d_cols = gpu.tensor(&format!("{label}.d_cols"), &[rows, width])?;
+            plan.extend(matmul::linear_backward_input(gpu, &dy_cl, &wp, &d_cols)?);
+            fold(gpu, &mut plan, label, &d_cols, dx, b, g)?;
+        }
+        BwdInputRoute::Up2x2 => {
+            // Repack to [o][a][b][c] (c padded to a multiple of 4).
+            let nob = g.c.div_ceil(4);
+            let wp = repack(gpu, &mut plan, label, w, g.c, g.o, 2, nob * 4, FLAG_TRANSPOSE)?;
+            let mut pr = g.params();
+            pr.flags = flags;
+            pr.nob = nob as u32;
+            pr.opad = (nob * 4) as u32;
+            pr.nseg = g.ow.div_ceil(8) as u32;
+            let pos = g.oh * g.ow.div_ceil(8);
+            launch_wg(
+                gpu,
+                &mut plan,
+                format!("{label}.up2x2_fast"),
+                "up2x2_fast",
+                pr,
+                vec![dy, &wp, bt, dx],
+                WG,
+                [pos.div_ceil(WG as usize), nob, g.n],
+            )?;
+        }
+        BwdInputRoute::General => {
+            let mut pr = g.params();
+            pr.flags = flags;
+            let total = g.n * g.c * g.h * g.w;
+            launch(
+                gpu,
+                &mut plan,
+                format!("{label}.conv_bwd_input_general"),
+                "conv_bwd_input_general",
+                pr,
+                vec![dy, w, bt, dx],
+                total,
+            )?;
+        }
     }
     Ok(plan)
 }
@@ -644,20 +833,19 @@ fn split_images(gpu: &Gpu, n: usize, m: usize, want: usize) -> (usize, usize) {
 fn core_bwd_weight(
     gpu: &Gpu,
     label: &str,
-    g: Geom,
+    route: WeightRoute,
+    g: ConvGeom,
     x: &Tensor,
     dy: &Tensor,
     dw: &Tensor,
     db: Option<&Tensor>,
 ) -> Result<Plan> {
     let mut plan = Plan::new();
-    let route = im2col_route(gpu, g).filter(|_| g.fast2());
-    let bias_done = if let Some(width) = route {
-        bwd_weight_im2col(gpu, &mut plan, label, g, width, x, dy, dw, db)?
-    } else if g.fast3() || g.fast2() {
-        bwd_weight_fast(gpu, &mut plan, label, g, x, dy, dw, db)?
-    } else {
-        bwd_weight_general(gpu, &mut plan, label, g, x, dy, dw)?
+    let bias_done = match route {
+        WeightRoute::Im2col => bwd_weight_im2col(gpu, &mut plan, label, g, im2col_route(gpu, g), x, dy, dw, db)?,
+        WeightRoute::Subgroup3x3 => bwd_weight_fast(gpu, &mut plan, label, g, true, x, dy, dw, db)?,
+        WeightRoute::Fast3x3 | WeightRoute::Fast2x2 => bwd_weight_fast(gpu, &mut plan, label, g, false, x, dy, dw, db)?,
+        WeightRoute::General => bwd_weight_general(gpu, &mut plan, label, g, x, dy, dw)?,
     };
     if let (Some(db), false) = (db, bias_done) {
         plan.extend(bias_grad(gpu, label, dy, g.n, g.o, g.oh, g.ow, db)?);
@@ -675,7 +863,7 @@ fn bwd_weight_im2col(
     gpu: &Gpu,
     plan: &mut Plan,
     label: &str,
-    g: Geom,
+    g: ConvGeom,
     width: usize,
     x: &Tensor,
     dy: &Tensor,
@@ -705,7 +893,7 @@ struct WeightParts {
 /// each about 256 row steps (smaller parts only add partial stores and
 /// reduce work); images are split first, then rows; the partial sums stay
 /// within the binding limit. `per_part`: workgroups of one part; `m`: dw's size.
-fn weight_parts(gpu: &Gpu, g: Geom, per_part: usize, nseg: usize, m: usize) -> WeightParts {
+fn weight_parts(gpu: &Gpu, g: ConvGeom, per_part: usize, nseg: usize, m: usize) -> WeightParts {
     let busy = gpu.busy_groups();
     let want = (per_part * g.n * g.oh * nseg / 256).clamp(busy.min(128), busy.max(128));
     let (groups, nper) = split_images(gpu, g.n, m, want.div_ceil(per_part));
@@ -728,7 +916,8 @@ fn bwd_weight_fast(
     gpu: &Gpu,
     plan: &mut Plan,
     label: &str,
-    g: Geom,
+    g: ConvGeom,
+    sg: bool,
     x: &Tensor,
     dy: &Tensor,
     dw: &Tensor,
@@ -736,7 +925,6 @@ fn bwd_weight_fast(
 ) -> Result<bool> {
     let m = g.o * g.c * g.k * g.k;
     let mut pr = g.params();
-    let sg = g.fast3() && gpu.caps.subgroup_kernels();
     // Channels o per invocation: 4 for the plain 3x3 (36 vec4
     // accumulators), 8 for the subgroup 3x3 (72 scalars) or 16 from 32
     // output channels on (144 scalars: each x row loaded feeds twice the
@@ -803,7 +991,7 @@ fn bwd_weight_general(
     gpu: &Gpu,
     plan: &mut Plan,
     label: &str,
-    g: Geom,
+    g: ConvGeom,
     x: &Tensor,
     dy: &Tensor,
     dw: &Tensor,
@@ -885,14 +1073,14 @@ fn check_out(op: &str, t: &Tensor, want: [usize; 4]) -> Result<()> {
 }
 
 /// The checked geometry of a convolution forward (shapes as [`conv2d_forward`]).
-fn forward_geom(op: &str, x: &Tensor, w: &Tensor, b: Option<&Tensor>, y: &Tensor, cfg: Conv2dCfg) -> Result<Geom> {
+fn forward_geom(op: &str, x: &Tensor, w: &Tensor, b: Option<&Tensor>, y: &Tensor, cfg: Conv2dCfg) -> Result<ConvGeom> {
     ensure_shape!(cfg.stride >= 1, op, "stride must be >= 1");
     let [n, c, h, wd] = dims4(op, x)?;
     let [o, _, k, _] = check_weight(op, w, c, "channels", x)?;
     check_bias(op, b, o)?;
     let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
     check_out(op, y, [n, o, oh, ow])?;
-    let g = Geom { n, c, h, w: wd, o, oh, ow, k, s: cfg.stride, p: cfg.pad };
+    let g = ConvGeom { n, c, h, w: wd, o, oh, ow, k, s: cfg.stride, p: cfg.pad };
     Ok(g)
 }
 
@@ -910,7 +1098,33 @@ pub fn conv2d_forward(
 ) -> Result<Plan> {
     let op = "conv2d_forward";
     let g = forward_geom(op, x, w, b, y, cfg)?;
-    core_fwd(gpu, &format!("{op}({})", y.name), g, x, w, b, y, None)
+    core_fwd(gpu, &format!("{op}({})", y.name), fwd_route(g, RouteCaps::of(gpu)), g, x, w, b, y, None)
+}
+
+/// A forced route refused with its reason.
+fn forced(op: &str, route: Route, g: ConvGeom, gpu: &Gpu) -> Result<()> {
+    match route_refusal(route, g, RouteCaps::of(gpu)) {
+        Some(m) => Err(crate::gpu::GpuError::Shape { op: op.into(), message: m }),
+        None => Ok(()),
+    }
+}
+
+/// [`conv2d_forward`] on the route given instead of the one [`fwd_route`]
+/// chooses (tests and benchmarks compare routes); a route that cannot run
+/// the shape is an error.
+pub fn conv2d_forward_on(
+    gpu: &Gpu,
+    x: &Tensor,
+    w: &Tensor,
+    b: Option<&Tensor>,
+    y: &Tensor,
+    cfg: Conv2dCfg,
+    route: FwdRoute,
+) -> Result<Plan> {
+    let op = "conv2d_forward_on";
+    let g = forward_geom(op, x, w, b, y, cfg)?;
+    forced(op, Route::Fwd(route), g, gpu)?;
+    core_fwd(gpu, &format!("{op}({})", y.name), route, g, x, w, b, y, None)
 }
 
 /// [`conv2d_forward`] that also gives the batch-norm partial statistics of
@@ -929,10 +1143,11 @@ pub fn conv2d_forward_bn_stats(
     let op = "conv2d_forward_bn_stats";
     let g = forward_geom(op, x, w, b, y, cfg)?;
     let parts = stats_parts(g);
-    let stats = writes_bn_stats(gpu, g)
+    let route = fwd_route(g, RouteCaps::of(gpu));
+    let stats = (route == FwdRoute::Subgroup3x3)
         .then(|| gpu.tensor(&format!("{}.bn_tile_stats", y.name), &[g.o * parts * norm::PARTIAL_LEN]))
         .transpose()?;
-    let plan = core_fwd(gpu, &format!("{op}({})", y.name), g, x, w, b, y, stats.as_ref())?;
+    let plan = core_fwd(gpu, &format!("{op}({})", y.name), route, g, x, w, b, y, stats.as_ref())?;
     Ok((plan, stats.map(|tensor| norm::BnPartials { of: y.clone(), tensor, parts })))
 }
 
@@ -948,8 +1163,27 @@ pub fn conv2d_backward_input(gpu: &Gpu, d_y: &Tensor, w: &Tensor, d_x: &Tensor, 
     let [o, _, k, _] = check_weight(op, w, c, "channels", d_x)?;
     let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
     check_out(op, d_y, [n, o, oh, ow])?;
-    let g = Geom { n, c, h, w: wd, o, oh, ow, k, s: cfg.stride, p: cfg.pad };
-    core_bwd_input(gpu, &format!("{op}({})", d_x.name), g, d_y, w, None, d_x)
+    let g = ConvGeom { n, c, h, w: wd, o, oh, ow, k, s: cfg.stride, p: cfg.pad };
+    core_bwd_input(gpu, &format!("{op}({})", d_x.name), bwd_input_route(g, RouteCaps::of(gpu)), g, d_y, w, None, d_x)
+}
+
+/// [`conv2d_backward_input`] on the route given (see [`conv2d_forward_on`]).
+pub fn conv2d_backward_input_on(
+    gpu: &Gpu,
+    d_y: &Tensor,
+    w: &Tensor,
+    d_x: &Tensor,
+    cfg: Conv2dCfg,
+    route: BwdInputRoute,
+) -> Result<Plan> {
+    let op = "conv2d_backward_input_on";
+    ensure_shape!(cfg.stride >= 1, op, "stride must be >= 1");
+    let [n, c, h, wd] = dims4(op, d_x)?;
+    let [o, _, k, _] = check_weight(op, w, c, "channels", d_x)?;
+    let g = ConvGeom::conv2d(n, c, h, wd, o, k, cfg);
+    check_out(op, d_y, [n, o, g.oh, g.ow])?;
+    forced(op, Route::BwdInput(route), g, gpu)?;
+    core_bwd_input(gpu, &format!("{op}({})", d_x.name), route, g, d_y, w, None, d_x)
 }
 
 /// Convolution backward with respect to the weights and bias (overwrites
@@ -971,9 +1205,30 @@ pub fn conv2d_backward_weight(
     check_bias(op, d_b, o)?;
     let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
     check_out(op, d_y, [n, o, oh, ow])?;
-    let g = Geom { n, c, h, w: wd, o, oh, ow, k, s: cfg.stride, p: cfg.pad };
+    let g = ConvGeom { n, c, h, w: wd, o, oh, ow, k, s: cfg.stride, p: cfg.pad };
     let label = format!("{op}({})", d_w.name);
-    core_bwd_weight(gpu, &label, g, x, d_y, d_w, d_b)
+    core_bwd_weight(gpu, &label, bwd_weight_route(g, RouteCaps::of(gpu)), g, x, d_y, d_w, d_b)
+}
+
+/// [`conv2d_backward_weight`] on the route given (see [`conv2d_forward_on`]).
+pub fn conv2d_backward_weight_on(
+    gpu: &Gpu,
+    x: &Tensor,
+    d_y: &Tensor,
+    d_w: &Tensor,
+    d_b: Option<&Tensor>,
+    cfg: Conv2dCfg,
+    route: WeightRoute,
+) -> Result<Plan> {
+    let op = "conv2d_backward_weight_on";
+    ensure_shape!(cfg.stride >= 1, op, "stride must be >= 1");
+    let [n, c, h, wd] = dims4(op, x)?;
+    let [o, _, k, _] = check_weight(op, d_w, c, "channels", x)?;
+    check_bias(op, d_b, o)?;
+    let g = ConvGeom::conv2d(n, c, h, wd, o, k, cfg);
+    check_out(op, d_y, [n, o, g.oh, g.ow])?;
+    forced(op, Route::Weight(route), g, gpu)?;
+    core_bwd_weight(gpu, &format!("{op}({})", d_w.name), route, g, x, d_y, d_w, d_b)
 }
 
 fn check_transpose_cfg(op: &str, cfg: ConvTranspose2dCfg) -> Result<()> {
@@ -984,7 +1239,7 @@ fn check_transpose_cfg(op: &str, cfg: ConvTranspose2dCfg) -> Result<()> {
 
 /// The core geometry of a transposed convolution: its output is the core's
 /// "input" side `[n, cout, oh, ow]`, its input the core's "output" side.
-fn transpose_geom(op: &str, xs: [usize; 4], ws: [usize; 4], cfg: ConvTranspose2dCfg) -> Result<Geom> {
+fn transpose_geom(op: &str, xs: [usize; 4], ws: [usize; 4], cfg: ConvTranspose2dCfg) -> Result<ConvGeom> {
     let [n, cin, h, wd] = xs;
     let [_, cout, k, _] = ws;
     let (oh, ow) = (conv_transpose2d_out_size(h, k, cfg), conv_transpose2d_out_size(wd, k, cfg));
@@ -996,7 +1251,7 @@ fn transpose_geom(op: &str, xs: [usize; 4], ws: [usize; 4], cfg: ConvTranspose2d
         cfg.stride,
         cfg.pad
     );
-    Ok(Geom { n, c: cout, h: oh, w: ow, o: cin, oh: h, ow: wd, k, s: cfg.stride, p: cfg.pad })
+    Ok(ConvGeom { n, c: cout, h: oh, w: ow, o: cin, oh: h, ow: wd, k, s: cfg.stride, p: cfg.pad })
 }
 
 /// Transposed convolution forward: `y = conv_transpose2d(x, w) + b`.
@@ -1031,7 +1286,7 @@ pub fn conv_transpose2d_forward(
     let ow = conv_transpose2d_out_size(xs[3], ws[2], cfg);
     check_out(op, y, [xs[0], ws[1], oh, ow])?;
     let g = transpose_geom(op, xs, ws, cfg)?;
-    core_bwd_input(gpu, &format!("{op}({})", y.name), g, x, w, b, y)
+    core_bwd_input(gpu, &format!("{op}({})", y.name), bwd_input_route(g, RouteCaps::of(gpu)), g, x, w, b, y)
 }
 
 /// Transposed convolution backward with respect to the input (overwrites
@@ -1064,7 +1319,7 @@ pub fn conv_transpose2d_backward_input(
     let ow = conv_transpose2d_out_size(xs[3], ws[2], cfg);
     check_out(op, d_y, [xs[0], ws[1], oh, ow])?;
     let g = transpose_geom(op, xs, ws, cfg)?;
-    core_fwd(gpu, &format!("{op}({})", d_x.name), g, d_y, w, None, d_x, None)
+    core_fwd(gpu, &format!("{op}({})", d_x.name), fwd_route(g, RouteCaps::of(gpu)), g, d_y, w, None, d_x, None)
 }
 
 /// Transposed convolution backward with respect to the weights and bias
@@ -1101,7 +1356,7 @@ pub fn conv_transpose2d_backward_weight(
     let g = transpose_geom(op, xs, ws, cfg)?;
     let label = format!("{op}({})", d_w.name);
     // The core's x is d_y, its dy is x: dw[ci, co] = sum x[ci] * d_y[co] (shifted).
-    let mut plan = core_bwd_weight(gpu, &label, g, d_y, x, d_w, None)?;
+    let mut plan = core_bwd_weight(gpu, &label, bwd_weight_route(g, RouteCaps::of(gpu)), g, d_y, x, d_w, None)?;
     if let Some(db) = d_b {
         plan.extend(bias_grad(gpu, &label, d_y, xs[0], ws[1], oh, ow, db)?);
     }
@@ -1163,7 +1418,7 @@ fn col_params(op: &str, x: &Tensor, cols: &Tensor, k: usize, cfg: Conv2dCfg) -> 
         x.name,
         x.shape
     );
-    let mut pr = Geom { n, c, h, w, o: 0, oh, ow, k, s: cfg.stride, p: cfg.pad }.params();
+    let mut pr = ConvGeom { n, c, h, w, o: 0, oh, ow, k, s: cfg.stride, p: cfg.pad }.params();
     pr.opad = width as u32;
     Ok(pr)
 }
