@@ -233,11 +233,18 @@ fn bn_partial_grad(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
     pg_part[2u * i + 1u] = s2;
 }
 
-// ---- training backward, stage 2: d_beta = sum(dy), d_gamma = rstd * sum(dy * (x - mean))
+// ---- training backward, stage 2: d_beta = sum(dy), d_gamma = rstd * sum(dy * (x - mean)),
+// and stage 3's per-channel coefficients packed in one buffer (WebGPU allows 8 storage
+// buffers per stage): fg_coef[6c ..] = (mean, rstd, gamma * rstd, beta,
+// d_beta / count, d_gamma / count).
 @group(0) @binding(1) var<storage, read> fg_part: array<f32>;
 @group(0) @binding(2) var<storage, read> fg_rstd: array<f32>;
 @group(0) @binding(3) var<storage, read_write> fg_dgamma: array<f32>;
 @group(0) @binding(4) var<storage, read_write> fg_dbeta: array<f32>;
+@group(0) @binding(5) var<storage, read> fg_mean: array<f32>;
+@group(0) @binding(6) var<storage, read> fg_gamma: array<f32>;
+@group(0) @binding(7) var<storage, read> fg_beta: array<f32>;
+@group(0) @binding(8) var<storage, read_write> fg_coef: array<f32>;
 
 @compute @workgroup_size(WG)
 fn bn_finalize_grad(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
@@ -249,29 +256,33 @@ fn bn_finalize_grad(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_
         s1 += fg_part[2u * (c * p.parts + q)];
         s2 += fg_part[2u * (c * p.parts + q) + 1u];
     }
+    let rstd = fg_rstd[c];
+    let dgamma = s2 * rstd;
     fg_dbeta[c] = s1;
-    fg_dgamma[c] = s2 * fg_rstd[c];
+    fg_dgamma[c] = dgamma;
+    fg_coef[6u * c] = fg_mean[c];
+    fg_coef[6u * c + 1u] = rstd;
+    fg_coef[6u * c + 2u] = fg_gamma[c] * rstd;
+    fg_coef[6u * c + 3u] = fg_beta[c];
+    fg_coef[6u * c + 4u] = s1 * p.inv_count;
+    fg_coef[6u * c + 5u] = dgamma * p.inv_count;
 }
 
 // ---- training backward, stage 3:
-// d_x = gamma * rstd * (dy - d_beta / count - xhat * d_gamma / count), xhat = (x - mean) * rstd
+// d_x = gamma * rstd * (dy - d_beta / count - xhat * d_gamma / count), xhat = (x - mean) * rstd,
+// the per-channel values from stage 2's bx_coef (see fg_coef).
 @group(0) @binding(1) var<storage, read> bx_x: array<f32>;
 @group(0) @binding(2) var<storage, read> bx_dy: array<f32>;
-@group(0) @binding(3) var<storage, read> bx_mean: array<f32>;
-@group(0) @binding(4) var<storage, read> bx_rstd: array<f32>;
-@group(0) @binding(5) var<storage, read> bx_gamma: array<f32>;
-@group(0) @binding(6) var<storage, read> bx_dgamma: array<f32>;
-@group(0) @binding(7) var<storage, read> bx_dbeta: array<f32>;
-@group(0) @binding(8) var<storage, read_write> bx_dx: array<f32>;
-@group(0) @binding(9) var<storage, read> bx_beta: array<f32>;
+@group(0) @binding(3) var<storage, read> bx_coef: array<f32>;
+@group(0) @binding(4) var<storage, read_write> bx_dx: array<f32>;
 
 fn bn_backward_dx_at(i: u32, c: u32) {
-    let rstd = bx_rstd[c];
-    let xc = bx_x[i] - bx_mean[c];
-    let xhat = xc * rstd;
-    let dy = relu_mask(bx_dy[i], fma(xc, bx_gamma[c] * rstd, bx_beta[c]));
-    let g = dy - bx_dbeta[c] * p.inv_count - xhat * (bx_dgamma[c] * p.inv_count);
-    bx_dx[i] = bx_gamma[c] * rstd * g;
+    let xc = bx_x[i] - bx_coef[6u * c];
+    let xhat = xc * bx_coef[6u * c + 1u];
+    let scale = bx_coef[6u * c + 2u];
+    let dy = relu_mask(bx_dy[i], fma(xc, scale, bx_coef[6u * c + 3u]));
+    let g = dy - bx_coef[6u * c + 4u] - xhat * bx_coef[6u * c + 5u];
+    bx_dx[i] = scale * g;
 }
 
 @compute @workgroup_size(WG)
@@ -364,26 +375,20 @@ fn bn_apply_eval_plane4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_in
 
 @group(0) @binding(1) var<storage, read> bx4_x: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> bx4_dy: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read> bx4_mean: array<f32>;
-@group(0) @binding(4) var<storage, read> bx4_rstd: array<f32>;
-@group(0) @binding(5) var<storage, read> bx4_gamma: array<f32>;
-@group(0) @binding(6) var<storage, read> bx4_dgamma: array<f32>;
-@group(0) @binding(7) var<storage, read> bx4_dbeta: array<f32>;
-@group(0) @binding(8) var<storage, read_write> bx4_dx: array<vec4<f32>>;
-@group(0) @binding(9) var<storage, read> bx4_beta: array<f32>;
+@group(0) @binding(3) var<storage, read> bx4_coef: array<f32>;
+@group(0) @binding(4) var<storage, read_write> bx4_dx: array<vec4<f32>>;
 
 @compute @workgroup_size(WG)
 fn bn_backward_dx_plane4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
     let q = wid.x * WG + lid.x;
     if (q * 16u >= p.hw) { return; }
     let c = wid.y % p.c;
-    let rstd = bx4_rstd[c];
-    let mean = vec4<f32>(bx4_mean[c]);
-    let db = vec4<f32>(bx4_dbeta[c] * p.inv_count);
-    let dg = vec4<f32>(bx4_dgamma[c] * p.inv_count);
-    let scale = vec4<f32>(bx4_gamma[c] * rstd);
-    let rs = vec4<f32>(rstd);
-    let beta = vec4<f32>(bx4_beta[c]);
+    let mean = vec4<f32>(bx4_coef[6u * c]);
+    let rs = vec4<f32>(bx4_coef[6u * c + 1u]);
+    let scale = vec4<f32>(bx4_coef[6u * c + 2u]);
+    let beta = vec4<f32>(bx4_coef[6u * c + 3u]);
+    let db = vec4<f32>(bx4_coef[6u * c + 4u]);
+    let dg = vec4<f32>(bx4_coef[6u * c + 5u]);
     let i = (wid.y * p.hw) / 4u + q * 4u;
     for (var j = 0u; j < 4u; j += 1u) {
         let xc = bx4_x[i + j] - mean;

@@ -134,3 +134,46 @@ fn a_twin_device_opens_the_same_adapter_and_family() {
         assert_eq!(twin.caps.subgroup_kernels(), gpu.caps.subgroup_kernels(), "{family}");
     }
 }
+
+/// The demo config's training step on `gpu`: the losses of 3 steps on fixed
+/// random batches (a random perceptual network: no weight file needed).
+fn demo_step_losses(gpu: &Gpu) -> Vec<[f32; 3]> {
+    use geoaware::model::forward::HostBatch;
+    let cfg: geoaware::run::TrainConfig =
+        geoaware::config::load_text(geoaware::run::config::DEMO_NVS_CONFIG, "configs/demo.toml", &[]).unwrap();
+    let net = geoaware::train::PerceptualNet::random(gpu, &cfg.loss).unwrap();
+    let mut st = cfg.plan_step(gpu, Some(net)).unwrap();
+    let (b, s) = (cfg.batch.size, cfg.model.size);
+    let mut out = Vec::new();
+    for k in 0..3u64 {
+        let v = |seed: u64| rand_vec(seed, b * 3 * s * s).into_iter().map(|x| x as f32).collect::<Vec<f32>>();
+        let hb = HostBatch {
+            images: v(10 * k + 1),
+            targets: v(10 * k + 2),
+            backgrounds: v(10 * k + 3),
+            rotations: (0..b).flat_map(|_| [0.0f32, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0]).collect(),
+            perm: (0..b as u32).map(|i| i ^ 1).collect(),
+        };
+        st.upload(gpu, &hb).unwrap();
+        st.run(gpu).unwrap();
+        let l = st.read_losses(gpu).unwrap();
+        out.push([l.total, l.pixel, l.perceptual]);
+    }
+    out
+}
+
+#[test]
+fn a_device_with_webgpus_default_limits_trains_the_demo_step_as_the_adapter_does() {
+    use geoaware::gpu::LimitsChoice;
+    let Some(gpu) = gpu() else { return };
+    let req = AdapterRequest { limits: LimitsChoice::WebGpu, ..gpu.twin.clone() };
+    let web = Gpu::new(&req).unwrap();
+    let d = wgpu::Limits::default();
+    assert_eq!(web.limits.max_storage_buffer_binding_size, d.max_storage_buffer_binding_size);
+    assert_eq!(web.limits.max_compute_workgroups_per_dimension, d.max_compute_workgroups_per_dimension);
+    assert_eq!(web.limits.max_storage_buffers_per_shader_stage, d.max_storage_buffers_per_shader_stage);
+    assert!(web.info.to_string().contains("WebGPU's defaults"), "{}", web.info);
+    let (a, w) = (demo_step_losses(gpu), demo_step_losses(&web));
+    assert!(a.iter().flatten().all(|v| v.is_finite()), "{a:?}");
+    assert_eq!(a, w, "the same losses under WebGPU's limits");
+}

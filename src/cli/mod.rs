@@ -7,7 +7,7 @@ pub mod stage_one;
 pub mod stage_two;
 
 use anyhow::Result;
-use geoaware::gpu::{AdapterRequest, KernelChoice};
+use geoaware::gpu::{AdapterRequest, KernelChoice, LimitsChoice};
 
 /// The flags of every subcommand: which adapter and which kernel family.
 #[derive(clap::Args)]
@@ -21,6 +21,10 @@ pub struct GpuFlags {
     /// or subgroup. Also read from GEOAWARE_KERNELS.
     #[arg(long, global = true)]
     pub kernels: Option<String>,
+    /// Device limits: adapter (default: the adapter's own) or webgpu
+    /// (WebGPU's defaults, what a browser grants). Also read from GEOAWARE_LIMITS.
+    #[arg(long, global = true)]
+    pub limits: Option<String>,
 }
 
 impl GpuFlags {
@@ -29,6 +33,9 @@ impl GpuFlags {
         let mut req = AdapterRequest::from_flag_or_env(self.adapter.as_deref());
         if let Some(k) = self.kernels.as_deref() {
             req.kernels = KernelChoice::parse(k).map_err(|m| anyhow::anyhow!("--kernels: {m}"))?;
+        }
+        if let Some(l) = self.limits.as_deref() {
+            req.limits = LimitsChoice::parse(l).map_err(|m| anyhow::anyhow!("--limits: {m}"))?;
         }
         Ok(req)
     }

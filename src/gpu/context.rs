@@ -18,6 +18,29 @@ pub struct AdapterRequest {
     /// Which kernel family the ops pick where both exist (env
     /// `GEOAWARE_KERNELS`, flag `--kernels`).
     pub kernels: KernelChoice,
+    /// Which limits the device is opened with (env `GEOAWARE_LIMITS`, flag `--limits`).
+    pub limits: LimitsChoice,
+}
+
+/// The limits a device is opened with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum LimitsChoice {
+    /// The adapter's own (its largest bindings, workgroups and buffers).
+    #[default]
+    Adapter,
+    /// WebGPU's defaults (`wgpu::Limits::default()`: what a browser grants
+    /// without asking), so that a plan that runs here runs in a browser too.
+    WebGpu,
+}
+
+impl LimitsChoice {
+    pub fn parse(s: &str) -> std::result::Result<Self, String> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "adapter" | "" => Ok(LimitsChoice::Adapter),
+            "webgpu" => Ok(LimitsChoice::WebGpu),
+            other => Err(format!("'{other}': use adapter (the adapter's limits) or webgpu (WebGPU's defaults)")),
+        }
+    }
 }
 
 /// Which kernels the ops choose where a plain kernel and a subgroup twin
@@ -86,7 +109,7 @@ impl AdapterRequest {
             .map(str::to_string)
             .or_else(|| std::env::var("WGPU_ADAPTER_NAME").ok())
             .filter(|s| !s.trim().is_empty());
-        Self { adapter, kernels: KernelChoice::Auto }
+        Self { adapter, kernels: KernelChoice::Auto, limits: LimitsChoice::Adapter }
     }
 }
 
@@ -106,6 +129,8 @@ pub struct GpuInfo {
     pub max_storage_buffers_per_shader_stage: u32,
     pub min_storage_buffer_offset_alignment: u32,
     pub timestamps: bool,
+    /// The adapter's limits or WebGPU's defaults.
+    pub limits_choice: LimitsChoice,
     pub is_software: bool,
     pub caps: Caps,
     /// The adapter's cooperative-matrix (tensor-core) shapes, as
@@ -119,7 +144,12 @@ impl std::fmt::Display for GpuInfo {
         writeln!(f, "adapter:  {} ({})", self.name, self.device_type)?;
         writeln!(f, "backend:  {}", self.backend)?;
         writeln!(f, "driver:   {} {}", self.driver, self.driver_info)?;
-        writeln!(f, "limits:")?;
+        match self.limits_choice {
+            LimitsChoice::Adapter => {
+                writeln!(f, "limits: the adapter's (GEOAWARE_LIMITS=webgpu for WebGPU's defaults)")?
+            }
+            LimitsChoice::WebGpu => writeln!(f, "limits: WebGPU's defaults (GEOAWARE_LIMITS=webgpu)")?,
+        }
         let mib = |b: u64| b as f64 / (1024.0 * 1024.0);
         writeln!(f, "  max_storage_buffer_binding_size    {:.0} MiB", mib(self.max_storage_buffer_binding_size))?;
         writeln!(f, "  max_buffer_size                    {:.0} MiB", mib(self.max_buffer_size))?;
@@ -226,7 +256,14 @@ impl Gpu {
                     .map_err(|m| GpuError::Setting { message: format!("GEOAWARE_KERNELS: {m}") })?;
             }
         }
-        Self::from_adapter_with(adapter, choice)
+        let mut limits = req.limits;
+        if limits == LimitsChoice::Adapter {
+            if let Ok(v) = std::env::var("GEOAWARE_LIMITS") {
+                limits = LimitsChoice::parse(&v)
+                    .map_err(|m| GpuError::Setting { message: format!("GEOAWARE_LIMITS: {m}") })?;
+            }
+        }
+        Self::open(adapter, choice, limits)
     }
 
     /// Opens a device on a given adapter with the adapter's real limits.
@@ -236,8 +273,33 @@ impl Gpu {
 
     /// [`Gpu::from_adapter`] with an explicit kernel choice.
     pub fn from_adapter_with(adapter: wgpu::Adapter, choice: KernelChoice) -> Result<Gpu> {
+        Self::open(adapter, choice, LimitsChoice::Adapter)
+    }
+
+    /// Opens a device on `adapter` with the kernel family `choice` and the
+    /// `limits` asked for (WebGPU's defaults must be within the adapter's).
+    pub fn open(adapter: wgpu::Adapter, choice: KernelChoice, limits_choice: LimitsChoice) -> Result<Gpu> {
         let ai = adapter.get_info();
-        let limits = adapter.limits();
+        let limits = match limits_choice {
+            LimitsChoice::Adapter => adapter.limits(),
+            LimitsChoice::WebGpu => {
+                let d = wgpu::Limits::default();
+                let mut short = Vec::new();
+                d.check_limits_with_fail_fn(&adapter.limits(), false, |name, want, have| {
+                    short.push(format!("{name} {want} (the adapter has {have})"))
+                });
+                if !short.is_empty() {
+                    return Err(GpuError::Setting {
+                        message: format!(
+                            "adapter '{}' is below WebGPU's default limits: {}; use GEOAWARE_LIMITS=adapter",
+                            ai.name,
+                            short.join(", ")
+                        ),
+                    });
+                }
+                d
+            }
+        };
         let mut want = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
         if choice != KernelChoice::Plain {
             want |= wgpu::Features::SUBGROUP;
@@ -296,6 +358,7 @@ impl Gpu {
             max_storage_buffers_per_shader_stage: limits.max_storage_buffers_per_shader_stage,
             min_storage_buffer_offset_alignment: limits.min_storage_buffer_offset_alignment,
             timestamps: features.contains(wgpu::Features::TIMESTAMP_QUERY),
+            limits_choice,
             is_software: ai.device_type == wgpu::DeviceType::Cpu,
             caps,
             cooperative_matrix: if adapter.features().contains(wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX) {
@@ -315,7 +378,7 @@ impl Gpu {
             limits,
             features,
             caps,
-            twin: AdapterRequest { adapter: Some(ai.name.clone()), kernels: choice },
+            twin: AdapterRequest { adapter: Some(ai.name.clone()), kernels: choice, limits: limits_choice },
             modules: Mutex::new(HashMap::new()),
             pipelines: Mutex::new(HashMap::new()),
             uncaptured,

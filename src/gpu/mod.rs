@@ -9,7 +9,7 @@ mod context;
 mod kernel;
 mod tensor;
 
-pub use context::{AdapterRequest, Caps, Gpu, GpuInfo, KernelChoice, MIN_SUBGROUP_LANES};
+pub use context::{AdapterRequest, Caps, Gpu, GpuInfo, KernelChoice, LimitsChoice, MIN_SUBGROUP_LANES};
 pub use kernel::{Grid, Kernel, KernelSpec, Plan, Step};
 pub use tensor::{Arena, Tensor};
 

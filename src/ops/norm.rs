@@ -333,9 +333,11 @@ pub fn batch_norm_backward(
     let mut plan = Plan::new();
     let ts = vec![x, d_y, mean, &part, rstd, gamma, beta];
     plan.push(launch(gpu, "bn_partial_grad", &d_y.name, p, ts, c * p.parts as usize)?);
-    plan.push(launch(gpu, "bn_finalize_grad", &d_y.name, p, vec![&part, rstd, d_gamma, d_beta], c)?);
-    let ts = vec![x, d_y, mean, rstd, gamma, d_gamma, d_beta, d_x, beta];
-    plan.push(launch_ew(gpu, "bn_backward_dx", &d_x.name, p, ts)?);
+    // The per-channel coefficients of d_x, packed (see `fg_coef` in norm.wgsl).
+    let coef = gpu.tensor(&format!("{}.bn_dx_coef", d_y.name), &[6 * c])?;
+    let ts = vec![&part, rstd, d_gamma, d_beta, mean, gamma, beta, &coef];
+    plan.push(launch(gpu, "bn_finalize_grad", &d_y.name, p, ts, c)?);
+    plan.push(launch_ew(gpu, "bn_backward_dx", &d_x.name, p, vec![x, d_y, &coef, d_x])?);
     Ok(plan)
 }
 
