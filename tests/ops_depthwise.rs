@@ -6,7 +6,9 @@
 mod common;
 use common::*;
 use geoaware::gpu::{Gpu, Tensor};
-use geoaware::ops::depthwise::{self, cpu, Conv2dCfg, DwPath};
+use geoaware::ops::depthwise::{
+    self, cpu, dw_backward_input_route, dw_forward_route, Conv2dCfg, DwPath, DwRoute, DwShape,
+};
 
 fn up(gpu: &Gpu, name: &str, shape: &[usize], v: &[f64]) -> Tensor {
     gpu.tensor_from(name, shape, &to32(v)).unwrap()
@@ -172,13 +174,20 @@ fn depthwise_nhwc_matches_cpu() {
         let tw = up(gpu, "w", &[k, k, c], &w_hwc);
         let tb = up(gpu, "b", &[c], &b);
         let tdy = up(gpu, "dy", &[n, oh, ow, c], &nhwc(&dy, [n, c, oh, ow]));
-        for path in [DwPath::Auto, DwPath::General] {
+        for path in [DwPath::Auto, DwPath::General, DwPath::Fast] {
             let what = format!("{xs:?} k{k} {cfg:?} {path:?}");
+            if path == DwPath::Fast && !fast {
+                // Forced where it cannot run: refused, with the reason.
+                let ty = gpu.tensor("y", &[n, oh, ow, c]).unwrap();
+                let e = depthwise::depthwise_nhwc_forward_with(gpu, &tx, &tw, Some(&tb), &ty, cfg, false, path);
+                assert!(e.unwrap_err().to_string().contains("the fast route needs"), "{what}");
+                continue;
+            }
             for relu6 in [false, true] {
                 let ty = gpu.tensor("y", &[n, oh, ow, c]).unwrap();
                 let kern =
                     depthwise::depthwise_nhwc_forward_with(gpu, &tx, &tw, Some(&tb), &ty, cfg, relu6, path).unwrap();
-                let want_fast = fast && path == DwPath::Auto;
+                let want_fast = fast && path != DwPath::General;
                 assert_eq!(kern.label.starts_with("dwc3_tile"), want_fast, "{what}: {}", kern.label);
                 gpu.run_kernel(&kern).unwrap();
                 let mut want = cpu::forward(&x, xs, &wt, k, &b, cfg);
@@ -190,7 +199,7 @@ fn depthwise_nhwc_matches_cpu() {
             }
             let tdx = up(gpu, "dx", &[n, h, w, c], &vec![7.0; n * c * h * w]);
             let kern = depthwise::depthwise_nhwc_backward_input_with(gpu, &tdy, &tw, &tdx, cfg, path).unwrap();
-            let want_kernel = match (fast && path == DwPath::Auto, cfg.stride) {
+            let want_kernel = match (fast && path != DwPath::General, cfg.stride) {
                 (false, _) => "dwc_backward_input",
                 (true, 1) => "dwc3_tile",
                 _ => "dwc3s2_backward_input_x4",
@@ -212,4 +221,22 @@ fn depthwise_nhwc_matches_cpu() {
             assert_close(&format!("{what} masked d_x"), &gpu.read(&tdx).unwrap(), &masked, 1e-5, 1e-5);
         }
     }
+}
+
+#[test]
+fn routes_are_a_pure_function_of_the_shape() {
+    let s = |h: usize, w: usize, stride: usize| DwShape { h, w, k: 3, stride, pad: 1 };
+    // MobileNetV2's layers at the demo's crops: stride 1 at 16 x 16, stride 2 at 32 x 32.
+    assert_eq!(dw_forward_route(s(16, 16, 1)), DwRoute::Tile3x3);
+    assert_eq!(dw_backward_input_route(s(16, 16, 1)), DwRoute::Tile3x3);
+    assert_eq!(dw_forward_route(s(32, 32, 2)), DwRoute::Tile3x3);
+    assert_eq!(dw_backward_input_route(s(32, 32, 2)), DwRoute::Stride2x4);
+    // Widths not a multiple of 4, an odd stride-2 input, another kernel: the general kernels.
+    for shape in [s(6, 6, 1), s(33, 32, 2), DwShape { k: 5, pad: 2, ..s(16, 16, 1) }, s(8, 12, 2)] {
+        let want = if shape.fast3() { DwRoute::Tile3x3 } else { DwRoute::General };
+        assert_eq!(dw_forward_route(shape), want, "{shape:?}");
+    }
+    assert_eq!(dw_forward_route(s(6, 6, 1)), DwRoute::General);
+    assert_eq!(dw_backward_input_route(s(33, 32, 2)), DwRoute::General);
+    assert_eq!(dw_forward_route(DwShape { k: 5, pad: 2, ..s(16, 16, 1) }), DwRoute::General);
 }

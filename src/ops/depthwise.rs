@@ -194,24 +194,92 @@ pub fn depthwise_backward_input(gpu: &Gpu, d_y: &Tensor, w: &Tensor, d_x: &Tenso
 /// Which channels-last kernels a launch uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
 pub enum DwPath {
-    /// The fast 3x3 kernels where they apply (k 3, pad 1, stride 1 or 2,
-    /// the 4-pixel side a multiple of 4, stride 2 halving exactly), else
-    /// the general ones.
+    /// The route [`dw_forward_route`] / [`dw_backward_input_route`] choose.
     #[default]
     Auto,
     /// Always the general kernels (the plain twins, for tests).
     General,
+    /// The fast 3x3 route; refused where it cannot run the shape.
+    Fast,
 }
 
-/// Whether the fast 3x3 kernels apply: k 3, pad 1, stride 1 (then the
-/// output has the input's size) or 2 with `W == 2 OW` and `H == 2 OH`, and
-/// `W % 4 == 0`, `OW % 4 == 0`.
-fn fast3(p: &DwParams) -> bool {
-    p.k == 3
-        && p.pad == 1
-        && p.w % 4 == 0
-        && p.ow % 4 == 0
-        && (p.stride == 1 || (p.stride == 2 && p.w == 2 * p.ow && p.h == 2 * p.oh))
+/// The shape a channels-last depthwise route depends on: the input's
+/// `h x w`, the kernel side `k`, stride and padding.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct DwShape {
+    pub h: usize,
+    pub w: usize,
+    pub k: usize,
+    pub stride: usize,
+    pub pad: usize,
+}
+
+impl DwShape {
+    fn of(p: &DwParams) -> Self {
+        DwShape { h: p.h as usize, w: p.w as usize, k: p.k as usize, stride: p.stride as usize, pad: p.pad as usize }
+    }
+
+    /// Whether the fast 3x3 kernels apply: k 3, pad 1, stride 1 (then the
+    /// output has the input's size) or 2 with `W == 2 OW` and `H == 2 OH`,
+    /// and `W % 4 == 0`, `OW % 4 == 0`.
+    pub fn fast3(&self) -> bool {
+        let cfg = Conv2dCfg { stride: self.stride, pad: self.pad };
+        let (oh, ow) = (conv2d_out_size(self.h, self.k, cfg), conv2d_out_size(self.w, self.k, cfg));
+        self.k == 3
+            && self.pad == 1
+            && self.w % 4 == 0
+            && ow % 4 == 0
+            && (self.stride == 1 || (self.stride == 2 && self.w == 2 * ow && self.h == 2 * oh))
+    }
+}
+
+/// The kernels of a channels-last depthwise pass.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DwRoute {
+    /// `dwc3_tile`: 4 channels x 4 pixels x 4 rows an invocation (the
+    /// stride-1 input gradient as the forward of the flipped filter).
+    Tile3x3,
+    /// `dwc3s2_backward_input_x4`: the stride-2 input gradient, 16 floats an invocation.
+    Stride2x4,
+    /// `dwc_forward` / `dwc_backward_input`: any shape.
+    General,
+}
+
+/// The forward's route: the tiled 3x3 kernel where [`DwShape::fast3`], else the general one.
+pub fn dw_forward_route(s: DwShape) -> DwRoute {
+    if s.fast3() {
+        DwRoute::Tile3x3
+    } else {
+        DwRoute::General
+    }
+}
+
+/// The input gradient's route: the tiled kernel at stride 1, the 4-pixel
+/// stride-2 kernel at stride 2 (both where [`DwShape::fast3`]), else the general one.
+pub fn dw_backward_input_route(s: DwShape) -> DwRoute {
+    match (s.fast3(), s.stride) {
+        (true, 1) => DwRoute::Tile3x3,
+        (true, _) => DwRoute::Stride2x4,
+        _ => DwRoute::General,
+    }
+}
+
+/// The route of `path` for shape `s` (`chosen` is the automatic one); the
+/// fast route forced where it cannot run is refused.
+fn route_of(op: &str, path: DwPath, s: DwShape, chosen: DwRoute) -> Result<DwRoute> {
+    match path {
+        DwPath::Auto => Ok(chosen),
+        DwPath::General => Ok(DwRoute::General),
+        DwPath::Fast => {
+            ensure_shape!(
+                s.fast3(),
+                op,
+                "the fast route needs k 3, pad 1, stride 1 or 2 (halving exactly) and widths a multiple of 4; this \
+                 shape is {s:?}"
+            );
+            Ok(chosen)
+        }
+    }
 }
 
 /// Channels-last forward: `y = depthwise_conv2d(x, w) + b`, clamped to
@@ -250,7 +318,8 @@ pub fn depthwise_nhwc_forward_with(
     if relu6 {
         p.flags |= FLAG_RELU6;
     }
-    if path == DwPath::Auto && fast3(&p) {
+    let s = DwShape::of(&p);
+    if route_of(op, path, s, dw_forward_route(s))? == DwRoute::Tile3x3 {
         return launch_tile(gpu, p, vec![x, w, &bt, y]);
     }
     p.total = (y.numel() / 4) as u32;
@@ -359,14 +428,15 @@ fn backward_input_nhwc(
         }
         None => bias_or_placeholder(gpu, op, None, &mut p)?,
     };
-    let (entry, per) = match (path == DwPath::Auto && fast3(&p), p.stride) {
-        (true, 1) => {
+    let s = DwShape::of(&p);
+    let (entry, per) = match route_of(op, path, s, dw_backward_input_route(s))? {
+        DwRoute::Tile3x3 => {
             // The forward of d_y with the flipped filter (same sizes both sides).
             p.flags |= FLAG_FLIP;
             return launch_tile(gpu, p, vec![d_y, w, &bt, d_x]);
         }
-        (true, _) => ("dwc3s2_backward_input_x4", 16),
-        _ => ("dwc_backward_input", 4),
+        DwRoute::Stride2x4 => ("dwc3s2_backward_input_x4", 16),
+        DwRoute::General => ("dwc_backward_input", 4),
     };
     p.total = (d_x.numel() / per) as u32;
     launch(gpu, entry, p, vec![d_y, w, &bt, d_x], threads(d_x, per))
