@@ -177,3 +177,18 @@ fn a_device_with_webgpus_default_limits_trains_the_demo_step_as_the_adapter_does
     assert!(a.iter().flatten().all(|v| v.is_finite()), "{a:?}");
     assert_eq!(a, w, "the same losses under WebGPU's limits");
 }
+
+#[test]
+fn a_plan_names_the_entry_points_it_runs_once_each_in_order() {
+    let Some(gpu) = gpu() else { return };
+    let x = gpu.tensor_from("x", &[8], &[1.0; 8]).unwrap();
+    let y = gpu.tensor("y", &[8]).unwrap();
+    let mut plan = Plan::new();
+    plan.add(ew::relu_forward(gpu, &x, &y).unwrap());
+    plan.add(ew::relu_forward(gpu, &y, &x).unwrap());
+    let dx = gpu.tensor("dx", &[8]).unwrap();
+    plan.add(ew::relu_backward(gpu, &y, &x, &dx).unwrap());
+    let names = plan.entry_points();
+    assert_eq!(names.len(), 2, "{names:?}");
+    assert!(names[0].starts_with("relu_forward") && names[1].starts_with("relu_backward"), "{names:?}");
+}

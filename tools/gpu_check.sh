@@ -12,7 +12,8 @@
 # is reported and skipped.
 #
 # Steps: `geoaware info` (adapter, subgroups, cooperative-matrix shapes);
-# `bench kernels --shapes paper --compare` (subgroup vs plain kernels);
+# `bench kernels --shapes paper --compare` (subgroup vs plain kernels, each
+# case's progress line naming the kernels each family's route runs);
 # `bench step` for configs/demo.toml and configs/paper_unet.toml (with and
 # without the perceptual term) with each kernel family; a freshly rendered
 # studio capture and 300 training steps of configs/paper_unet.toml on it

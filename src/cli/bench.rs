@@ -139,6 +139,7 @@ pub fn bench_kernels(
     let mut rows = Vec::new();
     for c in cases {
         let plan = kernel_bench::plan_case(&gpu, &c).with_context(|| format!("planning '{}'", c.key))?;
+        let mut kernels = plan.entry_points().join("+");
         let (ms, plain_ms) = match &plain {
             None => {
                 (kernel_bench::time_plan_ms(&gpu, &plan, reps).with_context(|| format!("timing '{}'", c.key))?, None)
@@ -146,6 +147,7 @@ pub fn bench_kernels(
             Some(pg) => {
                 // Alternate the two families three times; keep each one's fastest median.
                 let pplan = kernel_bench::plan_case(pg, &c).with_context(|| format!("planning '{}' (plain)", c.key))?;
+                kernels = format!("{kernels}; plain: {}", pplan.entry_points().join("+"));
                 let (mut a, mut b) = (f64::INFINITY, f64::INFINITY);
                 for _ in 0..3 {
                     a = a.min(
@@ -161,7 +163,7 @@ pub fn bench_kernels(
         let t = torch_ms.iter().find(|(k, _)| *k == c.key).map(|x| x.1);
         let row = kernel_bench::Row { case: c, ms, torch_ms: t, plain_ms };
         let (rate, unit) = row.rate(ms);
-        eprintln!("  {:<58} {ms:9.3} ms {rate:8.2} {unit}", row.case.key);
+        eprintln!("  {:<58} {ms:9.3} ms {rate:8.2} {unit}  [{kernels}]", row.case.key);
         rows.push(row);
     }
     print!("{}", kernel_bench::table(&rows));

@@ -41,6 +41,8 @@ pub struct KernelSpec<'a, P: Pod> {
 #[derive(Clone, Debug)]
 pub struct Kernel {
     pub label: String,
+    /// The WGSL entry point it runs.
+    pub entry: String,
     pipeline: wgpu::ComputePipeline,
     bind_group: wgpu::BindGroup,
     params: wgpu::Buffer,
@@ -131,7 +133,7 @@ impl Gpu {
                 (params, bind_group)
             })
             .map_err(kerr)?;
-        Ok(Kernel { label, pipeline, bind_group, params, workgroups })
+        Ok(Kernel { label, entry: spec.entry.to_string(), pipeline, bind_group, params, workgroups })
     }
 
     /// Records and submits a plan in one command buffer, then waits.
@@ -294,6 +296,20 @@ impl From<Kernel> for Plan {
 impl Plan {
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// The entry points the plan's kernels run, each once, in order (the
+    /// route an op took: `bench kernels` prints it).
+    pub fn entry_points(&self) -> Vec<&str> {
+        let mut out: Vec<&str> = Vec::new();
+        for s in &self.steps {
+            if let Step::Kernel(k) = s {
+                if !out.contains(&k.entry.as_str()) {
+                    out.push(&k.entry);
+                }
+            }
+        }
+        out
     }
     pub fn push(&mut self, k: Kernel) -> &mut Self {
         self.steps.push(Step::Kernel(k));
