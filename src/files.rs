@@ -252,14 +252,16 @@ pub fn expect_kind(dir: &Path, want: DirKind, flag: &str) -> Result<(), FileErro
 /// removed again when the claim ends.
 #[derive(Debug)]
 pub struct DirLock {
-    _handle: std::fs::File,
+    handle: std::fs::File,
     dir: std::path::PathBuf,
-    created: bool,
+    /// This claim created the directory and holds its lock: only then may it
+    /// remove the directory again (a refused claim never touches another's).
+    remove_if_unused: bool,
 }
 
 impl Drop for DirLock {
     fn drop(&mut self) {
-        if !self.created {
+        if !self.remove_if_unused {
             return;
         }
         let Ok(entries) = std::fs::read_dir(&self.dir) else { return };
@@ -330,9 +332,9 @@ pub fn claim_dir(dir: &Path, kind: DirKind) -> Result<DirLock, FileError> {
     let created = !something_at(dir);
     std::fs::create_dir_all(dir).map_err(|e| ferr(dir, format!("creating the directory: {}", io_message(&e, dir))))?;
     let handle = lock_handle(dir).map_err(|e| ferr(dir, format!("cannot be locked: {}", io_message(&e, dir))))?;
-    let claim = DirLock { _handle: handle, dir: dir.to_path_buf(), created };
-    match claim._handle.try_lock() {
-        Ok(()) => {}
+    let mut claim = DirLock { handle, dir: dir.to_path_buf(), remove_if_unused: false };
+    match claim.handle.try_lock() {
+        Ok(()) => claim.remove_if_unused = created,
         Err(std::fs::TryLockError::WouldBlock) => {
             return Err(ferr(
                 dir,
