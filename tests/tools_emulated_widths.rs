@@ -1,7 +1,7 @@
 //! `tools/emulated_widths.sh` with a stand-in for cargo that records the
 //! environment of each run: every width gets its lane count, a shader cache
 //! of its own and `REQUIRE_SUBGROUPS` from 8 lanes on; a failing run is
-//! reported as FAIL and the others go on.
+//! reported as FAIL, the others go on, and the script then exits 1.
 
 use std::path::Path;
 use std::process::Command;
@@ -35,7 +35,7 @@ fn each_width_runs_with_its_own_cache_and_the_subgroup_requirement() {
         .env("MESA_CACHE_ROOT", &dir)
         .output()
         .unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(out.status.code(), Some(1), "a failed width fails the run: {}", String::from_utf8_lossy(&out.stderr));
     let rep = std::fs::read_to_string(&report).unwrap();
     let lines: Vec<&str> = rep.lines().collect();
     assert_eq!(lines.len(), 6, "{rep}");

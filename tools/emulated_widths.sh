@@ -10,7 +10,8 @@
 #   (defaults: emulated_widths.txt, "128 512 1024 2048", "ops_conv_routes")
 #
 # One line per (width, test file): lanes, pass or FAIL, seconds; the test
-# output goes to REPORT.WIDTH.TEST.log beside the report.
+# output goes to REPORT.WIDTH.TEST.log beside the report. Exits 1 when any
+# run failed (after running them all).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 REPORT="${1:-emulated_widths.txt}"
@@ -19,6 +20,7 @@ TESTS="${3:-ops_conv_routes}"
 CARGO="${CARGO:-cargo}"
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp}"
 : > "$REPORT"
+failed=0
 for t in $TESTS; do
     "$CARGO" test --release --locked --test "$t" --no-run >/dev/null 2>&1 || { echo "cannot build tests/$t.rs" >&2; exit 1; }
 done
@@ -35,7 +37,9 @@ for w in $WIDTHS; do
             result=pass
         else
             result=FAIL
+            failed=1
         fi
         echo "width $w ($lanes lanes) tests/$t.rs: $result in $(( $(date +%s) - start )) s" | tee -a "$REPORT"
     done
 done
+exit $failed
