@@ -1006,17 +1006,18 @@ fn r01_a_second_writer_of_a_run_is_refused_naming_the_holder() {
         let err = fails(&r, &args.join(" "), &["is in use by PID", &pid, "wait for it or stop it"]);
         assert!(err.contains("train") && err.contains(s(&run_dir)), "the holder's command: {err}");
     }
-    // Readers are not blocked: the run's files are there to read meanwhile.
+    // Readers are not blocked: eval-nvs writing elsewhere reads the run meanwhile.
+    let ckpt = run_dir.join("checkpoint.safetensors");
+    wait_for(&ckpt);
+    let r = run(&["eval-nvs", "--run", s(&run_dir), "--stride", "6", "--out", s(&d.join("e.json"))]);
+    ok(&r, "a reader of a run being written");
+    // A killed writer leaves no lock behind: the run resumes.
     let _ = a.kill();
     let _ = a.wait();
-    // A killed writer leaves no lock behind: the run resumes.
-    let log = std::fs::read_to_string(run_dir.join("log.jsonl")).unwrap_or_default();
-    if run_dir.join("checkpoint.safetensors").is_file() {
-        let r = run(&["train", "--out", s(&run_dir), "--resume", "--set", "train.steps=60"]);
-        if !log.contains("\"step\":60,") {
-            ok(&r, "resuming after the writer was killed");
-        }
-    }
+    let meta = safetensors::read_header(&ckpt).unwrap();
+    let step: u64 = meta["step"].parse().unwrap();
+    let r = run(&["train", "--out", s(&run_dir), "--resume", "--set", &format!("train.steps={}", step + 2)]);
+    ok(&r, "resuming after the writer was killed");
 }
 
 #[test]

@@ -434,10 +434,9 @@ pub fn route_refusal(route: Route, g: ConvGeom, caps: RouteCaps) -> Option<Strin
     let sub = caps.subgroups_usable;
     let fits = im2col_fits(g, caps).is_some();
     let (ok, needs) = match route {
-        Route::Fwd(FwdRoute::Subgroup3x3) | Route::BwdInput(BwdInputRoute::Subgroup3x3) => {
-            (g.fast3() && sub, "3x3, stride 1, pad 1, width a multiple of 4, and subgroups of >= 8 lanes")
-        }
-        Route::Weight(WeightRoute::Subgroup3x3) => {
+        Route::Fwd(FwdRoute::Subgroup3x3)
+        | Route::BwdInput(BwdInputRoute::Subgroup3x3)
+        | Route::Weight(WeightRoute::Subgroup3x3) => {
             (g.fast3() && sub, "3x3, stride 1, pad 1, width a multiple of 4, and subgroups of >= 8 lanes")
         }
         Route::Fwd(FwdRoute::Fast1x1) | Route::BwdInput(BwdInputRoute::Fast1x1) => {
@@ -467,12 +466,6 @@ pub enum Route {
     Fwd(FwdRoute),
     BwdInput(BwdInputRoute),
     Weight(WeightRoute),
-}
-
-/// The width of the unfolded windows of `g` on the im2col route (it fits:
-/// the route was chosen or checked with [`im2col_fits`]).
-fn im2col_route(gpu: &Gpu, g: ConvGeom) -> usize {
-    im2col_fits(g, RouteCaps::of(gpu)).unwrap_or_else(|| im2col_width(g.c, g.k))
 }
 
 /// `w` `[o, c, k, k]` as `[o, width]`, zero in the columns past `c k k`
@@ -582,7 +575,7 @@ fn core_fwd(
             conv1x1(gpu, &mut plan, label, g, pr, x, &wp, bt, y)?;
         }
         FwdRoute::Im2col => {
-            let width = im2col_route(gpu, g);
+            let width = im2col_width(g.c, g.k);
             // y = im2col(x) · w^T (+ b), channels last, then to NCHW. For the 2x2
             // stride-2 layers (the U-Net's transposed convolutions' input
             // gradient) the unfolding is the space-to-depth copy `s2d2x2`, faster
@@ -758,7 +751,7 @@ fn core_bwd_input(
             )?;
         }
         BwdInputRoute::Im2col => {
-            let width = im2col_route(gpu, g);
+            let width = im2col_width(g.c, g.k);
             // dx = col2im(dy · w) (+ b), dy taken channels last. For the 2x2
             // stride-2 transposed convolutions' forward, col2im is the
             // depth-to-space copy `d2s2x2`, faster than `up2x2_fast` at the
@@ -842,7 +835,7 @@ fn core_bwd_weight(
 ) -> Result<Plan> {
     let mut plan = Plan::new();
     let bias_done = match route {
-        WeightRoute::Im2col => bwd_weight_im2col(gpu, &mut plan, label, g, im2col_route(gpu, g), x, dy, dw, db)?,
+        WeightRoute::Im2col => bwd_weight_im2col(gpu, &mut plan, label, g, im2col_width(g.c, g.k), x, dy, dw, db)?,
         WeightRoute::Subgroup3x3 => bwd_weight_fast(gpu, &mut plan, label, g, true, x, dy, dw, db)?,
         WeightRoute::Fast3x3 | WeightRoute::Fast2x2 => bwd_weight_fast(gpu, &mut plan, label, g, false, x, dy, dw, db)?,
         WeightRoute::General => bwd_weight_general(gpu, &mut plan, label, g, x, dy, dw)?,
