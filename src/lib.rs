@@ -28,6 +28,7 @@ pub mod plot;
 pub mod pose;
 pub mod rng;
 pub mod run;
+pub mod serve;
 pub mod shaders;
 pub mod stages;
 pub mod studio;

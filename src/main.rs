@@ -35,6 +35,10 @@ enum Cmd {
     Render(cli::stage_one::RenderArgs),
     /// The geometry latent of a crop (N 3-D points) as a PLY point cloud.
     Latent(cli::stage_one::LatentArgs),
+    /// The viewer: a local web page onto a trained run (turn the person,
+    /// swap the appearance and the background, see the latent and the pose);
+    /// see docs/viewer.md.
+    Serve(cli::serve::ServeArgs),
     /// Stage two: train the pose MLP on a run's frozen encoder from a label
     /// subset (or, with --baseline, the same encoder + MLP end to end on the
     /// labelled images only); see docs/pose.md.
@@ -107,6 +111,7 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::EvalNvs(a) => cli::stage_one::eval_nvs(a, &req),
         Cmd::Render(a) => cli::stage_one::render(a, &req),
         Cmd::Latent(a) => cli::stage_one::latent(a, &req),
+        Cmd::Serve(a) => cli::serve::serve(a, &req),
         Cmd::TrainPose(a) => cli::stage_two::train_pose(a, &req),
         Cmd::Eval(a) => cli::stage_two::eval(a, &req),
         Cmd::Predict(a) => cli::stage_two::predict(a, &req),

@@ -493,14 +493,20 @@ pub fn tile_from_gray(data: &[f32], h: usize, w: usize, lo: f32, hi: f32) -> Res
 /// syncs a temporary file of its own in the same directory, then renames it
 /// over `path` (the temporary file is removed on failure). Errors name `path`
 /// and the fix.
+/// `img` encoded as PNG (the bytes [`save_png`] writes).
+pub fn png_bytes(img: &RgbImage) -> std::result::Result<Vec<u8>, String> {
+    let mut buf = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
+        .map_err(|e| format!("encoding PNG: {e}"))?;
+    Ok(buf)
+}
+
 pub fn save_png(img: &RgbImage, path: &Path) -> Result<()> {
     let err = |m: String| PlotError::File { path: path.display().to_string(), message: m };
     if path.file_name().is_none() {
         return Err(err("not a file path".into()));
     }
-    let mut buf = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut buf), image::ImageFormat::Png)
-        .map_err(|e| err(format!("encoding PNG: {e}")))?;
+    let buf = png_bytes(img).map_err(err)?;
     let tmp = crate::files::temp_beside(path);
     let write = || -> std::io::Result<()> {
         let mut f = std::fs::File::create(&tmp)?;

@@ -207,9 +207,26 @@ pub fn decode_views(
     other: Option<&Crop>,
     blend: f64,
 ) -> Result<Vec<Vec<f32>>, JobError> {
+    let eval = NvsEval::new(gpu, &cfg.model, params, rots.len() + 1)?;
+    decode_views_on(gpu, &eval, crop, background, rots, other, blend)
+}
+
+/// [`decode_views`] on a planned forward `eval` of batch `rots.len() + 1`
+/// (a viewer keeps one per batch size).
+pub fn decode_views_on(
+    gpu: &Gpu,
+    eval: &NvsEval,
+    crop: &Crop,
+    background: &[f32],
+    rots: &[M3],
+    other: Option<&Crop>,
+    blend: f64,
+) -> Result<Vec<Vec<f32>>, JobError> {
     let k = rots.len();
     let b = k + 1;
-    let eval = NvsEval::new(gpu, &cfg.model, params, b)?;
+    if eval.batch() != b {
+        return Err(JobError::Usage(format!("{k} views need a forward of batch {b}, not {}", eval.batch())));
+    }
     let mut hb = HostBatch::default();
     for r in rots {
         hb.images.extend_from_slice(&crop.image);
@@ -232,24 +249,42 @@ pub fn decode_views(
     Ok((0..k).map(|i| y[i * n..(i + 1) * n].to_vec()).collect())
 }
 
-fn tile(x: &[f32], s: usize) -> Result<RgbImage, JobError> {
+/// A decoded view `[3, S, S]` (normalised) as the `S x S` picture a view file holds.
+pub fn view_image(x: &[f32], s: usize) -> Result<RgbImage, JobError> {
     Ok(plot::tile_from_normalised_chw(x, 3, s, s)?)
 }
 
-fn write_gif(frames: &[RgbImage], path: &Path, delay_ms: u32) -> Result<(), JobError> {
+fn tile(x: &[f32], s: usize) -> Result<RgbImage, JobError> {
+    view_image(x, s)
+}
+
+/// The name of the file of the view at yaw `y`, pitch `p` and roll `r`
+/// (degrees, to 0.1), e.g. `view_yawp0030.0_pitchp000.0_rollp000.0.png`.
+pub fn view_file_name(y: f64, p: f64, r: f64) -> String {
+    format!("view_yaw{:+07.1}_pitch{:+06.1}_roll{:+06.1}.png", y, p, r).replace('+', "p").replace('-', "m")
+}
+
+/// Milliseconds a turntable frame is shown.
+pub const TURNTABLE_DELAY_MS: u32 = 250;
+
+/// The turntable GIF of `views` (`S x S` each, enlarged by a whole factor
+/// to about 256 px, nearest neighbour; looping), as the bytes of the file.
+pub fn turntable_gif(views: &[RgbImage], s: usize) -> Result<Vec<u8>, String> {
     use image::codecs::gif::{GifEncoder, Repeat};
-    let ferr = |e: &dyn std::fmt::Display| file_err(path, e);
+    let scale = (256 / s.max(1)).max(1) as u32;
     let mut bytes = Vec::new();
     {
         let mut enc = GifEncoder::new_with_speed(&mut bytes, 10);
-        enc.set_repeat(Repeat::Infinite).map_err(|e| ferr(&e))?;
-        for f in frames {
-            let rgba = image::DynamicImage::ImageRgb8(f.clone()).to_rgba8();
-            let frame = image::Frame::from_parts(rgba, 0, 0, image::Delay::from_numer_denom_ms(delay_ms, 1));
-            enc.encode_frame(frame).map_err(|e| ferr(&e))?;
+        enc.set_repeat(Repeat::Infinite).map_err(|e| e.to_string())?;
+        for t in views {
+            let big =
+                image::imageops::resize(t, t.width() * scale, t.height() * scale, image::imageops::FilterType::Nearest);
+            let rgba = image::DynamicImage::ImageRgb8(big).to_rgba8();
+            let delay = image::Delay::from_numer_denom_ms(TURNTABLE_DELAY_MS, 1);
+            enc.encode_frame(image::Frame::from_parts(rgba, 0, 0, delay)).map_err(|e| e.to_string())?;
         }
     }
-    crate::files::write_atomic(path, &bytes).map_err(|e| ferr(&e))
+    Ok(bytes)
 }
 
 /// Decodes `rots` again with the crop's own appearance and measures the swap
@@ -338,20 +373,12 @@ pub fn render(gpu: &Gpu, a: &RenderArgs) -> Result<RenderOutput, JobError> {
         }
         None => (Vec::new(), None),
     };
-    let scale = (256 / s.max(1)).max(1) as u32;
-    let big = |t: &RgbImage| {
-        image::imageops::resize(t, t.width() * scale, t.height() * scale, image::imageops::FilterType::Nearest)
-    };
     let mut views = Vec::new();
-    let mut frames = Vec::new();
     let mut tiles = Vec::new();
     for (&(y, p, r), img) in combos.iter().zip(&images) {
         let t = tile(img, s)?;
-        let path = a.out.join(
-            format!("view_yaw{:+07.1}_pitch{:+06.1}_roll{:+06.1}.png", y, p, r).replace('+', "p").replace('-', "m"),
-        );
+        let path = a.out.join(view_file_name(y, p, r));
         plot::save_png(&t, &path)?;
-        frames.push(big(&t));
         tiles.push(t);
         views.push((y, p, r, path));
     }
@@ -378,7 +405,8 @@ pub fn render(gpu: &Gpu, a: &RenderArgs) -> Result<RenderOutput, JobError> {
     let sheet = a.out.join("sheet.png");
     plot::save_png(&sheet_img, &sheet)?;
     let gif = a.out.join("turntable.gif");
-    write_gif(&frames, &gif, 250)?;
+    let bytes = turntable_gif(&tiles, s).map_err(|e| file_err(&gif, e))?;
+    crate::files::write_atomic(&gif, &bytes).map_err(|e| file_err(&gif, e))?;
     Ok(RenderOutput { views, sheet, gif, images, plain_images, swap })
 }
 

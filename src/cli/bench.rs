@@ -23,6 +23,19 @@ pub fn bench(args: BenchArgs, req: &AdapterRequest) -> Result<()> {
             geoaware::train::step_bench::bench_step(&gpu, &config, &set, steps as usize, torch.as_deref(), profile)?;
             Ok(())
         }
+        BenchCmd::Serve { serve, crop, requests, clients } => {
+            let gpu = Gpu::new(req)?;
+            let r =
+                geoaware::serve::load::bench_serve(&gpu, &serve.to_lib(), &crop, requests as usize, clients as usize)?;
+            print!("{}", r.table());
+            for e in r.errors.iter().take(10) {
+                eprintln!("error: {e}");
+            }
+            if !r.errors.is_empty() {
+                anyhow::bail!("{} of {} requests failed", r.errors.len(), r.requests);
+            }
+            Ok(())
+        }
         BenchCmd::Crops { dir, size, batch, batches } => {
             let gpu = Gpu::new(req).ok();
             geoaware::data::loader_bench::run_bench(
@@ -85,6 +98,23 @@ pub enum BenchCmd {
         /// same run, and print the speed-up.
         #[arg(long)]
         compare: bool,
+    },
+    /// A bounded load test of `geoaware serve` on a run: the server on a free
+    /// local port in this process, novel views at different angles (and
+    /// latents and the run's info) from concurrent clients; prints the
+    /// latency percentiles; exits 1 if any request failed.
+    Serve {
+        #[command(flatten)]
+        serve: super::serve::ServeArgs,
+        /// The crop whose views are asked for.
+        #[arg(long)]
+        crop: String,
+        /// Requests in all.
+        #[arg(long, default_value_t = 200, value_parser = clap::value_parser!(u64).range(1..=1_000_000))]
+        requests: u64,
+        /// Concurrent clients.
+        #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u64).range(1..=256))]
+        clients: u64,
     },
     /// Crops per second of the data loader (PNG decode + virtual-camera warp,
     /// cached augment warps on the CPU and on the GPU).

@@ -3,6 +3,7 @@
 
 pub mod bench;
 pub mod data;
+pub mod serve;
 pub mod stage_one;
 pub mod stage_two;
 

@@ -75,10 +75,16 @@ pub fn load_png_square(path: &Path, s: usize) -> Result<RgbImage, JobError> {
     if let Some(w) = crop_warning(img.width(), img.height(), s) {
         eprintln!("warning: {}: {w}", path.display());
     }
+    Ok(square_resize(&img, s))
+}
+
+/// The centre square of `img` resized to `s x s` (what the network sees of
+/// an image of any size).
+pub fn square_resize(img: &RgbImage, s: usize) -> RgbImage {
     let side = img.width().min(img.height());
     let (x0, y0) = ((img.width() - side) / 2, (img.height() - side) / 2);
-    let sq = image::imageops::crop_imm(&img, x0, y0, side, side).to_image();
-    Ok(image::imageops::resize(&sq, s as u32, s as u32, image::imageops::FilterType::Triangle))
+    let sq = image::imageops::crop_imm(img, x0, y0, side, side).to_image();
+    image::imageops::resize(&sq, s as u32, s as u32, image::imageops::FilterType::Triangle)
 }
 
 /// Finds `SUBJECT/SEQUENCE/CAMERA/FRAME` (camera by name or index) in `ds`.
@@ -145,20 +151,36 @@ impl LoadedRun {
         Ok(self.loader()?.batch(samples)?)
     }
 
+    /// The dataset (opened on first use).
+    pub fn dataset(&mut self) -> Result<&Dataset, JobError> {
+        Ok(&self.loader()?.dataset)
+    }
+
+    /// The root-centred pose (mm) of a dataset sample in its crop camera.
+    pub fn pose(&mut self, s: &Sample) -> Result<Vec<[f64; 3]>, JobError> {
+        Ok(self.loader()?.pose(s)?)
+    }
+
     /// Resolves a crop argument: an existing image file, else a dataset reference.
     pub fn crop(&mut self, text: &str) -> Result<Crop, JobError> {
-        let s = self.cfg.model.size;
         let path = Path::new(text);
         if path.is_file() {
-            let img = load_png_square(path, s)?;
-            return Ok(Crop {
-                label: text.into(),
-                image: normalise(&img),
-                background: None,
-                up: [0.0, -1.0, 0.0],
-                sample: None,
-            });
+            let img = load_png_square(path, self.cfg.model.size)?;
+            return Ok(self.image_crop(text, &img));
         }
+        self.dataset_crop(text)
+    }
+
+    /// A crop of an RGB image of any size (its centre square, resized), seen
+    /// upright by the camera (up = camera -y), with no background of its own.
+    pub fn image_crop(&self, label: &str, img: &RgbImage) -> Crop {
+        let sq = square_resize(img, self.cfg.model.size);
+        Crop { label: label.into(), image: normalise(&sq), background: None, up: [0.0, -1.0, 0.0], sample: None }
+    }
+
+    /// The crop of a dataset reference `SUBJECT/SEQUENCE/CAMERA/FRAME` (never
+    /// a file: what a server resolves for its clients).
+    pub fn dataset_crop(&mut self, text: &str) -> Result<Crop, JobError> {
         let sample = {
             let l = self.loader()?;
             find_sample(&l.dataset, text)?
@@ -178,17 +200,27 @@ impl LoadedRun {
     /// (or index) of another camera of the crop's sequence (its background
     /// seen from that camera's crop of the same frame).
     pub fn background(&mut self, text: &str, crop: &Crop) -> Result<Vec<f32>, JobError> {
-        let s = self.cfg.model.size;
-        let flat = |v: u8| normalise(&RgbImage::from_pixel(s as u32, s as u32, Rgb([v, v, v])));
         match text {
-            "white" => return Ok(flat(255)),
-            "black" => return Ok(flat(0)),
+            "white" => return Ok(self.flat_background(255)),
+            "black" => return Ok(self.flat_background(0)),
             _ => {}
         }
         let path = Path::new(text);
         if path.is_file() {
-            return Ok(normalise(&load_png_square(path, s)?));
+            return Ok(normalise(&load_png_square(path, self.cfg.model.size)?));
         }
+        self.camera_background(text, crop)
+    }
+
+    /// A background of one grey level `v` (255: white), `[3, S, S]` normalised.
+    pub fn flat_background(&self, v: u8) -> Vec<f32> {
+        let s = self.cfg.model.size as u32;
+        normalise(&RgbImage::from_pixel(s, s, Rgb([v, v, v])))
+    }
+
+    /// The background of the crop's frame seen from another camera of its
+    /// sequence (`text`: its name or index); dataset crops only.
+    pub fn camera_background(&mut self, text: &str, crop: &Crop) -> Result<Vec<f32>, JobError> {
         let Some((sample, _)) = crop.sample else {
             return Err(JobError::Usage(format!(
                 "--background '{text}': not white, black or an image file (a camera name needs a dataset crop)"
