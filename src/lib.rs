@@ -8,7 +8,8 @@
 //! stage-one run on disk: config, loading, crops, the jobs' error), the jobs
 //! ([`train`], [`eval`], [`views`], [`pose`]) on [`run`], the models and
 //! [`data`], none using another; on top [`stages`] (what the sweep and the
-//! demo share), [`sweep`] and [`demo`], which drive the jobs. [`files`]
+//! demo share), [`sweep`] and [`demo`], which drive the jobs, and [`serve`]
+//! (the viewer), which puts [`views`] and [`pose`] behind a web page. [`files`]
 //! (atomic writes) sits below them all. `tools/module_graph.py` checks that
 //! no two modules import each other, directly or round a circle.
 

@@ -23,6 +23,9 @@ fn the_word_check_catches_a_planted_word_and_names_file_and_line() {
     let (code, out) = check(&dir);
     assert_eq!(code, 1, "{out}");
     assert!(out.contains("docs/notes.md:3:"), "names the file and line: {out}");
+    // A URL's path segment is not prose (WebDriver's endpoints).
+    std::fs::write(dir.join("docs/notes.md"), ["POST /", "ses", "sion/4f2a/url"].concat()).unwrap();
+    assert_eq!(check(&dir), (0, String::new()), "a path segment passes");
     std::fs::write(dir.join("docs/notes.md"), ["see ", "iss", "ue 13"].concat()).unwrap();
     let (code, out) = check(&dir);
     assert_eq!(code, 1, "{out}");

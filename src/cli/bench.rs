@@ -23,10 +23,18 @@ pub fn bench(args: BenchArgs, req: &AdapterRequest) -> Result<()> {
             geoaware::train::step_bench::bench_step(&gpu, &config, &set, steps as usize, torch.as_deref(), profile)?;
             Ok(())
         }
-        BenchCmd::Serve { serve, crop, requests, clients } => {
+        BenchCmd::Serve { run, pose, data, crop, requests, clients } => {
             let gpu = Gpu::new(req)?;
-            let r =
-                geoaware::serve::load::bench_serve(&gpu, &serve.to_lib(), &crop, requests as usize, clients as usize)?;
+            let a = geoaware::serve::ServeArgs {
+                run,
+                pose,
+                data,
+                host: "127.0.0.1".into(),
+                port: 0,
+                workers: 4,
+                quiet: true,
+            };
+            let r = geoaware::serve::load::bench_serve(&gpu, &a, &crop, requests as usize, clients as usize)?;
             print!("{}", r.table());
             for e in r.errors.iter().take(10) {
                 eprintln!("error: {e}");
@@ -104,9 +112,16 @@ pub enum BenchCmd {
     /// latents and the run's info) from concurrent clients; prints the
     /// latency percentiles; exits 1 if any request failed.
     Serve {
-        #[command(flatten)]
-        serve: super::serve::ServeArgs,
-        /// The crop whose views are asked for.
+        /// The stage-one run.
+        #[arg(long)]
+        run: std::path::PathBuf,
+        /// A pose run trained on RUN (the latents then carry its pose).
+        #[arg(long)]
+        pose: Option<std::path::PathBuf>,
+        /// The dataset (default: the run's data.root).
+        #[arg(long)]
+        data: Option<std::path::PathBuf>,
+        /// The crop whose views are asked for (SUBJECT/SEQUENCE/CAMERA/FRAME).
         #[arg(long)]
         crop: String,
         /// Requests in all.

@@ -67,12 +67,18 @@ pub fn check_pose_of_run(pose_run: &Path, nvs_run: &Path) -> Result<(), JobError
 }
 
 impl PosePredictor {
-    /// Loads `pose_run` (and the NVS run it names).
+    /// Loads `pose_run` (and the NVS run it names), planned for batches of 32.
     pub fn open(gpu: &Gpu, pose_run: &Path) -> Result<Self, JobError> {
+        Self::open_with_batch(gpu, pose_run, 32)
+    }
+
+    /// [`Self::open`] planned for batches of `batch` (a viewer predicting one
+    /// crop at a time takes 1).
+    pub fn open_with_batch(gpu: &Gpu, pose_run: &Path, batch: usize) -> Result<Self, JobError> {
         let cfg = pose_run_config(pose_run)?;
         let (nvs_cfg, nvs_params, _) = load_run(gpu, Path::new(&cfg.nvs_run))?;
         let n3 = 3 * nvs_cfg.model.points;
-        let batch = 32;
+        let batch = batch.max(1);
         let mut ps = ParamSet::new();
         let (mut model, mut mlp) = declare_pose_net(gpu, &mut ps, &cfg, &nvs_cfg)?;
         let params = Params::allocate(gpu, ps, 0)?;

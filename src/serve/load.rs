@@ -49,6 +49,11 @@ impl Client {
         Self::reply(self.agent.get(url).call())
     }
 
+    /// DELETE `url`.
+    pub fn delete(&self, url: &str) -> Result<Reply, String> {
+        Self::reply(self.agent.delete(url).call())
+    }
+
     /// POST `body` to `url`.
     pub fn post(&self, url: &str, body: &[u8]) -> Result<Reply, String> {
         Self::reply(self.agent.post(url).send(body))
@@ -187,7 +192,7 @@ pub fn view_mix(base: &str, crop: &str, requests: usize) -> Vec<(String, String)
         .collect()
 }
 
-/// `geoaware bench serve`: serves `a` on a free local port in this process,
+/// `geoaware bench serve`: serves `a` on a free local port in this process
 /// sends it [`view_mix`] on `crop` (`requests` requests from `clients`
 /// clients; the first view of the crop is asked once before, so loading the
 /// crop is not timed) and stops it.

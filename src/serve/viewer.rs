@@ -95,6 +95,16 @@ pub struct Viewer {
     answers: Lru<String, Vec<u8>>,
     /// Planned forwards, one per batch size asked for (views + 1).
     evals: Vec<NvsEval>,
+    latents: Lru<String, Latent>,
+}
+
+/// What the latent answer of a crop holds before the view's rotation.
+#[derive(Clone)]
+struct Latent {
+    points: Vec<[f64; 3]>,
+    pred: Option<Pose>,
+    gt: Option<Pose>,
+    metrics: Value,
 }
 
 /// `[[x, y, z], ...]` of points rotated by `r`.
@@ -112,7 +122,7 @@ impl Viewer {
         let pose = match pose {
             Some(p) => {
                 check_pose_of_run(p, run)?;
-                Some((PosePredictor::open(gpu, p)?, p.to_path_buf()))
+                Some((PosePredictor::open_with_batch(gpu, p, 1)?, p.to_path_buf()))
             }
             None => None,
         };
@@ -125,6 +135,7 @@ impl Viewer {
             next_upload: 1,
             answers: Lru::new(ANSWER_CACHE),
             evals: Vec::new(),
+            latents: Lru::new(CROP_CACHE),
         })
     }
 
@@ -260,20 +271,17 @@ impl Viewer {
         self.png(&c.image)
     }
 
-    /// `/api/latent.json`: the crop's geometry latent and (with a pose run)
-    /// its predicted pose, with the ground truth and the frame's metrics
-    /// where the dataset has them; points and joints in the crop camera's
-    /// frame (x right, y down, z forward), rotated by the view's rotation.
-    pub fn latent(&mut self, gpu: &Gpu, q: &ViewQuery) -> Result<Value, ApiError> {
-        let crop = self.crop(&q.crop)?;
-        let r = view_rotation(crop.up, q.yaw, q.pitch, q.roll);
-        let pts = latent_points(gpu, &self.run, &crop)?;
-        let points = rotated(&r, pts.iter().map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]));
+    /// The crop's latent points, predicted pose and ground truth (the crop
+    /// camera's frame), and the frame's metrics: computed once per crop.
+    fn latent_of(&mut self, gpu: &Gpu, r: &CropRef, crop: &Crop) -> Result<Latent, ApiError> {
+        let key = r.text();
+        if let Some(l) = self.latents.get(&key) {
+            return Ok(l);
+        }
+        let pts = latent_points(gpu, &self.run, crop)?;
+        let points = pts.iter().map(|p| [p[0] as f64, p[1] as f64, p[2] as f64]).collect();
         let gt: Option<Pose> = match crop.sample {
-            Some((s, _)) if self.run.dataset()?.sequences[s.item.seq].labelled() => {
-                let p = self.run.pose(&s)?;
-                p.try_into().ok()
-            }
+            Some((s, _)) if self.run.dataset()?.sequences[s.item.seq].labelled() => self.run.pose(&s)?.try_into().ok(),
             _ => None,
         };
         let pred: Option<Pose> = match &self.pose {
@@ -287,10 +295,23 @@ impl Viewer {
             }
             _ => Value::Null,
         };
+        let l = Latent { points, pred, gt, metrics };
+        self.latents.put(key, l.clone());
+        Ok(l)
+    }
+
+    /// `/api/latent.json`: the crop's geometry latent and (with a pose run)
+    /// its predicted pose, with the ground truth and the frame's metrics
+    /// where the dataset has them; points and joints in the crop camera's
+    /// frame (x right, y down, z forward), rotated by the view's rotation.
+    pub fn latent(&mut self, gpu: &Gpu, q: &ViewQuery) -> Result<Value, ApiError> {
+        let crop = self.crop(&q.crop)?;
+        let l = self.latent_of(gpu, &q.crop, &crop)?;
+        let r = view_rotation(crop.up, q.yaw, q.pitch, q.roll);
         let rot = |p: &Option<Pose>| p.as_ref().map(|p| rotated(&r, p.iter().copied()));
         Ok(json!({
-            "crop": crop.label, "up": crop.up, "rotation": r, "points": points,
-            "pose": rot(&pred), "ground_truth": rot(&gt), "metrics": metrics, "bones": BONES,
+            "crop": crop.label, "up": crop.up, "rotation": r, "points": rotated(&r, l.points.iter().copied()),
+            "pose": rot(&l.pred), "ground_truth": rot(&l.gt), "metrics": l.metrics, "bones": BONES,
         }))
     }
 

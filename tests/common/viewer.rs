@@ -1,3 +1,4 @@
+#![allow(dead_code)]
 //! A tiny trained run, a pose run on it, and `geoaware serve` started on a
 //! free local port: what the viewer's tests share.
 
