@@ -64,7 +64,14 @@ fn sweep_writes_tables_and_plot_then_reuses_finished_runs() {
     let gpu = gpu().unwrap();
     let cfg = write_config(dir, "sweep.toml", nvs, "budgets = [\"S1\", \"S1:50%\"]");
     let out = dir.join("sweep");
-    let opts = SweepOptions { config: Some(cfg), overrides: vec![], out: out.clone(), ablations: false, quiet: true };
+    let opts = SweepOptions {
+        config: Some(cfg),
+        overrides: vec![],
+        out: out.clone(),
+        ablations: false,
+        quiet: true,
+        binary: None,
+    };
     let t = std::time::Instant::now();
     let r = run_sweep(gpu, &opts).unwrap();
     eprintln!("sweep of 4 pose runs: {:.1} s", t.elapsed().as_secs_f64());
@@ -174,7 +181,14 @@ fn sweep_ablation_rows() {
          \"no_perceptual\", \"mlp_1_layer\"]",
     );
     let out = dir.join("ablations");
-    let opts = SweepOptions { config: Some(cfg), overrides: vec![], out: out.clone(), ablations: true, quiet: true };
+    let opts = SweepOptions {
+        config: Some(cfg),
+        overrides: vec![],
+        out: out.clone(),
+        ablations: true,
+        quiet: true,
+        binary: None,
+    };
     let t = std::time::Instant::now();
     let r = run_sweep(gpu, &opts).unwrap();
     eprintln!("sweep with ablations: {:.1} s", t.elapsed().as_secs_f64());
@@ -225,8 +239,14 @@ fn sweep_config_errors_name_the_field() {
     let gpu = gpu().unwrap();
     let err = |name: &str, extra: &str| {
         let cfg = write_config(dir, name, nvs, extra);
-        let o =
-            SweepOptions { config: Some(cfg), overrides: vec![], out: dir.join("bad"), ablations: false, quiet: true };
+        let o = SweepOptions {
+            config: Some(cfg),
+            overrides: vec![],
+            out: dir.join("bad"),
+            ablations: false,
+            quiet: true,
+            binary: None,
+        };
         run_sweep(gpu, &o).unwrap_err().to_string()
     };
     let e = err("e1.toml", "budgets = [\"S1\", \"S1:150%\"]");
@@ -248,6 +268,7 @@ fn sweep_config_errors_name_the_field() {
         out: dir.join("bad"),
         ablations: false,
         quiet: true,
+        binary: None,
     };
     let e = run_sweep(gpu, &o).unwrap_err().to_string();
     assert!(e.contains("nvs_run") && e.contains("no_such_run"), "{e}");

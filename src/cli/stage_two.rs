@@ -105,6 +105,33 @@ pub struct SweepArgs {
     /// Also train the ablation rows (ablations.md, ablations.csv).
     #[arg(long)]
     pub ablations: bool,
+    /// Only plan: write DIR/cells.tsv (one cell a line: id, the cells it
+    /// reads, what it is, its command) and DIR/sweep_config.toml.
+    #[arg(long, conflicts_with_all = ["cell", "collect", "workers"])]
+    pub plan: bool,
+    /// With --plan: also the Slurm scripts (DIR/sweep.sbatch, an array job of
+    /// the cells; DIR/collect.sbatch; DIR/submit.sh, which submits them with
+    /// their dependencies).
+    #[arg(long, requires = "plan")]
+    pub slurm: bool,
+    /// Run one planned cell of DIR (its runs reused where finished).
+    #[arg(long, value_name = "ID", conflicts_with_all = ["config", "set", "ablations", "collect", "workers"])]
+    pub cell: Option<String>,
+    /// Build the tables from the finished cells of DIR; exits 1 naming the
+    /// missing ones, unless --partial.
+    #[arg(long, conflicts_with_all = ["config", "set", "ablations", "workers"])]
+    pub collect: bool,
+    /// With --collect: write the rows of the finished cells even if some are missing.
+    #[arg(long, requires = "collect")]
+    pub partial: bool,
+    /// Run the planned cells of DIR N at a time, each in its own process
+    /// (then collect); with --config, plan first.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..=256))]
+    pub workers: Option<u64>,
+    /// With --workers: the adapters to pin the workers to, one each in turn
+    /// (names or parts of names, as --adapter takes them).
+    #[arg(long, value_name = "A,B,..", requires = "workers", value_delimiter = ',')]
+    pub adapters: Vec<String>,
 }
 
 #[derive(clap::Args)]
@@ -212,12 +239,48 @@ pub fn probe(args: ProbeArgs, req: &AdapterRequest) -> Result<()> {
 
 /// `geoaware sweep`.
 pub fn sweep(args: SweepArgs, req: &AdapterRequest) -> Result<()> {
-    let SweepArgs { config, out, set, ablations } = args;
-    let gpu = Gpu::new(req)?;
-    let opts = geoaware::sweep::SweepOptions { config, overrides: set, out, ablations, quiet: false };
-    let r = geoaware::sweep::run_sweep(&gpu, &opts)?;
+    let SweepArgs { config, out, set, ablations, plan, slurm, cell, collect, partial, workers, adapters } = args;
+    let binary = std::env::current_exe().ok();
+    let opts = geoaware::sweep::SweepOptions { config, overrides: set, out, ablations, quiet: false, binary };
+    if plan {
+        let p = geoaware::sweep::plan_sweep(&opts, slurm)?;
+        println!("planned {} cells in {}", p.cells.len(), p.out.join(geoaware::sweep::cells::PLAN_FILE).display());
+        if slurm {
+            println!("submit them: bash {}", p.out.join("submit.sh").display());
+        }
+        return Ok(());
+    }
+    if let Some(id) = cell {
+        let gpu = Gpu::new(req)?;
+        let p = geoaware::sweep::Plan::load(&opts.out)?;
+        let o = geoaware::sweep::run_cell(&gpu, &p, &id, false)?;
+        if !o.record.error.is_empty() {
+            anyhow::bail!("cell {id}: {}", o.record.error);
+        }
+        eprintln!("cell {id}: {} ({})", o.stage.word(), p.record_path(&id).display());
+        return Ok(());
+    }
+    let r = if collect {
+        let (r, missing) = geoaware::sweep::collect_sweep(&opts.out, partial)?;
+        if !missing.is_empty() {
+            eprintln!("warning: {} cells have not finished (left out): {}", missing.len(), missing.join(", "));
+        }
+        r
+    } else if let Some(n) = workers {
+        if opts.config.is_some()
+            || !opts.overrides.is_empty()
+            || !opts.out.join(geoaware::sweep::cells::PLAN_FILE).is_file()
+        {
+            geoaware::sweep::plan_sweep(&opts, false)?;
+        }
+        geoaware::sweep::workers::run_workers(&opts.out, n as usize, &adapters, &opts.binary())?;
+        geoaware::sweep::collect_sweep(&opts.out, false)?.0
+    } else {
+        let gpu = Gpu::new(req)?;
+        geoaware::sweep::run_sweep(&gpu, &opts)?
+    };
     println!("{}", r.markdown);
-    if ablations {
+    if !r.ablation_markdown.is_empty() {
         println!("{}", r.ablation_markdown);
     }
     for f in &r.files {

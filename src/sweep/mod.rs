@@ -36,10 +36,13 @@ use crate::model::nvs::Upsampling;
 use crate::plot::{self, LinePlot, Series};
 use crate::pose::metrics::PoseMetrics;
 use crate::pose::train::PoseConfig;
-use crate::run::config::DEMO_NVS_CONFIG;
-use crate::run::load::write_untrained_run;
 use crate::run::{file_err, JobError, TrainConfig, CHECKPOINT_FILE, CONFIG_FILE};
 use crate::stages::{ensure_nvs, ensure_pose, label_counts, toml_str, OnChange, PoseRun, Stage};
+
+pub mod cells;
+pub mod slurm;
+pub mod workers;
+pub use cells::{collect, run_cell, CellKind, CellOutcome, Collected, Plan};
 
 /// The rows of the paper's Table 1, in its order (keys of `ablation_rows`).
 pub const ABLATION_ROWS: [&str; 7] =
@@ -77,6 +80,8 @@ pub struct SweepConfig {
     /// run's architecture with freshly initialised weights (`DIR/nvs_untrained`)
     /// at every budget.
     pub untrained_row: bool,
+    /// The resources of the Slurm scripts `--plan --slurm` writes.
+    pub slurm: slurm::SlurmConfig,
 }
 
 impl Default for SweepConfig {
@@ -93,6 +98,7 @@ impl Default for SweepConfig {
             ablation_rows: s(&ABLATION_ROWS),
             data_root: String::new(),
             untrained_row: true,
+            slurm: slurm::SlurmConfig::default(),
         }
     }
 }
@@ -191,6 +197,15 @@ pub struct SweepOptions {
     pub ablations: bool,
     /// No notices on stderr.
     pub quiet: bool,
+    /// The `geoaware` the plan's commands run (None: `geoaware` on PATH).
+    pub binary: Option<PathBuf>,
+}
+
+impl SweepOptions {
+    /// The binary the plan's commands name.
+    pub fn binary(&self) -> PathBuf {
+        self.binary.clone().unwrap_or_else(|| PathBuf::from("geoaware"))
+    }
 }
 
 /// One budget: ours, the baseline and (with `untrained_row`) the pose MLP
@@ -226,6 +241,23 @@ pub struct AblationRow {
     pub paper: (f64, f64),
     /// Why the row is what it is (e.g. "equals the full model: ...").
     pub note: String,
+    /// The row's switch changes nothing: its numbers are the full model's.
+    pub same_as_full: bool,
+}
+
+impl AblationRow {
+    /// A row of `key` on `nvs_run`, not run yet.
+    pub fn new(key: &str, nvs_run: PathBuf) -> Self {
+        Self {
+            key: key.into(),
+            name: ablation_name(key).into(),
+            nvs_run,
+            result: Err(String::new()),
+            paper: paper_row(key),
+            note: String::new(),
+            same_as_full: false,
+        }
+    }
 }
 
 /// What a sweep wrote and measured.
@@ -259,104 +291,162 @@ fn mm(v: f64) -> String {
     format!("{v:.1}")
 }
 
-/// `geoaware sweep` (see the module docs).
+/// `geoaware sweep` (see the module docs): plan, every cell in this
+/// process, collect.
 pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, JobError> {
-    let mut cfg: SweepConfig = config::load(opts.config.as_deref(), &opts.overrides)?;
+    let cfg: SweepConfig = config::load(opts.config.as_deref(), &opts.overrides)?;
     cfg.validate()?;
     let _lock = crate::files::claim_dir(&opts.out, crate::files::DirKind::Sweep)?;
-    let out = crate::files::absolute(&opts.out);
-    if !cfg.data_root.is_empty() {
-        cfg.data_root = crate::files::absolute(Path::new(&cfg.data_root)).display().to_string();
+    let plan = Plan::new(&cfg, &opts.out, opts.ablations)?;
+    plan.write(&opts.binary())?;
+    let poses = plan.cells.iter().filter(|c| matches!(c.kind, CellKind::Pose { .. })).count();
+    let mut outcomes: Vec<CellOutcome> = Vec::new();
+    let mut k = 0;
+    for c in &plan.cells {
+        let o = run_cell(gpu, &plan, &c.id, opts.quiet)?;
+        if let (CellKind::Pose { .. }, Some(r)) = (&c.kind, &o.pose) {
+            k += 1;
+            say(
+                opts.quiet,
+                format!(
+                    "[{k}/{poses}] {}: {} ({} labelled images) in {:.1} s: MPJPE {:.1}, N-MPJPE {:.1}, P-MPJPE {:.1} mm",
+                    c.what,
+                    r.stage.word(),
+                    r.labelled_images,
+                    r.seconds,
+                    r.report.overall.mpjpe,
+                    r.report.overall.n_mpjpe,
+                    r.report.overall.p_mpjpe
+                ),
+            );
+        }
+        outcomes.push(o);
     }
-    write_text(&out.join("sweep_config.toml"), &config::to_toml(&cfg))?;
-    let (nvs_dir, nvs_stage) = sweep_nvs_run(gpu, &cfg, &out, opts.quiet)?;
-    let nvs_cfg: TrainConfig = config::load(Some(&nvs_dir.join(CONFIG_FILE)), &[])?;
-    let root = if cfg.data_root.is_empty() { PathBuf::from(&nvs_cfg.data.root) } else { PathBuf::from(&cfg.data_root) };
-    if !root.join("dataset.json").is_file() {
-        return Err(field(
-            "data_root",
-            format!("{} has no dataset.json (empty data_root: the NVS run's data.root)", root.display()),
-        ));
+    let mut col = collect(&plan)?;
+    // What this call did to each run (collect reads them all back as reused).
+    let fresh = |p: &mut PoseRun| {
+        if let Some(r) = outcomes.iter().filter_map(|o| o.pose.as_ref()).find(|r| r.dir == p.dir) {
+            *p = r.clone();
+        }
+    };
+    for r in &mut col.rows {
+        fresh(&mut r.ours);
+        fresh(&mut r.baseline);
+        if let Some(u) = r.untrained.as_mut() {
+            fresh(u);
+        }
     }
-    let ds = Dataset::open(&root)?;
-    let sets = PoseSets { cfg: &cfg, file: (!cfg.pose_config.is_empty()).then(|| PathBuf::from(&cfg.pose_config)) };
-    sets.check_budgets(&ds, &nvs_dir, opts.ablations)?;
-    let untrained_dir = out.join("nvs_untrained");
-    if cfg.untrained_row {
-        write_untrained_run(gpu, &nvs_dir, &untrained_dir)?;
+    for a in &mut col.ablations {
+        if let Ok(p) = a.result.as_mut() {
+            fresh(p);
+        }
     }
-    let kinds: Vec<(&str, bool, &Path)> = [("ours", false, nvs_dir.as_path()), ("baseline", true, nvs_dir.as_path())]
-        .into_iter()
-        .chain(cfg.untrained_row.then_some(("untrained", false, untrained_dir.as_path())))
-        .collect();
-    let rows = sets.budget_rows(gpu, &ds, &out, &kinds, opts.quiet)?;
-    let markdown = sweep_markdown(&rows);
+    let nvs_stage = outcomes.iter().find(|o| o.id == "stage1").map(|o| o.stage).unwrap_or(Stage::Reused);
+    let (markdown, ablation_markdown, files) = write_tables(&plan, &col)?;
+    Ok(SweepOutput {
+        nvs_run: plan.nvs_dir(),
+        nvs_stage,
+        rows: col.rows,
+        ablations: col.ablations,
+        markdown,
+        ablation_markdown,
+        files,
+    })
+}
+
+/// `geoaware sweep --plan`: resolves the config, checks every budget, and
+/// writes `cells.tsv` and `sweep_config.toml` (with `slurm`, the Slurm
+/// scripts too); trains nothing.
+pub fn plan_sweep(opts: &SweepOptions, slurm: bool) -> Result<Plan, JobError> {
+    let cfg: SweepConfig = config::load(opts.config.as_deref(), &opts.overrides)?;
+    cfg.validate()?;
+    let _lock = crate::files::claim_dir(&opts.out, crate::files::DirKind::Sweep)?;
+    let plan = Plan::new(&cfg, &opts.out, opts.ablations)?;
+    plan.write(&opts.binary())?;
+    if slurm {
+        slurm::write_scripts(&plan, &opts.binary())?;
+    }
+    Ok(plan)
+}
+
+/// `geoaware sweep --out DIR --collect`: the tables of the finished cells.
+/// Fails naming the missing cells unless `partial` (then the rows of the
+/// finished ones are written).
+pub fn collect_sweep(out: &Path, partial: bool) -> Result<(SweepOutput, Vec<String>), JobError> {
+    let plan = Plan::load(out)?;
+    let _lock = crate::files::claim_dir(&plan.out, crate::files::DirKind::Sweep)?;
+    let col = collect(&plan)?;
+    if !col.missing.is_empty() && !partial {
+        return Err(JobError::Usage(format!(
+            "{} of {} cells have not finished: {} (run them with geoaware sweep --out {} --cell ID, or collect \
+             what is there with --partial)",
+            col.missing.len(),
+            plan.cells.len(),
+            col.missing.join(", "),
+            plan.out.display()
+        )));
+    }
+    if col.rows.is_empty() {
+        return Err(JobError::Usage(format!(
+            "no budget of {} has both its ours and baseline cells finished; nothing to tabulate",
+            plan.out.display()
+        )));
+    }
+    let (markdown, ablation_markdown, files) = write_tables(&plan, &col)?;
+    let missing = col.missing.clone();
+    let out = SweepOutput {
+        nvs_run: plan.nvs_dir(),
+        nvs_stage: Stage::Reused,
+        rows: col.rows,
+        ablations: col.ablations,
+        markdown,
+        ablation_markdown,
+        files,
+    };
+    Ok((out, missing))
+}
+
+/// Writes `sweep.md`, `sweep.csv`, `sweep.png` (and the ablation tables);
+/// paths inside the sweep directory are written relative to it, so the same
+/// cells give the same bytes wherever the directory is.
+fn write_tables(plan: &Plan, col: &Collected) -> Result<(String, String, Vec<PathBuf>), JobError> {
+    let out = &plan.out;
+    let rel =
+        |p: &Path| p.strip_prefix(out).map(|r| r.display().to_string()).unwrap_or_else(|_| p.display().to_string());
+    let root = plan.dataset()?.dir.clone();
+    let markdown = sweep_markdown(&col.rows);
     let md = format!(
         "# Label-budget sweep\n\nNVS run: `{}`; dataset: `{}`; test frames: {} (every camera of the held-out \
          subjects' frames at the pose config's fps); mm.\n\n{markdown}\n![N-MPJPE against labelled images](sweep.png)\n",
-        nvs_dir.display(),
+        rel(&plan.nvs_dir()),
         root.display(),
-        rows.first().map(|r| r.ours.report.overall.frames).unwrap_or(0)
+        col.rows.first().map(|r| r.ours.report.overall.frames).unwrap_or(0)
     );
     write_text(&out.join("sweep.md"), &md)?;
-    write_text(&out.join("sweep.csv"), &sweep_csv(&rows))?;
+    write_text(&out.join("sweep.csv"), &sweep_csv(&col.rows))?;
     let png = out.join("sweep.png");
-    plot::save_png(&sweep_plot(&rows).render(900, 560), &png)?;
+    plot::save_png(&sweep_plot(&col.rows).render(900, 560), &png)?;
     let mut files = vec![out.join("sweep.md"), out.join("sweep.csv"), png];
-    let (mut ablations, mut ablation_markdown) = (Vec::new(), String::new());
-    if opts.ablations {
-        let ctx = AblationCtx {
-            gpu,
-            ds: &ds,
-            out: &out,
-            nvs_dir: &nvs_dir,
-            nvs_cfg: &nvs_cfg,
-            data_root: &cfg.data_root,
-            pose_file: sets.file.as_deref(),
-            quiet: opts.quiet,
-        };
-        ablations = sets.ablation_rows(&ctx);
-        ablation_markdown = ablation_table(&ablations);
+    let mut ablation_markdown = String::new();
+    if plan.ablations {
+        ablation_markdown = ablation_table(&col.ablations);
         let md = format!(
             "# Ablations (paper Table 1)\n\nLabels: `{}`; NVS runs trained with the base run's config (`{}`) and one \
              switch each; mm. Paper: UNet, no rotation augmentation.\n\n{ablation_markdown}",
-            cfg.ablation_labels,
-            nvs_dir.join(CONFIG_FILE).display()
+            plan.cfg.ablation_labels,
+            rel(&plan.nvs_dir().join(CONFIG_FILE))
         );
         write_text(&out.join("ablations.md"), &md)?;
-        write_text(&out.join("ablations.csv"), &ablation_csv(&ablations))?;
+        write_text(&out.join("ablations.csv"), &ablation_csv(&col.ablations, out))?;
         files.extend([out.join("ablations.md"), out.join("ablations.csv")]);
     }
-    Ok(SweepOutput { nvs_run: nvs_dir, nvs_stage, rows, ablations, markdown, ablation_markdown, files })
+    Ok((markdown, ablation_markdown, files))
 }
 
 fn say(quiet: bool, m: String) {
     if !quiet {
         eprintln!("{m}");
     }
-}
-
-/// The sweep's stage one: the NVS run it names, or `OUT/nvs` trained (or
-/// resumed, or reused) from `nvs_config` (the built-in demo config when that
-/// file is absent).
-fn sweep_nvs_run(gpu: &Gpu, cfg: &SweepConfig, out: &Path, quiet: bool) -> Result<(PathBuf, Stage), JobError> {
-    if !cfg.nvs_run.is_empty() {
-        return Ok((crate::files::absolute(Path::new(&cfg.nvs_run)), Stage::Reused));
-    }
-    let dir = out.join("nvs");
-    let mut set = cfg.nvs_set.clone();
-    if !cfg.data_root.is_empty() {
-        set.push(format!("data.root={}", toml_str(&cfg.data_root)));
-    }
-    let mut file = PathBuf::from(&cfg.nvs_config);
-    if !file.is_file() {
-        // The default config, absent here: the copy built into the binary.
-        file = out.join("demo.toml");
-        crate::files::write_atomic(&file, DEMO_NVS_CONFIG.as_bytes()).map_err(|e| file_err(&file, e))?;
-    }
-    say(quiet, format!("NVS run {} from {}", dir.display(), file.display()));
-    let st = ensure_nvs(gpu, Some(&file), &set, &dir, quiet)?;
-    Ok((dir, st))
 }
 
 /// The pose runs of a sweep: its pose config file and the overrides of each run.
@@ -399,86 +489,6 @@ impl PoseSets<'_> {
             })?;
         }
         Ok(())
-    }
-
-    /// One row per budget: a pose run of each kind (name, baseline, NVS run)
-    /// in `OUT/<kind>_<slug>`, trained and evaluated or read back.
-    fn budget_rows(
-        &self,
-        gpu: &Gpu,
-        ds: &Dataset,
-        out: &Path,
-        kinds: &[(&str, bool, &Path)],
-        quiet: bool,
-    ) -> Result<Vec<SweepRow>, JobError> {
-        let total = kinds.len() * self.cfg.budgets.len();
-        let mut rows = Vec::new();
-        for (i, b) in self.cfg.budgets.iter().enumerate() {
-            let slug = budget_slug(b);
-            let mut runs = Vec::new();
-            for (k, &(kind, baseline, nvs)) in kinds.iter().enumerate() {
-                let dir = out.join(format!("{kind}_{slug}"));
-                let sets = self.overrides(nvs, b, baseline, &[]);
-                let r = ensure_pose(gpu, ds, self.file.as_deref(), &sets, &dir, OnChange::Error, quiet)?;
-                say(
-                    quiet,
-                    format!(
-                        "[{}/{total}] {kind} {b}: {} ({} labelled images) in {:.1} s: MPJPE {:.1}, N-MPJPE {:.1}, P-MPJPE {:.1} mm",
-                        kinds.len() * i + k + 1,
-                        r.stage.word(),
-                        r.labelled_images,
-                        r.seconds,
-                        r.report.overall.mpjpe,
-                        r.report.overall.n_mpjpe,
-                        r.report.overall.p_mpjpe
-                    ),
-                );
-                runs.push(r);
-            }
-            let mut runs = runs.into_iter();
-            let (Some(ours), Some(baseline)) = (runs.next(), runs.next()) else {
-                unreachable!("ours and the baseline are always trained")
-            };
-            rows.push(SweepRow { budget: b.clone(), ours, baseline, untrained: runs.next() });
-        }
-        Ok(rows)
-    }
-
-    /// The ablation rows the config asks for, each against the full model at
-    /// `ablation_labels` (a failed row is kept with its error).
-    fn ablation_rows(&self, ctx: &AblationCtx) -> Vec<AblationRow> {
-        let labels = &self.cfg.ablation_labels;
-        let full = ensure_pose(
-            ctx.gpu,
-            ctx.ds,
-            self.file.as_deref(),
-            &self.overrides(ctx.nvs_dir, labels, false, &[]),
-            &ctx.out.join(format!("ours_{}", budget_slug(labels))),
-            OnChange::Error,
-            ctx.quiet,
-        )
-        .map_err(|e| e.to_string());
-        let mut rows = Vec::new();
-        for key in ABLATION_ROWS.iter().filter(|k| self.cfg.ablation_rows.iter().any(|r| r == *k)) {
-            let row = ctx.row(key, &full, |nvs: &Path, extra: &[&str]| self.overrides(nvs, labels, false, extra));
-            match &row.result {
-                Ok(r) => say(
-                    ctx.quiet,
-                    format!(
-                        "ablation {}: {} in {:.1} s: N-MPJPE {:.1}, P-MPJPE {:.1} mm{}",
-                        row.name,
-                        r.stage.word(),
-                        r.seconds,
-                        r.report.overall.n_mpjpe,
-                        r.report.overall.p_mpjpe,
-                        if row.note.is_empty() { String::new() } else { format!(" ({})", row.note) }
-                    ),
-                ),
-                Err(e) => say(ctx.quiet, format!("ablation {}: FAILED: {e}", row.name)),
-            }
-            rows.push(row);
-        }
-        rows
     }
 }
 
@@ -616,6 +626,21 @@ struct AblationCtx<'a> {
     quiet: bool,
 }
 
+/// The name of an ablation row in the table (`bilinear` on a bilinear base
+/// is renamed by the row itself).
+fn ablation_name(key: &str) -> &'static str {
+    match key {
+        "full" => "full model",
+        "no_appearance" => "no appearance space",
+        "no_background" => "no background handling",
+        "no_3d_latent" => "no 3D latent",
+        "bilinear" => "bilinear upsampling only",
+        "no_perceptual" => "no perceptual loss",
+        "mlp_1_layer" => "F with 1 hidden layer",
+        _ => "?",
+    }
+}
+
 /// The paper's Table 1 (UNet): (N-MPJPE, P-MPJPE) per row key.
 fn paper_row(key: &str) -> (f64, f64) {
     match key {
@@ -640,14 +665,7 @@ impl AblationCtx<'_> {
         pose_overrides: impl Fn(&Path, &[&str]) -> Vec<String>,
     ) -> AblationRow {
         let base = self.nvs_cfg;
-        let mut row = AblationRow {
-            key: key.into(),
-            name: String::new(),
-            nvs_run: self.nvs_dir.into(),
-            result: Err(String::new()),
-            paper: paper_row(key),
-            note: String::new(),
-        };
+        let mut row = AblationRow::new(key, self.nvs_dir.into());
         let (name, nvs_switch): (&str, Option<String>) = match key {
             "full" => ("full model", None),
             "no_appearance" => ("no appearance space", Some("model.appearance=0".into())),
@@ -670,12 +688,14 @@ impl AblationCtx<'_> {
             "mlp_1_layer" => ("F with 1 hidden layer", None),
             _ => ("?", None),
         };
+        debug_assert!(key == "bilinear" || name == ablation_name(key));
         row.name = name.into();
         if key == "no_perceptual" && base.loss.perceptual_file().is_none() {
             row.note = "equals the full model: the base has no perceptual term (loss.perceptual_weights is empty or \
                         loss.perceptual_weight is 0)"
                 .into();
             row.result = full.clone();
+            row.same_as_full = true;
             return row;
         }
         let result = match (key, nvs_switch) {
@@ -695,7 +715,10 @@ impl AblationCtx<'_> {
             }
             (_, Some(switch)) => match self.nvs_row(key, &switch, &mut row, &pose_overrides) {
                 Ok(Some(r)) => Ok(r),
-                Ok(None) => full.clone(),
+                Ok(None) => {
+                    row.same_as_full = true;
+                    full.clone()
+                }
                 Err(e) => Err(e),
             },
             _ => Err(format!("unknown ablation row '{key}'")),
@@ -780,13 +803,15 @@ pub fn ablation_table(rows: &[AblationRow]) -> String {
 }
 
 /// The ablation CSV (header + one line per row; empty numbers for a failed row).
-pub fn ablation_csv(rows: &[AblationRow]) -> String {
+pub fn ablation_csv(rows: &[AblationRow], out: &Path) -> String {
+    let rel =
+        |p: &Path| p.strip_prefix(out).map(|r| r.display().to_string()).unwrap_or_else(|_| p.display().to_string());
     let mut t = String::from("row,name,mpjpe,n_mpjpe,p_mpjpe,paper_n_mpjpe,paper_p_mpjpe,nvs_run,pose_run,note\n");
     for r in rows {
         let (nums, pose_run) = match &r.result {
             Ok(p) => {
                 let m = p.report.overall;
-                (format!("{:.3},{:.3},{:.3}", m.mpjpe, m.n_mpjpe, m.p_mpjpe), p.dir.display().to_string())
+                (format!("{:.3},{:.3},{:.3}", m.mpjpe, m.n_mpjpe, m.p_mpjpe), rel(&p.dir))
             }
             Err(_) => (",,".into(), String::new()),
         };
@@ -800,7 +825,7 @@ pub fn ablation_csv(rows: &[AblationRow]) -> String {
             csv_field(&r.name),
             r.paper.0,
             r.paper.1,
-            csv_field(&r.nvs_run.display().to_string()),
+            csv_field(&rel(&r.nvs_run)),
             csv_field(&pose_run),
             csv_field(&note)
         );
