@@ -143,10 +143,12 @@ fn fingerprint(text: &str) -> String {
     format!("{h:016x}")
 }
 
-/// The fingerprint of what the cells compute: the config but its Slurm
-/// resources (moving a sweep to other resources keeps its results).
+/// The fingerprint of what a cell computes: the config but the lists of
+/// budgets and ablation rows (which say which cells exist, not what one
+/// computes) and the Slurm resources, so that adding a budget or moving a
+/// sweep to other resources keeps the finished cells.
 fn config_hash(cfg: &SweepConfig) -> String {
-    let c = SweepConfig { slurm: Default::default(), ..cfg.clone() };
+    let c = SweepConfig { slurm: Default::default(), budgets: Vec::new(), ablation_rows: Vec::new(), ..cfg.clone() };
     fingerprint(&config::to_toml(&c))
 }
 
