@@ -70,8 +70,11 @@ impl Server {
     /// Starts `geoaware serve --run RUN [--pose POSE] --port 0` and waits for
     /// the line that gives its address.
     pub fn start(run: &Path, pose: Option<&Path>, extra: &[&str]) -> Server {
-        let stderr =
-            run.parent().unwrap().join(format!("serve-{}.err", std::time::UNIX_EPOCH.elapsed().unwrap().as_nanos()));
+        let stderr = std::env::temp_dir().join(format!(
+            "geoaware-serve-{}-{}.err",
+            std::process::id(),
+            std::time::UNIX_EPOCH.elapsed().unwrap().as_nanos()
+        ));
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_geoaware"));
         cmd.args(["serve", "--run"]).arg(run).args(["--port", "0"]).args(extra);
         if let Some(p) = pose {
