@@ -158,3 +158,42 @@ fn a_partial_collect_writes_the_finished_rows() {
     assert_eq!(csv.lines().count(), 2, "{csv}");
     assert!(md.contains("| S1 |"), "{md}");
 }
+
+#[test]
+fn pose_seeds_give_a_mean_and_a_spread() {
+    let Some(gpu) = gpu() else { return };
+    let (dir, cfg) = tiny_sweep();
+    let out = dir.join("seeds");
+    let opts = SweepOptions {
+        config: Some(cfg.clone()),
+        overrides: vec!["pose_seeds=[1, 2]".into(), "untrained_row=false".into()],
+        out: out.clone(),
+        ablations: false,
+        quiet: true,
+        binary: None,
+    };
+    let r = run_sweep(gpu, &opts).unwrap();
+    let tsv = std::fs::read_to_string(out.join("cells.tsv")).unwrap();
+    let ids: Vec<&str> = tsv.lines().skip(2).map(|l| l.split('\t').next().unwrap()).collect();
+    assert_eq!(ids, ["stage1", "ours_S1_seed1", "baseline_S1_seed1", "ours_S1_seed2", "baseline_S1_seed2"]);
+    let row = &r.rows[0];
+    assert_eq!(row.seeds(), 2);
+    let (a, b) = (row.ours.report.overall.n_mpjpe, row.more_seeds[0].ours.report.overall.n_mpjpe);
+    assert_ne!(a, b, "two pose seeds gave the same run");
+    let saved = std::fs::read_to_string(out.join("ours_S1_seed2/config.toml")).unwrap();
+    assert!(saved.contains("seed = 2"), "{saved}");
+    let (md, csv) = tables(&out);
+    let mean = (a + b) / 2.0;
+    let sd = ((a - mean).powi(2) + (b - mean).powi(2)).sqrt();
+    assert!(md.contains(&format!("{mean:.1} ± {sd:.1}")), "{md}");
+    assert!(md.contains("over 2 pose seeds"), "{md}");
+    let lines: Vec<&str> = csv.lines().collect();
+    assert!(lines[0].ends_with(",pose_seeds,ours_n_mpjpe_sd,baseline_n_mpjpe_sd"), "{csv}");
+    let cells: Vec<&str> = lines[1].split(',').collect();
+    assert_eq!(cells[4], format!("{mean:.3}"));
+    assert_eq!((cells[14], cells[15]), ("2", format!("{sd:.3}").as_str()));
+    // A repeated seed is refused, naming the field.
+    let o = SweepOptions { overrides: vec!["pose_seeds=[3, 3]".into()], out: dir.join("seeds_bad"), ..opts };
+    let e = run_sweep(gpu, &o).unwrap_err().to_string();
+    assert!(e.contains("pose_seeds[1]"), "{e}");
+}

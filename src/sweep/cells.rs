@@ -45,8 +45,9 @@ pub enum CellKind {
     Stage1,
     /// The untrained-encoder run only (the config names an NVS run).
     Untrained,
-    /// A pose run: `kind` is ours, baseline or untrained.
-    Pose { kind: &'static str, budget: String },
+    /// A pose run: `kind` is ours, baseline or untrained; `seed` its pose
+    /// seed (None: the pose config's).
+    Pose { kind: &'static str, budget: String, seed: Option<u64> },
     /// An ablation row (one of [`ABLATION_ROWS`] but `full`).
     Ablation { key: String },
 }
@@ -88,24 +89,31 @@ pub fn plan_cells(cfg: &SweepConfig, ablations: bool) -> Vec<Cell> {
     }
     let untrained_after: Vec<String> =
         if cfg.nvs_run.is_empty() { first.clone() } else { vec!["untrained".to_string()] };
-    let pose = |kind: &'static str, b: &str| {
+    let pose = |kind: &'static str, b: &str, seed: Option<u64>| {
         let after = if kind == "untrained" { untrained_after.clone() } else { first.clone() };
-        let what = match kind {
+        let mut what = match kind {
             "ours" => format!("ours at {b}: the pose MLP on the NVS encoder"),
             "baseline" => format!("the supervised baseline at {b}"),
             _ => format!("the pose MLP on the untrained encoder at {b}"),
         };
-        Cell { id: format!("{kind}_{}", budget_slug(b)), what, after, kind: CellKind::Pose { kind, budget: b.into() } }
+        let mut id = format!("{kind}_{}", budget_slug(b));
+        if let Some(s) = seed {
+            id += &format!("_seed{s}");
+            what += &format!(", pose seed {s}");
+        }
+        Cell { id, what, after, kind: CellKind::Pose { kind, budget: b.into(), seed } }
     };
     for b in &cfg.budgets {
-        cells.push(pose("ours", b));
-        cells.push(pose("baseline", b));
-        if cfg.untrained_row {
-            cells.push(pose("untrained", b));
+        for seed in pose_seeds(cfg) {
+            cells.push(pose("ours", b, seed));
+            cells.push(pose("baseline", b, seed));
+            if cfg.untrained_row {
+                cells.push(pose("untrained", b, seed));
+            }
         }
     }
     if ablations {
-        let full = pose("ours", &cfg.ablation_labels);
+        let full = pose("ours", &cfg.ablation_labels, None);
         if !cells.iter().any(|c| c.id == full.id) {
             cells.push(full);
         }
@@ -119,6 +127,23 @@ pub fn plan_cells(cfg: &SweepConfig, ablations: bool) -> Vec<Cell> {
         }
     }
     cells
+}
+
+/// The pose seeds of a config: `[None]` (the pose config's own) without `pose_seeds`.
+pub fn pose_seeds(cfg: &SweepConfig) -> Vec<Option<u64>> {
+    if cfg.pose_seeds.is_empty() {
+        vec![None]
+    } else {
+        cfg.pose_seeds.iter().map(|&s| Some(s)).collect()
+    }
+}
+
+/// The id of a pose cell.
+pub fn pose_id(kind: &str, budget: &str, seed: Option<u64>) -> String {
+    match seed {
+        None => format!("{kind}_{}", budget_slug(budget)),
+        Some(s) => format!("{kind}_{}_seed{s}", budget_slug(budget)),
+    }
 }
 
 /// A planned sweep: its resolved config and cells.
@@ -372,11 +397,13 @@ pub fn run_cell(gpu: &Gpu, plan: &Plan, id: &str, quiet: bool) -> Result<CellOut
             }
             (stage, None)
         }
-        CellKind::Pose { kind, budget } => {
+        CellKind::Pose { kind, budget, seed } => {
             let ds = plan.dataset()?;
             let nvs = if *kind == "untrained" { out.join("nvs_untrained") } else { plan.nvs_dir() };
             let dir = out.join(&cell.id);
-            let sets = plan.sets().overrides(&nvs, budget, *kind == "baseline", &[]);
+            let seed_set: Vec<String> = seed.iter().map(|s| format!("seed={s}")).collect();
+            let extra: Vec<&str> = seed_set.iter().map(String::as_str).collect();
+            let sets = plan.sets().overrides(&nvs, budget, *kind == "baseline", &extra);
             let r = ensure_pose(gpu, &ds, plan.sets().file.as_deref(), &sets, &dir, OnChange::Error, quiet)?;
             rec.pose_run = relative(out, &dir);
             (rec.labels, rec.labelled_frames, rec.labelled_images) =
@@ -458,11 +485,24 @@ pub fn collect(plan: &Plan) -> Result<Collected, JobError> {
         |id: &str| -> Result<Option<PoseRun>, JobError> { plan.record(id).map(|r| pose_of(plan, &r)).transpose() };
     let mut rows = Vec::new();
     for b in &plan.cfg.budgets {
-        let slug = budget_slug(b);
-        let (ours, baseline) = (get(&format!("ours_{slug}"))?, get(&format!("baseline_{slug}"))?);
-        let untrained = if plan.cfg.untrained_row { get(&format!("untrained_{slug}"))? } else { None };
-        if let (Some(ours), Some(baseline)) = (ours, baseline) {
-            rows.push(super::SweepRow { budget: b.clone(), ours, baseline, untrained });
+        // The seeds whose ours and baseline both finished.
+        let mut runs = Vec::new();
+        for seed in pose_seeds(&plan.cfg) {
+            let (ours, baseline) = (get(&pose_id("ours", b, seed))?, get(&pose_id("baseline", b, seed))?);
+            let untrained = if plan.cfg.untrained_row { get(&pose_id("untrained", b, seed))? } else { None };
+            if let (Some(ours), Some(baseline)) = (ours, baseline) {
+                runs.push(super::SeedRuns { seed: seed.unwrap_or(0), ours, baseline, untrained });
+            }
+        }
+        let mut runs = runs.into_iter();
+        if let Some(first) = runs.next() {
+            rows.push(super::SweepRow {
+                budget: b.clone(),
+                ours: first.ours,
+                baseline: first.baseline,
+                untrained: first.untrained,
+                more_seeds: runs.collect(),
+            });
         }
     }
     let mut ablations = Vec::new();

@@ -80,6 +80,11 @@ pub struct SweepConfig {
     /// run's architecture with freshly initialised weights (`DIR/nvs_untrained`)
     /// at every budget.
     pub untrained_row: bool,
+    /// Pose seeds: every pose run once per seed (`seed=N`; the cells
+    /// `<kind>_<slug>_seed<N>`), the tables then giving the mean and the
+    /// standard deviation over them; empty: one run each with the pose
+    /// config's own seed.
+    pub pose_seeds: Vec<u64>,
     /// The resources of the Slurm scripts `--plan --slurm` writes.
     pub slurm: slurm::SlurmConfig,
 }
@@ -98,6 +103,7 @@ impl Default for SweepConfig {
             ablation_rows: s(&ABLATION_ROWS),
             data_root: String::new(),
             untrained_row: true,
+            pose_seeds: Vec::new(),
             slurm: slurm::SlurmConfig::default(),
         }
     }
@@ -121,6 +127,11 @@ impl SweepConfig {
                     &format!("budgets[{i}]"),
                     format!("\"{b}\" repeats an earlier budget (run directory {})", budget_slug(b)),
                 ));
+            }
+        }
+        for (i, seed) in self.pose_seeds.iter().enumerate() {
+            if self.pose_seeds[..i].contains(seed) {
+                return Err(field(&format!("pose_seeds[{i}]"), format!("{seed} is given twice")));
             }
         }
         parse_label_spec(&self.ablation_labels)
@@ -214,15 +225,71 @@ impl SweepOptions {
 #[derive(Clone, Debug)]
 pub struct SweepRow {
     pub budget: String,
+    /// The runs of the first pose seed (of the pose config's seed without `pose_seeds`).
+    pub ours: PoseRun,
+    pub baseline: PoseRun,
+    pub untrained: Option<PoseRun>,
+    /// The runs of the other pose seeds, in `pose_seeds` order.
+    pub more_seeds: Vec<SeedRuns>,
+}
+
+/// The runs of one budget at one more pose seed.
+#[derive(Clone, Debug)]
+pub struct SeedRuns {
+    pub seed: u64,
     pub ours: PoseRun,
     pub baseline: PoseRun,
     pub untrained: Option<PoseRun>,
 }
 
+fn labelled_mean_pose(p: &PoseRun) -> Option<f64> {
+    p.report.controls.get("mean_pose_labelled").map(|c| c.metrics.n_mpjpe)
+}
+
 impl SweepRow {
-    /// N-MPJPE of the mean pose of this budget's labelled set (ours' report).
+    /// N-MPJPE of the mean pose of this budget's labelled set (ours' report; the first seed's).
     pub fn mean_pose_labelled(&self) -> Option<f64> {
-        self.ours.report.controls.get("mean_pose_labelled").map(|c| c.metrics.n_mpjpe)
+        labelled_mean_pose(&self.ours)
+    }
+
+    /// `f` of ours, the baseline and the untrained run at every seed.
+    fn over_seeds(&self, f: impl Fn(&PoseRun) -> Option<f64>) -> [Vec<f64>; 3] {
+        let mut v: [Vec<f64>; 3] = Default::default();
+        let mut add = |o: &PoseRun, b: &PoseRun, u: &Option<PoseRun>| {
+            v[0].extend(f(o));
+            v[1].extend(f(b));
+            v[2].extend(u.as_ref().and_then(&f));
+        };
+        add(&self.ours, &self.baseline, &self.untrained);
+        for s in &self.more_seeds {
+            add(&s.ours, &s.baseline, &s.untrained);
+        }
+        v
+    }
+
+    /// The number of pose seeds.
+    pub fn seeds(&self) -> usize {
+        1 + self.more_seeds.len()
+    }
+}
+
+/// Mean and (sample) standard deviation.
+fn mean_sd(v: &[f64]) -> (f64, f64) {
+    let n = v.len().max(1) as f64;
+    let m = v.iter().sum::<f64>() / n;
+    let var = if v.len() > 1 { v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+    (m, var.sqrt())
+}
+
+/// A table cell of values over seeds: the value for one, `mean ± sd` for more, `-` for none.
+fn over(v: &[f64]) -> String {
+    match v.len() {
+        0 => "-".into(),
+        1 => mm(v[0]),
+        _ => {
+            let (m, sd) = mean_sd(v);
+            format!("{} ± {}", mm(m), mm(sd))
+        }
     }
 }
 
@@ -334,6 +401,13 @@ pub fn run_sweep(gpu: &Gpu, opts: &SweepOptions) -> Result<SweepOutput, JobError
         fresh(&mut r.baseline);
         if let Some(u) = r.untrained.as_mut() {
             fresh(u);
+        }
+        for m in &mut r.more_seeds {
+            fresh(&mut m.ours);
+            fresh(&mut m.baseline);
+            if let Some(u) = m.untrained.as_mut() {
+                fresh(u);
+            }
         }
     }
     for a in &mut col.ablations {
@@ -504,31 +578,53 @@ pub fn sweep_markdown(rows: &[SweepRow]) -> String {
     t += if untrained { " untrained encoder N-MPJPE |\n" } else { "\n" };
     t += "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|";
     t += if untrained { "---:|\n" } else { "\n" };
-    let opt = |v: Option<f64>| v.map(mm).unwrap_or_else(|| "-".into());
     for r in rows {
-        let (o, b) = (&r.ours.report.overall, &r.baseline.report.overall);
+        let m = |f: fn(&PoseMetrics) -> f64| r.over_seeds(|p| Some(f(&p.report.overall)));
+        let [om, bm, _] = m(|x| x.mpjpe);
+        let [on, bn, un] = m(|x| x.n_mpjpe);
+        let [op, bp, _] = m(|x| x.p_mpjpe);
+        let [oo, bo, _] = r.over_seeds(|p| Some(p.report.orientation.median_deg));
+        let [mp, _, _] = r.over_seeds(labelled_mean_pose);
         t += &format!(
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             r.budget,
             r.ours.labelled_frames,
             r.ours.labelled_images,
-            mm(o.mpjpe),
-            mm(o.n_mpjpe),
-            mm(o.p_mpjpe),
-            mm(r.ours.report.orientation.median_deg),
-            mm(b.mpjpe),
-            mm(b.n_mpjpe),
-            mm(b.p_mpjpe),
-            mm(r.baseline.report.orientation.median_deg),
-            opt(r.mean_pose_labelled())
+            over(&om),
+            over(&on),
+            over(&op),
+            over(&oo),
+            over(&bm),
+            over(&bn),
+            over(&bp),
+            over(&bo),
+            over(&mp)
         );
         if untrained {
-            t += &format!(" {} |", opt(r.untrained.as_ref().map(|u| u.report.overall.n_mpjpe)));
+            t += &format!(" {} |", over(&un));
         }
         t += "\n";
     }
-    let better = rows.iter().filter(|r| r.ours.report.overall.n_mpjpe < r.baseline.report.overall.n_mpjpe).count();
+    let n_means = |r: &SweepRow| {
+        let [o, b, _] = r.over_seeds(|p| Some(p.report.overall.n_mpjpe));
+        (mean_sd(&o), mean_sd(&b))
+    };
+    let better = rows.iter().filter(|r| n_means(r).0 .0 < n_means(r).1 .0).count();
     t += &format!("\nOurs has the lower N-MPJPE at {better} of {} budgets.", rows.len());
+    let seeds = rows.iter().map(SweepRow::seeds).max().unwrap_or(1);
+    if seeds > 1 {
+        let clear = rows
+            .iter()
+            .filter(|r| {
+                let ((o, os), (b, bs)) = n_means(r);
+                o + os < b - bs
+            })
+            .count();
+        t += &format!(
+            " Each cell is the mean ± the standard deviation over {seeds} pose seeds (each draws its own labelled \
+             images); ours is lower by more than the two deviations together at {clear}."
+        );
+    }
     if let Some(c) = rows.first().and_then(|r| r.ours.report.controls.get("mean_pose_train")) {
         t += &format!(
             " Controls: the mean pose of all training subjects gives MPJPE {}, N-MPJPE {}, P-MPJPE {} mm; \
@@ -543,33 +639,52 @@ pub fn sweep_markdown(rows: &[SweepRow]) -> String {
     t
 }
 
-/// The sweep's CSV (header + one line per budget, mm with 3 decimals).
+/// The sweep's CSV (header + one line per budget, mm with 3 decimals; with
+/// several pose seeds the means, and three more columns: the number of seeds
+/// and the standard deviations of ours' and the baseline's N-MPJPE).
 pub fn sweep_csv(rows: &[SweepRow]) -> String {
+    let seeds = rows.iter().map(SweepRow::seeds).max().unwrap_or(1) > 1;
     let mut t = String::from(
         "budget,labelled_frames,labelled_images,ours_mpjpe,ours_n_mpjpe,ours_p_mpjpe,baseline_mpjpe,baseline_n_mpjpe,\
          baseline_p_mpjpe,ours_orientation_median_deg,baseline_orientation_median_deg,mean_pose_labelled_n_mpjpe,\
-         mean_pose_train_n_mpjpe,untrained_n_mpjpe\n",
+         mean_pose_train_n_mpjpe,untrained_n_mpjpe",
     );
-    let opt = |v: Option<f64>| v.map(|x| format!("{x:.3}")).unwrap_or_default();
+    t += if seeds { ",pose_seeds,ours_n_mpjpe_sd,baseline_n_mpjpe_sd\n" } else { "\n" };
+    let opt = |v: &[f64]| if v.is_empty() { String::new() } else { format!("{:.3}", mean_sd(v).0) };
     for r in rows {
-        let (o, b) = (&r.ours.report.overall, &r.baseline.report.overall);
+        let m = |f: fn(&PoseMetrics) -> f64| r.over_seeds(|p| Some(f(&p.report.overall)));
+        let [om, bm, _] = m(|x| x.mpjpe);
+        let [on, bn, un] = m(|x| x.n_mpjpe);
+        let [op, bp, _] = m(|x| x.p_mpjpe);
+        let [oo, bo, _] = r.over_seeds(|p| Some(p.report.orientation.median_deg));
+        let [mp, _, _] = r.over_seeds(labelled_mean_pose);
+        let mean = |v: &[f64]| mean_sd(v).0;
         t += &format!(
-            "{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{},{},{}\n",
+            "{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{},{},{}",
             csv_field(&r.budget),
             r.ours.labelled_frames,
             r.ours.labelled_images,
-            o.mpjpe,
-            o.n_mpjpe,
-            o.p_mpjpe,
-            b.mpjpe,
-            b.n_mpjpe,
-            b.p_mpjpe,
-            r.ours.report.orientation.median_deg,
-            r.baseline.report.orientation.median_deg,
-            opt(r.mean_pose_labelled()),
-            opt(r.ours.report.controls.get("mean_pose_train").map(|c| c.metrics.n_mpjpe)),
-            opt(r.untrained.as_ref().map(|u| u.report.overall.n_mpjpe))
+            mean(&om),
+            mean(&on),
+            mean(&op),
+            mean(&bm),
+            mean(&bn),
+            mean(&bp),
+            mean(&oo),
+            mean(&bo),
+            opt(&mp),
+            r.ours
+                .report
+                .controls
+                .get("mean_pose_train")
+                .map(|c| format!("{:.3}", c.metrics.n_mpjpe))
+                .unwrap_or_default(),
+            opt(&un)
         );
+        if seeds {
+            t += &format!(",{},{:.3},{:.3}", r.seeds(), mean_sd(&on).1, mean_sd(&bn).1);
+        }
+        t += "\n";
     }
     t
 }
@@ -600,14 +715,22 @@ pub fn sweep_plot(rows: &[SweepRow]) -> LinePlot {
         log_x: true,
         log_y: false,
         series: {
-            let n = |p: &PoseRun| Some(p.report.overall.n_mpjpe);
+            // Means over the pose seeds.
+            let n = |r: &SweepRow, k: usize| {
+                let v = r.over_seeds(|p| Some(p.report.overall.n_mpjpe));
+                (!v[k].is_empty()).then(|| mean_sd(&v[k]).0)
+            };
+            let mean_pose = |r: &SweepRow| {
+                let v = r.over_seeds(labelled_mean_pose);
+                (!v[0].is_empty()).then(|| mean_sd(&v[0]).0)
+            };
             let mut v = vec![
-                series("ours", pal[0], &|r| n(&r.ours)),
-                series("baseline", pal[1], &|r| n(&r.baseline)),
-                series("mean pose (control)", pal[2], &|r| r.mean_pose_labelled()),
+                series("ours", pal[0], &|r| n(r, 0)),
+                series("baseline", pal[1], &|r| n(r, 1)),
+                series("mean pose (control)", pal[2], &mean_pose),
             ];
             if rows.iter().any(|r| r.untrained.is_some()) {
-                v.push(series("untrained encoder (control)", pal[3], &|r| r.untrained.as_ref().and_then(n)));
+                v.push(series("untrained encoder (control)", pal[3], &|r| n(r, 2)));
             }
             v
         },
