@@ -267,10 +267,34 @@ impl SweepRow {
         v
     }
 
+    /// Every value the tables show, over the seeds.
+    fn values(&self) -> RowValues {
+        let m = |f: fn(&PoseMetrics) -> f64| self.over_seeds(|p| Some(f(&p.report.overall)));
+        let [mean_pose, _, _] = self.over_seeds(labelled_mean_pose);
+        RowValues {
+            mpjpe: m(|x| x.mpjpe),
+            n_mpjpe: m(|x| x.n_mpjpe),
+            p_mpjpe: m(|x| x.p_mpjpe),
+            orient: self.over_seeds(|p| Some(p.report.orientation.median_deg)),
+            mean_pose,
+        }
+    }
+
     /// The number of pose seeds.
     pub fn seeds(&self) -> usize {
         1 + self.more_seeds.len()
     }
+}
+
+/// A row's values over its pose seeds: ours, the baseline, the untrained
+/// encoder for each metric (mm; orientation in degrees), and the labelled
+/// sets' mean pose.
+struct RowValues {
+    mpjpe: [Vec<f64>; 3],
+    n_mpjpe: [Vec<f64>; 3],
+    p_mpjpe: [Vec<f64>; 3],
+    orient: [Vec<f64>; 3],
+    mean_pose: Vec<f64>,
 }
 
 /// Mean and (sample) standard deviation.
@@ -579,29 +603,24 @@ pub fn sweep_markdown(rows: &[SweepRow]) -> String {
     t += "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|";
     t += if untrained { "---:|\n" } else { "\n" };
     for r in rows {
-        let m = |f: fn(&PoseMetrics) -> f64| r.over_seeds(|p| Some(f(&p.report.overall)));
-        let [om, bm, _] = m(|x| x.mpjpe);
-        let [on, bn, un] = m(|x| x.n_mpjpe);
-        let [op, bp, _] = m(|x| x.p_mpjpe);
-        let [oo, bo, _] = r.over_seeds(|p| Some(p.report.orientation.median_deg));
-        let [mp, _, _] = r.over_seeds(labelled_mean_pose);
+        let v = r.values();
         t += &format!(
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             r.budget,
             r.ours.labelled_frames,
             r.ours.labelled_images,
-            over(&om),
-            over(&on),
-            over(&op),
-            over(&oo),
-            over(&bm),
-            over(&bn),
-            over(&bp),
-            over(&bo),
-            over(&mp)
+            over(&v.mpjpe[0]),
+            over(&v.n_mpjpe[0]),
+            over(&v.p_mpjpe[0]),
+            over(&v.orient[0]),
+            over(&v.mpjpe[1]),
+            over(&v.n_mpjpe[1]),
+            over(&v.p_mpjpe[1]),
+            over(&v.orient[1]),
+            over(&v.mean_pose)
         );
         if untrained {
-            t += &format!(" {} |", over(&un));
+            t += &format!(" {} |", over(&v.n_mpjpe[2]));
         }
         t += "\n";
     }
@@ -652,37 +671,32 @@ pub fn sweep_csv(rows: &[SweepRow]) -> String {
     t += if seeds { ",pose_seeds,ours_n_mpjpe_sd,baseline_n_mpjpe_sd\n" } else { "\n" };
     let opt = |v: &[f64]| if v.is_empty() { String::new() } else { format!("{:.3}", mean_sd(v).0) };
     for r in rows {
-        let m = |f: fn(&PoseMetrics) -> f64| r.over_seeds(|p| Some(f(&p.report.overall)));
-        let [om, bm, _] = m(|x| x.mpjpe);
-        let [on, bn, un] = m(|x| x.n_mpjpe);
-        let [op, bp, _] = m(|x| x.p_mpjpe);
-        let [oo, bo, _] = r.over_seeds(|p| Some(p.report.orientation.median_deg));
-        let [mp, _, _] = r.over_seeds(labelled_mean_pose);
+        let v = r.values();
         let mean = |v: &[f64]| mean_sd(v).0;
         t += &format!(
             "{},{},{},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{:.3},{},{},{}",
             csv_field(&r.budget),
             r.ours.labelled_frames,
             r.ours.labelled_images,
-            mean(&om),
-            mean(&on),
-            mean(&op),
-            mean(&bm),
-            mean(&bn),
-            mean(&bp),
-            mean(&oo),
-            mean(&bo),
-            opt(&mp),
+            mean(&v.mpjpe[0]),
+            mean(&v.n_mpjpe[0]),
+            mean(&v.p_mpjpe[0]),
+            mean(&v.mpjpe[1]),
+            mean(&v.n_mpjpe[1]),
+            mean(&v.p_mpjpe[1]),
+            mean(&v.orient[0]),
+            mean(&v.orient[1]),
+            opt(&v.mean_pose),
             r.ours
                 .report
                 .controls
                 .get("mean_pose_train")
                 .map(|c| format!("{:.3}", c.metrics.n_mpjpe))
                 .unwrap_or_default(),
-            opt(&un)
+            opt(&v.n_mpjpe[2])
         );
         if seeds {
-            t += &format!(",{},{:.3},{:.3}", r.seeds(), mean_sd(&on).1, mean_sd(&bn).1);
+            t += &format!(",{},{:.3},{:.3}", r.seeds(), mean_sd(&v.n_mpjpe[0]).1, mean_sd(&v.n_mpjpe[1]).1);
         }
         t += "\n";
     }
