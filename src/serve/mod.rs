@@ -124,8 +124,9 @@ fn static_answer(method: &str, path: &str, info: &[u8]) -> Option<Answer> {
 }
 
 /// Answers one request (`method` as HTTP spells it; `body`: an upload's,
-/// None when it was over [`MAX_UPLOAD_BYTES`]) from `viewer`, on `gpu`.
-pub fn route(gpu: &Gpu, viewer: &mut Viewer, method: &str, url: &str, body: Option<&[u8]>) -> Answer {
+/// None when it was over [`MAX_UPLOAD_BYTES`]) from `viewer`, on `gpu`;
+/// `info` is the answer of `/api/info` ([`Viewer::info`], made once).
+pub fn route(gpu: &Gpu, viewer: &mut Viewer, info: &[u8], method: &str, url: &str, body: Option<&[u8]>) -> Answer {
     let (path, q) = url.split_once('?').unwrap_or((url, ""));
     let view_query = |extra: &[&str]| -> Result<(ViewQuery, std::collections::HashMap<String, String>), ApiError> {
         let f = fields(q).map_err(ApiError::bad)?;
@@ -133,8 +134,10 @@ pub fn route(gpu: &Gpu, viewer: &mut Viewer, method: &str, url: &str, body: Opti
         only(&f, &known).map_err(ApiError::bad)?;
         Ok((query::view(&f).map_err(ApiError::bad)?, f))
     };
+    if let Some(a) = static_answer(method, path, info) {
+        return a;
+    }
     let answer = match (method, path) {
-        ("GET", "/api/info") => viewer.info().map(|v| Answer::json(&v)),
         ("GET", "/api/crop.png") => (|| {
             let f = fields(q).map_err(ApiError::bad)?;
             only(&f, &["crop"]).map_err(ApiError::bad)?;
@@ -254,7 +257,7 @@ pub fn serve(gpu: &Gpu, a: &ServeArgs, stop: &AtomicBool, ready: impl FnOnce(Soc
     })?;
     let addr = listener.local_addr().map_err(|e| JobError::Usage(format!("the listening address: {e}")))?;
     let (jobs, queue) = mpsc::channel::<Job>();
-    let shared = Arc::new(Shared { jobs, info, counts: Counts::default(), quiet: a.quiet });
+    let shared = Arc::new(Shared { jobs, info: info.clone(), counts: Counts::default(), quiet: a.quiet });
     ready(addr);
     let done = AtomicBool::new(false);
     std::thread::scope(|s| {
@@ -262,7 +265,7 @@ pub fn serve(gpu: &Gpu, a: &ServeArgs, stop: &AtomicBool, ready: impl FnOnce(Soc
         // ends when the last handler (and its sender) is gone.
         s.spawn(move || {
             for job in queue {
-                let answer = route(gpu, &mut viewer, &job.method, &job.url, job.body.as_deref());
+                let answer = route(gpu, &mut viewer, &info, &job.method, &job.url, job.body.as_deref());
                 let _ = job.reply.send(answer);
             }
         });
