@@ -14,7 +14,14 @@
 //!   curve for ours and one for the baseline;
 //! - with `--ablations`: `ablation_<row>/nvs` and `ablation_<row>/pose`
 //!   (the full-model row is `ours_<slug of ablation_labels>`),
-//!   `ablations.md`, `ablations.csv`.
+//!   `ablations.md`, `ablations.csv`;
+//! - `cells.tsv`: the plan, one cell a line, and `cells/<id>.json`, the
+//!   record of each finished cell ([`cells`]); with `--plan --slurm` the
+//!   scripts of [`slurm`]; with `--workers`, `cells/logs/`.
+//!
+//! The sweep is a set of cells ([`cells`]): the in-process sweep plans them,
+//! runs each in order and collects the tables; `--cell`, `--workers` and
+//! Slurm run the same cells elsewhere and `--collect` gives the same bytes.
 //!
 //! Every stage is skipped when its outputs exist: a pose run with an
 //! `eval.json` is read back, an NVS run at its final step is reused (at an
