@@ -254,10 +254,6 @@ pub fn view_image(x: &[f32], s: usize) -> Result<RgbImage, JobError> {
     Ok(plot::tile_from_normalised_chw(x, 3, s, s)?)
 }
 
-fn tile(x: &[f32], s: usize) -> Result<RgbImage, JobError> {
-    view_image(x, s)
-}
-
 /// The name of the file of the view at yaw `y`, pitch `p` and roll `r`
 /// (degrees, to 0.1), e.g. `view_yawp0030.0_pitchp000.0_rollp000.0.png`.
 pub fn view_file_name(y: f64, p: f64, r: f64) -> String {
@@ -376,22 +372,22 @@ pub fn render(gpu: &Gpu, a: &RenderArgs) -> Result<RenderOutput, JobError> {
     let mut views = Vec::new();
     let mut tiles = Vec::new();
     for (&(y, p, r), img) in combos.iter().zip(&images) {
-        let t = tile(img, s)?;
+        let t = view_image(img, s)?;
         let path = a.out.join(view_file_name(y, p, r));
         plot::save_png(&t, &path)?;
         tiles.push(t);
         views.push((y, p, r, path));
     }
     // Sheet: row 1 = input, background (and the appearance source); then the views, 8 per row.
-    let mut rows: Vec<Vec<RgbImage>> = vec![vec![tile(&crop.image, s)?, tile(&background, s)?]];
+    let mut rows: Vec<Vec<RgbImage>> = vec![vec![view_image(&crop.image, s)?, view_image(&background, s)?]];
     if let Some(o) = &other {
-        rows[0].push(tile(&o.image, s)?);
+        rows[0].push(view_image(&o.image, s)?);
     }
     for chunk in tiles.chunks(8) {
         rows.push(chunk.to_vec());
     }
     // With a swap: the same views with the crop's own appearance below.
-    let plain_tiles = plain_images.iter().map(|x| tile(x, s)).collect::<Result<Vec<_>, _>>()?;
+    let plain_tiles = plain_images.iter().map(|x| view_image(x, s)).collect::<Result<Vec<_>, _>>()?;
     for chunk in plain_tiles.chunks(8) {
         rows.push(chunk.to_vec());
     }

@@ -363,7 +363,8 @@ pub struct CellOutcome {
     pub record: CellRecord,
 }
 
-fn relative(out: &Path, p: &Path) -> String {
+/// `p` relative to the sweep directory `out` when inside it, else as it is.
+pub(crate) fn relative(out: &Path, p: &Path) -> String {
     p.strip_prefix(out).map(|r| r.display().to_string()).unwrap_or_else(|_| p.display().to_string())
 }
 

@@ -516,8 +516,7 @@ pub fn collect_sweep(out: &Path, partial: bool) -> Result<(SweepOutput, Vec<Stri
 /// cells give the same bytes wherever the directory is.
 fn write_tables(plan: &Plan, col: &Collected) -> Result<(String, String, Vec<PathBuf>), JobError> {
     let out = &plan.out;
-    let rel =
-        |p: &Path| p.strip_prefix(out).map(|r| r.display().to_string()).unwrap_or_else(|_| p.display().to_string());
+    let rel = |p: &Path| cells::relative(out, p);
     let root = plan.dataset()?.dir.clone();
     let markdown = sweep_markdown(&col.rows);
     let md = format!(
@@ -948,8 +947,7 @@ pub fn ablation_table(rows: &[AblationRow]) -> String {
 
 /// The ablation CSV (header + one line per row; empty numbers for a failed row).
 pub fn ablation_csv(rows: &[AblationRow], out: &Path) -> String {
-    let rel =
-        |p: &Path| p.strip_prefix(out).map(|r| r.display().to_string()).unwrap_or_else(|_| p.display().to_string());
+    let rel = |p: &Path| cells::relative(out, p);
     let mut t = String::from("row,name,mpjpe,n_mpjpe,p_mpjpe,paper_n_mpjpe,paper_p_mpjpe,nvs_run,pose_run,note\n");
     for r in rows {
         let (nums, pose_run) = match &r.result {
