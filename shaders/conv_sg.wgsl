@@ -1,6 +1,8 @@
 // Subgroup twins of the fast 3x3 convolution kernels in conv.wgsl (see
 // src/ops/conv.rs). Needs wgpu::Features::SUBGROUP and subgroups of at least
-// 8 lanes: the broadcast sources are lanes 0..7 of each subgroup.
+// 8 lanes: the broadcast sources are lanes 0..7 of each subgroup; WG is a
+// multiple of 8 (the host sizes it from the adapter's subgroup size,
+// Caps::subgroup_lanes), so every subgroup of a workgroup has those lanes.
 //
 // Why they are faster on llvmpipe: it loads every address lane by lane, even
 // one that is the same for all lanes; a value that one lane loads and
@@ -54,11 +56,13 @@ fn hsum(v: vec4<f32>) -> f32 {
 // ---------------------------------------------------------------------------
 // conv3x3_sg: 3x3, stride 1, pad 1, w % 4 == 0 (so oh = h, ow = w); the
 // forward, and (with flipped, transposed weights) the backward-input.
-// Workgroups of 8 lanes, grid (tiles, nob, n) with tiles = ceil(h / 8) *
-// nseg, nseg = ceil(w / 8). Lane j owns output channel 8 ob + j and an 8 x 8
-// pixel tile (16 vec4 accumulators: two per row), nob = ceil(o / 8). With
-// the override PAIR (layers with more than 8 outputs) it owns two, 16 ob + j
-// and 16 ob + 8 + j, nob = ceil(o / 16): the block rows broadcast for one
+// Workgroups of WG lanes (a multiple of 8: one subgroup, sized by the host
+// from the adapter's subgroup size and the channels), grid (tiles, nob, n)
+// with tiles = ceil(h / 8) * nseg, nseg = ceil(w / 8). Lane j owns output
+// channel WG ob + j and an 8 x 8 pixel tile (16 vec4 accumulators: two per
+// row), nob = ceil(o / WG). With the override PAIR (layers with more than WG
+// outputs) it owns two, 2 WG ob + j and 2 WG ob + WG + j, nob = ceil(o /
+// (2 WG)): the block rows broadcast for one
 // input channel feed twice the multiply-adds, for 32 vec4 accumulators
 // (spilled; a spill is one vector move, a lane-varying load about 8
 // instructions on llvmpipe). The constant folds the second channel's work
@@ -68,7 +72,8 @@ fn hsum(v: vec4<f32>) -> f32 {
 // read transposed and flipped. No repack pass: on llvmpipe every lane loads
 // its own weights one float at a time whatever their layout. For every input
 // channel the 10 x 10 input block around the tile is loaded once per
-// subgroup (block row r by lane r % 8) and broadcast.
+// subgroup (block row r by lane r of 0..7, rows 8 and 9 by lanes 0 and 1)
+// and broadcast.
 @group(0) @binding(1) var<storage, read> sx: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> sw: array<f32>;
 @group(0) @binding(3) var<storage, read> sb: array<f32>;
@@ -260,8 +265,8 @@ fn conv3x3_sg(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_i
     let ty = wid.x / p.nseg;
     let oy0 = ty * 8u;
     let n = wid.z;
-    let co0 = wid.y * select(8u, 16u, PAIR) + lid;
-    let co1 = co0 + 8u;
+    let co0 = wid.y * select(WG, 2u * WG, PAIR) + lid;
+    let co1 = co0 + WG;
     let w4 = p.w / 4u;
     let src = min(sl, 7u);
     let cco0 = min(co0, p.o - 1u);

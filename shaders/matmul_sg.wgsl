@@ -1,6 +1,7 @@
 // Subgroup twin of `mm_tile` in matmul.wgsl (see src/ops/matmul.rs, "Paths").
 // Needs wgpu::Features::SUBGROUP and subgroups of at least 8 lanes (the
-// broadcast sources are lanes 0..7 of each subgroup).
+// broadcast sources are lanes 0..7 of each subgroup), and WG a multiple of 8
+// (the host makes it the adapter's subgroup size, Caps::subgroup_lanes).
 //
 // C[rows, cols] = A[rows, inner] * B[inner, cols], A and B each stored plainly
 // or transposed, exactly as for mm_tile (same parameter struct, same split-K

@@ -82,11 +82,25 @@ pub struct Caps {
 
 /// The subgroup kernels broadcast from lanes 0..7 of each subgroup.
 pub const MIN_SUBGROUP_LANES: u32 = 8;
+/// The widest workgroup the subgroup kernels are sized to.
+pub const MAX_SUBGROUP_LANES: u32 = 128;
 
 impl Caps {
     /// Whether the adapter can run the subgroup kernels at all.
     pub fn subgroups_usable(&self) -> bool {
         self.subgroups && self.subgroup_min_size >= MIN_SUBGROUP_LANES
+    }
+    /// The invocations a subgroup kernel's workgroup is sized to: the
+    /// adapter's largest subgroup size (8 to 128 lanes). Every subgroup
+    /// kernel is correct with any workgroup of a multiple of 8 invocations
+    /// on an adapter whose subgroups have at least 8 lanes: subgroup sizes
+    /// are powers of two, so every subgroup of such a workgroup, the last
+    /// one included, holds a multiple of 8 lanes and lanes 0..7 exist. A
+    /// workgroup of the largest size fills one subgroup where the size is
+    /// fixed (NVIDIA, AMD, Apple, lavapipe) and whole subgroups of any size
+    /// in a range (Intel's 8..32).
+    pub fn subgroup_lanes(&self) -> u32 {
+        self.subgroup_max_size.clamp(MIN_SUBGROUP_LANES, MAX_SUBGROUP_LANES)
     }
     /// Whether the ops should use their subgroup kernels.
     pub fn subgroup_kernels(&self) -> bool {

@@ -43,6 +43,8 @@ pub struct Kernel {
     pub label: String,
     /// The WGSL entry point it runs.
     pub entry: String,
+    /// The pipeline-overridable constants it was specialised with.
+    pub constants: Vec<(String, f64)>,
     pipeline: wgpu::ComputePipeline,
     bind_group: wgpu::BindGroup,
     params: wgpu::Buffer,
@@ -50,6 +52,11 @@ pub struct Kernel {
 }
 
 impl Kernel {
+    /// The value of the overridable constant `name` it was specialised with.
+    pub fn constant(&self, name: &str) -> Option<f64> {
+        self.constants.iter().find(|(k, _)| k == name).map(|&(_, v)| v)
+    }
+
     /// Records the dispatch into an open compute pass.
     pub fn dispatch(&self, pass: &mut wgpu::ComputePass<'_>) {
         self.dispatch_groups(pass, self.workgroups);
@@ -133,7 +140,8 @@ impl Gpu {
                 (params, bind_group)
             })
             .map_err(kerr)?;
-        Ok(Kernel { label, entry: spec.entry.to_string(), pipeline, bind_group, params, workgroups })
+        let constants = spec.constants.iter().map(|&(k, v)| (k.to_string(), v)).collect();
+        Ok(Kernel { label, entry: spec.entry.to_string(), constants, pipeline, bind_group, params, workgroups })
     }
 
     /// Records and submits a plan in one command buffer, then waits.

@@ -9,7 +9,9 @@ mod context;
 mod kernel;
 mod tensor;
 
-pub use context::{AdapterRequest, Caps, Gpu, GpuInfo, KernelChoice, LimitsChoice, MIN_SUBGROUP_LANES};
+pub use context::{
+    AdapterRequest, Caps, Gpu, GpuInfo, KernelChoice, LimitsChoice, MAX_SUBGROUP_LANES, MIN_SUBGROUP_LANES,
+};
 pub use kernel::{Grid, Kernel, KernelSpec, Plan, Step};
 pub use tensor::{Arena, Tensor};
 

@@ -627,7 +627,8 @@ fn core_fwd(
 }
 
 /// The subgroup 3x3 convolution (`conv3x3_sg` in `conv_sg.wgsl`, or
-/// with `PAIR`, two output channels per lane, when `o > 8`) of `x`
+/// with `PAIR`, two output channels per lane, when `o` exceeds the
+/// workgroup) of `x`
 /// `[n, c, h, w]` with weights `w` `[o, c, 3, 3]` (or, with `FLAG_TRANSPOSE`
 /// in `pr.flags`, `[c, o, 3, 3]` read transposed and flipped) into `y`
 /// `[n, o, h, w]` (plus `b[o]` when `pr.flags` has the bias). With `stats`
@@ -647,9 +648,12 @@ fn conv3x3_sg(
     y: &Tensor,
     stats: Option<&Tensor>,
 ) -> Result<()> {
-    // Two output channels per lane where a second block of 8 has work.
-    let pair = g.o > 8;
-    let nob = g.o.div_ceil(if pair { 16 } else { 8 });
+    // One subgroup a workgroup, a lane an output channel: the adapter's
+    // subgroup size, or fewer lanes (a multiple of 8) where there are fewer
+    // channels. Two output channels per lane where a second block has work.
+    let wg = (g.o.next_multiple_of(8) as u32).min(gpu.caps.subgroup_lanes());
+    let pair = g.o > wg as usize;
+    let nob = g.o.div_ceil(if pair { 2 * wg as usize } else { wg as usize });
     pr.nob = nob as u32;
     pr.nseg = g.w.div_ceil(8) as u32;
     pr.parts = check_u32(label, "the statistics' parts", stats_parts(g))?;
@@ -658,8 +662,11 @@ fn conv3x3_sg(
     if stats.is_some() {
         name.push_str(".stats");
     }
-    let constants =
-        vec![("WG", 8.0), ("PAIR", if pair { 1.0 } else { 0.0 }), ("STATS", if stats.is_some() { 1.0 } else { 0.0 })];
+    let constants = vec![
+        ("WG", wg as f64),
+        ("PAIR", if pair { 1.0 } else { 0.0 }),
+        ("STATS", if stats.is_some() { 1.0 } else { 0.0 }),
+    ];
     let placeholder;
     let st = match stats {
         Some(t) => t,
@@ -929,8 +936,11 @@ fn bwd_weight_fast(
         (false, false) => 8,
     };
     let nob = g.o.div_ceil(per_invocation);
-    // Lanes run over c; the workgroup size is c rounded up to 8 lanes, at most WG.
-    let wg = (g.c.next_multiple_of(8) as u32).min(WG);
+    // Lanes run over c; the workgroup size is c rounded up to 8 lanes (the
+    // subgroup kernel: to whole subgroups of the adapter, any multiple of 8
+    // being correct, see `Caps::subgroup_lanes`), at most WG or one subgroup.
+    let (round, cap) = if sg { (gpu.caps.subgroup_lanes(), WG.max(gpu.caps.subgroup_lanes())) } else { (8, WG) };
+    let wg = (g.c.next_multiple_of(round as usize) as u32).min(cap);
     let cchunks = g.c.div_ceil(wg as usize);
     let nseg = if g.fast3() { g.ow.div_ceil(8) } else { g.ow / 4 };
     let wp = weight_parts(gpu, g, nob * cchunks, nseg, m);

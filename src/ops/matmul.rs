@@ -24,9 +24,10 @@
 //!
 //! Where `Gpu::caps` allows subgroup kernels (or `MmPath::Subgroup` asks for
 //! them), the tiled shapes run the subgroup twins in `matmul_sg.wgsl`
-//! instead (same preconditions, partial planes and reduce): `mm_sg` (lanes
-//! on rows, B broadcast) when C has at least 32 rows, below that the lanes
-//! on columns with A broadcast: `mm_sg_cols16` (16 rows a workgroup) above 8
+//! instead (same preconditions, partial planes and reduce), each workgroup
+//! one subgroup of `Caps::subgroup_lanes` invocations (L: 8 on lavapipe):
+//! `mm_sg` (lanes on rows, B broadcast) when C has at least 4 L rows, below
+//! that the lanes on columns with A broadcast: `mm_sg_cols16` (16 rows a workgroup) above 8
 //! rows, `mm_sg_cols` (8 rows) for 8 rows or fewer. `mm_sg` takes its
 //! column blocks first (one row block's neighbouring columns in turn) when
 //! `inner <= 64`, where the stores dominate, else its row blocks first.
@@ -205,9 +206,8 @@ const SG_COLS: usize = 32;
 /// (`mm_sg_cols16`: twice the rows).
 const SG_COLS_ROWS: usize = 8;
 const SG_COLS_COLS: usize = 8;
-/// `mm_sg` and `mm_sg_cols`: invocations per workgroup, and the workgroups
-/// split-K aims for.
-const SG_WG: usize = 8;
+/// `mm_sg` and `mm_sg_cols`: the workgroups split-K aims for (their
+/// workgroups hold `Caps::subgroup_lanes` invocations).
 const SG_TARGET_GROUPS: usize = 48;
 /// `mm_sg` walks column blocks first (grid x = column blocks) up to this
 /// `inner`: there a workgroup's A rows and B columns (at most 8 KB each) stay
@@ -425,17 +425,19 @@ fn product_sg(
     opt: &MmOptions,
     plan: &mut Plan,
 ) -> Result<()> {
+    // One subgroup a workgroup (8 lanes on lavapipe, 32 on most GPUs).
+    let sg_wg = gpu.caps.subgroup_lanes() as usize;
     // Lanes on rows (4 rows x 32 columns each) unless there are too few rows
     // to keep the lanes busy: then lanes on columns (8 columns x 16 rows
     // each, or x 8 rows for 8 rows or fewer).
-    let on_rows = rows >= SG_ROWS * SG_WG;
+    let on_rows = rows >= SG_ROWS * sg_wg;
     let block_rows = if rows > SG_COLS_ROWS { 2 * SG_COLS_ROWS } else { SG_COLS_ROWS };
     let (entry, rb, cb) = if on_rows {
-        ("mm_sg", rows.div_ceil(SG_ROWS * SG_WG), cols.div_ceil(SG_COLS))
+        ("mm_sg", rows.div_ceil(SG_ROWS * sg_wg), cols.div_ceil(SG_COLS))
     } else if block_rows > SG_COLS_ROWS {
-        ("mm_sg_cols16", rows.div_ceil(block_rows), cols.div_ceil(SG_COLS_COLS * SG_WG))
+        ("mm_sg_cols16", rows.div_ceil(block_rows), cols.div_ceil(SG_COLS_COLS * sg_wg))
     } else {
-        ("mm_sg_cols", rows.div_ceil(block_rows), cols.div_ceil(SG_COLS_COLS * SG_WG))
+        ("mm_sg_cols", rows.div_ceil(block_rows), cols.div_ceil(SG_COLS_COLS * sg_wg))
     };
     let SplitK { splits, k_chunk, colsp, direct } = split_k(inner, cols, rb * cb, SG_TARGET_GROUPS, &opt.tuning);
     let part = partials(gpu, label, out, (splits, rows, colsp), direct)?;
@@ -460,9 +462,9 @@ fn product_sg(
     // stores then need no bounds checks), and whether the kernel adds the bias.
     let cols4 = cols.div_ceil(4);
     let (full_rows, full_cols) = if on_rows {
-        (rows % (SG_ROWS * SG_WG) == 0, cols4 % (SG_COLS / 4) == 0)
+        (rows % (SG_ROWS * sg_wg) == 0, cols4 % (SG_COLS / 4) == 0)
     } else {
-        (rows % block_rows == 0, cols4 % (SG_COLS_COLS / 4 * SG_WG) == 0)
+        (rows % block_rows == 0, cols4 % (SG_COLS_COLS / 4 * sg_wg) == 0)
     };
     plan.push(gpu.kernel(KernelSpec {
         label: format!(
@@ -474,7 +476,7 @@ fn product_sg(
         shader: &MATMUL_SG,
         entry,
         constants: vec![
-            ("WG", SG_WG as f64),
+            ("WG", sg_wg as f64),
             ("A_T", flag(a_t)),
             ("B_T", flag(b_t)),
             ("FULL_ROWS", flag(full_rows)),

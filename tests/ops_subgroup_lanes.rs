@@ -1,0 +1,128 @@
+//! The subgroup kernels fill the adapter's subgroup: their workgroups are
+//! sized from its subgroup size (`Caps::subgroup_lanes`, L), not fixed at 8
+//! lanes, and give the CPU reference's results on shapes that span several
+//! such workgroups with a partial last one. `tools/emulated_widths.sh` runs
+//! this file at 4, 16, 32 and 64 lanes (lavapipe's `LP_NATIVE_VECTOR_WIDTH`);
+//! at 8 lanes (lavapipe's default) L = 8.
+
+mod common;
+use common::*;
+use geoaware::gpu::{Gpu, Plan, Tensor};
+use geoaware::ops::conv::{self, cpu as conv_cpu, BwdInputRoute, Conv2dCfg, FwdRoute, WeightRoute};
+use geoaware::ops::matmul::{self as mm, MmOptions, MmPath};
+
+const S1: Conv2dCfg = Conv2dCfg { stride: 1, pad: 1 };
+
+/// The GPU whose subgroup kernels are tested, or None (no adapter, or no
+/// subgroups of at least 8 lanes; with `REQUIRE_SUBGROUPS=1` the latter fails).
+fn subgroup_gpu() -> Option<&'static Gpu> {
+    let gpu = gpu()?;
+    if gpu.caps.subgroups_usable() {
+        return Some(gpu);
+    }
+    let lanes = gpu.caps.subgroup_max_size;
+    if std::env::var("REQUIRE_SUBGROUPS").as_deref() == Ok("1") {
+        panic!("REQUIRE_SUBGROUPS=1 but the adapter's subgroups ({lanes} lanes) cannot run the subgroup kernels");
+    }
+    eprintln!("SKIP: no subgroups of at least 8 lanes (this adapter: {lanes})");
+    None
+}
+
+/// The "WG" constant of every kernel of `plan` whose entry point starts with `entry`.
+fn workgroups(plan: &Plan, entry: &str) -> Vec<u32> {
+    plan.kernels().filter(|k| k.entry.starts_with(entry)).map(|k| k.constant("WG").unwrap() as u32).collect()
+}
+
+fn up(gpu: &Gpu, name: &str, shape: &[usize], v: &[f64]) -> Tensor {
+    gpu.tensor_from(name, shape, &to32(v)).unwrap()
+}
+
+#[test]
+fn the_lanes_are_the_adapters_largest_subgroup_size() {
+    let Some(gpu) = subgroup_gpu() else { return };
+    let caps = gpu.caps;
+    assert_eq!(caps.subgroup_lanes(), caps.subgroup_max_size.clamp(8, 128));
+    eprintln!(
+        "subgroups {}..{} lanes: workgroups of {}",
+        caps.subgroup_min_size,
+        caps.subgroup_max_size,
+        caps.subgroup_lanes()
+    );
+}
+
+#[test]
+fn the_products_workgroups_are_one_subgroup() {
+    let Some(gpu) = subgroup_gpu() else { return };
+    let l = gpu.caps.subgroup_lanes() as usize;
+    let opt = MmOptions { path: MmPath::Subgroup, ..Default::default() };
+    // (rows, inner, cols, entry): lanes on rows over two row blocks of 4 L
+    // rows (the second partial), then lanes on columns over two column
+    // blocks of 8 L columns, 16 rows and 8 rows a workgroup.
+    for (rows, inner, cols, entry) in
+        [(4 * l + 4, 12, 36, "mm_sg"), (12, 8, 8 * l + 4, "mm_sg_cols16"), (5, 8, 8 * l + 4, "mm_sg_cols")]
+    {
+        let a = rand_vec(rows as u64, rows * inner);
+        let b = rand_vec(cols as u64 + 1, inner * cols);
+        let (ta, tb) = (up(gpu, "a", &[rows, inner], &a), up(gpu, "b", &[inner, cols], &b));
+        let tc = gpu.tensor("c", &[rows, cols]).unwrap();
+        let plan = mm::matmul_with(gpu, &ta, &tb, &tc, &opt).unwrap();
+        let what = format!("{rows}x{inner} times {inner}x{cols}");
+        let entry_wgs: Vec<u32> =
+            plan.kernels().filter(|k| k.entry == entry).map(|k| k.constant("WG").unwrap() as u32).collect();
+        assert_eq!(entry_wgs, vec![l as u32], "{what}: one {entry} kernel of {l} lanes ({:?})", plan.entry_points());
+        gpu.run(&plan).unwrap();
+        assert_close(&what, &gpu.read(&tc).unwrap(), &mm::cpu::matmul(&a, &b, rows, inner, cols), 2e-5, 2e-5);
+    }
+}
+
+#[test]
+fn the_3x3_kernels_workgroups_are_one_subgroup() {
+    let Some(gpu) = subgroup_gpu() else { return };
+    let l = gpu.caps.subgroup_lanes() as usize;
+    // o = 2 L + 8: two lanes' channels a lane (PAIR) over two channel blocks,
+    // the second partial; c = L + 4: the input gradient (c outputs) also
+    // pairs, and the weight gradient's lanes (over c) span two subgroups'
+    // worth, rounded up to whole subgroups.
+    let (n, c, hw, o) = (1, l + 4, 8, 2 * l + 8);
+    let (xs, ws, ys) = ([n, c, hw, hw], [o, c, 3, 3], [n, o, hw, hw]);
+    let x = rand_vec(1, xs.iter().product());
+    let w = rand_vec(2, ws.iter().product());
+    let b = rand_vec(3, o);
+    let dy = rand_vec(4, ys.iter().product());
+    let (tx, tw, tb, tdy) =
+        (up(gpu, "x", &xs, &x), up(gpu, "w", &ws, &w), up(gpu, "b", &[o], &b), up(gpu, "dy", &ys, &dy));
+    let (ty, tdx) = (gpu.tensor("y", &ys).unwrap(), gpu.tensor("dx", &xs).unwrap());
+    let (tdw, tdb) = (gpu.tensor("dw", &ws).unwrap(), gpu.tensor("db", &[o]).unwrap());
+    let what = format!("3x3 conv c{c} o{o} at {l} lanes");
+
+    let fwd = conv::conv2d_forward_on(gpu, &tx, &tw, Some(&tb), &ty, S1, FwdRoute::Subgroup3x3).unwrap();
+    assert_eq!(workgroups(&fwd, "conv3x3_sg"), vec![l as u32], "{what}: forward");
+    gpu.run(&fwd).unwrap();
+    assert_close(
+        &format!("{what}: y"),
+        &gpu.read(&ty).unwrap(),
+        &conv_cpu::conv2d_forward(&x, xs, &w, ws, Some(&b[..]), S1),
+        1e-4,
+        1e-4,
+    );
+
+    let bwd = conv::conv2d_backward_input_on(gpu, &tdy, &tw, &tdx, S1, BwdInputRoute::Subgroup3x3).unwrap();
+    assert_eq!(workgroups(&bwd, "conv3x3_sg"), vec![l as u32], "{what}: input gradient");
+    gpu.run(&bwd).unwrap();
+    assert_close(
+        &format!("{what}: dx"),
+        &gpu.read(&tdx).unwrap(),
+        &conv_cpu::conv2d_backward_input(&dy, &w, ws, xs, S1),
+        1e-4,
+        1e-4,
+    );
+
+    let wgt = conv::conv2d_backward_weight_on(gpu, &tx, &tdy, &tdw, Some(&tdb), S1, WeightRoute::Subgroup3x3).unwrap();
+    let wgs = workgroups(&wgt, "conv3x3_bwd_weight_sg");
+    assert_eq!(wgs.len(), 1, "{what}: {:?}", wgt.entry_points());
+    assert!(wgs[0] as usize % l == 0 && wgs[0] as usize >= c.min(64), "{what}: weight gradient of {} lanes", wgs[0]);
+    gpu.run(&wgt).unwrap();
+    let (dw_ref, db_ref) = conv_cpu::conv2d_backward_weight(&x, xs, &dy, ys, 3, S1);
+    assert_close(&format!("{what}: dw"), &gpu.read(&tdw).unwrap(), &dw_ref, 1e-4, 1e-4);
+    assert_close(&format!("{what}: db"), &gpu.read(&tdb).unwrap(), &db_ref, 1e-4, 1e-4);
+}
