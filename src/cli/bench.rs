@@ -9,6 +9,7 @@ use geoaware::kernel_bench;
 pub fn info(req: &AdapterRequest) -> Result<()> {
     let gpu = Gpu::new(req)?;
     println!("{}", gpu.info);
+    print!("{}", gpu.autotune.report());
     Ok(())
 }
 

@@ -8,7 +8,7 @@ pub mod stage_one;
 pub mod stage_two;
 
 use anyhow::Result;
-use geoaware::gpu::{AdapterRequest, KernelChoice, LimitsChoice};
+use geoaware::gpu::{AdapterRequest, AutotuneChoice, KernelChoice, LimitsChoice};
 
 /// The flags of every subcommand: which adapter and which kernel family.
 #[derive(clap::Args)]
@@ -26,6 +26,12 @@ pub struct GpuFlags {
     /// (WebGPU's defaults, what a browser grants). Also read from GEOAWARE_LIMITS.
     #[arg(long, global = true)]
     pub limits: Option<String>,
+    /// Route choice with --kernels auto: on (default: measure each new
+    /// (op, shape) once and keep the fastest route, cached per adapter in
+    /// $XDG_CACHE_HOME/geoaware/autotune.json or GEOAWARE_AUTOTUNE_CACHE) or
+    /// off (the fixed table). Also read from GEOAWARE_AUTOTUNE.
+    #[arg(long, global = true)]
+    pub autotune: Option<String>,
 }
 
 impl GpuFlags {
@@ -38,6 +44,11 @@ impl GpuFlags {
         if let Some(l) = self.limits.as_deref() {
             req.limits = LimitsChoice::parse(l).map_err(|m| anyhow::anyhow!("--limits: {m}"))?;
         }
+        req.autotune = match (self.autotune.as_deref(), std::env::var("GEOAWARE_AUTOTUNE")) {
+            (Some(a), _) => AutotuneChoice::parse(a).map_err(|m| anyhow::anyhow!("--autotune: {m}"))?,
+            (None, Ok(v)) => AutotuneChoice::parse(&v).map_err(|m| anyhow::anyhow!("GEOAWARE_AUTOTUNE: {m}"))?,
+            (None, Err(_)) => AutotuneChoice::On,
+        };
         Ok(req)
     }
 }

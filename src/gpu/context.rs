@@ -3,6 +3,7 @@
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
+use super::autotune::{default_cache_path, Autotune, AutotuneChoice};
 use super::{GpuError, Result};
 use crate::shaders::Shader;
 
@@ -20,6 +21,11 @@ pub struct AdapterRequest {
     pub kernels: KernelChoice,
     /// Which limits the device is opened with (env `GEOAWARE_LIMITS`, flag `--limits`).
     pub limits: LimitsChoice,
+    /// Whether routes are measured (see [`super::autotune`]; env
+    /// `GEOAWARE_AUTOTUNE`, flag `--autotune`; only with `kernels` auto).
+    pub autotune: AutotuneChoice,
+    /// The autotune cache file (None: [`super::autotune::default_cache_path`]).
+    pub autotune_cache: Option<std::path::PathBuf>,
 }
 
 /// The limits a device is opened with.
@@ -123,7 +129,13 @@ impl AdapterRequest {
             .map(str::to_string)
             .or_else(|| std::env::var("WGPU_ADAPTER_NAME").ok())
             .filter(|s| !s.trim().is_empty());
-        Self { adapter, kernels: KernelChoice::Auto, limits: LimitsChoice::Adapter }
+        Self {
+            adapter,
+            kernels: KernelChoice::Auto,
+            limits: LimitsChoice::Adapter,
+            autotune: AutotuneChoice::Off,
+            autotune_cache: None,
+        }
     }
 }
 
@@ -153,6 +165,24 @@ pub struct GpuInfo {
     pub cooperative_matrix: Vec<String>,
 }
 
+impl GpuInfo {
+    /// The key the autotune cache stores this device's choices under: the
+    /// adapter, backend, driver, limits, subgroup sizes and geoaware version.
+    pub fn autotune_key(&self) -> String {
+        format!(
+            "{} [{}] {} {} | limits {:?} | subgroups {}..{} | geoaware {}",
+            self.name,
+            self.backend,
+            self.driver,
+            self.driver_info,
+            self.limits_choice,
+            self.caps.subgroup_min_size,
+            self.caps.subgroup_max_size,
+            env!("CARGO_PKG_VERSION")
+        )
+    }
+}
+
 impl std::fmt::Display for GpuInfo {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(f, "adapter:  {} ({})", self.name, self.device_type)?;
@@ -175,7 +205,13 @@ impl std::fmt::Display for GpuInfo {
         writeln!(f, "timestamps: {}", if self.timestamps { "yes" } else { "no" })?;
         let c = &self.caps;
         if c.subgroups {
-            writeln!(f, "subgroups: yes, {}..{} lanes", c.subgroup_min_size, c.subgroup_max_size)?;
+            writeln!(
+                f,
+                "subgroups: yes, {}..{} lanes (subgroup kernels' workgroups: {} invocations)",
+                c.subgroup_min_size,
+                c.subgroup_max_size,
+                c.subgroup_lanes()
+            )?;
         } else {
             writeln!(f, "subgroups: no")?;
         }
@@ -199,8 +235,11 @@ pub struct Gpu {
     /// What decides which kernel an op plans (see [`Caps`]).
     pub caps: Caps,
     /// A request that opens this adapter again (by its name, with the
-    /// kernel family in use): a second device of the same kind.
+    /// kernel family in use and the routes already chosen, measuring none):
+    /// a second device of the same kind.
     pub twin: AdapterRequest,
+    /// Which route an op with several kernels plans (see [`super::autotune`]).
+    pub autotune: Autotune,
     modules: Mutex<HashMap<&'static str, wgpu::ShaderModule>>,
     pipelines: Mutex<HashMap<String, wgpu::ComputePipeline>>,
     /// Errors that escaped every error scope (kept instead of panicking).
@@ -277,7 +316,22 @@ impl Gpu {
                     .map_err(|m| GpuError::Setting { message: format!("GEOAWARE_LIMITS: {m}") })?;
             }
         }
-        Self::open(adapter, choice, limits)
+        let mut autotune = req.autotune;
+        if autotune == AutotuneChoice::Off {
+            if let Ok(v) = std::env::var("GEOAWARE_AUTOTUNE") {
+                autotune = AutotuneChoice::parse(&v)
+                    .map_err(|m| GpuError::Setting { message: format!("GEOAWARE_AUTOTUNE: {m}") })?;
+            }
+        }
+        let mut gpu = Self::open(adapter, choice, limits)?;
+        if choice == KernelChoice::Auto && autotune != AutotuneChoice::Off {
+            let path = req.autotune_cache.clone().or_else(default_cache_path);
+            let key = gpu.info.autotune_key();
+            gpu.autotune = Autotune::new(autotune, path.clone(), key);
+            gpu.twin.autotune = AutotuneChoice::CacheOnly;
+            gpu.twin.autotune_cache = path;
+        }
+        Ok(gpu)
     }
 
     /// Opens a device on a given adapter with the adapter's real limits.
@@ -392,7 +446,14 @@ impl Gpu {
             limits,
             features,
             caps,
-            twin: AdapterRequest { adapter: Some(ai.name.clone()), kernels: choice, limits: limits_choice },
+            twin: AdapterRequest {
+                adapter: Some(ai.name.clone()),
+                kernels: choice,
+                limits: limits_choice,
+                autotune: AutotuneChoice::Off,
+                autotune_cache: None,
+            },
+            autotune: Autotune::off(),
             modules: Mutex::new(HashMap::new()),
             pipelines: Mutex::new(HashMap::new()),
             uncaptured,

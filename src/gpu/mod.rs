@@ -5,10 +5,12 @@
 //! and [`Kernel`]; nothing above it touches `wgpu` types directly except to
 //! record into a command encoder.
 
+pub mod autotune;
 mod context;
 mod kernel;
 mod tensor;
 
+pub use autotune::{Autotune, AutotuneChoice};
 pub use context::{
     AdapterRequest, Caps, Gpu, GpuInfo, KernelChoice, LimitsChoice, MAX_SUBGROUP_LANES, MIN_SUBGROUP_LANES,
 };

@@ -34,7 +34,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::ensure_shape;
-use crate::gpu::{Gpu, Grid, KernelSpec, Plan, Result, Tensor};
+use crate::gpu::{Gpu, Grid, KernelChoice, KernelSpec, Plan, Result, Tensor};
 use crate::param_struct;
 use crate::shaders::{Shader, CONV, CONV_SG};
 
@@ -466,6 +466,114 @@ pub enum Route {
     Fwd(FwdRoute),
     BwdInput(BwdInputRoute),
     Weight(WeightRoute),
+}
+
+/// Scratch tensors of `g`'s canonical roles for the autotune's
+/// measurements: x `[n, c, h, w]`, w `[o, c, k, k]`, y `[n, o, oh, ow]`, and
+/// biases `[o]` and `[c]`.
+struct Scratch {
+    x: Tensor,
+    w: Tensor,
+    y: Tensor,
+    bo: Tensor,
+    bc: Tensor,
+}
+
+impl Scratch {
+    fn new(gpu: &Gpu, g: ConvGeom) -> Result<Self> {
+        let t = |n: &str, s: &[usize]| gpu.tensor(&format!("autotune.{n}"), s);
+        Ok(Scratch {
+            x: t("x", &[g.n, g.c, g.h, g.w])?,
+            w: t("w", &[g.o, g.c, g.k, g.k])?,
+            y: t("y", &[g.n, g.o, g.oh, g.ow])?,
+            bo: t("bo", &[g.o])?,
+            bc: t("bc", &[g.c])?,
+        })
+    }
+}
+
+/// The route a pass plans: `table`'s choice on this adapter (the fixed
+/// table), or with autotune (see [`crate::gpu::autotune`]) the faster of
+/// the two families' choices, measured by `plan_of` on scratch tensors.
+/// Only with `--kernels auto` on an adapter that can run both families.
+fn tuned<R: Copy + std::fmt::Debug + PartialEq>(
+    gpu: &Gpu,
+    op: &str,
+    g: ConvGeom,
+    extra: &str,
+    table: fn(ConvGeom, RouteCaps) -> R,
+    plan_of: impl FnMut(R, &Scratch) -> Result<Plan>,
+) -> R {
+    let caps = RouteCaps::of(gpu);
+    let fixed = table(g, caps);
+    if gpu.caps.choice != KernelChoice::Auto || !caps.subgroups_usable {
+        return fixed;
+    }
+    let other = table(g, RouteCaps { subgroup_kernels: !caps.subgroup_kernels, ..caps });
+    if other == fixed {
+        return fixed;
+    }
+    let shape = format!("n{} c{} {}x{} o{} k{} s{} p{}{extra}", g.n, g.c, g.h, g.w, g.o, g.k, g.s, g.p);
+    let mut plan_of = plan_of;
+    let mut scratch: Option<Scratch> = None;
+    gpu.autotune.choose(gpu, op, &shape, &[fixed, other], |r| {
+        if scratch.is_none() {
+            scratch = Some(Scratch::new(gpu, g)?);
+        }
+        plan_of(r, scratch.as_ref().expect("scratch allocated above"))
+    })
+}
+
+/// The forward's route for `g` (with a bias: `bias`).
+fn pick_fwd(gpu: &Gpu, g: ConvGeom, bias: bool) -> FwdRoute {
+    tuned(gpu, "conv_forward", g, if bias { " bias" } else { "" }, fwd_route, |r, s| {
+        core_fwd(gpu, "autotune", r, g, &s.x, &s.w, bias.then_some(&s.bo), &s.y, None)
+    })
+}
+
+/// The forward's route when a training batch norm of its output follows
+/// (`conv2d_forward_bn_stats`): each candidate is timed with that batch
+/// norm's forward, from the statistics the subgroup 3x3 kernel writes
+/// where it runs, else from its own pass over the output.
+fn pick_fwd_bn(gpu: &Gpu, g: ConvGeom, bias: bool) -> FwdRoute {
+    tuned(gpu, "conv_forward_bn", g, if bias { " bias" } else { "" }, fwd_route, |r, s| {
+        let per_ch = |n: &str| gpu.tensor(&format!("autotune.bn.{n}"), &[g.o]);
+        let (gamma, beta, rm, rv, mean, rstd) =
+            (per_ch("gamma")?, per_ch("beta")?, per_ch("rm")?, per_ch("rv")?, per_ch("mean")?, per_ch("rstd")?);
+        let out = gpu.tensor("autotune.bn.out", &s.y.shape)?;
+        let cfg = norm::BnCfg::default();
+        let b = bias.then_some(&s.bo);
+        let mut plan = Plan::new();
+        if r == FwdRoute::Subgroup3x3 {
+            let parts = stats_parts(g);
+            let tensor = gpu.tensor("autotune.bn.stats", &[g.o * parts * norm::PARTIAL_LEN])?;
+            plan.extend(core_fwd(gpu, "autotune", r, g, &s.x, &s.w, b, &s.y, Some(&tensor))?);
+            let st = norm::BnPartials { of: s.y.clone(), tensor, parts };
+            let bn = norm::batch_norm_forward_train_partials;
+            plan.extend(bn(gpu, &s.y, &st, &gamma, &beta, &rm, &rv, &mean, &rstd, &out, &cfg)?);
+        } else {
+            plan.extend(core_fwd(gpu, "autotune", r, g, &s.x, &s.w, b, &s.y, None)?);
+            let bn = norm::batch_norm_forward_train;
+            plan.extend(bn(gpu, &s.y, &gamma, &beta, &rm, &rv, &mean, &rstd, &out, &cfg)?);
+        }
+        Ok(plan)
+    })
+}
+
+/// The input gradient's route for `g` (with a bias of the `c` side: `bias`,
+/// a transposed convolution's forward).
+fn pick_bwd_input(gpu: &Gpu, g: ConvGeom, bias: bool) -> BwdInputRoute {
+    tuned(gpu, "conv_backward_input", g, if bias { " bias" } else { "" }, bwd_input_route, |r, s| {
+        core_bwd_input(gpu, "autotune", r, g, &s.y, &s.w, bias.then_some(&s.bc), &s.x)
+    })
+}
+
+/// The weight gradient's route for `g` (with the bias gradient: `bias`).
+fn pick_weight(gpu: &Gpu, g: ConvGeom, bias: bool) -> WeightRoute {
+    tuned(gpu, "conv_backward_weight", g, if bias { " bias" } else { "" }, bwd_weight_route, |r, s| {
+        let dw = gpu.tensor("autotune.dw", &s.w.shape)?;
+        core_bwd_weight(gpu, "autotune", r, g, &s.x, &s.y, &dw, bias.then_some(&s.bo))
+    })
 }
 
 /// `w` `[o, c, k, k]` as `[o, width]`, zero in the columns past `c k k`
@@ -1101,7 +1209,7 @@ pub fn conv2d_forward(
 ) -> Result<Plan> {
     let op = "conv2d_forward";
     let g = forward_geom(op, x, w, b, y, cfg)?;
-    core_fwd(gpu, &format!("{op}({})", y.name), fwd_route(g, RouteCaps::of(gpu)), g, x, w, b, y, None)
+    core_fwd(gpu, &format!("{op}({})", y.name), pick_fwd(gpu, g, b.is_some()), g, x, w, b, y, None)
 }
 
 /// A forced route refused with its reason.
@@ -1146,7 +1254,7 @@ pub fn conv2d_forward_bn_stats(
     let op = "conv2d_forward_bn_stats";
     let g = forward_geom(op, x, w, b, y, cfg)?;
     let parts = stats_parts(g);
-    let route = fwd_route(g, RouteCaps::of(gpu));
+    let route = pick_fwd_bn(gpu, g, b.is_some());
     let stats = (route == FwdRoute::Subgroup3x3)
         .then(|| gpu.tensor(&format!("{}.bn_tile_stats", y.name), &[g.o * parts * norm::PARTIAL_LEN]))
         .transpose()?;
@@ -1167,7 +1275,7 @@ pub fn conv2d_backward_input(gpu: &Gpu, d_y: &Tensor, w: &Tensor, d_x: &Tensor, 
     let (oh, ow) = (conv2d_out_size(h, k, cfg), conv2d_out_size(wd, k, cfg));
     check_out(op, d_y, [n, o, oh, ow])?;
     let g = ConvGeom { n, c, h, w: wd, o, oh, ow, k, s: cfg.stride, p: cfg.pad };
-    core_bwd_input(gpu, &format!("{op}({})", d_x.name), bwd_input_route(g, RouteCaps::of(gpu)), g, d_y, w, None, d_x)
+    core_bwd_input(gpu, &format!("{op}({})", d_x.name), pick_bwd_input(gpu, g, false), g, d_y, w, None, d_x)
 }
 
 /// [`conv2d_backward_input`] on the route given (see [`conv2d_forward_on`]).
@@ -1210,7 +1318,7 @@ pub fn conv2d_backward_weight(
     check_out(op, d_y, [n, o, oh, ow])?;
     let g = ConvGeom { n, c, h, w: wd, o, oh, ow, k, s: cfg.stride, p: cfg.pad };
     let label = format!("{op}({})", d_w.name);
-    core_bwd_weight(gpu, &label, bwd_weight_route(g, RouteCaps::of(gpu)), g, x, d_y, d_w, d_b)
+    core_bwd_weight(gpu, &label, pick_weight(gpu, g, d_b.is_some()), g, x, d_y, d_w, d_b)
 }
 
 /// [`conv2d_backward_weight`] on the route given (see [`conv2d_forward_on`]).
@@ -1289,7 +1397,7 @@ pub fn conv_transpose2d_forward(
     let ow = conv_transpose2d_out_size(xs[3], ws[2], cfg);
     check_out(op, y, [xs[0], ws[1], oh, ow])?;
     let g = transpose_geom(op, xs, ws, cfg)?;
-    core_bwd_input(gpu, &format!("{op}({})", y.name), bwd_input_route(g, RouteCaps::of(gpu)), g, x, w, b, y)
+    core_bwd_input(gpu, &format!("{op}({})", y.name), pick_bwd_input(gpu, g, b.is_some()), g, x, w, b, y)
 }
 
 /// Transposed convolution backward with respect to the input (overwrites
@@ -1322,7 +1430,7 @@ pub fn conv_transpose2d_backward_input(
     let ow = conv_transpose2d_out_size(xs[3], ws[2], cfg);
     check_out(op, d_y, [xs[0], ws[1], oh, ow])?;
     let g = transpose_geom(op, xs, ws, cfg)?;
-    core_fwd(gpu, &format!("{op}({})", d_x.name), fwd_route(g, RouteCaps::of(gpu)), g, d_y, w, None, d_x, None)
+    core_fwd(gpu, &format!("{op}({})", d_x.name), pick_fwd(gpu, g, false), g, d_y, w, None, d_x, None)
 }
 
 /// Transposed convolution backward with respect to the weights and bias
@@ -1359,7 +1467,7 @@ pub fn conv_transpose2d_backward_weight(
     let g = transpose_geom(op, xs, ws, cfg)?;
     let label = format!("{op}({})", d_w.name);
     // The core's x is d_y, its dy is x: dw[ci, co] = sum x[ci] * d_y[co] (shifted).
-    let mut plan = core_bwd_weight(gpu, &label, bwd_weight_route(g, RouteCaps::of(gpu)), g, d_y, x, d_w, None)?;
+    let mut plan = core_bwd_weight(gpu, &label, pick_weight(gpu, g, false), g, d_y, x, d_w, None)?;
     if let Some(db) = d_b {
         plan.extend(bias_grad(gpu, &label, d_y, xs[0], ws[1], oh, ow, db)?);
     }

@@ -20,7 +20,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::ensure_shape;
-use crate::gpu::{Gpu, Grid, Kernel, KernelSpec, Result, Tensor};
+use crate::gpu::{Gpu, Grid, Kernel, KernelChoice, KernelSpec, Plan, Result, Tensor};
 use crate::param_struct;
 use crate::shaders::DEPTHWISE;
 
@@ -282,6 +282,36 @@ fn route_of(op: &str, path: DwPath, s: DwShape, chosen: DwRoute) -> Result<DwRou
     }
 }
 
+/// The route of [`DwPath::Auto`]: `table` (the fixed choice), or with
+/// autotune (see [`crate::gpu::autotune`]) the faster of it and the general
+/// kernel for this shape, each planned by `kernel_of(path, scratch)` on
+/// scratch tensors shaped like `tensors`.
+fn tuned(
+    gpu: &Gpu,
+    op: &str,
+    tensors: &[&Tensor],
+    flags: u32,
+    s: DwShape,
+    table: DwRoute,
+    mut kernel_of: impl FnMut(DwPath, &[Tensor]) -> Result<Kernel>,
+) -> DwRoute {
+    if table == DwRoute::General || gpu.caps.choice != KernelChoice::Auto {
+        return table;
+    }
+    let shapes: Vec<String> = tensors.iter().map(|t| format!("{:?}", t.shape)).collect();
+    let key = format!("{} k{} s{} p{} flags {flags}", shapes.join(" "), s.k, s.stride, s.pad);
+    gpu.autotune.choose(gpu, op, &key, &[table, DwRoute::General], |r| {
+        let scratch = tensors
+            .iter()
+            .map(|t| gpu.tensor(&format!("autotune.{}", t.name), &t.shape))
+            .collect::<Result<Vec<_>>>()?;
+        let path = if r == DwRoute::General { DwPath::General } else { DwPath::Fast };
+        let mut plan = Plan::new();
+        plan.push(kernel_of(path, &scratch)?);
+        Ok(plan)
+    })
+}
+
 /// Channels-last forward: `y = depthwise_conv2d(x, w) + b`, clamped to
 /// [0, 6] when `relu6`. x: [N, H, W, C], w: [K, K, C] (tap-major: element
 /// (ky, kx, c) is PyTorch's `weight[c, 0, ky, kx]`), b: [C] (optional),
@@ -319,7 +349,16 @@ pub fn depthwise_nhwc_forward_with(
         p.flags |= FLAG_RELU6;
     }
     let s = DwShape::of(&p);
-    if route_of(op, path, s, dw_forward_route(s))? == DwRoute::Tile3x3 {
+    let route = match (path, b) {
+        (DwPath::Auto, None) => tuned(gpu, op, &[x, w, y], p.flags, s, dw_forward_route(s), |path, t| {
+            depthwise_nhwc_forward_with(gpu, &t[0], &t[1], None, &t[2], cfg, relu6, path)
+        }),
+        (DwPath::Auto, Some(b)) => tuned(gpu, op, &[x, w, y, b], p.flags, s, dw_forward_route(s), |path, t| {
+            depthwise_nhwc_forward_with(gpu, &t[0], &t[1], Some(&t[3]), &t[2], cfg, relu6, path)
+        }),
+        _ => route_of(op, path, s, dw_forward_route(s))?,
+    };
+    if route == DwRoute::Tile3x3 {
         return launch_tile(gpu, p, vec![x, w, &bt, y]);
     }
     p.total = (y.numel() / 4) as u32;
@@ -429,7 +468,17 @@ fn backward_input_nhwc(
         None => bias_or_placeholder(gpu, op, None, &mut p)?,
     };
     let s = DwShape::of(&p);
-    let (entry, per) = match route_of(op, path, s, dw_backward_input_route(s))? {
+    let table = dw_backward_input_route(s);
+    let route = match (path, mask) {
+        (DwPath::Auto, None) => tuned(gpu, op, &[d_y, w, d_x], p.flags, s, table, |path, t| {
+            backward_input_nhwc(gpu, &t[0], &t[1], &t[2], cfg, None, path)
+        }),
+        (DwPath::Auto, Some(m)) => tuned(gpu, op, &[d_y, w, d_x, m], p.flags, s, table, |path, t| {
+            backward_input_nhwc(gpu, &t[0], &t[1], &t[2], cfg, Some(&t[3]), path)
+        }),
+        _ => route_of(op, path, s, table)?,
+    };
+    let (entry, per) = match route {
         DwRoute::Tile3x3 => {
             // The forward of d_y with the flipped filter (same sizes both sides).
             p.flags |= FLAG_FLIP;

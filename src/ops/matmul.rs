@@ -35,7 +35,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use crate::ensure_shape;
-use crate::gpu::{Gpu, Grid, KernelSpec, Plan, Result, Tensor};
+use crate::gpu::{Gpu, Grid, KernelChoice, KernelSpec, Plan, Result, Tensor};
 use crate::param_struct;
 use crate::shaders::{MATMUL, MATMUL_SG};
 
@@ -263,7 +263,7 @@ fn product(
             );
             true
         }
-        MmPath::Auto => gpu.caps.subgroup_kernels(),
+        MmPath::Auto => auto_family(gpu, (rows, cols, inner), a, b, out, epi, opt),
         _ => false,
     };
     let (a, b) = ((a, a_t, lda), (b, b_t, ldb));
@@ -272,6 +272,49 @@ fn product(
     } else {
         product_tile(gpu, label, (rows, cols, inner), a, b, out, eb, opt, plan)
     }
+}
+
+/// Whether [`MmPath::Auto`] runs a tiled product on the subgroup kernel:
+/// the family `Gpu::caps` gives (the fixed table), or with autotune (see
+/// [`crate::gpu::autotune`]) whichever of the two tiled kernels is faster
+/// for this shape, layout and epilogue on scratch tensors.
+fn auto_family(
+    gpu: &Gpu,
+    (rows, cols, inner): (usize, usize, usize),
+    a: Operand<'_>,
+    b: Operand<'_>,
+    out: &Tensor,
+    epi: Epilogue<'_>,
+    opt: &MmOptions,
+) -> bool {
+    let fixed = gpu.caps.subgroup_kernels();
+    if gpu.caps.choice != KernelChoice::Auto || !gpu.caps.subgroups_usable() {
+        return fixed;
+    }
+    let candidates = if fixed { [MmPath::Subgroup, MmPath::Tiled] } else { [MmPath::Tiled, MmPath::Subgroup] };
+    let shape = format!(
+        "{rows}x{inner}x{cols} a({},{}) b({},{}){}{}{}{}",
+        a.s0,
+        a.s1,
+        b.s0,
+        b.s1,
+        if epi.bias.is_some() { " bias" } else { "" },
+        if epi.relu6 { " relu6" } else { "" },
+        if epi.mask.is_some() { " mask6" } else { "" },
+        opt.tuning.splits.map(|s| format!(" splits {s}")).unwrap_or_default()
+    );
+    let chosen = gpu.autotune.choose(gpu, OP, &shape, &candidates, |path| {
+        let scratch = |t: &Tensor| gpu.tensor(&format!("autotune.{}", t.name), &t.shape);
+        let (sa, sb, so) = (scratch(a.t)?, scratch(b.t)?, scratch(out)?);
+        let bias = epi.bias.map(scratch).transpose()?;
+        let mask = epi.mask.map(scratch).transpose()?;
+        let e = Epilogue { bias: bias.as_ref(), relu6: epi.relu6, mask: mask.as_ref() };
+        let (sa, sb) = (Operand { t: &sa, ..a }, Operand { t: &sb, ..b });
+        let mut plan = Plan::new();
+        product(gpu, "autotune", (rows, cols, inner), sa, sb, &so, e, &MmOptions { path, ..*opt }, &mut plan)?;
+        Ok(plan)
+    });
+    chosen == MmPath::Subgroup
 }
 
 /// `mm_general`: one invocation per output element, any strides.
