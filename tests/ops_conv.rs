@@ -223,10 +223,12 @@ fn conv2d_fast3x3_matches_cpu() {
         {
             let l = check_conv(gpu, n, c, h, w, o, 3, cfg, bias, 500 + 10 * i as u64);
             assert!(has(&l, fwd) && has(&l, bwd_w) && !has(&l, "general"), "{family}: {l:?}");
-            // Two output channels per lane where the output (dx: c) has more than 8.
+            // Two output channels per lane where the output (dx: c) has more
+            // channels than the workgroup has lanes (the adapter's subgroup size).
             if family == "subgroup" {
-                assert_eq!(has(&l, "conv2d_forward(y).conv3x3_sg.pair"), o > 8, "{l:?}");
-                assert_eq!(has(&l, "conv2d_backward_input(dx).conv3x3_sg.pair"), c > 8, "{l:?}");
+                let lanes = gpu.caps.subgroup_lanes() as usize;
+                assert_eq!(has(&l, "conv2d_forward(y).conv3x3_sg.pair"), o > lanes, "{l:?}");
+                assert_eq!(has(&l, "conv2d_backward_input(dx).conv3x3_sg.pair"), c > lanes, "{l:?}");
             }
             // The subgroup weight-gradient kernel sums the bias gradient itself.
             let separate_bias = bias && family != "subgroup";

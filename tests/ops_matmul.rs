@@ -92,6 +92,31 @@ const SHAPES: &[(usize, usize, usize)] = &[
     (40, 72, 36),
 ];
 
+/// The reduced set run at emulated wide subgroups (`GEOAWARE_TEST_REDUCED=1`,
+/// set by `tools/emulated_widths.sh`, where every pipeline takes seconds to
+/// compile): each kernel and layout once at any lane count L from 8 to 64.
+/// (260, 20, 36): lanes on rows in the forward and input backward (a partial
+/// row block at every L), A read transposed on 16 rows (36 rows of d_w) in
+/// the weight backward, split over its inner 260; (20, 8, 264): lanes on
+/// columns over 16 rows in the forward, lanes on rows with A transposed in
+/// the weight backward (264 rows of d_w), columns first (inner 20); the
+/// others as in `SHAPES`.
+const REDUCED_SHAPES: &[(usize, usize, usize)] =
+    &[(5, 12, 20), (12, 44, 20), (3, 7, 5), (6, 16, 10), (260, 20, 36), (20, 8, 264)];
+const REDUCED_EPILOGUE_SHAPES: &[(usize, usize, usize)] = &[(5, 12, 20), (260, 20, 36), (6, 16, 10), (3, 7, 5)];
+
+/// `full`, or `reduced` with `GEOAWARE_TEST_REDUCED=1`.
+fn shapes(
+    full: &'static [(usize, usize, usize)],
+    reduced: &'static [(usize, usize, usize)],
+) -> &'static [(usize, usize, usize)] {
+    if std::env::var("GEOAWARE_TEST_REDUCED").as_deref() == Ok("1") {
+        reduced
+    } else {
+        full
+    }
+}
+
 /// Whether the auto plan of each product (fwd, bwd_in, bwd_w, matmul) is tiled.
 fn expect_tiled(m: usize, k: usize, n: usize) -> [bool; 4] {
     [k % 4 == 0, k % 4 == 0 && n % 4 == 0, m % 4 == 0 && k % 4 == 0 && n % 4 == 0, k % 4 == 0 && n % 4 == 0]
@@ -116,7 +141,7 @@ fn check_path(what: &str, p: &Plan, name: &str, tiled: bool) {
 #[test]
 fn linear_forward_matches_cpu() {
     let Some(gpu) = gpu() else { return };
-    for &(m, k, n) in SHAPES {
+    for &(m, k, n) in shapes(SHAPES, REDUCED_SHAPES) {
         let x = rand_vec(1, m * k);
         let w = rand_vec(2, n * k);
         let b = rand_vec(3, n);
@@ -147,7 +172,7 @@ const EPILOGUE_SHAPES: &[(usize, usize, usize)] =
 #[test]
 fn linear_forward_relu6_matches_cpu() {
     let Some(gpu) = gpu() else { return };
-    for &(m, k, n) in EPILOGUE_SHAPES {
+    for &(m, k, n) in shapes(EPILOGUE_SHAPES, REDUCED_EPILOGUE_SHAPES) {
         let x: Vec<f64> = rand_vec(11, m * k).iter().map(|v| 6.0 * v).collect();
         let w = rand_vec(12, n * k);
         let b: Vec<f64> = rand_vec(13, n).iter().map(|v| 3.0 + 4.0 * v).collect();
@@ -170,7 +195,7 @@ fn linear_forward_relu6_matches_cpu() {
 #[test]
 fn linear_backward_input_matches_cpu() {
     let Some(gpu) = gpu() else { return };
-    for &(m, k, n) in SHAPES {
+    for &(m, k, n) in shapes(SHAPES, REDUCED_SHAPES) {
         let dy = rand_vec(4, m * n);
         let w = rand_vec(5, n * k);
         let (tdy, tw) = (up(gpu, "dy", &[m, n], &dy), up(gpu, "w", &[n, k], &w));
@@ -194,7 +219,7 @@ fn linear_backward_input_matches_cpu() {
 #[test]
 fn linear_backward_input_relu6_matches_cpu() {
     let Some(gpu) = gpu() else { return };
-    for &(m, k, n) in EPILOGUE_SHAPES {
+    for &(m, k, n) in shapes(EPILOGUE_SHAPES, REDUCED_EPILOGUE_SHAPES) {
         let dy = rand_vec(14, m * n);
         let w = rand_vec(15, n * k);
         let mk: Vec<f64> = (0..m * k).map(|i| [-1.0, 0.0, 3.0, 6.0, 7.5][(i * 7 + i / k) % 5]).collect();
@@ -219,7 +244,7 @@ fn linear_backward_input_relu6_matches_cpu() {
 #[test]
 fn linear_backward_weight_matches_cpu() {
     let Some(gpu) = gpu() else { return };
-    for &(m, k, n) in SHAPES {
+    for &(m, k, n) in shapes(SHAPES, REDUCED_SHAPES) {
         let x = rand_vec(6, m * k);
         let dy = rand_vec(7, m * n);
         let (tx, tdy) = (up(gpu, "x", &[m, k], &x), up(gpu, "dy", &[m, n], &dy));
@@ -345,14 +370,16 @@ fn subgroup_family_picks_its_kernel_by_the_rows_of_c() {
             continue;
         }
         // C = y[m, 64]: lanes on columns with 8 rows a workgroup up to 8 rows,
-        // 16 rows a workgroup below 32, lanes on rows from 32.
+        // 16 rows a workgroup below 4 L (L: the workgroup's lanes, the
+        // adapter's subgroup size; 32 rows at lavapipe's 8), lanes on rows from 4 L.
+        let rows = 4 * gpu.caps.subgroup_lanes() as usize;
         for (m, kernel) in [
             (3, ".sg_cols("),
             (8, ".sg_cols("),
             (9, ".sg_cols16("),
             (16, ".sg_cols16("),
-            (31, ".sg_cols16("),
-            (32, ".sg("),
+            (rows - 1, ".sg_cols16("),
+            (rows, ".sg("),
         ] {
             let x = rand_vec(m as u64, m * 8);
             let w = rand_vec(5, 64 * 8);
@@ -373,12 +400,14 @@ fn lanes_on_rows_kernel_orders_its_blocks_by_the_inner_length() {
         if family != "subgroup" {
             continue;
         }
-        // y[40, n] = x[40, k] w^T: 2 row blocks, 2 or 3 column blocks.
+        // y[m, n] = x[m, k] w^T: 2 row blocks of 4 L rows (40 rows at
+        // lavapipe's 8 lanes), 2 or 3 column blocks.
+        let m = 5 * gpu.caps.subgroup_lanes() as usize;
         for (k, n, cols_first) in [(24, 68, true), (64, 36, true), (68, 36, false), (72, 68, false)] {
-            let x = rand_vec(k as u64, 40 * k);
+            let x = rand_vec(k as u64, m * k);
             let w = rand_vec(n as u64, n * k);
-            let (tx, tw) = (up(gpu, "x", &[40, k], &x), up(gpu, "w", &[n, k], &w));
-            let ty = gpu.tensor("y", &[40, n]).unwrap();
+            let (tx, tw) = (up(gpu, "x", &[m, k], &x), up(gpu, "w", &[n, k], &w));
+            let ty = gpu.tensor("y", &[m, n]).unwrap();
             let p = mm::linear_forward(gpu, &tx, &tw, None, &ty).unwrap();
             let l = labels(&p);
             assert!(l.len() == 1 && l[0].contains(".sg("), "k = {k}: {l:?}");
@@ -387,7 +416,7 @@ fn lanes_on_rows_kernel_orders_its_blocks_by_the_inner_length() {
             assert_close(
                 &format!("forward k = {k}"),
                 &gpu.read(&ty).unwrap(),
-                &cpu::linear_forward(&x, &w, None, 40, k, n),
+                &cpu::linear_forward(&x, &w, None, m, k, n),
                 TOL,
                 TOL,
             );

@@ -38,6 +38,34 @@ fn up(gpu: &Gpu, name: &str, shape: &[usize], v: &[f64]) -> Tensor {
 }
 
 #[test]
+fn ranges_and_missing_subgroups_are_handled_explicitly() {
+    use geoaware::gpu::{Caps, KernelChoice};
+    let caps = |subgroups, min, max| Caps {
+        subgroups,
+        subgroup_min_size: min,
+        subgroup_max_size: max,
+        choice: KernelChoice::Auto,
+    };
+    // Fixed sizes: one subgroup a workgroup.
+    for lanes in [8, 16, 32, 64, 128] {
+        let c = caps(true, lanes, lanes);
+        assert!(c.subgroups_usable() && c.subgroup_kernels());
+        assert_eq!(c.subgroup_lanes(), lanes);
+    }
+    // A range (Intel's 8..32): sized to the largest, so that whole
+    // subgroups of any size in the range fill it.
+    assert_eq!(caps(true, 8, 32).subgroup_lanes(), 32);
+    assert!(caps(true, 8, 32).subgroups_usable());
+    // A range reaching below 8 lanes, 4-lane subgroups, or none: the plain kernels.
+    for c in [caps(true, 4, 32), caps(true, 4, 4), caps(false, 0, 0), caps(false, 32, 32)] {
+        assert!(!c.subgroups_usable() && !c.subgroup_kernels(), "{c:?}");
+        assert_eq!(c.family(), "plain", "{c:?}");
+    }
+    // Wider than any workgroup the kernels are sized to.
+    assert_eq!(caps(true, 256, 256).subgroup_lanes(), 128);
+}
+
+#[test]
 fn the_lanes_are_the_adapters_largest_subgroup_size() {
     let Some(gpu) = subgroup_gpu() else { return };
     let caps = gpu.caps;

@@ -1,6 +1,7 @@
 //! `tools/emulated_widths.sh` with a stand-in for cargo that records the
 //! environment of each run: every width gets its lane count, a shader cache
-//! of its own and `REQUIRE_SUBGROUPS` from 8 lanes on; a failing run is
+//! of its own, `REQUIRE_SUBGROUPS` from 8 lanes on and the reduced shape
+//! sets (`GEOAWARE_TEST_REDUCED=1`); a failing run is
 //! reported as FAIL, the others go on, and the script then exits 1.
 
 use std::path::Path;
@@ -18,7 +19,7 @@ fn each_width_runs_with_its_own_cache_and_the_subgroup_requirement() {
         &fake,
         format!(
             "#!/usr/bin/env bash\ncase \" $* \" in *\" --no-run \"*) exit 0;; esac\n\
-             echo \"$LP_NATIVE_VECTOR_WIDTH $MESA_SHADER_CACHE_DIR $REQUIRE_SUBGROUPS $*\" >> {}\n\
+             echo \"$LP_NATIVE_VECTOR_WIDTH $MESA_SHADER_CACHE_DIR $REQUIRE_SUBGROUPS $GEOAWARE_TEST_REDUCED $*\" >> {}\n\
              [ \"$LP_NATIVE_VECTOR_WIDTH\" != 1024 ]\n",
             record.display()
         ),
@@ -49,6 +50,7 @@ fn each_width_runs_with_its_own_cache_and_the_subgroup_requirement() {
         let w = r[0];
         assert!(r[1].ends_with(&format!("mesa-cache-{w}")), "a cache of its own: {r:?}");
         assert_eq!(r[2], if w == "128" { "0" } else { "1" }, "subgroups required from 8 lanes: {r:?}");
+        assert_eq!(r[3], "1", "the reduced shape sets: {r:?}");
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -4,7 +4,10 @@
 # 64 lanes. Each width gets a shader cache of its own. At 4 lanes the
 # subgroup family is refused (fewer than 8 lanes), so only the plain family
 # runs there; at the others REQUIRE_SUBGROUPS=1 makes the subgroup family
-# run or fail. Compiling is slow at wide vectors (minutes a test file).
+# run or fail. Compiling is slow at wide vectors (minutes a test file), so
+# the runs set GEOAWARE_TEST_REDUCED=1: test files with a reduced set of
+# shapes (tests/ops_matmul.rs) run that set, which still covers each of
+# their kernels.
 #
 #   bash tools/emulated_widths.sh [REPORT] [WIDTHS] [TEST_FILES]
 #   (defaults: emulated_widths.txt, "128 512 1024 2048", "ops_conv_routes")
@@ -33,6 +36,7 @@ for w in $WIDTHS; do
         start=$(date +%s)
         if [ "$lanes" -ge 8 ]; then sub=1; else sub=0; fi
         if LP_NATIVE_VECTOR_WIDTH=$w MESA_SHADER_CACHE_DIR="$cache" REQUIRE_GPU=1 REQUIRE_SUBGROUPS=$sub \
+            GEOAWARE_TEST_REDUCED=1 \
             "$CARGO" test --release --locked --test "$t" > "$log" 2>&1; then
             result=pass
         else

@@ -14,8 +14,10 @@
 # Steps: `geoaware info` (adapter, subgroups, cooperative-matrix shapes);
 # `bench kernels --shapes paper --compare` (subgroup vs plain kernels, each
 # case's progress line naming the kernels each family's route runs);
-# `bench step` for configs/demo.toml and configs/paper_unet.toml (with and
-# without the perceptual term) with each kernel family; a freshly rendered
+# `bench step` for configs/demo.toml and configs/paper_unet.toml with
+# `--kernels auto` (the autotune measuring both families' routes on a fresh
+# cache), `plain` and `subgroup`; `geoaware info` again, which lists the
+# route the autotune kept for each op and shape with both times; a freshly rendered
 # studio capture and 300 training steps of configs/paper_unet.toml on it
 # (steps per second from the training log).
 #
@@ -74,18 +76,21 @@ step() {
   command -v nvidia-smi >/dev/null && nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv,noheader
 } > "$REPORT"
 
+rm -rf "$WORK"
+mkdir -p "$WORK"
+# The autotune's choices start from an empty cache of their own.
+export GEOAWARE_AUTOTUNE_CACHE="$WORK/autotune.json"
 step 30 "info" "$BIN" info
-step 120 "kernels at the paper's shapes (subgroup vs plain)" "$BIN" bench kernels --shapes paper --reps 9 --compare
+step 90 "kernels at the paper's shapes (subgroup vs plain)" "$BIN" bench kernels --shapes paper --reps 9 --compare
 # (paper_unet's perceptual ResNet-18: a random-init stand-in of the same cost
-# when data/resnet18.safetensors is missing; the second paper_unet line is
-# pixel loss alone.)
-for k in auto plain; do
+# when data/resnet18.safetensors is missing.) `auto` first: its first step
+# measures both families' routes for every new shape (autotune), and its
+# figure is the step with the faster route of each.
+for k in auto plain subgroup; do
   step 30 "training step, configs/demo.toml, kernels $k" "$BIN" --kernels "$k" bench step --config configs/demo.toml --steps 10
   step 30 "training step, configs/paper_unet.toml, kernels $k" "$BIN" --kernels "$k" bench step --config configs/paper_unet.toml --steps 10
-  step 30 "training step, configs/paper_unet.toml without the perceptual term, kernels $k" "$BIN" --kernels "$k" \
-    bench step --config configs/paper_unet.toml --steps 10 --set 'loss.resnet_weights=""'
 done
-rm -rf "$WORK"
+step 30 "the autotune's choices: the route kept per op and shape, each family's time" "$BIN" info
 step 60 "studio capture for the training run" "$BIN" studio --out "$WORK/data" \
   --set 'subjects=["S1","S5","S9"]' --set 'test_subjects=["S9"]' --set 'actions=["walking","turning"]' \
   --set frames_per_action=60
