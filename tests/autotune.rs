@@ -175,3 +175,20 @@ fn a_slowed_product_kernel_loses() {
         assert_eq!(sg, slow == "Tiled", "{slow} slowed: {:?} ({:?})", plan.entry_points(), g.autotune.entries());
     }
 }
+
+#[test]
+fn devices_sharing_a_cache_run_the_first_stored_choice() {
+    let dir = scratch("shared");
+    let path = dir.join("shared.json");
+    // Both open before either has measured.
+    let Some(first) = open(AutotuneChoice::On, KernelChoice::Auto, &path) else { return };
+    let second = open(AutotuneChoice::On, KernelChoice::Auto, &path).unwrap();
+    conv(&first);
+    let kept = route_of(&first, CONV_KEY);
+    // The second finds the shape missing from what it read when it opened,
+    // reads the file again and takes the first one's choice, measuring nothing.
+    conv(&second);
+    assert_eq!(route_of(&second, CONV_KEY), kept);
+    assert_eq!(second.autotune.measured(), 0);
+    assert!(!dir.join("shared.json.lock").exists(), "the lock file is removed");
+}

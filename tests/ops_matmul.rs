@@ -92,31 +92,6 @@ const SHAPES: &[(usize, usize, usize)] = &[
     (40, 72, 36),
 ];
 
-/// The reduced set run at emulated wide subgroups (`GEOAWARE_TEST_REDUCED=1`,
-/// set by `tools/emulated_widths.sh`, where every pipeline takes seconds to
-/// compile): each kernel and layout once at any lane count L from 8 to 64.
-/// (260, 20, 36): lanes on rows in the forward and input backward (a partial
-/// row block at every L), A read transposed on 16 rows (36 rows of d_w) in
-/// the weight backward, split over its inner 260; (20, 8, 264): lanes on
-/// columns over 16 rows in the forward, lanes on rows with A transposed in
-/// the weight backward (264 rows of d_w), columns first (inner 20); the
-/// others as in `SHAPES`.
-const REDUCED_SHAPES: &[(usize, usize, usize)] =
-    &[(5, 12, 20), (12, 44, 20), (3, 7, 5), (6, 16, 10), (260, 20, 36), (20, 8, 264)];
-const REDUCED_EPILOGUE_SHAPES: &[(usize, usize, usize)] = &[(5, 12, 20), (260, 20, 36), (6, 16, 10), (3, 7, 5)];
-
-/// `full`, or `reduced` with `GEOAWARE_TEST_REDUCED=1`.
-fn shapes(
-    full: &'static [(usize, usize, usize)],
-    reduced: &'static [(usize, usize, usize)],
-) -> &'static [(usize, usize, usize)] {
-    if std::env::var("GEOAWARE_TEST_REDUCED").as_deref() == Ok("1") {
-        reduced
-    } else {
-        full
-    }
-}
-
 /// Whether the auto plan of each product (fwd, bwd_in, bwd_w, matmul) is tiled.
 fn expect_tiled(m: usize, k: usize, n: usize) -> [bool; 4] {
     [k % 4 == 0, k % 4 == 0 && n % 4 == 0, m % 4 == 0 && k % 4 == 0 && n % 4 == 0, k % 4 == 0 && n % 4 == 0]
@@ -141,7 +116,7 @@ fn check_path(what: &str, p: &Plan, name: &str, tiled: bool) {
 #[test]
 fn linear_forward_matches_cpu() {
     let Some(gpu) = gpu() else { return };
-    for &(m, k, n) in shapes(SHAPES, REDUCED_SHAPES) {
+    for &(m, k, n) in SHAPES {
         let x = rand_vec(1, m * k);
         let w = rand_vec(2, n * k);
         let b = rand_vec(3, n);
@@ -172,7 +147,7 @@ const EPILOGUE_SHAPES: &[(usize, usize, usize)] =
 #[test]
 fn linear_forward_relu6_matches_cpu() {
     let Some(gpu) = gpu() else { return };
-    for &(m, k, n) in shapes(EPILOGUE_SHAPES, REDUCED_EPILOGUE_SHAPES) {
+    for &(m, k, n) in EPILOGUE_SHAPES {
         let x: Vec<f64> = rand_vec(11, m * k).iter().map(|v| 6.0 * v).collect();
         let w = rand_vec(12, n * k);
         let b: Vec<f64> = rand_vec(13, n).iter().map(|v| 3.0 + 4.0 * v).collect();
@@ -195,7 +170,7 @@ fn linear_forward_relu6_matches_cpu() {
 #[test]
 fn linear_backward_input_matches_cpu() {
     let Some(gpu) = gpu() else { return };
-    for &(m, k, n) in shapes(SHAPES, REDUCED_SHAPES) {
+    for &(m, k, n) in SHAPES {
         let dy = rand_vec(4, m * n);
         let w = rand_vec(5, n * k);
         let (tdy, tw) = (up(gpu, "dy", &[m, n], &dy), up(gpu, "w", &[n, k], &w));
@@ -219,7 +194,7 @@ fn linear_backward_input_matches_cpu() {
 #[test]
 fn linear_backward_input_relu6_matches_cpu() {
     let Some(gpu) = gpu() else { return };
-    for &(m, k, n) in shapes(EPILOGUE_SHAPES, REDUCED_EPILOGUE_SHAPES) {
+    for &(m, k, n) in EPILOGUE_SHAPES {
         let dy = rand_vec(14, m * n);
         let w = rand_vec(15, n * k);
         let mk: Vec<f64> = (0..m * k).map(|i| [-1.0, 0.0, 3.0, 6.0, 7.5][(i * 7 + i / k) % 5]).collect();
@@ -244,7 +219,7 @@ fn linear_backward_input_relu6_matches_cpu() {
 #[test]
 fn linear_backward_weight_matches_cpu() {
     let Some(gpu) = gpu() else { return };
-    for &(m, k, n) in shapes(SHAPES, REDUCED_SHAPES) {
+    for &(m, k, n) in SHAPES {
         let x = rand_vec(6, m * k);
         let dy = rand_vec(7, m * n);
         let (tx, tdy) = (up(gpu, "x", &[m, k], &x), up(gpu, "dy", &[m, n], &dy));

@@ -3,13 +3,14 @@
 //! lanes, and give the CPU reference's results on shapes that span several
 //! such workgroups with a partial last one. `tools/emulated_widths.sh` runs
 //! this file at 4, 16, 32 and 64 lanes (lavapipe's `LP_NATIVE_VECTOR_WIDTH`);
-//! at 8 lanes (lavapipe's default) L = 8.
+//! at 8 lanes (lavapipe's default) L = 8. It also holds the reduced set of
+//! product tests run at every emulated width.
 
 mod common;
 use common::*;
 use geoaware::gpu::{Gpu, Plan, Tensor};
 use geoaware::ops::conv::{self, cpu as conv_cpu, BwdInputRoute, Conv2dCfg, FwdRoute, WeightRoute};
-use geoaware::ops::matmul::{self as mm, MmOptions, MmPath};
+use geoaware::ops::matmul::{self as mm, MmOptions, MmPath, MmTuning};
 
 const S1: Conv2dCfg = Conv2dCfg { stride: 1, pad: 1 };
 
@@ -153,4 +154,70 @@ fn the_3x3_kernels_workgroups_are_one_subgroup() {
     let (dw_ref, db_ref) = conv_cpu::conv2d_backward_weight(&x, xs, &dy, ys, 3, S1);
     assert_close(&format!("{what}: dw"), &gpu.read(&tdw).unwrap(), &dw_ref, 1e-4, 1e-4);
     assert_close(&format!("{what}: db"), &gpu.read(&tdb).unwrap(), &db_ref, 1e-4, 1e-4);
+}
+
+/// Every kernel of the products once, at whatever width the adapter has:
+/// the general and tiled kernels (with split-K and its reduce), and the
+/// subgroup ones with B read transposed (the forward), A read transposed
+/// (the weight gradient), each fused epilogue (bias, ReLU6, the ReLU6
+/// mask) and split-K. The reduced set `tools/emulated_widths.sh` runs in
+/// place of `tests/ops_matmul.rs`, whose full set takes 6 minutes to
+/// compile at 32 lanes.
+#[test]
+fn every_product_kernel_matches_the_cpu_reference() {
+    let Some(gpu) = gpu() else { return };
+    let sub = gpu.caps.subgroups_usable();
+    let l = if sub { gpu.caps.subgroup_lanes() as usize } else { 8 };
+    let split = |path, splits| MmOptions { path, tuning: MmTuning { splits: Some(splits), ..Default::default() } };
+    let mut options = vec![
+        ("general", MmOptions { path: MmPath::General, ..Default::default() }),
+        ("tiled", MmOptions { path: MmPath::Tiled, ..Default::default() }),
+        ("tiled split3", split(MmPath::Tiled, 3)),
+    ];
+    if sub {
+        options.push(("subgroup", MmOptions { path: MmPath::Subgroup, ..Default::default() }));
+        options.push(("subgroup split3", split(MmPath::Subgroup, 3)));
+    }
+    // (m, k, n): lanes on rows in the forward (4 L + 4 rows) and on 16-row
+    // columns in the weight gradient (n = 20 rows of d_w, A transposed);
+    // then the weight gradient on rows (4 L + 8 rows of d_w, A transposed).
+    for (m, k, n) in [(4 * l + 4, 12, 20), (12, 8, 4 * l + 8)] {
+        let x = rand_vec(11, m * k);
+        let w = rand_vec(12, n * k);
+        let b = rand_vec(13, n);
+        let dy = rand_vec(14, m * n);
+        // The ReLU6 output the masked input gradient reads: values below 0,
+        // inside (0, 6) and above 6.
+        let relu_out: Vec<f64> = rand_vec(15, m * k).iter().map(|v| 4.0 * v + 3.0).collect();
+        let (tx, tw, tb, tdy) =
+            (up(gpu, "x", &[m, k], &x), up(gpu, "w", &[n, k], &w), up(gpu, "b", &[n], &b), up(gpu, "dy", &[m, n], &dy));
+        let tm = up(gpu, "m", &[m, k], &relu_out);
+        let (ty, tdx) = (gpu.tensor("y", &[m, n]).unwrap(), gpu.tensor("dx", &[m, k]).unwrap());
+        let (tdw, tdb) = (gpu.tensor("dw", &[n, k]).unwrap(), gpu.tensor("db", &[n]).unwrap());
+        let y_ref = mm::cpu::linear_forward(&x, &w, Some(&b), m, k, n);
+        let y6_ref: Vec<f64> = y_ref.iter().map(|v| v.clamp(0.0, 6.0)).collect();
+        let dx_ref = mm::cpu::linear_backward_input(&dy, &w, m, k, n);
+        let dx6_ref: Vec<f64> =
+            dx_ref.iter().zip(&relu_out).map(|(g, o)| if *o > 0.0 && *o < 6.0 { *g } else { 0.0 }).collect();
+        let (dw_ref, db_ref) = mm::cpu::linear_backward_weight(&x, &dy, m, k, n);
+        for (name, opt) in &options {
+            let what = |t: &str| format!("{t} {m}x{k}x{n} {name} at {l} lanes");
+            let check = |plan: Plan, t: &Tensor, want: &[f64], label: &str| {
+                gpu.run(&plan).unwrap();
+                assert_close(&what(label), &gpu.read(t).unwrap(), want, 2e-5, 2e-5);
+            };
+            check(mm::linear_forward_with(gpu, &tx, &tw, Some(&tb), &ty, opt).unwrap(), &ty, &y_ref, "y + bias");
+            check(mm::linear_forward_relu6_with(gpu, &tx, &tw, Some(&tb), &ty, opt).unwrap(), &ty, &y6_ref, "relu6(y)");
+            check(mm::linear_backward_input_with(gpu, &tdy, &tw, &tdx, opt).unwrap(), &tdx, &dx_ref, "dx");
+            check(
+                mm::linear_backward_input_relu6_with(gpu, &tdy, &tw, &tdx, &tm, opt).unwrap(),
+                &tdx,
+                &dx6_ref,
+                "masked dx",
+            );
+            let plan = mm::linear_backward_weight_with(gpu, &tx, &tdy, &tdw, Some(&tdb), opt).unwrap();
+            check(plan, &tdw, &dw_ref, "dw");
+            assert_close(&what("db"), &gpu.read(&tdb).unwrap(), &db_ref, 2e-5, 2e-5);
+        }
+    }
 }

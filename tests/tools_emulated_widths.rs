@@ -1,7 +1,7 @@
 //! `tools/emulated_widths.sh` with a stand-in for cargo that records the
 //! environment of each run: every width gets its lane count, a shader cache
-//! of its own, `REQUIRE_SUBGROUPS` from 8 lanes on and the reduced shape
-//! sets (`GEOAWARE_TEST_REDUCED=1`); a failing run is
+//! of its own and `REQUIRE_SUBGROUPS` from 8 lanes on, a `FILE:FILTER`
+//! runs only the tests it names; a failing run is
 //! reported as FAIL, the others go on, and the script then exits 1.
 
 use std::path::Path;
@@ -19,7 +19,7 @@ fn each_width_runs_with_its_own_cache_and_the_subgroup_requirement() {
         &fake,
         format!(
             "#!/usr/bin/env bash\ncase \" $* \" in *\" --no-run \"*) exit 0;; esac\n\
-             echo \"$LP_NATIVE_VECTOR_WIDTH $MESA_SHADER_CACHE_DIR $REQUIRE_SUBGROUPS $GEOAWARE_TEST_REDUCED $*\" >> {}\n\
+             echo \"$LP_NATIVE_VECTOR_WIDTH $MESA_SHADER_CACHE_DIR $REQUIRE_SUBGROUPS $*\" >> {}\n\
              [ \"$LP_NATIVE_VECTOR_WIDTH\" != 1024 ]\n",
             record.display()
         ),
@@ -31,7 +31,7 @@ fn each_width_runs_with_its_own_cache_and_the_subgroup_requirement() {
         .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/emulated_widths.sh"))
         .arg(&report)
         .arg("128 1024 2048")
-        .arg("ops_a ops_b")
+        .arg("ops_a ops_b:one,two")
         .env("CARGO", &fake)
         .env("MESA_CACHE_ROOT", &dir)
         .output()
@@ -42,7 +42,7 @@ fn each_width_runs_with_its_own_cache_and_the_subgroup_requirement() {
     assert_eq!(lines.len(), 6, "{rep}");
     assert!(lines[0].starts_with("width 128 (4 lanes) tests/ops_a.rs: pass"), "{rep}");
     assert!(lines[2].starts_with("width 1024 (32 lanes) tests/ops_a.rs: FAIL"), "{rep}");
-    assert!(lines[5].starts_with("width 2048 (64 lanes) tests/ops_b.rs: pass"), "{rep}");
+    assert!(lines[5].starts_with("width 2048 (64 lanes) tests/ops_b.rs (one two): pass"), "{rep}");
     let runs = std::fs::read_to_string(&record).unwrap();
     let runs: Vec<Vec<&str>> = runs.lines().map(|l| l.split_whitespace().collect()).collect();
     assert_eq!(runs.len(), 6);
@@ -50,7 +50,8 @@ fn each_width_runs_with_its_own_cache_and_the_subgroup_requirement() {
         let w = r[0];
         assert!(r[1].ends_with(&format!("mesa-cache-{w}")), "a cache of its own: {r:?}");
         assert_eq!(r[2], if w == "128" { "0" } else { "1" }, "subgroups required from 8 lanes: {r:?}");
-        assert_eq!(r[3], "1", "the reduced shape sets: {r:?}");
+        let filters: &[&str] = if r.contains(&"ops_b") { &["--", "one", "two"] } else { &["--"] };
+        assert!(r.ends_with(filters), "only the tests named: {r:?}");
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

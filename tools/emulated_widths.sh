@@ -4,10 +4,9 @@
 # 64 lanes. Each width gets a shader cache of its own. At 4 lanes the
 # subgroup family is refused (fewer than 8 lanes), so only the plain family
 # runs there; at the others REQUIRE_SUBGROUPS=1 makes the subgroup family
-# run or fail. Compiling is slow at wide vectors (minutes a test file), so
-# the runs set GEOAWARE_TEST_REDUCED=1: test files with a reduced set of
-# shapes (tests/ops_matmul.rs) run that set, which still covers each of
-# their kernels.
+# run or fail. Compiling is slow at wide vectors (minutes a test file).
+# A test file may be given as FILE:FILTER[,FILTER...] to run only the tests
+# whose names contain a filter.
 #
 #   bash tools/emulated_widths.sh [REPORT] [WIDTHS] [TEST_FILES]
 #   (defaults: emulated_widths.txt, "128 512 1024 2048", "ops_conv_routes")
@@ -24,26 +23,31 @@ CARGO="${CARGO:-cargo}"
 export XDG_RUNTIME_DIR="${XDG_RUNTIME_DIR:-/tmp}"
 : > "$REPORT"
 failed=0
-for t in $TESTS; do
+for spec in $TESTS; do
+    t="${spec%%:*}"
     "$CARGO" test --release --locked --test "$t" --no-run >/dev/null 2>&1 || { echo "cannot build tests/$t.rs" >&2; exit 1; }
 done
 for w in $WIDTHS; do
     lanes=$((w / 32))
     cache="${MESA_CACHE_ROOT:-target}/mesa-cache-$w"
     mkdir -p "$cache"
-    for t in $TESTS; do
+    for spec in $TESTS; do
+        t="${spec%%:*}"
+        filters=()
+        if [ "$spec" != "$t" ]; then IFS=, read -r -a filters <<< "${spec#*:}"; fi
         log="$REPORT.$w.$t.log"
         start=$(date +%s)
         if [ "$lanes" -ge 8 ]; then sub=1; else sub=0; fi
         if LP_NATIVE_VECTOR_WIDTH=$w MESA_SHADER_CACHE_DIR="$cache" REQUIRE_GPU=1 REQUIRE_SUBGROUPS=$sub \
-            GEOAWARE_TEST_REDUCED=1 \
-            "$CARGO" test --release --locked --test "$t" > "$log" 2>&1; then
+            "$CARGO" test --release --locked --test "$t" -- "${filters[@]}" > "$log" 2>&1; then
             result=pass
         else
             result=FAIL
             failed=1
         fi
-        echo "width $w ($lanes lanes) tests/$t.rs: $result in $(( $(date +%s) - start )) s" | tee -a "$REPORT"
+        what="tests/$t.rs"
+        [ ${#filters[@]} -gt 0 ] && what="$what (${filters[*]})"
+        echo "width $w ($lanes lanes) $what: $result in $(( $(date +%s) - start )) s" | tee -a "$REPORT"
     done
 done
 exit $failed

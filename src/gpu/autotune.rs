@@ -18,8 +18,10 @@
 //!
 //! A cache file that cannot be read as JSON of this layout is ignored with
 //! a warning (and replaced by the next measurement); it is written as a
-//! temporary file then renamed, merged with what other processes wrote
-//! meanwhile (their entries win), so a reader never sees half a file.
+//! temporary file then renamed, under a lock file, merged with what other
+//! processes wrote meanwhile. A shape two processes measured at once keeps
+//! the first stored choice in both, so processes sharing a cache run the
+//! same routes.
 
 use std::collections::BTreeMap;
 use std::fmt::Debug;
@@ -221,9 +223,23 @@ impl Autotune {
         }
         let key = format!("{op} {shape}");
         let name = |r: &R| format!("{r:?}");
-        if let Some(e) = self.table.lock().ok().and_then(|t| t.get(&key).cloned()) {
-            if let Some(r) = candidates.iter().find(|r| name(r) == e.route) {
-                return *r;
+        let known = |e: Option<TuneEntry>| e.and_then(|e| candidates.iter().copied().find(|r| name(r) == e.route));
+        if let Some(r) = known(self.lookup(&key)) {
+            return r;
+        }
+        // Another process may have measured it since this device opened.
+        if let Some(p) = &self.path {
+            if let Ok(mut f) = read_cache(p) {
+                if let Some(theirs) = f.devices.remove(&self.device) {
+                    if let Ok(mut t) = self.table.lock() {
+                        for (k, e) in theirs {
+                            t.entry(k).or_insert(e);
+                        }
+                    }
+                }
+            }
+            if let Some(r) = known(self.lookup(&key)) {
+                return r;
             }
         }
         if self.mode != AutotuneChoice::On {
@@ -242,20 +258,27 @@ impl Autotune {
                 Err(e) => self.warn(format!("note: autotune could not run {op} {shape} on {r:?}: {e}")),
             }
         }
-        let chosen = best.map_or(fixed, |(_, r)| r);
-        let entry = TuneEntry { route: name(&chosen), micros };
-        if let Ok(mut t) = self.table.lock() {
-            t.insert(key.clone(), entry.clone());
-        }
+        let mut entry = TuneEntry { route: name(&best.map_or(fixed, |(_, r)| r)), micros };
         if let Ok(mut m) = self.measured.lock() {
             *m += 1;
         }
+        // Stored unless another process stored the same (op, shape) first:
+        // then its choice is kept here too, so that every process sharing
+        // the cache runs the same route.
         if let Some(p) = &self.path {
-            if let Err(e) = self.store(p, &key, entry) {
-                self.warn(format!("warning: could not write the autotune cache {}: {e}", p.display()));
+            match self.store(p, &key, entry.clone()) {
+                Ok(stored) => entry = stored,
+                Err(e) => self.warn(format!("warning: could not write the autotune cache {}: {e}", p.display())),
             }
         }
-        chosen
+        if let Ok(mut t) = self.table.lock() {
+            t.insert(key, entry.clone());
+        }
+        known(Some(entry)).unwrap_or(fixed)
+    }
+
+    fn lookup(&self, key: &str) -> Option<TuneEntry> {
+        self.table.lock().ok().and_then(|t| t.get(key).cloned())
     }
 
     /// Seconds per run of `plan`: the fastest of `REPS` runs after one that
@@ -283,18 +306,56 @@ impl Autotune {
         }
     }
 
-    /// Adds `key` to the file (entries other processes wrote meanwhile win).
-    fn store(&self, path: &Path, key: &str, entry: TuneEntry) -> std::io::Result<()> {
-        let mut file = read_cache(path).unwrap_or_default();
-        file.format = FORMAT;
-        file.devices.entry(self.device.clone()).or_default().entry(key.to_string()).or_insert(entry);
+    /// Adds `key` to the file under its lock and returns the entry the file
+    /// holds for it: `entry`, or the one another process stored first.
+    fn store(&self, path: &Path, key: &str, entry: TuneEntry) -> std::io::Result<TuneEntry> {
         if let Some(dir) = path.parent() {
             std::fs::create_dir_all(dir)?;
         }
+        let _lock = FileLock::take(&path.with_extension("json.lock"))?;
+        let mut file = read_cache(path).unwrap_or_default();
+        file.format = FORMAT;
+        let stored =
+            file.devices.entry(self.device.clone()).or_default().entry(key.to_string()).or_insert(entry).clone();
         let text = serde_json::to_string_pretty(&file).map_err(std::io::Error::other)?;
         let tmp = path.with_extension(format!("json.tmp{}", std::process::id()));
         std::fs::write(&tmp, text)?;
-        std::fs::rename(&tmp, path)
+        std::fs::rename(&tmp, path)?;
+        Ok(stored)
+    }
+}
+
+/// A lock file held while the cache is read, merged and written: created
+/// exclusively, removed on drop. One older than `STALE` (a process that
+/// died holding it) is taken over.
+struct FileLock(PathBuf);
+
+const STALE: Duration = Duration::from_secs(10);
+
+impl FileLock {
+    fn take(path: &Path) -> std::io::Result<FileLock> {
+        let start = Instant::now();
+        loop {
+            match std::fs::OpenOptions::new().write(true).create_new(true).open(path) {
+                Ok(_) => return Ok(FileLock(path.to_path_buf())),
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    let age = std::fs::metadata(path).and_then(|m| m.modified()).ok().and_then(|t| t.elapsed().ok());
+                    if age.is_some_and(|a| a > STALE) {
+                        let _ = std::fs::remove_file(path);
+                    } else if start.elapsed() > 2 * STALE {
+                        return Err(std::io::Error::other(format!("{} is held by another process", path.display())));
+                    }
+                    std::thread::sleep(Duration::from_millis(5));
+                }
+                Err(e) => return Err(e),
+            }
+        }
+    }
+}
+
+impl Drop for FileLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
     }
 }
 
