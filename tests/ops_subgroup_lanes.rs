@@ -159,65 +159,94 @@ fn the_3x3_kernels_workgroups_are_one_subgroup() {
 /// Every kernel of the products once, at whatever width the adapter has:
 /// the general and tiled kernels (with split-K and its reduce), and the
 /// subgroup ones with B read transposed (the forward), A read transposed
-/// (the weight gradient), each fused epilogue (bias, ReLU6, the ReLU6
-/// mask) and split-K. The reduced set `tools/emulated_widths.sh` runs in
-/// place of `tests/ops_matmul.rs`, whose full set takes 6 minutes to
-/// compile at 32 lanes.
+/// (the weight gradient, on rows and on columns), each fused epilogue
+/// (bias, ReLU6, the ReLU6 mask) and split-K. The reduced set
+/// `tools/emulated_widths.sh` runs in place of `tests/ops_matmul.rs`, whose
+/// full set takes 6 minutes to compile at 32 lanes: each pipeline here is
+/// a different kernel or specialisation.
 #[test]
 fn every_product_kernel_matches_the_cpu_reference() {
     let Some(gpu) = gpu() else { return };
     let sub = gpu.caps.subgroups_usable();
     let l = if sub { gpu.caps.subgroup_lanes() as usize } else { 8 };
-    let split = |path, splits| MmOptions { path, tuning: MmTuning { splits: Some(splits), ..Default::default() } };
-    let mut options = vec![
-        ("general", MmOptions { path: MmPath::General, ..Default::default() }),
-        ("tiled", MmOptions { path: MmPath::Tiled, ..Default::default() }),
-        ("tiled split3", split(MmPath::Tiled, 3)),
-    ];
-    if sub {
-        options.push(("subgroup", MmOptions { path: MmPath::Subgroup, ..Default::default() }));
-        options.push(("subgroup split3", split(MmPath::Subgroup, 3)));
+    let opt = |path| MmOptions { path, ..Default::default() };
+    let split = |path| MmOptions { path, tuning: MmTuning { splits: Some(3), ..Default::default() } };
+    // (m, k, n) = (4 L + 4, 12, 20): lanes on rows in the forward and the
+    // input gradient (a partial row block), on 16-row columns with A
+    // transposed in the weight gradient (20 rows of d_w, inner 4 L + 4).
+    let (m, k, n) = (4 * l + 4, 12, 20);
+    let x = rand_vec(11, m * k);
+    let w = rand_vec(12, n * k);
+    let b = rand_vec(13, n);
+    let dy = rand_vec(14, m * n);
+    // The ReLU6 output the masked input gradient reads: values below 0,
+    // inside (0, 6) and above 6.
+    let relu_out: Vec<f64> = rand_vec(15, m * k).iter().map(|v| 4.0 * v + 3.0).collect();
+    let (tx, tw, tb, tdy) =
+        (up(gpu, "x", &[m, k], &x), up(gpu, "w", &[n, k], &w), up(gpu, "b", &[n], &b), up(gpu, "dy", &[m, n], &dy));
+    let tm = up(gpu, "m", &[m, k], &relu_out);
+    let (ty, tdx) = (gpu.tensor("y", &[m, n]).unwrap(), gpu.tensor("dx", &[m, k]).unwrap());
+    let (tdw, tdb) = (gpu.tensor("dw", &[n, k]).unwrap(), gpu.tensor("db", &[n]).unwrap());
+    let y_ref = mm::cpu::linear_forward(&x, &w, Some(&b), m, k, n);
+    let y6_ref: Vec<f64> = y_ref.iter().map(|v| v.clamp(0.0, 6.0)).collect();
+    let dx_ref = mm::cpu::linear_backward_input(&dy, &w, m, k, n);
+    let dx6_ref: Vec<f64> =
+        dx_ref.iter().zip(&relu_out).map(|(g, o)| if *o > 0.0 && *o < 6.0 { *g } else { 0.0 }).collect();
+    let (dw_ref, db_ref) = mm::cpu::linear_backward_weight(&x, &dy, m, k, n);
+    let check = |what: &str, plan: Plan, t: &Tensor, want: &[f64]| {
+        gpu.run(&plan).unwrap();
+        assert_close(&format!("{what} {m}x{k}x{n} at {l} lanes"), &gpu.read(t).unwrap(), want, 2e-5, 2e-5);
+    };
+    // The plain kernels: general, tiled, tiled with split-K.
+    for (name, o) in
+        [("general", opt(MmPath::General)), ("tiled", opt(MmPath::Tiled)), ("tiled split3", split(MmPath::Tiled))]
+    {
+        check(
+            &format!("y + bias, {name}"),
+            mm::linear_forward_with(gpu, &tx, &tw, Some(&tb), &ty, &o).unwrap(),
+            &ty,
+            &y_ref,
+        );
     }
-    // (m, k, n): lanes on rows in the forward (4 L + 4 rows) and on 16-row
-    // columns in the weight gradient (n = 20 rows of d_w, A transposed);
-    // then the weight gradient on rows (4 L + 8 rows of d_w, A transposed).
-    for (m, k, n) in [(4 * l + 4, 12, 20), (12, 8, 4 * l + 8)] {
-        let x = rand_vec(11, m * k);
-        let w = rand_vec(12, n * k);
-        let b = rand_vec(13, n);
-        let dy = rand_vec(14, m * n);
-        // The ReLU6 output the masked input gradient reads: values below 0,
-        // inside (0, 6) and above 6.
-        let relu_out: Vec<f64> = rand_vec(15, m * k).iter().map(|v| 4.0 * v + 3.0).collect();
-        let (tx, tw, tb, tdy) =
-            (up(gpu, "x", &[m, k], &x), up(gpu, "w", &[n, k], &w), up(gpu, "b", &[n], &b), up(gpu, "dy", &[m, n], &dy));
-        let tm = up(gpu, "m", &[m, k], &relu_out);
-        let (ty, tdx) = (gpu.tensor("y", &[m, n]).unwrap(), gpu.tensor("dx", &[m, k]).unwrap());
-        let (tdw, tdb) = (gpu.tensor("dw", &[n, k]).unwrap(), gpu.tensor("db", &[n]).unwrap());
-        let y_ref = mm::cpu::linear_forward(&x, &w, Some(&b), m, k, n);
-        let y6_ref: Vec<f64> = y_ref.iter().map(|v| v.clamp(0.0, 6.0)).collect();
-        let dx_ref = mm::cpu::linear_backward_input(&dy, &w, m, k, n);
-        let dx6_ref: Vec<f64> =
-            dx_ref.iter().zip(&relu_out).map(|(g, o)| if *o > 0.0 && *o < 6.0 { *g } else { 0.0 }).collect();
-        let (dw_ref, db_ref) = mm::cpu::linear_backward_weight(&x, &dy, m, k, n);
-        for (name, opt) in &options {
-            let what = |t: &str| format!("{t} {m}x{k}x{n} {name} at {l} lanes");
-            let check = |plan: Plan, t: &Tensor, want: &[f64], label: &str| {
-                gpu.run(&plan).unwrap();
-                assert_close(&what(label), &gpu.read(t).unwrap(), want, 2e-5, 2e-5);
-            };
-            check(mm::linear_forward_with(gpu, &tx, &tw, Some(&tb), &ty, opt).unwrap(), &ty, &y_ref, "y + bias");
-            check(mm::linear_forward_relu6_with(gpu, &tx, &tw, Some(&tb), &ty, opt).unwrap(), &ty, &y6_ref, "relu6(y)");
-            check(mm::linear_backward_input_with(gpu, &tdy, &tw, &tdx, opt).unwrap(), &tdx, &dx_ref, "dx");
-            check(
-                mm::linear_backward_input_relu6_with(gpu, &tdy, &tw, &tdx, &tm, opt).unwrap(),
-                &tdx,
-                &dx6_ref,
-                "masked dx",
-            );
-            let plan = mm::linear_backward_weight_with(gpu, &tx, &tdy, &tdw, Some(&tdb), opt).unwrap();
-            check(plan, &tdw, &dw_ref, "dw");
-            assert_close(&what("db"), &gpu.read(&tdb).unwrap(), &db_ref, 2e-5, 2e-5);
-        }
+    check(
+        "dw, tiled split3",
+        mm::linear_backward_weight_with(gpu, &tx, &tdy, &tdw, Some(&tdb), &split(MmPath::Tiled)).unwrap(),
+        &tdw,
+        &dw_ref,
+    );
+    assert_close("db, tiled split3", &gpu.read(&tdb).unwrap(), &db_ref, 2e-5, 2e-5);
+    if !sub {
+        return;
     }
+    let sg = opt(MmPath::Subgroup);
+    check("y + bias, subgroup", mm::linear_forward_with(gpu, &tx, &tw, Some(&tb), &ty, &sg).unwrap(), &ty, &y_ref);
+    check(
+        "relu6(y), subgroup",
+        mm::linear_forward_relu6_with(gpu, &tx, &tw, Some(&tb), &ty, &sg).unwrap(),
+        &ty,
+        &y6_ref,
+    );
+    check("dx, subgroup", mm::linear_backward_input_with(gpu, &tdy, &tw, &tdx, &sg).unwrap(), &tdx, &dx_ref);
+    let masked = mm::linear_backward_input_relu6_with(gpu, &tdy, &tw, &tdx, &tm, &sg).unwrap();
+    check("masked dx, subgroup", masked, &tdx, &dx6_ref);
+    for (name, o) in [("subgroup", sg), ("subgroup split3", split(MmPath::Subgroup))] {
+        check(
+            &format!("dw, {name}"),
+            mm::linear_backward_weight_with(gpu, &tx, &tdy, &tdw, Some(&tdb), &o).unwrap(),
+            &tdw,
+            &dw_ref,
+        );
+        assert_close(&format!("db, {name}"), &gpu.read(&tdb).unwrap(), &db_ref, 2e-5, 2e-5);
+    }
+    // The weight gradient of (12, 8, 4 L + 8): lanes on rows with A
+    // transposed (4 L + 8 rows of d_w), columns first (inner 12).
+    let (m, k, n) = (12, 8, 4 * l + 8);
+    let x = rand_vec(21, m * k);
+    let dy = rand_vec(22, m * n);
+    let (tx, tdy) = (up(gpu, "x", &[m, k], &x), up(gpu, "dy", &[m, n], &dy));
+    let (tdw, tdb) = (gpu.tensor("dw", &[n, k]).unwrap(), gpu.tensor("db", &[n]).unwrap());
+    let (dw_ref, db_ref) = mm::cpu::linear_backward_weight(&x, &dy, m, k, n);
+    gpu.run(&mm::linear_backward_weight_with(gpu, &tx, &tdy, &tdw, Some(&tdb), &sg).unwrap()).unwrap();
+    assert_close(&format!("dw {m}x{k}x{n} at {l} lanes"), &gpu.read(&tdw).unwrap(), &dw_ref, 2e-5, 2e-5);
+    assert_close(&format!("db {m}x{k}x{n} at {l} lanes"), &gpu.read(&tdb).unwrap(), &db_ref, 2e-5, 2e-5);
 }

@@ -28,6 +28,12 @@
 //! and NCHW (`col2im` closes the backward-input). The weight gradient stays
 //! on the general kernel.
 //!
+//! The choice of each pass is data: a route enum per pass, chosen by the pure
+//! functions [`fwd_route`], [`bwd_input_route`], [`bwd_weight_route`] (the
+//! fixed table), forced with the `_on` functions; with `--kernels auto` and
+//! autotune, the two families' routes for a shape are measured once on the
+//! adapter and the faster kept (`pick_fwd` and its twins, `crate::gpu::autotune`).
+//!
 //! Weight gradients are computed as partial sums over groups of images / rows
 //! and reduced in a fixed order: deterministic, no atomics.
 
