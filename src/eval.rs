@@ -235,7 +235,10 @@ pub struct RotationControl {
 /// The camera angles (degrees, `[lo, hi)`) of [`RotationControl`]'s pairs.
 pub const ROTATION_CONTROL_DEG: (f64, f64) = (60.0, 120.0);
 
-/// PSNR / SSIM of the pairs whose camera angle lies in `[lo_deg, hi_deg)`.
+/// PSNR / SSIM of the pairs whose camera angle lies in `[lo_deg, hi_deg)`,
+/// with the target camera's mean crop over the same pairs (the control of
+/// the bin: some camera pairs are easier targets than others) and both over
+/// the person region.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct AngleBin {
     pub lo_deg: f64,
@@ -243,6 +246,12 @@ pub struct AngleBin {
     pub pairs: usize,
     pub psnr: f64,
     pub ssim: f64,
+    #[serde(default)]
+    pub baseline_mean_psnr: Option<f64>,
+    #[serde(default)]
+    pub person_psnr: Option<f64>,
+    #[serde(default)]
+    pub baseline_mean_person_psnr: Option<f64>,
 }
 
 /// Width of the angle bins of [`NvsReport::by_angle`].
@@ -277,11 +286,19 @@ impl NvsReport {
             self.baseline_background_ssim,
             self.baseline_background_person_psnr,
         );
-        t.push_str("\ncamera angle     pairs  PSNR dB    SSIM");
+        t.push_str("\ncamera angle     pairs  PSNR dB    SSIM  mean crop dB  person dB  mean crop person dB");
         for b in &self.by_angle {
+            let f = |v: Option<f64>, w: usize| v.map_or(format!("{:>w$}", "-"), |v| format!("{v:w$.2}"));
             t.push_str(&format!(
-                "\n{:>4.0}-{:<4.0} deg  {:>6}  {:7.2}  {:6.4}",
-                b.lo_deg, b.hi_deg, b.pairs, b.psnr, b.ssim
+                "\n{:>4.0}-{:<4.0} deg  {:>6}  {:7.2}  {:6.4}  {}  {}  {}",
+                b.lo_deg,
+                b.hi_deg,
+                b.pairs,
+                b.psnr,
+                b.ssim,
+                f(b.baseline_mean_psnr, 12),
+                f(b.person_psnr, 9),
+                f(b.baseline_mean_person_psnr, 19)
             ));
         }
         t.push_str(&format!(
@@ -397,6 +414,10 @@ struct Tally {
     /// The sum of the person region's fractions.
     person_frac: f64,
     bins: Vec<Acc>,
+    /// Per angle bin: the mean target crop's PSNR sum and count, and the
+    /// person-region PSNR sums (model, mean target crop) and count.
+    bins_mean: Vec<(f64, usize)>,
+    bins_person: Vec<(f64, f64, usize)>,
     /// The rotation control's PSNR sums: (R_ij, R_ij^T, identity).
     control: [f64; 3],
     control_n: usize,
@@ -406,8 +427,9 @@ struct Tally {
 
 impl Tally {
     fn new() -> Self {
-        let bins = (0..(180.0 / ANGLE_BIN_DEG).ceil() as usize).map(|_| Acc::default()).collect();
-        Tally { bins, ..Default::default() }
+        let nb = (180.0 / ANGLE_BIN_DEG).ceil() as usize;
+        let bins = (0..nb).map(|_| Acc::default()).collect();
+        Tally { bins, bins_mean: vec![(0.0, 0); nb], bins_person: vec![(0.0, 0.0, 0); nb], ..Default::default() }
     }
 
     /// The rotation control of the chunk's pairs whose `R_ij` is between
@@ -482,14 +504,19 @@ impl Tally {
         self.base_bg.add(&bg, target, size);
         if let Some(m) = mean {
             self.base_mean.add(m, target, size);
+            self.bins_mean[bin].0 += psnr(m, target);
+            self.bins_mean[bin].1 += 1;
         }
         let mask = person_mask(target, &bg, size * size);
         self.person_frac += mask.iter().filter(|&&m| m).count() as f64 / mask.len() as f64;
         if let (Some(pm), Some(pb)) = (masked_psnr(out, target, &mask), masked_psnr(&bg, target, &mask)) {
+            let pmean = mean.and_then(|m| masked_psnr(m, target, &mask)).unwrap_or(0.0);
             self.person[0] += pm;
             self.person[1] += pb;
-            self.person[2] += mean.and_then(|m| masked_psnr(m, target, &mask)).unwrap_or(0.0);
+            self.person[2] += pmean;
             self.person_n += 1;
+            let bp = &mut self.bins_person[bin];
+            (bp.0, bp.1, bp.2) = (bp.0 + pm, bp.1 + pmean, bp.2 + 1);
         }
     }
 
@@ -520,12 +547,18 @@ impl Tally {
             .filter(|(_, a)| a.n > 0)
             .map(|(i, a)| {
                 let (p, s) = a.mean();
+                let (ms, mn) = self.bins_mean[i];
+                let (pm, pmean, pn) = self.bins_person[i];
+                let per = |v: f64, n: usize| (n > 0).then(|| v / n as f64);
                 AngleBin {
                     lo_deg: i as f64 * ANGLE_BIN_DEG,
                     hi_deg: (i + 1) as f64 * ANGLE_BIN_DEG,
                     pairs: a.n,
                     psnr: p,
                     ssim: s,
+                    baseline_mean_psnr: per(ms, mn),
+                    person_psnr: per(pm, pn),
+                    baseline_mean_person_psnr: per(pmean, pn),
                 }
             })
             .collect()

@@ -1,7 +1,7 @@
 //! The README cannot drift from the command line:
 //! - its Commands table names every subcommand of `geoaware --help` and, for
 //!   each, exactly the flags of its `--help` (the global `--adapter`,
-//!   `--kernels` and `--limits` aside);
+//!   `--kernels`, `--limits` and `--autotune` aside);
 //! - every `geoaware` command line of its shell blocks, and the demo line of
 //!   `tools/quickstart.sh`, runs as written on small data: the test runs each
 //!   line with `bash` in a scratch folder (with `configs/` linked in) and
@@ -15,7 +15,7 @@ use std::process::Command;
 mod common;
 
 const BIN: &str = env!("CARGO_BIN_EXE_geoaware");
-const GLOBAL_FLAGS: [&str; 5] = ["adapter", "kernels", "limits", "help", "version"];
+const GLOBAL_FLAGS: [&str; 6] = ["adapter", "kernels", "limits", "autotune", "help", "version"];
 
 fn repo() -> &'static Path {
     Path::new(env!("CARGO_MANIFEST_DIR"))
