@@ -27,7 +27,7 @@ fn open(mode: AutotuneChoice, kernels: KernelChoice, cache: &Path) -> Option<Gpu
     gpu()?;
     let req = AdapterRequest {
         kernels,
-        autotune: mode,
+        autotune: Some(mode),
         autotune_cache: Some(cache.to_path_buf()),
         ..AdapterRequest::from_flag_or_env(None)
     };
@@ -191,4 +191,39 @@ fn devices_sharing_a_cache_run_the_first_stored_choice() {
     assert_eq!(route_of(&second, CONV_KEY), kept);
     assert_eq!(second.autotune.measured(), 0);
     assert!(!dir.join("shared.json.lock").exists(), "the lock file is removed");
+}
+
+/// `geoaware info` with `args` and the environment `env`: (exit code, output).
+fn info(args: &[&str], env: &[(&str, &str)]) -> (Option<i32>, String) {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_geoaware"));
+    c.args(args).arg("info").env_remove("GEOAWARE_AUTOTUNE").env_remove("GEOAWARE_KERNELS");
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    let o = c.output().unwrap();
+    (o.status.code(), format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr)))
+}
+
+#[test]
+fn the_command_line_setting_and_its_errors() {
+    if gpu().is_none() {
+        return;
+    }
+    let dir = scratch("cli");
+    let cache = dir.join("c.json");
+    let cache = cache.to_str().unwrap();
+    let (code, out) = info(&[], &[("GEOAWARE_AUTOTUNE_CACHE", cache)]);
+    assert_eq!(code, Some(0), "{out}");
+    assert!(out.contains("autotune: on") && out.contains(cache), "on by default, naming its cache: {out}");
+    let (code, out) = info(&["--autotune", "off"], &[("GEOAWARE_AUTOTUNE", "on")]);
+    assert_eq!(code, Some(0), "{out}");
+    assert!(out.contains("autotune: off"), "the flag wins over the environment: {out}");
+    let (code, out) = info(&["--autotune", "sometimes"], &[]);
+    assert!(code == Some(1) && out.contains("--autotune") && out.contains("use on or off"), "{out}");
+    let (code, out) = info(&[], &[("GEOAWARE_AUTOTUNE", "sometimes")]);
+    assert!(code == Some(1) && out.contains("GEOAWARE_AUTOTUNE") && out.contains("use on or off"), "{out}");
+    // A cache path that is a folder: a warning naming it, and the command goes on.
+    let (code, out) = info(&[], &[("GEOAWARE_AUTOTUNE_CACHE", dir.to_str().unwrap())]);
+    assert_eq!(code, Some(0), "{out}");
+    assert!(out.contains("ignoring the autotune cache") && out.contains(dir.to_str().unwrap()), "{out}");
 }

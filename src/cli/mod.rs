@@ -44,11 +44,11 @@ impl GpuFlags {
         if let Some(l) = self.limits.as_deref() {
             req.limits = LimitsChoice::parse(l).map_err(|m| anyhow::anyhow!("--limits: {m}"))?;
         }
-        req.autotune = match (self.autotune.as_deref(), std::env::var("GEOAWARE_AUTOTUNE")) {
+        req.autotune = Some(match (self.autotune.as_deref(), std::env::var("GEOAWARE_AUTOTUNE")) {
             (Some(a), _) => AutotuneChoice::parse(a).map_err(|m| anyhow::anyhow!("--autotune: {m}"))?,
             (None, Ok(v)) => AutotuneChoice::parse(&v).map_err(|m| anyhow::anyhow!("GEOAWARE_AUTOTUNE: {m}"))?,
             (None, Err(_)) => AutotuneChoice::On,
-        };
+        });
         Ok(req)
     }
 }

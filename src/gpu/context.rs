@@ -21,9 +21,10 @@ pub struct AdapterRequest {
     pub kernels: KernelChoice,
     /// Which limits the device is opened with (env `GEOAWARE_LIMITS`, flag `--limits`).
     pub limits: LimitsChoice,
-    /// Whether routes are measured (see [`super::autotune`]; env
-    /// `GEOAWARE_AUTOTUNE`, flag `--autotune`; only with `kernels` auto).
-    pub autotune: AutotuneChoice,
+    /// Whether routes are measured (see [`super::autotune`]; only with
+    /// `kernels` auto). None: `GEOAWARE_AUTOTUNE`, else off (the command
+    /// line passes its `--autotune`, whose default is on).
+    pub autotune: Option<AutotuneChoice>,
     /// The autotune cache file (None: [`super::autotune::default_cache_path`]).
     pub autotune_cache: Option<std::path::PathBuf>,
 }
@@ -133,7 +134,7 @@ impl AdapterRequest {
             adapter,
             kernels: KernelChoice::Auto,
             limits: LimitsChoice::Adapter,
-            autotune: AutotuneChoice::Off,
+            autotune: None,
             autotune_cache: None,
         }
     }
@@ -316,19 +317,18 @@ impl Gpu {
                     .map_err(|m| GpuError::Setting { message: format!("GEOAWARE_LIMITS: {m}") })?;
             }
         }
-        let mut autotune = req.autotune;
-        if autotune == AutotuneChoice::Off {
-            if let Ok(v) = std::env::var("GEOAWARE_AUTOTUNE") {
-                autotune = AutotuneChoice::parse(&v)
-                    .map_err(|m| GpuError::Setting { message: format!("GEOAWARE_AUTOTUNE: {m}") })?;
-            }
-        }
+        let autotune = match (req.autotune, std::env::var("GEOAWARE_AUTOTUNE")) {
+            (Some(a), _) => a,
+            (None, Ok(v)) => AutotuneChoice::parse(&v)
+                .map_err(|m| GpuError::Setting { message: format!("GEOAWARE_AUTOTUNE: {m}") })?,
+            (None, Err(_)) => AutotuneChoice::Off,
+        };
         let mut gpu = Self::open(adapter, choice, limits)?;
         if choice == KernelChoice::Auto && autotune != AutotuneChoice::Off {
             let path = req.autotune_cache.clone().or_else(default_cache_path);
             let key = gpu.info.autotune_key();
             gpu.autotune = Autotune::new(autotune, path.clone(), key);
-            gpu.twin.autotune = AutotuneChoice::CacheOnly;
+            gpu.twin.autotune = Some(AutotuneChoice::CacheOnly);
             gpu.twin.autotune_cache = path;
         }
         Ok(gpu)
@@ -450,7 +450,7 @@ impl Gpu {
                 adapter: Some(ai.name.clone()),
                 kernels: choice,
                 limits: limits_choice,
-                autotune: AutotuneChoice::Off,
+                autotune: Some(AutotuneChoice::Off),
                 autotune_cache: None,
             },
             autotune: Autotune::off(),
