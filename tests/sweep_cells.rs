@@ -82,7 +82,7 @@ fn the_routes_give_the_same_tables() {
     );
     ok(&geoaware(&["sweep", "--out", &s(&b), "--cell", "stage1"]), "stage1");
     // A pose cell killed mid-way, then run again.
-    let mut child = Command::new(env!("CARGO_BIN_EXE_geoaware"))
+    let mut child = command()
         .args(["sweep", "--out", &s(&b), "--cell", "ours_S1"])
         .stderr(std::process::Stdio::null())
         .spawn()

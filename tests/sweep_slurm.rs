@@ -208,7 +208,8 @@ fn slurm_runs_the_planned_cells_and_collects_the_same_tables() {
     let sbatch = std::fs::read_to_string(out.join("sweep.sbatch")).unwrap();
     assert!(sbatch.contains("#SBATCH --array=0-2\n") && !sbatch.contains("--gres"), "{sbatch}");
     assert!(std::fs::read_to_string(out.join("submit.sh")).unwrap().contains("--dependency=afterok:"));
-    let sub = cluster.cmd("bash").arg(out.join("submit.sh")).output().unwrap();
+    // The jobs inherit the fixed routes of the in-process reference (see `command`).
+    let sub = cluster.cmd("bash").env("GEOAWARE_AUTOTUNE", "off").arg(out.join("submit.sh")).output().unwrap();
     assert!(sub.status.success(), "submit.sh: {}\n{}", String::from_utf8_lossy(&sub.stderr), cluster.logs());
     eprintln!("{}", String::from_utf8_lossy(&sub.stdout).trim());
     let t0 = Instant::now();

@@ -1,6 +1,8 @@
 //! Two fresh trainings of one config, each in its own process, give
-//! bit-identical losses and checkpoint bytes (every kernel family), and so
-//! does a third without the pipeline prewarm (`train.prewarm = false`).
+//! bit-identical losses and checkpoint bytes (every kernel family, and
+//! `auto` with the autotune: the first run measures the routes into a cache,
+//! the others read them), and so does a third without the pipeline prewarm
+//! (`train.prewarm = false`).
 //!
 //! Each run is the CLI (`geoaware train`) started anew, so nothing is shared
 //! between the two: not the device, not the pipeline cache, not the crop
@@ -26,6 +28,10 @@ fn train_once(data: &Path, out: &Path, kernels: &str, prewarm: bool) -> Vec<u8> 
         .args(["--set", "train.steps=40", "--set", "train.log_every=1", "--set", "train.checkpoint_every=20"])
         .args(["--set", "train.preview_every=10", "--set", &format!("train.prewarm={prewarm}")])
         .env_remove("GEOAWARE_KERNELS")
+        .env_remove("GEOAWARE_AUTOTUNE")
+        // With `auto`, the first run measures the routes into this cache and
+        // the later ones read them: they must run the same kernels.
+        .env("GEOAWARE_AUTOTUNE_CACHE", data.with_file_name("autotune.json"))
         .status()
         .expect("running geoaware train");
     assert!(status.success(), "geoaware train ({kernels}) failed");
@@ -58,7 +64,13 @@ fn two_fresh_trainings_are_bit_identical() {
     let _ = std::fs::remove_dir_all(&dir);
     let spec = FixtureSpec { frames: 6, width: 96, height: 96, ..FixtureSpec::default() };
     fixture::write(&dir.join("data"), &spec).unwrap();
-    for (family, _) in gpus() {
+    let mut families: Vec<&str> = gpus().iter().map(|(f, _)| *f).collect();
+    // `auto` with the autotune (on by default on the command line), where
+    // there are two families to choose between.
+    if families.contains(&"subgroup") {
+        families.push("auto");
+    }
+    for family in families {
         let a = train_once(&dir.join("data"), &dir.join(format!("{family}_a")), family, true);
         let la = loss_bits(&dir.join(format!("{family}_a")));
         assert_eq!(la.len(), 40, "{family}: one loss per step");

@@ -35,7 +35,17 @@ pub fn tiny_sweep() -> &'static (PathBuf, PathBuf) {
 
 /// `geoaware ARGS` (the binary under test).
 pub fn geoaware(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_geoaware")).args(args).output().expect("geoaware runs")
+    command().args(args).output().expect("geoaware runs")
+}
+
+/// The binary, its routes pinned to the fixed table (`GEOAWARE_AUTOTUNE=off`,
+/// which the sweep's workers and jobs inherit): the in-process sweep the
+/// tables are compared with plans on a library device, which does not
+/// measure routes, and the tables must agree byte for byte.
+pub fn command() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_geoaware"));
+    c.env("GEOAWARE_AUTOTUNE", "off");
+    c
 }
 
 /// `sweep.md` and `sweep.csv` of a sweep directory.
