@@ -318,9 +318,7 @@ impl Autotune {
         let stored =
             file.devices.entry(self.device.clone()).or_default().entry(key.to_string()).or_insert(entry).clone();
         let text = serde_json::to_string_pretty(&file).map_err(std::io::Error::other)?;
-        let tmp = path.with_extension(format!("json.tmp{}", std::process::id()));
-        std::fs::write(&tmp, text)?;
-        std::fs::rename(&tmp, path)?;
+        crate::files::write_atomic(path, text.as_bytes()).map_err(std::io::Error::other)?;
         Ok(stored)
     }
 }
