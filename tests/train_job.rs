@@ -102,6 +102,12 @@ fn writes_every_output_and_learns() {
     let s = geoaware::eval::eval_nvs(gpu, &run, None, 2, geoaware::eval::EvalSplit::Test, true, false, true).unwrap();
     assert!(s.same_view && s.images == 3 * 4, "3 frames x 4 cameras: {}", s.images);
     assert!(s.rotation_control.is_none() && s.by_angle.len() == 1 && s.by_angle[0].lo_deg == 0.0, "{s:?}");
+    // The one bin holds every pair: its controls are the report's.
+    let b = &s.by_angle[0];
+    let close = |a: Option<f64>, want: f64| a.is_some_and(|a| (a - want).abs() < 1e-9);
+    assert!(close(b.baseline_mean_psnr, s.baseline_mean_psnr), "{b:?} vs {}", s.baseline_mean_psnr);
+    assert!(close(b.person_psnr, s.person_psnr), "{b:?} vs {}", s.person_psnr);
+    assert!(close(b.baseline_mean_person_psnr, s.baseline_mean_person_psnr), "{b:?}");
     let json = dir.join("eval.json");
     geoaware::eval::write_json(&r, &json).unwrap();
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
