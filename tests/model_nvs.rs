@@ -74,11 +74,20 @@ fn plans_every_switch_combination() {
         for bg in [Background::Fused, Background::None] {
             for no3d in [false, true] {
                 for appearance in [8, 0] {
-                    let cfg = NvsConfig { upsampling: up, background: bg, no_3d_latent: no3d, appearance, ..tiny() };
-                    let (y, shape) = forward_once(gpu, &cfg, true, 5);
-                    assert_eq!(shape, vec![B, 3, 32, 32], "{cfg:?}");
-                    assert!(y.iter().all(|v| v.is_finite()), "{cfg:?}");
-                    assert!(y.iter().any(|v| *v != 0.0), "{cfg:?}: all zero");
+                    for bottleneck_norm in [false, true] {
+                        let cfg = NvsConfig {
+                            upsampling: up,
+                            background: bg,
+                            no_3d_latent: no3d,
+                            appearance,
+                            bottleneck_norm,
+                            ..tiny()
+                        };
+                        let (y, shape) = forward_once(gpu, &cfg, true, 5);
+                        assert_eq!(shape, vec![B, 3, 32, 32], "{cfg:?}");
+                        assert!(y.iter().all(|v| v.is_finite()), "{cfg:?}");
+                        assert!(y.iter().any(|v| *v != 0.0), "{cfg:?}: all zero");
+                    }
                 }
             }
         }
@@ -252,11 +261,14 @@ fn gradients_match_finite_differences() {
                 background: Background::None,
                 no_3d_latent: true,
                 appearance_relu: false,
+                bottleneck_norm: true,
                 ..NvsConfig::default()
             },
             vec![
                 "geometry.weight.part0",
                 "appearance.weight",
+                "bottleneck.bn.weight",
+                "bottleneck.bn.bias",
                 "decoder_fc.weight.part3",
                 "decoder.3.up.weight",
                 "output.bias",

@@ -62,6 +62,11 @@ fn writes_every_output_and_learns() {
         let a = v[k].as_f64().unwrap_or_else(|| panic!("log line lacks '{k}': {v}"));
         assert!((0.0..=1.0).contains(&a), "{k} = {a}");
     }
+    // And the scale of the bottleneck's two parts.
+    for k in ["bottleneck_decoder_rms", "bottleneck_appearance_rms"] {
+        let a = v[k].as_f64().unwrap_or_else(|| panic!("log line lacks '{k}': {v}"));
+        assert!(a.is_finite() && a >= 0.0, "{k} = {a}");
+    }
     // The checkpoint holds PyTorch names and Adam's moments.
     let st = geoaware::nn::checkpoint::safetensors::read(&run.join("checkpoint.safetensors")).unwrap();
     assert_eq!(st.tensors["encoder.1.conv1.weight"].0, vec![4, 3, 3, 3]);
@@ -295,16 +300,19 @@ fn bad_configs_and_inputs_give_clear_errors() {
 #[test]
 fn checkpoints_made_before_a_new_model_key_still_match() {
     // The architecture string of the default network is the one checkpoints
-    // were written with before `appearance_relu` existed.
+    // were written with before `appearance_relu` and `bottleneck_norm` existed.
     let mut c = geoaware::run::TrainConfig::default();
     let a = c.architecture();
     assert!(a.starts_with("nvs {\"size\":64,") && !a.contains("appearance_relu"), "{a}");
+    assert!(!a.contains("bottleneck_norm"), "{a}");
     assert!(
         a.ends_with("\"dropout\":0.3,\"upsampling\":\"bilinear\",\"background\":\"fused\",\"no_3d_latent\":false}"),
         "{a}"
     );
     c.model.appearance_relu = false;
     assert!(c.architecture().contains("\"appearance_relu\":false"), "another network: {}", c.architecture());
+    c.model.bottleneck_norm = true;
+    assert!(c.architecture().contains("\"bottleneck_norm\":true"), "another network: {}", c.architecture());
 }
 
 #[test]
@@ -335,6 +343,25 @@ fn appearance_activity_counts_entries_and_units() {
     assert!((act.alive - 0.5).abs() < 1e-12, "{act:?}");
     let dead = AppearanceActivity::of(&[0.0; 8], 4);
     assert_eq!((dead.active, dead.alive), (0.0, 0.0));
+}
+
+#[test]
+fn bottleneck_scale_separates_decoder_and_appearance_channels() {
+    use geoaware::train::BottleneckScale;
+    // 2 samples x 3 channels x 2 x 2: channels 0, 1 decoder features, channel 2 appearance.
+    let mut z = vec![0f32; 2 * 3 * 4];
+    for b in 0..2 {
+        for p in 0..4 {
+            z[(b * 3) * 4 + p] = 3.0;
+            z[(b * 3 + 1) * 4 + p] = -3.0;
+            z[(b * 3 + 2) * 4 + p] = if b == 0 { 0.5 } else { -0.5 };
+        }
+    }
+    let s = BottleneckScale::of(&z, &[2, 3, 2, 2], 2);
+    assert!((s.decoder_rms - 3.0).abs() < 1e-12, "{s:?}");
+    assert!((s.appearance_rms.unwrap() - 0.5).abs() < 1e-12, "{s:?}");
+    let none = BottleneckScale::of(&z, &[2, 3, 2, 2], 3);
+    assert_eq!(none.appearance_rms, None);
 }
 
 #[test]

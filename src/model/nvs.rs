@@ -14,7 +14,9 @@
 //!   (row-major) are concatenated to it instead: `[B, 3N + 9]` (Tatarchenko-style).
 //! - decoder: Linear(-> (w3 - A) s^2) + Dropout + ReLU -> `[B, w3-A, s, s]`;
 //!   concatenated (decoder features first) with the swapped appearance tiled to
-//!   `[B,A,s,s]` -> `[B,w3,s,s]`.
+//!   `[B,A,s,s]` -> `[B,w3,s,s]`. With `bottleneck_norm`, a BatchNorm over
+//!   these w3 channels (`bottleneck.bn`) follows, so the decoder features and
+//!   the appearance enter the up-blocks on one scale.
 //! - 3 up-blocks w3 -> w2 -> w1 -> w0: upsample x2 (bilinear align_corners=true,
 //!   or ConvTranspose2d 2x2 stride 2 keeping the channels), conv3x3-BN-ReLU,
 //!   2 x (conv3x3-ReLU) -> `[B,w0,S,S]`.
@@ -29,6 +31,7 @@
 //! `encoder.{1..4}.conv{1,2}.{weight,bias}`, `encoder.{1..4}.bn{1,2}.{weight,bias,running_mean,running_var}`,
 //! `geometry.*`, `appearance.*`, `decoder_fc.*`, `decoder.{1..3}.up.*` (transposed
 //! up-sampling only), `decoder.{1..3}.conv{1,2,3}.*`, `decoder.{1..3}.bn1.*`,
+//! `bottleneck.bn.*` (`bottleneck_norm` only),
 //! `background.conv{1,2}.*`, `background.bn{1,2}.*`, `fusion.conv{1,2}.*` (background
 //! "fused"; `decoder.3` then has only `conv1` / `bn1`), `output.*`.
 //!
@@ -93,6 +96,14 @@ pub struct NvsConfig {
     /// The appearance head ends in a ReLU (the paper and the authors' code);
     /// false: it is linear, so none of its units can die.
     pub appearance_relu: bool,
+    /// A BatchNorm (no ReLU) over the bottleneck's w3 channels after the
+    /// appearance is concatenated (neither in the paper nor in the authors'
+    /// code). Without it nothing bounds the geometry path's scale: the
+    /// batch norms after it make the output blind to that scale, so it grows
+    /// in training (decoder features two orders of magnitude above the
+    /// appearance after 3000 steps of the demo config) and the appearance
+    /// channels are drowned.
+    pub bottleneck_norm: bool,
     pub upsampling: Upsampling,
     pub background: Background,
     /// Ablation: plain latent vector, rotation entries as an extra decoder input.
@@ -108,6 +119,7 @@ impl Default for NvsConfig {
             appearance: 128,
             dropout: 0.3,
             appearance_relu: true,
+            bottleneck_norm: false,
             upsampling: Upsampling::Bilinear,
             background: Background::Fused,
             no_3d_latent: false,
@@ -249,6 +261,10 @@ pub struct NvsOutputs {
     pub points: Tensor,
     /// Appearance vectors before the swap `[B, A]` (None when A = 0).
     pub appearance: Option<Tensor>,
+    /// The bottleneck `[B, w3, s, s]` the up-blocks read (before
+    /// `bottleneck.bn`): the decoder features (channels `0..w3 - A`) then the
+    /// tiled, swapped appearance (`w3 - A..w3`).
+    pub bottleneck: Tensor,
 }
 
 /// Input gradients (written by the backward plan only when
@@ -390,6 +406,8 @@ pub struct NvsModel {
     decoder_fc: SplitLinear,
     decoder_drop: Dropout,
     decoder_relu: Relu,
+    /// `bottleneck.bn` (with `bottleneck_norm`).
+    bottleneck_bn: Option<BatchNorm>,
     up: Sequential,
     bg: Option<(Sequential, Sequential)>,
     output: Conv2d,
@@ -436,6 +454,7 @@ impl NvsModel {
         let dec_in = if cfg.no_3d_latent { n3 + 9 } else { n3 };
         let dec_c = w[3] - cfg.appearance;
         let decoder_fc = SplitLinear::new(ps, "decoder_fc", dec_in, dec_c * s8 * s8, max_weight_bytes);
+        let bottleneck_bn = cfg.bottleneck_norm.then(|| BatchNorm::new(ps, "bottleneck.bn", w[3]));
         let fused = cfg.background == Background::Fused;
         let mut up = Sequential::new();
         for i in 0..3 {
@@ -481,6 +500,7 @@ impl NvsModel {
             decoder_fc,
             decoder_drop: Dropout::new("decoder_fc.dropout", cfg.dropout),
             decoder_relu: Relu::new("decoder_fc.relu"),
+            bottleneck_bn,
             up,
             bg,
             output,
@@ -554,6 +574,11 @@ impl NvsModel {
             }
             None => d4,
         };
+        let bottleneck = z.clone();
+        let z = match self.bottleneck_bn.as_mut() {
+            Some(bn) => bn.forward(ctx, &z)?,
+            None => z,
+        };
         let dec = self.up.forward(ctx, &z)?;
         let pre = match &mut self.bg {
             Some((bgb, fuse)) => {
@@ -572,7 +597,7 @@ impl NvsModel {
         let output = self.output.forward(ctx, &pre)?;
         self.saved =
             Some(Saved { inputs_rot: input.rotations.clone(), perm_t: input.appearance_perm_t.clone(), batch: b });
-        Ok(NvsOutputs { output, points, appearance: app })
+        Ok(NvsOutputs { output, points, appearance: app, bottleneck })
     }
 
     /// Plans the encoder and the geometry head only, `images [B,3,S,S] ->
@@ -641,6 +666,10 @@ impl NvsModel {
             None => (d_pre, None),
         };
         let d_z = self.up.backward(ctx, &d_dec)?;
+        let d_z = match self.bottleneck_bn.as_mut() {
+            Some(bn) => bn.backward(ctx, &d_z)?,
+            None => d_z,
+        };
         let (d_d4, d_app) = if a > 0 {
             let d_d4 = ctx.act("nvs.d_decoder_features", &[b, w[3] - a, s8, s8])?;
             let d_tiled = ctx.act("nvs.d_appearance_tiled", &[b, a, s8, s8])?;

@@ -6,7 +6,7 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use super::{AppearanceActivity, Losses};
+use super::{AppearanceActivity, BottleneckScale, Losses};
 use crate::run::{file_err, JobError};
 
 /// Keeps the log lines of steps <= `step` (a resumed run rewrites what follows).
@@ -63,6 +63,7 @@ impl RunLog {
         l: &Losses,
         sps: f64,
         appearance: Option<AppearanceActivity>,
+        bottleneck: BottleneckScale,
     ) -> Result<(), JobError> {
         let mut line = serde_json::json!({
             "step": s, "loss": l.total, "pixel": l.pixel, "perceptual": l.perceptual,
@@ -71,6 +72,10 @@ impl RunLog {
         if let Some(a) = appearance {
             line["appearance_active"] = a.active.into();
             line["appearance_alive"] = a.alive.into();
+        }
+        line["bottleneck_decoder_rms"] = bottleneck.decoder_rms.into();
+        if let Some(r) = bottleneck.appearance_rms {
+            line["bottleneck_appearance_rms"] = r.into();
         }
         writeln!(self.file, "{line}").map_err(|e| file_err(&self.path, e))
     }

@@ -39,7 +39,7 @@ pub use batch::{apply_jitter, jitter_gains, triplet_triples};
 use log::{truncate_log, RunLog};
 pub use report::preview_pairs;
 use report::Previews;
-pub use step::{AppearanceActivity, Losses, NvsStep, PerceptualNet};
+pub use step::{AppearanceActivity, BottleneckScale, Losses, NvsStep, PerceptualNet};
 
 impl TrainConfig {
     /// The training step of this config (see [`NvsStep::new`]).
@@ -346,7 +346,7 @@ pub fn train(gpu: &Gpu, opts: &TrainOptions) -> Result<TrainSummary, JobError> {
                 bar.abandon();
                 return Err(e);
             }
-            log.write(s, &l, sps, st.read_appearance_activity(gpu)?)?;
+            log.write(s, &l, sps, st.read_appearance_activity(gpu)?, st.read_bottleneck_scale(gpu)?)?;
             summary.log.push((s, l));
             bar.set_message(format!("loss {:.4}  {:.2} steps/s", l.total, sps));
         }

@@ -150,6 +150,10 @@ pub struct NvsStep {
     /// The appearance vectors of the last step `[B, A]` (train mode: after
     /// dropout and ReLU; None when A = 0).
     pub appearance: Option<Tensor>,
+    /// The last step's bottleneck `[B, w3, s, s]` (see `NvsOutputs::bottleneck`).
+    bottleneck: Tensor,
+    /// Its decoder-feature channels (the first `w3 - A`).
+    decoder_channels: usize,
 }
 
 /// How much of the appearance space the last batch used (see
@@ -160,6 +164,42 @@ pub struct AppearanceActivity {
     pub active: f64,
     /// Fraction of the A units positive for at least one sample of the batch.
     pub alive: f64,
+}
+
+/// The root-mean-square values of the bottleneck's two parts in the last
+/// batch (see [`NvsStep::read_bottleneck_scale`]): the decoder features
+/// and the appearance enter the up-blocks side by side, so a ratio far from
+/// 1 means one of them is all but invisible to the first convolution.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BottleneckScale {
+    /// RMS over the decoder-feature channels.
+    pub decoder_rms: f64,
+    /// RMS over the appearance channels (None when A = 0).
+    pub appearance_rms: Option<f64>,
+}
+
+impl BottleneckScale {
+    /// Of a bottleneck `z` of `shape` `[B, C, s, s]` (row-major) whose first
+    /// `decoder_channels` channels are the decoder features.
+    pub fn of(z: &[f32], shape: &[usize], decoder_channels: usize) -> Self {
+        let channels = shape.get(1).copied().unwrap_or(1).max(1);
+        let hw = shape.iter().skip(2).product::<usize>().max(1);
+        let rms = |lo: usize, hi: usize| -> Option<f64> {
+            let (mut sum, mut n) = (0.0f64, 0usize);
+            for (i, v) in z.iter().enumerate() {
+                let c = (i / hw) % channels;
+                if (lo..hi).contains(&c) {
+                    sum += f64::from(*v) * f64::from(*v);
+                    n += 1;
+                }
+            }
+            (n > 0).then(|| (sum / n as f64).sqrt())
+        };
+        BottleneckScale {
+            decoder_rms: rms(0, decoder_channels).unwrap_or(0.0),
+            appearance_rms: rms(decoder_channels, channels),
+        }
+    }
 }
 
 impl AppearanceActivity {
@@ -248,6 +288,8 @@ impl NvsStep {
             perceptual_loss,
             perceptual,
             appearance: out.appearance,
+            decoder_channels: cfg.widths()[3] - cfg.appearance,
+            bottleneck: out.bottleneck,
         })
     }
 
@@ -276,6 +318,12 @@ impl NvsStep {
             None => 0.0,
         };
         Ok(Losses { total, pixel, perceptual })
+    }
+
+    /// Waits and measures the last step's bottleneck (train mode).
+    pub fn read_bottleneck_scale(&self, gpu: &Gpu) -> GpuResult<BottleneckScale> {
+        let z = gpu.read(&self.bottleneck)?;
+        Ok(BottleneckScale::of(&z, &self.bottleneck.shape, self.decoder_channels))
     }
 
     /// Waits and measures the last step's appearance vectors (None when A = 0).
