@@ -5,7 +5,7 @@
 mod common;
 use common::*;
 use geoaware::gpu::{Gpu, Plan};
-use geoaware::model::nvs::{Background, NvsConfig, NvsInputs, NvsModel, NvsOutputs, Upsampling};
+use geoaware::model::nvs::{AppearanceMap, Background, NvsConfig, NvsInputs, NvsModel, NvsOutputs, Upsampling};
 use geoaware::nn::autoencoder::smooth_images;
 use geoaware::nn::{Ctx, ParamId, ParamSet, Params, TrainStep};
 use geoaware::ops::{adam::AdamCfg, loss};
@@ -74,13 +74,16 @@ fn plans_every_switch_combination() {
         for bg in [Background::Fused, Background::None] {
             for no3d in [false, true] {
                 for appearance in [8, 0] {
-                    for bottleneck_norm in [false, true] {
+                    for (bottleneck_norm, appearance_map) in
+                        [(false, AppearanceMap::Tile), (true, AppearanceMap::Tile), (false, AppearanceMap::Linear)]
+                    {
                         let cfg = NvsConfig {
                             upsampling: up,
                             background: bg,
                             no_3d_latent: no3d,
                             appearance,
                             bottleneck_norm,
+                            appearance_map,
                             ..tiny()
                         };
                         let (y, shape) = forward_once(gpu, &cfg, true, 5);
@@ -273,6 +276,17 @@ fn gradients_match_finite_differences() {
                 "decoder.3.up.weight",
                 "output.bias",
             ],
+        ),
+        (
+            NvsConfig {
+                size: 16,
+                feature_scale: 16,
+                points: 4,
+                appearance: 4,
+                appearance_map: AppearanceMap::Linear,
+                ..NvsConfig::default()
+            },
+            vec!["appearance.weight", "appearance.bias", "appearance_fc.weight", "appearance_fc.bias"],
         ),
     ] {
         let mut ps = ParamSet::new();

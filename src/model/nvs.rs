@@ -13,8 +13,10 @@
 //!   `no_3d_latent` the geometry vector is not rotated; the 9 entries of `R`
 //!   (row-major) are concatenated to it instead: `[B, 3N + 9]` (Tatarchenko-style).
 //! - decoder: Linear(-> (w3 - A) s^2) + Dropout + ReLU -> `[B, w3-A, s, s]`;
-//!   concatenated (decoder features first) with the swapped appearance tiled to
-//!   `[B,A,s,s]` -> `[B,w3,s,s]`. With `bottleneck_norm`, a BatchNorm over
+//!   concatenated (decoder features first) with the swapped appearance as a
+//!   map `[B,A,s,s]` -> `[B,w3,s,s]`: tiled (`appearance_map = "tile"`, the
+//!   paper and the authors' code) or through its own Linear(A -> A s^2) + ReLU
+//!   (`"linear"`, `appearance_fc`), so that it can place colours in space. With `bottleneck_norm`, a BatchNorm over
 //!   these w3 channels (`bottleneck.bn`) follows, so the decoder features and
 //!   the appearance enter the up-blocks on one scale.
 //! - 3 up-blocks w3 -> w2 -> w1 -> w0: upsample x2 (bilinear align_corners=true,
@@ -31,7 +33,7 @@
 //! `encoder.{1..4}.conv{1,2}.{weight,bias}`, `encoder.{1..4}.bn{1,2}.{weight,bias,running_mean,running_var}`,
 //! `geometry.*`, `appearance.*`, `decoder_fc.*`, `decoder.{1..3}.up.*` (transposed
 //! up-sampling only), `decoder.{1..3}.conv{1,2,3}.*`, `decoder.{1..3}.bn1.*`,
-//! `bottleneck.bn.*` (`bottleneck_norm` only),
+//! `appearance_fc.*` (`appearance_map = "linear"` only), `bottleneck.bn.*` (`bottleneck_norm` only),
 //! `background.conv{1,2}.*`, `background.bn{1,2}.*`, `fusion.conv{1,2}.*` (background
 //! "fused"; `decoder.3` then has only `conv1` / `bn1`), `output.*`.
 //!
@@ -65,6 +67,18 @@ pub enum Upsampling {
     Bilinear,
     /// Bilinear in the first up-block, ConvTranspose2d 2x2 stride 2 in the others (paper text).
     BilinearThenTransposed,
+}
+
+/// How the (swapped) appearance vector becomes the bottleneck's A channels.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AppearanceMap {
+    /// The vector repeated at every position (the paper and the authors' code).
+    Tile,
+    /// Linear(A -> A s^2) + ReLU, reshaped to `[A, s, s]`: a map that can differ
+    /// from place to place (e.g. the colour of the shirt where the torso
+    /// usually is), learned like the geometry's `decoder_fc`.
+    Linear,
 }
 
 /// How the target view's background enters the decoder.
@@ -104,6 +118,8 @@ pub struct NvsConfig {
     /// appearance after 3000 steps of the demo config) and the appearance
     /// channels are drowned.
     pub bottleneck_norm: bool,
+    /// How the appearance vector enters the bottleneck (`tile` or `linear`).
+    pub appearance_map: AppearanceMap,
     pub upsampling: Upsampling,
     pub background: Background,
     /// Ablation: plain latent vector, rotation entries as an extra decoder input.
@@ -120,6 +136,7 @@ impl Default for NvsConfig {
             dropout: 0.3,
             appearance_relu: true,
             bottleneck_norm: false,
+            appearance_map: AppearanceMap::Tile,
             upsampling: Upsampling::Bilinear,
             background: Background::Fused,
             no_3d_latent: false,
@@ -403,6 +420,8 @@ pub struct NvsModel {
     appearance: Option<SplitLinear>,
     appearance_drop: Dropout,
     appearance_relu: Relu,
+    /// `appearance_fc` and its ReLU (`appearance_map = "linear"`, A > 0).
+    appearance_fc: Option<(SplitLinear, Relu)>,
     decoder_fc: SplitLinear,
     decoder_drop: Dropout,
     decoder_relu: Relu,
@@ -454,6 +473,10 @@ impl NvsModel {
         let dec_in = if cfg.no_3d_latent { n3 + 9 } else { n3 };
         let dec_c = w[3] - cfg.appearance;
         let decoder_fc = SplitLinear::new(ps, "decoder_fc", dec_in, dec_c * s8 * s8, max_weight_bytes);
+        let appearance_fc = (cfg.appearance > 0 && cfg.appearance_map == AppearanceMap::Linear).then(|| {
+            let fc = SplitLinear::new(ps, "appearance_fc", cfg.appearance, cfg.appearance * s8 * s8, max_weight_bytes);
+            (fc, Relu::new("appearance_fc.relu"))
+        });
         let bottleneck_bn = cfg.bottleneck_norm.then(|| BatchNorm::new(ps, "bottleneck.bn", w[3]));
         let fused = cfg.background == Background::Fused;
         let mut up = Sequential::new();
@@ -497,6 +520,7 @@ impl NvsModel {
             appearance,
             appearance_drop: Dropout::new("appearance.dropout", cfg.dropout),
             appearance_relu: Relu::new("appearance.relu"),
+            appearance_fc,
             decoder_fc,
             decoder_drop: Dropout::new("decoder_fc.dropout", cfg.dropout),
             decoder_relu: Relu::new("decoder_fc.relu"),
@@ -566,8 +590,17 @@ impl NvsModel {
             Some(app) => {
                 let app_sw = ctx.act("nvs.appearance_swapped", &[b, a])?;
                 ctx.fwd.add(matmul::matmul(ctx.gpu, &input.appearance_perm, app, &app_sw)?);
-                let tiled = ctx.act("nvs.appearance_tiled", &[b, a, s8, s8])?;
-                ctx.fwd.add(ew::tile_spatial(ctx.gpu, &app_sw, &tiled)?);
+                let tiled = match self.appearance_fc.as_mut() {
+                    Some((fc, relu)) => {
+                        let m = fc.forward(ctx, &app_sw)?;
+                        relu.forward(ctx, &m)?.reshape(&[b, a, s8, s8])?
+                    }
+                    None => {
+                        let tiled = ctx.act("nvs.appearance_tiled", &[b, a, s8, s8])?;
+                        ctx.fwd.add(ew::tile_spatial(ctx.gpu, &app_sw, &tiled)?);
+                        tiled
+                    }
+                };
                 let z = ctx.act("nvs.bottleneck", &[b, w[3], s8, s8])?;
                 ctx.fwd.add(ew::concat_channels(ctx.gpu, &d4, &tiled, &z)?);
                 z
@@ -674,8 +707,17 @@ impl NvsModel {
             let d_d4 = ctx.act("nvs.d_decoder_features", &[b, w[3] - a, s8, s8])?;
             let d_tiled = ctx.act("nvs.d_appearance_tiled", &[b, a, s8, s8])?;
             ctx.bwd.add(ew::split_channels(ctx.gpu, &d_z, &d_d4, &d_tiled)?);
-            let d_app_sw = ctx.act("nvs.d_appearance_swapped", &[b, a])?;
-            ctx.bwd.add(ew::tile_spatial_backward(ctx.gpu, &d_tiled, &d_app_sw)?);
+            let d_app_sw = match self.appearance_fc.as_mut() {
+                Some((fc, relu)) => {
+                    let d_m = relu.backward(ctx, &d_tiled.reshape(&[b, a * s8 * s8])?)?;
+                    fc.backward(ctx, &d_m)?
+                }
+                None => {
+                    let d_app_sw = ctx.act("nvs.d_appearance_swapped", &[b, a])?;
+                    ctx.bwd.add(ew::tile_spatial_backward(ctx.gpu, &d_tiled, &d_app_sw)?);
+                    d_app_sw
+                }
+            };
             let d_app = ctx.act("nvs.d_appearance", &[b, a])?;
             ctx.bwd.add(matmul::matmul(ctx.gpu, &saved.perm_t, &d_app_sw, &d_app)?);
             (d_d4, Some(d_app))

@@ -159,7 +159,7 @@ impl Default for TrainSection {
 
 /// `[model]` keys newer than the first checkpoints, left out of
 /// [`TrainConfig::architecture`] at their default.
-pub const ARCHITECTURE_KEYS_SINCE: [&str; 2] = ["appearance_relu", "bottleneck_norm"];
+pub const ARCHITECTURE_KEYS_SINCE: [&str; 3] = ["appearance_relu", "bottleneck_norm", "appearance_map"];
 
 /// The stage-one config of the demo and the sweep's default (the text of
 /// `configs/demo.toml`, built into the binary).
