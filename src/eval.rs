@@ -214,6 +214,11 @@ pub struct NvsReport {
     /// rig has no such pair).
     #[serde(default)]
     pub rotation_control: Option<RotationControl>,
+    /// Does the decoder use the appearance? Each pair decoded with its own
+    /// input's appearance and with that of a pair of another subject (None
+    /// with one subject, or without an appearance space).
+    #[serde(default)]
+    pub appearance_control: Option<AppearanceControl>,
 }
 
 fn default_split() -> String {
@@ -230,6 +235,21 @@ pub struct RotationControl {
     pub psnr_rij: f64,
     pub psnr_transposed: f64,
     pub psnr_identity: f64,
+}
+
+/// Person-region PSNR of pairs decoded with the appearance of their own
+/// input and with the appearance of an input of another subject (the same
+/// latent, rotation and background), and the mean absolute change between
+/// the two outputs over the person region (RGB in [0, 1]). A decoder that
+/// draws a person's clothes from the appearance is clearly best with its own
+/// and changes the person with another's; one that ignores the appearance
+/// gives the same figure twice and a change near 0.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct AppearanceControl {
+    pub pairs: usize,
+    pub person_psnr_own: f64,
+    pub person_psnr_other: f64,
+    pub person_change: f64,
 }
 
 /// The camera angles (degrees, `[lo, hi)`) of [`RotationControl`]'s pairs.
@@ -307,6 +327,13 @@ impl NvsReport {
             self.equivariance_median_deg,
             if self.untrained { " (untrained weights)" } else { "" }
         ));
+        if let Some(c) = &self.appearance_control {
+            t.push_str(&format!(
+                "\nappearance control ({} pairs, the appearance of another subject): person PSNR with its own {:.2}, \
+                 with another subject's {:.2} dB; mean change over the person {:.3} (RGB 0..1)",
+                c.pairs, c.person_psnr_own, c.person_psnr_other, c.person_change
+            ));
+        }
         if let Some(c) = &self.rotation_control {
             t.push_str(&format!(
                 "\nrotation control ({} pairs of {:.0}-{:.0} deg): PSNR with R_ij {:.2}, with R_ij^T {:.2}, with the \
@@ -398,6 +425,82 @@ fn eval_pairs(ds: &Dataset, seqs: &[usize], stride: usize, same_view: bool) -> V
         }
     }
     pairs
+}
+
+/// The appearance control (see [`AppearanceControl`]) over `pairs`: pair
+/// `i` is decoded in a batch with pair `(i + N/2) mod N` (`N` pairs, ordered
+/// by sequence, so mostly another subject's), once with its own appearance
+/// and once with its partner's; pairs whose partner is of the same subject
+/// are left out. None when fewer than 2 subjects or no appearance space.
+fn appearance_control(
+    gpu: &Gpu,
+    eval: &NvsEval,
+    ds: &Dataset,
+    loader: &Loader,
+    pairs: &[(Sample, Sample)],
+    size: usize,
+) -> Result<Option<AppearanceControl>, JobError> {
+    let (bsz, n, np) = (eval.batch(), 3 * size * size, pairs.len());
+    let half = bsz / 2;
+    if eval.appearance.is_none() || half == 0 || np < 2 {
+        return Ok(None);
+    }
+    let subject = |s: &Sample| &ds.sequences[s.item.seq].subject;
+    let chosen: Vec<(usize, usize)> = (0..np)
+        .map(|i| (i, (i + np / 2) % np))
+        .filter(|&(i, j)| subject(&pairs[i].0) != subject(&pairs[j].0))
+        .collect();
+    let (mut own, mut other, mut change, mut count) = (0.0, 0.0, 0.0, 0usize);
+    for chunk in chosen.chunks(half) {
+        // Samples 0..half are the pairs, half..2 half their partners (a short
+        // chunk is padded with its last entry, not counted).
+        let last = chunk[chunk.len() - 1];
+        let padded = |f: fn(&(usize, usize)) -> usize| {
+            let mut v: Vec<usize> = chunk.iter().map(f).collect();
+            v.resize(half, f(&last));
+            v
+        };
+        let mut order = padded(|c| c.0);
+        order.extend(padded(|c| c.1));
+        order.resize(bsz, last.0);
+        let samples: Vec<Sample> = order.iter().flat_map(|&i| [pairs[i].0, pairs[i].1]).collect();
+        let b = loader.batch(&samples)?;
+        let triples: Vec<_> = (0..bsz).map(|k| (2 * k, 2 * k + 1, k)).collect();
+        let mut hb = host_batch(&b, &triples);
+        let y_own = eval.run(gpu, &hb)?;
+        for k in 0..2 * half {
+            hb.perm[k] = ((k + half) % (2 * half)) as u32;
+        }
+        let y_other = eval.run(gpu, &hb)?;
+        for k in 0..chunk.len() {
+            let r = k * n..(k + 1) * n;
+            let target = denormalise(&hb.targets[r.clone()]);
+            let bg = denormalise(&hb.backgrounds[r.clone()]);
+            let (a, o) = (denormalise(&y_own[r.clone()]), denormalise(&y_other[r]));
+            let mask = person_mask(&target, &bg, size * size);
+            if let (Some(pa), Some(po)) = (masked_psnr(&a, &target, &mask), masked_psnr(&o, &target, &mask)) {
+                let hw = size * size;
+                let (mut d, mut m) = (0.0, 0usize);
+                for p in (0..hw).filter(|&p| mask[p]) {
+                    d += (0..3).map(|c| (a[c * hw + p] - o[c * hw + p]).abs()).sum::<f64>() / 3.0;
+                    m += 1;
+                }
+                own += pa;
+                other += po;
+                change += d / m.max(1) as f64;
+                count += 1;
+            }
+        }
+    }
+    Ok((count > 0).then(|| {
+        let c = count as f64;
+        AppearanceControl {
+            pairs: count,
+            person_psnr_own: own / c,
+            person_psnr_other: other / c,
+            person_change: change / c,
+        }
+    }))
 }
 
 /// The sums of every figure of the report, pair by pair.
@@ -633,6 +736,7 @@ pub fn eval_nvs(
             root.display()
         )));
     }
+    let appearance_control = appearance_control(gpu, &eval, &ds, &loader, &pairs, size)?;
     let (equivariance_mean_deg, equivariance_median_deg) = t.equivariance();
     let mut subjects: Vec<String> = test.iter().map(|&i| ds.sequences[i].subject.clone()).collect();
     subjects.dedup();
@@ -672,5 +776,6 @@ pub fn eval_nvs(
             psnr_transposed: t.control[1] / t.control_n as f64,
             psnr_identity: t.control[2] / t.control_n as f64,
         }),
+        appearance_control,
     })
 }

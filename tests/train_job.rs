@@ -103,6 +103,26 @@ fn writes_every_output_and_learns() {
         // background's PSNR over the whole crop beats its PSNR over the person.
         assert!(x.baseline_background_psnr > x.baseline_background_person_psnr, "{x:?}");
     }
+    // The appearance control needs two subjects: none with S9 alone; on a
+    // capture with two held-out subjects each pair is decoded with its own
+    // appearance (the report's figure) and with the other subject's.
+    assert!(r.appearance_control.is_none(), "{:?}", r.appearance_control);
+    let two = dir.join("two_test_subjects");
+    let subjects = [("S1", "train"), ("S9", "test"), ("S11", "test")].map(|(a, b)| (a.to_string(), b.to_string()));
+    let spec = FixtureSpec { frames: 6, width: 96, height: 96, subjects: subjects.to_vec(), ..FixtureSpec::default() };
+    fixture::write(&two, &spec).unwrap();
+    let e = geoaware::eval::eval_nvs(gpu, &run, Some(&two), 2, geoaware::eval::EvalSplit::Test, false, false, true)
+        .unwrap();
+    let c = e.appearance_control.as_ref().expect("two held-out subjects");
+    assert_eq!(c.pairs, e.images, "every pair's partner is of the other subject: {c:?}");
+    assert!((c.person_psnr_own - e.person_psnr).abs() < 1e-6, "{c:?} vs {}", e.person_psnr);
+    assert!(c.person_psnr_other.is_finite() && c.person_change >= 0.0, "{c:?}");
+    // Untrained, about half the appearance units are on: the other subject's
+    // appearance changes the person.
+    let u =
+        geoaware::eval::eval_nvs(gpu, &run, Some(&two), 2, geoaware::eval::EvalSplit::Test, false, true, true).unwrap();
+    let c = u.appearance_control.as_ref().expect("two held-out subjects");
+    assert!(c.person_change > 0.0 && c.person_psnr_own != c.person_psnr_other, "{c:?}");
     // Each crop into its own view: one pair per crop, identity rotations.
     let s = geoaware::eval::eval_nvs(gpu, &run, None, 2, geoaware::eval::EvalSplit::Test, true, false, true).unwrap();
     assert!(s.same_view && s.images == 3 * 4, "3 frames x 4 cameras: {}", s.images);
