@@ -13,7 +13,9 @@ into its own view (OUT/NAME/eval_nvs_same_view.json: the network as an
 autoencoder), the latent equivariance error (median, degrees), the
 rotation control's PSNR with R_ij minus with the identity (dB: how much the
 decoder uses the rotation), the training loss (mean of the last 10 logged
-steps), the fraction of live appearance units, and the ridge probe's N-MPJPE
+steps), the fraction of live appearance units, the appearance control's
+mean change over the person when another subject's appearance is used
+(RGB 0..1: near 0 when the decoder ignores the appearance), and the ridge probe's N-MPJPE
 and median orientation error on the test subjects (OUT/NAME/probe.json, when
 present). Standard library only.
 """
@@ -73,6 +75,7 @@ def main(argv):
                 probe_n, probe_o = pr["test"]["n_mpjpe"], pr["test"]["orientation"]["median_deg"]
             except (OSError, ValueError, KeyError):
                 probe_n, probe_o = float("nan"), float("nan")
+            ac = te.get("appearance_control") or {}
             rc = te.get("rotation_control") or {}
             rot = rc.get("psnr_rij", float("nan")) - rc.get("psnr_identity", float("nan"))
             rows.append({
@@ -89,6 +92,7 @@ def main(argv):
                 "rotation_gain_db": rot,
                 "train_loss": loss,
                 "appearance_alive": alive,
+                "appearance_swap_change": ac.get("person_change", float("nan")),
                 "probe_n_mpjpe": probe_n,
                 "probe_orientation_deg": probe_o,
             })
@@ -99,22 +103,22 @@ def main(argv):
         return 1
     head = ("| variant | change | steps | test PSNR | test person PSNR | train PSNR | train person PSNR "
             "| test SSIM | own view, person PSNR | equivariance median deg | R_ij - identity dB | training loss | appearance alive "
-            "| probe N-MPJPE mm | probe orient. deg |")
+            "| appearance swap change | probe N-MPJPE mm | probe orient. deg |")
     print(head)
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         print(f"| {r['variant']} | `{r['change']}` | {r['steps']} | {r['test_psnr']:.2f} | {r['test_person_psnr']:.2f} "
               f"| {r['train_psnr']:.2f} | {r['train_person_psnr']:.2f} | {r['test_ssim']:.3f} "
               f"| {r['same_view_person_psnr']:.2f} "
               f"| {r['equivariance_median_deg']:.1f} | {r['rotation_gain_db']:+.2f} | {r['train_loss']:.3f} "
-              f"| {r['appearance_alive']:.2f} | {r['probe_n_mpjpe']:.1f} | {r['probe_orientation_deg']:.1f} |")
+              f"| {r['appearance_alive']:.2f} | {r['appearance_swap_change']:.3f} | {r['probe_n_mpjpe']:.1f} | {r['probe_orientation_deg']:.1f} |")
     te, tr = controls
     print(f"| control: target background | | | {te['baseline_background_psnr']:.2f} "
           f"| {te['baseline_background_person_psnr']:.2f} | {tr['baseline_background_psnr']:.2f} "
-          f"| {tr['baseline_background_person_psnr']:.2f} | {te['baseline_background_ssim']:.3f} | | | | | | | |")
+          f"| {tr['baseline_background_person_psnr']:.2f} | {te['baseline_background_ssim']:.3f} | | | | | | | | |")
     print(f"| control: mean target crop | | | {te['baseline_mean_psnr']:.2f} "
           f"| {te['baseline_mean_person_psnr']:.2f} | {tr['baseline_mean_psnr']:.2f} "
-          f"| {tr['baseline_mean_person_psnr']:.2f} | {te['baseline_mean_ssim']:.3f} | | | | | | | |")
+          f"| {tr['baseline_mean_person_psnr']:.2f} | {te['baseline_mean_ssim']:.3f} | | | | | | | | |")
     print(f"\nPerson region: {100 * te['person_fraction']:.1f}% of the test targets' pixels, "
           f"{100 * tr['person_fraction']:.1f}% of the training ones'.")
     if len(argv) == 5:
