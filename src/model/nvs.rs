@@ -16,9 +16,9 @@
 //!   concatenated (decoder features first) with the swapped appearance as a
 //!   map `[B,A,s,s]` -> `[B,w3,s,s]`: tiled (`appearance_map = "tile"`, the
 //!   paper and the authors' code) or through its own Linear(A -> A s^2) + ReLU
-//!   (`"linear"`, `appearance_fc`), so that it can place colours in space. With `bottleneck_norm`, a BatchNorm over
-//!   these w3 channels (`bottleneck.bn`) follows, so the decoder features and
-//!   the appearance enter the up-blocks on one scale.
+//!   (`"linear"`, `appearance_fc`), so that it can place colours in space.
+//!   With `bottleneck_norm`, a BatchNorm over these w3 channels
+//!   (`bottleneck.bn`) follows.
 //! - 3 up-blocks w3 -> w2 -> w1 -> w0: upsample x2 (bilinear align_corners=true,
 //!   or ConvTranspose2d 2x2 stride 2 keeping the channels), conv3x3-BN-ReLU,
 //!   2 x (conv3x3-ReLU) -> `[B,w0,S,S]`.
@@ -112,11 +112,10 @@ pub struct NvsConfig {
     pub appearance_relu: bool,
     /// A BatchNorm (no ReLU) over the bottleneck's w3 channels after the
     /// appearance is concatenated (neither in the paper nor in the authors'
-    /// code). Without it nothing bounds the geometry path's scale: the
-    /// batch norms after it make the output blind to that scale, so it grows
-    /// in training (decoder features two orders of magnitude above the
-    /// appearance after 3000 steps of the demo config) and the appearance
-    /// channels are drowned.
+    /// code), so both parts reach the up-blocks on one scale. Without it
+    /// nothing bounds the decoder features' scale (the batch norms after them
+    /// make the output blind to it): with the demo config their RMS grows
+    /// from about 3 to 50-70 in 2000 steps, 5-7 times the appearance's.
     pub bottleneck_norm: bool,
     /// How the appearance vector enters the bottleneck (`tile` or `linear`).
     pub appearance_map: AppearanceMap,
@@ -280,7 +279,7 @@ pub struct NvsOutputs {
     pub appearance: Option<Tensor>,
     /// The bottleneck `[B, w3, s, s]` the up-blocks read (before
     /// `bottleneck.bn`): the decoder features (channels `0..w3 - A`) then the
-    /// tiled, swapped appearance (`w3 - A..w3`).
+    /// swapped appearance's map (`w3 - A..w3`).
     pub bottleneck: Tensor,
 }
 
