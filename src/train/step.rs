@@ -152,8 +152,6 @@ pub struct NvsStep {
     pub appearance: Option<Tensor>,
     /// The last step's bottleneck `[B, w3, s, s]` (see `NvsOutputs::bottleneck`).
     bottleneck: Tensor,
-    /// Its decoder-feature channels (the first `w3 - A`).
-    decoder_channels: usize,
 }
 
 /// How much of the appearance space the last batch used (see
@@ -184,21 +182,15 @@ impl BottleneckScale {
     pub fn of(z: &[f32], shape: &[usize], decoder_channels: usize) -> Self {
         let channels = shape.get(1).copied().unwrap_or(1).max(1);
         let hw = shape.iter().skip(2).product::<usize>().max(1);
-        let rms = |lo: usize, hi: usize| -> Option<f64> {
-            let (mut sum, mut n) = (0.0f64, 0usize);
-            for (i, v) in z.iter().enumerate() {
-                let c = (i / hw) % channels;
-                if (lo..hi).contains(&c) {
-                    sum += f64::from(*v) * f64::from(*v);
-                    n += 1;
-                }
-            }
-            (n > 0).then(|| (sum / n as f64).sqrt())
-        };
-        BottleneckScale {
-            decoder_rms: rms(0, decoder_channels).unwrap_or(0.0),
-            appearance_rms: rms(decoder_channels, channels),
+        // (sum of squares, count) of the decoder part and of the appearance part.
+        let mut acc = [(0.0f64, 0usize); 2];
+        for (k, plane) in z.chunks(hw).enumerate() {
+            let part = &mut acc[usize::from(k % channels >= decoder_channels)];
+            part.0 += plane.iter().map(|v| f64::from(*v) * f64::from(*v)).sum::<f64>();
+            part.1 += plane.len();
         }
+        let rms = |(sum, n): (f64, usize)| (n > 0).then(|| (sum / n as f64).sqrt());
+        BottleneckScale { decoder_rms: rms(acc[0]).unwrap_or(0.0), appearance_rms: rms(acc[1]) }
     }
 }
 
@@ -288,7 +280,6 @@ impl NvsStep {
             perceptual_loss,
             perceptual,
             appearance: out.appearance,
-            decoder_channels: cfg.widths()[3] - cfg.appearance,
             bottleneck: out.bottleneck,
         })
     }
@@ -323,7 +314,8 @@ impl NvsStep {
     /// Waits and measures the last step's bottleneck (train mode).
     pub fn read_bottleneck_scale(&self, gpu: &Gpu) -> GpuResult<BottleneckScale> {
         let z = gpu.read(&self.bottleneck)?;
-        Ok(BottleneckScale::of(&z, &self.bottleneck.shape, self.decoder_channels))
+        let appearance = self.appearance.as_ref().map_or(0, |a| a.shape[1]);
+        Ok(BottleneckScale::of(&z, &self.bottleneck.shape, self.bottleneck.shape[1] - appearance))
     }
 
     /// Waits and measures the last step's appearance vectors (None when A = 0).
