@@ -35,6 +35,10 @@ enum Cmd {
     Render(cli::stage_one::RenderArgs),
     /// The geometry latent of a crop (N 3-D points) as a PLY point cloud.
     Latent(cli::stage_one::LatentArgs),
+    /// A trained run as a small model folder to share or commit: its config,
+    /// its weights without the optimizer's state, its result files; every
+    /// command that reads a run reads it (see docs/training.md, "Exporting a model").
+    Export(cli::stage_one::ExportArgs),
     /// The viewer: a local web page onto a trained run (turn the person,
     /// swap the appearance and the background, see the latent and the pose);
     /// see docs/viewer.md.
@@ -111,6 +115,7 @@ fn run(cli: Cli) -> Result<()> {
         Cmd::EvalNvs(a) => cli::stage_one::eval_nvs(a, &req),
         Cmd::Render(a) => cli::stage_one::render(a, &req),
         Cmd::Latent(a) => cli::stage_one::latent(a, &req),
+        Cmd::Export(a) => cli::stage_one::export(a, &req),
         Cmd::Serve(a) => cli::serve::serve(a, &req),
         Cmd::TrainPose(a) => cli::stage_two::train_pose(a, &req),
         Cmd::Eval(a) => cli::stage_two::eval(a, &req),

@@ -1,6 +1,7 @@
 //! Checkpoints: the safetensors container (round trip, other dtypes, broken
 //! files), checkpoint save / load of a trained autoencoder (bit-exact resume),
-//! architecture mismatches, atomic replacement and foreign weights.
+//! weights-only checkpoints, architecture mismatches, atomic replacement and
+//! foreign weights.
 
 mod common;
 use common::*;
@@ -10,7 +11,7 @@ use std::path::{Path, PathBuf};
 
 use geoaware::nn::autoencoder::{smooth_images, Autoencoder, AutoencoderCfg};
 use geoaware::nn::checkpoint::{
-    load_checkpoint, load_weights, safetensors, save_checkpoint, CheckpointError, TrainState,
+    load_checkpoint, load_weights, safetensors, save_checkpoint, save_weights, CheckpointError, TrainState,
 };
 
 /// A fresh, empty directory for one test.
@@ -199,13 +200,33 @@ fn arch(cfg: &AutoencoderCfg) -> String {
 
 /// Every arena entry (values, buffers, Adam moments) as bits.
 fn snapshot(gpu: &geoaware::gpu::Gpu, ae: &Autoencoder) -> Vec<(String, Vec<u32>)> {
+    [weights_snapshot(gpu, ae), moments_snapshot(gpu, ae)].concat()
+}
+
+/// The values and buffers of `ae` as bits.
+fn weights_snapshot(gpu: &geoaware::gpu::Gpu, ae: &Autoencoder) -> Vec<(String, Vec<u32>)> {
     let p = &ae.params;
-    let mut ts: Vec<&geoaware::gpu::Tensor> = Vec::new();
-    ts.extend(&p.values.entries);
-    ts.extend(&p.adam_m.entries);
-    ts.extend(&p.adam_v.entries);
-    ts.extend(&p.buffers.as_ref().unwrap().entries);
-    ts.iter().map(|t| (t.name.clone(), gpu.read(t).unwrap().iter().map(|x| x.to_bits()).collect())).collect()
+    bits(gpu, p.values.entries.iter().chain(&p.buffers.as_ref().unwrap().entries))
+}
+
+/// Adam's moments of `ae` as bits.
+fn moments_snapshot(gpu: &geoaware::gpu::Gpu, ae: &Autoencoder) -> Vec<(String, Vec<u32>)> {
+    bits(gpu, ae.params.adam_m.entries.iter().chain(&ae.params.adam_v.entries))
+}
+
+fn bits<'a>(gpu: &geoaware::gpu::Gpu, ts: impl Iterator<Item = &'a geoaware::gpu::Tensor>) -> Vec<(String, Vec<u32>)> {
+    ts.map(|t| (t.name.clone(), gpu.read(t).unwrap().iter().map(|x| x.to_bits()).collect())).collect()
+}
+
+/// An autoencoder of `cfg` (seed 1) after three steps on smooth images.
+fn trained_autoencoder(gpu: &geoaware::gpu::Gpu, cfg: AutoencoderCfg) -> (Autoencoder, Vec<f32>) {
+    let imgs = smooth_images(5, cfg.batch, 3, cfg.size);
+    let mut a = Autoencoder::new(gpu, cfg, 1).unwrap();
+    gpu.write(&a.input, &imgs).unwrap();
+    for _ in 0..3 {
+        a.step.run(gpu).unwrap();
+    }
+    (a, imgs)
 }
 
 #[test]
@@ -214,12 +235,7 @@ fn checkpoint_restores_everything_bit_exactly_and_resumes_the_same_losses() {
     let dir = tmpdir("resume");
     let path = dir.join("step3.safetensors");
     let cfg = AutoencoderCfg { width: 8, ..AutoencoderCfg::default() };
-    let imgs = smooth_images(5, cfg.batch, 3, cfg.size);
-    let mut a = Autoencoder::new(gpu, cfg, 1).unwrap();
-    gpu.write(&a.input, &imgs).unwrap();
-    for _ in 0..3 {
-        a.step.run(gpu).unwrap();
-    }
+    let (mut a, imgs) = trained_autoencoder(gpu, cfg);
     let state = TrainState {
         step: a.step.step,
         rng_state: 0xDEAD_BEEF_0123_4567,
@@ -260,6 +276,48 @@ fn checkpoint_restores_everything_bit_exactly_and_resumes_the_same_losses() {
         lb.push(b.step.read_loss(gpu).unwrap().to_bits());
     }
     assert_eq!(la, lb, "resumed losses differ from the uninterrupted run");
+}
+
+#[test]
+fn weights_only_checkpoint_holds_no_moments_and_loads_the_weights_exactly() {
+    let Some(gpu) = gpu() else { return };
+    let dir = tmpdir("weights_only");
+    let (full, light) = (dir.join("full.safetensors"), dir.join("weights.safetensors"));
+    let cfg = AutoencoderCfg { width: 8, ..AutoencoderCfg::default() };
+    let (a, _) = trained_autoencoder(gpu, cfg);
+    let state =
+        TrainState { step: 3, rng_state: 7, architecture: arch(&cfg), extra: [("config".into(), "w".into())].into() };
+    save_checkpoint(gpu, &full, &a.params, &state).unwrap();
+    save_weights(gpu, &light, &a.params, &state).unwrap();
+
+    // The file: every model tensor, no optimizer tensor, the flag; a third of the size.
+    let (stf, stl) = (safetensors::read(&full).unwrap(), safetensors::read(&light).unwrap());
+    let model: Vec<&String> = stf.tensors.keys().filter(|k| !k.starts_with("optimizer.")).collect();
+    assert!(model.len() < stf.tensors.len());
+    assert_eq!(stl.tensors.keys().collect::<Vec<_>>(), model);
+    assert_eq!(stl.metadata["weights_only"], "true");
+    assert!(!stf.metadata.contains_key("weights_only"));
+    let size = |p: &Path| std::fs::metadata(p).unwrap().len() as f64;
+    assert!(size(&light) < 0.4 * size(&full), "{} vs {}", size(&light), size(&full));
+
+    // A fresh model loads the weights bit for bit and keeps its own moments.
+    let b = Autoencoder::new(gpu, cfg, 99).unwrap();
+    let before = moments_snapshot(gpu, &b);
+    let got = load_checkpoint(gpu, &light, &b.params, &arch(&cfg)).unwrap();
+    assert!(got.weights_only());
+    assert_eq!((got.step, got.rng_state, got.extra["config"].as_str()), (3, 7, "w"));
+    assert_eq!(weights_snapshot(gpu, &b), weights_snapshot(gpu, &a));
+    assert_eq!(moments_snapshot(gpu, &b), before);
+    assert!(!load_checkpoint(gpu, &full, &b.params, &arch(&cfg)).unwrap().weights_only());
+
+    // Saving a full checkpoint from a weights-only state drops the flag.
+    let again = dir.join("again.safetensors");
+    save_checkpoint(gpu, &again, &b.params, &got).unwrap();
+    assert!(!safetensors::read(&again).unwrap().metadata.contains_key("weights_only"));
+
+    // Another architecture is refused as for a full checkpoint.
+    let e = load_checkpoint(gpu, &light, &b.params, "autoencoder width=16 size=16").unwrap_err().to_string();
+    assert!(e.contains("weights.safetensors") && e.contains("architecture"), "{e}");
 }
 
 #[test]

@@ -1,7 +1,7 @@
 //! Novel-view rendering (src/render.rs) and the latent commands on a run of
 //! the tiny config trained on a small studio capture: outputs exist and
 //! differ across angles; background swaps; the latent as PLY; angle lists;
-//! errors.
+//! errors; `geoaware export` of the run (the same views, no resume).
 
 mod common;
 use common::*;
@@ -206,4 +206,63 @@ fn appearance_swap_writes_its_measurement() {
     let z = views::render(gpu, &RenderArgs { blend: 0.0, ..a.clone() }).unwrap();
     let (zr, _) = z.swap.as_ref().unwrap();
     assert!((zr.mean.iou - 1.0).abs() < 1e-9 && zr.mean.foreground_change < 1e-6, "{:?}", zr.mean);
+}
+
+#[test]
+fn export_keeps_the_views_and_refuses_resume_and_overwrite() {
+    let Some(run) = trained_run() else { return };
+    let gpu = gpu().unwrap();
+    let dir = run.parent().unwrap();
+    let model = dir.join("models").join("tiny");
+    let _ = std::fs::remove_dir_all(dir.join("models"));
+    let e = geoaware::run::export::export_run(gpu, run, &model).unwrap();
+    assert_eq!(e.step, 300);
+    assert!(e.exported_bytes > 0 && (e.exported_bytes as f64) < 0.4 * e.checkpoint_bytes as f64, "{e:?}");
+    assert_eq!(std::fs::read(model.join("config.toml")).unwrap(), std::fs::read(run.join("config.toml")).unwrap());
+    // Nothing but the folder itself is left beside it (no staging folder).
+    let names: Vec<String> = std::fs::read_dir(dir.join("models"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().to_string())
+        .collect();
+    assert_eq!(names, ["tiny"]);
+
+    // The same views and the same latent as the run, byte for byte.
+    for (from, tag) in [(run.as_path(), "run"), (model.as_path(), "model")] {
+        let a = RenderArgs { run: from.to_path_buf(), yaw: Some("0,90".into()), ..args(run, &format!("exp_{tag}")) };
+        views::render(gpu, &a).unwrap();
+        views::latent(gpu, from, "S9/walking/cam1/3", None, &dir.join(format!("exp_{tag}.ply"))).unwrap();
+    }
+    for f in ["view_yawp0000.0_pitchp000.0_rollp000.0.png", "view_yawp0090.0_pitchp000.0_rollp000.0.png"] {
+        let read = |tag: &str| std::fs::read(dir.join(format!("exp_{tag}")).join(f)).unwrap();
+        assert!(read("run") == read("model"), "{f} differs between the run and its export");
+    }
+    // (The PLY's comment names the run; the points must be the same.)
+    let points = |tag: &str| {
+        let t = std::fs::read_to_string(dir.join(format!("exp_{tag}.ply"))).unwrap();
+        t.lines().skip_while(|l| *l != "end_header").map(String::from).collect::<Vec<_>>()
+    };
+    assert_eq!(points("run").len(), 17);
+    assert_eq!(points("run"), points("model"));
+
+    // Resuming the export is refused, naming the file; the export is unchanged.
+    let before = std::fs::read(model.join("checkpoint.safetensors")).unwrap();
+    let o = TrainOptions {
+        config: None,
+        overrides: vec!["train.steps=310".into()],
+        out: model.clone(),
+        resume: true,
+        quiet: true,
+    };
+    let err = train::train(gpu, &o).unwrap_err().to_string();
+    assert!(err.contains("checkpoint.safetensors") && err.contains("weights only"), "{err}");
+    assert!(std::fs::read(model.join("checkpoint.safetensors")).unwrap() == before);
+
+    // An existing folder is never overwritten; a folder that is not a run is refused.
+    let err = geoaware::run::export::export_run(gpu, run, &model).unwrap_err().to_string();
+    assert!(err.contains("already exists"), "{err}");
+    let empty = dir.join("not_a_run");
+    std::fs::create_dir_all(&empty).unwrap();
+    let err = geoaware::run::export::export_run(gpu, &empty, &dir.join("models").join("x")).unwrap_err().to_string();
+    assert!(err.contains("not_a_run") && err.contains("not a run directory"), "{err}");
+    assert!(!dir.join("models").join("x").exists());
 }

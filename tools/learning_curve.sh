@@ -14,8 +14,9 @@
 #
 # Environment: GEOAWARE (the binary, default target/release/geoaware),
 # BUDGETS ("S1:1% S1:10%"), POSE_STEPS (pose MLP steps, 1000), DATA (the
-# dataset, default: the config's data.root), SWAP_IMAGE / SWAP_OTHER (crops
-# of the swap). Results: OUT/curve.csv (one line per length) and the
+# dataset, default: the config's data.root), STRIDE (eval-nvs uses every
+# STRIDE-th test frame, 10), SWAP_IMAGE / SWAP_OTHER (crops of the swap).
+# Results: OUT/curve.csv (one line per length) and the
 # per-snapshot files under OUT/snapshots/step_N; OUT/curve.png plots the
 # N-MPJPE columns against the steps (`geoaware plot`).
 set -euo pipefail
@@ -31,10 +32,12 @@ SET=("$@")
 BIN=${GEOAWARE:-target/release/geoaware}
 BUDGETS=${BUDGETS:-"S1:1% S1:10%"}
 POSE_STEPS=${POSE_STEPS:-1000}
+STRIDE=${STRIDE:-10}
 SWAP_IMAGE=${SWAP_IMAGE:-S9/walking/cam0/40}
 SWAP_OTHER=${SWAP_OTHER:-S11/walking/cam0/40}
 [ -x "$BIN" ] || { echo "error: $BIN is not an executable (cargo build --release, or set GEOAWARE)" >&2; exit 2; }
 [ -f "$CONFIG" ] || { echo "error: CONFIG $CONFIG is not a file" >&2; exit 2; }
+[[ $STRIDE =~ ^[1-9][0-9]*$ ]] || { echo "error: STRIDE: '$STRIDE' is not a positive frame stride" >&2; exit 2; }
 for s in $STEPS; do
     [[ $s =~ ^[1-9][0-9]*$ ]] || { echo "error: STEPS: '$s' is not a positive step count" >&2; exit 2; }
 done
@@ -80,7 +83,7 @@ h=open(sys.argv[1],"rb"); n=int.from_bytes(h.read(8),"little"); print(json.loads
         rm -rf "$snap"
         mv "$snap.tmp" "$snap"
     fi
-    [ -f "$snap/eval_nvs.json" ] || "$BIN" eval-nvs --run "$snap" > "$snap/eval_nvs.txt"
+    [ -f "$snap/eval_nvs.json" ] || "$BIN" eval-nvs --run "$snap" --stride "$STRIDE" > "$snap/eval_nvs.txt"
     # Does the latent hold the pose? The ridge probe with every training label.
     [ -f "$snap/probe.json" ] || "$BIN" probe --nvs "$snap" > "$snap/probe.txt"
     for b in $BUDGETS; do

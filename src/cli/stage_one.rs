@@ -1,4 +1,4 @@
-//! `geoaware train`, `eval-nvs`, `render` and `latent`: stage one and its views.
+//! `geoaware train`, `eval-nvs`, `render`, `latent` and `export`: stage one and its views.
 
 use anyhow::Result;
 use geoaware::gpu::{AdapterRequest, Gpu};
@@ -105,6 +105,16 @@ pub struct LatentArgs {
     pub pose: Option<std::path::PathBuf>,
 }
 
+#[derive(clap::Args)]
+pub struct ExportArgs {
+    /// The run directory written by `geoaware train`.
+    #[arg(long)]
+    pub run: std::path::PathBuf,
+    /// The model folder to write (must not exist), e.g. models/NAME.
+    #[arg(long)]
+    pub out: std::path::PathBuf,
+}
+
 /// `geoaware train`.
 pub fn train(args: TrainArgs, req: &AdapterRequest) -> Result<()> {
     let TrainArgs { config, out, set, resume } = args;
@@ -191,5 +201,22 @@ pub fn latent(args: LatentArgs, req: &AdapterRequest) -> Result<()> {
         geoaware::pose::latent::latent_with_pose(&gpu, &run, &image, data.as_deref(), &p, &png)?;
         println!("wrote the points beside the predicted pose to {}", png.display());
     }
+    Ok(())
+}
+
+/// `geoaware export`.
+pub fn export(args: ExportArgs, req: &AdapterRequest) -> Result<()> {
+    let gpu = Gpu::new(req)?;
+    let e = geoaware::run::export::export_run(&gpu, &args.run, &args.out)?;
+    let mb = |b: u64| b as f64 / 1e6;
+    println!(
+        "exported step {} of {} to {}: weights {:.1} MB (the run's checkpoint {:.1} MB){}",
+        e.step,
+        args.run.display(),
+        e.out.display(),
+        mb(e.exported_bytes),
+        mb(e.checkpoint_bytes),
+        if e.copied.is_empty() { String::new() } else { format!("; with {}", e.copied.join(", ")) }
+    );
     Ok(())
 }

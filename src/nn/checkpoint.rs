@@ -22,7 +22,10 @@
 //!   u64), `architecture` (a caller-given description of the network), plus the
 //!   caller's extra keys.
 //!
-//! Gradients are not stored (every step starts by clearing them).
+//! Gradients are not stored (every step starts by clearing them). A
+//! *weights-only* checkpoint ([`save_weights`], metadata `weights_only` =
+//! `true`) leaves out Adam's moments: a third of the size, enough for every
+//! use but resuming the training ([`TrainState::weights_only`]).
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
@@ -324,6 +327,8 @@ pub const FORMAT: &str = "geoaware-checkpoint";
 pub const EXP_AVG: &str = "optimizer.exp_avg.";
 /// Prefix of Adam's second moments in a checkpoint.
 pub const EXP_AVG_SQ: &str = "optimizer.exp_avg_sq.";
+/// Metadata key (value `true`) of a checkpoint without Adam's moments.
+pub const WEIGHTS_ONLY: &str = "weights_only";
 
 /// The training state stored next to the tensors.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
@@ -337,6 +342,14 @@ pub struct TrainState {
     pub architecture: String,
     /// Further metadata (string -> string), e.g. the resolved config.
     pub extra: BTreeMap<String, String>,
+}
+
+impl TrainState {
+    /// Whether the checkpoint held the weights only ([`save_weights`]): it
+    /// can be evaluated and built on, not resumed (its Adam moments are gone).
+    pub fn weights_only(&self) -> bool {
+        self.extra.get(WEIGHTS_ONLY).is_some_and(|v| v == "true")
+    }
 }
 
 /// A tensor as PyTorch sees it: one model tensor, or the row blocks
@@ -420,7 +433,21 @@ fn checkpoint_tensors(params: &Params) -> Vec<Logical<'_>> {
 /// Writes a checkpoint of `params` (values, buffers, Adam moments) and `state`
 /// to `path`, atomically (temp file, then rename).
 pub fn save_checkpoint(gpu: &Gpu, path: &Path, params: &Params, state: &TrainState) -> Result<()> {
-    let entries = checkpoint_tensors(params);
+    let mut state = state.clone();
+    state.extra.remove(WEIGHTS_ONLY);
+    save_entries(gpu, path, checkpoint_tensors(params), &state)
+}
+
+/// Writes a weights-only checkpoint of `params` (values and buffers, no Adam
+/// moments; metadata [`WEIGHTS_ONLY`] = `true`) and `state` to `path`,
+/// atomically. [`load_checkpoint`] reads it back.
+pub fn save_weights(gpu: &Gpu, path: &Path, params: &Params, state: &TrainState) -> Result<()> {
+    let mut state = state.clone();
+    state.extra.insert(WEIGHTS_ONLY.into(), "true".into());
+    save_entries(gpu, path, model_tensors(params), &state)
+}
+
+fn save_entries(gpu: &Gpu, path: &Path, entries: Vec<Logical<'_>>, state: &TrainState) -> Result<()> {
     let data = entries.iter().map(|l| l.read(gpu)).collect::<std::result::Result<Vec<_>, _>>()?;
     let tensors: Vec<(&str, &[usize], &[f32])> =
         entries.iter().zip(&data).map(|(l, d)| (l.name.as_str(), l.shape.as_slice(), d.as_slice())).collect();
@@ -474,7 +501,8 @@ fn check_finite<'a>(path: &Path, tensors: impl Iterator<Item = (&'a str, &'a [f3
 /// exist with the model's shape and the architecture string must equal
 /// `expected_architecture`, and every value finite; otherwise nothing is
 /// uploaded and the error lists the missing, unexpected, mismatched or
-/// non-finite names.
+/// non-finite names. A weights-only checkpoint ([`save_weights`]) fills the
+/// values and buffers and leaves the Adam moments as they are.
 pub fn load_checkpoint(gpu: &Gpu, path: &Path, params: &Params, expected_architecture: &str) -> Result<TrainState> {
     let st = safetensors::read(path)?;
     match st.metadata.get("format") {
@@ -496,7 +524,8 @@ pub fn load_checkpoint(gpu: &Gpu, path: &Path, params: &Params, expected_archite
     let step = meta_u64(path, &st.metadata, "step")?;
     let rng_state = meta_u64(path, &st.metadata, "rng_state")?;
     let architecture = st.metadata.get("architecture").cloned().unwrap_or_default();
-    let entries = checkpoint_tensors(params);
+    let weights_only = st.metadata.get(WEIGHTS_ONLY).is_some_and(|v| v == "true");
+    let entries = if weights_only { model_tensors(params) } else { checkpoint_tensors(params) };
     let mut problems = Vec::new();
     if architecture != expected_architecture {
         problems

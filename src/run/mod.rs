@@ -1,12 +1,14 @@
 //! A stage-one run on disk, below the jobs that read or write one (train,
 //! eval, views, pose, demo, sweep): its config ([`config`]), loading it
 //! with its checkpoint and dataset ([`load`]), the host batch built from
-//! dataset crops ([`batch`]), crops given by the user ([`crops`]), and the
-//! error type the jobs share ([`JobError`]).
+//! dataset crops ([`batch`]), crops given by the user ([`crops`]), a run as
+//! a model folder to share ([`export`]), and the error type the jobs share
+//! ([`JobError`]).
 
 pub mod batch;
 pub mod config;
 pub mod crops;
+pub mod export;
 pub mod load;
 pub mod log;
 

@@ -192,10 +192,17 @@ fn load_perceptual(
 }
 
 /// Loads the run's checkpoint into `st` and returns its step; the log keeps
-/// the lines up to it. Refused: another seed, or nothing left to train.
+/// the lines up to it. Refused: a weights-only checkpoint, another seed, or nothing left to train.
 fn resume_from(gpu: &Gpu, cfg: &TrainConfig, st: &mut NvsStep, out: &Path) -> Result<u64, JobError> {
     let ckpt_path = out.join(CHECKPOINT_FILE);
     let state = cfg.load_checkpoint(gpu, &ckpt_path, &st.params)?;
+    if state.weights_only() {
+        return Err(JobError::Usage(format!(
+            "{}: holds the weights only (written by `geoaware export`), without the optimizer's state, so the \
+             training cannot resume from it; evaluate and use it as it is, or train a new run",
+            ckpt_path.display()
+        )));
+    }
     if state.rng_state != cfg.seed {
         return Err(JobError::Usage(format!(
             "{}: written with seed {}, the config says seed = {}; drop the seed override",
