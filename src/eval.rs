@@ -738,8 +738,7 @@ pub fn eval_nvs(
     }
     let appearance_control = appearance_control(gpu, &eval, &ds, &loader, &pairs, size)?;
     let (equivariance_mean_deg, equivariance_median_deg) = t.equivariance();
-    let mut subjects: Vec<String> = test.iter().map(|&i| ds.sequences[i].subject.clone()).collect();
-    subjects.dedup();
+    let subjects = unique_in_order(test.iter().map(|&i| ds.sequences[i].subject.clone()));
     let (p, s) = t.model.mean();
     let (pi, si) = t.base_in.mean();
     let (pm, sm) = t.base_mean.mean();
@@ -778,4 +777,20 @@ pub fn eval_nvs(
         }),
         appearance_control,
     })
+}
+
+/// The distinct items of `items`, each where it first appears (sequences
+/// need not be grouped by subject: S9, S11, S9 gives S9, S11).
+fn unique_in_order(items: impl Iterator<Item = String>) -> Vec<String> {
+    let mut seen = std::collections::BTreeSet::new();
+    items.filter(|s| seen.insert(s.clone())).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn subjects_are_listed_once_each_in_first_seen_order() {
+        let v = ["S9", "S11", "S9", "S11", "S1"].iter().map(|s| s.to_string());
+        assert_eq!(super::unique_in_order(v), ["S9", "S11", "S1"]);
+    }
 }
