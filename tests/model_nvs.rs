@@ -460,3 +460,31 @@ fn batch_norm_statistics_come_from_the_convolutions() {
         }
     }
 }
+
+#[test]
+fn the_encoder_alone_gives_the_points_of_the_whole_forward() {
+    use geoaware::model::forward::{HostBatch, NvsEval, NvsPointsEval};
+    let Some(gpu) = gpu() else { return };
+    for cfg in [tiny(), NvsConfig { appearance: 0, background: Background::None, ..tiny() }] {
+        let mut ps = ParamSet::new();
+        NvsModel::new(&mut ps, &cfg, 1 << 27).unwrap();
+        let params = Params::allocate(gpu, ps, 5).unwrap();
+        let inp = NvsInputs::new(gpu, B, cfg.size).unwrap();
+        fill_inputs(gpu, &inp, 31);
+        // Trained-like running statistics, so that the eval-mode points are not near zero.
+        warm_batch_norm(gpu, &cfg, 1 << 27, &params, &inp);
+        let images = smooth_images(41, B, 3, cfg.size);
+        let whole = NvsEval::new(gpu, &cfg, &params, B).unwrap();
+        whole.run(gpu, &HostBatch::unrotated(images.clone(), smooth_images(42, B, 3, cfg.size), B)).unwrap();
+        let want = gpu.read(&whole.points).unwrap();
+        let enc = NvsPointsEval::new(gpu, &cfg, &params, B).unwrap();
+        assert_eq!(enc.batch(), B);
+        let got = enc.run(gpu, &images).unwrap();
+        assert_eq!(got.len(), B * cfg.points * 3);
+        assert!(want.iter().any(|v| v.abs() > 1e-3), "the points are all near zero");
+        assert_eq!(got, want, "points of the encoder alone differ from the whole forward's");
+        // Another config's parameters are refused.
+        let other = NvsConfig { points: cfg.points + 1, ..cfg.clone() };
+        assert!(NvsPointsEval::new(gpu, &other, &params, B).is_err());
+    }
+}

@@ -1,6 +1,7 @@
 //! The eval-mode forward of the NVS network (batch norm on running
-//! statistics, no dropout), used by previews, `eval-nvs`, the views and the
-//! pose's frozen encoder, and the host batch it (and the training step) reads.
+//! statistics, no dropout), used by previews, `eval-nvs` and the views; its
+//! encoder alone ([`NvsPointsEval`]), the pose stage's frozen encoder; and the
+//! host batch they (and the training step) read.
 //!
 //! # Shapes (batch B, side S)
 //! [`HostBatch`]: `images`, `targets`, `backgrounds` `[B,3,S,S]` (normalised
@@ -57,6 +58,52 @@ pub(crate) fn upload_inputs(gpu: &Gpu, inputs: &NvsInputs, b: &HostBatch) -> Gpu
     inputs.write_perm(gpu, &b.perm)
 }
 
+/// The model of `cfg`, checked to declare exactly the parameters of `params`.
+fn model_of(gpu: &Gpu, cfg: &NvsConfig, params: &Params, what: &str) -> Result<NvsModel, StepError> {
+    let mut ps = ParamSet::new();
+    let model = NvsModel::new(&mut ps, cfg, gpu.limits.max_storage_buffer_binding_size)?;
+    if ps.params.len() != params.set.params.len()
+        || ps.params.iter().zip(&params.set.params).any(|(a, b)| a.name != b.name || a.shape != b.shape)
+    {
+        return Err(StepError::Usage(format!("{what}: the parameters were declared by another model config")));
+    }
+    Ok(model)
+}
+
+/// The eval-mode encoder and geometry head alone, `images [B,3,S,S] ->
+/// points [B,N,3]`: the latents the pose stage and the probe read, without
+/// the decoder's work. The same points as [`NvsEval`]'s.
+pub struct NvsPointsEval {
+    /// `[B,3,S,S]`
+    pub images: Tensor,
+    /// Geometry latent `[B,N,3]`.
+    pub points: Tensor,
+    plan: Plan,
+}
+
+impl NvsPointsEval {
+    /// Plans the encoder for `batch` samples with the parameters of `params`.
+    pub fn new(gpu: &Gpu, cfg: &NvsConfig, params: &Params, batch: usize) -> Result<Self, StepError> {
+        let mut model = model_of(gpu, cfg, params, "NvsPointsEval")?;
+        let images = gpu.tensor("points_eval.images", &[batch, 3, cfg.size, cfg.size])?;
+        let mut ctx = Ctx::new(gpu, params, false);
+        let points = model.plan_points(&mut ctx, &images)?;
+        Ok(Self { images, points, plan: ctx.fwd })
+    }
+
+    /// Batch size B.
+    pub fn batch(&self) -> usize {
+        self.images.shape[0]
+    }
+
+    /// The points `[B,N,3]` of `images` `[B,3,S,S]`.
+    pub fn run(&self, gpu: &Gpu, images: &[f32]) -> GpuResult<Vec<f32>> {
+        gpu.write(&self.images, images)?;
+        gpu.run(&self.plan)?;
+        gpu.read(&self.points)
+    }
+}
+
 /// The eval-mode forward (batch norm on running statistics, no dropout) of a
 /// network whose parameters live in `params` (declared by the same config).
 pub struct NvsEval {
@@ -78,13 +125,7 @@ impl NvsEval {
 
     /// Plans the forward for `batch` samples with the parameters of `params`.
     pub fn new(gpu: &Gpu, cfg: &NvsConfig, params: &Params, batch: usize) -> Result<Self, StepError> {
-        let mut ps = ParamSet::new();
-        let mut model = NvsModel::new(&mut ps, cfg, gpu.limits.max_storage_buffer_binding_size)?;
-        if ps.params.len() != params.set.params.len()
-            || ps.params.iter().zip(&params.set.params).any(|(a, b)| a.name != b.name || a.shape != b.shape)
-        {
-            return Err(StepError::Usage("NvsEval: the parameters were declared by another model config".into()));
-        }
+        let mut model = model_of(gpu, cfg, params, "NvsEval")?;
         let inputs = NvsInputs::new(gpu, batch, cfg.size)?;
         let mut ctx = Ctx::new(gpu, params, false);
         let out = model.plan(&mut ctx, &inputs)?;

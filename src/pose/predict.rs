@@ -12,7 +12,7 @@ use super::train::{
 use crate::config;
 use crate::data::loader::{Dataset, Loader};
 use crate::gpu::{Gpu, Tensor};
-use crate::model::forward::{HostBatch, NvsEval};
+use crate::model::forward::NvsPointsEval;
 use crate::nn::checkpoint;
 use crate::nn::Layer;
 use crate::nn::{Ctx, ParamSet, Params};
@@ -26,7 +26,7 @@ pub struct PosePredictor {
     /// Batch of every forward.
     pub batch: usize,
     /// Ours: the frozen encoder's eval forward; the MLP reads its points.
-    nvs_eval: Option<NvsEval>,
+    nvs_eval: Option<NvsPointsEval>,
     _nvs_params: Option<Params>,
     /// Baseline: the images tensor of the one plan.
     images: Option<Tensor>,
@@ -114,7 +114,7 @@ impl PosePredictor {
                     ),
                 ));
             }
-            let eval = NvsEval::new(gpu, &nvs_cfg.model, &nvs_params, batch)?;
+            let eval = NvsPointsEval::new(gpu, &nvs_cfg.model, &nvs_params, batch)?;
             let planned = plan_mlp_eval(gpu, &params, &cfg.mlp, n3, batch)?;
             (Some(eval), None, planned)
         };
@@ -144,9 +144,7 @@ impl PosePredictor {
             let mut chunk = images[lo * per..hi * per].to_vec();
             chunk.resize(self.batch * per, 0.0);
             if let Some(eval) = &self.nvs_eval {
-                let hb = HostBatch::unrotated(chunk, vec![0.0; self.batch * per], self.batch);
-                eval.run(gpu, &hb)?;
-                let p = gpu.read(&eval.points)?;
+                let p = eval.run(gpu, &chunk)?;
                 gpu.write(&self.mlp.input, &p)?;
             } else if let Some(t) = &self.images {
                 gpu.write(t, &chunk)?;

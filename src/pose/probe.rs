@@ -36,7 +36,7 @@ use super::train::{latents, recalibrate_encoder_bn, samples_of, stride_for, trai
 use crate::data::loader::{Dataset, Loader};
 use crate::data::sampler::{label_subset_strided, Sample};
 use crate::gpu::Gpu;
-use crate::model::forward::NvsEval;
+use crate::model::forward::NvsPointsEval;
 use crate::run::{file_err, load_run_with, open_run_dataset, JobError};
 
 /// The ridge penalties tried (times the number of training rows).
@@ -429,7 +429,7 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, JobError> {
     let train_seqs = ds.split_sequences("train");
     let pool = training_pool(&ds, stride_for(ds.sequences[train_seqs[0]].fps, opts.fps));
     recalibrate_encoder_bn(gpu, &pose_cfg, &nvs_cfg, &nvs_params, &loader, &pool)?;
-    let eval = NvsEval::new(gpu, &nvs_cfg.model, &nvs_params, 32)?;
+    let eval = NvsPointsEval::new(gpu, &nvs_cfg.model, &nvs_params, 32)?;
     let (xtr, ytr) = latents(gpu, &loader, &eval, &train)?;
     let (xte, yte) = latents(gpu, &loader, &eval, &test)?;
     let f64s = |v: &[f32]| v.iter().map(|&x| x as f64).collect::<Vec<f64>>();

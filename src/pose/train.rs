@@ -23,7 +23,7 @@ use crate::data::crop::Aug;
 use crate::data::loader::{Dataset, Loader};
 use crate::data::sampler::{label_subset_strided, Item, Sample};
 use crate::gpu::{Gpu, Plan, Tensor};
-use crate::model::forward::{HostBatch, NvsEval, StepError};
+use crate::model::forward::{NvsPointsEval, StepError};
 use crate::model::nvs::NvsModel;
 use crate::model::pose_mlp::{pose_mlp, PoseMlpConfig};
 use crate::nn::checkpoint::{self, TrainState};
@@ -246,7 +246,7 @@ pub(crate) fn samples_of(ds: &Dataset, frames: &[(usize, usize)]) -> Vec<Sample>
 pub(crate) fn latents(
     gpu: &Gpu,
     loader: &Loader,
-    eval: &NvsEval,
+    eval: &NvsPointsEval,
     samples: &[Sample],
 ) -> Result<(Vec<f32>, Vec<f32>), JobError> {
     let b = eval.batch();
@@ -258,9 +258,7 @@ pub(crate) fn latents(
             s.push(chunk[0]);
         }
         let batch = loader.batch(&s)?;
-        let hb = HostBatch::unrotated(batch.images.clone(), batch.backgrounds.clone(), b);
-        eval.run(gpu, &hb)?;
-        let p = gpu.read(&eval.points)?;
+        let p = eval.run(gpu, &batch.images)?;
         feats.extend_from_slice(&p[..chunk.len() * n3]);
         poses.extend_from_slice(&batch.poses[..chunk.len() * 3 * K]);
     }
@@ -517,7 +515,7 @@ pub fn train_pose(gpu: &Gpu, opts: &PoseOptions) -> Result<PoseSummary, JobError
         (Vec::new(), labelled_poses(&loader, &samples)?, None)
     } else {
         let bn = encoder_bn_stats(gpu, &cfg, &nvs_cfg, &nvs_params, &ds, &loader, &samples, stride, opts.quiet)?;
-        let eval = NvsEval::new(gpu, &nvs_cfg.model, &nvs_params, 32)?;
+        let eval = NvsPointsEval::new(gpu, &nvs_cfg.model, &nvs_params, 32)?;
         let (feats, poses) = latents(gpu, &loader, &eval, &samples)?;
         (feats, poses, bn)
     };
