@@ -43,12 +43,8 @@ pub fn export_run(gpu: &Gpu, run: &Path, out: &Path) -> Result<Exported, JobErro
     }
     let (cfg, params, step) = load_run(gpu, run)?;
     let ckpt = run.join(CHECKPOINT_FILE);
-    let config_path = run.join(CONFIG_FILE);
-    let config_text = if crate::files::something_at(&config_path) {
-        crate::files::read_to_string(&config_path).map_err(|e| file_err(&config_path, e))?
-    } else {
-        super::load::run_config_text(run, true)?.0
-    };
+    // RUN/config.toml, or the copy in the checkpoint when that is missing.
+    let (config_text, _) = super::load::run_config_text(run, true)?;
     // The architecture, config and layout of the weights as loaded (the
     // current layout), the step of the run.
     let state = cfg.train_state(step, &config_text);
