@@ -86,6 +86,20 @@ fn ours_trains_evaluates_and_predicts() {
         assert!(v.is_finite() && v > 0.0 && v < 5000.0, "{r:?}");
     }
     assert!(r.overall.p_mpjpe <= r.overall.mpjpe + 1e-9, "alignment can only lower the error");
+    assert_eq!(r.fps, Some(50.0), "the run's rate is recorded");
+
+    // --fps: the run's own rate gives the same report; half of it every other
+    // frame, controls included; a rate that is not positive is refused.
+    use geoaware::pose::predict::eval_pose_at;
+    assert_eq!(eval_pose_at(gpu, &run, None, Some(50.0)).unwrap(), r);
+    let half = eval_pose_at(gpu, &run, None, Some(25.0)).unwrap();
+    assert_eq!((half.overall.frames, half.fps), (20, Some(25.0)), "S9: frames 0, 2, .., 8 x 4 cameras");
+    assert!(half.controls.values().all(|c| c.metrics.frames == 20), "{:?}", half.controls);
+    assert_ne!(half.overall.n_mpjpe, r.overall.n_mpjpe);
+    for bad in [0.0, -1.0, f64::NAN] {
+        let e = eval_pose_at(gpu, &run, None, Some(bad)).unwrap_err().to_string();
+        assert!(e.contains("--fps") && e.contains("positive"), "{e}");
+    }
 
     // predict: JSON and .npy agree; the .npy evaluates against itself to 0.
     let refs = ["S9/walk/c0/3".to_string(), "S9/walk/c2/7".to_string()];

@@ -33,6 +33,10 @@ pub struct EvalArgs {
     /// With --pose: the dataset (default: the run's).
     #[arg(long, requires = "pose")]
     pub data: Option<std::path::PathBuf>,
+    /// With --pose: take the held-out frames at this rate, frames per second
+    /// (default: the run's `fps`, 10); e.g. 1 scores a tenth of them.
+    #[arg(long, requires = "pose")]
+    pub fps: Option<f64>,
     /// Predicted poses, .npy F x 17 x 3 in mm.
     #[arg(long, requires = "gt")]
     pub pred: Option<std::path::PathBuf>,
@@ -174,11 +178,11 @@ pub fn train_pose(args: TrainPoseArgs, req: &AdapterRequest) -> Result<()> {
 
 /// `geoaware eval`.
 pub fn eval(args: EvalArgs, req: &AdapterRequest) -> Result<()> {
-    let EvalArgs { pose, data, pred, gt, out } = args;
+    let EvalArgs { pose, data, fps, pred, gt, out } = args;
     let (report, default_out) = match (pose, pred, gt) {
         (Some(p), _, _) => {
             let gpu = Gpu::new(req)?;
-            (geoaware::pose::predict::eval_pose(&gpu, &p, data.as_deref())?, Some(p.join("eval.json")))
+            (geoaware::pose::predict::eval_pose_at(&gpu, &p, data.as_deref(), fps)?, Some(p.join("eval.json")))
         }
         (None, Some(p), Some(g)) => (geoaware::pose::metrics::eval_npy(&p, &g)?, None),
         _ => anyhow::bail!("give --pose POSE_RUN, or --pred P.npy --gt G.npy"),

@@ -283,7 +283,8 @@ impl PoseAccumulator {
 /// frames}`, empty when no actions were given), `controls` (name -> `{what,
 /// mpjpe, ..., orientation}`: trivial predictors on the same frames; empty
 /// when none were evaluated), and the protocol: `unit` ("mm"), `root`
-/// ("pelvis"), `joints` (16, the joints averaged over).
+/// ("pelvis"), `joints` (16, the joints averaged over), and for a pose
+/// run's evaluation `fps`, the rate the held-out frames were taken at.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PoseReport {
     #[serde(flatten)]
@@ -296,6 +297,8 @@ pub struct PoseReport {
     pub unit: String,
     pub root: String,
     pub joints: usize,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub fps: Option<f64>,
 }
 
 impl PoseReport {
@@ -308,6 +311,7 @@ impl PoseReport {
             unit: "mm".into(),
             root: JOINTS[ROOT].into(),
             joints: EVAL_JOINTS,
+            fps: None,
         }
     }
 
@@ -343,8 +347,9 @@ impl PoseReport {
                 out += &row(&format!("  {}", c.what), &c.metrics);
             }
         }
+        let rate = self.fps.map(|f| format!("frames at {f} fps; ")).unwrap_or_default();
         out += &format!(
-            "(mm; {EVAL_JOINTS} non-root joints, poses root-centred at the {}; orient.: the angle of the rotation \
+            "({rate}mm; {EVAL_JOINTS} non-root joints, poses root-centred at the {}; orient.: the angle of the rotation \
              P-MPJPE's alignment removes, mean; median {:.1} deg, {:.0}% of frames beyond 90 deg)\n",
             self.root,
             self.orientation.median_deg,

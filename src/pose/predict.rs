@@ -164,13 +164,27 @@ impl PosePredictor {
 }
 
 /// `geoaware eval --pose POSE_RUN`: the three metrics on the held-out
-/// subjects (every camera of the frames at `fps`), overall and per action.
+/// subjects (every camera of the frames at the run's `fps`), overall and per
+/// action.
 pub fn eval_pose(gpu: &Gpu, pose_run: &Path, data: Option<&Path>) -> Result<PoseReport, JobError> {
+    eval_pose_at(gpu, pose_run, data, None)
+}
+
+/// [`eval_pose`] with the held-out frames taken at `fps` instead of the
+/// run's rate (`geoaware eval --fps`: a sparser, faster evaluation; the
+/// mean-pose controls are scored on the same frames).
+pub fn eval_pose_at(gpu: &Gpu, pose_run: &Path, data: Option<&Path>, fps: Option<f64>) -> Result<PoseReport, JobError> {
+    if let Some(f) = fps {
+        if !(f > 0.0 && f.is_finite()) {
+            return Err(JobError::Usage(format!("--fps {f}: give a positive frame rate (the run's is the default)")));
+        }
+    }
     let pred = PosePredictor::open(gpu, pose_run)?;
     let mut cfg = pred.cfg.clone();
     if let Some(d) = data {
         cfg.data_root = d.display().to_string();
     }
+    let test_fps = fps.unwrap_or(cfg.fps);
     let ds = dataset_for(&cfg, &pred.nvs_cfg)?;
     let loader = Loader::new(ds.clone(), pred.nvs_cfg.crop.crop_config(pred.nvs_cfg.model.size))?;
     let test = ds.split_sequences("test");
@@ -187,7 +201,7 @@ pub fn eval_pose(gpu: &Gpu, pose_run: &Path, data: Option<&Path>) -> Result<Pose
     }
     for &seq in &test {
         let sq = &ds.sequences[seq];
-        let stride = stride_for(sq.fps, cfg.fps);
+        let stride = stride_for(sq.fps, test_fps);
         let frames: Vec<(usize, usize)> = (0..sq.frames).step_by(stride).map(|f| (seq, f)).collect();
         let samples = samples_of(&ds, &frames);
         for chunk in samples.chunks(pred.batch) {
@@ -209,6 +223,7 @@ pub fn eval_pose(gpu: &Gpu, pose_run: &Path, data: Option<&Path>) -> Result<Pose
         let c = metrics::evaluate_constant(&what, &pose, &gts).map_err(|e| JobError::Usage(e.to_string()))?;
         report.controls.insert(key, c);
     }
+    report.fps = Some(test_fps);
     Ok(report)
 }
 
