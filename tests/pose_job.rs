@@ -157,6 +157,40 @@ fn the_baseline_trains_end_to_end() {
     let r = geoaware::pose::predict::eval_pose(gpu, &run, None).unwrap();
     assert_eq!(r.overall.frames, 40);
     assert!(r.overall.n_mpjpe.is_finite());
+
+    // probe --baseline: the baseline's encoder, weights and statistics as
+    // saved, probed like stage one's latent.
+    use geoaware::nn::params::{BufferId, ParamId};
+    use geoaware::pose::probe::{baseline_encoder, probe, ProbeOptions};
+    let (_, p, step) = baseline_encoder(gpu, &run, nvs).unwrap();
+    assert_eq!(step, 120);
+    for (i, d) in p.set.params.iter().enumerate().filter(|(_, d)| d.name.starts_with("encoder")) {
+        assert_eq!(gpu.read(p.value(ParamId(i))).unwrap(), st.tensors[&d.name].1, "{}", d.name);
+    }
+    let (i, d) = p.set.buffers.iter().enumerate().find(|(_, d)| d.name.ends_with("running_var")).unwrap();
+    assert_eq!(gpu.read(p.buffer(BufferId(i))).unwrap(), st.tensors[&d.name].1, "{}", d.name);
+    let o = ProbeOptions { nvs: nvs.clone(), fps: 50.0, bn_batches: 2, ..ProbeOptions::default() };
+    let ours = probe(gpu, &o).unwrap();
+    let b = probe(gpu, &ProbeOptions { baseline: Some(run.clone()), ..o.clone() }).unwrap();
+    assert!(b.baseline && !ours.baseline);
+    assert_eq!((b.run.as_str(), b.features, b.test_images), (run.to_str().unwrap(), 48, ours.test_images));
+    assert!(b.table().contains("the supervised baseline's encoder"), "{}", b.table());
+    assert!(b.test.overall.n_mpjpe.is_finite());
+    assert_ne!(b.test.overall.mpjpe, ours.test.overall.mpjpe, "another encoder's features");
+    let e = probe(gpu, &ProbeOptions { baseline: Some(run.clone()), untrained: true, ..o.clone() }).unwrap_err();
+    assert!(e.to_string().contains("--untrained and --baseline"), "{e}");
+    // A pose run of ours is refused, naming the flag to use instead.
+    let ours_run = nvs.parent().unwrap().join("pose_base_as_ours");
+    let _ = std::fs::remove_dir_all(&ours_run);
+    std::fs::create_dir_all(&ours_run).unwrap();
+    for f in [".geoaware-kind", "pose.safetensors"] {
+        std::fs::copy(run.join(f), ours_run.join(f)).unwrap();
+    }
+    let text = std::fs::read_to_string(run.join("config.toml")).unwrap();
+    assert!(text.contains("baseline = true"), "{text}");
+    std::fs::write(ours_run.join("config.toml"), text.replace("baseline = true", "baseline = false")).unwrap();
+    let e = probe(gpu, &ProbeOptions { baseline: Some(ours_run), ..o }).unwrap_err().to_string();
+    assert!(e.contains("not a supervised baseline") && e.contains("--nvs"), "{e}");
 }
 
 #[test]

@@ -64,10 +64,15 @@ pub struct PredictArgs {
 #[derive(clap::Args)]
 pub struct ProbeArgs {
     /// The stage-one run (`geoaware train --out RUN`).
+    #[arg(long, required_unless_present = "baseline", conflicts_with = "baseline")]
+    pub nvs: Option<std::path::PathBuf>,
+    /// A supervised baseline's pose run (`train-pose --baseline --out POSE_RUN`):
+    /// probe the features its trained encoder feeds its MLP, on the dataset of
+    /// the NVS run it names.
     #[arg(long)]
-    pub nvs: std::path::PathBuf,
+    pub baseline: Option<std::path::PathBuf>,
     /// Probe the run's architecture with freshly initialised weights.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "baseline")]
     pub untrained: bool,
     /// Override the dataset of the run's config (data.root).
     #[arg(long)]
@@ -90,7 +95,7 @@ pub struct ProbeArgs {
     #[arg(long)]
     pub subject_centred: bool,
     /// Write the figures as JSON here (default: RUN/probe.json, RUN/probe_untrained.json,
-    /// or with --labels RUN/probe_LABELS.json).
+    /// or with --labels RUN/probe_LABELS.json; with --baseline in POSE_RUN).
     #[arg(long)]
     pub out: Option<std::path::PathBuf>,
 }
@@ -206,16 +211,28 @@ pub fn predict(args: PredictArgs, req: &AdapterRequest) -> Result<()> {
 
 /// `geoaware probe`.
 pub fn probe(args: ProbeArgs, req: &AdapterRequest) -> Result<()> {
-    let ProbeArgs { nvs, untrained, data, fps, bn_batches, labels, seed, subject_centred, out } = args;
+    let ProbeArgs { nvs, baseline, untrained, data, fps, bn_batches, labels, seed, subject_centred, out } = args;
+    use geoaware::files::DirKind;
+    // The run the report goes into, and the stage-one run that gives the
+    // architecture and the dataset.
+    let (dir, kind, flag, nvs) = match (nvs, &baseline) {
+        (_, Some(p)) => {
+            let cfg = geoaware::pose::predict::pose_run_config(p)?;
+            (p.clone(), DirKind::Pose, "--baseline", std::path::PathBuf::from(cfg.nvs_run))
+        }
+        (Some(n), None) => (n.clone(), DirKind::StageOne, "--nvs", n),
+        (None, None) => anyhow::bail!("give --nvs RUN, or --baseline POSE_RUN"),
+    };
     // Writing into the run: one writer at a time.
-    geoaware::files::expect_kind(&nvs, geoaware::files::DirKind::StageOne, "--nvs")?;
-    let _lock = match (&out, nvs.is_dir()) {
-        (None, true) => Some(geoaware::files::claim_dir(&nvs, geoaware::files::DirKind::StageOne)?),
+    geoaware::files::expect_kind(&dir, kind, flag)?;
+    let _lock = match (&out, dir.is_dir()) {
+        (None, true) => Some(geoaware::files::claim_dir(&dir, kind)?),
         _ => None,
     };
     let gpu = Gpu::new(req)?;
     let opts = geoaware::pose::probe::ProbeOptions {
-        nvs: nvs.clone(),
+        nvs,
+        baseline,
         untrained,
         data,
         fps,
@@ -233,7 +250,7 @@ pub fn probe(args: ProbeArgs, req: &AdapterRequest) -> Result<()> {
             })
             .unwrap_or_default();
         let centred = if subject_centred { "_centred" } else { "" };
-        nvs.join(format!("probe{}{centred}{tag}.json", if untrained { "_untrained" } else { "" }))
+        dir.join(format!("probe{}{centred}{tag}.json", if untrained { "_untrained" } else { "" }))
     });
     geoaware::pose::probe::write_json(&r, &path)?;
     println!("{}", r.table());

@@ -26,18 +26,26 @@
 //!   cross-validation over the subset's frames, so no label outside the
 //!   budget is used. Against `train-pose` at the same budget it says whether
 //!   the pose MLP or the latent limits stage two.
+//! - `--baseline POSE_RUN` probes the features a supervised baseline's
+//!   encoder feeds its MLP (the same `[M, 3N]` head, trained end to end on
+//!   that run's labels): what a label-trained encoder carries to new people,
+//!   the reference for stage one's latent.
 
 use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
 use super::metrics::{self, Pose, PoseMetrics, PoseReport};
+use super::predict::pose_run_config;
+use super::train::{declare_pose_net, pose_architecture, POSE_CHECKPOINT};
 use super::train::{latents, recalibrate_encoder_bn, samples_of, stride_for, training_pool, EncoderBn, PoseConfig, K};
 use crate::data::loader::{Dataset, Loader};
 use crate::data::sampler::{label_subset_strided, Sample};
 use crate::gpu::Gpu;
 use crate::model::forward::NvsPointsEval;
-use crate::run::{file_err, load_run_with, open_run_dataset, JobError};
+use crate::nn::checkpoint;
+use crate::nn::params::{BufferId, ParamId, ParamSet, Params};
+use crate::run::{file_err, load_run_with, open_run_dataset, JobError, TrainConfig};
 
 /// The ridge penalties tried (times the number of training rows).
 pub const LAMBDAS: [f64; 9] = [1e-6, 1e-5, 1e-4, 1e-3, 1e-2, 1e-1, 1.0, 10.0, 100.0];
@@ -48,8 +56,11 @@ pub const FOLDS: usize = 5;
 /// Options of `geoaware probe`.
 #[derive(Clone, Debug)]
 pub struct ProbeOptions {
-    /// The stage-one run.
+    /// The stage-one run (with `baseline`, the one that pose run names).
     pub nvs: PathBuf,
+    /// A supervised baseline's pose run: probe its trained encoder's
+    /// features `[M, 3N]` instead of stage one's latent.
+    pub baseline: Option<PathBuf>,
     /// Probe the run's architecture with freshly initialised weights.
     pub untrained: bool,
     /// Another dataset than the run's `data.root`.
@@ -74,6 +85,7 @@ impl Default for ProbeOptions {
     fn default() -> Self {
         Self {
             nvs: PathBuf::new(),
+            baseline: None,
             untrained: false,
             data: None,
             fps: 10.0,
@@ -91,6 +103,9 @@ pub struct ProbeReport {
     pub run: String,
     pub step: u64,
     pub untrained: bool,
+    /// The features are a supervised baseline's (`run` is its pose run).
+    #[serde(default)]
+    pub baseline: bool,
     /// Latent size 3N.
     pub features: usize,
     /// The label subset fitted on ("all": every training label).
@@ -127,7 +142,13 @@ impl ProbeReport {
              chosen by {}), {} test images; mm\n{:<34} {:>8} {:>8} {:>8} {:>8}\n",
             self.run,
             self.step,
-            if self.untrained { ", untrained weights" } else { "" },
+            if self.untrained {
+                ", untrained weights"
+            } else if self.baseline {
+                ", the supervised baseline's encoder"
+            } else {
+                ""
+            },
             if self.subject_centred { ", latents centred per subject" } else { "" },
             self.features,
             self.train_images,
@@ -413,7 +434,13 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, JobError> {
     if opts.bn_batches == 0 {
         return Err(JobError::Usage("--bn-batches 0: give at least 1 batch (100 is the default)".into()));
     }
-    let (nvs_cfg, nvs_params, step) = load_run_with(gpu, &opts.nvs, opts.untrained)?;
+    let (nvs_cfg, nvs_params, step) = match &opts.baseline {
+        None => load_run_with(gpu, &opts.nvs, opts.untrained)?,
+        Some(_) if opts.untrained => {
+            return Err(JobError::Usage("--untrained and --baseline: give one of them".into()));
+        }
+        Some(pose_run) => baseline_encoder(gpu, pose_run, &opts.nvs)?,
+    };
     let ds = open_run_dataset(&nvs_cfg, &opts.nvs, opts.data.as_deref())?;
     let loader = Loader::new(ds.clone(), nvs_cfg.crop.crop_config(nvs_cfg.model.size))?;
     let ProbeSets { train, test, subjects, frame_ids } = probe_sets(&ds, opts)?;
@@ -465,9 +492,10 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, JobError> {
         test_report.controls.insert("mean_pose_train".into(), c);
     }
     Ok(ProbeReport {
-        run: opts.nvs.display().to_string(),
+        run: opts.baseline.as_ref().unwrap_or(&opts.nvs).display().to_string(),
         step,
         untrained: opts.untrained,
+        baseline: opts.baseline.is_some(),
         features: d,
         labels: opts.labels.clone().unwrap_or_else(|| "all".into()),
         subject_centred: opts.subject_centred,
@@ -481,6 +509,45 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, JobError> {
         test: test_report,
         train_fit,
     })
+}
+
+/// The encoder of the supervised baseline `pose_run` (trained on the NVS
+/// run `nvs`'s architecture) as a stage-one parameter set: its config, the
+/// encoder's weights and statistics copied from `pose.safetensors`, and the
+/// pose run's step. The decoder's weights stay initial (the probe reads the
+/// encoder and geometry head only).
+pub fn baseline_encoder(gpu: &Gpu, pose_run: &Path, nvs: &Path) -> Result<(TrainConfig, Params, u64), JobError> {
+    let cfg = pose_run_config(pose_run)?;
+    if !cfg.baseline {
+        return Err(JobError::Usage(format!(
+            "--baseline {}: not a supervised baseline (its config.toml has baseline = false); probe ours \
+             with --nvs {}",
+            pose_run.display(),
+            cfg.nvs_run
+        )));
+    }
+    let (nvs_cfg, nvs_params, _) = load_run_with(gpu, nvs, true)?;
+    let mut ps = ParamSet::new();
+    declare_pose_net(gpu, &mut ps, &cfg, &nvs_cfg)?;
+    let params = Params::allocate(gpu, ps, 0)?;
+    let ck = pose_run.join(POSE_CHECKPOINT);
+    let state = checkpoint::load_checkpoint(gpu, &ck, &params, &pose_architecture(&cfg, &nvs_cfg))?;
+    // The baseline's network declares the stage-one model first, so its
+    // parameters lead the set in the same order.
+    for (i, d) in nvs_params.set.params.iter().enumerate() {
+        let src = &params.set.params[i];
+        if (&src.name, &src.shape) != (&d.name, &d.shape) {
+            return Err(file_err(&ck, format!("parameter {i} is '{}', expected the encoder's '{}'", src.name, d.name)));
+        }
+        nvs_params.set_value(gpu, ParamId(i), &gpu.read(params.value(ParamId(i)))?)?;
+    }
+    for (i, d) in nvs_params.set.buffers.iter().enumerate() {
+        let src = params
+            .buffer_named(&d.name)
+            .ok_or_else(|| file_err(&ck, format!("the baseline has no buffer '{}'", d.name)))?;
+        gpu.write(nvs_params.buffer(BufferId(i)), &gpu.read(params.buffer(src))?)?;
+    }
+    Ok((nvs_cfg, nvs_params, state.step))
 }
 
 /// Writes the report as pretty JSON, atomically.
