@@ -1157,6 +1157,11 @@ fn r05_the_wrong_kind_of_run_is_named() {
         let err = fails(&r, &args.join(" "), &["is a pose run (made by geoaware train-pose)", "stage-one run"]);
         assert!(!err.contains("unknown field"), "{err}");
     }
+    // ... and a stage-one run where probe --baseline wants a pose run.
+    let out = d.join("b.json");
+    let args = ["probe", "--baseline", s(&w.run), "--out", s(&out)];
+    let r = run(&args);
+    fails(&r, &args.join(" "), &["is a stage-one run", "--baseline wants a pose run"]);
     assert!(std::fs::read_dir(&d).unwrap().next().is_none(), "nothing written");
 }
 

@@ -217,6 +217,7 @@ pub fn probe(args: ProbeArgs, req: &AdapterRequest) -> Result<()> {
     // architecture and the dataset.
     let (dir, kind, flag, nvs) = match (nvs, &baseline) {
         (_, Some(p)) => {
+            geoaware::files::expect_kind(p, DirKind::Pose, "--baseline")?;
             let cfg = geoaware::pose::predict::pose_run_config(p)?;
             (p.clone(), DirKind::Pose, "--baseline", std::path::PathBuf::from(cfg.nvs_run))
         }
