@@ -82,6 +82,14 @@ pub fn person_mask(target: &[f64], background: &[f64], hw: usize) -> Vec<bool> {
         .collect()
 }
 
+/// Intersection over union of two masks (one flag per pixel); None when
+/// both are empty.
+pub fn mask_iou(a: &[bool], b: &[bool]) -> Option<f64> {
+    let inter = a.iter().zip(b).filter(|(x, y)| **x && **y).count();
+    let union = a.iter().zip(b).filter(|(x, y)| **x || **y).count();
+    (union > 0).then(|| inter as f64 / union as f64)
+}
+
 /// PSNR is capped here (identical images).
 pub const PSNR_CAP_DB: f64 = 100.0;
 
@@ -200,6 +208,14 @@ pub struct NvsReport {
     pub baseline_background_person_psnr: f64,
     #[serde(default)]
     pub baseline_mean_person_psnr: f64,
+    /// The shape of the drawn person apart from its colours: the mean IoU
+    /// of the output's person region (where it differs from the target's
+    /// background, as [`person_mask`]) with the target's, and the same for
+    /// the target camera's mean crop (the control; None without it).
+    #[serde(default)]
+    pub silhouette_iou: Option<f64>,
+    #[serde(default)]
+    pub baseline_mean_silhouette_iou: Option<f64>,
     /// The figures per angle between the input and the target camera.
     pub by_angle: Vec<AngleBin>,
     /// Latent equivariance error (degrees): for two views i, j of one moment,
@@ -319,6 +335,13 @@ impl NvsReport {
                 f(b.baseline_mean_psnr, 12),
                 f(b.person_psnr, 9),
                 f(b.baseline_mean_person_psnr, 19)
+            ));
+        }
+        if let Some(iou) = self.silhouette_iou {
+            let ctrl = self.baseline_mean_silhouette_iou.map_or(String::new(), |c| format!(", mean crop {c:.3}"));
+            t.push_str(&format!(
+                "\nsilhouette IoU (where the output and the target differ from the background by > {PERSON_THRESHOLD}): \
+                 model {iou:.3}{ctrl}"
             ));
         }
         t.push_str(&format!(
@@ -518,6 +541,8 @@ struct Tally {
     person_frac: f64,
     bins: Vec<Acc>,
     /// Per angle bin: the mean target crop's PSNR sum and count, and the
+    /// Silhouette IoU sums (model, mean target crop) and their counts.
+    silhouette: [(f64, usize); 2],
     /// person-region PSNR sums (model, mean target crop) and count.
     bins_mean: Vec<(f64, usize)>,
     bins_person: Vec<(f64, f64, usize)>,
@@ -612,6 +637,12 @@ impl Tally {
         }
         let mask = person_mask(target, &bg, size * size);
         self.person_frac += mask.iter().filter(|&&m| m).count() as f64 / mask.len() as f64;
+        for (slot, img) in [Some(out), mean.map(|m| m.as_slice())].into_iter().enumerate() {
+            if let Some(iou) = img.and_then(|i| mask_iou(&person_mask(i, &bg, size * size), &mask)) {
+                self.silhouette[slot].0 += iou;
+                self.silhouette[slot].1 += 1;
+            }
+        }
         if let (Some(pm), Some(pb)) = (masked_psnr(out, target, &mask), masked_psnr(&bg, target, &mask)) {
             let pmean = mean.and_then(|m| masked_psnr(m, target, &mask)).unwrap_or(0.0);
             self.person[0] += pm;
@@ -765,6 +796,8 @@ pub fn eval_nvs(
         person_psnr: t.person[0] / pn,
         baseline_background_person_psnr: t.person[1] / pn,
         baseline_mean_person_psnr: t.person[2] / pn,
+        silhouette_iou: (t.silhouette[0].1 > 0).then(|| t.silhouette[0].0 / t.silhouette[0].1 as f64),
+        baseline_mean_silhouette_iou: (t.silhouette[1].1 > 0).then(|| t.silhouette[1].0 / t.silhouette[1].1 as f64),
         by_angle: t.by_angle(),
         equivariance_mean_deg,
         equivariance_median_deg,

@@ -108,3 +108,13 @@ fn the_person_region_and_its_psnr() {
     assert_eq!(masked_psnr(&far, &t, &mask), Some(PSNR_CAP_DB));
     assert_eq!(masked_psnr(&t, &t, &[false; 4]), None, "an empty region has no PSNR");
 }
+
+#[test]
+fn the_silhouette_iou() {
+    use geoaware::eval::mask_iou;
+    let (a, b) = ([true, true, false, false, true], [false, true, true, false, true]);
+    assert_eq!(mask_iou(&a, &b), Some(2.0 / 4.0));
+    assert_eq!(mask_iou(&a, &a), Some(1.0));
+    assert_eq!(mask_iou(&a, &[false; 5]), Some(0.0));
+    assert_eq!(mask_iou(&[false; 5], &[false; 5]), None, "two empty silhouettes have no IoU");
+}

@@ -102,6 +102,12 @@ fn writes_every_output_and_learns() {
         // Outside the person region the background is the target, so the
         // background's PSNR over the whole crop beats its PSNR over the person.
         assert!(x.baseline_background_psnr > x.baseline_background_person_psnr, "{x:?}");
+        for v in [x.silhouette_iou, x.baseline_mean_silhouette_iou] {
+            assert!(v.is_some_and(|v| (0.0..=1.0).contains(&v)), "{x:?}");
+        }
+        assert_ne!(x.silhouette_iou, x.baseline_mean_silhouette_iou, "the model's own silhouette");
+        assert!(x.silhouette_iou < Some(1.0), "a 40-step model does not draw every target's silhouette: {x:?}");
+        assert!(x.table().contains("silhouette IoU"), "{}", x.table());
     }
     // The appearance control needs two subjects: none with S9 alone; on a
     // capture with two held-out subjects each pair is decoded with its own
