@@ -171,7 +171,8 @@ fn the_baseline_trains_end_to_end() {
     assert_eq!(gpu.read(p.buffer(BufferId(i))).unwrap(), st.tensors[&d.name].1, "{}", d.name);
     let o = ProbeOptions { nvs: nvs.clone(), fps: 50.0, bn_batches: 2, ..ProbeOptions::default() };
     let ours = probe(gpu, &o).unwrap();
-    let b = probe(gpu, &ProbeOptions { baseline: Some(run.clone()), ..o.clone() }).unwrap();
+    // The pose run's own NVS run gives the architecture and the data, whatever `nvs` says.
+    let b = probe(gpu, &ProbeOptions { baseline: Some(run.clone()), nvs: PathBuf::new(), ..o.clone() }).unwrap();
     assert!(b.baseline && !ours.baseline);
     assert_eq!((b.run.as_str(), b.features, b.test_images), (run.to_str().unwrap(), 48, ours.test_images));
     assert!(b.table().contains("the supervised baseline's encoder"), "{}", b.table());

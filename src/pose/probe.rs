@@ -56,7 +56,8 @@ pub const FOLDS: usize = 5;
 /// Options of `geoaware probe`.
 #[derive(Clone, Debug)]
 pub struct ProbeOptions {
-    /// The stage-one run (with `baseline`, the one that pose run names).
+    /// The stage-one run; with `baseline`, the one that pose run names is
+    /// used instead.
     pub nvs: PathBuf,
     /// A supervised baseline's pose run: probe its trained encoder's
     /// features `[M, 3N]` instead of stage one's latent.
@@ -434,14 +435,18 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, JobError> {
     if opts.bn_batches == 0 {
         return Err(JobError::Usage("--bn-batches 0: give at least 1 batch (100 is the default)".into()));
     }
-    let (nvs_cfg, nvs_params, step) = match &opts.baseline {
-        None => load_run_with(gpu, &opts.nvs, opts.untrained)?,
+    let (nvs_run, (nvs_cfg, nvs_params, step)) = match &opts.baseline {
+        None => (opts.nvs.clone(), load_run_with(gpu, &opts.nvs, opts.untrained)?),
         Some(_) if opts.untrained => {
             return Err(JobError::Usage("--untrained and --baseline: give one of them".into()));
         }
-        Some(pose_run) => baseline_encoder(gpu, pose_run, &opts.nvs)?,
+        Some(pose_run) => {
+            let nvs_run = PathBuf::from(pose_run_config(pose_run)?.nvs_run);
+            let loaded = baseline_encoder(gpu, pose_run, &nvs_run)?;
+            (nvs_run, loaded)
+        }
     };
-    let ds = open_run_dataset(&nvs_cfg, &opts.nvs, opts.data.as_deref())?;
+    let ds = open_run_dataset(&nvs_cfg, &nvs_run, opts.data.as_deref())?;
     let loader = Loader::new(ds.clone(), nvs_cfg.crop.crop_config(nvs_cfg.model.size))?;
     let ProbeSets { train, test, subjects, frame_ids } = probe_sets(&ds, opts)?;
     let validation_subject = subjects.last().cloned().unwrap_or_default();
