@@ -213,15 +213,11 @@ pub fn predict(args: PredictArgs, req: &AdapterRequest) -> Result<()> {
 pub fn probe(args: ProbeArgs, req: &AdapterRequest) -> Result<()> {
     let ProbeArgs { nvs, baseline, untrained, data, fps, bn_batches, labels, seed, subject_centred, out } = args;
     use geoaware::files::DirKind;
-    // The run the report goes into, and the stage-one run that gives the
-    // architecture and the dataset.
-    let (dir, kind, flag, nvs) = match (nvs, &baseline) {
-        (_, Some(p)) => {
-            geoaware::files::expect_kind(p, DirKind::Pose, "--baseline")?;
-            let cfg = geoaware::pose::predict::pose_run_config(p)?;
-            (p.clone(), DirKind::Pose, "--baseline", std::path::PathBuf::from(cfg.nvs_run))
-        }
-        (Some(n), None) => (n.clone(), DirKind::StageOne, "--nvs", n),
+    // The run the report goes into (with --baseline the probe reads the
+    // stage-one run that pose run names).
+    let (dir, kind, flag) = match (&nvs, &baseline) {
+        (_, Some(p)) => (p.clone(), DirKind::Pose, "--baseline"),
+        (Some(n), None) => (n.clone(), DirKind::StageOne, "--nvs"),
         (None, None) => anyhow::bail!("give --nvs RUN, or --baseline POSE_RUN"),
     };
     // Writing into the run: one writer at a time.
@@ -232,7 +228,7 @@ pub fn probe(args: ProbeArgs, req: &AdapterRequest) -> Result<()> {
     };
     let gpu = Gpu::new(req)?;
     let opts = geoaware::pose::probe::ProbeOptions {
-        nvs,
+        nvs: nvs.unwrap_or_default(),
         baseline,
         untrained,
         data,
