@@ -178,6 +178,19 @@ fn the_baseline_trains_end_to_end() {
     assert!(b.table().contains("the supervised baseline's encoder"), "{}", b.table());
     assert!(b.test.overall.n_mpjpe.is_finite());
     assert_ne!(b.test.overall.mpjpe, ours.test.overall.mpjpe, "another encoder's features");
+    // The command line: the same report, from the pose run alone.
+    let json = run.join("probe_cli.json");
+    let st = std::process::Command::new(env!("CARGO_BIN_EXE_geoaware"))
+        .args(["probe", "--baseline", run.to_str().unwrap(), "--fps", "50", "--bn-batches", "2", "--out"])
+        .arg(&json)
+        .env("GEOAWARE_AUTOTUNE", "off") // the routes the library device runs
+        .output()
+        .unwrap();
+    assert!(st.status.success(), "{}", String::from_utf8_lossy(&st.stderr));
+    let cli: geoaware::pose::probe::ProbeReport =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let same = (cli.test.overall.mpjpe - b.test.overall.mpjpe).abs() <= 1e-6 * b.test.overall.mpjpe;
+    assert!(cli.baseline && cli.features == 48 && same, "{cli:?} against {b:?}");
     let e = probe(gpu, &ProbeOptions { baseline: Some(run.clone()), untrained: true, ..o.clone() }).unwrap_err();
     assert!(e.to_string().contains("--untrained and --baseline"), "{e}");
     // A pose run of ours is refused, naming the flag to use instead.
