@@ -2,7 +2,7 @@
 //! ([`eval_pose`], with the mean-pose controls) and `geoaware predict`
 //! ([`predict_files`]).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use super::metrics::{self, Pose, PoseReport};
 use super::train::{
@@ -269,7 +269,10 @@ pub fn predict_files(gpu: &Gpu, pose_run: &Path, images: &[String], out: &Path) 
         return Err(JobError::Usage(format!("--out {}: use a .json or .npy file name", out.display())));
     }
     let pred = PosePredictor::open(gpu, pose_run)?;
-    let mut ctx = LoadedRun::open(gpu, Path::new(&pred.cfg.nvs_run), None)?;
+    // Dataset references read the pose run's dataset (its data_root, or the
+    // NVS run's when that is empty), as `eval` does.
+    let root = (!pred.cfg.data_root.is_empty()).then(|| PathBuf::from(&pred.cfg.data_root));
+    let mut ctx = LoadedRun::open(gpu, Path::new(&pred.cfg.nvs_run), root.as_deref())?;
     let mut data = Vec::new();
     for im in images {
         data.extend(ctx.crop(im)?.image);
