@@ -53,6 +53,9 @@ pub const DEMO_BASELINE_SET: [&str; 1] = ["train.steps=500"];
 pub const DEMO_STUDIO_SET: [&str; 1] = ["png=\"fast\""];
 /// `eval-nvs` in the demo: every this many frames of the test sequences.
 pub const DEMO_EVAL_NVS_EVERY: usize = 20;
+/// The stage-one model trained long that the repository ships
+/// (`models/README.md`), which the summary points at.
+pub const REFERENCE_MODEL: &str = "models/studio_large";
 
 /// Options of `geoaware demo`.
 #[derive(Clone, Debug, Default)]
@@ -139,6 +142,13 @@ impl DemoOutput {
         for (what, p) in &self.pictures {
             t += &format!("- {what}: {}\n", p.display());
         }
+        t += &format!(
+            "\nA stage-one model trained far longer (30,000 steps on the studio of the paper's order) is in the \
+             repository's {REFERENCE_MODEL} (models/README.md): geoaware render --run {REFERENCE_MODEL} --data {} \
+             --image {} --out DIR\n",
+            self.out.join("data").display(),
+            self.view_reference
+        );
         t
     }
 }

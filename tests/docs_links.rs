@@ -1,4 +1,4 @@
-//! Every relative link of README.md and docs/*.md points at a file that exists.
+//! Every relative link of README.md, models/README.md and docs/*.md points at a file that exists.
 
 use std::path::Path;
 
@@ -18,7 +18,7 @@ fn links(text: &str) -> Vec<String> {
 #[test]
 fn every_relative_link_resolves() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let mut pages = vec![root.join("README.md")];
+    let mut pages = vec![root.join("README.md"), root.join("models/README.md")];
     for e in std::fs::read_dir(root.join("docs")).unwrap() {
         let p = e.unwrap().path();
         if p.extension().is_some_and(|x| x == "md") {

@@ -4,9 +4,10 @@
 //!   `--kernels`, `--limits` and `--autotune` aside);
 //! - every `geoaware` command line of its shell blocks, and the demo line of
 //!   `tools/quickstart.sh`, runs as written on small data: the test runs each
-//!   line with `bash` in a scratch folder (with `configs/` linked in) and
-//!   appends the flags that make it small ([`small_flags`]); the footage
-//!   lines get a calibration and videos made from a studio render.
+//!   line with `bash` in a scratch folder (with `configs/` and `models/`
+//!   linked in) and appends the flags that make it small ([`small_flags`]);
+//!   the footage lines get a calibration and videos made from a studio
+//!   render.
 
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -271,6 +272,7 @@ fn scratch(name: &str) -> PathBuf {
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     std::os::unix::fs::symlink(repo().join("configs"), d.join("configs")).unwrap();
+    std::os::unix::fs::symlink(repo().join("models"), d.join("models")).unwrap();
     d
 }
 

@@ -334,6 +334,7 @@ fn demo_smoke_run_then_reuse() {
         "| control: mean pose of all training subjects |",
         "PSNR dB",
         "turntable",
+        "geoaware render --run models/studio_large --data",
     ] {
         assert!(s.contains(needle), "summary lacks '{needle}':\n{s}");
     }
