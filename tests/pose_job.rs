@@ -162,7 +162,8 @@ fn the_baseline_trains_end_to_end() {
     // saved, probed like stage one's latent.
     use geoaware::nn::params::{BufferId, ParamId};
     use geoaware::pose::probe::{baseline_encoder, probe, ProbeOptions};
-    let (_, p, step) = baseline_encoder(gpu, &run, nvs).unwrap();
+    let (from, _, p, step) = baseline_encoder(gpu, &run).unwrap();
+    assert_eq!(from, geoaware::files::absolute(nvs), "the stage-one run the baseline's config names");
     assert_eq!(step, 120);
     for (i, d) in p.set.params.iter().enumerate().filter(|(_, d)| d.name.starts_with("encoder")) {
         assert_eq!(gpu.read(p.value(ParamId(i))).unwrap(), st.tensors[&d.name].1, "{}", d.name);

@@ -441,9 +441,8 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, JobError> {
             return Err(JobError::Usage("--untrained and --baseline: give one of them".into()));
         }
         Some(pose_run) => {
-            let nvs_run = PathBuf::from(pose_run_config(pose_run)?.nvs_run);
-            let loaded = baseline_encoder(gpu, pose_run, &nvs_run)?;
-            (nvs_run, loaded)
+            let (nvs_run, cfg, params, step) = baseline_encoder(gpu, pose_run)?;
+            (nvs_run, (cfg, params, step))
         }
     };
     let ds = open_run_dataset(&nvs_cfg, &nvs_run, opts.data.as_deref())?;
@@ -516,12 +515,13 @@ pub fn probe(gpu: &Gpu, opts: &ProbeOptions) -> Result<ProbeReport, JobError> {
     })
 }
 
-/// The encoder of the supervised baseline `pose_run` (trained on the NVS
-/// run `nvs`'s architecture) as a stage-one parameter set: its config, the
-/// encoder's weights and statistics copied from `pose.safetensors`, and the
-/// pose run's step. The decoder's weights stay initial (the probe reads the
-/// encoder and geometry head only).
-pub fn baseline_encoder(gpu: &Gpu, pose_run: &Path, nvs: &Path) -> Result<(TrainConfig, Params, u64), JobError> {
+/// The encoder of the supervised baseline `pose_run` as a stage-one
+/// parameter set: the stage-one run its config names (whose architecture it
+/// was trained with), that run's config, the encoder's weights and
+/// statistics copied from `pose.safetensors`, and the pose run's step. The
+/// decoder's weights stay initial (the probe reads the encoder and geometry
+/// head only).
+pub fn baseline_encoder(gpu: &Gpu, pose_run: &Path) -> Result<(PathBuf, TrainConfig, Params, u64), JobError> {
     let cfg = pose_run_config(pose_run)?;
     if !cfg.baseline {
         return Err(JobError::Usage(format!(
@@ -531,7 +531,8 @@ pub fn baseline_encoder(gpu: &Gpu, pose_run: &Path, nvs: &Path) -> Result<(Train
             cfg.nvs_run
         )));
     }
-    let (nvs_cfg, nvs_params, _) = load_run_with(gpu, nvs, true)?;
+    let nvs = PathBuf::from(&cfg.nvs_run);
+    let (nvs_cfg, nvs_params, _) = load_run_with(gpu, &nvs, true)?;
     let mut ps = ParamSet::new();
     declare_pose_net(gpu, &mut ps, &cfg, &nvs_cfg)?;
     let params = Params::allocate(gpu, ps, 0)?;
@@ -552,7 +553,7 @@ pub fn baseline_encoder(gpu: &Gpu, pose_run: &Path, nvs: &Path) -> Result<(Train
             .ok_or_else(|| file_err(&ck, format!("the baseline has no buffer '{}'", d.name)))?;
         gpu.write(nvs_params.buffer(BufferId(i)), &gpu.read(params.buffer(src))?)?;
     }
-    Ok((nvs_cfg, nvs_params, state.step))
+    Ok((nvs, nvs_cfg, nvs_params, state.step))
 }
 
 /// Writes the report as pretty JSON, atomically.
